@@ -1,0 +1,289 @@
+//! One reinforcement learning neural network (RLNN) per actuator, paper section III.
+//!
+//! An [`Agent`] sees only its own force sensor. At each control tick it feeds
+//! `F(t)` and `F(t - dt)` (a first-order tapped delay line) to two nets, the
+//! control net (`mu`) and the reinforcement estimator (`r_hat`), and its
+//! stochastic real-valued (SRV) unit draws the trajectory correction
+//! `dx ~ Normal(mu, sigma = 1 - r_hat)` in millimetres. The reward of eq. (6) for
+//! that action is measured at the next tick, when both nets are updated
+//! (SPEC section 5). Pure computation: no I/O, no clock; randomness from a seeded
+//! generator owned by the agent.
+
+pub mod net;
+pub mod reward;
+pub mod snapshot;
+
+pub use net::{Net, OutputUnit};
+pub use reward::reward;
+pub use snapshot::{Snapshot, SnapshotError};
+
+use nalgebra::Vector3;
+use net::ForwardPass;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+/// Settings of one RLNN.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AgentParams {
+    /// Hidden units in each of the two nets (the paper's ideal: 10).
+    pub hidden_units: usize,
+    /// Factor of eq. (7) for the control net's output-layer weights (0.5).
+    pub control_output_rate: f64,
+    /// Learning rate of the back-propagated control net hidden layer (0.5).
+    pub control_hidden_rate: f64,
+    /// Learning rate of the reinforcement estimator, both layers (0.5).
+    pub estimator_rate: f64,
+    /// Factor applied to the force (N) before it enters the nets (1: raw newtons).
+    pub input_scale: f64,
+    /// Envelope of the correction: `|dx| <= dx_max_mm` (mm).
+    pub dx_max_mm: f64,
+    /// Initial weights are uniform in `[-bound, bound]`.
+    pub initial_weight_bound: f64,
+    /// When frozen, draw `dx ~ Normal(mu, sigma)` instead of acting on `mu`.
+    pub frozen_exploration: bool,
+}
+
+impl Default for AgentParams {
+    fn default() -> Self {
+        Self {
+            hidden_units: 10,
+            control_output_rate: 0.5,
+            control_hidden_rate: 0.5,
+            estimator_rate: 0.5,
+            input_scale: 1.0,
+            dx_max_mm: 10.0,
+            initial_weight_bound: 0.5,
+            frozen_exploration: false,
+        }
+    }
+}
+
+/// What an agent does at a tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// RLNN switched off: `dx = 0`, no learning (the baseline controller).
+    Off,
+    /// Explore and learn at every tick.
+    Learning,
+    /// Weights fixed, act on the learned mean.
+    Frozen,
+}
+
+/// Which of the two actuators an agent drives.
+pub type AgentId = u8;
+
+/// What an agent reports for one tick.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct AgentOutput {
+    /// Correction applied until the next tick (mm).
+    pub dx_mm: f64,
+    /// Control net output (mm).
+    pub mu_mm: f64,
+    /// Exploration width `1 - r_hat` (mm).
+    pub sigma_mm: f64,
+    /// Reward of eq. (6) for the force measured at this tick.
+    pub reward: f64,
+    /// Reinforcement estimator output for this tick's inputs.
+    pub reward_estimate: f64,
+    /// Whether the drawn correction was cut to the envelope.
+    pub clipped: bool,
+}
+
+/// First-order tapped delay line: the current and the previous sample.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct TappedDelayLine {
+    previous: Option<f64>,
+}
+
+impl TappedDelayLine {
+    /// Pushes a sample; returns `(current, previous)`. The first sample is its
+    /// own predecessor.
+    pub fn push(&mut self, sample: f64) -> (f64, f64) {
+        let previous = self.previous.unwrap_or(sample);
+        self.previous = Some(sample);
+        (sample, previous)
+    }
+}
+
+/// The action of the last learning tick, waiting for its reward.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+struct PendingAction {
+    mu_mm: f64,
+    sigma_mm: f64,
+    dx_mm: f64,
+    reward_estimate: f64,
+}
+
+/// One RLNN and everything it remembers between ticks.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Agent {
+    params: AgentParams,
+    control_net: Net,
+    reinforcement_estimator: Net,
+    rng: ChaCha8Rng,
+    delay_line: TappedDelayLine,
+    control_pass: ForwardPass,
+    estimator_pass: ForwardPass,
+    pending: Option<PendingAction>,
+    envelope_hits: u64,
+}
+
+impl Agent {
+    /// The agent `id` (1 or 2) of the trial with seed `trial_seed`: its generator
+    /// is stream `id` of ChaCha8 seeded with `trial_seed`, and its initial weights
+    /// are the first draws of that stream.
+    pub fn for_trial(params: &AgentParams, trial_seed: u64, id: AgentId) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(trial_seed);
+        rng.set_stream(u64::from(id));
+        let bound = params.initial_weight_bound;
+        let h = params.hidden_units;
+        let control_net = Net::random(h, OutputUnit::Linear, bound, &mut rng);
+        let reinforcement_estimator = Net::random(h, OutputUnit::Logistic, bound, &mut rng);
+        Self {
+            control_pass: control_net.new_pass(),
+            estimator_pass: reinforcement_estimator.new_pass(),
+            params: params.clone(),
+            control_net,
+            reinforcement_estimator,
+            rng,
+            delay_line: TappedDelayLine::default(),
+            pending: None,
+            envelope_hits: 0,
+        }
+    }
+
+    /// The agent's settings.
+    pub fn params(&self) -> &AgentParams {
+        &self.params
+    }
+
+    /// The control net.
+    pub fn control_net(&self) -> &Net {
+        &self.control_net
+    }
+
+    /// The reinforcement estimator.
+    pub fn reinforcement_estimator(&self) -> &Net {
+        &self.reinforcement_estimator
+    }
+
+    /// How many drawn corrections were cut to the envelope so far.
+    pub fn envelope_hits(&self) -> u64 {
+        self.envelope_hits
+    }
+
+    /// One control tick: takes this tick's force reading (N); if learning, first
+    /// learns from the previous action with the reward this force earns; then
+    /// chooses the correction to hold until the next tick.
+    pub fn step(&mut self, force_n: f64, mode: Mode) -> AgentOutput {
+        let reward = reward::reward(force_n);
+        if mode == Mode::Learning {
+            if let Some(action) = self.pending.take() {
+                self.learn(action, reward);
+            }
+        } else {
+            self.pending = None;
+        }
+
+        let (now, before) = self.delay_line.push(force_n * self.params.input_scale);
+        let inputs = Vector3::new(now, before, 1.0);
+        let mu_mm = self.control_net.forward(inputs, &mut self.control_pass);
+        let reward_estimate = self
+            .reinforcement_estimator
+            .forward(inputs, &mut self.estimator_pass);
+        let sigma_mm = 1.0 - reward_estimate;
+
+        let explore = match mode {
+            Mode::Off => None,
+            Mode::Learning => Some(true),
+            Mode::Frozen => Some(self.params.frozen_exploration),
+        };
+        let (dx_mm, clipped) = match explore {
+            None => (0.0, false),
+            Some(explore) => {
+                let drawn = if explore {
+                    let noise: f64 = StandardNormal.sample(&mut self.rng);
+                    mu_mm + sigma_mm * noise
+                } else {
+                    mu_mm
+                };
+                self.clip_to_envelope(drawn)
+            }
+        };
+        if mode == Mode::Learning {
+            self.pending = Some(PendingAction {
+                mu_mm,
+                sigma_mm,
+                dx_mm,
+                reward_estimate,
+            });
+        }
+        AgentOutput {
+            dx_mm,
+            mu_mm,
+            sigma_mm,
+            reward,
+            reward_estimate,
+            clipped,
+        }
+    }
+
+    /// Cuts a correction to `[-dx_max, dx_max]`, counting each cut. A non-finite
+    /// correction (a diverged net) becomes 0.
+    fn clip_to_envelope(&mut self, dx_mm: f64) -> (f64, bool) {
+        let limit = self.params.dx_max_mm;
+        if !dx_mm.is_finite() {
+            self.envelope_hits += 1;
+            return (0.0, true);
+        }
+        let clipped = dx_mm.clamp(-limit, limit);
+        let hit = clipped != dx_mm;
+        self.envelope_hits += u64::from(hit);
+        (clipped, hit)
+    }
+
+    /// The SRV update of both nets for `action`, which earned `reward`
+    /// (SPEC section 5). The forward passes of that action are still in the
+    /// pass buffers: nothing has run the nets since.
+    fn learn(&mut self, action: PendingAction, reward: f64) {
+        let comparison = reward - action.reward_estimate;
+        // Eq. (7): 0.5 sigma S(r - r_hat) (dx - mu) z_j for the output layer; the
+        // same error term back-propagated into the hidden layer at rate 0.5.
+        let control_error =
+            action.sigma_mm * sign(comparison) * (action.dx_mm - action.mu_mm);
+        self.control_net.update(
+            &self.control_pass,
+            control_error,
+            self.params.control_output_rate,
+            self.params.control_hidden_rate,
+        );
+        // Estimator: gradient descent on (r - r_hat)^2 / 2 through the logistic output.
+        let r_hat = action.reward_estimate;
+        let estimator_error = comparison * r_hat * (1.0 - r_hat);
+        self.reinforcement_estimator.update(
+            &self.estimator_pass,
+            estimator_error,
+            self.params.estimator_rate,
+            self.params.estimator_rate,
+        );
+    }
+}
+
+/// `sign(x)` with `sign(0) = 0`: the paper's `S{.}`.
+#[inline]
+fn sign(x: f64) -> f64 {
+    if x > 0.0 {
+        1.0
+    } else if x < 0.0 {
+        -1.0
+    } else {
+        0.0
+    }
+}
+
+#[cfg(test)]
+mod tests;

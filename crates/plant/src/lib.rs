@@ -1,0 +1,298 @@
+//! The plant of Karpenko, Anderson & Sepehri: two servo-valve hydraulic actuators,
+//! mounted opposed, squeezing and carrying one object along a line.
+//!
+//! Pure computation, no I/O: [`Plant`] integrates the 14-state model of
+//! [`model`] with classic fourth-order Runge-Kutta at `dt` (1 ms) and advances one
+//! control period at a time, holding each actuator's trajectory correction
+//! constant in between (SPEC sections 1-3).
+
+pub mod model;
+pub mod params;
+pub mod trajectory;
+
+pub use model::{Model, SensorForces, StateVector, STATE_DIM};
+pub use params::{ActuatorParams, EndStopParams, ObjectParams, PlantParams};
+pub use trajectory::Trajectory;
+
+use model::idx;
+
+/// Why the plant stopped integrating.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PlantError {
+    /// The control period is not a whole number of integration steps.
+    #[error("control period 1/{control_rate_hz} s is not a whole number of {dt_s} s steps")]
+    UnevenControlPeriod {
+        /// Control rate (Hz).
+        control_rate_hz: f64,
+        /// Integration step (s).
+        dt_s: f64,
+    },
+    /// The state left the range in which the model is physical (a chamber volume
+    /// vanished, or a value became infinite or NaN).
+    #[error(
+        "plant left its physical range at tick {tick} (t = {time_s:.3} s): \
+         y1 = {y1_m:.6} m, y2 = {y2_m:.6} m, x_M = {object_position_m:.6} m, \
+         finite = {finite}"
+    )]
+    LeftPhysicalRange {
+        /// Control tick during which it happened.
+        tick: u64,
+        /// Simulated time (s).
+        time_s: f64,
+        /// Extension of actuator 1 (m).
+        y1_m: f64,
+        /// Extension of actuator 2 (m).
+        y2_m: f64,
+        /// Object position (m).
+        object_position_m: f64,
+        /// Whether every state was still finite.
+        finite: bool,
+    },
+}
+
+/// What can be observed of the plant at a control tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Observation {
+    /// Control tick index (tick 0 at t = 0).
+    pub tick: u64,
+    /// Simulated time (s).
+    pub time_s: f64,
+    /// Desired object position `x_M^d` (m).
+    pub desired_position_m: f64,
+    /// Object position `x_M` (m).
+    pub object_position_m: f64,
+    /// Object velocity `v_M` (m/s).
+    pub object_velocity_m_s: f64,
+    /// Both force sensors.
+    pub forces: SensorForces,
+}
+
+impl Observation {
+    /// Object position error `x_M^d - x_M` (m).
+    pub fn position_error_m(&self) -> f64 {
+        self.desired_position_m - self.object_position_m
+    }
+}
+
+/// The two actuators and the object, integrated in simulated time.
+#[derive(Debug, Clone)]
+pub struct Plant {
+    model: Model,
+    trajectory: Trajectory,
+    state: StateVector,
+    dt_s: f64,
+    steps_per_tick: u32,
+    step: u64,
+    end_stop_steps: u64,
+}
+
+impl Plant {
+    /// A plant in the initial state of SPEC section 3, following `trajectory`.
+    pub fn new(params: &PlantParams, trajectory: Trajectory) -> Result<Self, PlantError> {
+        let steps_per_tick = params
+            .steps_per_tick()
+            .ok_or(PlantError::UnevenControlPeriod {
+                control_rate_hz: params.control_rate_hz,
+                dt_s: params.dt_s,
+            })?;
+        let model = Model::new(params);
+        let state = model.initial_state(trajectory.position_m(0.0));
+        Ok(Self {
+            model,
+            trajectory,
+            state,
+            dt_s: params.dt_s,
+            steps_per_tick,
+            step: 0,
+            end_stop_steps: 0,
+        })
+    }
+
+    /// The model constants.
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// The full 14-element state.
+    pub fn state(&self) -> &StateVector {
+        &self.state
+    }
+
+    /// Simulated time (s), computed from the step count so that it never drifts.
+    pub fn time_s(&self) -> f64 {
+        self.step as f64 * self.dt_s
+    }
+
+    /// Index of the current control tick.
+    pub fn tick(&self) -> u64 {
+        self.step / u64::from(self.steps_per_tick)
+    }
+
+    /// Integration steps per control tick.
+    pub fn steps_per_tick(&self) -> u32 {
+        self.steps_per_tick
+    }
+
+    /// How many integration steps ended with an actuator against an end stop.
+    pub fn end_stop_steps(&self) -> u64 {
+        self.end_stop_steps
+    }
+
+    /// Force sensor readings now.
+    pub fn forces(&self) -> SensorForces {
+        self.model.sensor_forces(&self.state)
+    }
+
+    /// Everything a supervisor records at this tick.
+    pub fn observe(&self) -> Observation {
+        let time_s = self.time_s();
+        Observation {
+            tick: self.tick(),
+            time_s,
+            desired_position_m: self.trajectory.position_m(time_s),
+            object_position_m: self.state[idx::OBJECT_POSITION],
+            object_velocity_m_s: self.state[idx::OBJECT_VELOCITY],
+            forces: self.forces(),
+        }
+    }
+
+    /// Integrates one control period with the corrections `dx` (mm, positive =
+    /// extend further) held constant.
+    pub fn advance_tick(&mut self, corrections_mm: [f64; 2]) -> Result<(), PlantError> {
+        let corrections_m = corrections_mm.map(|dx| dx * 1e-3);
+        for _ in 0..self.steps_per_tick {
+            self.rk4_step(corrections_m);
+            self.step += 1;
+            self.check_physical()?;
+        }
+        Ok(())
+    }
+
+    /// Commanded extensions of both actuators at time `t_s`.
+    #[inline(always)]
+    fn commands_m(&self, t_s: f64, corrections_m: [f64; 2]) -> [f64; 2] {
+        let [y1, y2] = self
+            .model
+            .desired_extensions_m(self.trajectory.position_m(t_s));
+        [y1 + corrections_m[0], y2 + corrections_m[1]]
+    }
+
+    /// One classic fourth-order Runge-Kutta step of `dt`.
+    #[inline]
+    fn rk4_step(&mut self, corrections_m: [f64; 2]) {
+        let h = self.dt_s;
+        let t = self.time_s();
+        let start = self.commands_m(t, corrections_m);
+        let middle = self.commands_m(t + 0.5 * h, corrections_m);
+        let end = self.commands_m(t + h, corrections_m);
+        let s = self.state;
+        let m = &self.model;
+        let k1 = m.derivative(&s, start);
+        let k2 = m.derivative(&(s + k1 * (0.5 * h)), middle);
+        let k3 = m.derivative(&(s + k2 * (0.5 * h)), middle);
+        let k4 = m.derivative(&(s + k3 * h), end);
+        self.state = s + (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0);
+    }
+
+    /// Counts end-stop contact and stops the run if the state is unphysical.
+    #[inline]
+    fn check_physical(&mut self) -> Result<(), PlantError> {
+        let y1 = self.state[idx::EXTENSION];
+        let y2 = self.state[idx::actuator(1) + idx::EXTENSION];
+        if self.model.at_end_stop(y1) || self.model.at_end_stop(y2) {
+            self.end_stop_steps += 1;
+        }
+        let finite = self.state.iter().all(|v| v.is_finite());
+        let volumes_positive = [y1, y2]
+            .into_iter()
+            .all(|y| self.model.chamber_volumes_m3(y).iter().all(|&v| v > 0.0));
+        if finite && volumes_positive {
+            Ok(())
+        } else {
+            Err(PlantError::LeftPhysicalRange {
+                tick: self.tick(),
+                time_s: self.time_s(),
+                y1_m: y1,
+                y2_m: y2,
+                object_position_m: self.state[idx::OBJECT_POSITION],
+                finite,
+            })
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn paper_plant() -> Plant {
+        Plant::new(&PlantParams::default(), Trajectory::paper_sinusoid()).unwrap()
+    }
+
+    #[test]
+    fn initial_state_is_in_static_balance() {
+        let plant = paper_plant();
+        let s = plant.state();
+        let a = ActuatorParams::default();
+        for i in 0..2 {
+            let o = idx::actuator(i);
+            let net = a.piston_area_m2 * s[o + idx::P1] - a.annulus_area_m2 * s[o + idx::P2];
+            assert!(net.abs() < 1e-6, "actuator {i} net force {net}");
+        }
+        let f = plant.forces();
+        assert!(f.f1_n.abs() < 1e-9 && f.f2_n.abs() < 1e-9, "{f:?}");
+        // Actuator extensions in their own frames: both 0.24 m at x_M = 0.3 m.
+        assert!((s[idx::EXTENSION] - 0.24).abs() < 1e-12);
+        assert!((s[idx::actuator(1) + idx::EXTENSION] - 0.24).abs() < 1e-12);
+    }
+
+    #[test]
+    fn at_rest_with_a_still_path_nothing_moves() {
+        let still = Trajectory::Sinusoid {
+            amplitude_m: 0.0,
+            offset_m: 0.3,
+            angular_frequency_rad_s: 1.0,
+        };
+        let mut plant = Plant::new(&PlantParams::default(), still).unwrap();
+        for _ in 0..100 {
+            plant.advance_tick([0.0, 0.0]).unwrap();
+        }
+        let f = plant.forces();
+        assert!(f.f1_n.abs() < 1e-6 && f.f2_n.abs() < 1e-6, "{f:?}");
+        assert_eq!(plant.tick(), 100);
+        assert!((plant.time_s() - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn positive_correction_presses_harder() {
+        let still = Trajectory::Sinusoid {
+            amplitude_m: 0.0,
+            offset_m: 0.3,
+            angular_frequency_rad_s: 1.0,
+        };
+        for (corrections, pressed) in [([1.0, 0.0], 0), ([0.0, 1.0], 1)] {
+            let mut plant = Plant::new(&PlantParams::default(), still.clone()).unwrap();
+            for _ in 0..200 {
+                plant.advance_tick(corrections).unwrap();
+            }
+            let f = plant.forces();
+            let forces = [f.f1_n, f.f2_n];
+            // 1 mm more squeeze on a 3002 N/m spring pair: about 1.5 N each side.
+            assert!(forces[pressed] > 1.0, "{corrections:?} -> {f:?}");
+            assert!((f.f1_n - f.f2_n).abs() < 0.05, "object at rest: {f:?}");
+        }
+    }
+
+    #[test]
+    fn end_stop_holds_an_actuator_driven_past_the_stroke() {
+        let mut plant = paper_plant();
+        // Drive actuator 1 far back: 300 mm of correction against a 40-440 mm path.
+        let mut reached = false;
+        for _ in 0..300 {
+            plant.advance_tick([-300.0, 0.0]).unwrap();
+            reached |= plant.end_stop_steps() > 0;
+        }
+        assert!(reached, "end stop never reached");
+        assert!(plant.state()[idx::EXTENSION] > -0.005);
+    }
+}

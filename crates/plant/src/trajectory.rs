@@ -1,0 +1,137 @@
+//! Desired object paths `x_M^d(t)`.
+
+use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
+
+/// A desired path of the object's centre along the world axis (m).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Trajectory {
+    /// Paper eq. (8): `offset + amplitude sin(omega t)`.
+    Sinusoid {
+        /// Amplitude (m); the paper's 0.2.
+        amplitude_m: f64,
+        /// Centre of the motion (m); the paper's 0.3.
+        offset_m: f64,
+        /// Angular frequency (rad/s); the paper's 0.5 pi.
+        angular_frequency_rad_s: f64,
+    },
+    /// The start-stop test path of Fig. 7 (SPEC section 6): moves between `low_m`
+    /// and `high_m`, each a half-cosine of `move_s` followed by a rest of `rest_s`,
+    /// starting at rest at `low_m`.
+    StartStop {
+        /// Lower end of the moves (m).
+        low_m: f64,
+        /// Upper end of the moves (m).
+        high_m: f64,
+        /// Duration of one move (s).
+        move_s: f64,
+        /// Rest after each move (s).
+        rest_s: f64,
+    },
+}
+
+impl Default for Trajectory {
+    fn default() -> Self {
+        Self::paper_sinusoid()
+    }
+}
+
+impl Trajectory {
+    /// Eq. (8): `x_M^d = 0.2 sin(0.5 pi t) + 0.3` m.
+    pub fn paper_sinusoid() -> Self {
+        Self::Sinusoid {
+            amplitude_m: 0.2,
+            offset_m: 0.3,
+            angular_frequency_rad_s: 0.5 * PI,
+        }
+    }
+
+    /// SPEC section 6: 100 mm <-> 500 mm, half-cosine moves of 2 s, rests of 3 s.
+    pub fn paper_start_stop() -> Self {
+        Self::StartStop {
+            low_m: 0.1,
+            high_m: 0.5,
+            move_s: 2.0,
+            rest_s: 3.0,
+        }
+    }
+
+    /// Desired object position at time `t_s` (m).
+    #[inline]
+    pub fn position_m(&self, t_s: f64) -> f64 {
+        match *self {
+            Self::Sinusoid {
+                amplitude_m,
+                offset_m,
+                angular_frequency_rad_s,
+            } => offset_m + amplitude_m * (angular_frequency_rad_s * t_s).sin(),
+            Self::StartStop {
+                low_m,
+                high_m,
+                move_s,
+                rest_s,
+            } => {
+                let period = move_s + rest_s;
+                let index = (t_s / period).floor().max(0.0);
+                let in_move = t_s - index * period;
+                let upward = (index as u64) % 2 == 0;
+                let (from, to) = if upward {
+                    (low_m, high_m)
+                } else {
+                    (high_m, low_m)
+                };
+                let progress = if in_move >= move_s {
+                    1.0
+                } else {
+                    0.5 * (1.0 - (PI * in_move / move_s).cos())
+                };
+                from + (to - from) * progress
+            }
+        }
+    }
+
+    /// Lowest and highest position the path ever reaches (m).
+    pub fn range_m(&self) -> (f64, f64) {
+        match *self {
+            Self::Sinusoid {
+                amplitude_m,
+                offset_m,
+                ..
+            } => (offset_m - amplitude_m.abs(), offset_m + amplitude_m.abs()),
+            Self::StartStop { low_m, high_m, .. } => (low_m.min(high_m), low_m.max(high_m)),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sinusoid_is_eq_8() {
+        let path = Trajectory::paper_sinusoid();
+        assert!((path.position_m(0.0) - 0.3).abs() < 1e-12);
+        assert!((path.position_m(1.0) - 0.5).abs() < 1e-12);
+        assert!((path.position_m(3.0) - 0.1).abs() < 1e-12);
+        let (low, high) = path.range_m();
+        assert!((low - 0.1).abs() < 1e-12 && (high - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn start_stop_moves_then_rests() {
+        let path = Trajectory::paper_start_stop();
+        assert!((path.position_m(0.0) - 0.1).abs() < 1e-12);
+        assert!((path.position_m(1.0) - 0.3).abs() < 1e-12);
+        for t in [2.0, 3.0, 4.99] {
+            assert!((path.position_m(t) - 0.5).abs() < 1e-12, "t = {t}");
+        }
+        assert!((path.position_m(6.0) - 0.3).abs() < 1e-12);
+        assert!((path.position_m(8.0) - 0.1).abs() < 1e-12);
+        // Three moves start within the first 15 s: at 0, 5 and 10 s.
+        assert!((path.position_m(11.0) - 0.3).abs() < 1e-12);
+        // Peak speed equals eq. 8's 0.1 pi m/s.
+        let speed = (path.position_m(1.0005) - path.position_m(0.9995)) / 1e-3;
+        assert!((speed - 0.1 * PI).abs() < 1e-6, "speed {speed}");
+    }
+}
