@@ -1,1 +1,259 @@
-//! stub
+//! The project configuration: one TOML file (`launch/paper.toml`), the same
+//! values built in as defaults, `section.key=value` overrides, and validation
+//! that names the key and what was expected.
+//!
+//! Every process of the system reads its settings through [`Config::load`], so a
+//! plant, two agents and a supervisor started from the same file and overrides
+//! agree on every number.
+
+mod validate;
+
+use hmc_agent::{AgentParams, Mode};
+use hmc_plant::{PlantParams, Trajectory};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Everything a trial needs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct Config {
+    /// The two actuators, the object, geometry and timing.
+    pub plant: PlantParams,
+    /// Settings shared by both RLNNs.
+    pub agent: AgentParams,
+    /// The desired object path.
+    pub trajectory: Trajectory,
+    /// Duration, phases and metrics window of a trial.
+    pub trial: TrialConfig,
+}
+
+/// From `start_s` on (until the next phase), the agents run in `mode`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Phase {
+    /// Start of the phase (s).
+    pub start_s: f64,
+    /// What the agents do during it.
+    pub mode: Mode,
+}
+
+/// Duration, learning schedule and metrics window of one trial.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrialConfig {
+    /// Simulated duration (s).
+    pub duration_s: f64,
+    /// Metrics are taken over the last `metrics_window_s` seconds.
+    pub metrics_window_s: f64,
+    /// Seed of the trial (agent `i` uses stream `i` of it).
+    pub seed: u64,
+    /// Phases in order of start time; the first starts at 0.
+    pub phases: Vec<Phase>,
+}
+
+impl Default for TrialConfig {
+    fn default() -> Self {
+        Self {
+            duration_s: 120.0,
+            metrics_window_s: 10.0,
+            seed: 0,
+            phases: Self::typical_phases(),
+        }
+    }
+}
+
+impl TrialConfig {
+    /// The paper's typical trial (Figs. 5-6): off 0-10 s, learning 10-110 s,
+    /// frozen 110-120 s.
+    pub fn typical_phases() -> Vec<Phase> {
+        vec![
+            Phase { start_s: 0.0, mode: Mode::Off },
+            Phase { start_s: 10.0, mode: Mode::Learning },
+            Phase { start_s: 110.0, mode: Mode::Frozen },
+        ]
+    }
+
+    /// One phase for the whole trial.
+    pub fn constant_phases(mode: Mode) -> Vec<Phase> {
+        vec![Phase { start_s: 0.0, mode }]
+    }
+
+    /// Agents' mode at time `t_s`.
+    pub fn mode_at(&self, t_s: f64) -> Mode {
+        self.phases
+            .iter()
+            .rev()
+            .find(|phase| phase.start_s <= t_s)
+            .map_or(Mode::Off, |phase| phase.mode)
+    }
+
+    /// Agents' mode at control tick `tick` (phases begin at the tick nearest
+    /// their start time, so no rounding of `tick / rate` can shift a boundary).
+    pub fn mode_at_tick(&self, tick: u64, control_rate_hz: f64) -> Mode {
+        self.phases
+            .iter()
+            .rev()
+            .find(|phase| (phase.start_s * control_rate_hz).round() as u64 <= tick)
+            .map_or(Mode::Off, |phase| phase.mode)
+    }
+
+    /// Number of control ticks in the trial at `control_rate_hz`.
+    pub fn ticks(&self, control_rate_hz: f64) -> u64 {
+        (self.duration_s * control_rate_hz).round() as u64
+    }
+
+    /// The metrics window `[duration - window, duration)` (s).
+    pub fn window_s(&self) -> [f64; 2] {
+        [self.duration_s - self.metrics_window_s, self.duration_s]
+    }
+}
+
+/// Why a configuration was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read config file {path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The file is not valid TOML.
+    #[error("config file {path} is not valid TOML: {message}")]
+    Syntax {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message, with line and column.
+        message: String,
+    },
+    /// An override is not of the form `section.key=value`.
+    #[error("override `{text}`: {message}")]
+    Override {
+        /// The override as given.
+        text: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A key is unknown or its value of the wrong type.
+    #[error("config key `{key}`{origin}: {message}")]
+    Type {
+        /// Dotted path of the key (or of its section for an unknown key).
+        key: String,
+        /// ` in FILE` when a file was read.
+        origin: String,
+        /// What serde expected.
+        message: String,
+    },
+    /// A value is of the right type but impossible.
+    #[error("config key `{key}` = {found}: expected {expected}")]
+    Invalid {
+        /// Dotted path of the key.
+        key: String,
+        /// What was expected.
+        expected: String,
+        /// The value found.
+        found: String,
+    },
+}
+
+impl Config {
+    /// The paper's setup with the typical trial: exactly what `launch/paper.toml` holds.
+    pub fn paper() -> Self {
+        Self::default()
+    }
+
+    /// Reads `file` (or starts from the built-in paper defaults when `None`),
+    /// applies `overrides` (`section.key=value`, the value in TOML syntax; a bare
+    /// word is taken as a string), and validates the result.
+    pub fn load(file: Option<&Path>, overrides: &[String]) -> Result<Self, ConfigError> {
+        let mut table = match file {
+            Some(path) => {
+                let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+                    path: path.to_path_buf(),
+                    source,
+                })?;
+                text.parse::<toml::Table>()
+                    .map_err(|e| ConfigError::Syntax {
+                        path: path.to_path_buf(),
+                        message: e.to_string(),
+                    })?
+            }
+            None => toml::Table::new(),
+        };
+        for text in overrides {
+            apply_override(&mut table, text)?;
+        }
+        let origin = file
+            .map(|p| format!(" in {}", p.display()))
+            .unwrap_or_default();
+        let config: Config =
+            serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
+                ConfigError::Type {
+                    key: e.path().to_string(),
+                    origin,
+                    message: e.inner().to_string(),
+                }
+            })?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Checks every value that has the right type but could not be meant: see
+    /// the error's key for what was expected.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        validate::config(self)
+    }
+
+    /// This configuration as TOML text (what a process hands another).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a config always serializes")
+    }
+
+    /// Parses TOML text produced by [`Config::to_toml`] (or written by hand) and validates it.
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        let config: Config = toml::from_str(text).map_err(|e| ConfigError::Type {
+            key: String::new(),
+            origin: String::new(),
+            message: e.to_string(),
+        })?;
+        config.validate()?;
+        Ok(config)
+    }
+}
+
+/// Sets `section.key=value` in `table`, creating sections as needed.
+fn apply_override(table: &mut toml::Table, text: &str) -> Result<(), ConfigError> {
+    let fail = |message: &str| ConfigError::Override {
+        text: text.to_string(),
+        message: message.to_string(),
+    };
+    let (key, raw) = text
+        .split_once('=')
+        .ok_or_else(|| fail("expected section.key=value"))?;
+    let path: Vec<&str> = key.trim().split('.').map(str::trim).collect();
+    if path.iter().any(|part| part.is_empty()) {
+        return Err(fail("empty key component; expected section.key=value"));
+    }
+    let raw = raw.trim();
+    let value = format!("value = {raw}")
+        .parse::<toml::Table>()
+        .ok()
+        .and_then(|mut t| t.remove("value"))
+        .unwrap_or_else(|| toml::Value::String(raw.to_string()));
+    let (last, sections) = path.split_last().expect("at least one component");
+    let mut current = table;
+    for section in sections {
+        let entry = current
+            .entry(section.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        current = entry
+            .as_table_mut()
+            .ok_or_else(|| fail(&format!("`{section}` is a value, not a section")))?;
+    }
+    current.insert(last.to_string(), value);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,1 +1,11 @@
-//! stub
+//! The supervisor's pure logic: the trial loop that steps the plant and both
+//! agents, the metrics the paper reports, and its statistical experiments.
+//! No I/O: the `hmc` binary writes files and talks to the other processes.
+
+pub mod experiments;
+pub mod metrics;
+pub mod trial;
+
+pub use experiments::{Distribution, StudySummary, TrialOutcome};
+pub use metrics::{MetricsAccumulator, WindowMetrics};
+pub use trial::{run_trial, TickRecord, TrialRecorder, TrialSummary, AGENT_IDS};

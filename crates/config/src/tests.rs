@@ -1,0 +1,132 @@
+//! Tests of loading, overriding and validating the configuration.
+
+use super::*;
+
+fn paper_file() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../launch/paper.toml")
+}
+
+fn load(overrides: &[&str]) -> Result<Config, ConfigError> {
+    let overrides: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
+    Config::load(None, &overrides)
+}
+
+fn invalid_key(result: Result<Config, ConfigError>) -> String {
+    match result {
+        Err(ConfigError::Invalid { key, .. }) => key,
+        other => panic!("expected an invalid value, got {other:?}"),
+    }
+}
+
+#[test]
+fn launch_file_equals_built_in_defaults() {
+    let from_file = Config::load(Some(&paper_file()), &[]).unwrap();
+    assert_eq!(from_file, Config::paper());
+}
+
+#[test]
+fn overrides_reach_the_documented_keys() {
+    let c = load(&[
+        "plant.object.mass_kg=0.5",
+        "plant.object.stiffness_n_per_m=4000",
+        "plant.object.damping_n_s_per_m = 30",
+        "plant.object.length_m=0.1",
+        "plant.actuator.supply_pressure_pa=7e6",
+        "plant.actuator.position_gain_v_per_m=300",
+        "agent.hidden_units=4",
+        "trial.phases=[{start_s = 0.0, mode = \"learning\"}]",
+    ])
+    .unwrap();
+    assert_eq!(c.plant.object.mass_kg, 0.5);
+    assert_eq!(c.plant.object.stiffness_n_per_m, 4000.0);
+    assert_eq!(c.plant.object.damping_n_s_per_m, 30.0);
+    assert_eq!(c.plant.object.length_m, 0.1);
+    assert_eq!(c.plant.actuator.supply_pressure_pa, 7e6);
+    assert_eq!(c.plant.actuator.position_gain_v_per_m, 300.0);
+    assert_eq!(c.agent.hidden_units, 4);
+    assert_eq!(c.trial.mode_at(50.0), Mode::Learning);
+    // Untouched keys keep the paper's values.
+    assert_eq!(c.plant.actuator.stroke_m, 0.6096);
+}
+
+#[test]
+fn overrides_apply_on_top_of_a_file() {
+    let c = Config::load(Some(&paper_file()), &["plant.object.mass_kg=1.5".into()]).unwrap();
+    assert_eq!(c.plant.object.mass_kg, 1.5);
+}
+
+#[test]
+fn unknown_keys_are_refused_with_their_place() {
+    let err = load(&["plant.object.massx=1"]).unwrap_err();
+    let text = err.to_string();
+    assert!(matches!(err, ConfigError::Type { .. }), "{text}");
+    assert!(text.contains("plant.object") && text.contains("massx"), "{text}");
+    let err = load(&["nonsense.key=1"]).unwrap_err().to_string();
+    assert!(err.contains("nonsense"), "{err}");
+}
+
+#[test]
+fn wrong_types_name_the_key() {
+    let err = load(&["agent.hidden_units=ten"]).unwrap_err().to_string();
+    assert!(err.contains("agent.hidden_units"), "{err}");
+    let err = load(&["plant.object.mass_kg=\"heavy\""]).unwrap_err().to_string();
+    assert!(err.contains("plant.object.mass_kg"), "{err}");
+    let err = load(&["agent.hidden_units=-3"]).unwrap_err().to_string();
+    assert!(err.contains("agent.hidden_units"), "{err}");
+}
+
+#[test]
+fn impossible_values_name_the_key() {
+    assert_eq!(invalid_key(load(&["plant.object.mass_kg=0"])), "plant.object.mass_kg");
+    assert_eq!(invalid_key(load(&["plant.object.mass_kg=-1"])), "plant.object.mass_kg");
+    assert_eq!(invalid_key(load(&["plant.dt_s=0"])), "plant.dt_s");
+    assert_eq!(invalid_key(load(&["plant.dt_s=-0.001"])), "plant.dt_s");
+    assert_eq!(invalid_key(load(&["plant.object.stiffness_n_per_m=nan"])), "plant.object.stiffness_n_per_m");
+    assert_eq!(invalid_key(load(&["plant.actuator.bulk_modulus_pa=inf"])), "plant.actuator.bulk_modulus_pa");
+    assert_eq!(invalid_key(load(&["plant.actuator.stroke_m=0.3"])), "plant.actuator.stroke_m");
+    assert_eq!(invalid_key(load(&["plant.control_rate_hz=300"])), "plant.control_rate_hz");
+    assert_eq!(invalid_key(load(&["agent.hidden_units=0"])), "agent.hidden_units");
+    assert_eq!(invalid_key(load(&["trial.metrics_window_s=500"])), "trial.metrics_window_s");
+    assert_eq!(
+        invalid_key(load(&["trial.phases=[{start_s = 5.0, mode = \"off\"}]"])),
+        "trial.phases[0].start_s"
+    );
+}
+
+#[test]
+fn malformed_overrides_and_files_are_refused() {
+    assert!(matches!(load(&["plant.dt_s"]), Err(ConfigError::Override { .. })));
+    assert!(matches!(load(&["plant..dt_s=1"]), Err(ConfigError::Override { .. })));
+    let dir = std::env::temp_dir().join(format!("hmc-config-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "[plant\nmass = 1").unwrap();
+    let err = Config::load(Some(&bad), &[]).unwrap_err();
+    assert!(matches!(err, ConfigError::Syntax { .. }), "{err}");
+    assert!(err.to_string().contains("bad.toml"));
+    let missing = dir.join("missing.toml");
+    assert!(matches!(Config::load(Some(&missing), &[]), Err(ConfigError::Read { .. })));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn toml_round_trip_is_exact() {
+    let c = load(&["plant.object.mass_kg=0.123456789012345", "trial.seed=77"]).unwrap();
+    assert_eq!(Config::from_toml(&c.to_toml()).unwrap(), c);
+}
+
+#[test]
+fn typical_schedule() {
+    let t = TrialConfig::default();
+    assert_eq!(t.mode_at(0.0), Mode::Off);
+    assert_eq!(t.mode_at(9.999), Mode::Off);
+    assert_eq!(t.mode_at(10.0), Mode::Learning);
+    assert_eq!(t.mode_at(109.99), Mode::Learning);
+    assert_eq!(t.mode_at(110.0), Mode::Frozen);
+    assert_eq!(t.mode_at_tick(999, 100.0), Mode::Off);
+    assert_eq!(t.mode_at_tick(1000, 100.0), Mode::Learning);
+    assert_eq!(t.mode_at_tick(10_999, 100.0), Mode::Learning);
+    assert_eq!(t.mode_at_tick(11_000, 100.0), Mode::Frozen);
+    assert_eq!(t.ticks(100.0), 12_000);
+    assert_eq!(t.window_s(), [110.0, 120.0]);
+}

@@ -1,0 +1,105 @@
+//! One trial in one process: the plant and both agents stepped in lockstep at
+//! the control rate, each agent fed only its own force sensor.
+
+use crate::metrics::{MetricsAccumulator, WindowMetrics};
+use hmc_agent::{Agent, AgentId, AgentOutput, Mode};
+use hmc_config::Config;
+use hmc_plant::{Observation, Plant, PlantError};
+use serde::{Deserialize, Serialize};
+
+/// Identifiers of the two agents, in actuator order.
+pub const AGENT_IDS: [AgentId; 2] = [1, 2];
+
+/// Everything that happened at one control tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickRecord {
+    /// The plant before the agents acted.
+    pub observation: Observation,
+    /// The agents' mode at this tick.
+    pub mode: Mode,
+    /// What each agent did (agent 1 first).
+    pub agents: [AgentOutput; 2],
+}
+
+/// Outcome of a finished trial.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrialSummary {
+    /// Seed of the trial.
+    pub seed: u64,
+    /// Figures over the metrics window.
+    #[serde(flatten)]
+    pub metrics: WindowMetrics,
+    /// Drawn corrections cut to the envelope, both agents together.
+    pub envelope_hits: u64,
+    /// Integration steps that ended with an actuator against an end stop.
+    pub end_stop_steps: u64,
+}
+
+/// Accumulates what the supervisor reports, from the same per-tick data in
+/// process and across processes, so that both give the same summary.
+#[derive(Debug, Clone)]
+pub struct TrialRecorder {
+    seed: u64,
+    metrics: MetricsAccumulator,
+    envelope_hits: u64,
+}
+
+impl TrialRecorder {
+    /// A recorder for the trial of `config` with seed `seed`.
+    pub fn new(config: &Config, seed: u64) -> Self {
+        let window = config.trial.window_s();
+        let first_tick = (window[0] * config.plant.control_rate_hz).round() as u64;
+        Self {
+            seed,
+            metrics: MetricsAccumulator::new(first_tick, window),
+            envelope_hits: 0,
+        }
+    }
+
+    /// Adds one tick.
+    pub fn record(&mut self, record: &TickRecord) {
+        let o = &record.observation;
+        self.metrics
+            .add(o.tick, o.forces.f1_n, o.forces.f2_n, o.position_error_m());
+        self.envelope_hits += record.agents.iter().map(|a| u64::from(a.clipped)).sum::<u64>();
+    }
+
+    /// The summary, given the plant's end-stop count.
+    pub fn finish(&self, end_stop_steps: u64) -> TrialSummary {
+        TrialSummary {
+            seed: self.seed,
+            metrics: self.metrics.finish(),
+            envelope_hits: self.envelope_hits,
+            end_stop_steps,
+        }
+    }
+}
+
+/// Runs the trial of `config` with its own seed, calling `on_tick` at every
+/// control tick.
+pub fn run_trial(
+    config: &Config,
+    mut on_tick: impl FnMut(&TickRecord),
+) -> Result<TrialSummary, PlantError> {
+    let seed = config.trial.seed;
+    let mut plant = Plant::new(&config.plant, config.trajectory.clone())?;
+    let mut agents = AGENT_IDS.map(|id| Agent::for_trial(&config.agent, seed, id));
+    let mut recorder = TrialRecorder::new(config, seed);
+    for _ in 0..config.trial.ticks(config.plant.control_rate_hz) {
+        let observation = plant.observe();
+        let mode = config
+            .trial
+            .mode_at_tick(observation.tick, config.plant.control_rate_hz);
+        let forces = [observation.forces.f1_n, observation.forces.f2_n];
+        let outputs = [agents[0].step(forces[0], mode), agents[1].step(forces[1], mode)];
+        let record = TickRecord {
+            observation,
+            mode,
+            agents: outputs,
+        };
+        recorder.record(&record);
+        on_tick(&record);
+        plant.advance_tick([outputs[0].dx_mm, outputs[1].dx_mm])?;
+    }
+    Ok(recorder.finish(plant.end_stop_steps()))
+}
