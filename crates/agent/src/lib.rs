@@ -44,6 +44,8 @@ pub struct AgentParams {
     pub initial_weight_bound: f64,
     /// When frozen, draw `dx ~ Normal(mu, sigma)` instead of acting on `mu`.
     pub frozen_exploration: bool,
+    /// Refuse control-net updates that push `mu` further beyond the envelope.
+    pub anti_windup: bool,
 }
 
 impl Default for AgentParams {
@@ -57,6 +59,7 @@ impl Default for AgentParams {
             dx_max_mm: 10.0,
             initial_weight_bound: 0.5,
             frozen_exploration: false,
+            anti_windup: true,
         }
     }
 }
@@ -71,6 +74,17 @@ pub enum Mode {
     Learning,
     /// Weights fixed, act on the learned mean.
     Frozen,
+}
+
+impl Mode {
+    /// The mode's name as written in configuration files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Off => "off",
+            Self::Learning => "learning",
+            Self::Frozen => "frozen",
+        }
+    }
 }
 
 /// Which of the two actuators an agent drives.
@@ -114,7 +128,7 @@ impl TappedDelayLine {
 struct PendingAction {
     mu_mm: f64,
     sigma_mm: f64,
-    dx_mm: f64,
+    drawn_mm: f64,
     reward_estimate: f64,
 }
 
@@ -202,23 +216,27 @@ impl Agent {
             Mode::Learning => Some(true),
             Mode::Frozen => Some(self.params.frozen_exploration),
         };
+        let drawn_mm = match explore {
+            None => 0.0,
+            Some(true) => {
+                let noise: f64 = StandardNormal.sample(&mut self.rng);
+                mu_mm + sigma_mm * noise
+            }
+            Some(false) => mu_mm,
+        };
         let (dx_mm, clipped) = match explore {
             None => (0.0, false),
-            Some(explore) => {
-                let drawn = if explore {
-                    let noise: f64 = StandardNormal.sample(&mut self.rng);
-                    mu_mm + sigma_mm * noise
-                } else {
-                    mu_mm
-                };
-                self.clip_to_envelope(drawn)
-            }
+            Some(_) => self.clip_to_envelope(drawn_mm),
         };
         if mode == Mode::Learning {
+            // The SRV unit learns from its own perturbation `drawn - mu`; the
+            // envelope only limits what reaches the actuator. Learning from the
+            // clipped value would push `mu` ever further out whenever the
+            // reward falls short (the cut makes `dx - mu` large and one-signed).
             self.pending = Some(PendingAction {
                 mu_mm,
                 sigma_mm,
-                dx_mm,
+                drawn_mm,
                 reward_estimate,
             });
         }
@@ -253,14 +271,21 @@ impl Agent {
         let comparison = reward - action.reward_estimate;
         // Eq. (7): 0.5 sigma S(r - r_hat) (dx - mu) z_j for the output layer; the
         // same error term back-propagated into the hidden layer at rate 0.5.
-        let control_error =
-            action.sigma_mm * sign(comparison) * (action.dx_mm - action.mu_mm);
-        self.control_net.update(
-            &self.control_pass,
-            control_error,
-            self.params.control_output_rate,
-            self.params.control_hidden_rate,
-        );
+        let control_error = action.sigma_mm * sign(comparison) * (action.drawn_mm - action.mu_mm);
+        // Anti-windup (not in the paper): once `mu` lies beyond the envelope, where
+        // every action is cut to the same value, refuse updates that would push it
+        // further out. Inside the envelope the rule is the paper's.
+        let winding_up = self.params.anti_windup
+            && action.mu_mm.abs() > self.params.dx_max_mm
+            && control_error * action.mu_mm > 0.0;
+        if !winding_up {
+            self.control_net.update(
+                &self.control_pass,
+                control_error,
+                self.params.control_output_rate,
+                self.params.control_hidden_rate,
+            );
+        }
         // Estimator: gradient descent on (r - r_hat)^2 / 2 through the logistic output.
         let r_hat = action.reward_estimate;
         let estimator_error = comparison * r_hat * (1.0 - r_hat);

@@ -73,8 +73,10 @@ impl Net {
             INPUTS_WITH_BIAS,
             (0..hidden_units * INPUTS_WITH_BIAS).map(|_| uniform.sample(rng)),
         );
-        let output_weights =
-            DVector::from_iterator(hidden_units + 1, (0..=hidden_units).map(|_| uniform.sample(rng)));
+        let output_weights = DVector::from_iterator(
+            hidden_units + 1,
+            (0..=hidden_units).map(|_| uniform.sample(rng)),
+        );
         Self {
             hidden_weights,
             output_weights,
@@ -178,13 +180,21 @@ mod tests {
         for j in 0..=net.hidden_units() {
             let grad = numeric(&|n: &mut Net, d| n.output_weights[j] += d);
             let step = stepped.output_weights[j] - net.output_weights[j];
-            assert!((step + rate * grad).abs() < 1e-9, "output weight {j}: {step} vs {}", -rate * grad);
+            assert!(
+                (step + rate * grad).abs() < 1e-9,
+                "output weight {j}: {step} vs {}",
+                -rate * grad
+            );
         }
         for j in 0..net.hidden_units() {
             for i in 0..INPUTS_WITH_BIAS {
                 let grad = numeric(&|n: &mut Net, d| n.hidden_weights[(j, i)] += d);
                 let step = stepped.hidden_weights[(j, i)] - net.hidden_weights[(j, i)];
-                assert!((step + rate * grad).abs() < 1e-9, "hidden weight {j},{i}: {step} vs {}", -rate * grad);
+                assert!(
+                    (step + rate * grad).abs() < 1e-9,
+                    "hidden weight {j},{i}: {step} vs {}",
+                    -rate * grad
+                );
             }
         }
     }
@@ -205,7 +215,12 @@ mod tests {
         let net = Net::random(10, OutputUnit::Linear, 0.5, &mut rng);
         assert_eq!(net.hidden_weights().shape(), (10, 3));
         assert_eq!(net.output_weights().len(), 11);
-        let all: Vec<f64> = net.hidden_weights().iter().chain(net.output_weights().iter()).copied().collect();
+        let all: Vec<f64> = net
+            .hidden_weights()
+            .iter()
+            .chain(net.output_weights().iter())
+            .copied()
+            .collect();
         assert!(all.iter().all(|w| (-0.5..=0.5).contains(w)));
         assert!(all.iter().any(|w| *w > 0.25) && all.iter().any(|w| *w < -0.25));
     }

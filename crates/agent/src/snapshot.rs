@@ -89,7 +89,10 @@ impl Snapshot {
     /// Restores an agent from checkpoint bytes, refusing anything truncated,
     /// altered, of another version, or (when `expected_hidden_units` is given) of
     /// another net size.
-    pub fn decode(bytes: &[u8], expected_hidden_units: Option<usize>) -> Result<Agent, SnapshotError> {
+    pub fn decode(
+        bytes: &[u8],
+        expected_hidden_units: Option<usize>,
+    ) -> Result<Agent, SnapshotError> {
         let truncated = |expected| SnapshotError::Truncated {
             len: bytes.len(),
             expected,

@@ -21,7 +21,11 @@ fn run(agent: &mut Agent, ticks: std::ops::Range<u64>, mode: Mode) -> Vec<AgentO
 fn sigma_stays_within_zero_and_one_mm() {
     let mut agent = paper_agent(3, 1);
     for out in run(&mut agent, 0..20_000, Mode::Learning) {
-        assert!((0.0..=1.0).contains(&out.sigma_mm), "sigma {}", out.sigma_mm);
+        assert!(
+            (0.0..=1.0).contains(&out.sigma_mm),
+            "sigma {}",
+            out.sigma_mm
+        );
         assert!((0.0..=1.0).contains(&out.reward_estimate));
         assert!(out.dx_mm.abs() <= agent.params().dx_max_mm);
     }
@@ -48,9 +52,15 @@ fn srv_update_moves_mu_towards_rewarded_actions_and_away_from_punished_ones() {
             let rewarded = reward_next > taken.reward_estimate;
             assert_eq!(rewarded, better, "seed {seed}: the test's premise");
             if rewarded {
-                assert!(towards > 0.0, "seed {seed}: mu moved away from a rewarded action");
+                assert!(
+                    towards > 0.0,
+                    "seed {seed}: mu moved away from a rewarded action"
+                );
             } else {
-                assert!(towards < 0.0, "seed {seed}: mu moved towards a punished action");
+                assert!(
+                    towards < 0.0,
+                    "seed {seed}: mu moved towards a punished action"
+                );
             }
         }
     }
@@ -131,7 +141,10 @@ fn checkpoint_refuses_truncated_corrupt_foreign_and_mismatched_bytes() {
 
     let mut foreign = bytes.clone();
     foreign[0] = b'X';
-    assert!(matches!(Snapshot::decode(&foreign, None), Err(SnapshotError::BadMagic { .. })));
+    assert!(matches!(
+        Snapshot::decode(&foreign, None),
+        Err(SnapshotError::BadMagic { .. })
+    ));
 
     let mut other_version = bytes.clone();
     other_version[4] = 9;
@@ -141,7 +154,13 @@ fn checkpoint_refuses_truncated_corrupt_foreign_and_mismatched_bytes() {
     ));
 
     let err = Snapshot::decode(&bytes, Some(12)).unwrap_err();
-    assert_eq!(err, SnapshotError::HiddenUnits { found: 10, expected: 12 });
+    assert_eq!(
+        err,
+        SnapshotError::HiddenUnits {
+            found: 10,
+            expected: 12
+        }
+    );
 }
 
 #[test]
@@ -159,7 +178,9 @@ fn envelope_cuts_and_counts() {
         ..AgentParams::default()
     };
     let mut agent = Agent::for_trial(&params, 2, 1);
-    let outputs: Vec<_> = (0..1000).map(|k| agent.step(force_at(k), Mode::Learning)).collect();
+    let outputs: Vec<_> = (0..1000)
+        .map(|k| agent.step(force_at(k), Mode::Learning))
+        .collect();
     assert!(outputs.iter().all(|o| o.dx_mm.abs() <= 0.1));
     let cut = outputs.iter().filter(|o| o.clipped).count() as u64;
     assert!(cut > 0);

@@ -67,9 +67,18 @@ impl TrialConfig {
     /// frozen 110-120 s.
     pub fn typical_phases() -> Vec<Phase> {
         vec![
-            Phase { start_s: 0.0, mode: Mode::Off },
-            Phase { start_s: 10.0, mode: Mode::Learning },
-            Phase { start_s: 110.0, mode: Mode::Frozen },
+            Phase {
+                start_s: 0.0,
+                mode: Mode::Off,
+            },
+            Phase {
+                start_s: 10.0,
+                mode: Mode::Learning,
+            },
+            Phase {
+                start_s: 110.0,
+                mode: Mode::Frozen,
+            },
         ]
     }
 

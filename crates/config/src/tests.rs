@@ -60,7 +60,10 @@ fn unknown_keys_are_refused_with_their_place() {
     let err = load(&["plant.object.massx=1"]).unwrap_err();
     let text = err.to_string();
     assert!(matches!(err, ConfigError::Type { .. }), "{text}");
-    assert!(text.contains("plant.object") && text.contains("massx"), "{text}");
+    assert!(
+        text.contains("plant.object") && text.contains("massx"),
+        "{text}"
+    );
     let err = load(&["nonsense.key=1"]).unwrap_err().to_string();
     assert!(err.contains("nonsense"), "{err}");
 }
@@ -69,7 +72,9 @@ fn unknown_keys_are_refused_with_their_place() {
 fn wrong_types_name_the_key() {
     let err = load(&["agent.hidden_units=ten"]).unwrap_err().to_string();
     assert!(err.contains("agent.hidden_units"), "{err}");
-    let err = load(&["plant.object.mass_kg=\"heavy\""]).unwrap_err().to_string();
+    let err = load(&["plant.object.mass_kg=\"heavy\""])
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("plant.object.mass_kg"), "{err}");
     let err = load(&["agent.hidden_units=-3"]).unwrap_err().to_string();
     assert!(err.contains("agent.hidden_units"), "{err}");
@@ -77,16 +82,40 @@ fn wrong_types_name_the_key() {
 
 #[test]
 fn impossible_values_name_the_key() {
-    assert_eq!(invalid_key(load(&["plant.object.mass_kg=0"])), "plant.object.mass_kg");
-    assert_eq!(invalid_key(load(&["plant.object.mass_kg=-1"])), "plant.object.mass_kg");
+    assert_eq!(
+        invalid_key(load(&["plant.object.mass_kg=0"])),
+        "plant.object.mass_kg"
+    );
+    assert_eq!(
+        invalid_key(load(&["plant.object.mass_kg=-1"])),
+        "plant.object.mass_kg"
+    );
     assert_eq!(invalid_key(load(&["plant.dt_s=0"])), "plant.dt_s");
     assert_eq!(invalid_key(load(&["plant.dt_s=-0.001"])), "plant.dt_s");
-    assert_eq!(invalid_key(load(&["plant.object.stiffness_n_per_m=nan"])), "plant.object.stiffness_n_per_m");
-    assert_eq!(invalid_key(load(&["plant.actuator.bulk_modulus_pa=inf"])), "plant.actuator.bulk_modulus_pa");
-    assert_eq!(invalid_key(load(&["plant.actuator.stroke_m=0.3"])), "plant.actuator.stroke_m");
-    assert_eq!(invalid_key(load(&["plant.control_rate_hz=300"])), "plant.control_rate_hz");
-    assert_eq!(invalid_key(load(&["agent.hidden_units=0"])), "agent.hidden_units");
-    assert_eq!(invalid_key(load(&["trial.metrics_window_s=500"])), "trial.metrics_window_s");
+    assert_eq!(
+        invalid_key(load(&["plant.object.stiffness_n_per_m=nan"])),
+        "plant.object.stiffness_n_per_m"
+    );
+    assert_eq!(
+        invalid_key(load(&["plant.actuator.bulk_modulus_pa=inf"])),
+        "plant.actuator.bulk_modulus_pa"
+    );
+    assert_eq!(
+        invalid_key(load(&["plant.actuator.stroke_m=0.3"])),
+        "plant.actuator.stroke_m"
+    );
+    assert_eq!(
+        invalid_key(load(&["plant.control_rate_hz=300"])),
+        "plant.control_rate_hz"
+    );
+    assert_eq!(
+        invalid_key(load(&["agent.hidden_units=0"])),
+        "agent.hidden_units"
+    );
+    assert_eq!(
+        invalid_key(load(&["trial.metrics_window_s=500"])),
+        "trial.metrics_window_s"
+    );
     assert_eq!(
         invalid_key(load(&["trial.phases=[{start_s = 5.0, mode = \"off\"}]"])),
         "trial.phases[0].start_s"
@@ -95,8 +124,14 @@ fn impossible_values_name_the_key() {
 
 #[test]
 fn malformed_overrides_and_files_are_refused() {
-    assert!(matches!(load(&["plant.dt_s"]), Err(ConfigError::Override { .. })));
-    assert!(matches!(load(&["plant..dt_s=1"]), Err(ConfigError::Override { .. })));
+    assert!(matches!(
+        load(&["plant.dt_s"]),
+        Err(ConfigError::Override { .. })
+    ));
+    assert!(matches!(
+        load(&["plant..dt_s=1"]),
+        Err(ConfigError::Override { .. })
+    ));
     let dir = std::env::temp_dir().join(format!("hmc-config-test-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let bad = dir.join("bad.toml");
@@ -105,7 +140,10 @@ fn malformed_overrides_and_files_are_refused() {
     assert!(matches!(err, ConfigError::Syntax { .. }), "{err}");
     assert!(err.to_string().contains("bad.toml"));
     let missing = dir.join("missing.toml");
-    assert!(matches!(Config::load(Some(&missing), &[]), Err(ConfigError::Read { .. })));
+    assert!(matches!(
+        Config::load(Some(&missing), &[]),
+        Err(ConfigError::Read { .. })
+    ));
     std::fs::remove_dir_all(&dir).ok();
 }
 

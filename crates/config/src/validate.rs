@@ -42,7 +42,10 @@ pub(crate) fn config(c: &Config) -> Result<(), ConfigError> {
     if p.steps_per_tick().is_none() {
         return Err(invalid(
             "plant.control_rate_hz",
-            &format!("a rate whose period is a whole number of dt_s = {} s steps", p.dt_s),
+            &format!(
+                "a rate whose period is a whole number of dt_s = {} s steps",
+                p.dt_s
+            ),
             p.control_rate_hz,
         ));
     }
@@ -58,11 +61,20 @@ pub(crate) fn config(c: &Config) -> Result<(), ConfigError> {
         ("plant.actuator.line_volume_m3", a.line_volume_m3),
         ("plant.actuator.flow_gain_m2_per_m", a.flow_gain_m2_per_m),
         ("plant.actuator.spool_gain_m_per_v", a.spool_gain_m_per_v),
-        ("plant.actuator.valve_natural_frequency_hz", a.valve_natural_frequency_hz),
+        (
+            "plant.actuator.valve_natural_frequency_hz",
+            a.valve_natural_frequency_hz,
+        ),
         ("plant.actuator.valve_damping_ratio", a.valve_damping_ratio),
-        ("plant.actuator.fluid_density_kg_per_m3", a.fluid_density_kg_per_m3),
+        (
+            "plant.actuator.fluid_density_kg_per_m3",
+            a.fluid_density_kg_per_m3,
+        ),
         ("plant.actuator.bulk_modulus_pa", a.bulk_modulus_pa),
-        ("plant.actuator.position_gain_v_per_m", a.position_gain_v_per_m),
+        (
+            "plant.actuator.position_gain_v_per_m",
+            a.position_gain_v_per_m,
+        ),
     ] {
         positive(key, value)?;
     }
@@ -88,8 +100,14 @@ pub(crate) fn config(c: &Config) -> Result<(), ConfigError> {
             o.length_m,
         ));
     }
-    positive("plant.end_stop.stiffness_n_per_m", p.end_stop.stiffness_n_per_m)?;
-    non_negative("plant.end_stop.damping_n_s_per_m", p.end_stop.damping_n_s_per_m)?;
+    positive(
+        "plant.end_stop.stiffness_n_per_m",
+        p.end_stop.stiffness_n_per_m,
+    )?;
+    non_negative(
+        "plant.end_stop.damping_n_s_per_m",
+        p.end_stop.damping_n_s_per_m,
+    )?;
 
     trajectory(c)?;
     agent(c)?;
@@ -107,7 +125,10 @@ fn trajectory(c: &Config) -> Result<(), ConfigError> {
         } => {
             finite("trajectory.amplitude_m", amplitude_m)?;
             finite("trajectory.offset_m", offset_m)?;
-            finite("trajectory.angular_frequency_rad_s", angular_frequency_rad_s)?;
+            finite(
+                "trajectory.angular_frequency_rad_s",
+                angular_frequency_rad_s,
+            )?;
         }
         Trajectory::StartStop {
             low_m,
@@ -156,7 +177,11 @@ fn trajectory(c: &Config) -> Result<(), ConfigError> {
 fn agent(c: &Config) -> Result<(), ConfigError> {
     let a = &c.agent;
     if !(1..=1024).contains(&a.hidden_units) {
-        return Err(invalid("agent.hidden_units", "a whole number from 1 to 1024", a.hidden_units));
+        return Err(invalid(
+            "agent.hidden_units",
+            "a whole number from 1 to 1024",
+            a.hidden_units,
+        ));
     }
     non_negative("agent.control_output_rate", a.control_output_rate)?;
     non_negative("agent.control_hidden_rate", a.control_hidden_rate)?;
@@ -190,7 +215,11 @@ fn trial(c: &Config) -> Result<(), ConfigError> {
         return Err(invalid("trial.phases", "at least one phase", "[]"));
     };
     if first.start_s != 0.0 {
-        return Err(invalid("trial.phases[0].start_s", "0 (the first phase starts the trial)", first.start_s));
+        return Err(invalid(
+            "trial.phases[0].start_s",
+            "0 (the first phase starts the trial)",
+            first.start_s,
+        ));
     }
     for (i, pair) in t.phases.windows(2).enumerate() {
         finite(&format!("trial.phases[{}].start_s", i + 1), pair[1].start_s)?;

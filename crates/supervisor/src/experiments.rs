@@ -120,9 +120,14 @@ pub struct StudySummary {
 impl StudySummary {
     /// Summarises `outcomes` against the baseline trial.
     pub fn new(hidden_units: usize, outcomes: &[TrialOutcome], baseline: &TrialSummary) -> Self {
-        let finished: Vec<&TrialSummary> =
-            outcomes.iter().filter_map(|o| o.result.as_ref().ok()).collect();
-        let rms: Vec<f64> = finished.iter().map(|s| s.metrics.rms_interaction_n).collect();
+        let finished: Vec<&TrialSummary> = outcomes
+            .iter()
+            .filter_map(|o| o.result.as_ref().ok())
+            .collect();
+        let rms: Vec<f64> = finished
+            .iter()
+            .map(|s| s.metrics.rms_interaction_n)
+            .collect();
         let base = baseline.metrics.rms_interaction_n;
         Self {
             hidden_units,

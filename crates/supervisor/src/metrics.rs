@@ -83,7 +83,13 @@ impl MetricsAccumulator {
     pub fn finish(&self) -> WindowMetrics {
         let n = self.samples.max(1) as f64;
         let rms = |sum: f64| (sum / n).sqrt();
-        let peak = |r: [f64; 2]| if self.samples == 0 { 0.0 } else { r[0].abs().max(r[1].abs()) };
+        let peak = |r: [f64; 2]| {
+            if self.samples == 0 {
+                0.0
+            } else {
+                r[0].abs().max(r[1].abs())
+            }
+        };
         let span = |r: [f64; 2]| if self.samples == 0 { 0.0 } else { r[1] - r[0] };
         let rms_f1_n = rms(self.sum_sq_f1);
         let rms_f2_n = rms(self.sum_sq_f2);
@@ -113,7 +119,12 @@ mod tests {
         let mut acc = MetricsAccumulator::new(2, [0.02, 0.06]);
         acc.add(0, 100.0, 100.0, 1.0); // before the window: ignored
         acc.add(1, 100.0, 100.0, 1.0);
-        for (tick, f1, f2, e) in [(2, 3.0, -1.0, 0.001), (3, -4.0, 1.0, -0.002), (4, 0.0, 1.0, 0.0), (5, 0.0, -1.0, 0.0)] {
+        for (tick, f1, f2, e) in [
+            (2, 3.0, -1.0, 0.001),
+            (3, -4.0, 1.0, -0.002),
+            (4, 0.0, 1.0, 0.0),
+            (5, 0.0, -1.0, 0.0),
+        ] {
             acc.add(tick, f1, f2, e);
         }
         let m = acc.finish();

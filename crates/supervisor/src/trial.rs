@@ -61,7 +61,11 @@ impl TrialRecorder {
         let o = &record.observation;
         self.metrics
             .add(o.tick, o.forces.f1_n, o.forces.f2_n, o.position_error_m());
-        self.envelope_hits += record.agents.iter().map(|a| u64::from(a.clipped)).sum::<u64>();
+        self.envelope_hits += record
+            .agents
+            .iter()
+            .map(|a| u64::from(a.clipped))
+            .sum::<u64>();
     }
 
     /// The summary, given the plant's end-stop count.
@@ -91,7 +95,10 @@ pub fn run_trial(
             .trial
             .mode_at_tick(observation.tick, config.plant.control_rate_hz);
         let forces = [observation.forces.f1_n, observation.forces.f2_n];
-        let outputs = [agents[0].step(forces[0], mode), agents[1].step(forces[1], mode)];
+        let outputs = [
+            agents[0].step(forces[0], mode),
+            agents[1].step(forces[1], mode),
+        ];
         let record = TickRecord {
             observation,
             mode,

@@ -23,7 +23,10 @@ fn baseline_reproduces_spec_section_4_within_one_percent() {
         ("max position error (mm)", m.max_position_error_mm, 28.1),
     ];
     for (name, value, reference) in checks {
-        assert!(within_percent(value, reference, 1.0), "{name}: {value} vs {reference}");
+        assert!(
+            within_percent(value, reference, 1.0),
+            "{name}: {value} vs {reference}"
+        );
     }
     assert_eq!(m.window_s, [110.0, 120.0]);
     assert_eq!(m.samples, 1000);
@@ -38,7 +41,11 @@ fn baseline_is_independent_of_the_mount_distance() {
     let near = run_trial(&config, |_| {}).unwrap().metrics;
     config.plant.mount_distance_m = 0.65;
     let far = run_trial(&config, |_| {}).unwrap().metrics;
-    assert!(within_percent(far.rms_interaction_n, near.rms_interaction_n, 0.5));
+    assert!(within_percent(
+        far.rms_interaction_n,
+        near.rms_interaction_n,
+        0.5
+    ));
 }
 
 /// A seeded learning trial brings the RMS interaction force below 3 N.
@@ -49,5 +56,9 @@ fn a_learning_trial_brings_the_rms_force_below_3_n() {
     config.trial.seed = 1;
     let summary = run_trial(&config, |_| {}).unwrap();
     println!("learning: {:?}", summary.metrics);
-    assert!(summary.metrics.rms_interaction_n < 3.0, "{:?}", summary.metrics);
+    assert!(
+        summary.metrics.rms_interaction_n < 3.0,
+        "{:?}",
+        summary.metrics
+    );
 }

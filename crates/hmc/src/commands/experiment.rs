@@ -1,0 +1,159 @@
+//! `hmc experiment ...`: the paper's statistical experiments, in process.
+
+use anyhow::Context;
+use clap::{Args, Subcommand};
+use hmc::cli::{progress_bar, ConfigArgs};
+use hmc::files::{write_csv, write_json};
+use hmc::rows::{SweepRow, TrialRow};
+use hmc_config::Config;
+use hmc_supervisor::experiments::{self, run_trials};
+use hmc_supervisor::{run_trial, StudySummary, TrialOutcome};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// The experiments.
+#[derive(Debug, Subcommand)]
+pub enum Experiment {
+    /// Fig. 4: N trials of 120 s of learning, seeds 0..N-1, RMS force of the last 10 s.
+    MonteCarlo(MonteCarloArgs),
+    /// Monte Carlo studies for several hidden-layer sizes, one summary row each.
+    Sweep(SweepArgs),
+}
+
+/// Arguments of `hmc experiment monte-carlo`.
+#[derive(Debug, Args)]
+pub struct MonteCarloArgs {
+    /// Number of trials (seeds 0..N-1).
+    #[arg(long, default_value_t = 500)]
+    pub trials: u64,
+    /// Hidden units per net; default: the configuration's (10).
+    #[arg(long)]
+    pub hidden: Option<usize>,
+    /// Output directory for trials.csv and summary.json.
+    #[arg(long, default_value = "results/monte-carlo")]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub config: ConfigArgs,
+}
+
+/// Arguments of `hmc experiment sweep`.
+#[derive(Debug, Args)]
+pub struct SweepArgs {
+    /// Hidden sizes to try, comma-separated.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "2,4,6,8,10,12,14,16,18,20,22,24"
+    )]
+    pub hidden: Vec<usize>,
+    /// Trials per size (seeds 0..N-1).
+    #[arg(long, default_value_t = 100)]
+    pub trials: u64,
+    /// Output directory for sweep.csv and sweep.json.
+    #[arg(long, default_value = "results/sweep")]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub config: ConfigArgs,
+}
+
+/// Runs an experiment.
+pub fn run(experiment: &Experiment) -> anyhow::Result<()> {
+    match experiment {
+        Experiment::MonteCarlo(args) => monte_carlo(args),
+        Experiment::Sweep(args) => sweep(args),
+    }
+}
+
+/// `config` with `hidden` units, validated.
+fn with_hidden(mut config: Config, hidden: usize) -> anyhow::Result<Config> {
+    config.agent.hidden_units = hidden;
+    config.validate().context("invalid --hidden")?;
+    Ok(config)
+}
+
+/// One Monte Carlo study: the learning trials and the baseline they are judged by.
+fn study(
+    config: &Config,
+    trials: u64,
+    label: &str,
+) -> anyhow::Result<(Vec<TrialOutcome>, StudySummary)> {
+    let baseline =
+        run_trial(&experiments::baseline(config), |_| {}).context("the baseline trial stopped")?;
+    let bar = progress_bar(trials, label);
+    let outcomes = run_trials(
+        &experiments::learning_throughout(config),
+        0..trials,
+        &|outcome| {
+            if let Err(error) = &outcome.result {
+                tracing::warn!(seed = outcome.seed, %error, "trial stopped");
+            }
+            bar.inc(1);
+        },
+    );
+    bar.finish_and_clear();
+    let summary = StudySummary::new(config.agent.hidden_units, &outcomes, &baseline);
+    Ok((outcomes, summary))
+}
+
+fn print_summary(s: &StudySummary, seconds: f64) {
+    match s.rms_interaction_n {
+        Some(d) => println!(
+            "{} trials, {} hidden units, {seconds:.1} s: RMS interaction force mean {:.3} N, \
+             median {:.3} N, p10-p90 {:.3}-{:.3} N, min {:.3} N, max {:.3} N (baseline {:.3} N)",
+            s.trials,
+            s.hidden_units,
+            d.mean,
+            d.median,
+            d.p10,
+            d.p90,
+            d.min,
+            d.max,
+            s.baseline_rms_interaction_n
+        ),
+        None => println!(
+            "{} trials, {} hidden units: none finished",
+            s.trials, s.hidden_units
+        ),
+    }
+    println!(
+        "  worse than baseline {}, hit the envelope {}, hit the end stops {}, stopped {}",
+        s.worse_than_baseline, s.hit_envelope, s.hit_end_stops, s.failed
+    );
+}
+
+fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
+    let mut config = args.config.load()?;
+    if let Some(hidden) = args.hidden {
+        config = with_hidden(config, hidden)?;
+    }
+    let started = Instant::now();
+    let (outcomes, summary) = study(&config, args.trials, "monte carlo")?;
+    let seconds = started.elapsed().as_secs_f64();
+    let rows: Vec<TrialRow> = outcomes.iter().map(TrialRow::from).collect();
+    write_csv(&args.out.join("trials.csv"), &rows)?;
+    write_json(&args.out.join("summary.json"), &summary)?;
+    print_summary(&summary, seconds);
+    println!("  wrote {}", display_dir(&args.out));
+    Ok(())
+}
+
+fn sweep(args: &SweepArgs) -> anyhow::Result<()> {
+    let base = args.config.load()?;
+    let mut summaries = Vec::new();
+    for &hidden in &args.hidden {
+        let config = with_hidden(base.clone(), hidden)?;
+        let started = Instant::now();
+        let (_, summary) = study(&config, args.trials, &format!("{hidden} hidden units"))?;
+        print_summary(&summary, started.elapsed().as_secs_f64());
+        summaries.push(summary);
+    }
+    let rows: Vec<SweepRow> = summaries.iter().map(SweepRow::from).collect();
+    write_csv(&args.out.join("sweep.csv"), &rows)?;
+    write_json(&args.out.join("sweep.json"), &summaries)?;
+    println!("wrote {}", display_dir(&args.out));
+    Ok(())
+}
+
+fn display_dir(dir: &Path) -> String {
+    dir.display().to_string()
+}

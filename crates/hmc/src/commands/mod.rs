@@ -1,0 +1,5 @@
+//! One module per subcommand of `hmc`.
+
+pub mod bench;
+pub mod experiment;
+pub mod simulate;

@@ -1,0 +1,8 @@
+//! Shared pieces of the hmc binaries: command-line configuration arguments,
+//! logging, progress bars and crash-safe output files. The physics, the learner
+//! and the experiments live in the pure libraries; this crate wires them to the
+//! terminal, the file system and (for the distributed processes) Zenoh.
+
+pub mod cli;
+pub mod files;
+pub mod rows;

@@ -1,0 +1,183 @@
+//! Flat rows for CSV files (one column per figure; no nesting).
+
+use hmc_supervisor::{StudySummary, TickRecord, TrialOutcome};
+use serde::Serialize;
+
+/// One trial of a study, as a `trials.csv` row.
+#[derive(Debug, Clone, Serialize)]
+pub struct TrialRow {
+    /// Seed of the trial.
+    pub seed: u64,
+    /// Empty when the trial finished; the plant's error otherwise.
+    pub error: String,
+    /// RMS of F1 over the window (N).
+    pub rms_f1_n: Option<f64>,
+    /// RMS of F2 over the window (N).
+    pub rms_f2_n: Option<f64>,
+    /// Mean of the two RMS forces (N).
+    pub rms_interaction_n: Option<f64>,
+    /// Peak |F1| (N).
+    pub peak_f1_n: Option<f64>,
+    /// Peak |F2| (N).
+    pub peak_f2_n: Option<f64>,
+    /// Peak-to-peak F1 (N).
+    pub peak_to_peak_f1_n: Option<f64>,
+    /// Peak-to-peak F2 (N).
+    pub peak_to_peak_f2_n: Option<f64>,
+    /// RMS internal force (N).
+    pub rms_internal_n: Option<f64>,
+    /// Peak internal force (N).
+    pub peak_internal_n: Option<f64>,
+    /// Largest object position error (mm).
+    pub max_position_error_mm: Option<f64>,
+    /// Start of the metrics window (s).
+    pub window_start_s: Option<f64>,
+    /// End of the metrics window (s).
+    pub window_end_s: Option<f64>,
+    /// Corrections cut to the envelope.
+    pub envelope_hits: Option<u64>,
+    /// Integration steps against an end stop.
+    pub end_stop_steps: Option<u64>,
+}
+
+impl From<&TrialOutcome> for TrialRow {
+    fn from(outcome: &TrialOutcome) -> Self {
+        let ok = outcome.result.as_ref().ok();
+        let m = ok.map(|s| s.metrics);
+        Self {
+            seed: outcome.seed,
+            error: outcome.result.as_ref().err().cloned().unwrap_or_default(),
+            rms_f1_n: m.map(|m| m.rms_f1_n),
+            rms_f2_n: m.map(|m| m.rms_f2_n),
+            rms_interaction_n: m.map(|m| m.rms_interaction_n),
+            peak_f1_n: m.map(|m| m.peak_f1_n),
+            peak_f2_n: m.map(|m| m.peak_f2_n),
+            peak_to_peak_f1_n: m.map(|m| m.peak_to_peak_f1_n),
+            peak_to_peak_f2_n: m.map(|m| m.peak_to_peak_f2_n),
+            rms_internal_n: m.map(|m| m.rms_internal_n),
+            peak_internal_n: m.map(|m| m.peak_internal_n),
+            max_position_error_mm: m.map(|m| m.max_position_error_mm),
+            window_start_s: m.map(|m| m.window_s[0]),
+            window_end_s: m.map(|m| m.window_s[1]),
+            envelope_hits: ok.map(|s| s.envelope_hits),
+            end_stop_steps: ok.map(|s| s.end_stop_steps),
+        }
+    }
+}
+
+/// One hidden size of the sweep, as a `sweep.csv` row.
+#[derive(Debug, Clone, Serialize)]
+pub struct SweepRow {
+    /// Hidden units per net.
+    pub hidden_units: usize,
+    /// Trials run.
+    pub trials: usize,
+    /// Mean RMS interaction force (N).
+    pub mean_n: Option<f64>,
+    /// Median (N).
+    pub median_n: Option<f64>,
+    /// 10th percentile (N).
+    pub p10_n: Option<f64>,
+    /// 90th percentile (N).
+    pub p90_n: Option<f64>,
+    /// Smallest (N).
+    pub min_n: Option<f64>,
+    /// Largest (N).
+    pub max_n: Option<f64>,
+    /// Baseline RMS interaction force (N).
+    pub baseline_n: f64,
+    /// Trials worse than the baseline.
+    pub worse_than_baseline: usize,
+    /// Trials that hit the envelope.
+    pub hit_envelope: usize,
+    /// Trials that hit an end stop.
+    pub hit_end_stops: usize,
+    /// Trials the plant stopped.
+    pub failed: usize,
+}
+
+impl From<&StudySummary> for SweepRow {
+    fn from(s: &StudySummary) -> Self {
+        let d = s.rms_interaction_n;
+        Self {
+            hidden_units: s.hidden_units,
+            trials: s.trials,
+            mean_n: d.map(|d| d.mean),
+            median_n: d.map(|d| d.median),
+            p10_n: d.map(|d| d.p10),
+            p90_n: d.map(|d| d.p90),
+            min_n: d.map(|d| d.min),
+            max_n: d.map(|d| d.max),
+            baseline_n: s.baseline_rms_interaction_n,
+            worse_than_baseline: s.worse_than_baseline,
+            hit_envelope: s.hit_envelope,
+            hit_end_stops: s.hit_end_stops,
+            failed: s.failed,
+        }
+    }
+}
+
+/// One control tick of a trace (`--trace FILE.csv`), 100 Hz.
+#[derive(Debug, Clone, Serialize)]
+pub struct TraceRow {
+    /// Time (s).
+    pub t_s: f64,
+    /// Agents' mode.
+    pub mode: &'static str,
+    /// Desired object position (m).
+    pub x_m_desired_m: f64,
+    /// Object position (m).
+    pub x_m_m: f64,
+    /// Force sensor 1 (N).
+    pub f1_n: f64,
+    /// Force sensor 2 (N).
+    pub f2_n: f64,
+    /// Internal force (N).
+    pub internal_n: f64,
+    /// Agent 1 correction (mm).
+    pub dx1_mm: f64,
+    /// Agent 1 control net output (mm).
+    pub mu1_mm: f64,
+    /// Agent 1 exploration width (mm).
+    pub sigma1_mm: f64,
+    /// Agent 1 reward.
+    pub r1: f64,
+    /// Agent 1 reward estimate.
+    pub r_hat1: f64,
+    /// Agent 2 correction (mm).
+    pub dx2_mm: f64,
+    /// Agent 2 control net output (mm).
+    pub mu2_mm: f64,
+    /// Agent 2 exploration width (mm).
+    pub sigma2_mm: f64,
+    /// Agent 2 reward.
+    pub r2: f64,
+    /// Agent 2 reward estimate.
+    pub r_hat2: f64,
+}
+
+impl From<&TickRecord> for TraceRow {
+    fn from(r: &TickRecord) -> Self {
+        let o = &r.observation;
+        let [a1, a2] = r.agents;
+        Self {
+            t_s: o.time_s,
+            mode: r.mode.name(),
+            x_m_desired_m: o.desired_position_m,
+            x_m_m: o.object_position_m,
+            f1_n: o.forces.f1_n,
+            f2_n: o.forces.f2_n,
+            internal_n: o.forces.internal_n(),
+            dx1_mm: a1.dx_mm,
+            mu1_mm: a1.mu_mm,
+            sigma1_mm: a1.sigma_mm,
+            r1: a1.reward,
+            r_hat1: a1.reward_estimate,
+            dx2_mm: a2.dx_mm,
+            mu2_mm: a2.mu_mm,
+            sigma2_mm: a2.sigma_mm,
+            r2: a2.reward,
+            r_hat2: a2.reward_estimate,
+        }
+    }
+}
