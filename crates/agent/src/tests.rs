@@ -186,3 +186,34 @@ fn envelope_cuts_and_counts() {
     assert!(cut > 0);
     assert_eq!(agent.envelope_hits(), cut);
 }
+
+/// Anti-windup: once `mu` lies beyond the envelope, no update moves it further
+/// out in its own direction; without it, some do (so the test can fail).
+#[test]
+fn anti_windup_never_pushes_mu_further_beyond_the_envelope() {
+    let moved_out = |anti_windup: bool| {
+        let params = AgentParams {
+            dx_max_mm: 1e-9,
+            anti_windup,
+            ..AgentParams::default()
+        };
+        let mut outward = 0;
+        for seed in 0..40 {
+            for next_force in [0.0, 200.0] {
+                let mut agent = Agent::for_trial(&params, seed, 1);
+                agent.step(7.0, Mode::Learning);
+                let inputs = agent.control_pass.inputs;
+                let mut probe = agent.control_net().new_pass();
+                let before = agent.control_net().forward(inputs, &mut probe);
+                agent.step(next_force, Mode::Learning);
+                let after = agent.control_net().forward(inputs, &mut probe);
+                if (after - before) * before.signum() > 1e-12 {
+                    outward += 1;
+                }
+            }
+        }
+        outward
+    };
+    assert_eq!(moved_out(true), 0);
+    assert!(moved_out(false) > 10, "the premise: plain SRV updates do wind up");
+}

@@ -75,7 +75,7 @@ impl Trajectory {
                 let period = move_s + rest_s;
                 let index = (t_s / period).floor().max(0.0);
                 let in_move = t_s - index * period;
-                let upward = (index as u64) % 2 == 0;
+                let upward = (index as u64).is_multiple_of(2);
                 let (from, to) = if upward {
                     (low_m, high_m)
                 } else {

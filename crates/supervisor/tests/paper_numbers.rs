@@ -62,3 +62,56 @@ fn a_learning_trial_brings_the_rms_force_below_3_n() {
         summary.metrics
     );
 }
+
+/// Fig. 4: 500 trials of 120 s of learning; the paper's mean is 1.2 N, SPEC's
+/// faithful learner about 1.3 N. No trial may stop or end worse than the baseline.
+#[test]
+fn monte_carlo_of_fig_4_reaches_the_paper_mean() {
+    let config = Config::paper();
+    let baseline = run_trial(&experiments::baseline(&config), |_| {}).unwrap();
+    let outcomes = experiments::run_trials(&experiments::learning_throughout(&config), 0..500, &|_| {});
+    let summary = hmc_supervisor::StudySummary::new(10, &outcomes, &baseline);
+    println!("monte carlo: {summary:?}");
+    let d = summary.rms_interaction_n.unwrap();
+    assert_eq!(summary.failed, 0);
+    assert_eq!(summary.hit_end_stops, 0);
+    assert_eq!(summary.worse_than_baseline, 0);
+    assert!(d.mean <= 1.3, "mean {}", d.mean);
+    assert!((1.1..=1.5).contains(&d.median), "median {}", d.median);
+    assert!(d.max < 0.5 * summary.baseline_rms_interaction_n, "max {}", d.max);
+}
+
+/// The hidden-size sweep: 2 hidden units are clearly worse than 10.
+#[test]
+fn two_hidden_units_are_clearly_worse_than_ten() {
+    let mean = |hidden| {
+        let mut config = experiments::learning_throughout(&Config::paper());
+        config.agent.hidden_units = hidden;
+        let outcomes = experiments::run_trials(&config, 0..60, &|_| {});
+        let rms: Vec<f64> = outcomes
+            .iter()
+            .map(|o| o.result.as_ref().unwrap().metrics.rms_interaction_n)
+            .collect();
+        hmc_supervisor::Distribution::of(&rms).unwrap().mean
+    };
+    let (two, ten) = (mean(2), mean(10));
+    println!("mean RMS: 2 hidden {two:.3} N, 10 hidden {ten:.3} N");
+    assert!(two > 1.25 * ten, "2 hidden {two} vs 10 hidden {ten}");
+}
+
+/// The same seeds give the same numbers whatever the thread count.
+#[test]
+fn studies_do_not_depend_on_the_thread_count() {
+    let mut config = experiments::learning_throughout(&Config::paper());
+    config.trial.duration_s = 20.0;
+    let run = |threads| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| experiments::run_trials(&config, 0..8, &|_| {}))
+    };
+    let one = run(1);
+    assert_eq!(one, run(3));
+    assert_ne!(one[0].result, one[1].result, "seeds must differ");
+}
