@@ -44,7 +44,14 @@ fn every_subcommand_has_help() {
 
 #[test]
 fn simulate_json_reports_every_figure() {
-    let out = hmc(&["simulate", "--learning", "off", "--duration", "20", "--json"]);
+    let out = hmc(&[
+        "simulate",
+        "--learning",
+        "off",
+        "--duration",
+        "20",
+        "--json",
+    ]);
     assert!(out.status.success(), "{}", stderr(&out));
     let value: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
     for key in [
@@ -81,12 +88,31 @@ fn simulate_human_summary_and_trace() {
         trace.to_str().unwrap(),
     ]);
     assert!(out.status.success(), "{}", stderr(&out));
-    assert!(stdout(&out).contains("RMS interaction force"), "{}", stdout(&out));
+    assert!(
+        stdout(&out).contains("RMS interaction force"),
+        "{}",
+        stdout(&out)
+    );
     let text = std::fs::read_to_string(&trace).unwrap();
     let mut lines = text.lines();
     let header = lines.next().unwrap();
-    for column in ["t_s", "x_m_desired_m", "x_m_m", "f1_n", "f2_n", "internal_n", "dx1_mm", "mu2_mm", "sigma1_mm", "r2", "r_hat1"] {
-        assert!(header.split(',').any(|c| c == column), "no {column} in {header}");
+    for column in [
+        "t_s",
+        "x_m_desired_m",
+        "x_m_m",
+        "f1_n",
+        "f2_n",
+        "internal_n",
+        "dx1_mm",
+        "mu2_mm",
+        "sigma1_mm",
+        "r2",
+        "r_hat1",
+    ] {
+        assert!(
+            header.split(',').any(|c| c == column),
+            "no {column} in {header}"
+        );
     }
     assert_eq!(lines.count(), 1200, "12 s at 100 Hz");
     std::fs::remove_dir_all(dir).ok();
@@ -96,7 +122,11 @@ fn simulate_human_summary_and_trace() {
 fn bad_configuration_names_the_key_or_file() {
     let out = hmc(&["simulate", "--set", "plant.object.mass_kg=-1"]);
     assert!(!out.status.success());
-    assert!(stderr(&out).contains("plant.object.mass_kg"), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("plant.object.mass_kg"),
+        "{}",
+        stderr(&out)
+    );
 
     let out = hmc(&["simulate", "--set", "plant.object.colour=3"]);
     assert!(!out.status.success());
@@ -104,11 +134,19 @@ fn bad_configuration_names_the_key_or_file() {
 
     let out = hmc(&["simulate", "--config", "/nonexistent/paper.toml"]);
     assert!(!out.status.success());
-    assert!(stderr(&out).contains("/nonexistent/paper.toml"), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("/nonexistent/paper.toml"),
+        "{}",
+        stderr(&out)
+    );
 
     let out = hmc(&["simulate", "--duration=-5"]);
     assert!(!out.status.success());
-    assert!(stderr(&out).contains("trial.duration_s"), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("trial.duration_s"),
+        "{}",
+        stderr(&out)
+    );
 }
 
 #[test]
@@ -128,16 +166,29 @@ fn monte_carlo_writes_trials_and_summary() {
     ]);
     assert!(out.status.success(), "{}", stderr(&out));
     let trials = std::fs::read_to_string(dir.join("trials.csv")).unwrap();
-    let seeds: Vec<&str> = trials.lines().skip(1).map(|l| l.split(',').next().unwrap()).collect();
+    let seeds: Vec<&str> = trials
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap())
+        .collect();
     assert_eq!(seeds, ["0", "1", "2", "3"]);
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["trials"], 4);
     assert_eq!(summary["hidden_units"], 6);
     for key in ["mean", "median", "p10", "p90", "min", "max"] {
-        assert!(summary["rms_interaction_n"][key].is_f64(), "{key}: {summary}");
+        assert!(
+            summary["rms_interaction_n"][key].is_f64(),
+            "{key}: {summary}"
+        );
     }
-    for key in ["baseline_rms_interaction_n", "worse_than_baseline", "hit_envelope", "hit_end_stops", "failed"] {
+    for key in [
+        "baseline_rms_interaction_n",
+        "worse_than_baseline",
+        "hit_envelope",
+        "hit_end_stops",
+        "failed",
+    ] {
         assert!(summary.get(key).is_some(), "{key}: {summary}");
     }
     std::fs::remove_dir_all(dir).ok();

@@ -215,5 +215,8 @@ fn anti_windup_never_pushes_mu_further_beyond_the_envelope() {
         outward
     };
     assert_eq!(moved_out(true), 0);
-    assert!(moved_out(false) > 10, "the premise: plain SRV updates do wind up");
+    assert!(
+        moved_out(false) > 10,
+        "the premise: plain SRV updates do wind up"
+    );
 }

@@ -1,27 +1,92 @@
 //! Command-line arguments and terminal output shared by every binary.
 
-use anyhow::Context;
+use anyhow::{bail, Context};
 use clap::Args;
 use hmc_config::Config;
 use indicatif::{ProgressBar, ProgressStyle};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-/// Where the configuration comes from: the built-in paper defaults, a TOML file,
-/// and `--set` overrides on top.
+/// Where the configuration comes from: the built-in paper defaults, a project
+/// TOML file, and `--set` overrides on top. `--config` also takes a Zenoh
+/// configuration (`.json5` or `.json`), as zenoh's own tools do; the extension
+/// tells which is which, and both may be given.
 #[derive(Debug, Clone, Default, Args)]
 pub struct ConfigArgs {
-    /// Project configuration file (TOML); the paper's setup is built in.
-    #[arg(long, value_name = "FILE.toml")]
-    pub config: Option<PathBuf>,
-    /// Override one key, e.g. `--set plant.object.mass_kg=0.5` (repeatable).
+    /// Project configuration (FILE.toml) and/or Zenoh configuration (FILE.json5); repeatable.
+    #[arg(short, long, value_name = "FILE")]
+    pub config: Vec<PathBuf>,
+    /// Override one project key, e.g. `--set plant.object.mass_kg=0.5` (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub overrides: Vec<String>,
 }
 
+/// What kind of configuration file a path names, by its extension.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum FileKind {
+    Project,
+    Zenoh,
+}
+
+fn kind_of(path: &Path) -> anyhow::Result<FileKind> {
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("toml") => Ok(FileKind::Project),
+        Some("json5" | "json") => Ok(FileKind::Zenoh),
+        _ => bail!(
+            "--config {}: expected a project configuration (.toml) or a Zenoh configuration (.json5 or .json)",
+            path.display()
+        ),
+    }
+}
+
 impl ConfigArgs {
-    /// Loads and validates the configuration.
+    fn only(&self, kind: FileKind) -> anyhow::Result<Option<&Path>> {
+        let mut found = None;
+        for path in &self.config {
+            if kind_of(path)? == kind {
+                if found.is_some() {
+                    bail!(
+                        "--config given twice for the same kind of file ({})",
+                        path.display()
+                    );
+                }
+                found = Some(path.as_path());
+            }
+        }
+        Ok(found)
+    }
+
+    /// The project configuration file, if one was given.
+    pub fn project_file(&self) -> anyhow::Result<Option<&Path>> {
+        self.only(FileKind::Project)
+    }
+
+    /// The Zenoh configuration file, if one was given.
+    pub fn zenoh_file(&self) -> anyhow::Result<Option<&Path>> {
+        self.only(FileKind::Zenoh)
+    }
+
+    /// Loads and validates the project configuration (paper defaults without a file).
     pub fn load(&self) -> anyhow::Result<Config> {
-        Config::load(self.config.as_deref(), &self.overrides).context("invalid configuration")
+        Config::load(self.project_file()?, &self.overrides).context("invalid configuration")
+    }
+
+    /// The project configuration if a file or an override was given, else `None`.
+    pub fn project_config_if_given(&self) -> anyhow::Result<Option<Config>> {
+        if self.project_file()?.is_none() && self.overrides.is_empty() {
+            return Ok(None);
+        }
+        self.load().map(Some)
+    }
+
+    /// Refuses a Zenoh configuration where none is used.
+    pub fn refuse_zenoh_file(&self, command: &str) -> anyhow::Result<()> {
+        if let Some(path) = self.zenoh_file()? {
+            bail!(
+                "{command} runs in one process and uses no Zenoh configuration ({})",
+                path.display()
+            );
+        }
+        Ok(())
     }
 }
 
@@ -46,4 +111,15 @@ pub fn progress_bar(total: u64, what: &str) -> ProgressBar {
     );
     bar.set_message(what.to_string());
     bar
+}
+
+/// The exit code of a binary's `main`: prints the error chain on failure.
+pub fn exit_with(result: anyhow::Result<()>) -> std::process::ExitCode {
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(error) => {
+            eprintln!("error: {error:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
 }

@@ -3,6 +3,14 @@
 //! and the experiments live in the pure libraries; this crate wires them to the
 //! terminal, the file system and (for the distributed processes) Zenoh.
 
+pub mod agent_node;
 pub mod cli;
 pub mod files;
+pub mod launch;
+pub mod net;
+pub mod plant_node;
+pub mod recording;
+pub mod rejects;
 pub mod rows;
+pub mod run_args;
+pub mod supervisor_node;

@@ -22,6 +22,10 @@ enum Command {
     /// Run one of the paper's experiments.
     #[command(subcommand)]
     Experiment(commands::experiment::Experiment),
+    /// Run the whole system on loopback: plant, two agents and supervisor as processes.
+    Launch(hmc::launch::LaunchArgs),
+    /// Be the supervisor of processes started elsewhere (other terminals or hosts).
+    Supervise(hmc::supervisor_node::SuperviseArgs),
     /// Measure the simulator: ns per RK4 step, ms per learning trial, Monte Carlo wall time.
     Bench(commands::bench::BenchArgs),
 }
@@ -33,12 +37,8 @@ fn main() -> std::process::ExitCode {
         Command::Simulate(args) => commands::simulate::run(&args),
         Command::Experiment(experiment) => commands::experiment::run(&experiment),
         Command::Bench(args) => commands::bench::run(&args),
+        Command::Launch(args) => hmc::launch::run(&args),
+        Command::Supervise(args) => hmc::supervisor_node::run(&args),
     };
-    match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(error) => {
-            eprintln!("error: {error:#}");
-            std::process::ExitCode::FAILURE
-        }
-    }
+    hmc::cli::exit_with(result)
 }

@@ -118,7 +118,7 @@ impl From<&StudySummary> for SweepRow {
 }
 
 /// One control tick of a trace (`--trace FILE.csv`), 100 Hz.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
 pub struct TraceRow {
     /// Time (s).
     pub t_s: f64,

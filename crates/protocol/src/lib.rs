@@ -1,1 +1,106 @@
-//! stub
+//! What the hmc processes say to each other over Zenoh: every message type, the
+//! protocol version, the encoding names and every key expression, in one place.
+//!
+//! Messages are `serde` structs encoded with `postcard`. Each starts with a
+//! [`Header`] (protocol version, run id, tick), so that a receiver can refuse a
+//! sample of another version or another run before it touches the payload.
+//! Keys live under a namespace (default `hmc`), so that several systems can
+//! share one Zenoh network.
+//!
+//! Who publishes what (the paper's decentralization, literally):
+//!
+//! | key | publisher | subscribers |
+//! |---|---|---|
+//! | `NS/plant/force/1`, `NS/plant/force/2` | plant | agent 1 only, agent 2 only (and recorders) |
+//! | `NS/agent/1/correction`, `NS/agent/2/correction` | agent 1, agent 2 | plant (and recorders) |
+//! | `NS/plant/state` | plant | supervisor |
+//! | `NS/supervisor/command` | supervisor | plant, agents |
+//! | `NS/plant/status`, `NS/agent/I/status` | plant, agent I | supervisor |
+//! | `NS/alive/plant`, `NS/alive/agent/I`, `NS/alive/supervisor` | liveliness tokens | anyone |
+
+mod keys;
+mod messages;
+
+pub use keys::{Keys, Role, DEFAULT_NAMESPACE};
+pub use messages::*;
+
+use serde::de::DeserializeOwned;
+use serde::Serialize;
+
+/// Version of the wire format; bumped whenever a message changes shape.
+pub const PROTOCOL_VERSION: u16 = 1;
+
+/// Why a payload was refused.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum DecodeError {
+    /// The bytes do not decode as the expected message.
+    #[error("malformed {message} payload ({len} bytes): {reason}")]
+    Malformed {
+        /// Expected message type.
+        message: &'static str,
+        /// Payload length.
+        len: usize,
+        /// The decoder's reason.
+        reason: String,
+    },
+    /// Another protocol version.
+    #[error("{message} of protocol version {found}, this build speaks version {expected}")]
+    Version {
+        /// Expected message type.
+        message: &'static str,
+        /// Version found.
+        found: u16,
+        /// This build's version.
+        expected: u16,
+    },
+}
+
+/// A message type of the protocol.
+pub trait Message: Serialize + DeserializeOwned {
+    /// Type name, used in the Zenoh encoding and in errors.
+    const NAME: &'static str;
+
+    /// The message's header.
+    fn header(&self) -> &Header;
+
+    /// Zenoh encoding string naming this message type and version, e.g.
+    /// `application/x-postcard;hmc.ForceSample.v1`.
+    fn encoding() -> String {
+        format!("{POSTCARD_ENCODING};hmc.{}.v{PROTOCOL_VERSION}", Self::NAME)
+    }
+
+    /// The postcard bytes of this message.
+    fn encode(&self) -> Vec<u8> {
+        postcard::to_stdvec(self).expect("protocol messages always serialize")
+    }
+
+    /// Decodes a payload, refusing other protocol versions and trailing bytes.
+    fn decode(bytes: &[u8]) -> Result<Self, DecodeError> {
+        let malformed = |reason: String| DecodeError::Malformed {
+            message: Self::NAME,
+            len: bytes.len(),
+            reason,
+        };
+        let (version, _) =
+            postcard::take_from_bytes::<u16>(bytes).map_err(|e| malformed(e.to_string()))?;
+        if version != PROTOCOL_VERSION {
+            return Err(DecodeError::Version {
+                message: Self::NAME,
+                found: version,
+                expected: PROTOCOL_VERSION,
+            });
+        }
+        let (message, rest) =
+            postcard::take_from_bytes::<Self>(bytes).map_err(|e| malformed(e.to_string()))?;
+        if !rest.is_empty() {
+            return Err(malformed(format!("{} trailing bytes", rest.len())));
+        }
+        Ok(message)
+    }
+}
+
+/// Encoding prefix of every hmc publication.
+pub const POSTCARD_ENCODING: &str = "application/x-postcard";
+
+#[cfg(test)]
+mod tests;

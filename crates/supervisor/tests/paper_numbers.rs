@@ -69,7 +69,8 @@ fn a_learning_trial_brings_the_rms_force_below_3_n() {
 fn monte_carlo_of_fig_4_reaches_the_paper_mean() {
     let config = Config::paper();
     let baseline = run_trial(&experiments::baseline(&config), |_| {}).unwrap();
-    let outcomes = experiments::run_trials(&experiments::learning_throughout(&config), 0..500, &|_| {});
+    let outcomes =
+        experiments::run_trials(&experiments::learning_throughout(&config), 0..500, &|_| {});
     let summary = hmc_supervisor::StudySummary::new(10, &outcomes, &baseline);
     println!("monte carlo: {summary:?}");
     let d = summary.rms_interaction_n.unwrap();
@@ -78,7 +79,11 @@ fn monte_carlo_of_fig_4_reaches_the_paper_mean() {
     assert_eq!(summary.worse_than_baseline, 0);
     assert!(d.mean <= 1.3, "mean {}", d.mean);
     assert!((1.1..=1.5).contains(&d.median), "median {}", d.median);
-    assert!(d.max < 0.5 * summary.baseline_rms_interaction_n, "max {}", d.max);
+    assert!(
+        d.max < 0.5 * summary.baseline_rms_interaction_n,
+        "max {}",
+        d.max
+    );
 }
 
 /// The hidden-size sweep: 2 hidden units are clearly worse than 10.

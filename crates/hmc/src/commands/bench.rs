@@ -32,6 +32,7 @@ fn best_of<T>(repeat: u32, mut f: impl FnMut() -> T) -> f64 {
 
 /// Runs `hmc bench`.
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
+    args.config.refuse_zenoh_file("hmc bench")?;
     let config = learning_throughout(&args.config.load()?);
     let ticks = config.trial.ticks(config.plant.control_rate_hz);
 

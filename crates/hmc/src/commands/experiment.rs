@@ -122,6 +122,7 @@ fn print_summary(s: &StudySummary, seconds: f64) {
 }
 
 fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
+    args.config.refuse_zenoh_file("hmc experiment")?;
     let mut config = args.config.load()?;
     if let Some(hidden) = args.hidden {
         config = with_hidden(config, hidden)?;
@@ -138,6 +139,7 @@ fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
 }
 
 fn sweep(args: &SweepArgs) -> anyhow::Result<()> {
+    args.config.refuse_zenoh_file("hmc experiment")?;
     let base = args.config.load()?;
     let mut summaries = Vec::new();
     for &hidden in &args.hidden {

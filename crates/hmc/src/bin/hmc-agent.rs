@@ -1,0 +1,18 @@
+//! `hmc-agent`: one agent process.
+
+use clap::Parser;
+
+/// One RLNN agent of the hmc system: hears only `NS/plant/force/ID`, publishes
+/// only `NS/agent/ID/correction`. Takes its run configuration from the supervisor.
+#[derive(Debug, Parser)]
+#[command(name = "hmc-agent", version, about)]
+struct Cli {
+    #[command(flatten)]
+    agent: hmc::agent_node::AgentArgs,
+}
+
+fn main() -> std::process::ExitCode {
+    hmc::cli::init_logging();
+    let cli = Cli::parse();
+    hmc::cli::exit_with(hmc::agent_node::run(&cli.agent))
+}

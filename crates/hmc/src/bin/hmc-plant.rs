@@ -1,0 +1,19 @@
+//! `hmc-plant`: the plant process.
+
+use clap::Parser;
+
+/// The plant of the hmc system: integrates both actuators and the object (RK4,
+/// 1 ms), publishes force i on `NS/plant/force/i`, applies the corrections of
+/// `NS/agent/i/correction`. Takes its run configuration from the supervisor.
+#[derive(Debug, Parser)]
+#[command(name = "hmc-plant", version, about)]
+struct Cli {
+    #[command(flatten)]
+    plant: hmc::plant_node::PlantArgs,
+}
+
+fn main() -> std::process::ExitCode {
+    hmc::cli::init_logging();
+    let cli = Cli::parse();
+    hmc::cli::exit_with(hmc::plant_node::run(&cli.plant))
+}

@@ -1,0 +1,233 @@
+//! `hmc launch`: the whole system on loopback: the plant, both agents and the
+//! supervisor as four processes with explicit endpoints and multicast scouting
+//! off, supervised until the trial ends or one of them fails.
+
+use crate::run_args::Learning;
+use crate::supervisor_node::{ClockArg, TrialArgs};
+use anyhow::{bail, Context};
+use clap::Args;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus};
+use std::time::{Duration, Instant};
+
+/// Arguments of `hmc launch`.
+#[derive(Debug, Args)]
+pub struct LaunchArgs {
+    /// Project configuration (TOML); the paper's setup is built in.
+    #[arg(value_name = "CONFIG.toml")]
+    pub config_file: Option<PathBuf>,
+    /// Override one project key, e.g. `--set agent.hidden_units=6` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub overrides: Vec<String>,
+    #[command(flatten)]
+    pub trial: TrialArgs,
+    /// Key-expression namespace of this system.
+    #[arg(long, default_value = hmc_protocol::DEFAULT_NAMESPACE)]
+    pub namespace: String,
+    /// Upper bound on the whole launch (s); every process is stopped after it.
+    #[arg(long, default_value_t = 900.0)]
+    pub timeout: f64,
+}
+
+impl TrialArgs {
+    /// The same trial arguments as command-line words (for a child process).
+    pub fn to_args(&self) -> Vec<String> {
+        let mut args = Vec::new();
+        if let Some(learning) = self.learning {
+            let name = match learning {
+                Learning::Off => "off",
+                Learning::On => "on",
+                Learning::Typical => "typical",
+            };
+            args.extend(["--learning".to_string(), name.to_string()]);
+        }
+        if let Some(duration) = self.duration {
+            args.push(format!("--duration={duration}"));
+        }
+        if let Some(seed) = self.seed {
+            args.push(format!("--seed={seed}"));
+        }
+        let clock = match self.clock {
+            ClockArg::Lockstep => "lockstep",
+            ClockArg::Realtime => "realtime",
+        };
+        args.push(format!("--clock={clock}"));
+        args.push(format!("--tick-timeout-ms={}", self.tick_timeout_ms));
+        args.push(format!("--wait-timeout={}", self.wait_timeout));
+        args.push(format!("--out={}", self.out.display()));
+        if self.json {
+            args.push("--json".to_string());
+        }
+        args
+    }
+}
+
+/// A free TCP port on the loopback interface.
+fn free_port() -> anyhow::Result<u16> {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").context("no free loopback port")?;
+    Ok(listener.local_addr()?.port())
+}
+
+/// The directory of the running executable, where the other binaries are.
+fn binary_dir() -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe().context("cannot locate the hmc executable")?;
+    Ok(exe
+        .parent()
+        .context("executable has no directory")?
+        .to_path_buf())
+}
+
+struct Process {
+    name: String,
+    child: Child,
+    status: Option<ExitStatus>,
+}
+
+fn spawn(dir: &Path, binary: &str, name: &str, args: &[String]) -> anyhow::Result<Process> {
+    let path = dir.join(binary);
+    let child = Command::new(&path).args(args).spawn().with_context(|| {
+        format!(
+            "cannot start {} (is it built? `cargo build --release`)",
+            path.display()
+        )
+    })?;
+    tracing::info!(process = name, pid = child.id(), "started");
+    Ok(Process {
+        name: name.to_string(),
+        child,
+        status: None,
+    })
+}
+
+/// Runs `hmc launch`.
+pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
+    // Refuse a bad configuration here, before four processes start.
+    hmc_config::Config::load(args.config_file.as_deref(), &args.overrides)
+        .context("invalid configuration")?;
+    let dir = binary_dir()?;
+    let plant_port = free_port()?;
+    let supervisor_port = free_port()?;
+    let plant_endpoint = format!("tcp/127.0.0.1:{plant_port}");
+    let supervisor_endpoint = format!("tcp/127.0.0.1:{supervisor_port}");
+    let common = |extra: &[&str]| -> Vec<String> {
+        let mut words: Vec<String> = [
+            "--mode",
+            "peer",
+            "--no-multicast-scouting",
+            "--namespace",
+            &args.namespace,
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        words.extend(extra.iter().map(|s| s.to_string()));
+        words
+    };
+
+    let mut processes = vec![spawn(
+        &dir,
+        "hmc-plant",
+        "plant",
+        &common(&["-l", &plant_endpoint]),
+    )?];
+    for id in ["1", "2"] {
+        // Agents listen nowhere and connect only to the plant and the
+        // supervisor: they have no link to each other.
+        let words = common(&[
+            "--id",
+            id,
+            "-e",
+            &plant_endpoint,
+            "-e",
+            &supervisor_endpoint,
+            "--cfg",
+            "listen/endpoints:[]",
+        ]);
+        processes.push(spawn(&dir, "hmc-agent", &format!("agent {id}"), &words)?);
+    }
+    let mut words = vec!["supervise".to_string()];
+    words.extend(common(&["-l", &supervisor_endpoint, "-e", &plant_endpoint]));
+    if let Some(file) = &args.config_file {
+        words.push(format!("--config={}", file.display()));
+    }
+    for item in &args.overrides {
+        words.push(format!("--set={item}"));
+    }
+    words.extend(args.trial.to_args());
+    processes.push(spawn(&dir, "hmc", "supervisor", &words)?);
+
+    let outcome = watch(&mut processes, Duration::from_secs_f64(args.timeout));
+    stop_all(&mut processes);
+    outcome
+}
+
+/// Waits until the supervisor ends (then gives the others 5 s to follow) or a
+/// process fails or the time limit passes.
+fn watch(processes: &mut [Process], limit: Duration) -> anyhow::Result<()> {
+    let started = Instant::now();
+    let supervisor = processes.len() - 1;
+    let mut grace: Option<Instant> = None;
+    loop {
+        for p in processes.iter_mut().filter(|p| p.status.is_none()) {
+            if let Some(status) = p.child.try_wait()? {
+                if status.success() {
+                    tracing::info!(process = %p.name, "exited");
+                } else {
+                    tracing::error!(process = %p.name, %status, "failed");
+                }
+                p.status = Some(status);
+            }
+        }
+        let failed: Vec<String> = processes
+            .iter()
+            .filter_map(|p| {
+                p.status
+                    .filter(|s| !s.success())
+                    .map(|s| format!("{} ({s})", p.name))
+            })
+            .collect();
+        if let Some(status) = processes[supervisor].status {
+            if !status.success() {
+                bail!("the trial failed: {}", failed.join(", "));
+            }
+            if processes.iter().all(|p| p.status.is_some()) {
+                if failed.is_empty() {
+                    return Ok(());
+                }
+                bail!("the trial finished, but {} failed", failed.join(", "));
+            }
+            let since = *grace.get_or_insert_with(Instant::now);
+            if since.elapsed() > Duration::from_secs(5) {
+                tracing::warn!(
+                    "processes still running 5 s after the supervisor ended: stopping them"
+                );
+                return Ok(());
+            }
+        } else if !failed.is_empty() {
+            // Let the supervisor report what it saw, then stop.
+            let since = *grace.get_or_insert_with(Instant::now);
+            if since.elapsed() > Duration::from_secs(10) {
+                bail!(
+                    "{} failed; the supervisor did not end within 10 s",
+                    failed.join(", ")
+                );
+            }
+        }
+        if started.elapsed() > limit {
+            bail!(
+                "the launch exceeded its time limit of {:.0} s",
+                limit.as_secs_f64()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Ends every process still running.
+fn stop_all(processes: &mut [Process]) {
+    for p in processes.iter_mut().filter(|p| p.status.is_none()) {
+        tracing::warn!(process = %p.name, "killing");
+        p.child.kill().ok();
+        p.status = p.child.wait().ok();
+    }
+}

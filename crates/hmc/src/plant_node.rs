@@ -1,0 +1,476 @@
+//! The plant process: integrates the two actuators and the object, publishes each
+//! force sensor on its own key, and applies the two agents' corrections.
+
+use crate::cli::ConfigArgs;
+use crate::net::{self, ZenohArgs};
+use crate::rejects::Rejects;
+use anyhow::{bail, Context};
+use clap::Args;
+use hmc_agent::AgentId;
+use hmc_config::Config;
+use hmc_plant::Plant;
+use hmc_protocol::{
+    Clock, Command, CommandKind, Correction, DoneReport, ForceSample, Header, Keys, PlantState,
+    RealtimeReport, Role, RunSpec, Status, StatusKind,
+};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use zenoh::pubsub::Publisher;
+use zenoh::sample::SampleKind;
+use zenoh::{Session, Wait};
+
+/// Arguments of `hmc-plant`.
+#[derive(Debug, Args)]
+pub struct PlantArgs {
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+    #[command(flatten)]
+    pub config: ConfigArgs,
+    /// How long to wait for the supervisor's commands (s).
+    #[arg(long, default_value_t = 60.0)]
+    pub wait_timeout: f64,
+}
+
+/// What reaches the plant's loop from its subscriptions.
+enum Input {
+    Command(Command),
+    Correction {
+        id: AgentId,
+        correction: Correction,
+        received: Instant,
+    },
+    AgentLeft(AgentId),
+}
+
+/// The plant's Zenoh endpoints.
+struct PlantIo {
+    forces: [Publisher<'static>; 2],
+    state: Publisher<'static>,
+    status: Publisher<'static>,
+    inputs: Receiver<Input>,
+    rejects: Arc<Rejects>,
+}
+
+/// Runs the plant process until the supervisor says stop.
+pub fn run(args: &PlantArgs) -> anyhow::Result<()> {
+    let own_config = args.config.project_config_if_given()?;
+    let session = args.zenoh.open(args.config.zenoh_file()?)?;
+    let keys = args.zenoh.keys();
+    let io = declare(&session, &keys)?;
+    let _alive = net::declare_alive(&session, keys.alive(Role::Plant))?;
+    tracing::info!(
+        namespace = keys.namespace(),
+        "plant up, waiting for the supervisor"
+    );
+    let wait = Duration::from_secs_f64(args.wait_timeout);
+    loop {
+        let (run_id, spec) = match next_command(&io.inputs, wait)? {
+            Command {
+                header,
+                kind: CommandKind::Start(spec),
+            } => (header.run_id, spec),
+            Command {
+                kind: CommandKind::Stop,
+                ..
+            } => {
+                tracing::info!("stop: exiting");
+                return Ok(());
+            }
+            Command {
+                kind: CommandKind::Go,
+                ..
+            } => continue,
+        };
+        match serve_run(&io, run_id, &spec, own_config.as_ref(), wait) {
+            Ok(report) => {
+                tracing::info!(
+                    run_id,
+                    ticks = report.ticks,
+                    wall_s = report.wall_s,
+                    "run done"
+                );
+                publish_status(&io, run_id, report.ticks, StatusKind::Done(report))?;
+            }
+            Err(error) => {
+                let message = format!("{error:#}");
+                tracing::error!(run_id, "{message}");
+                publish_status(&io, run_id, 0, StatusKind::Failed { message }).ok();
+                io.rejects.log_summary("plant");
+                // Give the failure report time to leave before the session closes.
+                std::thread::sleep(Duration::from_millis(200));
+                return Err(error);
+            }
+        }
+        io.rejects.log_summary("plant");
+    }
+}
+
+fn declare(session: &Session, keys: &Keys) -> anyhow::Result<PlantIo> {
+    let (tx, inputs) = mpsc::channel();
+    let rejects = Arc::new(Rejects::default());
+
+    let commands = tx.clone();
+    let refused = rejects.clone();
+    session
+        .declare_subscriber(keys.command())
+        .callback(move |sample| match net::decode::<Command>(&sample) {
+            Ok(command) => drop(commands.send(Input::Command(command))),
+            Err(error) => refused.reject("malformed command", error),
+        })
+        .background()
+        .wait()
+        .map_err(|e| anyhow::anyhow!("cannot subscribe to commands: {e}"))?;
+
+    for id in [1, 2] {
+        let corrections: Sender<Input> = tx.clone();
+        let refused = rejects.clone();
+        session
+            .declare_subscriber(keys.correction(id))
+            .callback(move |sample| {
+                let received = Instant::now();
+                match net::decode::<Correction>(&sample) {
+                    Ok(correction) => drop(corrections.send(Input::Correction {
+                        id,
+                        correction,
+                        received,
+                    })),
+                    Err(error) => refused.reject("malformed correction", error),
+                }
+            })
+            .background()
+            .wait()
+            .map_err(|e| anyhow::anyhow!("cannot subscribe to corrections: {e}"))?;
+    }
+
+    let departures = tx;
+    let watched = keys.clone();
+    session
+        .liveliness()
+        .declare_subscriber(format!("{}/alive/agent/*", keys.namespace()))
+        .callback(move |sample| {
+            if sample.kind() == SampleKind::Delete {
+                if let Some(Role::Agent(id)) = watched.role_of_alive(sample.key_expr().as_str()) {
+                    drop(departures.send(Input::AgentLeft(id)));
+                }
+            }
+        })
+        .background()
+        .wait()
+        .map_err(|e| anyhow::anyhow!("cannot watch the agents' liveliness: {e}"))?;
+
+    Ok(PlantIo {
+        forces: [
+            net::declare_publisher::<ForceSample>(session, keys.force(1))?,
+            net::declare_publisher::<ForceSample>(session, keys.force(2))?,
+        ],
+        state: net::declare_publisher::<PlantState>(session, keys.plant_state())?,
+        status: net::declare_publisher::<Status>(session, keys.status(Role::Plant))?,
+        inputs,
+        rejects,
+    })
+}
+
+fn publish_status(io: &PlantIo, run_id: u64, tick: u64, kind: StatusKind) -> anyhow::Result<()> {
+    net::put(
+        &io.status,
+        &Status {
+            header: Header::new(run_id, tick),
+            role: Role::Plant,
+            kind,
+        },
+    )
+}
+
+/// The next command, skipping everything else.
+fn next_command(inputs: &Receiver<Input>, timeout: Duration) -> anyhow::Result<Command> {
+    let deadline = Instant::now() + timeout;
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        match inputs.recv_timeout(left) {
+            Ok(Input::Command(command)) => return Ok(command),
+            Ok(_) => continue,
+            Err(RecvTimeoutError::Timeout) => bail!(
+                "no command from the supervisor within {:.0} s",
+                timeout.as_secs_f64()
+            ),
+            Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh session closed"),
+        }
+    }
+}
+
+/// Prepares, announces and runs one trial.
+fn serve_run(
+    io: &PlantIo,
+    run_id: u64,
+    spec: &RunSpec,
+    own_config: Option<&Config>,
+    wait: Duration,
+) -> anyhow::Result<DoneReport> {
+    let config = Config::from_toml(&spec.config_toml).context("the supervisor's configuration")?;
+    if let Some(own) = own_config {
+        if own.plant != config.plant || own.trajectory != config.trajectory {
+            bail!("the supervisor's plant or trajectory configuration differs from this plant's --config");
+        }
+    }
+    let plant = Plant::new(&config.plant, config.trajectory.clone())?;
+    let match_timeout = Duration::from_secs(10);
+    for publisher in io.forces.iter().chain([&io.state]) {
+        net::wait_matching(publisher, match_timeout)?;
+    }
+    publish_status(io, run_id, 0, StatusKind::Ready)?;
+    tracing::info!(run_id, clock = ?spec.clock, "ready");
+    loop {
+        match next_command(&io.inputs, wait)? {
+            Command {
+                header,
+                kind: CommandKind::Go,
+            } if header.run_id == run_id => break,
+            Command {
+                kind: CommandKind::Stop,
+                ..
+            } => bail!("stopped by the supervisor before the run began"),
+            _ => continue,
+        }
+    }
+    let ticks = config.trial.ticks(config.plant.control_rate_hz);
+    let timeout = Duration::from_millis(spec.tick_timeout_ms);
+    let mut run = Run {
+        io,
+        run_id,
+        plant,
+        dx_max_mm: config.agent.dx_max_mm,
+    };
+    let started = Instant::now();
+    let realtime = match spec.clock {
+        Clock::Lockstep => {
+            run.lockstep(ticks, timeout)?;
+            None
+        }
+        Clock::Realtime => Some(run.realtime(ticks, config.plant.control_rate_hz)?),
+    };
+    Ok(DoneReport {
+        ticks,
+        end_stop_steps: run.plant.end_stop_steps(),
+        wall_s: started.elapsed().as_secs_f64(),
+        realtime,
+    })
+}
+
+/// One trial in progress.
+struct Run<'a> {
+    io: &'a PlantIo,
+    run_id: u64,
+    plant: Plant,
+    dx_max_mm: f64,
+}
+
+/// A correction checked for this run and tick.
+enum Checked {
+    /// For the tick asked for.
+    Current(f64),
+    /// For an earlier tick.
+    Stale(u64),
+    /// Refused.
+    Refused,
+}
+
+impl Run<'_> {
+    /// Publishes the state and both forces of the current tick; returns when.
+    fn publish_tick(&self) -> anyhow::Result<Instant> {
+        let observation = self.plant.observe();
+        let header = Header::new(self.run_id, observation.tick);
+        net::put(
+            &self.io.state,
+            &PlantState::new(self.run_id, &observation, self.plant.end_stop_steps()),
+        )?;
+        let sent = Instant::now();
+        for (publisher, force_n) in self
+            .io
+            .forces
+            .iter()
+            .zip([observation.forces.f1_n, observation.forces.f2_n])
+        {
+            net::put(
+                publisher,
+                &ForceSample {
+                    header,
+                    time_s: observation.time_s,
+                    force_n,
+                },
+            )?;
+        }
+        Ok(sent)
+    }
+
+    /// Checks a correction against this run, the tick expected and the envelope.
+    fn check(&self, id: AgentId, c: &Correction, tick: u64) -> Checked {
+        let rejects = &self.io.rejects;
+        if c.header.run_id != self.run_id {
+            rejects.reject(
+                "other run",
+                format!(
+                    "agent {id}: run {} instead of {}",
+                    c.header.run_id, self.run_id
+                ),
+            );
+            Checked::Refused
+        } else if c.header.tick > tick {
+            rejects.reject(
+                "future tick",
+                format!("agent {id}: tick {} while at {tick}", c.header.tick),
+            );
+            Checked::Refused
+        } else if !c.dx_mm.is_finite() || c.dx_mm.abs() > self.dx_max_mm {
+            rejects.reject(
+                "correction outside the envelope",
+                format!("agent {id}: dx = {} mm", c.dx_mm),
+            );
+            Checked::Refused
+        } else if c.header.tick < tick {
+            Checked::Stale(c.header.tick)
+        } else {
+            Checked::Current(c.dx_mm)
+        }
+    }
+
+    /// The plant owns simulated time: each tick waits for both corrections.
+    fn lockstep(&mut self, ticks: u64, timeout: Duration) -> anyhow::Result<()> {
+        for tick in 0..ticks {
+            self.publish_tick()?;
+            let deadline = Instant::now() + timeout;
+            let mut dx: [Option<f64>; 2] = [None, None];
+            while dx.iter().any(Option::is_none) {
+                let left = deadline.saturating_duration_since(Instant::now());
+                match self.io.inputs.recv_timeout(left) {
+                    Ok(Input::Correction { id, correction, .. }) => {
+                        match self.check(id, &correction, tick) {
+                            Checked::Current(value) => dx[usize::from(id - 1)] = Some(value),
+                            Checked::Stale(old) => self.io.rejects.reject(
+                                "stale tick",
+                                format!("agent {id}: tick {old} while at {tick}"),
+                            ),
+                            Checked::Refused => {}
+                        }
+                    }
+                    Ok(Input::AgentLeft(id)) => {
+                        bail!("agent {id} went away (its liveliness token was dropped) at tick {tick}")
+                    }
+                    Ok(Input::Command(Command {
+                        kind: CommandKind::Stop,
+                        ..
+                    })) => {
+                        bail!("stopped by the supervisor at tick {tick}")
+                    }
+                    Ok(Input::Command(_)) => {}
+                    Err(RecvTimeoutError::Timeout) => {
+                        let silent: Vec<String> = (1..=2)
+                            .filter(|&i| dx[i - 1].is_none())
+                            .map(|i| format!("agent {i}"))
+                            .collect();
+                        bail!(
+                            "{} silent: no correction for tick {tick} within {} ms",
+                            silent.join(" and "),
+                            timeout.as_millis()
+                        );
+                    }
+                    Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh session closed"),
+                }
+            }
+            self.plant
+                .advance_tick([dx[0].unwrap_or(0.0), dx[1].unwrap_or(0.0)])?;
+        }
+        Ok(())
+    }
+
+    /// Paced by the wall clock: each tick publishes the forces, waits for the
+    /// corrections until the middle of the period, then integrates with the
+    /// latest correction of each agent (zero-order hold).
+    fn realtime(&mut self, ticks: u64, rate_hz: f64) -> anyhow::Result<RealtimeReport> {
+        let period = Duration::from_secs_f64(1.0 / rate_hz);
+        let answer_window = period / 2;
+        let start = Instant::now() + period;
+        let mut hold = [0.0f64; 2];
+        let mut held_tick: [Option<u64>; 2] = [None, None];
+        let mut latencies_us = Vec::with_capacity(2 * ticks as usize);
+        let (mut missed_ticks, mut late) = (0u64, 0u64);
+        for tick in 0..ticks {
+            let scheduled = start + period.mul_f64(tick as f64);
+            let now = Instant::now();
+            if now < scheduled {
+                std::thread::sleep(scheduled - now);
+            } else if now - scheduled > answer_window {
+                missed_ticks += 1;
+            }
+            let sent = self.publish_tick()?;
+            let deadline = sent + answer_window;
+            let mut answered = [false; 2];
+            loop {
+                let left = deadline.saturating_duration_since(Instant::now());
+                let input = match self.io.inputs.recv_timeout(left) {
+                    Ok(input) => input,
+                    Err(RecvTimeoutError::Timeout) => break,
+                    Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh session closed"),
+                };
+                match input {
+                    Input::Correction {
+                        id,
+                        correction,
+                        received,
+                    } => {
+                        let slot = usize::from(id - 1);
+                        let (value, of_tick) = match self.check(id, &correction, tick) {
+                            Checked::Current(value) => {
+                                answered[slot] = true;
+                                latencies_us.push((received - sent).as_secs_f64() * 1e6);
+                                (value, tick)
+                            }
+                            Checked::Stale(old) => {
+                                late += 1;
+                                (correction.dx_mm, old)
+                            }
+                            Checked::Refused => continue,
+                        };
+                        if held_tick[slot].is_none_or(|held| of_tick >= held) {
+                            hold[slot] = value;
+                            held_tick[slot] = Some(of_tick);
+                        }
+                    }
+                    Input::AgentLeft(id) => {
+                        bail!("agent {id} went away (its liveliness token was dropped) at tick {tick}")
+                    }
+                    Input::Command(Command {
+                        kind: CommandKind::Stop,
+                        ..
+                    }) => {
+                        bail!("stopped by the supervisor at tick {tick}")
+                    }
+                    Input::Command(_) => {}
+                }
+                if answered.iter().all(|&a| a) {
+                    break;
+                }
+            }
+            self.plant.advance_tick(hold)?;
+        }
+        let on_time = latencies_us.len() as u64;
+        Ok(RealtimeReport {
+            missed_ticks,
+            late_corrections: late,
+            missing_corrections: (2 * ticks).saturating_sub(on_time + late),
+            latency_p50_us: percentile(&mut latencies_us, 0.5),
+            latency_p99_us: percentile(&mut latencies_us, 0.99),
+            latency_max_us: percentile(&mut latencies_us, 1.0),
+        })
+    }
+}
+
+/// The `q` quantile of `values` (nearest rank); 0 for none.
+fn percentile(values: &mut [f64], q: f64) -> f64 {
+    if values.is_empty() {
+        return 0.0;
+    }
+    values.sort_by(f64::total_cmp);
+    let rank = ((values.len() as f64 * q).ceil() as usize).clamp(1, values.len());
+    values[rank - 1]
+}

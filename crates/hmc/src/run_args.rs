@@ -1,0 +1,79 @@
+//! What a trial runs, as the command line says it: schedule, duration, seed;
+//! and the short human summary of its outcome.
+
+use anyhow::Context;
+use clap::ValueEnum;
+use hmc_agent::Mode;
+use hmc_config::{Config, TrialConfig};
+use hmc_supervisor::TrialSummary;
+
+/// Which learning schedule a trial follows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Learning {
+    /// RLNNs off for the whole trial (the baseline).
+    Off,
+    /// Learning for the whole trial (the Monte Carlo setting).
+    On,
+    /// The paper's typical trial: off 0-10 s, learning 10-110 s, frozen after.
+    Typical,
+}
+
+/// `config` with the schedule, duration and seed that the arguments ask for.
+pub fn trial_config(
+    mut config: Config,
+    learning: Option<Learning>,
+    duration: Option<f64>,
+    seed: Option<u64>,
+) -> anyhow::Result<Config> {
+    if let Some(learning) = learning {
+        config.trial.phases = match learning {
+            Learning::Off => TrialConfig::constant_phases(Mode::Off),
+            Learning::On => TrialConfig::constant_phases(Mode::Learning),
+            Learning::Typical => TrialConfig::typical_phases(),
+        };
+    }
+    if let Some(duration) = duration {
+        config.trial.duration_s = duration;
+        config.trial.metrics_window_s = config.trial.metrics_window_s.min(duration);
+    }
+    if let Some(seed) = seed {
+        config.trial.seed = seed;
+    }
+    config.validate().context("invalid trial arguments")?;
+    Ok(config)
+}
+
+/// The short summary `hmc simulate` prints without `--json`.
+pub fn print_human(config: &Config, s: &TrialSummary) {
+    let m = &s.metrics;
+    let phases: Vec<String> = config
+        .trial
+        .phases
+        .iter()
+        .map(|p| format!("{} from {} s", p.mode.name(), p.start_s))
+        .collect();
+    println!(
+        "trial seed {} ({} s; {}), window {}-{} s:",
+        s.seed,
+        config.trial.duration_s,
+        phases.join(", "),
+        m.window_s[0],
+        m.window_s[1]
+    );
+    println!(
+        "  RMS interaction force {:.3} N (F1 {:.3} N, F2 {:.3} N)",
+        m.rms_interaction_n, m.rms_f1_n, m.rms_f2_n
+    );
+    println!(
+        "  peak |F1| {:.3} N, |F2| {:.3} N; peak-to-peak {:.3} / {:.3} N",
+        m.peak_f1_n, m.peak_f2_n, m.peak_to_peak_f1_n, m.peak_to_peak_f2_n
+    );
+    println!(
+        "  internal force RMS {:.3} N, peak {:.3} N; largest position error {:.2} mm",
+        m.rms_internal_n, m.peak_internal_n, m.max_position_error_mm
+    );
+    println!(
+        "  envelope hits {}, end-stop steps {}",
+        s.envelope_hits, s.end_stop_steps
+    );
+}

@@ -1,0 +1,249 @@
+//! The message types.
+
+use crate::{Message, Role, PROTOCOL_VERSION};
+use hmc_agent::AgentOutput;
+use hmc_plant::Observation;
+use schemars::JsonSchema;
+use serde::{Deserialize, Serialize};
+
+/// First field of every message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+pub struct Header {
+    /// [`PROTOCOL_VERSION`] of the sender.
+    pub protocol_version: u16,
+    /// The run this message belongs to.
+    pub run_id: u64,
+    /// The control tick it belongs to (0 for messages outside the tick loop).
+    pub tick: u64,
+}
+
+impl Header {
+    /// A header of this build's protocol version.
+    pub fn new(run_id: u64, tick: u64) -> Self {
+        Self {
+            protocol_version: PROTOCOL_VERSION,
+            run_id,
+            tick,
+        }
+    }
+}
+
+/// One force sensor reading, published by the plant for one agent.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct ForceSample {
+    /// Run and tick.
+    pub header: Header,
+    /// Simulated time of the reading (s).
+    pub time_s: f64,
+    /// The reading (N, compression positive).
+    pub force_n: f64,
+}
+
+/// An agent's trajectory correction for one tick, with what it computed on the way.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct Correction {
+    /// Run and tick (the tick of the force it answers).
+    pub header: Header,
+    /// Correction to hold until the next tick (mm).
+    pub dx_mm: f64,
+    /// Control net output (mm).
+    pub mu_mm: f64,
+    /// Exploration width (mm).
+    pub sigma_mm: f64,
+    /// Reward of the force at this tick.
+    pub reward: f64,
+    /// Reinforcement estimate.
+    pub reward_estimate: f64,
+    /// Whether the drawn correction was cut to the envelope.
+    pub clipped: bool,
+}
+
+impl Correction {
+    /// The correction for `output` at `header`.
+    pub fn new(header: Header, output: &AgentOutput) -> Self {
+        Self {
+            header,
+            dx_mm: output.dx_mm,
+            mu_mm: output.mu_mm,
+            sigma_mm: output.sigma_mm,
+            reward: output.reward,
+            reward_estimate: output.reward_estimate,
+            clipped: output.clipped,
+        }
+    }
+
+    /// Back to the agent's output.
+    pub fn output(&self) -> AgentOutput {
+        AgentOutput {
+            dx_mm: self.dx_mm,
+            mu_mm: self.mu_mm,
+            sigma_mm: self.sigma_mm,
+            reward: self.reward,
+            reward_estimate: self.reward_estimate,
+            clipped: self.clipped,
+        }
+    }
+}
+
+/// The plant's observation at a tick (for the supervisor's record).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+pub struct PlantState {
+    /// Run and tick.
+    pub header: Header,
+    /// Simulated time (s).
+    pub time_s: f64,
+    /// Desired object position (m).
+    pub desired_position_m: f64,
+    /// Object position (m).
+    pub object_position_m: f64,
+    /// Object velocity (m/s).
+    pub object_velocity_m_s: f64,
+    /// Force sensor 1 (N).
+    pub f1_n: f64,
+    /// Force sensor 2 (N).
+    pub f2_n: f64,
+    /// Integration steps so far with an actuator against an end stop.
+    pub end_stop_steps: u64,
+}
+
+impl PlantState {
+    /// The state message of `observation`.
+    pub fn new(run_id: u64, observation: &Observation, end_stop_steps: u64) -> Self {
+        Self {
+            header: Header::new(run_id, observation.tick),
+            time_s: observation.time_s,
+            desired_position_m: observation.desired_position_m,
+            object_position_m: observation.object_position_m,
+            object_velocity_m_s: observation.object_velocity_m_s,
+            f1_n: observation.forces.f1_n,
+            f2_n: observation.forces.f2_n,
+            end_stop_steps,
+        }
+    }
+
+    /// Back to the plant's observation.
+    pub fn observation(&self) -> Observation {
+        Observation {
+            tick: self.header.tick,
+            time_s: self.time_s,
+            desired_position_m: self.desired_position_m,
+            object_position_m: self.object_position_m,
+            object_velocity_m_s: self.object_velocity_m_s,
+            forces: hmc_plant::SensorForces {
+                f1_n: self.f1_n,
+                f2_n: self.f2_n,
+            },
+        }
+    }
+}
+
+/// How the plant keeps time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Clock {
+    /// The plant owns simulated time: it waits for both corrections of a tick
+    /// before integrating the next control period.
+    Lockstep,
+    /// The plant integrates paced by the wall clock and applies the latest
+    /// correction it has (zero-order hold).
+    Realtime,
+}
+
+/// Everything the processes need to run one trial.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunSpec {
+    /// The project configuration, as TOML (seed and schedule included).
+    pub config_toml: String,
+    /// Lockstep or real time.
+    pub clock: Clock,
+    /// How long the plant waits for a correction before it declares an agent
+    /// silent (ms).
+    pub tick_timeout_ms: u64,
+}
+
+/// What the supervisor asks.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum CommandKind {
+    /// Prepare the run described (build plant or agent, match publishers).
+    Start(RunSpec),
+    /// Every process is ready: begin ticking.
+    Go,
+    /// End the run and exit.
+    Stop,
+}
+
+/// A command of the supervisor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Command {
+    /// Run (tick 0).
+    pub header: Header,
+    /// What to do.
+    pub kind: CommandKind,
+}
+
+/// Real-time figures of the plant.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RealtimeReport {
+    /// Ticks whose deadline passed before the plant could start them.
+    pub missed_ticks: u64,
+    /// Corrections that arrived after the tick they belonged to had ended.
+    pub late_corrections: u64,
+    /// Corrections that never arrived.
+    pub missing_corrections: u64,
+    /// Median correction latency, force published to correction received (us).
+    pub latency_p50_us: f64,
+    /// 99th percentile of the latency (us).
+    pub latency_p99_us: f64,
+    /// Largest latency (us).
+    pub latency_max_us: f64,
+}
+
+/// What the plant reports when a run ends.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DoneReport {
+    /// Ticks integrated.
+    pub ticks: u64,
+    /// Integration steps with an actuator against an end stop.
+    pub end_stop_steps: u64,
+    /// Wall time of the tick loop (s).
+    pub wall_s: f64,
+    /// Real-time figures, in real-time mode.
+    pub realtime: Option<RealtimeReport>,
+}
+
+/// What a process reports about itself.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum StatusKind {
+    /// Prepared for the run, publishers matched.
+    Ready,
+    /// The run ended normally.
+    Done(DoneReport),
+    /// The run failed; the process exits.
+    Failed {
+        /// What went wrong.
+        message: String,
+    },
+}
+
+/// A status report.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Status {
+    /// Run and tick (the tick at which it was sent).
+    pub header: Header,
+    /// Who reports.
+    pub role: Role,
+    /// What.
+    pub kind: StatusKind,
+}
+
+macro_rules! message {
+    ($($t:ident),*) => {$(
+        impl Message for $t {
+            const NAME: &'static str = stringify!($t);
+            fn header(&self) -> &Header {
+                &self.header
+            }
+        }
+    )*};
+}
+
+message!(ForceSample, Correction, PlantState, Command, Status);
