@@ -27,6 +27,10 @@ pub struct LaunchArgs {
     /// Upper bound on the whole launch (s); every process is stopped after it.
     #[arg(long, default_value_t = 900.0)]
     pub timeout: f64,
+    /// A Zenoh configuration key for all four processes, e.g.
+    /// `--cfg transport/unicast/lowlatency:true` (repeatable; passed on as their `--cfg`).
+    #[arg(long = "cfg", value_name = "KEY:VALUE")]
+    pub cfg: Vec<String>,
 }
 
 impl TrialArgs {
@@ -120,6 +124,7 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
         .iter()
         .map(|s| s.to_string())
         .collect();
+        words.extend(args.cfg.iter().map(|item| format!("--cfg={item}")));
         words.extend(extra.iter().map(|s| s.to_string()));
         words
     };

@@ -6,6 +6,7 @@
 pub mod agent_node;
 pub mod cli;
 pub mod files;
+pub mod inspect;
 pub mod launch;
 pub mod net;
 pub mod plant_node;

@@ -26,8 +26,14 @@ enum Command {
     Launch(hmc::launch::LaunchArgs),
     /// Be the supervisor of processes started elsewhere (other terminals or hosts).
     Supervise(hmc::supervisor_node::SuperviseArgs),
+    /// Print decoded samples of a key expression as JSON lines.
+    Echo(hmc::inspect::EchoArgs),
+    /// List the live keys, their message types and rates.
+    Topics(hmc::inspect::TopicsArgs),
     /// Measure the simulator: ns per RK4 step, ms per learning trial, Monte Carlo wall time.
     Bench(commands::bench::BenchArgs),
+    /// Measure the distributed system: lockstep cost per tick beside the raw Zenoh pattern.
+    BenchNet(commands::bench_net::BenchNetArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -36,7 +42,10 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Simulate(args) => commands::simulate::run(&args),
         Command::Experiment(experiment) => commands::experiment::run(&experiment),
+        Command::Echo(args) => hmc::inspect::echo(&args),
+        Command::Topics(args) => hmc::inspect::topics(&args),
         Command::Bench(args) => commands::bench::run(&args),
+        Command::BenchNet(args) => commands::bench_net::run(&args),
         Command::Launch(args) => hmc::launch::run(&args),
         Command::Supervise(args) => hmc::supervisor_node::run(&args),
     };

@@ -41,6 +41,10 @@ enum Input {
         received: Instant,
     },
     AgentLeft(AgentId),
+    AgentReady {
+        id: AgentId,
+        run_id: u64,
+    },
 }
 
 /// The plant's Zenoh endpoints.
@@ -143,6 +147,28 @@ fn declare(session: &Session, keys: &Keys) -> anyhow::Result<PlantIo> {
             .map_err(|e| anyhow::anyhow!("cannot subscribe to corrections: {e}"))?;
     }
 
+    for id in [1, 2] {
+        let statuses = tx.clone();
+        let refused = rejects.clone();
+        session
+            .declare_subscriber(keys.status(Role::Agent(id)))
+            .callback(move |sample| match net::decode::<Status>(&sample) {
+                Ok(Status {
+                    header,
+                    kind: StatusKind::Ready,
+                    ..
+                }) => drop(statuses.send(Input::AgentReady {
+                    id,
+                    run_id: header.run_id,
+                })),
+                Ok(_) => {}
+                Err(error) => refused.reject("malformed status", error),
+            })
+            .background()
+            .wait()
+            .map_err(|e| anyhow::anyhow!("cannot subscribe to the agents' status: {e}"))?;
+    }
+
     let departures = tx;
     let watched = keys.clone();
     session
@@ -199,6 +225,48 @@ fn next_command(inputs: &Receiver<Input>, timeout: Duration) -> anyhow::Result<C
     }
 }
 
+/// Waits until both agents' ready reports of this run reached the plant itself.
+///
+/// Zenoh's matching status says only that *some* subscriber exists (a recorder
+/// would do); a report received straight from agent `i` proves that its link to
+/// the plant is up and that its force subscription, declared before the report
+/// on the same link, is known here, so no force sample of tick 0 can be lost.
+/// (The supervisor repeats its start command, and the agents their reports,
+/// until everyone is ready.)
+fn wait_for_agents(io: &PlantIo, run_id: u64, timeout: Duration) -> anyhow::Result<()> {
+    let deadline = Instant::now() + timeout;
+    let mut ready = [false; 2];
+    while !ready.iter().all(|&r| r) {
+        let left = deadline.saturating_duration_since(Instant::now());
+        match io.inputs.recv_timeout(left) {
+            Ok(Input::AgentReady { id, run_id: of }) if of == run_id => {
+                ready[usize::from(id - 1)] = true
+            }
+            Ok(Input::AgentLeft(id)) => bail!("agent {id} went away before the run began"),
+            Ok(Input::Command(Command {
+                kind: CommandKind::Stop,
+                ..
+            })) => {
+                bail!("stopped by the supervisor before the run began")
+            }
+            Ok(_) => {}
+            Err(RecvTimeoutError::Timeout) => {
+                let missing: Vec<String> = (1..=2)
+                    .filter(|&i| !ready[i - 1])
+                    .map(|i| format!("agent {i}"))
+                    .collect();
+                bail!(
+                    "no ready report from {} within {:.0} s: is it running and connected to the plant?",
+                    missing.join(" and "),
+                    timeout.as_secs_f64()
+                );
+            }
+            Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh session closed"),
+        }
+    }
+    Ok(())
+}
+
 /// Prepares, announces and runs one trial.
 fn serve_run(
     io: &PlantIo,
@@ -214,10 +282,8 @@ fn serve_run(
         }
     }
     let plant = Plant::new(&config.plant, config.trajectory.clone())?;
-    let match_timeout = Duration::from_secs(10);
-    for publisher in io.forces.iter().chain([&io.state]) {
-        net::wait_matching(publisher, match_timeout)?;
-    }
+    net::wait_matching(&io.state, Duration::from_secs(10))?;
+    wait_for_agents(io, run_id, wait)?;
     publish_status(io, run_id, 0, StatusKind::Ready)?;
     tracing::info!(run_id, clock = ?spec.clock, "ready");
     loop {
@@ -362,7 +428,7 @@ impl Run<'_> {
                     })) => {
                         bail!("stopped by the supervisor at tick {tick}")
                     }
-                    Ok(Input::Command(_)) => {}
+                    Ok(Input::Command(_) | Input::AgentReady { .. }) => {}
                     Err(RecvTimeoutError::Timeout) => {
                         let silent: Vec<String> = (1..=2)
                             .filter(|&i| dx[i - 1].is_none())
@@ -445,7 +511,7 @@ impl Run<'_> {
                     }) => {
                         bail!("stopped by the supervisor at tick {tick}")
                     }
-                    Input::Command(_) => {}
+                    Input::Command(_) | Input::AgentReady { .. } => {}
                 }
                 if answered.iter().all(|&a| a) {
                     break;

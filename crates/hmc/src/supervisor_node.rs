@@ -304,7 +304,7 @@ fn run_trial(
     while !PROCESSES.iter().all(|r| ready.contains(r)) {
         if Instant::now() >= next_start {
             net::put(&io.command, &start)?;
-            next_start = Instant::now() + Duration::from_secs(1);
+            next_start = Instant::now() + Duration::from_millis(250);
         }
         if Instant::now() >= deadline {
             let missing: BTreeSet<String> = PROCESSES

@@ -18,9 +18,11 @@
 //! | `NS/plant/status`, `NS/agent/I/status` | plant, agent I | supervisor |
 //! | `NS/alive/plant`, `NS/alive/agent/I`, `NS/alive/supervisor` | liveliness tokens | anyone |
 
+mod json;
 mod keys;
 mod messages;
 
+pub use json::{decode_json, message_type_names, message_type_of, JsonDecodeError, JsonMessage};
 pub use keys::{Keys, Role, DEFAULT_NAMESPACE};
 pub use messages::*;
 

@@ -83,3 +83,74 @@ fn keys_and_encodings() {
         "application/x-postcard;hmc.ForceSample.v1"
     );
 }
+
+#[test]
+fn payloads_decode_to_json_by_their_encoding() {
+    let f = sample();
+    let decoded = decode_json(&ForceSample::encoding(), &f.encode()).unwrap();
+    assert_eq!(decoded.type_name, "ForceSample");
+    assert_eq!(decoded.value["header"]["tick"], 7);
+    assert_eq!(decoded.value["force_n"], -3.25);
+    for (encoding, name) in [
+        (ForceSample::encoding(), "ForceSample"),
+        (Correction::encoding(), "Correction"),
+        (PlantState::encoding(), "PlantState"),
+        (Command::encoding(), "Command"),
+        (Status::encoding(), "Status"),
+    ] {
+        assert_eq!(message_type_of(&encoding), Some(name));
+    }
+    assert_eq!(message_type_names().count(), 5);
+    let status = Status {
+        header: Header::new(9, 100),
+        role: Role::Agent(2),
+        kind: StatusKind::Ready,
+    };
+    let decoded = decode_json(&Status::encoding(), &status.encode()).unwrap();
+    assert_eq!(decoded.value["role"]["Agent"], 2);
+}
+
+#[test]
+fn unknown_encodings_and_bad_payloads_are_errors_not_panics() {
+    let bytes = sample().encode();
+    for encoding in [
+        "",
+        "zenoh/bytes",
+        "application/json",
+        "application/x-postcard",
+        "application/x-postcard;hmc.Nothing.v1",
+        "application/x-postcard;other.ForceSample.v1",
+        "text/plain;hmc.ForceSample.v1",
+    ] {
+        assert!(
+            matches!(
+                decode_json(encoding, &bytes),
+                Err(JsonDecodeError::UnknownEncoding(_))
+            ),
+            "{encoding}"
+        );
+        assert_eq!(message_type_of(encoding), None);
+    }
+    assert!(matches!(
+        decode_json("application/x-postcard;hmc.ForceSample.v2", &bytes),
+        Err(JsonDecodeError::Version { .. })
+    ));
+    assert!(matches!(
+        decode_json(&ForceSample::encoding(), &bytes[..3]),
+        Err(JsonDecodeError::Decode(DecodeError::Malformed { .. }))
+    ));
+    // A force payload announced as a command, and garbage of every short length.
+    assert!(decode_json(&Command::encoding(), &bytes).is_err());
+    for len in 0..64u8 {
+        let garbage: Vec<u8> = (0..len).map(|i| i.wrapping_mul(37) ^ 0xA5).collect();
+        for name in message_type_names() {
+            let encoding = format!("application/x-postcard;hmc.{name}.v1");
+            let _ = decode_json(&encoding, &garbage);
+        }
+    }
+    // Non-finite floats become null rather than failing.
+    let mut f = sample();
+    f.force_n = f64::NAN;
+    let decoded = decode_json(&ForceSample::encoding(), &f.encode()).unwrap();
+    assert!(decoded.value["force_n"].is_null());
+}

@@ -1,0 +1,743 @@
+//! `hmc bench-net`: what the distributed system costs per tick, printed (a
+//! benchmark, not a test).
+//!
+//! For each set of Zenoh options it measures, with the same configuration:
+//!
+//! 1. the raw Zenoh pattern of the lockstep loop: this process publishes one
+//!    message to each of two replier processes per tick and waits for both
+//!    answers (subscriber callbacks feeding a std channel, as in the plant); each
+//!    replier answers inside its subscriber callback (as the agents do);
+//! 2. the real system in lockstep: `hmc launch` (plant, both agents and the
+//!    supervisor as processes, learning on), timed by the plant's tick loop
+//!    (the `wall_s` of its `run done` log line).
+//!
+//! The repliers are this binary again, started with the hidden `--replier`
+//! flag; they exit by themselves when the benchmark's liveliness token goes
+//! away or after a silence, and are killed at the end anyway.
+
+use anyhow::{bail, Context};
+use clap::{Args, ValueEnum};
+use hmc::net::{self, ZenohArgs, ZenohMode};
+use hmc_protocol::{ForceSample, Header};
+use std::io::{Read, Write};
+use std::path::Path;
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{self, RecvTimeoutError};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+use zenoh::sample::SampleKind;
+use zenoh::Wait;
+
+/// The figures' target: the real system at most this many times the raw pattern per tick.
+const TARGET_RATIO: f64 = 1.2;
+/// The figures' target: this many seconds of tick loop for 12,000 ticks.
+const TARGET_S_PER_12K: f64 = 3.0;
+/// How long one tick of the raw pattern may wait for its answers.
+const TICK_TIMEOUT: Duration = Duration::from_secs(2);
+/// How long to wait for the repliers to come up and be routed.
+const STARTUP_TIMEOUT: Duration = Duration::from_secs(15);
+/// A replier with nothing to answer for this long exits.
+const REPLIER_IDLE: Duration = Duration::from_secs(30);
+
+/// Arguments of `hmc bench-net`.
+#[derive(Debug, Args)]
+pub struct BenchNetArgs {
+    /// Measured ticks of each measurement (the lockstep trial lasts this many control ticks).
+    #[arg(long, default_value_t = 12_000)]
+    pub ticks: u64,
+    /// Unmeasured ticks of the raw pattern before the measured ones.
+    #[arg(long, default_value_t = 1_000)]
+    pub warmup: u64,
+    /// Zenoh option sets to try, in this order (comma-separated).
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_values_t = [Variant::Default, Variant::NoQos, Variant::Lowlatency, Variant::NoBatching]
+    )]
+    pub options: Vec<Variant>,
+    /// Another Zenoh configuration key for every process of every measurement (repeatable).
+    #[arg(long = "cfg", value_name = "KEY:VALUE")]
+    pub cfg: Vec<String>,
+    /// Measure only the raw pattern (skip `hmc launch`).
+    #[arg(long)]
+    pub raw_only: bool,
+    /// Internal: be replier 1 or 2 of the raw pattern (the benchmark starts them).
+    #[arg(long, hide = true, value_parser = clap::value_parser!(u8).range(1..=2))]
+    pub replier: Option<u8>,
+    /// Internal: the benchmark's endpoint, for a replier.
+    #[arg(long, hide = true, requires = "replier")]
+    pub endpoint: Option<String>,
+    /// Internal: the key-expression namespace of the raw pattern, for a replier.
+    #[arg(long, hide = true, requires = "replier")]
+    pub namespace: Option<String>,
+}
+
+/// A set of Zenoh options to measure.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Variant {
+    /// Zenoh's defaults.
+    Default,
+    /// `transport/unicast/qos/enabled:false` (one priority queue instead of eight).
+    NoQos,
+    /// `transport/unicast/lowlatency:true` with the `transport/unicast/qos/enabled:false` it requires.
+    Lowlatency,
+    /// `transport/link/tx/batching/enabled:false` (no adaptive batching).
+    NoBatching,
+}
+
+impl Variant {
+    /// The variant's name on the command line.
+    fn name(self) -> &'static str {
+        match self {
+            Variant::Default => "default",
+            Variant::NoQos => "no-qos",
+            Variant::Lowlatency => "lowlatency",
+            Variant::NoBatching => "no-batching",
+        }
+    }
+
+    /// The Zenoh keys of the variant, as `--cfg` values.
+    fn keys(self) -> &'static [&'static str] {
+        match self {
+            Variant::Default => &[],
+            Variant::NoQos => &["transport/unicast/qos/enabled:false"],
+            Variant::Lowlatency => &[
+                "transport/unicast/lowlatency:true",
+                "transport/unicast/qos/enabled:false",
+            ],
+            Variant::NoBatching => &["transport/link/tx/batching/enabled:false"],
+        }
+    }
+}
+
+/// Runs `hmc bench-net` (or one replier of it, with `--replier`).
+pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
+    if let Some(id) = args.replier {
+        let endpoint = args
+            .endpoint
+            .as_deref()
+            .context("--replier needs --endpoint")?;
+        let namespace = args
+            .namespace
+            .as_deref()
+            .context("--replier needs --namespace")?;
+        return replier(id, endpoint, namespace, &args.cfg);
+    }
+    if args.ticks == 0 {
+        bail!("--ticks must be at least 1");
+    }
+    if args.options.is_empty() {
+        bail!("--options: name at least one option set");
+    }
+    let exe = std::env::current_exe().context("cannot locate the hmc executable")?;
+    let rate_hz = hmc_config::Config::load(None, &[])
+        .context("the built-in configuration")?
+        .plant
+        .control_rate_hz;
+    let out_root = std::env::temp_dir().join(format!("hmc-bench-net-{}", std::process::id()));
+
+    let target_s = TARGET_S_PER_12K * args.ticks as f64 / 12_000.0;
+    println!(
+        "hmc bench-net: {} measured ticks per measurement (raw pattern after {} warm-up ticks); \
+         loopback TCP, peer mode, multicast scouting off",
+        args.ticks, args.warmup
+    );
+    println!(
+        "machine: {} cores, load average {} at start",
+        std::thread::available_parallelism().map_or(0, |n| n.get()),
+        load_average()
+    );
+    if !args.cfg.is_empty() {
+        println!("extra Zenoh keys everywhere: {}", args.cfg.join(" "));
+    }
+
+    let mut rows = Vec::new();
+    for &variant in &args.options {
+        let cfg: Vec<String> = variant
+            .keys()
+            .iter()
+            .map(|s| s.to_string())
+            .chain(args.cfg.iter().cloned())
+            .collect();
+        let shown = if variant.keys().is_empty() {
+            "(Zenoh defaults)".to_string()
+        } else {
+            variant.keys().join(" ")
+        };
+        println!("\n[{}] {shown}", variant.name());
+        let raw = raw_pattern(&exe, args.ticks, args.warmup, &cfg)
+            .with_context(|| format!("raw pattern, options {}", variant.name()))?;
+        println!(
+            "  raw:      {} ticks in {:.3} s: mean {:.0} us, p50 {:.0} us, p99 {:.0} us, max {:.0} us per tick",
+            args.ticks, raw.total_s, raw.mean_us, raw.p50_us, raw.p99_us, raw.max_us
+        );
+        std::io::stdout().flush().ok();
+        let lockstep = if args.raw_only {
+            None
+        } else {
+            let out = out_root.join(variant.name());
+            let figures = lockstep(&exe, args.ticks, rate_hz, &out, &cfg)
+                .with_context(|| format!("lockstep (hmc launch), options {}", variant.name()))?;
+            println!(
+                "  lockstep: {} ticks in {:.3} s: {:.0} us per tick ({:.1} s for the whole launch); {:.2}x raw",
+                figures.ticks,
+                figures.wall_s,
+                figures.per_tick_us(),
+                figures.launch_s,
+                figures.per_tick_us() / raw.mean_us
+            );
+            if let Some(note) = &figures.after_run {
+                println!("  note: {note}");
+            }
+            std::io::stdout().flush().ok();
+            Some(figures)
+        };
+        rows.push((variant, raw, lockstep));
+    }
+    std::fs::remove_dir_all(&out_root).ok();
+
+    println!("\nsummary (per tick: mean; lockstep = the plant's tick loop inside `hmc launch`)");
+    println!(
+        "{:<12} {:>9} {:>12} {:>11} {:>11} {:>10} {:>14} {:>14}",
+        "options",
+        "raw s",
+        "raw us/tick",
+        "raw p99 us",
+        "lockstep s",
+        "lock us/t",
+        "lockstep/raw",
+        "target"
+    );
+    for (variant, raw, lockstep) in &rows {
+        match lockstep {
+            Some(l) => {
+                let ratio = l.per_tick_us() / raw.mean_us;
+                let met = ratio <= TARGET_RATIO && l.wall_s <= target_s;
+                println!(
+                    "{:<12} {:>9.3} {:>12.0} {:>11.0} {:>11.3} {:>10.0} {:>13.2}x {:>14}",
+                    variant.name(),
+                    raw.total_s,
+                    raw.mean_us,
+                    raw.p99_us,
+                    l.wall_s,
+                    l.per_tick_us(),
+                    ratio,
+                    if met { "met" } else { "missed" }
+                );
+            }
+            None => println!(
+                "{:<12} {:>9.3} {:>12.0} {:>11.0} {:>11} {:>10} {:>14} {:>14}",
+                variant.name(),
+                raw.total_s,
+                raw.mean_us,
+                raw.p99_us,
+                "-",
+                "-",
+                "-",
+                "-"
+            ),
+        }
+    }
+    println!(
+        "target: lockstep/raw <= {TARGET_RATIO:.1}x per tick and lockstep <= {target_s:.2} s for {} ticks ({:.0} us per tick)",
+        args.ticks,
+        target_s / args.ticks as f64 * 1e6
+    );
+    Ok(())
+}
+
+/// The figures of the raw pattern.
+struct RawFigures {
+    total_s: f64,
+    mean_us: f64,
+    p50_us: f64,
+    p99_us: f64,
+    max_us: f64,
+}
+
+/// The figures of one `hmc launch`.
+struct LockstepFigures {
+    /// Ticks the plant ran.
+    ticks: u64,
+    /// The plant's tick loop (s).
+    wall_s: f64,
+    /// The whole launch, start-up and shut-down included (s).
+    launch_s: f64,
+    /// What went wrong after the tick loop, if anything.
+    after_run: Option<String>,
+}
+
+impl LockstepFigures {
+    fn per_tick_us(&self) -> f64 {
+        self.wall_s / self.ticks.max(1) as f64 * 1e6
+    }
+}
+
+/// The Zenoh arguments of one process of the raw pattern.
+fn zenoh_args(
+    namespace: &str,
+    listen: Option<&str>,
+    connect: Option<&str>,
+    cfg: &[String],
+) -> ZenohArgs {
+    let mut all = Vec::new();
+    if listen.is_none() {
+        // A replier listens nowhere: it only connects to the benchmark, as the agents do.
+        all.push("listen/endpoints:[]".to_string());
+    }
+    all.extend(cfg.iter().cloned());
+    ZenohArgs {
+        mode: Some(ZenohMode::Peer),
+        connect: connect.into_iter().map(str::to_string).collect(),
+        listen: listen.into_iter().map(str::to_string).collect(),
+        no_multicast_scouting: true,
+        cfg: all,
+        namespace: namespace.to_string(),
+    }
+}
+
+fn request_key(namespace: &str, id: u8) -> String {
+    format!("{namespace}/request/{id}")
+}
+
+fn reply_key(namespace: &str, id: u8) -> String {
+    format!("{namespace}/reply/{id}")
+}
+
+fn publisher_alive_key(namespace: &str) -> String {
+    format!("{namespace}/alive/publisher")
+}
+
+fn replier_alive_key(namespace: &str, id: u8) -> String {
+    format!("{namespace}/alive/replier/{id}")
+}
+
+/// A free TCP port on the loopback interface.
+fn free_port() -> anyhow::Result<u16> {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").context("no free loopback port")?;
+    Ok(listener.local_addr()?.port())
+}
+
+/// Child processes killed when dropped (on every path out).
+struct Children(Vec<(String, Child)>);
+
+impl Children {
+    /// Waits up to `timeout` for every child to exit by itself, then kills the rest.
+    fn finish(&mut self, timeout: Duration) {
+        let deadline = Instant::now() + timeout;
+        for (name, child) in &mut self.0 {
+            while Instant::now() < deadline && matches!(child.try_wait(), Ok(None)) {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            if matches!(child.try_wait(), Ok(None)) {
+                tracing::warn!(process = %name, "did not exit by itself: killing it");
+            }
+        }
+    }
+}
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        for (_, child) in &mut self.0 {
+            if matches!(child.try_wait(), Ok(None)) {
+                child.kill().ok();
+            }
+            child.wait().ok();
+        }
+    }
+}
+
+/// What reaches the raw pattern's loop.
+enum Event {
+    /// A replier's liveliness token appeared.
+    Ready(u8),
+    /// A replier's answer for a tick.
+    Answer(u8, u64),
+}
+
+/// Measures the raw pattern: two replier processes, one message to each per tick.
+fn raw_pattern(exe: &Path, ticks: u64, warmup: u64, cfg: &[String]) -> anyhow::Result<RawFigures> {
+    let namespace = format!("hmc-bench-net/{}", std::process::id());
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
+    let session = zenoh_args(&namespace, Some(&endpoint), None, cfg).open(None)?;
+    let (tx, events) = mpsc::channel();
+    for id in [1u8, 2] {
+        let answers = tx.clone();
+        session
+            .declare_subscriber(reply_key(&namespace, id))
+            .callback(move |sample| {
+                if let Ok(answer) = net::decode::<ForceSample>(&sample) {
+                    drop(answers.send(Event::Answer(id, answer.header.tick)));
+                }
+            })
+            .background()
+            .wait()
+            .map_err(|e| anyhow::anyhow!("cannot subscribe to reply {id}: {e}"))?;
+    }
+    let prefix = format!("{namespace}/alive/replier/");
+    session
+        .liveliness()
+        .declare_subscriber(format!("{prefix}*"))
+        .history(true)
+        .callback(move |sample| {
+            if sample.kind() == SampleKind::Put {
+                let id = sample.key_expr().as_str().strip_prefix(prefix.as_str());
+                if let Some(id) = id.and_then(|id| id.parse().ok()) {
+                    drop(tx.send(Event::Ready(id)));
+                }
+            }
+        })
+        .background()
+        .wait()
+        .map_err(|e| anyhow::anyhow!("cannot watch the repliers' liveliness: {e}"))?;
+    let requests = [
+        net::declare_publisher::<ForceSample>(&session, request_key(&namespace, 1))?,
+        net::declare_publisher::<ForceSample>(&session, request_key(&namespace, 2))?,
+    ];
+    let alive = net::declare_alive(&session, publisher_alive_key(&namespace))?;
+
+    let mut children = Children(Vec::new());
+    for id in ["1", "2"] {
+        let mut command = Command::new(exe);
+        command.args([
+            "bench-net",
+            "--replier",
+            id,
+            "--endpoint",
+            &endpoint,
+            "--namespace",
+            &namespace,
+        ]);
+        for item in cfg {
+            command.arg(format!("--cfg={item}"));
+        }
+        // Zenoh's start-up lines of each replier are noise here.
+        let log_filter = std::env::var("RUST_LOG").unwrap_or_else(|_| "warn".to_string());
+        let child = command
+            .env("RUST_LOG", log_filter)
+            .stdin(Stdio::null())
+            .spawn()
+            .with_context(|| format!("cannot start replier {id} ({})", exe.display()))?;
+        children.0.push((format!("replier {id}"), child));
+    }
+
+    let deadline = Instant::now() + STARTUP_TIMEOUT;
+    let mut ready = [false; 2];
+    while !ready.iter().all(|&r| r) {
+        let left = deadline.saturating_duration_since(Instant::now());
+        match events.recv_timeout(left) {
+            Ok(Event::Ready(id @ 1..=2)) => ready[usize::from(id - 1)] = true,
+            Ok(_) => {}
+            Err(RecvTimeoutError::Timeout) => bail!(
+                "the repliers did not come up within {} s",
+                STARTUP_TIMEOUT.as_secs()
+            ),
+            Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh session closed"),
+        }
+        for (name, child) in &mut children.0 {
+            if let Some(status) = child.try_wait()? {
+                bail!("{name} exited before it was ready ({status})");
+            }
+        }
+    }
+    for publisher in &requests {
+        net::wait_matching(publisher, STARTUP_TIMEOUT)?;
+    }
+
+    let run_id = u64::from(std::process::id());
+    let mut per_tick_us = Vec::with_capacity(ticks as usize);
+    let mut measured_from = Instant::now();
+    for tick in 0..warmup + ticks {
+        if tick == warmup {
+            measured_from = Instant::now();
+        }
+        let sent = Instant::now();
+        for publisher in &requests {
+            net::put(
+                publisher,
+                &ForceSample {
+                    header: Header::new(run_id, tick),
+                    time_s: tick as f64 * 0.01,
+                    force_n: 1.0,
+                },
+            )?;
+        }
+        let deadline = sent + TICK_TIMEOUT;
+        let mut answered = [false; 2];
+        while !answered.iter().all(|&a| a) {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match events.recv_timeout(left) {
+                Ok(Event::Answer(id @ 1..=2, of_tick)) if of_tick == tick => {
+                    answered[usize::from(id - 1)] = true;
+                }
+                Ok(_) => {}
+                Err(RecvTimeoutError::Timeout) => bail!(
+                    "no answer from replier(s) {:?} for tick {tick} within {} ms",
+                    (1..=2).filter(|&i| !answered[i - 1]).collect::<Vec<_>>(),
+                    TICK_TIMEOUT.as_millis()
+                ),
+                Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh session closed"),
+            }
+        }
+        if tick >= warmup {
+            per_tick_us.push(sent.elapsed().as_secs_f64() * 1e6);
+        }
+    }
+    let total_s = measured_from.elapsed().as_secs_f64();
+
+    // The repliers leave when the token goes; the session closes after them.
+    alive
+        .undeclare()
+        .wait()
+        .map_err(|e| anyhow::anyhow!("cannot undeclare the liveliness token: {e}"))?;
+    children.finish(Duration::from_secs(5));
+    drop(children);
+    session.close().wait().ok();
+
+    let mean_us = per_tick_us.iter().sum::<f64>() / per_tick_us.len() as f64;
+    Ok(RawFigures {
+        total_s,
+        mean_us,
+        p50_us: percentile(&mut per_tick_us, 0.5),
+        p99_us: percentile(&mut per_tick_us, 0.99),
+        max_us: percentile(&mut per_tick_us, 1.0),
+    })
+}
+
+/// One replier of the raw pattern: answers each request inside the subscriber
+/// callback, on its own reply key, until the benchmark goes away.
+fn replier(id: u8, endpoint: &str, namespace: &str, cfg: &[String]) -> anyhow::Result<()> {
+    let session = zenoh_args(namespace, None, Some(endpoint), cfg).open(None)?;
+    let reply = Arc::new(net::declare_publisher::<ForceSample>(
+        &session,
+        reply_key(namespace, id),
+    )?);
+    let answered = Arc::new(AtomicU64::new(0));
+    let (publisher, count) = (reply.clone(), answered.clone());
+    session
+        .declare_subscriber(request_key(namespace, id))
+        .callback(move |sample| {
+            if let Ok(request) = net::decode::<ForceSample>(&sample) {
+                if let Err(error) = net::put(&publisher, &request) {
+                    tracing::error!("{error:#}");
+                }
+                count.fetch_add(1, Ordering::Relaxed);
+            }
+        })
+        .background()
+        .wait()
+        .map_err(|e| anyhow::anyhow!("cannot subscribe to request {id}: {e}"))?;
+    let (tx, events) = mpsc::channel();
+    session
+        .liveliness()
+        .declare_subscriber(publisher_alive_key(namespace))
+        .history(true)
+        .callback(move |sample| {
+            tx.send(sample.kind()).ok();
+        })
+        .background()
+        .wait()
+        .map_err(|e| anyhow::anyhow!("cannot watch the benchmark's liveliness: {e}"))?;
+    net::wait_matching(&reply, STARTUP_TIMEOUT)?;
+    let _alive = net::declare_alive(&session, replier_alive_key(namespace, id))?;
+
+    let started = Instant::now();
+    let mut seen = false;
+    let (mut last_count, mut last_change) = (0, Instant::now());
+    loop {
+        match events.recv_timeout(Duration::from_millis(200)) {
+            Ok(SampleKind::Put) => seen = true,
+            Ok(SampleKind::Delete) => return Ok(()),
+            Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh session closed"),
+        }
+        if !seen && started.elapsed() > STARTUP_TIMEOUT {
+            bail!(
+                "replier {id}: the benchmark did not appear within {} s",
+                STARTUP_TIMEOUT.as_secs()
+            );
+        }
+        let count = answered.load(Ordering::Relaxed);
+        if count != last_count {
+            (last_count, last_change) = (count, Instant::now());
+        } else if last_change.elapsed() > REPLIER_IDLE {
+            bail!(
+                "replier {id}: no request for {} s, giving up",
+                REPLIER_IDLE.as_secs()
+            );
+        }
+    }
+}
+
+/// Runs `hmc launch` for `ticks` control ticks in lockstep with learning on and
+/// reads the plant's tick-loop wall time from its log.
+fn lockstep(
+    exe: &Path,
+    ticks: u64,
+    rate_hz: f64,
+    out: &Path,
+    cfg: &[String],
+) -> anyhow::Result<LockstepFigures> {
+    // The launch's own limit, generous: 5 ms per tick plus a minute of start-up.
+    let limit_s = 60.0 + ticks as f64 * 0.005;
+    let mut command = Command::new(exe);
+    command.args([
+        "launch".to_string(),
+        format!("--duration={}", ticks as f64 / rate_hz),
+        "--learning=on".to_string(),
+        "--json".to_string(),
+        format!("--out={}", out.display()),
+        format!("--timeout={limit_s}"),
+    ]);
+    for item in cfg {
+        command.arg(format!("--cfg={item}"));
+    }
+    let started = Instant::now();
+    let mut child = command
+        .env("RUST_LOG", "hmc=info")
+        .env("NO_COLOR", "1")
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .with_context(|| format!("cannot start {} launch", exe.display()))?;
+    let stdout = drain(child.stdout.take().context("launch stdout")?);
+    let stderr = drain(child.stderr.take().context("launch stderr")?);
+    let status = wait_for(&mut child, Duration::from_secs_f64(limit_s + 15.0));
+    let launch_s = started.elapsed().as_secs_f64();
+    let _summary = stdout.join().ok();
+    let log = stderr.join().unwrap_or_default();
+    let status = status?;
+    let log: Vec<String> = log.lines().map(strip_ansi).collect();
+    let Some(line) = log.iter().find(|line| line.contains("run done")) else {
+        let tail = log[log.len().saturating_sub(15)..].join("\n");
+        bail!("hmc launch ({status}) logged no `run done` line of the plant; the end of its log:\n{tail}");
+    };
+    // The tick loop ran to its end: its time stands even if a process failed
+    // while shutting down, but say so.
+    let after_run = if status.success() {
+        None
+    } else {
+        let errors: Vec<&str> = log
+            .iter()
+            .filter(|line| line.starts_with("error:") || line.contains(" ERROR "))
+            .map(String::as_str)
+            .collect();
+        Some(format!(
+            "hmc launch exited with {status} after the run: {}",
+            errors.join(" | ")
+        ))
+    };
+    let wall_s: f64 = field(line, "wall_s")
+        .context("no wall_s in the plant's `run done` line")?
+        .parse()
+        .with_context(|| format!("wall_s in {line:?}"))?;
+    let ran: u64 = field(line, "ticks")
+        .context("no ticks in the plant's `run done` line")?
+        .parse()
+        .with_context(|| format!("ticks in {line:?}"))?;
+    if ran != ticks {
+        tracing::warn!(asked = ticks, ran, "the plant ran another number of ticks");
+    }
+    Ok(LockstepFigures {
+        ticks: ran,
+        wall_s,
+        launch_s,
+        after_run,
+    })
+}
+
+/// Reads a pipe to its end on a thread (so that neither pipe fills up).
+fn drain(mut pipe: impl Read + Send + 'static) -> JoinHandle<String> {
+    std::thread::spawn(move || {
+        let mut text = String::new();
+        pipe.read_to_string(&mut text).ok();
+        text
+    })
+}
+
+/// Waits for `child` up to `limit`, then kills it.
+fn wait_for(child: &mut Child, limit: Duration) -> anyhow::Result<ExitStatus> {
+    let deadline = Instant::now() + limit;
+    loop {
+        if let Some(status) = child.try_wait().context("waiting for hmc launch")? {
+            return Ok(status);
+        }
+        if Instant::now() >= deadline {
+            child.kill().ok();
+            child.wait().ok();
+            bail!("hmc launch did not end within {:.0} s", limit.as_secs_f64());
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// `line` without its ANSI escape sequences (CSI: `ESC [ ... final byte`).
+fn strip_ansi(line: &str) -> String {
+    let mut text = String::with_capacity(line.len());
+    let mut chars = line.chars().peekable();
+    while let Some(c) = chars.next() {
+        if c != '\u{1b}' {
+            text.push(c);
+            continue;
+        }
+        if chars.peek() == Some(&'[') {
+            chars.next();
+            for c in chars.by_ref() {
+                if ('@'..='~').contains(&c) {
+                    break;
+                }
+            }
+        }
+    }
+    text
+}
+
+/// The value of a `name=value` field of a tracing log line.
+fn field<'a>(line: &'a str, name: &str) -> Option<&'a str> {
+    line.split_whitespace()
+        .find_map(|word| word.strip_prefix(name)?.strip_prefix('='))
+}
+
+/// The `q` quantile of `values` (nearest rank); 0 for none.
+fn percentile(values: &mut [f64], q: f64) -> f64 {
+    if values.is_empty() {
+        return 0.0;
+    }
+    values.sort_by(f64::total_cmp);
+    let rank = ((values.len() as f64 * q).ceil() as usize).clamp(1, values.len());
+    values[rank - 1]
+}
+
+/// The first three fields of `/proc/loadavg`, or "unknown".
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .map(|text| {
+            text.split_whitespace()
+                .take(3)
+                .collect::<Vec<_>>()
+                .join(" ")
+        })
+        .unwrap_or_else(|| "unknown".to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reads_the_plants_run_done_line() {
+        let line = "\u{1b}[2m2024-01-01T00:00:00Z\u{1b}[0m \u{1b}[32m INFO\u{1b}[0m \
+                    \u{1b}[2mhmc::plant_node\u{1b}[0m\u{1b}[2m:\u{1b}[0m run done \
+                    \u{1b}[3mrun_id\u{1b}[0m\u{1b}[2m=\u{1b}[0m7 \u{1b}[3mticks\u{1b}[0m\u{1b}[2m=\u{1b}[0m12000 \
+                    \u{1b}[3mwall_s\u{1b}[0m\u{1b}[2m=\u{1b}[0m2.75";
+        let line = strip_ansi(line);
+        assert_eq!(field(&line, "wall_s"), Some("2.75"));
+        assert_eq!(field(&line, "ticks"), Some("12000"));
+        assert_eq!(field(&line, "run_id"), Some("7"));
+    }
+}

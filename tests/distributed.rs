@@ -1,0 +1,309 @@
+//! The distributed system, as real processes on loopback: the plant, two agents
+//! and the supervisor over Zenoh, against the in-process simulation.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+const HMC: &str = env!("CARGO_BIN_EXE_hmc");
+const PLANT: &str = env!("CARGO_BIN_EXE_hmc-plant");
+const AGENT: &str = env!("CARGO_BIN_EXE_hmc-agent");
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("hmc-dist-{}-{name}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Runs a command to completion, failing the test if it takes longer than `limit`.
+fn run_with_limit(command: &mut Command, limit: Duration) -> Output {
+    let mut child = command
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn");
+    let started = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if started.elapsed() > limit {
+            child.kill().ok();
+            panic!("{command:?} still running after {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().unwrap()
+}
+
+fn json_of(output: &Output) -> serde_json::Value {
+    let text = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        output.status.success(),
+        "failed: {}\n{}",
+        output.status,
+        String::from_utf8_lossy(&output.stderr)
+    );
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("not JSON ({e}): {text}"))
+}
+
+fn simulate(args: &[&str]) -> serde_json::Value {
+    json_of(&run_with_limit(
+        Command::new(HMC).arg("simulate").arg("--json").args(args),
+        Duration::from_secs(60),
+    ))
+}
+
+fn launch(out: &Path, args: &[&str]) -> serde_json::Value {
+    json_of(&run_with_limit(
+        Command::new(HMC)
+            .arg("launch")
+            .arg("--json")
+            .arg(format!("--out={}", out.display()))
+            .args(args),
+        Duration::from_secs(120),
+    ))
+}
+
+/// The typical trial of the paper through `hmc launch` gives, bit for bit, the
+/// numbers of `hmc simulate`; the run is recorded as MCAP and CSV.
+#[test]
+fn typical_trial_through_launch_equals_in_process() {
+    let out = scratch("typical");
+    let distributed = launch(&out, &[]);
+    let in_process = simulate(&[]);
+    assert_eq!(distributed, in_process);
+    // Learning worked: far below the baseline's 8.7 N.
+    assert!(
+        distributed["rms_interaction_n"].as_f64().unwrap() < 3.0,
+        "{distributed}"
+    );
+
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary, in_process);
+    let csv = std::fs::read_to_string(out.join("ticks.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + 12_000, "header + one row per tick");
+
+    let mcap = std::fs::read(out.join("run.mcap")).unwrap();
+    let mut per_topic = std::collections::BTreeMap::<String, usize>::new();
+    for message in mcap::MessageStream::new(&mcap).unwrap() {
+        let message = message.unwrap();
+        assert_eq!(message.channel.message_encoding, "json");
+        let schema = message.channel.schema.as_ref().unwrap();
+        assert_eq!(schema.encoding, "jsonschema");
+        serde_json::from_slice::<serde_json::Value>(&message.data).unwrap();
+        *per_topic.entry(message.channel.topic.clone()).or_default() += 1;
+    }
+    for topic in [
+        "hmc/plant/state",
+        "hmc/plant/force/1",
+        "hmc/plant/force/2",
+        "hmc/agent/1/correction",
+        "hmc/agent/2/correction",
+        "hmc/supervisor/tick",
+    ] {
+        assert_eq!(
+            per_topic.get(topic),
+            Some(&12_000),
+            "{topic}: {per_topic:?}"
+        );
+    }
+    assert!(!out.join("run.mcap.partial").exists());
+    std::fs::remove_dir_all(out).ok();
+}
+
+/// The supervisor hands its configuration and seed to the other processes:
+/// another seed, net size and object give the in-process numbers too, and
+/// different ones than the defaults.
+#[test]
+fn lockstep_hands_out_config_and_seed() {
+    let out = scratch("config");
+    let args = [
+        "--duration=30",
+        "--seed=7",
+        "--learning=on",
+        "--set=agent.hidden_units=6",
+        "--set=plant.object.mass_kg=0.5",
+    ];
+    let distributed = launch(&out, &args);
+    assert_eq!(distributed, simulate(&args));
+    assert_ne!(distributed, simulate(&["--duration=30", "--learning=on"]));
+    std::fs::remove_dir_all(out).ok();
+}
+
+/// Every child is killed when the test ends, whatever happens.
+struct Processes(Vec<(String, Child)>);
+
+impl Drop for Processes {
+    fn drop(&mut self) {
+        for (_, child) in &mut self.0 {
+            child.kill().ok();
+            child.wait().ok();
+        }
+    }
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn wait_exit(child: &mut Child, limit: Duration) -> Option<std::process::ExitStatus> {
+    let started = Instant::now();
+    while started.elapsed() < limit {
+        if let Some(status) = child.try_wait().unwrap() {
+            return Some(status);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    None
+}
+
+fn stderr_of(child: &mut Child) -> String {
+    use std::io::Read;
+    let mut text = String::new();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut text)
+        .unwrap();
+    text
+}
+
+/// Processes started by hand (as on several terminals): an agent killed in the
+/// middle of a lockstep run makes the plant and the supervisor stop with an
+/// error that names it, instead of hanging.
+#[test]
+fn an_agent_killed_mid_run_stops_plant_and_supervisor_with_a_clear_error() {
+    let out = scratch("kill");
+    let namespace = format!("hmc-kill-{}", std::process::id());
+    let plant_endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let supervisor_endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let common = [
+        "--mode",
+        "peer",
+        "--no-multicast-scouting",
+        "--namespace",
+        &namespace,
+    ];
+    let start = |program: &str, args: &[&str]| {
+        // A subcommand (`supervise`) must come before the flags.
+        let (subcommand, args) = match args.first() {
+            Some(&"supervise") => (Some("supervise"), &args[1..]),
+            _ => (None, args),
+        };
+        Command::new(program)
+            .args(subcommand)
+            .args(common)
+            .args(args)
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let mut processes = Processes(vec![
+        (
+            "plant".into(),
+            start(PLANT, &["-l", &plant_endpoint, "--wait-timeout=30"]),
+        ),
+        (
+            "agent 1".into(),
+            start(
+                AGENT,
+                &["--id=1", "-e", &plant_endpoint, "-e", &supervisor_endpoint],
+            ),
+        ),
+        (
+            "agent 2".into(),
+            start(
+                AGENT,
+                &["--id=2", "-e", &plant_endpoint, "-e", &supervisor_endpoint],
+            ),
+        ),
+    ]);
+    let supervisor_out = format!("--out={}", out.display());
+    processes.0.push((
+        "supervisor".into(),
+        start(
+            HMC,
+            &[
+                "supervise",
+                "-l",
+                &supervisor_endpoint,
+                "-e",
+                &plant_endpoint,
+                "--tick-timeout-ms=1000",
+                &supervisor_out,
+            ],
+        ),
+    ));
+
+    // Wait until ticks are being recorded, then kill agent 2.
+    let partial = out.join("ticks.csv.partial");
+    let started = Instant::now();
+    while std::fs::metadata(&partial).map_or(0, |m| m.len()) < 50_000 {
+        assert!(
+            started.elapsed() < Duration::from_secs(30),
+            "the run never started"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let killed_at = Instant::now();
+    processes.0[2].1.kill().unwrap();
+
+    let plant_status =
+        wait_exit(&mut processes.0[0].1, Duration::from_secs(10)).expect("the plant hangs");
+    let supervisor_status =
+        wait_exit(&mut processes.0[3].1, Duration::from_secs(10)).expect("the supervisor hangs");
+    let detected = killed_at.elapsed();
+    assert!(!plant_status.success());
+    assert!(!supervisor_status.success());
+    let plant_says = stderr_of(&mut processes.0[0].1);
+    let supervisor_says = stderr_of(&mut processes.0[3].1);
+    assert!(plant_says.contains("agent 2"), "plant: {plant_says}");
+    assert!(
+        supervisor_says.contains("agent 2"),
+        "supervisor: {supervisor_says}"
+    );
+    println!("detected in {detected:?}\nplant: {plant_says}\nsupervisor: {supervisor_says}");
+    // The recording made so far is still there to read.
+    assert!(std::fs::metadata(&partial).unwrap().len() > 50_000);
+    // Agent 1 exits by itself too (the plant went away).
+    wait_exit(&mut processes.0[1].1, Duration::from_secs(10)).expect("agent 1 hangs");
+    drop(processes);
+    std::fs::remove_dir_all(out).ok();
+}
+
+/// Real-time mode paces the plant by the wall clock and reports its figures.
+#[test]
+fn realtime_mode_runs_at_the_control_rate() {
+    let out = scratch("realtime");
+    let started = Instant::now();
+    let summary = launch(&out, &["--clock=realtime", "--duration=3", "--learning=on"]);
+    let elapsed = started.elapsed();
+    assert!(
+        elapsed >= Duration::from_secs(3),
+        "3 s of plant time took {elapsed:?}"
+    );
+    assert_eq!(summary["samples"], 300);
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("realtime.json")).unwrap()).unwrap();
+    for key in [
+        "missed_ticks",
+        "late_corrections",
+        "missing_corrections",
+        "latency_p50_us",
+        "latency_p99_us",
+        "latency_max_us",
+    ] {
+        assert!(report.get(key).is_some(), "{key}: {report}");
+    }
+    let p50 = report["latency_p50_us"].as_f64().unwrap();
+    assert!(p50 > 0.0 && p50 < 5_000.0, "{report}");
+    std::fs::remove_dir_all(out).ok();
+}
