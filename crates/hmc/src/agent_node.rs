@@ -133,7 +133,7 @@ pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
                 }
             }
             Event::Command(Command {
-                kind: CommandKind::Stop,
+                kind: CommandKind::Stop { .. },
                 ..
             }) => {
                 tracing::info!(id, "stop: exiting");

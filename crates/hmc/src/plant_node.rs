@@ -75,7 +75,7 @@ pub fn run(args: &PlantArgs) -> anyhow::Result<()> {
                 kind: CommandKind::Start(spec),
             } => (header.run_id, spec),
             Command {
-                kind: CommandKind::Stop,
+                kind: CommandKind::Stop { .. },
                 ..
             } => {
                 tracing::info!("stop: exiting");
@@ -244,7 +244,7 @@ fn wait_for_agents(io: &PlantIo, run_id: u64, timeout: Duration) -> anyhow::Resu
             }
             Ok(Input::AgentLeft(id)) => bail!("agent {id} went away before the run began"),
             Ok(Input::Command(Command {
-                kind: CommandKind::Stop,
+                kind: CommandKind::Stop { .. },
                 ..
             })) => {
                 bail!("stopped by the supervisor before the run began")
@@ -293,7 +293,7 @@ fn serve_run(
                 kind: CommandKind::Go,
             } if header.run_id == run_id => break,
             Command {
-                kind: CommandKind::Stop,
+                kind: CommandKind::Stop { .. },
                 ..
             } => bail!("stopped by the supervisor before the run began"),
             _ => continue,
@@ -423,10 +423,10 @@ impl Run<'_> {
                         bail!("agent {id} went away (its liveliness token was dropped) at tick {tick}")
                     }
                     Ok(Input::Command(Command {
-                        kind: CommandKind::Stop,
+                        kind: CommandKind::Stop { reason },
                         ..
                     })) => {
-                        bail!("stopped by the supervisor at tick {tick}")
+                        bail!("stopped by the supervisor at tick {tick}: {reason}")
                     }
                     Ok(Input::Command(_) | Input::AgentReady { .. }) => {}
                     Err(RecvTimeoutError::Timeout) => {
@@ -506,10 +506,10 @@ impl Run<'_> {
                         bail!("agent {id} went away (its liveliness token was dropped) at tick {tick}")
                     }
                     Input::Command(Command {
-                        kind: CommandKind::Stop,
+                        kind: CommandKind::Stop { reason },
                         ..
                     }) => {
-                        bail!("stopped by the supervisor at tick {tick}")
+                        bail!("stopped by the supervisor at tick {tick}: {reason}")
                     }
                     Input::Command(_) | Input::AgentReady { .. } => {}
                 }

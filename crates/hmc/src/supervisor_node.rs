@@ -228,7 +228,13 @@ pub fn supervise(
     // Whatever happened, tell every process to stop.
     let stop = Command {
         header: Header::new(run_id, 0),
-        kind: CommandKind::Stop,
+        kind: CommandKind::Stop {
+            reason: result
+                .as_ref()
+                .err()
+                .map(|e| format!("{e:#}"))
+                .unwrap_or_default(),
+        },
     };
     net::put(&io.command, &stop).ok();
     io.rejects.log_summary("supervisor");

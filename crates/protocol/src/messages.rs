@@ -167,8 +167,11 @@ pub enum CommandKind {
     Start(RunSpec),
     /// Every process is ready: begin ticking.
     Go,
-    /// End the run and exit.
-    Stop,
+    /// End the run and exit; `reason` is empty after a normal end.
+    Stop {
+        /// Why the supervisor stops the run early, if it does.
+        reason: String,
+    },
 }
 
 /// A command of the supervisor.
