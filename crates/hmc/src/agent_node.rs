@@ -106,6 +106,9 @@ pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
     let result = (|| loop {
         let event = match events.recv_timeout(wait) {
             Ok(event) => event,
+            // During a run, commands are rare (the plant's departure is watched
+            // instead); the timeout bounds only the wait for a run to begin.
+            Err(RecvTimeoutError::Timeout) if active.lock().expect("agent lock").is_some() => continue,
             Err(RecvTimeoutError::Timeout) => {
                 bail!(
                     "no command from the supervisor within {:.0} s",

@@ -342,14 +342,11 @@ enum Checked {
 }
 
 impl Run<'_> {
-    /// Publishes the state and both forces of the current tick; returns when.
+    /// Publishes both forces of the current tick (the critical path first), then
+    /// the full state for the supervisor; returns when the forces left.
     fn publish_tick(&self) -> anyhow::Result<Instant> {
         let observation = self.plant.observe();
         let header = Header::new(self.run_id, observation.tick);
-        net::put(
-            &self.io.state,
-            &PlantState::new(self.run_id, &observation, self.plant.end_stop_steps()),
-        )?;
         let sent = Instant::now();
         for (publisher, force_n) in self
             .io
@@ -366,6 +363,10 @@ impl Run<'_> {
                 },
             )?;
         }
+        net::put(
+            &self.io.state,
+            &PlantState::new(self.run_id, &observation, self.plant.end_stop_steps()),
+        )?;
         Ok(sent)
     }
 
