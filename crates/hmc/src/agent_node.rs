@@ -64,16 +64,12 @@ pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
 
     subscribe_force(&session, &keys, id, &active, &correction, &rejects)?;
     let commands = tx.clone();
-    let refused = rejects.clone();
-    session
-        .declare_subscriber(keys.command())
-        .callback(move |sample| match net::decode::<Command>(&sample) {
-            Ok(command) => drop(commands.send(Event::Command(command))),
-            Err(error) => refused.reject("malformed command", error),
-        })
-        .background()
-        .wait()
-        .map_err(|e| anyhow::anyhow!("cannot subscribe to commands: {e}"))?;
+    net::subscribe(
+        &session,
+        keys.command(),
+        &rejects,
+        move |command: Command| drop(commands.send(Event::Command(command))),
+    )?;
     session
         .liveliness()
         .declare_subscriber(keys.alive(Role::Plant))
@@ -108,7 +104,9 @@ pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
             Ok(event) => event,
             // During a run, commands are rare (the plant's departure is watched
             // instead); the timeout bounds only the wait for a run to begin.
-            Err(RecvTimeoutError::Timeout) if active.lock().expect("agent lock").is_some() => continue,
+            Err(RecvTimeoutError::Timeout) if active.lock().expect("agent lock").is_some() => {
+                continue
+            }
             Err(RecvTimeoutError::Timeout) => {
                 bail!(
                     "no command from the supervisor within {:.0} s",
@@ -119,20 +117,33 @@ pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
         };
         match event {
             Event::PlantLeft => {
-                let running = active
-                    .lock()
-                    .expect("agent lock")
-                    .as_ref()
-                    .map(|run| (run.run_id, run.last_tick));
-                if let Some((run_id, tick)) = running {
-                    report(
-                        run_id,
-                        StatusKind::Failed {
-                            message: format!("agent {id}: the plant went away"),
-                        },
+                let running = active.lock().expect("agent lock").as_ref().map(|run| {
+                    let ticks = run.config.trial.ticks(run.config.plant.control_rate_hz);
+                    (
+                        run.run_id,
+                        run.last_tick,
+                        run.last_tick.is_some_and(|t| t + 1 >= ticks),
                     )
-                    .ok();
-                    bail!("the plant went away during run {run_id} (last force at tick {tick:?})");
+                });
+                match running {
+                    // The plant leaves after the last tick of a finished run: normal.
+                    Some((run_id, _, true)) => {
+                        tracing::info!(id, run_id, "the plant finished its run and left: exiting");
+                        return Ok(());
+                    }
+                    Some((run_id, tick, false)) => {
+                        report(
+                            run_id,
+                            StatusKind::Failed {
+                                message: format!("agent {id}: the plant went away"),
+                            },
+                        )
+                        .ok();
+                        bail!(
+                            "the plant went away during run {run_id} (last force at tick {tick:?})"
+                        );
+                    }
+                    None => {}
                 }
             }
             Event::Command(Command {

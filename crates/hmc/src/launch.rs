@@ -66,6 +66,9 @@ impl TrialArgs {
     }
 }
 
+/// Index of the supervisor among the launched processes (plant, supervisor, agents).
+const SUPERVISOR: usize = 1;
+
 /// A free TCP port on the loopback interface.
 fn free_port() -> anyhow::Result<u16> {
     let listener = std::net::TcpListener::bind("127.0.0.1:0").context("no free loopback port")?;
@@ -135,6 +138,17 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
         "plant",
         &common(&["-l", &plant_endpoint]),
     )?];
+    // The supervisor before the agents: they connect to it.
+    let mut words = vec!["supervise".to_string()];
+    words.extend(common(&["-l", &supervisor_endpoint, "-e", &plant_endpoint]));
+    if let Some(file) = &args.config_file {
+        words.push(format!("--config={}", file.display()));
+    }
+    for item in &args.overrides {
+        words.push(format!("--set={item}"));
+    }
+    words.extend(args.trial.to_args());
+    processes.push(spawn(&dir, "hmc", "supervisor", &words)?);
     for id in ["1", "2"] {
         // Agents listen nowhere and connect only to the plant and the
         // supervisor: they have no link to each other.
@@ -150,27 +164,20 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
         ]);
         processes.push(spawn(&dir, "hmc-agent", &format!("agent {id}"), &words)?);
     }
-    let mut words = vec!["supervise".to_string()];
-    words.extend(common(&["-l", &supervisor_endpoint, "-e", &plant_endpoint]));
-    if let Some(file) = &args.config_file {
-        words.push(format!("--config={}", file.display()));
-    }
-    for item in &args.overrides {
-        words.push(format!("--set={item}"));
-    }
-    words.extend(args.trial.to_args());
-    processes.push(spawn(&dir, "hmc", "supervisor", &words)?);
 
-    let outcome = watch(&mut processes, Duration::from_secs_f64(args.timeout));
+    let outcome = watch(
+        &mut processes,
+        SUPERVISOR,
+        Duration::from_secs_f64(args.timeout),
+    );
     stop_all(&mut processes);
     outcome
 }
 
 /// Waits until the supervisor ends (then gives the others 5 s to follow) or a
 /// process fails or the time limit passes.
-fn watch(processes: &mut [Process], limit: Duration) -> anyhow::Result<()> {
+fn watch(processes: &mut [Process], supervisor: usize, limit: Duration) -> anyhow::Result<()> {
     let started = Instant::now();
-    let supervisor = processes.len() - 1;
     let mut grace: Option<Instant> = None;
     loop {
         for p in processes.iter_mut().filter(|p| p.status.is_none()) {

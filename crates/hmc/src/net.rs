@@ -167,3 +167,145 @@ pub fn declare_alive(
         .map_err(|e| anyhow::anyhow!("cannot declare liveliness token {key}: {e}"))
         .context("liveliness")
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::PathBuf;
+
+    /// The Zenoh configuration files of `launch/zenoh/` (see docs/multi-host.md).
+    fn launch_files() -> Vec<PathBuf> {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../launch/zenoh");
+        let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+            .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+            .map(|entry| entry.unwrap().path())
+            .filter(|path| path.extension().is_some_and(|e| e == "json5"))
+            .collect();
+        files.sort();
+        files
+    }
+
+    fn get(config: &zenoh::Config, key: &str) -> String {
+        config
+            .get_json(key)
+            .unwrap_or_else(|e| panic!("{key}: {e}"))
+    }
+
+    #[test]
+    fn every_launch_file_loads_with_the_intended_settings() {
+        let files = launch_files();
+        let names: Vec<String> = files
+            .iter()
+            .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
+            .collect();
+        assert_eq!(
+            names,
+            [
+                "agent-peer.json5",
+                "client.json5",
+                "plant-peer.json5",
+                "router.json5",
+                "supervisor-peer.json5"
+            ]
+        );
+        for (path, name) in files.iter().zip(&names) {
+            let config = ZenohArgs::default()
+                .zenoh_config(Some(path))
+                .unwrap_or_else(|e| panic!("{name}: {e:#}"));
+            assert_eq!(
+                get(&config, "scouting/multicast/enabled"),
+                "false",
+                "{name}"
+            );
+            let (mode, listen) = match name.as_str() {
+                "plant-peer.json5" => ("peer", r#"["tcp/0.0.0.0:7447"]"#),
+                "supervisor-peer.json5" => ("peer", r#"["tcp/0.0.0.0:7448"]"#),
+                "agent-peer.json5" => ("peer", "[]"),
+                "router.json5" => ("router", r#"["tcp/0.0.0.0:7447"]"#),
+                "client.json5" => ("client", "[]"),
+                other => panic!("unexpected file {other}"),
+            };
+            assert_eq!(get(&config, "mode"), format!("\"{mode}\""), "{name}");
+            // No file names a host: connect endpoints come with -e.
+            assert_eq!(get(&config, "connect/endpoints"), "[]", "{name}");
+            if name != "client.json5" {
+                assert_eq!(get(&config, "listen/endpoints"), listen, "{name}");
+            }
+        }
+    }
+
+    #[test]
+    fn flags_win_over_a_launch_file() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../launch/zenoh");
+        let flags = ZenohArgs {
+            connect: vec![
+                "tcp/198.51.100.1:7447".to_string(),
+                "tcp/198.51.100.4:7448".to_string(),
+            ],
+            listen: vec!["tcp/198.51.100.2:7449".to_string()],
+            ..ZenohArgs::default()
+        };
+        let config = flags
+            .zenoh_config(Some(&dir.join("agent-peer.json5")))
+            .unwrap();
+        assert_eq!(
+            get(&config, "connect/endpoints"),
+            r#"["tcp/198.51.100.1:7447","tcp/198.51.100.4:7448"]"#
+        );
+        assert_eq!(
+            get(&config, "listen/endpoints"),
+            r#"["tcp/198.51.100.2:7449"]"#
+        );
+
+        let client = ZenohArgs {
+            connect: vec!["tcp/198.51.100.10:7447".to_string()],
+            ..ZenohArgs::default()
+        }
+        .zenoh_config(Some(&dir.join("client.json5")))
+        .unwrap();
+        assert_eq!(get(&client, "mode"), "\"client\"");
+        assert_eq!(get(&client, "connect/timeout_ms"), "30000");
+        assert_eq!(
+            get(&client, "connect/endpoints"),
+            r#"["tcp/198.51.100.10:7447"]"#
+        );
+    }
+
+    #[test]
+    fn a_per_mode_endpoint_object_parses_too() {
+        let path = std::env::temp_dir().join(format!("hmc-per-mode-{}.json5", std::process::id()));
+        std::fs::write(
+            &path,
+            r#"{ mode: "peer", listen: { endpoints: { peer: ["tcp/127.0.0.1:0"], router: ["tcp/127.0.0.1:7447"] } } }"#,
+        )
+        .unwrap();
+        let config = ZenohArgs::default().zenoh_config(Some(&path));
+        std::fs::remove_file(&path).ok();
+        let listen = get(&config.unwrap(), "listen/endpoints");
+        assert!(
+            listen.contains("\"peer\":[\"tcp/127.0.0.1:0\"]"),
+            "{listen}"
+        );
+    }
+}
+
+/// Subscribes to `key` in the background: each sample that decodes as `M` goes to
+/// `deliver`; one that does not is refused and counted in `rejects`.
+pub fn subscribe<M: Message>(
+    session: &Session,
+    key: String,
+    rejects: &std::sync::Arc<crate::rejects::Rejects>,
+    deliver: impl Fn(M) + Send + Sync + 'static,
+) -> anyhow::Result<()> {
+    let rejects = rejects.clone();
+    let cause = format!("malformed {}", M::NAME);
+    session
+        .declare_subscriber(key.clone())
+        .callback(move |sample| match decode::<M>(&sample) {
+            Ok(message) => deliver(message),
+            Err(error) => rejects.reject(&cause, error),
+        })
+        .background()
+        .wait()
+        .map_err(|e| anyhow::anyhow!("cannot subscribe to {key}: {e}"))
+}

@@ -115,58 +115,36 @@ fn declare(session: &Session, keys: &Keys) -> anyhow::Result<PlantIo> {
     let rejects = Arc::new(Rejects::default());
 
     let commands = tx.clone();
-    let refused = rejects.clone();
-    session
-        .declare_subscriber(keys.command())
-        .callback(move |sample| match net::decode::<Command>(&sample) {
-            Ok(command) => drop(commands.send(Input::Command(command))),
-            Err(error) => refused.reject("malformed command", error),
-        })
-        .background()
-        .wait()
-        .map_err(|e| anyhow::anyhow!("cannot subscribe to commands: {e}"))?;
-
+    net::subscribe(
+        session,
+        keys.command(),
+        &rejects,
+        move |command: Command| drop(commands.send(Input::Command(command))),
+    )?;
     for id in [1, 2] {
         let corrections: Sender<Input> = tx.clone();
-        let refused = rejects.clone();
-        session
-            .declare_subscriber(keys.correction(id))
-            .callback(move |sample| {
-                let received = Instant::now();
-                match net::decode::<Correction>(&sample) {
-                    Ok(correction) => drop(corrections.send(Input::Correction {
-                        id,
-                        correction,
-                        received,
-                    })),
-                    Err(error) => refused.reject("malformed correction", error),
-                }
-            })
-            .background()
-            .wait()
-            .map_err(|e| anyhow::anyhow!("cannot subscribe to corrections: {e}"))?;
-    }
-
-    for id in [1, 2] {
+        net::subscribe(session, keys.correction(id), &rejects, move |correction| {
+            let received = Instant::now();
+            drop(corrections.send(Input::Correction {
+                id,
+                correction,
+                received,
+            }))
+        })?;
         let statuses = tx.clone();
-        let refused = rejects.clone();
-        session
-            .declare_subscriber(keys.status(Role::Agent(id)))
-            .callback(move |sample| match net::decode::<Status>(&sample) {
-                Ok(Status {
-                    header,
-                    kind: StatusKind::Ready,
-                    ..
-                }) => drop(statuses.send(Input::AgentReady {
-                    id,
-                    run_id: header.run_id,
-                })),
-                Ok(_) => {}
-                Err(error) => refused.reject("malformed status", error),
-            })
-            .background()
-            .wait()
-            .map_err(|e| anyhow::anyhow!("cannot subscribe to the agents' status: {e}"))?;
+        net::subscribe(
+            session,
+            keys.status(Role::Agent(id)),
+            &rejects,
+            move |status: Status| {
+                if status.kind == StatusKind::Ready {
+                    drop(statuses.send(Input::AgentReady {
+                        id,
+                        run_id: status.header.run_id,
+                    }))
+                }
+            },
+        )?;
     }
 
     let departures = tx;

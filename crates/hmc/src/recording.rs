@@ -121,17 +121,23 @@ impl Recording {
     }
 
     /// Records one tick: the wire messages it consisted of and the combined row.
+    /// The force samples, which only agent `i` subscribes to, are rebuilt from
+    /// the plant's state message, which carries the same readings.
     pub fn record(
         &mut self,
         tick: &TickRecord,
         state: &PlantState,
-        forces: [&ForceSample; 2],
         corrections: [Option<&Correction>; 2],
     ) -> anyhow::Result<()> {
         let log_time = (tick.observation.time_s * 1e9).round() as u64;
         self.write(self.channels.state, log_time, state)?;
         for i in 0..2 {
-            self.write(self.channels.forces[i], log_time, forces[i])?;
+            let force = ForceSample {
+                header: state.header,
+                time_s: state.time_s,
+                force_n: [state.f1_n, state.f2_n][i],
+            };
+            self.write(self.channels.forces[i], log_time, &force)?;
             if let Some(correction) = corrections[i] {
                 self.write(self.channels.corrections[i], log_time, correction)?;
             }

@@ -12,8 +12,8 @@ use clap::{Args, ValueEnum};
 use hmc_agent::AgentId;
 use hmc_config::Config;
 use hmc_protocol::{
-    Clock, Command, CommandKind, Correction, DoneReport, ForceSample, Header, PlantState, Role,
-    RunSpec, Status, StatusKind,
+    Clock, Command, CommandKind, Correction, DoneReport, Header, PlantState, Role, RunSpec, Status,
+    StatusKind,
 };
 use hmc_supervisor::{TickRecord, TrialRecorder, TrialSummary};
 use std::collections::{BTreeMap, BTreeSet};
@@ -79,7 +79,6 @@ enum Event {
     Alive(Role),
     Left(Role),
     State(PlantState),
-    Force(AgentId, ForceSample),
     Correction(AgentId, Correction),
     Status(Status),
 }
@@ -88,15 +87,12 @@ enum Event {
 #[derive(Default)]
 struct PartialTick {
     state: Option<PlantState>,
-    forces: [Option<ForceSample>; 2],
     corrections: [Option<Correction>; 2],
 }
 
 impl PartialTick {
     fn complete(&self) -> bool {
-        self.state.is_some()
-            && self.forces.iter().all(Option::is_some)
-            && self.corrections.iter().all(Option::is_some)
+        self.state.is_some() && self.corrections.iter().all(Option::is_some)
     }
 }
 
@@ -152,54 +148,20 @@ fn declare(session: &Session, zenoh: &ZenohArgs) -> anyhow::Result<SupervisorIo>
         .map_err(|e| fail("liveliness", e))?;
 
     let states = tx.clone();
-    let refused = rejects.clone();
-    session
-        .declare_subscriber(keys.plant_state())
-        .callback(move |sample| match net::decode::<PlantState>(&sample) {
-            Ok(state) => drop(states.send(Event::State(state))),
-            Err(error) => refused.reject("malformed plant state", error),
-        })
-        .background()
-        .wait()
-        .map_err(|e| fail("the plant state", e))?;
-
+    net::subscribe(session, keys.plant_state(), &rejects, move |state| {
+        drop(states.send(Event::State(state)))
+    })?;
     for id in [1, 2] {
-        let forces = tx.clone();
-        let refused = rejects.clone();
-        session
-            .declare_subscriber(keys.force(id))
-            .callback(move |sample| match net::decode::<ForceSample>(&sample) {
-                Ok(force) => drop(forces.send(Event::Force(id, force))),
-                Err(error) => refused.reject("malformed force", error),
-            })
-            .background()
-            .wait()
-            .map_err(|e| fail("the forces", e))?;
         let corrections = tx.clone();
-        let refused = rejects.clone();
-        session
-            .declare_subscriber(keys.correction(id))
-            .callback(move |sample| match net::decode::<Correction>(&sample) {
-                Ok(correction) => drop(corrections.send(Event::Correction(id, correction))),
-                Err(error) => refused.reject("malformed correction", error),
-            })
-            .background()
-            .wait()
-            .map_err(|e| fail("the corrections", e))?;
+        net::subscribe(session, keys.correction(id), &rejects, move |correction| {
+            drop(corrections.send(Event::Correction(id, correction)))
+        })?;
     }
-
     for role in PROCESSES {
         let statuses = tx.clone();
-        let refused = rejects.clone();
-        session
-            .declare_subscriber(keys.status(role))
-            .callback(move |sample| match net::decode::<Status>(&sample) {
-                Ok(status) => drop(statuses.send(Event::Status(status))),
-                Err(error) => refused.reject("malformed status", error),
-            })
-            .background()
-            .wait()
-            .map_err(|e| fail("the status reports", e))?;
+        net::subscribe(session, keys.status(role), &rejects, move |status| {
+            drop(statuses.send(Event::Status(status)))
+        })?;
     }
 
     Ok(SupervisorIo {
@@ -365,14 +327,12 @@ fn run_trial(
         while let Some(partial) = pending.get(&next_tick) {
             let overtaken = realtime
                 && (done.is_some() || pending.contains_key(&(next_tick + 2)))
-                && partial.state.is_some()
-                && partial.forces.iter().all(Option::is_some);
+                && partial.state.is_some();
             if !(partial.complete() || overtaken) {
                 break;
             }
             let partial = pending.remove(&next_tick).expect("present");
             let state = partial.state.expect("checked");
-            let forces = partial.forces.map(|f| f.expect("checked"));
             missing_corrections +=
                 partial.corrections.iter().filter(|c| c.is_none()).count() as u64;
             let record = TickRecord {
@@ -388,7 +348,6 @@ fn run_trial(
             recording.record(
                 &record,
                 &state,
-                [&forces[0], &forces[1]],
                 [
                     partial.corrections[0].as_ref(),
                     partial.corrections[1].as_ref(),
@@ -438,10 +397,6 @@ fn run_trial(
         match event {
             Event::State(state) if of_run(&state.header, "plant state") => {
                 pending.entry(state.header.tick).or_default().state = Some(state);
-            }
-            Event::Force(id, force) if of_run(&force.header, "force") => {
-                pending.entry(force.header.tick).or_default().forces[usize::from(id - 1)] =
-                    Some(force);
             }
             Event::Correction(id, correction) if of_run(&correction.header, "correction") => {
                 pending

@@ -11,6 +11,12 @@
 //!    supervisor as processes, learning on), timed by the plant's tick loop
 //!    (the `wall_s` of its `run done` log line).
 //!
+//! The raw pattern sends a `ForceSample` each way (2 messages out, 2 back per
+//! tick); the real system also publishes the plant state, integrates the plant,
+//! steps and trains both RLNNs, and its supervisor hears and records every
+//! message. Rounds run over all option sets in turn; the summary shows the best
+//! round of each measurement, as `hmc bench` does.
+//!
 //! The repliers are this binary again, started with the hidden `--replier`
 //! flag; they exit by themselves when the benchmark's liveliness token goes
 //! away or after a silence, and are killed at the end anyway.
@@ -20,7 +26,7 @@ use clap::{Args, ValueEnum};
 use hmc::net::{self, ZenohArgs, ZenohMode};
 use hmc_protocol::{ForceSample, Header};
 use std::io::{Read, Write};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{self, RecvTimeoutError};
@@ -61,6 +67,9 @@ pub struct BenchNetArgs {
     /// Another Zenoh configuration key for every process of every measurement (repeatable).
     #[arg(long = "cfg", value_name = "KEY:VALUE")]
     pub cfg: Vec<String>,
+    /// Rounds over all option sets; the summary shows each measurement's best round.
+    #[arg(long, default_value_t = 2)]
+    pub repeat: u32,
     /// Measure only the raw pattern (skip `hmc launch`).
     #[arg(long)]
     pub raw_only: bool,
@@ -84,7 +93,7 @@ pub enum Variant {
     NoQos,
     /// `transport/unicast/lowlatency:true` with the `transport/unicast/qos/enabled:false` it requires.
     Lowlatency,
-    /// `transport/link/tx/batching/enabled:false` (no adaptive batching).
+    /// `transport/link/tx/queue/batching/enabled:false` (no adaptive batching).
     NoBatching,
 }
 
@@ -108,7 +117,7 @@ impl Variant {
                 "transport/unicast/lowlatency:true",
                 "transport/unicast/qos/enabled:false",
             ],
-            Variant::NoBatching => &["transport/link/tx/batching/enabled:false"],
+            Variant::NoBatching => &["transport/link/tx/queue/batching/enabled:false"],
         }
     }
 }
@@ -137,7 +146,8 @@ pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
         .context("the built-in configuration")?
         .plant
         .control_rate_hz;
-    let out_root = std::env::temp_dir().join(format!("hmc-bench-net-{}", std::process::id()));
+    let out_root =
+        TempDir(std::env::temp_dir().join(format!("hmc-bench-net-{}", std::process::id())));
 
     let target_s = TARGET_S_PER_12K * args.ticks as f64 / 12_000.0;
     println!(
@@ -154,92 +164,113 @@ pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
         println!("extra Zenoh keys everywhere: {}", args.cfg.join(" "));
     }
 
-    let mut rows = Vec::new();
-    for &variant in &args.options {
-        let cfg: Vec<String> = variant
-            .keys()
-            .iter()
-            .map(|s| s.to_string())
-            .chain(args.cfg.iter().cloned())
-            .collect();
-        let shown = if variant.keys().is_empty() {
-            "(Zenoh defaults)".to_string()
-        } else {
-            variant.keys().join(" ")
-        };
-        println!("\n[{}] {shown}", variant.name());
-        let raw = raw_pattern(&exe, args.ticks, args.warmup, &cfg)
-            .with_context(|| format!("raw pattern, options {}", variant.name()))?;
-        println!(
-            "  raw:      {} ticks in {:.3} s: mean {:.0} us, p50 {:.0} us, p99 {:.0} us, max {:.0} us per tick",
-            args.ticks, raw.total_s, raw.mean_us, raw.p50_us, raw.p99_us, raw.max_us
-        );
-        std::io::stdout().flush().ok();
-        let lockstep = if args.raw_only {
-            None
-        } else {
-            let out = out_root.join(variant.name());
-            let figures = lockstep(&exe, args.ticks, rate_hz, &out, &cfg)
-                .with_context(|| format!("lockstep (hmc launch), options {}", variant.name()))?;
+    // Rounds outside, option sets inside: a burst of load from elsewhere on the
+    // machine then spreads over every option set instead of spoiling one.
+    let mut rows: Vec<Row> = args
+        .options
+        .iter()
+        .map(|&variant| Row {
+            variant,
+            raw: Vec::new(),
+            lockstep: Vec::new(),
+        })
+        .collect();
+    for round in 1..=args.repeat.max(1) {
+        for row in &mut rows {
+            let variant = row.variant;
+            let cfg: Vec<String> = variant
+                .keys()
+                .iter()
+                .map(|s| s.to_string())
+                .chain(args.cfg.iter().cloned())
+                .collect();
+            let shown = if variant.keys().is_empty() {
+                "(Zenoh defaults)".to_string()
+            } else {
+                variant.keys().join(" ")
+            };
+            println!("\n[{}, round {round}] {shown}", variant.name());
+            let raw = raw_pattern(&exe, args.ticks, args.warmup, &cfg)
+                .with_context(|| format!("raw pattern, options {}", variant.name()))?;
             println!(
-                "  lockstep: {} ticks in {:.3} s: {:.0} us per tick ({:.1} s for the whole launch); {:.2}x raw",
-                figures.ticks,
-                figures.wall_s,
-                figures.per_tick_us(),
-                figures.launch_s,
-                figures.per_tick_us() / raw.mean_us
+                "  raw:      {} ticks in {:.3} s: mean {:.0} us, p50 {:.0} us, p99 {:.0} us, max {:.0} us per tick",
+                args.ticks, raw.total_s, raw.mean_us, raw.p50_us, raw.p99_us, raw.max_us
             );
-            if let Some(note) = &figures.after_run {
-                println!("  note: {note}");
-            }
             std::io::stdout().flush().ok();
-            Some(figures)
-        };
-        rows.push((variant, raw, lockstep));
+            if !args.raw_only {
+                let out = out_root.0.join(format!("{}-{round}", variant.name()));
+                let figures =
+                    lockstep(&exe, args.ticks, rate_hz, &out, &cfg).with_context(|| {
+                        format!("lockstep (hmc launch), options {}", variant.name())
+                    })?;
+                println!(
+                    "  lockstep: {} ticks in {:.3} s: {:.0} us per tick ({:.1} s for the whole launch); {:.2}x this round's raw",
+                    figures.ticks,
+                    figures.wall_s,
+                    figures.per_tick_us(),
+                    figures.launch_s,
+                    figures.per_tick_us() / raw.mean_us
+                );
+                if let Some(note) = &figures.after_run {
+                    println!("  note: {note}");
+                }
+                std::io::stdout().flush().ok();
+                row.lockstep.push(figures);
+            }
+            row.raw.push(raw);
+        }
     }
-    std::fs::remove_dir_all(&out_root).ok();
+    drop(out_root);
 
-    println!("\nsummary (per tick: mean; lockstep = the plant's tick loop inside `hmc launch`)");
     println!(
-        "{:<12} {:>9} {:>12} {:>11} {:>11} {:>10} {:>14} {:>14}",
+        "\nsummary: the best of {} round(s) of each (per tick: mean; lockstep = the plant's tick loop in `hmc launch`)",
+        args.repeat.max(1)
+    );
+    println!(
+        "{:<12} {:>8} {:>12} {:>11} {:>11} {:>13} {:>13} {:>7}",
         "options",
         "raw s",
         "raw us/tick",
         "raw p99 us",
         "lockstep s",
-        "lock us/t",
+        "lock us/tick",
         "lockstep/raw",
         "target"
     );
-    for (variant, raw, lockstep) in &rows {
-        match lockstep {
+    for row in &rows {
+        let raw = row
+            .raw
+            .iter()
+            .min_by(|a, b| a.total_s.total_cmp(&b.total_s))
+            .expect("one round at least");
+        let lockstep = row
+            .lockstep
+            .iter()
+            .min_by(|a, b| a.per_tick_us().total_cmp(&b.per_tick_us()));
+        let (wall, per_tick, ratio, met) = match lockstep {
             Some(l) => {
                 let ratio = l.per_tick_us() / raw.mean_us;
                 let met = ratio <= TARGET_RATIO && l.wall_s <= target_s;
-                println!(
-                    "{:<12} {:>9.3} {:>12.0} {:>11.0} {:>11.3} {:>10.0} {:>13.2}x {:>14}",
-                    variant.name(),
-                    raw.total_s,
-                    raw.mean_us,
-                    raw.p99_us,
-                    l.wall_s,
-                    l.per_tick_us(),
-                    ratio,
-                    if met { "met" } else { "missed" }
-                );
+                (
+                    format!("{:.3}", l.wall_s),
+                    format!("{:.0}", l.per_tick_us()),
+                    format!("{ratio:.2}x"),
+                    if met { "met" } else { "missed" },
+                )
             }
-            None => println!(
-                "{:<12} {:>9.3} {:>12.0} {:>11.0} {:>11} {:>10} {:>14} {:>14}",
-                variant.name(),
-                raw.total_s,
-                raw.mean_us,
-                raw.p99_us,
-                "-",
-                "-",
-                "-",
-                "-"
-            ),
-        }
+            None => ("-".into(), "-".into(), "-".into(), "-"),
+        };
+        println!(
+            "{:<12} {:>8.3} {:>12.0} {:>11.0} {:>11} {:>13} {:>13} {:>7}",
+            row.variant.name(),
+            raw.total_s,
+            raw.mean_us,
+            raw.p99_us,
+            wall,
+            per_tick,
+            ratio,
+            met
+        );
     }
     println!(
         "target: lockstep/raw <= {TARGET_RATIO:.1}x per tick and lockstep <= {target_s:.2} s for {} ticks ({:.0} us per tick)",
@@ -247,6 +278,22 @@ pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
         target_s / args.ticks as f64 * 1e6
     );
     Ok(())
+}
+
+/// A directory removed when dropped (on every path out).
+struct TempDir(PathBuf);
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        std::fs::remove_dir_all(&self.0).ok();
+    }
+}
+
+/// Every round's figures of one option set.
+struct Row {
+    variant: Variant,
+    raw: Vec<RawFigures>,
+    lockstep: Vec<LockstepFigures>,
 }
 
 /// The figures of the raw pattern.
@@ -621,11 +668,13 @@ fn lockstep(
     let after_run = if status.success() {
         None
     } else {
-        let errors: Vec<&str> = log
-            .iter()
-            .filter(|line| line.starts_with("error:") || line.contains(" ERROR "))
-            .map(String::as_str)
-            .collect();
+        // The processes' own last words (`error: ...`), once each.
+        let mut errors: Vec<&str> = Vec::new();
+        for line in log.iter().filter(|line| line.starts_with("error:")) {
+            if !errors.contains(&line.as_str()) {
+                errors.push(line);
+            }
+        }
         Some(format!(
             "hmc launch exited with {status} after the run: {}",
             errors.join(" | ")
