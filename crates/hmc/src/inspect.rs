@@ -15,7 +15,8 @@ use serde_json::{json, Value};
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::Path;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{self, RecvTimeoutError, TrySendError};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use zenoh::sample::{Sample, SampleKind};
@@ -26,6 +27,9 @@ const MAX_HEX_BYTES: usize = 256;
 
 /// How often the waiting loops look at Ctrl-C and their deadlines.
 const POLL: Duration = Duration::from_millis(100);
+
+/// Samples `hmc echo` holds while its output catches up; more are dropped.
+const ECHO_QUEUE: usize = 16_384;
 
 /// Arguments of `hmc echo`.
 #[derive(Debug, Args)]
@@ -179,8 +183,23 @@ pub fn echo(args: &EchoArgs) -> anyhow::Result<()> {
     let file = zenoh_file(&args.config, "hmc echo")?;
     let interrupted = interrupted_flag()?;
     let session = args.zenoh.open(file)?;
+    // The callback never blocks Zenoh's receive thread (a stalled terminal or
+    // pipe must not hold back the network): when the queue is full, samples are
+    // dropped and counted.
+    let (queue, samples) = mpsc::sync_channel::<Sample>(ECHO_QUEUE);
+    let dropped = Arc::new(AtomicU64::new(0));
+    let lost = dropped.clone();
     let subscriber = session
         .declare_subscriber(key_expr.clone())
+        .callback(move |sample| {
+            if let Err(TrySendError::Full(_)) = queue.try_send(sample) {
+                if lost.fetch_add(1, Ordering::Relaxed) == 0 {
+                    tracing::warn!(
+                        "output too slow: dropping samples (the count is reported at the end)"
+                    );
+                }
+            }
+        })
         .wait()
         .map_err(|e| anyhow::anyhow!("cannot subscribe to {key_expr}: {e}"))?;
     tracing::info!(key_expr = %key_expr, "subscribed");
@@ -203,14 +222,17 @@ pub fn echo(args: &EchoArgs) -> anyhow::Result<()> {
             }
             None => POLL,
         };
-        let sample = subscriber
-            .recv_timeout(wait)
-            .map_err(|e| anyhow::anyhow!("the subscription to {key_expr} ended: {e}"))?;
-        if let Some(sample) = sample {
-            if !print_line(&mut out, &line_of(&sample).to_string())? {
-                break false;
+        match samples.recv_timeout(wait) {
+            Ok(sample) => {
+                if !print_line(&mut out, &line_of(&sample).to_string())? {
+                    break false;
+                }
+                printed += 1;
             }
-            printed += 1;
+            Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Disconnected) => {
+                bail!("the subscription to {key_expr} ended")
+            }
         }
     };
     drop(subscriber);
@@ -218,6 +240,14 @@ pub fn echo(args: &EchoArgs) -> anyhow::Result<()> {
         .close()
         .wait()
         .map_err(|e| anyhow::anyhow!("cannot close the Zenoh session: {e}"))?;
+    let dropped = dropped.load(Ordering::Relaxed);
+    if dropped > 0 {
+        tracing::warn!(
+            dropped,
+            printed,
+            "samples dropped because the output did not keep up"
+        );
+    }
     if let (true, Some(count)) = (timed_out, args.count) {
         if printed < count {
             bail!(

@@ -12,6 +12,7 @@ pub mod net;
 pub mod plant_node;
 pub mod recording;
 pub mod rejects;
+pub mod router;
 pub mod rows;
 pub mod run_args;
 pub mod supervisor_node;

@@ -30,6 +30,8 @@ enum Command {
     Echo(hmc::inspect::EchoArgs),
     /// List the live keys, their message types and rates.
     Topics(hmc::inspect::TopicsArgs),
+    /// Run a Zenoh router for client-mode processes (a stand-in for zenohd).
+    Router(hmc::router::RouterArgs),
     /// Measure the simulator: ns per RK4 step, ms per learning trial, Monte Carlo wall time.
     Bench(commands::bench::BenchArgs),
     /// Measure the distributed system: lockstep cost per tick beside the raw Zenoh pattern.
@@ -44,6 +46,7 @@ fn main() -> std::process::ExitCode {
         Command::Experiment(experiment) => commands::experiment::run(&experiment),
         Command::Echo(args) => hmc::inspect::echo(&args),
         Command::Topics(args) => hmc::inspect::topics(&args),
+        Command::Router(args) => hmc::router::run(&args),
         Command::Bench(args) => commands::bench::run(&args),
         Command::BenchNet(args) => commands::bench_net::run(&args),
         Command::Launch(args) => hmc::launch::run(&args),

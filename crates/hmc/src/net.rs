@@ -168,6 +168,27 @@ pub fn declare_alive(
         .context("liveliness")
 }
 
+/// Subscribes to `key` in the background: each sample that decodes as `M` goes to
+/// `deliver`; one that does not is refused and counted in `rejects`.
+pub fn subscribe<M: Message>(
+    session: &Session,
+    key: String,
+    rejects: &std::sync::Arc<crate::rejects::Rejects>,
+    deliver: impl Fn(M) + Send + Sync + 'static,
+) -> anyhow::Result<()> {
+    let rejects = rejects.clone();
+    let cause = format!("malformed {}", M::NAME);
+    session
+        .declare_subscriber(key.clone())
+        .callback(move |sample| match decode::<M>(&sample) {
+            Ok(message) => deliver(message),
+            Err(error) => rejects.reject(&cause, error),
+        })
+        .background()
+        .wait()
+        .map_err(|e| anyhow::anyhow!("cannot subscribe to {key}: {e}"))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -218,17 +239,18 @@ mod tests {
                 "{name}"
             );
             let (mode, listen) = match name.as_str() {
-                "plant-peer.json5" => ("peer", r#"["tcp/0.0.0.0:7447"]"#),
-                "supervisor-peer.json5" => ("peer", r#"["tcp/0.0.0.0:7448"]"#),
-                "agent-peer.json5" => ("peer", "[]"),
-                "router.json5" => ("router", r#"["tcp/0.0.0.0:7447"]"#),
-                "client.json5" => ("client", "[]"),
+                "plant-peer.json5" => ("peer", Some(r#"["tcp/0.0.0.0:7447"]"#)),
+                "supervisor-peer.json5" => ("peer", Some(r#"["tcp/0.0.0.0:7448"]"#)),
+                "agent-peer.json5" => ("peer", Some("[]")),
+                "router.json5" => ("router", Some(r#"["tcp/0.0.0.0:7447"]"#)),
+                // A client listens nowhere unless told to.
+                "client.json5" => ("client", None),
                 other => panic!("unexpected file {other}"),
             };
             assert_eq!(get(&config, "mode"), format!("\"{mode}\""), "{name}");
             // No file names a host: connect endpoints come with -e.
             assert_eq!(get(&config, "connect/endpoints"), "[]", "{name}");
-            if name != "client.json5" {
+            if let Some(listen) = listen {
                 assert_eq!(get(&config, "listen/endpoints"), listen, "{name}");
             }
         }
@@ -287,25 +309,4 @@ mod tests {
             "{listen}"
         );
     }
-}
-
-/// Subscribes to `key` in the background: each sample that decodes as `M` goes to
-/// `deliver`; one that does not is refused and counted in `rejects`.
-pub fn subscribe<M: Message>(
-    session: &Session,
-    key: String,
-    rejects: &std::sync::Arc<crate::rejects::Rejects>,
-    deliver: impl Fn(M) + Send + Sync + 'static,
-) -> anyhow::Result<()> {
-    let rejects = rejects.clone();
-    let cause = format!("malformed {}", M::NAME);
-    session
-        .declare_subscriber(key.clone())
-        .callback(move |sample| match decode::<M>(&sample) {
-            Ok(message) => deliver(message),
-            Err(error) => rejects.reject(&cause, error),
-        })
-        .background()
-        .wait()
-        .map_err(|e| anyhow::anyhow!("cannot subscribe to {key}: {e}"))
 }

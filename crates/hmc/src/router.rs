@@ -1,0 +1,224 @@
+//! `hmc router`: a Zenoh router for processes in client mode, a stand-in for
+//! `zenohd` (which takes minutes to install). It routes every key expression
+//! (it knows no namespace) and runs until Ctrl-C, SIGTERM or `--duration`.
+
+use crate::net::ZenohArgs;
+use anyhow::{bail, Context};
+use clap::Args;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+use zenoh::Wait;
+
+/// Arguments of `hmc router`.
+#[derive(Debug, Args)]
+pub struct RouterArgs {
+    /// Endpoints to listen on, e.g. `tcp/0.0.0.0:7447` (repeatable)
+    /// [default: the configuration file's, else Zenoh's `tcp/[::]:7447`].
+    #[arg(short, long, value_name = "ENDPOINT")]
+    pub listen: Vec<String>,
+    /// Other routers to connect to, e.g. `tcp/10.0.0.2:7447` (repeatable).
+    #[arg(short = 'e', long, value_name = "ENDPOINT")]
+    pub connect: Vec<String>,
+    /// Disable multicast scouting (clients then need `-e` with this router's endpoint).
+    #[arg(long)]
+    pub no_multicast_scouting: bool,
+    /// Any Zenoh configuration key, e.g. `--cfg transport/unicast/lowlatency:true` (repeatable).
+    #[arg(long = "cfg", value_name = "KEY:VALUE")]
+    pub cfg: Vec<String>,
+    /// Zenoh configuration (FILE.json5), e.g. `launch/zenoh/router.json5`; flags win over it.
+    #[arg(short, long, value_name = "FILE.json5")]
+    pub config: Option<PathBuf>,
+    /// Stop after this many seconds [default: run until Ctrl-C or SIGTERM].
+    #[arg(long, value_name = "S")]
+    pub duration: Option<f64>,
+}
+
+impl RouterArgs {
+    /// The Zenoh configuration of the router: the file, the flags, and
+    /// `mode: "router"` on top (whatever the file says).
+    pub fn zenoh_config(&self) -> anyhow::Result<zenoh::Config> {
+        let file = self.config.as_deref();
+        if let Some(path) = file {
+            check_zenoh_file(path)?;
+        }
+        let flags = ZenohArgs {
+            mode: None,
+            connect: self.connect.clone(),
+            listen: self.listen.clone(),
+            no_multicast_scouting: self.no_multicast_scouting,
+            cfg: self.cfg.clone(),
+            ..ZenohArgs::default()
+        };
+        let mut config = flags.zenoh_config(file)?;
+        if let Ok(mode) = config.get_json("mode") {
+            if mode != "null" && mode != "\"router\"" {
+                tracing::warn!("the configuration says mode {mode}: hmc router runs as a router");
+            }
+        }
+        config
+            .insert_json5("mode", "\"router\"")
+            .map_err(|e| anyhow::anyhow!("cannot set the Zenoh mode to router: {e}"))?;
+        Ok(config)
+    }
+}
+
+/// Refuses anything but a Zenoh configuration (`.json5` or `.json`).
+fn check_zenoh_file(path: &Path) -> anyhow::Result<()> {
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("json5" | "json") => Ok(()),
+        Some("toml") => bail!(
+            "hmc router reads no project configuration ({}); --config takes a Zenoh configuration (.json5)",
+            path.display()
+        ),
+        _ => bail!(
+            "--config {}: expected a Zenoh configuration (.json5 or .json)",
+            path.display()
+        ),
+    }
+}
+
+/// The router's listen endpoints as the configuration gives them: a plain list,
+/// or the `router` entry of a per-mode object.
+pub fn listen_endpoints(config: &zenoh::Config) -> Vec<String> {
+    let Ok(text) = config.get_json("listen/endpoints") else {
+        return Vec::new();
+    };
+    let value: serde_json::Value = serde_json::from_str(&text).unwrap_or_default();
+    let list = match &value {
+        serde_json::Value::Object(per_mode) => per_mode.get("router").cloned().unwrap_or_default(),
+        other => other.clone(),
+    };
+    serde_json::from_value(list).unwrap_or_default()
+}
+
+/// Runs `hmc router`: opens the session, prints one line to stdout once it
+/// listens, and waits for Ctrl-C, SIGTERM or the end of `--duration`.
+pub fn run(args: &RouterArgs) -> anyhow::Result<()> {
+    let duration = match args.duration {
+        Some(s) if !(s.is_finite() && s > 0.0) => {
+            bail!("--duration {s}: expected a positive number of seconds")
+        }
+        Some(s) => Some(
+            Duration::try_from_secs_f64(s).with_context(|| format!("--duration {s}: too long"))?,
+        ),
+        None => None,
+    };
+    let config = args.zenoh_config()?;
+    let endpoints = listen_endpoints(&config);
+    // Opened outside any tokio runtime: zenoh refuses a current-thread one.
+    let session = zenoh::open(config)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("cannot open the Zenoh router session: {e}"))?;
+    // Once `open` returns, every listener is bound (it fails otherwise), so this
+    // line tells scripts and tests that clients may connect.
+    println!(
+        "hmc router {} listening on {}",
+        session.zid(),
+        endpoints.join(" ")
+    );
+    tracing::info!(zid = %session.zid(), ?endpoints, "router up");
+
+    let runtime = tokio::runtime::Builder::new_current_thread()
+        .enable_io()
+        .enable_time()
+        .build()
+        .context("cannot start the signal handler")?;
+    let why = runtime.block_on(wait_for_end(duration))?;
+    tracing::info!("{why}: closing the router");
+    session
+        .close()
+        .wait()
+        .map_err(|e| anyhow::anyhow!("cannot close the Zenoh router session: {e}"))?;
+    Ok(())
+}
+
+/// Waits for Ctrl-C, SIGTERM (on Unix) or the end of `duration`; says which.
+async fn wait_for_end(duration: Option<Duration>) -> anyhow::Result<&'static str> {
+    let elapsed = async {
+        match duration {
+            Some(d) => tokio::time::sleep(d).await,
+            None => std::future::pending().await,
+        }
+    };
+    #[cfg(unix)]
+    let mut terminate = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())
+        .context("cannot install the SIGTERM handler")?;
+    #[cfg(unix)]
+    let terminated = terminate.recv();
+    #[cfg(not(unix))]
+    let terminated = std::future::pending::<Option<()>>();
+    tokio::select! {
+        result = tokio::signal::ctrl_c() => {
+            result.context("cannot wait for Ctrl-C")?;
+            Ok("Ctrl-C")
+        }
+        _ = terminated => Ok("SIGTERM"),
+        () = elapsed => Ok("--duration elapsed"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(listen: &[&str]) -> RouterArgs {
+        RouterArgs {
+            listen: listen.iter().map(|s| s.to_string()).collect(),
+            connect: Vec::new(),
+            no_multicast_scouting: true,
+            cfg: Vec::new(),
+            config: None,
+            duration: None,
+        }
+    }
+
+    #[test]
+    fn the_mode_is_router_and_the_flags_apply() {
+        let config = args(&["tcp/127.0.0.1:7447"]).zenoh_config().unwrap();
+        assert_eq!(config.get_json("mode").unwrap(), "\"router\"");
+        assert_eq!(
+            config.get_json("scouting/multicast/enabled").unwrap(),
+            "false"
+        );
+        assert_eq!(
+            listen_endpoints(&config),
+            vec!["tcp/127.0.0.1:7447".to_string()]
+        );
+    }
+
+    #[test]
+    fn without_flags_the_router_listens_where_zenohd_does() {
+        let config = args(&[]).zenoh_config().unwrap();
+        assert_eq!(listen_endpoints(&config), vec!["tcp/[::]:7447".to_string()]);
+    }
+
+    #[test]
+    fn the_launch_file_loads_and_any_file_becomes_a_router() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../launch/zenoh");
+        let mut from_file = args(&[]);
+        from_file.no_multicast_scouting = false;
+        from_file.config = Some(dir.join("router.json5"));
+        let config = from_file.zenoh_config().unwrap();
+        assert_eq!(config.get_json("mode").unwrap(), "\"router\"");
+        assert_eq!(
+            config.get_json("scouting/multicast/enabled").unwrap(),
+            "false"
+        );
+        assert_eq!(
+            listen_endpoints(&config),
+            vec!["tcp/0.0.0.0:7447".to_string()]
+        );
+
+        from_file.config = Some(dir.join("client.json5"));
+        let config = from_file.zenoh_config().unwrap();
+        assert_eq!(config.get_json("mode").unwrap(), "\"router\"");
+    }
+
+    #[test]
+    fn a_project_configuration_is_refused() {
+        let mut bad = args(&[]);
+        bad.config = Some(PathBuf::from("launch/paper.toml"));
+        let error = bad.zenoh_config().unwrap_err().to_string();
+        assert!(error.contains("project configuration"), "{error}");
+    }
+}
