@@ -48,6 +48,23 @@ fn json_list(items: &[String]) -> String {
     serde_json::to_string(items).expect("strings serialize")
 }
 
+/// Zenoh's defaults with the low-latency transport on (it needs QoS off): on
+/// loopback it cut a lockstep tick from 231-253 us to 196-223 us (`hmc bench-net`,
+/// three rounds). A Zenoh configuration file replaces these defaults entirely;
+/// `--cfg` overrides either.
+fn low_latency_defaults() -> anyhow::Result<zenoh::Config> {
+    let mut config = zenoh::Config::default();
+    for (key, value) in [
+        ("transport/unicast/lowlatency", "true"),
+        ("transport/unicast/qos/enabled", "false"),
+    ] {
+        config
+            .insert_json5(key, value)
+            .map_err(|e| anyhow::anyhow!("invalid Zenoh setting {key} = {value}: {e}"))?;
+    }
+    Ok(config)
+}
+
 impl ZenohArgs {
     /// The key expressions of this system.
     pub fn keys(&self) -> Keys {
@@ -60,7 +77,7 @@ impl ZenohArgs {
             Some(path) => zenoh::Config::from_file(path).map_err(|e| {
                 anyhow::anyhow!("invalid Zenoh configuration {}: {e}", path.display())
             })?,
-            None => zenoh::Config::default(),
+            None => low_latency_defaults()?,
         };
         let mut insert = |key: &str, value: String| {
             config

@@ -87,7 +87,7 @@ pub struct BenchNetArgs {
 /// A set of Zenoh options to measure.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Variant {
-    /// Zenoh's defaults.
+    /// Zenoh's defaults (hmc's own default is `lowlatency`).
     Default,
     /// `transport/unicast/qos/enabled:false` (one priority queue instead of eight).
     NoQos,
@@ -111,13 +111,25 @@ impl Variant {
     /// The Zenoh keys of the variant, as `--cfg` values.
     fn keys(self) -> &'static [&'static str] {
         match self {
-            Variant::Default => &[],
-            Variant::NoQos => &["transport/unicast/qos/enabled:false"],
+            // hmc's processes default to the low-latency transport: the other
+            // variants turn it off explicitly.
+            Variant::Default => &[
+                "transport/unicast/lowlatency:false",
+                "transport/unicast/qos/enabled:true",
+            ],
+            Variant::NoQos => &[
+                "transport/unicast/lowlatency:false",
+                "transport/unicast/qos/enabled:false",
+            ],
             Variant::Lowlatency => &[
                 "transport/unicast/lowlatency:true",
                 "transport/unicast/qos/enabled:false",
             ],
-            Variant::NoBatching => &["transport/link/tx/queue/batching/enabled:false"],
+            Variant::NoBatching => &[
+                "transport/unicast/lowlatency:false",
+                "transport/unicast/qos/enabled:true",
+                "transport/link/tx/queue/batching/enabled:false",
+            ],
         }
     }
 }
