@@ -4,8 +4,12 @@
 
 pub mod experiments;
 pub mod metrics;
+pub mod paper;
 pub mod trial;
 
 pub use experiments::{Distribution, StudySummary, TrialOutcome};
 pub use metrics::{MetricsAccumulator, WindowMetrics};
-pub use trial::{run_trial, TickRecord, TrialRecorder, TrialSummary, AGENT_IDS};
+pub use trial::{
+    fresh_agents, run_trial, run_trial_with_agents, TickRecord, TrialRecorder, TrialSummary,
+    AGENT_IDS,
+};

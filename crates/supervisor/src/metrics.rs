@@ -35,6 +35,7 @@ pub struct WindowMetrics {
 #[derive(Debug, Clone)]
 pub struct MetricsAccumulator {
     first_tick: u64,
+    end_tick: u64,
     window_s: [f64; 2],
     samples: u64,
     sum_sq_f1: f64,
@@ -49,8 +50,14 @@ pub struct MetricsAccumulator {
 impl MetricsAccumulator {
     /// Takes the ticks from `first_tick` on; `window_s` is reported as given.
     pub fn new(first_tick: u64, window_s: [f64; 2]) -> Self {
+        Self::between(first_tick, u64::MAX, window_s)
+    }
+
+    /// Takes the ticks in `[first_tick, end_tick)`; `window_s` is reported as given.
+    pub fn between(first_tick: u64, end_tick: u64, window_s: [f64; 2]) -> Self {
         Self {
             first_tick,
+            end_tick,
             window_s,
             samples: 0,
             sum_sq_f1: 0.0,
@@ -65,7 +72,7 @@ impl MetricsAccumulator {
 
     /// Adds the sample of tick `tick` if it lies in the window.
     pub fn add(&mut self, tick: u64, f1_n: f64, f2_n: f64, position_error_m: f64) {
-        if tick < self.first_tick {
+        if tick < self.first_tick || tick >= self.end_tick {
             return;
         }
         let internal = 0.5 * (f1_n + f2_n);

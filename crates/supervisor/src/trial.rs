@@ -83,11 +83,26 @@ impl TrialRecorder {
 /// control tick.
 pub fn run_trial(
     config: &Config,
+    on_tick: impl FnMut(&TickRecord),
+) -> Result<TrialSummary, PlantError> {
+    let mut agents = fresh_agents(config);
+    run_trial_with_agents(config, &mut agents, on_tick)
+}
+
+/// The two agents of the trial of `config`, as its seed initialises them.
+pub fn fresh_agents(config: &Config) -> [Agent; 2] {
+    AGENT_IDS.map(|id| Agent::for_trial(&config.agent, config.trial.seed, id))
+}
+
+/// Runs the trial of `config` with `agents` as they are (fresh, pre-trained or
+/// restored from checkpoints) and leaves them as the trial ends.
+pub fn run_trial_with_agents(
+    config: &Config,
+    agents: &mut [Agent; 2],
     mut on_tick: impl FnMut(&TickRecord),
 ) -> Result<TrialSummary, PlantError> {
     let seed = config.trial.seed;
     let mut plant = Plant::new(&config.plant, config.trajectory.clone())?;
-    let mut agents = AGENT_IDS.map(|id| Agent::for_trial(&config.agent, seed, id));
     let mut recorder = TrialRecorder::new(config, seed);
     for _ in 0..config.trial.ticks(config.plant.control_rate_hz) {
         let observation = plant.observe();

@@ -120,3 +120,68 @@ fn studies_do_not_depend_on_the_thread_count() {
     assert_eq!(one, run(3));
     assert_ne!(one[0].result, one[1].result, "seeds must differ");
 }
+
+/// Figs. 5 and 6: the typical trial (off 0-10 s, learning 10-110 s, frozen
+/// 110-120 s). Paper: peak-to-peak after learning < 3.5 N (-70 %), internal force
+/// 12 N -> < 3 N, position error unchanged. Medians over 40 seeds (SPEC gives
+/// medians of 100 for the faithful learner: peak 2.6 N, internal peak 2.6 N,
+/// position error 31 mm against 28 mm).
+#[test]
+fn typical_trial_of_figs_5_and_6() {
+    let reports: Vec<_> = (0..40)
+        .map(|seed| {
+            let mut config = Config::paper();
+            config.trial.seed = seed;
+            hmc_supervisor::paper::typical(&config).unwrap().0
+        })
+        .collect();
+    let median = |f: &dyn Fn(&hmc_supervisor::paper::TypicalReport) -> f64| {
+        let values: Vec<f64> = reports.iter().map(f).collect();
+        hmc_supervisor::Distribution::of(&values).unwrap().median
+    };
+    let peak_ratio = median(&|r| r.peak_ratio_after_to_before);
+    let internal_after = median(&|r| r.phases[2].metrics.peak_internal_n);
+    let error_ratio = median(&|r| r.position_error_ratio_after_to_before);
+    let peak_to_peak = median(&|r| {
+        r.phases[2]
+            .metrics
+            .peak_to_peak_f1_n
+            .max(r.phases[2].metrics.peak_to_peak_f2_n)
+    });
+    println!(
+        "typical, medians of 40: peak ratio after/before {peak_ratio:.3}, internal peak after {internal_after:.2} N, \
+         position error ratio {error_ratio:.3}, peak-to-peak after {peak_to_peak:.2} N"
+    );
+    let modes: Vec<Mode> = reports[0].phases.iter().map(|p| p.mode).collect();
+    assert_eq!(modes, [Mode::Off, Mode::Learning, Mode::Frozen]);
+    assert!(within_percent(
+        reports[0].phases[0].peak_force_n(),
+        12.36,
+        1.0
+    ));
+    assert!(peak_ratio <= 0.3, "peak ratio {peak_ratio}");
+    assert!(
+        internal_after < 3.0,
+        "internal peak after learning {internal_after}"
+    );
+    assert!(error_ratio <= 1.1, "position error ratio {error_ratio}");
+}
+
+/// Figs. 7 and 8: pre-trained 30 s on eq. (8), frozen on the start-stop path,
+/// the peak forces fall by over 60 % without further training.
+#[test]
+fn generalization_of_figs_7_and_8() {
+    let plan = hmc_supervisor::paper::GeneralizationPlan::default();
+    let (report, records, _) =
+        hmc_supervisor::paper::generalization(&Config::paper(), &plan).unwrap();
+    assert_eq!(records.len(), 6_000);
+    println!(
+        "generalization: peaks off {:.2} N, frozen {:.2} N, learning {:.2} N; reduction frozen {:.1} %, learning {:.1} %",
+        report.phases[0].peak_force_n(),
+        report.phases[1].peak_force_n(),
+        report.phases[2].peak_force_n(),
+        100.0 * report.peak_reduction_frozen,
+        100.0 * report.peak_reduction_learning
+    );
+    assert!(report.peak_reduction_frozen >= 0.6, "{report:?}");
+}

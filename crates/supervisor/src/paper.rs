@@ -1,0 +1,198 @@
+//! The paper's single-trial experiments: the typical trial (Figs. 5 and 6) and
+//! the generalization test on the start-stop path (Figs. 7 and 8), with the
+//! figures of merit of each phase.
+
+use crate::metrics::{MetricsAccumulator, WindowMetrics};
+use crate::trial::{fresh_agents, run_trial_with_agents, TickRecord, TrialSummary};
+use hmc_agent::{Agent, Mode};
+use hmc_config::{Config, Phase, TrialConfig};
+use hmc_plant::{PlantError, Trajectory};
+use serde::{Deserialize, Serialize};
+
+/// Figures of merit over one phase of a trial.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PhaseFigures {
+    /// What the agents did in it.
+    pub mode: Mode,
+    /// Figures over the phase (or the part of it named by `window_s`).
+    pub metrics: WindowMetrics,
+}
+
+impl PhaseFigures {
+    /// The larger of the two interaction-force peaks (N).
+    pub fn peak_force_n(&self) -> f64 {
+        self.metrics.peak_f1_n.max(self.metrics.peak_f2_n)
+    }
+}
+
+/// Figures over `[window_s[0], window_s[1])` of recorded ticks.
+pub fn window_metrics(
+    records: &[TickRecord],
+    window_s: [f64; 2],
+    control_rate_hz: f64,
+) -> WindowMetrics {
+    let tick = |t: f64| (t * control_rate_hz).round() as u64;
+    let mut accumulator =
+        MetricsAccumulator::between(tick(window_s[0]), tick(window_s[1]), window_s);
+    for record in records {
+        let o = &record.observation;
+        accumulator.add(o.tick, o.forces.f1_n, o.forces.f2_n, o.position_error_m());
+    }
+    accumulator.finish()
+}
+
+/// The figures of every phase of a trial of `config`.
+pub fn phase_figures(config: &Config, records: &[TickRecord]) -> Vec<PhaseFigures> {
+    let phases = &config.trial.phases;
+    phases
+        .iter()
+        .enumerate()
+        .map(|(i, phase)| {
+            let end = phases
+                .get(i + 1)
+                .map_or(config.trial.duration_s, |next| next.start_s);
+            PhaseFigures {
+                mode: phase.mode,
+                metrics: window_metrics(
+                    records,
+                    [phase.start_s, end],
+                    config.plant.control_rate_hz,
+                ),
+            }
+        })
+        .collect()
+}
+
+/// The typical trial's outcome (Figs. 5 and 6).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TypicalReport {
+    /// The summary `hmc simulate` prints (last 10 s).
+    pub summary: TrialSummary,
+    /// Figures of each phase: before, during and after learning.
+    pub phases: Vec<PhaseFigures>,
+    /// Peak interaction force after learning over the peak before (paper: 30 %).
+    pub peak_ratio_after_to_before: f64,
+    /// Largest position error after learning over the one before.
+    pub position_error_ratio_after_to_before: f64,
+}
+
+/// Runs the typical trial of `config` (its phases as configured: the paper's
+/// by default) and keeps every tick.
+pub fn typical(config: &Config) -> Result<(TypicalReport, Vec<TickRecord>), PlantError> {
+    let mut records = Vec::with_capacity(config.trial.ticks(config.plant.control_rate_hz) as usize);
+    let mut agents = fresh_agents(config);
+    let summary = run_trial_with_agents(config, &mut agents, |r| records.push(*r))?;
+    let phases = phase_figures(config, &records);
+    let first = &phases[0];
+    let last = phases.last().expect("at least one phase");
+    let report = TypicalReport {
+        summary,
+        peak_ratio_after_to_before: last.peak_force_n() / first.peak_force_n(),
+        position_error_ratio_after_to_before: last.metrics.max_position_error_mm
+            / first.metrics.max_position_error_mm,
+        phases,
+    };
+    Ok((report, records))
+}
+
+/// Timing of the generalization test (SPEC section 6).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GeneralizationPlan {
+    /// Pre-training on the sinusoid of eq. (8), learning throughout (s).
+    pub pretrain_s: f64,
+    /// RLNNs off on the start-stop path until then (s).
+    pub frozen_from_s: f64,
+    /// Pre-trained weights frozen until then; learning again after (s).
+    pub learning_from_s: f64,
+    /// Duration of the start-stop trial (s).
+    pub duration_s: f64,
+}
+
+impl Default for GeneralizationPlan {
+    fn default() -> Self {
+        Self {
+            pretrain_s: 30.0,
+            frozen_from_s: 15.0,
+            learning_from_s: 30.0,
+            duration_s: 60.0,
+        }
+    }
+}
+
+impl GeneralizationPlan {
+    /// The pre-training trial: `config` on the sinusoid, learning throughout.
+    pub fn pretraining(&self, config: &Config) -> Config {
+        let mut pretraining = config.clone();
+        pretraining.trajectory = Trajectory::paper_sinusoid();
+        pretraining.trial.duration_s = self.pretrain_s;
+        pretraining.trial.metrics_window_s =
+            pretraining.trial.metrics_window_s.min(self.pretrain_s);
+        pretraining.trial.phases = TrialConfig::constant_phases(Mode::Learning);
+        pretraining
+    }
+
+    /// The test trial: `config` on the start-stop path, off, then frozen
+    /// pre-trained weights, then learning again.
+    pub fn test(&self, config: &Config) -> Config {
+        let mut test = config.clone();
+        test.trajectory = Trajectory::paper_start_stop();
+        test.trial.duration_s = self.duration_s;
+        test.trial.metrics_window_s = test.trial.metrics_window_s.min(self.duration_s);
+        test.trial.phases = vec![
+            Phase {
+                start_s: 0.0,
+                mode: Mode::Off,
+            },
+            Phase {
+                start_s: self.frozen_from_s,
+                mode: Mode::Frozen,
+            },
+            Phase {
+                start_s: self.learning_from_s,
+                mode: Mode::Learning,
+            },
+        ];
+        test
+    }
+}
+
+/// The generalization test's outcome (Figs. 7 and 8).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GeneralizationReport {
+    /// The plan followed.
+    pub plan: GeneralizationPlan,
+    /// Summary of the pre-training trial (its last 10 s, on the sinusoid).
+    pub pretraining: TrialSummary,
+    /// Figures of each phase of the test: off, frozen, learning.
+    pub phases: Vec<PhaseFigures>,
+    /// `1 - peak(frozen) / peak(off)`: the paper reports over 60 %.
+    pub peak_reduction_frozen: f64,
+    /// `1 - peak(learning) / peak(off)`.
+    pub peak_reduction_learning: f64,
+}
+
+/// Pre-trains both agents on the sinusoid, then runs the start-stop test with
+/// them; returns the report, every tick of the test and the pre-trained agents
+/// (as they were when the test began).
+pub fn generalization(
+    config: &Config,
+    plan: &GeneralizationPlan,
+) -> Result<(GeneralizationReport, Vec<TickRecord>, [Agent; 2]), PlantError> {
+    let pretraining_config = plan.pretraining(config);
+    let mut agents = fresh_agents(&pretraining_config);
+    let pretraining = run_trial_with_agents(&pretraining_config, &mut agents, |_| {})?;
+    let pretrained = agents.clone();
+    let test = plan.test(config);
+    let mut records = Vec::with_capacity(test.trial.ticks(test.plant.control_rate_hz) as usize);
+    run_trial_with_agents(&test, &mut agents, |r| records.push(*r))?;
+    let phases = phase_figures(&test, &records);
+    let reduction = |i: usize| 1.0 - phases[i].peak_force_n() / phases[0].peak_force_n();
+    let report = GeneralizationReport {
+        plan: *plan,
+        pretraining,
+        peak_reduction_frozen: reduction(1),
+        peak_reduction_learning: reduction(2),
+        phases,
+    };
+    Ok((report, records, pretrained))
+}
