@@ -35,6 +35,17 @@ fn every_subcommand_has_help() {
         vec!["experiment", "monte-carlo", "--help"],
         vec!["experiment", "sweep", "--help"],
         vec!["bench", "--help"],
+        vec!["experiment", "typical", "--help"],
+        vec!["experiment", "generalization", "--help"],
+        vec!["experiment", "robustness", "--help"],
+        vec!["report", "--help"],
+        vec!["launch", "--help"],
+        vec!["supervise", "--help"],
+        vec!["echo", "--help"],
+        vec!["topics", "--help"],
+        vec!["router", "--help"],
+        vec!["worker", "--help"],
+        vec!["bench-net", "--help"],
     ] {
         let out = hmc(&args);
         assert!(out.status.success(), "{args:?}: {}", stderr(&out));
@@ -190,6 +201,186 @@ fn monte_carlo_writes_trials_and_summary() {
         "failed",
     ] {
         assert!(summary.get(key).is_some(), "{key}: {summary}");
+    }
+    std::fs::remove_dir_all(dir).ok();
+}
+
+/// A trained controller saved as checkpoints, loaded again and frozen, acts as
+/// it learned; a damaged or mismatched checkpoint is refused with its path.
+#[test]
+fn checkpoints_save_load_and_refuse_bad_files() {
+    let dir = scratch("checkpoints");
+    let weights = dir.join("weights");
+    let w = weights.to_str().unwrap();
+    let out = hmc(&[
+        "simulate",
+        "--learning",
+        "on",
+        "--duration",
+        "30",
+        "--save-weights",
+        w,
+        "--json",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    for id in [1, 2] {
+        assert!(weights.join(format!("agent-{id}.hmcw")).exists());
+    }
+    let trained = hmc(&[
+        "simulate",
+        "--learning",
+        "frozen",
+        "--duration",
+        "20",
+        "--load-weights",
+        w,
+        "--json",
+    ]);
+    assert!(trained.status.success(), "{}", stderr(&trained));
+    let untrained = hmc(&[
+        "simulate",
+        "--learning",
+        "frozen",
+        "--duration",
+        "20",
+        "--json",
+    ]);
+    let rms = |o: &Output| -> f64 {
+        serde_json::from_str::<serde_json::Value>(&stdout(o)).unwrap()["rms_interaction_n"]
+            .as_f64()
+            .unwrap()
+    };
+    assert!(
+        rms(&trained) < 0.5 * rms(&untrained),
+        "{} vs {}",
+        rms(&trained),
+        rms(&untrained)
+    );
+
+    let other_size = hmc(&[
+        "simulate",
+        "--load-weights",
+        w,
+        "--set",
+        "agent.hidden_units=4",
+    ]);
+    assert!(!other_size.status.success());
+    assert!(
+        stderr(&other_size).contains("hidden units"),
+        "{}",
+        stderr(&other_size)
+    );
+
+    let file = weights.join("agent-2.hmcw");
+    let mut bytes = std::fs::read(&file).unwrap();
+    let middle = bytes.len() / 2;
+    bytes[middle] ^= 0xff;
+    std::fs::write(&file, &bytes).unwrap();
+    let corrupt = hmc(&["simulate", "--load-weights", w]);
+    assert!(!corrupt.status.success());
+    let message = stderr(&corrupt);
+    assert!(
+        message.contains("agent-2.hmcw") && message.contains("corrupt"),
+        "{message}"
+    );
+
+    std::fs::write(&file, &bytes[..10]).unwrap();
+    let truncated = hmc(&["simulate", "--load-weights", w]);
+    assert!(
+        stderr(&truncated).contains("truncated"),
+        "{}",
+        stderr(&truncated)
+    );
+    std::fs::remove_dir_all(dir).ok();
+}
+
+#[test]
+fn robustness_writes_grid_changes_and_report() {
+    let dir = scratch("robustness");
+    let out = hmc(&[
+        "experiment",
+        "robustness",
+        "--trials=2",
+        "--mass=1,2",
+        "--stiffness=1",
+        "--damping=1",
+        "--change-factors=2",
+        "--change-at=10",
+        "--set=trial.duration_s=20",
+        &format!("--out={}", dir.display()),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(stdout(&out).contains("stable"), "{}", stdout(&out));
+    let grid = std::fs::read_to_string(dir.join("grid.csv")).unwrap();
+    assert_eq!(grid.lines().count(), 1 + 2, "{grid}");
+    assert!(grid.starts_with("mass_factor,stiffness_factor,damping_factor,"));
+    let changes = std::fs::read_to_string(dir.join("changes.csv")).unwrap();
+    assert_eq!(changes.lines().count(), 1 + 4, "control + 3 parameters");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("robustness.json")).unwrap())
+            .unwrap();
+    assert_eq!(report["grid"].as_array().unwrap().len(), 2);
+    assert_eq!(report["changes"][1]["parameter"], "mass");
+    assert_eq!(
+        report["changes"][0]["rms_by_second_n"]
+            .as_array()
+            .unwrap()
+            .len(),
+        20
+    );
+
+    // An impossible plan or configuration stops with the field or key named.
+    let out = hmc(&[
+        "experiment",
+        "robustness",
+        "--mass=0",
+        "--out",
+        "/nonexistent",
+    ]);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("mass_factors"), "{}", stderr(&out));
+    let out = hmc(&[
+        "experiment",
+        "robustness",
+        "--change-at=115",
+        "--out",
+        "/nonexistent",
+    ]);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("change_at_s"), "{}", stderr(&out));
+    std::fs::remove_dir_all(dir).ok();
+}
+
+/// `hmc report` (with small study sizes) writes the page with the paper's numbers
+/// beside ours and every figure it links.
+#[test]
+fn report_writes_the_page_and_its_figures() {
+    let dir = scratch("report");
+    let out = hmc(&[
+        "report",
+        "--trials=6",
+        "--sweep-trials=2",
+        "--typical-trials=2",
+        "--robustness-trials=1",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let page = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    for needle in [
+        "| baseline RMS F1 / F2",
+        "8.708 / 8.695 N",
+        "Fig. 4",
+        "generalization",
+        "robustness",
+        "## Where and why",
+    ] {
+        assert!(page.contains(needle), "no {needle:?} in the report");
+    }
+    for line in page.lines().filter(|l| l.starts_with("![")) {
+        let file = line.rsplit('(').next().unwrap().trim_end_matches(')');
+        let bytes = std::fs::read(dir.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{file} is not a PNG");
     }
     std::fs::remove_dir_all(dir).ok();
 }

@@ -131,6 +131,23 @@ fn lockstep_hands_out_config_and_seed() {
     std::fs::remove_dir_all(out).ok();
 }
 
+/// A sudden change of the object (`trial.object_change`) happens at the same
+/// tick in the distributed plant as in process: the numbers agree bit for bit,
+/// and differ from those of the unchanged object.
+#[test]
+fn object_change_through_launch_equals_in_process() {
+    let out = scratch("object-change");
+    let args = [
+        "--duration=30",
+        "--learning=on",
+        "--set=trial.object_change={ at_s = 15.0, stiffness_n_per_m = 6004.0, mass_kg = 0.592 }",
+    ];
+    let distributed = launch(&out, &args);
+    assert_eq!(distributed, simulate(&args));
+    assert_ne!(distributed, simulate(&args[..2]));
+    std::fs::remove_dir_all(out).ok();
+}
+
 /// Every child is killed when the test ends, whatever happens.
 struct Processes(Vec<(String, Child)>);
 

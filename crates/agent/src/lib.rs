@@ -185,6 +185,18 @@ impl Agent {
         &self.reinforcement_estimator
     }
 
+    /// Whether every net and buffer has the size `params.hidden_units` asks for
+    /// (always true of an agent built here; checked on decoded checkpoints).
+    pub fn is_consistent(&self) -> bool {
+        let h = self.params.hidden_units;
+        [&self.control_net, &self.reinforcement_estimator]
+            .iter()
+            .all(|net| net.is_shaped(h))
+            && [&self.control_pass, &self.estimator_pass]
+                .iter()
+                .all(|pass| pass.hidden.len() == h + 1)
+    }
+
     /// How many drawn corrections were cut to the envelope so far.
     pub fn envelope_hits(&self) -> u64 {
         self.envelope_hits

@@ -89,6 +89,12 @@ impl Net {
         self.hidden_weights.nrows()
     }
 
+    /// Whether the net has `hidden_units` hidden units and matching weight shapes.
+    pub fn is_shaped(&self, hidden_units: usize) -> bool {
+        self.hidden_weights.shape() == (hidden_units, INPUTS_WITH_BIAS)
+            && self.output_weights.len() == hidden_units + 1
+    }
+
     /// Hidden-to-output weights (last: bias).
     pub fn output_weights(&self) -> &DVector<f64> {
         &self.output_weights

@@ -137,10 +137,9 @@ impl Snapshot {
         }
         let agent: Agent = postcard::from_bytes(&body[HEADER_LEN..])
             .map_err(|e| SnapshotError::Payload(e.to_string()))?;
-        if agent.params().hidden_units != hidden_units {
+        if agent.params().hidden_units != hidden_units || !agent.is_consistent() {
             return Err(SnapshotError::Payload(format!(
-                "header says {hidden_units} hidden units, payload has {}",
-                agent.params().hidden_units
+                "header says {hidden_units} hidden units; the payload's nets are not of that size"
             )));
         }
         Ok(agent)

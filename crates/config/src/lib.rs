@@ -9,7 +9,7 @@
 mod validate;
 
 use hmc_agent::{AgentParams, Mode};
-use hmc_plant::{PlantParams, Trajectory};
+use hmc_plant::{ObjectParams, PlantParams, Trajectory};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -49,6 +49,9 @@ pub struct TrialConfig {
     pub seed: u64,
     /// Phases in order of start time; the first starts at 0.
     pub phases: Vec<Phase>,
+    /// A sudden change of the object's parameters during the trial (none by default).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub object_change: Option<ObjectChange>,
 }
 
 impl Default for TrialConfig {
@@ -58,8 +61,55 @@ impl Default for TrialConfig {
             metrics_window_s: 10.0,
             seed: 0,
             phases: Self::typical_phases(),
+            object_change: None,
         }
     }
+}
+
+/// A sudden change of the object in the middle of a trial: from the control
+/// tick nearest `at_s` on, the given parameters replace those of
+/// `plant.object` (the others, and the length, stay). The plant's state is kept.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObjectChange {
+    /// When the object changes (s); it takes effect at the tick nearest this time.
+    pub at_s: f64,
+    /// New mass `M` (kg), if it changes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mass_kg: Option<f64>,
+    /// New contact stiffness `k` (N/m), if it changes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stiffness_n_per_m: Option<f64>,
+    /// New contact damping `d` (N s/m), if it changes.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub damping_n_s_per_m: Option<f64>,
+}
+
+impl ObjectChange {
+    /// The control tick at which the change takes effect (the tick nearest `at_s`).
+    pub fn tick(&self, control_rate_hz: f64) -> u64 {
+        (self.at_s * control_rate_hz).round() as u64
+    }
+
+    /// `object` with the changed parameters replaced.
+    pub fn applied_to(&self, object: &ObjectParams) -> ObjectParams {
+        ObjectParams {
+            mass_kg: self.mass_kg.unwrap_or(object.mass_kg),
+            stiffness_n_per_m: self.stiffness_n_per_m.unwrap_or(object.stiffness_n_per_m),
+            damping_n_s_per_m: self.damping_n_s_per_m.unwrap_or(object.damping_n_s_per_m),
+            length_m: object.length_m,
+        }
+    }
+}
+
+/// The object change of a trial, resolved: apply `object` to the plant just
+/// before the observation of control tick `tick`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScheduledObjectChange {
+    /// Control tick at which the new object acts (its forces are the first read).
+    pub tick: u64,
+    /// The object from that tick on.
+    pub object: ObjectParams,
 }
 
 impl TrialConfig {
@@ -206,6 +256,18 @@ impl Config {
             })?;
         config.validate()?;
         Ok(config)
+    }
+
+    /// The trial's object change, if any, as the tick and the new object: the
+    /// one schedule that the in-process trial and the distributed plant both follow.
+    pub fn scheduled_object_change(&self) -> Option<ScheduledObjectChange> {
+        self.trial
+            .object_change
+            .as_ref()
+            .map(|change| ScheduledObjectChange {
+                tick: change.tick(self.plant.control_rate_hz),
+                object: change.applied_to(&self.plant.object),
+            })
     }
 
     /// Checks every value that has the right type but could not be meant: see

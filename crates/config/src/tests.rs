@@ -168,3 +168,83 @@ fn typical_schedule() {
     assert_eq!(t.ticks(100.0), 12_000);
     assert_eq!(t.window_s(), [110.0, 120.0]);
 }
+
+#[test]
+fn object_change_is_off_by_default_and_read_from_a_table() {
+    assert_eq!(Config::paper().scheduled_object_change(), None);
+    let c =
+        load(&["trial.object_change={ at_s = 60.004, mass_kg = 1.184, damping_n_s_per_m = 0 }"])
+            .unwrap();
+    let change = c.scheduled_object_change().unwrap();
+    assert_eq!(change.tick, 6000, "the tick nearest 60.004 s");
+    assert_eq!(change.object.mass_kg, 1.184);
+    assert_eq!(change.object.damping_n_s_per_m, 0.0);
+    // Unchanged parameters, and the length, stay those of plant.object.
+    assert_eq!(change.object.stiffness_n_per_m, 3002.0);
+    assert_eq!(change.object.length_m, 0.12);
+    let c = load(&[
+        "trial.object_change.at_s=30",
+        "trial.object_change.stiffness_n_per_m=6004",
+    ])
+    .unwrap();
+    assert_eq!(c.scheduled_object_change().unwrap().tick, 3000);
+    assert_eq!(Config::from_toml(&c.to_toml()).unwrap(), c);
+}
+
+#[test]
+fn impossible_object_changes_name_the_key() {
+    for (overrides, key) in [
+        (
+            &["trial.object_change={ at_s = 120.0, mass_kg = 1.0 }"][..],
+            "trial.object_change.at_s",
+        ),
+        (
+            &["trial.object_change={ at_s = 119.996, mass_kg = 1.0 }"],
+            "trial.object_change.at_s",
+        ),
+        (
+            &["trial.object_change={ at_s = -1.0, mass_kg = 1.0 }"],
+            "trial.object_change.at_s",
+        ),
+        (
+            &["trial.object_change={ at_s = nan, mass_kg = 1.0 }"],
+            "trial.object_change.at_s",
+        ),
+        (
+            &[
+                "trial.duration_s=30",
+                "trial.object_change={ at_s = 60.0, mass_kg = 1.0 }",
+            ],
+            "trial.object_change.at_s",
+        ),
+        (
+            &["trial.object_change={ at_s = 60.0, mass_kg = 0.0 }"],
+            "trial.object_change.mass_kg",
+        ),
+        (
+            &["trial.object_change={ at_s = 60.0, stiffness_n_per_m = inf }"],
+            "trial.object_change.stiffness_n_per_m",
+        ),
+        (
+            &["trial.object_change={ at_s = 60.0, damping_n_s_per_m = -1.0 }"],
+            "trial.object_change.damping_n_s_per_m",
+        ),
+        (
+            &["trial.object_change={ at_s = 60.0 }"],
+            "trial.object_change",
+        ),
+    ] {
+        assert_eq!(invalid_key(load(overrides)), key, "{overrides:?}");
+    }
+    let err = load(&["trial.object_change={ at_s = 60.0, length_m = 0.1 }"])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("trial.object_change") && err.contains("length_m"),
+        "{err}"
+    );
+    let err = load(&["trial.object_change={ mass_kg = 1.0 }"])
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("at_s"), "{err}");
+}

@@ -231,5 +231,46 @@ fn trial(c: &Config) -> Result<(), ConfigError> {
             ));
         }
     }
+    if let Some(change) = &t.object_change {
+        object_change(c, change)?;
+    }
+    Ok(())
+}
+
+/// The change must fall inside the trial and give a possible object (the same
+/// ranges as `plant.object`).
+fn object_change(c: &Config, change: &crate::ObjectChange) -> Result<(), ConfigError> {
+    let t = &c.trial;
+    let rate = c.plant.control_rate_hz;
+    non_negative("trial.object_change.at_s", change.at_s)?;
+    if change.tick(rate) >= t.ticks(rate) {
+        return Err(invalid(
+            "trial.object_change.at_s",
+            &format!(
+                "a time within the trial, before its last control tick ({} s)",
+                t.duration_s - 1.0 / rate
+            ),
+            change.at_s,
+        ));
+    }
+    if let Some(mass) = change.mass_kg {
+        positive("trial.object_change.mass_kg", mass)?;
+    }
+    if let Some(stiffness) = change.stiffness_n_per_m {
+        positive("trial.object_change.stiffness_n_per_m", stiffness)?;
+    }
+    if let Some(damping) = change.damping_n_s_per_m {
+        non_negative("trial.object_change.damping_n_s_per_m", damping)?;
+    }
+    if change.mass_kg.is_none()
+        && change.stiffness_n_per_m.is_none()
+        && change.damping_n_s_per_m.is_none()
+    {
+        return Err(invalid(
+            "trial.object_change",
+            "at least one of mass_kg, stiffness_n_per_m, damping_n_s_per_m",
+            "none",
+        ));
+    }
     Ok(())
 }

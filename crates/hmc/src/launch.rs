@@ -2,7 +2,6 @@
 //! supervisor as four processes with explicit endpoints and multicast scouting
 //! off, supervised until the trial ends or one of them fails.
 
-use crate::run_args::Learning;
 use crate::supervisor_node::{ClockArg, TrialArgs};
 use anyhow::{bail, Context};
 use clap::Args;
@@ -38,12 +37,7 @@ impl TrialArgs {
     pub fn to_args(&self) -> Vec<String> {
         let mut args = Vec::new();
         if let Some(learning) = self.learning {
-            let name = match learning {
-                Learning::Off => "off",
-                Learning::On => "on",
-                Learning::Typical => "typical",
-            };
-            args.extend(["--learning".to_string(), name.to_string()]);
+            args.push(format!("--learning={}", learning.name()));
         }
         if let Some(duration) = self.duration {
             args.push(format!("--duration={duration}"));

@@ -4,11 +4,14 @@
 //! terminal, the file system and (for the distributed processes) Zenoh.
 
 pub mod agent_node;
+pub mod checkpoints;
 pub mod cli;
+pub mod figures;
 pub mod files;
 pub mod inspect;
 pub mod launch;
 pub mod net;
+pub mod paper_figures;
 pub mod plant_node;
 pub mod recording;
 pub mod rejects;
@@ -16,3 +19,4 @@ pub mod router;
 pub mod rows;
 pub mod run_args;
 pub mod supervisor_node;
+pub mod workers;

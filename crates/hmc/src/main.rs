@@ -32,6 +32,10 @@ enum Command {
     Topics(hmc::inspect::TopicsArgs),
     /// Run a Zenoh router for client-mode processes (a stand-in for zenohd).
     Router(hmc::router::RouterArgs),
+    /// Serve Monte Carlo trials to a coordinator over Zenoh.
+    Worker(hmc::workers::WorkerArgs),
+    /// Run the paper's experiments and write one page with the paper's numbers beside ours.
+    Report(commands::report::ReportArgs),
     /// Measure the simulator: ns per RK4 step, ms per learning trial, Monte Carlo wall time.
     Bench(commands::bench::BenchArgs),
     /// Measure the distributed system: lockstep cost per tick beside the raw Zenoh pattern.
@@ -47,6 +51,8 @@ fn main() -> std::process::ExitCode {
         Command::Echo(args) => hmc::inspect::echo(&args),
         Command::Topics(args) => hmc::inspect::topics(&args),
         Command::Router(args) => hmc::router::run(&args),
+        Command::Worker(args) => hmc::workers::run(&args),
+        Command::Report(args) => commands::report::run(&args),
         Command::Bench(args) => commands::bench::run(&args),
         Command::BenchNet(args) => commands::bench_net::run(&args),
         Command::Launch(args) => hmc::launch::run(&args),

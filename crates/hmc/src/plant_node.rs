@@ -7,7 +7,7 @@ use crate::rejects::Rejects;
 use anyhow::{bail, Context};
 use clap::Args;
 use hmc_agent::AgentId;
-use hmc_config::Config;
+use hmc_config::{Config, ScheduledObjectChange};
 use hmc_plant::Plant;
 use hmc_protocol::{
     Clock, Command, CommandKind, Correction, DoneReport, ForceSample, Header, Keys, PlantState,
@@ -284,6 +284,7 @@ fn serve_run(
         run_id,
         plant,
         dx_max_mm: config.agent.dx_max_mm,
+        object_change: config.scheduled_object_change(),
     };
     let started = Instant::now();
     let realtime = match spec.clock {
@@ -307,6 +308,8 @@ struct Run<'a> {
     run_id: u64,
     plant: Plant,
     dx_max_mm: f64,
+    /// The trial's sudden object change, if any (as `run_trial` applies it).
+    object_change: Option<ScheduledObjectChange>,
 }
 
 /// A correction checked for this run and tick.
@@ -348,6 +351,15 @@ impl Run<'_> {
         Ok(sent)
     }
 
+    /// Applies the trial's object change if `tick` is its tick: just before the
+    /// tick's forces are read, as `hmc_supervisor::run_trial` does.
+    fn change_object_at(&mut self, tick: u64) {
+        if let Some(change) = self.object_change.as_ref().filter(|c| c.tick == tick) {
+            tracing::info!(tick, object = ?change.object, "object changed");
+            self.plant.set_object(&change.object);
+        }
+    }
+
     /// Checks a correction against this run, the tick expected and the envelope.
     fn check(&self, id: AgentId, c: &Correction, tick: u64) -> Checked {
         let rejects = &self.io.rejects;
@@ -382,6 +394,7 @@ impl Run<'_> {
     /// The plant owns simulated time: each tick waits for both corrections.
     fn lockstep(&mut self, ticks: u64, timeout: Duration) -> anyhow::Result<()> {
         for tick in 0..ticks {
+            self.change_object_at(tick);
             self.publish_tick()?;
             let deadline = Instant::now() + timeout;
             let mut dx: [Option<f64>; 2] = [None, None];
@@ -447,6 +460,7 @@ impl Run<'_> {
             } else if now - scheduled > answer_window {
                 missed_ticks += 1;
             }
+            self.change_object_at(tick);
             let sent = self.publish_tick()?;
             let deadline = sent + answer_window;
             let mut answered = [false; 2];

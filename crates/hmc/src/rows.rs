@@ -1,7 +1,7 @@
 //! Flat rows for CSV files (one column per figure; no nesting).
 
 use hmc_supervisor::{StudySummary, TickRecord, TrialOutcome};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// One trial of a study, as a `trials.csv` row.
 #[derive(Debug, Clone, Serialize)]
@@ -117,13 +117,14 @@ impl From<&StudySummary> for SweepRow {
     }
 }
 
-/// One control tick of a trace (`--trace FILE.csv`), 100 Hz.
-#[derive(Debug, Clone, Serialize, schemars::JsonSchema)]
+/// One control tick of a trace (`--trace FILE.csv`), 100 Hz. Reads back from the
+/// CSV too (`Deserialize`), for drawing figures from a recorded trace.
+#[derive(Debug, Clone, Serialize, Deserialize, schemars::JsonSchema)]
 pub struct TraceRow {
     /// Time (s).
     pub t_s: f64,
     /// Agents' mode.
-    pub mode: &'static str,
+    pub mode: String,
     /// Desired object position (m).
     pub x_m_desired_m: f64,
     /// Object position (m).
@@ -162,7 +163,7 @@ impl From<&TickRecord> for TraceRow {
         let [a1, a2] = r.agents;
         Self {
             t_s: o.time_s,
-            mode: r.mode.name(),
+            mode: r.mode.name().to_string(),
             x_m_desired_m: o.desired_position_m,
             x_m_m: o.object_position_m,
             f1_n: o.forces.f1_n,

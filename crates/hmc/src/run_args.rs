@@ -16,6 +16,17 @@ pub enum Learning {
     On,
     /// The paper's typical trial: off 0-10 s, learning 10-110 s, frozen after.
     Typical,
+    /// Weights fixed for the whole trial (with `--load-weights`: a trained controller).
+    Frozen,
+}
+
+impl Learning {
+    /// The value's name on the command line.
+    pub fn name(self) -> String {
+        self.to_possible_value()
+            .map(|v| v.get_name().to_string())
+            .unwrap_or_default()
+    }
 }
 
 /// `config` with the schedule, duration and seed that the arguments ask for.
@@ -30,6 +41,7 @@ pub fn trial_config(
             Learning::Off => TrialConfig::constant_phases(Mode::Off),
             Learning::On => TrialConfig::constant_phases(Mode::Learning),
             Learning::Typical => TrialConfig::typical_phases(),
+            Learning::Frozen => TrialConfig::constant_phases(Mode::Frozen),
         };
     }
     if let Some(duration) = duration {

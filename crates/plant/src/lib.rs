@@ -113,6 +113,17 @@ impl Plant {
         &self.model
     }
 
+    /// Replaces the object's parameters from now on, keeping the state: a
+    /// sudden change of the object in the middle of a run. The next tick is
+    /// integrated, and the forces are read, with the new mass, stiffness and
+    /// damping. A new length also moves both actuators' desired extensions (the
+    /// object's ends); the configuration's `trial.object_change` keeps it.
+    /// Impossible values are not checked here: a run with them stops with
+    /// [`PlantError::LeftPhysicalRange`].
+    pub fn set_object(&mut self, object: &ObjectParams) {
+        self.model.set_object(object);
+    }
+
     /// The full 14-element state.
     pub fn state(&self) -> &StateVector {
         &self.state
@@ -281,6 +292,45 @@ mod tests {
             assert!(forces[pressed] > 1.0, "{corrections:?} -> {f:?}");
             assert!((f.f1_n - f.f2_n).abs() < 0.05, "object at rest: {f:?}");
         }
+    }
+
+    #[test]
+    fn a_changed_object_acts_from_the_tick_it_is_set() {
+        let mut params = PlantParams::default();
+        let heavier = ObjectParams {
+            mass_kg: 4.0 * params.object.mass_kg,
+            stiffness_n_per_m: 2.0 * params.object.stiffness_n_per_m,
+            damping_n_s_per_m: 0.5 * params.object.damping_n_s_per_m,
+            ..params.object.clone()
+        };
+        let (mut unchanged, mut changed) = (paper_plant(), paper_plant());
+        let corrections = [0.3, -0.2];
+        for tick in 0..300 {
+            if tick == 150 {
+                changed.set_object(&heavier);
+                assert_eq!(changed.state(), unchanged.state(), "state kept");
+            }
+            if tick < 150 {
+                assert_eq!(changed.forces(), unchanged.forces(), "tick {tick}");
+            } else {
+                assert_ne!(changed.forces(), unchanged.forces(), "tick {tick}");
+            }
+            changed.advance_tick(corrections).unwrap();
+            unchanged.advance_tick(corrections).unwrap();
+        }
+        // Setting the parameters a plant was built with changes nothing at all,
+        // and building a plant with the new object gives the same model.
+        params.object = heavier.clone();
+        let (mut direct, mut reset) = (
+            Plant::new(&params, Trajectory::paper_sinusoid()).unwrap(),
+            paper_plant(),
+        );
+        reset.set_object(&heavier);
+        for _ in 0..100 {
+            direct.advance_tick(corrections).unwrap();
+            reset.advance_tick(corrections).unwrap();
+        }
+        assert_eq!(direct.state(), reset.state());
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! The 14-state model of SPEC sections 1-3: two opposed actuators (paper eqs. 1-3),
 //! each in its own extension coordinate `y_i`, and the object (eq. 4).
 
-use crate::params::PlantParams;
+use crate::params::{ObjectParams, PlantParams};
 use nalgebra::SVector;
 use std::f64::consts::PI;
 
@@ -80,6 +80,26 @@ pub struct Model {
     stop_damping: f64,
 }
 
+/// The model constants that depend on the object alone (one derivation, shared
+/// by [`Model::new`] and [`Model::set_object`]).
+struct ObjectConstants {
+    half_length_m: f64,
+    stiffness: f64,
+    damping: f64,
+    inv_mass: f64,
+}
+
+impl ObjectConstants {
+    fn of(o: &ObjectParams) -> Self {
+        Self {
+            half_length_m: 0.5 * o.length_m,
+            stiffness: o.stiffness_n_per_m,
+            damping: o.damping_n_s_per_m,
+            inv_mass: 1.0 / o.mass_kg,
+        }
+    }
+}
+
 /// Square root that keeps the sign of its argument: reverse flow instead of NaN.
 #[inline(always)]
 fn signed_sqrt(dp: f64) -> f64 {
@@ -95,12 +115,13 @@ impl Model {
     pub fn new(p: &PlantParams) -> Self {
         let a = &p.actuator;
         let omega = 2.0 * PI * a.valve_natural_frequency_hz;
+        let object = ObjectConstants::of(&p.object);
         Self {
             mount_distance_m: p.mount_distance_m,
-            half_length_m: 0.5 * p.object.length_m,
-            stiffness: p.object.stiffness_n_per_m,
-            damping: p.object.damping_n_s_per_m,
-            inv_object_mass: 1.0 / p.object.mass_kg,
+            half_length_m: object.half_length_m,
+            stiffness: object.stiffness,
+            damping: object.damping,
+            inv_object_mass: object.inv_mass,
             supply_pa: a.supply_pressure_pa,
             return_pa: a.return_pressure_pa,
             inv_mass: 1.0 / a.mass_kg,
@@ -117,6 +138,17 @@ impl Model {
             stop_stiffness: p.end_stop.stiffness_n_per_m,
             stop_damping: p.end_stop.damping_n_s_per_m,
         }
+    }
+
+    /// Replaces the object's constants (mass, contact stiffness and damping,
+    /// length) by those derived from `object`, exactly as [`Model::new`] derives
+    /// them; everything else is kept.
+    pub fn set_object(&mut self, object: &ObjectParams) {
+        let object = ObjectConstants::of(object);
+        self.half_length_m = object.half_length_m;
+        self.stiffness = object.stiffness;
+        self.damping = object.damping;
+        self.inv_object_mass = object.inv_mass;
     }
 
     /// Distance between the mounts `D` (m).

@@ -17,14 +17,24 @@
 //! | `NS/supervisor/command` | supervisor | plant, agents |
 //! | `NS/plant/status`, `NS/agent/I/status` | plant, agent I | supervisor |
 //! | `NS/alive/plant`, `NS/alive/agent/I`, `NS/alive/supervisor` | liveliness tokens | anyone |
+//!
+//! Monte Carlo trials over several hosts ([`JobOffer`], [`TaskRequest`] -> [`Task`],
+//! [`BatchResult`] -> [`ResultAck`]):
+//!
+//! | key | queryable | queriers |
+//! |---|---|---|
+//! | `NS/work/<job>/offer`, `NS/work/<job>/task`, `NS/work/<job>/result` | coordinator (`hmc experiment monte-carlo --workers`) | `hmc worker` |
+//! | `NS/alive/worker/<zid>`, `NS/alive/coordinator/<job>` | liveliness tokens | coordinator |
 
 mod json;
 mod keys;
 mod messages;
+mod work;
 
 pub use json::{decode_json, message_type_names, message_type_of, JsonDecodeError, JsonMessage};
 pub use keys::{Keys, Role, DEFAULT_NAMESPACE};
 pub use messages::*;
+pub use work::*;
 
 use serde::de::DeserializeOwned;
 use serde::Serialize;

@@ -42,16 +42,23 @@ pub fn run_trials(
     seeds
         .into_par_iter()
         .map(|seed| {
-            let mut trial = config.clone();
-            trial.trial.seed = seed;
-            let outcome = TrialOutcome {
-                seed,
-                result: run_trial(&trial, |_| {}).map_err(|e| e.to_string()),
-            };
+            let outcome = trial_outcome(config, seed);
             on_done(&outcome);
             outcome
         })
         .collect()
+}
+
+/// The trial of `config` (its phases as given) with seed `seed`: what
+/// [`run_trials`] computes for that seed, for runners that hand out seeds
+/// themselves (the `hmc worker` processes).
+pub fn trial_outcome(config: &Config, seed: u64) -> TrialOutcome {
+    let mut trial = config.clone();
+    trial.trial.seed = seed;
+    TrialOutcome {
+        seed,
+        result: run_trial(&trial, |_| {}).map_err(|e| e.to_string()),
+    }
 }
 
 /// Mean, median, 10th and 90th percentile, min and max of a sample.

@@ -5,6 +5,7 @@
 pub mod experiments;
 pub mod metrics;
 pub mod paper;
+pub mod robustness;
 pub mod trial;
 
 pub use experiments::{Distribution, StudySummary, TrialOutcome};

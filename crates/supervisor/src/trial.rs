@@ -104,7 +104,13 @@ pub fn run_trial_with_agents(
     let seed = config.trial.seed;
     let mut plant = Plant::new(&config.plant, config.trajectory.clone())?;
     let mut recorder = TrialRecorder::new(config, seed);
-    for _ in 0..config.trial.ticks(config.plant.control_rate_hz) {
+    // A sudden change of the object acts just before the observation of its
+    // tick, as in the distributed plant.
+    let object_change = config.scheduled_object_change();
+    for tick in 0..config.trial.ticks(config.plant.control_rate_hz) {
+        if let Some(change) = object_change.as_ref().filter(|c| c.tick == tick) {
+            plant.set_object(&change.object);
+        }
         let observation = plant.observe();
         let mode = config
             .trial
@@ -124,4 +130,75 @@ pub fn run_trial_with_agents(
         plant.advance_tick([outputs[0].dx_mm, outputs[1].dx_mm])?;
     }
     Ok(recorder.finish(plant.end_stop_steps()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hmc_config::ObjectChange;
+
+    /// Interaction forces of every tick of `config`'s trial.
+    fn forces(config: &Config) -> Vec<[f64; 2]> {
+        let mut forces = Vec::new();
+        run_trial(config, |r| {
+            forces.push([r.observation.forces.f1_n, r.observation.forces.f2_n])
+        })
+        .unwrap();
+        forces
+    }
+
+    #[test]
+    fn object_change_acts_from_its_tick_on() {
+        let mut config = Config::paper();
+        config.trial.duration_s = 20.0;
+        config.trial.metrics_window_s = 5.0;
+        let unchanged = forces(&config);
+        for change in [
+            ObjectChange {
+                at_s: 15.004, // nearest tick: 1500
+                mass_kg: None,
+                stiffness_n_per_m: Some(6004.0),
+                damping_n_s_per_m: None,
+            },
+            ObjectChange {
+                at_s: 15.0,
+                mass_kg: None,
+                stiffness_n_per_m: None,
+                damping_n_s_per_m: Some(94.0),
+            },
+        ] {
+            config.trial.object_change = Some(change.clone());
+            config.validate().unwrap();
+            let changed = forces(&config);
+            assert_eq!(changed.len(), unchanged.len());
+            assert_eq!(changed[..1500], unchanged[..1500], "{change:?}");
+            assert_ne!(changed[1500], unchanged[1500], "{change:?}");
+        }
+        // A new mass changes no force at once (the springs are where they were),
+        // only the motion from then on.
+        config.trial.object_change = Some(ObjectChange {
+            at_s: 15.0,
+            mass_kg: Some(1.184),
+            stiffness_n_per_m: None,
+            damping_n_s_per_m: None,
+        });
+        let changed = forces(&config);
+        assert_eq!(changed[..1501], unchanged[..1501]);
+        assert_ne!(changed[1501], unchanged[1501]);
+    }
+
+    #[test]
+    fn object_change_at_tick_zero_is_an_object_from_the_start() {
+        let mut config = Config::paper();
+        config.trial.duration_s = 10.0;
+        let mut heavy = config.clone();
+        heavy.plant.object.mass_kg = 1.184;
+        config.trial.object_change = Some(ObjectChange {
+            at_s: 0.0,
+            mass_kg: Some(1.184),
+            stiffness_n_per_m: None,
+            damping_n_s_per_m: None,
+        });
+        assert_eq!(forces(&config), forces(&heavy));
+    }
 }

@@ -18,6 +18,12 @@ pub enum Experiment {
     MonteCarlo(MonteCarloArgs),
     /// Monte Carlo studies for several hidden-layer sizes, one summary row each.
     Sweep(SweepArgs),
+    /// Figs. 5 and 6: the typical trial (off 0-10 s, learning 10-110 s, frozen after).
+    Typical(super::paper_trials::TypicalArgs),
+    /// Figs. 7 and 8: pre-trained on eq. (8), then the start-stop path.
+    Generalization(super::paper_trials::GeneralizationArgs),
+    /// Objects of other characteristics and sudden object changes (section IV's omitted tests).
+    Robustness(super::robustness::RobustnessArgs),
 }
 
 /// Arguments of `hmc experiment monte-carlo`.
@@ -34,6 +40,9 @@ pub struct MonteCarloArgs {
     pub out: PathBuf,
     #[command(flatten)]
     pub config: ConfigArgs,
+    /// Running the trials on `hmc worker` processes (docs/workers.md).
+    #[command(flatten, next_help_heading = "Workers (--workers)")]
+    pub workers: hmc::workers::CoordinatorArgs,
 }
 
 /// Arguments of `hmc experiment sweep`.
@@ -61,6 +70,9 @@ pub fn run(experiment: &Experiment) -> anyhow::Result<()> {
     match experiment {
         Experiment::MonteCarlo(args) => monte_carlo(args),
         Experiment::Sweep(args) => sweep(args),
+        Experiment::Typical(args) => super::paper_trials::typical(args),
+        Experiment::Generalization(args) => super::paper_trials::generalization(args),
+        Experiment::Robustness(args) => super::robustness::run(args),
     }
 }
 
@@ -76,20 +88,22 @@ fn study(
     config: &Config,
     trials: u64,
     label: &str,
+    workers: Option<&hmc::workers::Coordinator>,
 ) -> anyhow::Result<(Vec<TrialOutcome>, StudySummary)> {
     let baseline =
         run_trial(&experiments::baseline(config), |_| {}).context("the baseline trial stopped")?;
     let bar = progress_bar(trials, label);
-    let outcomes = run_trials(
-        &experiments::learning_throughout(config),
-        0..trials,
-        &|outcome| {
-            if let Err(error) = &outcome.result {
-                tracing::warn!(seed = outcome.seed, %error, "trial stopped");
-            }
-            bar.inc(1);
-        },
-    );
+    let learning = experiments::learning_throughout(config);
+    let on_done = |outcome: &TrialOutcome| {
+        if let Err(error) = &outcome.result {
+            tracing::warn!(seed = outcome.seed, %error, "trial stopped");
+        }
+        bar.inc(1);
+    };
+    let outcomes = match workers {
+        Some(workers) => workers.run_trials(&learning, trials, &on_done)?,
+        None => run_trials(&learning, 0..trials, &on_done),
+    };
     bar.finish_and_clear();
     let summary = StudySummary::new(config.agent.hidden_units, &outcomes, &baseline);
     Ok((outcomes, summary))
@@ -122,17 +136,18 @@ fn print_summary(s: &StudySummary, seconds: f64) {
 }
 
 fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
-    args.config.refuse_zenoh_file("hmc experiment")?;
     let mut config = args.config.load()?;
     if let Some(hidden) = args.hidden {
         config = with_hidden(config, hidden)?;
     }
+    let workers = hmc::workers::Coordinator::open(&args.workers, &args.config)?;
     let started = Instant::now();
-    let (outcomes, summary) = study(&config, args.trials, "monte carlo")?;
+    let (outcomes, summary) = study(&config, args.trials, "monte carlo", workers.as_ref())?;
     let seconds = started.elapsed().as_secs_f64();
     let rows: Vec<TrialRow> = outcomes.iter().map(TrialRow::from).collect();
     write_csv(&args.out.join("trials.csv"), &rows)?;
     write_json(&args.out.join("summary.json"), &summary)?;
+    hmc::paper_figures::fig4(&args.out, &outcomes, summary.baseline_rms_interaction_n)?;
     print_summary(&summary, seconds);
     println!("  wrote {}", display_dir(&args.out));
     Ok(())
@@ -145,13 +160,19 @@ fn sweep(args: &SweepArgs) -> anyhow::Result<()> {
     for &hidden in &args.hidden {
         let config = with_hidden(base.clone(), hidden)?;
         let started = Instant::now();
-        let (_, summary) = study(&config, args.trials, &format!("{hidden} hidden units"))?;
+        let (_, summary) = study(
+            &config,
+            args.trials,
+            &format!("{hidden} hidden units"),
+            None,
+        )?;
         print_summary(&summary, started.elapsed().as_secs_f64());
         summaries.push(summary);
     }
     let rows: Vec<SweepRow> = summaries.iter().map(SweepRow::from).collect();
     write_csv(&args.out.join("sweep.csv"), &rows)?;
     write_json(&args.out.join("sweep.json"), &summaries)?;
+    hmc::paper_figures::sweep(&args.out, &summaries)?;
     println!("wrote {}", display_dir(&args.out));
     Ok(())
 }

@@ -3,4 +3,7 @@
 pub mod bench;
 pub mod bench_net;
 pub mod experiment;
+pub mod paper_trials;
+pub mod report;
+pub mod robustness;
 pub mod simulate;

@@ -5,7 +5,7 @@ use clap::Args;
 use hmc::cli::ConfigArgs;
 use hmc::rows::TraceRow;
 use hmc::run_args::{print_human, trial_config, Learning};
-use hmc_supervisor::run_trial;
+use hmc_supervisor::{fresh_agents, run_trial_with_agents};
 use std::path::PathBuf;
 
 /// Arguments of `hmc simulate`.
@@ -26,6 +26,12 @@ pub struct SimulateArgs {
     /// Write the 100 Hz time series to this CSV file.
     #[arg(long, value_name = "FILE.csv")]
     pub trace: Option<PathBuf>,
+    /// Start both agents from the checkpoints DIR/agent-1.hmcw and DIR/agent-2.hmcw.
+    #[arg(long, value_name = "DIR")]
+    pub load_weights: Option<PathBuf>,
+    /// Save both agents' checkpoints in DIR when the trial ends.
+    #[arg(long, value_name = "DIR")]
+    pub save_weights: Option<PathBuf>,
     #[command(flatten)]
     pub config: ConfigArgs,
 }
@@ -36,12 +42,20 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     let config = trial_config(args.config.load()?, args.learning, args.duration, args.seed)?;
     let mut trace = Vec::new();
     let keep_trace = args.trace.is_some();
-    let summary = run_trial(&config, |record| {
+    let mut agents = match &args.load_weights {
+        Some(dir) => hmc::checkpoints::load_pair(dir, config.agent.hidden_units)?,
+        None => fresh_agents(&config),
+    };
+    let summary = run_trial_with_agents(&config, &mut agents, |record| {
         if keep_trace {
             trace.push(TraceRow::from(record));
         }
     })
     .context("the trial stopped")?;
+    if let Some(dir) = &args.save_weights {
+        let paths = hmc::checkpoints::save_pair(dir, &agents)?;
+        tracing::info!(agent_1 = %paths[0].display(), agent_2 = %paths[1].display(), "checkpoints written");
+    }
     if let Some(path) = &args.trace {
         hmc::files::write_csv(path, &trace)?;
         tracing::info!(path = %path.display(), rows = trace.len(), "trace written");

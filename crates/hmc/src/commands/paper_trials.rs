@@ -1,0 +1,123 @@
+//! `hmc experiment typical` and `hmc experiment generalization`: the paper's
+//! single-trial experiments (Figs. 5-8), in process.
+
+use clap::Args;
+use hmc::cli::ConfigArgs;
+use hmc::files::{write_csv, write_json};
+use hmc::rows::TraceRow;
+use hmc_supervisor::paper::{self, GeneralizationPlan, PhaseFigures};
+use hmc_supervisor::TickRecord;
+use std::path::{Path, PathBuf};
+
+/// Arguments of `hmc experiment typical`.
+#[derive(Debug, Args)]
+pub struct TypicalArgs {
+    /// Seed of the trial; default: the configuration's (0).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Output directory for trace.csv, summary.json and the figures.
+    #[arg(long, default_value = "results/typical")]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub config: ConfigArgs,
+}
+
+/// Arguments of `hmc experiment generalization`.
+#[derive(Debug, Args)]
+pub struct GeneralizationArgs {
+    /// Seed of the trial; default: the configuration's (0).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Output directory for trace.csv, summary.json, the pre-trained checkpoints and the figures.
+    #[arg(long, default_value = "results/generalization")]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub config: ConfigArgs,
+}
+
+fn trace_rows(records: &[TickRecord]) -> Vec<TraceRow> {
+    records.iter().map(TraceRow::from).collect()
+}
+
+fn print_phases(phases: &[PhaseFigures]) {
+    for phase in phases {
+        let m = &phase.metrics;
+        println!(
+            "  {:<8} {:>5.1}-{:<5.1} s: peak |F| {:6.2} N, peak-to-peak {:5.2}/{:5.2} N, RMS {:5.2} N, \
+             internal peak {:5.2} N, position error {:5.1} mm",
+            phase.mode.name(),
+            m.window_s[0],
+            m.window_s[1],
+            phase.peak_force_n(),
+            m.peak_to_peak_f1_n,
+            m.peak_to_peak_f2_n,
+            m.rms_interaction_n,
+            m.peak_internal_n,
+            m.max_position_error_mm
+        );
+    }
+}
+
+/// Runs `hmc experiment typical`.
+pub fn typical(args: &TypicalArgs) -> anyhow::Result<()> {
+    args.config.refuse_zenoh_file("hmc experiment typical")?;
+    let mut config = args.config.load()?;
+    if let Some(seed) = args.seed {
+        config.trial.seed = seed;
+    }
+    let (report, records) = paper::typical(&config)?;
+    write_outputs(&args.out, &trace_rows(&records), &report)?;
+    let starts: Vec<f64> = config.trial.phases.iter().map(|p| p.start_s).collect();
+    hmc::paper_figures::typical(&args.out, &records, &starts)?;
+    println!("typical trial, seed {} (Figs. 5 and 6):", config.trial.seed);
+    print_phases(&report.phases);
+    println!(
+        "  peak after / before {:.1} %, position error after / before {:.1} %",
+        100.0 * report.peak_ratio_after_to_before,
+        100.0 * report.position_error_ratio_after_to_before
+    );
+    println!("  wrote {}", args.out.display());
+    Ok(())
+}
+
+/// Runs `hmc experiment generalization`.
+pub fn generalization(args: &GeneralizationArgs) -> anyhow::Result<()> {
+    args.config
+        .refuse_zenoh_file("hmc experiment generalization")?;
+    let mut config = args.config.load()?;
+    if let Some(seed) = args.seed {
+        config.trial.seed = seed;
+    }
+    let plan = GeneralizationPlan::default();
+    let (report, records, pretrained) = paper::generalization(&config, &plan)?;
+    write_outputs(&args.out, &trace_rows(&records), &report)?;
+    let starts = [0.0, plan.frozen_from_s, plan.learning_from_s];
+    hmc::paper_figures::generalization(&args.out, &records, &starts)?;
+    let checkpoints = hmc::checkpoints::save_pair(&args.out.join("pretrained"), &pretrained)?;
+    println!(
+        "generalization, seed {} (Figs. 7 and 8): pre-trained {} s on eq. (8), then the start-stop path:",
+        config.trial.seed, plan.pretrain_s
+    );
+    print_phases(&report.phases);
+    println!(
+        "  peak reduction with frozen pre-trained weights {:.1} %, with learning again {:.1} %",
+        100.0 * report.peak_reduction_frozen,
+        100.0 * report.peak_reduction_learning
+    );
+    println!(
+        "  wrote {} (pre-trained checkpoints {}, {})",
+        args.out.display(),
+        checkpoints[0].display(),
+        checkpoints[1].display()
+    );
+    Ok(())
+}
+
+fn write_outputs(
+    out: &Path,
+    trace: &[TraceRow],
+    report: &impl serde::Serialize,
+) -> anyhow::Result<()> {
+    write_csv(&out.join("trace.csv"), trace)?;
+    write_json(&out.join("summary.json"), report)
+}

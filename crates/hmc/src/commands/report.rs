@@ -1,0 +1,323 @@
+//! `hmc report`: runs the paper's experiments in process and writes one
+//! Markdown page with every number of the paper beside ours, the figures, and
+//! the reasons where they differ.
+
+use clap::Args;
+use hmc::cli::{progress_bar, ConfigArgs};
+use hmc::paper_figures;
+use hmc_config::Config;
+use hmc_supervisor::experiments::{baseline, learning_throughout, run_trials};
+use hmc_supervisor::paper::{self, GeneralizationPlan};
+use hmc_supervisor::robustness::{run_changes, run_grid, RobustnessPlan, RobustnessReport};
+use hmc_supervisor::{run_trial, Distribution, StudySummary};
+use std::fmt::Write as _;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Arguments of `hmc report`.
+#[derive(Debug, Args)]
+pub struct ReportArgs {
+    /// Output directory for report.md and its figures.
+    #[arg(long, default_value = "results/report")]
+    pub out: PathBuf,
+    /// Trials of the Monte Carlo study (Fig. 4).
+    #[arg(long, default_value_t = 500)]
+    pub trials: u64,
+    /// Trials per hidden size of the sweep.
+    #[arg(long, default_value_t = 100)]
+    pub sweep_trials: u64,
+    /// Typical trials whose medians are reported (seeds 0..N-1).
+    #[arg(long, default_value_t = 100)]
+    pub typical_trials: u64,
+    /// Trials per object and per change of the robustness study.
+    #[arg(long, default_value_t = 20)]
+    pub robustness_trials: u64,
+    #[command(flatten)]
+    pub config: ConfigArgs,
+}
+
+fn median(values: impl Iterator<Item = f64>) -> f64 {
+    Distribution::of(&values.collect::<Vec<_>>()).map_or(f64::NAN, |d| d.median)
+}
+
+/// Runs `hmc report`.
+pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
+    args.config.refuse_zenoh_file("hmc report")?;
+    let config = args.config.load()?;
+    let out = args.out.as_path();
+    let started = Instant::now();
+    let mut md = String::new();
+
+    // Baseline and Fig. 4.
+    let base = run_trial(&baseline(&config), |_| {})?.metrics;
+    let bar = progress_bar(args.trials, "Fig. 4 monte carlo");
+    let outcomes = run_trials(&learning_throughout(&config), 0..args.trials, &|_| {
+        bar.inc(1)
+    });
+    bar.finish_and_clear();
+    let baseline_summary = run_trial(&baseline(&config), |_| {})?;
+    let study = StudySummary::new(config.agent.hidden_units, &outcomes, &baseline_summary);
+    paper_figures::fig4(out, &outcomes, study.baseline_rms_interaction_n)?;
+    let mc = study.rms_interaction_n;
+
+    // Sweep.
+    let sizes: Vec<usize> = (1..=12).map(|i| 2 * i).collect();
+    let bar = progress_bar(args.sweep_trials * sizes.len() as u64, "hidden-size sweep");
+    let mut sweep = Vec::new();
+    for &hidden in &sizes {
+        let mut sized = config.clone();
+        sized.agent.hidden_units = hidden;
+        let outcomes = run_trials(&learning_throughout(&sized), 0..args.sweep_trials, &|_| {
+            bar.inc(1)
+        });
+        sweep.push(StudySummary::new(hidden, &outcomes, &baseline_summary));
+    }
+    bar.finish_and_clear();
+    paper_figures::sweep(out, &sweep)?;
+    let best = sweep
+        .iter()
+        .filter_map(|s| s.rms_interaction_n.map(|d| (s.hidden_units, d.mean)))
+        .min_by(|a, b| a.1.total_cmp(&b.1));
+    let mean_of = |h: usize| {
+        sweep
+            .iter()
+            .find(|s| s.hidden_units == h)
+            .and_then(|s| s.rms_interaction_n)
+            .map_or(f64::NAN, |d| d.mean)
+    };
+
+    // Typical trial: figures of seed 0, medians over seeds.
+    let (typical0, records) = paper::typical(&config)?;
+    let starts: Vec<f64> = config.trial.phases.iter().map(|p| p.start_s).collect();
+    paper_figures::typical(out, &records, &starts)?;
+    let typicals: Vec<_> = (0..args.typical_trials)
+        .map(|seed| {
+            let mut c = config.clone();
+            c.trial.seed = seed;
+            paper::typical(&c).map(|(r, _)| r)
+        })
+        .collect::<Result<_, _>>()?;
+    let after = |r: &paper::TypicalReport| r.phases.last().expect("phases").metrics;
+    let t_peak_before = median(typicals.iter().map(|r| r.phases[0].peak_force_n()));
+    let t_peak_after = median(
+        typicals
+            .iter()
+            .map(|r| r.phases.last().expect("phases").peak_force_n()),
+    );
+    let t_p2p = median(
+        typicals
+            .iter()
+            .map(|r| after(r).peak_to_peak_f1_n.max(after(r).peak_to_peak_f2_n)),
+    );
+    let t_int_before = median(typicals.iter().map(|r| r.phases[0].metrics.peak_internal_n));
+    let t_int_after = median(typicals.iter().map(|r| after(r).peak_internal_n));
+    let t_err_before = median(
+        typicals
+            .iter()
+            .map(|r| r.phases[0].metrics.max_position_error_mm),
+    );
+    let t_err_after = median(typicals.iter().map(|r| after(r).max_position_error_mm));
+
+    // Generalization.
+    let plan = GeneralizationPlan::default();
+    let (generalization, records, _) = paper::generalization(&config, &plan)?;
+    paper_figures::generalization(
+        out,
+        &records,
+        &[0.0, plan.frozen_from_s, plan.learning_from_s],
+    )?;
+
+    // Robustness.
+    let robustness_plan = RobustnessPlan {
+        trials: args.robustness_trials,
+        ..RobustnessPlan::default()
+    };
+    let bar = progress_bar(
+        robustness_plan.grid_trials() + robustness_plan.change_trials(),
+        "robustness",
+    );
+    let grid = run_grid(&config, &robustness_plan, &|| bar.inc(1))?;
+    let changes = run_changes(&config, &robustness_plan, &|| bar.inc(1))?;
+    bar.finish_and_clear();
+    let robustness = RobustnessReport {
+        plan: robustness_plan,
+        nominal_object: config.plant.object.clone(),
+        duration_s: config.trial.duration_s,
+        window_s: config.trial.metrics_window_s,
+        grid,
+        changes,
+    };
+    paper_figures::robustness(out, &robustness)?;
+
+    let wall = started.elapsed().as_secs_f64();
+    write_page(
+        &mut md,
+        &Page {
+            config: &config,
+            base: &base,
+            study: &study,
+            mc,
+            best,
+            two: mean_of(2),
+            ten: mean_of(10),
+            t: [
+                t_peak_before,
+                t_peak_after,
+                t_p2p,
+                t_int_before,
+                t_int_after,
+                t_err_before,
+                t_err_after,
+            ],
+            typical_trials: args.typical_trials,
+            generalization: &generalization,
+            robustness: &robustness,
+            wall,
+        },
+    )?;
+    let path = out.join("report.md");
+    hmc::files::write_atomically(&path, |w| Ok(w.write_all(md.as_bytes())?))?;
+    hmc::files::write_json(
+        &out.join("report.json"),
+        &serde_json::json!({
+            "monte_carlo": study, "sweep": sweep, "typical_seed_0": typical0,
+            "generalization": generalization, "robustness": robustness, "wall_s": wall,
+        }),
+    )?;
+    println!("wrote {} ({wall:.0} s)", path.display());
+    Ok(())
+}
+
+struct Page<'a> {
+    config: &'a Config,
+    base: &'a hmc_supervisor::WindowMetrics,
+    study: &'a StudySummary,
+    mc: Option<Distribution>,
+    best: Option<(usize, f64)>,
+    two: f64,
+    ten: f64,
+    t: [f64; 7],
+    typical_trials: u64,
+    generalization: &'a paper::GeneralizationReport,
+    robustness: &'a RobustnessReport,
+    wall: f64,
+}
+
+fn write_page(md: &mut String, p: &Page) -> std::fmt::Result {
+    let nan = Distribution {
+        mean: f64::NAN,
+        median: f64::NAN,
+        p10: f64::NAN,
+        p90: f64::NAN,
+        min: f64::NAN,
+        max: f64::NAN,
+    };
+    let mc = p.mc.unwrap_or(nan);
+    let [tpb, tpa, tp2p, tib, tia, teb, tea] = p.t;
+    let g = p.generalization;
+    let r = p.robustness;
+    writeln!(md, "# Reproduction report: Karpenko, Anderson & Sepehri, coordination of hydraulic manipulators by RL\n")?;
+    writeln!(md, "Generated by `hmc report` in {:.0} s ({} Monte Carlo trials, seeds from 0). Every number below is recomputed by this command; SPEC is `shared/SPEC.md`'s reference implementation.\n", p.wall, p.study.trials)?;
+    writeln!(
+        md,
+        "| figure | paper | SPEC reference | hmc | |\n|---|---|---|---|---|"
+    )?;
+    let b = p.base;
+    writeln!(
+        md,
+        "| baseline RMS F1 / F2, last 10 s | 8.7 N | 8.708 / 8.695 N | {:.3} / {:.3} N | |",
+        b.rms_f1_n, b.rms_f2_n
+    )?;
+    writeln!(
+        md,
+        "| baseline peak abs(F1) | nearly 13 N | 12.36 N | {:.2} N | |",
+        b.peak_f1_n
+    )?;
+    writeln!(
+        md,
+        "| baseline peak internal force | 12 N | 12.35 N | {:.2} N | |",
+        b.peak_internal_n
+    )?;
+    writeln!(
+        md,
+        "| baseline largest position error | (Fig. 6) | 28.1 mm | {:.1} mm | |",
+        b.max_position_error_mm
+    )?;
+    writeln!(md, "| Fig. 4: mean RMS interaction force after learning | 1.2 N | about 1.3 N | {:.3} N | (1) |", mc.mean)?;
+    writeln!(
+        md,
+        "| Fig. 4: median, p10-p90 | | 1.29, 1.09-1.53 N | {:.3}, {:.3}-{:.3} N | |",
+        mc.median, mc.p10, mc.p90
+    )?;
+    writeln!(md, "| Fig. 4: trials worse than baseline / stopped | | 0.4 % leave the stroke | {} / {} | (2) |", p.study.worse_than_baseline, p.study.failed)?;
+    match p.best {
+        Some((h, m)) => writeln!(md, "| sweep: best hidden size (mean RMS) | 10 | | {h} ({m:.3} N); 2: {:.3} N, 10: {:.3} N | (3) |", p.two, p.ten)?,
+        None => writeln!(md, "| sweep | 10 | | no trial finished | |")?,
+    }
+    writeln!(md, "| typical: peak abs(F) before / after learning (medians of {}) | ~13 N / | / 2.6 N | {tpb:.2} / {tpa:.2} N | |", p.typical_trials)?;
+    writeln!(md, "| typical: peak-to-peak after learning | < 3.5 N (-70 %) | 4.4 N | {tp2p:.2} N ({:.0} % of the peak before) | (4) |", 100.0 * tpa / tpb)?;
+    writeln!(md, "| typical: internal force peak before / after | 12 N / < 3 N | / 2.6 N | {tib:.2} / {tia:.2} N | |")?;
+    writeln!(md, "| typical: largest position error before / after | unchanged | 28 / 31 mm | {teb:.1} / {tea:.1} mm | (5) |")?;
+    writeln!(md, "| generalization: peak force reduction, pre-trained and frozen | over 60 % | | {:.1} % | |", 100.0 * g.peak_reduction_frozen)?;
+    writeln!(
+        md,
+        "| generalization: with additional learning | further refined | | {:.1} % | (6) |",
+        100.0 * g.peak_reduction_learning
+    )?;
+    let stable_cells = r.grid.iter().filter(|c| c.stable).count();
+    let stable_changes = r.changes.iter().filter(|c| c.stable).count();
+    writeln!(md, "| robustness: objects where learning is stable | \"accommodates various objects\" (omitted) | | {stable_cells} of {} | (7) |", r.grid.len())?;
+    writeln!(md, "| robustness: sudden changes handled stably | \"reacts stably\" (omitted) | | {stable_changes} of {} | (7) |\n", r.changes.len())?;
+
+    writeln!(md, "## Figures\n")?;
+    for (file, caption) in [
+        (
+            "fig4.png",
+            "Fig. 4: RMS interaction force after learning; dashed: baseline",
+        ),
+        ("sweep.png", "Hidden-size sweep: mean and p10-p90 band"),
+        (
+            "fig5.png",
+            "Fig. 5: typical trial (seed 0), interaction forces and corrections",
+        ),
+        (
+            "fig6.png",
+            "Fig. 6: typical trial (seed 0), internal force and position error",
+        ),
+        ("fig7.png", "Fig. 7: the start-stop test path (first 30 s)"),
+        ("fig8.png", "Fig. 8: generalization test (seed 0)"),
+        (
+            "robustness-grid.png",
+            "Robustness: RMS after learning over baseline, nominal damping",
+        ),
+        (
+            "robustness-changes.png",
+            "Robustness: RMS force around a sudden change of the object",
+        ),
+    ] {
+        writeln!(md, "### {caption}\n\n![{caption}]({file})\n")?;
+    }
+
+    writeln!(md, "## Where and why the numbers differ\n")?;
+    writeln!(md, "1. **Mean after learning** {:.3} N against the paper's 1.2 N; SPEC's faithful learner gives about 1.3 N. The paper leaves the input scaling, the exact gradient conventions and the handling of the correction envelope open; SPEC fixes raw-newton inputs. Our learner departs from the literal one in two places, both needed for a bounded run (README): the SRV unit learns from its own drawn perturbation, and an anti-windup rule keeps `mu` from winding up beyond the 10-mm envelope.", mc.mean)?;
+    writeln!(md, "2. **No trial is lost**: without bounds about 0.4 % of trials drift out of the stroke (SPEC); here the envelope, the end stops and the anti-windup rule keep every trial ({} of {} trials touched the envelope at least once).", p.study.hit_envelope, p.study.trials)?;
+    writeln!(md, "3. **The sweep's optimum**: the paper found 10 hidden units ideal. Here 2 units are clearly worse than 10, as in the paper, but the mean keeps falling beyond 10 (best: {} hidden units). The paper does not say how it chose, nor whether it weighed cost.", p.best.map_or("none".to_string(), |b| b.0.to_string()))?;
+    writeln!(md, "4. **Peak-to-peak after learning** stays above the paper's 3.5 N, as SPEC's faithful learner (4.4 N) does; the paper's learner evidently differs in something it does not state (SPEC notes that scaling the inputs changes the result a lot). Part of the residual is needed to accelerate the object (`M x_M''`), which no correction can remove.")?;
+    writeln!(md, "5. **Position error** grows by about 10 % ({teb:.1} -> {tea:.1} mm), as with SPEC's reference (28 -> 31 mm); the paper says it is unchanged. A likely cause: the difference of the two corrections shifts the object without changing the squeeze, so the forces (all that the agents see) do not penalise it.")?;
+    writeln!(md, "6. **Learning again after the frozen phase** first makes the peaks larger (exploration restarts with the estimator's sigma), then they fall again; the paper reports a further refinement. Seed 0: peaks {:.2} N (off), {:.2} N (frozen), {:.2} N (learning).", g.phases[0].peak_force_n(), g.phases[1].peak_force_n(), g.phases[2].peak_force_n())?;
+    writeln!(md, "7. **Robustness** (the paper omitted its results): mass x{:?}, stiffness x{:?}, damping x{:?}, {} trials each; \"stable\" = the mean RMS after learning below {:.0} % of that object's baseline, no trial stopped, none worse than its baseline. Unstable objects: {}. Unstable changes: {}. Beyond the grid (measured once with `hmc experiment robustness --stiffness ... --damping ...`, not recomputed by this report) learning breaks down for very soft objects (stiffness x0.1: the reward of eq. 6 is flat below 1 N), very stiff ones (x32: the baseline exceeds 100 N where eq. 6 gives no reward) and high damping (x8 and more); RK4 at 1 ms itself becomes unstable near 2d/M = 2.8 per ms (mass x1/16, damping x16).",
+        r.plan.mass_factors, r.plan.stiffness_factors, r.plan.damping_factors, r.plan.trials, 100.0 * r.plan.stable_ratio,
+        list(r.unstable_cells().map(|c| format!("m x{} k x{} d x{}", c.mass_factor, c.stiffness_factor, c.damping_factor))),
+        list(r.unstable_changes().map(|c| format!("{:?} x{}", c.parameter, c.factor))))?;
+    writeln!(md, "\nConfiguration: the paper's (`launch/paper.toml`), hidden units {}, dt {} s, control rate {} Hz.", p.config.agent.hidden_units, p.config.plant.dt_s, p.config.plant.control_rate_hz)?;
+    Ok(())
+}
+
+fn list(items: impl Iterator<Item = String>) -> String {
+    let items: Vec<String> = items.collect();
+    if items.is_empty() {
+        "none".to_string()
+    } else {
+        items.join(", ")
+    }
+}

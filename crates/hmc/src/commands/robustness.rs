@@ -1,0 +1,304 @@
+//! `hmc experiment robustness`: objects of other characteristics and sudden
+//! changes of the object (the tests the paper omits "for the sake of brevity").
+
+use clap::Args;
+use hmc::cli::{progress_bar, ConfigArgs};
+use hmc::files::{write_csv, write_json};
+use hmc_supervisor::experiments::Distribution;
+use hmc_supervisor::robustness::{
+    run_changes, run_grid, ChangeResult, GridCell, RobustnessPlan, RobustnessReport, WindowFigures,
+};
+use serde::Serialize;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Arguments of `hmc experiment robustness`.
+#[derive(Debug, Args)]
+pub struct RobustnessArgs {
+    /// Learning trials per object and per change (seeds 0..N-1).
+    #[arg(long, default_value_t = 20)]
+    pub trials: u64,
+    /// Factors on Table II's mass for the grid, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "0.25,0.5,1,2,4")]
+    pub mass: Vec<f64>,
+    /// Factors on Table II's contact stiffness for the grid.
+    #[arg(long, value_delimiter = ',', default_value = "0.5,1,2")]
+    pub stiffness: Vec<f64>,
+    /// Factors on Table II's contact damping for the grid.
+    #[arg(long, value_delimiter = ',', default_value = "0.5,1,2")]
+    pub damping: Vec<f64>,
+    /// Factors of the sudden changes, applied to mass, stiffness and damping in turn.
+    #[arg(long, value_delimiter = ',', default_value = "0.25,0.5,2,4")]
+    pub change_factors: Vec<f64>,
+    /// When the object changes (s).
+    #[arg(long, default_value_t = 60.0, value_name = "S")]
+    pub change_at: f64,
+    /// Stable: mean RMS after learning below this fraction of the baseline's.
+    #[arg(long, default_value_t = 0.5)]
+    pub stable_ratio: f64,
+    /// Output directory for grid.csv, changes.csv and robustness.json.
+    #[arg(long, default_value = "results/robustness")]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub config: ConfigArgs,
+}
+
+/// `robustness.json`: the report and what it cost.
+#[derive(Debug, Serialize)]
+struct Output<'a> {
+    /// Wall time of the whole study (s).
+    wall_s: f64,
+    /// Worker threads.
+    threads: usize,
+    #[serde(flatten)]
+    report: &'a RobustnessReport,
+}
+
+/// Runs `hmc experiment robustness`.
+pub fn run(args: &RobustnessArgs) -> anyhow::Result<()> {
+    args.config.refuse_zenoh_file("hmc experiment")?;
+    let config = args.config.load()?;
+    let plan = RobustnessPlan {
+        trials: args.trials,
+        mass_factors: args.mass.clone(),
+        stiffness_factors: args.stiffness.clone(),
+        damping_factors: args.damping.clone(),
+        change_at_s: args.change_at,
+        change_factors: args.change_factors.clone(),
+        stable_ratio: args.stable_ratio,
+    };
+    plan.check(&config)?;
+    let started = Instant::now();
+    let bar = progress_bar(plan.grid_trials(), "objects");
+    let grid = run_grid(&config, &plan, &|| bar.inc(1))?;
+    bar.finish_and_clear();
+    let bar = progress_bar(plan.change_trials(), "sudden changes");
+    let changes = run_changes(&config, &plan, &|| bar.inc(1))?;
+    bar.finish_and_clear();
+    let wall_s = started.elapsed().as_secs_f64();
+    let report = RobustnessReport {
+        plan,
+        nominal_object: config.plant.object.clone(),
+        duration_s: config.trial.duration_s,
+        window_s: config.trial.metrics_window_s,
+        grid,
+        changes,
+    };
+
+    let grid_rows: Vec<GridRow> = report.grid.iter().map(GridRow::from).collect();
+    let change_rows: Vec<ChangeRow> = report.changes.iter().map(ChangeRow::from).collect();
+    write_csv(&args.out.join("grid.csv"), &grid_rows)?;
+    write_csv(&args.out.join("changes.csv"), &change_rows)?;
+    write_json(
+        &args.out.join("robustness.json"),
+        &Output {
+            wall_s,
+            threads: rayon::current_num_threads(),
+            report: &report,
+        },
+    )?;
+    hmc::paper_figures::robustness(&args.out, &report)?;
+    print_summary(&report, wall_s);
+    println!("  wrote {}", args.out.display());
+    Ok(())
+}
+
+fn print_summary(r: &RobustnessReport, wall_s: f64) {
+    let p = &r.plan;
+    let trials = p.grid_trials() + p.change_trials();
+    println!(
+        "robustness: {} objects and {} changes, {} trials each, {trials} trials of {} s in {wall_s:.1} s",
+        r.grid.len(),
+        r.changes.len(),
+        p.trials,
+        r.duration_s
+    );
+    println!(
+        "  stable = no trial stopped, none worse than the baseline, mean RMS below {:.0} % of the baseline's",
+        100.0 * p.stable_ratio
+    );
+    let stable = r.grid.iter().filter(|c| c.stable).count();
+    println!("  objects: stable in {stable} of {}", r.grid.len());
+    let ratios: Vec<f64> = r.grid.iter().filter_map(|c| c.mean_ratio).collect();
+    if let Some(d) = Distribution::of(&ratios) {
+        println!(
+            "    mean RMS after learning / baseline, over the objects: {:.2} to {:.2} (median {:.2})",
+            d.min, d.max, d.median
+        );
+    }
+    for c in r.unstable_cells() {
+        println!(
+            "    not stable: mass x{}, stiffness x{}, damping x{}: mean {} N vs baseline {} N (ratio {}), \
+             {} worse, {} stopped",
+            c.mass_factor,
+            c.stiffness_factor,
+            c.damping_factor,
+            figure(c.rms_interaction_n.map(|d| d.mean)),
+            figure(c.baseline_rms_interaction_n),
+            figure(c.mean_ratio),
+            c.worse_than_baseline,
+            c.stopped
+        );
+    }
+    let stable = r.changes.iter().filter(|c| c.stable).count();
+    println!(
+        "  sudden changes at {} s: stable in {stable} of {}",
+        p.change_at_s,
+        r.changes.len()
+    );
+    println!("    change         before   transient (baseline)   re-adapted (baseline)  stable");
+    for c in &r.changes {
+        let name = c.parameter.map_or("none".to_string(), |p| {
+            format!("{} x{}", p.name(), c.factor)
+        });
+        let mean = |w: &WindowFigures| figure(w.rms_n.map(|d| d.mean));
+        println!(
+            "    {name:<14} {:>6} N {:>7} N ({:>6} N)  {:>7} N ({:>6} N)   {}",
+            mean(&c.before),
+            mean(&c.transient),
+            figure(c.transient.baseline_rms_n),
+            mean(&c.readapted),
+            figure(c.readapted.baseline_rms_n),
+            if c.stable { "yes" } else { "NO" }
+        );
+    }
+}
+
+/// A figure with 3 decimals, or `-` when there is none.
+fn figure(value: Option<f64>) -> String {
+    value.map_or("-".to_string(), |v| format!("{v:.3}"))
+}
+
+/// One object of the grid, as a `grid.csv` row.
+#[derive(Debug, Serialize)]
+struct GridRow {
+    mass_factor: f64,
+    stiffness_factor: f64,
+    damping_factor: f64,
+    mass_kg: f64,
+    stiffness_n_per_m: f64,
+    damping_n_s_per_m: f64,
+    trials: usize,
+    baseline_n: Option<f64>,
+    mean_n: Option<f64>,
+    median_n: Option<f64>,
+    p10_n: Option<f64>,
+    p90_n: Option<f64>,
+    min_n: Option<f64>,
+    max_n: Option<f64>,
+    mean_ratio: Option<f64>,
+    median_ratio: Option<f64>,
+    p90_ratio: Option<f64>,
+    worse_than_baseline: usize,
+    hit_envelope: usize,
+    hit_end_stops: usize,
+    stopped: usize,
+    stable: bool,
+    baseline_error: String,
+}
+
+impl From<&GridCell> for GridRow {
+    fn from(c: &GridCell) -> Self {
+        let d = c.rms_interaction_n;
+        Self {
+            mass_factor: c.mass_factor,
+            stiffness_factor: c.stiffness_factor,
+            damping_factor: c.damping_factor,
+            mass_kg: c.object.mass_kg,
+            stiffness_n_per_m: c.object.stiffness_n_per_m,
+            damping_n_s_per_m: c.object.damping_n_s_per_m,
+            trials: c.trials,
+            baseline_n: c.baseline_rms_interaction_n,
+            mean_n: d.map(|d| d.mean),
+            median_n: d.map(|d| d.median),
+            p10_n: d.map(|d| d.p10),
+            p90_n: d.map(|d| d.p90),
+            min_n: d.map(|d| d.min),
+            max_n: d.map(|d| d.max),
+            mean_ratio: c.mean_ratio,
+            median_ratio: c.median_ratio,
+            p90_ratio: c.p90_ratio,
+            worse_than_baseline: c.worse_than_baseline,
+            hit_envelope: c.hit_envelope,
+            hit_end_stops: c.hit_end_stops,
+            stopped: c.stopped,
+            stable: c.stable,
+            baseline_error: c.baseline_error.clone().unwrap_or_default(),
+        }
+    }
+}
+
+/// One sudden change, as a `changes.csv` row.
+#[derive(Debug, Serialize)]
+struct ChangeRow {
+    parameter: String,
+    factor: f64,
+    at_s: f64,
+    mass_kg_after: f64,
+    stiffness_n_per_m_after: f64,
+    damping_n_s_per_m_after: f64,
+    trials: usize,
+    before_baseline_n: Option<f64>,
+    before_mean_n: Option<f64>,
+    before_median_n: Option<f64>,
+    before_p90_n: Option<f64>,
+    before_mean_ratio: Option<f64>,
+    transient_baseline_n: Option<f64>,
+    transient_mean_n: Option<f64>,
+    transient_median_n: Option<f64>,
+    transient_p90_n: Option<f64>,
+    transient_mean_ratio: Option<f64>,
+    transient_baseline_peak_n: Option<f64>,
+    transient_mean_peak_n: Option<f64>,
+    transient_max_peak_n: Option<f64>,
+    readapted_baseline_n: Option<f64>,
+    readapted_mean_n: Option<f64>,
+    readapted_median_n: Option<f64>,
+    readapted_p90_n: Option<f64>,
+    readapted_mean_ratio: Option<f64>,
+    readapted_worse_than_baseline: usize,
+    hit_envelope: usize,
+    hit_end_stops: usize,
+    stopped: usize,
+    stable: bool,
+    baseline_error: String,
+}
+
+impl From<&ChangeResult> for ChangeRow {
+    fn from(c: &ChangeResult) -> Self {
+        let (b, t, r) = (&c.before, &c.transient, &c.readapted);
+        Self {
+            parameter: c.parameter.map_or("none", |p| p.name()).to_string(),
+            factor: c.factor,
+            at_s: c.at_s,
+            mass_kg_after: c.object_after.mass_kg,
+            stiffness_n_per_m_after: c.object_after.stiffness_n_per_m,
+            damping_n_s_per_m_after: c.object_after.damping_n_s_per_m,
+            trials: c.trials,
+            before_baseline_n: b.baseline_rms_n,
+            before_mean_n: b.rms_n.map(|d| d.mean),
+            before_median_n: b.rms_n.map(|d| d.median),
+            before_p90_n: b.rms_n.map(|d| d.p90),
+            before_mean_ratio: b.mean_ratio,
+            transient_baseline_n: t.baseline_rms_n,
+            transient_mean_n: t.rms_n.map(|d| d.mean),
+            transient_median_n: t.rms_n.map(|d| d.median),
+            transient_p90_n: t.rms_n.map(|d| d.p90),
+            transient_mean_ratio: t.mean_ratio,
+            transient_baseline_peak_n: t.baseline_peak_n,
+            transient_mean_peak_n: t.peak_n.map(|d| d.mean),
+            transient_max_peak_n: t.peak_n.map(|d| d.max),
+            readapted_baseline_n: r.baseline_rms_n,
+            readapted_mean_n: r.rms_n.map(|d| d.mean),
+            readapted_median_n: r.rms_n.map(|d| d.median),
+            readapted_p90_n: r.rms_n.map(|d| d.p90),
+            readapted_mean_ratio: r.mean_ratio,
+            readapted_worse_than_baseline: r.worse_than_baseline,
+            hit_envelope: c.hit_envelope,
+            hit_end_stops: c.hit_end_stops,
+            stopped: c.stopped,
+            stable: c.stable,
+            baseline_error: c.baseline_error.clone().unwrap_or_default(),
+        }
+    }
+}

@@ -1,0 +1,367 @@
+//! Monte Carlo trials over several hosts: what a coordinator (`hmc experiment
+//! monte-carlo --workers`) and its `hmc worker` processes say to each other.
+//!
+//! Pull-based: a worker looks for jobs with a query on `NS/work/*/offer`, asks
+//! the job's coordinator for a batch of seeds with a query on
+//! `NS/work/<job>/task` whenever it has room, and hands the batch's outcomes
+//! back with a query on `NS/work/<job>/result`, whose reply acknowledges them.
+//! Every batch is a lease of the coordinator: handed out again when its worker's
+//! liveliness token (`NS/alive/worker/<zid>`) disappears, when the worker asks
+//! again without listing it, or when its deadline passes. Outcomes are
+//! idempotent by seed, so a batch computed twice does no harm. The header's
+//! `run_id` is the job id, its `tick` is 0.
+
+use crate::{Header, Keys, Message};
+use hmc_supervisor::{TrialOutcome, TrialSummary, WindowMetrics};
+use serde::{Deserialize, Serialize};
+
+/// A job as its coordinator offers it (the reply on `NS/work/<job>/offer`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JobOffer {
+    /// Job id (`run_id`).
+    pub header: Header,
+    /// The project configuration of every trial, as TOML, phases included; each
+    /// trial sets its own seed.
+    pub config_toml: String,
+    /// Trials of the job (seeds `0..trials`).
+    pub trials: u64,
+    /// Trials without an outcome yet.
+    pub remaining: u64,
+    /// When the coordinator started the job (ms since the Unix epoch): workers
+    /// serve the oldest job first.
+    pub started_unix_ms: u64,
+}
+
+/// A worker's request for work (the payload of a query on `NS/work/<job>/task`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TaskRequest {
+    /// Job id.
+    pub header: Header,
+    /// The worker's Zenoh id (the last part of its liveliness token).
+    pub worker: String,
+    /// Threads the worker runs trials on.
+    pub threads: u32,
+    /// Most seeds the worker wants in this batch.
+    pub want: u32,
+    /// Leases the worker is still computing; any other lease the coordinator
+    /// has for it was lost on the way and is handed out again.
+    pub holding: Vec<u64>,
+}
+
+/// What the coordinator gives.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum TaskKind {
+    /// Run these seeds.
+    Batch {
+        /// Lease id, to be named in the [`BatchResult`].
+        lease: u64,
+        /// Seeds of the batch, in increasing order.
+        seeds: Vec<u64>,
+    },
+    /// Every remaining seed is leased to some worker: ask again later.
+    Wait {
+        /// Suggested delay before the next request (ms).
+        retry_ms: u64,
+    },
+    /// Every seed has its outcome: the job is over.
+    Done,
+}
+
+/// The coordinator's reply to a [`TaskRequest`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Task {
+    /// Job id.
+    pub header: Header,
+    /// The work, or why there is none.
+    pub kind: TaskKind,
+}
+
+/// The figures of a finished trial: [`TrialSummary`] without its seed, in a
+/// shape postcard can carry (the summary itself flattens its metrics).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TrialFigures {
+    /// Figures over the metrics window.
+    pub metrics: WindowMetrics,
+    /// Corrections cut to the envelope, both agents together.
+    pub envelope_hits: u64,
+    /// Integration steps against an end stop.
+    pub end_stop_steps: u64,
+}
+
+/// One seed's outcome, as a worker sends it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SeedOutcome {
+    /// Seed of the trial.
+    pub seed: u64,
+    /// The figures, or the plant's error.
+    pub result: Result<TrialFigures, String>,
+}
+
+impl From<&TrialOutcome> for SeedOutcome {
+    fn from(outcome: &TrialOutcome) -> Self {
+        Self {
+            seed: outcome.seed,
+            result: outcome
+                .result
+                .as_ref()
+                .map_err(Clone::clone)
+                .map(|s| TrialFigures {
+                    metrics: s.metrics,
+                    envelope_hits: s.envelope_hits,
+                    end_stop_steps: s.end_stop_steps,
+                }),
+        }
+    }
+}
+
+impl From<&SeedOutcome> for TrialOutcome {
+    fn from(outcome: &SeedOutcome) -> Self {
+        Self {
+            seed: outcome.seed,
+            result: outcome
+                .result
+                .as_ref()
+                .map_err(Clone::clone)
+                .map(|f| TrialSummary {
+                    seed: outcome.seed,
+                    metrics: f.metrics,
+                    envelope_hits: f.envelope_hits,
+                    end_stop_steps: f.end_stop_steps,
+                }),
+        }
+    }
+}
+
+/// The outcomes of a batch (the payload of a query on `NS/work/<job>/result`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BatchResult {
+    /// Job id.
+    pub header: Header,
+    /// The worker's Zenoh id.
+    pub worker: String,
+    /// The lease of the batch.
+    pub lease: u64,
+    /// One outcome per seed of the batch.
+    pub outcomes: Vec<SeedOutcome>,
+}
+
+/// The coordinator's acknowledgement of a [`BatchResult`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ResultAck {
+    /// Job id.
+    pub header: Header,
+    /// Outcomes that were new (the others had come already).
+    pub accepted: u32,
+    /// Every seed of the job has its outcome.
+    pub done: bool,
+}
+
+macro_rules! work_message {
+    ($($t:ident),*) => {$(
+        impl Message for $t {
+            const NAME: &'static str = stringify!($t);
+            fn header(&self) -> &Header {
+                &self.header
+            }
+        }
+    )*};
+}
+
+work_message!(JobOffer, TaskRequest, Task, BatchResult, ResultAck);
+
+/// A job id as it appears in key expressions (16 hex digits).
+pub fn job_key(job: u64) -> String {
+    format!("{job:016x}")
+}
+
+impl Keys {
+    /// Queryable of a job's coordinator that answers with its [`JobOffer`].
+    pub fn work_offer(&self, job: u64) -> String {
+        format!("{}/work/{}/offer", self.namespace(), job_key(job))
+    }
+
+    /// Every job's offer (what a worker queries to find work).
+    pub fn all_work_offers(&self) -> String {
+        format!("{}/work/*/offer", self.namespace())
+    }
+
+    /// Queryable that hands out batches of a job ([`TaskRequest`] -> [`Task`]).
+    pub fn work_task(&self, job: u64) -> String {
+        format!("{}/work/{}/task", self.namespace(), job_key(job))
+    }
+
+    /// Queryable that takes a job's outcomes ([`BatchResult`] -> [`ResultAck`]).
+    pub fn work_result(&self, job: u64) -> String {
+        format!("{}/work/{}/result", self.namespace(), job_key(job))
+    }
+
+    /// Liveliness token of a worker.
+    pub fn worker_alive(&self, zid: &str) -> String {
+        format!("{}/alive/worker/{zid}", self.namespace())
+    }
+
+    /// Every worker's liveliness token.
+    pub fn all_workers_alive(&self) -> String {
+        format!("{}/alive/worker/*", self.namespace())
+    }
+
+    /// The worker's Zenoh id of a worker liveliness token key.
+    pub fn worker_of_alive<'k>(&self, key: &'k str) -> Option<&'k str> {
+        key.strip_prefix(self.namespace())?
+            .strip_prefix("/alive/worker/")
+            .filter(|zid| !zid.is_empty() && !zid.contains('/'))
+    }
+
+    /// Liveliness token of a job's coordinator.
+    pub fn coordinator_alive(&self, job: u64) -> String {
+        format!("{}/alive/coordinator/{}", self.namespace(), job_key(job))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{DecodeError, PROTOCOL_VERSION};
+
+    fn figures() -> TrialFigures {
+        TrialFigures {
+            metrics: WindowMetrics {
+                rms_f1_n: 0.1 + 0.2,
+                rms_f2_n: f64::MIN_POSITIVE,
+                rms_interaction_n: 1.0 / 3.0,
+                peak_f1_n: f64::MAX,
+                peak_f2_n: -0.0,
+                peak_to_peak_f1_n: f64::NAN,
+                peak_to_peak_f2_n: f64::INFINITY,
+                rms_internal_n: 2.5,
+                peak_internal_n: 3.5,
+                max_position_error_mm: 1e-300,
+                window_s: [110.0, 120.0],
+                samples: 1000,
+            },
+            envelope_hits: 3,
+            end_stop_steps: 0,
+        }
+    }
+
+    fn bits(value: &impl Serialize) -> Vec<u8> {
+        postcard::to_stdvec(value).unwrap()
+    }
+
+    #[test]
+    fn every_work_message_round_trips_bit_for_bit() {
+        let header = Header::new(0xdead_beef, 0);
+        let result = BatchResult {
+            header,
+            worker: "a1b2".into(),
+            lease: 7,
+            outcomes: vec![
+                SeedOutcome {
+                    seed: 4,
+                    result: Ok(figures()),
+                },
+                SeedOutcome {
+                    seed: 5,
+                    result: Err("object left its range".into()),
+                },
+            ],
+        };
+        // NaN is not equal to itself: compare the bytes of a second encoding.
+        let decoded = BatchResult::decode(&result.encode()).unwrap();
+        assert_eq!(bits(&decoded), bits(&result));
+        let offer = JobOffer {
+            header,
+            config_toml: "[trial]\nseed = 0\n".into(),
+            trials: 10_000,
+            remaining: 9_000,
+            started_unix_ms: 1_700_000_000_000,
+        };
+        assert_eq!(JobOffer::decode(&offer.encode()).unwrap(), offer);
+        let request = TaskRequest {
+            header,
+            worker: "a1b2".into(),
+            threads: 64,
+            want: 128,
+            holding: vec![1, 2],
+        };
+        assert_eq!(TaskRequest::decode(&request.encode()).unwrap(), request);
+        for kind in [
+            TaskKind::Batch {
+                lease: 3,
+                seeds: vec![0, 1, 9],
+            },
+            TaskKind::Wait { retry_ms: 100 },
+            TaskKind::Done,
+        ] {
+            let task = Task { header, kind };
+            assert_eq!(Task::decode(&task.encode()).unwrap(), task);
+        }
+        let ack = ResultAck {
+            header,
+            accepted: 2,
+            done: true,
+        };
+        assert_eq!(ResultAck::decode(&ack.encode()).unwrap(), ack);
+    }
+
+    #[test]
+    fn outcomes_convert_to_the_wire_and_back_exactly() {
+        let mut metrics = figures().metrics;
+        metrics.peak_to_peak_f1_n = 4.0; // NaN != NaN
+        let outcome = TrialOutcome {
+            seed: 12,
+            result: Ok(TrialSummary {
+                seed: 12,
+                metrics,
+                envelope_hits: 3,
+                end_stop_steps: 0,
+            }),
+        };
+        let back = TrialOutcome::from(&SeedOutcome::from(&outcome));
+        assert_eq!(back, outcome);
+        assert_eq!(
+            back.result.unwrap().metrics.peak_f2_n.to_bits(),
+            (-0.0f64).to_bits()
+        );
+        let failed = TrialOutcome {
+            seed: 13,
+            result: Err("boom".into()),
+        };
+        assert_eq!(TrialOutcome::from(&SeedOutcome::from(&failed)), failed);
+    }
+
+    #[test]
+    fn garbage_and_other_versions_are_refused_not_panicked_on() {
+        for bytes in [&[][..], &[1], &[1, 0, 0xff, 0xff], &[0xff; 40]] {
+            assert!(BatchResult::decode(bytes).is_err());
+            assert!(TaskRequest::decode(bytes).is_err());
+            assert!(Task::decode(bytes).is_err());
+        }
+        let mut ack = ResultAck {
+            header: Header::new(1, 0),
+            accepted: 0,
+            done: false,
+        };
+        ack.header.protocol_version = PROTOCOL_VERSION + 1;
+        assert!(matches!(
+            ResultAck::decode(&ack.encode()),
+            Err(DecodeError::Version { .. })
+        ));
+    }
+
+    #[test]
+    fn work_keys_live_under_the_namespace() {
+        let keys = Keys::new("lab/rig2");
+        assert_eq!(keys.work_task(0xab), "lab/rig2/work/00000000000000ab/task");
+        assert_eq!(keys.all_work_offers(), "lab/rig2/work/*/offer");
+        assert_eq!(keys.worker_alive("f00d"), "lab/rig2/alive/worker/f00d");
+        assert_eq!(
+            keys.worker_of_alive("lab/rig2/alive/worker/f00d"),
+            Some("f00d")
+        );
+        assert_eq!(keys.worker_of_alive("lab/rig2/alive/plant"), None);
+        assert_eq!(keys.worker_of_alive("other/alive/worker/f00d"), None);
+        // Workers are no process of the lockstep system.
+        assert_eq!(keys.role_of_alive("lab/rig2/alive/worker/f00d"), None);
+    }
+}
