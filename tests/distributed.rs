@@ -324,3 +324,57 @@ fn realtime_mode_runs_at_the_control_rate() {
     assert!(p50 > 0.0 && p50 < 5_000.0, "{report}");
     std::fs::remove_dir_all(out).ok();
 }
+
+/// `hmc experiment ... --distributed` runs the trials across the real processes
+/// and writes the same results as in process: the typical trial, the
+/// generalization test (pre-training, then the agent processes continue with
+/// their weights on another path) and a small Monte Carlo study.
+#[test]
+fn experiments_with_distributed_write_the_in_process_results() {
+    let cases: [(&str, &[&str], &[&str]); 3] = [
+        ("typical", &["experiment", "typical"], &["summary.json"]),
+        (
+            "generalization",
+            &["experiment", "generalization"],
+            &["summary.json"],
+        ),
+        (
+            "monte-carlo",
+            &[
+                "experiment",
+                "monte-carlo",
+                "--trials=2",
+                "--set=trial.duration_s=20",
+            ],
+            &["summary.json", "trials.csv"],
+        ),
+    ];
+    for (name, args, files) in cases {
+        let local = scratch(&format!("{name}-local"));
+        let remote = scratch(&format!("{name}-remote"));
+        for (dir, extra) in [(&local, None), (&remote, Some("--distributed"))] {
+            let out = run_with_limit(
+                Command::new(HMC)
+                    .args(args)
+                    .args(extra)
+                    .arg(format!("--out={}", dir.display())),
+                Duration::from_secs(60),
+            );
+            assert!(
+                out.status.success(),
+                "{name} {extra:?}: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+        for file in files {
+            let a = std::fs::read(local.join(file)).unwrap();
+            let b = std::fs::read(remote.join(file)).unwrap();
+            assert!(
+                a == b,
+                "{name}: {file} differs between in process and --distributed"
+            );
+        }
+        std::fs::remove_dir_all(local).ok();
+        std::fs::remove_dir_all(remote).ok();
+    }
+}

@@ -1,6 +1,7 @@
 //! An agent process: one RLNN that hears only its own actuator's force sensor
 //! and publishes only its own trajectory correction.
 
+use crate::checkpoints;
 use crate::cli::ConfigArgs;
 use crate::net::{self, ZenohArgs};
 use crate::rejects::Rejects;
@@ -9,8 +10,10 @@ use clap::Args;
 use hmc_agent::{Agent, AgentId};
 use hmc_config::Config;
 use hmc_protocol::{
-    Command, CommandKind, Correction, ForceSample, Header, Keys, Role, Status, StatusKind,
+    AgentStart, Command, CommandKind, Correction, ForceSample, Header, Keys, Role, Status,
+    StatusKind,
 };
+use std::path::{Path, PathBuf};
 use std::sync::mpsc::{self, RecvTimeoutError};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -31,6 +34,22 @@ pub struct AgentArgs {
     /// How long to wait for the supervisor's commands (s).
     #[arg(long, default_value_t = 60.0)]
     pub wait_timeout: f64,
+    /// Start the first fresh run from this checkpoint instead of the seed's
+    /// weights (its net size must match `agent.hidden_units` of --config, default 10).
+    #[arg(long, value_name = "FILE.hmcw")]
+    pub load_weights: Option<PathBuf>,
+    /// Save this agent's checkpoint here after each run (and when told to stop).
+    #[arg(long, value_name = "FILE.hmcw")]
+    pub save_weights: Option<PathBuf>,
+}
+
+/// Writes the checkpoint of `agent` to `path`, if one was asked for.
+fn save_checkpoint(path: Option<&Path>, agent: &Agent) -> anyhow::Result<()> {
+    if let Some(path) = path {
+        checkpoints::save(path, agent)?;
+        tracing::info!(path = %path.display(), "checkpoint written");
+    }
+    Ok(())
 }
 
 /// What reaches the agent's main thread.
@@ -51,6 +70,17 @@ struct ActiveRun {
 pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
     let id: AgentId = args.id;
     let own_config = args.config.project_config_if_given()?;
+    let mut loaded = match &args.load_weights {
+        Some(path) => {
+            let hidden = own_config
+                .as_ref()
+                .map_or(hmc_agent::AgentParams::default().hidden_units, |c| {
+                    c.agent.hidden_units
+                });
+            Some(checkpoints::load(path, hidden)?)
+        }
+        None => None,
+    };
     let session = args.zenoh.open(args.config.zenoh_file()?)?;
     let keys = args.zenoh.keys();
     let correction = Arc::new(net::declare_publisher::<Correction>(
@@ -129,6 +159,9 @@ pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
                     // The plant leaves after the last tick of a finished run: normal.
                     Some((run_id, _, true)) => {
                         tracing::info!(id, run_id, "the plant finished its run and left: exiting");
+                        if let Some(run) = active.lock().expect("agent lock").as_ref() {
+                            save_checkpoint(args.save_weights.as_deref(), &run.agent)?;
+                        }
                         return Ok(());
                     }
                     Some((run_id, tick, false)) => {
@@ -150,6 +183,9 @@ pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
                 kind: CommandKind::Stop { .. },
                 ..
             }) => {
+                if let Some(run) = active.lock().expect("agent lock").as_ref() {
+                    save_checkpoint(args.save_weights.as_deref(), &run.agent)?;
+                }
                 tracing::info!(id, "stop: exiting");
                 return Ok(());
             }
@@ -186,7 +222,40 @@ pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
                         bail!(message);
                     }
                 }
-                let agent = Agent::for_trial(&config.agent, config.trial.seed, id);
+                let previous = active.lock().expect("agent lock").take();
+                if let Some(run) = &previous {
+                    save_checkpoint(args.save_weights.as_deref(), &run.agent)?;
+                }
+                let agent = match spec.agents {
+                    AgentStart::Fresh => match loaded.take() {
+                        Some(agent) => {
+                            tracing::info!(id, "starting from the checkpoint of --load-weights");
+                            agent
+                        }
+                        None => Agent::for_trial(&config.agent, config.trial.seed, id),
+                    },
+                    AgentStart::Continue => match previous {
+                        Some(run) if run.agent.params() == &config.agent => run.agent,
+                        other => {
+                            let message = format!(
+                                "agent {id}: asked to continue, but {}",
+                                if other.is_some() {
+                                    "the [agent] settings changed since the previous run"
+                                } else {
+                                    "this process has run nothing yet"
+                                }
+                            );
+                            report(
+                                header.run_id,
+                                StatusKind::Failed {
+                                    message: message.clone(),
+                                },
+                            )
+                            .ok();
+                            bail!(message);
+                        }
+                    },
+                };
                 *active.lock().expect("agent lock") = Some(ActiveRun {
                     run_id: header.run_id,
                     config,

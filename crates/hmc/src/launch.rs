@@ -237,3 +237,88 @@ fn stop_all(processes: &mut [Process]) {
         p.status = p.child.wait().ok();
     }
 }
+
+/// The plant and both agents as child processes on loopback, for a supervisor
+/// that runs in this process (the experiments' `--distributed`). Dropping it
+/// waits briefly for the children to exit (after the supervisor's stop), then
+/// kills whatever still runs.
+pub struct LocalSystem {
+    processes: Vec<Process>,
+}
+
+impl LocalSystem {
+    /// Starts the plant, lets `open_supervisor` open the supervisor's session
+    /// with the returned flags (listening where the agents will connect), then
+    /// starts both agents.
+    pub fn start<T>(
+        namespace: &str,
+        open_supervisor: impl FnOnce(&crate::net::ZenohArgs) -> anyhow::Result<T>,
+    ) -> anyhow::Result<(Self, T)> {
+        let dir = binary_dir()?;
+        let plant_endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
+        let supervisor_endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
+        let common = |extra: &[&str]| -> Vec<String> {
+            let mut words: Vec<String> = [
+                "--mode",
+                "peer",
+                "--no-multicast-scouting",
+                "--namespace",
+                namespace,
+            ]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+            words.extend(extra.iter().map(|s| s.to_string()));
+            words
+        };
+        let mut system = Self {
+            processes: vec![spawn(
+                &dir,
+                "hmc-plant",
+                "plant",
+                &common(&["-l", &plant_endpoint]),
+            )?],
+        };
+        let zenoh = crate::net::ZenohArgs {
+            mode: Some(crate::net::ZenohMode::Peer),
+            connect: vec![plant_endpoint.clone()],
+            listen: vec![supervisor_endpoint.clone()],
+            no_multicast_scouting: true,
+            cfg: Vec::new(),
+            namespace: namespace.to_string(),
+        };
+        let supervisor = open_supervisor(&zenoh)?;
+        for id in ["1", "2"] {
+            let words = common(&[
+                "--id",
+                id,
+                "-e",
+                &plant_endpoint,
+                "-e",
+                &supervisor_endpoint,
+                "--cfg",
+                "listen/endpoints:[]",
+            ]);
+            system
+                .processes
+                .push(spawn(&dir, "hmc-agent", &format!("agent {id}"), &words)?);
+        }
+        Ok((system, supervisor))
+    }
+}
+
+impl Drop for LocalSystem {
+    fn drop(&mut self) {
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while Instant::now() < deadline {
+            for p in self.processes.iter_mut().filter(|p| p.status.is_none()) {
+                p.status = p.child.try_wait().ok().flatten();
+            }
+            if self.processes.iter().all(|p| p.status.is_some()) {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        stop_all(&mut self.processes);
+    }
+}

@@ -6,6 +6,7 @@
 pub mod agent_node;
 pub mod checkpoints;
 pub mod cli;
+pub mod distributed;
 pub mod figures;
 pub mod files;
 pub mod inspect;

@@ -12,14 +12,14 @@ use clap::{Args, ValueEnum};
 use hmc_agent::AgentId;
 use hmc_config::Config;
 use hmc_protocol::{
-    Clock, Command, CommandKind, Correction, DoneReport, Header, PlantState, Role, RunSpec, Status,
-    StatusKind,
+    AgentStart, Clock, Command, CommandKind, Correction, DoneReport, Header, Keys, PlantState,
+    Role, RunSpec, Status, StatusKind,
 };
 use hmc_supervisor::{TickRecord, TrialRecorder, TrialSummary};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::PathBuf;
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use zenoh::pubsub::Publisher;
 use zenoh::sample::SampleKind;
@@ -175,33 +175,89 @@ fn names(roles: &BTreeSet<String>) -> String {
     roles.iter().cloned().collect::<Vec<_>>().join(", ")
 }
 
-/// Runs one trial of `config` across the processes and returns its summary.
+/// Runs one trial of `config` across the processes, then tells them to stop;
+/// returns the trial's summary.
 pub fn supervise(
     session: &Session,
     zenoh: &ZenohArgs,
     config: &Config,
     trial: &TrialArgs,
 ) -> anyhow::Result<TrialSummary> {
-    let keys = zenoh.keys();
-    let io = declare(session, zenoh)?;
-    let _alive = net::declare_alive(session, keys.alive(Role::Supervisor))?;
-    let run_id = new_run_id();
-    let result = run_trial(&io, &keys, config, trial, run_id);
-    // Whatever happened, tell every process to stop.
-    let stop = Command {
-        header: Header::new(run_id, 0),
-        kind: CommandKind::Stop {
-            reason: result
-                .as_ref()
-                .err()
-                .map(|e| format!("{e:#}"))
-                .unwrap_or_default(),
-        },
-    };
-    net::put(&io.command, &stop).ok();
-    io.rejects.log_summary("supervisor");
-    std::thread::sleep(Duration::from_millis(100));
+    let supervisor = Supervisor::new(session, zenoh)?;
+    let result = supervisor.run(config, trial, AgentStart::Fresh, true, &mut |_| {});
+    supervisor.stop(result.as_ref().err());
     result
+}
+
+/// A supervisor session: its subscriptions, command publisher and liveliness
+/// token, for any number of trials in a row with the same processes.
+pub struct Supervisor {
+    io: SupervisorIo,
+    keys: Keys,
+    alive: Mutex<BTreeSet<Role>>,
+    _token: zenoh::liveliness::LivelinessToken,
+}
+
+impl Supervisor {
+    /// Declares everything on `session`.
+    pub fn new(session: &Session, zenoh: &ZenohArgs) -> anyhow::Result<Self> {
+        let keys = zenoh.keys();
+        let io = declare(session, zenoh)?;
+        let token = net::declare_alive(session, keys.alive(Role::Supervisor))?;
+        Ok(Self {
+            io,
+            keys,
+            alive: Mutex::new(BTreeSet::new()),
+            _token: token,
+        })
+    }
+
+    /// Runs one trial of `config`, with the agents as `agents` says, recording it
+    /// under `trial.out` if `record`; `on_tick` sees every tick in order.
+    pub fn run(
+        &self,
+        config: &Config,
+        trial: &TrialArgs,
+        agents: AgentStart,
+        record: bool,
+        on_tick: &mut dyn FnMut(&TickRecord),
+    ) -> anyhow::Result<TrialSummary> {
+        let mut alive = self.alive.lock().expect("supervisor lock");
+        let run = Run {
+            io: &self.io,
+            keys: &self.keys,
+            config,
+            trial,
+            run_id: new_run_id(),
+            agents,
+            record,
+        };
+        run.execute(&mut alive, on_tick)
+    }
+
+    /// Tells every process to stop (with the error that ended the work, if any).
+    pub fn stop(&self, error: Option<&anyhow::Error>) {
+        let stop = Command {
+            header: Header::new(0, 0),
+            kind: CommandKind::Stop {
+                reason: error.map(|e| format!("{e:#}")).unwrap_or_default(),
+            },
+        };
+        net::put(&self.io.command, &stop).ok();
+        self.io.rejects.log_summary("supervisor");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// One trial being supervised.
+struct Run<'a> {
+    io: &'a SupervisorIo,
+    keys: &'a Keys,
+    config: &'a Config,
+    trial: &'a TrialArgs,
+    run_id: u64,
+    agents: AgentStart,
+    record: bool,
 }
 
 fn new_run_id() -> u64 {
@@ -211,241 +267,258 @@ fn new_run_id() -> u64 {
     nanos ^ (u64::from(std::process::id()) << 32)
 }
 
-fn run_trial(
-    io: &SupervisorIo,
-    keys: &hmc_protocol::Keys,
-    config: &Config,
-    trial: &TrialArgs,
-    run_id: u64,
-) -> anyhow::Result<TrialSummary> {
-    let wait = Duration::from_secs_f64(trial.wait_timeout);
+impl Run<'_> {
+    fn execute(
+        &self,
+        alive: &mut BTreeSet<Role>,
+        on_tick: &mut dyn FnMut(&TickRecord),
+    ) -> anyhow::Result<TrialSummary> {
+        let Run {
+            io,
+            keys,
+            config,
+            trial,
+            run_id,
+            agents,
+            record,
+        } = *self;
+        let wait = Duration::from_secs_f64(trial.wait_timeout);
 
-    // 1. Every process alive.
-    let mut alive = BTreeSet::new();
-    let deadline = Instant::now() + wait;
-    while !PROCESSES.iter().all(|r| alive.contains(r)) {
-        match io
-            .events
-            .recv_timeout(deadline.saturating_duration_since(Instant::now()))
-        {
-            Ok(Event::Alive(role)) => {
-                tracing::info!(%role, "alive");
-                alive.insert(role);
-            }
-            Ok(Event::Left(role)) => {
-                alive.remove(&role);
-            }
-            Ok(_) => {}
-            Err(_) => {
-                let missing: BTreeSet<String> = PROCESSES
-                    .iter()
-                    .filter(|r| !alive.contains(*r))
-                    .map(|r| r.to_string())
-                    .collect();
-                bail!(
+        // 1. Every process alive (known from an earlier run, or awaited).
+        let deadline = Instant::now() + wait;
+        while !PROCESSES.iter().all(|r| alive.contains(r)) {
+            match io
+                .events
+                .recv_timeout(deadline.saturating_duration_since(Instant::now()))
+            {
+                Ok(Event::Alive(role)) => {
+                    tracing::info!(%role, "alive");
+                    alive.insert(role);
+                }
+                Ok(Event::Left(role)) => {
+                    alive.remove(&role);
+                }
+                Ok(_) => {}
+                Err(_) => {
+                    let missing: BTreeSet<String> = PROCESSES
+                        .iter()
+                        .filter(|r| !alive.contains(*r))
+                        .map(|r| r.to_string())
+                        .collect();
+                    bail!(
                     "not alive after {:.0} s: {} (are hmc-plant and hmc-agent --id 1/2 running, \
                      in namespace {}, and connected to this supervisor?)",
                     wait.as_secs_f64(),
                     names(&missing),
                     keys.namespace()
                 );
+                }
             }
         }
-    }
 
-    // 2. Hand out the run (repeated until every process is ready).
-    let spec = RunSpec {
-        config_toml: config.to_toml(),
-        clock: match trial.clock {
-            ClockArg::Lockstep => Clock::Lockstep,
-            ClockArg::Realtime => Clock::Realtime,
-        },
-        tick_timeout_ms: trial.tick_timeout_ms,
-    };
-    let start = Command {
-        header: Header::new(run_id, 0),
-        kind: CommandKind::Start(spec),
-    };
-    let mut ready = BTreeSet::new();
-    let deadline = Instant::now() + wait;
-    let mut next_start = Instant::now();
-    while !PROCESSES.iter().all(|r| ready.contains(r)) {
-        if Instant::now() >= next_start {
-            net::put(&io.command, &start)?;
-            next_start = Instant::now() + Duration::from_millis(250);
-        }
-        if Instant::now() >= deadline {
-            let missing: BTreeSet<String> = PROCESSES
-                .iter()
-                .filter(|r| !ready.contains(*r))
-                .map(|r| r.to_string())
-                .collect();
-            bail!(
-                "not ready after {:.0} s: {}",
-                wait.as_secs_f64(),
-                names(&missing)
-            );
-        }
-        match io.events.recv_timeout(Duration::from_millis(100)) {
-            Ok(Event::Status(status)) if status.header.run_id == run_id => match status.kind {
-                StatusKind::Ready => {
-                    ready.insert(status.role);
-                }
-                StatusKind::Failed { message } => bail!("{} failed: {message}", status.role),
-                StatusKind::Done(_) => {}
+        // 2. Hand out the run (repeated until every process is ready).
+        let spec = RunSpec {
+            config_toml: config.to_toml(),
+            clock: match trial.clock {
+                ClockArg::Lockstep => Clock::Lockstep,
+                ClockArg::Realtime => Clock::Realtime,
             },
-            Ok(Event::Left(role)) if PROCESSES.contains(&role) => {
-                bail!("{role} went away before the run began")
-            }
-            _ => {}
-        }
-    }
-    tracing::info!(run_id, seed = config.trial.seed, "every process ready: go");
-    net::put(
-        &io.command,
-        &Command {
+            tick_timeout_ms: trial.tick_timeout_ms,
+            agents,
+        };
+        let start = Command {
             header: Header::new(run_id, 0),
-            kind: CommandKind::Go,
-        },
-    )?;
-
-    // 3. Record every tick until the plant is done.
-    let ticks = config.trial.ticks(config.plant.control_rate_hz);
-    let mut recording = Recording::create(&trial.out, keys)?;
-    let mut recorder = TrialRecorder::new(config, config.trial.seed);
-    let mut pending: BTreeMap<u64, PartialTick> = BTreeMap::new();
-    let mut next_tick = 0u64;
-    let mut done: Option<DoneReport> = None;
-    let stall = Duration::from_millis(trial.tick_timeout_ms) + Duration::from_secs(3);
-    let realtime = trial.clock == ClockArg::Realtime;
-    let bar = progress_bar(ticks, "ticks");
-    let mut last_progress = Instant::now();
-    let mut missing_corrections = 0u64;
-    loop {
-        // Emit every tick that is complete (in real time: also those the plant
-        // has moved two ticks past, whatever is missing).
-        while let Some(partial) = pending.get(&next_tick) {
-            let overtaken = realtime
-                && (done.is_some() || pending.contains_key(&(next_tick + 2)))
-                && partial.state.is_some();
-            if !(partial.complete() || overtaken) {
-                break;
-            }
-            let partial = pending.remove(&next_tick).expect("present");
-            let state = partial.state.expect("checked");
-            missing_corrections +=
-                partial.corrections.iter().filter(|c| c.is_none()).count() as u64;
-            let record = TickRecord {
-                observation: state.observation(),
-                mode: config
-                    .trial
-                    .mode_at_tick(next_tick, config.plant.control_rate_hz),
-                agents: partial
-                    .corrections
-                    .map(|c| c.map(|c| c.output()).unwrap_or_default()),
-            };
-            recorder.record(&record);
-            recording.record(
-                &record,
-                &state,
-                [
-                    partial.corrections[0].as_ref(),
-                    partial.corrections[1].as_ref(),
-                ],
-            )?;
-            next_tick += 1;
-            bar.set_position(next_tick);
-            last_progress = Instant::now();
-        }
-        if let Some(report) = &done {
-            if next_tick >= report.ticks {
-                break;
-            }
-        }
-        let event = match io.events.recv_timeout(Duration::from_millis(200)) {
-            Ok(event) => event,
-            Err(RecvTimeoutError::Timeout) => {
-                if last_progress.elapsed() > stall {
-                    let partial = pending.get(&next_tick);
-                    let mut silent = Vec::new();
-                    if partial.and_then(|p| p.state).is_none() {
-                        silent.push("plant".to_string());
-                    }
-                    for i in 0..2 {
-                        if partial.and_then(|p| p.corrections[i]).is_none() {
-                            silent.push(format!("agent {}", i + 1));
-                        }
-                    }
-                    bail!(
-                        "no progress for {:.1} s at tick {next_tick}: nothing from {}",
-                        stall.as_secs_f64(),
-                        silent.join(", ")
-                    );
-                }
-                continue;
-            }
-            Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh session closed"),
+            kind: CommandKind::Start(spec),
         };
-        let of_run = |header: &Header, what: &str| {
-            let ours = header.run_id == run_id;
-            if !ours {
-                io.rejects
-                    .reject("other run", format!("{what} of run {}", header.run_id));
+        let mut ready = BTreeSet::new();
+        let deadline = Instant::now() + wait;
+        let mut next_start = Instant::now();
+        while !PROCESSES.iter().all(|r| ready.contains(r)) {
+            if Instant::now() >= next_start {
+                net::put(&io.command, &start)?;
+                next_start = Instant::now() + Duration::from_millis(250);
             }
-            ours && header.tick >= next_tick && header.tick < ticks
-        };
-        match event {
-            Event::State(state) if of_run(&state.header, "plant state") => {
-                pending.entry(state.header.tick).or_default().state = Some(state);
+            if Instant::now() >= deadline {
+                let missing: BTreeSet<String> = PROCESSES
+                    .iter()
+                    .filter(|r| !ready.contains(*r))
+                    .map(|r| r.to_string())
+                    .collect();
+                bail!(
+                    "not ready after {:.0} s: {}",
+                    wait.as_secs_f64(),
+                    names(&missing)
+                );
             }
-            Event::Correction(id, correction) if of_run(&correction.header, "correction") => {
-                pending
-                    .entry(correction.header.tick)
-                    .or_default()
-                    .corrections[usize::from(id - 1)] = Some(correction);
-            }
-            Event::Status(status) if status.header.run_id == run_id => match status.kind {
-                StatusKind::Done(report) if status.role == Role::Plant => {
-                    if let Some(rt) = report.realtime {
-                        tracing::info!(
-                            missed_ticks = rt.missed_ticks,
-                            late = rt.late_corrections,
-                            missing = rt.missing_corrections,
-                            p50_us = rt.latency_p50_us,
-                            p99_us = rt.latency_p99_us,
-                            max_us = rt.latency_max_us,
-                            "real-time figures of the plant"
-                        );
+            match io.events.recv_timeout(Duration::from_millis(100)) {
+                Ok(Event::Status(status)) if status.header.run_id == run_id => match status.kind {
+                    StatusKind::Ready => {
+                        ready.insert(status.role);
                     }
-                    done = Some(report);
-                }
-                StatusKind::Failed { message } => {
-                    bail!("{} failed at tick {next_tick}: {message}", status.role)
+                    StatusKind::Failed { message } => bail!("{} failed: {message}", status.role),
+                    StatusKind::Done(_) => {}
+                },
+                Ok(Event::Left(role)) if PROCESSES.contains(&role) => {
+                    bail!("{role} went away before the run began")
                 }
                 _ => {}
-            },
-            Event::Left(role) if PROCESSES.contains(&role) && done.is_none() => {
-                bail!("{role} went away at tick {next_tick} (its liveliness token was dropped)")
             }
-            _ => {}
         }
+        tracing::info!(run_id, seed = config.trial.seed, "every process ready: go");
+        net::put(
+            &io.command,
+            &Command {
+                header: Header::new(run_id, 0),
+                kind: CommandKind::Go,
+            },
+        )?;
+
+        // 3. Record every tick until the plant is done.
+        let ticks = config.trial.ticks(config.plant.control_rate_hz);
+        let mut recording = if record {
+            Some(Recording::create(&trial.out, keys)?)
+        } else {
+            None
+        };
+        let mut recorder = TrialRecorder::new(config, config.trial.seed);
+        let mut pending: BTreeMap<u64, PartialTick> = BTreeMap::new();
+        let mut next_tick = 0u64;
+        let mut done: Option<DoneReport> = None;
+        let stall = Duration::from_millis(trial.tick_timeout_ms) + Duration::from_secs(3);
+        let realtime = trial.clock == ClockArg::Realtime;
+        let bar = progress_bar(ticks, "ticks");
+        let mut last_progress = Instant::now();
+        let mut missing_corrections = 0u64;
+        loop {
+            // Emit every tick that is complete (in real time: also those the plant
+            // has moved two ticks past, whatever is missing).
+            while let Some(partial) = pending.get(&next_tick) {
+                let overtaken = realtime
+                    && (done.is_some() || pending.contains_key(&(next_tick + 2)))
+                    && partial.state.is_some();
+                if !(partial.complete() || overtaken) {
+                    break;
+                }
+                let partial = pending.remove(&next_tick).expect("present");
+                let state = partial.state.expect("checked");
+                missing_corrections +=
+                    partial.corrections.iter().filter(|c| c.is_none()).count() as u64;
+                let record = TickRecord {
+                    observation: state.observation(),
+                    mode: config
+                        .trial
+                        .mode_at_tick(next_tick, config.plant.control_rate_hz),
+                    agents: partial
+                        .corrections
+                        .map(|c| c.map(|c| c.output()).unwrap_or_default()),
+                };
+                recorder.record(&record);
+                on_tick(&record);
+                if let Some(recording) = recording.as_mut() {
+                    recording.record(
+                        &record,
+                        &state,
+                        [
+                            partial.corrections[0].as_ref(),
+                            partial.corrections[1].as_ref(),
+                        ],
+                    )?;
+                }
+                next_tick += 1;
+                bar.set_position(next_tick);
+                last_progress = Instant::now();
+            }
+            if let Some(report) = &done {
+                if next_tick >= report.ticks {
+                    break;
+                }
+            }
+            let event = match io.events.recv_timeout(Duration::from_millis(200)) {
+                Ok(event) => event,
+                Err(RecvTimeoutError::Timeout) => {
+                    if last_progress.elapsed() > stall {
+                        let partial = pending.get(&next_tick);
+                        let mut silent = Vec::new();
+                        if partial.and_then(|p| p.state).is_none() {
+                            silent.push("plant".to_string());
+                        }
+                        for i in 0..2 {
+                            if partial.and_then(|p| p.corrections[i]).is_none() {
+                                silent.push(format!("agent {}", i + 1));
+                            }
+                        }
+                        bail!(
+                            "no progress for {:.1} s at tick {next_tick}: nothing from {}",
+                            stall.as_secs_f64(),
+                            silent.join(", ")
+                        );
+                    }
+                    continue;
+                }
+                Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh session closed"),
+            };
+            let of_run = |header: &Header, what: &str| {
+                let ours = header.run_id == run_id;
+                if !ours {
+                    io.rejects
+                        .reject("other run", format!("{what} of run {}", header.run_id));
+                }
+                ours && header.tick >= next_tick && header.tick < ticks
+            };
+            match event {
+                Event::State(state) if of_run(&state.header, "plant state") => {
+                    pending.entry(state.header.tick).or_default().state = Some(state);
+                }
+                Event::Correction(id, correction) if of_run(&correction.header, "correction") => {
+                    pending
+                        .entry(correction.header.tick)
+                        .or_default()
+                        .corrections[usize::from(id - 1)] = Some(correction);
+                }
+                Event::Status(status) if status.header.run_id == run_id => match status.kind {
+                    StatusKind::Done(report) if status.role == Role::Plant => {
+                        if let Some(rt) = report.realtime {
+                            tracing::info!(
+                                missed_ticks = rt.missed_ticks,
+                                late = rt.late_corrections,
+                                missing = rt.missing_corrections,
+                                p50_us = rt.latency_p50_us,
+                                p99_us = rt.latency_p99_us,
+                                max_us = rt.latency_max_us,
+                                "real-time figures of the plant"
+                            );
+                        }
+                        done = Some(report);
+                    }
+                    StatusKind::Failed { message } => {
+                        bail!("{} failed at tick {next_tick}: {message}", status.role)
+                    }
+                    _ => {}
+                },
+                Event::Left(role) if PROCESSES.contains(&role) && done.is_none() => {
+                    bail!("{role} went away at tick {next_tick} (its liveliness token was dropped)")
+                }
+                _ => {}
+            }
+        }
+        bar.finish_and_clear();
+        let report = done.expect("loop ends when done");
+        let summary = recorder.finish(report.end_stop_steps);
+        tracing::info!(
+            run_id,
+            ticks = report.ticks,
+            wall_s = report.wall_s,
+            missing_corrections,
+            "run done"
+        );
+        if let Some(recording) = recording {
+            let files = recording.finish()?;
+            crate::files::write_json(&trial.out.join("summary.json"), &summary)?;
+            if let Some(rt) = report.realtime {
+                crate::files::write_json(&trial.out.join("realtime.json"), &rt)?;
+            }
+            tracing::info!(mcap = %files[0].display(), csv = %files[1].display(), "run recorded");
+        }
+        Ok(summary)
     }
-    bar.finish_and_clear();
-    let report = done.expect("loop ends when done");
-    let files = recording.finish()?;
-    let summary = recorder.finish(report.end_stop_steps);
-    crate::files::write_json(&trial.out.join("summary.json"), &summary)?;
-    if let Some(rt) = report.realtime {
-        crate::files::write_json(&trial.out.join("realtime.json"), &rt)?;
-    }
-    tracing::info!(
-        run_id,
-        ticks = report.ticks,
-        wall_s = report.wall_s,
-        missing_corrections,
-        mcap = %files[0].display(),
-        csv = %files[1].display(),
-        "run recorded"
-    );
-    Ok(summary)
 }

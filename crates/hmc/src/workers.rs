@@ -222,6 +222,7 @@ pub struct CoordinatorArgs {
     /// none asked for trials or held any.
     #[arg(long, value_name = "S", default_value_t = 60.0, value_parser = seconds)]
     pub worker_timeout: f64,
+    /// The Zenoh session of the coordinator.
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
@@ -559,7 +560,8 @@ impl Coordinator {
             while Instant::now() < grace {
                 {
                     let state = job.lock();
-                    if state.joined.keys().all(|w| state.told_done.contains(w)) {
+                    let mut serving = state.joined.keys().filter(|w| state.alive.contains(*w));
+                    if serving.all(|w| state.told_done.contains(w)) {
                         break;
                     }
                 }
@@ -666,6 +668,7 @@ impl Coordinator {
 /// Arguments of `hmc worker`.
 #[derive(Debug, Clone, Args)]
 pub struct WorkerArgs {
+    /// The Zenoh session of the worker.
     #[command(flatten)]
     pub zenoh: ZenohArgs,
     /// Zenoh configuration (FILE.json5).

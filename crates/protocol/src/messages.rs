@@ -158,6 +158,18 @@ pub struct RunSpec {
     /// How long the plant waits for a correction before it declares an agent
     /// silent (ms).
     pub tick_timeout_ms: u64,
+    /// Where the agents' weights come from.
+    pub agents: AgentStart,
+}
+
+/// Where the agents of a run come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum AgentStart {
+    /// Fresh from the run's seed.
+    Fresh,
+    /// As the previous run in the same agent process left them (weights,
+    /// generator, delay line): e.g. pre-trained on another path.
+    Continue,
 }
 
 /// What the supervisor asks.

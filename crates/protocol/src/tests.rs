@@ -30,6 +30,7 @@ fn every_message_round_trips_exactly() {
             config_toml: "[trial]\nseed = 3\n".into(),
             clock: Clock::Realtime,
             tick_timeout_ms: 500,
+            agents: AgentStart::Continue,
         }),
     };
     assert_eq!(Command::decode(&cmd.encode()).unwrap(), cmd);

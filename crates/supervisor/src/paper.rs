@@ -82,17 +82,25 @@ pub fn typical(config: &Config) -> Result<(TypicalReport, Vec<TickRecord>), Plan
     let mut records = Vec::with_capacity(config.trial.ticks(config.plant.control_rate_hz) as usize);
     let mut agents = fresh_agents(config);
     let summary = run_trial_with_agents(config, &mut agents, |r| records.push(*r))?;
-    let phases = phase_figures(config, &records);
+    Ok((typical_report(config, summary, &records), records))
+}
+
+/// The typical trial's report from its summary and ticks (wherever it ran).
+pub fn typical_report(
+    config: &Config,
+    summary: TrialSummary,
+    records: &[TickRecord],
+) -> TypicalReport {
+    let phases = phase_figures(config, records);
     let first = &phases[0];
     let last = phases.last().expect("at least one phase");
-    let report = TypicalReport {
+    TypicalReport {
         summary,
         peak_ratio_after_to_before: last.peak_force_n() / first.peak_force_n(),
         position_error_ratio_after_to_before: last.metrics.max_position_error_mm
             / first.metrics.max_position_error_mm,
         phases,
-    };
-    Ok((report, records))
+    }
 }
 
 /// Timing of the generalization test (SPEC section 6).
@@ -185,14 +193,25 @@ pub fn generalization(
     let test = plan.test(config);
     let mut records = Vec::with_capacity(test.trial.ticks(test.plant.control_rate_hz) as usize);
     run_trial_with_agents(&test, &mut agents, |r| records.push(*r))?;
-    let phases = phase_figures(&test, &records);
+    let report = generalization_report(plan, pretraining, &test, &records);
+    Ok((report, records, pretrained))
+}
+
+/// The generalization test's report from the pre-training summary and the
+/// test's ticks (wherever they ran); `test` is [`GeneralizationPlan::test`].
+pub fn generalization_report(
+    plan: &GeneralizationPlan,
+    pretraining: TrialSummary,
+    test: &Config,
+    records: &[TickRecord],
+) -> GeneralizationReport {
+    let phases = phase_figures(test, records);
     let reduction = |i: usize| 1.0 - phases[i].peak_force_n() / phases[0].peak_force_n();
-    let report = GeneralizationReport {
+    GeneralizationReport {
         plan: *plan,
         pretraining,
         peak_reduction_frozen: reduction(1),
         peak_reduction_learning: reduction(2),
         phases,
-    };
-    Ok((report, records, pretrained))
+    }
 }

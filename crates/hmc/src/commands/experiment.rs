@@ -3,9 +3,11 @@
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use hmc::cli::{progress_bar, ConfigArgs};
+use hmc::distributed::DistributedRunner;
 use hmc::files::{write_csv, write_json};
 use hmc::rows::{SweepRow, TrialRow};
 use hmc_config::Config;
+use hmc_protocol::AgentStart;
 use hmc_supervisor::experiments::{self, run_trials};
 use hmc_supervisor::{run_trial, StudySummary, TrialOutcome};
 use std::path::{Path, PathBuf};
@@ -38,6 +40,10 @@ pub struct MonteCarloArgs {
     /// Output directory for trials.csv and summary.json.
     #[arg(long, default_value = "results/monte-carlo")]
     pub out: PathBuf,
+    /// Run every trial across the real processes (plant and both agents on
+    /// loopback), one after another: the same numbers, about 2.5 s per 120-s trial.
+    #[arg(long, conflicts_with = "workers")]
+    pub distributed: bool,
     #[command(flatten)]
     pub config: ConfigArgs,
     /// Running the trials on `hmc worker` processes (docs/workers.md).
@@ -58,6 +64,9 @@ pub struct SweepArgs {
     /// Trials per size (seeds 0..N-1).
     #[arg(long, default_value_t = 100)]
     pub trials: u64,
+    /// Run every trial across the real processes, one after another (slow).
+    #[arg(long)]
+    pub distributed: bool,
     /// Output directory for sweep.csv and sweep.json.
     #[arg(long, default_value = "results/sweep")]
     pub out: PathBuf,
@@ -89,6 +98,7 @@ fn study(
     trials: u64,
     label: &str,
     workers: Option<&hmc::workers::Coordinator>,
+    distributed: Option<&DistributedRunner>,
 ) -> anyhow::Result<(Vec<TrialOutcome>, StudySummary)> {
     let baseline =
         run_trial(&experiments::baseline(config), |_| {}).context("the baseline trial stopped")?;
@@ -100,9 +110,22 @@ fn study(
         }
         bar.inc(1);
     };
-    let outcomes = match workers {
-        Some(workers) => workers.run_trials(&learning, trials, &on_done)?,
-        None => run_trials(&learning, 0..trials, &on_done),
+    let outcomes = match (workers, distributed) {
+        (Some(workers), _) => workers.run_trials(&learning, trials, &on_done)?,
+        (None, Some(runner)) => (0..trials)
+            .map(|seed| {
+                let mut trial = learning.clone();
+                trial.trial.seed = seed;
+                let summary = runner.run(&trial, AgentStart::Fresh, false, &mut |_| {})?;
+                let outcome = TrialOutcome {
+                    seed,
+                    result: Ok(summary),
+                };
+                on_done(&outcome);
+                Ok(outcome)
+            })
+            .collect::<anyhow::Result<Vec<_>>>()?,
+        (None, None) => run_trials(&learning, 0..trials, &on_done),
     };
     bar.finish_and_clear();
     let summary = StudySummary::new(config.agent.hidden_units, &outcomes, &baseline);
@@ -142,7 +165,20 @@ fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
     }
     let workers = hmc::workers::Coordinator::open(&args.workers, &args.config)?;
     let started = Instant::now();
-    let (outcomes, summary) = study(&config, args.trials, "monte carlo", workers.as_ref())?;
+    let runner = match args.distributed {
+        true => Some(DistributedRunner::start(
+            &super::paper_trials::namespace(),
+            &args.out,
+        )?),
+        false => None,
+    };
+    let (outcomes, summary) = study(
+        &config,
+        args.trials,
+        "monte carlo",
+        workers.as_ref(),
+        runner.as_ref(),
+    )?;
     let seconds = started.elapsed().as_secs_f64();
     let rows: Vec<TrialRow> = outcomes.iter().map(TrialRow::from).collect();
     write_csv(&args.out.join("trials.csv"), &rows)?;
@@ -156,6 +192,13 @@ fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
 fn sweep(args: &SweepArgs) -> anyhow::Result<()> {
     args.config.refuse_zenoh_file("hmc experiment")?;
     let base = args.config.load()?;
+    let runner = match args.distributed {
+        true => Some(DistributedRunner::start(
+            &super::paper_trials::namespace(),
+            &args.out,
+        )?),
+        false => None,
+    };
     let mut summaries = Vec::new();
     for &hidden in &args.hidden {
         let config = with_hidden(base.clone(), hidden)?;
@@ -165,6 +208,7 @@ fn sweep(args: &SweepArgs) -> anyhow::Result<()> {
             args.trials,
             &format!("{hidden} hidden units"),
             None,
+            runner.as_ref(),
         )?;
         print_summary(&summary, started.elapsed().as_secs_f64());
         summaries.push(summary);

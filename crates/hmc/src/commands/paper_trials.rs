@@ -3,8 +3,10 @@
 
 use clap::Args;
 use hmc::cli::ConfigArgs;
+use hmc::distributed::DistributedRunner;
 use hmc::files::{write_csv, write_json};
 use hmc::rows::TraceRow;
+use hmc_protocol::AgentStart;
 use hmc_supervisor::paper::{self, GeneralizationPlan, PhaseFigures};
 use hmc_supervisor::TickRecord;
 use std::path::{Path, PathBuf};
@@ -18,6 +20,10 @@ pub struct TypicalArgs {
     /// Output directory for trace.csv, summary.json and the figures.
     #[arg(long, default_value = "results/typical")]
     pub out: PathBuf,
+    /// Run across the real processes (plant and both agents on loopback, this
+    /// process as their supervisor) instead of in process: the same numbers.
+    #[arg(long)]
+    pub distributed: bool,
     #[command(flatten)]
     pub config: ConfigArgs,
 }
@@ -31,6 +37,10 @@ pub struct GeneralizationArgs {
     /// Output directory for trace.csv, summary.json, the pre-trained checkpoints and the figures.
     #[arg(long, default_value = "results/generalization")]
     pub out: PathBuf,
+    /// Run across the real processes (plant and both agents on loopback, this
+    /// process as their supervisor) instead of in process: the same numbers.
+    #[arg(long)]
+    pub distributed: bool,
     #[command(flatten)]
     pub config: ConfigArgs,
 }
@@ -65,7 +75,14 @@ pub fn typical(args: &TypicalArgs) -> anyhow::Result<()> {
     if let Some(seed) = args.seed {
         config.trial.seed = seed;
     }
-    let (report, records) = paper::typical(&config)?;
+    let (report, records) = if args.distributed {
+        let runner = DistributedRunner::start(&namespace(), &args.out)?;
+        let mut records = Vec::new();
+        let summary = runner.run(&config, AgentStart::Fresh, true, &mut |r| records.push(*r))?;
+        (paper::typical_report(&config, summary, &records), records)
+    } else {
+        paper::typical(&config)?
+    };
     write_outputs(&args.out, &trace_rows(&records), &report)?;
     let starts: Vec<f64> = config.trial.phases.iter().map(|p| p.start_s).collect();
     hmc::paper_figures::typical(&args.out, &records, &starts)?;
@@ -89,11 +106,30 @@ pub fn generalization(args: &GeneralizationArgs) -> anyhow::Result<()> {
         config.trial.seed = seed;
     }
     let plan = GeneralizationPlan::default();
-    let (report, records, pretrained) = paper::generalization(&config, &plan)?;
+    let (report, records, pretrained) = if args.distributed {
+        let runner = DistributedRunner::start(&namespace(), &args.out)?;
+        let pretraining_config = plan.pretraining(&config);
+        let pretraining = runner.run(&pretraining_config, AgentStart::Fresh, false, &mut |_| {})?;
+        let test = plan.test(&config);
+        let mut records = Vec::new();
+        runner.run(&test, AgentStart::Continue, true, &mut |r| records.push(*r))?;
+        let report = paper::generalization_report(&plan, pretraining, &test, &records);
+        (report, records, None)
+    } else {
+        let (report, records, pretrained) = paper::generalization(&config, &plan)?;
+        (report, records, Some(pretrained))
+    };
     write_outputs(&args.out, &trace_rows(&records), &report)?;
     let starts = [0.0, plan.frozen_from_s, plan.learning_from_s];
     hmc::paper_figures::generalization(&args.out, &records, &starts)?;
-    let checkpoints = hmc::checkpoints::save_pair(&args.out.join("pretrained"), &pretrained)?;
+    // The pre-trained agents live in the agent processes when distributed.
+    let checkpoints = match &pretrained {
+        Some(agents) => Some(hmc::checkpoints::save_pair(
+            &args.out.join("pretrained"),
+            agents,
+        )?),
+        None => None,
+    };
     println!(
         "generalization, seed {} (Figs. 7 and 8): pre-trained {} s on eq. (8), then the start-stop path:",
         config.trial.seed, plan.pretrain_s
@@ -104,12 +140,15 @@ pub fn generalization(args: &GeneralizationArgs) -> anyhow::Result<()> {
         100.0 * report.peak_reduction_frozen,
         100.0 * report.peak_reduction_learning
     );
-    println!(
-        "  wrote {} (pre-trained checkpoints {}, {})",
-        args.out.display(),
-        checkpoints[0].display(),
-        checkpoints[1].display()
-    );
+    match checkpoints {
+        Some([one, two]) => println!(
+            "  wrote {} (pre-trained checkpoints {}, {})",
+            args.out.display(),
+            one.display(),
+            two.display()
+        ),
+        None => println!("  wrote {}", args.out.display()),
+    }
     Ok(())
 }
 
@@ -120,4 +159,9 @@ fn write_outputs(
 ) -> anyhow::Result<()> {
     write_csv(&out.join("trace.csv"), trace)?;
     write_json(&out.join("summary.json"), report)
+}
+
+/// A namespace of this process's own, so that concurrent runs never meet.
+pub fn namespace() -> String {
+    format!("hmc-experiment-{}", std::process::id())
 }

@@ -1,0 +1,65 @@
+//! Trials across the real processes for the experiments' `--distributed`: the
+//! plant and both agents as child processes on loopback, this process as their
+//! supervisor, one trial after another with the same processes.
+
+use crate::launch::LocalSystem;
+use crate::supervisor_node::{ClockArg, Supervisor, TrialArgs};
+use hmc_config::Config;
+use hmc_protocol::AgentStart;
+use hmc_supervisor::{TickRecord, TrialSummary};
+use std::path::Path;
+
+/// A supervisor and its own plant and agent processes.
+pub struct DistributedRunner {
+    // Field order is drop order: stop the processes' supervisor first, then
+    // close its session, then reap the children.
+    supervisor: Supervisor,
+    _session: zenoh::Session,
+    _system: LocalSystem,
+    trial: TrialArgs,
+}
+
+impl DistributedRunner {
+    /// Starts the processes in namespace `namespace`; recordings go to `out`.
+    pub fn start(namespace: &str, out: &Path) -> anyhow::Result<Self> {
+        let (system, (session, supervisor)) = LocalSystem::start(namespace, |zenoh| {
+            let session = zenoh.open(None)?;
+            let supervisor = Supervisor::new(&session, zenoh)?;
+            Ok((session, supervisor))
+        })?;
+        Ok(Self {
+            supervisor,
+            _session: session,
+            _system: system,
+            trial: TrialArgs {
+                learning: None,
+                duration: None,
+                seed: None,
+                clock: ClockArg::Lockstep,
+                tick_timeout_ms: 2000,
+                wait_timeout: 30.0,
+                out: out.to_path_buf(),
+                json: false,
+            },
+        })
+    }
+
+    /// Runs the trial of `config` across the processes (lockstep), with the
+    /// agents as `agents` says; records it to MCAP and CSV if `record`.
+    pub fn run(
+        &self,
+        config: &Config,
+        agents: AgentStart,
+        record: bool,
+        on_tick: &mut dyn FnMut(&TickRecord),
+    ) -> anyhow::Result<TrialSummary> {
+        self.supervisor
+            .run(config, &self.trial, agents, record, on_tick)
+    }
+}
+
+impl Drop for DistributedRunner {
+    fn drop(&mut self) {
+        self.supervisor.stop(None);
+    }
+}
