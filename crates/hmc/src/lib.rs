@@ -10,6 +10,7 @@ pub mod distributed;
 pub mod figures;
 pub mod files;
 pub mod inspect;
+pub mod journal;
 pub mod launch;
 pub mod net;
 pub mod paper_figures;

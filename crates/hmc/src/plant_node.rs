@@ -441,17 +441,21 @@ impl Run<'_> {
         Ok(())
     }
 
-    /// Paced by the wall clock: each tick publishes the forces, waits for the
-    /// corrections until the middle of the period, then integrates with the
-    /// latest correction of each agent (zero-order hold).
+    /// Paced by the wall clock: each tick publishes the forces and waits for the
+    /// corrections until the middle of the period, then integrates. An agent
+    /// that missed that deadline gets `dx = 0` for the period (the paper's
+    /// baseline controller is the safe fallback) until it answers in time again;
+    /// a late correction is never applied. An agent that goes away leaves its
+    /// actuator on the fallback; the run goes on.
     fn realtime(&mut self, ticks: u64, rate_hz: f64) -> anyhow::Result<RealtimeReport> {
         let period = Duration::from_secs_f64(1.0 / rate_hz);
         let answer_window = period / 2;
         let start = Instant::now() + period;
-        let mut hold = [0.0f64; 2];
-        let mut held_tick: [Option<u64>; 2] = [None, None];
         let mut latencies_us = Vec::with_capacity(2 * ticks as usize);
         let (mut missed_ticks, mut late) = (0u64, 0u64);
+        let mut missed_deadlines = [0u64; 2];
+        let mut first_missed_tick: [Option<u64>; 2] = [None, None];
+        let mut gone = [false; 2];
         for tick in 0..ticks {
             let scheduled = start + period.mul_f64(tick as f64);
             let now = Instant::now();
@@ -463,8 +467,8 @@ impl Run<'_> {
             self.change_object_at(tick);
             let sent = self.publish_tick()?;
             let deadline = sent + answer_window;
-            let mut answered = [false; 2];
-            loop {
+            let mut dx: [Option<f64>; 2] = [None, None];
+            while (0..2).any(|i| dx[i].is_none() && !gone[i]) {
                 let left = deadline.saturating_duration_since(Instant::now());
                 let input = match self.io.inputs.recv_timeout(left) {
                     Ok(input) => input,
@@ -476,27 +480,17 @@ impl Run<'_> {
                         id,
                         correction,
                         received,
-                    } => {
-                        let slot = usize::from(id - 1);
-                        let (value, of_tick) = match self.check(id, &correction, tick) {
-                            Checked::Current(value) => {
-                                answered[slot] = true;
-                                latencies_us.push((received - sent).as_secs_f64() * 1e6);
-                                (value, tick)
-                            }
-                            Checked::Stale(old) => {
-                                late += 1;
-                                (correction.dx_mm, old)
-                            }
-                            Checked::Refused => continue,
-                        };
-                        if held_tick[slot].is_none_or(|held| of_tick >= held) {
-                            hold[slot] = value;
-                            held_tick[slot] = Some(of_tick);
+                    } => match self.check(id, &correction, tick) {
+                        Checked::Current(value) => {
+                            dx[usize::from(id - 1)] = Some(value);
+                            latencies_us.push((received - sent).as_secs_f64() * 1e6);
                         }
-                    }
+                        Checked::Stale(_) => late += 1,
+                        Checked::Refused => {}
+                    },
                     Input::AgentLeft(id) => {
-                        bail!("agent {id} went away (its liveliness token was dropped) at tick {tick}")
+                        tracing::error!(id, tick, "agent went away: its actuator stays on dx = 0");
+                        gone[usize::from(id - 1)] = true;
                     }
                     Input::Command(Command {
                         kind: CommandKind::Stop { reason },
@@ -506,17 +500,31 @@ impl Run<'_> {
                     }
                     Input::Command(_) | Input::AgentReady { .. } => {}
                 }
-                if answered.iter().all(|&a| a) {
-                    break;
+            }
+            for i in 0..2 {
+                if dx[i].is_none() {
+                    missed_deadlines[i] += 1;
+                    if first_missed_tick[i].is_none() {
+                        tracing::warn!(
+                            agent = i + 1,
+                            tick,
+                            time_s = self.plant.time_s(),
+                            "missed its deadline: dx = 0 from now until it answers in time"
+                        );
+                        first_missed_tick[i] = Some(tick);
+                    }
                 }
             }
-            self.plant.advance_tick(hold)?;
+            self.plant
+                .advance_tick([dx[0].unwrap_or(0.0), dx[1].unwrap_or(0.0)])?;
         }
         let on_time = latencies_us.len() as u64;
         Ok(RealtimeReport {
             missed_ticks,
             late_corrections: late,
             missing_corrections: (2 * ticks).saturating_sub(on_time + late),
+            missed_deadlines,
+            first_missed_tick,
             latency_p50_us: percentile(&mut latencies_us, 0.5),
             latency_p99_us: percentile(&mut latencies_us, 0.99),
             latency_max_us: percentile(&mut latencies_us, 1.0),

@@ -4,7 +4,7 @@ use hmc_supervisor::{StudySummary, TickRecord, TrialOutcome};
 use serde::{Deserialize, Serialize};
 
 /// One trial of a study, as a `trials.csv` row.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrialRow {
     /// Seed of the trial.
     pub seed: u64,
@@ -34,6 +34,8 @@ pub struct TrialRow {
     pub window_start_s: Option<f64>,
     /// End of the metrics window (s).
     pub window_end_s: Option<f64>,
+    /// Control ticks in the window.
+    pub samples: Option<u64>,
     /// Corrections cut to the envelope.
     pub envelope_hits: Option<u64>,
     /// Integration steps against an end stop.
@@ -59,9 +61,45 @@ impl From<&TrialOutcome> for TrialRow {
             max_position_error_mm: m.map(|m| m.max_position_error_mm),
             window_start_s: m.map(|m| m.window_s[0]),
             window_end_s: m.map(|m| m.window_s[1]),
+            samples: m.map(|m| m.samples),
             envelope_hits: ok.map(|s| s.envelope_hits),
             end_stop_steps: ok.map(|s| s.end_stop_steps),
         }
+    }
+}
+
+impl TrialRow {
+    /// The outcome this row was written from; `None` if a figure is missing.
+    pub fn outcome(&self) -> Option<TrialOutcome> {
+        if !self.error.is_empty() {
+            return Some(TrialOutcome {
+                seed: self.seed,
+                result: Err(self.error.clone()),
+            });
+        }
+        let metrics = hmc_supervisor::WindowMetrics {
+            rms_f1_n: self.rms_f1_n?,
+            rms_f2_n: self.rms_f2_n?,
+            rms_interaction_n: self.rms_interaction_n?,
+            peak_f1_n: self.peak_f1_n?,
+            peak_f2_n: self.peak_f2_n?,
+            peak_to_peak_f1_n: self.peak_to_peak_f1_n?,
+            peak_to_peak_f2_n: self.peak_to_peak_f2_n?,
+            rms_internal_n: self.rms_internal_n?,
+            peak_internal_n: self.peak_internal_n?,
+            max_position_error_mm: self.max_position_error_mm?,
+            window_s: [self.window_start_s?, self.window_end_s?],
+            samples: self.samples?,
+        };
+        Some(TrialOutcome {
+            seed: self.seed,
+            result: Ok(hmc_supervisor::TrialSummary {
+                seed: self.seed,
+                metrics,
+                envelope_hits: self.envelope_hits?,
+                end_stop_steps: self.end_stop_steps?,
+            }),
+        })
     }
 }
 

@@ -389,6 +389,8 @@ impl Run<'_> {
         let bar = progress_bar(ticks, "ticks");
         let mut last_progress = Instant::now();
         let mut missing_corrections = 0u64;
+        // Real time: since which tick each agent has been silent, once reported.
+        let mut silent_since: [Option<u64>; 2] = [None, None];
         loop {
             // Emit every tick that is complete (in real time: also those the plant
             // has moved two ticks past, whatever is missing).
@@ -403,6 +405,26 @@ impl Run<'_> {
                 let state = partial.state.expect("checked");
                 missing_corrections +=
                     partial.corrections.iter().filter(|c| c.is_none()).count() as u64;
+                for (i, correction) in partial.corrections.iter().enumerate() {
+                    match (correction, silent_since[i]) {
+                        (None, None) => {
+                            tracing::warn!(
+                                "agent {} silent since tick {next_tick} (t = {:.2} s): the plant holds dx = 0 for it",
+                                i + 1,
+                                state.time_s
+                            );
+                            silent_since[i] = Some(next_tick);
+                        }
+                        (Some(_), Some(since)) => {
+                            tracing::info!(
+                                "agent {} answers again at tick {next_tick} (silent since {since})",
+                                i + 1
+                            );
+                            silent_since[i] = None;
+                        }
+                        _ => {}
+                    }
+                }
                 let record = TickRecord {
                     observation: state.observation(),
                     mode: config
@@ -482,6 +504,8 @@ impl Run<'_> {
                                 missed_ticks = rt.missed_ticks,
                                 late = rt.late_corrections,
                                 missing = rt.missing_corrections,
+                                missed_deadlines = ?rt.missed_deadlines,
+                                first_missed_tick = ?rt.first_missed_tick,
                                 p50_us = rt.latency_p50_us,
                                 p99_us = rt.latency_p99_us,
                                 max_us = rt.latency_max_us,
@@ -495,6 +519,11 @@ impl Run<'_> {
                     }
                     _ => {}
                 },
+                // In real time the plant carries on without a departed agent
+                // (dx = 0 for its actuator); in lockstep nothing can go on.
+                Event::Left(Role::Agent(id)) if realtime && done.is_none() => {
+                    tracing::error!("agent {id} went away at tick {next_tick} (its liveliness token was dropped)");
+                }
                 Event::Left(role) if PROCESSES.contains(&role) && done.is_none() => {
                     bail!("{role} went away at tick {next_tick} (its liveliness token was dropped)")
                 }

@@ -204,6 +204,10 @@ pub struct RealtimeReport {
     pub late_corrections: u64,
     /// Corrections that never arrived.
     pub missing_corrections: u64,
+    /// Ticks at which each agent missed its deadline (and its actuator got dx = 0).
+    pub missed_deadlines: [u64; 2],
+    /// The first tick at which each agent missed its deadline.
+    pub first_missed_tick: [Option<u64>; 2],
     /// Median correction latency, force published to correction received (us).
     pub latency_p50_us: f64,
     /// 99th percentile of the latency (us).

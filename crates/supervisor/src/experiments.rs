@@ -39,8 +39,19 @@ pub fn run_trials(
     seeds: Range<u64>,
     on_done: &(dyn Fn(&TrialOutcome) + Sync),
 ) -> Vec<TrialOutcome> {
+    run_seeds(config, &seeds.collect::<Vec<_>>(), on_done)
+}
+
+/// [`run_trials`] for any set of seeds (e.g. those a killed study had not
+/// finished); outcomes in the order of `seeds`.
+pub fn run_seeds(
+    config: &Config,
+    seeds: &[u64],
+    on_done: &(dyn Fn(&TrialOutcome) + Sync),
+) -> Vec<TrialOutcome> {
     seeds
-        .into_par_iter()
+        .par_iter()
+        .copied()
         .map(|seed| {
             let outcome = trial_outcome(config, seed);
             on_done(&outcome);

@@ -5,11 +5,13 @@ use clap::{Args, Subcommand};
 use hmc::cli::{progress_bar, ConfigArgs};
 use hmc::distributed::DistributedRunner;
 use hmc::files::{write_csv, write_json};
+use hmc::journal::TrialJournal;
 use hmc::rows::{SweepRow, TrialRow};
 use hmc_config::Config;
 use hmc_protocol::AgentStart;
-use hmc_supervisor::experiments::{self, run_trials};
+use hmc_supervisor::experiments;
 use hmc_supervisor::{run_trial, StudySummary, TrialOutcome};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -44,6 +46,10 @@ pub struct MonteCarloArgs {
     /// loopback), one after another: the same numbers, about 2.5 s per 120-s trial.
     #[arg(long, conflicts_with = "workers")]
     pub distributed: bool,
+    /// Continue the study a killed run left in --out (same arguments): only the
+    /// trials its journal does not hold are run.
+    #[arg(long)]
+    pub resume: bool,
     #[command(flatten)]
     pub config: ConfigArgs,
     /// Running the trials on `hmc worker` processes (docs/workers.md).
@@ -99,21 +105,38 @@ fn study(
     label: &str,
     workers: Option<&hmc::workers::Coordinator>,
     distributed: Option<&DistributedRunner>,
+    resumed: Option<(&TrialJournal, BTreeMap<u64, TrialOutcome>)>,
 ) -> anyhow::Result<(Vec<TrialOutcome>, StudySummary)> {
     let baseline =
         run_trial(&experiments::baseline(config), |_| {}).context("the baseline trial stopped")?;
+    let (journal, mut done) = match resumed {
+        Some((journal, done)) => (Some(journal), done),
+        None => (None, BTreeMap::new()),
+    };
+    let seeds: Vec<u64> = (0..trials).filter(|s| !done.contains_key(s)).collect();
+    if !done.is_empty() {
+        tracing::info!(done = done.len(), left = seeds.len(), "resuming the study");
+    }
     let bar = progress_bar(trials, label);
+    bar.set_position(trials - seeds.len() as u64);
     let learning = experiments::learning_throughout(config);
+    let journal_error = std::sync::Mutex::new(None);
     let on_done = |outcome: &TrialOutcome| {
         if let Err(error) = &outcome.result {
             tracing::warn!(seed = outcome.seed, %error, "trial stopped");
+        }
+        if let Some(journal) = journal {
+            if let Err(error) = journal.record(outcome) {
+                journal_error.lock().expect("lock").get_or_insert(error);
+            }
         }
         bar.inc(1);
     };
     let outcomes = match (workers, distributed) {
         (Some(workers), _) => workers.run_trials(&learning, trials, &on_done)?,
-        (None, Some(runner)) => (0..trials)
-            .map(|seed| {
+        (None, Some(runner)) => seeds
+            .iter()
+            .map(|&seed| {
                 let mut trial = learning.clone();
                 trial.trial.seed = seed;
                 let summary = runner.run(&trial, AgentStart::Fresh, false, &mut |_| {})?;
@@ -125,8 +148,15 @@ fn study(
                 Ok(outcome)
             })
             .collect::<anyhow::Result<Vec<_>>>()?,
-        (None, None) => run_trials(&learning, 0..trials, &on_done),
+        (None, None) => experiments::run_seeds(&learning, &seeds, &on_done),
     };
+    if let Some(error) = journal_error.into_inner().expect("lock") {
+        return Err(error.context("cannot write the study's journal"));
+    }
+    for outcome in outcomes {
+        done.insert(outcome.seed, outcome);
+    }
+    let outcomes: Vec<TrialOutcome> = done.into_values().collect();
     bar.finish_and_clear();
     let summary = StudySummary::new(config.agent.hidden_units, &outcomes, &baseline);
     Ok((outcomes, summary))
@@ -172,18 +202,24 @@ fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
         )?),
         false => None,
     };
+    if args.resume && workers.is_some() {
+        anyhow::bail!("--resume runs in process or with --distributed, not with --workers");
+    }
+    let (journal, done) = TrialJournal::open(&args.out, &config.to_toml(), args.resume)?;
     let (outcomes, summary) = study(
         &config,
         args.trials,
         "monte carlo",
         workers.as_ref(),
         runner.as_ref(),
+        Some((&journal, done)),
     )?;
     let seconds = started.elapsed().as_secs_f64();
     let rows: Vec<TrialRow> = outcomes.iter().map(TrialRow::from).collect();
     write_csv(&args.out.join("trials.csv"), &rows)?;
     write_json(&args.out.join("summary.json"), &summary)?;
     hmc::paper_figures::fig4(&args.out, &outcomes, summary.baseline_rms_interaction_n)?;
+    journal.finish()?;
     print_summary(&summary, seconds);
     println!("  wrote {}", display_dir(&args.out));
     Ok(())
@@ -209,6 +245,7 @@ fn sweep(args: &SweepArgs) -> anyhow::Result<()> {
             &format!("{hidden} hidden units"),
             None,
             runner.as_ref(),
+            None,
         )?;
         print_summary(&summary, started.elapsed().as_secs_f64());
         summaries.push(summary);
