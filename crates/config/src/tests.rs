@@ -248,3 +248,18 @@ fn impossible_object_changes_name_the_key() {
         .to_string();
     assert!(err.contains("at_s"), "{err}");
 }
+
+proptest::proptest! {
+    /// Fuzzing the configuration parser: any text is a config or an error.
+    #[test]
+    fn config_parser_never_panics(text in "\\PC{0,400}") {
+        let _ = Config::from_toml(&text);
+    }
+
+    /// Any override is applied or refused with an error, never a panic.
+    #[test]
+    fn overrides_never_panic(key in "[a-z_.\\[\\]0-9]{0,40}", value in "\\PC{0,30}") {
+        let _ = Config::load(None, &[format!("{key}={value}")]);
+        let _ = Config::load(None, &[key.clone()]);
+    }
+}

@@ -308,11 +308,14 @@ fn subscribe_force(
                     format!("run {} instead of {}", force.header.run_id, run.run_id),
                 );
             }
-            if run.last_tick.is_some_and(|last| tick <= last) {
-                return rejects.reject(
-                    "stale tick",
-                    format!("tick {tick} after {:?}", run.last_tick),
-                );
+            // The plant publishes every tick once, in order: anything but the
+            // next tick is refused (a stale or a future one).
+            let expected = run.last_tick.map_or(0, |last| last + 1);
+            if tick < expected {
+                return rejects.reject("stale tick", format!("tick {tick}, expected {expected}"));
+            }
+            if tick > expected {
+                return rejects.reject("future tick", format!("tick {tick}, expected {expected}"));
             }
             if !force.force_n.is_finite() {
                 return rejects.reject(

@@ -155,3 +155,26 @@ fn unknown_encodings_and_bad_payloads_are_errors_not_panics() {
     let decoded = decode_json(&ForceSample::encoding(), &f.encode()).unwrap();
     assert!(decoded.value["force_n"].is_null());
 }
+
+proptest::proptest! {
+    /// Fuzzing the decoders: any bytes give a message or an error, never a panic.
+    #[test]
+    fn decoders_never_panic(bytes in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..512)) {
+        let _ = ForceSample::decode(&bytes);
+        let _ = Correction::decode(&bytes);
+        let _ = PlantState::decode(&bytes);
+        let _ = Command::decode(&bytes);
+        let _ = Status::decode(&bytes);
+    }
+
+    /// Any payload that starts like a valid message but is cut or extended is refused.
+    #[test]
+    fn cut_or_extended_messages_are_refused(cut in 0usize..20, extra in proptest::collection::vec(proptest::prelude::any::<u8>(), 1..8)) {
+        let bytes = sample().encode();
+        let cut = cut.min(bytes.len() - 1);
+        proptest::prop_assert!(ForceSample::decode(&bytes[..cut]).is_err());
+        let mut longer = bytes.clone();
+        longer.extend(extra);
+        proptest::prop_assert!(ForceSample::decode(&longer).is_err());
+    }
+}
