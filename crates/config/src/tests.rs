@@ -260,6 +260,6 @@ proptest::proptest! {
     #[test]
     fn overrides_never_panic(key in "[a-z_.\\[\\]0-9]{0,40}", value in "\\PC{0,30}") {
         let _ = Config::load(None, &[format!("{key}={value}")]);
-        let _ = Config::load(None, &[key.clone()]);
+        let _ = Config::load(None, std::slice::from_ref(&key));
     }
 }
