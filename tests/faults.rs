@@ -285,3 +285,71 @@ fn a_killed_monte_carlo_resumes_to_the_uninterrupted_result() {
     std::fs::remove_dir_all(killed).ok();
     std::fs::remove_dir_all(clean).ok();
 }
+
+/// `monte-carlo --distributed --restart`: the plant killed in the middle of a
+/// study; the supervisor starts new processes, runs the affected trial again,
+/// records which it was, and ends with the in-process result.
+#[test]
+fn a_distributed_study_survives_a_plant_crash_with_restart() {
+    let out = scratch("restart");
+    let clean = scratch("restart-clean");
+    let args = [
+        "experiment",
+        "monte-carlo",
+        "--trials=6",
+        "--set=trial.duration_s=30",
+    ];
+    let mut study = Command::new(HMC)
+        .args(args)
+        .args(["--distributed", "--restart"])
+        .arg(format!("--out={}", out.display()))
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The study's own plant: namespace hmc-experiment-<pid>-0.
+    let pattern = format!("hmc-plant.*hmc-experiment-{}-0", study.id());
+    let journal = out.join("trials.partial.csv");
+    let started = Instant::now();
+    while std::fs::read_to_string(&journal).map_or(0, |t| t.lines().count()) < 2 {
+        assert!(
+            started.elapsed() < Duration::from_secs(60),
+            "no trial finished"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let killed = Command::new("pkill")
+        .args(["-KILL", "-f", &pattern])
+        .status()
+        .unwrap();
+    assert!(killed.success(), "no plant matched {pattern}");
+    let limit = Instant::now();
+    while study.try_wait().unwrap().is_none() {
+        assert!(limit.elapsed() < Duration::from_secs(90), "the study hangs");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let output = study.wait_with_output().unwrap();
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let restarts: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("restarts.json")).unwrap()).unwrap();
+    assert_eq!(restarts.as_array().unwrap().len(), 1, "{restarts}");
+    let in_process = Command::new(HMC)
+        .args(args)
+        .arg(format!("--out={}", clean.display()))
+        .output()
+        .unwrap();
+    assert!(in_process.status.success());
+    for file in ["summary.json", "trials.csv"] {
+        assert!(
+            std::fs::read(out.join(file)).unwrap() == std::fs::read(clean.join(file)).unwrap(),
+            "{file} differs after the restart"
+        );
+    }
+    std::fs::remove_dir_all(out).ok();
+    std::fs::remove_dir_all(clean).ok();
+}

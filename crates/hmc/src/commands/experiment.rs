@@ -46,6 +46,10 @@ pub struct MonteCarloArgs {
     /// loopback), one after another: the same numbers, about 2.5 s per 120-s trial.
     #[arg(long, conflicts_with = "workers")]
     pub distributed: bool,
+    /// With --distributed: when a process fails during a trial, start the plant and
+    /// agents anew and run that trial again (recorded in restarts.json).
+    #[arg(long, requires = "distributed")]
+    pub restart: bool,
     /// Continue the study a killed run left in --out (same arguments): only the
     /// trials its journal does not hold are run.
     #[arg(long)]
@@ -104,7 +108,7 @@ fn study(
     trials: u64,
     label: &str,
     workers: Option<&hmc::workers::Coordinator>,
-    distributed: Option<&DistributedRunner>,
+    distributed: Option<&Restartable>,
     resumed: Option<(&TrialJournal, BTreeMap<u64, TrialOutcome>)>,
 ) -> anyhow::Result<(Vec<TrialOutcome>, StudySummary)> {
     let baseline =
@@ -139,7 +143,7 @@ fn study(
             .map(|&seed| {
                 let mut trial = learning.clone();
                 trial.trial.seed = seed;
-                let summary = runner.run(&trial, AgentStart::Fresh, false, &mut |_| {})?;
+                let summary = runner.run(&trial, seed)?;
                 let outcome = TrialOutcome {
                     seed,
                     result: Ok(summary),
@@ -196,10 +200,7 @@ fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
     let workers = hmc::workers::Coordinator::open(&args.workers, &args.config)?;
     let started = Instant::now();
     let runner = match args.distributed {
-        true => Some(DistributedRunner::start(
-            &super::paper_trials::namespace(),
-            &args.out,
-        )?),
+        true => Some(Restartable::start(&args.out, args.restart)?),
         false => None,
     };
     if args.resume && workers.is_some() {
@@ -219,6 +220,16 @@ fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
     write_csv(&args.out.join("trials.csv"), &rows)?;
     write_json(&args.out.join("summary.json"), &summary)?;
     hmc::paper_figures::fig4(&args.out, &outcomes, summary.baseline_rms_interaction_n)?;
+    if let Some(runner) = &runner {
+        let restarts = runner.restarts();
+        if !restarts.is_empty() {
+            write_json(&args.out.join("restarts.json"), &restarts)?;
+            println!(
+                "  {} trial(s) were hit by a process failure and run again: restarts.json",
+                restarts.len()
+            );
+        }
+    }
     journal.finish()?;
     print_summary(&summary, seconds);
     println!("  wrote {}", display_dir(&args.out));
@@ -229,10 +240,7 @@ fn sweep(args: &SweepArgs) -> anyhow::Result<()> {
     args.config.refuse_zenoh_file("hmc experiment")?;
     let base = args.config.load()?;
     let runner = match args.distributed {
-        true => Some(DistributedRunner::start(
-            &super::paper_trials::namespace(),
-            &args.out,
-        )?),
+        true => Some(Restartable::start(&args.out, false)?),
         false => None,
     };
     let mut summaries = Vec::new();
@@ -260,4 +268,75 @@ fn sweep(args: &SweepArgs) -> anyhow::Result<()> {
 
 fn display_dir(dir: &Path) -> String {
     dir.display().to_string()
+}
+
+/// A trial hit by a process failure and run again on new processes.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Restart {
+    /// Seed of the affected trial.
+    pub seed: u64,
+    /// What failed.
+    pub error: String,
+}
+
+/// The processes of `--distributed`, started anew after a failure if asked.
+pub struct Restartable {
+    runner: std::cell::RefCell<DistributedRunner>,
+    out: PathBuf,
+    restart: bool,
+    restarts: std::cell::RefCell<Vec<Restart>>,
+}
+
+impl Restartable {
+    fn start(out: &Path, restart: bool) -> anyhow::Result<Self> {
+        Ok(Self {
+            runner: std::cell::RefCell::new(DistributedRunner::start(&Self::namespace(0), out)?),
+            out: out.to_path_buf(),
+            restart,
+            restarts: std::cell::RefCell::new(Vec::new()),
+        })
+    }
+
+    /// A namespace of its own for each generation of processes.
+    fn namespace(generation: usize) -> String {
+        format!("{}-{generation}", super::paper_trials::namespace())
+    }
+
+    /// Runs the trial of `config` (seed `seed`); after a failure, with restarts
+    /// on, starts new processes and runs it once more.
+    fn run(&self, config: &Config, seed: u64) -> anyhow::Result<hmc_supervisor::TrialSummary> {
+        let first = self
+            .runner
+            .borrow()
+            .run(config, AgentStart::Fresh, false, &mut |_| {});
+        match first {
+            Ok(summary) => Ok(summary),
+            Err(error) if self.restart => {
+                tracing::error!(
+                    seed,
+                    "trial hit by a process failure: {error:#}; restarting the processes"
+                );
+                self.restarts.borrow_mut().push(Restart {
+                    seed,
+                    error: format!("{error:#}"),
+                });
+                let generation = self.restarts.borrow().len();
+                // New processes in a namespace of their own; then the old ones go
+                // (killed if they do not exit by themselves).
+                drop(self.runner.replace(DistributedRunner::start(
+                    &Self::namespace(generation),
+                    &self.out,
+                )?));
+                self.runner
+                    .borrow()
+                    .run(config, AgentStart::Fresh, false, &mut |_| {})
+            }
+            Err(error) => Err(error),
+        }
+    }
+
+    /// The trials that were run again.
+    fn restarts(&self) -> Vec<Restart> {
+        self.restarts.borrow().clone()
+    }
 }
