@@ -180,11 +180,15 @@ pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
                 }
             }
             Event::Command(Command {
-                kind: CommandKind::Stop { .. },
+                kind: CommandKind::Stop { reason },
                 ..
             }) => {
                 if let Some(run) = active.lock().expect("agent lock").as_ref() {
                     save_checkpoint(args.save_weights.as_deref(), &run.agent)?;
+                }
+                // A stop with a reason ends work that failed elsewhere.
+                if !reason.is_empty() {
+                    bail!("stopped by the supervisor: {reason}");
                 }
                 tracing::info!(id, "stop: exiting");
                 return Ok(());
