@@ -22,7 +22,7 @@ pub struct DistributedRunner {
 impl DistributedRunner {
     /// Starts the processes in namespace `namespace`; recordings go to `out`.
     pub fn start(namespace: &str, out: &Path) -> anyhow::Result<Self> {
-        let (system, (session, supervisor)) = LocalSystem::start(namespace, |zenoh| {
+        let (system, (session, supervisor)) = LocalSystem::start(namespace, &[], |zenoh| {
             let session = zenoh.open(None)?;
             let supervisor = Supervisor::new(&session, zenoh)?;
             Ok((session, supervisor))

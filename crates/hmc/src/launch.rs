@@ -106,58 +106,20 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
     hmc_config::Config::load(args.config_file.as_deref(), &args.overrides)
         .context("invalid configuration")?;
     let dir = binary_dir()?;
-    let plant_port = free_port()?;
-    let supervisor_port = free_port()?;
-    let plant_endpoint = format!("tcp/127.0.0.1:{plant_port}");
-    let supervisor_endpoint = format!("tcp/127.0.0.1:{supervisor_port}");
-    let common = |extra: &[&str]| -> Vec<String> {
-        let mut words: Vec<String> = [
-            "--mode",
-            "peer",
-            "--no-multicast-scouting",
-            "--namespace",
-            &args.namespace,
-        ]
-        .iter()
-        .map(|s| s.to_string())
-        .collect();
-        words.extend(args.cfg.iter().map(|item| format!("--cfg={item}")));
-        words.extend(extra.iter().map(|s| s.to_string()));
-        words
-    };
-
-    let mut processes = vec![spawn(
-        &dir,
-        "hmc-plant",
-        "plant",
-        &common(&["-l", &plant_endpoint]),
-    )?];
-    // The supervisor before the agents: they connect to it.
-    let mut words = vec!["supervise".to_string()];
-    words.extend(common(&["-l", &supervisor_endpoint, "-e", &plant_endpoint]));
-    if let Some(file) = &args.config_file {
-        words.push(format!("--config={}", file.display()));
-    }
-    for item in &args.overrides {
-        words.push(format!("--set={item}"));
-    }
-    words.extend(args.trial.to_args());
-    processes.push(spawn(&dir, "hmc", "supervisor", &words)?);
-    for id in ["1", "2"] {
-        // Agents listen nowhere and connect only to the plant and the
-        // supervisor: they have no link to each other.
-        let words = common(&[
-            "--id",
-            id,
-            "-e",
-            &plant_endpoint,
-            "-e",
-            &supervisor_endpoint,
-            "--cfg",
-            "listen/endpoints:[]",
-        ]);
-        processes.push(spawn(&dir, "hmc-agent", &format!("agent {id}"), &words)?);
-    }
+    // The supervisor is a process of its own, started before the agents (they
+    // connect to it).
+    let (system, supervisor) = LocalSystem::start(&args.namespace, &args.cfg, |zenoh| {
+        let mut words = vec!["supervise".to_string()];
+        words.extend(zenoh.to_args());
+        if let Some(file) = &args.config_file {
+            words.push(format!("--config={}", file.display()));
+        }
+        words.extend(args.overrides.iter().map(|item| format!("--set={item}")));
+        words.extend(args.trial.to_args());
+        spawn(&dir, "hmc", "supervisor", &words)
+    })?;
+    let mut processes = system.into_processes();
+    processes.insert(SUPERVISOR, supervisor);
 
     let outcome = watch(
         &mut processes,
@@ -247,63 +209,48 @@ pub struct LocalSystem {
 }
 
 impl LocalSystem {
-    /// Starts the plant, lets `open_supervisor` open the supervisor's session
-    /// with the returned flags (listening where the agents will connect), then
-    /// starts both agents.
+    /// Starts the plant, lets `open_supervisor` start the supervisor with the
+    /// returned flags (listening where the agents will connect: a session in this
+    /// process, or a process of its own), then starts both agents. `cfg` are Zenoh
+    /// `KEY:VALUE` settings for every process.
     pub fn start<T>(
         namespace: &str,
+        cfg: &[String],
         open_supervisor: impl FnOnce(&crate::net::ZenohArgs) -> anyhow::Result<T>,
     ) -> anyhow::Result<(Self, T)> {
         let dir = binary_dir()?;
         let plant_endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
         let supervisor_endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
-        let common = |extra: &[&str]| -> Vec<String> {
-            let mut words: Vec<String> = [
-                "--mode",
-                "peer",
-                "--no-multicast-scouting",
-                "--namespace",
-                namespace,
-            ]
-            .iter()
-            .map(|s| s.to_string())
-            .collect();
-            words.extend(extra.iter().map(|s| s.to_string()));
-            words
-        };
-        let mut system = Self {
-            processes: vec![spawn(
-                &dir,
-                "hmc-plant",
-                "plant",
-                &common(&["-l", &plant_endpoint]),
-            )?],
-        };
-        let zenoh = crate::net::ZenohArgs {
+        let flags = |connect: &[&str], listen: &[&str]| crate::net::ZenohArgs {
             mode: Some(crate::net::ZenohMode::Peer),
-            connect: vec![plant_endpoint.clone()],
-            listen: vec![supervisor_endpoint.clone()],
+            connect: connect.iter().map(|s| s.to_string()).collect(),
+            listen: listen.iter().map(|s| s.to_string()).collect(),
             no_multicast_scouting: true,
-            cfg: Vec::new(),
+            cfg: cfg.to_vec(),
             namespace: namespace.to_string(),
         };
-        let supervisor = open_supervisor(&zenoh)?;
+        let plant = flags(&[], &[&plant_endpoint]).to_args();
+        let mut system = Self {
+            processes: vec![spawn(&dir, "hmc-plant", "plant", &plant)?],
+        };
+        let supervisor = open_supervisor(&flags(&[&plant_endpoint], &[&supervisor_endpoint]))?;
         for id in ["1", "2"] {
-            let words = common(&[
-                "--id",
-                id,
-                "-e",
-                &plant_endpoint,
-                "-e",
-                &supervisor_endpoint,
-                "--cfg",
-                "listen/endpoints:[]",
-            ]);
+            // Agents listen nowhere and connect only to the plant and the
+            // supervisor: they have no link to each other.
+            let mut agent = flags(&[&plant_endpoint, &supervisor_endpoint], &[]);
+            agent.cfg.push("listen/endpoints:[]".to_string());
+            let mut words = vec!["--id".to_string(), id.to_string()];
+            words.extend(agent.to_args());
             system
                 .processes
                 .push(spawn(&dir, "hmc-agent", &format!("agent {id}"), &words)?);
         }
         Ok((system, supervisor))
+    }
+
+    /// The processes, for a caller that watches them itself (plant, then agents).
+    fn into_processes(mut self) -> Vec<Process> {
+        std::mem::take(&mut self.processes)
     }
 }
 

@@ -71,6 +71,26 @@ impl ZenohArgs {
         Keys::new(&self.namespace)
     }
 
+    /// These flags as command-line words (for a child process).
+    pub fn to_args(&self) -> Vec<String> {
+        let mut words = Vec::new();
+        if let Some(mode) = self.mode {
+            let mode = match mode {
+                ZenohMode::Peer => "peer",
+                ZenohMode::Client => "client",
+            };
+            words.push(format!("--mode={mode}"));
+        }
+        words.extend(self.connect.iter().map(|e| format!("--connect={e}")));
+        words.extend(self.listen.iter().map(|e| format!("--listen={e}")));
+        if self.no_multicast_scouting {
+            words.push("--no-multicast-scouting".to_string());
+        }
+        words.extend(self.cfg.iter().map(|item| format!("--cfg={item}")));
+        words.push(format!("--namespace={}", self.namespace));
+        words
+    }
+
     /// The Zenoh configuration: the file (if any), then the flags on top.
     pub fn zenoh_config(&self, file: Option<&Path>) -> anyhow::Result<zenoh::Config> {
         let mut config = match file {
