@@ -328,10 +328,11 @@ fn realtime_mode_runs_at_the_control_rate() {
 /// `hmc experiment ... --distributed` runs the trials across the real processes
 /// and writes the same results as in process: the typical trial, the
 /// generalization test (pre-training, then the agent processes continue with
-/// their weights on another path) and a small Monte Carlo study.
+/// their weights on another path), a small Monte Carlo study and a small
+/// robustness study (with sudden changes of the object).
 #[test]
 fn experiments_with_distributed_write_the_in_process_results() {
-    let cases: [(&str, &[&str], &[&str]); 3] = [
+    let cases: [(&str, &[&str], &[&str]); 4] = [
         ("typical", &["experiment", "typical"], &["summary.json"]),
         (
             "generalization",
@@ -347,6 +348,21 @@ fn experiments_with_distributed_write_the_in_process_results() {
                 "--set=trial.duration_s=20",
             ],
             &["summary.json", "trials.csv"],
+        ),
+        (
+            "robustness",
+            &[
+                "experiment",
+                "robustness",
+                "--trials=1",
+                "--mass=2",
+                "--stiffness=1",
+                "--damping=1",
+                "--change-factors=2",
+                "--change-at=15",
+                "--set=trial.duration_s=30",
+            ],
+            &["grid.csv", "changes.csv"],
         ),
     ];
     for (name, args, files) in cases {

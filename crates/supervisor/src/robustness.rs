@@ -409,11 +409,35 @@ fn case_configs(
     Ok(configs)
 }
 
+/// Runs one trial of a configuration, calling the closure at every tick: in
+/// process ([`in_process`]) or across the real processes (the `hmc` binary's
+/// `--distributed`). It must give the same numbers either way.
+pub type TrialFn<'a> =
+    dyn Fn(&Config, &mut dyn FnMut(&TickRecord)) -> Result<TrialSummary, String> + Sync + 'a;
+
+/// The in-process [`TrialFn`].
+pub fn in_process(
+    config: &Config,
+    on_tick: &mut dyn FnMut(&TickRecord),
+) -> Result<TrialSummary, String> {
+    run_trial(config, on_tick).map_err(|e| e.to_string())
+}
+
 /// The objects of other characteristics.
 pub fn run_grid(
     config: &Config,
     plan: &RobustnessPlan,
     on_trial: &(dyn Fn() + Sync),
+) -> Result<Vec<GridCell>, RobustnessError> {
+    run_grid_with(config, plan, on_trial, &in_process)
+}
+
+/// [`run_grid`] with every trial run by `trial`.
+pub fn run_grid_with(
+    config: &Config,
+    plan: &RobustnessPlan,
+    on_trial: &(dyn Fn() + Sync),
+    trial: &TrialFn,
 ) -> Result<Vec<GridCell>, RobustnessError> {
     plan.check(config)?;
     let cells = plan.grid_factors();
@@ -435,7 +459,7 @@ pub fn run_grid(
     let results: Vec<Result<TrialSummary, String>> = jobs(cells.len(), plan.trials)
         .into_par_iter()
         .map(|job| {
-            let result = run_trial(&seeded(&configs, job), |_| {}).map_err(|e| e.to_string());
+            let result = trial(&seeded(&configs, job), &mut |_| {});
             on_trial();
             result
         })
@@ -508,7 +532,11 @@ struct WindowedTrial {
 }
 
 /// Runs `config`'s trial, measuring the windows `windows_s` and every second.
-fn windowed_trial(config: &Config, windows_s: [[f64; 2]; 3]) -> Result<WindowedTrial, String> {
+fn windowed_trial(
+    config: &Config,
+    windows_s: [[f64; 2]; 3],
+    trial: &TrialFn,
+) -> Result<WindowedTrial, String> {
     let rate = config.plant.control_rate_hz;
     let to_tick = |t: f64| (t * rate).round() as u64;
     let bounds = windows_s.map(|[a, b]| [to_tick(a), to_tick(b)]);
@@ -516,7 +544,7 @@ fn windowed_trial(config: &Config, windows_s: [[f64; 2]; 3]) -> Result<WindowedT
     let per_second = to_tick(1.0).max(1);
     let seconds = config.trial.ticks(rate).div_ceil(per_second) as usize;
     let mut squares = vec![[0.0f64; 3]; seconds];
-    let summary = run_trial(config, |record: &TickRecord| {
+    let summary = trial(config, &mut |record: &TickRecord| {
         let o = &record.observation;
         let (f1, f2) = (o.forces.f1_n, o.forces.f2_n);
         for (acc, [_, end]) in accumulators.iter_mut().zip(bounds) {
@@ -527,8 +555,7 @@ fn windowed_trial(config: &Config, windows_s: [[f64; 2]; 3]) -> Result<WindowedT
         if let Some(bin) = squares.get_mut((o.tick / per_second) as usize) {
             *bin = [bin[0] + f1 * f1, bin[1] + f2 * f2, bin[2] + 1.0];
         }
-    })
-    .map_err(|e| e.to_string())?;
+    })?;
     Ok(WindowedTrial {
         summary,
         windows: accumulators.map(|a| a.finish()),
@@ -547,6 +574,16 @@ pub fn run_changes(
     config: &Config,
     plan: &RobustnessPlan,
     on_trial: &(dyn Fn() + Sync),
+) -> Result<Vec<ChangeResult>, RobustnessError> {
+    run_changes_with(config, plan, on_trial, &in_process)
+}
+
+/// [`run_changes`] with every trial run by `trial`.
+pub fn run_changes_with(
+    config: &Config,
+    plan: &RobustnessPlan,
+    on_trial: &(dyn Fn() + Sync),
+    trial: &TrialFn,
 ) -> Result<Vec<ChangeResult>, RobustnessError> {
     plan.check(config)?;
     let at = plan.change_at_s;
@@ -572,7 +609,7 @@ pub fn run_changes(
     let results: Vec<Result<WindowedTrial, String>> = jobs(changes.len(), plan.trials)
         .into_par_iter()
         .map(|job| {
-            let result = windowed_trial(&seeded(&configs, job), windows_s);
+            let result = windowed_trial(&seeded(&configs, job), windows_s, trial);
             on_trial();
             result
         })

@@ -3,10 +3,13 @@
 
 use clap::Args;
 use hmc::cli::{progress_bar, ConfigArgs};
+use hmc::distributed::DistributedRunner;
 use hmc::files::{write_csv, write_json};
+use hmc_protocol::AgentStart;
 use hmc_supervisor::experiments::Distribution;
 use hmc_supervisor::robustness::{
-    run_changes, run_grid, ChangeResult, GridCell, RobustnessPlan, RobustnessReport, WindowFigures,
+    in_process, run_changes_with, run_grid_with, ChangeResult, GridCell, RobustnessPlan,
+    RobustnessReport, TrialFn, WindowFigures,
 };
 use serde::Serialize;
 use std::path::PathBuf;
@@ -39,6 +42,10 @@ pub struct RobustnessArgs {
     /// Output directory for grid.csv, changes.csv and robustness.json.
     #[arg(long, default_value = "results/robustness")]
     pub out: PathBuf,
+    /// Run every trial across the real processes (plant and both agents on
+    /// loopback), one after another: the same numbers, about 2.5 s per 120-s trial.
+    #[arg(long)]
+    pub distributed: bool,
     #[command(flatten)]
     pub config: ConfigArgs,
 }
@@ -70,10 +77,33 @@ pub fn run(args: &RobustnessArgs) -> anyhow::Result<()> {
     plan.check(&config)?;
     let started = Instant::now();
     let bar = progress_bar(plan.grid_trials(), "objects");
-    let grid = run_grid(&config, &plan, &|| bar.inc(1))?;
+    let runner = match args.distributed {
+        true => Some(std::sync::Mutex::new(DistributedRunner::start(
+            &super::paper_trials::namespace(),
+            &args.out,
+        )?)),
+        false => None,
+    };
+    let across_processes = |trial: &hmc_config::Config,
+                            on_tick: &mut dyn FnMut(&hmc_supervisor::TickRecord)|
+     -> Result<hmc_supervisor::TrialSummary, String> {
+        let runner = runner
+            .as_ref()
+            .expect("distributed")
+            .lock()
+            .expect("runner lock");
+        runner
+            .run(trial, AgentStart::Fresh, false, on_tick)
+            .map_err(|e| format!("{e:#}"))
+    };
+    let trial: &TrialFn = match runner {
+        Some(_) => &across_processes,
+        None => &in_process,
+    };
+    let grid = run_grid_with(&config, &plan, &|| bar.inc(1), trial)?;
     bar.finish_and_clear();
     let bar = progress_bar(plan.change_trials(), "sudden changes");
-    let changes = run_changes(&config, &plan, &|| bar.inc(1))?;
+    let changes = run_changes_with(&config, &plan, &|| bar.inc(1), trial)?;
     bar.finish_and_clear();
     let wall_s = started.elapsed().as_secs_f64();
     let report = RobustnessReport {
