@@ -1003,6 +1003,50 @@ pub fn read_trace(path: &Path) -> anyhow::Result<Vec<TraceRow>> {
         .collect()
 }
 
+/// The layout of Figs. 5 and 8: (a) interaction forces F1 and F2, (b) trajectory
+/// corrections Δx1 and Δx2, over the trace's time, with `phases` marked.
+pub fn forces_and_corrections(
+    path: &Path,
+    title: &str,
+    trace: &[TraceRow],
+    phases: &[Phase],
+) -> anyhow::Result<()> {
+    let column = |f: fn(&TraceRow) -> f64| -> Vec<(f64, f64)> {
+        trace.iter().map(|r| (r.t_s, f(r))).collect()
+    };
+    let (f1, f2) = (column(|r| r.f1_n), column(|r| r.f2_n));
+    let (dx1, dx2) = (column(|r| r.dx1_mm), column(|r| r.dx2_mm));
+    let pair = |a: &'static str, pa, b: &'static str, pb| {
+        vec![
+            Series {
+                label: a,
+                points: pa,
+            },
+            Series {
+                label: b,
+                points: pb,
+            },
+        ]
+    };
+    time_series_panels(
+        path,
+        title,
+        &[
+            Panel {
+                caption: "(a) interaction forces",
+                y_label: "force (N)",
+                series: pair("F₁", &f1, "F₂", &f2),
+            },
+            Panel {
+                caption: "(b) trajectory corrections",
+                y_label: "correction (mm)",
+                series: pair("Δx₁", &dx1, "Δx₂", &dx2),
+            },
+        ],
+        phases,
+    )
+}
+
 /// Draws the paper's Figs. 5 and 6 from a trace into `out_dir`: `fig5.png`
 /// ((a) interaction forces F1 and F2, (b) trajectory corrections Δx1 and Δx2) and
 /// `fig6.png` ((a) internal force, (b) object position error x_M^d − x_M in mm),
@@ -1016,44 +1060,13 @@ pub fn trace_figures(
     let column = |f: fn(&TraceRow) -> f64| -> Vec<(f64, f64)> {
         trace.iter().map(|r| (r.t_s, f(r))).collect()
     };
-    let (f1, f2) = (column(|r| r.f1_n), column(|r| r.f2_n));
-    let (dx1, dx2) = (column(|r| r.dx1_mm), column(|r| r.dx2_mm));
     let internal = column(|r| r.internal_n);
     let error = column(|r| (r.x_m_desired_m - r.x_m_m) * 1000.0);
     let fig5 = out_dir.join("fig5.png");
-    time_series_panels(
+    forces_and_corrections(
         &fig5,
         "Typical performance on the manipulation task",
-        &[
-            Panel {
-                caption: "(a) interaction forces",
-                y_label: "force (N)",
-                series: vec![
-                    Series {
-                        label: "F₁",
-                        points: &f1,
-                    },
-                    Series {
-                        label: "F₂",
-                        points: &f2,
-                    },
-                ],
-            },
-            Panel {
-                caption: "(b) trajectory corrections",
-                y_label: "correction (mm)",
-                series: vec![
-                    Series {
-                        label: "Δx₁",
-                        points: &dx1,
-                    },
-                    Series {
-                        label: "Δx₂",
-                        points: &dx2,
-                    },
-                ],
-            },
-        ],
+        trace,
         phases,
     )?;
     let fig6 = out_dir.join("fig6.png");

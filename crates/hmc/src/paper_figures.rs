@@ -80,12 +80,6 @@ pub fn generalization(
     records: &[TickRecord],
     starts: &[f64],
 ) -> anyhow::Result<Vec<PathBuf>> {
-    let column = |f: &dyn Fn(&TickRecord) -> f64| -> Vec<(f64, f64)> {
-        records
-            .iter()
-            .map(|r| (r.observation.time_s, f(r)))
-            .collect()
-    };
     let first_30_s: Vec<(f64, f64)> = records
         .iter()
         .take_while(|r| r.observation.time_s < 30.0)
@@ -105,48 +99,12 @@ pub fn generalization(
         }],
         &[],
     )?;
-    let (f1, f2) = (
-        column(&|r| r.observation.forces.f1_n),
-        column(&|r| r.observation.forces.f2_n),
-    );
-    let (dx1, dx2) = (
-        column(&|r| r.agents[0].dx_mm),
-        column(&|r| r.agents[1].dx_mm),
-    );
+    let trace: Vec<TraceRow> = records.iter().map(TraceRow::from).collect();
     let fig8 = out.join("fig8.png");
-    figures::time_series_panels(
+    figures::forces_and_corrections(
         &fig8,
         "Typical performance on the trajectory-following test",
-        &[
-            Panel {
-                caption: "(a) interaction forces",
-                y_label: "force (N)",
-                series: vec![
-                    Series {
-                        label: "F₁",
-                        points: &f1,
-                    },
-                    Series {
-                        label: "F₂",
-                        points: &f2,
-                    },
-                ],
-            },
-            Panel {
-                caption: "(b) trajectory corrections",
-                y_label: "correction (mm)",
-                series: vec![
-                    Series {
-                        label: "Δx₁",
-                        points: &dx1,
-                    },
-                    Series {
-                        label: "Δx₂",
-                        points: &dx2,
-                    },
-                ],
-            },
-        ],
+        &trace,
         &phases(
             starts,
             &[
