@@ -18,7 +18,6 @@ rss() { # the resident memory of every hmc process, in KiB
 }
 
 RUST_LOG=warn "$bin/hmc" launch --clock realtime --duration "$duration" --learning on \
-  --timeout "$((duration + 300))" \
   --out "$out" --json > "$out/summary.stdout" 2> "$out/launch.log" &
 launch=$!
 sleep 15

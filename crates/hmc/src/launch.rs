@@ -23,9 +23,10 @@ pub struct LaunchArgs {
     /// Key-expression namespace of this system.
     #[arg(long, default_value = hmc_protocol::DEFAULT_NAMESPACE)]
     pub namespace: String,
-    /// Upper bound on the whole launch (s); every process is stopped after it.
-    #[arg(long, default_value_t = 900.0)]
-    pub timeout: f64,
+    /// Upper bound on the whole launch (s); every process is stopped after it
+    /// [default: the trial's duration + 300 s].
+    #[arg(long, value_name = "S", value_parser = crate::workers::seconds)]
+    pub timeout: Option<f64>,
     /// A Zenoh configuration key for all four processes, e.g.
     /// `--cfg transport/unicast/lowlatency:true` (repeatable; passed on as their `--cfg`).
     #[arg(long = "cfg", value_name = "KEY:VALUE")]
@@ -100,11 +101,17 @@ fn spawn(dir: &Path, binary: &str, name: &str, args: &[String]) -> anyhow::Resul
     })
 }
 
+/// Time allowed beyond the trial's duration for start-up, a slow machine in
+/// lockstep, and shutdown, unless `--timeout` says otherwise (s).
+const LAUNCH_MARGIN_S: f64 = 300.0;
+
 /// Runs `hmc launch`.
 pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
     // Refuse a bad configuration here, before four processes start.
-    hmc_config::Config::load(args.config_file.as_deref(), &args.overrides)
+    let config = hmc_config::Config::load(args.config_file.as_deref(), &args.overrides)
         .context("invalid configuration")?;
+    let duration = args.trial.duration.unwrap_or(config.trial.duration_s);
+    let limit = args.timeout.unwrap_or(duration + LAUNCH_MARGIN_S);
     let dir = binary_dir()?;
     // The supervisor is a process of its own, started before the agents (they
     // connect to it).
@@ -121,11 +128,7 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
     let mut processes = system.into_processes();
     processes.insert(SUPERVISOR, supervisor);
 
-    let outcome = watch(
-        &mut processes,
-        SUPERVISOR,
-        Duration::from_secs_f64(args.timeout),
-    );
+    let outcome = watch(&mut processes, SUPERVISOR, Duration::from_secs_f64(limit));
     stop_all(&mut processes);
     outcome
 }
@@ -183,7 +186,7 @@ fn watch(processes: &mut [Process], supervisor: usize, limit: Duration) -> anyho
         }
         if started.elapsed() > limit {
             bail!(
-                "the launch exceeded its time limit of {:.0} s",
+                "the launch exceeded its time limit of {} s (--timeout)",
                 limit.as_secs_f64()
             );
         }

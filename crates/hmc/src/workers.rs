@@ -228,7 +228,7 @@ pub struct CoordinatorArgs {
 }
 
 /// A positive, finite number of seconds (a command-line value).
-fn seconds(text: &str) -> Result<f64, String> {
+pub(crate) fn seconds(text: &str) -> Result<f64, String> {
     match text.parse::<f64>() {
         Ok(s) if s.is_finite() && s > 0.0 && s < 1e9 => Ok(s),
         Ok(_) => Err(format!("{text}: expected a positive number of seconds")),
