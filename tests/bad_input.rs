@@ -4,37 +4,15 @@
 //! plant and to agent 1. None may reach the integrator or the learner: the run
 //! must give exactly the numbers of the same trial in process.
 
-use hmc_protocol::{
-    Command, CommandKind, Correction, ForceSample, Header, Keys, Message, PROTOCOL_VERSION,
-};
-use std::process::{Child, Command as Process, Stdio};
+mod common;
+
+use common::{free_port, snoop_run_id, Children, AGENT, HMC, PLANT};
+use hmc_protocol::{Correction, ForceSample, Header, Keys, Message, PROTOCOL_VERSION};
+use std::process::{Command as Process, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use zenoh::Wait;
-
-const HMC: &str = env!("CARGO_BIN_EXE_hmc");
-const PLANT: &str = env!("CARGO_BIN_EXE_hmc-plant");
-const AGENT: &str = env!("CARGO_BIN_EXE_hmc-agent");
-
-struct Children(Vec<Child>);
-
-impl Drop for Children {
-    fn drop(&mut self) {
-        for child in &mut self.0 {
-            child.kill().ok();
-            child.wait().ok();
-        }
-    }
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
 
 /// The bad samples a rogue sends, knowing the run id (snooped from the
 /// supervisor's start command) and the plant's current tick (snooped from its
@@ -132,21 +110,7 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
         .insert_json5("scouting/multicast/enabled", "false")
         .unwrap();
     let session = zenoh::open(config).wait().unwrap();
-    let run_id = Arc::new(AtomicU64::new(0));
-    let seen = run_id.clone();
-    let _snoop = session
-        .declare_subscriber(keys.command())
-        .callback(move |sample| {
-            if let Ok(Command {
-                header,
-                kind: CommandKind::Start(_),
-            }) = Command::decode(&sample.payload().to_bytes())
-            {
-                seen.store(header.run_id, Ordering::SeqCst);
-            }
-        })
-        .wait()
-        .unwrap();
+    let (_snoop, run_id) = snoop_run_id(&session, &keys);
     let current_tick = Arc::new(AtomicU64::new(0));
     let seen = current_tick.clone();
     let _state = session

@@ -1,11 +1,13 @@
 //! The `hmc` command line, run as a user runs it: the real binary, its files and
 //! its exit codes.
 
-use std::path::PathBuf;
+mod common;
+
+use common::{scratch, HMC};
 use std::process::{Command, Output};
 
 fn hmc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_hmc"))
+    Command::new(HMC)
         .args(args)
         .env("RUST_LOG", "warn")
         .output()
@@ -18,12 +20,6 @@ fn stdout(output: &Output) -> String {
 
 fn stderr(output: &Output) -> String {
     String::from_utf8_lossy(&output.stderr).into_owned()
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("hmc-cli-{}-{name}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
 }
 
 #[test]
@@ -87,7 +83,7 @@ fn simulate_json_reports_every_figure() {
 
 #[test]
 fn simulate_human_summary_and_trace() {
-    let dir = scratch("trace");
+    let dir = scratch("cli", "trace");
     let trace = dir.join("trace.csv");
     let out = hmc(&[
         "simulate",
@@ -162,7 +158,7 @@ fn bad_configuration_names_the_key_or_file() {
 
 #[test]
 fn monte_carlo_writes_trials_and_summary() {
-    let dir = scratch("mc");
+    let dir = scratch("cli", "mc");
     let out = hmc(&[
         "experiment",
         "monte-carlo",
@@ -209,7 +205,7 @@ fn monte_carlo_writes_trials_and_summary() {
 /// it learned; a damaged or mismatched checkpoint is refused with its path.
 #[test]
 fn checkpoints_save_load_and_refuse_bad_files() {
-    let dir = scratch("checkpoints");
+    let dir = scratch("cli", "checkpoints");
     let weights = dir.join("weights");
     let w = weights.to_str().unwrap();
     let out = hmc(&[
@@ -296,7 +292,7 @@ fn checkpoints_save_load_and_refuse_bad_files() {
 
 #[test]
 fn robustness_writes_grid_changes_and_report() {
-    let dir = scratch("robustness");
+    let dir = scratch("cli", "robustness");
     let out = hmc(&[
         "experiment",
         "robustness",
@@ -355,7 +351,7 @@ fn robustness_writes_grid_changes_and_report() {
 /// beside ours and every figure it links.
 #[test]
 fn report_writes_the_page_and_its_figures() {
-    let dir = scratch("report");
+    let dir = scratch("cli", "report");
     let out = hmc(&[
         "report",
         "--trials=6",

@@ -1,20 +1,12 @@
 //! The distributed system, as real processes on loopback: the plant, two agents
 //! and the supervisor over Zenoh, against the in-process simulation.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use common::{free_port, scratch, wait_exit, AGENT, HMC, PLANT};
+use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
-
-const HMC: &str = env!("CARGO_BIN_EXE_hmc");
-const PLANT: &str = env!("CARGO_BIN_EXE_hmc-plant");
-const AGENT: &str = env!("CARGO_BIN_EXE_hmc-agent");
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("hmc-dist-{}-{name}", std::process::id()));
-    std::fs::remove_dir_all(&dir).ok();
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 /// Runs a command to completion, failing the test if it takes longer than `limit`.
 fn run_with_limit(command: &mut Command, limit: Duration) -> Output {
@@ -68,7 +60,7 @@ fn launch(out: &Path, args: &[&str]) -> serde_json::Value {
 /// numbers of `hmc simulate`; the run is recorded as MCAP and CSV.
 #[test]
 fn typical_trial_through_launch_equals_in_process() {
-    let out = scratch("typical");
+    let out = scratch("dist", "typical");
     let distributed = launch(&out, &[]);
     let in_process = simulate(&[]);
     assert_eq!(distributed, in_process);
@@ -117,7 +109,7 @@ fn typical_trial_through_launch_equals_in_process() {
 /// different ones than the defaults.
 #[test]
 fn lockstep_hands_out_config_and_seed() {
-    let out = scratch("config");
+    let out = scratch("dist", "config");
     let args = [
         "--duration=30",
         "--seed=7",
@@ -136,7 +128,7 @@ fn lockstep_hands_out_config_and_seed() {
 /// and differ from those of the unchanged object.
 #[test]
 fn object_change_through_launch_equals_in_process() {
-    let out = scratch("object-change");
+    let out = scratch("dist", "object-change");
     let args = [
         "--duration=30",
         "--learning=on",
@@ -160,25 +152,6 @@ impl Drop for Processes {
     }
 }
 
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
-fn wait_exit(child: &mut Child, limit: Duration) -> Option<std::process::ExitStatus> {
-    let started = Instant::now();
-    while started.elapsed() < limit {
-        if let Some(status) = child.try_wait().unwrap() {
-            return Some(status);
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    None
-}
-
 fn stderr_of(child: &mut Child) -> String {
     use std::io::Read;
     let mut text = String::new();
@@ -196,7 +169,7 @@ fn stderr_of(child: &mut Child) -> String {
 /// error that names it, instead of hanging.
 #[test]
 fn an_agent_killed_mid_run_stops_plant_and_supervisor_with_a_clear_error() {
-    let out = scratch("kill");
+    let out = scratch("dist", "kill");
     let namespace = format!("hmc-kill-{}", std::process::id());
     let plant_endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let supervisor_endpoint = format!("tcp/127.0.0.1:{}", free_port());
@@ -299,7 +272,7 @@ fn an_agent_killed_mid_run_stops_plant_and_supervisor_with_a_clear_error() {
 /// Real-time mode paces the plant by the wall clock and reports its figures.
 #[test]
 fn realtime_mode_runs_at_the_control_rate() {
-    let out = scratch("realtime");
+    let out = scratch("dist", "realtime");
     let started = Instant::now();
     let summary = launch(&out, &["--clock=realtime", "--duration=3", "--learning=on"]);
     let elapsed = started.elapsed();
@@ -366,8 +339,8 @@ fn experiments_with_distributed_write_the_in_process_results() {
         ),
     ];
     for (name, args, files) in cases {
-        let local = scratch(&format!("{name}-local"));
-        let remote = scratch(&format!("{name}-remote"));
+        let local = scratch("dist", &format!("{name}-local"));
+        let remote = scratch("dist", &format!("{name}-remote"));
         for (dir, extra) in [(&local, None), (&remote, Some("--distributed"))] {
             let out = run_with_limit(
                 Command::new(HMC)

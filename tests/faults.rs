@@ -1,28 +1,12 @@
 //! Process faults, with real processes: an agent frozen (SIGSTOP) in real time,
 //! the plant killed (SIGKILL) in lockstep.
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use common::{free_port, scratch, AGENT, HMC, PLANT};
+use std::path::Path;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
-
-const HMC: &str = env!("CARGO_BIN_EXE_hmc");
-const PLANT: &str = env!("CARGO_BIN_EXE_hmc-plant");
-const AGENT: &str = env!("CARGO_BIN_EXE_hmc-agent");
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("hmc-faults-{}-{name}", std::process::id()));
-    std::fs::remove_dir_all(&dir).ok();
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
 
 /// The four processes of one system, killed (and continued, if stopped) on drop.
 struct System {
@@ -132,7 +116,7 @@ fn wait_for_ticks(csv: &Path, bytes: u64) {
 /// silent agent and the tick; the plant's report counts the missed deadlines.
 #[test]
 fn a_frozen_agent_in_real_time_falls_back_to_dx_zero_and_is_reported() {
-    let out = scratch("sigstop");
+    let out = scratch("faults", "sigstop");
     let out_arg = format!("--out={}", out.display());
     let mut system = System::start(
         "sigstop",
@@ -183,7 +167,7 @@ fn a_frozen_agent_in_real_time_falls_back_to_dx_zero_and_is_reported() {
 /// an error naming the plant, and the recording made so far stays readable.
 #[test]
 fn a_killed_plant_stops_agents_and_supervisor_and_the_recording_survives() {
-    let out = scratch("plant-kill");
+    let out = scratch("faults", "plant-kill");
     let out_arg = format!("--out={}", out.display());
     // A long run, so that the kill lands in its middle however loaded the machine.
     let mut system = System::start(
@@ -211,8 +195,8 @@ fn a_killed_plant_stops_agents_and_supervisor_and_the_recording_survives() {
 /// `--resume` runs only the others and ends with the files of an uninterrupted run.
 #[test]
 fn a_killed_monte_carlo_resumes_to_the_uninterrupted_result() {
-    let killed = scratch("mc-killed");
-    let clean = scratch("mc-clean");
+    let killed = scratch("faults", "mc-killed");
+    let clean = scratch("faults", "mc-clean");
     let args = [
         "experiment",
         "monte-carlo",
@@ -291,8 +275,8 @@ fn a_killed_monte_carlo_resumes_to_the_uninterrupted_result() {
 /// records which it was, and ends with the in-process result.
 #[test]
 fn a_distributed_study_survives_a_plant_crash_with_restart() {
-    let out = scratch("restart");
-    let clean = scratch("restart-clean");
+    let out = scratch("faults", "restart");
+    let clean = scratch("faults", "restart-clean");
     let args = [
         "experiment",
         "monte-carlo",

@@ -2,14 +2,13 @@
 //! a supervisor started as processes on loopback, observed by a fifth process
 //! connected to the plant.
 
-use std::net::{SocketAddr, TcpListener, TcpStream};
-use std::path::{Path, PathBuf};
+mod common;
+
+use common::{free_port, scratch, AGENT, HMC, PLANT};
+use std::net::{SocketAddr, TcpStream};
+use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
-
-const HMC: &str = env!("CARGO_BIN_EXE_hmc");
-const PLANT: &str = env!("CARGO_BIN_EXE_hmc-plant");
-const AGENT: &str = env!("CARGO_BIN_EXE_hmc-agent");
 
 /// Every child of a test; all are killed when the test ends, passed or not.
 #[derive(Default)]
@@ -83,14 +82,6 @@ fn run_with_limit(command: &mut Command, limit: Duration) -> Output {
     child.wait_with_output().unwrap()
 }
 
-fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
-
 /// Waits until something listens on `port`.
 fn wait_listening(port: u16, limit: Duration) {
     let address = SocketAddr::from(([127, 0, 0, 1], port));
@@ -102,13 +93,6 @@ fn wait_listening(port: u16, limit: Duration) {
         );
         std::thread::sleep(Duration::from_millis(50));
     }
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("hmc-inspect-{}-{name}", std::process::id()));
-    std::fs::remove_dir_all(&dir).ok();
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
 }
 
 /// A system of four processes in namespace `ns`: the plant listening on its own
@@ -190,7 +174,7 @@ fn log(dir: &Path, name: &str) -> String {
 /// `hmc echo` prints one decoded JSON line per force sample, ticks in order.
 #[test]
 fn echo_prints_decoded_force_samples() {
-    let dir = scratch("echo");
+    let dir = scratch("inspect", "echo");
     let ns = format!("inspect-echo-{}", std::process::id());
     let mut children = Children::default();
     // The echo subscribes before the agents and the supervisor exist, so that
@@ -248,7 +232,7 @@ fn echo_prints_decoded_force_samples() {
 /// and its rate (100 Hz in real time), and the four liveliness tokens.
 #[test]
 fn topics_lists_keys_types_rates_and_tokens() {
-    let dir = scratch("topics");
+    let dir = scratch("inspect", "topics");
     let ns = format!("inspect-topics-{}", std::process::id());
     let mut children = Children::default();
     let plant = start_system(

@@ -4,15 +4,14 @@
 //! (TEST-NET-2 addresses, 198.51.100.0/24). Both against the in-process
 //! simulation, bit for bit.
 
+mod common;
+
+use common::{free_port, scratch, wait_exit, AGENT, HMC, PLANT};
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
-use std::time::{Duration, Instant};
-
-const HMC: &str = env!("CARGO_BIN_EXE_hmc");
-const PLANT: &str = env!("CARGO_BIN_EXE_hmc-plant");
-const AGENT: &str = env!("CARGO_BIN_EXE_hmc-agent");
+use std::time::Duration;
 
 /// The trial both tests run (10 s of plant time, 1000 lockstep ticks).
 const TRIAL: [&str; 4] = [
@@ -29,21 +28,6 @@ fn zenoh_file(name: &str) -> String {
         .join(name)
         .display()
         .to_string()
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("hmc-multihost-{}-{name}", std::process::id()));
-    std::fs::remove_dir_all(&dir).ok();
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
 }
 
 /// `hmc simulate` with the same trial, in process.
@@ -66,19 +50,6 @@ fn simulate() -> serde_json::Value {
         String::from_utf8_lossy(&output.stderr)
     );
     serde_json::from_slice(&output.stdout).expect("hmc simulate --json prints JSON")
-}
-
-fn wait_exit(child: &mut Child, limit: Duration) -> Option<ExitStatus> {
-    let started = Instant::now();
-    loop {
-        if let Some(status) = child.try_wait().unwrap() {
-            return Some(status);
-        }
-        if started.elapsed() > limit {
-            return None;
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
 }
 
 /// The processes of one test, each with its stdout and stderr in files of the
@@ -201,7 +172,7 @@ impl Drop for Router {
 /// lockstep trial gives the in-process numbers, and every process exits 0.
 #[test]
 fn client_mode_through_hmc_router_equals_in_process() {
-    let dir = scratch("client");
+    let dir = scratch("multihost", "client");
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let namespace = format!("hmc-mh-client-{}", std::process::id());
     let _router = Router::start(&endpoint);
@@ -381,7 +352,7 @@ fn peers_on_four_hosts_in_network_namespaces_equal_in_process() {
             return;
         }
     };
-    let dir = scratch("netns");
+    let dir = scratch("multihost", "netns");
     let namespace = format!("hmc-mh-netns-{}", std::process::id());
     let plant_endpoint = format!("tcp/{PLANT_ADDRESS}:7447");
     let supervisor_endpoint = format!("tcp/{SUPERVISOR_ADDRESS}:7448");

@@ -3,7 +3,10 @@
 //! paper's decentralization on the network. Real processes, all clients of the
 //! router; the keys are made when the tests run.
 
-use hmc_protocol::{Command, CommandKind, Correction, ForceSample, Header, Keys, Message};
+mod common;
+
+use common::{scratch, snoop_run_id, Children, AGENT, HMC, PLANT};
+use hmc_protocol::{Correction, ForceSample, Header, Keys, Message};
 use rcgen::{BasicConstraints, CertificateParams, CertifiedIssuer, DnType, IsCa, KeyPair};
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
@@ -13,26 +16,12 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 
-const HMC: &str = env!("CARGO_BIN_EXE_hmc");
-const PLANT: &str = env!("CARGO_BIN_EXE_hmc-plant");
-const AGENT: &str = env!("CARGO_BIN_EXE_hmc-agent");
 const ROLES: [(&str, &str); 4] = [
     ("plant", "plant-secret"),
     ("agent1", "agent1-secret"),
     ("agent2", "agent2-secret"),
     ("supervisor", "supervisor-secret"),
 ];
-
-struct Children(Vec<Child>);
-
-impl Drop for Children {
-    fn drop(&mut self) {
-        for child in &mut self.0 {
-            child.kill().ok();
-            child.wait().ok();
-        }
-    }
-}
 
 fn secure(file: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -202,19 +191,12 @@ fn logs(dir: &Path) -> String {
     text
 }
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("hmc-security-{}-{name}", std::process::id()));
-    std::fs::remove_dir_all(&dir).ok();
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
 /// Without a certificate of the run's CA, or without the right password, no
 /// session is opened (the router's log tells the certificate was the reason);
 /// the certificate and the password of one role open one.
 #[test]
 fn a_session_without_credentials_cannot_connect() {
-    let dir = scratch("credentials");
+    let dir = scratch("security", "credentials");
     let (router, endpoint, certificates) = start_router(&dir);
     let _router = Children(vec![router]);
     let (agent1, password) = ROLES[1];
@@ -240,7 +222,7 @@ fn a_session_without_credentials_cannot_connect() {
         "without a certificate",
     );
     // A certificate of another authority, with the right password.
-    let foreign = scratch("credentials-foreign");
+    let foreign = scratch("security", "credentials-foreign");
     let mut foreign_certificate = Certificates::new(&foreign).client_args(agent1);
     foreign_certificate[0] = certificate[0].clone(); // it trusts the router's CA
     refused(
@@ -280,7 +262,7 @@ fn the_shipped_certificate_script_makes_keys_that_connect() {
         println!("skipped: no openssl on this machine");
         return;
     }
-    let dir = scratch("script");
+    let dir = scratch("security", "script");
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scripts/make-certs.sh");
     let made = Process::new("bash")
         .arg(script)
@@ -317,7 +299,7 @@ fn the_shipped_certificate_script_makes_keys_that_connect() {
 /// certificate but agent 2's password does the same and receives nothing.
 #[test]
 fn a_session_of_the_wrong_role_can_neither_act_as_agent_1_nor_read_its_force() {
-    let dir = scratch("roles");
+    let dir = scratch("security", "roles");
     let (router, endpoint, certificates) = start_router(&dir);
     let mut children = Children(vec![router]);
     let spawn =
@@ -369,29 +351,11 @@ fn a_session_of_the_wrong_role_can_neither_act_as_agent_1_nor_read_its_force() {
         .concat(),
     )
     .unwrap();
-    let run_id = Arc::new(AtomicU64::new(0));
+    let (_commands, run_id) = snoop_run_id(&session, &keys);
     let tick = Arc::new(AtomicU64::new(0));
     let own_forces = Arc::new(AtomicU64::new(0));
     let stolen_forces = Arc::new(AtomicU64::new(0));
-    let (seen_run, seen_tick, own, stolen) = (
-        run_id.clone(),
-        tick.clone(),
-        own_forces.clone(),
-        stolen_forces.clone(),
-    );
-    let _commands = session
-        .declare_subscriber(keys.command())
-        .callback(move |s| {
-            if let Ok(Command {
-                header,
-                kind: CommandKind::Start(_),
-            }) = Command::decode(&s.payload().to_bytes())
-            {
-                seen_run.store(header.run_id, Ordering::SeqCst);
-            }
-        })
-        .wait()
-        .unwrap();
+    let (seen_tick, own, stolen) = (tick.clone(), own_forces.clone(), stolen_forces.clone());
     let _force2 = session
         .declare_subscriber(keys.force(2))
         .callback(move |s| {

@@ -3,28 +3,14 @@
 //! write the files of the in-process study, byte for byte, even when one worker
 //! is SIGKILLed in the middle.
 
+mod common;
+
+use common::{free_port, scratch, wait_exit, HMC};
 use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-
-const HMC: &str = env!("CARGO_BIN_EXE_hmc");
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("hmc-workers-{}-{name}", std::process::id()));
-    std::fs::remove_dir_all(&dir).ok();
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
 
 fn endpoint(port: u16) -> String {
     format!("tcp/127.0.0.1:{port}")
@@ -46,17 +32,6 @@ fn plain(text: &str) -> String {
         }
     }
     out
-}
-
-fn wait_exit(child: &mut Child, limit: Duration) -> Option<ExitStatus> {
-    let started = Instant::now();
-    while started.elapsed() < limit {
-        if let Some(status) = child.try_wait().unwrap() {
-            return Some(status);
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    None
 }
 
 /// A child process whose stderr is collected line by line; killed when dropped.
@@ -223,7 +198,7 @@ fn assert_same_as_in_process(study: &[&str], distributed: &Path, scratch_dir: &P
 
 #[test]
 fn two_workers_give_the_in_process_summary() {
-    let dir = scratch("two");
+    let dir = scratch("workers", "two");
     let namespace = format!("hmc-workers-two-{}", std::process::id());
     let ports = [free_port(), free_port()];
     let _w1 = worker("worker 1", &namespace, ports[0], &[]);
@@ -247,7 +222,7 @@ fn two_workers_give_the_in_process_summary() {
 
 #[test]
 fn a_worker_killed_mid_study_loses_no_trial() {
-    let dir = scratch("kill");
+    let dir = scratch("workers", "kill");
     let namespace = format!("hmc-workers-kill-{}", std::process::id());
     let ports = [free_port(), free_port()];
     let mut victim = worker("worker to kill", &namespace, ports[0], &[]);
@@ -291,7 +266,7 @@ fn a_worker_killed_mid_study_loses_no_trial() {
 
 #[test]
 fn a_coordinator_without_workers_fails_with_a_clear_error() {
-    let dir = scratch("none");
+    let dir = scratch("workers", "none");
     let namespace = format!("hmc-workers-none-{}", std::process::id());
     let started = Instant::now();
     let mut coordinator = monte_carlo(

@@ -1,0 +1,85 @@
+//! Helpers of the system tests. Each file in `tests/` is a test crate of its own and
+//! takes what it needs with `mod common;`, so a helper unused by one of them is not
+//! dead code of the whole suite.
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+use std::process::{Child, ExitStatus};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// The `hmc` binary of this build.
+pub const HMC: &str = env!("CARGO_BIN_EXE_hmc");
+/// The `hmc-plant` binary of this build.
+pub const PLANT: &str = env!("CARGO_BIN_EXE_hmc-plant");
+/// The `hmc-agent` binary of this build.
+pub const AGENT: &str = env!("CARGO_BIN_EXE_hmc-agent");
+
+/// An empty scratch directory `hmc-SUITE-PID-NAME` in the system's temporary
+/// directory (emptied first if a previous run left it).
+pub fn scratch(suite: &str, name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("hmc-{suite}-{}-{name}", std::process::id()));
+    std::fs::remove_dir_all(&dir).ok();
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// A TCP port on loopback that was free a moment ago.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// Waits up to `limit` for `child` to exit; `None` if it is still running.
+pub fn wait_exit(child: &mut Child, limit: Duration) -> Option<ExitStatus> {
+    let started = Instant::now();
+    while started.elapsed() < limit {
+        if let Some(status) = child.try_wait().unwrap() {
+            return Some(status);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    None
+}
+
+/// Child processes, killed and reaped when dropped, whatever the test's outcome.
+pub struct Children(pub Vec<Child>);
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        for child in &mut self.0 {
+            child.kill().ok();
+            child.wait().ok();
+        }
+    }
+}
+
+/// The run id of the latest start command the supervisor sent, as `session` hears
+/// it (0 until one is heard); the subscriber lives as long as the returned handle.
+pub fn snoop_run_id(
+    session: &zenoh::Session,
+    keys: &hmc_protocol::Keys,
+) -> (zenoh::pubsub::Subscriber<()>, Arc<AtomicU64>) {
+    use hmc_protocol::{Command, CommandKind, Message};
+    use zenoh::Wait;
+    let run_id = Arc::new(AtomicU64::new(0));
+    let seen = run_id.clone();
+    let subscriber = session
+        .declare_subscriber(keys.command())
+        .callback(move |sample| {
+            if let Ok(Command {
+                header,
+                kind: CommandKind::Start(_),
+            }) = Command::decode(&sample.payload().to_bytes())
+            {
+                seen.store(header.run_id, Ordering::SeqCst);
+            }
+        })
+        .wait()
+        .unwrap();
+    (subscriber, run_id)
+}
