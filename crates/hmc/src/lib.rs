@@ -11,6 +11,7 @@ pub mod figures;
 pub mod files;
 pub mod inspect;
 pub mod journal;
+pub mod latency;
 pub mod launch;
 pub mod net;
 pub mod paper_figures;

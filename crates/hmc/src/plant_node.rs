@@ -2,6 +2,7 @@
 //! force sensor on its own key, and applies the two agents' corrections.
 
 use crate::cli::ConfigArgs;
+use crate::latency::LatencyHistogram;
 use crate::net::{self, ZenohArgs};
 use crate::rejects::Rejects;
 use anyhow::{bail, Context};
@@ -451,7 +452,7 @@ impl Run<'_> {
         let period = Duration::from_secs_f64(1.0 / rate_hz);
         let answer_window = period / 2;
         let start = Instant::now() + period;
-        let mut latencies_us = Vec::with_capacity(2 * ticks as usize);
+        let mut latencies_us = LatencyHistogram::default();
         let (mut missed_ticks, mut late) = (0u64, 0u64);
         let mut missed_deadlines = [0u64; 2];
         let mut first_missed_tick: [Option<u64>; 2] = [None, None];
@@ -483,7 +484,7 @@ impl Run<'_> {
                     } => match self.check(id, &correction, tick) {
                         Checked::Current(value) => {
                             dx[usize::from(id - 1)] = Some(value);
-                            latencies_us.push((received - sent).as_secs_f64() * 1e6);
+                            latencies_us.record((received - sent).as_secs_f64() * 1e6);
                         }
                         Checked::Stale(_) => late += 1,
                         Checked::Refused => {}
@@ -518,26 +519,16 @@ impl Run<'_> {
             self.plant
                 .advance_tick([dx[0].unwrap_or(0.0), dx[1].unwrap_or(0.0)])?;
         }
-        let on_time = latencies_us.len() as u64;
+        let on_time = latencies_us.count();
         Ok(RealtimeReport {
             missed_ticks,
             late_corrections: late,
             missing_corrections: (2 * ticks).saturating_sub(on_time + late),
             missed_deadlines,
             first_missed_tick,
-            latency_p50_us: percentile(&mut latencies_us, 0.5),
-            latency_p99_us: percentile(&mut latencies_us, 0.99),
-            latency_max_us: percentile(&mut latencies_us, 1.0),
+            latency_p50_us: latencies_us.quantile(0.5),
+            latency_p99_us: latencies_us.quantile(0.99),
+            latency_max_us: latencies_us.quantile(1.0),
         })
     }
-}
-
-/// The `q` quantile of `values` (nearest rank); 0 for none.
-fn percentile(values: &mut [f64], q: f64) -> f64 {
-    if values.is_empty() {
-        return 0.0;
-    }
-    values.sort_by(f64::total_cmp);
-    let rank = ((values.len() as f64 * q).ceil() as usize).clamp(1, values.len());
-    values[rank - 1]
 }
