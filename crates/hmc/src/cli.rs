@@ -123,3 +123,12 @@ pub fn exit_with(result: anyhow::Result<()>) -> std::process::ExitCode {
         }
     }
 }
+
+/// A positive, finite number of seconds (a command-line value).
+pub fn seconds(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(s) if s.is_finite() && s > 0.0 && s < 1e9 => Ok(s),
+        Ok(_) => Err(format!("{text}: expected a positive number of seconds")),
+        Err(e) => Err(format!("{text}: {e}")),
+    }
+}

@@ -12,7 +12,6 @@ const BINS: usize = 50_000;
 #[derive(Debug, Clone)]
 pub struct LatencyHistogram {
     bins: Vec<u64>,
-    beyond_bins: u64,
     count: u64,
     max_us: f64,
 }
@@ -21,7 +20,6 @@ impl Default for LatencyHistogram {
     fn default() -> Self {
         Self {
             bins: vec![0; BINS],
-            beyond_bins: 0,
             count: 0,
             max_us: 0.0,
         }
@@ -35,10 +33,9 @@ impl LatencyHistogram {
             return;
         }
         let latency_us = latency_us.max(0.0);
-        let bin = (latency_us / BIN_US) as usize;
-        match self.bins.get_mut(bin) {
-            Some(count) => *count += 1,
-            None => self.beyond_bins += 1,
+        // Beyond the bins a latency is only counted: its rank gives the maximum.
+        if let Some(bin) = self.bins.get_mut((latency_us / BIN_US) as usize) {
+            *bin += 1;
         }
         self.count += 1;
         self.max_us = self.max_us.max(latency_us);

@@ -25,7 +25,7 @@ pub struct LaunchArgs {
     pub namespace: String,
     /// Upper bound on the whole launch (s); every process is stopped after it
     /// [default: the trial's duration + 300 s].
-    #[arg(long, value_name = "S", value_parser = crate::workers::seconds)]
+    #[arg(long, value_name = "S", value_parser = crate::cli::seconds)]
     pub timeout: Option<f64>,
     /// A Zenoh configuration key for all four processes, e.g.
     /// `--cfg transport/unicast/lowlatency:true` (repeatable; passed on as their `--cfg`).

@@ -11,7 +11,7 @@
 //! are kept by seed and duplicates ignored, and the study is summarised in seed
 //! order: the summary equals the in-process one bit for bit, whoever ran what.
 
-use crate::cli::ConfigArgs;
+use crate::cli::{seconds, ConfigArgs};
 use crate::net::{self, ZenohArgs};
 use crate::rejects::Rejects;
 use anyhow::{bail, Context};
@@ -225,15 +225,6 @@ pub struct CoordinatorArgs {
     /// The Zenoh session of the coordinator.
     #[command(flatten)]
     pub zenoh: ZenohArgs,
-}
-
-/// A positive, finite number of seconds (a command-line value).
-pub(crate) fn seconds(text: &str) -> Result<f64, String> {
-    match text.parse::<f64>() {
-        Ok(s) if s.is_finite() && s > 0.0 && s < 1e9 => Ok(s),
-        Ok(_) => Err(format!("{text}: expected a positive number of seconds")),
-        Err(e) => Err(format!("{text}: {e}")),
-    }
 }
 
 impl CoordinatorArgs {
