@@ -205,8 +205,18 @@ fn a_session_without_credentials_cannot_connect() {
     let refused = |settings: Vec<String>, why: &str, what: &str| {
         assert!(client(&endpoint, &settings).is_err(), "connected {what}");
         if !why.is_empty() {
-            let log = std::fs::read_to_string(dir.join("router.log")).unwrap();
-            assert!(log.contains(why), "refused {what}, but not for {why:?}");
+            // The router may log the reason a moment after the client gave up.
+            let started = Instant::now();
+            while !std::fs::read_to_string(dir.join("router.log"))
+                .unwrap()
+                .contains(why)
+            {
+                assert!(
+                    started.elapsed() < Duration::from_secs(10),
+                    "refused {what}, but not for {why:?}"
+                );
+                std::thread::sleep(Duration::from_millis(20));
+            }
         }
     };
     // It trusts the router but presents no certificate of its own.
