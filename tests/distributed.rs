@@ -3,29 +3,10 @@
 
 mod common;
 
-use common::{free_port, scratch, wait_exit, AGENT, HMC, PLANT};
+use common::{free_port, run_with_limit, scratch, wait_exit, AGENT, HMC, PLANT};
 use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
-
-/// Runs a command to completion, failing the test if it takes longer than `limit`.
-fn run_with_limit(command: &mut Command, limit: Duration) -> Output {
-    let mut child = command
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn");
-    let started = Instant::now();
-    while child.try_wait().unwrap().is_none() {
-        if started.elapsed() > limit {
-            child.kill().ok();
-            panic!("{command:?} still running after {limit:?}");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    child.wait_with_output().unwrap()
-}
 
 fn json_of(output: &Output) -> serde_json::Value {
     let text = String::from_utf8_lossy(&output.stdout);

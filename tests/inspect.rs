@@ -4,10 +4,10 @@
 
 mod common;
 
-use common::{free_port, scratch, AGENT, HMC, PLANT};
+use common::{free_port, run_with_limit, scratch, AGENT, HMC, PLANT};
 use std::net::{SocketAddr, TcpStream};
 use std::path::Path;
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 /// Every child of a test; all are killed when the test ends, passed or not.
@@ -58,28 +58,6 @@ impl Drop for Children {
             child.wait().ok();
         }
     }
-}
-
-/// Runs `command` to completion with its output captured; kills it and panics
-/// after `limit`.
-fn run_with_limit(command: &mut Command, limit: Duration) -> Output {
-    let mut child = command
-        .env("RUST_LOG", "warn")
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn");
-    let started = Instant::now();
-    while child.try_wait().unwrap().is_none() {
-        if started.elapsed() > limit {
-            child.kill().ok();
-            child.wait().ok();
-            panic!("{command:?} still running after {limit:?}");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    child.wait_with_output().unwrap()
 }
 
 /// Waits until something listens on `port`.
