@@ -117,10 +117,16 @@ pub fn progress_bar(total: u64, what: &str) -> ProgressBar {
 pub fn exit_with(result: anyhow::Result<()>) -> std::process::ExitCode {
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(error) => {
-            eprintln!("error: {error:#}");
-            std::process::ExitCode::FAILURE
-        }
+        Err(error) => match crate::lifecycle::interrupt_of(&error) {
+            Some(interrupt) => {
+                eprintln!("{interrupt}: {error:#}");
+                std::process::ExitCode::from(interrupt.exit_code())
+            }
+            None => {
+                eprintln!("error: {error:#}");
+                std::process::ExitCode::FAILURE
+            }
+        },
     }
 }
 

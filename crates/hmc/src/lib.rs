@@ -13,6 +13,7 @@ pub mod inspect;
 pub mod journal;
 pub mod latency;
 pub mod launch;
+pub mod lifecycle;
 pub mod net;
 pub mod paper_figures;
 pub mod plant_node;

@@ -1,0 +1,76 @@
+//! How an hmc process ends when asked to: SIGINT and SIGTERM request an orderly
+//! stop, which the process's loops see through [`interrupted`] (they wake at
+//! least every 100 ms); a second signal ends the process at once with the
+//! conventional code (130 for SIGINT, 143 for SIGTERM).
+
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::{Arc, OnceLock};
+
+static RECEIVED: OnceLock<Arc<AtomicUsize>> = OnceLock::new();
+
+/// A stop signal that reached this process.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Interrupt {
+    /// The signal number (SIGINT or SIGTERM).
+    pub signal: i32,
+}
+
+impl Interrupt {
+    /// The conventional exit code: 128 + the signal number.
+    pub fn exit_code(self) -> u8 {
+        u8::try_from(128 + self.signal).unwrap_or(1)
+    }
+
+    /// The signal's name.
+    pub fn name(self) -> &'static str {
+        match self.signal {
+            signal_hook::consts::SIGINT => "SIGINT",
+            signal_hook::consts::SIGTERM => "SIGTERM",
+            _ => "a signal",
+        }
+    }
+}
+
+impl std::fmt::Display for Interrupt {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "interrupted by {}", self.name())
+    }
+}
+
+impl std::error::Error for Interrupt {}
+
+/// Installs the handlers of SIGINT and SIGTERM (once per process).
+pub fn install() -> std::io::Result<()> {
+    if RECEIVED.get().is_some() {
+        return Ok(());
+    }
+    let received = RECEIVED
+        .get_or_init(|| Arc::new(AtomicUsize::new(0)))
+        .clone();
+    let armed = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        // Order matters: the first signal arms the shutdown, the second fires it.
+        signal_hook::flag::register_conditional_shutdown(signal, 128 + signal, armed.clone())?;
+        signal_hook::flag::register(signal, armed.clone())?;
+        signal_hook::flag::register_usize(signal, received.clone(), signal as usize)?;
+    }
+    Ok(())
+}
+
+/// The stop signal received so far, if any.
+pub fn interrupted() -> Option<Interrupt> {
+    let signal = RECEIVED.get()?.load(Ordering::SeqCst);
+    (signal != 0).then(|| Interrupt {
+        signal: i32::try_from(signal).unwrap_or(signal_hook::consts::SIGTERM),
+    })
+}
+
+/// `Err(Interrupt)` once a stop signal was received.
+pub fn check() -> Result<(), Interrupt> {
+    interrupted().map_or(Ok(()), Err)
+}
+
+/// The interrupt that caused `error`, if one did.
+pub fn interrupt_of(error: &anyhow::Error) -> Option<Interrupt> {
+    error.chain().find_map(|e| e.downcast_ref::<Interrupt>().copied())
+}
