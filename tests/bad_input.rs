@@ -7,7 +7,7 @@
 mod common;
 
 use common::{free_port, snoop_run_id, Children, AGENT, HMC, PLANT};
-use hmc_protocol::{Correction, ForceSample, Header, Keys, Message, PROTOCOL_VERSION};
+use hmc_protocol::{AgentId, Correction, ForceSample, Header, Keys, Message, PROTOCOL_VERSION};
 use std::process::{Command as Process, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -161,7 +161,7 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
             }
         }
         for (_, payload) in bad_forces(id, tick) {
-            session.put(keys.force(1), payload).wait().unwrap();
+            session.put(keys.force(AgentId::One), payload).wait().unwrap();
             sent += 1;
         }
         std::thread::sleep(Duration::from_millis(2));

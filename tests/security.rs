@@ -6,7 +6,7 @@
 mod common;
 
 use common::{scratch, snoop_run_id, Children, AGENT, HMC, PLANT};
-use hmc_protocol::{Correction, ForceSample, Header, Keys, Message};
+use hmc_protocol::{AgentId, Correction, ForceSample, Header, Keys, Message};
 use rcgen::{BasicConstraints, CertificateParams, CertifiedIssuer, DnType, IsCa, KeyPair};
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
@@ -367,7 +367,7 @@ fn a_session_of_the_wrong_role_can_neither_act_as_agent_1_nor_read_its_force() {
     let stolen_forces = Arc::new(AtomicU64::new(0));
     let (seen_tick, own, stolen) = (tick.clone(), own_forces.clone(), stolen_forces.clone());
     let _force2 = session
-        .declare_subscriber(keys.force(2))
+        .declare_subscriber(keys.force(AgentId::Two))
         .callback(move |s| {
             if let Ok(force) = ForceSample::decode(&s.payload().to_bytes()) {
                 seen_tick.store(force.header.tick, Ordering::SeqCst);
@@ -377,7 +377,7 @@ fn a_session_of_the_wrong_role_can_neither_act_as_agent_1_nor_read_its_force() {
         .wait()
         .unwrap();
     let _force1 = session
-        .declare_subscriber(keys.force(1))
+        .declare_subscriber(keys.force(AgentId::One))
         .callback(move |_| {
             stolen.fetch_add(1, Ordering::SeqCst);
         })
@@ -446,7 +446,7 @@ fn a_session_of_the_wrong_role_can_neither_act_as_agent_1_nor_read_its_force() {
             };
             for impostor in [&session, &mixed] {
                 impostor
-                    .put(keys.correction(1), forgery.encode())
+                    .put(keys.correction(AgentId::One), forgery.encode())
                     .wait()
                     .unwrap();
             }

@@ -19,7 +19,7 @@ fn run(agent: &mut Agent, ticks: std::ops::Range<u64>, mode: Mode) -> Vec<AgentO
 
 #[test]
 fn sigma_stays_within_zero_and_one_mm() {
-    let mut agent = paper_agent(3, 1);
+    let mut agent = paper_agent(3, AgentId::One);
     for out in run(&mut agent, 0..20_000, Mode::Learning) {
         assert!(
             (0.0..=1.0).contains(&out.sigma_mm),
@@ -38,7 +38,7 @@ fn srv_update_moves_mu_towards_rewarded_actions_and_away_from_punished_ones() {
     // Reward 1 at 0 N beats every estimate; reward 0 at 200 N falls short of every one.
     for (force_now, force_next, better) in [(12.0, 0.0, true), (1.0, 200.0, false)] {
         for seed in 0..20 {
-            let mut agent = paper_agent(seed, 1);
+            let mut agent = paper_agent(seed, AgentId::One);
             let taken = agent.step(force_now, Mode::Learning);
             let before = agent.control_net().clone();
             let mut probe = before.new_pass();
@@ -70,7 +70,7 @@ fn srv_update_moves_mu_towards_rewarded_actions_and_away_from_punished_ones() {
 #[test]
 fn estimator_moves_towards_the_reward() {
     for seed in 0..20 {
-        let mut agent = paper_agent(seed, 2);
+        let mut agent = paper_agent(seed, AgentId::Two);
         let first = agent.step(5.0, Mode::Learning);
         let inputs = agent.estimator_pass.inputs;
         let r = reward(5.0);
@@ -87,7 +87,7 @@ fn estimator_moves_towards_the_reward() {
 
 #[test]
 fn off_acts_zero_and_frozen_acts_mu_without_learning() {
-    let mut agent = paper_agent(1, 1);
+    let mut agent = paper_agent(1, AgentId::One);
     let start = agent.clone();
     for out in run(&mut agent, 0..50, Mode::Off) {
         assert_eq!(out.dx_mm, 0.0);
@@ -104,14 +104,14 @@ fn off_acts_zero_and_frozen_acts_mu_without_learning() {
 #[test]
 fn same_seed_same_run_other_seed_or_agent_other_run() {
     let outputs = |seed, id| run(&mut paper_agent(seed, id), 0..500, Mode::Learning);
-    assert_eq!(outputs(5, 1), outputs(5, 1));
-    assert_ne!(outputs(5, 1), outputs(6, 1));
-    assert_ne!(outputs(5, 1), outputs(5, 2));
+    assert_eq!(outputs(5, AgentId::One), outputs(5, AgentId::One));
+    assert_ne!(outputs(5, AgentId::One), outputs(6, AgentId::One));
+    assert_ne!(outputs(5, AgentId::One), outputs(5, AgentId::Two));
 }
 
 #[test]
 fn checkpoint_restores_bit_exactly_and_continues_identically() {
-    let mut agent = paper_agent(11, 2);
+    let mut agent = paper_agent(11, AgentId::Two);
     run(&mut agent, 0..1234, Mode::Learning);
     let bytes = Snapshot::encode(&agent);
     let mut restored = Snapshot::decode(&bytes, Some(10)).unwrap();
@@ -125,7 +125,7 @@ fn checkpoint_restores_bit_exactly_and_continues_identically() {
 
 #[test]
 fn checkpoint_refuses_truncated_corrupt_foreign_and_mismatched_bytes() {
-    let mut agent = paper_agent(1, 1);
+    let mut agent = paper_agent(1, AgentId::One);
     run(&mut agent, 0..10, Mode::Learning);
     let bytes = Snapshot::encode(&agent);
 
@@ -177,7 +177,7 @@ fn envelope_cuts_and_counts() {
         dx_max_mm: 0.1,
         ..AgentParams::default()
     };
-    let mut agent = Agent::for_trial(&params, 2, 1);
+    let mut agent = Agent::for_trial(&params, 2, AgentId::One);
     let outputs: Vec<_> = (0..1000)
         .map(|k| agent.step(force_at(k), Mode::Learning))
         .collect();
@@ -200,7 +200,7 @@ fn anti_windup_never_pushes_mu_further_beyond_the_envelope() {
         let mut outward = 0;
         for seed in 0..40 {
             for next_force in [0.0, 200.0] {
-                let mut agent = Agent::for_trial(&params, seed, 1);
+                let mut agent = Agent::for_trial(&params, seed, AgentId::One);
                 agent.step(7.0, Mode::Learning);
                 let inputs = agent.control_pass.inputs;
                 let mut probe = agent.control_net().new_pass();

@@ -25,8 +25,8 @@ use zenoh::{Session, Wait};
 #[derive(Debug, Args)]
 pub struct AgentArgs {
     /// Which actuator this agent drives: 1 (left) or 2 (right).
-    #[arg(long, value_parser = clap::value_parser!(u8).range(1..=2))]
-    pub id: u8,
+    #[arg(long)]
+    pub id: AgentId,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
     #[command(flatten)]
@@ -68,7 +68,7 @@ struct ActiveRun {
 
 /// Runs the agent process until the supervisor says stop.
 pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
-    let id: AgentId = args.id;
+    let id = args.id;
     let own_config = args.config.project_config_if_given()?;
     let mut loaded = match &args.load_weights {
         Some(path) => {

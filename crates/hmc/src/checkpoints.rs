@@ -28,7 +28,7 @@ pub fn load(path: &Path, hidden_units: usize) -> anyhow::Result<Agent> {
 
 /// Saves both agents in `dir`.
 pub fn save_pair(dir: &Path, agents: &[Agent; 2]) -> anyhow::Result<[PathBuf; 2]> {
-    let paths = [1, 2].map(|id| checkpoint_path(dir, id));
+    let paths = AgentId::BOTH.map(|id| checkpoint_path(dir, id));
     for (path, agent) in paths.iter().zip(agents) {
         save(path, agent)?;
     }
@@ -38,7 +38,7 @@ pub fn save_pair(dir: &Path, agents: &[Agent; 2]) -> anyhow::Result<[PathBuf; 2]
 /// Loads both agents from `dir`.
 pub fn load_pair(dir: &Path, hidden_units: usize) -> anyhow::Result<[Agent; 2]> {
     Ok([
-        load(&checkpoint_path(dir, 1), hidden_units)?,
-        load(&checkpoint_path(dir, 2), hidden_units)?,
+        load(&checkpoint_path(dir, AgentId::One), hidden_units)?,
+        load(&checkpoint_path(dir, AgentId::Two), hidden_units)?,
     ])
 }

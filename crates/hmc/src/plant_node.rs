@@ -122,7 +122,7 @@ fn declare(session: &Session, keys: &Keys) -> anyhow::Result<PlantIo> {
         &rejects,
         move |command: Command| drop(commands.send(Input::Command(command))),
     )?;
-    for id in [1, 2] {
+    for id in AgentId::BOTH {
         let corrections: Sender<Input> = tx.clone();
         net::subscribe(session, keys.correction(id), &rejects, move |correction| {
             let received = Instant::now();
@@ -166,8 +166,8 @@ fn declare(session: &Session, keys: &Keys) -> anyhow::Result<PlantIo> {
 
     Ok(PlantIo {
         forces: [
-            net::declare_publisher::<ForceSample>(session, keys.force(1))?,
-            net::declare_publisher::<ForceSample>(session, keys.force(2))?,
+            net::declare_publisher::<ForceSample>(session, keys.force(AgentId::One))?,
+            net::declare_publisher::<ForceSample>(session, keys.force(AgentId::Two))?,
         ],
         state: net::declare_publisher::<PlantState>(session, keys.plant_state())?,
         status: net::declare_publisher::<Status>(session, keys.status(Role::Plant))?,
@@ -219,7 +219,7 @@ fn wait_for_agents(io: &PlantIo, run_id: u64, timeout: Duration) -> anyhow::Resu
         let left = deadline.saturating_duration_since(Instant::now());
         match io.inputs.recv_timeout(left) {
             Ok(Input::AgentReady { id, run_id: of }) if of == run_id => {
-                ready[usize::from(id - 1)] = true
+                ready[id.index()] = true
             }
             Ok(Input::AgentLeft(id)) => bail!("agent {id} went away before the run began"),
             Ok(Input::Command(Command {
@@ -404,7 +404,7 @@ impl Run<'_> {
                 match self.io.inputs.recv_timeout(left) {
                     Ok(Input::Correction { id, correction, .. }) => {
                         match self.check(id, &correction, tick) {
-                            Checked::Current(value) => dx[usize::from(id - 1)] = Some(value),
+                            Checked::Current(value) => dx[id.index()] = Some(value),
                             Checked::Stale(old) => self.io.rejects.reject(
                                 "stale tick",
                                 format!("agent {id}: tick {old} while at {tick}"),
@@ -483,7 +483,7 @@ impl Run<'_> {
                         received,
                     } => match self.check(id, &correction, tick) {
                         Checked::Current(value) => {
-                            dx[usize::from(id - 1)] = Some(value);
+                            dx[id.index()] = Some(value);
                             latencies_us.record((received - sent).as_secs_f64() * 1e6);
                         }
                         Checked::Stale(_) => late += 1,
@@ -491,7 +491,7 @@ impl Run<'_> {
                     },
                     Input::AgentLeft(id) => {
                         tracing::error!(id, tick, "agent went away: its actuator stays on dx = 0");
-                        gone[usize::from(id - 1)] = true;
+                        gone[id.index()] = true;
                     }
                     Input::Command(Command {
                         kind: CommandKind::Stop { reason },

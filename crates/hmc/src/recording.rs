@@ -7,7 +7,7 @@
 
 use crate::rows::TraceRow;
 use anyhow::Context;
-use hmc_protocol::{Correction, ForceSample, Keys, PlantState};
+use hmc_protocol::{AgentId, Correction, ForceSample, Keys, PlantState};
 use hmc_supervisor::TickRecord;
 use schemars::JsonSchema;
 use serde::Serialize;
@@ -75,12 +75,12 @@ impl Recording {
         let channels = Channels {
             state: add_channel::<PlantState>(&mut mcap, &keys.plant_state())?,
             forces: [
-                add_channel::<ForceSample>(&mut mcap, &keys.force(1))?,
-                add_channel::<ForceSample>(&mut mcap, &keys.force(2))?,
+                add_channel::<ForceSample>(&mut mcap, &keys.force(AgentId::One))?,
+                add_channel::<ForceSample>(&mut mcap, &keys.force(AgentId::Two))?,
             ],
             corrections: [
-                add_channel::<Correction>(&mut mcap, &keys.correction(1))?,
-                add_channel::<Correction>(&mut mcap, &keys.correction(2))?,
+                add_channel::<Correction>(&mut mcap, &keys.correction(AgentId::One))?,
+                add_channel::<Correction>(&mut mcap, &keys.correction(AgentId::Two))?,
             ],
             tick: add_channel::<TraceRow>(
                 &mut mcap,

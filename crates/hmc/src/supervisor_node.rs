@@ -96,7 +96,7 @@ impl PartialTick {
     }
 }
 
-const PROCESSES: [Role; 3] = [Role::Plant, Role::Agent(1), Role::Agent(2)];
+const PROCESSES: [Role; 3] = [Role::Plant, Role::Agent(AgentId::One), Role::Agent(AgentId::Two)];
 
 /// Runs `hmc supervise`: one trial across the processes.
 pub fn run(args: &SuperviseArgs) -> anyhow::Result<()> {
@@ -151,7 +151,7 @@ fn declare(session: &Session, zenoh: &ZenohArgs) -> anyhow::Result<SupervisorIo>
     net::subscribe(session, keys.plant_state(), &rejects, move |state| {
         drop(states.send(Event::State(state)))
     })?;
-    for id in [1, 2] {
+    for id in AgentId::BOTH {
         let corrections = tx.clone();
         net::subscribe(session, keys.correction(id), &rejects, move |correction| {
             drop(corrections.send(Event::Correction(id, correction)))
@@ -495,7 +495,7 @@ impl Run<'_> {
                     pending
                         .entry(correction.header.tick)
                         .or_default()
-                        .corrections[usize::from(id - 1)] = Some(correction);
+                        .corrections[id.index()] = Some(correction);
                 }
                 Event::Status(status) if status.header.run_id == run_id => match status.kind {
                     StatusKind::Done(report) if status.role == Role::Plant => {

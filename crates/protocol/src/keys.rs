@@ -1,6 +1,6 @@
 //! Key expressions of the system, under a namespace.
 
-use hmc_agent::AgentId;
+pub use hmc_agent::AgentId;
 
 /// Namespace used when none is configured.
 pub const DEFAULT_NAMESPACE: &str = "hmc";

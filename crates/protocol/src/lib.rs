@@ -32,7 +32,7 @@ mod messages;
 mod work;
 
 pub use json::{decode_json, message_type_names, message_type_of, JsonDecodeError, JsonMessage};
-pub use keys::{Keys, Role, DEFAULT_NAMESPACE};
+pub use keys::{AgentId, Keys, Role, DEFAULT_NAMESPACE};
 pub use messages::*;
 pub use work::*;
 

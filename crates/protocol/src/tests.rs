@@ -36,7 +36,7 @@ fn every_message_round_trips_exactly() {
     assert_eq!(Command::decode(&cmd.encode()).unwrap(), cmd);
     let status = Status {
         header: Header::new(9, 100),
-        role: Role::Agent(2),
+        role: Role::Agent(AgentId::Two),
         kind: StatusKind::Failed {
             message: "boom".into(),
         },
@@ -70,12 +70,12 @@ fn other_versions_truncations_and_garbage_are_refused() {
 #[test]
 fn keys_and_encodings() {
     let keys = Keys::new("lab/rig");
-    assert_eq!(keys.force(1), "lab/rig/plant/force/1");
-    assert_eq!(keys.correction(2), "lab/rig/agent/2/correction");
-    assert_eq!(keys.status(Role::Agent(1)), "lab/rig/agent/1/status");
+    assert_eq!(keys.force(AgentId::One), "lab/rig/plant/force/1");
+    assert_eq!(keys.correction(AgentId::Two), "lab/rig/agent/2/correction");
+    assert_eq!(keys.status(Role::Agent(AgentId::One)), "lab/rig/agent/1/status");
     assert_eq!(
         keys.role_of_alive("lab/rig/alive/agent/2"),
-        Some(Role::Agent(2))
+        Some(Role::Agent(AgentId::Two))
     );
     assert_eq!(keys.role_of_alive("lab/rig/alive/plant"), Some(Role::Plant));
     assert_eq!(keys.role_of_alive("other/alive/plant"), None);
@@ -104,7 +104,7 @@ fn payloads_decode_to_json_by_their_encoding() {
     assert_eq!(message_type_names().count(), 5);
     let status = Status {
         header: Header::new(9, 100),
-        role: Role::Agent(2),
+        role: Role::Agent(AgentId::Two),
         kind: StatusKind::Ready,
     };
     let decoded = decode_json(&Status::encoding(), &status.encode()).unwrap();

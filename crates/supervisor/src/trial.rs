@@ -8,7 +8,7 @@ use hmc_plant::{Observation, Plant, PlantError};
 use serde::{Deserialize, Serialize};
 
 /// Identifiers of the two agents, in actuator order.
-pub const AGENT_IDS: [AgentId; 2] = [1, 2];
+pub const AGENT_IDS: [AgentId; 2] = AgentId::BOTH;
 
 /// Everything that happened at one control tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
