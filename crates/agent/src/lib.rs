@@ -87,70 +87,8 @@ impl Mode {
     }
 }
 
-/// Which of the two actuators an agent drives: exactly two values.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
-pub enum AgentId {
-    /// Agent 1, on the left actuator.
-    One,
-    /// Agent 2, on the right actuator.
-    Two,
-}
-
-impl AgentId {
-    /// Both agents, in order.
-    pub const BOTH: [AgentId; 2] = [AgentId::One, AgentId::Two];
-
-    /// Position in per-agent arrays: 0 or 1.
-    pub fn index(self) -> usize {
-        match self {
-            Self::One => 0,
-            Self::Two => 1,
-        }
-    }
-
-    /// The agent's number as people write it: 1 or 2.
-    pub fn number(self) -> u8 {
-        match self {
-            Self::One => 1,
-            Self::Two => 2,
-        }
-    }
-
-    /// The agent of number 1 or 2.
-    pub fn from_number(number: u8) -> Option<Self> {
-        match number {
-            1 => Some(Self::One),
-            2 => Some(Self::Two),
-            _ => None,
-        }
-    }
-
-    /// The other agent.
-    pub fn other(self) -> Self {
-        match self {
-            Self::One => Self::Two,
-            Self::Two => Self::One,
-        }
-    }
-}
-
-impl std::fmt::Display for AgentId {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{}", self.number())
-    }
-}
-
-impl std::str::FromStr for AgentId {
-    type Err = String;
-
-    fn from_str(text: &str) -> Result<Self, String> {
-        match text {
-            "1" => Ok(Self::One),
-            "2" => Ok(Self::Two),
-            _ => Err(format!("{text}: expected agent 1 or 2")),
-        }
-    }
-}
+/// Which of the two actuators an agent drives (the protocol's type: exactly two values).
+pub use hmc_protocol::AgentId;
 
 /// What an agent reports for one tick.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]

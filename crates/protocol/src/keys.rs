@@ -1,32 +1,9 @@
 //! Key expressions of the system, under a namespace.
 
-pub use hmc_agent::AgentId;
+use crate::{AgentId, Role, SessionId};
 
 /// Namespace used when none is configured.
 pub const DEFAULT_NAMESPACE: &str = "hmc";
-
-/// A process of the system.
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize,
-)]
-pub enum Role {
-    /// The plant process.
-    Plant,
-    /// Agent 1 or 2.
-    Agent(AgentId),
-    /// The supervisor.
-    Supervisor,
-}
-
-impl std::fmt::Display for Role {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            Self::Plant => write!(f, "plant"),
-            Self::Agent(id) => write!(f, "agent {id}"),
-            Self::Supervisor => write!(f, "supervisor"),
-        }
-    }
-}
 
 /// Every key expression, for one namespace.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -82,13 +59,16 @@ impl Keys {
         }
     }
 
-    /// Liveliness token of a process.
-    pub fn alive(&self, role: Role) -> String {
-        match role {
-            Role::Plant => format!("{}/alive/plant", self.namespace),
-            Role::Agent(id) => format!("{}/alive/agent/{id}", self.namespace),
-            Role::Supervisor => format!("{}/alive/supervisor", self.namespace),
-        }
+    /// Liveliness token of the process in `session` that claims `role`:
+    /// `NS/alive/<role>/<session>`. Zenoh merges tokens of one key, so the
+    /// session in the key is what makes a second claimant visible.
+    pub fn alive(&self, role: Role, session: SessionId) -> String {
+        format!("{}/alive/{}/{session}", self.namespace, role.key_segments())
+    }
+
+    /// Every claim of `role`.
+    pub fn alive_of(&self, role: Role) -> String {
+        format!("{}/alive/{}/*", self.namespace, role.key_segments())
     }
 
     /// Every liveliness token of the namespace.
@@ -101,16 +81,52 @@ impl Keys {
         format!("{}/**", self.namespace)
     }
 
-    /// Which process a liveliness token key belongs to.
-    pub fn role_of_alive(&self, key: &str) -> Option<Role> {
-        let rest = key.strip_prefix(&self.namespace)?.strip_prefix("/alive/")?;
-        match rest {
-            "plant" => Some(Role::Plant),
-            "supervisor" => Some(Role::Supervisor),
-            other => other
-                .strip_prefix("agent/")
-                .and_then(|id| id.parse().ok())
-                .map(Role::Agent),
+    /// What a key under `NS/alive/` says: a claim of a role, a token of the
+    /// Monte Carlo work (workers, coordinators), or something foreign.
+    pub fn classify_alive(&self, key: &str) -> AliveKey {
+        let foreign = |why: &str| AliveKey::Foreign(format!("{key}: {why}"));
+        let Some(rest) = key
+            .strip_prefix(self.namespace.as_str())
+            .and_then(|k| k.strip_prefix("/alive/"))
+        else {
+            return foreign("not under this namespace's alive/");
+        };
+        if rest.starts_with("worker/") || rest.starts_with("coordinator/") {
+            return AliveKey::Work;
+        }
+        let Some((role, session)) = rest.rsplit_once('/') else {
+            return foreign("expected <role>/<session id>");
+        };
+        let role = match role {
+            "plant" => Role::Plant,
+            "supervisor" => Role::Supervisor,
+            "agent/1" => Role::Agent(AgentId::One),
+            "agent/2" => Role::Agent(AgentId::Two),
+            _ => return foreign("no such role (plant, agent/1, agent/2, supervisor)"),
+        };
+        match session.parse() {
+            Ok(session) => AliveKey::Claim(Claim { role, session }),
+            Err(why) => AliveKey::Foreign(format!("{key}: {why}")),
         }
     }
+}
+
+/// A process's claim of a role: its liveliness token.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct Claim {
+    /// The role claimed.
+    pub role: Role,
+    /// The claimant's session.
+    pub session: SessionId,
+}
+
+/// What a liveliness key under the namespace is.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum AliveKey {
+    /// A process claims a role.
+    Claim(Claim),
+    /// A token of the Monte Carlo work (not part of a run).
+    Work,
+    /// Anything else: refused and counted, never acted upon.
+    Foreign(String),
 }

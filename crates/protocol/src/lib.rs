@@ -16,7 +16,7 @@
 //! | `NS/plant/state` | plant | supervisor |
 //! | `NS/supervisor/command` | supervisor | plant, agents |
 //! | `NS/plant/status`, `NS/agent/I/status` | plant, agent I | supervisor |
-//! | `NS/alive/plant`, `NS/alive/agent/I`, `NS/alive/supervisor` | liveliness tokens | anyone |
+//! | `NS/alive/plant/<session>`, `NS/alive/agent/I/<session>`, `NS/alive/supervisor/<session>` | liveliness tokens (a role's claim) | anyone |
 //!
 //! Monte Carlo trials over several hosts ([`JobOffer`], [`TaskRequest`] -> [`Task`],
 //! [`BatchResult`] -> [`ResultAck`]):
@@ -26,21 +26,31 @@
 //! | `NS/work/<job>/offer`, `NS/work/<job>/task`, `NS/work/<job>/result` | coordinator (`hmc experiment monte-carlo --workers`) | `hmc worker` |
 //! | `NS/alive/worker/<zid>`, `NS/alive/coordinator/<job>` | liveliness tokens | coordinator |
 
+//!
+//! How the processes use these messages (membership, handshakes, ticks,
+//! deadlines) is in [`machine`]: pure state machines with the clock passed in.
+
+mod ids;
 mod json;
 mod keys;
+pub mod machine;
 mod messages;
 mod work;
 
+pub use ids::{AgentId, Members, Role, SessionId};
 pub use json::{decode_json, message_type_names, message_type_of, JsonDecodeError, JsonMessage};
-pub use keys::{AgentId, Keys, Role, DEFAULT_NAMESPACE};
+pub use keys::{AliveKey, Claim, Keys, DEFAULT_NAMESPACE};
 pub use messages::*;
 pub use work::*;
 
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 
-/// Version of the wire format; bumped whenever a message changes shape.
-pub const PROTOCOL_VERSION: u16 = 1;
+/// Version of the wire format; bumped whenever a message changes shape (the
+/// golden bytes of every message in the tests pin the shape of this version).
+/// Version 2: the sender's session in every header, the run's members in the
+/// start command, applied corrections and refusals in the plant's reports.
+pub const PROTOCOL_VERSION: u16 = 2;
 
 /// Why a payload was refused.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

@@ -1,8 +1,6 @@
 //! The message types.
 
-use crate::{Message, Role, PROTOCOL_VERSION};
-use hmc_agent::AgentOutput;
-use hmc_plant::Observation;
+use crate::{Members, Message, Role, SessionId, PROTOCOL_VERSION};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
@@ -15,15 +13,19 @@ pub struct Header {
     pub run_id: u64,
     /// The control tick it belongs to (0 for messages outside the tick loop).
     pub tick: u64,
+    /// The sender's session: receivers accept a run's messages only from the
+    /// session that holds the sender's role in that run.
+    pub sender: SessionId,
 }
 
 impl Header {
-    /// A header of this build's protocol version.
-    pub fn new(run_id: u64, tick: u64) -> Self {
+    /// A header of this build's protocol version, sent by `sender`.
+    pub fn new(sender: SessionId, run_id: u64, tick: u64) -> Self {
         Self {
             protocol_version: PROTOCOL_VERSION,
             run_id,
             tick,
+            sender,
         }
     }
 }
@@ -58,33 +60,6 @@ pub struct Correction {
     pub clipped: bool,
 }
 
-impl Correction {
-    /// The correction for `output` at `header`.
-    pub fn new(header: Header, output: &AgentOutput) -> Self {
-        Self {
-            header,
-            dx_mm: output.dx_mm,
-            mu_mm: output.mu_mm,
-            sigma_mm: output.sigma_mm,
-            reward: output.reward,
-            reward_estimate: output.reward_estimate,
-            clipped: output.clipped,
-        }
-    }
-
-    /// Back to the agent's output.
-    pub fn output(&self) -> AgentOutput {
-        AgentOutput {
-            dx_mm: self.dx_mm,
-            mu_mm: self.mu_mm,
-            sigma_mm: self.sigma_mm,
-            reward: self.reward,
-            reward_estimate: self.reward_estimate,
-            clipped: self.clipped,
-        }
-    }
-}
-
 /// The plant's observation at a tick (for the supervisor's record).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub struct PlantState {
@@ -104,37 +79,17 @@ pub struct PlantState {
     pub f2_n: f64,
     /// Integration steps so far with an actuator against an end stop.
     pub end_stop_steps: u64,
+    /// What the plant applied over the previous tick (zeros at tick 0).
+    pub previous_tick: Applied,
 }
 
-impl PlantState {
-    /// The state message of `observation`.
-    pub fn new(run_id: u64, observation: &Observation, end_stop_steps: u64) -> Self {
-        Self {
-            header: Header::new(run_id, observation.tick),
-            time_s: observation.time_s,
-            desired_position_m: observation.desired_position_m,
-            object_position_m: observation.object_position_m,
-            object_velocity_m_s: observation.object_velocity_m_s,
-            f1_n: observation.forces.f1_n,
-            f2_n: observation.forces.f2_n,
-            end_stop_steps,
-        }
-    }
-
-    /// Back to the plant's observation.
-    pub fn observation(&self) -> Observation {
-        Observation {
-            tick: self.header.tick,
-            time_s: self.time_s,
-            desired_position_m: self.desired_position_m,
-            object_position_m: self.object_position_m,
-            object_velocity_m_s: self.object_velocity_m_s,
-            forces: hmc_plant::SensorForces {
-                f1_n: self.f1_n,
-                f2_n: self.f2_n,
-            },
-        }
-    }
+/// The corrections the plant applied over one tick.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
+pub struct Applied {
+    /// Correction applied to each actuator (mm).
+    pub dx_mm: [f64; 2],
+    /// Whether each was held at 0 because its agent missed the deadline (real time).
+    pub held: [bool; 2],
 }
 
 /// How the plant keeps time.
@@ -160,6 +115,9 @@ pub struct RunSpec {
     pub tick_timeout_ms: u64,
     /// Where the agents' weights come from.
     pub agents: AgentStart,
+    /// The sessions that hold the roles of this run: every process refuses the
+    /// run's messages from any other session.
+    pub members: Members,
 }
 
 /// Where the agents of a run come from.
@@ -217,7 +175,7 @@ pub struct RealtimeReport {
 }
 
 /// What the plant reports when a run ends.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DoneReport {
     /// Ticks integrated.
     pub ticks: u64,
@@ -227,6 +185,19 @@ pub struct DoneReport {
     pub wall_s: f64,
     /// Real-time figures, in real-time mode.
     pub realtime: Option<RealtimeReport>,
+    /// What the plant applied over the last tick.
+    pub last_tick: Applied,
+    /// Samples the plant refused during the run, by cause.
+    pub refusals: Vec<Refusals>,
+}
+
+/// How many samples were refused for one cause.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+pub struct Refusals {
+    /// The cause, e.g. `stale tick` or `not the holder of agent 1`.
+    pub cause: String,
+    /// Samples refused for it.
+    pub count: u64,
 }
 
 /// What a process reports about itself.
@@ -246,7 +217,7 @@ pub enum StatusKind {
 /// A status report.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Status {
-    /// Run and tick (the tick at which it was sent).
+    /// Run and tick (the tick at which it was sent), and the sender's session.
     pub header: Header,
     /// Who reports.
     pub role: Role,

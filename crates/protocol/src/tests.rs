@@ -4,7 +4,7 @@ use super::*;
 
 fn sample() -> ForceSample {
     ForceSample {
-        header: Header::new(42, 7),
+        header: Header::new(SessionId(0xabc), 42, 7),
         time_s: 0.07,
         force_n: -3.25,
     }
@@ -15,7 +15,7 @@ fn every_message_round_trips_exactly() {
     let f = sample();
     assert_eq!(ForceSample::decode(&f.encode()).unwrap(), f);
     let c = Correction {
-        header: Header::new(1, 2),
+        header: Header::new(SessionId(0xabc), 1, 2),
         dx_mm: 0.1 + 0.2,
         mu_mm: f64::MIN_POSITIVE,
         sigma_mm: 0.5,
@@ -25,17 +25,22 @@ fn every_message_round_trips_exactly() {
     };
     assert_eq!(Correction::decode(&c.encode()).unwrap(), c);
     let cmd = Command {
-        header: Header::new(9, 0),
+        header: Header::new(SessionId(0xabc), 9, 0),
         kind: CommandKind::Start(RunSpec {
             config_toml: "[trial]\nseed = 3\n".into(),
             clock: Clock::Realtime,
             tick_timeout_ms: 500,
             agents: AgentStart::Continue,
+            members: Members {
+                plant: SessionId(1),
+                agents: [SessionId(2), SessionId(u128::MAX)],
+                supervisor: SessionId(4),
+            },
         }),
     };
     assert_eq!(Command::decode(&cmd.encode()).unwrap(), cmd);
     let status = Status {
-        header: Header::new(9, 100),
+        header: Header::new(SessionId(0xabc), 9, 100),
         role: Role::Agent(AgentId::Two),
         kind: StatusKind::Failed {
             message: "boom".into(),
@@ -47,10 +52,10 @@ fn every_message_round_trips_exactly() {
 #[test]
 fn other_versions_truncations_and_garbage_are_refused() {
     let mut bytes = sample().encode();
-    bytes[0] = 2; // protocol version 2 (varint)
+    bytes[0] = 3; // protocol version 3 (varint)
     assert!(matches!(
         ForceSample::decode(&bytes),
-        Err(DecodeError::Version { found: 2, .. })
+        Err(DecodeError::Version { found: 3, .. })
     ));
     let bytes = sample().encode();
     assert!(matches!(
@@ -73,15 +78,27 @@ fn keys_and_encodings() {
     assert_eq!(keys.force(AgentId::One), "lab/rig/plant/force/1");
     assert_eq!(keys.correction(AgentId::Two), "lab/rig/agent/2/correction");
     assert_eq!(keys.status(Role::Agent(AgentId::One)), "lab/rig/agent/1/status");
+    let session = SessionId(0x1234);
+    let key = keys.alive(Role::Agent(AgentId::Two), session);
+    assert_eq!(key, "lab/rig/alive/agent/2/00000000000000000000000000001234");
     assert_eq!(
-        keys.role_of_alive("lab/rig/alive/agent/2"),
-        Some(Role::Agent(AgentId::Two))
+        keys.classify_alive(&key),
+        AliveKey::Claim(Claim {
+            role: Role::Agent(AgentId::Two),
+            session
+        })
     );
-    assert_eq!(keys.role_of_alive("lab/rig/alive/plant"), Some(Role::Plant));
-    assert_eq!(keys.role_of_alive("other/alive/plant"), None);
+    assert_eq!(
+        keys.classify_alive(&keys.alive(Role::Plant, session)),
+        AliveKey::Claim(Claim {
+            role: Role::Plant,
+            session
+        })
+    );
+    assert_eq!(keys.alive_of(Role::Plant), "lab/rig/alive/plant/*");
     assert_eq!(
         ForceSample::encoding(),
-        "application/x-postcard;hmc.ForceSample.v1"
+        "application/x-postcard;hmc.ForceSample.v2"
     );
 }
 
@@ -103,12 +120,13 @@ fn payloads_decode_to_json_by_their_encoding() {
     }
     assert_eq!(message_type_names().count(), 5);
     let status = Status {
-        header: Header::new(9, 100),
+        header: Header::new(SessionId(0xabc), 9, 100),
         role: Role::Agent(AgentId::Two),
         kind: StatusKind::Ready,
     };
     let decoded = decode_json(&Status::encoding(), &status.encode()).unwrap();
     assert_eq!(decoded.value["role"]["Agent"], 2);
+    assert_eq!(decoded.value["header"]["sender"], "00000000000000000000000000000abc");
 }
 
 #[test]
@@ -133,7 +151,7 @@ fn unknown_encodings_and_bad_payloads_are_errors_not_panics() {
         assert_eq!(message_type_of(encoding), None);
     }
     assert!(matches!(
-        decode_json("application/x-postcard;hmc.ForceSample.v2", &bytes),
+        decode_json("application/x-postcard;hmc.ForceSample.v1", &bytes),
         Err(JsonDecodeError::Version { .. })
     ));
     assert!(matches!(
@@ -145,7 +163,7 @@ fn unknown_encodings_and_bad_payloads_are_errors_not_panics() {
     for len in 0..64u8 {
         let garbage: Vec<u8> = (0..len).map(|i| i.wrapping_mul(37) ^ 0xA5).collect();
         for name in message_type_names() {
-            let encoding = format!("application/x-postcard;hmc.{name}.v1");
+            let encoding = format!("application/x-postcard;hmc.{name}.v{PROTOCOL_VERSION}");
             let _ = decode_json(&encoding, &garbage);
         }
     }
@@ -156,7 +174,47 @@ fn unknown_encodings_and_bad_payloads_are_errors_not_panics() {
     assert!(decoded.value["force_n"].is_null());
 }
 
+#[test]
+fn only_the_systems_roles_are_claims() {
+    let keys = Keys::new("hmc");
+    let session = SessionId(7).to_string();
+    for key in [
+        "hmc/alive/agent/0".to_string(),
+        "hmc/alive/agent/3".to_string(),
+        "hmc/alive/agent/1".to_string(),
+        format!("hmc/alive/agent/0/{session}"),
+        format!("hmc/alive/agent/3/{session}"),
+        format!("hmc/alive/agent/255/{session}"),
+        format!("hmc/alive/agent/-1/{session}"),
+        "hmc/alive/agent/1/not-hex".to_string(),
+        "hmc/alive/agent/1/123".to_string(),
+        format!("hmc/alive/robot/{session}"),
+        format!("hmc/alive/plant/{session}/extra"),
+        "hmc/alive/plant".to_string(),
+        "hmc/alive/".to_string(),
+        "hmc/alive".to_string(),
+        format!("other/alive/plant/{session}"),
+        String::new(),
+    ] {
+        assert!(
+            matches!(keys.classify_alive(&key), AliveKey::Foreign(_)),
+            "{key}"
+        );
+    }
+    assert_eq!(keys.classify_alive("hmc/alive/worker/f00d"), AliveKey::Work);
+    assert_eq!(
+        keys.classify_alive("hmc/alive/coordinator/00000000000000ab"),
+        AliveKey::Work
+    );
+}
+
 proptest::proptest! {
+    /// Any key under the namespace is a claim, work, or foreign: never a panic.
+    #[test]
+    fn alive_keys_never_panic(key in "hmc/alive/[a-z0-9/]{0,48}") {
+        let _ = Keys::new("hmc").classify_alive(&key);
+    }
+
     /// Fuzzing the decoders: any bytes give a message or an error, never a panic.
     #[test]
     fn decoders_never_panic(bytes in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..512)) {
@@ -176,5 +234,216 @@ proptest::proptest! {
         let mut longer = bytes.clone();
         longer.extend(extra);
         proptest::prop_assert!(ForceSample::decode(&longer).is_err());
+    }
+}
+
+/// One sample of every message type, as pinned in [`GOLDEN`].
+fn golden_samples() -> Vec<(&'static str, Vec<u8>)> {
+    let header = Header::new(SessionId(0x0123_4567_89ab_cdef), 0x55aa, 12_000);
+    let members = Members {
+        plant: SessionId(1),
+        agents: [SessionId(2), SessionId(3)],
+        supervisor: SessionId(4),
+    };
+    let applied = Applied {
+        dx_mm: [1.5, -0.25],
+        held: [false, true],
+    };
+    let figures = WindowFigures {
+        rms_f1_n: 1.0,
+        rms_f2_n: 2.0,
+        rms_interaction_n: 1.5,
+        peak_f1_n: 3.0,
+        peak_f2_n: 4.0,
+        peak_to_peak_f1_n: 5.0,
+        peak_to_peak_f2_n: 6.0,
+        rms_internal_n: 0.5,
+        peak_internal_n: 0.75,
+        max_position_error_mm: 28.0,
+        window_s: [110.0, 120.0],
+        samples: 1000,
+    };
+    vec![
+        (
+            ForceSample::NAME,
+            ForceSample {
+                header,
+                time_s: 0.5,
+                force_n: -2.0,
+            }
+            .encode(),
+        ),
+        (
+            Correction::NAME,
+            Correction {
+                header,
+                dx_mm: 0.125,
+                mu_mm: 0.25,
+                sigma_mm: 0.5,
+                reward: 0.75,
+                reward_estimate: 1.0,
+                clipped: true,
+            }
+            .encode(),
+        ),
+        (
+            PlantState::NAME,
+            PlantState {
+                header,
+                time_s: 1.0,
+                desired_position_m: 0.25,
+                object_position_m: 0.125,
+                object_velocity_m_s: -0.5,
+                f1_n: 8.0,
+                f2_n: -8.0,
+                end_stop_steps: 3,
+                previous_tick: applied,
+            }
+            .encode(),
+        ),
+        (
+            Command::NAME,
+            Command {
+                header,
+                kind: CommandKind::Start(RunSpec {
+                    config_toml: "[trial]".into(),
+                    clock: Clock::Realtime,
+                    tick_timeout_ms: 2000,
+                    agents: AgentStart::Continue,
+                    members,
+                }),
+            }
+            .encode(),
+        ),
+        (
+            Status::NAME,
+            Status {
+                header,
+                role: Role::Agent(AgentId::Two),
+                kind: StatusKind::Done(DoneReport {
+                    ticks: 12_000,
+                    end_stop_steps: 0,
+                    wall_s: 2.5,
+                    realtime: Some(RealtimeReport {
+                        missed_ticks: 1,
+                        late_corrections: 2,
+                        missing_corrections: 3,
+                        missed_deadlines: [4, 5],
+                        first_missed_tick: [Some(6), None],
+                        latency_p50_us: 400.0,
+                        latency_p99_us: 800.0,
+                        latency_max_us: 1600.0,
+                    }),
+                    last_tick: applied,
+                    refusals: vec![Refusals {
+                        cause: "stale tick".into(),
+                        count: 7,
+                    }],
+                }),
+            }
+            .encode(),
+        ),
+        (
+            JobOffer::NAME,
+            JobOffer {
+                header,
+                config_toml: "[trial]".into(),
+                trials: 500,
+                remaining: 400,
+                started_unix_ms: 1_700_000_000_000,
+            }
+            .encode(),
+        ),
+        (
+            TaskRequest::NAME,
+            TaskRequest {
+                header,
+                worker: "w1".into(),
+                threads: 2,
+                want: 8,
+                holding: vec![3],
+            }
+            .encode(),
+        ),
+        (
+            Task::NAME,
+            Task {
+                header,
+                kind: TaskKind::Batch {
+                    lease: 9,
+                    seeds: vec![0, 1],
+                },
+            }
+            .encode(),
+        ),
+        (
+            BatchResult::NAME,
+            BatchResult {
+                header,
+                worker: "w1".into(),
+                lease: 9,
+                outcomes: vec![
+                    SeedOutcome {
+                        seed: 0,
+                        result: Ok(TrialFigures {
+                            metrics: figures,
+                            envelope_hits: 1,
+                            end_stop_steps: 2,
+                        }),
+                    },
+                    SeedOutcome {
+                        seed: 1,
+                        result: Err("range".into()),
+                    },
+                ],
+            }
+            .encode(),
+        ),
+        (
+            ResultAck::NAME,
+            ResultAck {
+                header,
+                accepted: 2,
+                done: false,
+            }
+            .encode(),
+        ),
+    ]
+}
+
+/// The bytes of [`golden_samples`] at this [`PROTOCOL_VERSION`]. A change of
+/// any message's shape changes these: bump the version and pin them anew.
+const GOLDEN: &[(&str, &str)] = &[
+    ("ForceSample", "02aaab01e05def9bafcdf8acd19101000000000000e03f00000000000000c0"),
+    ("Correction", "02aaab01e05def9bafcdf8acd19101000000000000c03f000000000000d03f000000000000e03f000000000000e83f000000000000f03f01"),
+    ("PlantState", "02aaab01e05def9bafcdf8acd19101000000000000f03f000000000000d03f000000000000c03f000000000000e0bf000000000000204000000000000020c003000000000000f83f000000000000d0bf0001"),
+    ("Command", "02aaab01e05def9bafcdf8acd1910100075b747269616c5d01d00f0101020304"),
+    ("Status", "02aaab01e05def9bafcdf8acd19101010201e05d000000000000000440010102030405010600000000000000794000000000000089400000000000009940000000000000f83f000000000000d0bf0001010a7374616c65207469636b07"),
+    ("JobOffer", "02aaab01e05def9bafcdf8acd19101075b747269616c5df403900380d095ffbc31"),
+    ("TaskRequest", "02aaab01e05def9bafcdf8acd1910102773102080103"),
+    ("Task", "02aaab01e05def9bafcdf8acd191010009020001"),
+    ("BatchResult", "02aaab01e05def9bafcdf8acd1910102773109020000000000000000f03f0000000000000040000000000000f83f0000000000000840000000000000104000000000000014400000000000001840000000000000e03f000000000000e83f0000000000003c400000000000805b400000000000005e40e807010201010572616e6765"),
+    ("ResultAck", "02aaab01e05def9bafcdf8acd191010200"),
+];
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+#[test]
+fn golden_bytes_pin_every_message_of_this_version() {
+    assert_eq!(PROTOCOL_VERSION, 2, "a new version needs new golden bytes");
+    let actual: Vec<(&str, String)> = golden_samples()
+        .into_iter()
+        .map(|(name, bytes)| (name, hex(&bytes)))
+        .collect();
+    let printed: String = actual
+        .iter()
+        .map(|(name, hex)| format!("    (\"{name}\", \"{hex}\"),\n"))
+        .collect();
+    assert_eq!(actual.len(), GOLDEN.len(), "pin these:\n{printed}");
+    for ((name, hex), &(golden_name, golden_hex)) in actual.iter().zip(GOLDEN) {
+        assert_eq!(*name, golden_name);
+        assert_eq!(hex, golden_hex, "{name} changed its bytes; pinned now:\n{printed}");
     }
 }

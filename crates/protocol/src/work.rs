@@ -12,7 +12,6 @@
 //! `run_id` is the job id, its `tick` is 0.
 
 use crate::{Header, Keys, Message};
-use hmc_supervisor::{TrialOutcome, TrialSummary, WindowMetrics};
 use serde::{Deserialize, Serialize};
 
 /// A job as its coordinator offers it (the reply on `NS/work/<job>/offer`).
@@ -76,12 +75,41 @@ pub struct Task {
     pub kind: TaskKind,
 }
 
-/// The figures of a finished trial: [`TrialSummary`] without its seed, in a
-/// shape postcard can carry (the summary itself flattens its metrics).
+/// The figures of a trial over its metrics window, as the wire carries them
+/// (the supervisor library's metrics convert to and from this in `hmc`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct WindowFigures {
+    /// RMS of `F1` (N).
+    pub rms_f1_n: f64,
+    /// RMS of `F2` (N).
+    pub rms_f2_n: f64,
+    /// Mean of the two RMS values (N).
+    pub rms_interaction_n: f64,
+    /// Peak of `|F1|` (N).
+    pub peak_f1_n: f64,
+    /// Peak of `|F2|` (N).
+    pub peak_f2_n: f64,
+    /// Peak-to-peak of `F1` (N).
+    pub peak_to_peak_f1_n: f64,
+    /// Peak-to-peak of `F2` (N).
+    pub peak_to_peak_f2_n: f64,
+    /// RMS of the internal force (N).
+    pub rms_internal_n: f64,
+    /// Peak of the absolute internal force (N).
+    pub peak_internal_n: f64,
+    /// Largest position error (mm).
+    pub max_position_error_mm: f64,
+    /// The window `[start, end)` (s).
+    pub window_s: [f64; 2],
+    /// Control ticks in the window.
+    pub samples: u64,
+}
+
+/// The figures of a finished trial.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TrialFigures {
     /// Figures over the metrics window.
-    pub metrics: WindowMetrics,
+    pub metrics: WindowFigures,
     /// Corrections cut to the envelope, both agents together.
     pub envelope_hits: u64,
     /// Integration steps against an end stop.
@@ -95,41 +123,6 @@ pub struct SeedOutcome {
     pub seed: u64,
     /// The figures, or the plant's error.
     pub result: Result<TrialFigures, String>,
-}
-
-impl From<&TrialOutcome> for SeedOutcome {
-    fn from(outcome: &TrialOutcome) -> Self {
-        Self {
-            seed: outcome.seed,
-            result: outcome
-                .result
-                .as_ref()
-                .map_err(Clone::clone)
-                .map(|s| TrialFigures {
-                    metrics: s.metrics,
-                    envelope_hits: s.envelope_hits,
-                    end_stop_steps: s.end_stop_steps,
-                }),
-        }
-    }
-}
-
-impl From<&SeedOutcome> for TrialOutcome {
-    fn from(outcome: &SeedOutcome) -> Self {
-        Self {
-            seed: outcome.seed,
-            result: outcome
-                .result
-                .as_ref()
-                .map_err(Clone::clone)
-                .map(|f| TrialSummary {
-                    seed: outcome.seed,
-                    metrics: f.metrics,
-                    envelope_hits: f.envelope_hits,
-                    end_stop_steps: f.end_stop_steps,
-                }),
-        }
-    }
 }
 
 /// The outcomes of a batch (the payload of a query on `NS/work/<job>/result`).
@@ -221,11 +214,11 @@ impl Keys {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{DecodeError, PROTOCOL_VERSION};
+    use crate::{AliveKey, DecodeError, SessionId, PROTOCOL_VERSION};
 
     fn figures() -> TrialFigures {
         TrialFigures {
-            metrics: WindowMetrics {
+            metrics: WindowFigures {
                 rms_f1_n: 0.1 + 0.2,
                 rms_f2_n: f64::MIN_POSITIVE,
                 rms_interaction_n: 1.0 / 3.0,
@@ -250,7 +243,7 @@ mod tests {
 
     #[test]
     fn every_work_message_round_trips_bit_for_bit() {
-        let header = Header::new(0xdead_beef, 0);
+        let header = Header::new(SessionId(7), 0xdead_beef, 0);
         let result = BatchResult {
             header,
             worker: "a1b2".into(),
@@ -305,32 +298,6 @@ mod tests {
     }
 
     #[test]
-    fn outcomes_convert_to_the_wire_and_back_exactly() {
-        let mut metrics = figures().metrics;
-        metrics.peak_to_peak_f1_n = 4.0; // NaN != NaN
-        let outcome = TrialOutcome {
-            seed: 12,
-            result: Ok(TrialSummary {
-                seed: 12,
-                metrics,
-                envelope_hits: 3,
-                end_stop_steps: 0,
-            }),
-        };
-        let back = TrialOutcome::from(&SeedOutcome::from(&outcome));
-        assert_eq!(back, outcome);
-        assert_eq!(
-            back.result.unwrap().metrics.peak_f2_n.to_bits(),
-            (-0.0f64).to_bits()
-        );
-        let failed = TrialOutcome {
-            seed: 13,
-            result: Err("boom".into()),
-        };
-        assert_eq!(TrialOutcome::from(&SeedOutcome::from(&failed)), failed);
-    }
-
-    #[test]
     fn garbage_and_other_versions_are_refused_not_panicked_on() {
         for bytes in [&[][..], &[1], &[1, 0, 0xff, 0xff], &[0xff; 40]] {
             assert!(BatchResult::decode(bytes).is_err());
@@ -338,7 +305,7 @@ mod tests {
             assert!(Task::decode(bytes).is_err());
         }
         let mut ack = ResultAck {
-            header: Header::new(1, 0),
+            header: Header::new(SessionId(7), 1, 0),
             accepted: 0,
             done: false,
         };
@@ -362,6 +329,9 @@ mod tests {
         assert_eq!(keys.worker_of_alive("lab/rig2/alive/plant"), None);
         assert_eq!(keys.worker_of_alive("other/alive/worker/f00d"), None);
         // Workers are no process of the lockstep system.
-        assert_eq!(keys.role_of_alive("lab/rig2/alive/worker/f00d"), None);
+        assert_eq!(
+            keys.classify_alive("lab/rig2/alive/worker/f00d"),
+            AliveKey::Work
+        );
     }
 }

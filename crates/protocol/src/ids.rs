@@ -1,0 +1,225 @@
+//! Who takes part in a run: the roles of the system and the Zenoh sessions that
+//! claim them.
+
+use schemars::JsonSchema;
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
+use std::borrow::Cow;
+use std::fmt;
+use std::str::FromStr;
+
+/// Which of the two actuators an agent drives: exactly two values, written
+/// as the numbers 1 and 2 on the wire and in JSON.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum AgentId {
+    /// Agent 1, on the left actuator.
+    One,
+    /// Agent 2, on the right actuator.
+    Two,
+}
+
+impl AgentId {
+    /// Both agents, in order.
+    pub const BOTH: [AgentId; 2] = [AgentId::One, AgentId::Two];
+
+    /// Position in per-agent arrays: 0 or 1.
+    pub fn index(self) -> usize {
+        match self {
+            Self::One => 0,
+            Self::Two => 1,
+        }
+    }
+
+    /// The agent's number as people write it: 1 or 2.
+    pub fn number(self) -> u8 {
+        match self {
+            Self::One => 1,
+            Self::Two => 2,
+        }
+    }
+
+    /// The other agent.
+    pub fn other(self) -> Self {
+        match self {
+            Self::One => Self::Two,
+            Self::Two => Self::One,
+        }
+    }
+}
+
+impl fmt::Display for AgentId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.number())
+    }
+}
+
+impl FromStr for AgentId {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<Self, String> {
+        match text {
+            "1" => Ok(Self::One),
+            "2" => Ok(Self::Two),
+            _ => Err(format!("{text:?}: expected agent 1 or 2")),
+        }
+    }
+}
+
+impl Serialize for AgentId {
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.serialize_u8(self.number())
+    }
+}
+
+impl<'de> Deserialize<'de> for AgentId {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        match u8::deserialize(deserializer)? {
+            1 => Ok(Self::One),
+            2 => Ok(Self::Two),
+            other => Err(serde::de::Error::custom(format!(
+                "agent {other}: expected agent 1 or 2"
+            ))),
+        }
+    }
+}
+
+impl JsonSchema for AgentId {
+    fn schema_name() -> Cow<'static, str> {
+        "AgentId".into()
+    }
+
+    fn json_schema(_: &mut schemars::SchemaGenerator) -> schemars::Schema {
+        schemars::json_schema!({ "type": "integer", "enum": [1, 2] })
+    }
+}
+
+/// A process of the system.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize, JsonSchema,
+)]
+pub enum Role {
+    /// The plant process.
+    Plant,
+    /// Agent 1 or 2.
+    Agent(AgentId),
+    /// The supervisor.
+    Supervisor,
+}
+
+impl Role {
+    /// Every role of a run, in order.
+    pub const ALL: [Role; 4] = [
+        Role::Plant,
+        Role::Agent(AgentId::One),
+        Role::Agent(AgentId::Two),
+        Role::Supervisor,
+    ];
+
+    /// The role's segments in key expressions (`plant`, `agent/1`, `supervisor`).
+    pub fn key_segments(self) -> &'static str {
+        match self {
+            Self::Plant => "plant",
+            Self::Agent(AgentId::One) => "agent/1",
+            Self::Agent(AgentId::Two) => "agent/2",
+            Self::Supervisor => "supervisor",
+        }
+    }
+}
+
+impl fmt::Display for Role {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Plant => write!(f, "plant"),
+            Self::Agent(id) => write!(f, "agent {id}"),
+            Self::Supervisor => write!(f, "supervisor"),
+        }
+    }
+}
+
+/// The Zenoh session of a process (its 16-byte Zenoh id, read little-endian),
+/// written as 32 hex digits in keys and JSON, as an integer in postcard.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default)]
+pub struct SessionId(pub u128);
+
+impl SessionId {
+    /// The id of Zenoh's `ZenohId::to_le_bytes()`.
+    pub fn from_le_bytes(bytes: [u8; 16]) -> Self {
+        Self(u128::from_le_bytes(bytes))
+    }
+}
+
+impl fmt::Display for SessionId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{:032x}", self.0)
+    }
+}
+
+impl FromStr for SessionId {
+    type Err = String;
+
+    fn from_str(text: &str) -> Result<Self, String> {
+        if text.len() != 32 || !text.bytes().all(|b| b.is_ascii_hexdigit()) {
+            return Err(format!("{text:?}: expected a session id of 32 hex digits"));
+        }
+        u128::from_str_radix(text, 16)
+            .map(Self)
+            .map_err(|e| format!("{text:?}: {e}"))
+    }
+}
+
+impl Serialize for SessionId {
+    fn serialize<S: Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        if serializer.is_human_readable() {
+            serializer.collect_str(self)
+        } else {
+            serializer.serialize_u128(self.0)
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for SessionId {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        if deserializer.is_human_readable() {
+            let text = String::deserialize(deserializer)?;
+            text.parse().map_err(serde::de::Error::custom)
+        } else {
+            u128::deserialize(deserializer).map(Self)
+        }
+    }
+}
+
+impl JsonSchema for SessionId {
+    fn schema_name() -> Cow<'static, str> {
+        "SessionId".into()
+    }
+
+    fn json_schema(_: &mut schemars::SchemaGenerator) -> schemars::Schema {
+        schemars::json_schema!({
+            "type": "string",
+            "pattern": "^[0-9a-f]{32}$",
+            "description": "Zenoh session id of the sender, 32 hex digits"
+        })
+    }
+}
+
+/// The sessions that hold the roles of one run, as the supervisor names them
+/// in its start command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+pub struct Members {
+    /// The plant's session.
+    pub plant: SessionId,
+    /// Agent 1's and agent 2's sessions.
+    pub agents: [SessionId; 2],
+    /// The supervisor's session.
+    pub supervisor: SessionId,
+}
+
+impl Members {
+    /// The session that holds `role` in this run.
+    pub fn holder(&self, role: Role) -> SessionId {
+        match role {
+            Role::Plant => self.plant,
+            Role::Agent(id) => self.agents[id.index()],
+            Role::Supervisor => self.supervisor,
+        }
+    }
+}

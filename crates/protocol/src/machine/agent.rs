@@ -1,0 +1,214 @@
+//! An agent's side of the protocol: which commands to follow and which force
+//! samples to answer. The learning itself stays with the caller.
+
+use super::{Refused, Tally};
+use crate::{AgentId, Command, CommandKind, ForceSample, Members, RunSpec, SessionId};
+
+/// What an agent does after a command or a departure.
+#[derive(Debug, Clone, PartialEq)]
+pub enum AgentEvent {
+    /// Prepare this run (build the learner), then call
+    /// [`AgentMachine::prepared`].
+    Prepare {
+        /// The run.
+        run_id: u64,
+        /// Its description.
+        spec: RunSpec,
+    },
+    /// Report `Ready` again for the run already prepared.
+    AnnounceReady {
+        /// The run.
+        run_id: u64,
+    },
+    /// Exit normally.
+    Exit,
+    /// Exit with this error.
+    Fail(String),
+    /// The first refusal of its cause.
+    Refused(Refused),
+    /// Nothing to do.
+    Nothing,
+}
+
+/// A force sample to answer.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Answer {
+    /// The run.
+    pub run_id: u64,
+    /// The tick.
+    pub tick: u64,
+    /// The reading (N).
+    pub force_n: f64,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct Run {
+    run_id: u64,
+    members: Members,
+    ticks: Option<u64>,
+    next_tick: u64,
+}
+
+/// The protocol state of one agent process, across runs.
+#[derive(Debug, Clone)]
+pub struct AgentMachine {
+    id: AgentId,
+    session: SessionId,
+    run: Option<Run>,
+    tally: Tally,
+}
+
+impl AgentMachine {
+    /// Agent `id` in Zenoh session `session`.
+    pub fn new(id: AgentId, session: SessionId) -> Self {
+        Self {
+            id,
+            session,
+            run: None,
+            tally: Tally::default(),
+        }
+    }
+
+    /// This agent's session.
+    pub fn session(&self) -> SessionId {
+        self.session
+    }
+
+    /// The run taken part in, if any.
+    pub fn run_id(&self) -> Option<u64> {
+        self.run.as_ref().map(|run| run.run_id)
+    }
+
+    /// Refusals so far.
+    pub fn refusals(&self) -> &Tally {
+        &self.tally
+    }
+
+    /// Counts a refusal; the event to log if it is the first of its cause.
+    pub fn refuse(&mut self, cause: &str, detail: impl FnOnce() -> String) -> AgentEvent {
+        if self.tally.add(cause) {
+            AgentEvent::Refused(Refused {
+                cause: cause.to_string(),
+                detail: detail(),
+            })
+        } else {
+            AgentEvent::Nothing
+        }
+    }
+
+    /// A command arrived.
+    pub fn on_command(&mut self, command: Command) -> AgentEvent {
+        let sender = command.header.sender;
+        if let Some(run) = &self.run {
+            let supervisor = run.members.supervisor;
+            if sender != supervisor {
+                return self.refuse("command from a session that is not the supervisor", || {
+                    format!("from session {sender} (the supervisor is {supervisor})")
+                });
+            }
+        }
+        match command.kind {
+            CommandKind::Stop { reason } if reason.is_empty() => AgentEvent::Exit,
+            CommandKind::Stop { reason } => {
+                AgentEvent::Fail(format!("stopped by the supervisor: {reason}"))
+            }
+            CommandKind::Go => AgentEvent::Nothing,
+            CommandKind::Start(spec) => self.on_start(command.header.run_id, sender, spec),
+        }
+    }
+
+    fn on_start(&mut self, run_id: u64, sender: SessionId, spec: RunSpec) -> AgentEvent {
+        if self.run_id() == Some(run_id) {
+            return match self.run.as_ref().and_then(|run| run.ticks) {
+                Some(_) => AgentEvent::AnnounceReady { run_id },
+                None => AgentEvent::Nothing,
+            };
+        }
+        let members = spec.members;
+        if members.supervisor != sender {
+            return self.refuse("start naming another supervisor", || {
+                format!(
+                    "run {run_id} from session {sender} names supervisor {}",
+                    members.supervisor
+                )
+            });
+        }
+        let holder = members.agents[self.id.index()];
+        if holder != self.session {
+            return AgentEvent::Fail(format!(
+                "another process holds agent {} in run {run_id}: session {holder} (this one is {}); stop one of them",
+                self.id, self.session
+            ));
+        }
+        self.run = Some(Run {
+            run_id,
+            members,
+            ticks: None,
+            next_tick: 0,
+        });
+        AgentEvent::Prepare { run_id, spec }
+    }
+
+    /// The run of the last `Prepare` is ready, with `ticks` ticks: report `Ready`.
+    pub fn prepared(&mut self, ticks: u64) -> AgentEvent {
+        match self.run.as_mut() {
+            Some(run) => {
+                run.ticks = Some(ticks);
+                AgentEvent::AnnounceReady { run_id: run.run_id }
+            }
+            None => AgentEvent::Nothing,
+        }
+    }
+
+    /// A force sample arrived: the tick to answer, or why not (the event to log).
+    pub fn on_force(&mut self, force: &ForceSample) -> Result<Answer, AgentEvent> {
+        let header = force.header;
+        let Some(run) = self.run.as_mut().filter(|run| run.ticks.is_some()) else {
+            return Err(self.refuse("no run", || {
+                format!("force for run {} before any start", header.run_id)
+            }));
+        };
+        let (plant, run_id, expected) = (run.members.plant, run.run_id, run.next_tick);
+        let cause = if header.sender != plant {
+            "not the plant"
+        } else if header.run_id != run_id {
+            "other run"
+        } else if header.tick < expected {
+            "stale tick"
+        } else if header.tick > expected {
+            "future tick"
+        } else if !force.force_n.is_finite() {
+            "non-finite force"
+        } else {
+            run.next_tick += 1;
+            return Ok(Answer {
+                run_id,
+                tick: header.tick,
+                force_n: force.force_n,
+            });
+        };
+        Err(self.refuse(cause, || {
+            format!(
+                "run {}, tick {} (expected {expected}), F = {} N, from session {} (the plant is {plant})",
+                header.run_id, header.tick, force.force_n, header.sender
+            )
+        }))
+    }
+
+    /// A plant's liveliness token disappeared.
+    pub fn on_plant_left(&mut self, session: SessionId) -> AgentEvent {
+        let Some(run) = &self.run else {
+            return AgentEvent::Nothing;
+        };
+        if session != run.members.plant {
+            return AgentEvent::Nothing;
+        }
+        match run.ticks {
+            Some(ticks) if run.next_tick >= ticks => AgentEvent::Exit,
+            _ => AgentEvent::Fail(format!(
+                "the plant went away during run {} (next tick {})",
+                run.run_id, run.next_tick
+            )),
+        }
+    }
+}

@@ -1,0 +1,569 @@
+//! The plant's side of a run: waits for both agents' ready reports and the go,
+//! then gates every tick on the agents' corrections.
+//!
+//! Lockstep: tick `k` is published as soon as tick `k - 1` was integrated, and
+//! integrated once both corrections of tick `k` arrived; an agent silent past
+//! the tick timeout, or whose token drops, ends the run. Real time: tick `k` is
+//! due at `go + (k + 1) * period`; corrections are awaited until half a period
+//! after it was published; an agent that missed that deadline gets `dx = 0`
+//! for the tick (the paper's baseline controller) and its late corrections are
+//! never applied. An agent that leaves keeps its actuator at `dx = 0`.
+
+use super::{Refused, Tally};
+use crate::{
+    AgentId, Applied, Claim, Clock, Command, CommandKind, Correction, Members, Role, SessionId,
+    Status, StatusKind,
+};
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
+
+/// What a plant run is set up with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlantSetup {
+    /// The run.
+    pub run_id: u64,
+    /// The holders of the roles (from the start command).
+    pub members: Members,
+    /// Lockstep or real time.
+    pub clock: Clock,
+    /// Ticks of the trial.
+    pub ticks: u64,
+    /// The control period.
+    pub period: Duration,
+    /// Lockstep: how long to wait for a tick's corrections.
+    pub tick_timeout: Duration,
+    /// How long to wait for the agents' ready reports, and then for the go.
+    pub wait: Duration,
+    /// The correction envelope (mm).
+    pub dx_max_mm: f64,
+}
+
+/// What reaches the plant during a run.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PlantInput {
+    /// A command (any sender).
+    Command(Command),
+    /// A correction from the key of agent `AgentId`.
+    Correction(AgentId, Correction),
+    /// A status report from the key of an agent.
+    Status(Status),
+    /// A liveliness token appeared.
+    Claim(Claim),
+    /// A liveliness token disappeared.
+    Release(Claim),
+    /// A sample that did not decode, or a foreign key: `(cause, detail)`.
+    Malformed(String, String),
+}
+
+/// What the plant does next.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PlantOutput {
+    /// Report `Ready` for the run.
+    Ready,
+    /// Publish the forces and the state of `tick` (`previous` is what was
+    /// applied over the tick before it).
+    Publish {
+        /// The tick.
+        tick: u64,
+        /// Applied over tick - 1.
+        previous: Applied,
+    },
+    /// Integrate one control period with these corrections.
+    Advance {
+        /// The tick integrated.
+        tick: u64,
+        /// The corrections, and which were held at 0.
+        applied: Applied,
+        /// Time from the forces' publication to each correction used.
+        latency: [Option<Duration>; 2],
+    },
+    /// The first refusal of its cause.
+    Refused(Refused),
+    /// An agent missed its first deadline, or went away (real time).
+    Notice(String),
+    /// The last tick was integrated.
+    Finished(PlantFigures),
+    /// The run cannot go on.
+    Failed(PlantError),
+}
+
+/// Counts of a finished run.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct PlantFigures {
+    /// Real time: ticks started later than half a period after they were due.
+    pub missed_ticks: u64,
+    /// Corrections that arrived after their tick's deadline.
+    pub late_corrections: u64,
+    /// Corrections applied in time.
+    pub on_time_corrections: u64,
+    /// Ticks at which each agent's correction was held at 0.
+    pub missed_deadlines: [u64; 2],
+    /// The first such tick, per agent.
+    pub first_missed_tick: [Option<u64>; 2],
+    /// What was applied over the last tick.
+    pub last_tick: Applied,
+    /// Refused inputs by cause.
+    pub refusals: Tally,
+}
+
+/// Why a plant run stopped.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PlantError {
+    /// No ready report from these agents in time.
+    #[error("no ready report from {} within {secs:.0} s: is it running and connected to the plant?", names(.missing))]
+    NotReady {
+        /// The agents without a report.
+        missing: Vec<AgentId>,
+        /// The wait (s).
+        secs: f64,
+    },
+    /// No go in time.
+    #[error("no go from the supervisor within {secs:.0} s")]
+    NoGo {
+        /// The wait (s).
+        secs: f64,
+    },
+    /// The supervisor stopped the run.
+    #[error("stopped by the supervisor {}: {reason}", at(*.tick))]
+    Stopped {
+        /// The tick, once ticking.
+        tick: Option<u64>,
+        /// The supervisor's reason.
+        reason: String,
+    },
+    /// The holder of an agent's role went away.
+    #[error("agent {agent} went away (its liveliness token was dropped) {}", at(*.tick))]
+    AgentLeft {
+        /// The agent.
+        agent: AgentId,
+        /// The tick, once ticking.
+        tick: Option<u64>,
+    },
+    /// Lockstep: no correction in time.
+    #[error("{} silent: no correction for tick {tick} within {} ms", names(.agents), .timeout.as_millis())]
+    Silent {
+        /// The silent agents.
+        agents: Vec<AgentId>,
+        /// The tick.
+        tick: u64,
+        /// The tick timeout.
+        timeout: Duration,
+    },
+}
+
+fn names(ids: &[AgentId]) -> String {
+    ids.iter()
+        .map(|id| format!("agent {id}"))
+        .collect::<Vec<_>>()
+        .join(" and ")
+}
+
+fn at(tick: Option<u64>) -> String {
+    tick.map_or("before the run began".to_string(), |t| format!("at tick {t}"))
+}
+
+/// Where a run stands.
+#[derive(Debug, Clone, PartialEq)]
+enum Phase {
+    AwaitReady { ready: [bool; 2], until: Instant },
+    AwaitGo { until: Instant },
+    Due { tick: u64, at: Instant },
+    Collecting(Collecting),
+    Over,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct Collecting {
+    tick: u64,
+    sent: Instant,
+    deadline: Instant,
+    dx: [Option<(f64, Duration)>; 2],
+}
+
+/// One run of the plant.
+#[derive(Debug, Clone)]
+pub struct PlantRun {
+    setup: PlantSetup,
+    phase: Phase,
+    /// Real time: when tick 0 is due.
+    start: Option<Instant>,
+    /// Real time: agents whose holder left.
+    gone: [bool; 2],
+    previous: Applied,
+    figures: PlantFigures,
+    outputs: VecDeque<PlantOutput>,
+}
+
+impl PlantRun {
+    /// A run set up at `now` (the start command was accepted).
+    pub fn new(setup: PlantSetup, now: Instant) -> Self {
+        let until = now + setup.wait;
+        Self {
+            setup,
+            phase: Phase::AwaitReady {
+                ready: [false; 2],
+                until,
+            },
+            start: None,
+            gone: [false; 2],
+            previous: Applied::default(),
+            figures: PlantFigures::default(),
+            outputs: VecDeque::new(),
+        }
+    }
+
+    /// The plant's own session.
+    pub fn session(&self) -> SessionId {
+        self.setup.members.plant
+    }
+
+    /// The run's setup.
+    pub fn setup(&self) -> &PlantSetup {
+        &self.setup
+    }
+
+    /// Whether the run has ended (finished or failed).
+    pub fn is_over(&self) -> bool {
+        self.phase == Phase::Over && self.outputs.is_empty()
+    }
+
+    /// Refusals so far.
+    pub fn refusals(&self) -> &Tally {
+        &self.figures.refusals
+    }
+
+    /// When to call [`poll`](Self::poll) again at the latest.
+    pub fn timeout(&self) -> Option<Instant> {
+        match &self.phase {
+            Phase::AwaitReady { until, .. } | Phase::AwaitGo { until } => Some(*until),
+            Phase::Due { at, .. } => Some(*at),
+            Phase::Collecting(c) => Some(c.deadline),
+            Phase::Over => None,
+        }
+    }
+
+    fn refuse(&mut self, cause: &str, detail: impl FnOnce() -> String) {
+        if self.figures.refusals.add(cause) {
+            self.outputs.push_back(PlantOutput::Refused(Refused {
+                cause: cause.to_string(),
+                detail: detail(),
+            }));
+        }
+    }
+
+    fn fail(&mut self, error: PlantError) {
+        self.phase = Phase::Over;
+        self.outputs.push_back(PlantOutput::Failed(error));
+    }
+
+    /// The tick being published or collected, once ticking.
+    pub fn current_tick(&self) -> Option<u64> {
+        match &self.phase {
+            Phase::Due { tick, .. } => Some(*tick),
+            Phase::Collecting(c) => Some(c.tick),
+            _ => None,
+        }
+    }
+
+    /// Feeds what arrived at `now`.
+    pub fn handle(&mut self, input: PlantInput, now: Instant) {
+        if self.phase == Phase::Over {
+            return;
+        }
+        match input {
+            PlantInput::Command(command) => self.on_command(command, now),
+            PlantInput::Correction(id, correction) => self.on_correction(id, correction, now),
+            PlantInput::Status(status) => self.on_status(status),
+            PlantInput::Claim(claim) => self.on_claim(claim),
+            PlantInput::Release(claim) => self.on_release(claim),
+            PlantInput::Malformed(cause, detail) => self.refuse(&cause, || detail),
+        }
+    }
+
+    fn on_command(&mut self, command: Command, now: Instant) {
+        let supervisor = self.setup.members.supervisor;
+        if command.header.sender != supervisor {
+            return self.refuse("command from a session that is not the supervisor", || {
+                format!(
+                    "{:?} from session {} (the supervisor is {supervisor})",
+                    command.kind, command.header.sender
+                )
+            });
+        }
+        match command.kind {
+            CommandKind::Stop { reason } => {
+                let tick = self.current_tick();
+                self.fail(PlantError::Stopped { tick, reason });
+            }
+            CommandKind::Go if command.header.run_id == self.setup.run_id => {
+                if let Phase::AwaitGo { .. } = self.phase {
+                    let at = match self.setup.clock {
+                        Clock::Lockstep => now,
+                        Clock::Realtime => now + self.setup.period,
+                    };
+                    self.start = Some(at);
+                    self.phase = Phase::Due { tick: 0, at };
+                }
+            }
+            // Repeated starts of this run, and goes of other runs: nothing to do.
+            CommandKind::Go | CommandKind::Start(_) => {}
+        }
+    }
+
+    fn on_status(&mut self, status: Status) {
+        let Role::Agent(id) = status.role else {
+            return;
+        };
+        if status.header.run_id != self.setup.run_id || status.kind != StatusKind::Ready {
+            return;
+        }
+        let holder = self.setup.members.agents[id.index()];
+        if status.header.sender != holder {
+            return self.refuse(&format!("not the holder of agent {id}"), || {
+                format!(
+                    "ready report from session {} (agent {id} is {holder})",
+                    status.header.sender
+                )
+            });
+        }
+        if let Phase::AwaitReady { ready, .. } = &mut self.phase {
+            ready[id.index()] = true;
+            if ready.iter().all(|&r| r) {
+                self.outputs.push_back(PlantOutput::Ready);
+                self.phase = Phase::AwaitGo {
+                    until: match &self.phase {
+                        Phase::AwaitReady { until, .. } => *until,
+                        _ => unreachable!("matched above"),
+                    },
+                };
+            }
+        }
+    }
+
+    fn on_claim(&mut self, claim: Claim) {
+        let Role::Agent(id) = claim.role else {
+            return;
+        };
+        let holder = self.setup.members.agents[id.index()];
+        if claim.session != holder {
+            self.refuse(&format!("second claimant of agent {id}"), || {
+                format!(
+                    "session {} claims agent {id}, held by {holder} in this run: its samples are refused",
+                    claim.session
+                )
+            });
+        }
+    }
+
+    fn on_release(&mut self, claim: Claim) {
+        let Role::Agent(id) = claim.role else {
+            return;
+        };
+        if claim.session != self.setup.members.agents[id.index()] {
+            return;
+        }
+        let tick = self.current_tick();
+        match (self.setup.clock, tick) {
+            (Clock::Realtime, Some(tick)) => {
+                if !self.gone[id.index()] {
+                    self.gone[id.index()] = true;
+                    self.outputs.push_back(PlantOutput::Notice(format!(
+                        "agent {id} went away at tick {tick}: its actuator stays on dx = 0"
+                    )));
+                }
+            }
+            _ => self.fail(PlantError::AgentLeft { agent: id, tick }),
+        }
+    }
+
+    fn on_correction(&mut self, id: AgentId, c: Correction, now: Instant) {
+        let holder = self.setup.members.agents[id.index()];
+        let run_id = self.setup.run_id;
+        if c.header.sender != holder {
+            return self.refuse(&format!("not the holder of agent {id}"), || {
+                format!(
+                    "correction from session {} (agent {id} is {holder})",
+                    c.header.sender
+                )
+            });
+        }
+        if c.header.run_id != run_id {
+            return self.refuse("other run", || {
+                format!("agent {id}: run {} instead of {run_id}", c.header.run_id)
+            });
+        }
+        let dx_max = self.setup.dx_max_mm;
+        if !c.dx_mm.is_finite() || c.dx_mm.abs() > dx_max {
+            return self.refuse("correction outside the envelope", || {
+                format!("agent {id}: dx = {} mm (envelope {dx_max} mm)", c.dx_mm)
+            });
+        }
+        let tick = c.header.tick;
+        let realtime = self.setup.clock == Clock::Realtime;
+        match &mut self.phase {
+            Phase::Collecting(collecting) if tick == collecting.tick => {
+                let slot = &mut collecting.dx[id.index()];
+                if slot.is_some() {
+                    return self.refuse("duplicate correction", || {
+                        format!("agent {id}: a second correction for tick {tick}")
+                    });
+                }
+                *slot = Some((c.dx_mm, now.saturating_duration_since(collecting.sent)));
+                self.advance_if_complete();
+            }
+            Phase::Collecting(Collecting { tick: current, .. })
+            | Phase::Due { tick: current, .. }
+                if tick < *current =>
+            {
+                let current = *current;
+                if realtime {
+                    self.figures.late_corrections += 1;
+                } else {
+                    self.refuse("stale tick", || {
+                        format!("agent {id}: tick {tick} while at {current}")
+                    });
+                }
+            }
+            Phase::Collecting(Collecting { tick: current, .. })
+            | Phase::Due { tick: current, .. } => {
+                let current = *current;
+                self.refuse("future tick", || {
+                    format!("agent {id}: tick {tick} while at {current}")
+                });
+            }
+            _ => self.refuse("correction before the run began", || {
+                format!("agent {id}: tick {tick}")
+            }),
+        }
+    }
+
+    /// Integrates the tick being collected if every correction it waits for is in.
+    fn advance_if_complete(&mut self) {
+        let Phase::Collecting(c) = &self.phase else {
+            return;
+        };
+        let waiting = (0..2).any(|i| c.dx[i].is_none() && !self.gone[i]);
+        if !waiting {
+            self.advance();
+        }
+    }
+
+    /// Integrates the tick being collected with what it has; in real time a
+    /// missing correction is held at 0.
+    fn advance(&mut self) {
+        let Phase::Collecting(c) = std::mem::replace(&mut self.phase, Phase::Over) else {
+            return;
+        };
+        let mut applied = Applied::default();
+        let mut latency = [None; 2];
+        for id in AgentId::BOTH {
+            let i = id.index();
+            match c.dx[i] {
+                Some((dx, took)) => {
+                    applied.dx_mm[i] = dx;
+                    latency[i] = Some(took);
+                    self.figures.on_time_corrections += 1;
+                }
+                None => {
+                    applied.held[i] = true;
+                    self.figures.missed_deadlines[i] += 1;
+                    if self.figures.first_missed_tick[i].is_none() {
+                        self.figures.first_missed_tick[i] = Some(c.tick);
+                        self.outputs.push_back(PlantOutput::Notice(format!(
+                            "agent {id} missed its deadline at tick {}: dx = 0 from now until it answers in time",
+                            c.tick
+                        )));
+                    }
+                }
+            }
+        }
+        self.outputs.push_back(PlantOutput::Advance {
+            tick: c.tick,
+            applied,
+            latency,
+        });
+        self.previous = applied;
+        let next = c.tick + 1;
+        if next >= self.setup.ticks {
+            self.figures.last_tick = applied;
+            self.outputs
+                .push_back(PlantOutput::Finished(self.figures.clone()));
+            return;
+        }
+        let at = match (self.setup.clock, self.start) {
+            (Clock::Realtime, Some(start)) => start + self.setup.period.mul_f64(next as f64),
+            // Lockstep: due at once.
+            _ => c.sent,
+        };
+        self.phase = Phase::Due { tick: next, at };
+    }
+
+    /// The next thing to do at `now`: runs the timers first.
+    pub fn poll(&mut self, now: Instant) -> Option<PlantOutput> {
+        if self.outputs.is_empty() {
+            self.on_time(now);
+        }
+        self.outputs.pop_front()
+    }
+
+    fn on_time(&mut self, now: Instant) {
+        let wait_secs = self.setup.wait.as_secs_f64();
+        match &self.phase {
+            Phase::AwaitReady { ready, until } if now >= *until => {
+                let missing = AgentId::BOTH
+                    .into_iter()
+                    .filter(|id| !ready[id.index()])
+                    .collect();
+                self.fail(PlantError::NotReady {
+                    missing,
+                    secs: wait_secs,
+                });
+            }
+            Phase::AwaitGo { until } if now >= *until => {
+                self.fail(PlantError::NoGo { secs: wait_secs })
+            }
+            Phase::Due { tick, at } if now >= *at => {
+                let tick = *tick;
+                let answer_window = match self.setup.clock {
+                    Clock::Lockstep => self.setup.tick_timeout,
+                    Clock::Realtime => {
+                        if now.saturating_duration_since(*at) > self.setup.period / 2 {
+                            self.figures.missed_ticks += 1;
+                        }
+                        self.setup.period / 2
+                    }
+                };
+                self.phase = Phase::Collecting(Collecting {
+                    tick,
+                    sent: now,
+                    deadline: now + answer_window,
+                    dx: [None; 2],
+                });
+                self.outputs.push_back(PlantOutput::Publish {
+                    tick,
+                    previous: self.previous,
+                });
+                // Real time: nobody to wait for when both agents left.
+                self.advance_if_complete();
+            }
+            Phase::Collecting(c) if now >= c.deadline => match self.setup.clock {
+                Clock::Realtime => self.advance(),
+                Clock::Lockstep => {
+                    let (tick, agents) = (
+                        c.tick,
+                        AgentId::BOTH
+                            .into_iter()
+                            .filter(|id| c.dx[id.index()].is_none())
+                            .collect(),
+                    );
+                    self.fail(PlantError::Silent {
+                        agents,
+                        tick,
+                        timeout: self.setup.tick_timeout,
+                    });
+                }
+            },
+            _ => {}
+        }
+    }
+}

@@ -1,0 +1,866 @@
+//! The four machines of a run together, over a simulated network with a
+//! simulated clock: no Zenoh, no threads. The network can reorder, drop and
+//! duplicate messages, and rogue sessions can inject their own; a lockstep run
+//! must then give the result of the direct computation or a named error.
+
+use super::*;
+use crate::{
+    AgentId, AgentStart, Claim, Clock, Command, CommandKind, Correction, ForceSample,
+    Header, Members, PlantState, Role, RunSpec, SessionId, Status, StatusKind,
+};
+use proptest::prelude::*;
+use std::time::{Duration, Instant};
+
+const SUPERVISOR: SessionId = SessionId(0x50);
+const PLANT: SessionId = SessionId(0x10);
+const AGENTS: [SessionId; 2] = [SessionId(0x21), SessionId(0x22)];
+const ROGUE: SessionId = SessionId(0xbad);
+const RUN: u64 = 77;
+const DX_MAX: f64 = 10.0;
+const PERIOD: Duration = Duration::from_millis(10);
+
+/// A stand-in for the physics: each force depends on everything applied so far.
+fn forces(tick: u64, applied_sum: [f64; 2]) -> [f64; 2] {
+    let t = tick as f64;
+    [
+        (0.3 * t).sin() * 8.0 + 0.4 * applied_sum[0] - 0.1 * applied_sum[1],
+        (0.3 * t).cos() * 8.0 - 0.2 * applied_sum[0] + 0.3 * applied_sum[1],
+    ]
+}
+
+/// A stand-in for a learner: the answer depends on every force seen.
+#[derive(Debug, Clone, Copy, Default)]
+struct Learner {
+    memory: f64,
+}
+
+impl Learner {
+    fn answer(&mut self, force_n: f64) -> f64 {
+        self.memory = 0.9 * self.memory + 0.05 * force_n;
+        self.memory.clamp(-DX_MAX, DX_MAX)
+    }
+}
+
+/// The applied corrections of the run as computed without any protocol.
+fn reference(ticks: u64) -> Vec<[f64; 2]> {
+    let mut learners = [Learner::default(); 2];
+    let mut sum = [0.0; 2];
+    (0..ticks)
+        .map(|tick| {
+            let f = forces(tick, sum);
+            let dx = [learners[0].answer(f[0]), learners[1].answer(f[1])];
+            sum = [sum[0] + dx[0], sum[1] + dx[1]];
+            dx
+        })
+        .collect()
+}
+
+#[derive(Debug, Clone, PartialEq)]
+enum Msg {
+    Command(Command),
+    Status(Status),
+    Force(AgentId, ForceSample),
+    Correction(AgentId, Correction),
+    State(PlantState),
+    Claim(Claim),
+    Release(Claim),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Dest {
+    Supervisor,
+    Plant,
+    Agent(AgentId),
+}
+
+/// Who receives a message: the subscriptions of the real processes.
+fn route(msg: &Msg) -> Vec<Dest> {
+    use Dest::*;
+    let agents = [Agent(AgentId::One), Agent(AgentId::Two)];
+    match msg {
+        Msg::Command(_) => vec![Plant, agents[0], agents[1]],
+        Msg::Status(s) if matches!(s.role, Role::Agent(_)) => vec![Supervisor, Plant],
+        Msg::Status(_) | Msg::State(_) => vec![Supervisor],
+        Msg::Force(id, _) => vec![Agent(*id)],
+        Msg::Correction(..) => vec![Plant, Supervisor],
+        Msg::Claim(c) | Msg::Release(c) => match c.role {
+            Role::Plant => vec![Supervisor, agents[0], agents[1]],
+            Role::Agent(_) => vec![Supervisor, Plant],
+            Role::Supervisor => vec![Supervisor],
+        },
+    }
+}
+
+fn spec(clock: Clock) -> RunSpec {
+    RunSpec {
+        config_toml: String::new(),
+        clock,
+        tick_timeout_ms: 2000,
+        agents: AgentStart::Fresh,
+        members: Members {
+            plant: SessionId(0),
+            agents: [SessionId(0); 2],
+            supervisor: SessionId(0),
+        },
+    }
+}
+
+/// How a simulated run ended.
+#[derive(Debug, Clone, PartialEq)]
+enum Outcome {
+    Done(Vec<AssembledTick>),
+    Failed(String),
+}
+
+/// The whole system in one process.
+struct Sim {
+    now: Instant,
+    ticks: u64,
+    supervisor: SupervisorRun,
+    plant: Option<PlantRun>,
+    agents: [AgentMachine; 2],
+    learners: [Learner; 2],
+    applied_sum: [f64; 2],
+    /// Real time: extra delay of each agent's answers.
+    answer_delay: [Duration; 2],
+    in_flight: Vec<(Instant, Dest, Msg)>,
+    recorded: Vec<AssembledTick>,
+    outcome: Option<Outcome>,
+    plant_figures: Option<PlantFigures>,
+}
+
+impl Sim {
+    fn new(ticks: u64, clock: Clock) -> Self {
+        let now = Instant::now();
+        let setup = SupervisorSetup {
+            session: SUPERVISOR,
+            run_id: RUN,
+            spec: spec(clock),
+            ticks,
+            wait: Duration::from_secs(30),
+            stall: Duration::from_secs(5),
+            start_every: Duration::from_millis(250),
+        };
+        let mut sim = Self {
+            now,
+            ticks,
+            supervisor: SupervisorRun::new(setup, Membership::default(), now),
+            plant: None,
+            agents: AgentId::BOTH.map(|id| AgentMachine::new(id, AGENTS[id.index()])),
+            learners: [Learner::default(); 2],
+            applied_sum: [0.0; 2],
+            answer_delay: [Duration::ZERO; 2],
+            in_flight: Vec::new(),
+            recorded: Vec::new(),
+            outcome: None,
+            plant_figures: None,
+        };
+        for (role, session) in [
+            (Role::Plant, PLANT),
+            (Role::Agent(AgentId::One), AGENTS[0]),
+            (Role::Agent(AgentId::Two), AGENTS[1]),
+        ] {
+            sim.send(Msg::Claim(Claim { role, session }));
+        }
+        sim
+    }
+
+    fn send(&mut self, msg: Msg) {
+        self.send_at(self.now, msg);
+    }
+
+    fn send_at(&mut self, at: Instant, msg: Msg) {
+        for dest in route(&msg) {
+            self.in_flight.push((at, dest, msg.clone()));
+        }
+    }
+
+    fn status(session: SessionId, role: Role, kind: StatusKind) -> Msg {
+        Msg::Status(Status {
+            header: Header::new(session, RUN, 0),
+            role,
+            kind,
+        })
+    }
+
+    /// Delivers one message to its receiver.
+    fn deliver(&mut self, dest: Dest, msg: Msg) {
+        let now = self.now;
+        match dest {
+            Dest::Supervisor => {
+                let input = match msg {
+                    Msg::Claim(c) => SupervisorInput::Claim(c),
+                    Msg::Release(c) => SupervisorInput::Release(c),
+                    Msg::State(s) => SupervisorInput::State(s),
+                    Msg::Correction(id, c) => SupervisorInput::Correction(id, c),
+                    Msg::Status(s) => SupervisorInput::Status(s),
+                    Msg::Command(_) | Msg::Force(..) => return,
+                };
+                self.supervisor.handle(input, now);
+            }
+            Dest::Plant => {
+                if let (None, Msg::Command(c)) = (&self.plant, &msg) {
+                    // The plant's I/O loop: the first start creates the run.
+                    if let CommandKind::Start(spec) = &c.kind {
+                        let setup = PlantSetup {
+                            run_id: c.header.run_id,
+                            members: spec.members,
+                            clock: spec.clock,
+                            ticks: self.ticks,
+                            period: PERIOD,
+                            tick_timeout: Duration::from_millis(spec.tick_timeout_ms),
+                            wait: Duration::from_secs(30),
+                            dx_max_mm: DX_MAX,
+                        };
+                        self.plant = Some(PlantRun::new(setup, now));
+                    }
+                    return;
+                }
+                let Some(plant) = self.plant.as_mut() else {
+                    return;
+                };
+                let input = match msg {
+                    Msg::Command(c) => PlantInput::Command(c),
+                    Msg::Correction(id, c) => PlantInput::Correction(id, c),
+                    Msg::Status(s) => PlantInput::Status(s),
+                    Msg::Claim(c) => PlantInput::Claim(c),
+                    Msg::Release(c) => PlantInput::Release(c),
+                    Msg::Force(..) | Msg::State(_) => return,
+                };
+                plant.handle(input, now);
+            }
+            Dest::Agent(id) => {
+                let i = id.index();
+                let event = match msg {
+                    Msg::Command(c) => self.agents[i].on_command(c),
+                    Msg::Release(c) if c.role == Role::Plant => {
+                        self.agents[i].on_plant_left(c.session)
+                    }
+                    Msg::Force(_, f) => match self.agents[i].on_force(&f) {
+                        Ok(answer) => {
+                            let dx = self.learners[i].answer(answer.force_n);
+                            let correction = Correction {
+                                header: Header::new(AGENTS[i], answer.run_id, answer.tick),
+                                dx_mm: dx,
+                                mu_mm: dx,
+                                sigma_mm: 0.0,
+                                reward: 0.0,
+                                reward_estimate: 0.0,
+                                clipped: false,
+                            };
+                            let at = now + self.answer_delay[i];
+                            self.send_at(at, Msg::Correction(id, correction));
+                            AgentEvent::Nothing
+                        }
+                        Err(event) => event,
+                    },
+                    _ => AgentEvent::Nothing,
+                };
+                self.agent_event(id, event);
+            }
+        }
+    }
+
+    fn agent_event(&mut self, id: AgentId, event: AgentEvent) {
+        let i = id.index();
+        match event {
+            AgentEvent::Prepare { .. } => {
+                let next = self.agents[i].prepared(self.ticks);
+                self.agent_event(id, next);
+            }
+            AgentEvent::AnnounceReady { .. } => self.send(Self::status(
+                AGENTS[i],
+                Role::Agent(id),
+                StatusKind::Ready,
+            )),
+            _ => {}
+        }
+    }
+
+    /// Acts on every output of the supervisor and the plant.
+    fn drain(&mut self) {
+        let now = self.now;
+        while let Some(output) = self.plant.as_mut().and_then(|p| p.poll(now)) {
+            match output {
+                PlantOutput::Ready => {
+                    self.send(Self::status(PLANT, Role::Plant, StatusKind::Ready))
+                }
+                PlantOutput::Publish { tick, previous } => {
+                    let f = forces(tick, self.applied_sum);
+                    for id in AgentId::BOTH {
+                        let header = Header::new(PLANT, RUN, tick);
+                        let sample = ForceSample {
+                            header,
+                            time_s: tick as f64 * 0.01,
+                            force_n: f[id.index()],
+                        };
+                        self.send(Msg::Force(id, sample));
+                    }
+                    self.send(Msg::State(PlantState {
+                        header: Header::new(PLANT, RUN, tick),
+                        time_s: tick as f64 * 0.01,
+                        desired_position_m: 0.0,
+                        object_position_m: 0.0,
+                        object_velocity_m_s: 0.0,
+                        f1_n: f[0],
+                        f2_n: f[1],
+                        end_stop_steps: 0,
+                        previous_tick: previous,
+                    }));
+                }
+                PlantOutput::Advance { applied, .. } => {
+                    self.applied_sum[0] += applied.dx_mm[0];
+                    self.applied_sum[1] += applied.dx_mm[1];
+                }
+                PlantOutput::Finished(figures) => {
+                    let report = crate::DoneReport {
+                        ticks: self.ticks,
+                        end_stop_steps: 0,
+                        wall_s: 0.0,
+                        realtime: None,
+                        last_tick: figures.last_tick,
+                        refusals: figures.refusals.to_refusals(),
+                    };
+                    self.plant_figures = Some(figures);
+                    self.send(Self::status(PLANT, Role::Plant, StatusKind::Done(report)));
+                }
+                PlantOutput::Failed(error) => {
+                    let message = error.to_string();
+                    self.send(Self::status(PLANT, Role::Plant, StatusKind::Failed { message }));
+                }
+                PlantOutput::Refused(_) | PlantOutput::Notice(_) => {}
+            }
+        }
+        while let Some(output) = self.supervisor.poll(now) {
+            match output {
+                SupervisorOutput::Send(command) => self.send(Msg::Command(command)),
+                SupervisorOutput::Tick(tick) => self.recorded.push(tick),
+                SupervisorOutput::Done { .. } => {
+                    self.outcome = Some(Outcome::Done(std::mem::take(&mut self.recorded)))
+                }
+                SupervisorOutput::Failed(error) => {
+                    self.outcome = Some(Outcome::Failed(error.to_string()))
+                }
+                SupervisorOutput::Interrupted { ticks } => {
+                    self.outcome = Some(Outcome::Failed(format!("interrupted at {ticks}")))
+                }
+                SupervisorOutput::Refused(_) | SupervisorOutput::Notice(_) => {}
+            }
+        }
+    }
+
+    /// The index of the message to deliver next among those due, per `pick`.
+    fn due(&self, pick: usize) -> Option<usize> {
+        let due: Vec<usize> = (0..self.in_flight.len())
+            .filter(|&i| self.in_flight[i].0 <= self.now)
+            .collect();
+        (!due.is_empty()).then(|| due[pick % due.len()])
+    }
+
+    /// Moves the clock to the next event (a message due or a timer).
+    fn advance_clock(&mut self) {
+        let timers = [self.supervisor.timeout(), self.plant.as_ref().and_then(PlantRun::timeout)];
+        let next_message = self.in_flight.iter().map(|(at, ..)| *at).min();
+        let next = timers
+            .into_iter()
+            .flatten()
+            .chain(next_message)
+            .filter(|&t| t > self.now)
+            .min();
+        self.now = next.unwrap_or(self.now + Duration::from_millis(1)).max(self.now + Duration::from_micros(1));
+    }
+
+    /// Runs the system; `choose` picks, for each step, which due message goes
+    /// next and what the network does to it.
+    fn run(mut self, mut choose: impl FnMut(usize) -> Fate) -> (Outcome, Self) {
+        for step in 0..200_000usize {
+            self.drain();
+            if let Some(outcome) = self.outcome.clone() {
+                return (outcome, self);
+            }
+            let fate = choose(step);
+            let Some(index) = self.due(fate.pick) else {
+                self.advance_clock();
+                continue;
+            };
+            let (at, dest, msg) = self.in_flight.remove(index);
+            match fate.action {
+                Action::Deliver => self.deliver(dest, msg),
+                Action::Drop => {}
+                Action::Duplicate => {
+                    self.in_flight.push((at, dest, msg.clone()));
+                    self.deliver(dest, msg);
+                }
+                Action::Rogue(rogue) => {
+                    self.deliver(dest, msg);
+                    self.inject(rogue);
+                }
+            }
+        }
+        panic!("the run neither ended nor failed in 200,000 steps");
+    }
+
+    /// What a rogue or careless session sends, delivered at once.
+    fn inject(&mut self, rogue: Rogue) {
+        let tick = self.recorded.len() as u64;
+        let forged = |header: Header| Correction {
+            header,
+            dx_mm: 3.0,
+            mu_mm: 3.0,
+            sigma_mm: 0.0,
+            reward: 0.0,
+            reward_estimate: 0.0,
+            clipped: false,
+        };
+        let msg = match rogue {
+            Rogue::Correction(id) => Msg::Correction(id, forged(Header::new(ROGUE, RUN, tick))),
+            // With the holder's session: stale or future relative to the
+            // plant's tick. (The holder's session with the very tick the plant
+            // waits for is an impersonation, which only authentication stops:
+            // the secured router's access control.)
+            Rogue::StaleOrFuture(id, back) => {
+                let current = self.plant.as_ref().and_then(PlantRun::current_tick).unwrap_or(0);
+                let tick = match current.checked_sub(1) {
+                    Some(stale) if back => stale,
+                    _ => current + 1 + tick % 3,
+                };
+                Msg::Correction(id, forged(Header::new(AGENTS[id.index()], RUN, tick)))
+            }
+            Rogue::OtherRun(id) => {
+                Msg::Correction(id, forged(Header::new(AGENTS[id.index()], RUN + 1, tick)))
+            }
+            Rogue::Force(id) => Msg::Force(
+                id,
+                ForceSample {
+                    header: Header::new(ROGUE, RUN, tick),
+                    time_s: 0.0,
+                    force_n: 1e6,
+                },
+            ),
+            Rogue::Stop => Msg::Command(Command {
+                header: Header::new(ROGUE, RUN, 0),
+                kind: CommandKind::Stop {
+                    reason: "rogue".into(),
+                },
+            }),
+            Rogue::Ready(id) => Self::status(ROGUE, Role::Agent(id), StatusKind::Ready),
+            Rogue::Failed => Self::status(
+                ROGUE,
+                Role::Plant,
+                StatusKind::Failed {
+                    message: "rogue".into(),
+                },
+            ),
+            Rogue::Claim(role) => Msg::Claim(Claim {
+                role,
+                session: ROGUE,
+            }),
+            Rogue::Release(role) => Msg::Release(Claim {
+                role,
+                session: ROGUE,
+            }),
+        };
+        // Delivered at once: "future" means future when it arrives.
+        for dest in route(&msg) {
+            self.deliver(dest, msg.clone());
+        }
+    }
+}
+
+/// What the network does with the next message.
+#[derive(Debug, Clone, Copy)]
+struct Fate {
+    pick: usize,
+    action: Action,
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Action {
+    Deliver,
+    Drop,
+    Duplicate,
+    Rogue(Rogue),
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Rogue {
+    Correction(AgentId),
+    StaleOrFuture(AgentId, bool),
+    OtherRun(AgentId),
+    Force(AgentId),
+    Stop,
+    Ready(AgentId),
+    Failed,
+    Claim(Role),
+    Release(Role),
+}
+
+fn in_order(_: usize) -> Fate {
+    Fate {
+        pick: 0,
+        action: Action::Deliver,
+    }
+}
+
+fn applied(ticks: &[AssembledTick]) -> Vec<[f64; 2]> {
+    ticks.iter().map(|t| t.applied.dx_mm).collect()
+}
+
+#[test]
+fn a_lockstep_run_gives_the_direct_computation() {
+    let (outcome, _) = Sim::new(50, Clock::Lockstep).run(in_order);
+    let Outcome::Done(ticks) = outcome else {
+        panic!("{outcome:?}")
+    };
+    assert_eq!(ticks.len(), 50);
+    assert_eq!(applied(&ticks), reference(50));
+    for (k, tick) in ticks.iter().enumerate() {
+        assert_eq!(tick.state.header.tick, k as u64);
+        assert!(tick.corrections.iter().all(Option::is_some));
+        assert_eq!(tick.applied.held, [false; 2]);
+    }
+}
+
+#[test]
+fn reordering_alone_never_changes_a_lockstep_run() {
+    let mut seed = 12345u64;
+    let (outcome, _) = Sim::new(40, Clock::Lockstep).run(|_| {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        Fate {
+            pick: (seed >> 33) as usize,
+            action: Action::Deliver,
+        }
+    });
+    let Outcome::Done(ticks) = outcome else {
+        panic!("{outcome:?}")
+    };
+    assert_eq!(applied(&ticks), reference(40));
+}
+
+#[test]
+fn a_second_agent_1_before_the_start_is_refused_naming_both_sessions() {
+    let mut sim = Sim::new(10, Clock::Lockstep);
+    sim.inject(Rogue::Claim(Role::Agent(AgentId::One)));
+    let (outcome, _) = sim.run(in_order);
+    let Outcome::Failed(message) = outcome else {
+        panic!("{outcome:?}")
+    };
+    assert!(message.contains("two processes claim agent 1"), "{message}");
+    assert!(message.contains(&AGENTS[0].to_string()), "{message}");
+    assert!(message.contains(&ROGUE.to_string()), "{message}");
+}
+
+#[test]
+fn a_second_claimant_during_the_run_is_counted_and_changes_nothing() {
+    let mut injected = false;
+    let (outcome, sim) = Sim::new(30, Clock::Lockstep).run(|step| {
+        let action = if step == 60 && !injected {
+            injected = true;
+            Action::Rogue(Rogue::Claim(Role::Agent(AgentId::One)))
+        } else if step % 7 == 3 && (60..150).contains(&step) {
+            Action::Rogue(Rogue::Correction(AgentId::One))
+        } else {
+            Action::Deliver
+        };
+        Fate { pick: 0, action }
+    });
+    let Outcome::Done(ticks) = outcome else {
+        panic!("{outcome:?}")
+    };
+    assert_eq!(applied(&ticks), reference(30));
+    let plant = sim.plant_figures.expect("finished");
+    assert_eq!(plant.refusals.count("second claimant of agent 1"), 1);
+    assert!(plant.refusals.count("not the holder of agent 1") > 10);
+    assert!(sim.supervisor.refusals().count("not the holder of agent 1") > 10);
+}
+
+#[test]
+fn a_foreign_supervisors_stop_is_refused() {
+    let mut sent = false;
+    let (outcome, sim) = Sim::new(20, Clock::Lockstep).run(|step| {
+        let action = if step > 80 && !sent {
+            sent = true;
+            Action::Rogue(Rogue::Stop)
+        } else {
+            Action::Deliver
+        };
+        Fate { pick: 0, action }
+    });
+    assert!(matches!(outcome, Outcome::Done(_)), "{outcome:?}");
+    assert_eq!(
+        sim.plant_figures
+            .unwrap()
+            .refusals
+            .count("command from a session that is not the supervisor"),
+        1
+    );
+}
+
+#[test]
+fn a_lost_correction_in_lockstep_ends_the_run_naming_the_agent() {
+    let mut dropped = false;
+    let mut sim = Sim::new(20, Clock::Lockstep);
+    let mut steps = 0;
+    let outcome = loop {
+        sim.drain();
+        if let Some(outcome) = sim.outcome.clone() {
+            break outcome;
+        }
+        steps += 1;
+        assert!(steps < 100_000);
+        let Some(index) = sim.due(0) else {
+            sim.advance_clock();
+            continue;
+        };
+        let (_, dest, msg) = sim.in_flight.remove(index);
+        let victim = matches!(&msg, Msg::Correction(AgentId::Two, c) if c.header.tick == 5)
+            && dest == Dest::Plant;
+        if victim && !dropped {
+            dropped = true;
+            continue;
+        }
+        sim.deliver(dest, msg);
+    };
+    let Outcome::Failed(message) = outcome else {
+        panic!("{outcome:?}")
+    };
+    assert!(message.contains("agent 2 silent"), "{message}");
+    assert!(message.contains("tick 5"), "{message}");
+}
+
+#[test]
+fn real_time_holds_a_late_agent_at_zero_and_every_count_agrees() {
+    let mut sim = Sim::new(40, Clock::Realtime);
+    // Agent 2 answers 7 ms after each force: past the 5-ms deadline.
+    sim.answer_delay[1] = Duration::from_millis(7);
+    let (outcome, sim) = sim.run(in_order);
+    let Outcome::Done(ticks) = outcome else {
+        panic!("{outcome:?}")
+    };
+    assert_eq!(ticks.len(), 40);
+    let plant = sim.plant_figures.expect("finished");
+    assert_eq!(plant.missed_deadlines, [0, 40]);
+    assert_eq!(plant.first_missed_tick, [None, Some(0)]);
+    assert_eq!(plant.late_corrections, 40 - 1);
+    for tick in &ticks {
+        assert_eq!(tick.applied.held, [false, true]);
+        assert_eq!(tick.applied.dx_mm[1], 0.0);
+        assert_eq!(Some(tick.applied.dx_mm[0]), tick.corrections[0].map(|c| c.dx_mm));
+    }
+}
+
+#[test]
+fn real_time_with_answers_in_time_holds_nothing() {
+    let mut sim = Sim::new(30, Clock::Realtime);
+    sim.answer_delay = [Duration::from_millis(2); 2];
+    let (outcome, sim) = sim.run(in_order);
+    let Outcome::Done(ticks) = outcome else {
+        panic!("{outcome:?}")
+    };
+    assert_eq!(applied(&ticks), reference(30));
+    let plant = sim.plant_figures.expect("finished");
+    assert_eq!(plant.missed_deadlines, [0, 0]);
+    assert_eq!(plant.missed_ticks, 0);
+    assert_eq!(plant.on_time_corrections, 60);
+}
+
+#[test]
+fn a_duplicate_agent_refuses_a_start_that_names_another_holder() {
+    let mut duplicate = AgentMachine::new(AgentId::One, ROGUE);
+    let mut spec = spec(Clock::Lockstep);
+    spec.members = Members {
+        plant: PLANT,
+        agents: AGENTS,
+        supervisor: SUPERVISOR,
+    };
+    let event = duplicate.on_command(Command {
+        header: Header::new(SUPERVISOR, RUN, 0),
+        kind: CommandKind::Start(spec),
+    });
+    let AgentEvent::Fail(message) = event else {
+        panic!("{event:?}")
+    };
+    assert!(message.contains("another process holds agent 1"), "{message}");
+    assert!(message.contains(&AGENTS[0].to_string()), "{message}");
+    assert!(message.contains(&ROGUE.to_string()), "{message}");
+}
+
+#[test]
+fn an_agent_answers_only_the_plants_next_tick() {
+    let mut agent = AgentMachine::new(AgentId::Two, AGENTS[1]);
+    let mut spec = spec(Clock::Lockstep);
+    spec.members = Members {
+        plant: PLANT,
+        agents: AGENTS,
+        supervisor: SUPERVISOR,
+    };
+    let force = |sender, run, tick, force_n| ForceSample {
+        header: Header::new(sender, run, tick),
+        time_s: 0.0,
+        force_n,
+    };
+    assert!(agent.on_force(&force(PLANT, RUN, 0, 1.0)).is_err());
+    let start = agent.on_command(Command {
+        header: Header::new(SUPERVISOR, RUN, 0),
+        kind: CommandKind::Start(spec),
+    });
+    assert!(matches!(start, AgentEvent::Prepare { .. }));
+    assert_eq!(agent.prepared(3), AgentEvent::AnnounceReady { run_id: RUN });
+    for bad in [
+        force(ROGUE, RUN, 0, 1.0),
+        force(PLANT, RUN + 1, 0, 1.0),
+        force(PLANT, RUN, 1, 1.0),
+        force(PLANT, RUN, 0, f64::NAN),
+    ] {
+        assert!(agent.on_force(&bad).is_err(), "{bad:?}");
+    }
+    assert_eq!(agent.on_force(&force(PLANT, RUN, 0, 1.5)).unwrap().tick, 0);
+    assert!(agent.on_force(&force(PLANT, RUN, 0, 1.5)).is_err());
+    assert_eq!(agent.on_force(&force(PLANT, RUN, 1, 1.5)).unwrap().tick, 1);
+    assert_eq!(agent.refusals().total(), 6);
+    // The plant leaving before the last tick is a failure, after it the end.
+    assert!(matches!(agent.on_plant_left(PLANT), AgentEvent::Fail(_)));
+    assert_eq!(agent.on_plant_left(ROGUE), AgentEvent::Nothing);
+    assert!(agent.on_force(&force(PLANT, RUN, 2, 1.5)).is_ok());
+    assert_eq!(agent.on_plant_left(PLANT), AgentEvent::Exit);
+}
+
+#[test]
+fn interrupting_the_supervisor_sends_a_stop_and_reports_the_ticks_recorded() {
+    let now = Instant::now();
+    let mut sup = SupervisorRun::new(
+        SupervisorSetup {
+            session: SUPERVISOR,
+            run_id: RUN,
+            spec: spec(Clock::Lockstep),
+            ticks: 10,
+            wait: Duration::from_secs(1),
+            stall: Duration::from_secs(1),
+            start_every: Duration::from_millis(250),
+        },
+        Membership::default(),
+        now,
+    );
+    sup.interrupt("interrupted");
+    let Some(SupervisorOutput::Send(Command {
+        kind: CommandKind::Stop { reason },
+        ..
+    })) = sup.poll(now)
+    else {
+        panic!("no stop")
+    };
+    assert_eq!(reason, "interrupted");
+    assert_eq!(sup.poll(now), Some(SupervisorOutput::Interrupted { ticks: 0 }));
+    assert!(sup.is_over());
+}
+
+#[test]
+fn waiting_for_members_too_long_names_the_missing() {
+    let now = Instant::now();
+    let mut sup = SupervisorRun::new(
+        SupervisorSetup {
+            session: SUPERVISOR,
+            run_id: RUN,
+            spec: spec(Clock::Lockstep),
+            ticks: 10,
+            wait: Duration::from_secs(1),
+            stall: Duration::from_secs(1),
+            start_every: Duration::from_millis(250),
+        },
+        Membership::default(),
+        now,
+    );
+    sup.handle(
+        SupervisorInput::Claim(Claim {
+            role: Role::Plant,
+            session: PLANT,
+        }),
+        now,
+    );
+    assert_eq!(sup.poll(now + Duration::from_millis(500)), None);
+    let Some(SupervisorOutput::Failed(error)) = sup.poll(now + Duration::from_secs(2)) else {
+        panic!("no failure")
+    };
+    let text = error.to_string();
+    assert!(text.contains("agent 1, agent 2"), "{text}");
+    assert!(!text.contains("plant"), "{text}");
+}
+
+fn fates() -> impl Strategy<Value = Vec<(usize, u8, u8)>> {
+    proptest::collection::vec((0usize..64, 0u8..100, 0u8..20), 0..4000)
+}
+
+fn fate_of((pick, roll, which): (usize, u8, u8), drops: bool) -> Fate {
+    let id = if which % 2 == 0 { AgentId::One } else { AgentId::Two };
+    let action = match roll {
+        0..=1 if drops => Action::Drop,
+        2..=4 => Action::Duplicate,
+        5..=9 => Action::Rogue(match which / 2 {
+            0 => Rogue::Correction(id),
+            1 => Rogue::StaleOrFuture(id, true),
+            2 => Rogue::StaleOrFuture(id, false),
+            3 => Rogue::OtherRun(id),
+            4 => Rogue::Force(id),
+            5 => Rogue::Stop,
+            6 => Rogue::Ready(id),
+            7 => Rogue::Failed,
+            8 => Rogue::Claim(Role::Agent(id)),
+            _ => Rogue::Release(Role::Agent(id)),
+        }),
+        _ => Action::Deliver,
+    };
+    Fate { pick, action }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 128, ..ProptestConfig::default() })]
+
+    /// Reordering, duplicates and rogue sessions: a lockstep run either gives
+    /// the direct computation or stops with a named error; never another result.
+    #[test]
+    fn lockstep_gives_the_reference_or_a_named_error(fates in fates()) {
+        let mut fates = fates.into_iter();
+        let (outcome, _) = Sim::new(25, Clock::Lockstep)
+            .run(|_| fates.next().map_or(in_order(0), |f| fate_of(f, false)));
+        match outcome {
+            Outcome::Done(ticks) => prop_assert_eq!(applied(&ticks), reference(25)),
+            Outcome::Failed(message) => prop_assert!(
+                message.contains("claim") || message.contains("went away"),
+                "only a rogue claim may stop a run without drops: {}", message
+            ),
+        }
+    }
+
+    /// With drops too, the run still never gives another result.
+    #[test]
+    fn lockstep_with_drops_never_gives_another_result(fates in fates()) {
+        let mut fates = fates.into_iter();
+        let (outcome, _) = Sim::new(25, Clock::Lockstep)
+            .run(|_| fates.next().map_or(in_order(0), |f| fate_of(f, true)));
+        match outcome {
+            Outcome::Done(ticks) => prop_assert_eq!(applied(&ticks), reference(25)),
+            Outcome::Failed(message) => prop_assert!(!message.is_empty()),
+        }
+    }
+
+    /// Real time under the same network: no panic, every tick recorded once and
+    /// in order, and a held correction is always 0.
+    #[test]
+    fn real_time_records_every_tick_once(fates in fates(), delay_ms in 0u64..9) {
+        let mut fates = fates.into_iter();
+        let mut sim = Sim::new(25, Clock::Realtime);
+        sim.answer_delay[1] = Duration::from_millis(delay_ms);
+        let (outcome, _) = sim.run(|_| fates.next().map_or(in_order(0), |f| fate_of(f, true)));
+        if let Outcome::Done(ticks) = outcome {
+            prop_assert_eq!(ticks.len(), 25);
+            for (k, tick) in ticks.iter().enumerate() {
+                prop_assert_eq!(tick.state.header.tick, k as u64);
+                for i in 0..2 {
+                    if tick.applied.held[i] {
+                        prop_assert_eq!(tick.applied.dx_mm[i], 0.0);
+                    }
+                }
+            }
+        }
+    }
+}
