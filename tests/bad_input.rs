@@ -7,7 +7,9 @@
 mod common;
 
 use common::{free_port, snoop_run_id, Children, AGENT, HMC, PLANT};
-use hmc_protocol::{AgentId, Correction, ForceSample, Header, Keys, Message, PROTOCOL_VERSION};
+use hmc_protocol::{
+    AgentId, Correction, ForceSample, Header, Keys, Members, Message, SessionId, PROTOCOL_VERSION,
+};
 use std::process::{Command as Process, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -18,10 +20,15 @@ use zenoh::Wait;
 /// supervisor's start command) and the plant's current tick (snooped from its
 /// state). A rogue that forges the *next* tick of the right run is not bad
 /// input but an impostor: only the network's access control can refuse it.
-fn bad_corrections(run_id: u64, tick: u64) -> Vec<(&'static str, Vec<u8>)> {
-    let correction = |run_id, tick, dx_mm: f64| {
+fn bad_corrections(
+    run_id: u64,
+    tick: u64,
+    holder: SessionId,
+    rogue: SessionId,
+) -> Vec<(&'static str, Vec<u8>)> {
+    let from = |sender, run_id, tick, dx_mm: f64| {
         Correction {
-            header: Header::new(run_id, tick),
+            header: Header::new(sender, run_id, tick),
             dx_mm,
             mu_mm: 0.0,
             sigma_mm: 0.0,
@@ -31,6 +38,7 @@ fn bad_corrections(run_id: u64, tick: u64) -> Vec<(&'static str, Vec<u8>)> {
         }
         .encode()
     };
+    let correction = |run_id, tick, dx_mm| from(holder, run_id, tick, dx_mm);
     let stale = tick.saturating_sub(5);
     let mut other_version = correction(run_id, tick, 1.0);
     other_version[0] = (PROTOCOL_VERSION + 1) as u8;
@@ -44,13 +52,15 @@ fn bad_corrections(run_id: u64, tick: u64) -> Vec<(&'static str, Vec<u8>)> {
         ("NaN", correction(run_id, tick, f64::NAN)),
         ("infinite", correction(run_id, tick, f64::INFINITY)),
         ("outside the envelope", correction(run_id, tick, 50.0)),
+        ("not the holder", from(rogue, run_id, tick, 1.0)),
+        ("not the holder, next tick", from(rogue, run_id, tick + 1, 1.0)),
     ]
 }
 
-fn bad_forces(run_id: u64, tick: u64) -> Vec<(&'static str, Vec<u8>)> {
+fn bad_forces(run_id: u64, tick: u64, plant: SessionId) -> Vec<(&'static str, Vec<u8>)> {
     let force = |run_id, tick, force_n| {
         ForceSample {
-            header: Header::new(run_id, tick),
+            header: Header::new(plant, run_id, tick),
             time_s: 0.0,
             force_n,
         }
@@ -62,6 +72,15 @@ fn bad_forces(run_id: u64, tick: u64) -> Vec<(&'static str, Vec<u8>)> {
         ("stale tick", force(run_id, tick.saturating_sub(5), 1.0)),
         ("future tick", force(run_id, tick + 1000, 1.0)),
         ("NaN force", force(run_id, tick + 1, f64::NAN)),
+        (
+            "not the plant",
+            ForceSample {
+                header: Header::new(SessionId(0xbad), run_id, tick + 1),
+                time_s: 0.0,
+                force_n: 1.0,
+            }
+            .encode(),
+        ),
     ]
 }
 
@@ -110,7 +129,7 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
         .insert_json5("scouting/multicast/enabled", "false")
         .unwrap();
     let session = zenoh::open(config).wait().unwrap();
-    let (_snoop, run_id) = snoop_run_id(&session, &keys);
+    let (_snoop, snoop) = snoop_run_id(&session, &keys);
     let current_tick = Arc::new(AtomicU64::new(0));
     let seen = current_tick.clone();
     let _state = session
@@ -144,23 +163,28 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
     let mut sent = 0u64;
     while children.0[3].try_wait().unwrap().is_none() {
         assert!(started.elapsed() < Duration::from_secs(60), "the run hangs");
-        let id = run_id.load(Ordering::SeqCst);
-        let tick = current_tick.load(Ordering::SeqCst);
+        let (id, tick) = (snoop.run_id(), current_tick.load(Ordering::SeqCst));
+        let Some(Members { plant, agents, .. }) = snoop.members() else {
+            std::thread::sleep(Duration::from_millis(1));
+            continue;
+        };
         if tick < 10 {
             // Until the run is under way, a stale tick cannot be told from the next one.
             std::thread::sleep(Duration::from_millis(1));
             continue;
         }
-        for (_, payload) in bad_corrections(id, tick) {
-            for agent in [1, 2] {
+        for agent in AgentId::BOTH {
+            let holder = agents[agent.index()];
+            let rogue = agents[agent.other().index()];
+            for (_, payload) in bad_corrections(id, tick, holder, rogue) {
                 session
-                    .put(keys.correction(agent), payload.clone())
+                    .put(keys.correction(agent), payload)
                     .wait()
                     .unwrap();
                 sent += 1;
             }
         }
-        for (_, payload) in bad_forces(id, tick) {
+        for (_, payload) in bad_forces(id, tick, plant) {
             session.put(keys.force(AgentId::One), payload).wait().unwrap();
             sent += 1;
         }
@@ -201,6 +225,7 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
         "other run",
         "future tick",
         "outside the envelope",
+        "not the holder of agent 1",
     ] {
         let lines = plant_log
             .lines()

@@ -361,7 +361,7 @@ fn a_session_of_the_wrong_role_can_neither_act_as_agent_1_nor_read_its_force() {
         .concat(),
     )
     .unwrap();
-    let (_commands, run_id) = snoop_run_id(&session, &keys);
+    let (_commands, snoop) = snoop_run_id(&session, &keys);
     let tick = Arc::new(AtomicU64::new(0));
     let own_forces = Arc::new(AtomicU64::new(0));
     let stolen_forces = Arc::new(AtomicU64::new(0));
@@ -397,7 +397,7 @@ fn a_session_of_the_wrong_role_can_neither_act_as_agent_1_nor_read_its_force() {
     .unwrap();
     let mixed_forces = Arc::new(AtomicU64::new(0));
     let mut mixed_subscribers = Vec::new();
-    for actuator in [1, 2] {
+    for actuator in AgentId::BOTH {
         let heard = mixed_forces.clone();
         mixed_subscribers.push(
             mixed
@@ -433,10 +433,12 @@ fn a_session_of_the_wrong_role_can_neither_act_as_agent_1_nor_read_its_force() {
             started.elapsed() < Duration::from_secs(60),
             "the secured run hangs"
         );
-        let (run, now) = (run_id.load(Ordering::SeqCst), tick.load(Ordering::SeqCst));
-        if run != 0 {
+        let (run, now) = (snoop.run_id(), tick.load(Ordering::SeqCst));
+        // The forgery carries agent 1's own session: only the access control
+        // can tell it from agent 1's corrections.
+        if let (true, Some(members)) = (run != 0, snoop.members()) {
             let forgery = Correction {
-                header: Header::new(run, now),
+                header: Header::new(members.agents[0], run, now),
                 dx_mm: 5.0,
                 mu_mm: 5.0,
                 sigma_mm: 0.0,

@@ -80,28 +80,48 @@ impl Drop for Children {
     }
 }
 
-/// The run id of the latest start command the supervisor sent, as `session` hears
-/// it (0 until one is heard); the subscriber lives as long as the returned handle.
+/// What a snooping session heard of the latest start command of the supervisor.
+#[derive(Default)]
+pub struct Snoop {
+    run_id: AtomicU64,
+    members: std::sync::Mutex<Option<hmc_protocol::Members>>,
+}
+
+impl Snoop {
+    /// The run id (0 until a start was heard).
+    pub fn run_id(&self) -> u64 {
+        self.run_id.load(Ordering::SeqCst)
+    }
+
+    /// The sessions the start names as the run's members.
+    pub fn members(&self) -> Option<hmc_protocol::Members> {
+        *self.members.lock().unwrap()
+    }
+}
+
+/// The latest start command the supervisor sent, as `session` hears it; the
+/// subscriber lives as long as the returned handle.
 pub fn snoop_run_id(
     session: &zenoh::Session,
     keys: &hmc_protocol::Keys,
-) -> (zenoh::pubsub::Subscriber<()>, Arc<AtomicU64>) {
+) -> (zenoh::pubsub::Subscriber<()>, Arc<Snoop>) {
     use hmc_protocol::{Command, CommandKind, Message};
     use zenoh::Wait;
-    let run_id = Arc::new(AtomicU64::new(0));
-    let seen = run_id.clone();
+    let snoop = Arc::new(Snoop::default());
+    let seen = snoop.clone();
     let subscriber = session
         .declare_subscriber(keys.command())
         .callback(move |sample| {
             if let Ok(Command {
                 header,
-                kind: CommandKind::Start(_),
+                kind: CommandKind::Start(spec),
             }) = Command::decode(&sample.payload().to_bytes())
             {
-                seen.store(header.run_id, Ordering::SeqCst);
+                *seen.members.lock().unwrap() = Some(spec.members);
+                seen.run_id.store(header.run_id, Ordering::SeqCst);
             }
         })
         .wait()
         .unwrap();
-    (subscriber, run_id)
+    (subscriber, snoop)
 }

@@ -1,25 +1,29 @@
 //! An agent process: one RLNN that hears only its own actuator's force sensor
-//! and publishes only its own trajectory correction.
+//! and publishes only its own trajectory correction. Which commands to follow
+//! and which force samples to answer is decided by the protocol's
+//! [`AgentMachine`]; the learning is the agent library's.
 
 use crate::checkpoints;
 use crate::cli::ConfigArgs;
+use crate::lifecycle;
 use crate::net::{self, ZenohArgs};
-use crate::rejects::Rejects;
+use crate::plant_node::SIGNAL_POLL;
+use crate::wire;
 use anyhow::{bail, Context};
 use clap::Args;
 use hmc_agent::{Agent, AgentId};
 use hmc_config::Config;
+use hmc_protocol::machine::{AgentEvent, AgentMachine};
 use hmc_protocol::{
-    AgentStart, Command, CommandKind, Correction, ForceSample, Header, Keys, Role, Status,
+    AgentStart, Command, Correction, ForceSample, Header, Keys, Role, RunSpec, SessionId, Status,
     StatusKind,
 };
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{self, RecvTimeoutError};
-use std::sync::{Arc, Mutex};
-use std::time::Duration;
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
 use zenoh::pubsub::Publisher;
-use zenoh::sample::SampleKind;
-use zenoh::{Session, Wait};
+use zenoh::Session;
 
 /// Arguments of `hmc-agent`.
 #[derive(Debug, Args)]
@@ -43,31 +47,66 @@ pub struct AgentArgs {
     pub save_weights: Option<PathBuf>,
 }
 
-/// Writes the checkpoint of `agent` to `path`, if one was asked for.
-fn save_checkpoint(path: Option<&Path>, agent: &Agent) -> anyhow::Result<()> {
-    if let Some(path) = path {
-        checkpoints::save(path, agent)?;
-        tracing::info!(path = %path.display(), "checkpoint written");
-    }
-    Ok(())
-}
-
 /// What reaches the agent's main thread.
 enum Event {
     Command(Command),
-    PlantLeft,
+    PlantLeft(SessionId),
+    Malformed(String, String),
 }
 
-/// The run an agent takes part in.
-struct ActiveRun {
-    run_id: u64,
+/// The learner of the run taken part in.
+struct Learner {
     config: Config,
     agent: Agent,
-    last_tick: Option<u64>,
+}
+
+/// What the force callback and the main thread share.
+struct Shared {
+    machine: AgentMachine,
+    learner: Option<Learner>,
+}
+
+/// The agent's Zenoh endpoints and state.
+struct AgentIo {
+    id: AgentId,
+    session: SessionId,
+    correction: Publisher<'static>,
+    status: Publisher<'static>,
+    shared: Mutex<Shared>,
+}
+
+impl AgentIo {
+    fn lock(&self) -> MutexGuard<'_, Shared> {
+        // A panic elsewhere cannot leave the shared state half-updated in a way
+        // that matters more than stopping: take it as it is.
+        self.shared.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn report(&self, run_id: u64, kind: StatusKind) -> anyhow::Result<()> {
+        net::put(
+            &self.status,
+            &Status {
+                header: Header::new(self.session, run_id, 0),
+                role: Role::Agent(self.id),
+                kind,
+            },
+        )
+    }
+}
+
+fn log_event(event: &AgentEvent) {
+    if let AgentEvent::Refused(refused) = event {
+        tracing::warn!(
+            cause = refused.cause,
+            "refused a sample: {} (further ones with this cause are only counted)",
+            refused.detail
+        );
+    }
 }
 
 /// Runs the agent process until the supervisor says stop.
 pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
+    lifecycle::install()?;
     let id = args.id;
     let own_config = args.config.project_config_if_given()?;
     let mut loaded = match &args.load_weights {
@@ -83,264 +122,224 @@ pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
     };
     let session = args.zenoh.open(args.config.zenoh_file()?)?;
     let keys = args.zenoh.keys();
-    let correction = Arc::new(net::declare_publisher::<Correction>(
-        &session,
-        keys.correction(id),
-    )?);
-    let status = net::declare_publisher::<Status>(&session, keys.status(Role::Agent(id)))?;
-    let active: Arc<Mutex<Option<ActiveRun>>> = Arc::new(Mutex::new(None));
-    let rejects = Arc::new(Rejects::default());
-    let (tx, events) = mpsc::channel();
-
-    subscribe_force(&session, &keys, id, &active, &correction, &rejects)?;
-    let commands = tx.clone();
-    net::subscribe(
-        &session,
-        keys.command(),
-        &rejects,
-        move |command: Command| drop(commands.send(Event::Command(command))),
-    )?;
-    session
-        .liveliness()
-        .declare_subscriber(keys.alive(Role::Plant))
-        .callback(move |sample| {
-            if sample.kind() == SampleKind::Delete {
-                drop(tx.send(Event::PlantLeft));
-            }
-        })
-        .background()
-        .wait()
-        .map_err(|e| anyhow::anyhow!("cannot watch the plant's liveliness: {e}"))?;
-    let _alive = net::declare_alive(&session, keys.alive(Role::Agent(id)))?;
-    tracing::info!(
+    let me = wire::session_id(&session);
+    let io = Arc::new(AgentIo {
         id,
+        session: me,
+        correction: net::declare_publisher::<Correction>(&session, keys.correction(id))?,
+        status: net::declare_publisher::<Status>(&session, keys.status(Role::Agent(id)))?,
+        shared: Mutex::new(Shared {
+            machine: AgentMachine::new(id, me),
+            learner: None,
+        }),
+    });
+    let events = declare(&session, &keys, &io)?;
+    let _alive = net::declare_alive(&session, keys.alive(Role::Agent(id), me))?;
+    tracing::info!(
+        %id,
         namespace = keys.namespace(),
+        session = %me,
         "agent up, waiting for the supervisor"
     );
 
     let wait = Duration::from_secs_f64(args.wait_timeout);
-    let report = |run_id: u64, kind: StatusKind| {
-        net::put(
-            &status,
-            &Status {
-                header: Header::new(run_id, 0),
-                role: Role::Agent(id),
-                kind,
-            },
-        )
-    };
-    let result = (|| loop {
-        let event = match events.recv_timeout(wait) {
+    let save = args.save_weights.as_deref();
+    let mut idle_since = Instant::now();
+    let result = loop {
+        if let Err(interrupt) = lifecycle::check() {
+            let run_id = io.lock().machine.run_id();
+            if let Some(run_id) = run_id {
+                let message = format!("agent {id}: {interrupt}");
+                io.report(run_id, StatusKind::Failed { message }).ok();
+            }
+            break Err(interrupt.into());
+        }
+        let event = match events.recv_timeout(SIGNAL_POLL) {
             Ok(event) => event,
             // During a run, commands are rare (the plant's departure is watched
             // instead); the timeout bounds only the wait for a run to begin.
-            Err(RecvTimeoutError::Timeout) if active.lock().expect("agent lock").is_some() => {
-                continue
-            }
             Err(RecvTimeoutError::Timeout) => {
-                bail!(
-                    "no command from the supervisor within {:.0} s",
-                    wait.as_secs_f64()
-                )
+                if io.lock().machine.run_id().is_none() && idle_since.elapsed() > wait {
+                    break Err(anyhow::anyhow!(
+                        "no command from the supervisor within {:.0} s",
+                        wait.as_secs_f64()
+                    ));
+                }
+                continue;
             }
-            Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh session closed"),
+            Err(RecvTimeoutError::Disconnected) => break Err(anyhow::anyhow!("the Zenoh session closed")),
         };
-        match event {
-            Event::PlantLeft => {
-                let running = active.lock().expect("agent lock").as_ref().map(|run| {
-                    let ticks = run.config.trial.ticks(run.config.plant.control_rate_hz);
-                    (
-                        run.run_id,
-                        run.last_tick,
-                        run.last_tick.is_some_and(|t| t + 1 >= ticks),
-                    )
-                });
-                match running {
-                    // The plant leaves after the last tick of a finished run: normal.
-                    Some((run_id, _, true)) => {
-                        tracing::info!(id, run_id, "the plant finished its run and left: exiting");
-                        if let Some(run) = active.lock().expect("agent lock").as_ref() {
-                            save_checkpoint(args.save_weights.as_deref(), &run.agent)?;
-                        }
-                        return Ok(());
-                    }
-                    Some((run_id, tick, false)) => {
-                        report(
-                            run_id,
-                            StatusKind::Failed {
-                                message: format!("agent {id}: the plant went away"),
-                            },
-                        )
-                        .ok();
-                        bail!(
-                            "the plant went away during run {run_id} (last force at tick {tick:?})"
-                        );
-                    }
-                    None => {}
-                }
+        idle_since = Instant::now();
+        let event = {
+            let mut shared = io.lock();
+            match event {
+                Event::Command(command) => shared.machine.on_command(command),
+                Event::PlantLeft(session) => shared.machine.on_plant_left(session),
+                Event::Malformed(cause, detail) => shared.machine.refuse(&cause, || detail),
             }
-            Event::Command(Command {
-                kind: CommandKind::Stop { reason },
-                ..
-            }) => {
-                if let Some(run) = active.lock().expect("agent lock").as_ref() {
-                    save_checkpoint(args.save_weights.as_deref(), &run.agent)?;
-                }
-                // A stop with a reason ends work that failed elsewhere.
-                if !reason.is_empty() {
-                    bail!("stopped by the supervisor: {reason}");
-                }
-                tracing::info!(id, "stop: exiting");
-                return Ok(());
-            }
-            Event::Command(Command {
-                kind: CommandKind::Go,
-                ..
-            }) => {}
-            Event::Command(Command {
-                header,
-                kind: CommandKind::Start(spec),
-            }) => {
-                if active
-                    .lock()
-                    .expect("agent lock")
-                    .as_ref()
-                    .is_some_and(|run| run.run_id == header.run_id)
-                {
-                    // A repeated start for the run already prepared: announce again.
-                    report(header.run_id, StatusKind::Ready)?;
-                    continue;
-                }
-                let config = Config::from_toml(&spec.config_toml)
-                    .context("the supervisor's configuration")?;
-                if let Some(own) = &own_config {
-                    if own.agent != config.agent {
-                        let message = format!("agent {id}: the supervisor's [agent] configuration differs from this agent's --config");
-                        report(
-                            header.run_id,
-                            StatusKind::Failed {
-                                message: message.clone(),
-                            },
-                        )
-                        .ok();
-                        bail!(message);
-                    }
-                }
-                let previous = active.lock().expect("agent lock").take();
-                if let Some(run) = &previous {
-                    save_checkpoint(args.save_weights.as_deref(), &run.agent)?;
-                }
-                let agent = match spec.agents {
-                    AgentStart::Fresh => match loaded.take() {
-                        Some(agent) => {
-                            tracing::info!(id, "starting from the checkpoint of --load-weights");
-                            agent
-                        }
-                        None => Agent::for_trial(&config.agent, config.trial.seed, id),
-                    },
-                    AgentStart::Continue => match previous {
-                        Some(run) if run.agent.params() == &config.agent => run.agent,
-                        other => {
-                            let message = format!(
-                                "agent {id}: asked to continue, but {}",
-                                if other.is_some() {
-                                    "the [agent] settings changed since the previous run"
-                                } else {
-                                    "this process has run nothing yet"
-                                }
-                            );
-                            report(
-                                header.run_id,
-                                StatusKind::Failed {
-                                    message: message.clone(),
-                                },
-                            )
-                            .ok();
-                            bail!(message);
-                        }
-                    },
-                };
-                *active.lock().expect("agent lock") = Some(ActiveRun {
-                    run_id: header.run_id,
-                    config,
-                    agent,
-                    last_tick: None,
-                });
-                net::wait_matching(&correction, Duration::from_secs(10))?;
-                report(header.run_id, StatusKind::Ready)?;
-                tracing::info!(id, run_id = header.run_id, "ready");
-            }
+        };
+        match follow(&io, event, &mut loaded, own_config.as_ref(), save) {
+            Ok(true) => continue,
+            Ok(false) => break Ok(()),
+            Err(error) => break Err(error),
         }
-    })();
-    rejects.log_summary(&format!("agent {id}"));
-    if result.is_err() {
+    };
+    for refusal in io.lock().machine.refusals().to_refusals() {
+        tracing::warn!(cause = refusal.cause, count = refusal.count, "refused samples");
+    }
+    if let Err(error) = &result {
+        tracing::error!("{error:#}");
         std::thread::sleep(Duration::from_millis(200));
     }
     result
 }
 
-/// The fast path: each force sample is answered inside the subscriber callback.
-fn subscribe_force(
+/// Carries out what the machine decided; `false` when the process ends normally.
+fn follow(
+    io: &AgentIo,
+    mut event: AgentEvent,
+    loaded: &mut Option<Agent>,
+    own_config: Option<&Config>,
+    save: Option<&Path>,
+) -> anyhow::Result<bool> {
+    loop {
+        log_event(&event);
+        event = match event {
+            AgentEvent::Prepare { run_id, spec } => {
+                match prepare(io, &spec, loaded, own_config, save) {
+                    Ok(ticks) => io.lock().machine.prepared(ticks),
+                    Err(error) => {
+                        let message = format!("agent {}: {error:#}", io.id);
+                        io.report(run_id, StatusKind::Failed { message }).ok();
+                        return Err(error);
+                    }
+                }
+            }
+            AgentEvent::AnnounceReady { run_id } => {
+                io.report(run_id, StatusKind::Ready)?;
+                tracing::info!(id = %io.id, run_id, "ready");
+                return Ok(true);
+            }
+            AgentEvent::Exit => {
+                save_checkpoint(io, save)?;
+                tracing::info!(id = %io.id, "exiting");
+                return Ok(false);
+            }
+            AgentEvent::Fail(message) => {
+                save_checkpoint(io, save)?;
+                bail!(message);
+            }
+            AgentEvent::Refused(_) | AgentEvent::Nothing => return Ok(true),
+        };
+    }
+}
+
+/// Builds the learner of a new run; returns the run's ticks.
+fn prepare(
+    io: &AgentIo,
+    spec: &RunSpec,
+    loaded: &mut Option<Agent>,
+    own_config: Option<&Config>,
+    save: Option<&Path>,
+) -> anyhow::Result<u64> {
+    let id = io.id;
+    let config = Config::from_toml(&spec.config_toml).context("the supervisor's configuration")?;
+    if own_config.is_some_and(|own| own.agent != config.agent) {
+        bail!("the supervisor's [agent] configuration differs from this agent's --config");
+    }
+    save_checkpoint(io, save)?;
+    let previous = io.lock().learner.take();
+    let agent = match spec.agents {
+        AgentStart::Fresh => match loaded.take() {
+            Some(agent) => {
+                tracing::info!(%id, "starting from the checkpoint of --load-weights");
+                agent
+            }
+            None => Agent::for_trial(&config.agent, config.trial.seed, id),
+        },
+        AgentStart::Continue => match previous {
+            Some(run) if run.agent.params() == &config.agent => run.agent,
+            Some(_) => bail!("asked to continue, but the [agent] settings changed since the previous run"),
+            None => bail!("asked to continue, but this process has run nothing yet"),
+        },
+    };
+    let ticks = config.trial.ticks(config.plant.control_rate_hz);
+    io.lock().learner = Some(Learner { config, agent });
+    net::wait_matching(&io.correction, Duration::from_secs(10))?;
+    Ok(ticks)
+}
+
+/// Writes the checkpoint of the current learner, if one was asked for.
+fn save_checkpoint(io: &AgentIo, path: Option<&Path>) -> anyhow::Result<()> {
+    let Some(path) = path else {
+        return Ok(());
+    };
+    if let Some(learner) = io.lock().learner.as_ref() {
+        checkpoints::save(path, &learner.agent)?;
+        tracing::info!(path = %path.display(), "checkpoint written");
+    }
+    Ok(())
+}
+
+/// Subscribes to the commands, the plant's liveliness and (the fast path,
+/// answered inside the callback) the agent's own force sensor.
+fn declare(
     session: &Session,
     keys: &Keys,
-    id: AgentId,
-    active: &Arc<Mutex<Option<ActiveRun>>>,
-    correction: &Arc<Publisher<'static>>,
-    rejects: &Arc<Rejects>,
-) -> anyhow::Result<()> {
-    let active = active.clone();
-    let correction = correction.clone();
-    let rejects = rejects.clone();
-    session
-        .declare_subscriber(keys.force(id))
-        .callback(move |sample| {
-            let force = match net::decode::<ForceSample>(&sample) {
-                Ok(force) => force,
-                Err(error) => return rejects.reject("malformed force", error),
-            };
-            let mut guard = active.lock().expect("agent lock");
-            let Some(run) = guard.as_mut() else {
-                return rejects.reject(
-                    "no run",
-                    format!("force for run {} before any start", force.header.run_id),
-                );
-            };
-            let tick = force.header.tick;
-            if force.header.run_id != run.run_id {
-                return rejects.reject(
-                    "other run",
-                    format!("run {} instead of {}", force.header.run_id, run.run_id),
-                );
-            }
-            // The plant publishes every tick once, in order: anything but the
-            // next tick is refused (a stale or a future one).
-            let expected = run.last_tick.map_or(0, |last| last + 1);
-            if tick < expected {
-                return rejects.reject("stale tick", format!("tick {tick}, expected {expected}"));
-            }
-            if tick > expected {
-                return rejects.reject("future tick", format!("tick {tick}, expected {expected}"));
-            }
-            if !force.force_n.is_finite() {
-                return rejects.reject(
-                    "non-finite force",
-                    format!("F = {} at tick {tick}", force.force_n),
-                );
-            }
-            run.last_tick = Some(tick);
-            let mode = run
-                .config
-                .trial
-                .mode_at_tick(tick, run.config.plant.control_rate_hz);
-            let output = run.agent.step(force.force_n, mode);
-            let message = Correction::new(Header::new(run.run_id, tick), &output);
-            drop(guard);
-            if let Err(error) = net::put(&correction, &message) {
+    io: &Arc<AgentIo>,
+) -> anyhow::Result<mpsc::Receiver<Event>> {
+    let (tx, events) = mpsc::channel();
+    let commands = tx.clone();
+    net::subscribe_decoded(session, keys.command(), move |command: Result<Command, _>| {
+        let event = match command {
+            Ok(command) => Event::Command(command),
+            Err(error) => Event::Malformed("malformed Command".into(), error.to_string()),
+        };
+        drop(commands.send(event));
+    })?;
+    net::watch_claims(session, keys, keys.alive_of(Role::Plant), false, move |claim| {
+        let event = match claim {
+            Ok((claim, false)) => Event::PlantLeft(claim.session),
+            Ok((_, true)) => return,
+            Err(why) => Event::Malformed("foreign liveliness token".into(), why),
+        };
+        drop(tx.send(event));
+    })?;
+    let io = io.clone();
+    net::subscribe_decoded(session, keys.force(io.id), move |force: Result<ForceSample, _>| {
+        if let Some(correction) = answer(&io, force) {
+            if let Err(error) = net::put(&io.correction, &correction) {
                 tracing::error!("{error:#}");
             }
-        })
-        .background()
-        .wait()
-        .map_err(|e| anyhow::anyhow!("cannot subscribe to force {id}: {e}"))?;
-    Ok(())
+        }
+    })?;
+    Ok(events)
+}
+
+/// The correction that answers a force sample, if the machine accepts it.
+fn answer(io: &AgentIo, force: Result<ForceSample, hmc_protocol::DecodeError>) -> Option<Correction> {
+    let mut shared = io.lock();
+    let shared = &mut *shared;
+    let force = match force {
+        Ok(force) => force,
+        Err(error) => {
+            log_event(&shared.machine.refuse("malformed ForceSample", || error.to_string()));
+            return None;
+        }
+    };
+    let answer = match shared.machine.on_force(&force) {
+        Ok(answer) => answer,
+        Err(event) => {
+            log_event(&event);
+            return None;
+        }
+    };
+    let learner = shared.learner.as_mut()?;
+    let mode = learner
+        .config
+        .trial
+        .mode_at_tick(answer.tick, learner.config.plant.control_rate_hz);
+    let output = learner.agent.step(answer.force_n, mode);
+    let header = Header::new(io.session, answer.run_id, answer.tick);
+    Some(wire::correction(header, &output))
 }

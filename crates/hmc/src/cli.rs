@@ -90,13 +90,15 @@ impl ConfigArgs {
     }
 }
 
-/// Logs through `tracing` to stderr; `RUST_LOG` filters (default `info`).
+/// Logs through `tracing` to stderr, coloured only on a terminal; `RUST_LOG`
+/// filters (default `info`).
 pub fn init_logging() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
     tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
 }
 

@@ -442,7 +442,7 @@ mod tests {
     #[test]
     fn lines_of_known_unknown_and_broken_samples() {
         let force = ForceSample {
-            header: Header::new(1, 5),
+            header: Header::new(hmc_protocol::SessionId(1), 1, 5),
             time_s: 0.05,
             force_n: 2.5,
         };

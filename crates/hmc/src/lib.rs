@@ -23,4 +23,5 @@ pub mod router;
 pub mod rows;
 pub mod run_args;
 pub mod supervisor_node;
+pub mod wire;
 pub mod workers;

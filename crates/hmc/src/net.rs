@@ -3,12 +3,12 @@
 
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
-use hmc_protocol::{DecodeError, Keys, Message, DEFAULT_NAMESPACE};
+use hmc_protocol::{AliveKey, Claim, DecodeError, Keys, Message, DEFAULT_NAMESPACE};
 use std::path::Path;
 use std::time::{Duration, Instant};
 use zenoh::pubsub::Publisher;
 use zenoh::qos::{CongestionControl, Priority};
-use zenoh::sample::Sample;
+use zenoh::sample::{Sample, SampleKind};
 use zenoh::{Session, Wait};
 
 /// Zenoh session mode.
@@ -203,6 +203,50 @@ pub fn declare_alive(
         .wait()
         .map_err(|e| anyhow::anyhow!("cannot declare liveliness token {key}: {e}"))
         .context("liveliness")
+}
+
+/// Subscribes to `key` in the background: every sample goes to `deliver`,
+/// decoded as `M` or with the reason it does not decode.
+pub fn subscribe_decoded<M: Message>(
+    session: &Session,
+    key: String,
+    deliver: impl Fn(Result<M, DecodeError>) + Send + Sync + 'static,
+) -> anyhow::Result<()> {
+    session
+        .declare_subscriber(key.clone())
+        .callback(move |sample| deliver(decode::<M>(&sample)))
+        .background()
+        .wait()
+        .map_err(|e| anyhow::anyhow!("cannot subscribe to {key}: {e}"))
+}
+
+/// Watches the liveliness tokens matching `key_expr` in the background (those
+/// alive already first, if `history`): each claim of a role goes to `deliver`
+/// with `true` when it appears and `false` when it goes, a foreign key with
+/// the reason it is one. Tokens of the Monte Carlo work are passed over.
+pub fn watch_claims(
+    session: &Session,
+    keys: &Keys,
+    key_expr: String,
+    history: bool,
+    deliver: impl Fn(Result<(Claim, bool), String>) + Send + Sync + 'static,
+) -> anyhow::Result<()> {
+    let keys = keys.clone();
+    session
+        .liveliness()
+        .declare_subscriber(key_expr.clone())
+        .history(history)
+        .callback(move |sample| {
+            let appeared = sample.kind() == SampleKind::Put;
+            match keys.classify_alive(sample.key_expr().as_str()) {
+                AliveKey::Claim(claim) => deliver(Ok((claim, appeared))),
+                AliveKey::Work => {}
+                AliveKey::Foreign(why) => deliver(Err(why)),
+            }
+        })
+        .background()
+        .wait()
+        .map_err(|e| anyhow::anyhow!("cannot watch the liveliness tokens {key_expr}: {e}"))
 }
 
 /// Subscribes to `key` in the background: each sample that decodes as `M` goes to

@@ -1,25 +1,26 @@
 //! The plant process: integrates the two actuators and the object, publishes each
-//! force sensor on its own key, and applies the two agents' corrections.
+//! force sensor on its own key, and applies the two agents' corrections. What to
+//! publish and when, and which corrections to apply, is decided by the
+//! protocol's [`PlantRun`]; this file moves samples in and publications out.
 
 use crate::cli::ConfigArgs;
 use crate::latency::LatencyHistogram;
+use crate::lifecycle;
 use crate::net::{self, ZenohArgs};
-use crate::rejects::Rejects;
+use crate::wire;
 use anyhow::{bail, Context};
 use clap::Args;
-use hmc_agent::AgentId;
 use hmc_config::{Config, ScheduledObjectChange};
 use hmc_plant::Plant;
+use hmc_protocol::machine::{PlantFigures, PlantInput, PlantOutput, PlantRun, PlantSetup};
 use hmc_protocol::{
-    Clock, Command, CommandKind, Correction, DoneReport, ForceSample, Header, Keys, PlantState,
-    RealtimeReport, Role, RunSpec, Status, StatusKind,
+    AgentId, Applied, Clock, Command, CommandKind, Correction, DoneReport, ForceSample, Header,
+    Keys, PlantState, RealtimeReport, Role, RunSpec, SessionId, Status, StatusKind,
 };
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 use zenoh::pubsub::Publisher;
-use zenoh::sample::SampleKind;
-use zenoh::{Session, Wait};
+use zenoh::Session;
 
 /// Arguments of `hmc-plant`.
 #[derive(Debug, Args)]
@@ -33,60 +34,38 @@ pub struct PlantArgs {
     pub wait_timeout: f64,
 }
 
-/// What reaches the plant's loop from its subscriptions.
-enum Input {
-    Command(Command),
-    Correction {
-        id: AgentId,
-        correction: Correction,
-        received: Instant,
-    },
-    AgentLeft(AgentId),
-    AgentReady {
-        id: AgentId,
-        run_id: u64,
-    },
-}
+/// The longest a loop sleeps before it looks at the stop signals again.
+pub const SIGNAL_POLL: Duration = Duration::from_millis(100);
 
 /// The plant's Zenoh endpoints.
 struct PlantIo {
+    session: SessionId,
     forces: [Publisher<'static>; 2],
     state: Publisher<'static>,
     status: Publisher<'static>,
-    inputs: Receiver<Input>,
-    rejects: Arc<Rejects>,
+    inputs: Receiver<PlantInput>,
 }
 
 /// Runs the plant process until the supervisor says stop.
 pub fn run(args: &PlantArgs) -> anyhow::Result<()> {
+    lifecycle::install()?;
     let own_config = args.config.project_config_if_given()?;
     let session = args.zenoh.open(args.config.zenoh_file()?)?;
     let keys = args.zenoh.keys();
     let io = declare(&session, &keys)?;
-    let _alive = net::declare_alive(&session, keys.alive(Role::Plant))?;
+    let _alive = net::declare_alive(&session, keys.alive(Role::Plant, io.session))?;
     tracing::info!(
         namespace = keys.namespace(),
+        session = %io.session,
         "plant up, waiting for the supervisor"
     );
     let wait = Duration::from_secs_f64(args.wait_timeout);
     loop {
-        let (run_id, spec) = match next_command(&io.inputs, wait)? {
-            Command {
-                header,
-                kind: CommandKind::Start(spec),
-            } => (header.run_id, spec),
-            Command {
-                kind: CommandKind::Stop { .. },
-                ..
-            } => {
-                tracing::info!("stop: exiting");
-                return Ok(());
-            }
-            Command {
-                kind: CommandKind::Go,
-                ..
-            } => continue,
+        let Some((header, spec)) = next_start(&io, wait)? else {
+            tracing::info!("stop: exiting");
+            return Ok(());
         };
+        let run_id = header.run_id;
         match serve_run(&io, run_id, &spec, own_config.as_ref(), wait) {
             Ok(report) => {
                 tracing::info!(
@@ -98,73 +77,66 @@ pub fn run(args: &PlantArgs) -> anyhow::Result<()> {
                 publish_status(&io, run_id, report.ticks, StatusKind::Done(report))?;
             }
             Err(error) => {
-                let message = format!("{error:#}");
+                let message = format!("plant: {error:#}");
                 tracing::error!(run_id, "{message}");
                 publish_status(&io, run_id, 0, StatusKind::Failed { message }).ok();
-                io.rejects.log_summary("plant");
                 // Give the failure report time to leave before the session closes.
                 std::thread::sleep(Duration::from_millis(200));
                 return Err(error);
             }
         }
-        io.rejects.log_summary("plant");
     }
+}
+
+/// Sends what arrives on `key` as decoded `M` (or its decoding error) to `tx`.
+fn forward<M: hmc_protocol::Message>(
+    session: &Session,
+    key: String,
+    tx: &Sender<PlantInput>,
+    input: impl Fn(M) -> PlantInput + Send + Sync + 'static,
+) -> anyhow::Result<()> {
+    let tx = tx.clone();
+    let cause = format!("malformed {}", M::NAME);
+    net::subscribe_decoded(session, key, move |decoded: Result<M, _>| {
+        let event = match decoded {
+            Ok(message) => input(message),
+            Err(error) => PlantInput::Malformed(cause.clone(), error.to_string()),
+        };
+        drop(tx.send(event));
+    })
 }
 
 fn declare(session: &Session, keys: &Keys) -> anyhow::Result<PlantIo> {
     let (tx, inputs) = mpsc::channel();
-    let rejects = Arc::new(Rejects::default());
-
-    let commands = tx.clone();
-    net::subscribe(
-        session,
-        keys.command(),
-        &rejects,
-        move |command: Command| drop(commands.send(Input::Command(command))),
-    )?;
+    forward(session, keys.command(), &tx, PlantInput::Command)?;
     for id in AgentId::BOTH {
-        let corrections: Sender<Input> = tx.clone();
-        net::subscribe(session, keys.correction(id), &rejects, move |correction| {
-            let received = Instant::now();
-            drop(corrections.send(Input::Correction {
-                id,
-                correction,
-                received,
-            }))
+        forward(session, keys.correction(id), &tx, move |c: Correction| {
+            PlantInput::Correction(id, c)
         })?;
-        let statuses = tx.clone();
-        net::subscribe(
+        forward(
             session,
             keys.status(Role::Agent(id)),
-            &rejects,
-            move |status: Status| {
-                if status.kind == StatusKind::Ready {
-                    drop(statuses.send(Input::AgentReady {
-                        id,
-                        run_id: status.header.run_id,
-                    }))
-                }
-            },
+            &tx,
+            PlantInput::Status,
         )?;
     }
-
-    let departures = tx;
-    let watched = keys.clone();
-    session
-        .liveliness()
-        .declare_subscriber(format!("{}/alive/agent/*", keys.namespace()))
-        .callback(move |sample| {
-            if sample.kind() == SampleKind::Delete {
-                if let Some(Role::Agent(id)) = watched.role_of_alive(sample.key_expr().as_str()) {
-                    drop(departures.send(Input::AgentLeft(id)));
-                }
-            }
-        })
-        .background()
-        .wait()
-        .map_err(|e| anyhow::anyhow!("cannot watch the agents' liveliness: {e}"))?;
-
+    let claims = tx.clone();
+    net::watch_claims(
+        session,
+        keys,
+        format!("{}/alive/agent/**", keys.namespace()),
+        false,
+        move |claim| {
+            let input = match claim {
+                Ok((claim, true)) => PlantInput::Claim(claim),
+                Ok((claim, false)) => PlantInput::Release(claim),
+                Err(why) => PlantInput::Malformed("foreign liveliness token".into(), why),
+            };
+            drop(claims.send(input));
+        },
+    )?;
     Ok(PlantIo {
+        session: wire::session_id(session),
         forces: [
             net::declare_publisher::<ForceSample>(session, keys.force(AgentId::One))?,
             net::declare_publisher::<ForceSample>(session, keys.force(AgentId::Two))?,
@@ -172,7 +144,6 @@ fn declare(session: &Session, keys: &Keys) -> anyhow::Result<PlantIo> {
         state: net::declare_publisher::<PlantState>(session, keys.plant_state())?,
         status: net::declare_publisher::<Status>(session, keys.status(Role::Plant))?,
         inputs,
-        rejects,
     })
 }
 
@@ -180,73 +151,39 @@ fn publish_status(io: &PlantIo, run_id: u64, tick: u64, kind: StatusKind) -> any
     net::put(
         &io.status,
         &Status {
-            header: Header::new(run_id, tick),
+            header: Header::new(io.session, run_id, tick),
             role: Role::Plant,
             kind,
         },
     )
 }
 
-/// The next command, skipping everything else.
-fn next_command(inputs: &Receiver<Input>, timeout: Duration) -> anyhow::Result<Command> {
+/// The next start command (`None`: told to stop), passing over everything else.
+fn next_start(io: &PlantIo, timeout: Duration) -> anyhow::Result<Option<(Header, RunSpec)>> {
     let deadline = Instant::now() + timeout;
     loop {
+        lifecycle::check()?;
         let left = deadline.saturating_duration_since(Instant::now());
-        match inputs.recv_timeout(left) {
-            Ok(Input::Command(command)) => return Ok(command),
-            Ok(_) => continue,
-            Err(RecvTimeoutError::Timeout) => bail!(
+        if left.is_zero() {
+            bail!(
                 "no command from the supervisor within {:.0} s",
                 timeout.as_secs_f64()
-            ),
+            );
+        }
+        match io.inputs.recv_timeout(left.min(SIGNAL_POLL)) {
+            Ok(PlantInput::Command(Command { header, kind })) => match kind {
+                CommandKind::Start(spec) => return Ok(Some((header, spec))),
+                CommandKind::Stop { reason } if reason.is_empty() => return Ok(None),
+                CommandKind::Stop { reason } => bail!("stopped by the supervisor: {reason}"),
+                CommandKind::Go => {}
+            },
+            Ok(_) | Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh session closed"),
         }
     }
 }
 
-/// Waits until both agents' ready reports of this run reached the plant itself.
-///
-/// Zenoh's matching status says only that *some* subscriber exists (a recorder
-/// would do); a report received straight from agent `i` proves that its link to
-/// the plant is up and that its force subscription, declared before the report
-/// on the same link, is known here, so no force sample of tick 0 can be lost.
-/// (The supervisor repeats its start command, and the agents their reports,
-/// until everyone is ready.)
-fn wait_for_agents(io: &PlantIo, run_id: u64, timeout: Duration) -> anyhow::Result<()> {
-    let deadline = Instant::now() + timeout;
-    let mut ready = [false; 2];
-    while !ready.iter().all(|&r| r) {
-        let left = deadline.saturating_duration_since(Instant::now());
-        match io.inputs.recv_timeout(left) {
-            Ok(Input::AgentReady { id, run_id: of }) if of == run_id => {
-                ready[id.index()] = true
-            }
-            Ok(Input::AgentLeft(id)) => bail!("agent {id} went away before the run began"),
-            Ok(Input::Command(Command {
-                kind: CommandKind::Stop { .. },
-                ..
-            })) => {
-                bail!("stopped by the supervisor before the run began")
-            }
-            Ok(_) => {}
-            Err(RecvTimeoutError::Timeout) => {
-                let missing: Vec<String> = (1..=2)
-                    .filter(|&i| !ready[i - 1])
-                    .map(|i| format!("agent {i}"))
-                    .collect();
-                bail!(
-                    "no ready report from {} within {:.0} s: is it running and connected to the plant?",
-                    missing.join(" and "),
-                    timeout.as_secs_f64()
-                );
-            }
-            Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh session closed"),
-        }
-    }
-    Ok(())
-}
-
-/// Prepares, announces and runs one trial.
+/// Prepares and runs one trial.
 fn serve_run(
     io: &PlantIo,
     run_id: u64,
@@ -254,6 +191,13 @@ fn serve_run(
     own_config: Option<&Config>,
     wait: Duration,
 ) -> anyhow::Result<DoneReport> {
+    if spec.members.plant != io.session {
+        bail!(
+            "the supervisor names another plant (session {}) for run {run_id}; this one is {}: is a second plant running?",
+            spec.members.plant,
+            io.session
+        );
+    }
     let config = Config::from_toml(&spec.config_toml).context("the supervisor's configuration")?;
     if let Some(own) = own_config {
         if own.plant != config.plant || own.trajectory != config.trajectory {
@@ -262,74 +206,106 @@ fn serve_run(
     }
     let plant = Plant::new(&config.plant, config.trajectory.clone())?;
     net::wait_matching(&io.state, Duration::from_secs(10))?;
-    wait_for_agents(io, run_id, wait)?;
-    publish_status(io, run_id, 0, StatusKind::Ready)?;
-    tracing::info!(run_id, clock = ?spec.clock, "ready");
-    loop {
-        match next_command(&io.inputs, wait)? {
-            Command {
-                header,
-                kind: CommandKind::Go,
-            } if header.run_id == run_id => break,
-            Command {
-                kind: CommandKind::Stop { .. },
-                ..
-            } => bail!("stopped by the supervisor before the run began"),
-            _ => continue,
-        }
-    }
-    let ticks = config.trial.ticks(config.plant.control_rate_hz);
-    let timeout = Duration::from_millis(spec.tick_timeout_ms);
+    let setup = PlantSetup {
+        run_id,
+        members: spec.members,
+        clock: spec.clock,
+        ticks: config.trial.ticks(config.plant.control_rate_hz),
+        period: Duration::from_secs_f64(1.0 / config.plant.control_rate_hz),
+        tick_timeout: Duration::from_millis(spec.tick_timeout_ms),
+        wait,
+        dx_max_mm: config.agent.dx_max_mm,
+    };
+    tracing::info!(run_id, clock = ?spec.clock, "run set up, waiting for both agents");
     let mut run = Run {
         io,
-        run_id,
+        machine: PlantRun::new(setup, Instant::now()),
         plant,
-        dx_max_mm: config.agent.dx_max_mm,
         object_change: config.scheduled_object_change(),
+        latency: LatencyHistogram::default(),
+        started: None,
     };
-    let started = Instant::now();
-    let realtime = match spec.clock {
-        Clock::Lockstep => {
-            run.lockstep(ticks, timeout)?;
-            None
-        }
-        Clock::Realtime => Some(run.realtime(ticks, config.plant.control_rate_hz)?),
-    };
-    Ok(DoneReport {
-        ticks,
-        end_stop_steps: run.plant.end_stop_steps(),
-        wall_s: started.elapsed().as_secs_f64(),
-        realtime,
-    })
+    let figures = run.drive()?;
+    Ok(run.report(figures))
 }
 
-/// One trial in progress.
+/// One trial in progress: the protocol's machine and the physics.
 struct Run<'a> {
     io: &'a PlantIo,
-    run_id: u64,
+    machine: PlantRun,
     plant: Plant,
-    dx_max_mm: f64,
     /// The trial's sudden object change, if any (as `run_trial` applies it).
     object_change: Option<ScheduledObjectChange>,
-}
-
-/// A correction checked for this run and tick.
-enum Checked {
-    /// For the tick asked for.
-    Current(f64),
-    /// For an earlier tick.
-    Stale(u64),
-    /// Refused.
-    Refused,
+    latency: LatencyHistogram,
+    started: Option<Instant>,
 }
 
 impl Run<'_> {
+    /// Feeds the machine until the run ends.
+    fn drive(&mut self) -> anyhow::Result<PlantFigures> {
+        loop {
+            lifecycle::check()?;
+            while let Some(output) = self.machine.poll(Instant::now()) {
+                if let Some(figures) = self.act(output)? {
+                    return Ok(figures);
+                }
+            }
+            let now = Instant::now();
+            let wait = self
+                .machine
+                .timeout()
+                .map_or(SIGNAL_POLL, |t| t.saturating_duration_since(now))
+                .min(SIGNAL_POLL);
+            match self.io.inputs.recv_timeout(wait) {
+                Ok(input) => self.machine.handle(input, Instant::now()),
+                Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh session closed"),
+            }
+        }
+    }
+
+    /// Carries out one output of the machine; the figures once the run is done.
+    fn act(&mut self, output: PlantOutput) -> anyhow::Result<Option<PlantFigures>> {
+        match output {
+            PlantOutput::Ready => {
+                let run_id = self.machine.setup().run_id;
+                publish_status(self.io, run_id, 0, StatusKind::Ready)?;
+                tracing::info!(run_id, "both agents ready: ready");
+            }
+            PlantOutput::Publish { tick, previous } => {
+                self.started.get_or_insert_with(Instant::now);
+                self.change_object_at(tick);
+                self.publish_tick(previous)?;
+            }
+            PlantOutput::Advance {
+                applied, latency, ..
+            } => {
+                for took in latency.into_iter().flatten() {
+                    self.latency.record(took.as_secs_f64() * 1e6);
+                }
+                self.plant.advance_tick(applied.dx_mm)?;
+            }
+            PlantOutput::Refused(refused) => tracing::warn!(
+                cause = refused.cause,
+                "refused a sample: {} (further ones with this cause are only counted)",
+                refused.detail
+            ),
+            PlantOutput::Notice(text) => tracing::warn!("{text}"),
+            PlantOutput::Finished(figures) => return Ok(Some(figures)),
+            PlantOutput::Failed(error) => return Err(error.into()),
+        }
+        Ok(None)
+    }
+
     /// Publishes both forces of the current tick (the critical path first), then
-    /// the full state for the supervisor; returns when the forces left.
-    fn publish_tick(&self) -> anyhow::Result<Instant> {
+    /// the full state for the supervisor.
+    fn publish_tick(&self, previous: Applied) -> anyhow::Result<()> {
         let observation = self.plant.observe();
-        let header = Header::new(self.run_id, observation.tick);
-        let sent = Instant::now();
+        let header = Header::new(
+            self.io.session,
+            self.machine.setup().run_id,
+            observation.tick,
+        );
         for (publisher, force_n) in self
             .io
             .forces
@@ -347,9 +323,8 @@ impl Run<'_> {
         }
         net::put(
             &self.io.state,
-            &PlantState::new(self.run_id, &observation, self.plant.end_stop_steps()),
-        )?;
-        Ok(sent)
+            &wire::plant_state(header, &observation, self.plant.end_stop_steps(), previous),
+        )
     }
 
     /// Applies the trial's object change if `tick` is its tick: just before the
@@ -361,174 +336,30 @@ impl Run<'_> {
         }
     }
 
-    /// Checks a correction against this run, the tick expected and the envelope.
-    fn check(&self, id: AgentId, c: &Correction, tick: u64) -> Checked {
-        let rejects = &self.io.rejects;
-        if c.header.run_id != self.run_id {
-            rejects.reject(
-                "other run",
-                format!(
-                    "agent {id}: run {} instead of {}",
-                    c.header.run_id, self.run_id
-                ),
-            );
-            Checked::Refused
-        } else if c.header.tick > tick {
-            rejects.reject(
-                "future tick",
-                format!("agent {id}: tick {} while at {tick}", c.header.tick),
-            );
-            Checked::Refused
-        } else if !c.dx_mm.is_finite() || c.dx_mm.abs() > self.dx_max_mm {
-            rejects.reject(
-                "correction outside the envelope",
-                format!("agent {id}: dx = {} mm", c.dx_mm),
-            );
-            Checked::Refused
-        } else if c.header.tick < tick {
-            Checked::Stale(c.header.tick)
-        } else {
-            Checked::Current(c.dx_mm)
+    /// The plant's report of the finished run.
+    fn report(&self, figures: PlantFigures) -> DoneReport {
+        let setup = self.machine.setup();
+        let realtime = (setup.clock == Clock::Realtime).then(|| RealtimeReport {
+            missed_ticks: figures.missed_ticks,
+            late_corrections: figures.late_corrections,
+            missing_corrections: (2 * setup.ticks)
+                .saturating_sub(figures.on_time_corrections + figures.late_corrections),
+            missed_deadlines: figures.missed_deadlines,
+            first_missed_tick: figures.first_missed_tick,
+            latency_p50_us: self.latency.quantile(0.5),
+            latency_p99_us: self.latency.quantile(0.99),
+            latency_max_us: self.latency.quantile(1.0),
+        });
+        for refusal in figures.refusals.to_refusals() {
+            tracing::warn!(cause = refusal.cause, count = refusal.count, "refused samples");
         }
-    }
-
-    /// The plant owns simulated time: each tick waits for both corrections.
-    fn lockstep(&mut self, ticks: u64, timeout: Duration) -> anyhow::Result<()> {
-        for tick in 0..ticks {
-            self.change_object_at(tick);
-            self.publish_tick()?;
-            let deadline = Instant::now() + timeout;
-            let mut dx: [Option<f64>; 2] = [None, None];
-            while dx.iter().any(Option::is_none) {
-                let left = deadline.saturating_duration_since(Instant::now());
-                match self.io.inputs.recv_timeout(left) {
-                    Ok(Input::Correction { id, correction, .. }) => {
-                        match self.check(id, &correction, tick) {
-                            Checked::Current(value) => dx[id.index()] = Some(value),
-                            Checked::Stale(old) => self.io.rejects.reject(
-                                "stale tick",
-                                format!("agent {id}: tick {old} while at {tick}"),
-                            ),
-                            Checked::Refused => {}
-                        }
-                    }
-                    Ok(Input::AgentLeft(id)) => {
-                        bail!("agent {id} went away (its liveliness token was dropped) at tick {tick}")
-                    }
-                    Ok(Input::Command(Command {
-                        kind: CommandKind::Stop { reason },
-                        ..
-                    })) => {
-                        bail!("stopped by the supervisor at tick {tick}: {reason}")
-                    }
-                    Ok(Input::Command(_) | Input::AgentReady { .. }) => {}
-                    Err(RecvTimeoutError::Timeout) => {
-                        let silent: Vec<String> = (1..=2)
-                            .filter(|&i| dx[i - 1].is_none())
-                            .map(|i| format!("agent {i}"))
-                            .collect();
-                        bail!(
-                            "{} silent: no correction for tick {tick} within {} ms",
-                            silent.join(" and "),
-                            timeout.as_millis()
-                        );
-                    }
-                    Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh session closed"),
-                }
-            }
-            self.plant
-                .advance_tick([dx[0].unwrap_or(0.0), dx[1].unwrap_or(0.0)])?;
+        DoneReport {
+            ticks: setup.ticks,
+            end_stop_steps: self.plant.end_stop_steps(),
+            wall_s: self.started.map_or(0.0, |s| s.elapsed().as_secs_f64()),
+            realtime,
+            last_tick: figures.last_tick,
+            refusals: figures.refusals.to_refusals(),
         }
-        Ok(())
-    }
-
-    /// Paced by the wall clock: each tick publishes the forces and waits for the
-    /// corrections until the middle of the period, then integrates. An agent
-    /// that missed that deadline gets `dx = 0` for the period (the paper's
-    /// baseline controller is the safe fallback) until it answers in time again;
-    /// a late correction is never applied. An agent that goes away leaves its
-    /// actuator on the fallback; the run goes on.
-    fn realtime(&mut self, ticks: u64, rate_hz: f64) -> anyhow::Result<RealtimeReport> {
-        let period = Duration::from_secs_f64(1.0 / rate_hz);
-        let answer_window = period / 2;
-        let start = Instant::now() + period;
-        let mut latencies_us = LatencyHistogram::default();
-        let (mut missed_ticks, mut late) = (0u64, 0u64);
-        let mut missed_deadlines = [0u64; 2];
-        let mut first_missed_tick: [Option<u64>; 2] = [None, None];
-        let mut gone = [false; 2];
-        for tick in 0..ticks {
-            let scheduled = start + period.mul_f64(tick as f64);
-            let now = Instant::now();
-            if now < scheduled {
-                std::thread::sleep(scheduled - now);
-            } else if now - scheduled > answer_window {
-                missed_ticks += 1;
-            }
-            self.change_object_at(tick);
-            let sent = self.publish_tick()?;
-            let deadline = sent + answer_window;
-            let mut dx: [Option<f64>; 2] = [None, None];
-            while (0..2).any(|i| dx[i].is_none() && !gone[i]) {
-                let left = deadline.saturating_duration_since(Instant::now());
-                let input = match self.io.inputs.recv_timeout(left) {
-                    Ok(input) => input,
-                    Err(RecvTimeoutError::Timeout) => break,
-                    Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh session closed"),
-                };
-                match input {
-                    Input::Correction {
-                        id,
-                        correction,
-                        received,
-                    } => match self.check(id, &correction, tick) {
-                        Checked::Current(value) => {
-                            dx[id.index()] = Some(value);
-                            latencies_us.record((received - sent).as_secs_f64() * 1e6);
-                        }
-                        Checked::Stale(_) => late += 1,
-                        Checked::Refused => {}
-                    },
-                    Input::AgentLeft(id) => {
-                        tracing::error!(id, tick, "agent went away: its actuator stays on dx = 0");
-                        gone[id.index()] = true;
-                    }
-                    Input::Command(Command {
-                        kind: CommandKind::Stop { reason },
-                        ..
-                    }) => {
-                        bail!("stopped by the supervisor at tick {tick}: {reason}")
-                    }
-                    Input::Command(_) | Input::AgentReady { .. } => {}
-                }
-            }
-            for i in 0..2 {
-                if dx[i].is_none() {
-                    missed_deadlines[i] += 1;
-                    if first_missed_tick[i].is_none() {
-                        tracing::warn!(
-                            agent = i + 1,
-                            tick,
-                            time_s = self.plant.time_s(),
-                            "missed its deadline: dx = 0 from now until it answers in time"
-                        );
-                        first_missed_tick[i] = Some(tick);
-                    }
-                }
-            }
-            self.plant
-                .advance_tick([dx[0].unwrap_or(0.0), dx[1].unwrap_or(0.0)])?;
-        }
-        let on_time = latencies_us.count();
-        Ok(RealtimeReport {
-            missed_ticks,
-            late_corrections: late,
-            missing_corrections: (2 * ticks).saturating_sub(on_time + late),
-            missed_deadlines,
-            first_missed_tick,
-            latency_p50_us: latencies_us.quantile(0.5),
-            latency_p99_us: latencies_us.quantile(0.99),
-            latency_max_us: latencies_us.quantile(1.0),
-        })
     }
 }

@@ -3,27 +3,32 @@
 //! the summary and tells the processes to stop.
 
 use crate::cli::{progress_bar, ConfigArgs};
+use crate::lifecycle;
 use crate::net::{self, ZenohArgs};
+use crate::plant_node::SIGNAL_POLL;
 use crate::recording::Recording;
-use crate::rejects::Rejects;
 use crate::run_args::{print_human, trial_config, Learning};
+use crate::wire;
 use anyhow::bail;
 use clap::{Args, ValueEnum};
-use hmc_agent::AgentId;
+use hmc_agent::AgentOutput;
 use hmc_config::Config;
+use hmc_protocol::machine::{
+    AssembledTick, Membership, SupervisorInput, SupervisorOutput, SupervisorRun, SupervisorSetup,
+    Tally,
+};
 use hmc_protocol::{
-    AgentStart, Clock, Command, CommandKind, Correction, DoneReport, Header, Keys, PlantState,
-    Role, RunSpec, Status, StatusKind,
+    AgentId, AgentStart, Clock, Command, CommandKind, Correction, Header, Keys, Members, Role,
+    RunSpec, SessionId,
 };
 use hmc_supervisor::{TickRecord, TrialRecorder, TrialSummary};
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
-use std::sync::{Arc, Mutex};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
+use std::sync::Mutex;
 use std::time::{Duration, Instant};
 use zenoh::pubsub::Publisher;
-use zenoh::sample::SampleKind;
-use zenoh::{Session, Wait};
+use zenoh::Session;
 
 /// How the plant keeps time (command-line form of [`Clock`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -74,32 +79,9 @@ pub struct SuperviseArgs {
     pub trial: TrialArgs,
 }
 
-/// What reaches the supervisor's loop.
-enum Event {
-    Alive(Role),
-    Left(Role),
-    State(PlantState),
-    Correction(AgentId, Correction),
-    Status(Status),
-}
-
-/// One tick being assembled from its messages.
-#[derive(Default)]
-struct PartialTick {
-    state: Option<PlantState>,
-    corrections: [Option<Correction>; 2],
-}
-
-impl PartialTick {
-    fn complete(&self) -> bool {
-        self.state.is_some() && self.corrections.iter().all(Option::is_some)
-    }
-}
-
-const PROCESSES: [Role; 3] = [Role::Plant, Role::Agent(AgentId::One), Role::Agent(AgentId::Two)];
-
 /// Runs `hmc supervise`: one trial across the processes.
 pub fn run(args: &SuperviseArgs) -> anyhow::Result<()> {
+    lifecycle::install()?;
     let config = trial_config(
         args.config.load()?,
         args.trial.learning,
@@ -117,62 +99,54 @@ pub fn run(args: &SuperviseArgs) -> anyhow::Result<()> {
 }
 
 struct SupervisorIo {
-    events: Receiver<Event>,
+    session: SessionId,
+    events: Receiver<SupervisorInput>,
     command: Publisher<'static>,
-    rejects: Arc<Rejects>,
 }
 
-fn declare(session: &Session, zenoh: &ZenohArgs) -> anyhow::Result<SupervisorIo> {
-    let keys = zenoh.keys();
-    let (tx, events) = mpsc::channel();
-    let rejects = Arc::new(Rejects::default());
-    let fail = |what: &str, e: zenoh::Error| anyhow::anyhow!("cannot subscribe to {what}: {e}");
-
-    let alive = tx.clone();
-    let watched = keys.clone();
-    session
-        .liveliness()
-        .declare_subscriber(keys.all_alive())
-        .history(true)
-        .callback(move |sample| {
-            if let Some(role) = watched.role_of_alive(sample.key_expr().as_str()) {
-                let event = match sample.kind() {
-                    SampleKind::Put => Event::Alive(role),
-                    SampleKind::Delete => Event::Left(role),
-                };
-                drop(alive.send(event));
-            }
-        })
-        .background()
-        .wait()
-        .map_err(|e| fail("liveliness", e))?;
-
-    let states = tx.clone();
-    net::subscribe(session, keys.plant_state(), &rejects, move |state| {
-        drop(states.send(Event::State(state)))
-    })?;
-    for id in AgentId::BOTH {
-        let corrections = tx.clone();
-        net::subscribe(session, keys.correction(id), &rejects, move |correction| {
-            drop(corrections.send(Event::Correction(id, correction)))
-        })?;
-    }
-    for role in PROCESSES {
-        let statuses = tx.clone();
-        net::subscribe(session, keys.status(role), &rejects, move |status| {
-            drop(statuses.send(Event::Status(status)))
-        })?;
-    }
-
-    Ok(SupervisorIo {
-        events,
-        command: net::declare_publisher::<Command>(session, keys.command())?,
-        rejects,
+/// Sends what arrives on `key` as decoded `M` (or its decoding error) to `tx`.
+fn forward<M: hmc_protocol::Message>(
+    session: &Session,
+    key: String,
+    tx: &Sender<SupervisorInput>,
+    input: impl Fn(M) -> SupervisorInput + Send + Sync + 'static,
+) -> anyhow::Result<()> {
+    let tx = tx.clone();
+    let cause = format!("malformed {}", M::NAME);
+    net::subscribe_decoded(session, key, move |decoded: Result<M, _>| {
+        let event = match decoded {
+            Ok(message) => input(message),
+            Err(error) => SupervisorInput::Malformed(cause.clone(), error.to_string()),
+        };
+        drop(tx.send(event));
     })
 }
 
-fn names(roles: &BTreeSet<String>) -> String {
-    roles.iter().cloned().collect::<Vec<_>>().join(", ")
+fn declare(session: &Session, keys: &Keys) -> anyhow::Result<SupervisorIo> {
+    let (tx, events) = mpsc::channel();
+    let claims = tx.clone();
+    net::watch_claims(session, keys, keys.all_alive(), true, move |claim| {
+        let input = match claim {
+            Ok((claim, true)) => SupervisorInput::Claim(claim),
+            Ok((claim, false)) => SupervisorInput::Release(claim),
+            Err(why) => SupervisorInput::Malformed("foreign liveliness token".into(), why),
+        };
+        drop(claims.send(input));
+    })?;
+    forward(session, keys.plant_state(), &tx, SupervisorInput::State)?;
+    for id in AgentId::BOTH {
+        forward(session, keys.correction(id), &tx, move |c: Correction| {
+            SupervisorInput::Correction(id, c)
+        })?;
+    }
+    for role in [Role::Plant, Role::Agent(AgentId::One), Role::Agent(AgentId::Two)] {
+        forward(session, keys.status(role), &tx, SupervisorInput::Status)?;
+    }
+    Ok(SupervisorIo {
+        session: wire::session_id(session),
+        events,
+        command: net::declare_publisher::<Command>(session, keys.command())?,
+    })
 }
 
 /// Runs one trial of `config` across the processes, then tells them to stop;
@@ -194,7 +168,7 @@ pub fn supervise(
 pub struct Supervisor {
     io: SupervisorIo,
     keys: Keys,
-    alive: Mutex<BTreeSet<Role>>,
+    membership: Mutex<Membership>,
     _token: zenoh::liveliness::LivelinessToken,
 }
 
@@ -202,12 +176,12 @@ impl Supervisor {
     /// Declares everything on `session`.
     pub fn new(session: &Session, zenoh: &ZenohArgs) -> anyhow::Result<Self> {
         let keys = zenoh.keys();
-        let io = declare(session, zenoh)?;
-        let token = net::declare_alive(session, keys.alive(Role::Supervisor))?;
+        let io = declare(session, &keys)?;
+        let token = net::declare_alive(session, keys.alive(Role::Supervisor, io.session))?;
         Ok(Self {
             io,
             keys,
-            alive: Mutex::new(BTreeSet::new()),
+            membership: Mutex::new(Membership::default()),
             _token: token,
         })
     }
@@ -222,42 +196,58 @@ impl Supervisor {
         record: bool,
         on_tick: &mut dyn FnMut(&TickRecord),
     ) -> anyhow::Result<TrialSummary> {
-        let mut alive = self.alive.lock().expect("supervisor lock");
-        let run = Run {
+        let mut membership = self.membership.lock().unwrap_or_else(|e| e.into_inner());
+        let ticks = config.trial.ticks(config.plant.control_rate_hz);
+        let setup = SupervisorSetup {
+            session: self.io.session,
+            run_id: new_run_id(),
+            spec: RunSpec {
+                config_toml: config.to_toml(),
+                clock: match trial.clock {
+                    ClockArg::Lockstep => Clock::Lockstep,
+                    ClockArg::Realtime => Clock::Realtime,
+                },
+                tick_timeout_ms: trial.tick_timeout_ms,
+                agents,
+                members: Members {
+                    plant: SessionId::default(),
+                    agents: [SessionId::default(); 2],
+                    supervisor: self.io.session,
+                },
+            },
+            ticks,
+            wait: Duration::from_secs_f64(trial.wait_timeout),
+            stall: Duration::from_millis(trial.tick_timeout_ms) + Duration::from_secs(3),
+            start_every: Duration::from_millis(250),
+        };
+        let mut run = Run {
             io: &self.io,
             keys: &self.keys,
             config,
             trial,
-            run_id: new_run_id(),
-            agents,
+            machine: SupervisorRun::new(setup, membership.clone(), Instant::now()),
+            recorder: TrialRecorder::new(config, config.trial.seed),
+            recording: None,
             record,
+            bar: progress_bar(ticks, "ticks"),
         };
-        run.execute(&mut alive, on_tick)
+        let result = run.drive(on_tick);
+        *membership = run.machine.membership().clone();
+        run.bar.finish_and_clear();
+        result
     }
 
     /// Tells every process to stop (with the error that ended the work, if any).
     pub fn stop(&self, error: Option<&anyhow::Error>) {
         let stop = Command {
-            header: Header::new(0, 0),
+            header: Header::new(self.io.session, 0, 0),
             kind: CommandKind::Stop {
                 reason: error.map(|e| format!("{e:#}")).unwrap_or_default(),
             },
         };
         net::put(&self.io.command, &stop).ok();
-        self.io.rejects.log_summary("supervisor");
         std::thread::sleep(Duration::from_millis(100));
     }
-}
-
-/// One trial being supervised.
-struct Run<'a> {
-    io: &'a SupervisorIo,
-    keys: &'a Keys,
-    config: &'a Config,
-    trial: &'a TrialArgs,
-    run_id: u64,
-    agents: AgentStart,
-    record: bool,
 }
 
 fn new_run_id() -> u64 {
@@ -267,287 +257,201 @@ fn new_run_id() -> u64 {
     nanos ^ (u64::from(std::process::id()) << 32)
 }
 
+/// One trial being supervised: the protocol's machine and the records.
+struct Run<'a> {
+    io: &'a SupervisorIo,
+    keys: &'a Keys,
+    config: &'a Config,
+    trial: &'a TrialArgs,
+    machine: SupervisorRun,
+    recorder: TrialRecorder,
+    recording: Option<Recording>,
+    record: bool,
+    bar: indicatif::ProgressBar,
+}
+
+/// How a supervised run ended, as far as the machine is concerned.
+enum End {
+    Done(hmc_protocol::DoneReport),
+    Interrupted(u64),
+}
+
 impl Run<'_> {
-    fn execute(
-        &self,
-        alive: &mut BTreeSet<Role>,
-        on_tick: &mut dyn FnMut(&TickRecord),
-    ) -> anyhow::Result<TrialSummary> {
-        let Run {
-            io,
-            keys,
-            config,
-            trial,
-            run_id,
-            agents,
-            record,
-        } = *self;
-        let wait = Duration::from_secs_f64(trial.wait_timeout);
-
-        // 1. Every process alive (known from an earlier run, or awaited).
-        let deadline = Instant::now() + wait;
-        while !PROCESSES.iter().all(|r| alive.contains(r)) {
-            match io
-                .events
-                .recv_timeout(deadline.saturating_duration_since(Instant::now()))
-            {
-                Ok(Event::Alive(role)) => {
-                    tracing::info!(%role, "alive");
-                    alive.insert(role);
-                }
-                Ok(Event::Left(role)) => {
-                    alive.remove(&role);
-                }
-                Ok(_) => {}
-                Err(_) => {
-                    let missing: BTreeSet<String> = PROCESSES
-                        .iter()
-                        .filter(|r| !alive.contains(*r))
-                        .map(|r| r.to_string())
-                        .collect();
-                    bail!(
-                    "not alive after {:.0} s: {} (are hmc-plant and hmc-agent --id 1/2 running, \
-                     in namespace {}, and connected to this supervisor?)",
-                    wait.as_secs_f64(),
-                    names(&missing),
-                    keys.namespace()
-                );
-                }
+    /// Feeds the machine until the run ends, then writes the run's files.
+    fn drive(&mut self, on_tick: &mut dyn FnMut(&TickRecord)) -> anyhow::Result<TrialSummary> {
+        let end = loop {
+            if lifecycle::interrupted().is_some() {
+                self.machine.interrupt("interrupted");
             }
-        }
-
-        // 2. Hand out the run (repeated until every process is ready).
-        let spec = RunSpec {
-            config_toml: config.to_toml(),
-            clock: match trial.clock {
-                ClockArg::Lockstep => Clock::Lockstep,
-                ClockArg::Realtime => Clock::Realtime,
-            },
-            tick_timeout_ms: trial.tick_timeout_ms,
-            agents,
-        };
-        let start = Command {
-            header: Header::new(run_id, 0),
-            kind: CommandKind::Start(spec),
-        };
-        let mut ready = BTreeSet::new();
-        let deadline = Instant::now() + wait;
-        let mut next_start = Instant::now();
-        while !PROCESSES.iter().all(|r| ready.contains(r)) {
-            if Instant::now() >= next_start {
-                net::put(&io.command, &start)?;
-                next_start = Instant::now() + Duration::from_millis(250);
+            if let Some(end) = self.outputs(on_tick)? {
+                break end;
             }
-            if Instant::now() >= deadline {
-                let missing: BTreeSet<String> = PROCESSES
-                    .iter()
-                    .filter(|r| !ready.contains(*r))
-                    .map(|r| r.to_string())
-                    .collect();
-                bail!(
-                    "not ready after {:.0} s: {}",
-                    wait.as_secs_f64(),
-                    names(&missing)
-                );
-            }
-            match io.events.recv_timeout(Duration::from_millis(100)) {
-                Ok(Event::Status(status)) if status.header.run_id == run_id => match status.kind {
-                    StatusKind::Ready => {
-                        ready.insert(status.role);
-                    }
-                    StatusKind::Failed { message } => bail!("{} failed: {message}", status.role),
-                    StatusKind::Done(_) => {}
-                },
-                Ok(Event::Left(role)) if PROCESSES.contains(&role) => {
-                    bail!("{role} went away before the run began")
-                }
-                _ => {}
-            }
-        }
-        tracing::info!(run_id, seed = config.trial.seed, "every process ready: go");
-        net::put(
-            &io.command,
-            &Command {
-                header: Header::new(run_id, 0),
-                kind: CommandKind::Go,
-            },
-        )?;
-
-        // 3. Record every tick until the plant is done.
-        let ticks = config.trial.ticks(config.plant.control_rate_hz);
-        let mut recording = if record {
-            Some(Recording::create(&trial.out, keys)?)
-        } else {
-            None
-        };
-        let mut recorder = TrialRecorder::new(config, config.trial.seed);
-        let mut pending: BTreeMap<u64, PartialTick> = BTreeMap::new();
-        let mut next_tick = 0u64;
-        let mut done: Option<DoneReport> = None;
-        let stall = Duration::from_millis(trial.tick_timeout_ms) + Duration::from_secs(3);
-        let realtime = trial.clock == ClockArg::Realtime;
-        let bar = progress_bar(ticks, "ticks");
-        let mut last_progress = Instant::now();
-        let mut missing_corrections = 0u64;
-        // Real time: since which tick each agent has been silent, once reported.
-        let mut silent_since: [Option<u64>; 2] = [None, None];
-        loop {
-            // Emit every tick that is complete (in real time: also those the plant
-            // has moved two ticks past, whatever is missing).
-            while let Some(partial) = pending.get(&next_tick) {
-                let overtaken = realtime
-                    && (done.is_some() || pending.contains_key(&(next_tick + 2)))
-                    && partial.state.is_some();
-                if !(partial.complete() || overtaken) {
-                    break;
-                }
-                let partial = pending.remove(&next_tick).expect("present");
-                let state = partial.state.expect("checked");
-                missing_corrections +=
-                    partial.corrections.iter().filter(|c| c.is_none()).count() as u64;
-                for (i, correction) in partial.corrections.iter().enumerate() {
-                    match (correction, silent_since[i]) {
-                        (None, None) => {
-                            tracing::warn!(
-                                "agent {} silent since tick {next_tick} (t = {:.2} s): the plant holds dx = 0 for it",
-                                i + 1,
-                                state.time_s
-                            );
-                            silent_since[i] = Some(next_tick);
-                        }
-                        (Some(_), Some(since)) => {
-                            tracing::info!(
-                                "agent {} answers again at tick {next_tick} (silent since {since})",
-                                i + 1
-                            );
-                            silent_since[i] = None;
-                        }
-                        _ => {}
-                    }
-                }
-                let record = TickRecord {
-                    observation: state.observation(),
-                    mode: config
-                        .trial
-                        .mode_at_tick(next_tick, config.plant.control_rate_hz),
-                    agents: partial
-                        .corrections
-                        .map(|c| c.map(|c| c.output()).unwrap_or_default()),
-                };
-                recorder.record(&record);
-                on_tick(&record);
-                if let Some(recording) = recording.as_mut() {
-                    recording.record(
-                        &record,
-                        &state,
-                        [
-                            partial.corrections[0].as_ref(),
-                            partial.corrections[1].as_ref(),
-                        ],
-                    )?;
-                }
-                next_tick += 1;
-                bar.set_position(next_tick);
-                last_progress = Instant::now();
-            }
-            if let Some(report) = &done {
-                if next_tick >= report.ticks {
-                    break;
-                }
-            }
-            let event = match io.events.recv_timeout(Duration::from_millis(200)) {
-                Ok(event) => event,
-                Err(RecvTimeoutError::Timeout) => {
-                    if last_progress.elapsed() > stall {
-                        let partial = pending.get(&next_tick);
-                        let mut silent = Vec::new();
-                        if partial.and_then(|p| p.state).is_none() {
-                            silent.push("plant".to_string());
-                        }
-                        for i in 0..2 {
-                            if partial.and_then(|p| p.corrections[i]).is_none() {
-                                silent.push(format!("agent {}", i + 1));
-                            }
-                        }
-                        bail!(
-                            "no progress for {:.1} s at tick {next_tick}: nothing from {}",
-                            stall.as_secs_f64(),
-                            silent.join(", ")
-                        );
-                    }
-                    continue;
-                }
+            let now = Instant::now();
+            let wait = self
+                .machine
+                .timeout()
+                .map_or(SIGNAL_POLL, |t| t.saturating_duration_since(now))
+                .min(SIGNAL_POLL);
+            match self.io.events.recv_timeout(wait) {
+                Ok(input) => self.machine.handle(input, Instant::now()),
+                Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh session closed"),
-            };
-            let of_run = |header: &Header, what: &str| {
-                let ours = header.run_id == run_id;
-                if !ours {
-                    io.rejects
-                        .reject("other run", format!("{what} of run {}", header.run_id));
-                }
-                ours && header.tick >= next_tick && header.tick < ticks
-            };
-            match event {
-                Event::State(state) if of_run(&state.header, "plant state") => {
-                    pending.entry(state.header.tick).or_default().state = Some(state);
-                }
-                Event::Correction(id, correction) if of_run(&correction.header, "correction") => {
-                    pending
-                        .entry(correction.header.tick)
-                        .or_default()
-                        .corrections[id.index()] = Some(correction);
-                }
-                Event::Status(status) if status.header.run_id == run_id => match status.kind {
-                    StatusKind::Done(report) if status.role == Role::Plant => {
-                        if let Some(rt) = report.realtime {
-                            tracing::info!(
-                                missed_ticks = rt.missed_ticks,
-                                late = rt.late_corrections,
-                                missing = rt.missing_corrections,
-                                missed_deadlines = ?rt.missed_deadlines,
-                                first_missed_tick = ?rt.first_missed_tick,
-                                p50_us = rt.latency_p50_us,
-                                p99_us = rt.latency_p99_us,
-                                max_us = rt.latency_max_us,
-                                "real-time figures of the plant"
-                            );
-                        }
-                        done = Some(report);
-                    }
-                    StatusKind::Failed { message } => {
-                        bail!("{} failed at tick {next_tick}: {message}", status.role)
-                    }
-                    _ => {}
-                },
-                // In real time the plant carries on without a departed agent
-                // (dx = 0 for its actuator); in lockstep nothing can go on.
-                Event::Left(Role::Agent(id)) if realtime && done.is_none() => {
-                    tracing::error!("agent {id} went away at tick {next_tick} (its liveliness token was dropped)");
-                }
-                Event::Left(role) if PROCESSES.contains(&role) && done.is_none() => {
-                    bail!("{role} went away at tick {next_tick} (its liveliness token was dropped)")
-                }
-                _ => {}
             }
-        }
-        bar.finish_and_clear();
-        let report = done.expect("loop ends when done");
-        let summary = recorder.finish(report.end_stop_steps);
-        tracing::info!(
-            run_id,
-            ticks = report.ticks,
-            wall_s = report.wall_s,
-            missing_corrections,
-            "run done"
-        );
-        if let Some(recording) = recording {
-            let files = recording.finish()?;
-            crate::files::write_json(&trial.out.join("summary.json"), &summary)?;
-            if let Some(rt) = report.realtime {
-                crate::files::write_json(&trial.out.join("realtime.json"), &rt)?;
-            }
-            tracing::info!(mcap = %files[0].display(), csv = %files[1].display(), "run recorded");
-        }
-        Ok(summary)
+        };
+        self.finish(end)
     }
+
+    /// Carries out the machine's outputs; how the run ended, once it has.
+    fn outputs(&mut self, on_tick: &mut dyn FnMut(&TickRecord)) -> anyhow::Result<Option<End>> {
+        while let Some(output) = self.machine.poll(Instant::now()) {
+            match output {
+                SupervisorOutput::Send(command) => {
+                    if matches!(command.kind, CommandKind::Go) {
+                        tracing::info!(seed = self.config.trial.seed, "every process ready: go");
+                    }
+                    net::put(&self.io.command, &command)?;
+                }
+                SupervisorOutput::Tick(tick) => self.record(&tick, on_tick)?,
+                SupervisorOutput::Notice(text) => tracing::warn!("{text}"),
+                SupervisorOutput::Refused(refused) => tracing::warn!(
+                    cause = refused.cause,
+                    "refused a sample: {} (further ones with this cause are only counted)",
+                    refused.detail
+                ),
+                SupervisorOutput::Done {
+                    report,
+                    missing_corrections,
+                } => {
+                    tracing::info!(
+                        ticks = report.ticks,
+                        wall_s = report.wall_s,
+                        missing_corrections,
+                        "run done"
+                    );
+                    return Ok(Some(End::Done(report)));
+                }
+                SupervisorOutput::Interrupted { ticks } => return Ok(Some(End::Interrupted(ticks))),
+                SupervisorOutput::Failed(error) => return Err(error.into()),
+            }
+        }
+        Ok(None)
+    }
+
+    /// Records one assembled tick: what the plant applied, with the agents'
+    /// outputs as their corrections carried them.
+    fn record(
+        &mut self,
+        tick: &AssembledTick,
+        on_tick: &mut dyn FnMut(&TickRecord),
+    ) -> anyhow::Result<()> {
+        let k = tick.state.header.tick;
+        let agents = AgentId::BOTH.map(|id| {
+            let i = id.index();
+            let sent = tick.corrections[i].map(|c| wire::output(&c)).unwrap_or_default();
+            AgentOutput {
+                dx_mm: tick.applied.dx_mm[i],
+                ..sent
+            }
+        });
+        let record = TickRecord {
+            observation: wire::observation(&tick.state),
+            mode: self
+                .config
+                .trial
+                .mode_at_tick(k, self.config.plant.control_rate_hz),
+            agents,
+        };
+        self.recorder.record(&record);
+        on_tick(&record);
+        if self.record {
+            if self.recording.is_none() {
+                self.recording = Some(Recording::create(&self.trial.out, self.keys)?);
+            }
+            if let Some(recording) = self.recording.as_mut() {
+                let corrections = [tick.corrections[0].as_ref(), tick.corrections[1].as_ref()];
+                recording.record(&record, &tick.state, corrections)?;
+            }
+        }
+        self.bar.set_position(k + 1);
+        Ok(())
+    }
+
+    /// Completes the recording and writes the run's summary files.
+    fn finish(&mut self, end: End) -> anyhow::Result<TrialSummary> {
+        let (end_stop_steps, realtime, plant_refusals) = match &end {
+            End::Done(report) => (report.end_stop_steps, report.realtime, report.refusals.clone()),
+            End::Interrupted(_) => (0, None, Vec::new()),
+        };
+        let summary = std::mem::replace(
+            &mut self.recorder,
+            TrialRecorder::new(self.config, self.config.trial.seed),
+        )
+        .finish(end_stop_steps);
+        let refusals = Refusals {
+            plant: plant_refusals.into_iter().map(|r| (r.cause, r.count)).collect(),
+            supervisor: tally_map(self.machine.refusals()),
+        };
+        if self.record {
+            let out = &self.trial.out;
+            if let Some(recording) = self.recording.take() {
+                let files = recording.finish()?;
+                tracing::info!(mcap = %files[0].display(), csv = %files[1].display(), "run recorded");
+            }
+            std::fs::create_dir_all(out).ok();
+            match &end {
+                End::Done(_) => crate::files::write_json(&out.join("summary.json"), &summary)?,
+                End::Interrupted(ticks) => crate::files::write_json(
+                    &out.join("summary.json"),
+                    &Interrupted {
+                        interrupted_at_tick: *ticks,
+                        ticks: self.machine_ticks(),
+                    },
+                )?,
+            }
+            if let Some(rt) = realtime {
+                crate::files::write_json(&out.join("realtime.json"), &rt)?;
+            }
+            crate::files::write_json(&out.join("refusals.json"), &refusals)?;
+        }
+        match end {
+            End::Done(_) => Ok(summary),
+            End::Interrupted(ticks) => {
+                let interrupt = lifecycle::interrupted().unwrap_or(lifecycle::Interrupt {
+                    signal: signal_hook::consts::SIGTERM,
+                });
+                Err(anyhow::Error::new(interrupt).context(format!(
+                    "the run was stopped after {ticks} of {} ticks; the recording holds them",
+                    self.machine_ticks()
+                )))
+            }
+        }
+    }
+
+    fn machine_ticks(&self) -> u64 {
+        self.config.trial.ticks(self.config.plant.control_rate_hz)
+    }
+}
+
+fn tally_map(tally: &Tally) -> BTreeMap<String, u64> {
+    tally
+        .to_refusals()
+        .into_iter()
+        .map(|r| (r.cause, r.count))
+        .collect()
+}
+
+/// `refusals.json`: samples refused during the run, by process and cause.
+#[derive(serde::Serialize)]
+struct Refusals {
+    plant: BTreeMap<String, u64>,
+    supervisor: BTreeMap<String, u64>,
+}
+
+/// `summary.json` of an interrupted run.
+#[derive(serde::Serialize)]
+struct Interrupted {
+    /// Ticks recorded before the stop.
+    interrupted_at_tick: u64,
+    /// Ticks the trial would have had.
+    ticks: u64,
 }

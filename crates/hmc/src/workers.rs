@@ -18,7 +18,7 @@ use anyhow::{bail, Context};
 use clap::Args;
 use hmc_config::Config;
 use hmc_protocol::{
-    job_key, BatchResult, Header, JobOffer, Keys, Message, ResultAck, SeedOutcome, Task, TaskKind,
+    job_key, SessionId, BatchResult, Header, JobOffer, Keys, Message, ResultAck, SeedOutcome, Task, TaskKind,
     TaskRequest, DEFAULT_NAMESPACE,
 };
 use hmc_supervisor::experiments::trial_outcome;
@@ -175,7 +175,7 @@ impl Ledger {
                 self.duplicates += 1;
                 continue;
             }
-            *slot = Some(TrialOutcome::from(outcome));
+            *slot = Some(crate::wire::trial_outcome(outcome));
             self.remaining -= 1;
             self.pending.remove(&outcome.seed);
             self.fresh.push(outcome.seed);
@@ -249,6 +249,8 @@ pub struct Coordinator {
 /// State shared by the coordinator's loop and its Zenoh callbacks.
 struct Job {
     id: u64,
+    /// The coordinator's session (the sender of its replies).
+    session: SessionId,
     offer: JobOffer,
     batch_size: Option<u32>,
     lease_timeout: Duration,
@@ -337,7 +339,7 @@ impl Job {
             }
         };
         let task = Task {
-            header: Header::new(self.id, 0),
+            header: Header::new(self.session, self.id, 0),
             kind,
         };
         self.reply(query, &self.keys.work_task(self.id), &task);
@@ -359,7 +361,7 @@ impl Job {
                 state.told_done.insert(result.worker.clone());
             }
             ResultAck {
-                header: Header::new(self.id, 0),
+                header: Header::new(self.session, self.id, 0),
                 accepted,
                 done,
             }
@@ -475,10 +477,12 @@ impl Coordinator {
         let id = new_job_id();
         let (wake, woken) = mpsc::channel();
         let rejects = Arc::new(Rejects::default());
+        let sender = crate::wire::session_id(&self.session);
         let job = Arc::new(Job {
             id,
+            session: sender,
             offer: JobOffer {
-                header: Header::new(id, 0),
+                header: Header::new(sender, id, 0),
                 config_toml,
                 trials,
                 remaining: trials,
@@ -827,7 +831,7 @@ struct Serving<'a> {
 
 impl Serving<'_> {
     fn header(&self) -> Header {
-        Header::new(self.job, 0)
+        Header::new(crate::wire::session_id(self.io.session), self.job, 0)
     }
 
     /// Hands a computed batch back (unless the job is over).
@@ -915,7 +919,7 @@ fn serve(io: &WorkerIo<'_>, pool: &rayon::ThreadPool, offer: &JobOffer) -> anyho
                             .par_iter()
                             .map(|&seed| {
                                 (!cancel.load(Ordering::Relaxed))
-                                    .then(|| SeedOutcome::from(&trial_outcome(&config, seed)))
+                                    .then(|| crate::wire::seed_outcome(&trial_outcome(&config, seed)))
                             })
                             .collect();
                         tx.send((lease, outcomes)).ok();
@@ -976,7 +980,7 @@ mod tests {
                 Err(format!("stopped {seed}"))
             } else {
                 Ok(TrialFigures {
-                    metrics: hmc_supervisor::WindowMetrics {
+                    metrics: hmc_protocol::WindowFigures {
                         rms_f1_n: seed as f64,
                         rms_f2_n: 0.0,
                         rms_interaction_n: 0.5 * seed as f64,
@@ -1018,7 +1022,7 @@ mod tests {
         let outcomes = ledger.into_outcomes().unwrap();
         let seeds: Vec<u64> = outcomes.iter().map(|o| o.seed).collect();
         assert_eq!(seeds, [0, 1, 2, 3, 4]);
-        assert_eq!(outcomes[3], TrialOutcome::from(&outcome(3)));
+        assert_eq!(outcomes[3], crate::wire::trial_outcome(&outcome(3)));
     }
 
     #[test]

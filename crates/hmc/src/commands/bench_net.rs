@@ -24,7 +24,7 @@
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
 use hmc::net::{self, ZenohArgs, ZenohMode};
-use hmc_protocol::{ForceSample, Header};
+use hmc_protocol::{AgentId, ForceSample, Header};
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -74,8 +74,8 @@ pub struct BenchNetArgs {
     #[arg(long)]
     pub raw_only: bool,
     /// Internal: be replier 1 or 2 of the raw pattern (the benchmark starts them).
-    #[arg(long, hide = true, value_parser = clap::value_parser!(u8).range(1..=2))]
-    pub replier: Option<u8>,
+    #[arg(long, hide = true)]
+    pub replier: Option<AgentId>,
     /// Internal: the benchmark's endpoint, for a replier.
     #[arg(long, hide = true, requires = "replier")]
     pub endpoint: Option<String>,
@@ -358,11 +358,11 @@ fn zenoh_args(
     }
 }
 
-fn request_key(namespace: &str, id: u8) -> String {
+fn request_key(namespace: &str, id: AgentId) -> String {
     format!("{namespace}/request/{id}")
 }
 
-fn reply_key(namespace: &str, id: u8) -> String {
+fn reply_key(namespace: &str, id: AgentId) -> String {
     format!("{namespace}/reply/{id}")
 }
 
@@ -370,7 +370,7 @@ fn publisher_alive_key(namespace: &str) -> String {
     format!("{namespace}/alive/publisher")
 }
 
-fn replier_alive_key(namespace: &str, id: u8) -> String {
+fn replier_alive_key(namespace: &str, id: AgentId) -> String {
     format!("{namespace}/alive/replier/{id}")
 }
 
@@ -412,9 +412,9 @@ impl Drop for Children {
 /// What reaches the raw pattern's loop.
 enum Event {
     /// A replier's liveliness token appeared.
-    Ready(u8),
+    Ready(AgentId),
     /// A replier's answer for a tick.
-    Answer(u8, u64),
+    Answer(AgentId, u64),
 }
 
 /// Measures the raw pattern: two replier processes, one message to each per tick.
@@ -423,7 +423,7 @@ fn raw_pattern(exe: &Path, ticks: u64, warmup: u64, cfg: &[String]) -> anyhow::R
     let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
     let session = zenoh_args(&namespace, Some(&endpoint), None, cfg).open(None)?;
     let (tx, events) = mpsc::channel();
-    for id in [1u8, 2] {
+    for id in AgentId::BOTH {
         let answers = tx.clone();
         session
             .declare_subscriber(reply_key(&namespace, id))
@@ -444,7 +444,7 @@ fn raw_pattern(exe: &Path, ticks: u64, warmup: u64, cfg: &[String]) -> anyhow::R
         .callback(move |sample| {
             if sample.kind() == SampleKind::Put {
                 let id = sample.key_expr().as_str().strip_prefix(prefix.as_str());
-                if let Some(id) = id.and_then(|id| id.parse().ok()) {
+                if let Some(id) = id.and_then(|id| id.parse::<AgentId>().ok()) {
                     drop(tx.send(Event::Ready(id)));
                 }
             }
@@ -453,8 +453,8 @@ fn raw_pattern(exe: &Path, ticks: u64, warmup: u64, cfg: &[String]) -> anyhow::R
         .wait()
         .map_err(|e| anyhow::anyhow!("cannot watch the repliers' liveliness: {e}"))?;
     let requests = [
-        net::declare_publisher::<ForceSample>(&session, request_key(&namespace, 1))?,
-        net::declare_publisher::<ForceSample>(&session, request_key(&namespace, 2))?,
+        net::declare_publisher::<ForceSample>(&session, request_key(&namespace, AgentId::One))?,
+        net::declare_publisher::<ForceSample>(&session, request_key(&namespace, AgentId::Two))?,
     ];
     let alive = net::declare_alive(&session, publisher_alive_key(&namespace))?;
 
@@ -488,7 +488,7 @@ fn raw_pattern(exe: &Path, ticks: u64, warmup: u64, cfg: &[String]) -> anyhow::R
     while !ready.iter().all(|&r| r) {
         let left = deadline.saturating_duration_since(Instant::now());
         match events.recv_timeout(left) {
-            Ok(Event::Ready(id @ 1..=2)) => ready[usize::from(id - 1)] = true,
+            Ok(Event::Ready(id)) => ready[id.index()] = true,
             Ok(_) => {}
             Err(RecvTimeoutError::Timeout) => bail!(
                 "the repliers did not come up within {} s",
@@ -518,7 +518,7 @@ fn raw_pattern(exe: &Path, ticks: u64, warmup: u64, cfg: &[String]) -> anyhow::R
             net::put(
                 publisher,
                 &ForceSample {
-                    header: Header::new(run_id, tick),
+                    header: Header::new(hmc_protocol::SessionId::default(), run_id, tick),
                     time_s: tick as f64 * 0.01,
                     force_n: 1.0,
                 },
@@ -529,13 +529,17 @@ fn raw_pattern(exe: &Path, ticks: u64, warmup: u64, cfg: &[String]) -> anyhow::R
         while !answered.iter().all(|&a| a) {
             let left = deadline.saturating_duration_since(Instant::now());
             match events.recv_timeout(left) {
-                Ok(Event::Answer(id @ 1..=2, of_tick)) if of_tick == tick => {
-                    answered[usize::from(id - 1)] = true;
+                Ok(Event::Answer(id, of_tick)) if of_tick == tick => {
+                    answered[id.index()] = true;
                 }
                 Ok(_) => {}
                 Err(RecvTimeoutError::Timeout) => bail!(
                     "no answer from replier(s) {:?} for tick {tick} within {} ms",
-                    (1..=2).filter(|&i| !answered[i - 1]).collect::<Vec<_>>(),
+                    AgentId::BOTH
+                        .into_iter()
+                        .filter(|id| !answered[id.index()])
+                        .map(AgentId::number)
+                        .collect::<Vec<_>>(),
                     TICK_TIMEOUT.as_millis()
                 ),
                 Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh session closed"),
@@ -568,7 +572,7 @@ fn raw_pattern(exe: &Path, ticks: u64, warmup: u64, cfg: &[String]) -> anyhow::R
 
 /// One replier of the raw pattern: answers each request inside the subscriber
 /// callback, on its own reply key, until the benchmark goes away.
-fn replier(id: u8, endpoint: &str, namespace: &str, cfg: &[String]) -> anyhow::Result<()> {
+fn replier(id: AgentId, endpoint: &str, namespace: &str, cfg: &[String]) -> anyhow::Result<()> {
     let session = zenoh_args(namespace, None, Some(endpoint), cfg).open(None)?;
     let reply = Arc::new(net::declare_publisher::<ForceSample>(
         &session,

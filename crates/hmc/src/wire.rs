@@ -1,0 +1,211 @@
+//! Conversions between the libraries' types and the wire's (the protocol crate
+//! owns its shapes and knows nothing of the plant, the agent or the metrics).
+
+use hmc_agent::AgentOutput;
+use hmc_plant::{Observation, SensorForces};
+use hmc_protocol::{
+    Applied, Correction, Header, PlantState, SeedOutcome, SessionId, TrialFigures, WindowFigures,
+};
+use hmc_supervisor::{TrialOutcome, TrialSummary, WindowMetrics};
+
+/// The protocol's id of a Zenoh session.
+pub fn session_id(session: &zenoh::Session) -> SessionId {
+    SessionId::from_le_bytes(session.zid().to_le_bytes())
+}
+
+/// The correction message of an agent's output.
+pub fn correction(header: Header, output: &AgentOutput) -> Correction {
+    Correction {
+        header,
+        dx_mm: output.dx_mm,
+        mu_mm: output.mu_mm,
+        sigma_mm: output.sigma_mm,
+        reward: output.reward,
+        reward_estimate: output.reward_estimate,
+        clipped: output.clipped,
+    }
+}
+
+/// An agent's output as its correction message carries it.
+pub fn output(correction: &Correction) -> AgentOutput {
+    AgentOutput {
+        dx_mm: correction.dx_mm,
+        mu_mm: correction.mu_mm,
+        sigma_mm: correction.sigma_mm,
+        reward: correction.reward,
+        reward_estimate: correction.reward_estimate,
+        clipped: correction.clipped,
+    }
+}
+
+/// The state message of an observation.
+pub fn plant_state(
+    header: Header,
+    observation: &Observation,
+    end_stop_steps: u64,
+    previous_tick: Applied,
+) -> PlantState {
+    PlantState {
+        header,
+        time_s: observation.time_s,
+        desired_position_m: observation.desired_position_m,
+        object_position_m: observation.object_position_m,
+        object_velocity_m_s: observation.object_velocity_m_s,
+        f1_n: observation.forces.f1_n,
+        f2_n: observation.forces.f2_n,
+        end_stop_steps,
+        previous_tick,
+    }
+}
+
+/// The observation a state message carries.
+pub fn observation(state: &PlantState) -> Observation {
+    Observation {
+        tick: state.header.tick,
+        time_s: state.time_s,
+        desired_position_m: state.desired_position_m,
+        object_position_m: state.object_position_m,
+        object_velocity_m_s: state.object_velocity_m_s,
+        forces: SensorForces {
+            f1_n: state.f1_n,
+            f2_n: state.f2_n,
+        },
+    }
+}
+
+fn window_figures(m: &WindowMetrics) -> WindowFigures {
+    WindowFigures {
+        rms_f1_n: m.rms_f1_n,
+        rms_f2_n: m.rms_f2_n,
+        rms_interaction_n: m.rms_interaction_n,
+        peak_f1_n: m.peak_f1_n,
+        peak_f2_n: m.peak_f2_n,
+        peak_to_peak_f1_n: m.peak_to_peak_f1_n,
+        peak_to_peak_f2_n: m.peak_to_peak_f2_n,
+        rms_internal_n: m.rms_internal_n,
+        peak_internal_n: m.peak_internal_n,
+        max_position_error_mm: m.max_position_error_mm,
+        window_s: m.window_s,
+        samples: m.samples,
+    }
+}
+
+fn window_metrics(f: &WindowFigures) -> WindowMetrics {
+    WindowMetrics {
+        rms_f1_n: f.rms_f1_n,
+        rms_f2_n: f.rms_f2_n,
+        rms_interaction_n: f.rms_interaction_n,
+        peak_f1_n: f.peak_f1_n,
+        peak_f2_n: f.peak_f2_n,
+        peak_to_peak_f1_n: f.peak_to_peak_f1_n,
+        peak_to_peak_f2_n: f.peak_to_peak_f2_n,
+        rms_internal_n: f.rms_internal_n,
+        peak_internal_n: f.peak_internal_n,
+        max_position_error_mm: f.max_position_error_mm,
+        window_s: f.window_s,
+        samples: f.samples,
+    }
+}
+
+/// A trial's outcome as a worker sends it.
+pub fn seed_outcome(outcome: &TrialOutcome) -> SeedOutcome {
+    SeedOutcome {
+        seed: outcome.seed,
+        result: outcome
+            .result
+            .as_ref()
+            .map_err(Clone::clone)
+            .map(|s| TrialFigures {
+                metrics: window_figures(&s.metrics),
+                envelope_hits: s.envelope_hits,
+                end_stop_steps: s.end_stop_steps,
+            }),
+    }
+}
+
+/// A worker's outcome as the study keeps it.
+pub fn trial_outcome(outcome: &SeedOutcome) -> TrialOutcome {
+    TrialOutcome {
+        seed: outcome.seed,
+        result: outcome
+            .result
+            .as_ref()
+            .map_err(Clone::clone)
+            .map(|f| TrialSummary {
+                seed: outcome.seed,
+                metrics: window_metrics(&f.metrics),
+                envelope_hits: f.envelope_hits,
+                end_stop_steps: f.end_stop_steps,
+            }),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn outcomes_convert_to_the_wire_and_back_exactly() {
+        let metrics = WindowMetrics {
+            rms_f1_n: 0.1 + 0.2,
+            rms_f2_n: f64::MIN_POSITIVE,
+            rms_interaction_n: 1.0 / 3.0,
+            peak_f1_n: f64::MAX,
+            peak_f2_n: -0.0,
+            peak_to_peak_f1_n: 4.0,
+            peak_to_peak_f2_n: f64::INFINITY,
+            rms_internal_n: 2.5,
+            peak_internal_n: 3.5,
+            max_position_error_mm: 1e-300,
+            window_s: [110.0, 120.0],
+            samples: 1000,
+        };
+        let outcome = TrialOutcome {
+            seed: 12,
+            result: Ok(TrialSummary {
+                seed: 12,
+                metrics,
+                envelope_hits: 3,
+                end_stop_steps: 0,
+            }),
+        };
+        let back = trial_outcome(&seed_outcome(&outcome));
+        assert_eq!(back, outcome);
+        assert_eq!(
+            back.result.unwrap().metrics.peak_f2_n.to_bits(),
+            (-0.0f64).to_bits()
+        );
+        let failed = TrialOutcome {
+            seed: 13,
+            result: Err("boom".into()),
+        };
+        assert_eq!(trial_outcome(&seed_outcome(&failed)), failed);
+    }
+
+    #[test]
+    fn outputs_and_observations_survive_their_messages() {
+        let output = AgentOutput {
+            dx_mm: -1.25,
+            mu_mm: 0.5,
+            sigma_mm: 0.75,
+            reward: 0.1,
+            reward_estimate: 0.2,
+            clipped: true,
+        };
+        let header = Header::new(SessionId(1), 2, 3);
+        assert_eq!(self::output(&correction(header, &output)), output);
+        let observation = Observation {
+            tick: 3,
+            time_s: 0.03,
+            desired_position_m: 0.1,
+            object_position_m: 0.09,
+            object_velocity_m_s: -0.2,
+            forces: SensorForces {
+                f1_n: 1.0,
+                f2_n: -1.0,
+            },
+        };
+        let state = plant_state(header, &observation, 4, Applied::default());
+        assert_eq!(self::observation(&state), observation);
+    }
+}

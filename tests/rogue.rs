@@ -1,0 +1,266 @@
+//! Rogue and duplicate peers against the real processes: foreign liveliness
+//! tokens (agent/0, agent/3, a second agent 1, garbage keys) declared and
+//! dropped during a run, and a second `hmc-agent --id 1`. A lockstep run must
+//! still equal `hmc simulate` bit for bit, a real-time run must complete, the
+//! refusals must be counted in the run's `refusals.json`, and a duplicate
+//! agent must stop the run before it starts, naming both sessions.
+
+mod common;
+
+use common::{free_port, run_with_limit, scratch, wait_exit, Children, AGENT, HMC, PLANT};
+use hmc_protocol::{Keys, PlantState, SessionId};
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{mpsc, Arc};
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+
+fn peer_flags(namespace: &str) -> [&str; 5] {
+    [
+        "--mode",
+        "peer",
+        "--no-multicast-scouting",
+        "--namespace",
+        namespace,
+    ]
+}
+
+fn spawn(program: &str, head: &[&str], namespace: &str, args: &[&str], stdout: Stdio) -> Child {
+    Command::new(program)
+        .args(head)
+        .args(peer_flags(namespace))
+        .args(args)
+        .env("RUST_LOG", "info")
+        .stdin(Stdio::null())
+        .stdout(stdout)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// A Zenoh peer of the test that connects to `endpoints` and listens nowhere.
+fn rogue_session(endpoints: &[&str]) -> zenoh::Session {
+    let mut config = zenoh::Config::default();
+    config.insert_json5("mode", "\"peer\"").unwrap();
+    config
+        .insert_json5("connect/endpoints", &serde_json::to_string(endpoints).unwrap())
+        .unwrap();
+    config.insert_json5("listen/endpoints", "[]").unwrap();
+    config
+        .insert_json5("scouting/multicast/enabled", "false")
+        .unwrap();
+    zenoh::open(config).wait().unwrap()
+}
+
+/// The foreign keys a rogue declares as liveliness tokens.
+fn foreign_tokens(namespace: &str) -> Vec<String> {
+    let session = SessionId(0xbad0_0000_0000_0000_0000_0000_0000_0bad).to_string();
+    vec![
+        format!("{namespace}/alive/agent/0"),
+        format!("{namespace}/alive/agent/3"),
+        format!("{namespace}/alive/agent/1"),
+        format!("{namespace}/alive/agent/0/{session}"),
+        format!("{namespace}/alive/agent/3/{session}"),
+        format!("{namespace}/alive/agent/255/{session}"),
+        // A second claimant of agent 1, with a well-formed session id.
+        format!("{namespace}/alive/agent/1/{session}"),
+        format!("{namespace}/alive/garbage/{session}"),
+        format!("{namespace}/alive/plant/not-a-session"),
+        format!("{namespace}/alive/%%%"),
+    ]
+}
+
+/// Runs a trial with a rogue declaring and dropping foreign tokens once ticks
+/// flow; returns the supervisor's output and the run's refusals.json.
+fn run_with_rogue(clock: &str, duration: &str) -> (serde_json::Value, serde_json::Value) {
+    let namespace = format!("hmc-rogue-{clock}-{}", std::process::id());
+    let keys = Keys::new(&namespace);
+    let out = scratch("rogue", clock);
+    let plant = format!("tcp/127.0.0.1:{}", free_port());
+    let supervisor = format!("tcp/127.0.0.1:{}", free_port());
+    let mut children = Children(vec![spawn(PLANT, &[], &namespace, &["-l", &plant], Stdio::null())]);
+    for id in ["--id=1", "--id=2"] {
+        children.0.push(spawn(
+            AGENT,
+            &[],
+            &namespace,
+            &[id, "-e", &plant, "-e", &supervisor],
+            Stdio::null(),
+        ));
+    }
+    let out_arg = format!("--out={}", out.display());
+    let clock_arg = format!("--clock={clock}");
+    let duration_arg = format!("--duration={duration}");
+    children.0.push(spawn(
+        HMC,
+        &["supervise"],
+        &namespace,
+        &[
+            "-l",
+            &supervisor,
+            "-e",
+            &plant,
+            "--json",
+            "--learning=on",
+            &clock_arg,
+            &duration_arg,
+            &out_arg,
+        ],
+        Stdio::piped(),
+    ));
+
+    let rogue = rogue_session(&[&plant, &supervisor]);
+    let tick = Arc::new(AtomicU64::new(0));
+    let seen = tick.clone();
+    let _state = rogue
+        .declare_subscriber(keys.plant_state())
+        .callback(move |sample| {
+            if let Ok(state) =
+                <PlantState as hmc_protocol::Message>::decode(&sample.payload().to_bytes())
+            {
+                seen.store(state.header.tick, Ordering::SeqCst);
+            }
+        })
+        .wait()
+        .unwrap();
+    let started = Instant::now();
+    let mut rounds = 0u32;
+    while children.0[3].try_wait().unwrap().is_none() {
+        assert!(started.elapsed() < Duration::from_secs(90), "the run hangs");
+        // Before the run is under way a second claimant would stop it (as it
+        // should): the rogue waits for the ticks.
+        if tick.load(Ordering::SeqCst) < 20 {
+            std::thread::sleep(Duration::from_millis(5));
+            continue;
+        }
+        let tokens: Vec<_> = foreign_tokens(&namespace)
+            .into_iter()
+            .filter_map(|key| rogue.liveliness().declare_token(key).wait().ok())
+            .collect();
+        std::thread::sleep(Duration::from_millis(20));
+        drop(tokens);
+        rounds += 1;
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(rounds >= 3, "only {rounds} rounds of foreign tokens during the run");
+    let supervisor = children.0.remove(3);
+    let output = supervisor.wait_with_output().unwrap();
+    assert!(
+        output.status.success(),
+        "the run failed with a rogue about:\n{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let summary: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    let refusals: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("refusals.json")).unwrap()).unwrap();
+    std::fs::remove_dir_all(&out).ok();
+    (summary, refusals)
+}
+
+fn count(refusals: &serde_json::Value, process: &str, cause: &str) -> u64 {
+    refusals[process][cause].as_u64().unwrap_or(0)
+}
+
+#[test]
+fn foreign_tokens_during_a_lockstep_run_change_nothing_and_are_counted() {
+    let (distributed, refusals) = run_with_rogue("lockstep", "20");
+    let in_process = run_with_limit(
+        Command::new(HMC).args(["simulate", "--json", "--duration=20", "--learning=on"]),
+        Duration::from_secs(60),
+    );
+    let in_process: serde_json::Value = serde_json::from_slice(&in_process.stdout).unwrap();
+    assert_eq!(distributed, in_process, "a rogue token changed the run");
+    for process in ["plant", "supervisor"] {
+        assert!(
+            count(&refusals, process, "foreign liveliness token") > 0,
+            "{process}: {refusals}"
+        );
+        assert!(
+            count(&refusals, process, "second claimant of agent 1") > 0,
+            "{process}: {refusals}"
+        );
+    }
+}
+
+#[test]
+fn foreign_tokens_during_a_real_time_run_are_counted_and_the_run_completes() {
+    let (summary, refusals) = run_with_rogue("realtime", "3");
+    assert!(summary["metrics"]["samples"].as_u64().unwrap() > 0, "{summary}");
+    for process in ["plant", "supervisor"] {
+        assert!(
+            count(&refusals, process, "foreign liveliness token") > 0,
+            "{process}: {refusals}"
+        );
+    }
+}
+
+/// The session an `hmc-agent` logs when it is up, read from its stderr.
+fn session_of(child: &mut Child) -> (SessionId, mpsc::Receiver<String>) {
+    let stderr = BufReader::new(child.stderr.take().unwrap());
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in stderr.lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let line = rx.recv_timeout(left).expect("the agent never said it is up");
+        if let Some(rest) = line.split("session=").nth(1) {
+            let id = rest.split_whitespace().next().unwrap();
+            return (id.parse().unwrap(), rx);
+        }
+    }
+}
+
+#[test]
+fn a_second_agent_1_stops_the_run_before_it_starts_naming_both_sessions() {
+    let namespace = format!("hmc-duplicate-{}", std::process::id());
+    let ports: Vec<String> = (0..4)
+        .map(|_| format!("tcp/127.0.0.1:{}", free_port()))
+        .collect();
+    let (plant, agents) = (&ports[0], &ports[1..]);
+    let mut children = Children(vec![spawn(PLANT, &[], &namespace, &["-l", plant], Stdio::null())]);
+    let mut sessions = Vec::new();
+    let mut logs = Vec::new();
+    for (id, listen) in ["--id=1", "--id=1", "--id=2"].into_iter().zip(agents) {
+        let mut agent = spawn(AGENT, &[], &namespace, &[id, "-l", listen, "-e", plant], Stdio::null());
+        let (session, log) = session_of(&mut agent);
+        sessions.push(session);
+        logs.push(log);
+        children.0.push(agent);
+    }
+    let out = scratch("rogue", "duplicate");
+    let out_arg = format!("--out={}", out.display());
+    let mut args = vec!["-e", plant.as_str()];
+    for listen in agents {
+        args.extend(["-e", listen.as_str()]);
+    }
+    args.extend(["--wait-timeout=20", &out_arg]);
+    let output = run_with_limit(
+        Command::new(HMC)
+            .arg("supervise")
+            .args(peer_flags(&namespace))
+            .args(&args),
+        Duration::from_secs(60),
+    );
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success(), "the run went on with two agents 1");
+    assert!(stderr.contains("two processes claim agent 1"), "{stderr}");
+    for session in &sessions[..2] {
+        assert!(stderr.contains(&session.to_string()), "{session} not named:\n{stderr}");
+    }
+    assert!(!stderr.contains(&sessions[2].to_string()), "{stderr}");
+    assert!(!out.join("run.mcap").exists(), "a run was recorded");
+    // Told why, every other process stops with an error rather than waiting.
+    for child in &mut children.0 {
+        let status = wait_exit(child, Duration::from_secs(10)).expect("a process outlived the refusal");
+        assert!(!status.success());
+    }
+    drop(logs);
+    std::fs::remove_dir_all(&out).ok();
+}
