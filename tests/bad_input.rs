@@ -53,7 +53,10 @@ fn bad_corrections(
         ("infinite", correction(run_id, tick, f64::INFINITY)),
         ("outside the envelope", correction(run_id, tick, 50.0)),
         ("not the holder", from(rogue, run_id, tick, 1.0)),
-        ("not the holder, next tick", from(rogue, run_id, tick + 1, 1.0)),
+        (
+            "not the holder, next tick",
+            from(rogue, run_id, tick + 1, 1.0),
+        ),
     ]
 }
 
@@ -177,15 +180,15 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
             let holder = agents[agent.index()];
             let rogue = agents[agent.other().index()];
             for (_, payload) in bad_corrections(id, tick, holder, rogue) {
-                session
-                    .put(keys.correction(agent), payload)
-                    .wait()
-                    .unwrap();
+                session.put(keys.correction(agent), payload).wait().unwrap();
                 sent += 1;
             }
         }
         for (_, payload) in bad_forces(id, tick, plant) {
-            session.put(keys.force(AgentId::One), payload).wait().unwrap();
+            session
+                .put(keys.force(AgentId::One), payload)
+                .wait()
+                .unwrap();
             sent += 1;
         }
         std::thread::sleep(Duration::from_millis(2));

@@ -191,7 +191,7 @@ fn echo_prints_decoded_force_samples() {
         assert_eq!(line["type"], "ForceSample", "{line}");
         assert_eq!(line["key"], format!("{ns}/plant/force/1"), "{line}");
         assert!(line["message"]["force_n"].is_f64(), "{line}");
-        assert_eq!(line["message"]["header"]["protocol_version"], 1, "{line}");
+        assert_eq!(line["message"]["header"]["protocol_version"], 2, "{line}");
         ticks.push(line["message"]["header"]["tick"].as_u64().expect("tick"));
     }
     assert!(ticks.windows(2).all(|w| w[0] < w[1]), "ticks {ticks:?}");
@@ -279,8 +279,9 @@ fn topics_lists_keys_types_rates_and_tokens() {
         .filter_map(|v| v.as_str())
         .collect();
     for role in ["plant", "agent/1", "agent/2", "supervisor"] {
+        let prefix = format!("{ns}/alive/{role}/");
         assert!(
-            alive.contains(&format!("{ns}/alive/{role}").as_str()),
+            alive.iter().any(|key| key.starts_with(&prefix)),
             "{role} not in {alive:?}"
         );
     }

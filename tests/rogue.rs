@@ -44,7 +44,10 @@ fn rogue_session(endpoints: &[&str]) -> zenoh::Session {
     let mut config = zenoh::Config::default();
     config.insert_json5("mode", "\"peer\"").unwrap();
     config
-        .insert_json5("connect/endpoints", &serde_json::to_string(endpoints).unwrap())
+        .insert_json5(
+            "connect/endpoints",
+            &serde_json::to_string(endpoints).unwrap(),
+        )
         .unwrap();
     config.insert_json5("listen/endpoints", "[]").unwrap();
     config
@@ -79,7 +82,13 @@ fn run_with_rogue(clock: &str, duration: &str) -> (serde_json::Value, serde_json
     let out = scratch("rogue", clock);
     let plant = format!("tcp/127.0.0.1:{}", free_port());
     let supervisor = format!("tcp/127.0.0.1:{}", free_port());
-    let mut children = Children(vec![spawn(PLANT, &[], &namespace, &["-l", &plant], Stdio::null())]);
+    let mut children = Children(vec![spawn(
+        PLANT,
+        &[],
+        &namespace,
+        &["-l", &plant],
+        Stdio::null(),
+    )]);
     for id in ["--id=1", "--id=2"] {
         children.0.push(spawn(
             AGENT,
@@ -143,7 +152,10 @@ fn run_with_rogue(clock: &str, duration: &str) -> (serde_json::Value, serde_json
         rounds += 1;
         std::thread::sleep(Duration::from_millis(20));
     }
-    assert!(rounds >= 3, "only {rounds} rounds of foreign tokens during the run");
+    assert!(
+        rounds >= 3,
+        "only {rounds} rounds of foreign tokens during the run"
+    );
     let supervisor = children.0.remove(3);
     let output = supervisor.wait_with_output().unwrap();
     assert!(
@@ -186,7 +198,7 @@ fn foreign_tokens_during_a_lockstep_run_change_nothing_and_are_counted() {
 #[test]
 fn foreign_tokens_during_a_real_time_run_are_counted_and_the_run_completes() {
     let (summary, refusals) = run_with_rogue("realtime", "3");
-    assert!(summary["metrics"]["samples"].as_u64().unwrap() > 0, "{summary}");
+    assert!(summary["samples"].as_u64().unwrap_or(0) > 0, "{summary}");
     for process in ["plant", "supervisor"] {
         assert!(
             count(&refusals, process, "foreign liveliness token") > 0,
@@ -209,7 +221,9 @@ fn session_of(child: &mut Child) -> (SessionId, mpsc::Receiver<String>) {
     let deadline = Instant::now() + Duration::from_secs(20);
     loop {
         let left = deadline.saturating_duration_since(Instant::now());
-        let line = rx.recv_timeout(left).expect("the agent never said it is up");
+        let line = rx
+            .recv_timeout(left)
+            .expect("the agent never said it is up");
         if let Some(rest) = line.split("session=").nth(1) {
             let id = rest.split_whitespace().next().unwrap();
             return (id.parse().unwrap(), rx);
@@ -224,11 +238,23 @@ fn a_second_agent_1_stops_the_run_before_it_starts_naming_both_sessions() {
         .map(|_| format!("tcp/127.0.0.1:{}", free_port()))
         .collect();
     let (plant, agents) = (&ports[0], &ports[1..]);
-    let mut children = Children(vec![spawn(PLANT, &[], &namespace, &["-l", plant], Stdio::null())]);
+    let mut children = Children(vec![spawn(
+        PLANT,
+        &[],
+        &namespace,
+        &["-l", plant],
+        Stdio::null(),
+    )]);
     let mut sessions = Vec::new();
     let mut logs = Vec::new();
     for (id, listen) in ["--id=1", "--id=1", "--id=2"].into_iter().zip(agents) {
-        let mut agent = spawn(AGENT, &[], &namespace, &[id, "-l", listen, "-e", plant], Stdio::null());
+        let mut agent = spawn(
+            AGENT,
+            &[],
+            &namespace,
+            &[id, "-l", listen, "-e", plant],
+            Stdio::null(),
+        );
         let (session, log) = session_of(&mut agent);
         sessions.push(session);
         logs.push(log);
@@ -249,16 +275,23 @@ fn a_second_agent_1_stops_the_run_before_it_starts_naming_both_sessions() {
         Duration::from_secs(60),
     );
     let stderr = String::from_utf8_lossy(&output.stderr);
-    assert!(!output.status.success(), "the run went on with two agents 1");
+    assert!(
+        !output.status.success(),
+        "the run went on with two agents 1"
+    );
     assert!(stderr.contains("two processes claim agent 1"), "{stderr}");
     for session in &sessions[..2] {
-        assert!(stderr.contains(&session.to_string()), "{session} not named:\n{stderr}");
+        assert!(
+            stderr.contains(&session.to_string()),
+            "{session} not named:\n{stderr}"
+        );
     }
     assert!(!stderr.contains(&sessions[2].to_string()), "{stderr}");
     assert!(!out.join("run.mcap").exists(), "a run was recorded");
     // Told why, every other process stops with an error rather than waiting.
     for child in &mut children.0 {
-        let status = wait_exit(child, Duration::from_secs(10)).expect("a process outlived the refusal");
+        let status =
+            wait_exit(child, Duration::from_secs(10)).expect("a process outlived the refusal");
         assert!(!status.success());
     }
     drop(logs);

@@ -167,7 +167,9 @@ pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
                 }
                 continue;
             }
-            Err(RecvTimeoutError::Disconnected) => break Err(anyhow::anyhow!("the Zenoh session closed")),
+            Err(RecvTimeoutError::Disconnected) => {
+                break Err(anyhow::anyhow!("the Zenoh session closed"))
+            }
         };
         idle_since = Instant::now();
         let event = {
@@ -185,7 +187,11 @@ pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
         }
     };
     for refusal in io.lock().machine.refusals().to_refusals() {
-        tracing::warn!(cause = refusal.cause, count = refusal.count, "refused samples");
+        tracing::warn!(
+            cause = refusal.cause,
+            count = refusal.count,
+            "refused samples"
+        );
     }
     if let Err(error) = &result {
         tracing::error!("{error:#}");
@@ -259,7 +265,9 @@ fn prepare(
         },
         AgentStart::Continue => match previous {
             Some(run) if run.agent.params() == &config.agent => run.agent,
-            Some(_) => bail!("asked to continue, but the [agent] settings changed since the previous run"),
+            Some(_) => {
+                bail!("asked to continue, but the [agent] settings changed since the previous run")
+            }
             None => bail!("asked to continue, but this process has run nothing yet"),
         },
     };
@@ -290,40 +298,61 @@ fn declare(
 ) -> anyhow::Result<mpsc::Receiver<Event>> {
     let (tx, events) = mpsc::channel();
     let commands = tx.clone();
-    net::subscribe_decoded(session, keys.command(), move |command: Result<Command, _>| {
-        let event = match command {
-            Ok(command) => Event::Command(command),
-            Err(error) => Event::Malformed("malformed Command".into(), error.to_string()),
-        };
-        drop(commands.send(event));
-    })?;
-    net::watch_claims(session, keys, keys.alive_of(Role::Plant), false, move |claim| {
-        let event = match claim {
-            Ok((claim, false)) => Event::PlantLeft(claim.session),
-            Ok((_, true)) => return,
-            Err(why) => Event::Malformed("foreign liveliness token".into(), why),
-        };
-        drop(tx.send(event));
-    })?;
+    net::subscribe_decoded(
+        session,
+        keys.command(),
+        move |command: Result<Command, _>| {
+            let event = match command {
+                Ok(command) => Event::Command(command),
+                Err(error) => Event::Malformed("malformed Command".into(), error.to_string()),
+            };
+            drop(commands.send(event));
+        },
+    )?;
+    net::watch_claims(
+        session,
+        keys,
+        keys.alive_of(Role::Plant),
+        false,
+        move |claim| {
+            let event = match claim {
+                Ok((claim, false)) => Event::PlantLeft(claim.session),
+                Ok((_, true)) => return,
+                Err(why) => Event::Malformed("foreign liveliness token".into(), why),
+            };
+            drop(tx.send(event));
+        },
+    )?;
     let io = io.clone();
-    net::subscribe_decoded(session, keys.force(io.id), move |force: Result<ForceSample, _>| {
-        if let Some(correction) = answer(&io, force) {
-            if let Err(error) = net::put(&io.correction, &correction) {
-                tracing::error!("{error:#}");
+    net::subscribe_decoded(
+        session,
+        keys.force(io.id),
+        move |force: Result<ForceSample, _>| {
+            if let Some(correction) = answer(&io, force) {
+                if let Err(error) = net::put(&io.correction, &correction) {
+                    tracing::error!("{error:#}");
+                }
             }
-        }
-    })?;
+        },
+    )?;
     Ok(events)
 }
 
 /// The correction that answers a force sample, if the machine accepts it.
-fn answer(io: &AgentIo, force: Result<ForceSample, hmc_protocol::DecodeError>) -> Option<Correction> {
+fn answer(
+    io: &AgentIo,
+    force: Result<ForceSample, hmc_protocol::DecodeError>,
+) -> Option<Correction> {
     let mut shared = io.lock();
     let shared = &mut *shared;
     let force = match force {
         Ok(force) => force,
         Err(error) => {
-            log_event(&shared.machine.refuse("malformed ForceSample", || error.to_string()));
+            log_event(
+                &shared
+                    .machine
+                    .refuse("malformed ForceSample", || error.to_string()),
+            );
             return None;
         }
     };

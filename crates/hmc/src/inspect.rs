@@ -466,7 +466,7 @@ mod tests {
             "hmc/plant/force/1",
             &ForceSample::encoding(),
             SampleKind::Put,
-            &[1, 0, 0xff],
+            &[2, 0, 0xff],
         );
         assert!(broken["error"].as_str().unwrap().contains("malformed"));
         assert!(broken.get("type").is_none());

@@ -12,7 +12,9 @@ use anyhow::{bail, Context};
 use clap::Args;
 use hmc_config::{Config, ScheduledObjectChange};
 use hmc_plant::Plant;
-use hmc_protocol::machine::{PlantFigures, PlantInput, PlantOutput, PlantRun, PlantSetup};
+use hmc_protocol::machine::{
+    Membership, PlantFigures, PlantInput, PlantOutput, PlantRun, PlantSetup,
+};
 use hmc_protocol::{
     AgentId, Applied, Clock, Command, CommandKind, Correction, DoneReport, ForceSample, Header,
     Keys, PlantState, RealtimeReport, Role, RunSpec, SessionId, Status, StatusKind,
@@ -60,13 +62,14 @@ pub fn run(args: &PlantArgs) -> anyhow::Result<()> {
         "plant up, waiting for the supervisor"
     );
     let wait = Duration::from_secs_f64(args.wait_timeout);
+    let mut claims = Membership::default();
     loop {
-        let Some((header, spec)) = next_start(&io, wait)? else {
+        let Some((header, spec)) = next_start(&io, &mut claims, wait)? else {
             tracing::info!("stop: exiting");
             return Ok(());
         };
         let run_id = header.run_id;
-        match serve_run(&io, run_id, &spec, own_config.as_ref(), wait) {
+        match serve_run(&io, &mut claims, run_id, &spec, own_config.as_ref(), wait) {
             Ok(report) => {
                 tracing::info!(
                     run_id,
@@ -125,7 +128,7 @@ fn declare(session: &Session, keys: &Keys) -> anyhow::Result<PlantIo> {
         session,
         keys,
         format!("{}/alive/agent/**", keys.namespace()),
-        false,
+        true,
         move |claim| {
             let input = match claim {
                 Ok((claim, true)) => PlantInput::Claim(claim),
@@ -158,8 +161,22 @@ fn publish_status(io: &PlantIo, run_id: u64, tick: u64, kind: StatusKind) -> any
     )
 }
 
-/// The next start command (`None`: told to stop), passing over everything else.
-fn next_start(io: &PlantIo, timeout: Duration) -> anyhow::Result<Option<(Header, RunSpec)>> {
+/// Keeps `claims` up to date with a liveliness input.
+fn note_claim(claims: &mut Membership, input: &PlantInput) {
+    match input {
+        PlantInput::Claim(claim) => claims.claim(*claim),
+        PlantInput::Release(claim) => claims.release(*claim),
+        _ => {}
+    }
+}
+
+/// The next start command (`None`: told to stop), passing over everything but
+/// the agents' claims.
+fn next_start(
+    io: &PlantIo,
+    claims: &mut Membership,
+    timeout: Duration,
+) -> anyhow::Result<Option<(Header, RunSpec)>> {
     let deadline = Instant::now() + timeout;
     loop {
         lifecycle::check()?;
@@ -177,7 +194,8 @@ fn next_start(io: &PlantIo, timeout: Duration) -> anyhow::Result<Option<(Header,
                 CommandKind::Stop { reason } => bail!("stopped by the supervisor: {reason}"),
                 CommandKind::Go => {}
             },
-            Ok(_) | Err(RecvTimeoutError::Timeout) => {}
+            Ok(input) => note_claim(claims, &input),
+            Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh session closed"),
         }
     }
@@ -186,6 +204,7 @@ fn next_start(io: &PlantIo, timeout: Duration) -> anyhow::Result<Option<(Header,
 /// Prepares and runs one trial.
 fn serve_run(
     io: &PlantIo,
+    claims: &mut Membership,
     run_id: u64,
     spec: &RunSpec,
     own_config: Option<&Config>,
@@ -219,7 +238,8 @@ fn serve_run(
     tracing::info!(run_id, clock = ?spec.clock, "run set up, waiting for both agents");
     let mut run = Run {
         io,
-        machine: PlantRun::new(setup, Instant::now()),
+        machine: PlantRun::new(setup, claims, Instant::now()),
+        claims,
         plant,
         object_change: config.scheduled_object_change(),
         latency: LatencyHistogram::default(),
@@ -233,6 +253,8 @@ fn serve_run(
 struct Run<'a> {
     io: &'a PlantIo,
     machine: PlantRun,
+    /// The agents' claims, kept for the next run.
+    claims: &'a mut Membership,
     plant: Plant,
     /// The trial's sudden object change, if any (as `run_trial` applies it).
     object_change: Option<ScheduledObjectChange>,
@@ -257,7 +279,10 @@ impl Run<'_> {
                 .map_or(SIGNAL_POLL, |t| t.saturating_duration_since(now))
                 .min(SIGNAL_POLL);
             match self.io.inputs.recv_timeout(wait) {
-                Ok(input) => self.machine.handle(input, Instant::now()),
+                Ok(input) => {
+                    note_claim(self.claims, &input);
+                    self.machine.handle(input, Instant::now());
+                }
                 Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh session closed"),
             }
@@ -351,7 +376,11 @@ impl Run<'_> {
             latency_max_us: self.latency.quantile(1.0),
         });
         for refusal in figures.refusals.to_refusals() {
-            tracing::warn!(cause = refusal.cause, count = refusal.count, "refused samples");
+            tracing::warn!(
+                cause = refusal.cause,
+                count = refusal.count,
+                "refused samples"
+            );
         }
         DoneReport {
             ticks: setup.ticks,

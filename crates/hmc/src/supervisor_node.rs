@@ -139,7 +139,11 @@ fn declare(session: &Session, keys: &Keys) -> anyhow::Result<SupervisorIo> {
             SupervisorInput::Correction(id, c)
         })?;
     }
-    for role in [Role::Plant, Role::Agent(AgentId::One), Role::Agent(AgentId::Two)] {
+    for role in [
+        Role::Plant,
+        Role::Agent(AgentId::One),
+        Role::Agent(AgentId::Two),
+    ] {
         forward(session, keys.status(role), &tx, SupervisorInput::Status)?;
     }
     Ok(SupervisorIo {
@@ -330,7 +334,9 @@ impl Run<'_> {
                     );
                     return Ok(Some(End::Done(report)));
                 }
-                SupervisorOutput::Interrupted { ticks } => return Ok(Some(End::Interrupted(ticks))),
+                SupervisorOutput::Interrupted { ticks } => {
+                    return Ok(Some(End::Interrupted(ticks)))
+                }
                 SupervisorOutput::Failed(error) => return Err(error.into()),
             }
         }
@@ -347,7 +353,9 @@ impl Run<'_> {
         let k = tick.state.header.tick;
         let agents = AgentId::BOTH.map(|id| {
             let i = id.index();
-            let sent = tick.corrections[i].map(|c| wire::output(&c)).unwrap_or_default();
+            let sent = tick.corrections[i]
+                .map(|c| wire::output(&c))
+                .unwrap_or_default();
             AgentOutput {
                 dx_mm: tick.applied.dx_mm[i],
                 ..sent
@@ -379,7 +387,11 @@ impl Run<'_> {
     /// Completes the recording and writes the run's summary files.
     fn finish(&mut self, end: End) -> anyhow::Result<TrialSummary> {
         let (end_stop_steps, realtime, plant_refusals) = match &end {
-            End::Done(report) => (report.end_stop_steps, report.realtime, report.refusals.clone()),
+            End::Done(report) => (
+                report.end_stop_steps,
+                report.realtime,
+                report.refusals.clone(),
+            ),
             End::Interrupted(_) => (0, None, Vec::new()),
         };
         let summary = std::mem::replace(
@@ -388,7 +400,10 @@ impl Run<'_> {
         )
         .finish(end_stop_steps);
         let refusals = Refusals {
-            plant: plant_refusals.into_iter().map(|r| (r.cause, r.count)).collect(),
+            plant: plant_refusals
+                .into_iter()
+                .map(|r| (r.cause, r.count))
+                .collect(),
             supervisor: tally_map(self.machine.refusals()),
         };
         if self.record {

@@ -18,8 +18,8 @@ use anyhow::{bail, Context};
 use clap::Args;
 use hmc_config::Config;
 use hmc_protocol::{
-    job_key, SessionId, BatchResult, Header, JobOffer, Keys, Message, ResultAck, SeedOutcome, Task, TaskKind,
-    TaskRequest, DEFAULT_NAMESPACE,
+    job_key, BatchResult, Header, JobOffer, Keys, Message, ResultAck, SeedOutcome, SessionId, Task,
+    TaskKind, TaskRequest, DEFAULT_NAMESPACE,
 };
 use hmc_supervisor::experiments::trial_outcome;
 use hmc_supervisor::TrialOutcome;
@@ -918,8 +918,9 @@ fn serve(io: &WorkerIo<'_>, pool: &rayon::ThreadPool, offer: &JobOffer) -> anyho
                         let outcomes: Option<Vec<SeedOutcome>> = seeds
                             .par_iter()
                             .map(|&seed| {
-                                (!cancel.load(Ordering::Relaxed))
-                                    .then(|| crate::wire::seed_outcome(&trial_outcome(&config, seed)))
+                                (!cancel.load(Ordering::Relaxed)).then(|| {
+                                    crate::wire::seed_outcome(&trial_outcome(&config, seed))
+                                })
                             })
                             .collect();
                         tx.send((lease, outcomes)).ok();

@@ -77,10 +77,16 @@ fn keys_and_encodings() {
     let keys = Keys::new("lab/rig");
     assert_eq!(keys.force(AgentId::One), "lab/rig/plant/force/1");
     assert_eq!(keys.correction(AgentId::Two), "lab/rig/agent/2/correction");
-    assert_eq!(keys.status(Role::Agent(AgentId::One)), "lab/rig/agent/1/status");
+    assert_eq!(
+        keys.status(Role::Agent(AgentId::One)),
+        "lab/rig/agent/1/status"
+    );
     let session = SessionId(0x1234);
     let key = keys.alive(Role::Agent(AgentId::Two), session);
-    assert_eq!(key, "lab/rig/alive/agent/2/00000000000000000000000000001234");
+    assert_eq!(
+        key,
+        "lab/rig/alive/agent/2/00000000000000000000000000001234"
+    );
     assert_eq!(
         keys.classify_alive(&key),
         AliveKey::Claim(Claim {
@@ -126,7 +132,10 @@ fn payloads_decode_to_json_by_their_encoding() {
     };
     let decoded = decode_json(&Status::encoding(), &status.encode()).unwrap();
     assert_eq!(decoded.value["role"]["Agent"], 2);
-    assert_eq!(decoded.value["header"]["sender"], "00000000000000000000000000000abc");
+    assert_eq!(
+        decoded.value["header"]["sender"],
+        "00000000000000000000000000000abc"
+    );
 }
 
 #[test]
@@ -444,6 +453,9 @@ fn golden_bytes_pin_every_message_of_this_version() {
     assert_eq!(actual.len(), GOLDEN.len(), "pin these:\n{printed}");
     for ((name, hex), &(golden_name, golden_hex)) in actual.iter().zip(GOLDEN) {
         assert_eq!(*name, golden_name);
-        assert_eq!(hex, golden_hex, "{name} changed its bytes; pinned now:\n{printed}");
+        assert_eq!(
+            hex, golden_hex,
+            "{name} changed its bytes; pinned now:\n{printed}"
+        );
     }
 }

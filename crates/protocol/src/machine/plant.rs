@@ -9,7 +9,7 @@
 //! for the tick (the paper's baseline controller) and its late corrections are
 //! never applied. An agent that leaves keeps its actuator at `dx = 0`.
 
-use super::{Refused, Tally};
+use super::{Membership, MembershipError, Refused, Tally};
 use crate::{
     AgentId, Applied, Claim, Clock, Command, CommandKind, Correction, Members, Role, SessionId,
     Status, StatusKind,
@@ -139,6 +139,9 @@ pub enum PlantError {
         /// The tick, once ticking.
         tick: Option<u64>,
     },
+    /// Another process claims an agent's role before the run began.
+    #[error("{0}: the run does not start")]
+    Contested(MembershipError),
     /// Lockstep: no correction in time.
     #[error("{} silent: no correction for tick {tick} within {} ms", names(.agents), .timeout.as_millis())]
     Silent {
@@ -159,7 +162,9 @@ fn names(ids: &[AgentId]) -> String {
 }
 
 fn at(tick: Option<u64>) -> String {
-    tick.map_or("before the run began".to_string(), |t| format!("at tick {t}"))
+    tick.map_or("before the run began".to_string(), |t| {
+        format!("at tick {t}")
+    })
 }
 
 /// Where a run stands.
@@ -195,10 +200,12 @@ pub struct PlantRun {
 }
 
 impl PlantRun {
-    /// A run set up at `now` (the start command was accepted).
-    pub fn new(setup: PlantSetup, now: Instant) -> Self {
+    /// A run set up at `now` (the start command was accepted), with the
+    /// claims of the agents' roles known so far: a second claimant of an
+    /// agent's role fails the run at once.
+    pub fn new(setup: PlantSetup, claims: &Membership, now: Instant) -> Self {
         let until = now + setup.wait;
-        Self {
+        let mut run = Self {
             setup,
             phase: Phase::AwaitReady {
                 ready: [false; 2],
@@ -209,7 +216,16 @@ impl PlantRun {
             previous: Applied::default(),
             figures: PlantFigures::default(),
             outputs: VecDeque::new(),
+        };
+        for id in AgentId::BOTH {
+            for session in claims.claimants(Role::Agent(id)) {
+                run.on_claim(Claim {
+                    role: Role::Agent(id),
+                    session,
+                });
+            }
         }
+        run
     }
 
     /// The plant's own session.
@@ -305,7 +321,14 @@ impl PlantRun {
                     self.phase = Phase::Due { tick: 0, at };
                 }
             }
-            // Repeated starts of this run, and goes of other runs: nothing to do.
+            // A repeated start after the ready report: it may have been lost.
+            CommandKind::Start(_)
+                if command.header.run_id == self.setup.run_id
+                    && matches!(self.phase, Phase::AwaitGo { .. }) =>
+            {
+                self.outputs.push_back(PlantOutput::Ready)
+            }
+            // Other starts, and goes of other runs: nothing to do.
             CommandKind::Go | CommandKind::Start(_) => {}
         }
     }
@@ -326,16 +349,12 @@ impl PlantRun {
                 )
             });
         }
-        if let Phase::AwaitReady { ready, .. } = &mut self.phase {
+        if let Phase::AwaitReady { ready, until } = &mut self.phase {
             ready[id.index()] = true;
             if ready.iter().all(|&r| r) {
+                let until = *until;
                 self.outputs.push_back(PlantOutput::Ready);
-                self.phase = Phase::AwaitGo {
-                    until: match &self.phase {
-                        Phase::AwaitReady { until, .. } => *until,
-                        _ => unreachable!("matched above"),
-                    },
-                };
+                self.phase = Phase::AwaitGo { until };
             }
         }
     }
@@ -345,14 +364,24 @@ impl PlantRun {
             return;
         };
         let holder = self.setup.members.agents[id.index()];
-        if claim.session != holder {
-            self.refuse(&format!("second claimant of agent {id}"), || {
-                format!(
-                    "session {} claims agent {id}, held by {holder} in this run: its samples are refused",
-                    claim.session
-                )
-            });
+        if claim.session == holder || self.phase == Phase::Over {
+            return;
         }
+        if self.current_tick().is_none() {
+            let mut sessions = vec![holder, claim.session];
+            sessions.sort();
+            let role = claim.role;
+            return self.fail(PlantError::Contested(MembershipError::Contested {
+                role,
+                sessions,
+            }));
+        }
+        self.refuse(&format!("second claimant of agent {id}"), || {
+            format!(
+                "session {} claims agent {id}, held by {holder} in this run: its samples are refused",
+                claim.session
+            )
+        });
     }
 
     fn on_release(&mut self, claim: Claim) {

@@ -3,8 +3,8 @@
 
 use super::{Membership, MembershipError, Refused, Tally};
 use crate::{
-    AgentId, Applied, Claim, Clock, Command, CommandKind, Correction, DoneReport, Header,
-    Members, PlantState, Role, RunSpec, SessionId, Status, StatusKind,
+    AgentId, Applied, Claim, Clock, Command, CommandKind, Correction, DoneReport, Header, Members,
+    PlantState, Role, RunSpec, SessionId, Status, StatusKind,
 };
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::time::{Duration, Instant};
@@ -152,7 +152,9 @@ fn roles(roles: &[Role]) -> String {
 }
 
 fn at(tick: Option<u64>) -> String {
-    tick.map_or("before the run began".to_string(), |t| format!("at tick {t}"))
+    tick.map_or("before the run began".to_string(), |t| {
+        format!("at tick {t}")
+    })
 }
 
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -409,10 +411,7 @@ impl SupervisorRun {
         let next = r.next_tick;
         if header.sender != holder {
             self.refuse(&format!("not the holder of {role}"), || {
-                format!(
-                    "{what} from session {} ({role} is {holder})",
-                    header.sender
-                )
+                format!("{what} from session {} ({role} is {holder})", header.sender)
             });
             false
         } else if header.run_id != self.setup.run_id {
@@ -450,6 +449,16 @@ impl SupervisorRun {
         }
         if status.header.sender != members.holder(role) {
             let holder = members.holder(role);
+            // Before the go, a report from another session of a role proves a
+            // second process of that role, whatever the tokens said so far.
+            if matches!(self.phase, Phase::Starting { .. }) {
+                let mut sessions = vec![holder, status.header.sender];
+                sessions.sort();
+                return self.fail(SupervisorError::Contested(MembershipError::Contested {
+                    role,
+                    sessions,
+                }));
+            }
             return self.refuse(&format!("not the holder of {role}"), || {
                 format!(
                     "status from session {} ({role} is {holder})",
@@ -555,11 +564,12 @@ impl SupervisorRun {
                     _ => {}
                 }
             }
-            self.outputs.push_back(SupervisorOutput::Tick(AssembledTick {
-                state,
-                corrections: partial.corrections,
-                applied,
-            }));
+            self.outputs
+                .push_back(SupervisorOutput::Tick(AssembledTick {
+                    state,
+                    corrections: partial.corrections,
+                    applied,
+                }));
             r.next_tick += 1;
             r.last_progress = now;
         }
@@ -592,10 +602,7 @@ impl SupervisorRun {
                 }
             }
             Phase::Starting { ready, until, .. } if now >= *until => {
-                let missing = WORKERS
-                    .into_iter()
-                    .filter(|r| !ready.contains(r))
-                    .collect();
+                let missing = WORKERS.into_iter().filter(|r| !ready.contains(r)).collect();
                 self.fail(SupervisorError::NotReady { missing, secs });
             }
             Phase::Starting { next_start, .. } if now >= *next_start => {

@@ -5,8 +5,8 @@
 
 use super::*;
 use crate::{
-    AgentId, AgentStart, Claim, Clock, Command, CommandKind, Correction, ForceSample,
-    Header, Members, PlantState, Role, RunSpec, SessionId, Status, StatusKind,
+    AgentId, AgentStart, Claim, Clock, Command, CommandKind, Correction, ForceSample, Header,
+    Members, PlantState, Role, RunSpec, SessionId, Status, StatusKind,
 };
 use proptest::prelude::*;
 use std::time::{Duration, Instant};
@@ -212,7 +212,7 @@ impl Sim {
                             wait: Duration::from_secs(30),
                             dx_max_mm: DX_MAX,
                         };
-                        self.plant = Some(PlantRun::new(setup, now));
+                        self.plant = Some(PlantRun::new(setup, &Membership::default(), now));
                     }
                     return;
                 }
@@ -268,11 +268,9 @@ impl Sim {
                 let next = self.agents[i].prepared(self.ticks);
                 self.agent_event(id, next);
             }
-            AgentEvent::AnnounceReady { .. } => self.send(Self::status(
-                AGENTS[i],
-                Role::Agent(id),
-                StatusKind::Ready,
-            )),
+            AgentEvent::AnnounceReady { .. } => {
+                self.send(Self::status(AGENTS[i], Role::Agent(id), StatusKind::Ready))
+            }
             _ => {}
         }
     }
@@ -326,7 +324,11 @@ impl Sim {
                 }
                 PlantOutput::Failed(error) => {
                     let message = error.to_string();
-                    self.send(Self::status(PLANT, Role::Plant, StatusKind::Failed { message }));
+                    self.send(Self::status(
+                        PLANT,
+                        Role::Plant,
+                        StatusKind::Failed { message },
+                    ));
                 }
                 PlantOutput::Refused(_) | PlantOutput::Notice(_) => {}
             }
@@ -359,7 +361,10 @@ impl Sim {
 
     /// Moves the clock to the next event (a message due or a timer).
     fn advance_clock(&mut self) {
-        let timers = [self.supervisor.timeout(), self.plant.as_ref().and_then(PlantRun::timeout)];
+        let timers = [
+            self.supervisor.timeout(),
+            self.plant.as_ref().and_then(PlantRun::timeout),
+        ];
         let next_message = self.in_flight.iter().map(|(at, ..)| *at).min();
         let next = timers
             .into_iter()
@@ -367,7 +372,9 @@ impl Sim {
             .chain(next_message)
             .filter(|&t| t > self.now)
             .min();
-        self.now = next.unwrap_or(self.now + Duration::from_millis(1)).max(self.now + Duration::from_micros(1));
+        self.now = next
+            .unwrap_or(self.now + Duration::from_millis(1))
+            .max(self.now + Duration::from_micros(1));
     }
 
     /// Runs the system; `choose` picks, for each step, which due message goes
@@ -419,7 +426,11 @@ impl Sim {
             // waits for is an impersonation, which only authentication stops:
             // the secured router's access control.)
             Rogue::StaleOrFuture(id, back) => {
-                let current = self.plant.as_ref().and_then(PlantRun::current_tick).unwrap_or(0);
+                let current = self
+                    .plant
+                    .as_ref()
+                    .and_then(PlantRun::current_tick)
+                    .unwrap_or(0);
                 let tick = match current.checked_sub(1) {
                     Some(stale) if back => stale,
                     _ => current + 1 + tick % 3,
@@ -525,7 +536,9 @@ fn a_lockstep_run_gives_the_direct_computation() {
 fn reordering_alone_never_changes_a_lockstep_run() {
     let mut seed = 12345u64;
     let (outcome, _) = Sim::new(40, Clock::Lockstep).run(|_| {
-        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
         Fate {
             pick: (seed >> 33) as usize,
             action: Action::Deliver,
@@ -645,7 +658,10 @@ fn real_time_holds_a_late_agent_at_zero_and_every_count_agrees() {
     for tick in &ticks {
         assert_eq!(tick.applied.held, [false, true]);
         assert_eq!(tick.applied.dx_mm[1], 0.0);
-        assert_eq!(Some(tick.applied.dx_mm[0]), tick.corrections[0].map(|c| c.dx_mm));
+        assert_eq!(
+            Some(tick.applied.dx_mm[0]),
+            tick.corrections[0].map(|c| c.dx_mm)
+        );
     }
 }
 
@@ -680,7 +696,10 @@ fn a_duplicate_agent_refuses_a_start_that_names_another_holder() {
     let AgentEvent::Fail(message) = event else {
         panic!("{event:?}")
     };
-    assert!(message.contains("another process holds agent 1"), "{message}");
+    assert!(
+        message.contains("another process holds agent 1"),
+        "{message}"
+    );
     assert!(message.contains(&AGENTS[0].to_string()), "{message}");
     assert!(message.contains(&ROGUE.to_string()), "{message}");
 }
@@ -750,7 +769,10 @@ fn interrupting_the_supervisor_sends_a_stop_and_reports_the_ticks_recorded() {
         panic!("no stop")
     };
     assert_eq!(reason, "interrupted");
-    assert_eq!(sup.poll(now), Some(SupervisorOutput::Interrupted { ticks: 0 }));
+    assert_eq!(
+        sup.poll(now),
+        Some(SupervisorOutput::Interrupted { ticks: 0 })
+    );
     assert!(sup.is_over());
 }
 
@@ -791,7 +813,11 @@ fn fates() -> impl Strategy<Value = Vec<(usize, u8, u8)>> {
 }
 
 fn fate_of((pick, roll, which): (usize, u8, u8), drops: bool) -> Fate {
-    let id = if which % 2 == 0 { AgentId::One } else { AgentId::Two };
+    let id = if which % 2 == 0 {
+        AgentId::One
+    } else {
+        AgentId::Two
+    };
     let action = match roll {
         0..=1 if drops => Action::Drop,
         2..=4 => Action::Duplicate,
@@ -863,4 +889,38 @@ proptest! {
             }
         }
     }
+}
+
+#[test]
+fn a_plant_that_knows_a_second_claimant_refuses_to_start() {
+    let now = Instant::now();
+    let mut claims = Membership::default();
+    for session in [AGENTS[0], ROGUE] {
+        claims.claim(Claim {
+            role: Role::Agent(AgentId::One),
+            session,
+        });
+    }
+    let setup = PlantSetup {
+        run_id: RUN,
+        members: Members {
+            plant: PLANT,
+            agents: AGENTS,
+            supervisor: SUPERVISOR,
+        },
+        clock: Clock::Lockstep,
+        ticks: 10,
+        period: PERIOD,
+        tick_timeout: Duration::from_secs(1),
+        wait: Duration::from_secs(1),
+        dx_max_mm: DX_MAX,
+    };
+    let mut plant = PlantRun::new(setup, &claims, now);
+    let Some(PlantOutput::Failed(error)) = plant.poll(now) else {
+        panic!("the plant went on with two agents 1")
+    };
+    let text = error.to_string();
+    assert!(text.contains("two processes claim agent 1"), "{text}");
+    assert!(text.contains(&ROGUE.to_string()), "{text}");
+    assert!(plant.is_over());
 }
