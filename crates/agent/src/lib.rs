@@ -237,6 +237,19 @@ impl Agent {
         &self.params
     }
 
+    /// Puts the agent (weights, generator, delay line) under other settings;
+    /// refused for another net size, which the weights cannot take.
+    pub fn set_params(&mut self, params: AgentParams) -> Result<(), SnapshotError> {
+        if params.hidden_units != self.params.hidden_units {
+            return Err(SnapshotError::HiddenUnits {
+                found: self.params.hidden_units,
+                expected: params.hidden_units,
+            });
+        }
+        self.params = params;
+        Ok(())
+    }
+
     /// The control net.
     pub fn control_net(&self) -> &Net {
         &self.control_net

@@ -171,7 +171,7 @@ impl TrialConfig {
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     /// The file could not be read.
-    #[error("cannot read config file {path}: {source}")]
+    #[error("cannot read config file {path}")]
     Read {
         /// The file.
         path: PathBuf,
@@ -225,8 +225,13 @@ impl Config {
     /// Reads `file` (or starts from the built-in paper defaults when `None`),
     /// applies `overrides` (`section.key=value`, the value in TOML syntax; a bare
     /// word is taken as a string), and validates the result.
+    ///
+    /// The file and the overrides are merged into the defaults at any depth: a
+    /// table with one key changes that key alone. A table whose `kind` names
+    /// another variant (`trajectory.kind = "start-stop"`) starts from that
+    /// variant's defaults instead.
     pub fn load(file: Option<&Path>, overrides: &[String]) -> Result<Self, ConfigError> {
-        let mut table = match file {
+        let given = match file {
             Some(path) => {
                 let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
                     path: path.to_path_buf(),
@@ -240,9 +245,13 @@ impl Config {
             }
             None => toml::Table::new(),
         };
+        let mut set = toml::Table::new();
         for text in overrides {
-            apply_override(&mut table, text)?;
+            apply_override(&mut set, text)?;
         }
+        let mut table = defaults_table();
+        merge(&mut table, given);
+        merge(&mut table, set);
         let origin = file
             .map(|p| format!(" in {}", p.display()))
             .unwrap_or_default();
@@ -290,6 +299,81 @@ impl Config {
         })?;
         config.validate()?;
         Ok(config)
+    }
+}
+
+/// Where two TOML values first differ (keys in order): the dotted key and
+/// both values as TOML text (`(not set)` for a missing key).
+pub fn first_difference(old: &toml::Value, new: &toml::Value) -> Option<(String, String, String)> {
+    difference_at("", old, new)
+}
+
+fn difference_at(
+    path: &str,
+    old: &toml::Value,
+    new: &toml::Value,
+) -> Option<(String, String, String)> {
+    let shown = |value: Option<&toml::Value>| {
+        value.map_or_else(|| "(not set)".to_string(), toml::Value::to_string)
+    };
+    match (old, new) {
+        (toml::Value::Table(a), toml::Value::Table(b)) => {
+            let keys: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+            keys.into_iter().find_map(|key| {
+                let inner = if path.is_empty() {
+                    key.clone()
+                } else {
+                    format!("{path}.{key}")
+                };
+                match (a.get(key), b.get(key)) {
+                    (Some(x), Some(y)) => difference_at(&inner, x, y),
+                    (x, y) => Some((inner, shown(x), shown(y))),
+                }
+            })
+        }
+        _ if old == new => None,
+        _ => Some((path.to_string(), old.to_string(), new.to_string())),
+    }
+}
+
+/// The built-in defaults as a TOML table.
+fn defaults_table() -> toml::Table {
+    match toml::Value::try_from(Config::default()) {
+        Ok(toml::Value::Table(table)) => table,
+        _ => unreachable!("a config always serializes to a table"),
+    }
+}
+
+/// The defaults of the variant a tagged table names (`kind = "..."`), if it is
+/// one of the configuration's tagged enums.
+fn variant_defaults(kind: &str) -> Option<toml::Table> {
+    let trajectory = match kind {
+        "sinusoid" => Trajectory::paper_sinusoid(),
+        "start-stop" => Trajectory::paper_start_stop(),
+        _ => return None,
+    };
+    match toml::Value::try_from(trajectory) {
+        Ok(toml::Value::Table(table)) => Some(table),
+        _ => None,
+    }
+}
+
+/// Merges `from` into `into` at any depth: tables merge key by key, any other
+/// value (arrays too) replaces what was there. A table that switches `kind`
+/// starts from the defaults of the new variant (or from nothing).
+fn merge(into: &mut toml::Table, from: toml::Table) {
+    if let Some(kind) = from.get("kind").and_then(toml::Value::as_str) {
+        if into.get("kind").and_then(toml::Value::as_str) != Some(kind) {
+            *into = variant_defaults(kind).unwrap_or_default();
+        }
+    }
+    for (key, value) in from {
+        match (into.get_mut(&key), value) {
+            (Some(toml::Value::Table(old)), toml::Value::Table(new)) => merge(old, new),
+            (_, value) => {
+                into.insert(key, value);
+            }
+        }
     }
 }
 

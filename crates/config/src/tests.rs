@@ -263,3 +263,104 @@ proptest::proptest! {
         let _ = Config::load(None, std::slice::from_ref(&key));
     }
 }
+
+#[test]
+fn one_key_of_a_tagged_table_merges_into_the_defaults() {
+    let c = load(&["trajectory.amplitude_m=0.1"]).unwrap();
+    let Trajectory::Sinusoid {
+        amplitude_m,
+        offset_m,
+        ..
+    } = c.trajectory
+    else {
+        panic!("expected the paper's sinusoid, got {:?}", c.trajectory);
+    };
+    assert_eq!((amplitude_m, offset_m), (0.1, 0.3));
+
+    let path = std::env::temp_dir().join(format!("hmc-config-merge-{}.toml", std::process::id()));
+    std::fs::write(
+        &path,
+        "[trajectory]\namplitude_m = 0.15\n[plant.object]\nmass_kg = 0.7\n",
+    )
+    .unwrap();
+    let c = Config::load(Some(&path), &[]);
+    std::fs::remove_file(&path).ok();
+    let c = c.unwrap();
+    assert!(
+        matches!(c.trajectory, Trajectory::Sinusoid { amplitude_m, .. } if amplitude_m == 0.15)
+    );
+    assert_eq!(c.plant.object.mass_kg, 0.7);
+    assert_eq!(
+        c.plant.object.length_m,
+        Config::paper().plant.object.length_m
+    );
+}
+
+#[test]
+fn switching_a_kind_starts_from_that_variants_defaults() {
+    let c = load(&["trajectory.kind=start-stop", "trajectory.rest_s=3"]).unwrap();
+    let Trajectory::StartStop { rest_s, low_m, .. } = c.trajectory else {
+        panic!("expected start-stop, got {:?}", c.trajectory);
+    };
+    let Trajectory::StartStop {
+        low_m: paper_low, ..
+    } = Trajectory::paper_start_stop()
+    else {
+        unreachable!()
+    };
+    assert_eq!((rest_s, low_m), (3.0, paper_low));
+    // A key of the other variant is refused, naming the table.
+    let err = load(&["trajectory.kind=start-stop", "trajectory.amplitude_m=0.1"]).unwrap_err();
+    assert!(err.to_string().contains("trajectory"), "{err}");
+}
+
+#[test]
+fn the_first_difference_names_the_dotted_key_and_both_values() {
+    let old: toml::Value = toml::from_str("[a]\nx = 1\ny = 2\n[b]\nz = \"s\"\n").unwrap();
+    let same = old.clone();
+    assert_eq!(first_difference(&old, &same), None);
+    let new: toml::Value = toml::from_str("[a]\nx = 1\ny = 3\n[b]\nz = \"s\"\n").unwrap();
+    assert_eq!(
+        first_difference(&old, &new),
+        Some(("a.y".to_string(), "2".to_string(), "3".to_string()))
+    );
+    let missing: toml::Value = toml::from_str("[a]\nx = 1\ny = 2\n").unwrap();
+    assert_eq!(
+        first_difference(&old, &missing),
+        Some((
+            "b".to_string(),
+            "{ z = \"s\" }".to_string(),
+            "(not set)".to_string()
+        ))
+    );
+}
+
+#[test]
+fn a_trial_of_no_tick_is_refused() {
+    let err = load(&["trial.duration_s=1e-300", "trial.metrics_window_s=1e-300"]).unwrap_err();
+    assert!(err.to_string().contains("trial.duration_s"), "{err}");
+    let err = load(&["trial.metrics_window_s=0.001"]).unwrap_err();
+    assert!(err.to_string().contains("trial.metrics_window_s"), "{err}");
+    load(&["trial.duration_s=0.01", "trial.metrics_window_s=0.01"]).unwrap();
+}
+
+#[test]
+fn a_contact_the_rk4_step_cannot_integrate_is_refused() {
+    // The paper's object is far inside RK4's region at 1 ms.
+    load(&[]).unwrap();
+    let mass = Config::paper().plant.object.mass_kg;
+    // 2d/M of 3 per ms: beyond RK4's 2.79 on the negative axis.
+    let damping = 3.0 * mass / 2.0 / 1e-3;
+    let err = load(&[&format!("plant.object.damping_n_s_per_m={damping}")]).unwrap_err();
+    let message = err.to_string();
+    assert!(
+        message.contains("plant.object.damping_n_s_per_m") && message.contains("RK4"),
+        "{message}"
+    );
+    // The same contact with a step of a tenth is fine.
+    load(&[
+        &format!("plant.object.damping_n_s_per_m={damping}"),
+        "plant.dt_s=0.0001",
+    ])
+    .unwrap();
+}

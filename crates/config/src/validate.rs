@@ -109,9 +109,60 @@ pub(crate) fn config(c: &Config) -> Result<(), ConfigError> {
         p.end_stop.damping_n_s_per_m,
     )?;
 
+    rk4_step(c)?;
     trajectory(c)?;
     agent(c)?;
     trial(c)
+}
+
+/// `|R(z)|` of the classical Runge-Kutta scheme, `R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24`,
+/// for complex `z = re + i im`: a mode `exp(lambda t)` stays bounded over a step `h`
+/// when `|R(h lambda)| <= 1`.
+fn rk4_gain(re: f64, im: f64) -> f64 {
+    let (mut pr, mut pi) = (1.0, 0.0); // z^n / n!
+    let (mut sr, mut si) = (1.0, 0.0);
+    for n in 1..=4 {
+        let (r, i) = (pr * re - pi * im, pr * im + pi * re);
+        (pr, pi) = (r / f64::from(n), i / f64::from(n));
+        sr += pr;
+        si += pi;
+    }
+    sr.hypot(si)
+}
+
+/// The object against the pistons (both contacts: stiffness `2k`, damping `2d`,
+/// reduced mass from `1/M + 1/(2m)`) must be a mode the RK4 step keeps
+/// bounded; a large `d/M` is what breaks it (`2d/M` near 2.8 per step).
+fn rk4_step(c: &Config) -> Result<(), ConfigError> {
+    let (o, a, h) = (&c.plant.object, &c.plant.actuator, c.plant.dt_s);
+    let inverse_mass = 1.0 / o.mass_kg + 1.0 / (2.0 * a.mass_kg);
+    let damping = 2.0 * o.damping_n_s_per_m * inverse_mass; // r'' + damping r' + stiffness r = 0
+    let stiffness = 2.0 * o.stiffness_n_per_m * inverse_mass;
+    let discriminant = damping * damping / 4.0 - stiffness;
+    let roots = if discriminant >= 0.0 {
+        let root = discriminant.sqrt();
+        [(-damping / 2.0 - root, 0.0), (-damping / 2.0 + root, 0.0)]
+    } else {
+        let root = (-discriminant).sqrt();
+        [(-damping / 2.0, root), (-damping / 2.0, -root)]
+    };
+    let worst = roots
+        .iter()
+        .map(|&(re, im)| rk4_gain(re * h, im * h))
+        .fold(0.0, f64::max);
+    if worst > 1.0 {
+        return Err(invalid(
+            "plant.object.damping_n_s_per_m",
+            &format!(
+                "a contact the {h}-s RK4 step can integrate (with mass_kg = {} and \
+                 stiffness_n_per_m = {} the object's fastest mode grows by {worst:.3} per step): \
+                 lower the damping or the stiffness, raise the mass, or shorten plant.dt_s",
+                o.mass_kg, o.stiffness_n_per_m
+            ),
+            o.damping_n_s_per_m,
+        ));
+    }
+    Ok(())
 }
 
 /// The path, plus the correction envelope, must fit in both actuators' strokes.
@@ -203,12 +254,20 @@ fn trial(c: &Config) -> Result<(), ConfigError> {
             t.metrics_window_s,
         ));
     }
+    let period = 1.0 / c.plant.control_rate_hz;
     let ticks = t.duration_s * c.plant.control_rate_hz;
-    if (ticks - ticks.round()).abs() > 1e-6 {
+    if (ticks - ticks.round()).abs() > 1e-6 || ticks.round() < 1.0 {
         return Err(invalid(
             "trial.duration_s",
-            "a whole number of control periods",
+            &format!("a whole number (at least 1) of control periods of {period} s"),
             t.duration_s,
+        ));
+    }
+    if t.metrics_window_s * c.plant.control_rate_hz < 1.0 - 1e-9 {
+        return Err(invalid(
+            "trial.metrics_window_s",
+            &format!("at least one control period ({period} s): the metrics need a sample"),
+            t.metrics_window_s,
         ));
     }
     let Some(first) = t.phases.first() else {

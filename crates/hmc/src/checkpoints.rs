@@ -2,8 +2,8 @@
 //! `DIR/agent-2.hmcw`, in the versioned, checksummed format of
 //! [`hmc_agent::Snapshot`] (see `docs/checkpoints.md`).
 
-use anyhow::Context;
-use hmc_agent::{Agent, AgentId, Snapshot};
+use anyhow::{bail, Context};
+use hmc_agent::{Agent, AgentId, AgentParams, Snapshot};
 use std::path::{Path, PathBuf};
 
 /// The checkpoint file of agent `id` in `dir`.
@@ -41,4 +41,102 @@ pub fn load_pair(dir: &Path, hidden_units: usize) -> anyhow::Result<[Agent; 2]> 
         load(&checkpoint_path(dir, AgentId::One), hidden_units)?,
         load(&checkpoint_path(dir, AgentId::Two), hidden_units)?,
     ])
+}
+
+/// Which agent settings win when a checkpoint was trained with other settings
+/// than the configuration gives (`--weights-settings`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SettingsWin {
+    /// The settings stored in the checkpoint (the run's configuration takes them).
+    Checkpoint,
+    /// The configuration's settings (the checkpoint's weights under them).
+    Config,
+}
+
+/// The first agent setting in which `checkpoint` and `config` differ, as the
+/// configuration key and both values.
+pub fn settings_difference(
+    checkpoint: &AgentParams,
+    config: &AgentParams,
+) -> Option<(String, String, String)> {
+    let table = |params: &AgentParams| toml::Value::try_from(params).ok();
+    let (a, b) = (table(checkpoint)?, table(config)?);
+    hmc_config::first_difference(&a, &b).map(|(key, x, y)| (format!("agent.{key}"), x, y))
+}
+
+/// Why `agent`, loaded from `path`, may not run under `config` (both values of
+/// the first setting that differs), or `None` if the settings agree.
+pub fn refusal(path: Option<&Path>, agent: &Agent, config: &AgentParams) -> Option<String> {
+    let (key, stored, configured) = settings_difference(agent.params(), config)?;
+    let path = path.map_or_else(String::new, |p| format!(" {}", p.display()));
+    Some(format!(
+        "checkpoint{path} was trained with {key} = {stored}, the configuration has {key} = {configured}: \
+         say which wins (hmc simulate --weights-settings checkpoint|config), or give every process \
+         --set {key}={stored}"
+    ))
+}
+
+/// Puts `agent`, loaded from `path`, under the settings that win: refuses
+/// settings that differ from `config` unless `win` says which to keep. With
+/// [`SettingsWin::Checkpoint`], `config` takes the checkpoint's settings.
+pub fn reconcile(
+    path: &Path,
+    agent: &mut Agent,
+    config: &mut AgentParams,
+    win: Option<SettingsWin>,
+) -> anyhow::Result<()> {
+    let Some((key, stored, configured)) = settings_difference(agent.params(), config) else {
+        return Ok(());
+    };
+    match win {
+        None => bail!("{}", refusal(Some(path), agent, config).unwrap_or_default()),
+        Some(SettingsWin::Checkpoint) => {
+            tracing::warn!(checkpoint = %path.display(), "{key} = {stored} from the checkpoint (the configuration had {configured})");
+            *config = agent.params().clone();
+        }
+        Some(SettingsWin::Config) => {
+            tracing::warn!(checkpoint = %path.display(), "{key} = {configured} from the configuration (the checkpoint had {stored})");
+            agent
+                .set_params(config.clone())
+                .with_context(|| format!("checkpoint {} refused", path.display()))?;
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn differing_settings_are_refused_unless_one_side_is_chosen() {
+        let stored = AgentParams {
+            dx_max_mm: 4.0,
+            ..AgentParams::default()
+        };
+        let trained = Agent::for_trial(&stored, 7, AgentId::One);
+        let path = Path::new("agent-1.hmcw");
+        let mut config = AgentParams {
+            dx_max_mm: 1.0,
+            ..AgentParams::default()
+        };
+        let mut agent = trained.clone();
+        let refused = reconcile(path, &mut agent, &mut config, None).unwrap_err();
+        let message = format!("{refused:#}");
+        assert!(
+            message.contains("agent.dx_max_mm = 4.0") && message.contains("agent.dx_max_mm = 1.0"),
+            "{message}"
+        );
+
+        reconcile(path, &mut agent, &mut config, Some(SettingsWin::Config)).unwrap();
+        assert_eq!(agent.params().dx_max_mm, 1.0);
+        assert_eq!(agent.control_net(), trained.control_net());
+
+        let mut agent = trained.clone();
+        reconcile(path, &mut agent, &mut config, Some(SettingsWin::Checkpoint)).unwrap();
+        assert_eq!(config.dx_max_mm, 4.0);
+        assert_eq!(agent.params(), trained.params());
+        // Equal settings need no choice.
+        reconcile(path, &mut agent, &mut config, None).unwrap();
+    }
 }

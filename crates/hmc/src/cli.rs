@@ -113,20 +113,78 @@ pub fn progress_bar(total: u64, what: &str) -> ProgressBar {
     bar
 }
 
-/// The exit code of a binary's `main`: prints the error chain on failure.
+/// Standard output was closed by its reader (`hmc ... | head -1`): the
+/// command ends quietly with the code of a process killed by SIGPIPE.
+#[derive(Debug, Clone, Copy)]
+pub struct ClosedPipe;
+
+impl std::fmt::Display for ClosedPipe {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("standard output was closed")
+    }
+}
+
+impl std::error::Error for ClosedPipe {}
+
+/// The exit code after [`ClosedPipe`] (128 + SIGPIPE, as a shell reports it).
+const CLOSED_PIPE_EXIT: u8 = 141;
+
+/// Writes one line to standard output; a closed pipe is [`ClosedPipe`], any
+/// other failure (a full disk) an error that names standard output. Use it
+/// through [`crate::outln!`]: `println!` panics on both.
+pub fn out(line: std::fmt::Arguments<'_>) -> anyhow::Result<()> {
+    use std::io::Write;
+    let mut stdout = std::io::stdout().lock();
+    let written = stdout
+        .write_fmt(line)
+        .and_then(|()| stdout.write_all(b"\n"))
+        .and_then(|()| stdout.flush());
+    match written {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Err(ClosedPipe.into()),
+        Err(e) => Err(anyhow::Error::new(e).context("cannot write to standard output")),
+    }
+}
+
+/// `println!` that returns an error instead of panicking (see [`cli::out`](crate::cli::out)).
+#[macro_export]
+macro_rules! outln {
+    () => {
+        $crate::cli::out(format_args!(""))
+    };
+    ($($arg:tt)*) => {
+        $crate::cli::out(format_args!($($arg)*))
+    };
+}
+
+/// The exit code of a binary's `main`: prints the error chain on failure (to
+/// stderr, if it can: a closed stderr is no reason to panic).
 pub fn exit_with(result: anyhow::Result<()>) -> std::process::ExitCode {
+    use std::io::Write;
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(error) => match crate::lifecycle::interrupt_of(&error) {
-            Some(interrupt) => {
-                eprintln!("{interrupt}: {error:#}");
-                std::process::ExitCode::from(interrupt.exit_code())
+        Err(error) if error.chain().any(|e| e.is::<ClosedPipe>()) => {
+            std::process::ExitCode::from(CLOSED_PIPE_EXIT)
+        }
+        // A failure after a stop signal (a child that stopped on it, say) is
+        // the signal's doing.
+        Err(error) => {
+            match crate::lifecycle::interrupt_of(&error).or_else(crate::lifecycle::interrupted) {
+                Some(interrupt) => {
+                    let what = format!("{error:#}");
+                    if what == interrupt.to_string() {
+                        writeln!(std::io::stderr(), "{interrupt}").ok();
+                    } else {
+                        writeln!(std::io::stderr(), "{interrupt}: {what}").ok();
+                    }
+                    std::process::ExitCode::from(interrupt.exit_code())
+                }
+                None => {
+                    writeln!(std::io::stderr(), "error: {error:#}").ok();
+                    std::process::ExitCode::FAILURE
+                }
             }
-            None => {
-                eprintln!("error: {error:#}");
-                std::process::ExitCode::FAILURE
-            }
-        },
+        }
     }
 }
 

@@ -2,8 +2,10 @@
 //! plant and both agents as child processes on loopback, this process as their
 //! supervisor, one trial after another with the same processes.
 
+use crate::children::Forwarder;
 use crate::launch::LocalSystem;
 use crate::supervisor_node::{ClockArg, Supervisor, TrialArgs};
+use anyhow::Context;
 use hmc_config::Config;
 use hmc_protocol::AgentStart;
 use hmc_supervisor::{TickRecord, TrialSummary};
@@ -12,24 +14,32 @@ use std::path::Path;
 /// A supervisor and its own plant and agent processes.
 pub struct DistributedRunner {
     // Field order is drop order: stop the processes' supervisor first, then
-    // close its session, then reap the children.
+    // close its session, stop forwarding signals, then reap the children.
     supervisor: Supervisor,
     _session: zenoh::Session,
+    _forwarder: Forwarder,
     _system: LocalSystem,
     trial: TrialArgs,
 }
 
 impl DistributedRunner {
     /// Starts the processes in namespace `namespace`; recordings go to `out`.
+    /// A stop signal (SIGINT, SIGTERM) is forwarded to them, and this process
+    /// ends within [`crate::lifecycle::EXIT_DEADLINE`] of it.
     pub fn start(namespace: &str, out: &Path) -> anyhow::Result<Self> {
-        let (system, (session, supervisor)) = LocalSystem::start(namespace, &[], |zenoh| {
-            let session = zenoh.open(None)?;
-            let supervisor = Supervisor::new(&session, zenoh)?;
-            Ok((session, supervisor))
-        })?;
+        crate::lifecycle::check()?;
+        crate::lifecycle::install().context("cannot install the signal handlers")?;
+        crate::lifecycle::exit_when_stuck();
+        let (system, (session, supervisor)) =
+            LocalSystem::start(namespace, &[], Default::default(), |zenoh| {
+                let session = zenoh.open(None)?;
+                let supervisor = Supervisor::new(&session, zenoh)?;
+                Ok((session, supervisor))
+            })?;
         Ok(Self {
             supervisor,
             _session: session,
+            _forwarder: Forwarder::start(system.pids())?,
             _system: system,
             trial: TrialArgs {
                 learning: None,
@@ -53,6 +63,7 @@ impl DistributedRunner {
         record: bool,
         on_tick: &mut dyn FnMut(&TickRecord),
     ) -> anyhow::Result<TrialSummary> {
+        crate::lifecycle::check()?;
         self.supervisor
             .run(config, &self.trial, agents, record, on_tick)
     }

@@ -20,22 +20,30 @@ pub fn write_atomically(
         .file_name()
         .with_context(|| format!("{} is not a file path", path.display()))?;
     let temporary = path.with_file_name(format!(".{}.partial", name.to_string_lossy()));
-    let file = File::create(&temporary)
-        .with_context(|| format!("cannot create {}", temporary.display()))?;
-    let mut out = BufWriter::new(file);
-    write(&mut out).with_context(|| format!("while writing {}", path.display()))?;
-    let file = out
-        .into_inner()
-        .with_context(|| format!("cannot flush {}", temporary.display()))?;
-    file.sync_all()
-        .with_context(|| format!("cannot sync {}", temporary.display()))?;
-    std::fs::rename(&temporary, path).with_context(|| {
-        format!(
-            "cannot rename {} to {}",
-            temporary.display(),
-            path.display()
-        )
-    })
+    let written = (|| {
+        let file = File::create(&temporary)
+            .with_context(|| format!("cannot create {}", temporary.display()))?;
+        let mut out = BufWriter::new(file);
+        write(&mut out).with_context(|| format!("cannot write {}", path.display()))?;
+        let file = out
+            .into_inner()
+            .map_err(|e| e.into_error())
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        file.sync_all()
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        std::fs::rename(&temporary, path).with_context(|| {
+            format!(
+                "cannot write {} (rename from {})",
+                path.display(),
+                temporary.display()
+            )
+        })
+    })();
+    if written.is_err() {
+        // Nothing half-written stays behind.
+        std::fs::remove_file(&temporary).ok();
+    }
+    written
 }
 
 /// Writes `value` as pretty JSON to `path`, atomically.

@@ -31,6 +31,9 @@ pub struct LaunchArgs {
     /// `--cfg transport/unicast/lowlatency:true` (repeatable; passed on as their `--cfg`).
     #[arg(long = "cfg", value_name = "KEY:VALUE")]
     pub cfg: Vec<String>,
+    /// Real-time scheduling of the plant's and agents' tick threads (passed on to them).
+    #[command(flatten, next_help_heading = "Real time")]
+    pub rt: crate::rt::RtArgs,
 }
 
 impl TrialArgs {
@@ -87,7 +90,9 @@ struct Process {
 
 fn spawn(dir: &Path, binary: &str, name: &str, args: &[String]) -> anyhow::Result<Process> {
     let path = dir.join(binary);
-    let child = Command::new(&path).args(args).spawn().with_context(|| {
+    let mut command = Command::new(&path);
+    command.args(args);
+    let child = crate::children::spawn(command).with_context(|| {
         format!(
             "cannot start {} (is it built? `cargo build --release`)",
             path.display()
@@ -107,15 +112,27 @@ const LAUNCH_MARGIN_S: f64 = 300.0;
 
 /// Runs `hmc launch`.
 pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
+    crate::lifecycle::install().context("cannot install the signal handlers")?;
+    crate::lifecycle::exit_when_stuck();
     // Refuse a bad configuration here, before four processes start.
     let config = hmc_config::Config::load(args.config_file.as_deref(), &args.overrides)
         .context("invalid configuration")?;
-    let duration = args.trial.duration.unwrap_or(config.trial.duration_s);
+    // The trial the supervisor will run, as it will build it: checked here too.
+    let config = crate::run_args::trial_config(
+        config,
+        args.trial.learning,
+        args.trial.duration,
+        args.trial.seed,
+    )?;
+    // One run per output directory, and none of an earlier run's files in it.
+    let _lock = crate::outdir::OutputLock::acquire(&args.trial.out)?;
+    crate::outdir::clear_run_files(&args.trial.out)?;
+    let duration = config.trial.duration_s;
     let limit = args.timeout.unwrap_or(duration + LAUNCH_MARGIN_S);
     let dir = binary_dir()?;
     // The supervisor is a process of its own, started before the agents (they
     // connect to it).
-    let (system, supervisor) = LocalSystem::start(&args.namespace, &args.cfg, |zenoh| {
+    let (system, supervisor) = LocalSystem::start(&args.namespace, &args.cfg, args.rt, |zenoh| {
         let mut words = vec!["supervise".to_string()];
         words.extend(zenoh.to_args());
         if let Some(file) = &args.config_file {
@@ -139,6 +156,11 @@ fn watch(processes: &mut [Process], supervisor: usize, limit: Duration) -> anyho
     let started = Instant::now();
     let mut grace: Option<Instant> = None;
     loop {
+        if let Some(interrupt) = crate::lifecycle::interrupted() {
+            tracing::warn!("{interrupt}: stopping every process");
+            stop_with(processes, interrupt.signal);
+            return Err(interrupt.into());
+        }
         for p in processes.iter_mut().filter(|p| p.status.is_none()) {
             if let Some(status) = p.child.try_wait()? {
                 if status.success() {
@@ -203,6 +225,22 @@ fn stop_all(processes: &mut [Process]) {
     }
 }
 
+/// Forwards `signal` to every process still running and waits for them
+/// (bounded by [`crate::children::STOP_GRACE`], then killed).
+fn stop_with(processes: &mut [Process], signal: i32) {
+    crate::children::stop(
+        processes
+            .iter_mut()
+            .filter(|p| p.status.is_none())
+            .map(|p| (p.name.as_str(), &mut p.child)),
+        signal,
+        crate::children::STOP_GRACE,
+    );
+    for p in processes.iter_mut().filter(|p| p.status.is_none()) {
+        p.status = p.child.try_wait().ok().flatten();
+    }
+}
+
 /// The plant and both agents as child processes on loopback, for a supervisor
 /// that runs in this process (the experiments' `--distributed`). Dropping it
 /// waits briefly for the children to exit (after the supervisor's stop), then
@@ -215,10 +253,11 @@ impl LocalSystem {
     /// Starts the plant, lets `open_supervisor` start the supervisor with the
     /// returned flags (listening where the agents will connect: a session in this
     /// process, or a process of its own), then starts both agents. `cfg` are Zenoh
-    /// `KEY:VALUE` settings for every process.
+    /// `KEY:VALUE` settings for every process; `rt` goes to the plant and agents.
     pub fn start<T>(
         namespace: &str,
         cfg: &[String],
+        rt: crate::rt::RtArgs,
         open_supervisor: impl FnOnce(&crate::net::ZenohArgs) -> anyhow::Result<T>,
     ) -> anyhow::Result<(Self, T)> {
         let dir = binary_dir()?;
@@ -232,7 +271,8 @@ impl LocalSystem {
             cfg: cfg.to_vec(),
             namespace: namespace.to_string(),
         };
-        let plant = flags(&[], &[&plant_endpoint]).to_args();
+        let mut plant = flags(&[], &[&plant_endpoint]).to_args();
+        plant.extend(rt.to_args());
         let mut system = Self {
             processes: vec![spawn(&dir, "hmc-plant", "plant", &plant)?],
         };
@@ -244,6 +284,7 @@ impl LocalSystem {
             agent.cfg.push("listen/endpoints:[]".to_string());
             let mut words = vec!["--id".to_string(), id.to_string()];
             words.extend(agent.to_args());
+            words.extend(rt.to_args());
             system
                 .processes
                 .push(spawn(&dir, "hmc-agent", &format!("agent {id}"), &words)?);
@@ -257,8 +298,20 @@ impl LocalSystem {
     }
 }
 
+impl LocalSystem {
+    /// The process ids of the children (for a thread that forwards signals while
+    /// this system still owns, and has not reaped, them).
+    pub fn pids(&self) -> Vec<u32> {
+        self.processes.iter().map(|p| p.child.id()).collect()
+    }
+}
+
 impl Drop for LocalSystem {
     fn drop(&mut self) {
+        if let Some(interrupt) = crate::lifecycle::interrupted() {
+            stop_with(&mut self.processes, interrupt.signal);
+            return;
+        }
         let deadline = Instant::now() + Duration::from_secs(5);
         while Instant::now() < deadline {
             for p in self.processes.iter_mut().filter(|p| p.status.is_none()) {

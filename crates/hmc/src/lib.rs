@@ -5,6 +5,7 @@
 
 pub mod agent_node;
 pub mod checkpoints;
+pub mod children;
 pub mod cli;
 pub mod distributed;
 pub mod figures;
@@ -15,12 +16,14 @@ pub mod latency;
 pub mod launch;
 pub mod lifecycle;
 pub mod net;
+pub mod outdir;
 pub mod paper_figures;
 pub mod plant_node;
 pub mod recording;
 pub mod rejects;
 pub mod router;
 pub mod rows;
+pub mod rt;
 pub mod run_args;
 pub mod supervisor_node;
 pub mod workers;

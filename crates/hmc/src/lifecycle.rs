@@ -5,6 +5,7 @@
 
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, OnceLock};
+use std::time::Duration;
 
 static RECEIVED: OnceLock<Arc<AtomicUsize>> = OnceLock::new();
 
@@ -72,5 +73,37 @@ pub fn check() -> Result<(), Interrupt> {
 
 /// The interrupt that caused `error`, if one did.
 pub fn interrupt_of(error: &anyhow::Error) -> Option<Interrupt> {
-    error.chain().find_map(|e| e.downcast_ref::<Interrupt>().copied())
+    error
+        .chain()
+        .find_map(|e| e.downcast_ref::<Interrupt>().copied())
+}
+
+/// How long a process may take to end after a stop signal (the bound is
+/// 2 s; children get [`crate::children::STOP_GRACE`] of it).
+pub const EXIT_DEADLINE: Duration = Duration::from_millis(1900);
+
+/// Starts (once) a thread that ends the process with the conventional code if
+/// it still runs [`EXIT_DEADLINE`] after a stop signal: a safety net for
+/// commands whose loops do not all look at [`interrupted`]. Output files are
+/// written atomically, so nothing half-written is left; children die with the
+/// process (see [`crate::children`]).
+pub fn exit_when_stuck() {
+    static STARTED: AtomicBool = AtomicBool::new(false);
+    if STARTED.swap(true, Ordering::SeqCst) {
+        return;
+    }
+    let watch = || loop {
+        if let Some(interrupt) = interrupted() {
+            std::thread::sleep(EXIT_DEADLINE);
+            tracing::error!("{interrupt}: not stopped after {EXIT_DEADLINE:?}, exiting");
+            std::process::exit(i32::from(interrupt.exit_code()));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    if let Err(error) = std::thread::Builder::new()
+        .name("hmc-exit-deadline".to_string())
+        .spawn(watch)
+    {
+        tracing::warn!("cannot start the exit-deadline thread: {error}");
+    }
 }

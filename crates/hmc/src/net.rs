@@ -217,9 +217,13 @@ pub fn subscribe<M: Message>(
     let cause = format!("malformed {}", M::NAME);
     session
         .declare_subscriber(key.clone())
-        .callback(move |sample| match decode::<M>(&sample) {
-            Ok(message) => deliver(message),
-            Err(error) => rejects.reject(&cause, error),
+        .callback(move |sample| {
+            // The threads that deliver the plant's corrections are tick-critical.
+            crate::rt::enter_tick_thread();
+            match decode::<M>(&sample) {
+                Ok(message) => deliver(message),
+                Err(error) => rejects.reject(&cause, error),
+            }
         })
         .background()
         .wait()

@@ -218,9 +218,7 @@ fn wait_for_agents(io: &PlantIo, run_id: u64, timeout: Duration) -> anyhow::Resu
     while !ready.iter().all(|&r| r) {
         let left = deadline.saturating_duration_since(Instant::now());
         match io.inputs.recv_timeout(left) {
-            Ok(Input::AgentReady { id, run_id: of }) if of == run_id => {
-                ready[id.index()] = true
-            }
+            Ok(Input::AgentReady { id, run_id: of }) if of == run_id => ready[id.index()] = true,
             Ok(Input::AgentLeft(id)) => bail!("agent {id} went away before the run began"),
             Ok(Input::Command(Command {
                 kind: CommandKind::Stop { .. },
@@ -254,6 +252,7 @@ fn serve_run(
     own_config: Option<&Config>,
     wait: Duration,
 ) -> anyhow::Result<DoneReport> {
+    crate::rt::enter_tick_thread(); // (issue 10) SCHED_FIFO with --rt-priority
     let config = Config::from_toml(&spec.config_toml).context("the supervisor's configuration")?;
     if let Some(own) = own_config {
         if own.plant != config.plant || own.trajectory != config.trajectory {
@@ -490,7 +489,7 @@ impl Run<'_> {
                         Checked::Refused => {}
                     },
                     Input::AgentLeft(id) => {
-                        tracing::error!(id, tick, "agent went away: its actuator stays on dx = 0");
+                        tracing::error!(id = %id, tick, "agent went away: its actuator stays on dx = 0");
                         gone[id.index()] = true;
                     }
                     Input::Command(Command {

@@ -2,9 +2,14 @@
 //! JSON schemas, so Foxglove and PlotJuggler open it) and as CSV.
 //!
 //! Both files are written as `NAME.partial` while the run goes on and renamed
-//! when it ends, so a finished file is always complete; after a crash the
-//! `.partial` files hold everything up to the last flush (at most a second).
+//! when it ends, so a finished file is always complete. Every
+//! [`FLUSH_EVERY_TICKS`] ticks (1 s of the trial) both are flushed so that a
+//! crash, even a SIGKILL, leaves readable files: `ticks.csv.partial` gets whole
+//! rows only, and `run.mcap.partial` always ends in a footer (see
+//! [`CrashSafeFile`]), so the standard readers read every message up to the
+//! last flush. The output directory is locked for the run ([`crate::outdir`]).
 
+use crate::outdir::{partial, OutputLock};
 use crate::rows::TraceRow;
 use anyhow::Context;
 use hmc_protocol::{AgentId, Correction, ForceSample, Keys, PlantState};
@@ -13,20 +18,126 @@ use schemars::JsonSchema;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::io::{self, Seek, SeekFrom, Write};
+use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
 use std::time::SystemTime;
 
-/// Ticks between two flushes of the files.
-const FLUSH_EVERY_TICKS: u64 = 100;
+/// Ticks between two flushes of the files (1 s at the paper's 100 Hz).
+pub const FLUSH_EVERY_TICKS: u64 = 100;
+
+/// An empty MCAP footer (no summary section) and the closing magic: what
+/// `run.mcap.partial` ends with between flushes.
+const TRAILER: [u8; 37] = {
+    let mut bytes = [0u8; 37];
+    bytes[0] = 0x02; // the footer's opcode
+    bytes[1] = 20; // its length (u64, little-endian): three zero fields of 8, 8 and 4 bytes
+    let magic = *b"\x89MCAP0\r\n";
+    let mut i = 0;
+    while i < 8 {
+        bytes[29 + i] = magic[i];
+        i += 1;
+    }
+    bytes
+};
+
+/// The file under the MCAP writer: bytes written since the last flush stay in
+/// memory (the writer seeks back within them to complete a chunk's header);
+/// a flush appends them so that the file on disk is valid at every moment: the
+/// new footer goes beyond the new end first, then the new bytes except their
+/// first 37, and last the 37 bytes over the old footer. A reader stops at the
+/// first footer it meets, so it sees the old contents or the new, never a torn chunk.
+struct CrashSafeFile {
+    file: File,
+    /// Bytes on disk that belong to the MCAP (the trailer follows them).
+    committed: u64,
+    /// Bytes from `committed` on, not yet on disk.
+    pending: Vec<u8>,
+    /// The writer's position (absolute).
+    position: u64,
+}
+
+impl CrashSafeFile {
+    fn new(file: File) -> Self {
+        Self {
+            file,
+            committed: 0,
+            pending: Vec::new(),
+            position: 0,
+        }
+    }
+
+    /// Writes what is pending without a trailer, cuts the file to the MCAP's
+    /// own end and syncs it: after the writer's `finish` the file is complete.
+    fn finalize(self) -> io::Result<File> {
+        self.file.write_all_at(&self.pending, self.committed)?;
+        self.file
+            .set_len(self.committed + self.pending.len() as u64)?;
+        self.file.sync_all()?;
+        Ok(self.file)
+    }
+}
+
+impl Write for CrashSafeFile {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        let offset = self
+            .position
+            .checked_sub(self.committed)
+            .and_then(|o| usize::try_from(o).ok())
+            .ok_or_else(|| io::Error::other("cannot rewrite bytes already flushed"))?;
+        if offset > self.pending.len() {
+            self.pending.resize(offset, 0);
+        }
+        let overlap = (self.pending.len() - offset).min(buf.len());
+        self.pending[offset..offset + overlap].copy_from_slice(&buf[..overlap]);
+        self.pending.extend_from_slice(&buf[overlap..]);
+        self.position += buf.len() as u64;
+        Ok(buf.len())
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        // Fewer bytes than the old trailer cannot be placed without touching it
+        // first; they wait for the next flush (or `finalize`).
+        if self.pending.len() < TRAILER.len() {
+            return Ok(());
+        }
+        let end = self.committed + self.pending.len() as u64;
+        self.file.write_all_at(&TRAILER, end)?;
+        let head = TRAILER.len();
+        self.file
+            .write_all_at(&self.pending[head..], self.committed + head as u64)?;
+        self.file
+            .write_all_at(&self.pending[..head], self.committed)?;
+        self.committed = end;
+        self.pending.clear();
+        Ok(())
+    }
+}
+
+impl Seek for CrashSafeFile {
+    fn seek(&mut self, to: SeekFrom) -> io::Result<u64> {
+        let end = self.committed + self.pending.len() as u64;
+        let target = match to {
+            SeekFrom::Start(n) => Some(n),
+            SeekFrom::End(d) => end.checked_add_signed(d),
+            SeekFrom::Current(d) => self.position.checked_add_signed(d),
+        };
+        self.position = target.ok_or_else(|| io::Error::other("seek out of range"))?;
+        Ok(self.position)
+    }
+}
 
 /// Both recording files of one run.
 pub struct Recording {
-    mcap: mcap::Writer<BufWriter<File>>,
-    csv: csv::Writer<BufWriter<File>>,
+    /// `None` once finished.
+    mcap: Option<mcap::Writer<CrashSafeFile>>,
+    /// Rows since the last flush.
+    csv: csv::Writer<Vec<u8>>,
+    csv_file: File,
     channels: Channels,
     sequence: u32,
     files: [(PathBuf, PathBuf); 2],
+    _lock: OutputLock,
 }
 
 /// MCAP channel ids.
@@ -37,14 +148,8 @@ struct Channels {
     tick: u16,
 }
 
-fn partial(path: &Path) -> PathBuf {
-    let mut name = path.file_name().expect("a file name").to_os_string();
-    name.push(".partial");
-    path.with_file_name(name)
-}
-
 fn add_channel<T: JsonSchema>(
-    writer: &mut mcap::Writer<BufWriter<File>>,
+    writer: &mut mcap::Writer<CrashSafeFile>,
     topic: &str,
 ) -> anyhow::Result<u16> {
     let schema = serde_json::to_vec(&schemars::schema_for!(T))?;
@@ -57,21 +162,22 @@ fn add_channel<T: JsonSchema>(
 }
 
 impl Recording {
-    /// Creates `DIR/run.mcap` and `DIR/ticks.csv` (as `.partial` files).
+    /// Creates `DIR/run.mcap` and `DIR/ticks.csv` (as `.partial` files), after
+    /// locking `DIR` and removing an earlier run's files from it.
     pub fn create(dir: &Path, keys: &Keys) -> anyhow::Result<Self> {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        let lock = OutputLock::acquire(dir)?;
+        crate::outdir::clear_run_files(dir)?;
         let mcap_path = dir.join("run.mcap");
         let csv_path = dir.join("ticks.csv");
-        let open = |path: &Path| -> anyhow::Result<BufWriter<File>> {
-            let file = File::create(partial(path))
-                .with_context(|| format!("cannot create {}", partial(path).display()))?;
-            Ok(BufWriter::new(file))
+        let open = |path: &Path| -> anyhow::Result<File> {
+            File::create(partial(path))
+                .with_context(|| format!("cannot create {}", partial(path).display()))
         };
         let options = mcap::WriteOptions::new()
             .compression(None)
             .profile("")
             .library(concat!("hmc ", env!("CARGO_PKG_VERSION")));
-        let mut mcap = options.create(open(&mcap_path)?)?;
+        let mut mcap = options.create(CrashSafeFile::new(open(&mcap_path)?))?;
         let channels = Channels {
             state: add_channel::<PlantState>(&mut mcap, &keys.plant_state())?,
             forces: [
@@ -87,16 +193,51 @@ impl Recording {
                 &format!("{}/supervisor/tick", keys.namespace()),
             )?,
         };
-        Ok(Self {
-            mcap,
-            csv: csv::Writer::from_writer(open(&csv_path)?),
+        let mut recording = Self {
+            mcap: Some(mcap),
+            csv: csv::Writer::from_writer(Vec::new()),
+            csv_file: open(&csv_path)?,
             channels,
             sequence: 0,
             files: [
                 (partial(&mcap_path), mcap_path),
                 (partial(&csv_path), csv_path),
             ],
-        })
+            _lock: lock,
+        };
+        // From here on the MCAP file is valid (and empty of messages).
+        recording.flush()?;
+        Ok(recording)
+    }
+
+    fn mcap(&mut self) -> anyhow::Result<&mut mcap::Writer<CrashSafeFile>> {
+        self.mcap
+            .as_mut()
+            .context("the recording is already finished")
+    }
+
+    /// Puts everything recorded so far on disk: whole rows, whole chunks.
+    fn flush(&mut self) -> anyhow::Result<()> {
+        let [(mcap_path, _), (csv_path, _)] = self.files.clone();
+        let failed = |path: &Path| format!("cannot write {}", path.display());
+        self.mcap()?.flush().with_context(|| failed(&mcap_path))?;
+        self.csv.flush().with_context(|| failed(&csv_path))?;
+        // Nothing yet (not even the header, which comes with the first row).
+        if self.csv.get_ref().is_empty() {
+            return Ok(());
+        }
+        let rows = std::mem::replace(
+            &mut self.csv,
+            csv::WriterBuilder::new()
+                .has_headers(false)
+                .from_writer(Vec::new()),
+        )
+        .into_inner()
+        .map_err(|e| anyhow::anyhow!("{}", e.error()))?;
+        self.csv_file
+            .write_all(&rows)
+            .with_context(|| failed(&csv_path))?;
+        Ok(())
     }
 
     fn write<T: Serialize>(
@@ -115,8 +256,8 @@ impl Recording {
             log_time: log_time_ns,
             publish_time,
         };
-        self.mcap
-            .write_to_known_channel(&header, &serde_json::to_vec(message)?)?;
+        let data = serde_json::to_vec(message)?;
+        self.mcap()?.write_to_known_channel(&header, &data)?;
         Ok(())
     }
 
@@ -146,25 +287,104 @@ impl Recording {
         self.write(self.channels.tick, log_time, &row)?;
         self.csv.serialize(&row)?;
         if tick.observation.tick.is_multiple_of(FLUSH_EVERY_TICKS) {
-            self.csv.flush()?;
-            self.mcap.flush()?;
+            self.flush()?;
         }
         Ok(())
     }
 
     /// Completes both files and gives them their final names; returns them.
     pub fn finish(mut self) -> anyhow::Result<[PathBuf; 2]> {
-        self.mcap.finish()?;
-        let mut mcap_file = self.mcap.into_inner();
-        mcap_file.flush()?;
-        mcap_file.get_ref().sync_all()?;
-        let mut csv_file = self.csv.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?;
-        csv_file.flush()?;
-        csv_file.get_ref().sync_all()?;
+        self.flush()?;
+        let mut mcap = self
+            .mcap
+            .take()
+            .context("the recording is already finished")?;
+        let [(mcap_partial, _), (csv_partial, _)] = &self.files;
+        mcap.finish()
+            .with_context(|| format!("cannot complete {}", mcap_partial.display()))?;
+        mcap.into_inner()
+            .finalize()
+            .with_context(|| format!("cannot complete {}", mcap_partial.display()))?;
+        self.csv_file
+            .sync_all()
+            .with_context(|| format!("cannot sync {}", csv_partial.display()))?;
         for (from, to) in &self.files {
             std::fs::rename(from, to)
                 .with_context(|| format!("cannot rename {} to {}", from.display(), to.display()))?;
         }
-        Ok(self.files.map(|(_, path)| path))
+        Ok(self.files.clone().map(|(_, path)| path))
+    }
+}
+
+impl Drop for Recording {
+    /// A run that ends in an error keeps what it recorded: the rows since the
+    /// last flush, and a complete (indexed) MCAP file, both still `.partial`.
+    fn drop(&mut self) {
+        if self.mcap.is_some() {
+            if let Err(error) = self.flush() {
+                tracing::warn!("the partial recording lost its last rows: {error:#}");
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn messages_in(bytes: &[u8]) -> usize {
+        mcap::MessageStream::new(bytes)
+            .unwrap()
+            .map(|m| m.unwrap())
+            .count()
+    }
+
+    #[test]
+    fn the_file_reads_after_every_flush_and_is_plain_mcap_at_the_end() {
+        let path = std::env::temp_dir().join(format!("hmc-crash-safe-{}.mcap", std::process::id()));
+        let file = File::create(&path).unwrap();
+        let mut writer = mcap::WriteOptions::new()
+            .compression(None)
+            .create(CrashSafeFile::new(file))
+            .unwrap();
+        let schema = writer.add_schema("n", "jsonschema", b"{}").unwrap();
+        let channel = writer
+            .add_channel(schema, "t", "json", &BTreeMap::new())
+            .unwrap();
+        writer.flush().unwrap();
+        assert_eq!(messages_in(&std::fs::read(&path).unwrap()), 0);
+        let mut written = 0;
+        for batch in 0..5u64 {
+            for i in 0..(10 + batch * 7) {
+                let header = mcap::records::MessageHeader {
+                    channel_id: channel,
+                    sequence: written as u32,
+                    log_time: batch * 1000 + i,
+                    publish_time: 0,
+                };
+                writer
+                    .write_to_known_channel(&header, b"{\"x\":1}")
+                    .unwrap();
+                written += 1;
+            }
+            // Before the flush the disk holds the previous batches only.
+            let before = std::fs::read(&path).unwrap();
+            assert!(before.ends_with(&TRAILER));
+            writer.flush().unwrap();
+            let after = std::fs::read(&path).unwrap();
+            assert!(after.ends_with(&TRAILER));
+            assert_eq!(messages_in(&after), written);
+        }
+        writer.finish().unwrap();
+        writer.into_inner().finalize().unwrap();
+        let done = std::fs::read(&path).unwrap();
+        std::fs::remove_file(&path).ok();
+        // The empty footer is gone: the file ends with the writer's own.
+        assert!(mcap::read::footer(&done).unwrap().summary_start > 0);
+        assert_eq!(messages_in(&done), written);
+        let summary = mcap::Summary::read(&done)
+            .unwrap()
+            .expect("an indexed file");
+        assert_eq!(summary.chunk_indexes.len(), 5);
     }
 }

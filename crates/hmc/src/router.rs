@@ -111,11 +111,11 @@ pub fn run(args: &RouterArgs) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("cannot open the Zenoh router session: {e}"))?;
     // Once `open` returns, every listener is bound (it fails otherwise), so this
     // line tells scripts and tests that clients may connect.
-    println!(
+    crate::outln!(
         "hmc router {} listening on {}",
         session.zid(),
         endpoints.join(" ")
-    );
+    )?;
     tracing::info!(zid = %session.zid(), ?endpoints, "router up");
 
     let runtime = tokio::runtime::Builder::new_current_thread()

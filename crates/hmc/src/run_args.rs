@@ -56,7 +56,7 @@ pub fn trial_config(
 }
 
 /// The short summary `hmc simulate` prints without `--json`.
-pub fn print_human(config: &Config, s: &TrialSummary) {
+pub fn print_human(config: &Config, s: &TrialSummary) -> anyhow::Result<()> {
     let m = &s.metrics;
     let phases: Vec<String> = config
         .trial
@@ -64,28 +64,36 @@ pub fn print_human(config: &Config, s: &TrialSummary) {
         .iter()
         .map(|p| format!("{} from {} s", p.mode.name(), p.start_s))
         .collect();
-    println!(
+    crate::outln!(
         "trial seed {} ({} s; {}), window {}-{} s:",
         s.seed,
         config.trial.duration_s,
         phases.join(", "),
         m.window_s[0],
         m.window_s[1]
-    );
-    println!(
+    )?;
+    crate::outln!(
         "  RMS interaction force {:.3} N (F1 {:.3} N, F2 {:.3} N)",
-        m.rms_interaction_n, m.rms_f1_n, m.rms_f2_n
-    );
-    println!(
+        m.rms_interaction_n,
+        m.rms_f1_n,
+        m.rms_f2_n
+    )?;
+    crate::outln!(
         "  peak |F1| {:.3} N, |F2| {:.3} N; peak-to-peak {:.3} / {:.3} N",
-        m.peak_f1_n, m.peak_f2_n, m.peak_to_peak_f1_n, m.peak_to_peak_f2_n
-    );
-    println!(
+        m.peak_f1_n,
+        m.peak_f2_n,
+        m.peak_to_peak_f1_n,
+        m.peak_to_peak_f2_n
+    )?;
+    crate::outln!(
         "  internal force RMS {:.3} N, peak {:.3} N; largest position error {:.2} mm",
-        m.rms_internal_n, m.peak_internal_n, m.max_position_error_mm
-    );
-    println!(
+        m.rms_internal_n,
+        m.peak_internal_n,
+        m.max_position_error_mm
+    )?;
+    crate::outln!(
         "  envelope hits {}, end-stop steps {}",
-        s.envelope_hits, s.end_stop_steps
-    );
+        s.envelope_hits,
+        s.end_stop_steps
+    )
 }

@@ -50,7 +50,7 @@ pub struct TrialArgs {
     #[arg(long, value_enum, default_value = "lockstep")]
     pub clock: ClockArg,
     /// How long the plant waits for a correction before it calls an agent silent (ms).
-    #[arg(long, default_value_t = 2000)]
+    #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..))]
     pub tick_timeout_ms: u64,
     /// How long to wait for the other processes to appear and get ready (s).
     #[arg(long, default_value_t = 30.0)]
@@ -96,7 +96,11 @@ impl PartialTick {
     }
 }
 
-const PROCESSES: [Role; 3] = [Role::Plant, Role::Agent(AgentId::One), Role::Agent(AgentId::Two)];
+const PROCESSES: [Role; 3] = [
+    Role::Plant,
+    Role::Agent(AgentId::One),
+    Role::Agent(AgentId::Two),
+];
 
 /// Runs `hmc supervise`: one trial across the processes.
 pub fn run(args: &SuperviseArgs) -> anyhow::Result<()> {
@@ -109,9 +113,9 @@ pub fn run(args: &SuperviseArgs) -> anyhow::Result<()> {
     let session = args.zenoh.open(args.config.zenoh_file()?)?;
     let summary = supervise(&session, &args.zenoh, &config, &args.trial)?;
     if args.trial.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        crate::outln!("{}", serde_json::to_string_pretty(&summary)?)?;
     } else {
-        print_human(&config, &summary);
+        print_human(&config, &summary)?;
     }
     Ok(())
 }

@@ -449,6 +449,8 @@ impl Coordinator {
             }
             return Ok(None);
         }
+        crate::lifecycle::install().context("cannot install the signal handlers")?;
+        crate::lifecycle::exit_when_stuck();
         let session = args.zenoh.open(file)?;
         Ok(Some(Self {
             session,
@@ -596,6 +598,7 @@ impl Coordinator {
     ) -> anyhow::Result<()> {
         let worker_timeout = Duration::from_secs_f64(self.args.worker_timeout);
         loop {
+            crate::lifecycle::check()?;
             match woken.recv_timeout(Duration::from_millis(100)) {
                 Ok(()) | Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh callbacks went away"),
@@ -748,6 +751,8 @@ pub fn run(args: &WorkerArgs) -> anyhow::Result<()> {
         .thread_name(|i| format!("hmc-worker-{i}"))
         .build()
         .context("cannot start the worker's threads")?;
+    crate::lifecycle::install().context("cannot install the signal handlers")?;
+    crate::lifecycle::exit_when_stuck();
     let session = args.zenoh.open(args.config.as_deref())?;
     let io = WorkerIo {
         session: &session,
@@ -767,6 +772,9 @@ pub fn run(args: &WorkerArgs) -> anyhow::Result<()> {
     let mut refused = BTreeSet::new();
     let mut idle_since = Instant::now();
     let result = loop {
+        if let Err(interrupt) = crate::lifecycle::check() {
+            break Err(interrupt.into());
+        }
         let offers =
             match ask_all::<JobOffer, JobOffer>(&io, &io.keys.all_work_offers(), None, false) {
                 Ok(offers) => offers,
@@ -803,6 +811,9 @@ pub fn run(args: &WorkerArgs) -> anyhow::Result<()> {
     io.rejects.log_summary("worker");
     result
 }
+
+/// How often a worker looks for a stop signal while it waits.
+const STOP_POLL: Duration = Duration::from_millis(100);
 
 /// One batch computed by the pool: its lease and its outcomes (`None` if cancelled).
 type Computed = (u64, Option<Vec<SeedOutcome>>);
@@ -884,6 +895,7 @@ fn serve(io: &WorkerIo<'_>, pool: &rayon::ThreadPool, offer: &JobOffer) -> anyho
     let mut next_ask = Instant::now();
     let mut misses = 0u32;
     loop {
+        crate::lifecycle::check()?;
         while let Ok(item) = computed.try_recv() {
             serving.hand_back(item)?;
         }
@@ -944,10 +956,13 @@ fn serve(io: &WorkerIo<'_>, pool: &rayon::ThreadPool, offer: &JobOffer) -> anyho
             continue;
         }
         // Wait for a batch to finish, or until the next request is due.
+        // (At least every 100 ms, to see a stop signal.)
         let wait = if serving.done || serving.in_flight.len() >= BATCHES_IN_FLIGHT {
-            Duration::from_secs(1)
+            STOP_POLL
         } else {
-            next_ask.saturating_duration_since(Instant::now())
+            next_ask
+                .saturating_duration_since(Instant::now())
+                .min(STOP_POLL)
         };
         match computed.recv_timeout(wait) {
             Ok(item) => serving.hand_back(item)?,

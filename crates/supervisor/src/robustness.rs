@@ -42,7 +42,7 @@ pub enum RobustnessError {
     },
     /// A configuration derived from the base configuration is invalid (the
     /// base configuration names the key).
-    #[error("{what}: {source}")]
+    #[error("{what}")]
     Config {
         /// Which cell or change.
         what: String,

@@ -7,6 +7,8 @@ use clap::Parser;
 #[derive(Debug, Parser)]
 #[command(name = "hmc-agent", version, about)]
 struct Cli {
+    #[command(flatten, next_help_heading = "Real time")]
+    rt: hmc::rt::RtArgs,
     #[command(flatten)]
     agent: hmc::agent_node::AgentArgs,
 }
@@ -14,5 +16,6 @@ struct Cli {
 fn main() -> std::process::ExitCode {
     hmc::cli::init_logging();
     let cli = Cli::parse();
+    cli.rt.apply();
     hmc::cli::exit_with(hmc::agent_node::run(&cli.agent))
 }

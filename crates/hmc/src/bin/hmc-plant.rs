@@ -8,6 +8,8 @@ use clap::Parser;
 #[derive(Debug, Parser)]
 #[command(name = "hmc-plant", version, about)]
 struct Cli {
+    #[command(flatten, next_help_heading = "Real time")]
+    rt: hmc::rt::RtArgs,
     #[command(flatten)]
     plant: hmc::plant_node::PlantArgs,
 }
@@ -15,5 +17,6 @@ struct Cli {
 fn main() -> std::process::ExitCode {
     hmc::cli::init_logging();
     let cli = Cli::parse();
+    cli.rt.apply();
     hmc::cli::exit_with(hmc::plant_node::run(&cli.plant))
 }

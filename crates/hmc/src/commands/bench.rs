@@ -44,31 +44,31 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         Ok(())
     });
     let steps = ticks * u64::from(config.plant.steps_per_tick().unwrap_or(1));
-    println!(
+    hmc::outln!(
         "plant alone: {:.1} ms per {} s trial, {:.0} ns per RK4 step ({steps} steps)",
         plant_only * 1e3,
         config.trial.duration_s,
         plant_only / steps as f64 * 1e9
-    );
+    )?;
 
     let trial = best_of(args.repeat, || run_trial(&config, |_| {}));
-    println!(
+    hmc::outln!(
         "learning trial: {:.1} ms per {} s trial (plant and both RLNNs, {ticks} ticks)",
         trial * 1e3,
         config.trial.duration_s
-    );
+    )?;
 
     if args.trials > 0 {
         let started = Instant::now();
         let outcomes = run_trials(&config, 0..args.trials, &|_| {});
         let wall = started.elapsed().as_secs_f64();
-        println!(
+        hmc::outln!(
             "monte carlo: {} trials in {wall:.2} s on {} threads ({:.1} ms per trial per thread; {} stopped)",
             args.trials,
             rayon::current_num_threads(),
             wall * 1e3 * rayon::current_num_threads() as f64 / args.trials as f64,
             outcomes.iter().filter(|o| o.result.is_err()).count()
-        );
+        )?;
     }
     Ok(())
 }

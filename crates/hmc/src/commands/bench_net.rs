@@ -162,18 +162,19 @@ pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
         TempDir(std::env::temp_dir().join(format!("hmc-bench-net-{}", std::process::id())));
 
     let target_s = TARGET_S_PER_12K * args.ticks as f64 / 12_000.0;
-    println!(
+    hmc::outln!(
         "hmc bench-net: {} measured ticks per measurement (raw pattern after {} warm-up ticks); \
          loopback TCP, peer mode, multicast scouting off",
-        args.ticks, args.warmup
-    );
-    println!(
+        args.ticks,
+        args.warmup
+    )?;
+    hmc::outln!(
         "machine: {} cores, load average {} at start",
         std::thread::available_parallelism().map_or(0, |n| n.get()),
         load_average()
-    );
+    )?;
     if !args.cfg.is_empty() {
-        println!("extra Zenoh keys everywhere: {}", args.cfg.join(" "));
+        hmc::outln!("extra Zenoh keys everywhere: {}", args.cfg.join(" "))?;
     }
 
     // Rounds outside, option sets inside: a burst of load from elsewhere on the
@@ -201,13 +202,13 @@ pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
             } else {
                 variant.keys().join(" ")
             };
-            println!("\n[{}, round {round}] {shown}", variant.name());
+            hmc::outln!("\n[{}, round {round}] {shown}", variant.name())?;
             let raw = raw_pattern(&exe, args.ticks, args.warmup, &cfg)
                 .with_context(|| format!("raw pattern, options {}", variant.name()))?;
-            println!(
+            hmc::outln!(
                 "  raw:      {} ticks in {:.3} s: mean {:.0} us, p50 {:.0} us, p99 {:.0} us, max {:.0} us per tick",
                 args.ticks, raw.total_s, raw.mean_us, raw.p50_us, raw.p99_us, raw.max_us
-            );
+            )?;
             std::io::stdout().flush().ok();
             if !args.raw_only {
                 let out = out_root.0.join(format!("{}-{round}", variant.name()));
@@ -215,16 +216,16 @@ pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
                     lockstep(&exe, args.ticks, rate_hz, &out, &cfg).with_context(|| {
                         format!("lockstep (hmc launch), options {}", variant.name())
                     })?;
-                println!(
+                hmc::outln!(
                     "  lockstep: {} ticks in {:.3} s: {:.0} us per tick ({:.1} s for the whole launch); {:.2}x this round's raw",
                     figures.ticks,
                     figures.wall_s,
                     figures.per_tick_us(),
                     figures.launch_s,
                     figures.per_tick_us() / raw.mean_us
-                );
+                )?;
                 if let Some(note) = &figures.after_run {
-                    println!("  note: {note}");
+                    hmc::outln!("  note: {note}")?;
                 }
                 std::io::stdout().flush().ok();
                 row.lockstep.push(figures);
@@ -234,11 +235,11 @@ pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
     }
     drop(out_root);
 
-    println!(
+    hmc::outln!(
         "\nsummary: the best of {} round(s) of each (per tick: mean; lockstep = the plant's tick loop in `hmc launch`)",
         args.repeat.max(1)
-    );
-    println!(
+    )?;
+    hmc::outln!(
         "{:<12} {:>8} {:>12} {:>11} {:>11} {:>13} {:>13} {:>7}",
         "options",
         "raw s",
@@ -248,7 +249,7 @@ pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
         "lock us/tick",
         "lockstep/raw",
         "target"
-    );
+    )?;
     for row in &rows {
         let raw = row
             .raw
@@ -272,7 +273,7 @@ pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
             }
             None => ("-".into(), "-".into(), "-".into(), "-"),
         };
-        println!(
+        hmc::outln!(
             "{:<12} {:>8.3} {:>12.0} {:>11.0} {:>11} {:>13} {:>13} {:>7}",
             row.variant.name(),
             raw.total_s,
@@ -282,13 +283,13 @@ pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
             per_tick,
             ratio,
             met
-        );
+        )?;
     }
-    println!(
+    hmc::outln!(
         "target: lockstep/raw <= {TARGET_RATIO:.1}x per tick and lockstep <= {target_s:.2} s for {} ticks ({:.0} us per tick)",
         args.ticks,
         target_s / args.ticks as f64 * 1e6
-    );
+    )?;
     Ok(())
 }
 
@@ -475,10 +476,8 @@ fn raw_pattern(exe: &Path, ticks: u64, warmup: u64, cfg: &[String]) -> anyhow::R
         }
         // Zenoh's start-up lines of each replier are noise here.
         let log_filter = std::env::var("RUST_LOG").unwrap_or_else(|_| "warn".to_string());
-        let child = command
-            .env("RUST_LOG", log_filter)
-            .stdin(Stdio::null())
-            .spawn()
+        command.env("RUST_LOG", log_filter).stdin(Stdio::null());
+        let child = hmc::children::spawn(command)
             .with_context(|| format!("cannot start replier {id} ({})", exe.display()))?;
         children.0.push((format!("replier {id}"), child));
     }
@@ -655,13 +654,13 @@ fn lockstep(
         command.arg(format!("--cfg={item}"));
     }
     let started = Instant::now();
-    let mut child = command
+    command
         .env("RUST_LOG", "hmc=info")
         .env("NO_COLOR", "1")
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
+        .stderr(Stdio::piped());
+    let mut child = hmc::children::spawn(command)
         .with_context(|| format!("cannot start {} launch", exe.display()))?;
     let stdout = drain(child.stdout.take().context("launch stdout")?);
     let stderr = drain(child.stderr.take().context("launch stderr")?);

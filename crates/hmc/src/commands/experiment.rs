@@ -34,7 +34,7 @@ pub enum Experiment {
 #[derive(Debug, Args)]
 pub struct MonteCarloArgs {
     /// Number of trials (seeds 0..N-1).
-    #[arg(long, default_value_t = 500)]
+    #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..))]
     pub trials: u64,
     /// Hidden units per net; default: the configuration's (10).
     #[arg(long)]
@@ -72,7 +72,7 @@ pub struct SweepArgs {
     )]
     pub hidden: Vec<usize>,
     /// Trials per size (seeds 0..N-1).
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = 100, value_parser = clap::value_parser!(u64).range(1..))]
     pub trials: u64,
     /// Run every trial across the real processes, one after another (slow).
     #[arg(long)]
@@ -166,9 +166,9 @@ fn study(
     Ok((outcomes, summary))
 }
 
-fn print_summary(s: &StudySummary, seconds: f64) {
+fn print_summary(s: &StudySummary, seconds: f64) -> anyhow::Result<()> {
     match s.rms_interaction_n {
-        Some(d) => println!(
+        Some(d) => hmc::outln!(
             "{} trials, {} hidden units, {seconds:.1} s: RMS interaction force mean {:.3} N, \
              median {:.3} N, p10-p90 {:.3}-{:.3} N, min {:.3} N, max {:.3} N (baseline {:.3} N)",
             s.trials,
@@ -180,16 +180,21 @@ fn print_summary(s: &StudySummary, seconds: f64) {
             d.min,
             d.max,
             s.baseline_rms_interaction_n
-        ),
-        None => println!(
+        )?,
+        None => hmc::outln!(
             "{} trials, {} hidden units: none finished",
-            s.trials, s.hidden_units
-        ),
+            s.trials,
+            s.hidden_units
+        )?,
     }
-    println!(
+    hmc::outln!(
         "  worse than baseline {}, hit the envelope {}, hit the end stops {}, stopped {}",
-        s.worse_than_baseline, s.hit_envelope, s.hit_end_stops, s.failed
-    );
+        s.worse_than_baseline,
+        s.hit_envelope,
+        s.hit_end_stops,
+        s.failed
+    )?;
+    Ok(())
 }
 
 fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
@@ -206,7 +211,12 @@ fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
     if args.resume && workers.is_some() {
         anyhow::bail!("--resume runs in process or with --distributed, not with --workers");
     }
-    let (journal, done) = TrialJournal::open(&args.out, &config.to_toml(), args.resume)?;
+    let kept = hmc::journal::Study {
+        trials: args.trials,
+        hidden_units: config.agent.hidden_units,
+        config_toml: config.to_toml(),
+    };
+    let (journal, done) = TrialJournal::open(&args.out, &kept, args.resume)?;
     let (outcomes, summary) = study(
         &config,
         args.trials,
@@ -224,15 +234,15 @@ fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
         let restarts = runner.restarts();
         if !restarts.is_empty() {
             write_json(&args.out.join("restarts.json"), &restarts)?;
-            println!(
+            hmc::outln!(
                 "  {} trial(s) were hit by a process failure and run again: restarts.json",
                 restarts.len()
-            );
+            )?;
         }
     }
     journal.finish()?;
-    print_summary(&summary, seconds);
-    println!("  wrote {}", display_dir(&args.out));
+    print_summary(&summary, seconds)?;
+    hmc::outln!("  wrote {}", display_dir(&args.out))?;
     Ok(())
 }
 
@@ -255,14 +265,14 @@ fn sweep(args: &SweepArgs) -> anyhow::Result<()> {
             runner.as_ref(),
             None,
         )?;
-        print_summary(&summary, started.elapsed().as_secs_f64());
+        print_summary(&summary, started.elapsed().as_secs_f64())?;
         summaries.push(summary);
     }
     let rows: Vec<SweepRow> = summaries.iter().map(SweepRow::from).collect();
     write_csv(&args.out.join("sweep.csv"), &rows)?;
     write_json(&args.out.join("sweep.json"), &summaries)?;
     hmc::paper_figures::sweep(&args.out, &summaries)?;
-    println!("wrote {}", display_dir(&args.out));
+    hmc::outln!("wrote {}", display_dir(&args.out))?;
     Ok(())
 }
 

@@ -49,10 +49,10 @@ fn trace_rows(records: &[TickRecord]) -> Vec<TraceRow> {
     records.iter().map(TraceRow::from).collect()
 }
 
-fn print_phases(phases: &[PhaseFigures]) {
+fn print_phases(phases: &[PhaseFigures]) -> anyhow::Result<()> {
     for phase in phases {
         let m = &phase.metrics;
-        println!(
+        hmc::outln!(
             "  {:<8} {:>5.1}-{:<5.1} s: peak |F| {:6.2} N, peak-to-peak {:5.2}/{:5.2} N, RMS {:5.2} N, \
              internal peak {:5.2} N, position error {:5.1} mm",
             phase.mode.name(),
@@ -64,8 +64,9 @@ fn print_phases(phases: &[PhaseFigures]) {
             m.rms_interaction_n,
             m.peak_internal_n,
             m.max_position_error_mm
-        );
+        )?;
     }
+    Ok(())
 }
 
 /// Runs `hmc experiment typical`.
@@ -86,14 +87,14 @@ pub fn typical(args: &TypicalArgs) -> anyhow::Result<()> {
     write_outputs(&args.out, &trace_rows(&records), &report)?;
     let starts: Vec<f64> = config.trial.phases.iter().map(|p| p.start_s).collect();
     hmc::paper_figures::typical(&args.out, &records, &starts)?;
-    println!("typical trial, seed {} (Figs. 5 and 6):", config.trial.seed);
-    print_phases(&report.phases);
-    println!(
+    hmc::outln!("typical trial, seed {} (Figs. 5 and 6):", config.trial.seed)?;
+    print_phases(&report.phases)?;
+    hmc::outln!(
         "  peak after / before {:.1} %, position error after / before {:.1} %",
         100.0 * report.peak_ratio_after_to_before,
         100.0 * report.position_error_ratio_after_to_before
-    );
-    println!("  wrote {}", args.out.display());
+    )?;
+    hmc::outln!("  wrote {}", args.out.display())?;
     Ok(())
 }
 
@@ -130,24 +131,24 @@ pub fn generalization(args: &GeneralizationArgs) -> anyhow::Result<()> {
         )?),
         None => None,
     };
-    println!(
+    hmc::outln!(
         "generalization, seed {} (Figs. 7 and 8): pre-trained {} s on eq. (8), then the start-stop path:",
         config.trial.seed, plan.pretrain_s
-    );
-    print_phases(&report.phases);
-    println!(
+    )?;
+    print_phases(&report.phases)?;
+    hmc::outln!(
         "  peak reduction with frozen pre-trained weights {:.1} %, with learning again {:.1} %",
         100.0 * report.peak_reduction_frozen,
         100.0 * report.peak_reduction_learning
-    );
+    )?;
     match checkpoints {
-        Some([one, two]) => println!(
+        Some([one, two]) => hmc::outln!(
             "  wrote {} (pre-trained checkpoints {}, {})",
             args.out.display(),
             one.display(),
             two.display()
-        ),
-        None => println!("  wrote {}", args.out.display()),
+        )?,
+        None => hmc::outln!("  wrote {}", args.out.display())?,
     }
     Ok(())
 }

@@ -21,7 +21,7 @@ pub struct ReportArgs {
     #[arg(long, default_value = "results/report")]
     pub out: PathBuf,
     /// Trials of the Monte Carlo study (Fig. 4).
-    #[arg(long, default_value_t = 500)]
+    #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(1..))]
     pub trials: u64,
     /// Trials per hidden size of the sweep.
     #[arg(long, default_value_t = 100)]
@@ -184,7 +184,7 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
             "generalization": generalization, "robustness": robustness, "wall_s": wall,
         }),
     )?;
-    println!("wrote {} ({wall:.0} s)", path.display());
+    hmc::outln!("wrote {} ({wall:.0} s)", path.display())?;
     Ok(())
 }
 

@@ -19,7 +19,7 @@ use std::time::Instant;
 #[derive(Debug, Args)]
 pub struct RobustnessArgs {
     /// Learning trials per object and per change (seeds 0..N-1).
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..))]
     pub trials: u64,
     /// Factors on Table II's mass for the grid, comma-separated.
     #[arg(long, value_delimiter = ',', default_value = "0.25,0.5,1,2,4")]
@@ -128,36 +128,36 @@ pub fn run(args: &RobustnessArgs) -> anyhow::Result<()> {
         },
     )?;
     hmc::paper_figures::robustness(&args.out, &report)?;
-    print_summary(&report, wall_s);
-    println!("  wrote {}", args.out.display());
+    print_summary(&report, wall_s)?;
+    hmc::outln!("  wrote {}", args.out.display())?;
     Ok(())
 }
 
-fn print_summary(r: &RobustnessReport, wall_s: f64) {
+fn print_summary(r: &RobustnessReport, wall_s: f64) -> anyhow::Result<()> {
     let p = &r.plan;
     let trials = p.grid_trials() + p.change_trials();
-    println!(
+    hmc::outln!(
         "robustness: {} objects and {} changes, {} trials each, {trials} trials of {} s in {wall_s:.1} s",
         r.grid.len(),
         r.changes.len(),
         p.trials,
         r.duration_s
-    );
-    println!(
+    )?;
+    hmc::outln!(
         "  stable = no trial stopped, none worse than the baseline, mean RMS below {:.0} % of the baseline's",
         100.0 * p.stable_ratio
-    );
+    )?;
     let stable = r.grid.iter().filter(|c| c.stable).count();
-    println!("  objects: stable in {stable} of {}", r.grid.len());
+    hmc::outln!("  objects: stable in {stable} of {}", r.grid.len())?;
     let ratios: Vec<f64> = r.grid.iter().filter_map(|c| c.mean_ratio).collect();
     if let Some(d) = Distribution::of(&ratios) {
-        println!(
+        hmc::outln!(
             "    mean RMS after learning / baseline, over the objects: {:.2} to {:.2} (median {:.2})",
             d.min, d.max, d.median
-        );
+        )?;
     }
     for c in r.unstable_cells() {
-        println!(
+        hmc::outln!(
             "    not stable: mass x{}, stiffness x{}, damping x{}: mean {} N vs baseline {} N (ratio {}), \
              {} worse, {} stopped",
             c.mass_factor,
@@ -168,21 +168,23 @@ fn print_summary(r: &RobustnessReport, wall_s: f64) {
             figure(c.mean_ratio),
             c.worse_than_baseline,
             c.stopped
-        );
+        )?;
     }
     let stable = r.changes.iter().filter(|c| c.stable).count();
-    println!(
+    hmc::outln!(
         "  sudden changes at {} s: stable in {stable} of {}",
         p.change_at_s,
         r.changes.len()
-    );
-    println!("    change         before   transient (baseline)   re-adapted (baseline)  stable");
+    )?;
+    hmc::outln!(
+        "    change         before   transient (baseline)   re-adapted (baseline)  stable"
+    )?;
     for c in &r.changes {
         let name = c.parameter.map_or("none".to_string(), |p| {
             format!("{} x{}", p.name(), c.factor)
         });
         let mean = |w: &WindowFigures| figure(w.rms_n.map(|d| d.mean));
-        println!(
+        hmc::outln!(
             "    {name:<14} {:>6} N {:>7} N ({:>6} N)  {:>7} N ({:>6} N)   {}",
             mean(&c.before),
             mean(&c.transient),
@@ -190,8 +192,9 @@ fn print_summary(r: &RobustnessReport, wall_s: f64) {
             mean(&c.readapted),
             figure(c.readapted.baseline_rms_n),
             if c.stable { "yes" } else { "NO" }
-        );
+        )?;
     }
+    Ok(())
 }
 
 /// A figure with 3 decimals, or `-` when there is none.

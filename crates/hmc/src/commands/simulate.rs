@@ -29,6 +29,10 @@ pub struct SimulateArgs {
     /// Start both agents from the checkpoints DIR/agent-1.hmcw and DIR/agent-2.hmcw.
     #[arg(long, value_name = "DIR")]
     pub load_weights: Option<PathBuf>,
+    /// Which agent settings win when the checkpoints of --load-weights were
+    /// trained with other settings than the configuration's (refused without it).
+    #[arg(long, value_enum, requires = "load_weights")]
+    pub weights_settings: Option<hmc::checkpoints::SettingsWin>,
     /// Save both agents' checkpoints in DIR when the trial ends.
     #[arg(long, value_name = "DIR")]
     pub save_weights: Option<PathBuf>,
@@ -39,11 +43,35 @@ pub struct SimulateArgs {
 /// Runs `hmc simulate`.
 pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     args.config.refuse_zenoh_file("hmc simulate")?;
-    let config = trial_config(args.config.load()?, args.learning, args.duration, args.seed)?;
+    let mut config = trial_config(args.config.load()?, args.learning, args.duration, args.seed)?;
+    if let Some(path) = &args.trace {
+        // Refused before the trial runs, not after.
+        if path.is_dir() {
+            anyhow::bail!(
+                "--trace {}: is a directory; expected the path of a CSV file",
+                path.display()
+            );
+        }
+    }
     let mut trace = Vec::new();
     let keep_trace = args.trace.is_some();
     let mut agents = match &args.load_weights {
-        Some(dir) => hmc::checkpoints::load_pair(dir, config.agent.hidden_units)?,
+        Some(dir) => {
+            let mut agents = hmc::checkpoints::load_pair(dir, config.agent.hidden_units)?;
+            for (agent, id) in agents.iter_mut().zip(hmc_agent::AgentId::BOTH) {
+                let path = hmc::checkpoints::checkpoint_path(dir, id);
+                hmc::checkpoints::reconcile(
+                    &path,
+                    agent,
+                    &mut config.agent,
+                    args.weights_settings,
+                )?;
+            }
+            config
+                .validate()
+                .context("the checkpoint's agent settings")?;
+            agents
+        }
         None => fresh_agents(&config),
     };
     let summary = run_trial_with_agents(&config, &mut agents, |record| {
@@ -61,9 +89,9 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
         tracing::info!(path = %path.display(), rows = trace.len(), "trace written");
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        hmc::outln!("{}", serde_json::to_string_pretty(&summary)?)?;
     } else {
-        print_human(&config, &summary);
+        print_human(&config, &summary)?;
     }
     Ok(())
 }
