@@ -152,7 +152,7 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
             continue;
         }
         for (_, payload) in bad_corrections(id, tick) {
-            for agent in [1, 2] {
+            for agent in AgentId::BOTH {
                 session
                     .put(keys.correction(agent), payload.clone())
                     .wait()

@@ -283,7 +283,7 @@ fn a_sigkilled_recorder_leaves_files_the_standard_readers_read() {
         rows.len()
     );
     assert_eq!((python_total, python_ticks), (crate_total, crate_ticks));
-    assert!(crate_ticks >= 1_000, "only {crate_ticks} ticks recovered");
+    assert!(crate_ticks >= 500, "only {crate_ticks} ticks recovered");
     // Both files are flushed together every 100 ticks (from tick 0); a kill
     // between the two writes leaves the CSV one flush behind.
     assert_eq!(

@@ -397,7 +397,7 @@ fn a_session_of_the_wrong_role_can_neither_act_as_agent_1_nor_read_its_force() {
     .unwrap();
     let mixed_forces = Arc::new(AtomicU64::new(0));
     let mut mixed_subscribers = Vec::new();
-    for actuator in [1, 2] {
+    for actuator in AgentId::BOTH {
         let heard = mixed_forces.clone();
         mixed_subscribers.push(
             mixed

@@ -1432,7 +1432,7 @@ mod tests {
         phases.extend(first_mode("frozen").map(|t| Phase::new(t, "after learning")));
         for path in trace_figures(&trace, &phases, &out).unwrap() {
             check_png(&path, SIZE);
-            crate::outln!("{}", path.display())?;
+            crate::outln!("{}", path.display()).unwrap();
         }
     }
 

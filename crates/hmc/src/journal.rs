@@ -102,7 +102,7 @@ impl TrialJournal {
         let path = dir.join("trials.partial.csv");
         let mut done = BTreeMap::new();
         if resume {
-            let before = std::fs::read_to_string(&study).with_context(|| {
+            let before = std::fs::read_to_string(study).with_context(|| {
                 format!(
                     "--resume: no study to resume in {} ({} is missing)",
                     dir.display(),
@@ -138,10 +138,7 @@ impl TrialJournal {
                 }
             }
         } else {
-            crate::files::write_atomically(
-                &study,
-                |out| Ok(out.write_all(study_toml.as_bytes())?),
-            )?;
+            crate::files::write_atomically(study, |out| Ok(out.write_all(study_toml.as_bytes())?))?;
         }
         // Rewrite the journal with the rows kept, then append.
         let file = OpenOptions::new()

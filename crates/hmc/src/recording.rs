@@ -333,10 +333,12 @@ mod tests {
     use super::*;
 
     fn messages_in(bytes: &[u8]) -> usize {
-        mcap::MessageStream::new(bytes)
-            .unwrap()
-            .map(|m| m.unwrap())
-            .count()
+        let mut count = 0;
+        for message in mcap::MessageStream::new(bytes).unwrap() {
+            message.unwrap();
+            count += 1;
+        }
+        count
     }
 
     #[test]
@@ -385,6 +387,7 @@ mod tests {
         let summary = mcap::Summary::read(&done)
             .unwrap()
             .expect("an indexed file");
-        assert_eq!(summary.chunk_indexes.len(), 5);
+        // One chunk per flush: the schema and channel, then the five batches.
+        assert_eq!(summary.chunk_indexes.len(), 6);
     }
 }
