@@ -145,20 +145,23 @@ fn a_frozen_agent_in_real_time_falls_back_to_dx_zero_and_is_reported() {
     // an answer (a loaded machine may add a few early misses).
     assert!(missed >= 250, "{report}");
     assert!(first < 600, "{report}");
-    // Agent 2's corrections stop in the record; actuator 2 got dx = 0 meanwhile.
+    // ticks.csv records what the plant applied: dx2 = 0 wherever it held it,
+    // and its held ticks, the plant's report and the supervisor's log agree.
     let csv = std::fs::read_to_string(out.join("ticks.csv")).unwrap();
     let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
-    let dx2 = header.iter().position(|c| *c == "dx2_mm").unwrap();
-    let last = csv
-        .lines()
-        .last()
-        .unwrap()
-        .split(',')
-        .nth(dx2)
-        .unwrap()
-        .parse::<f64>()
-        .unwrap();
-    assert_eq!(last, 0.0);
+    let column = |name: &str| header.iter().position(|c| *c == name).unwrap();
+    let (dx2, held2) = (column("dx2_mm"), column("held2"));
+    let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    let held: Vec<usize> = (0..rows.len()).filter(|&k| rows[k][held2] == "true").collect();
+    for &k in &held {
+        assert_eq!(rows[k][dx2].parse::<f64>().unwrap(), 0.0, "tick {k}");
+    }
+    assert_eq!(held.len() as u64, missed, "held ticks in ticks.csv vs realtime.json");
+    assert_eq!(held.first().copied(), Some(first as usize), "first held tick");
+    assert!(
+        says.contains(&format!("agent 2 silent since tick {first} ")),
+        "the supervisor's log names another first tick than realtime.json ({first}): {says}"
+    );
     drop(system);
     std::fs::remove_dir_all(out).ok();
 }

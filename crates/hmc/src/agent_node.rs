@@ -107,6 +107,7 @@ fn log_event(event: &AgentEvent) {
 /// Runs the agent process until the supervisor says stop.
 pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
     lifecycle::install()?;
+    lifecycle::exit_when_stuck();
     let id = args.id;
     let own_config = args.config.project_config_if_given()?;
     let mut loaded = match &args.load_weights {
@@ -180,7 +181,14 @@ pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
                 Event::Malformed(cause, detail) => shared.machine.refuse(&cause, || detail),
             }
         };
-        match follow(&io, event, &mut loaded, own_config.as_ref(), save) {
+        match follow(
+            &io,
+            event,
+            &mut loaded,
+            args.load_weights.as_deref(),
+            own_config.as_ref(),
+            save,
+        ) {
             Ok(true) => continue,
             Ok(false) => break Ok(()),
             Err(error) => break Err(error),
@@ -205,6 +213,7 @@ fn follow(
     io: &AgentIo,
     mut event: AgentEvent,
     loaded: &mut Option<Agent>,
+    load: Option<&Path>,
     own_config: Option<&Config>,
     save: Option<&Path>,
 ) -> anyhow::Result<bool> {
@@ -212,7 +221,7 @@ fn follow(
         log_event(&event);
         event = match event {
             AgentEvent::Prepare { run_id, spec } => {
-                match prepare(io, &spec, loaded, own_config, save) {
+                match prepare(io, &spec, loaded, load, own_config, save) {
                     Ok(ticks) => io.lock().machine.prepared(ticks),
                     Err(error) => {
                         let message = format!("agent {}: {error:#}", io.id);
@@ -245,6 +254,7 @@ fn prepare(
     io: &AgentIo,
     spec: &RunSpec,
     loaded: &mut Option<Agent>,
+    load_path: Option<&Path>,
     own_config: Option<&Config>,
     save: Option<&Path>,
 ) -> anyhow::Result<u64> {
@@ -258,6 +268,10 @@ fn prepare(
     let agent = match spec.agents {
         AgentStart::Fresh => match loaded.take() {
             Some(agent) => {
+                // A checkpoint of other [agent] settings is refused, naming both.
+                if let Some(message) = checkpoints::refusal(load_path, &agent, &config.agent) {
+                    bail!(message);
+                }
                 tracing::info!(%id, "starting from the checkpoint of --load-weights");
                 agent
             }
@@ -328,6 +342,7 @@ fn declare(
         session,
         keys.force(io.id),
         move |force: Result<ForceSample, _>| {
+            crate::rt::enter_tick_thread();
             if let Some(correction) = answer(&io, force) {
                 if let Err(error) = net::put(&io.correction, &correction) {
                     tracing::error!("{error:#}");

@@ -1187,6 +1187,8 @@ mod tests {
                     sigma2_mm: gain,
                     r2: 0.0,
                     r_hat2: 0.0,
+                    held1: false,
+                    held2: false,
                 }
             })
             .collect()
@@ -1432,7 +1434,7 @@ mod tests {
         phases.extend(first_mode("frozen").map(|t| Phase::new(t, "after learning")));
         for path in trace_figures(&trace, &phases, &out).unwrap() {
             check_png(&path, SIZE);
-            println!("{}", path.display());
+            crate::outln!("{}", path.display()).unwrap();
         }
     }
 

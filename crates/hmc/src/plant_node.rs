@@ -51,6 +51,7 @@ struct PlantIo {
 /// Runs the plant process until the supervisor says stop.
 pub fn run(args: &PlantArgs) -> anyhow::Result<()> {
     lifecycle::install()?;
+    lifecycle::exit_when_stuck();
     let own_config = args.config.project_config_if_given()?;
     let session = args.zenoh.open(args.config.zenoh_file()?)?;
     let keys = args.zenoh.keys();
@@ -210,6 +211,7 @@ fn serve_run(
     own_config: Option<&Config>,
     wait: Duration,
 ) -> anyhow::Result<DoneReport> {
+    crate::rt::enter_tick_thread();
     if spec.members.plant != io.session {
         bail!(
             "the supervisor names another plant (session {}) for run {run_id}; this one is {}: is a second plant running?",

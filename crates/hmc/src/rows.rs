@@ -193,6 +193,13 @@ pub struct TraceRow {
     pub r2: f64,
     /// Agent 2 reward estimate.
     pub r_hat2: f64,
+    /// Whether the plant held actuator 1 at `dx = 0` (real time: agent 1 missed
+    /// its deadline); `dx1_mm` is then 0, what the plant applied.
+    #[serde(default)]
+    pub held1: bool,
+    /// The same for actuator 2.
+    #[serde(default)]
+    pub held2: bool,
 }
 
 impl From<&TickRecord> for TraceRow {
@@ -217,6 +224,8 @@ impl From<&TickRecord> for TraceRow {
             sigma2_mm: a2.sigma_mm,
             r2: a2.reward,
             r_hat2: a2.reward_estimate,
+            held1: false,
+            held2: false,
         }
     }
 }

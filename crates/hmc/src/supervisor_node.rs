@@ -55,7 +55,7 @@ pub struct TrialArgs {
     #[arg(long, value_enum, default_value = "lockstep")]
     pub clock: ClockArg,
     /// How long the plant waits for a correction before it calls an agent silent (ms).
-    #[arg(long, default_value_t = 2000)]
+    #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..))]
     pub tick_timeout_ms: u64,
     /// How long to wait for the other processes to appear and get ready (s).
     #[arg(long, default_value_t = 30.0)]
@@ -82,6 +82,7 @@ pub struct SuperviseArgs {
 /// Runs `hmc supervise`: one trial across the processes.
 pub fn run(args: &SuperviseArgs) -> anyhow::Result<()> {
     lifecycle::install()?;
+    lifecycle::exit_when_stuck();
     let config = trial_config(
         args.config.load()?,
         args.trial.learning,
@@ -91,9 +92,9 @@ pub fn run(args: &SuperviseArgs) -> anyhow::Result<()> {
     let session = args.zenoh.open(args.config.zenoh_file()?)?;
     let summary = supervise(&session, &args.zenoh, &config, &args.trial)?;
     if args.trial.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        crate::outln!("{}", serde_json::to_string_pretty(&summary)?)?;
     } else {
-        print_human(&config, &summary);
+        print_human(&config, &summary)?;
     }
     Ok(())
 }
@@ -377,7 +378,7 @@ impl Run<'_> {
             }
             if let Some(recording) = self.recording.as_mut() {
                 let corrections = [tick.corrections[0].as_ref(), tick.corrections[1].as_ref()];
-                recording.record(&record, &tick.state, corrections)?;
+                recording.record(&record, &tick.state, corrections, tick.applied.held)?;
             }
         }
         self.bar.set_position(k + 1);
