@@ -161,7 +161,10 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
             }
         }
         for (_, payload) in bad_forces(id, tick) {
-            session.put(keys.force(AgentId::One), payload).wait().unwrap();
+            session
+                .put(keys.force(AgentId::One), payload)
+                .wait()
+                .unwrap();
             sent += 1;
         }
         std::thread::sleep(Duration::from_millis(2));

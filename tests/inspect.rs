@@ -101,7 +101,11 @@ fn start_system(
     );
     wait_listening(plant_port, Duration::from_secs(20));
     before_agents(children, &plant);
+    // As docs/inspecting-traffic.md starts them: each agent listens on loopback
+    // (so that an inspector told of it by gossip reaches it) and autoconnects to
+    // nothing (so that the agents have no link to each other).
     for id in ["1", "2"] {
+        let listen = format!("tcp/127.0.0.1:{}", free_port());
         children.spawn(
             dir,
             &format!("agent{id}"),
@@ -112,8 +116,10 @@ fn start_system(
                 &plant,
                 "-e",
                 &supervisor,
+                "-l",
+                &listen,
                 "--cfg",
-                "listen/endpoints:[]",
+                "scouting/gossip/autoconnect:[]",
             ]),
         );
     }
@@ -131,11 +137,16 @@ fn start_system(
     plant
 }
 
+/// An inspector connected to the plant alone that listens nowhere (the
+/// inspectors' default, spelt out): it reaches the other processes through the
+/// plant's gossip.
 fn observer(subcommand: &str, plant: &str, ns: &str) -> Command {
     let mut command = Command::new(HMC);
     command.arg(subcommand).args([
         "-e",
         plant,
+        "--cfg",
+        "listen/endpoints:[]",
         "--mode",
         "peer",
         "--no-multicast-scouting",

@@ -128,7 +128,10 @@ fn seconds(value: f64, flag: &str) -> anyhow::Result<Duration> {
 }
 
 /// The Zenoh configuration file; inspection reads no project configuration.
-fn zenoh_file<'a>(config: &'a ConfigArgs, command: &str) -> anyhow::Result<Option<&'a Path>> {
+pub(crate) fn zenoh_file<'a>(
+    config: &'a ConfigArgs,
+    command: &str,
+) -> anyhow::Result<Option<&'a Path>> {
     if let Some(path) = config.project_file()? {
         bail!(
             "{command} reads no project configuration ({}); --config takes a Zenoh configuration (.json5) here",
@@ -141,9 +144,24 @@ fn zenoh_file<'a>(config: &'a ConfigArgs, command: &str) -> anyhow::Result<Optio
     config.zenoh_file()
 }
 
+/// The session of an inspector. Unless told to listen (`-l`, a Zenoh
+/// configuration file, `--cfg listen/endpoints:...`) it listens nowhere and so
+/// advertises no address for the system's processes to try; it reaches every
+/// process of a launched system through the gossip of the one it connects to.
+pub(crate) fn open_inspector(
+    zenoh: &ZenohArgs,
+    file: Option<&Path>,
+) -> anyhow::Result<zenoh::Session> {
+    let mut zenoh = zenoh.clone();
+    if zenoh.listen.is_empty() && file.is_none() {
+        zenoh.cfg.insert(0, "listen/endpoints:[]".to_string());
+    }
+    zenoh.open(file)
+}
+
 /// A flag that turns true on Ctrl-C (SIGINT), so that the loops can end
 /// cleanly: close the session and exit 0.
-fn interrupted_flag() -> anyhow::Result<Arc<AtomicBool>> {
+pub(crate) fn interrupted_flag() -> anyhow::Result<Arc<AtomicBool>> {
     let flag = Arc::new(AtomicBool::new(false));
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_io()
@@ -182,7 +200,7 @@ pub fn echo(args: &EchoArgs) -> anyhow::Result<()> {
         .unwrap_or_else(|| args.zenoh.keys().everything());
     let file = zenoh_file(&args.config, "hmc echo")?;
     let interrupted = interrupted_flag()?;
-    let session = args.zenoh.open(file)?;
+    let session = open_inspector(&args.zenoh, file)?;
     // The callback never blocks Zenoh's receive thread (a stalled terminal or
     // pipe must not hold back the network): when the queue is full, samples are
     // dropped and counted.
@@ -367,7 +385,7 @@ pub fn topics(args: &TopicsArgs) -> anyhow::Result<()> {
     let key_expr = keys.everything();
     let file = zenoh_file(&args.config, "hmc topics")?;
     let interrupted = interrupted_flag()?;
-    let session = args.zenoh.open(file)?;
+    let session = open_inspector(&args.zenoh, file)?;
 
     let traffic: Traffic = Arc::default();
     let counts = traffic.clone();

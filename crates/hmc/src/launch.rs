@@ -31,6 +31,11 @@ pub struct LaunchArgs {
     /// `--cfg transport/unicast/lowlatency:true` (repeatable; passed on as their `--cfg`).
     #[arg(long = "cfg", value_name = "KEY:VALUE")]
     pub cfg: Vec<String>,
+    /// Serve the run live to Foxglove (`hmc view` as one more process), on
+    /// 127.0.0.1:8765 or `--foxglove=HOST:PORT`.
+    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, require_equals = true,
+          default_missing_value = crate::view::DEFAULT_ADDRESS, value_parser = crate::view::parse_address)]
+    pub foxglove: Option<(String, u16)>,
 }
 
 impl TrialArgs {
@@ -60,6 +65,9 @@ impl TrialArgs {
         args
     }
 }
+
+/// Zenoh setting of the agents: connect to no peer learnt of by gossip.
+pub const NO_AUTOCONNECT: &str = "scouting/gossip/autoconnect:[]";
 
 /// Index of the supervisor among the launched processes (plant, supervisor, agents).
 const SUPERVISOR: usize = 1;
@@ -101,6 +109,22 @@ fn spawn(dir: &Path, binary: &str, name: &str, args: &[String]) -> anyhow::Resul
     })
 }
 
+/// `hmc view` connected where the supervisor connects (the plant), listening
+/// nowhere, serving Foxglove on `address`, ending with the plant.
+fn spawn_viewer(
+    dir: &Path,
+    supervisor: &crate::net::ZenohArgs,
+    (host, port): &(String, u16),
+) -> anyhow::Result<Process> {
+    let mut zenoh = supervisor.clone();
+    zenoh.listen.clear();
+    let mut words = vec!["view".to_string()];
+    words.extend(zenoh.to_args());
+    words.push(format!("--foxglove={host}:{port}"));
+    words.push("--exit-with-plant".to_string());
+    spawn(dir, "hmc", "foxglove view", &words)
+}
+
 /// Time allowed beyond the trial's duration for start-up, a slow machine in
 /// lockstep, and shutdown, unless `--timeout` says otherwise (s).
 const LAUNCH_MARGIN_S: f64 = 300.0;
@@ -115,7 +139,12 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
     let dir = binary_dir()?;
     // The supervisor is a process of its own, started before the agents (they
     // connect to it).
-    let (system, supervisor) = LocalSystem::start(&args.namespace, &args.cfg, |zenoh| {
+    let (system, (supervisor, viewer)) = LocalSystem::start(&args.namespace, &args.cfg, |zenoh| {
+        // The viewer first, so that it hears the supervisor's start command.
+        let viewer = match &args.foxglove {
+            Some(address) => Some(spawn_viewer(&dir, zenoh, address)?),
+            None => None,
+        };
         let mut words = vec!["supervise".to_string()];
         words.extend(zenoh.to_args());
         if let Some(file) = &args.config_file {
@@ -123,10 +152,11 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
         }
         words.extend(args.overrides.iter().map(|item| format!("--set={item}")));
         words.extend(args.trial.to_args());
-        spawn(&dir, "hmc", "supervisor", &words)
+        Ok((spawn(&dir, "hmc", "supervisor", &words)?, viewer))
     })?;
     let mut processes = system.into_processes();
     processes.insert(SUPERVISOR, supervisor);
+    processes.extend(viewer);
 
     let outcome = watch(&mut processes, SUPERVISOR, Duration::from_secs_f64(limit));
     stop_all(&mut processes);
@@ -238,10 +268,14 @@ impl LocalSystem {
         };
         let supervisor = open_supervisor(&flags(&[&plant_endpoint], &[&supervisor_endpoint]))?;
         for id in ["1", "2"] {
-            // Agents listen nowhere and connect only to the plant and the
-            // supervisor: they have no link to each other.
-            let mut agent = flags(&[&plant_endpoint, &supervisor_endpoint], &[]);
-            agent.cfg.push("listen/endpoints:[]".to_string());
+            // Agents connect to the plant and the supervisor and never connect to
+            // anything they hear of (no gossip autoconnect): they have no link to
+            // each other. They listen on loopback so that an inspector connected
+            // to any one process, told of them by gossip, reaches them too (peers
+            // do not forward other peers' samples).
+            let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
+            let mut agent = flags(&[&plant_endpoint, &supervisor_endpoint], &[&endpoint]);
+            agent.cfg.push(NO_AUTOCONNECT.to_string());
             let mut words = vec!["--id".to_string(), id.to_string()];
             words.extend(agent.to_args());
             system

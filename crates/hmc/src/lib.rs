@@ -22,5 +22,7 @@ pub mod rejects;
 pub mod router;
 pub mod rows;
 pub mod run_args;
+pub mod shards;
 pub mod supervisor_node;
+pub mod view;
 pub mod workers;

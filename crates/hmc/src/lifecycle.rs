@@ -72,5 +72,7 @@ pub fn check() -> Result<(), Interrupt> {
 
 /// The interrupt that caused `error`, if one did.
 pub fn interrupt_of(error: &anyhow::Error) -> Option<Interrupt> {
-    error.chain().find_map(|e| e.downcast_ref::<Interrupt>().copied())
+    error
+        .chain()
+        .find_map(|e| e.downcast_ref::<Interrupt>().copied())
 }

@@ -30,6 +30,8 @@ enum Command {
     Echo(hmc::inspect::EchoArgs),
     /// List the live keys, their message types and rates.
     Topics(hmc::inspect::TopicsArgs),
+    /// Serve a running system live to Foxglove (WebSocket), as forces, corrections, state and phase.
+    View(hmc::view::ViewArgs),
     /// Run a Zenoh router for client-mode processes (a stand-in for zenohd).
     Router(hmc::router::RouterArgs),
     /// Serve Monte Carlo trials to a coordinator over Zenoh.
@@ -50,6 +52,7 @@ fn main() -> std::process::ExitCode {
         Command::Experiment(experiment) => commands::experiment::run(&experiment),
         Command::Echo(args) => hmc::inspect::echo(&args),
         Command::Topics(args) => hmc::inspect::topics(&args),
+        Command::View(args) => hmc::view::run(&args),
         Command::Router(args) => hmc::router::run(&args),
         Command::Worker(args) => hmc::workers::run(&args),
         Command::Report(args) => commands::report::run(&args),

@@ -218,9 +218,7 @@ fn wait_for_agents(io: &PlantIo, run_id: u64, timeout: Duration) -> anyhow::Resu
     while !ready.iter().all(|&r| r) {
         let left = deadline.saturating_duration_since(Instant::now());
         match io.inputs.recv_timeout(left) {
-            Ok(Input::AgentReady { id, run_id: of }) if of == run_id => {
-                ready[id.index()] = true
-            }
+            Ok(Input::AgentReady { id, run_id: of }) if of == run_id => ready[id.index()] = true,
             Ok(Input::AgentLeft(id)) => bail!("agent {id} went away before the run began"),
             Ok(Input::Command(Command {
                 kind: CommandKind::Stop { .. },

@@ -96,7 +96,11 @@ impl PartialTick {
     }
 }
 
-const PROCESSES: [Role; 3] = [Role::Plant, Role::Agent(AgentId::One), Role::Agent(AgentId::Two)];
+const PROCESSES: [Role; 3] = [
+    Role::Plant,
+    Role::Agent(AgentId::One),
+    Role::Agent(AgentId::Two),
+];
 
 /// Runs `hmc supervise`: one trial across the processes.
 pub fn run(args: &SuperviseArgs) -> anyhow::Result<()> {

@@ -72,7 +72,10 @@ fn keys_and_encodings() {
     let keys = Keys::new("lab/rig");
     assert_eq!(keys.force(AgentId::One), "lab/rig/plant/force/1");
     assert_eq!(keys.correction(AgentId::Two), "lab/rig/agent/2/correction");
-    assert_eq!(keys.status(Role::Agent(AgentId::One)), "lab/rig/agent/1/status");
+    assert_eq!(
+        keys.status(Role::Agent(AgentId::One)),
+        "lab/rig/agent/1/status"
+    );
     assert_eq!(
         keys.role_of_alive("lab/rig/alive/agent/2"),
         Some(Role::Agent(AgentId::Two))

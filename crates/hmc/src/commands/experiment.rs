@@ -10,7 +10,7 @@ use hmc::rows::{SweepRow, TrialRow};
 use hmc_config::Config;
 use hmc_protocol::AgentStart;
 use hmc_supervisor::experiments;
-use hmc_supervisor::{run_trial, StudySummary, TrialOutcome};
+use hmc_supervisor::{run_trial, StudySummary, TrialOutcome, TrialSummary};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -28,6 +28,8 @@ pub enum Experiment {
     Generalization(super::paper_trials::GeneralizationArgs),
     /// Objects of other characteristics and sudden object changes (section IV's omitted tests).
     Robustness(super::robustness::RobustnessArgs),
+    /// Join the slices of `monte-carlo --shard K/N` into the files of one study.
+    Merge(super::merge::MergeArgs),
 }
 
 /// Arguments of `hmc experiment monte-carlo`.
@@ -54,6 +56,10 @@ pub struct MonteCarloArgs {
     /// trials its journal does not hold are run.
     #[arg(long)]
     pub resume: bool,
+    /// Run only the K-th of N slices of the seeds (1 <= K <= N), e.g. as a Slurm
+    /// array job; `hmc experiment merge` joins the slices' directories.
+    #[arg(long, value_name = "K/N", conflicts_with = "workers")]
+    pub shard: Option<hmc::shards::Shard>,
     #[command(flatten)]
     pub config: ConfigArgs,
     /// Running the trials on `hmc worker` processes (docs/workers.md).
@@ -92,6 +98,7 @@ pub fn run(experiment: &Experiment) -> anyhow::Result<()> {
         Experiment::Typical(args) => super::paper_trials::typical(args),
         Experiment::Generalization(args) => super::paper_trials::generalization(args),
         Experiment::Robustness(args) => super::robustness::run(args),
+        Experiment::Merge(args) => super::merge::run(args),
     }
 }
 
@@ -102,22 +109,24 @@ fn with_hidden(mut config: Config, hidden: usize) -> anyhow::Result<Config> {
     Ok(config)
 }
 
-/// One Monte Carlo study: the learning trials and the baseline they are judged by.
+/// One Monte Carlo study (or the slice `range` of its seeds): the learning
+/// trials, their summary and the baseline they are judged by.
 fn study(
     config: &Config,
-    trials: u64,
+    range: std::ops::Range<u64>,
     label: &str,
     workers: Option<&hmc::workers::Coordinator>,
     distributed: Option<&Restartable>,
     resumed: Option<(&TrialJournal, BTreeMap<u64, TrialOutcome>)>,
-) -> anyhow::Result<(Vec<TrialOutcome>, StudySummary)> {
+) -> anyhow::Result<(Vec<TrialOutcome>, StudySummary, TrialSummary)> {
     let baseline =
         run_trial(&experiments::baseline(config), |_| {}).context("the baseline trial stopped")?;
     let (journal, mut done) = match resumed {
         Some((journal, done)) => (Some(journal), done),
         None => (None, BTreeMap::new()),
     };
-    let seeds: Vec<u64> = (0..trials).filter(|s| !done.contains_key(s)).collect();
+    let trials = range.end - range.start;
+    let seeds: Vec<u64> = range.clone().filter(|s| !done.contains_key(s)).collect();
     if !done.is_empty() {
         tracing::info!(done = done.len(), left = seeds.len(), "resuming the study");
     }
@@ -137,7 +146,8 @@ fn study(
         bar.inc(1);
     };
     let outcomes = match (workers, distributed) {
-        (Some(workers), _) => workers.run_trials(&learning, trials, &on_done)?,
+        // --shard conflicts with --workers: the range is 0..trials.
+        (Some(workers), _) => workers.run_trials(&learning, range.end, &on_done)?,
         (None, Some(runner)) => seeds
             .iter()
             .map(|&seed| {
@@ -163,10 +173,10 @@ fn study(
     let outcomes: Vec<TrialOutcome> = done.into_values().collect();
     bar.finish_and_clear();
     let summary = StudySummary::new(config.agent.hidden_units, &outcomes, &baseline);
-    Ok((outcomes, summary))
+    Ok((outcomes, summary, baseline))
 }
 
-fn print_summary(s: &StudySummary, seconds: f64) {
+pub(super) fn print_summary(s: &StudySummary, seconds: f64) {
     match s.rms_interaction_n {
         Some(d) => println!(
             "{} trials, {} hidden units, {seconds:.1} s: RMS interaction force mean {:.3} N, \
@@ -206,20 +216,31 @@ fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
     if args.resume && workers.is_some() {
         anyhow::bail!("--resume runs in process or with --distributed, not with --workers");
     }
+    let slice = args
+        .shard
+        .map(|shard| hmc::shards::SliceInfo::new(shard, args.trials, config.agent.hidden_units));
+    if let Some(slice) = &slice {
+        hmc::shards::begin(&args.out, slice, args.resume)?;
+    }
     let (journal, done) = TrialJournal::open(&args.out, &config.to_toml(), args.resume)?;
-    let (outcomes, summary) = study(
+    let range = args.shard.map_or(0..args.trials, |s| s.seeds(args.trials));
+    let (outcomes, summary, baseline) = study(
         &config,
-        args.trials,
+        range.clone(),
         "monte carlo",
         workers.as_ref(),
         runner.as_ref(),
         Some((&journal, done)),
     )?;
     let seconds = started.elapsed().as_secs_f64();
-    let rows: Vec<TrialRow> = outcomes.iter().map(TrialRow::from).collect();
-    write_csv(&args.out.join("trials.csv"), &rows)?;
-    write_json(&args.out.join("summary.json"), &summary)?;
-    hmc::paper_figures::fig4(&args.out, &outcomes, summary.baseline_rms_interaction_n)?;
+    if slice.is_some() {
+        hmc::shards::finish(&args.out, &outcomes, &baseline)?;
+    } else {
+        let rows: Vec<TrialRow> = outcomes.iter().map(TrialRow::from).collect();
+        write_csv(&args.out.join("trials.csv"), &rows)?;
+        write_json(&args.out.join("summary.json"), &summary)?;
+        hmc::paper_figures::fig4(&args.out, &outcomes, summary.baseline_rms_interaction_n)?;
+    }
     if let Some(runner) = &runner {
         let restarts = runner.restarts();
         if !restarts.is_empty() {
@@ -231,7 +252,14 @@ fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
         }
     }
     journal.finish()?;
-    print_summary(&summary, seconds);
+    match args.shard {
+        Some(shard) => println!(
+            "shard {shard}: seeds {}..{} of {}, {seconds:.1} s; join all {} with \
+             `hmc experiment merge DIR...`",
+            range.start, range.end, args.trials, shard.count
+        ),
+        None => print_summary(&summary, seconds),
+    }
     println!("  wrote {}", display_dir(&args.out));
     Ok(())
 }
@@ -247,9 +275,9 @@ fn sweep(args: &SweepArgs) -> anyhow::Result<()> {
     for &hidden in &args.hidden {
         let config = with_hidden(base.clone(), hidden)?;
         let started = Instant::now();
-        let (_, summary) = study(
+        let (_, summary, _) = study(
             &config,
-            args.trials,
+            0..args.trials,
             &format!("{hidden} hidden units"),
             None,
             runner.as_ref(),

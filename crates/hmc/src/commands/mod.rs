@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod bench_net;
 pub mod experiment;
+pub mod merge;
 pub mod paper_trials;
 pub mod report;
 pub mod robustness;

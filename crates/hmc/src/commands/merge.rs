@@ -1,0 +1,39 @@
+//! `hmc experiment merge DIR...`: the slices of `monte-carlo --shard K/N` joined
+//! into the files of one study (the logic is in `hmc::shards`).
+
+use clap::Args;
+use hmc::files::{write_atomically, write_csv, write_json};
+use hmc::rows::TrialRow;
+use std::path::PathBuf;
+
+/// Arguments of `hmc experiment merge`.
+#[derive(Debug, Args)]
+pub struct MergeArgs {
+    /// The --out directories of every slice `monte-carlo --shard K/N` of one study, any order.
+    #[arg(required = true, value_name = "DIR")]
+    pub slices: Vec<PathBuf>,
+    /// Output directory: study.toml, trials.csv, summary.json and fig4.png, as a single run writes them.
+    #[arg(long, default_value = "results/monte-carlo")]
+    pub out: PathBuf,
+}
+
+/// Joins the slices and writes the study's files.
+pub fn run(args: &MergeArgs) -> anyhow::Result<()> {
+    let started = std::time::Instant::now();
+    let merged = hmc::shards::merge(&args.slices)?;
+    write_atomically(&args.out.join("study.toml"), |out| {
+        Ok(out.write_all(merged.study_toml.as_bytes())?)
+    })?;
+    let rows: Vec<TrialRow> = merged.outcomes.iter().map(TrialRow::from).collect();
+    write_csv(&args.out.join("trials.csv"), &rows)?;
+    write_json(&args.out.join("summary.json"), &merged.summary)?;
+    let baseline = merged.summary.baseline_rms_interaction_n;
+    hmc::paper_figures::fig4(&args.out, &merged.outcomes, baseline)?;
+    println!(
+        "merged {} slices (the time below is the merge's)",
+        args.slices.len()
+    );
+    super::experiment::print_summary(&merged.summary, started.elapsed().as_secs_f64());
+    println!("  wrote {}", args.out.display());
+    Ok(())
+}

@@ -1,0 +1,126 @@
+//! `hmc experiment monte-carlo --shard K/N` and `hmc experiment merge`: the slices
+//! of a study, run as separate commands (as an array job runs them), join into the
+//! files of a single run, byte for byte; slices that do not make one study are refused.
+
+mod common;
+
+use common::{run_with_limit, scratch, HMC};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::Duration;
+
+/// A short study: 7 trials of 20 s (three slices of 2, 2 and 3 seeds).
+const STUDY: [&str; 4] = ["--trials=7", "--hidden=6", "--set", "trial.duration_s=20"];
+
+fn hmc(args: &[&str], out: &Path) -> Output {
+    run_with_limit(
+        Command::new(HMC)
+            .args(args)
+            .arg(format!("--out={}", out.display())),
+        Duration::from_secs(120),
+    )
+}
+
+fn succeeds(output: Output) -> String {
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    String::from_utf8_lossy(&output.stdout).into_owned()
+}
+
+fn fails(output: Output) -> String {
+    assert!(!output.status.success(), "expected a failure");
+    String::from_utf8_lossy(&output.stderr).into_owned()
+}
+
+fn monte_carlo(extra: &[&str], out: &Path) -> Output {
+    let mut args = vec!["experiment", "monte-carlo"];
+    args.extend(STUDY);
+    args.extend(extra);
+    hmc(&args, out)
+}
+
+fn merge(slices: &[&PathBuf], out: &Path) -> Output {
+    let mut args = vec!["experiment".to_string(), "merge".to_string()];
+    args.extend(slices.iter().map(|d| d.display().to_string()));
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    hmc(&args, out)
+}
+
+#[test]
+fn merged_slices_equal_a_single_run_byte_for_byte() {
+    let root = scratch("shards", "equal");
+    let single = root.join("single");
+    succeeds(monte_carlo(&[], &single));
+    let slices: Vec<PathBuf> = (1..=3).map(|k| root.join(format!("slice-{k}"))).collect();
+    // In reverse order, as an array job may finish them.
+    for (k, dir) in slices.iter().enumerate().rev() {
+        let stdout = succeeds(monte_carlo(&[&format!("--shard={}/3", k + 1)], dir));
+        assert!(stdout.contains(&format!("shard {}/3", k + 1)), "{stdout}");
+        assert!(!dir.join("summary.json").exists());
+    }
+    let rows = |dir: &Path| {
+        std::fs::read_to_string(dir.join("trials.csv"))
+            .unwrap()
+            .lines()
+            .count()
+            - 1
+    };
+    assert_eq!(
+        slices.iter().map(|d| rows(d)).collect::<Vec<_>>(),
+        [2, 2, 3]
+    );
+    let merged = root.join("merged");
+    let refs: Vec<&PathBuf> = vec![&slices[2], &slices[0], &slices[1]];
+    succeeds(merge(&refs, &merged));
+    for file in ["study.toml", "trials.csv", "summary.json", "fig4.png"] {
+        let a = std::fs::read(single.join(file)).unwrap();
+        let b = std::fs::read(merged.join(file)).unwrap();
+        assert!(
+            a == b,
+            "{file} of the merged slices differs from a single run"
+        );
+    }
+    std::fs::remove_dir_all(root).ok();
+}
+
+#[test]
+fn slices_that_are_not_one_study_are_refused() {
+    let root = scratch("shards", "refused");
+    let dir = |name: &str| root.join(name);
+    succeeds(monte_carlo(&["--shard=1/2"], &dir("a1")));
+    succeeds(monte_carlo(&["--shard=2/2"], &dir("a2")));
+    // Another configuration: longer trials.
+    succeeds(monte_carlo(
+        &["--shard=2/2", "--set", "trial.duration_s=21"],
+        &dir("b2"),
+    ));
+    let out = dir("merged");
+
+    let error = fails(merge(&[&dir("a1")], &out));
+    assert!(error.contains("shard 2/2 is missing"), "{error}");
+    let error = fails(merge(&[&dir("a1"), &dir("a1"), &dir("a2")], &out));
+    assert!(error.contains("shard 1/2 is given twice"), "{error}");
+    let error = fails(merge(&[&dir("a1"), &dir("b2")], &out));
+    assert!(error.contains("not slices of one study"), "{error}");
+    let error = fails(merge(&[&dir("a1"), &root], &out));
+    assert!(error.contains("not the directory of a finished"), "{error}");
+    assert!(!out.exists(), "a refused merge wrote files");
+
+    // A slice cut short (a row lost) is refused, not merged.
+    let trials = dir("a2").join("trials.csv");
+    let text = std::fs::read_to_string(&trials).unwrap();
+    let cut: Vec<&str> = text.lines().take(text.lines().count() - 1).collect();
+    std::fs::write(&trials, cut.join("\n") + "\n").unwrap();
+    let error = fails(merge(&[&dir("a1"), &dir("a2")], &out));
+    assert!(error.contains("expected the seeds 3..7"), "{error}");
+
+    // Resuming a slice's directory as another slice is refused; K/N is checked.
+    let error = fails(monte_carlo(&["--shard=1/2", "--resume"], &dir("a2")));
+    assert!(error.contains("holds shard 2/2"), "{error}");
+    let error = fails(monte_carlo(&["--shard=3/2"], &dir("c")));
+    assert!(error.contains("expected K/N"), "{error}");
+    std::fs::remove_dir_all(root).ok();
+}
