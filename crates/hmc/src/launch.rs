@@ -66,8 +66,8 @@ impl TrialArgs {
     }
 }
 
-/// Zenoh setting of the agents: connect to no peer learnt of by gossip.
-pub const NO_AUTOCONNECT: &str = "scouting/gossip/autoconnect:[]";
+/// Zenoh setting of the launched processes: connect to no peer learnt of by gossip.
+const NO_AUTOCONNECT: &str = "scouting/gossip/autoconnect:[]";
 
 /// Index of the supervisor among the launched processes (plant, supervisor, agents).
 const SUPERVISOR: usize = 1;
@@ -118,12 +118,17 @@ fn spawn_viewer(
 ) -> anyhow::Result<Process> {
     let mut zenoh = supervisor.clone();
     zenoh.listen.clear();
+    // The viewer, an inspector, reaches the other processes by gossip autoconnect.
+    zenoh.cfg.retain(|item| item != NO_AUTOCONNECT);
     let mut words = vec!["view".to_string()];
     words.extend(zenoh.to_args());
     words.push(format!("--foxglove={host}:{port}"));
     words.push("--exit-with-plant".to_string());
     spawn(dir, "hmc", "foxglove view", &words)
 }
+
+/// Time the viewer is given to reach the supervisor before the agents start.
+const VIEWER_HEADSTART: Duration = Duration::from_millis(1000);
 
 /// Time allowed beyond the trial's duration for start-up, a slow machine in
 /// lockstep, and shutdown, unless `--timeout` says otherwise (s).
@@ -152,7 +157,14 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
         }
         words.extend(args.overrides.iter().map(|item| format!("--set={item}")));
         words.extend(args.trial.to_args());
-        Ok((spawn(&dir, "hmc", "supervisor", &words)?, viewer))
+        let supervisor = spawn(&dir, "hmc", "supervisor", &words)?;
+        if viewer.is_some() {
+            // The run's start command reaches the viewer only once the plant's
+            // gossip has led it to the supervisor; the supervisor sends it as soon
+            // as the agents (started next) are up.
+            std::thread::sleep(VIEWER_HEADSTART);
+        }
+        Ok((supervisor, viewer))
     })?;
     let mut processes = system.into_processes();
     processes.insert(SUPERVISOR, supervisor);
@@ -259,7 +271,13 @@ impl LocalSystem {
             connect: connect.iter().map(|s| s.to_string()).collect(),
             listen: listen.iter().map(|s| s.to_string()).collect(),
             no_multicast_scouting: true,
-            cfg: cfg.to_vec(),
+            // The system's processes connect where they are told and to nothing
+            // they hear of by gossip (the links are fixed; no redundant session
+            // attempts); inspectors do autoconnect, and so reach every process.
+            cfg: [NO_AUTOCONNECT.to_string()]
+                .into_iter()
+                .chain(cfg.iter().cloned())
+                .collect(),
             namespace: namespace.to_string(),
         };
         let plant = flags(&[], &[&plant_endpoint]).to_args();
@@ -268,14 +286,13 @@ impl LocalSystem {
         };
         let supervisor = open_supervisor(&flags(&[&plant_endpoint], &[&supervisor_endpoint]))?;
         for id in ["1", "2"] {
-            // Agents connect to the plant and the supervisor and never connect to
-            // anything they hear of (no gossip autoconnect): they have no link to
-            // each other. They listen on loopback so that an inspector connected
-            // to any one process, told of them by gossip, reaches them too (peers
-            // do not forward other peers' samples).
+            // Agents connect to the plant and the supervisor only (no gossip
+            // autoconnect): they have no link to each other. They listen on
+            // loopback so that an inspector connected to any one process, told
+            // of them by gossip, reaches them too (peers do not forward other
+            // peers' samples).
             let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
-            let mut agent = flags(&[&plant_endpoint, &supervisor_endpoint], &[&endpoint]);
-            agent.cfg.push(NO_AUTOCONNECT.to_string());
+            let agent = flags(&[&plant_endpoint, &supervisor_endpoint], &[&endpoint]);
             let mut words = vec!["--id".to_string(), id.to_string()];
             words.extend(agent.to_args());
             system

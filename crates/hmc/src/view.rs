@@ -182,6 +182,10 @@ impl Channels {
             {
                 match Config::from_toml(&spec.config_toml) {
                     Ok(config) => {
+                        tracing::info!(
+                            run_id = header.run_id,
+                            "the run's schedule, from its start command"
+                        );
                         schedule.lock().expect("schedule lock").run = Some((header.run_id, config))
                     }
                     Err(error) => tracing::warn!("the start command's configuration: {error}"),
