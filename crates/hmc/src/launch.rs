@@ -34,6 +34,11 @@ pub struct LaunchArgs {
     /// Real-time scheduling of the plant's and agents' tick threads (passed on to them).
     #[command(flatten, next_help_heading = "Real time")]
     pub rt: crate::rt::RtArgs,
+    /// Serve the run live to Foxglove (`hmc view` as one more process), on
+    /// 127.0.0.1:8765 or `--foxglove=HOST:PORT`.
+    #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, require_equals = true,
+          default_missing_value = crate::view::DEFAULT_ADDRESS, value_parser = crate::view::parse_address)]
+    pub foxglove: Option<(String, u16)>,
 }
 
 impl TrialArgs {
@@ -63,6 +68,9 @@ impl TrialArgs {
         args
     }
 }
+
+/// Zenoh setting of the launched processes: connect to no peer learnt of by gossip.
+const NO_AUTOCONNECT: &str = "scouting/gossip/autoconnect:[]";
 
 /// Index of the supervisor among the launched processes (plant, supervisor, agents).
 const SUPERVISOR: usize = 1;
@@ -106,6 +114,27 @@ fn spawn(dir: &Path, binary: &str, name: &str, args: &[String]) -> anyhow::Resul
     })
 }
 
+/// `hmc view` connected where the supervisor connects (the plant), listening
+/// nowhere, serving Foxglove on `address`, ending with the plant.
+fn spawn_viewer(
+    dir: &Path,
+    supervisor: &crate::net::ZenohArgs,
+    (host, port): &(String, u16),
+) -> anyhow::Result<Process> {
+    let mut zenoh = supervisor.clone();
+    zenoh.listen.clear();
+    // The viewer, an inspector, reaches the other processes by gossip autoconnect.
+    zenoh.cfg.retain(|item| item != NO_AUTOCONNECT);
+    let mut words = vec!["view".to_string()];
+    words.extend(zenoh.to_args());
+    words.push(format!("--foxglove={host}:{port}"));
+    words.push("--exit-with-plant".to_string());
+    spawn(dir, "hmc", "foxglove view", &words)
+}
+
+/// Time the viewer is given to reach the supervisor before the agents start.
+const VIEWER_HEADSTART: Duration = Duration::from_millis(1000);
+
 /// Time allowed beyond the trial's duration for start-up, a slow machine in
 /// lockstep, and shutdown, unless `--timeout` says otherwise (s).
 const LAUNCH_MARGIN_S: f64 = 300.0;
@@ -132,7 +161,13 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
     let dir = binary_dir()?;
     // The supervisor is a process of its own, started before the agents (they
     // connect to it).
-    let (system, supervisor) = LocalSystem::start(&args.namespace, &args.cfg, args.rt, |zenoh| {
+    let (system, (supervisor, viewer)) =
+        LocalSystem::start(&args.namespace, &args.cfg, args.rt, |zenoh| {
+            // The viewer first, so that it hears the supervisor's start command.
+            let viewer = match &args.foxglove {
+                Some(address) => Some(spawn_viewer(&dir, zenoh, address)?),
+                None => None,
+            };
         let mut words = vec!["supervise".to_string()];
         words.extend(zenoh.to_args());
         if let Some(file) = &args.config_file {
@@ -140,10 +175,18 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
         }
         words.extend(args.overrides.iter().map(|item| format!("--set={item}")));
         words.extend(args.trial.to_args());
-        spawn(&dir, "hmc", "supervisor", &words)
+        let supervisor = spawn(&dir, "hmc", "supervisor", &words)?;
+        if viewer.is_some() {
+            // The run's start command reaches the viewer only once the plant's
+            // gossip has led it to the supervisor; the supervisor sends it as soon
+            // as the agents (started next) are up.
+            std::thread::sleep(VIEWER_HEADSTART);
+        }
+        Ok((supervisor, viewer))
     })?;
     let mut processes = system.into_processes();
     processes.insert(SUPERVISOR, supervisor);
+    processes.extend(viewer);
 
     let outcome = watch(&mut processes, SUPERVISOR, Duration::from_secs_f64(limit));
     stop_all(&mut processes);
@@ -268,7 +311,13 @@ impl LocalSystem {
             connect: connect.iter().map(|s| s.to_string()).collect(),
             listen: listen.iter().map(|s| s.to_string()).collect(),
             no_multicast_scouting: true,
-            cfg: cfg.to_vec(),
+            // The system's processes connect where they are told and to nothing
+            // they hear of by gossip (the links are fixed; no redundant session
+            // attempts); inspectors do autoconnect, and so reach every process.
+            cfg: [NO_AUTOCONNECT.to_string()]
+                .into_iter()
+                .chain(cfg.iter().cloned())
+                .collect(),
             namespace: namespace.to_string(),
         };
         let mut plant = flags(&[], &[&plant_endpoint]).to_args();
@@ -278,10 +327,13 @@ impl LocalSystem {
         };
         let supervisor = open_supervisor(&flags(&[&plant_endpoint], &[&supervisor_endpoint]))?;
         for id in ["1", "2"] {
-            // Agents listen nowhere and connect only to the plant and the
-            // supervisor: they have no link to each other.
-            let mut agent = flags(&[&plant_endpoint, &supervisor_endpoint], &[]);
-            agent.cfg.push("listen/endpoints:[]".to_string());
+            // Agents connect to the plant and the supervisor only (no gossip
+            // autoconnect): they have no link to each other. They listen on
+            // loopback so that an inspector connected to any one process, told
+            // of them by gossip, reaches them too (peers do not forward other
+            // peers' samples).
+            let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
+            let agent = flags(&[&plant_endpoint, &supervisor_endpoint], &[&endpoint]);
             let mut words = vec!["--id".to_string(), id.to_string()];
             words.extend(agent.to_args());
             words.extend(rt.to_args());

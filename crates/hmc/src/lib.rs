@@ -25,6 +25,8 @@ pub mod router;
 pub mod rows;
 pub mod rt;
 pub mod run_args;
+pub mod shards;
 pub mod supervisor_node;
 pub mod wire;
+pub mod view;
 pub mod workers;
