@@ -113,7 +113,7 @@ pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("cannot watch the plant's liveliness: {e}"))?;
     let _alive = net::declare_alive(&session, keys.alive(Role::Agent(id)))?;
     tracing::info!(
-        id,
+        id = %id,
         namespace = keys.namespace(),
         "agent up, waiting for the supervisor"
     );
@@ -158,7 +158,7 @@ pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
                 match running {
                     // The plant leaves after the last tick of a finished run: normal.
                     Some((run_id, _, true)) => {
-                        tracing::info!(id, run_id, "the plant finished its run and left: exiting");
+                        tracing::info!(id = %id, run_id, "the plant finished its run and left: exiting");
                         if let Some(run) = active.lock().expect("agent lock").as_ref() {
                             save_checkpoint(args.save_weights.as_deref(), &run.agent)?;
                         }
@@ -190,7 +190,7 @@ pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
                 if !reason.is_empty() {
                     bail!("stopped by the supervisor: {reason}");
                 }
-                tracing::info!(id, "stop: exiting");
+                tracing::info!(id = %id, "stop: exiting");
                 return Ok(());
             }
             Event::Command(Command {
@@ -233,7 +233,7 @@ pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
                 let agent = match spec.agents {
                     AgentStart::Fresh => match loaded.take() {
                         Some(agent) => {
-                            tracing::info!(id, "starting from the checkpoint of --load-weights");
+                            tracing::info!(id = %id, "starting from the checkpoint of --load-weights");
                             agent
                         }
                         None => Agent::for_trial(&config.agent, config.trial.seed, id),
@@ -268,7 +268,7 @@ pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
                 });
                 net::wait_matching(&correction, Duration::from_secs(10))?;
                 report(header.run_id, StatusKind::Ready)?;
-                tracing::info!(id, run_id = header.run_id, "ready");
+                tracing::info!(id = %id, run_id = header.run_id, "ready");
             }
         }
     })();

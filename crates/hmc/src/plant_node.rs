@@ -490,7 +490,7 @@ impl Run<'_> {
                         Checked::Refused => {}
                     },
                     Input::AgentLeft(id) => {
-                        tracing::error!(id, tick, "agent went away: its actuator stays on dx = 0");
+                        tracing::error!(id = %id, tick, "agent went away: its actuator stays on dx = 0");
                         gone[id.index()] = true;
                     }
                     Input::Command(Command {
