@@ -9,16 +9,18 @@
 //! (SPEC section 5). Pure computation: no I/O, no clock; randomness from a seeded
 //! generator owned by the agent.
 
+pub mod batch;
 pub mod net;
 pub mod reward;
 pub mod snapshot;
 
+pub use batch::AgentLanes;
 pub use net::{Net, OutputUnit};
 pub use reward::reward;
 pub use snapshot::{Snapshot, SnapshotError};
 
-use nalgebra::Vector3;
-use net::ForwardPass;
+use hmc_lanes::{Lane, Mask};
+use net::{ForwardPass, LaneNet, ScalarNet};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -169,16 +171,23 @@ pub struct AgentOutput {
     pub clipped: bool,
 }
 
-/// First-order tapped delay line: the current and the previous sample.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-pub struct TappedDelayLine {
-    previous: Option<f64>,
+/// First-order tapped delay line: the current and the previous sample (one
+/// trial, or one per lane).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TappedDelayLine<L = f64> {
+    previous: Option<L>,
 }
 
-impl TappedDelayLine {
+impl<L> Default for TappedDelayLine<L> {
+    fn default() -> Self {
+        Self { previous: None }
+    }
+}
+
+impl<L: Copy> TappedDelayLine<L> {
     /// Pushes a sample; returns `(current, previous)`. The first sample is its
     /// own predecessor.
-    pub fn push(&mut self, sample: f64) -> (f64, f64) {
+    pub fn push(&mut self, sample: L) -> (L, L) {
         let previous = self.previous.unwrap_or(sample);
         self.previous = Some(sample);
         (sample, previous)
@@ -187,11 +196,142 @@ impl TappedDelayLine {
 
 /// The action of the last learning tick, waiting for its reward.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-struct PendingAction {
-    mu_mm: f64,
-    sigma_mm: f64,
-    drawn_mm: f64,
-    reward_estimate: f64,
+struct PendingAction<L = f64> {
+    mu_mm: L,
+    sigma_mm: L,
+    drawn_mm: L,
+    reward_estimate: L,
+}
+
+/// What the SRV unit does at a tick, one trial per lane ([`AgentOutput`] for one).
+#[derive(Debug, Clone, Copy)]
+pub struct LaneOutput<L: Lane> {
+    /// Correction applied until the next tick (mm).
+    pub dx_mm: L,
+    /// Control net output (mm).
+    pub mu_mm: L,
+    /// Exploration width `1 - r_hat` (mm).
+    pub sigma_mm: L,
+    /// Reward of eq. (6) for the force measured at this tick.
+    pub reward: L,
+    /// Reinforcement estimator output for this tick's inputs.
+    pub reward_estimate: L,
+    /// Whether the drawn correction was cut to the envelope.
+    pub clipped: L::Mask,
+}
+
+/// The memory of an SRV unit between ticks, borrowed from an [`Agent`] or an
+/// [`AgentLanes`]: one tick's logic for every lane width.
+struct Srv<'a, L: Lane, C, E> {
+    params: &'a AgentParams,
+    control_net: C,
+    reinforcement_estimator: E,
+    delay_line: &'a mut TappedDelayLine<L>,
+    pending: &'a mut Option<PendingAction<L>>,
+}
+
+impl<L: Lane, C: LaneNet<L>, E: LaneNet<L>> Srv<'_, L, C, E> {
+    /// One control tick (see [`Agent::step`]); `noise` draws one standard normal
+    /// per lane, from each trial's own generator.
+    #[inline(always)]
+    fn step(&mut self, force_n: L, mode: Mode, noise: impl FnOnce() -> L) -> LaneOutput<L> {
+        let reward = reward::reward_lanes(force_n);
+        if mode == Mode::Learning {
+            if let Some(action) = self.pending.take() {
+                self.learn(action, reward);
+            }
+        } else {
+            *self.pending = None;
+        }
+
+        let (now, before) = self.delay_line.push(force_n * self.params.input_scale);
+        let inputs = [now, before, L::splat(1.0)];
+        let mu_mm = self.control_net.forward(inputs);
+        let reward_estimate = self.reinforcement_estimator.forward(inputs);
+        let sigma_mm = L::splat(1.0) - reward_estimate;
+
+        let explore = match mode {
+            Mode::Off => None,
+            Mode::Learning => Some(true),
+            Mode::Frozen => Some(self.params.frozen_exploration),
+        };
+        let drawn_mm = match explore {
+            None => L::splat(0.0),
+            Some(true) => mu_mm + sigma_mm * noise(),
+            Some(false) => mu_mm,
+        };
+        let (dx_mm, clipped) = match explore {
+            None => (L::splat(0.0), L::Mask::splat(false)),
+            Some(_) => clip_to_envelope(drawn_mm, self.params.dx_max_mm),
+        };
+        if mode == Mode::Learning {
+            // The SRV unit learns from its own perturbation `drawn - mu`; the
+            // envelope only limits what reaches the actuator. Learning from the
+            // clipped value would push `mu` ever further out whenever the
+            // reward falls short (the cut makes `dx - mu` large and one-signed).
+            *self.pending = Some(PendingAction {
+                mu_mm,
+                sigma_mm,
+                drawn_mm,
+                reward_estimate,
+            });
+        }
+        LaneOutput {
+            dx_mm,
+            mu_mm,
+            sigma_mm,
+            reward,
+            reward_estimate,
+            clipped,
+        }
+    }
+
+    /// The SRV update of both nets for `action`, which earned `reward`
+    /// (SPEC section 5). The forward passes of that action are still in the
+    /// pass buffers: nothing has run the nets since.
+    #[inline(always)]
+    fn learn(&mut self, action: PendingAction<L>, reward: L) {
+        let zero = L::splat(0.0);
+        let comparison = reward - action.reward_estimate;
+        // Eq. (7): 0.5 sigma S(r - r_hat) (dx - mu) z_j for the output layer; the
+        // same error term back-propagated into the hidden layer at rate 0.5.
+        let control_error = action.sigma_mm * sign(comparison) * (action.drawn_mm - action.mu_mm);
+        // Anti-windup (not in the paper): once `mu` lies beyond the envelope, where
+        // every action is cut to the same value, refuse updates that would push it
+        // further out. Inside the envelope the rule is the paper's.
+        let winding_up = L::Mask::splat(self.params.anti_windup)
+            & action.mu_mm.abs().gt(L::splat(self.params.dx_max_mm))
+            & (control_error * action.mu_mm).gt(zero);
+        self.control_net.update(
+            control_error,
+            self.params.control_output_rate,
+            self.params.control_hidden_rate,
+            !winding_up,
+        );
+        // Estimator: gradient descent on (r - r_hat)^2 / 2 through the logistic output.
+        let r_hat = action.reward_estimate;
+        let estimator_error = comparison * r_hat * (L::splat(1.0) - r_hat);
+        self.reinforcement_estimator.update(
+            estimator_error,
+            self.params.estimator_rate,
+            self.params.estimator_rate,
+            L::Mask::splat(true),
+        );
+    }
+}
+
+/// Cuts a correction to `[-dx_max, dx_max]` (as `f64::clamp`); a non-finite
+/// correction (a diverged net) becomes 0. Returns the lanes that were cut.
+#[inline(always)]
+fn clip_to_envelope<L: Lane>(dx_mm: L, limit: f64) -> (L, L::Mask) {
+    let (low, high) = (L::splat(-limit), L::splat(limit));
+    let raised = L::select(dx_mm.lt(low), low, dx_mm);
+    let clamped = L::select(raised.gt(high), high, raised);
+    let finite = dx_mm.is_finite();
+    (
+        L::select(finite, clamped, L::splat(0.0)),
+        !finite | clamped.ne(dx_mm),
+    )
 }
 
 /// One RLNN and everything it remembers between ticks.
@@ -268,120 +408,42 @@ impl Agent {
     /// learns from the previous action with the reward this force earns; then
     /// chooses the correction to hold until the next tick.
     pub fn step(&mut self, force_n: f64, mode: Mode) -> AgentOutput {
-        let reward = reward::reward(force_n);
-        if mode == Mode::Learning {
-            if let Some(action) = self.pending.take() {
-                self.learn(action, reward);
-            }
-        } else {
-            self.pending = None;
+        let rng = &mut self.rng;
+        let out = Srv {
+            params: &self.params,
+            control_net: ScalarNet {
+                net: &mut self.control_net,
+                pass: &mut self.control_pass,
+            },
+            reinforcement_estimator: ScalarNet {
+                net: &mut self.reinforcement_estimator,
+                pass: &mut self.estimator_pass,
+            },
+            delay_line: &mut self.delay_line,
+            pending: &mut self.pending,
         }
-
-        let (now, before) = self.delay_line.push(force_n * self.params.input_scale);
-        let inputs = Vector3::new(now, before, 1.0);
-        let mu_mm = self.control_net.forward(inputs, &mut self.control_pass);
-        let reward_estimate = self
-            .reinforcement_estimator
-            .forward(inputs, &mut self.estimator_pass);
-        let sigma_mm = 1.0 - reward_estimate;
-
-        let explore = match mode {
-            Mode::Off => None,
-            Mode::Learning => Some(true),
-            Mode::Frozen => Some(self.params.frozen_exploration),
-        };
-        let drawn_mm = match explore {
-            None => 0.0,
-            Some(true) => {
-                let noise: f64 = StandardNormal.sample(&mut self.rng);
-                mu_mm + sigma_mm * noise
-            }
-            Some(false) => mu_mm,
-        };
-        let (dx_mm, clipped) = match explore {
-            None => (0.0, false),
-            Some(_) => self.clip_to_envelope(drawn_mm),
-        };
-        if mode == Mode::Learning {
-            // The SRV unit learns from its own perturbation `drawn - mu`; the
-            // envelope only limits what reaches the actuator. Learning from the
-            // clipped value would push `mu` ever further out whenever the
-            // reward falls short (the cut makes `dx - mu` large and one-signed).
-            self.pending = Some(PendingAction {
-                mu_mm,
-                sigma_mm,
-                drawn_mm,
-                reward_estimate,
-            });
-        }
+        .step(force_n, mode, || StandardNormal.sample(rng));
+        self.envelope_hits += u64::from(out.clipped);
         AgentOutput {
-            dx_mm,
-            mu_mm,
-            sigma_mm,
-            reward,
-            reward_estimate,
-            clipped,
+            dx_mm: out.dx_mm,
+            mu_mm: out.mu_mm,
+            sigma_mm: out.sigma_mm,
+            reward: out.reward,
+            reward_estimate: out.reward_estimate,
+            clipped: out.clipped,
         }
-    }
-
-    /// Cuts a correction to `[-dx_max, dx_max]`, counting each cut. A non-finite
-    /// correction (a diverged net) becomes 0.
-    fn clip_to_envelope(&mut self, dx_mm: f64) -> (f64, bool) {
-        let limit = self.params.dx_max_mm;
-        if !dx_mm.is_finite() {
-            self.envelope_hits += 1;
-            return (0.0, true);
-        }
-        let clipped = dx_mm.clamp(-limit, limit);
-        let hit = clipped != dx_mm;
-        self.envelope_hits += u64::from(hit);
-        (clipped, hit)
-    }
-
-    /// The SRV update of both nets for `action`, which earned `reward`
-    /// (SPEC section 5). The forward passes of that action are still in the
-    /// pass buffers: nothing has run the nets since.
-    fn learn(&mut self, action: PendingAction, reward: f64) {
-        let comparison = reward - action.reward_estimate;
-        // Eq. (7): 0.5 sigma S(r - r_hat) (dx - mu) z_j for the output layer; the
-        // same error term back-propagated into the hidden layer at rate 0.5.
-        let control_error = action.sigma_mm * sign(comparison) * (action.drawn_mm - action.mu_mm);
-        // Anti-windup (not in the paper): once `mu` lies beyond the envelope, where
-        // every action is cut to the same value, refuse updates that would push it
-        // further out. Inside the envelope the rule is the paper's.
-        let winding_up = self.params.anti_windup
-            && action.mu_mm.abs() > self.params.dx_max_mm
-            && control_error * action.mu_mm > 0.0;
-        if !winding_up {
-            self.control_net.update(
-                &self.control_pass,
-                control_error,
-                self.params.control_output_rate,
-                self.params.control_hidden_rate,
-            );
-        }
-        // Estimator: gradient descent on (r - r_hat)^2 / 2 through the logistic output.
-        let r_hat = action.reward_estimate;
-        let estimator_error = comparison * r_hat * (1.0 - r_hat);
-        self.reinforcement_estimator.update(
-            &self.estimator_pass,
-            estimator_error,
-            self.params.estimator_rate,
-            self.params.estimator_rate,
-        );
     }
 }
 
-/// `sign(x)` with `sign(0) = 0`: the paper's `S{.}`.
-#[inline]
-fn sign(x: f64) -> f64 {
-    if x > 0.0 {
-        1.0
-    } else if x < 0.0 {
-        -1.0
-    } else {
-        0.0
-    }
+/// `sign(x)` with `sign(0) = 0`: the paper's `S{.}`, per lane.
+#[inline(always)]
+fn sign<L: Lane>(x: L) -> L {
+    let zero = L::splat(0.0);
+    L::select(
+        x.gt(zero),
+        L::splat(1.0),
+        L::select(x.lt(zero), L::splat(-1.0), zero),
+    )
 }
 
 #[cfg(test)]

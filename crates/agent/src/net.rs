@@ -1,6 +1,7 @@
 //! A feedforward net with one hidden layer of logistic units and bias terms on
 //! both layers: the shape of the paper's control net and reinforcement estimator.
 
+use hmc_lanes::{Lane, Mask};
 use nalgebra::{DMatrix, DVector, Vector3};
 use rand::Rng;
 use rand_distr::{Distribution, Uniform};
@@ -12,7 +13,120 @@ pub const INPUTS_WITH_BIAS: usize = 3;
 /// The logistic function `1 / (1 + e^-v)`.
 #[inline]
 pub fn logistic(v: f64) -> f64 {
-    1.0 / (1.0 + (-v).exp())
+    logistic_lanes(v)
+}
+
+/// [`logistic`] in every lane.
+#[inline(always)]
+pub fn logistic_lanes<L: Lane>(v: L) -> L {
+    L::splat(1.0) / ((-v).exp() + 1.0)
+}
+
+/// `a . b` summed in the order of nalgebra's `dot` for vectors of dynamic
+/// length (eight partial sums, then the rest), so that a lane gives its bits.
+#[inline(always)]
+fn dot<L: Lane>(a: &[L], b: &[L]) -> L {
+    let zero = L::splat(0.0);
+    let mut res = zero;
+    let mut acc = [zero; 8];
+    let mut i = 0;
+    while a.len() - i >= 8 {
+        for (k, acc) in acc.iter_mut().enumerate() {
+            *acc += a[i + k] * b[i + k];
+        }
+        i += 8;
+    }
+    for k in 0..4 {
+        res += acc[k] + acc[k + 4];
+    }
+    for k in i..a.len() {
+        res += a[k] * b[k];
+    }
+    res
+}
+
+/// One forward pass of a net given by its weights (`hidden_weights` column
+/// by column, `H x 3`; `output_weights` `H + 1`), one trial per lane: fills
+/// `hidden` (`H + 1`, the bias output 1 last) and returns the output.
+#[inline(always)]
+pub fn forward_lanes<L: Lane>(
+    hidden_weights: &[L],
+    output_weights: &[L],
+    output_unit: OutputUnit,
+    inputs: &[L; INPUTS_WITH_BIAS],
+    hidden: &mut [L],
+) -> L {
+    let h = output_weights.len() - 1;
+    for j in 0..h {
+        let w = |i: usize| hidden_weights[i * h + j];
+        let activation = w(0) * inputs[0] + w(1) * inputs[1] + w(2) * inputs[2];
+        hidden[j] = logistic_lanes(activation);
+    }
+    let sum = dot(output_weights, hidden);
+    match output_unit {
+        OutputUnit::Linear => sum,
+        OutputUnit::Logistic => logistic_lanes(sum),
+    }
+}
+
+/// [`Net::update`] in every lane where `apply` holds (the weights of the
+/// other lanes are kept), for the pass of `inputs` and `hidden`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+pub fn update_lanes<L: Lane>(
+    hidden_weights: &mut [L],
+    output_weights: &mut [L],
+    inputs: &[L; INPUTS_WITH_BIAS],
+    hidden: &[L],
+    delta: L,
+    output_rate: f64,
+    hidden_rate: f64,
+    apply: L::Mask,
+) {
+    let h = output_weights.len() - 1;
+    for j in 0..h {
+        let z = hidden[j];
+        let hidden_delta = delta * output_weights[j] * z * (L::splat(1.0) - z);
+        let step = hidden_delta * hidden_rate;
+        for (i, input) in inputs.iter().enumerate() {
+            let w = &mut hidden_weights[i * h + j];
+            *w = L::select(apply, *w + step * *input, *w);
+        }
+    }
+    let rate = delta * output_rate;
+    for (w, z) in output_weights.iter_mut().zip(hidden) {
+        *w = L::select(apply, rate * *z + *w, *w);
+    }
+}
+
+/// A net with the buffers of its last forward pass, as the SRV unit uses it:
+/// one trial ([`ScalarNet`]) or one trial per lane.
+pub trait LaneNet<L: Lane> {
+    /// Runs the net on `inputs` (bias last), keeping the pass; returns the output.
+    fn forward(&mut self, inputs: [L; INPUTS_WITH_BIAS]) -> L;
+    /// [`Net::update`] for the kept pass, in the lanes where `apply` holds.
+    fn update(&mut self, delta: L, output_rate: f64, hidden_rate: f64, apply: L::Mask);
+}
+
+/// A [`Net`] and its [`ForwardPass`] buffer, one trial.
+pub struct ScalarNet<'a> {
+    /// The net.
+    pub net: &'a mut Net,
+    /// Its last pass.
+    pub pass: &'a mut ForwardPass,
+}
+
+impl LaneNet<f64> for ScalarNet<'_> {
+    #[inline]
+    fn forward(&mut self, inputs: [f64; INPUTS_WITH_BIAS]) -> f64 {
+        self.net.forward(Vector3::from(inputs), self.pass)
+    }
+    #[inline]
+    fn update(&mut self, delta: f64, output_rate: f64, hidden_rate: f64, apply: bool) {
+        if apply.any() {
+            self.net.update(self.pass, delta, output_rate, hidden_rate);
+        }
+    }
 }
 
 /// Activation of the output unit.
@@ -113,16 +227,19 @@ impl Net {
     /// Runs the net on `inputs` (bias last), filling `pass`; returns the output.
     pub fn forward(&self, inputs: Vector3<f64>, pass: &mut ForwardPass) -> f64 {
         pass.inputs = inputs;
-        for j in 0..self.hidden_units() {
-            let activation = self.hidden_weights.row(j).transpose().dot(&inputs);
-            pass.hidden[j] = logistic(activation);
-        }
-        let sum = self.output_weights.dot(&pass.hidden);
-        pass.output = match self.output_unit {
-            OutputUnit::Linear => sum,
-            OutputUnit::Logistic => logistic(sum),
-        };
+        pass.output = forward_lanes(
+            self.hidden_weights.as_slice(),
+            self.output_weights.as_slice(),
+            self.output_unit,
+            &inputs.into(),
+            pass.hidden.as_mut_slice(),
+        );
         pass.output
+    }
+
+    /// The output unit.
+    pub fn output_unit(&self) -> OutputUnit {
+        self.output_unit
     }
 
     /// Gradient step for a pass: the output weights move by
@@ -131,16 +248,16 @@ impl Net {
     /// weights by `hidden_rate * delta_j * u_i`. `delta` is the error at the output
     /// unit's weighted sum (already multiplied by the output unit's derivative).
     pub fn update(&mut self, pass: &ForwardPass, delta: f64, output_rate: f64, hidden_rate: f64) {
-        for j in 0..self.hidden_units() {
-            let z = pass.hidden[j];
-            let hidden_delta = delta * self.output_weights[j] * z * (1.0 - z);
-            let step = hidden_rate * hidden_delta;
-            for i in 0..INPUTS_WITH_BIAS {
-                self.hidden_weights[(j, i)] += step * pass.inputs[i];
-            }
-        }
-        self.output_weights
-            .axpy(output_rate * delta, &pass.hidden, 1.0);
+        update_lanes(
+            self.hidden_weights.as_mut_slice(),
+            self.output_weights.as_mut_slice(),
+            &pass.inputs.into(),
+            pass.hidden.as_slice(),
+            delta,
+            output_rate,
+            hidden_rate,
+            true,
+        );
     }
 }
 

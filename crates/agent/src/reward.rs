@@ -1,18 +1,27 @@
 //! The evaluation function of paper eq. (6).
 
+use hmc_lanes::Lane;
+
 /// Reinforcement `r` in `[0, 1]` for a measured interaction force (N), eq. (6):
 /// piecewise linear in `|F|`, continuous at 10, 50 and 100 N.
 pub fn reward(force_n: f64) -> f64 {
+    reward_lanes(force_n)
+}
+
+/// [`reward`] in every lane.
+#[inline(always)]
+pub fn reward_lanes<L: Lane>(force_n: L) -> L {
     let f = force_n.abs();
-    if f < 10.0 {
-        -0.05 * f + 1.0
-    } else if f < 50.0 {
-        -0.0075 * f + 0.575
-    } else if f < 100.0 {
-        -0.004 * f + 0.4
-    } else {
-        0.0
-    }
+    let piece = |slope: f64, at_zero: f64| f * slope + at_zero;
+    L::select(
+        f.lt(L::splat(10.0)),
+        piece(-0.05, 1.0),
+        L::select(
+            f.lt(L::splat(50.0)),
+            piece(-0.0075, 0.575),
+            L::select(f.lt(L::splat(100.0)), piece(-0.004, 0.4), L::splat(0.0)),
+        ),
+    )
 }
 
 #[cfg(test)]

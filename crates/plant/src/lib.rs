@@ -6,14 +6,29 @@
 //! control period at a time, holding each actuator's trajectory correction
 //! constant in between (SPEC sections 1-3).
 
+/// `body` for every state index `i`, written out (no loop: a loop over the
+/// states of lane vectors would be vectorized across the states, with gathers).
+macro_rules! each_state {
+    ($i:ident => $body:expr) => {
+        each_state!(@ $i, $body, 0 1 2 3 4 5 6 7 8 9 10 11 12 13)
+    };
+    (@ $i:ident, $body:expr, $($n:literal)*) => {
+        $({
+            let $i = $n;
+            $body;
+        })*
+    };
+}
+
 pub mod model;
 pub mod params;
 pub mod trajectory;
 
-pub use model::{Model, SensorForces, StateVector, STATE_DIM};
+pub use model::{LaneState, Model, SensorForces, StateVector, STATE_DIM};
 pub use params::{ActuatorParams, EndStopParams, ObjectParams, PlantParams};
 pub use trajectory::Trajectory;
 
+use hmc_lanes::{Lane, LaneMask, Lanes, Mask};
 use model::idx;
 
 /// Why the plant stopped integrating.
@@ -74,21 +89,24 @@ impl Observation {
     }
 }
 
-/// The two actuators and the object, integrated in simulated time.
+/// The two actuators and the object, integrated in simulated time: one trial
+/// for `L = f64` (the processes, `hmc simulate`), one trial per lane for
+/// [`Lanes<N>`](hmc_lanes::Lanes) (the studies). Both run the same code.
 #[derive(Debug, Clone)]
-pub struct Plant {
+pub struct Plant<L: Lane = f64> {
     model: Model,
     trajectory: Trajectory,
-    state: StateVector,
+    state: LaneState<L>,
     dt_s: f64,
     steps_per_tick: u32,
     step: u64,
-    end_stop_steps: u64,
+    /// Per lane, integration steps that ended against an end stop (whole numbers).
+    end_stop_steps: L,
 }
 
-impl Plant {
-    /// A plant in the initial state of SPEC section 3, following `trajectory`.
-    pub fn new(params: &PlantParams, trajectory: Trajectory) -> Result<Self, PlantError> {
+impl<L: Lane> Plant<L> {
+    /// Every lane in the initial state of SPEC section 3, following `trajectory`.
+    fn build(params: &PlantParams, trajectory: Trajectory) -> Result<Self, PlantError> {
         let steps_per_tick = params
             .steps_per_tick()
             .ok_or(PlantError::UnevenControlPeriod {
@@ -96,7 +114,9 @@ impl Plant {
                 dt_s: params.dt_s,
             })?;
         let model = Model::new(params);
-        let state = model.initial_state(trajectory.position_m(0.0));
+        let state = model
+            .initial_state(trajectory.position_m(0.0))
+            .map(L::splat);
         Ok(Self {
             model,
             trajectory,
@@ -104,7 +124,7 @@ impl Plant {
             dt_s: params.dt_s,
             steps_per_tick,
             step: 0,
-            end_stop_steps: 0,
+            end_stop_steps: L::splat(0.0),
         })
     }
 
@@ -124,8 +144,8 @@ impl Plant {
         self.model.set_object(object);
     }
 
-    /// The full 14-element state.
-    pub fn state(&self) -> &StateVector {
+    /// The full 14-element state of every lane.
+    pub fn lane_state(&self) -> &LaneState<L> {
         &self.state
     }
 
@@ -144,9 +164,93 @@ impl Plant {
         self.steps_per_tick
     }
 
+    /// Desired object position now (m).
+    pub fn desired_position_m(&self) -> f64 {
+        self.trajectory.position_m(self.time_s())
+    }
+
+    /// Force sensor readings `[F1, F2]` now, per lane (N).
+    pub fn lane_forces(&self) -> [L; 2] {
+        self.model.lane_forces(&self.state)
+    }
+
+    /// One integration step of `dt` with the corrections (m) held, counting
+    /// end-stop contact; returns the lanes whose state is then unphysical.
+    #[inline(always)]
+    fn integrate_step(&mut self, corrections_m: [L; 2]) -> L::Mask {
+        self.rk4_step(corrections_m);
+        self.step += 1;
+        let y1 = self.state[idx::EXTENSION];
+        let y2 = self.state[idx::actuator(1) + idx::EXTENSION];
+        let touching = self.model.at_end_stop(y1) | self.model.at_end_stop(y2);
+        self.end_stop_steps = L::select(touching, self.end_stop_steps + 1.0, self.end_stop_steps);
+        self.model.unphysical(&self.state)
+    }
+
+    /// Commanded extensions of both actuators at time `t_s`.
+    #[inline(always)]
+    fn commands_m(&self, t_s: f64, corrections_m: [L; 2]) -> [L; 2] {
+        let [y1, y2] = self
+            .model
+            .desired_extensions_m(self.trajectory.position_m(t_s));
+        [corrections_m[0] + y1, corrections_m[1] + y2]
+    }
+
+    /// One classic fourth-order Runge-Kutta step of `dt`.
+    #[inline(always)]
+    fn rk4_step(&mut self, corrections_m: [L; 2]) {
+        let h = self.dt_s;
+        let t = self.time_s();
+        let start = self.commands_m(t, corrections_m);
+        let middle = self.commands_m(t + 0.5 * h, corrections_m);
+        let end = self.commands_m(t + h, corrections_m);
+        let s = self.state;
+        let m = &self.model;
+        let k1 = m.derivative(&s, start);
+        let k2 = m.derivative(&along(&s, &k1, 0.5 * h), middle);
+        let k3 = m.derivative(&along(&s, &k2, 0.5 * h), middle);
+        let k4 = m.derivative(&along(&s, &k3, h), end);
+        let sixth = h / 6.0;
+        let next = &mut self.state;
+        each_state!(i => next[i] = s[i] + (k1[i] + (k2[i] + k3[i]) * 2.0 + k4[i]) * sixth);
+    }
+
+    /// The error of a lane that left the physical range at the current step.
+    fn range_error(&self, lane: usize) -> PlantError {
+        let s = |k: usize| self.state[k].lane(lane);
+        PlantError::LeftPhysicalRange {
+            tick: self.tick(),
+            time_s: self.time_s(),
+            y1_m: s(idx::EXTENSION),
+            y2_m: s(idx::actuator(1) + idx::EXTENSION),
+            object_position_m: s(idx::OBJECT_POSITION),
+            finite: self.state.iter().all(|v| v.lane(lane).is_finite()),
+        }
+    }
+}
+
+/// `s + k * f`, state by state.
+#[inline(always)]
+fn along<L: Lane>(s: &LaneState<L>, k: &LaneState<L>, f: f64) -> LaneState<L> {
+    let mut out = *s;
+    each_state!(i => out[i] = s[i] + k[i] * f);
+    out
+}
+
+impl Plant {
+    /// A plant in the initial state of SPEC section 3, following `trajectory`.
+    pub fn new(params: &PlantParams, trajectory: Trajectory) -> Result<Self, PlantError> {
+        Self::build(params, trajectory)
+    }
+
+    /// The full 14-element state.
+    pub fn state(&self) -> &StateVector {
+        &self.state
+    }
+
     /// How many integration steps ended with an actuator against an end stop.
     pub fn end_stop_steps(&self) -> u64 {
-        self.end_stop_steps
+        self.end_stop_steps as u64
     }
 
     /// Force sensor readings now.
@@ -172,62 +276,58 @@ impl Plant {
     pub fn advance_tick(&mut self, corrections_mm: [f64; 2]) -> Result<(), PlantError> {
         let corrections_m = corrections_mm.map(|dx| dx * 1e-3);
         for _ in 0..self.steps_per_tick {
-            self.rk4_step(corrections_m);
-            self.step += 1;
-            self.check_physical()?;
+            if self.integrate_step(corrections_m) {
+                return Err(self.range_error(0));
+            }
         }
         Ok(())
     }
+}
 
-    /// Commanded extensions of both actuators at time `t_s`.
+impl<const N: usize> Plant<Lanes<N>> {
+    /// `N` plants side by side, each as [`Plant::new`] builds it.
+    pub fn lanes(params: &PlantParams, trajectory: Trajectory) -> Result<Self, PlantError> {
+        Self::build(params, trajectory)
+    }
+
+    /// Per lane, how many integration steps ended with an actuator against an end stop.
+    pub fn lane_end_stop_steps(&self, lane: usize) -> u64 {
+        self.end_stop_steps.0[lane] as u64
+    }
+
+    /// Integrates one control period in every lane with its corrections `dx`
+    /// (mm) held constant. A lane that leaves its physical range gets its error
+    /// in `stopped` (as [`Plant::advance_tick`] reports it) and is put back to
+    /// the initial state, so that it cannot disturb the others; lanes already in
+    /// `stopped` are integrated but not checked.
     #[inline(always)]
-    fn commands_m(&self, t_s: f64, corrections_m: [f64; 2]) -> [f64; 2] {
-        let [y1, y2] = self
-            .model
-            .desired_extensions_m(self.trajectory.position_m(t_s));
-        [y1 + corrections_m[0], y2 + corrections_m[1]]
-    }
-
-    /// One classic fourth-order Runge-Kutta step of `dt`.
-    #[inline]
-    fn rk4_step(&mut self, corrections_m: [f64; 2]) {
-        let h = self.dt_s;
-        let t = self.time_s();
-        let start = self.commands_m(t, corrections_m);
-        let middle = self.commands_m(t + 0.5 * h, corrections_m);
-        let end = self.commands_m(t + h, corrections_m);
-        let s = self.state;
-        let m = &self.model;
-        let k1 = m.derivative(&s, start);
-        let k2 = m.derivative(&(s + k1 * (0.5 * h)), middle);
-        let k3 = m.derivative(&(s + k2 * (0.5 * h)), middle);
-        let k4 = m.derivative(&(s + k3 * h), end);
-        self.state = s + (k1 + (k2 + k3) * 2.0 + k4) * (h / 6.0);
-    }
-
-    /// Counts end-stop contact and stops the run if the state is unphysical.
-    #[inline]
-    fn check_physical(&mut self) -> Result<(), PlantError> {
-        let y1 = self.state[idx::EXTENSION];
-        let y2 = self.state[idx::actuator(1) + idx::EXTENSION];
-        if self.model.at_end_stop(y1) || self.model.at_end_stop(y2) {
-            self.end_stop_steps += 1;
+    pub fn advance_tick(
+        &mut self,
+        corrections_mm: [Lanes<N>; 2],
+        stopped: &mut [Option<PlantError>; N],
+    ) {
+        let corrections_m = [corrections_mm[0] * 1e-3, corrections_mm[1] * 1e-3];
+        for _ in 0..self.steps_per_tick {
+            let bad = self.integrate_step(corrections_m);
+            if bad.any() {
+                self.stop_lanes(bad, stopped);
+            }
         }
-        let finite = self.state.iter().all(|v| v.is_finite());
-        let volumes_positive = [y1, y2]
-            .into_iter()
-            .all(|y| self.model.chamber_volumes_m3(y).iter().all(|&v| v > 0.0));
-        if finite && volumes_positive {
-            Ok(())
-        } else {
-            Err(PlantError::LeftPhysicalRange {
-                tick: self.tick(),
-                time_s: self.time_s(),
-                y1_m: y1,
-                y2_m: y2,
-                object_position_m: self.state[idx::OBJECT_POSITION],
-                finite,
-            })
+    }
+
+    /// Records the error of every newly unphysical lane and resets its state.
+    #[cold]
+    fn stop_lanes(&mut self, bad: LaneMask<N>, stopped: &mut [Option<PlantError>; N]) {
+        let initial = self.model.initial_state(self.trajectory.position_m(0.0));
+        for (lane, slot) in stopped.iter_mut().enumerate() {
+            if bad.0[lane] && slot.is_none() {
+                *slot = Some(self.range_error(lane));
+            }
+            if bad.0[lane] {
+                for (k, value) in initial.iter().enumerate() {
+                    self.state[k].0[lane] = *value;
+                }
+            }
         }
     }
 }
@@ -344,5 +444,84 @@ mod tests {
         }
         assert!(reached, "end stop never reached");
         assert!(plant.state()[idx::EXTENSION] > -0.005);
+    }
+}
+
+#[cfg(test)]
+mod lane_tests {
+    use super::*;
+
+    /// Corrections (mm) of lane `lane` at `tick`: still, steady, against the
+    /// end stops (both directions), oscillating, and one that becomes NaN.
+    fn corrections(lane: usize, tick: u64) -> [f64; 2] {
+        let t = tick as f64 * 0.01;
+        match lane {
+            0 => [0.0, 0.0],
+            1 => [3.0, -2.0],
+            2 => [-300.0, 0.0],
+            3 => [0.0, 300.0],
+            4 => [5.0 * (3.0 * t).sin(), -4.0 * (2.0 * t).cos()],
+            5 if tick >= 150 => [f64::NAN, 0.0],
+            6 => [-2.0 * t, 1.0],
+            _ => [(t * 7.0).sin(), (t * 5.0).sin()],
+        }
+    }
+
+    /// Lane `i` of a batch integrates exactly what a plant alone does with the
+    /// same corrections, stops with the same error, and its stop leaves the
+    /// other lanes untouched.
+    #[test]
+    fn lanes_match_single_plants() {
+        let params = PlantParams::default();
+        let path = Trajectory::paper_sinusoid();
+        let mut batch = Plant::<Lanes<8>>::lanes(&params, path.clone()).unwrap();
+        let mut single: Vec<Plant> = (0..8)
+            .map(|_| Plant::new(&params, path.clone()).unwrap())
+            .collect();
+        let mut single_errors: Vec<Option<PlantError>> = vec![None; 8];
+        let mut stopped: [Option<PlantError>; 8] = Default::default();
+        for tick in 0..400 {
+            let per_lane: Vec<[f64; 2]> = (0..8).map(|lane| corrections(lane, tick)).collect();
+            let lanes = [0, 1].map(|k| Lanes(std::array::from_fn(|lane| per_lane[lane][k])));
+            batch.advance_tick(lanes, &mut stopped);
+            for (lane, plant) in single.iter_mut().enumerate() {
+                if single_errors[lane].is_some() {
+                    continue;
+                }
+                if let Err(e) = plant.advance_tick(per_lane[lane]) {
+                    single_errors[lane] = Some(e);
+                    continue;
+                }
+                for (k, value) in plant.state().iter().enumerate() {
+                    let lane_value = batch.lane_state()[k].0[lane];
+                    assert_eq!(
+                        value.to_bits(),
+                        lane_value.to_bits(),
+                        "tick {tick} lane {lane} state {k}"
+                    );
+                }
+            }
+        }
+        assert_eq!(single_errors.as_slice(), stopped.as_slice());
+        assert!(matches!(
+            stopped[5],
+            Some(PlantError::LeftPhysicalRange {
+                tick: 150,
+                finite: false,
+                ..
+            })
+        ));
+        assert!(stopped
+            .iter()
+            .enumerate()
+            .all(|(lane, e)| e.is_some() == (lane == 5)));
+        for (lane, plant) in single.iter().enumerate().filter(|(lane, _)| *lane != 5) {
+            assert_eq!(
+                plant.end_stop_steps(),
+                batch.lane_end_stop_steps(lane),
+                "lane {lane}"
+            );
+        }
+        assert!(batch.lane_end_stop_steps(2) > 0 && batch.lane_end_stop_steps(3) > 0);
     }
 }

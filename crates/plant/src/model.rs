@@ -2,7 +2,7 @@
 //! each in its own extension coordinate `y_i`, and the object (eq. 4).
 
 use crate::params::{ObjectParams, PlantParams};
-use nalgebra::SVector;
+use hmc_lanes::Lane;
 use std::f64::consts::PI;
 
 /// Number of states: 6 per actuator, 2 for the object.
@@ -10,7 +10,10 @@ pub const STATE_DIM: usize = 14;
 
 /// The plant state: `[y, v, P1, P2, xv, vv]` of actuator 1, the same of actuator 2
 /// (each in its own extension coordinate), then `[x_M, v_M]` in world coordinates.
-pub type StateVector = SVector<f64, STATE_DIM>;
+pub type StateVector = [f64; STATE_DIM];
+
+/// The state of one trial per lane of `L` (a [`StateVector`] for `L = f64`).
+pub type LaneState<L> = [L; STATE_DIM];
 
 /// Offsets of one actuator's states inside [`StateVector`].
 pub mod idx {
@@ -101,13 +104,11 @@ impl ObjectConstants {
 }
 
 /// Square root that keeps the sign of its argument: reverse flow instead of NaN.
+/// `sqrt(|dp|)` with the sign of `dp`: for every non-NaN `dp` the bits of
+/// `if dp >= 0 { sqrt(dp) } else { -sqrt(-dp) }`, without a branch.
 #[inline(always)]
-fn signed_sqrt(dp: f64) -> f64 {
-    if dp >= 0.0 {
-        dp.sqrt()
-    } else {
-        -(-dp).sqrt()
-    }
+fn signed_sqrt<L: Lane>(dp: L) -> L {
+    dp.abs().sqrt().copysign(dp)
 }
 
 impl Model {
@@ -171,7 +172,7 @@ impl Model {
     pub fn initial_state(&self, object_position_m: f64) -> StateVector {
         let p1 = self.supply_pa * self.a2 / (self.a1 + self.a2);
         let p2 = p1 * self.a1 / self.a2;
-        let mut s = StateVector::zeros();
+        let mut s = [0.0; STATE_DIM];
         let extensions = self.desired_extensions_m(object_position_m);
         for (i, y) in extensions.into_iter().enumerate() {
             let o = idx::actuator(i);
@@ -196,56 +197,74 @@ impl Model {
     /// Force sensor readings for a state (SPEC section 2).
     #[inline]
     pub fn sensor_forces(&self, s: &StateVector) -> SensorForces {
+        let [f1_n, f2_n] = self.lane_forces(s);
+        SensorForces { f1_n, f2_n }
+    }
+
+    /// Both force sensor readings `[F1, F2]` of every lane (N).
+    #[inline(always)]
+    pub fn lane_forces<L: Lane>(&self, s: &LaneState<L>) -> [L; 2] {
         let x1 = s[idx::EXTENSION];
         let v1 = s[idx::VELOCITY];
-        let x2 = self.mount_distance_m - s[idx::actuator(1) + idx::EXTENSION];
+        let x2 = L::splat(self.mount_distance_m) - s[idx::actuator(1) + idx::EXTENSION];
         let v2 = -s[idx::actuator(1) + idx::VELOCITY];
         let xm = s[idx::OBJECT_POSITION];
         let vm = s[idx::OBJECT_VELOCITY];
-        SensorForces {
-            f1_n: self.stiffness * (x1 - xm + self.half_length_m) + self.damping * (v1 - vm),
-            f2_n: self.stiffness * (xm + self.half_length_m - x2) + self.damping * (vm - v2),
-        }
+        [
+            (x1 - xm + self.half_length_m) * self.stiffness + (v1 - vm) * self.damping,
+            (xm + self.half_length_m - x2) * self.stiffness + (vm - v2) * self.damping,
+        ]
     }
 
     /// Force of the end stops on an actuator at extension `y` moving at `v`
     /// (positive = pushes towards extension); zero inside the stroke.
     #[inline(always)]
-    pub fn end_stop_force_n(&self, y: f64, v: f64) -> f64 {
-        if y < 0.0 {
-            (-self.stop_stiffness * y - self.stop_damping * v).max(0.0)
-        } else if y > self.stroke_m {
-            (-self.stop_stiffness * (y - self.stroke_m) - self.stop_damping * v).min(0.0)
-        } else {
-            0.0
-        }
+    pub fn end_stop_force_n<L: Lane>(&self, y: L, v: L) -> L {
+        let zero = L::splat(0.0);
+        let below = (y * -self.stop_stiffness - v * self.stop_damping).max(zero);
+        let above = ((y - self.stroke_m) * -self.stop_stiffness - v * self.stop_damping).min(zero);
+        let stroke = L::splat(self.stroke_m);
+        L::select(y.lt(zero), below, L::select(y.gt(stroke), above, zero))
     }
 
     /// Whether an actuator at extension `y` touches an end stop.
-    #[inline]
-    pub fn at_end_stop(&self, y: f64) -> bool {
-        y < 0.0 || y > self.stroke_m
+    #[inline(always)]
+    pub fn at_end_stop<L: Lane>(&self, y: L) -> L::Mask {
+        y.lt(L::splat(0.0)) | y.gt(L::splat(self.stroke_m))
     }
 
     /// Chamber volumes of an actuator at extension `y` (m^3).
-    #[inline]
-    pub fn chamber_volumes_m3(&self, y: f64) -> [f64; 2] {
+    #[inline(always)]
+    pub fn chamber_volumes_m3<L: Lane>(&self, y: L) -> [L; 2] {
         [
-            self.a1 * y + self.line_volume,
-            self.a2 * (self.stroke_m - y) + self.line_volume,
+            y * self.a1 + self.line_volume,
+            (L::splat(self.stroke_m) - y) * self.a2 + self.line_volume,
         ]
+    }
+
+    /// Lanes whose state is unphysical: a value infinite or NaN, or a chamber
+    /// volume not positive.
+    #[inline(always)]
+    pub fn unphysical<L: Lane>(&self, s: &LaneState<L>) -> L::Mask {
+        let zero = L::splat(0.0);
+        // `v * 0` is 0 for a finite `v` and NaN otherwise.
+        let mut probe = zero;
+        each_state!(i => probe += s[i] * 0.0);
+        let [a, b] = self.chamber_volumes_m3(s[idx::EXTENSION]);
+        let [c, d] = self.chamber_volumes_m3(s[idx::actuator(1) + idx::EXTENSION]);
+        !probe.is_finite() | !a.gt(zero) | !b.gt(zero) | !c.gt(zero) | !d.gt(zero)
     }
 
     /// Time derivative of one actuator's six states (eq. 1 with flows 2-3), under
     /// load `load_n` (its sensor force) and commanded extension `command_m`.
     #[inline(always)]
-    fn actuator_derivative(
+    fn actuator_derivative<L: Lane>(
         &self,
-        s: &StateVector,
+        s: &LaneState<L>,
         o: usize,
-        load_n: f64,
-        command_m: f64,
-        out: &mut StateVector,
+        load_n: L,
+        command_m: L,
+        out: &mut LaneState<L>,
     ) {
         let y = s[o + idx::EXTENSION];
         let v = s[o + idx::VELOCITY];
@@ -254,40 +273,38 @@ impl Model {
         let xv = s[o + idx::SPOOL];
         let vv = s[o + idx::SPOOL_VELOCITY];
 
-        let (q1, q2) = if xv >= 0.0 {
-            (
-                self.orifice * xv * signed_sqrt(self.supply_pa - p1),
-                self.orifice * xv * signed_sqrt(p2 - self.return_pa),
-            )
-        } else {
-            (
-                self.orifice * xv * signed_sqrt(p1 - self.return_pa),
-                self.orifice * xv * signed_sqrt(self.supply_pa - p2),
-            )
-        };
+        // Spool open to supply on chamber 1 (xv >= 0) or on chamber 2.
+        let forward = xv.ge(L::splat(0.0));
+        let supply = L::splat(self.supply_pa);
+        let drop1 = L::select(forward, supply - p1, p1 - self.return_pa);
+        let drop2 = L::select(forward, p2 - self.return_pa, supply - p2);
+        let opening = xv * self.orifice;
+        let q1 = opening * signed_sqrt(drop1);
+        let q2 = opening * signed_sqrt(drop2);
         let [vol1, vol2] = self.chamber_volumes_m3(y);
         let stop = self.end_stop_force_n(y, v);
+        let bulk = L::splat(self.bulk_modulus);
 
         out[o + idx::EXTENSION] = v;
         out[o + idx::VELOCITY] =
-            self.inv_mass * (-self.viscous * v + self.a1 * p1 - self.a2 * p2 - load_n + stop);
-        out[o + idx::P1] = self.bulk_modulus / vol1 * (q1 - self.a1 * v);
-        out[o + idx::P2] = self.bulk_modulus / vol2 * (-q2 + self.a2 * v);
+            (v * -self.viscous + p1 * self.a1 - p2 * self.a2 - load_n + stop) * self.inv_mass;
+        out[o + idx::P1] = bulk / vol1 * (q1 - v * self.a1);
+        out[o + idx::P2] = bulk / vol2 * (-q2 + v * self.a2);
         out[o + idx::SPOOL] = vv;
         out[o + idx::SPOOL_VELOCITY] =
-            -self.omega_sq * xv - self.two_zeta_omega * vv + self.loop_gain * (command_m - y);
+            xv * -self.omega_sq - vv * self.two_zeta_omega + (command_m - y) * self.loop_gain;
     }
 
     /// Time derivative of the whole state, given each actuator's commanded
     /// extension (desired extension plus its correction, m).
-    #[inline]
-    pub fn derivative(&self, s: &StateVector, commands_m: [f64; 2]) -> StateVector {
-        let forces = self.sensor_forces(s);
-        let mut out = StateVector::zeros();
-        self.actuator_derivative(s, idx::actuator(0), forces.f1_n, commands_m[0], &mut out);
-        self.actuator_derivative(s, idx::actuator(1), forces.f2_n, commands_m[1], &mut out);
+    #[inline(always)]
+    pub fn derivative<L: Lane>(&self, s: &LaneState<L>, commands_m: [L; 2]) -> LaneState<L> {
+        let [f1, f2] = self.lane_forces(s);
+        let mut out = [L::splat(0.0); STATE_DIM];
+        self.actuator_derivative(s, idx::actuator(0), f1, commands_m[0], &mut out);
+        self.actuator_derivative(s, idx::actuator(1), f2, commands_m[1], &mut out);
         out[idx::OBJECT_POSITION] = s[idx::OBJECT_VELOCITY];
-        out[idx::OBJECT_VELOCITY] = self.inv_object_mass * (forces.f1_n - forces.f2_n);
+        out[idx::OBJECT_VELOCITY] = (f1 - f2) * self.inv_object_mass;
         out
     }
 }

@@ -1,0 +1,419 @@
+//! Lane types: the plant and the RLNN are written once over [`Lane`], and run
+//! over `f64` (one trial) or [`Lanes<N>`] (N trials side by side, one per lane).
+//!
+//! Every operation of [`Lanes<N>`] is the `f64` operation applied lane by lane
+//! (IEEE `+ - * /` and `sqrt` are exactly rounded, and nothing is fused), so a
+//! lane computes the very bits the scalar path computes; the compiler turns the
+//! per-lane loops into vector instructions. Branches become [`Lane::select`]s;
+//! `exp` stays the scalar library function per lane, for the same bits.
+
+use std::fmt::Debug;
+use std::ops::{Add, AddAssign, BitAnd, BitOr, Div, Mul, Neg, Not, Sub};
+
+/// A per-lane truth value: `bool` for `f64`, [`LaneMask<N>`] for [`Lanes<N>`].
+pub trait Mask:
+    Copy + Debug + BitAnd<Output = Self> + BitOr<Output = Self> + Not<Output = Self>
+{
+    /// Whether any lane is true.
+    fn any(self) -> bool;
+    /// Lane `i` (0 for a scalar).
+    fn lane(self, i: usize) -> bool;
+    /// The same truth value in every lane.
+    fn splat(value: bool) -> Self;
+}
+
+/// One value per trial, with the arithmetic of `f64` in every lane.
+pub trait Lane:
+    Copy
+    + Debug
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Div<Output = Self>
+    + Neg<Output = Self>
+    + AddAssign
+    + Add<f64, Output = Self>
+    + Sub<f64, Output = Self>
+    + Mul<f64, Output = Self>
+    + Div<f64, Output = Self>
+{
+    /// The matching per-lane truth value.
+    type Mask: Mask;
+    /// Number of lanes.
+    const WIDTH: usize;
+    /// The same value in every lane.
+    fn splat(value: f64) -> Self;
+    /// Lane `i`.
+    fn lane(self, i: usize) -> f64;
+    /// Sets lane `i`.
+    fn set_lane(&mut self, i: usize, value: f64);
+    /// `f64::sqrt` per lane.
+    fn sqrt(self) -> Self;
+    /// `f64::abs` per lane.
+    fn abs(self) -> Self;
+    /// `f64::copysign` per lane.
+    fn copysign(self, sign: Self) -> Self;
+    /// `f64::max` per lane.
+    fn max(self, other: Self) -> Self;
+    /// `f64::min` per lane.
+    fn min(self, other: Self) -> Self;
+    /// `f64::exp` per lane (the scalar library function, lane by lane).
+    fn exp(self) -> Self;
+    /// `self < other` per lane.
+    fn lt(self, other: Self) -> Self::Mask;
+    /// `self > other` per lane.
+    fn gt(self, other: Self) -> Self::Mask;
+    /// `self >= other` per lane.
+    fn ge(self, other: Self) -> Self::Mask;
+    /// `self != other` per lane.
+    fn ne(self, other: Self) -> Self::Mask;
+    /// `f64::is_finite` per lane.
+    fn is_finite(self) -> Self::Mask;
+    /// `yes` where `mask` holds, `no` elsewhere.
+    fn select(mask: Self::Mask, yes: Self, no: Self) -> Self;
+}
+
+impl Mask for bool {
+    #[inline(always)]
+    fn any(self) -> bool {
+        self
+    }
+    #[inline(always)]
+    fn lane(self, _: usize) -> bool {
+        self
+    }
+    #[inline(always)]
+    fn splat(value: bool) -> Self {
+        value
+    }
+}
+
+impl Lane for f64 {
+    type Mask = bool;
+    const WIDTH: usize = 1;
+    #[inline(always)]
+    fn splat(value: f64) -> Self {
+        value
+    }
+    #[inline(always)]
+    fn lane(self, _: usize) -> f64 {
+        self
+    }
+    #[inline(always)]
+    fn set_lane(&mut self, _: usize, value: f64) {
+        *self = value;
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        f64::sqrt(self)
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        f64::abs(self)
+    }
+    #[inline(always)]
+    fn copysign(self, sign: Self) -> Self {
+        f64::copysign(self, sign)
+    }
+    #[inline(always)]
+    fn max(self, other: Self) -> Self {
+        f64::max(self, other)
+    }
+    #[inline(always)]
+    fn min(self, other: Self) -> Self {
+        f64::min(self, other)
+    }
+    #[inline(always)]
+    fn exp(self) -> Self {
+        f64::exp(self)
+    }
+    #[inline(always)]
+    fn lt(self, other: Self) -> bool {
+        self < other
+    }
+    #[inline(always)]
+    fn gt(self, other: Self) -> bool {
+        self > other
+    }
+    #[inline(always)]
+    fn ge(self, other: Self) -> bool {
+        self >= other
+    }
+    #[inline(always)]
+    fn ne(self, other: Self) -> bool {
+        self != other
+    }
+    #[inline(always)]
+    fn is_finite(self) -> bool {
+        f64::is_finite(self)
+    }
+    #[inline(always)]
+    fn select(mask: bool, yes: Self, no: Self) -> Self {
+        if mask {
+            yes
+        } else {
+            no
+        }
+    }
+}
+
+/// `N` trials' values side by side.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(C, align(64))]
+pub struct Lanes<const N: usize>(pub [f64; N]);
+
+/// `N` per-lane truth values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LaneMask<const N: usize>(pub [bool; N]);
+
+impl<const N: usize> Mask for LaneMask<N> {
+    #[inline(always)]
+    fn any(self) -> bool {
+        self.0.iter().any(|&b| b)
+    }
+    #[inline(always)]
+    fn lane(self, i: usize) -> bool {
+        self.0[i]
+    }
+    #[inline(always)]
+    fn splat(value: bool) -> Self {
+        LaneMask([value; N])
+    }
+}
+
+macro_rules! mask_op {
+    ($trait:ident, $method:ident, $op:tt) => {
+        #[allow(clippy::assign_op_pattern)]
+        impl<const N: usize> $trait for LaneMask<N> {
+            type Output = Self;
+            #[inline(always)]
+            fn $method(self, other: Self) -> Self {
+                let mut out = self.0;
+                for (o, b) in out.iter_mut().zip(other.0) {
+                    *o = *o $op b;
+                }
+                LaneMask(out)
+            }
+        }
+    };
+}
+mask_op!(BitAnd, bitand, &);
+mask_op!(BitOr, bitor, |);
+
+impl<const N: usize> Not for LaneMask<N> {
+    type Output = Self;
+    #[inline(always)]
+    fn not(self) -> Self {
+        let mut out = self.0;
+        for o in &mut out {
+            *o = !*o;
+        }
+        LaneMask(out)
+    }
+}
+
+macro_rules! lane_op {
+    ($trait:ident, $method:ident, $op:tt) => {
+        impl<const N: usize> $trait for Lanes<N> {
+            type Output = Self;
+            #[inline(always)]
+            fn $method(self, other: Self) -> Self {
+                self.zip(other, |a, b| a $op b)
+            }
+        }
+        impl<const N: usize> $trait<f64> for Lanes<N> {
+            type Output = Self;
+            #[inline(always)]
+            fn $method(self, other: f64) -> Self {
+                self.map(|a| a $op other)
+            }
+        }
+    };
+}
+lane_op!(Add, add, +);
+lane_op!(Sub, sub, -);
+lane_op!(Mul, mul, *);
+lane_op!(Div, div, /);
+
+impl<const N: usize> Neg for Lanes<N> {
+    type Output = Self;
+    #[inline(always)]
+    fn neg(self) -> Self {
+        self.map(|v| -v)
+    }
+}
+
+impl<const N: usize> AddAssign for Lanes<N> {
+    #[inline(always)]
+    fn add_assign(&mut self, other: Self) {
+        *self = *self + other;
+    }
+}
+
+impl<const N: usize> Lanes<N> {
+    #[inline(always)]
+    fn map(self, f: impl Fn(f64) -> f64) -> Self {
+        let mut out = self.0;
+        for o in &mut out {
+            *o = f(*o);
+        }
+        Lanes(out)
+    }
+    #[inline(always)]
+    fn zip(self, other: Self, f: impl Fn(f64, f64) -> f64) -> Self {
+        let mut out = self.0;
+        for (o, b) in out.iter_mut().zip(other.0) {
+            *o = f(*o, b);
+        }
+        Lanes(out)
+    }
+    #[inline(always)]
+    fn test(self, other: Self, f: impl Fn(f64, f64) -> bool) -> LaneMask<N> {
+        let mut out = [false; N];
+        for ((o, a), b) in out.iter_mut().zip(self.0).zip(other.0) {
+            *o = f(a, b);
+        }
+        LaneMask(out)
+    }
+}
+
+impl<const N: usize> Lane for Lanes<N> {
+    type Mask = LaneMask<N>;
+    const WIDTH: usize = N;
+    #[inline(always)]
+    fn splat(value: f64) -> Self {
+        Lanes([value; N])
+    }
+    #[inline(always)]
+    fn lane(self, i: usize) -> f64 {
+        self.0[i]
+    }
+    #[inline(always)]
+    fn set_lane(&mut self, i: usize, value: f64) {
+        self.0[i] = value;
+    }
+    #[inline(always)]
+    fn sqrt(self) -> Self {
+        self.map(f64::sqrt)
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        self.map(f64::abs)
+    }
+    #[inline(always)]
+    fn copysign(self, sign: Self) -> Self {
+        self.zip(sign, f64::copysign)
+    }
+    #[inline(always)]
+    fn max(self, other: Self) -> Self {
+        self.zip(other, f64::max)
+    }
+    #[inline(always)]
+    fn min(self, other: Self) -> Self {
+        self.zip(other, f64::min)
+    }
+    #[inline(always)]
+    fn exp(self) -> Self {
+        self.map(f64::exp)
+    }
+    #[inline(always)]
+    fn lt(self, other: Self) -> LaneMask<N> {
+        self.test(other, |a, b| a < b)
+    }
+    #[inline(always)]
+    fn gt(self, other: Self) -> LaneMask<N> {
+        self.test(other, |a, b| a > b)
+    }
+    #[inline(always)]
+    fn ge(self, other: Self) -> LaneMask<N> {
+        self.test(other, |a, b| a >= b)
+    }
+    #[inline(always)]
+    fn ne(self, other: Self) -> LaneMask<N> {
+        self.test(other, |a, b| a != b)
+    }
+    #[inline(always)]
+    fn is_finite(self) -> LaneMask<N> {
+        self.test(self, |a, _| a.is_finite())
+    }
+    #[inline(always)]
+    fn select(mask: LaneMask<N>, yes: Self, no: Self) -> Self {
+        let mut out = no.0;
+        for ((o, m), y) in out.iter_mut().zip(mask.0).zip(yes.0) {
+            if m {
+                *o = y;
+            }
+        }
+        Lanes(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Values that exercise signs, zeros, infinities and NaN.
+    const SAMPLES: [f64; 8] = [
+        0.0,
+        -0.0,
+        1.5,
+        -2.25,
+        1e300,
+        -1e-310,
+        f64::INFINITY,
+        f64::NAN,
+    ];
+
+    /// The bits of `v`, with every NaN the same (payloads are not compared).
+    fn bits(v: f64) -> u64 {
+        if v.is_nan() {
+            f64::NAN.to_bits()
+        } else {
+            v.to_bits()
+        }
+    }
+
+    #[test]
+    fn every_lane_is_the_scalar_operation() {
+        let a = Lanes(SAMPLES);
+        let mut rotated = SAMPLES;
+        rotated.rotate_left(3);
+        let b = Lanes(rotated);
+        let m = a.lt(b);
+        for i in 0..8 {
+            let (x, y) = (SAMPLES[i], rotated[i]);
+            let pairs = [
+                ((a + b).0[i], x + y),
+                ((a - b).0[i], x - y),
+                ((a * b).0[i], x * y),
+                ((a / b).0[i], x / y),
+                ((a * 3.0).0[i], x * 3.0),
+                ((-a).0[i], -x),
+                (a.sqrt().0[i], x.sqrt()),
+                (a.abs().0[i], x.abs()),
+                (a.copysign(b).0[i], x.copysign(y)),
+                (a.max(b).0[i], x.max(y)),
+                (a.min(b).0[i], x.min(y)),
+                (a.exp().0[i], x.exp()),
+                (Lanes::select(m, a, b).0[i], if x < y { x } else { y }),
+            ];
+            for (k, (lane, scalar)) in pairs.into_iter().enumerate() {
+                assert_eq!(bits(lane), bits(scalar), "op {k}, lane {i}: {x} {y}");
+            }
+            assert_eq!(a.gt(b).lane(i), x > y);
+            assert_eq!(a.ge(b).lane(i), x >= y);
+            assert_eq!(a.ne(b).lane(i), x != y);
+            assert_eq!(a.is_finite().lane(i), x.is_finite());
+        }
+    }
+
+    #[test]
+    fn masks_combine_per_lane() {
+        let t = LaneMask([true, false, true, false]);
+        let u = LaneMask([true, true, false, false]);
+        assert_eq!(t & u, LaneMask([true, false, false, false]));
+        assert_eq!(t | u, LaneMask([true, true, true, false]));
+        assert_eq!(!t, LaneMask([false, true, false, true]));
+        assert!(t.any() && !(t & !t).any());
+    }
+}
