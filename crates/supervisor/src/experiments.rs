@@ -2,6 +2,7 @@
 //! hidden-size sweep, run in parallel over seeds (rayon). Results come back in
 //! seed order, so the numbers do not depend on the thread count.
 
+use crate::batch::{run_batched, LANES};
 use crate::trial::{run_trial, TrialSummary};
 use hmc_agent::Mode;
 use hmc_config::{Config, TrialConfig};
@@ -43,19 +44,27 @@ pub fn run_trials(
 }
 
 /// [`run_trials`] for any set of seeds (e.g. those a killed study had not
-/// finished); outcomes in the order of `seeds`.
+/// finished); outcomes in the order of `seeds`. The trials run
+/// [`LANES`](crate::batch::LANES) at a time in SIMD lanes, with the outcomes of
+/// [`trial_outcome`] bit for bit.
 pub fn run_seeds(
     config: &Config,
     seeds: &[u64],
     on_done: &(dyn Fn(&TrialOutcome) + Sync),
 ) -> Vec<TrialOutcome> {
     seeds
-        .par_iter()
-        .copied()
-        .map(|seed| {
-            let outcome = trial_outcome(config, seed);
-            on_done(&outcome);
-            outcome
+        .par_chunks(LANES)
+        .flat_map_iter(|chunk| {
+            let outcomes: Vec<TrialOutcome> = run_batched(config, chunk)
+                .into_iter()
+                .zip(chunk)
+                .map(|(result, &seed)| TrialOutcome {
+                    seed,
+                    result: result.map_err(|e| e.to_string()),
+                })
+                .collect();
+            outcomes.iter().for_each(on_done);
+            outcomes
         })
         .collect()
 }

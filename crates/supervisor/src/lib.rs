@@ -2,6 +2,7 @@
 //! agents, the metrics the paper reports, and its statistical experiments.
 //! No I/O: the `hmc` binary writes files and talks to the other processes.
 
+pub mod batch;
 pub mod experiments;
 pub mod metrics;
 pub mod paper;

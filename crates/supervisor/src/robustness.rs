@@ -19,6 +19,7 @@
 //! What "stable" means is fixed in advance, in [`RobustnessPlan::stable_ratio`]
 //! and the docs of [`GridCell::stable`] and [`ChangeResult::stable`].
 
+use crate::batch::{run_batched, LANES};
 use crate::experiments::{baseline, learning_throughout, Distribution};
 use crate::metrics::{MetricsAccumulator, WindowMetrics};
 use crate::trial::{run_trial, TickRecord, TrialSummary};
@@ -423,13 +424,39 @@ pub fn in_process(
     run_trial(config, on_tick).map_err(|e| e.to_string())
 }
 
-/// The objects of other characteristics.
+/// The objects of other characteristics, every trial in process (the
+/// learning trials of a cell [`LANES`] at a time in SIMD lanes).
 pub fn run_grid(
     config: &Config,
     plan: &RobustnessPlan,
     on_trial: &(dyn Fn() + Sync),
 ) -> Result<Vec<GridCell>, RobustnessError> {
-    run_grid_with(config, plan, on_trial, &in_process)
+    grid(config, plan, |configs| {
+        // Per cell: its baseline alone, then its seeds in batches.
+        let work: Vec<(usize, Option<Vec<u64>>)> = (0..configs.len())
+            .flat_map(|case| {
+                let seeds: Vec<u64> = (0..plan.trials).collect();
+                let batches: Vec<_> = seeds
+                    .chunks(LANES)
+                    .map(|c| (case, Some(c.to_vec())))
+                    .collect();
+                std::iter::once((case, None)).chain(batches)
+            })
+            .collect();
+        work.into_par_iter()
+            .flat_map_iter(|(case, seeds)| {
+                let results: Vec<Result<TrialSummary, String>> = match seeds {
+                    None => vec![in_process(&configs[case][0], &mut |_| {})],
+                    Some(seeds) => run_batched(&configs[case][1], &seeds)
+                        .into_iter()
+                        .map(|r| r.map_err(|e| e.to_string()))
+                        .collect(),
+                };
+                results.iter().for_each(|_| on_trial());
+                results
+            })
+            .collect()
+    })
 }
 
 /// [`run_grid`] with every trial run by `trial`.
@@ -438,6 +465,25 @@ pub fn run_grid_with(
     plan: &RobustnessPlan,
     on_trial: &(dyn Fn() + Sync),
     trial: &TrialFn,
+) -> Result<Vec<GridCell>, RobustnessError> {
+    grid(config, plan, |configs| {
+        jobs(configs.len(), plan.trials)
+            .into_par_iter()
+            .map(|job| {
+                let result = trial(&seeded(configs, job), &mut |_| {});
+                on_trial();
+                result
+            })
+            .collect()
+    })
+}
+
+/// The grid study, with `run` giving the results of every cell's
+/// configurations (baseline and learning) in the order of [`jobs`].
+fn grid(
+    config: &Config,
+    plan: &RobustnessPlan,
+    run: impl FnOnce(&[[Config; 2]]) -> Vec<Result<TrialSummary, String>>,
 ) -> Result<Vec<GridCell>, RobustnessError> {
     plan.check(config)?;
     let cells = plan.grid_factors();
@@ -456,14 +502,7 @@ pub fn run_grid_with(
             })
         })
         .collect::<Result<Vec<_>, _>>()?;
-    let results: Vec<Result<TrialSummary, String>> = jobs(cells.len(), plan.trials)
-        .into_par_iter()
-        .map(|job| {
-            let result = trial(&seeded(&configs, job), &mut |_| {});
-            on_trial();
-            result
-        })
-        .collect();
+    let results = run(&configs);
     let per_case = plan.trials as usize + 1;
     Ok(cells
         .iter()

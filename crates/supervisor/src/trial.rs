@@ -59,13 +59,21 @@ impl TrialRecorder {
     /// Adds one tick.
     pub fn record(&mut self, record: &TickRecord) {
         let o = &record.observation;
+        let clipped = record.agents.iter().map(|a| u64::from(a.clipped)).sum();
+        self.add(
+            o.tick,
+            [o.forces.f1_n, o.forces.f2_n],
+            o.position_error_m(),
+            clipped,
+        );
+    }
+
+    /// Adds one tick given its forces `[F1, F2]` (N), its position error (m)
+    /// and how many of the two corrections were cut to the envelope.
+    pub fn add(&mut self, tick: u64, forces_n: [f64; 2], position_error_m: f64, clipped: u64) {
         self.metrics
-            .add(o.tick, o.forces.f1_n, o.forces.f2_n, o.position_error_m());
-        self.envelope_hits += record
-            .agents
-            .iter()
-            .map(|a| u64::from(a.clipped))
-            .sum::<u64>();
+            .add(tick, forces_n[0], forces_n[1], position_error_m);
+        self.envelope_hits += clipped;
     }
 
     /// The summary, given the plant's end-stop count.

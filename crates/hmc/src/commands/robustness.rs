@@ -8,7 +8,7 @@ use hmc::files::{write_csv, write_json};
 use hmc_protocol::AgentStart;
 use hmc_supervisor::experiments::Distribution;
 use hmc_supervisor::robustness::{
-    in_process, run_changes_with, run_grid_with, ChangeResult, GridCell, RobustnessPlan,
+    in_process, run_changes_with, run_grid, run_grid_with, ChangeResult, GridCell, RobustnessPlan,
     RobustnessReport, TrialFn, WindowFigures,
 };
 use serde::Serialize;
@@ -100,7 +100,10 @@ pub fn run(args: &RobustnessArgs) -> anyhow::Result<()> {
         Some(_) => &across_processes,
         None => &in_process,
     };
-    let grid = run_grid_with(&config, &plan, &|| bar.inc(1), trial)?;
+    let grid = match runner.is_some() {
+        true => run_grid_with(&config, &plan, &|| bar.inc(1), trial)?,
+        false => run_grid(&config, &plan, &|| bar.inc(1))?,
+    };
     bar.finish_and_clear();
     let bar = progress_bar(plan.change_trials(), "sudden changes");
     let changes = run_changes_with(&config, &plan, &|| bar.inc(1), trial)?;

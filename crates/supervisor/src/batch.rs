@@ -1,0 +1,154 @@
+//! Trials run side by side, one per SIMD lane: the trial loop of
+//! [`run_trial`](crate::run_trial) over [`Plant<Lanes<N>>`] and
+//! [`AgentLanes<N>`], for studies of many seeds of one configuration. Every
+//! lane computes the bits its one-trial run computes; a lane whose plant
+//! leaves its physical range stops there with the same error and does not
+//! disturb the others.
+//!
+//! Width: [`LANES`] = 8 trials, one AVX-512 register of `f64`. The same code is
+//! compiled three times, for AVX-512, for AVX2 and for the baseline of the
+//! target (SSE2 on x86-64, whatever the target has elsewhere), and the widest
+//! the CPU has is chosen at run time.
+
+use crate::trial::{TrialRecorder, TrialSummary, AGENT_IDS};
+use hmc_agent::{Agent, AgentLanes};
+use hmc_config::Config;
+use hmc_lanes::{Lane, Lanes, Mask};
+use hmc_plant::model::idx;
+use hmc_plant::{Plant, PlantError};
+
+/// Trials per batch.
+pub const LANES: usize = 8;
+
+/// The result of each seed's trial of `config` (its phases as given), in the
+/// order of `seeds`: what [`run_trial`](crate::run_trial) gives for each,
+/// computed [`LANES`] at a time.
+pub fn run_batched(config: &Config, seeds: &[u64]) -> Vec<Result<TrialSummary, PlantError>> {
+    seeds
+        .chunks(LANES)
+        .flat_map(|chunk| {
+            // A short last chunk is padded with copies of its last seed.
+            let lanes: [u64; LANES] = std::array::from_fn(|i| chunk[i.min(chunk.len() - 1)]);
+            let mut results = Vec::from(dispatch(config, lanes));
+            results.truncate(chunk.len());
+            results
+        })
+        .collect()
+}
+
+/// The vector units the batched trials are compiled for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SimdUnit {
+    /// AVX-512F: one 8-lane register per value.
+    Avx512,
+    /// AVX2: two 4-lane registers per value.
+    Avx2,
+    /// The target's baseline (SSE2 on x86-64): four 2-lane registers per value.
+    Baseline,
+}
+
+impl SimdUnit {
+    /// The widest unit this CPU has.
+    pub fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                return Self::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                return Self::Avx2;
+            }
+        }
+        Self::Baseline
+    }
+
+    /// Its name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Avx512 => "AVX-512",
+            Self::Avx2 => "AVX2",
+            Self::Baseline => "baseline SIMD",
+        }
+    }
+}
+
+/// [`run_lanes`] compiled for the widest vector unit the CPU has.
+fn dispatch(config: &Config, seeds: [u64; LANES]) -> [Result<TrialSummary, PlantError>; LANES] {
+    match SimdUnit::detect() {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the CPU has AVX-512F (detected).
+        SimdUnit::Avx512 => unsafe { run_lanes_avx512(config, seeds) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the CPU has AVX2 (detected).
+        SimdUnit::Avx2 => unsafe { run_lanes_avx2(config, seeds) },
+        _ => run_lanes(config, seeds),
+    }
+}
+
+/// [`run_lanes`] with AVX-512F instructions.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn run_lanes_avx512(
+    config: &Config,
+    seeds: [u64; LANES],
+) -> [Result<TrialSummary, PlantError>; LANES] {
+    run_lanes(config, seeds)
+}
+
+/// [`run_lanes`] with AVX2 instructions.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn run_lanes_avx2(
+    config: &Config,
+    seeds: [u64; LANES],
+) -> [Result<TrialSummary, PlantError>; LANES] {
+    run_lanes(config, seeds)
+}
+
+/// The trials of `seeds` side by side: the loop of
+/// [`run_trial_with_agents`](crate::run_trial_with_agents) with fresh agents.
+#[inline(always)]
+fn run_lanes<const N: usize>(
+    config: &Config,
+    seeds: [u64; N],
+) -> [Result<TrialSummary, PlantError>; N] {
+    let mut plant = match Plant::<Lanes<N>>::lanes(&config.plant, config.trajectory.clone()) {
+        Ok(plant) => plant,
+        Err(e) => return std::array::from_fn(|_| Err(e.clone())),
+    };
+    let mut agents = AGENT_IDS
+        .map(|id| AgentLanes::of(seeds.map(|seed| Agent::for_trial(&config.agent, seed, id))));
+    let mut recorders = seeds.map(|seed| TrialRecorder::new(config, seed));
+    let mut stopped: [Option<PlantError>; N] = std::array::from_fn(|_| None);
+    let rate = config.plant.control_rate_hz;
+    let object_change = config.scheduled_object_change();
+    for tick in 0..config.trial.ticks(rate) {
+        if let Some(change) = object_change.as_ref().filter(|c| c.tick == tick) {
+            plant.set_object(&change.object);
+        }
+        let [f1, f2] = plant.lane_forces();
+        let desired_m = plant.desired_position_m();
+        let object_m = plant.lane_state()[idx::OBJECT_POSITION];
+        let mode = config.trial.mode_at_tick(plant.tick(), rate);
+        let outputs = [agents[0].step(f1, mode), agents[1].step(f2, mode)];
+        for (lane, recorder) in recorders.iter_mut().enumerate() {
+            if stopped[lane].is_none() {
+                let clipped = outputs.iter().map(|o| u64::from(o.clipped.lane(lane)));
+                recorder.add(
+                    plant.tick(),
+                    [f1.lane(lane), f2.lane(lane)],
+                    desired_m - object_m.lane(lane),
+                    clipped.sum(),
+                );
+            }
+        }
+        plant.advance_tick([outputs[0].dx_mm, outputs[1].dx_mm], &mut stopped);
+        if stopped.iter().all(Option::is_some) {
+            break;
+        }
+    }
+    std::array::from_fn(|lane| match stopped[lane].take() {
+        Some(e) => Err(e),
+        None => Ok(recorders[lane].finish(plant.lane_end_stop_steps(lane))),
+    })
+}
