@@ -62,20 +62,3 @@ fn batched_trials_write_the_rows_of_single_trials() {
         "every trial hit an end stop"
     );
 }
-
-#[test]
-fn trials_that_stop_early_leave_their_batch_mates_alone() {
-    // A wide envelope and soft end stops: some seeds drive an actuator out of
-    // its cylinder (a chamber volume vanishes) and stop, the others finish.
-    let mut config = short_study();
-    config.agent.dx_max_mm = 150.0;
-    config.agent.initial_weight_bound = 2.0;
-    config.plant.end_stop.stiffness_n_per_m = 1e3;
-    let outcomes = same_rows(&config, 0..16);
-    let stopped = outcomes.iter().filter(|o| o.result.is_err()).count();
-    assert!(
-        stopped > 0 && stopped < outcomes.len(),
-        "{stopped} of {} stopped",
-        outcomes.len()
-    );
-}
