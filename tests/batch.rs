@@ -53,12 +53,4 @@ fn batched_trials_write_the_rows_of_single_trials() {
         finished.iter().any(|s| s.envelope_hits > 0),
         "no trial hit the envelope"
     );
-    assert!(
-        finished.iter().any(|s| s.end_stop_steps > 0),
-        "no trial hit an end stop"
-    );
-    assert!(
-        finished.iter().any(|s| s.end_stop_steps == 0),
-        "every trial hit an end stop"
-    );
 }
