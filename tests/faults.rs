@@ -151,13 +151,27 @@ fn a_frozen_agent_in_real_time_falls_back_to_dx_zero_and_is_reported() {
     let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
     let column = |name: &str| header.iter().position(|c| *c == name).unwrap();
     let (dx2, held2) = (column("dx2_mm"), column("held2"));
-    let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|l| l.split(',').collect()).collect();
-    let held: Vec<usize> = (0..rows.len()).filter(|&k| rows[k][held2] == "true").collect();
+    let rows: Vec<Vec<&str>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    let held: Vec<usize> = (0..rows.len())
+        .filter(|&k| rows[k][held2] == "true")
+        .collect();
     for &k in &held {
         assert_eq!(rows[k][dx2].parse::<f64>().unwrap(), 0.0, "tick {k}");
     }
-    assert_eq!(held.len() as u64, missed, "held ticks in ticks.csv vs realtime.json");
-    assert_eq!(held.first().copied(), Some(first as usize), "first held tick");
+    assert_eq!(
+        held.len() as u64,
+        missed,
+        "held ticks in ticks.csv vs realtime.json"
+    );
+    assert_eq!(
+        held.first().copied(),
+        Some(first as usize),
+        "first held tick"
+    );
     assert!(
         says.contains(&format!("agent 2 silent since tick {first} ")),
         "the supervisor's log names another first tick than realtime.json ({first}): {says}"

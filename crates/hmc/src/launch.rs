@@ -168,22 +168,22 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
                 Some(address) => Some(spawn_viewer(&dir, zenoh, address)?),
                 None => None,
             };
-        let mut words = vec!["supervise".to_string()];
-        words.extend(zenoh.to_args());
-        if let Some(file) = &args.config_file {
-            words.push(format!("--config={}", file.display()));
-        }
-        words.extend(args.overrides.iter().map(|item| format!("--set={item}")));
-        words.extend(args.trial.to_args());
-        let supervisor = spawn(&dir, "hmc", "supervisor", &words)?;
-        if viewer.is_some() {
-            // The run's start command reaches the viewer only once the plant's
-            // gossip has led it to the supervisor; the supervisor sends it as soon
-            // as the agents (started next) are up.
-            std::thread::sleep(VIEWER_HEADSTART);
-        }
-        Ok((supervisor, viewer))
-    })?;
+            let mut words = vec!["supervise".to_string()];
+            words.extend(zenoh.to_args());
+            if let Some(file) = &args.config_file {
+                words.push(format!("--config={}", file.display()));
+            }
+            words.extend(args.overrides.iter().map(|item| format!("--set={item}")));
+            words.extend(args.trial.to_args());
+            let supervisor = spawn(&dir, "hmc", "supervisor", &words)?;
+            if viewer.is_some() {
+                // The run's start command reaches the viewer only once the plant's
+                // gossip has led it to the supervisor; the supervisor sends it as soon
+                // as the agents (started next) are up.
+                std::thread::sleep(VIEWER_HEADSTART);
+            }
+            Ok((supervisor, viewer))
+        })?;
     let mut processes = system.into_processes();
     processes.insert(SUPERVISOR, supervisor);
     processes.extend(viewer);

@@ -27,6 +27,6 @@ pub mod rt;
 pub mod run_args;
 pub mod shards;
 pub mod supervisor_node;
-pub mod wire;
 pub mod view;
+pub mod wire;
 pub mod workers;

@@ -89,7 +89,7 @@ struct Schedule {
 
 impl Schedule {
     fn phase(&self, state: &PlantState) -> PhaseSample {
-        let observation = state.observation();
+        let observation = crate::wire::observation(state);
         let mode = self
             .run
             .as_ref()
@@ -273,7 +273,7 @@ fn watch_plant(
     keys: &Keys,
     gone: Arc<AtomicBool>,
 ) -> anyhow::Result<zenoh::pubsub::Subscriber<()>> {
-    let key = keys.alive(Role::Plant);
+    let key = keys.alive_of(Role::Plant);
     let seen = AtomicBool::new(false);
     session
         .liveliness()
