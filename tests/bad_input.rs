@@ -6,9 +6,9 @@
 
 mod common;
 
-use common::{free_port, snoop_run_id, Children, AGENT, HMC, PLANT};
+use common::{agent_session, free_port, Children, AGENT, HMC, PLANT};
 use hmc_protocol::{
-    AgentId, Correction, ForceSample, Header, Keys, Members, Message, SessionId, PROTOCOL_VERSION,
+    AgentId, Correction, ForceSample, Header, Keys, Message, SessionId, PROTOCOL_VERSION,
 };
 use std::process::{Command as Process, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -101,27 +101,36 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
         namespace.as_str(),
     ];
     let spawn = |program: &str, head: &[&str], args: &[&str], out: Stdio| {
+        // Agents log at info: the rogue learns their sessions from "agent up".
+        let level = if program == AGENT { "info" } else { "warn" };
         Process::new(program)
             .args(head)
             .args(common)
             .args(args)
-            .env("RUST_LOG", "warn")
+            .env("RUST_LOG", level)
             .stdout(out)
             .stderr(Stdio::piped())
             .spawn()
             .unwrap()
     };
     let mut children = Children(vec![spawn(PLANT, &[], &["-l", &plant], Stdio::null())]);
+    let mut agents = Vec::new();
+    let mut logs = Vec::new();
     for id in ["--id=1", "--id=2"] {
-        children.0.push(spawn(
+        let mut agent = spawn(
             AGENT,
             &[],
             &[id, "-e", &plant, "-e", &supervisor],
             Stdio::null(),
-        ));
+        );
+        let (session, log) = agent_session(&mut agent);
+        agents.push(session);
+        logs.push(log);
+        children.0.push(agent);
     }
 
-    // The rogue: connects to the plant, learns the run id from the start command.
+    // The rogue: connects to the plant, learns the run id and the plant's
+    // session from its state messages, the agents' from their logs.
     let mut config = zenoh::Config::default();
     config.insert_json5("mode", "\"peer\"").unwrap();
     config
@@ -132,14 +141,15 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
         .insert_json5("scouting/multicast/enabled", "false")
         .unwrap();
     let session = zenoh::open(config).wait().unwrap();
-    let (_snoop, snoop) = snoop_run_id(&session, &keys);
     let current_tick = Arc::new(AtomicU64::new(0));
-    let seen = current_tick.clone();
+    let heard = Arc::new(std::sync::Mutex::new(None));
+    let (seen, plant_header) = (current_tick.clone(), heard.clone());
     let _state = session
         .declare_subscriber(keys.plant_state())
         .callback(move |sample| {
             if let Ok(state) = hmc_protocol::PlantState::decode(&sample.payload().to_bytes()) {
                 seen.store(state.header.tick, Ordering::SeqCst);
+                *plant_header.lock().unwrap() = Some(state.header);
             }
         })
         .wait()
@@ -166,8 +176,13 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
     let mut sent = 0u64;
     while children.0[3].try_wait().unwrap().is_none() {
         assert!(started.elapsed() < Duration::from_secs(60), "the run hangs");
-        let (id, tick) = (snoop.run_id(), current_tick.load(Ordering::SeqCst));
-        let Some(Members { plant, agents, .. }) = snoop.members() else {
+        let tick = current_tick.load(Ordering::SeqCst);
+        let Some(Header {
+            run_id: id,
+            sender: plant,
+            ..
+        }) = *heard.lock().unwrap()
+        else {
             std::thread::sleep(Duration::from_millis(1));
             continue;
         };

@@ -282,7 +282,8 @@ fn a_killed_monte_carlo_resumes_to_the_uninterrupted_result() {
         .output()
         .unwrap();
     assert!(!other.status.success());
-    assert!(String::from_utf8_lossy(&other.stderr).contains("another configuration"));
+    let refused = String::from_utf8_lossy(&other.stderr);
+    assert!(refused.contains("--hidden differs"), "{refused}");
     std::fs::remove_dir_all(killed).ok();
     std::fs::remove_dir_all(clean).ok();
 }

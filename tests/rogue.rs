@@ -7,12 +7,13 @@
 
 mod common;
 
-use common::{free_port, run_with_limit, scratch, wait_exit, Children, AGENT, HMC, PLANT};
+use common::{
+    agent_session, free_port, run_with_limit, scratch, wait_exit, Children, AGENT, HMC, PLANT,
+};
 use hmc_protocol::{Keys, PlantState, SessionId};
-use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{mpsc, Arc};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 
@@ -207,30 +208,6 @@ fn foreign_tokens_during_a_real_time_run_are_counted_and_the_run_completes() {
     }
 }
 
-/// The session an `hmc-agent` logs when it is up, read from its stderr.
-fn session_of(child: &mut Child) -> (SessionId, mpsc::Receiver<String>) {
-    let stderr = BufReader::new(child.stderr.take().unwrap());
-    let (tx, rx) = mpsc::channel();
-    std::thread::spawn(move || {
-        for line in stderr.lines().map_while(Result::ok) {
-            if tx.send(line).is_err() {
-                break;
-            }
-        }
-    });
-    let deadline = Instant::now() + Duration::from_secs(20);
-    loop {
-        let left = deadline.saturating_duration_since(Instant::now());
-        let line = rx
-            .recv_timeout(left)
-            .expect("the agent never said it is up");
-        if let Some(rest) = line.split("session=").nth(1) {
-            let id = rest.split_whitespace().next().unwrap();
-            return (id.parse().unwrap(), rx);
-        }
-    }
-}
-
 #[test]
 fn a_second_agent_1_stops_the_run_before_it_starts_naming_both_sessions() {
     let namespace = format!("hmc-duplicate-{}", std::process::id());
@@ -255,7 +232,7 @@ fn a_second_agent_1_stops_the_run_before_it_starts_naming_both_sessions() {
             &[id, "-l", listen, "-e", plant],
             Stdio::null(),
         );
-        let (session, log) = session_of(&mut agent);
+        let (session, log) = agent_session(&mut agent);
         sessions.push(session);
         logs.push(log);
         children.0.push(agent);

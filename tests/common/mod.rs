@@ -125,3 +125,31 @@ pub fn snoop_run_id(
         .unwrap();
     (subscriber, snoop)
 }
+
+/// The session an `hmc-agent` (logging at info) says it is up with, read from
+/// its stderr; the receiver keeps the rest of its log (and the pipe drained).
+pub fn agent_session(
+    child: &mut Child,
+) -> (hmc_protocol::SessionId, std::sync::mpsc::Receiver<String>) {
+    use std::io::{BufRead, BufReader};
+    let stderr = BufReader::new(child.stderr.take().unwrap());
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in stderr.lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let line = rx
+            .recv_timeout(left)
+            .expect("the agent never said it is up");
+        if let Some(rest) = line.split("session=").nth(1) {
+            let id = rest.split_whitespace().next().unwrap();
+            return (id.parse().unwrap(), rx);
+        }
+    }
+}
