@@ -134,13 +134,24 @@ fn run_with_rogue(clock: &str, duration: &str) -> (serde_json::Value, serde_json
         })
         .wait()
         .unwrap();
+    // The rogue declares its tokens only once it has its own link to the
+    // supervisor (it sees the supervisor's token), so that both hear them.
+    let linked = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let seen_supervisor = linked.clone();
+    let _supervisor_token = rogue
+        .liveliness()
+        .declare_subscriber(keys.alive_of(hmc_protocol::Role::Supervisor))
+        .history(true)
+        .callback(move |_| seen_supervisor.store(true, Ordering::SeqCst))
+        .wait()
+        .unwrap();
     let started = Instant::now();
     let mut rounds = 0u32;
     while children.0[3].try_wait().unwrap().is_none() {
         assert!(started.elapsed() < Duration::from_secs(90), "the run hangs");
         // Before the run is under way a second claimant would stop it (as it
         // should): the rogue waits for the ticks.
-        if tick.load(Ordering::SeqCst) < 20 {
+        if tick.load(Ordering::SeqCst) < 20 || !linked.load(Ordering::SeqCst) {
             std::thread::sleep(Duration::from_millis(5));
             continue;
         }
@@ -177,9 +188,9 @@ fn count(refusals: &serde_json::Value, process: &str, cause: &str) -> u64 {
 
 #[test]
 fn foreign_tokens_during_a_lockstep_run_change_nothing_and_are_counted() {
-    let (distributed, refusals) = run_with_rogue("lockstep", "20");
+    let (distributed, refusals) = run_with_rogue("lockstep", "60");
     let in_process = run_with_limit(
-        Command::new(HMC).args(["simulate", "--json", "--duration=20", "--learning=on"]),
+        Command::new(HMC).args(["simulate", "--json", "--duration=60", "--learning=on"]),
         Duration::from_secs(60),
     );
     let in_process: serde_json::Value = serde_json::from_slice(&in_process.stdout).unwrap();

@@ -220,6 +220,26 @@ pub fn subscribe_decoded<M: Message>(
         .map_err(|e| anyhow::anyhow!("cannot subscribe to {key}: {e}"))
 }
 
+/// Subscribes to `key` in the background and sends each sample to `tx`: as
+/// `input(message)` when it decodes as `M`, else as `malformed(cause, detail)`.
+pub fn forward<M: Message, I: Send + 'static>(
+    session: &Session,
+    key: String,
+    tx: &std::sync::mpsc::Sender<I>,
+    input: impl Fn(M) -> I + Send + Sync + 'static,
+    malformed: fn(String, String) -> I,
+) -> anyhow::Result<()> {
+    let tx = tx.clone();
+    let cause = format!("malformed {}", M::NAME);
+    subscribe_decoded(session, key, move |decoded: Result<M, _>| {
+        let event = match decoded {
+            Ok(message) => input(message),
+            Err(error) => malformed(cause.clone(), error.to_string()),
+        };
+        drop(tx.send(event));
+    })
+}
+
 /// Watches the liveliness tokens matching `key_expr` in the background (those
 /// alive already first, if `history`): each claim of a role goes to `deliver`
 /// with `true` when it appears and `false` when it goes, a foreign key with

@@ -105,22 +105,14 @@ struct SupervisorIo {
     command: Publisher<'static>,
 }
 
-/// Sends what arrives on `key` as decoded `M` (or its decoding error) to `tx`.
+/// Sends what arrives on `key` to `tx` (see [`net::forward`]).
 fn forward<M: hmc_protocol::Message>(
     session: &Session,
     key: String,
     tx: &Sender<SupervisorInput>,
     input: impl Fn(M) -> SupervisorInput + Send + Sync + 'static,
 ) -> anyhow::Result<()> {
-    let tx = tx.clone();
-    let cause = format!("malformed {}", M::NAME);
-    net::subscribe_decoded(session, key, move |decoded: Result<M, _>| {
-        let event = match decoded {
-            Ok(message) => input(message),
-            Err(error) => SupervisorInput::Malformed(cause.clone(), error.to_string()),
-        };
-        drop(tx.send(event));
-    })
+    net::forward(session, key, tx, input, SupervisorInput::Malformed)
 }
 
 fn declare(session: &Session, keys: &Keys) -> anyhow::Result<SupervisorIo> {
