@@ -744,22 +744,24 @@ fn an_agent_answers_only_the_plants_next_tick() {
     assert_eq!(agent.on_plant_left(PLANT), AgentEvent::Exit);
 }
 
+/// A supervisor of a 10-tick lockstep run that knows no other process yet.
+fn lone_supervisor(now: Instant) -> SupervisorRun {
+    let setup = SupervisorSetup {
+        session: SUPERVISOR,
+        run_id: RUN,
+        spec: spec(Clock::Lockstep),
+        ticks: 10,
+        wait: Duration::from_secs(1),
+        stall: Duration::from_secs(1),
+        start_every: Duration::from_millis(250),
+    };
+    SupervisorRun::new(setup, Membership::default(), now)
+}
+
 #[test]
 fn interrupting_the_supervisor_sends_a_stop_and_reports_the_ticks_recorded() {
     let now = Instant::now();
-    let mut sup = SupervisorRun::new(
-        SupervisorSetup {
-            session: SUPERVISOR,
-            run_id: RUN,
-            spec: spec(Clock::Lockstep),
-            ticks: 10,
-            wait: Duration::from_secs(1),
-            stall: Duration::from_secs(1),
-            start_every: Duration::from_millis(250),
-        },
-        Membership::default(),
-        now,
-    );
+    let mut sup = lone_supervisor(now);
     sup.interrupt("interrupted");
     let Some(SupervisorOutput::Send(Command {
         kind: CommandKind::Stop { reason },
@@ -779,19 +781,7 @@ fn interrupting_the_supervisor_sends_a_stop_and_reports_the_ticks_recorded() {
 #[test]
 fn waiting_for_members_too_long_names_the_missing() {
     let now = Instant::now();
-    let mut sup = SupervisorRun::new(
-        SupervisorSetup {
-            session: SUPERVISOR,
-            run_id: RUN,
-            spec: spec(Clock::Lockstep),
-            ticks: 10,
-            wait: Duration::from_secs(1),
-            stall: Duration::from_secs(1),
-            start_every: Duration::from_millis(250),
-        },
-        Membership::default(),
-        now,
-    );
+    let mut sup = lone_supervisor(now);
     sup.handle(
         SupervisorInput::Claim(Claim {
             role: Role::Plant,
