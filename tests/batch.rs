@@ -1,7 +1,7 @@
 //! The studies' batched trials (one trial per SIMD lane) write the trials.csv
 //! rows of the one-trial path, byte for byte.
 
-use hmc::rows::TrialRow;
+use hmc::output::rows::TrialRow;
 use hmc_config::Config;
 use hmc_supervisor::experiments::{learning_throughout, run_seeds, trial_outcome};
 use hmc_supervisor::TrialOutcome;

@@ -147,7 +147,7 @@ fn worker(name: &str, namespace: &str, port: u16, extra: &[&str]) -> Process {
         namespace,
     ]);
     args.extend(strings(extra));
-    let mut process = Process::start(name, &args, "warn,hmc::workers=debug");
+    let mut process = Process::start(name, &args, "warn,hmc::study::workers=debug");
     process.wait_for("worker ready", Duration::from_secs(10));
     process
 }
@@ -158,7 +158,7 @@ fn monte_carlo(name: &str, study: &[&str], out: &Path, extra: &[String]) -> Proc
     args.extend(strings(study));
     args.push(format!("--out={}", out.display()));
     args.extend(extra.iter().cloned());
-    Process::start(name, &args, "warn,hmc::workers=info")
+    Process::start(name, &args, "warn,hmc::study::workers=info")
 }
 
 /// The coordinator flags: connect to each worker, listen on loopback only.

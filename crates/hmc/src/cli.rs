@@ -171,7 +171,9 @@ pub fn exit_with(result: anyhow::Result<()>) -> std::process::ExitCode {
         // A failure after a stop signal (a child that stopped on it, say) is
         // the signal's doing.
         Err(error) => {
-            match crate::lifecycle::interrupt_of(&error).or_else(crate::lifecycle::interrupted) {
+            match crate::process::lifecycle::interrupt_of(&error)
+                .or_else(crate::process::lifecycle::interrupted)
+            {
                 Some(interrupt) => {
                     let what = format!("{error:#}");
                     if what == interrupt.to_string() {

@@ -1,32 +1,20 @@
-//! Shared pieces of the hmc binaries: command-line configuration arguments,
-//! logging, progress bars and crash-safe output files. The physics, the learner
-//! and the experiments live in the pure libraries; this crate wires them to the
-//! terminal, the file system and (for the distributed processes) Zenoh.
+//! The I/O side of hmc: the processes, the studies across them, the files they
+//! write and the tools around them. The physics, the learner, the experiments and
+//! the protocol live in the pure libraries; this crate wires them to the terminal,
+//! the file system and Zenoh.
+//!
+//! - [`node`]: the plant, agent and supervisor processes and their Zenoh wiring.
+//! - [`process`]: how a process starts its children, stops on a signal, runs real-time.
+//! - [`study`]: experiments that span processes or hosts (distributed trials,
+//!   workers, shards) and what makes them resumable (journal, checkpoints).
+//! - [`output`]: crash-safe files, CSV rows and the figures.
+//! - [`tools`]: launch, inspection, router, Foxglove view, network benchmark.
+//! - [`cli`], [`run_args`]: the flags and terminal output every binary shares.
 
-pub mod agent_node;
-pub mod checkpoints;
-pub mod children;
 pub mod cli;
-pub mod distributed;
-pub mod figures;
-pub mod files;
-pub mod inspect;
-pub mod journal;
-pub mod latency;
-pub mod launch;
-pub mod lifecycle;
-pub mod net;
-pub mod outdir;
-pub mod paper_figures;
-pub mod plant_node;
-pub mod recording;
-pub mod rejects;
-pub mod router;
-pub mod rows;
-pub mod rt;
+pub mod node;
+pub mod output;
+pub mod process;
 pub mod run_args;
-pub mod shards;
-pub mod supervisor_node;
-pub mod view;
-pub mod wire;
-pub mod workers;
+pub mod study;
+pub mod tools;

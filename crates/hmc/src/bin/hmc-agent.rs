@@ -8,14 +8,14 @@ use clap::Parser;
 #[command(name = "hmc-agent", version, about)]
 struct Cli {
     #[command(flatten, next_help_heading = "Real time")]
-    rt: hmc::rt::RtArgs,
+    rt: hmc::process::rt::RtArgs,
     #[command(flatten)]
-    agent: hmc::agent_node::AgentArgs,
+    agent: hmc::node::agent::AgentArgs,
 }
 
 fn main() -> std::process::ExitCode {
     hmc::cli::init_logging();
     let cli = Cli::parse();
     cli.rt.apply();
-    hmc::cli::exit_with(hmc::agent_node::run(&cli.agent))
+    hmc::cli::exit_with(hmc::node::agent::run(&cli.agent))
 }

@@ -9,14 +9,14 @@ use clap::Parser;
 #[command(name = "hmc-plant", version, about)]
 struct Cli {
     #[command(flatten, next_help_heading = "Real time")]
-    rt: hmc::rt::RtArgs,
+    rt: hmc::process::rt::RtArgs,
     #[command(flatten)]
-    plant: hmc::plant_node::PlantArgs,
+    plant: hmc::node::plant::PlantArgs,
 }
 
 fn main() -> std::process::ExitCode {
     hmc::cli::init_logging();
     let cli = Cli::parse();
     cli.rt.apply();
-    hmc::cli::exit_with(hmc::plant_node::run(&cli.plant))
+    hmc::cli::exit_with(hmc::node::plant::run(&cli.plant))
 }

@@ -3,10 +3,10 @@
 use anyhow::Context;
 use clap::{Args, Subcommand};
 use hmc::cli::{progress_bar, ConfigArgs};
-use hmc::distributed::DistributedRunner;
-use hmc::files::{write_csv, write_json};
-use hmc::journal::TrialJournal;
-use hmc::rows::{SweepRow, TrialRow};
+use hmc::output::files::{write_csv, write_json};
+use hmc::output::rows::{SweepRow, TrialRow};
+use hmc::study::distributed::DistributedRunner;
+use hmc::study::journal::TrialJournal;
 use hmc_config::Config;
 use hmc_protocol::AgentStart;
 use hmc_supervisor::experiments;
@@ -59,12 +59,12 @@ pub struct MonteCarloArgs {
     /// Run only the K-th of N slices of the seeds (1 <= K <= N), e.g. as a Slurm
     /// array job; `hmc experiment merge` joins the slices' directories.
     #[arg(long, value_name = "K/N", conflicts_with = "workers")]
-    pub shard: Option<hmc::shards::Shard>,
+    pub shard: Option<hmc::study::shards::Shard>,
     #[command(flatten)]
     pub config: ConfigArgs,
     /// Running the trials on `hmc worker` processes (docs/workers.md).
     #[command(flatten, next_help_heading = "Workers (--workers)")]
-    pub workers: hmc::workers::CoordinatorArgs,
+    pub workers: hmc::study::workers::CoordinatorArgs,
 }
 
 /// Arguments of `hmc experiment sweep`.
@@ -115,7 +115,7 @@ fn study(
     config: &Config,
     range: std::ops::Range<u64>,
     label: &str,
-    workers: Option<&hmc::workers::Coordinator>,
+    workers: Option<&hmc::study::workers::Coordinator>,
     distributed: Option<&Restartable>,
     resumed: Option<(&TrialJournal, BTreeMap<u64, TrialOutcome>)>,
 ) -> anyhow::Result<(Vec<TrialOutcome>, StudySummary, TrialSummary)> {
@@ -212,7 +212,7 @@ fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
     if let Some(hidden) = args.hidden {
         config = with_hidden(config, hidden)?;
     }
-    let workers = hmc::workers::Coordinator::open(&args.workers, &args.config)?;
+    let workers = hmc::study::workers::Coordinator::open(&args.workers, &args.config)?;
     let started = Instant::now();
     let runner = match args.distributed {
         true => Some(Restartable::start(&args.out, args.restart)?),
@@ -221,13 +221,13 @@ fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
     if args.resume && workers.is_some() {
         anyhow::bail!("--resume runs in process or with --distributed, not with --workers");
     }
-    let slice = args
-        .shard
-        .map(|shard| hmc::shards::SliceInfo::new(shard, args.trials, config.agent.hidden_units));
+    let slice = args.shard.map(|shard| {
+        hmc::study::shards::SliceInfo::new(shard, args.trials, config.agent.hidden_units)
+    });
     if let Some(slice) = &slice {
-        hmc::shards::begin(&args.out, slice, args.resume)?;
+        hmc::study::shards::begin(&args.out, slice, args.resume)?;
     }
-    let kept = hmc::journal::Study {
+    let kept = hmc::study::journal::Study {
         trials: args.trials,
         hidden_units: config.agent.hidden_units,
         config_toml: config.to_toml(),
@@ -244,12 +244,12 @@ fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
     )?;
     let seconds = started.elapsed().as_secs_f64();
     if slice.is_some() {
-        hmc::shards::finish(&args.out, &outcomes, &baseline)?;
+        hmc::study::shards::finish(&args.out, &outcomes, &baseline)?;
     } else {
         let rows: Vec<TrialRow> = outcomes.iter().map(TrialRow::from).collect();
         write_csv(&args.out.join("trials.csv"), &rows)?;
         write_json(&args.out.join("summary.json"), &summary)?;
-        hmc::paper_figures::fig4(&args.out, &outcomes, summary.baseline_rms_interaction_n)?;
+        hmc::output::paper_figures::fig4(&args.out, &outcomes, summary.baseline_rms_interaction_n)?;
     }
     if let Some(runner) = &runner {
         let restarts = runner.restarts();
@@ -302,7 +302,7 @@ fn sweep(args: &SweepArgs) -> anyhow::Result<()> {
     let rows: Vec<SweepRow> = summaries.iter().map(SweepRow::from).collect();
     write_csv(&args.out.join("sweep.csv"), &rows)?;
     write_json(&args.out.join("sweep.json"), &summaries)?;
-    hmc::paper_figures::sweep(&args.out, &summaries)?;
+    hmc::output::paper_figures::sweep(&args.out, &summaries)?;
     hmc::outln!("wrote {}", display_dir(&args.out))?;
     Ok(())
 }

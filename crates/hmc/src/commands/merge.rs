@@ -1,9 +1,9 @@
 //! `hmc experiment merge DIR...`: the slices of `monte-carlo --shard K/N` joined
-//! into the files of one study (the logic is in `hmc::shards`).
+//! into the files of one study (the logic is in `hmc::study::shards`).
 
 use clap::Args;
-use hmc::files::{write_atomically, write_csv, write_json};
-use hmc::rows::TrialRow;
+use hmc::output::files::{write_atomically, write_csv, write_json};
+use hmc::output::rows::TrialRow;
 use std::path::PathBuf;
 
 /// Arguments of `hmc experiment merge`.
@@ -20,7 +20,7 @@ pub struct MergeArgs {
 /// Joins the slices and writes the study's files.
 pub fn run(args: &MergeArgs) -> anyhow::Result<()> {
     let started = std::time::Instant::now();
-    let merged = hmc::shards::merge(&args.slices)?;
+    let merged = hmc::study::shards::merge(&args.slices)?;
     write_atomically(&args.out.join("study.toml"), |out| {
         Ok(out.write_all(merged.study_toml.as_bytes())?)
     })?;
@@ -28,7 +28,7 @@ pub fn run(args: &MergeArgs) -> anyhow::Result<()> {
     write_csv(&args.out.join("trials.csv"), &rows)?;
     write_json(&args.out.join("summary.json"), &merged.summary)?;
     let baseline = merged.summary.baseline_rms_interaction_n;
-    hmc::paper_figures::fig4(&args.out, &merged.outcomes, baseline)?;
+    hmc::output::paper_figures::fig4(&args.out, &merged.outcomes, baseline)?;
     hmc::outln!(
         "merged {} slices (the time below is the merge's)",
         args.slices.len()

@@ -1,7 +1,6 @@
 //! One module per subcommand of `hmc`.
 
 pub mod bench;
-pub mod bench_net;
 pub mod experiment;
 pub mod merge;
 pub mod paper_trials;

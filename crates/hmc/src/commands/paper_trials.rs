@@ -3,9 +3,9 @@
 
 use clap::Args;
 use hmc::cli::ConfigArgs;
-use hmc::distributed::DistributedRunner;
-use hmc::files::{write_csv, write_json};
-use hmc::rows::TraceRow;
+use hmc::output::files::{write_csv, write_json};
+use hmc::output::rows::TraceRow;
+use hmc::study::distributed::DistributedRunner;
 use hmc_protocol::AgentStart;
 use hmc_supervisor::paper::{self, GeneralizationPlan, PhaseFigures};
 use hmc_supervisor::TickRecord;
@@ -86,7 +86,7 @@ pub fn typical(args: &TypicalArgs) -> anyhow::Result<()> {
     };
     write_outputs(&args.out, &trace_rows(&records), &report)?;
     let starts: Vec<f64> = config.trial.phases.iter().map(|p| p.start_s).collect();
-    hmc::paper_figures::typical(&args.out, &records, &starts)?;
+    hmc::output::paper_figures::typical(&args.out, &records, &starts)?;
     hmc::outln!("typical trial, seed {} (Figs. 5 and 6):", config.trial.seed)?;
     print_phases(&report.phases)?;
     hmc::outln!(
@@ -122,10 +122,10 @@ pub fn generalization(args: &GeneralizationArgs) -> anyhow::Result<()> {
     };
     write_outputs(&args.out, &trace_rows(&records), &report)?;
     let starts = [0.0, plan.frozen_from_s, plan.learning_from_s];
-    hmc::paper_figures::generalization(&args.out, &records, &starts)?;
+    hmc::output::paper_figures::generalization(&args.out, &records, &starts)?;
     // The pre-trained agents live in the agent processes when distributed.
     let checkpoints = match &pretrained {
-        Some(agents) => Some(hmc::checkpoints::save_pair(
+        Some(agents) => Some(hmc::study::checkpoints::save_pair(
             &args.out.join("pretrained"),
             agents,
         )?),

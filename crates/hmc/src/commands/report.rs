@@ -4,7 +4,7 @@
 
 use clap::Args;
 use hmc::cli::{progress_bar, ConfigArgs};
-use hmc::paper_figures;
+use hmc::output::paper_figures;
 use hmc_config::Config;
 use hmc_supervisor::experiments::{baseline, learning_throughout, run_trials};
 use hmc_supervisor::paper::{self, GeneralizationPlan};
@@ -176,8 +176,8 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
         },
     )?;
     let path = out.join("report.md");
-    hmc::files::write_atomically(&path, |w| Ok(w.write_all(md.as_bytes())?))?;
-    hmc::files::write_json(
+    hmc::output::files::write_atomically(&path, |w| Ok(w.write_all(md.as_bytes())?))?;
+    hmc::output::files::write_json(
         &out.join("report.json"),
         &serde_json::json!({
             "monte_carlo": study, "sweep": sweep, "typical_seed_0": typical0,

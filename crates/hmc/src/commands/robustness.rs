@@ -3,8 +3,8 @@
 
 use clap::Args;
 use hmc::cli::{progress_bar, ConfigArgs};
-use hmc::distributed::DistributedRunner;
-use hmc::files::{write_csv, write_json};
+use hmc::output::files::{write_csv, write_json};
+use hmc::study::distributed::DistributedRunner;
 use hmc_protocol::AgentStart;
 use hmc_supervisor::experiments::Distribution;
 use hmc_supervisor::robustness::{
@@ -130,7 +130,7 @@ pub fn run(args: &RobustnessArgs) -> anyhow::Result<()> {
             report: &report,
         },
     )?;
-    hmc::paper_figures::robustness(&args.out, &report)?;
+    hmc::output::paper_figures::robustness(&args.out, &report)?;
     print_summary(&report, wall_s)?;
     hmc::outln!("  wrote {}", args.out.display())?;
     Ok(())

@@ -3,7 +3,7 @@
 use anyhow::Context;
 use clap::Args;
 use hmc::cli::ConfigArgs;
-use hmc::rows::TraceRow;
+use hmc::output::rows::TraceRow;
 use hmc::run_args::{print_human, trial_config, Learning};
 use hmc_supervisor::{fresh_agents, run_trial_with_agents};
 use std::path::PathBuf;
@@ -32,7 +32,7 @@ pub struct SimulateArgs {
     /// Which agent settings win when the checkpoints of --load-weights were
     /// trained with other settings than the configuration's (refused without it).
     #[arg(long, value_enum, requires = "load_weights")]
-    pub weights_settings: Option<hmc::checkpoints::SettingsWin>,
+    pub weights_settings: Option<hmc::study::checkpoints::SettingsWin>,
     /// Save both agents' checkpoints in DIR when the trial ends.
     #[arg(long, value_name = "DIR")]
     pub save_weights: Option<PathBuf>,
@@ -57,10 +57,10 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     let keep_trace = args.trace.is_some();
     let mut agents = match &args.load_weights {
         Some(dir) => {
-            let mut agents = hmc::checkpoints::load_pair(dir, config.agent.hidden_units)?;
+            let mut agents = hmc::study::checkpoints::load_pair(dir, config.agent.hidden_units)?;
             for (agent, id) in agents.iter_mut().zip(hmc_agent::AgentId::BOTH) {
-                let path = hmc::checkpoints::checkpoint_path(dir, id);
-                hmc::checkpoints::reconcile(
+                let path = hmc::study::checkpoints::checkpoint_path(dir, id);
+                hmc::study::checkpoints::reconcile(
                     &path,
                     agent,
                     &mut config.agent,
@@ -81,11 +81,11 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     })
     .context("the trial stopped")?;
     if let Some(dir) = &args.save_weights {
-        let paths = hmc::checkpoints::save_pair(dir, &agents)?;
+        let paths = hmc::study::checkpoints::save_pair(dir, &agents)?;
         tracing::info!(agent_1 = %paths[0].display(), agent_2 = %paths[1].display(), "checkpoints written");
     }
     if let Some(path) = &args.trace {
-        hmc::files::write_csv(path, &trace)?;
+        hmc::output::files::write_csv(path, &trace)?;
         tracing::info!(path = %path.display(), rows = trace.len(), "trace written");
     }
     if args.json {

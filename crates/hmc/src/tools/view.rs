@@ -6,7 +6,7 @@
 //! It publishes nothing on Zenoh.
 
 use crate::cli::ConfigArgs;
-use crate::net::ZenohArgs;
+use crate::node::net::ZenohArgs;
 use anyhow::Context;
 use clap::Args;
 use hmc_agent::Mode;
@@ -89,7 +89,7 @@ struct Schedule {
 
 impl Schedule {
     fn phase(&self, state: &PlantState) -> PhaseSample {
-        let observation = crate::wire::observation(state);
+        let observation = crate::node::wire::observation(state);
         let mode = self
             .run
             .as_ref()
@@ -213,8 +213,8 @@ impl Channels {
 /// Runs `hmc view`.
 pub fn run(args: &ViewArgs) -> anyhow::Result<()> {
     let limit = args.duration.map(Duration::from_secs_f64);
-    let file = crate::inspect::zenoh_file(&args.config, "hmc view")?;
-    let interrupted = crate::inspect::interrupted_flag()?;
+    let file = crate::tools::inspect::zenoh_file(&args.config, "hmc view")?;
+    let interrupted = crate::tools::inspect::interrupted_flag()?;
     let keys = args.zenoh.keys();
     let context = foxglove::Context::new();
     let channels = Arc::new(Channels::new(&context, &keys)?);
@@ -226,7 +226,7 @@ pub fn run(args: &ViewArgs) -> anyhow::Result<()> {
         .start_blocking()
         .map_err(|e| anyhow::anyhow!("cannot serve Foxglove on {host}:{port}: {e}"))?;
     let url = format!("ws://{}:{}", url_host(host), server.port());
-    let session = crate::inspect::open_inspector(&args.zenoh, file)?;
+    let session = crate::tools::inspect::open_inspector(&args.zenoh, file)?;
     let schedule = Arc::new(Mutex::new(Schedule::default()));
     let everything = keys.everything();
     let forwarding = channels.clone();

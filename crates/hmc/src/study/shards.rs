@@ -6,7 +6,7 @@
 //! DIR...` checks that the slices are of one study and cover it exactly once, and
 //! joins them into the files of a single run, byte for byte.
 
-use crate::rows::TrialRow;
+use crate::output::rows::TrialRow;
 use anyhow::{bail, Context};
 use hmc_supervisor::{StudySummary, TrialOutcome, TrialSummary};
 use serde::{Deserialize, Serialize};
@@ -115,7 +115,7 @@ pub fn begin(dir: &Path, info: &SliceInfo, resume: bool) -> anyhow::Result<()> {
             );
         }
     }
-    crate::files::write_json(&path, info)
+    crate::output::files::write_json(&path, info)
 }
 
 /// Writes the finished slice: its rows and the baseline trial (`shard.json`
@@ -126,12 +126,12 @@ pub fn finish(
     baseline: &TrialSummary,
 ) -> anyhow::Result<()> {
     let rows: Vec<TrialRow> = outcomes.iter().map(TrialRow::from).collect();
-    crate::files::write_csv(&dir.join(TRIALS_FILE), &rows)?;
+    crate::output::files::write_csv(&dir.join(TRIALS_FILE), &rows)?;
     let baseline = TrialOutcome {
         seed: baseline.seed,
         result: Ok(baseline.clone()),
     };
-    crate::files::write_csv(&dir.join(BASELINE_FILE), &[TrialRow::from(&baseline)])
+    crate::output::files::write_csv(&dir.join(BASELINE_FILE), &[TrialRow::from(&baseline)])
 }
 
 /// A study joined from its slices.

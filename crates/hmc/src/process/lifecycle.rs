@@ -79,14 +79,14 @@ pub fn interrupt_of(error: &anyhow::Error) -> Option<Interrupt> {
 }
 
 /// How long a process may take to end after a stop signal (the bound is
-/// 2 s; children get [`crate::children::STOP_GRACE`] of it).
+/// 2 s; children get [`crate::process::children::STOP_GRACE`] of it).
 pub const EXIT_DEADLINE: Duration = Duration::from_millis(1900);
 
 /// Starts (once) a thread that ends the process with the conventional code if
 /// it still runs [`EXIT_DEADLINE`] after a stop signal: a safety net for
 /// commands whose loops do not all look at [`interrupted`]. Output files are
 /// written atomically, so nothing half-written is left; children die with the
-/// process (see [`crate::children`]).
+/// process (see [`crate::process::children`]).
 pub fn exit_when_stuck() {
     static STARTED: AtomicBool = AtomicBool::new(false);
     if STARTED.swap(true, Ordering::SeqCst) {

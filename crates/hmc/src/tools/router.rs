@@ -2,7 +2,7 @@
 //! `zenohd` (which takes minutes to install). It routes every key expression
 //! (it knows no namespace) and runs until Ctrl-C, SIGTERM or `--duration`.
 
-use crate::net::ZenohArgs;
+use crate::node::net::ZenohArgs;
 use anyhow::{bail, Context};
 use clap::Args;
 use std::path::{Path, PathBuf};

@@ -3,12 +3,12 @@
 //! and which force samples to answer is decided by the protocol's
 //! [`AgentMachine`]; the learning is the agent library's.
 
-use crate::checkpoints;
 use crate::cli::ConfigArgs;
-use crate::lifecycle;
-use crate::net::{self, ZenohArgs};
-use crate::plant_node::SIGNAL_POLL;
-use crate::wire;
+use crate::node::net::{self, ZenohArgs};
+use crate::node::plant::SIGNAL_POLL;
+use crate::node::wire;
+use crate::process::lifecycle;
+use crate::study::checkpoints;
 use anyhow::{bail, Context};
 use clap::Args;
 use hmc_agent::{Agent, AgentId};
@@ -342,7 +342,7 @@ fn declare(
         session,
         keys.force(io.id),
         move |force: Result<ForceSample, _>| {
-            crate::rt::enter_tick_thread();
+            crate::process::rt::enter_tick_thread();
             if let Some(correction) = answer(&io, force) {
                 if let Err(error) = net::put(&io.correction, &correction) {
                     tracing::error!("{error:#}");

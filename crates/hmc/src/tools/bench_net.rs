@@ -21,9 +21,9 @@
 //! flag; they exit by themselves when the benchmark's liveliness token goes
 //! away or after a silence, and are killed at the end anyway.
 
+use crate::node::net::{self, ZenohArgs, ZenohMode};
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
-use hmc::net::{self, ZenohArgs, ZenohMode};
 use hmc_protocol::{AgentId, ForceSample, Header};
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
@@ -162,19 +162,19 @@ pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
         TempDir(std::env::temp_dir().join(format!("hmc-bench-net-{}", std::process::id())));
 
     let target_s = TARGET_S_PER_12K * args.ticks as f64 / 12_000.0;
-    hmc::outln!(
+    crate::outln!(
         "hmc bench-net: {} measured ticks per measurement (raw pattern after {} warm-up ticks); \
          loopback TCP, peer mode, multicast scouting off",
         args.ticks,
         args.warmup
     )?;
-    hmc::outln!(
+    crate::outln!(
         "machine: {} cores, load average {} at start",
         std::thread::available_parallelism().map_or(0, |n| n.get()),
         load_average()
     )?;
     if !args.cfg.is_empty() {
-        hmc::outln!("extra Zenoh keys everywhere: {}", args.cfg.join(" "))?;
+        crate::outln!("extra Zenoh keys everywhere: {}", args.cfg.join(" "))?;
     }
 
     // Rounds outside, option sets inside: a burst of load from elsewhere on the
@@ -202,10 +202,10 @@ pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
             } else {
                 variant.keys().join(" ")
             };
-            hmc::outln!("\n[{}, round {round}] {shown}", variant.name())?;
+            crate::outln!("\n[{}, round {round}] {shown}", variant.name())?;
             let raw = raw_pattern(&exe, args.ticks, args.warmup, &cfg)
                 .with_context(|| format!("raw pattern, options {}", variant.name()))?;
-            hmc::outln!(
+            crate::outln!(
                 "  raw:      {} ticks in {:.3} s: mean {:.0} us, p50 {:.0} us, p99 {:.0} us, max {:.0} us per tick",
                 args.ticks, raw.total_s, raw.mean_us, raw.p50_us, raw.p99_us, raw.max_us
             )?;
@@ -216,7 +216,7 @@ pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
                     lockstep(&exe, args.ticks, rate_hz, &out, &cfg).with_context(|| {
                         format!("lockstep (hmc launch), options {}", variant.name())
                     })?;
-                hmc::outln!(
+                crate::outln!(
                     "  lockstep: {} ticks in {:.3} s: {:.0} us per tick ({:.1} s for the whole launch); {:.2}x this round's raw",
                     figures.ticks,
                     figures.wall_s,
@@ -225,7 +225,7 @@ pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
                     figures.per_tick_us() / raw.mean_us
                 )?;
                 if let Some(note) = &figures.after_run {
-                    hmc::outln!("  note: {note}")?;
+                    crate::outln!("  note: {note}")?;
                 }
                 std::io::stdout().flush().ok();
                 row.lockstep.push(figures);
@@ -235,11 +235,11 @@ pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
     }
     drop(out_root);
 
-    hmc::outln!(
+    crate::outln!(
         "\nsummary: the best of {} round(s) of each (per tick: mean; lockstep = the plant's tick loop in `hmc launch`)",
         args.repeat.max(1)
     )?;
-    hmc::outln!(
+    crate::outln!(
         "{:<12} {:>8} {:>12} {:>11} {:>11} {:>13} {:>13} {:>7}",
         "options",
         "raw s",
@@ -273,7 +273,7 @@ pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
             }
             None => ("-".into(), "-".into(), "-".into(), "-"),
         };
-        hmc::outln!(
+        crate::outln!(
             "{:<12} {:>8.3} {:>12.0} {:>11.0} {:>11} {:>13} {:>13} {:>7}",
             row.variant.name(),
             raw.total_s,
@@ -285,7 +285,7 @@ pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
             met
         )?;
     }
-    hmc::outln!(
+    crate::outln!(
         "target: lockstep/raw <= {TARGET_RATIO:.1}x per tick and lockstep <= {target_s:.2} s for {} ticks ({:.0} us per tick)",
         args.ticks,
         target_s / args.ticks as f64 * 1e6
@@ -477,7 +477,7 @@ fn raw_pattern(exe: &Path, ticks: u64, warmup: u64, cfg: &[String]) -> anyhow::R
         // Zenoh's start-up lines of each replier are noise here.
         let log_filter = std::env::var("RUST_LOG").unwrap_or_else(|_| "warn".to_string());
         command.env("RUST_LOG", log_filter).stdin(Stdio::null());
-        let child = hmc::children::spawn(command)
+        let child = crate::process::children::spawn(command)
             .with_context(|| format!("cannot start replier {id} ({})", exe.display()))?;
         children.0.push((format!("replier {id}"), child));
     }
@@ -664,7 +664,7 @@ fn lockstep(
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped());
-    let mut child = hmc::children::spawn(command)
+    let mut child = crate::process::children::spawn(command)
         .with_context(|| format!("cannot start {} launch", exe.display()))?;
     let stdout = drain(child.stdout.take().context("launch stdout")?);
     let stderr = drain(child.stderr.take().context("launch stderr")?);

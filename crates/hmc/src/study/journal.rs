@@ -5,7 +5,7 @@
 //! beside it (`DIR/study.toml`); a resume of another study is refused, naming
 //! the argument or the configuration key that differs.
 
-use crate::rows::TrialRow;
+use crate::output::rows::TrialRow;
 use anyhow::{bail, Context};
 use hmc_supervisor::TrialOutcome;
 use std::collections::BTreeMap;
@@ -138,7 +138,9 @@ impl TrialJournal {
                 }
             }
         } else {
-            crate::files::write_atomically(study, |out| Ok(out.write_all(study_toml.as_bytes())?))?;
+            crate::output::files::write_atomically(study, |out| {
+                Ok(out.write_all(study_toml.as_bytes())?)
+            })?;
         }
         // Rewrite the journal with the rows kept, then append.
         let file = OpenOptions::new()

@@ -2,9 +2,9 @@
 //! plant and both agents as child processes on loopback, this process as their
 //! supervisor, one trial after another with the same processes.
 
-use crate::children::Forwarder;
-use crate::launch::LocalSystem;
-use crate::supervisor_node::{ClockArg, Supervisor, TrialArgs};
+use crate::node::supervisor::{ClockArg, Supervisor, TrialArgs};
+use crate::process::children::Forwarder;
+use crate::tools::launch::LocalSystem;
 use anyhow::Context;
 use hmc_config::Config;
 use hmc_protocol::AgentStart;
@@ -25,11 +25,11 @@ pub struct DistributedRunner {
 impl DistributedRunner {
     /// Starts the processes in namespace `namespace`; recordings go to `out`.
     /// A stop signal (SIGINT, SIGTERM) is forwarded to them, and this process
-    /// ends within [`crate::lifecycle::EXIT_DEADLINE`] of it.
+    /// ends within [`crate::process::lifecycle::EXIT_DEADLINE`] of it.
     pub fn start(namespace: &str, out: &Path) -> anyhow::Result<Self> {
-        crate::lifecycle::check()?;
-        crate::lifecycle::install().context("cannot install the signal handlers")?;
-        crate::lifecycle::exit_when_stuck();
+        crate::process::lifecycle::check()?;
+        crate::process::lifecycle::install().context("cannot install the signal handlers")?;
+        crate::process::lifecycle::exit_when_stuck();
         let (system, (session, supervisor)) =
             LocalSystem::start(namespace, &[], Default::default(), |zenoh| {
                 let session = zenoh.open(None)?;
@@ -63,7 +63,7 @@ impl DistributedRunner {
         record: bool,
         on_tick: &mut dyn FnMut(&TickRecord),
     ) -> anyhow::Result<TrialSummary> {
-        crate::lifecycle::check()?;
+        crate::process::lifecycle::check()?;
         self.supervisor
             .run(config, &self.trial, agents, record, on_tick)
     }

@@ -14,7 +14,7 @@ pub fn checkpoint_path(dir: &Path, id: AgentId) -> PathBuf {
 /// Writes one agent's checkpoint to `path`, atomically.
 pub fn save(path: &Path, agent: &Agent) -> anyhow::Result<()> {
     let bytes = Snapshot::encode(agent);
-    crate::files::write_atomically(path, |out| Ok(out.write_all(&bytes)?))
+    crate::output::files::write_atomically(path, |out| Ok(out.write_all(&bytes)?))
 }
 
 /// Reads one agent's checkpoint, refusing a corrupt, truncated or foreign file

@@ -136,7 +136,7 @@ impl Forwarder {
             .name("hmc-forwarder".to_string())
             .spawn(move || {
                 while !flag.load(Ordering::SeqCst) {
-                    if let Some(interrupt) = crate::lifecycle::interrupted() {
+                    if let Some(interrupt) = crate::process::lifecycle::interrupted() {
                         for &pid in &pids {
                             signal(pid, interrupt.signal);
                         }

@@ -3,12 +3,12 @@
 //! the summary and tells the processes to stop.
 
 use crate::cli::{progress_bar, ConfigArgs};
-use crate::lifecycle;
-use crate::net::{self, ZenohArgs};
-use crate::plant_node::SIGNAL_POLL;
-use crate::recording::Recording;
+use crate::node::net::{self, ZenohArgs};
+use crate::node::plant::SIGNAL_POLL;
+use crate::node::recording::Recording;
+use crate::node::wire;
+use crate::process::lifecycle;
 use crate::run_args::{print_human, trial_config, Learning};
-use crate::wire;
 use anyhow::bail;
 use clap::{Args, ValueEnum};
 use hmc_agent::AgentOutput;
@@ -407,8 +407,10 @@ impl Run<'_> {
             }
             std::fs::create_dir_all(out).ok();
             match &end {
-                End::Done(_) => crate::files::write_json(&out.join("summary.json"), &summary)?,
-                End::Interrupted(ticks) => crate::files::write_json(
+                End::Done(_) => {
+                    crate::output::files::write_json(&out.join("summary.json"), &summary)?
+                }
+                End::Interrupted(ticks) => crate::output::files::write_json(
                     &out.join("summary.json"),
                     &Interrupted {
                         interrupted_at_tick: *ticks,
@@ -417,9 +419,9 @@ impl Run<'_> {
                 )?,
             }
             if let Some(rt) = realtime {
-                crate::files::write_json(&out.join("realtime.json"), &rt)?;
+                crate::output::files::write_json(&out.join("realtime.json"), &rt)?;
             }
-            crate::files::write_json(&out.join("refusals.json"), &refusals)?;
+            crate::output::files::write_json(&out.join("refusals.json"), &refusals)?;
         }
         match end {
             End::Done(_) => Ok(summary),

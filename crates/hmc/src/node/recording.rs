@@ -7,10 +7,10 @@
 //! crash, even a SIGKILL, leaves readable files: `ticks.csv.partial` gets whole
 //! rows only, and `run.mcap.partial` always ends in a footer (see
 //! [`CrashSafeFile`]), so the standard readers read every message up to the
-//! last flush. The output directory is locked for the run ([`crate::outdir`]).
+//! last flush. The output directory is locked for the run ([`crate::output::outdir`]).
 
-use crate::outdir::{partial, OutputLock};
-use crate::rows::TraceRow;
+use crate::output::outdir::{partial, OutputLock};
+use crate::output::rows::TraceRow;
 use anyhow::Context;
 use hmc_protocol::{AgentId, Correction, ForceSample, Keys, PlantState};
 use hmc_supervisor::TickRecord;
@@ -166,7 +166,7 @@ impl Recording {
     /// locking `DIR` and removing an earlier run's files from it.
     pub fn create(dir: &Path, keys: &Keys) -> anyhow::Result<Self> {
         let lock = OutputLock::acquire(dir)?;
-        crate::outdir::clear_run_files(dir)?;
+        crate::output::outdir::clear_run_files(dir)?;
         let mcap_path = dir.join("run.mcap");
         let csv_path = dir.join("ticks.csv");
         let open = |path: &Path| -> anyhow::Result<File> {

@@ -7,7 +7,7 @@
 //! flags; they only subscribe and query, they publish nothing.
 
 use crate::cli::ConfigArgs;
-use crate::net::ZenohArgs;
+use crate::node::net::ZenohArgs;
 use anyhow::{bail, Context};
 use clap::Args;
 use hmc_protocol::{decode_json, message_type_of};

@@ -1,8 +1,8 @@
 //! The paper's figures (and those of the results it omitted), composed from
-//! experiment results with the drawing blocks of [`crate::figures`].
+//! experiment results with the drawing blocks of [`crate::output::figures`].
 
-use crate::figures::{self, Panel, Phase, Series};
-use crate::rows::TraceRow;
+use crate::output::figures::{self, Panel, Phase, Series};
+use crate::output::rows::TraceRow;
 use hmc_supervisor::robustness::RobustnessReport;
 use hmc_supervisor::{StudySummary, TickRecord, TrialOutcome};
 use std::path::{Path, PathBuf};

@@ -12,8 +12,8 @@
 //! order: the summary equals the in-process one bit for bit, whoever ran what.
 
 use crate::cli::{seconds, ConfigArgs};
-use crate::net::{self, ZenohArgs};
-use crate::rejects::Rejects;
+use crate::node::net::{self, ZenohArgs};
+use crate::node::rejects::Rejects;
 use anyhow::{bail, Context};
 use clap::Args;
 use hmc_config::Config;
@@ -175,7 +175,7 @@ impl Ledger {
                 self.duplicates += 1;
                 continue;
             }
-            *slot = Some(crate::wire::trial_outcome(outcome));
+            *slot = Some(crate::node::wire::trial_outcome(outcome));
             self.remaining -= 1;
             self.pending.remove(&outcome.seed);
             self.fresh.push(outcome.seed);
@@ -451,8 +451,8 @@ impl Coordinator {
             }
             return Ok(None);
         }
-        crate::lifecycle::install().context("cannot install the signal handlers")?;
-        crate::lifecycle::exit_when_stuck();
+        crate::process::lifecycle::install().context("cannot install the signal handlers")?;
+        crate::process::lifecycle::exit_when_stuck();
         let session = args.zenoh.open(file)?;
         Ok(Some(Self {
             session,
@@ -479,7 +479,7 @@ impl Coordinator {
         let id = new_job_id();
         let (wake, woken) = mpsc::channel();
         let rejects = Arc::new(Rejects::default());
-        let sender = crate::wire::session_id(&self.session);
+        let sender = crate::node::wire::session_id(&self.session);
         let job = Arc::new(Job {
             id,
             session: sender,
@@ -602,7 +602,7 @@ impl Coordinator {
     ) -> anyhow::Result<()> {
         let worker_timeout = Duration::from_secs_f64(self.args.worker_timeout);
         loop {
-            crate::lifecycle::check()?;
+            crate::process::lifecycle::check()?;
             match woken.recv_timeout(Duration::from_millis(100)) {
                 Ok(()) | Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh callbacks went away"),
@@ -755,8 +755,8 @@ pub fn run(args: &WorkerArgs) -> anyhow::Result<()> {
         .thread_name(|i| format!("hmc-worker-{i}"))
         .build()
         .context("cannot start the worker's threads")?;
-    crate::lifecycle::install().context("cannot install the signal handlers")?;
-    crate::lifecycle::exit_when_stuck();
+    crate::process::lifecycle::install().context("cannot install the signal handlers")?;
+    crate::process::lifecycle::exit_when_stuck();
     let session = args.zenoh.open(args.config.as_deref())?;
     let io = WorkerIo {
         session: &session,
@@ -776,7 +776,7 @@ pub fn run(args: &WorkerArgs) -> anyhow::Result<()> {
     let mut refused = BTreeSet::new();
     let mut idle_since = Instant::now();
     let result = loop {
-        if let Err(interrupt) = crate::lifecycle::check() {
+        if let Err(interrupt) = crate::process::lifecycle::check() {
             break Err(interrupt.into());
         }
         let offers =
@@ -842,7 +842,7 @@ struct Serving<'a> {
 
 impl Serving<'_> {
     fn header(&self) -> Header {
-        Header::new(crate::wire::session_id(self.io.session), self.job, 0)
+        Header::new(crate::node::wire::session_id(self.io.session), self.job, 0)
     }
 
     /// Hands a computed batch back (unless the job is over).
@@ -899,7 +899,7 @@ fn serve(io: &WorkerIo<'_>, pool: &rayon::ThreadPool, offer: &JobOffer) -> anyho
     let mut next_ask = Instant::now();
     let mut misses = 0u32;
     loop {
-        crate::lifecycle::check()?;
+        crate::process::lifecycle::check()?;
         while let Ok(item) = computed.try_recv() {
             serving.hand_back(item)?;
         }
@@ -931,7 +931,7 @@ fn serve(io: &WorkerIo<'_>, pool: &rayon::ThreadPool, offer: &JobOffer) -> anyho
                             .par_iter()
                             .map(|&seed| {
                                 (!cancel.load(Ordering::Relaxed)).then(|| {
-                                    crate::wire::seed_outcome(&trial_outcome(&config, seed))
+                                    crate::node::wire::seed_outcome(&trial_outcome(&config, seed))
                                 })
                             })
                             .collect();
@@ -1038,7 +1038,7 @@ mod tests {
         let outcomes = ledger.into_outcomes().unwrap();
         let seeds: Vec<u64> = outcomes.iter().map(|o| o.seed).collect();
         assert_eq!(seeds, [0, 1, 2, 3, 4]);
-        assert_eq!(outcomes[3], crate::wire::trial_outcome(&outcome(3)));
+        assert_eq!(outcomes[3], crate::node::wire::trial_outcome(&outcome(3)));
     }
 
     #[test]

@@ -274,7 +274,7 @@ pub fn watch_claims(
 pub fn subscribe<M: Message>(
     session: &Session,
     key: String,
-    rejects: &std::sync::Arc<crate::rejects::Rejects>,
+    rejects: &std::sync::Arc<crate::node::rejects::Rejects>,
     deliver: impl Fn(M) + Send + Sync + 'static,
 ) -> anyhow::Result<()> {
     let rejects = rejects.clone();
@@ -283,7 +283,7 @@ pub fn subscribe<M: Message>(
         .declare_subscriber(key.clone())
         .callback(move |sample| {
             // The threads that deliver the plant's corrections are tick-critical.
-            crate::rt::enter_tick_thread();
+            crate::process::rt::enter_tick_thread();
             match decode::<M>(&sample) {
                 Ok(message) => deliver(message),
                 Err(error) => rejects.reject(&cause, error),

@@ -4,10 +4,10 @@
 //! protocol's [`PlantRun`]; this file moves samples in and publications out.
 
 use crate::cli::ConfigArgs;
-use crate::latency::LatencyHistogram;
-use crate::lifecycle;
-use crate::net::{self, ZenohArgs};
-use crate::wire;
+use crate::node::latency::LatencyHistogram;
+use crate::node::net::{self, ZenohArgs};
+use crate::node::wire;
+use crate::process::lifecycle;
 use anyhow::{bail, Context};
 use clap::Args;
 use hmc_config::{Config, ScheduledObjectChange};
@@ -203,7 +203,7 @@ fn serve_run(
     own_config: Option<&Config>,
     wait: Duration,
 ) -> anyhow::Result<DoneReport> {
-    crate::rt::enter_tick_thread();
+    crate::process::rt::enter_tick_thread();
     if spec.members.plant != io.session {
         bail!(
             "the supervisor names another plant (session {}) for run {run_id}; this one is {}: is a second plant running?",

@@ -2,7 +2,7 @@
 //! supervisor as four processes with explicit endpoints and multicast scouting
 //! off, supervised until the trial ends or one of them fails.
 
-use crate::supervisor_node::{ClockArg, TrialArgs};
+use crate::node::supervisor::{ClockArg, TrialArgs};
 use anyhow::{bail, Context};
 use clap::Args;
 use std::path::{Path, PathBuf};
@@ -33,11 +33,11 @@ pub struct LaunchArgs {
     pub cfg: Vec<String>,
     /// Real-time scheduling of the plant's and agents' tick threads (passed on to them).
     #[command(flatten, next_help_heading = "Real time")]
-    pub rt: crate::rt::RtArgs,
+    pub rt: crate::process::rt::RtArgs,
     /// Serve the run live to Foxglove (`hmc view` as one more process), on
     /// 127.0.0.1:8765 or `--foxglove=HOST:PORT`.
     #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, require_equals = true,
-          default_missing_value = crate::view::DEFAULT_ADDRESS, value_parser = crate::view::parse_address)]
+          default_missing_value = crate::tools::view::DEFAULT_ADDRESS, value_parser = crate::tools::view::parse_address)]
     pub foxglove: Option<(String, u16)>,
 }
 
@@ -100,7 +100,7 @@ fn spawn(dir: &Path, binary: &str, name: &str, args: &[String]) -> anyhow::Resul
     let path = dir.join(binary);
     let mut command = Command::new(&path);
     command.args(args);
-    let child = crate::children::spawn(command).with_context(|| {
+    let child = crate::process::children::spawn(command).with_context(|| {
         format!(
             "cannot start {} (is it built? `cargo build --release`)",
             path.display()
@@ -118,7 +118,7 @@ fn spawn(dir: &Path, binary: &str, name: &str, args: &[String]) -> anyhow::Resul
 /// nowhere, serving Foxglove on `address`, ending with the plant.
 fn spawn_viewer(
     dir: &Path,
-    supervisor: &crate::net::ZenohArgs,
+    supervisor: &crate::node::net::ZenohArgs,
     (host, port): &(String, u16),
 ) -> anyhow::Result<Process> {
     let mut zenoh = supervisor.clone();
@@ -141,8 +141,8 @@ const LAUNCH_MARGIN_S: f64 = 300.0;
 
 /// Runs `hmc launch`.
 pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
-    crate::lifecycle::install().context("cannot install the signal handlers")?;
-    crate::lifecycle::exit_when_stuck();
+    crate::process::lifecycle::install().context("cannot install the signal handlers")?;
+    crate::process::lifecycle::exit_when_stuck();
     // Refuse a bad configuration here, before four processes start.
     let config = hmc_config::Config::load(args.config_file.as_deref(), &args.overrides)
         .context("invalid configuration")?;
@@ -154,8 +154,8 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
         args.trial.seed,
     )?;
     // One run per output directory, and none of an earlier run's files in it.
-    let _lock = crate::outdir::OutputLock::acquire(&args.trial.out)?;
-    crate::outdir::clear_run_files(&args.trial.out)?;
+    let _lock = crate::output::outdir::OutputLock::acquire(&args.trial.out)?;
+    crate::output::outdir::clear_run_files(&args.trial.out)?;
     let duration = config.trial.duration_s;
     let limit = args.timeout.unwrap_or(duration + LAUNCH_MARGIN_S);
     let dir = binary_dir()?;
@@ -199,7 +199,7 @@ fn watch(processes: &mut [Process], supervisor: usize, limit: Duration) -> anyho
     let started = Instant::now();
     let mut grace: Option<Instant> = None;
     loop {
-        if let Some(interrupt) = crate::lifecycle::interrupted() {
+        if let Some(interrupt) = crate::process::lifecycle::interrupted() {
             tracing::warn!("{interrupt}: stopping every process");
             stop_with(processes, interrupt.signal);
             return Err(interrupt.into());
@@ -269,15 +269,15 @@ fn stop_all(processes: &mut [Process]) {
 }
 
 /// Forwards `signal` to every process still running and waits for them
-/// (bounded by [`crate::children::STOP_GRACE`], then killed).
+/// (bounded by [`crate::process::children::STOP_GRACE`], then killed).
 fn stop_with(processes: &mut [Process], signal: i32) {
-    crate::children::stop(
+    crate::process::children::stop(
         processes
             .iter_mut()
             .filter(|p| p.status.is_none())
             .map(|p| (p.name.as_str(), &mut p.child)),
         signal,
-        crate::children::STOP_GRACE,
+        crate::process::children::STOP_GRACE,
     );
     for p in processes.iter_mut().filter(|p| p.status.is_none()) {
         p.status = p.child.try_wait().ok().flatten();
@@ -300,14 +300,14 @@ impl LocalSystem {
     pub fn start<T>(
         namespace: &str,
         cfg: &[String],
-        rt: crate::rt::RtArgs,
-        open_supervisor: impl FnOnce(&crate::net::ZenohArgs) -> anyhow::Result<T>,
+        rt: crate::process::rt::RtArgs,
+        open_supervisor: impl FnOnce(&crate::node::net::ZenohArgs) -> anyhow::Result<T>,
     ) -> anyhow::Result<(Self, T)> {
         let dir = binary_dir()?;
         let plant_endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
         let supervisor_endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
-        let flags = |connect: &[&str], listen: &[&str]| crate::net::ZenohArgs {
-            mode: Some(crate::net::ZenohMode::Peer),
+        let flags = |connect: &[&str], listen: &[&str]| crate::node::net::ZenohArgs {
+            mode: Some(crate::node::net::ZenohMode::Peer),
             connect: connect.iter().map(|s| s.to_string()).collect(),
             listen: listen.iter().map(|s| s.to_string()).collect(),
             no_multicast_scouting: true,
@@ -360,7 +360,7 @@ impl LocalSystem {
 
 impl Drop for LocalSystem {
     fn drop(&mut self) {
-        if let Some(interrupt) = crate::lifecycle::interrupted() {
+        if let Some(interrupt) = crate::process::lifecycle::interrupted() {
             stop_with(&mut self.processes, interrupt.signal);
             return;
         }

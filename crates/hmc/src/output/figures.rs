@@ -4,7 +4,7 @@
 //! (a robustness grid).
 //!
 //! Drawing is done with `plotters` into an in-memory RGB buffer, encoded as PNG and
-//! written atomically ([`crate::files::write_atomically`]): a crash never leaves a
+//! written atomically ([`crate::output::files::write_atomically`]): a crash never leaves a
 //! half-written figure. Text is drawn with the DejaVu Sans font embedded in the
 //! binary (`assets/DejaVuSans.ttf`, licence beside it), so no system fonts,
 //! fontconfig or freetype are needed.
@@ -12,8 +12,8 @@
 //! Every function accepts empty or non-finite data: non-finite values are left out
 //! (a line is broken there) and an empty chart says "no data" instead of failing.
 
-use crate::files;
-use crate::rows::TraceRow;
+use crate::output::files;
+use crate::output::rows::TraceRow;
 use anyhow::{bail, ensure, Context};
 use image::ImageEncoder;
 use plotters::coord::types::RangedCoordf64;
@@ -72,7 +72,7 @@ pub const SIZE: (u32, u32) = (1200, 800);
 /// The font family every text of the figures uses (the embedded DejaVu Sans).
 const FONT: &str = "sans-serif";
 /// DejaVu Sans 2.37, Bitstream Vera licence (`assets/LICENSE-DejaVu.txt`).
-static FONT_BYTES: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+static FONT_BYTES: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 
 const TITLE_PX: u32 = 30;
 const SUBTITLE_PX: u32 = 22;

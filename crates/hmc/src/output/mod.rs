@@ -1,0 +1,9 @@
+//! What the studies leave on disk: files written atomically, one writer per
+//! directory, flat CSV rows, and the PNG figures (drawing blocks and the
+//! paper's figures composed from them).
+
+pub mod figures;
+pub mod files;
+pub mod outdir;
+pub mod paper_figures;
+pub mod rows;
