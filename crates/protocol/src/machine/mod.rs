@@ -11,6 +11,7 @@
 //! | [`SupervisorRun`] | supervisor | start-up handshake, tick assembly, stalls, interruption |
 //! | [`PlantRun`] | plant | agents' ready reports, go, tick gating, correction acceptance, real-time deadlines and the zero-order hold |
 //! | [`AgentMachine`] | agent | start, ready, which force samples to answer, stop |
+//! | [`Ledger`] | Monte Carlo coordinator | which worker holds which seeds, what waits again, which outcome counts |
 //!
 //! A run, as every process sees it (states in `docs/protocol.md`):
 //!
@@ -27,6 +28,7 @@
 //! 4. The plant reports `Done` (or `Failed`); the supervisor sends `Stop`.
 
 mod agent;
+mod ledger;
 mod membership;
 mod plant;
 mod supervisor;
@@ -34,6 +36,7 @@ mod supervisor;
 mod tests;
 
 pub use agent::{AgentEvent, AgentMachine, Answer};
+pub use ledger::Ledger;
 pub use membership::{Membership, MembershipError};
 pub use plant::{PlantError, PlantFigures, PlantInput, PlantOutput, PlantRun, PlantSetup};
 pub use supervisor::{
