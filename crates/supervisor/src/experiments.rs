@@ -107,11 +107,7 @@ impl Distribution {
         }
         let mut sorted = values.to_vec();
         sorted.sort_by(f64::total_cmp);
-        let percentile = |q: f64| {
-            let rank = q * (sorted.len() - 1) as f64;
-            let (low, high) = (rank.floor() as usize, rank.ceil() as usize);
-            sorted[low] + (sorted[high] - sorted[low]) * (rank - low as f64)
-        };
+        let percentile = |q: f64| quantile(&sorted, q);
         Some(Self {
             mean: sorted.iter().sum::<f64>() / sorted.len() as f64,
             median: percentile(0.5),
@@ -121,6 +117,15 @@ impl Distribution {
             max: sorted[sorted.len() - 1],
         })
     }
+}
+
+/// The `q` quantile (0 to 1) of `sorted` (ascending, not empty), by linear
+/// interpolation between order statistics as numpy's default: the one
+/// percentile of every figure and benchmark of hmc.
+pub fn quantile(sorted: &[f64], q: f64) -> f64 {
+    let rank = q.clamp(0.0, 1.0) * (sorted.len() - 1) as f64;
+    let (low, high) = (rank.floor() as usize, rank.ceil() as usize);
+    sorted[low] + (sorted[high] - sorted[low]) * (rank - low as f64)
 }
 
 /// What a Monte Carlo study found (written as `summary.json`).

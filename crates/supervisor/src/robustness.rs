@@ -347,20 +347,27 @@ impl RobustnessReport {
 
 /// Runs both studies on top of `config` (its plant, agents, trajectory,
 /// duration and metrics window; its phases and object change are replaced),
-/// calling `on_trial` after each trial.
+/// calling `on_trial` after each trial. Every trial runs through `trial` if it is
+/// given (the `hmc` binary's `--distributed`), in process otherwise (the grid's
+/// learning trials [`LANES`] at a time in SIMD lanes): the numbers are the same.
 pub fn run_robustness(
     config: &Config,
     plan: &RobustnessPlan,
+    trial: Option<&TrialFn>,
     on_trial: &(dyn Fn() + Sync),
 ) -> Result<RobustnessReport, RobustnessError> {
     plan.check(config)?;
+    let grid = match trial {
+        Some(trial) => run_grid_with(config, plan, on_trial, trial)?,
+        None => run_grid(config, plan, on_trial)?,
+    };
     Ok(RobustnessReport {
         plan: plan.clone(),
         nominal_object: config.plant.object.clone(),
         duration_s: config.trial.duration_s,
         window_s: config.trial.metrics_window_s,
-        grid: run_grid(config, plan, on_trial)?,
-        changes: run_changes(config, plan, on_trial)?,
+        grid,
+        changes: run_changes(config, plan, on_trial, trial.unwrap_or(&in_process))?,
     })
 }
 
@@ -426,7 +433,7 @@ pub fn in_process(
 
 /// The objects of other characteristics, every trial in process (the
 /// learning trials of a cell [`LANES`] at a time in SIMD lanes).
-pub fn run_grid(
+fn run_grid(
     config: &Config,
     plan: &RobustnessPlan,
     on_trial: &(dyn Fn() + Sync),
@@ -460,7 +467,7 @@ pub fn run_grid(
 }
 
 /// [`run_grid`] with every trial run by `trial`.
-pub fn run_grid_with(
+fn run_grid_with(
     config: &Config,
     plan: &RobustnessPlan,
     on_trial: &(dyn Fn() + Sync),
@@ -608,17 +615,8 @@ fn windowed_trial(
     })
 }
 
-/// The sudden changes of the object.
-pub fn run_changes(
-    config: &Config,
-    plan: &RobustnessPlan,
-    on_trial: &(dyn Fn() + Sync),
-) -> Result<Vec<ChangeResult>, RobustnessError> {
-    run_changes_with(config, plan, on_trial, &in_process)
-}
-
-/// [`run_changes`] with every trial run by `trial`.
-pub fn run_changes_with(
+/// The sudden changes of the object, every trial run by `trial`.
+fn run_changes(
     config: &Config,
     plan: &RobustnessPlan,
     on_trial: &(dyn Fn() + Sync),
@@ -814,15 +812,23 @@ mod tests {
                 Err(RobustnessError::Plan { field: f, .. }) => assert_eq!(f, field),
                 other => panic!("{field}: {other:?}"),
             }
-            assert!(run_robustness(&config, &bad, &|| {}).is_err());
+            assert!(run_robustness(&config, &bad, None, &|| {}).is_err());
         }
+    }
+
+    #[test]
+    fn trials_in_lanes_equal_trials_one_by_one() {
+        let (config, plan) = short();
+        let lanes = run_robustness(&config, &plan, None, &|| {}).unwrap();
+        let one_by_one = run_robustness(&config, &plan, Some(&in_process), &|| {}).unwrap();
+        assert_eq!(lanes, one_by_one);
     }
 
     #[test]
     fn a_short_study_matches_its_single_trials() {
         let (config, plan) = short();
         let done = std::sync::atomic::AtomicU64::new(0);
-        let report = run_robustness(&config, &plan, &|| {
+        let report = run_robustness(&config, &plan, None, &|| {
             done.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         })
         .unwrap();

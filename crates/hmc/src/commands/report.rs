@@ -8,7 +8,7 @@ use hmc::output::paper_figures;
 use hmc_config::Config;
 use hmc_supervisor::experiments::{baseline, learning_throughout, run_trials};
 use hmc_supervisor::paper::{self, GeneralizationPlan};
-use hmc_supervisor::robustness::{run_changes, run_grid, RobustnessPlan, RobustnessReport};
+use hmc_supervisor::robustness::{run_robustness, RobustnessPlan, RobustnessReport};
 use hmc_supervisor::{run_trial, Distribution, StudySummary};
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -136,17 +136,8 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
         robustness_plan.grid_trials() + robustness_plan.change_trials(),
         "robustness",
     );
-    let grid = run_grid(&config, &robustness_plan, &|| bar.inc(1))?;
-    let changes = run_changes(&config, &robustness_plan, &|| bar.inc(1))?;
+    let robustness = run_robustness(&config, &robustness_plan, None, &|| bar.inc(1))?;
     bar.finish_and_clear();
-    let robustness = RobustnessReport {
-        plan: robustness_plan,
-        nominal_object: config.plant.object.clone(),
-        duration_s: config.trial.duration_s,
-        window_s: config.trial.metrics_window_s,
-        grid,
-        changes,
-    };
     paper_figures::robustness(out, &robustness)?;
 
     let wall = started.elapsed().as_secs_f64();

@@ -8,8 +8,8 @@ use hmc::study::distributed::DistributedRunner;
 use hmc_protocol::AgentStart;
 use hmc_supervisor::experiments::Distribution;
 use hmc_supervisor::robustness::{
-    in_process, run_changes_with, run_grid, run_grid_with, ChangeResult, GridCell, RobustnessPlan,
-    RobustnessReport, TrialFn, WindowFigures,
+    run_robustness, ChangeResult, GridCell, RobustnessPlan, RobustnessReport, TrialFn,
+    WindowFigures,
 };
 use serde::Serialize;
 use std::path::PathBuf;
@@ -76,7 +76,6 @@ pub fn run(args: &RobustnessArgs) -> anyhow::Result<()> {
     };
     plan.check(&config)?;
     let started = Instant::now();
-    let bar = progress_bar(plan.grid_trials(), "objects");
     let runner = match args.distributed {
         true => Some(std::sync::Mutex::new(DistributedRunner::start(
             &super::paper_trials::namespace(),
@@ -96,27 +95,11 @@ pub fn run(args: &RobustnessArgs) -> anyhow::Result<()> {
             .run(trial, AgentStart::Fresh, false, on_tick)
             .map_err(|e| format!("{e:#}"))
     };
-    let trial: &TrialFn = match runner {
-        Some(_) => &across_processes,
-        None => &in_process,
-    };
-    let grid = match runner.is_some() {
-        true => run_grid_with(&config, &plan, &|| bar.inc(1), trial)?,
-        false => run_grid(&config, &plan, &|| bar.inc(1))?,
-    };
-    bar.finish_and_clear();
-    let bar = progress_bar(plan.change_trials(), "sudden changes");
-    let changes = run_changes_with(&config, &plan, &|| bar.inc(1), trial)?;
+    let trial: Option<&TrialFn> = runner.as_ref().map(|_| &across_processes as &TrialFn);
+    let bar = progress_bar(plan.grid_trials() + plan.change_trials(), "robustness");
+    let report = run_robustness(&config, &plan, trial, &|| bar.inc(1))?;
     bar.finish_and_clear();
     let wall_s = started.elapsed().as_secs_f64();
-    let report = RobustnessReport {
-        plan,
-        nominal_object: config.plant.object.clone(),
-        duration_s: config.trial.duration_s,
-        window_s: config.trial.metrics_window_s,
-        grid,
-        changes,
-    };
 
     let grid_rows: Vec<GridRow> = report.grid.iter().map(GridRow::from).collect();
     let change_rows: Vec<ChangeRow> = report.changes.iter().map(ChangeRow::from).collect();

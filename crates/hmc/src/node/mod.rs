@@ -3,7 +3,6 @@
 //! wire conversions, the count of refused samples, the supervisor's recording.
 
 pub mod agent;
-pub mod latency;
 pub mod net;
 pub mod plant;
 pub mod recording;

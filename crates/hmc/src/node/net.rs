@@ -294,6 +294,13 @@ pub fn subscribe<M: Message>(
         .map_err(|e| anyhow::anyhow!("cannot subscribe to {key}: {e}"))
 }
 
+/// `tcp/127.0.0.1:PORT` with a port that was free a moment ago: an endpoint for
+/// a process on this host to listen on.
+pub fn loopback_endpoint() -> anyhow::Result<String> {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").context("no free loopback port")?;
+    Ok(format!("tcp/127.0.0.1:{}", listener.local_addr()?.port()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -4,12 +4,12 @@
 //! protocol's [`PlantRun`]; this file moves samples in and publications out.
 
 use crate::cli::ConfigArgs;
-use crate::node::latency::LatencyHistogram;
 use crate::node::net::{self, ZenohArgs};
 use crate::node::wire;
 use crate::process::lifecycle;
 use anyhow::{bail, Context};
 use clap::Args;
+use hdrhistogram::Histogram;
 use hmc_config::{Config, ScheduledObjectChange};
 use hmc_plant::Plant;
 use hmc_protocol::machine::{
@@ -236,7 +236,7 @@ fn serve_run(
         claims,
         plant,
         object_change: config.scheduled_object_change(),
-        latency: LatencyHistogram::default(),
+        latency: Histogram::new(3).context("a latency histogram")?,
         started: None,
     };
     let figures = run.drive()?;
@@ -252,7 +252,9 @@ struct Run<'a> {
     plant: Plant,
     /// The trial's sudden object change, if any (as `run_trial` applies it).
     object_change: Option<ScheduledObjectChange>,
-    latency: LatencyHistogram,
+    /// Correction latencies (ns), to 3 significant figures: the plant's memory
+    /// does not grow with the length of a real-time run.
+    latency: Histogram<u64>,
     started: Option<Instant>,
 }
 
@@ -300,7 +302,7 @@ impl Run<'_> {
                 applied, latency, ..
             } => {
                 for took in latency.into_iter().flatten() {
-                    self.latency.record(took.as_secs_f64() * 1e6);
+                    self.latency.saturating_record(took.as_nanos() as u64);
                 }
                 self.plant.advance_tick(applied.dx_mm)?;
             }
@@ -365,9 +367,9 @@ impl Run<'_> {
                 .saturating_sub(figures.on_time_corrections + figures.late_corrections),
             missed_deadlines: figures.missed_deadlines,
             first_missed_tick: figures.first_missed_tick,
-            latency_p50_us: self.latency.quantile(0.5),
-            latency_p99_us: self.latency.quantile(0.99),
-            latency_max_us: self.latency.quantile(1.0),
+            latency_p50_us: self.latency.value_at_quantile(0.5) as f64 / 1e3,
+            latency_p99_us: self.latency.value_at_quantile(0.99) as f64 / 1e3,
+            latency_max_us: self.latency.max() as f64 / 1e3,
         });
         for refusal in figures.refusals.to_refusals() {
             tracing::warn!(

@@ -197,7 +197,7 @@ impl Supervisor {
         let ticks = config.trial.ticks(config.plant.control_rate_hz);
         let setup = SupervisorSetup {
             session: self.io.session,
-            run_id: new_run_id(),
+            run_id: crate::process::fresh_id(),
             spec: RunSpec {
                 config_toml: config.to_toml(),
                 clock: match trial.clock {
@@ -247,12 +247,10 @@ impl Supervisor {
     }
 }
 
-fn new_run_id() -> u64 {
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64);
-    nanos ^ (u64::from(std::process::id()) << 32)
-}
+/// The plant's report of a finished run (ticks, tick-loop wall time, end-stop
+/// steps, real-time figures, refusals), as the supervisor writes it beside the
+/// recording: `hmc bench-net` reads its wall time from there.
+pub const DONE_FILE: &str = "done.json";
 
 /// One trial being supervised: the protocol's machine and the records.
 struct Run<'a> {
@@ -407,8 +405,9 @@ impl Run<'_> {
             }
             std::fs::create_dir_all(out).ok();
             match &end {
-                End::Done(_) => {
-                    crate::output::files::write_json(&out.join("summary.json"), &summary)?
+                End::Done(report) => {
+                    crate::output::files::write_json(&out.join("summary.json"), &summary)?;
+                    crate::output::files::write_json(&out.join(DONE_FILE), report)?;
                 }
                 End::Interrupted(ticks) => crate::output::files::write_json(
                     &out.join("summary.json"),

@@ -8,7 +8,7 @@
 //! as long as the process. [`stop`] forwards a stop signal and waits, bounded.
 
 use std::io;
-use std::process::{Child, Command};
+use std::process::{Child, Command, ExitStatus};
 use std::sync::mpsc;
 use std::sync::{Mutex, OnceLock};
 use std::time::{Duration, Instant};
@@ -74,12 +74,22 @@ pub fn spawn(mut command: Command) -> io::Result<Child> {
 /// Sends `signal` to the child `pid`, which must not have been reaped yet
 /// (a reaped pid may belong to another process by now).
 fn signal(pid: u32, signal: i32) {
-    if let Ok(pid) = libc::pid_t::try_from(pid) {
-        // SAFETY: plain kill(2); the caller guarantees an unreaped child.
-        unsafe {
-            libc::kill(pid, signal);
-        }
+    use nix::sys::signal::{kill, Signal};
+    if let (Ok(pid), Ok(signal)) = (i32::try_from(pid), Signal::try_from(signal)) {
+        kill(nix::unistd::Pid::from_raw(pid), signal).ok();
     }
+}
+
+/// Waits up to `limit` for `child` to exit; kills and reaps it if it has not
+/// (`None`).
+pub fn wait_or_kill(child: &mut Child, limit: Duration) -> io::Result<Option<ExitStatus>> {
+    use wait_timeout::ChildExt;
+    let status = child.wait_timeout(limit)?;
+    if status.is_none() {
+        child.kill().ok();
+        child.wait()?;
+    }
+    Ok(status)
 }
 
 /// Time a child has to end after a forwarded stop signal before it is killed.

@@ -25,9 +25,10 @@ use crate::node::net::{self, ZenohArgs, ZenohMode};
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
 use hmc_protocol::{AgentId, ForceSample, Header};
+use hmc_supervisor::experiments::quantile;
 use std::io::{Read, Write};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{self, RecvTimeoutError};
 use std::sync::Arc;
@@ -158,8 +159,10 @@ pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
         .context("the built-in configuration")?
         .plant
         .control_rate_hz;
-    let out_root =
-        TempDir(std::env::temp_dir().join(format!("hmc-bench-net-{}", std::process::id())));
+    let out_root = tempfile::Builder::new()
+        .prefix("hmc-bench-net-")
+        .tempdir()
+        .context("a scratch directory for the launches")?;
 
     let target_s = TARGET_S_PER_12K * args.ticks as f64 / 12_000.0;
     crate::outln!(
@@ -211,7 +214,7 @@ pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
             )?;
             std::io::stdout().flush().ok();
             if !args.raw_only {
-                let out = out_root.0.join(format!("{}-{round}", variant.name()));
+                let out = out_root.path().join(format!("{}-{round}", variant.name()));
                 let figures =
                     lockstep(&exe, args.ticks, rate_hz, &out, &cfg).with_context(|| {
                         format!("lockstep (hmc launch), options {}", variant.name())
@@ -293,15 +296,6 @@ pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A directory removed when dropped (on every path out).
-struct TempDir(PathBuf);
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        std::fs::remove_dir_all(&self.0).ok();
-    }
-}
-
 /// Every round's figures of one option set.
 struct Row {
     variant: Variant,
@@ -375,12 +369,6 @@ fn replier_alive_key(namespace: &str, id: AgentId) -> String {
     format!("{namespace}/alive/replier/{id}")
 }
 
-/// A free TCP port on the loopback interface.
-fn free_port() -> anyhow::Result<u16> {
-    let listener = std::net::TcpListener::bind("127.0.0.1:0").context("no free loopback port")?;
-    Ok(listener.local_addr()?.port())
-}
-
 /// Child processes killed when dropped (on every path out).
 struct Children(Vec<(String, Child)>);
 
@@ -421,7 +409,7 @@ enum Event {
 /// Measures the raw pattern: two replier processes, one message to each per tick.
 fn raw_pattern(exe: &Path, ticks: u64, warmup: u64, cfg: &[String]) -> anyhow::Result<RawFigures> {
     let namespace = format!("hmc-bench-net/{}", std::process::id());
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
+    let endpoint = net::loopback_endpoint()?;
     let session = zenoh_args(&namespace, Some(&endpoint), None, cfg).open(None)?;
     let (tx, events) = mpsc::channel();
     for id in AgentId::BOTH {
@@ -559,13 +547,18 @@ fn raw_pattern(exe: &Path, ticks: u64, warmup: u64, cfg: &[String]) -> anyhow::R
     drop(children);
     session.close().wait().ok();
 
-    let mean_us = per_tick_us.iter().sum::<f64>() / per_tick_us.len() as f64;
+    let mean_us = per_tick_us.iter().sum::<f64>() / per_tick_us.len().max(1) as f64;
+    per_tick_us.sort_by(f64::total_cmp);
+    let percentile = |q| match per_tick_us.is_empty() {
+        true => 0.0,
+        false => quantile(&per_tick_us, q),
+    };
     Ok(RawFigures {
         total_s,
         mean_us,
-        p50_us: percentile(&mut per_tick_us, 0.5),
-        p99_us: percentile(&mut per_tick_us, 0.99),
-        max_us: percentile(&mut per_tick_us, 1.0),
+        p50_us: percentile(0.5),
+        p99_us: percentile(0.99),
+        max_us: percentile(1.0),
     })
 }
 
@@ -668,15 +661,26 @@ fn lockstep(
         .with_context(|| format!("cannot start {} launch", exe.display()))?;
     let stdout = drain(child.stdout.take().context("launch stdout")?);
     let stderr = drain(child.stderr.take().context("launch stderr")?);
-    let status = wait_for(&mut child, Duration::from_secs_f64(limit_s + 15.0));
+    let limit = Duration::from_secs_f64(limit_s + 15.0);
+    let status = crate::process::children::wait_or_kill(&mut child, limit)
+        .context("waiting for hmc launch")?
+        .with_context(|| format!("hmc launch did not end within {:.0} s", limit.as_secs_f64()));
     let launch_s = started.elapsed().as_secs_f64();
     let _summary = stdout.join().ok();
     let log = stderr.join().unwrap_or_default();
     let status = status?;
-    let log: Vec<String> = log.lines().map(strip_ansi).collect();
-    let Some(line) = log.iter().find(|line| line.contains("run done")) else {
-        let tail = log[log.len().saturating_sub(15)..].join("\n");
-        bail!("hmc launch ({status}) logged no `run done` line of the plant; the end of its log:\n{tail}");
+    let done_file = out.join(crate::node::supervisor::DONE_FILE);
+    let done: hmc_protocol::DoneReport = match std::fs::read(&done_file) {
+        Ok(bytes) => serde_json::from_slice(&bytes)
+            .with_context(|| format!("{} is not a done report", done_file.display()))?,
+        Err(error) => {
+            let lines: Vec<&str> = log.lines().collect();
+            let tail = lines[lines.len().saturating_sub(15)..].join("\n");
+            bail!(
+                "hmc launch ({status}) left no {} ({error}); the end of its log:\n{tail}",
+                done_file.display()
+            );
+        }
     };
     // The tick loop ran to its end: its time stands even if a process failed
     // while shutting down, but say so.
@@ -685,8 +689,8 @@ fn lockstep(
     } else {
         // The processes' own last words (`error: ...`), once each.
         let mut errors: Vec<&str> = Vec::new();
-        for line in log.iter().filter(|line| line.starts_with("error:")) {
-            if !errors.contains(&line.as_str()) {
+        for line in log.lines().filter(|line| line.starts_with("error:")) {
+            if !errors.contains(&line) {
                 errors.push(line);
             }
         }
@@ -695,20 +699,16 @@ fn lockstep(
             errors.join(" | ")
         ))
     };
-    let wall_s: f64 = field(line, "wall_s")
-        .context("no wall_s in the plant's `run done` line")?
-        .parse()
-        .with_context(|| format!("wall_s in {line:?}"))?;
-    let ran: u64 = field(line, "ticks")
-        .context("no ticks in the plant's `run done` line")?
-        .parse()
-        .with_context(|| format!("ticks in {line:?}"))?;
-    if ran != ticks {
-        tracing::warn!(asked = ticks, ran, "the plant ran another number of ticks");
+    if done.ticks != ticks {
+        tracing::warn!(
+            asked = ticks,
+            ran = done.ticks,
+            "the plant ran another number of ticks"
+        );
     }
     Ok(LockstepFigures {
-        ticks: ran,
-        wall_s,
+        ticks: done.ticks,
+        wall_s: done.wall_s,
         launch_s,
         after_run,
     })
@@ -723,59 +723,6 @@ fn drain(mut pipe: impl Read + Send + 'static) -> JoinHandle<String> {
     })
 }
 
-/// Waits for `child` up to `limit`, then kills it.
-fn wait_for(child: &mut Child, limit: Duration) -> anyhow::Result<ExitStatus> {
-    let deadline = Instant::now() + limit;
-    loop {
-        if let Some(status) = child.try_wait().context("waiting for hmc launch")? {
-            return Ok(status);
-        }
-        if Instant::now() >= deadline {
-            child.kill().ok();
-            child.wait().ok();
-            bail!("hmc launch did not end within {:.0} s", limit.as_secs_f64());
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-/// `line` without its ANSI escape sequences (CSI: `ESC [ ... final byte`).
-fn strip_ansi(line: &str) -> String {
-    let mut text = String::with_capacity(line.len());
-    let mut chars = line.chars().peekable();
-    while let Some(c) = chars.next() {
-        if c != '\u{1b}' {
-            text.push(c);
-            continue;
-        }
-        if chars.peek() == Some(&'[') {
-            chars.next();
-            for c in chars.by_ref() {
-                if ('@'..='~').contains(&c) {
-                    break;
-                }
-            }
-        }
-    }
-    text
-}
-
-/// The value of a `name=value` field of a tracing log line.
-fn field<'a>(line: &'a str, name: &str) -> Option<&'a str> {
-    line.split_whitespace()
-        .find_map(|word| word.strip_prefix(name)?.strip_prefix('='))
-}
-
-/// The `q` quantile of `values` (nearest rank); 0 for none.
-fn percentile(values: &mut [f64], q: f64) -> f64 {
-    if values.is_empty() {
-        return 0.0;
-    }
-    values.sort_by(f64::total_cmp);
-    let rank = ((values.len() as f64 * q).ceil() as usize).clamp(1, values.len());
-    values[rank - 1]
-}
-
 /// The first three fields of `/proc/loadavg`, or "unknown".
 fn load_average() -> String {
     std::fs::read_to_string("/proc/loadavg")
@@ -787,21 +734,4 @@ fn load_average() -> String {
                 .join(" ")
         })
         .unwrap_or_else(|| "unknown".to_string())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn reads_the_plants_run_done_line() {
-        let line = "\u{1b}[2m2024-01-01T00:00:00Z\u{1b}[0m \u{1b}[32m INFO\u{1b}[0m \
-                    \u{1b}[2mhmc::plant_node\u{1b}[0m\u{1b}[2m:\u{1b}[0m run done \
-                    \u{1b}[3mrun_id\u{1b}[0m\u{1b}[2m=\u{1b}[0m7 \u{1b}[3mticks\u{1b}[0m\u{1b}[2m=\u{1b}[0m12000 \
-                    \u{1b}[3mwall_s\u{1b}[0m\u{1b}[2m=\u{1b}[0m2.75";
-        let line = strip_ansi(line);
-        assert_eq!(field(&line, "wall_s"), Some("2.75"));
-        assert_eq!(field(&line, "ticks"), Some("12000"));
-        assert_eq!(field(&line, "run_id"), Some("7"));
-    }
 }

@@ -75,12 +75,6 @@ const NO_AUTOCONNECT: &str = "scouting/gossip/autoconnect:[]";
 /// Index of the supervisor among the launched processes (plant, supervisor, agents).
 const SUPERVISOR: usize = 1;
 
-/// A free TCP port on the loopback interface.
-fn free_port() -> anyhow::Result<u16> {
-    let listener = std::net::TcpListener::bind("127.0.0.1:0").context("no free loopback port")?;
-    Ok(listener.local_addr()?.port())
-}
-
 /// The directory of the running executable, where the other binaries are.
 fn binary_dir() -> anyhow::Result<PathBuf> {
     let exe = std::env::current_exe().context("cannot locate the hmc executable")?;
@@ -304,8 +298,8 @@ impl LocalSystem {
         open_supervisor: impl FnOnce(&crate::node::net::ZenohArgs) -> anyhow::Result<T>,
     ) -> anyhow::Result<(Self, T)> {
         let dir = binary_dir()?;
-        let plant_endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
-        let supervisor_endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
+        let plant_endpoint = crate::node::net::loopback_endpoint()?;
+        let supervisor_endpoint = crate::node::net::loopback_endpoint()?;
         let flags = |connect: &[&str], listen: &[&str]| crate::node::net::ZenohArgs {
             mode: Some(crate::node::net::ZenohMode::Peer),
             connect: connect.iter().map(|s| s.to_string()).collect(),
@@ -332,7 +326,7 @@ impl LocalSystem {
             // loopback so that an inspector connected to any one process, told
             // of them by gossip, reaches them too (peers do not forward other
             // peers' samples).
-            let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
+            let endpoint = crate::node::net::loopback_endpoint()?;
             let agent = flags(&[&plant_endpoint, &supervisor_endpoint], &[&endpoint]);
             let mut words = vec!["--id".to_string(), id.to_string()];
             words.extend(agent.to_args());

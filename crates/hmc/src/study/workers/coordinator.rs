@@ -249,13 +249,6 @@ fn unix_ms() -> u64 {
         .map_or(0, |d| d.as_millis() as u64)
 }
 
-fn new_job_id() -> u64 {
-    let nanos = SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as u64);
-    nanos ^ (u64::from(std::process::id()).rotate_left(32))
-}
-
 impl Coordinator {
     /// The coordinator that `args` ask for (`None` without `--workers`); refuses
     /// Zenoh flags and files without `--workers`.
@@ -298,7 +291,7 @@ impl Coordinator {
         if round_trip != *config {
             bail!("the configuration does not survive its TOML form exactly: workers would run other trials");
         }
-        let id = new_job_id();
+        let id = crate::process::fresh_id();
         let (wake, woken) = mpsc::channel();
         let rejects = Arc::new(Rejects::default());
         let sender = crate::node::wire::session_id(&self.session);
