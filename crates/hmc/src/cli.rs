@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 /// TOML file, and `--set` overrides on top. `--config` also takes a Zenoh
 /// configuration (`.json5` or `.json`), as zenoh's own tools do; the extension
 /// tells which is which, and both may be given.
-#[derive(Debug, Clone, Default, Args)]
+#[derive(Debug, Clone, Default, PartialEq, Args)]
 pub struct ConfigArgs {
     /// Project configuration (FILE.toml) and/or Zenoh configuration (FILE.json5); repeatable.
     #[arg(short, long, value_name = "FILE")]
@@ -78,6 +78,21 @@ impl ConfigArgs {
         self.load().map(Some)
     }
 
+    /// The Zenoh configuration file; refuses a project configuration, which
+    /// `command` takes from elsewhere (the router, a worker).
+    pub fn zenoh_file_only(&self, command: &str) -> anyhow::Result<Option<&Path>> {
+        if let Some(path) = self.project_file()? {
+            bail!(
+                "{command} reads no project configuration ({}); --config takes a Zenoh configuration (.json5)",
+                path.display()
+            );
+        }
+        if !self.overrides.is_empty() {
+            bail!("{command} reads no project configuration: --set has nothing to set");
+        }
+        self.zenoh_file()
+    }
+
     /// Refuses a Zenoh configuration where none is used.
     pub fn refuse_zenoh_file(&self, command: &str) -> anyhow::Result<()> {
         if let Some(path) = self.zenoh_file()? {
@@ -88,6 +103,34 @@ impl ConfigArgs {
         }
         Ok(())
     }
+}
+
+impl ToArgs for ConfigArgs {
+    fn to_args(&self) -> Vec<String> {
+        let files = self
+            .config
+            .iter()
+            .map(|f| format!("--config={}", f.display()));
+        let sets = self.overrides.iter().map(|item| format!("--set={item}"));
+        files.chain(sets).collect()
+    }
+}
+
+/// Flags that a process hands on to the processes it starts: each argument
+/// struct gives its values back as command-line words that parse to the same
+/// values (see the round-trip test), so a new flag cannot be dropped silently.
+pub trait ToArgs {
+    /// The values as `--flag=value` words.
+    fn to_args(&self) -> Vec<String>;
+}
+
+/// The command line of a child: `first` (a subcommand, an `--id`), then the
+/// words of every part.
+pub fn command_line(first: &[&str], parts: &[&dyn ToArgs]) -> Vec<String> {
+    let first = first.iter().map(|w| w.to_string());
+    first
+        .chain(parts.iter().flat_map(|p| p.to_args()))
+        .collect()
 }
 
 /// Logs through `tracing` to stderr, coloured only on a terminal; `RUST_LOG`
@@ -198,5 +241,92 @@ pub fn seconds(text: &str) -> Result<f64, String> {
         Ok(s) if s.is_finite() && s > 0.0 && s < 1e9 => Ok(s),
         Ok(_) => Err(format!("{text}: expected a positive number of seconds")),
         Err(e) => Err(format!("{text}: {e}")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::node::net::{LinkArgs, ZenohArgs, ZenohMode};
+    use crate::node::supervisor::{ClockArg, TrialArgs};
+    use crate::process::rt::RtArgs;
+    use crate::run_args::{Learning, ScheduleArgs};
+    use clap::Parser;
+
+    /// Every argument struct that a process hands on to its children.
+    #[derive(Debug, Parser)]
+    struct Child {
+        #[command(flatten)]
+        zenoh: ZenohArgs,
+        #[command(flatten)]
+        config: ConfigArgs,
+        #[command(flatten)]
+        trial: TrialArgs,
+        #[command(flatten)]
+        rt: RtArgs,
+    }
+
+    fn round_trip(zenoh: &ZenohArgs, config: &ConfigArgs, trial: &TrialArgs, rt: &RtArgs) {
+        let words = command_line(&[], &[zenoh, config, trial, rt]);
+        let parsed = Child::try_parse_from(std::iter::once("child".to_string()).chain(words))
+            .unwrap_or_else(|e| panic!("the children's words do not parse: {e}"));
+        assert_eq!(&parsed.zenoh, zenoh);
+        assert_eq!(&parsed.config, config);
+        assert_eq!(&parsed.trial, trial);
+        assert_eq!(&parsed.rt, rt);
+    }
+
+    #[test]
+    fn every_flag_survives_the_command_line_of_a_child() {
+        // Struct literals, not `..Default::default()`: a new field must be set
+        // here, and then fails this test unless its `to_args` passes it on.
+        let zenoh = ZenohArgs {
+            mode: Some(ZenohMode::Client),
+            links: LinkArgs {
+                connect: vec!["tcp/10.0.0.1:7447".into(), "quic/[::1]:7448".into()],
+                listen: vec!["tcp/0.0.0.0:7449".into()],
+                no_multicast_scouting: true,
+                cfg: vec![
+                    "transport/unicast/lowlatency:true".into(),
+                    r#"connect/endpoints:["tcp/a:1", "tcp/b:2"]"#.into(),
+                ],
+            },
+            namespace: "lab/rig 2".into(),
+        };
+        let config = ConfigArgs {
+            config: vec!["my dir/setup.toml".into(), "zenoh.json5".into()],
+            overrides: vec!["agent.hidden_units=6".into(), "trial.seed=3".into()],
+        };
+        let trial = TrialArgs {
+            schedule: ScheduleArgs {
+                learning: Some(Learning::Frozen),
+                duration: Some(12.25),
+                seed: Some(u64::MAX),
+            },
+            clock: ClockArg::Realtime,
+            tick_timeout_ms: 17,
+            wait_timeout: 3.5,
+            out: "results/a run".into(),
+            json: true,
+        };
+        let rt = RtArgs {
+            rt_priority: Some(50),
+            lock_memory: true,
+        };
+        round_trip(&zenoh, &config, &trial, &rt);
+    }
+
+    #[test]
+    fn defaults_survive_the_command_line_of_a_child() {
+        let defaults = Child::try_parse_from(["child"]).unwrap();
+        round_trip(
+            &defaults.zenoh,
+            &defaults.config,
+            &defaults.trial,
+            &defaults.rt,
+        );
+        assert_eq!(defaults.zenoh, ZenohArgs::default());
+        assert_eq!(defaults.trial, TrialArgs::default());
+        assert_eq!(defaults.rt, RtArgs::default());
     }
 }

@@ -2,7 +2,7 @@
 //! and the short human summary of its outcome.
 
 use anyhow::Context;
-use clap::ValueEnum;
+use clap::{Args, ValueEnum};
 use hmc_agent::Mode;
 use hmc_config::{Config, TrialConfig};
 use hmc_supervisor::TrialSummary;
@@ -29,30 +29,58 @@ impl Learning {
     }
 }
 
-/// `config` with the schedule, duration and seed that the arguments ask for.
-pub fn trial_config(
-    mut config: Config,
-    learning: Option<Learning>,
-    duration: Option<f64>,
-    seed: Option<u64>,
-) -> anyhow::Result<Config> {
-    if let Some(learning) = learning {
-        config.trial.phases = match learning {
-            Learning::Off => TrialConfig::constant_phases(Mode::Off),
-            Learning::On => TrialConfig::constant_phases(Mode::Learning),
-            Learning::Typical => TrialConfig::typical_phases(),
-            Learning::Frozen => TrialConfig::constant_phases(Mode::Frozen),
-        };
+/// The schedule, duration and seed of a trial, as `hmc simulate`, `hmc
+/// supervise` and `hmc launch` take them.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Args)]
+pub struct ScheduleArgs {
+    /// Learning schedule; default: the configuration's phases (the typical trial).
+    #[arg(long, value_enum)]
+    pub learning: Option<Learning>,
+    /// Simulated duration (s); default: the configuration's (120 s).
+    #[arg(long, value_name = "S")]
+    pub duration: Option<f64>,
+    /// Seed of the trial; default: the configuration's (0).
+    #[arg(long, value_name = "N")]
+    pub seed: Option<u64>,
+}
+
+impl crate::cli::ToArgs for ScheduleArgs {
+    fn to_args(&self) -> Vec<String> {
+        let mut args = Vec::new();
+        if let Some(learning) = self.learning {
+            args.push(format!("--learning={}", learning.name()));
+        }
+        if let Some(duration) = self.duration {
+            args.push(format!("--duration={duration}"));
+        }
+        if let Some(seed) = self.seed {
+            args.push(format!("--seed={seed}"));
+        }
+        args
     }
-    if let Some(duration) = duration {
-        config.trial.duration_s = duration;
-        config.trial.metrics_window_s = config.trial.metrics_window_s.min(duration);
+}
+
+impl ScheduleArgs {
+    /// `config` with the schedule, duration and seed asked for.
+    pub fn apply(&self, mut config: Config) -> anyhow::Result<Config> {
+        if let Some(learning) = self.learning {
+            config.trial.phases = match learning {
+                Learning::Off => TrialConfig::constant_phases(Mode::Off),
+                Learning::On => TrialConfig::constant_phases(Mode::Learning),
+                Learning::Typical => TrialConfig::typical_phases(),
+                Learning::Frozen => TrialConfig::constant_phases(Mode::Frozen),
+            };
+        }
+        if let Some(duration) = self.duration {
+            config.trial.duration_s = duration;
+            config.trial.metrics_window_s = config.trial.metrics_window_s.min(duration);
+        }
+        if let Some(seed) = self.seed {
+            config.trial.seed = seed;
+        }
+        config.validate().context("invalid trial arguments")?;
+        Ok(config)
     }
-    if let Some(seed) = seed {
-        config.trial.seed = seed;
-    }
-    config.validate().context("invalid trial arguments")?;
-    Ok(config)
 }
 
 /// The short summary `hmc simulate` prints without `--json`.

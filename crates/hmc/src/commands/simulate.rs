@@ -4,22 +4,15 @@ use anyhow::Context;
 use clap::Args;
 use hmc::cli::ConfigArgs;
 use hmc::output::rows::TraceRow;
-use hmc::run_args::{print_human, trial_config, Learning};
+use hmc::run_args::{print_human, ScheduleArgs};
 use hmc_supervisor::{fresh_agents, run_trial_with_agents};
 use std::path::PathBuf;
 
 /// Arguments of `hmc simulate`.
 #[derive(Debug, Args)]
 pub struct SimulateArgs {
-    /// Learning schedule; default: the configuration's phases (the typical trial).
-    #[arg(long, value_enum)]
-    pub learning: Option<Learning>,
-    /// Simulated duration (s); default: the configuration's (120 s).
-    #[arg(long, value_name = "S")]
-    pub duration: Option<f64>,
-    /// Seed of the trial; default: the configuration's (0).
-    #[arg(long, value_name = "N")]
-    pub seed: Option<u64>,
+    #[command(flatten)]
+    pub schedule: ScheduleArgs,
     /// Print the figures as one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -43,7 +36,7 @@ pub struct SimulateArgs {
 /// Runs `hmc simulate`.
 pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     args.config.refuse_zenoh_file("hmc simulate")?;
-    let mut config = trial_config(args.config.load()?, args.learning, args.duration, args.seed)?;
+    let mut config = args.schedule.apply(args.config.load()?)?;
     if let Some(path) = &args.trace {
         // Refused before the trial runs, not after.
         if path.is_dir() {

@@ -20,13 +20,11 @@ pub enum ZenohMode {
     Client,
 }
 
-/// The Zenoh flags of zenoh's own examples (the configuration file comes with
-/// `--config FILE.json5`, see [`crate::cli::ConfigArgs`]), plus the namespace.
-#[derive(Debug, Clone, Default, Args)]
-pub struct ZenohArgs {
-    /// Zenoh session mode [default: peer, or the Zenoh configuration file's].
-    #[arg(short, long, value_enum)]
-    pub mode: Option<ZenohMode>,
+/// The links of a Zenoh session, as zenoh's own examples take them: where to
+/// connect, where to listen, scouting, and any configuration key. The router
+/// takes these alone; every other process takes them within [`ZenohArgs`].
+#[derive(Debug, Clone, Default, PartialEq, Args)]
+pub struct LinkArgs {
     /// Endpoints to connect to, e.g. `tcp/127.0.0.1:7447` (repeatable).
     #[arg(short = 'e', long, value_name = "ENDPOINT")]
     pub connect: Vec<String>,
@@ -39,9 +37,31 @@ pub struct ZenohArgs {
     /// Any Zenoh configuration key, e.g. `--cfg transport/unicast/lowlatency:true` (repeatable).
     #[arg(long = "cfg", value_name = "KEY:VALUE")]
     pub cfg: Vec<String>,
+}
+
+/// The Zenoh flags of every hmc process but the router: the session mode, its
+/// links and the namespace of the system (the configuration file comes with
+/// `--config FILE.json5`, see [`crate::cli::ConfigArgs`]).
+#[derive(Debug, Clone, PartialEq, Args)]
+pub struct ZenohArgs {
+    /// Zenoh session mode [default: peer, or the Zenoh configuration file's].
+    #[arg(short, long, value_enum)]
+    pub mode: Option<ZenohMode>,
+    #[command(flatten)]
+    pub links: LinkArgs,
     /// Key-expression namespace of this system.
     #[arg(long, default_value = DEFAULT_NAMESPACE)]
     pub namespace: String,
+}
+
+impl Default for ZenohArgs {
+    fn default() -> Self {
+        Self {
+            mode: None,
+            links: LinkArgs::default(),
+            namespace: DEFAULT_NAMESPACE.to_string(),
+        }
+    }
 }
 
 fn json_list(items: &[String]) -> String {
@@ -71,8 +91,32 @@ impl ZenohArgs {
         Keys::new(&self.namespace)
     }
 
-    /// These flags as command-line words (for a child process).
-    pub fn to_args(&self) -> Vec<String> {
+    /// The Zenoh configuration: the file (if any), then the flags on top.
+    pub fn zenoh_config(&self, file: Option<&Path>) -> anyhow::Result<zenoh::Config> {
+        let mut config = self.links.zenoh_config(file)?;
+        if let Some(mode) = self.mode {
+            let mode = match mode {
+                ZenohMode::Peer => "\"peer\"",
+                ZenohMode::Client => "\"client\"",
+            };
+            config
+                .insert_json5("mode", mode)
+                .map_err(|e| anyhow::anyhow!("invalid Zenoh setting mode = {mode}: {e}"))?;
+        }
+        Ok(config)
+    }
+
+    /// Opens the session.
+    pub fn open(&self, file: Option<&Path>) -> anyhow::Result<Session> {
+        let config = self.zenoh_config(file)?;
+        zenoh::open(config)
+            .wait()
+            .map_err(|e| anyhow::anyhow!("cannot open the Zenoh session: {e}"))
+    }
+}
+
+impl crate::cli::ToArgs for ZenohArgs {
+    fn to_args(&self) -> Vec<String> {
         let mut words = Vec::new();
         if let Some(mode) = self.mode {
             let mode = match mode {
@@ -81,16 +125,26 @@ impl ZenohArgs {
             };
             words.push(format!("--mode={mode}"));
         }
+        words.extend(self.links.to_args());
+        words.push(format!("--namespace={}", self.namespace));
+        words
+    }
+}
+
+impl crate::cli::ToArgs for LinkArgs {
+    fn to_args(&self) -> Vec<String> {
+        let mut words = Vec::new();
         words.extend(self.connect.iter().map(|e| format!("--connect={e}")));
         words.extend(self.listen.iter().map(|e| format!("--listen={e}")));
         if self.no_multicast_scouting {
             words.push("--no-multicast-scouting".to_string());
         }
         words.extend(self.cfg.iter().map(|item| format!("--cfg={item}")));
-        words.push(format!("--namespace={}", self.namespace));
         words
     }
+}
 
+impl LinkArgs {
     /// The Zenoh configuration: the file (if any), then the flags on top.
     pub fn zenoh_config(&self, file: Option<&Path>) -> anyhow::Result<zenoh::Config> {
         let mut config = match file {
@@ -104,13 +158,6 @@ impl ZenohArgs {
                 .insert_json5(key, &value)
                 .map_err(|e| anyhow::anyhow!("invalid Zenoh setting {key} = {value}: {e}"))
         };
-        if let Some(mode) = self.mode {
-            let mode = match mode {
-                ZenohMode::Peer => "\"peer\"",
-                ZenohMode::Client => "\"client\"",
-            };
-            insert("mode", mode.to_string())?;
-        }
         if !self.connect.is_empty() {
             insert("connect/endpoints", json_list(&self.connect))?;
         }
@@ -127,14 +174,6 @@ impl ZenohArgs {
             insert(key, value.to_string())?;
         }
         Ok(config)
-    }
-
-    /// Opens the session.
-    pub fn open(&self, file: Option<&Path>) -> anyhow::Result<Session> {
-        let config = self.zenoh_config(file)?;
-        zenoh::open(config)
-            .wait()
-            .map_err(|e| anyhow::anyhow!("cannot open the Zenoh session: {e}"))
     }
 }
 
@@ -371,13 +410,13 @@ mod tests {
     #[test]
     fn flags_win_over_a_launch_file() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../launch/zenoh");
-        let flags = ZenohArgs {
+        let flags = LinkArgs {
             connect: vec![
                 "tcp/198.51.100.1:7447".to_string(),
                 "tcp/198.51.100.4:7448".to_string(),
             ],
             listen: vec!["tcp/198.51.100.2:7449".to_string()],
-            ..ZenohArgs::default()
+            ..LinkArgs::default()
         };
         let config = flags
             .zenoh_config(Some(&dir.join("agent-peer.json5")))
@@ -391,9 +430,9 @@ mod tests {
             r#"["tcp/198.51.100.2:7449"]"#
         );
 
-        let client = ZenohArgs {
+        let client = LinkArgs {
             connect: vec!["tcp/198.51.100.10:7447".to_string()],
-            ..ZenohArgs::default()
+            ..LinkArgs::default()
         }
         .zenoh_config(Some(&dir.join("client.json5")))
         .unwrap();

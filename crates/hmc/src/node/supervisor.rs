@@ -8,7 +8,7 @@ use crate::node::plant::SIGNAL_POLL;
 use crate::node::recording::Recording;
 use crate::node::wire;
 use crate::process::lifecycle;
-use crate::run_args::{print_human, trial_config, Learning};
+use crate::run_args::{print_human, ScheduleArgs};
 use anyhow::bail;
 use clap::{Args, ValueEnum};
 use hmc_agent::AgentOutput;
@@ -40,32 +40,61 @@ pub enum ClockArg {
 }
 
 /// What a distributed trial runs and where its results go.
-#[derive(Debug, Clone, Args)]
+#[derive(Debug, Clone, PartialEq, Args)]
 pub struct TrialArgs {
-    /// Learning schedule; default: the configuration's phases (the typical trial).
-    #[arg(long, value_enum)]
-    pub learning: Option<Learning>,
-    /// Simulated duration (s); default: the configuration's (120 s).
-    #[arg(long, value_name = "S")]
-    pub duration: Option<f64>,
-    /// Seed of the trial; default: the configuration's (0).
-    #[arg(long, value_name = "N")]
-    pub seed: Option<u64>,
+    #[command(flatten)]
+    pub schedule: ScheduleArgs,
     /// Lockstep (default) or real time.
-    #[arg(long, value_enum, default_value = "lockstep")]
+    #[arg(long, value_enum, default_value_t = ClockArg::Lockstep)]
     pub clock: ClockArg,
     /// How long the plant waits for a correction before it calls an agent silent (ms).
-    #[arg(long, default_value_t = 2000, value_parser = clap::value_parser!(u64).range(1..))]
+    #[arg(long, default_value_t = TICK_TIMEOUT_MS, value_parser = clap::value_parser!(u64).range(1..))]
     pub tick_timeout_ms: u64,
     /// How long to wait for the other processes to appear and get ready (s).
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, default_value_t = WAIT_TIMEOUT_S)]
     pub wait_timeout: f64,
     /// Directory for run.mcap, ticks.csv and summary.json.
-    #[arg(long, default_value = "results/run")]
+    #[arg(long, default_value = OUT_DIR)]
     pub out: PathBuf,
     /// Print the summary as one JSON object (as `hmc simulate --json`).
     #[arg(long)]
     pub json: bool,
+}
+
+const TICK_TIMEOUT_MS: u64 = 2000;
+const WAIT_TIMEOUT_S: f64 = 30.0;
+const OUT_DIR: &str = "results/run";
+
+/// The flags' defaults.
+impl Default for TrialArgs {
+    fn default() -> Self {
+        Self {
+            schedule: ScheduleArgs::default(),
+            clock: ClockArg::Lockstep,
+            tick_timeout_ms: TICK_TIMEOUT_MS,
+            wait_timeout: WAIT_TIMEOUT_S,
+            out: PathBuf::from(OUT_DIR),
+            json: false,
+        }
+    }
+}
+
+impl crate::cli::ToArgs for TrialArgs {
+    fn to_args(&self) -> Vec<String> {
+        let mut args = self.schedule.to_args();
+        let clock = match self.clock {
+            ClockArg::Lockstep => "lockstep",
+            ClockArg::Realtime => "realtime",
+        };
+        args.push(format!("--clock={clock}"));
+        args.push(format!("--tick-timeout-ms={}", self.tick_timeout_ms));
+        args.push(format!("--wait-timeout={}", self.wait_timeout));
+        args.push(format!("--out={}", self.out.display()));
+        if self.json {
+            args.push("--json".to_string());
+        }
+        args
+    }
 }
 
 /// Arguments of `hmc supervise`.
@@ -83,12 +112,7 @@ pub struct SuperviseArgs {
 pub fn run(args: &SuperviseArgs) -> anyhow::Result<()> {
     lifecycle::install()?;
     lifecycle::exit_when_stuck();
-    let config = trial_config(
-        args.config.load()?,
-        args.trial.learning,
-        args.trial.duration,
-        args.trial.seed,
-    )?;
+    let config = args.trial.schedule.apply(args.config.load()?)?;
     let session = args.zenoh.open(args.config.zenoh_file()?)?;
     let summary = supervise(&session, &args.zenoh, &config, &args.trial)?;
     if args.trial.json {

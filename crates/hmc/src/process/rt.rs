@@ -13,7 +13,7 @@ use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
 
 /// The real-time flags of the plant and the agents (and `hmc launch`, which
 /// passes them on).
-#[derive(Debug, Clone, Copy, Default, Args)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Args)]
 pub struct RtArgs {
     /// Run the tick-critical threads under SCHED_FIFO at this priority (1-99;
     /// needs CAP_SYS_NICE or an rtprio limit, else a warning and normal priority).
@@ -52,9 +52,10 @@ impl RtArgs {
             }
         }
     }
+}
 
-    /// These flags as command-line words (for a child process).
-    pub fn to_args(&self) -> Vec<String> {
+impl crate::cli::ToArgs for RtArgs {
+    fn to_args(&self) -> Vec<String> {
         let mut words = Vec::new();
         if let Some(priority) = self.rt_priority {
             words.push(format!("--rt-priority={priority}"));

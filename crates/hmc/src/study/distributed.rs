@@ -2,8 +2,11 @@
 //! plant and both agents as child processes on loopback, this process as their
 //! supervisor, one trial after another with the same processes.
 
-use crate::node::supervisor::{ClockArg, Supervisor, TrialArgs};
+use crate::cli::ConfigArgs;
+use crate::node::net::ZenohArgs;
+use crate::node::supervisor::{Supervisor, TrialArgs};
 use crate::process::children::Forwarder;
+use crate::process::rt::RtArgs;
 use crate::tools::launch::LocalSystem;
 use anyhow::Context;
 use hmc_config::Config;
@@ -30,8 +33,12 @@ impl DistributedRunner {
         crate::process::lifecycle::check()?;
         crate::process::lifecycle::install().context("cannot install the signal handlers")?;
         crate::process::lifecycle::exit_when_stuck();
+        let zenoh = ZenohArgs {
+            namespace: namespace.to_string(),
+            ..ZenohArgs::default()
+        };
         let (system, (session, supervisor)) =
-            LocalSystem::start(namespace, &[], Default::default(), |zenoh| {
+            LocalSystem::start(&zenoh, &ConfigArgs::default(), RtArgs::default(), |zenoh| {
                 let session = zenoh.open(None)?;
                 let supervisor = Supervisor::new(&session, zenoh)?;
                 Ok((session, supervisor))
@@ -42,14 +49,8 @@ impl DistributedRunner {
             _forwarder: Forwarder::start(system.pids())?,
             _system: system,
             trial: TrialArgs {
-                learning: None,
-                duration: None,
-                seed: None,
-                clock: ClockArg::Lockstep,
-                tick_timeout_ms: 2000,
-                wait_timeout: 30.0,
                 out: out.to_path_buf(),
-                json: false,
+                ..TrialArgs::default()
             },
         })
     }

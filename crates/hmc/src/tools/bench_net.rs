@@ -21,7 +21,10 @@
 //! flag; they exit by themselves when the benchmark's liveliness token goes
 //! away or after a silence, and are killed at the end anyway.
 
+use crate::cli::command_line;
 use crate::node::net::{self, ZenohArgs, ZenohMode};
+use crate::node::supervisor::TrialArgs;
+use crate::run_args::{Learning, ScheduleArgs};
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
 use hmc_protocol::{AgentId, ForceSample, Header};
@@ -345,10 +348,12 @@ fn zenoh_args(
     all.extend(cfg.iter().cloned());
     ZenohArgs {
         mode: Some(ZenohMode::Peer),
-        connect: connect.into_iter().map(str::to_string).collect(),
-        listen: listen.into_iter().map(str::to_string).collect(),
-        no_multicast_scouting: true,
-        cfg: all,
+        links: crate::node::net::LinkArgs {
+            connect: connect.into_iter().map(str::to_string).collect(),
+            listen: listen.into_iter().map(str::to_string).collect(),
+            no_multicast_scouting: true,
+            cfg: all,
+        },
         namespace: namespace.to_string(),
     }
 }
@@ -638,18 +643,26 @@ fn lockstep(
 ) -> anyhow::Result<LockstepFigures> {
     // The launch's own limit, generous: 5 ms per tick plus a minute of start-up.
     let limit_s = 60.0 + ticks as f64 * 0.005;
+    let trial = TrialArgs {
+        schedule: ScheduleArgs {
+            learning: Some(Learning::On),
+            duration: Some(ticks as f64 / rate_hz),
+            seed: None,
+        },
+        json: true,
+        out: out.to_path_buf(),
+        ..TrialArgs::default()
+    };
+    let zenoh = ZenohArgs {
+        links: crate::node::net::LinkArgs {
+            cfg: cfg.to_vec(),
+            ..Default::default()
+        },
+        ..ZenohArgs::default()
+    };
+    let timeout = format!("--timeout={limit_s}");
     let mut command = Command::new(exe);
-    command.args([
-        "launch".to_string(),
-        format!("--duration={}", ticks as f64 / rate_hz),
-        "--learning=on".to_string(),
-        "--json".to_string(),
-        format!("--out={}", out.display()),
-        format!("--timeout={limit_s}"),
-    ]);
-    for item in cfg {
-        command.arg(format!("--cfg={item}"));
-    }
+    command.args(command_line(&["launch", &timeout], &[&trial, &zenoh]));
     let started = Instant::now();
     command
         .env("RUST_LOG", "hmc=info")

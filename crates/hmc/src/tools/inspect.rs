@@ -153,8 +153,8 @@ pub(crate) fn open_inspector(
     file: Option<&Path>,
 ) -> anyhow::Result<zenoh::Session> {
     let mut zenoh = zenoh.clone();
-    if zenoh.listen.is_empty() && file.is_none() {
-        zenoh.cfg.insert(0, "listen/endpoints:[]".to_string());
+    if zenoh.links.listen.is_empty() && file.is_none() {
+        zenoh.links.cfg.insert(0, "listen/endpoints:[]".to_string());
     }
     zenoh.open(file)
 }

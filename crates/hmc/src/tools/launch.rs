@@ -2,7 +2,10 @@
 //! supervisor as four processes with explicit endpoints and multicast scouting
 //! off, supervised until the trial ends or one of them fails.
 
-use crate::node::supervisor::{ClockArg, TrialArgs};
+use crate::cli::{command_line, ConfigArgs, ToArgs};
+use crate::node::net::{ZenohArgs, ZenohMode};
+use crate::node::supervisor::TrialArgs;
+use crate::process::rt::RtArgs;
 use anyhow::{bail, Context};
 use clap::Args;
 use std::path::{Path, PathBuf};
@@ -12,25 +15,20 @@ use std::time::{Duration, Instant};
 /// Arguments of `hmc launch`.
 #[derive(Debug, Args)]
 pub struct LaunchArgs {
-    /// Project configuration (TOML); the paper's setup is built in.
-    #[arg(value_name = "CONFIG.toml")]
-    pub config_file: Option<PathBuf>,
-    /// Override one project key, e.g. `--set agent.hidden_units=6` (repeatable).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub overrides: Vec<String>,
+    /// The configuration of every process (the paper's setup is built in).
+    #[command(flatten)]
+    pub config: ConfigArgs,
+    /// Zenoh flags for every process on top of the loopback links that launch
+    /// sets up: `--connect` (a router, another host) goes to all four, `--listen`
+    /// to the supervisor (where `hmc topics -e` and `hmc view -e` can connect).
+    #[command(flatten, next_help_heading = "Zenoh")]
+    pub zenoh: ZenohArgs,
     #[command(flatten)]
     pub trial: TrialArgs,
-    /// Key-expression namespace of this system.
-    #[arg(long, default_value = hmc_protocol::DEFAULT_NAMESPACE)]
-    pub namespace: String,
     /// Upper bound on the whole launch (s); every process is stopped after it
     /// [default: the trial's duration + 300 s].
     #[arg(long, value_name = "S", value_parser = crate::cli::seconds)]
     pub timeout: Option<f64>,
-    /// A Zenoh configuration key for all four processes, e.g.
-    /// `--cfg transport/unicast/lowlatency:true` (repeatable; passed on as their `--cfg`).
-    #[arg(long = "cfg", value_name = "KEY:VALUE")]
-    pub cfg: Vec<String>,
     /// Real-time scheduling of the plant's and agents' tick threads (passed on to them).
     #[command(flatten, next_help_heading = "Real time")]
     pub rt: crate::process::rt::RtArgs,
@@ -39,34 +37,6 @@ pub struct LaunchArgs {
     #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, require_equals = true,
           default_missing_value = crate::tools::view::DEFAULT_ADDRESS, value_parser = crate::tools::view::parse_address)]
     pub foxglove: Option<(String, u16)>,
-}
-
-impl TrialArgs {
-    /// The same trial arguments as command-line words (for a child process).
-    pub fn to_args(&self) -> Vec<String> {
-        let mut args = Vec::new();
-        if let Some(learning) = self.learning {
-            args.push(format!("--learning={}", learning.name()));
-        }
-        if let Some(duration) = self.duration {
-            args.push(format!("--duration={duration}"));
-        }
-        if let Some(seed) = self.seed {
-            args.push(format!("--seed={seed}"));
-        }
-        let clock = match self.clock {
-            ClockArg::Lockstep => "lockstep",
-            ClockArg::Realtime => "realtime",
-        };
-        args.push(format!("--clock={clock}"));
-        args.push(format!("--tick-timeout-ms={}", self.tick_timeout_ms));
-        args.push(format!("--wait-timeout={}", self.wait_timeout));
-        args.push(format!("--out={}", self.out.display()));
-        if self.json {
-            args.push("--json".to_string());
-        }
-        args
-    }
 }
 
 /// Zenoh setting of the launched processes: connect to no peer learnt of by gossip.
@@ -116,13 +86,11 @@ fn spawn_viewer(
     (host, port): &(String, u16),
 ) -> anyhow::Result<Process> {
     let mut zenoh = supervisor.clone();
-    zenoh.listen.clear();
+    zenoh.links.listen.clear();
     // The viewer, an inspector, reaches the other processes by gossip autoconnect.
-    zenoh.cfg.retain(|item| item != NO_AUTOCONNECT);
-    let mut words = vec!["view".to_string()];
-    words.extend(zenoh.to_args());
-    words.push(format!("--foxglove={host}:{port}"));
-    words.push("--exit-with-plant".to_string());
+    zenoh.links.cfg.retain(|item| item != NO_AUTOCONNECT);
+    let foxglove = format!("--foxglove={host}:{port}");
+    let words = command_line(&["view", &foxglove, "--exit-with-plant"], &[&zenoh]);
     spawn(dir, "hmc", "foxglove view", &words)
 }
 
@@ -137,16 +105,12 @@ const LAUNCH_MARGIN_S: f64 = 300.0;
 pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
     crate::process::lifecycle::install().context("cannot install the signal handlers")?;
     crate::process::lifecycle::exit_when_stuck();
-    // Refuse a bad configuration here, before four processes start.
-    let config = hmc_config::Config::load(args.config_file.as_deref(), &args.overrides)
-        .context("invalid configuration")?;
-    // The trial the supervisor will run, as it will build it: checked here too.
-    let config = crate::run_args::trial_config(
-        config,
-        args.trial.learning,
-        args.trial.duration,
-        args.trial.seed,
-    )?;
+    // Refuse a bad configuration here, before four processes start: the trial
+    // the supervisor will run, as it will build it.
+    let config = args.trial.schedule.apply(args.config.load()?)?;
+    if args.zenoh.mode == Some(ZenohMode::Client) {
+        bail!("hmc launch runs its processes as peers on loopback; for client mode (a router), start them yourself (docs/multihost.md)");
+    }
     // One run per output directory, and none of an earlier run's files in it.
     let _lock = crate::output::outdir::OutputLock::acquire(&args.trial.out)?;
     crate::output::outdir::clear_run_files(&args.trial.out)?;
@@ -155,21 +119,34 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
     let dir = binary_dir()?;
     // The supervisor is a process of its own, started before the agents (they
     // connect to it).
-    let (system, (supervisor, viewer)) =
-        LocalSystem::start(&args.namespace, &args.cfg, args.rt, |zenoh| {
+    let (system, (supervisor, viewer)) = LocalSystem::start(
+        &args.zenoh,
+        &args.config,
+        args.rt,
+        |zenoh| {
             // The viewer first, so that it hears the supervisor's start command.
             let viewer = match &args.foxglove {
                 Some(address) => Some(spawn_viewer(&dir, zenoh, address)?),
                 None => None,
             };
-            let mut words = vec!["supervise".to_string()];
-            words.extend(zenoh.to_args());
-            if let Some(file) = &args.config_file {
-                words.push(format!("--config={}", file.display()));
+            let mut zenoh = zenoh.clone();
+            zenoh
+                .links
+                .listen
+                .extend(args.zenoh.links.listen.iter().cloned());
+            if let Some(endpoint) = zenoh.links.listen.last() {
+                tracing::info!(
+                    "watch the run with `hmc topics --namespace {} --no-multicast-scouting -e {endpoint}` (or `hmc view -e {endpoint}`)",
+                    zenoh.namespace
+                );
             }
-            words.extend(args.overrides.iter().map(|item| format!("--set={item}")));
-            words.extend(args.trial.to_args());
-            let supervisor = spawn(&dir, "hmc", "supervisor", &words)?;
+            let parts: [&dyn ToArgs; 3] = [&zenoh, &args.config, &args.trial];
+            let supervisor = spawn(
+                &dir,
+                "hmc",
+                "supervisor",
+                &command_line(&["supervise"], &parts),
+            )?;
             if viewer.is_some() {
                 // The run's start command reaches the viewer only once the plant's
                 // gossip has led it to the supervisor; the supervisor sends it as soon
@@ -177,7 +154,8 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
                 std::thread::sleep(VIEWER_HEADSTART);
             }
             Ok((supervisor, viewer))
-        })?;
+        },
+    )?;
     let mut processes = system.into_processes();
     processes.insert(SUPERVISOR, supervisor);
     processes.extend(viewer);
@@ -289,33 +267,39 @@ pub struct LocalSystem {
 impl LocalSystem {
     /// Starts the plant, lets `open_supervisor` start the supervisor with the
     /// returned flags (listening where the agents will connect: a session in this
-    /// process, or a process of its own), then starts both agents. `cfg` are Zenoh
-    /// `KEY:VALUE` settings for every process; `rt` goes to the plant and agents.
+    /// process, or a process of its own), then starts both agents. Every process
+    /// gets `zenoh`'s namespace, connect endpoints and `--cfg` settings on top of
+    /// its loopback links, and `config`; `rt` goes to the plant and agents.
     pub fn start<T>(
-        namespace: &str,
-        cfg: &[String],
-        rt: crate::process::rt::RtArgs,
-        open_supervisor: impl FnOnce(&crate::node::net::ZenohArgs) -> anyhow::Result<T>,
+        zenoh: &ZenohArgs,
+        config: &ConfigArgs,
+        rt: RtArgs,
+        open_supervisor: impl FnOnce(&ZenohArgs) -> anyhow::Result<T>,
     ) -> anyhow::Result<(Self, T)> {
         let dir = binary_dir()?;
         let plant_endpoint = crate::node::net::loopback_endpoint()?;
         let supervisor_endpoint = crate::node::net::loopback_endpoint()?;
-        let flags = |connect: &[&str], listen: &[&str]| crate::node::net::ZenohArgs {
-            mode: Some(crate::node::net::ZenohMode::Peer),
-            connect: connect.iter().map(|s| s.to_string()).collect(),
-            listen: listen.iter().map(|s| s.to_string()).collect(),
-            no_multicast_scouting: true,
-            // The system's processes connect where they are told and to nothing
-            // they hear of by gossip (the links are fixed; no redundant session
-            // attempts); inspectors do autoconnect, and so reach every process.
-            cfg: [NO_AUTOCONNECT.to_string()]
-                .into_iter()
-                .chain(cfg.iter().cloned())
-                .collect(),
-            namespace: namespace.to_string(),
+        let flags = |connect: &[&str], listen: &[&str]| ZenohArgs {
+            mode: Some(ZenohMode::Peer),
+            links: crate::node::net::LinkArgs {
+                connect: connect
+                    .iter()
+                    .map(|s| s.to_string())
+                    .chain(zenoh.links.connect.iter().cloned())
+                    .collect(),
+                listen: listen.iter().map(|s| s.to_string()).collect(),
+                no_multicast_scouting: true,
+                // The system's processes connect where they are told and to nothing
+                // they hear of by gossip (the links are fixed; no redundant session
+                // attempts); inspectors do autoconnect, and so reach every process.
+                cfg: [NO_AUTOCONNECT.to_string()]
+                    .into_iter()
+                    .chain(zenoh.links.cfg.iter().cloned())
+                    .collect(),
+            },
+            namespace: zenoh.namespace.clone(),
         };
-        let mut plant = flags(&[], &[&plant_endpoint]).to_args();
-        plant.extend(rt.to_args());
+        let plant = command_line(&[], &[&flags(&[], &[&plant_endpoint]), config, &rt]);
         let mut system = Self {
             processes: vec![spawn(&dir, "hmc-plant", "plant", &plant)?],
         };
@@ -328,9 +312,7 @@ impl LocalSystem {
             // peers' samples).
             let endpoint = crate::node::net::loopback_endpoint()?;
             let agent = flags(&[&plant_endpoint, &supervisor_endpoint], &[&endpoint]);
-            let mut words = vec!["--id".to_string(), id.to_string()];
-            words.extend(agent.to_args());
-            words.extend(rt.to_args());
+            let words = command_line(&["--id", id], &[&agent, config, &rt]);
             system
                 .processes
                 .push(spawn(&dir, "hmc-agent", &format!("agent {id}"), &words)?);

@@ -2,32 +2,24 @@
 //! `zenohd` (which takes minutes to install). It routes every key expression
 //! (it knows no namespace) and runs until Ctrl-C, SIGTERM or `--duration`.
 
-use crate::node::net::ZenohArgs;
+use crate::cli::ConfigArgs;
+use crate::node::net::LinkArgs;
 use anyhow::{bail, Context};
 use clap::Args;
-use std::path::{Path, PathBuf};
 use std::time::Duration;
 use zenoh::Wait;
 
 /// Arguments of `hmc router`.
 #[derive(Debug, Args)]
 pub struct RouterArgs {
-    /// Endpoints to listen on, e.g. `tcp/0.0.0.0:7447` (repeatable)
-    /// [default: the configuration file's, else Zenoh's `tcp/[::]:7447`].
-    #[arg(short, long, value_name = "ENDPOINT")]
-    pub listen: Vec<String>,
-    /// Other routers to connect to, e.g. `tcp/10.0.0.2:7447` (repeatable).
-    #[arg(short = 'e', long, value_name = "ENDPOINT")]
-    pub connect: Vec<String>,
-    /// Disable multicast scouting (clients then need `-e` with this router's endpoint).
-    #[arg(long)]
-    pub no_multicast_scouting: bool,
-    /// Any Zenoh configuration key, e.g. `--cfg transport/unicast/lowlatency:true` (repeatable).
-    #[arg(long = "cfg", value_name = "KEY:VALUE")]
-    pub cfg: Vec<String>,
-    /// Zenoh configuration (FILE.json5), e.g. `launch/zenoh/router.json5`; flags win over it.
-    #[arg(short, long, value_name = "FILE.json5")]
-    pub config: Option<PathBuf>,
+    /// Where the router listens [default: the configuration file's, else Zenoh's
+    /// `tcp/[::]:7447`], which other routers it connects to, scouting (clients
+    /// need `-e` with this router's endpoint without multicast) and any key.
+    #[command(flatten)]
+    pub links: LinkArgs,
+    /// A Zenoh configuration (FILE.json5), e.g. `launch/zenoh/router.json5`; flags win over it.
+    #[command(flatten)]
+    pub config: ConfigArgs,
     /// Stop after this many seconds [default: run until Ctrl-C or SIGTERM].
     #[arg(long, value_name = "S")]
     pub duration: Option<f64>,
@@ -37,19 +29,8 @@ impl RouterArgs {
     /// The Zenoh configuration of the router: the file, the flags, and
     /// `mode: "router"` on top (whatever the file says).
     pub fn zenoh_config(&self) -> anyhow::Result<zenoh::Config> {
-        let file = self.config.as_deref();
-        if let Some(path) = file {
-            check_zenoh_file(path)?;
-        }
-        let flags = ZenohArgs {
-            mode: None,
-            connect: self.connect.clone(),
-            listen: self.listen.clone(),
-            no_multicast_scouting: self.no_multicast_scouting,
-            cfg: self.cfg.clone(),
-            ..ZenohArgs::default()
-        };
-        let mut config = flags.zenoh_config(file)?;
+        let file = self.config.zenoh_file_only("hmc router")?;
+        let mut config = self.links.zenoh_config(file)?;
         if let Ok(mode) = config.get_json("mode") {
             if mode != "null" && mode != "\"router\"" {
                 tracing::warn!("the configuration says mode {mode}: hmc router runs as a router");
@@ -59,21 +40,6 @@ impl RouterArgs {
             .insert_json5("mode", "\"router\"")
             .map_err(|e| anyhow::anyhow!("cannot set the Zenoh mode to router: {e}"))?;
         Ok(config)
-    }
-}
-
-/// Refuses anything but a Zenoh configuration (`.json5` or `.json`).
-fn check_zenoh_file(path: &Path) -> anyhow::Result<()> {
-    match path.extension().and_then(|e| e.to_str()) {
-        Some("json5" | "json") => Ok(()),
-        Some("toml") => bail!(
-            "hmc router reads no project configuration ({}); --config takes a Zenoh configuration (.json5)",
-            path.display()
-        ),
-        _ => bail!(
-            "--config {}: expected a Zenoh configuration (.json5 or .json)",
-            path.display()
-        ),
     }
 }
 
@@ -160,14 +126,16 @@ async fn wait_for_end(duration: Option<Duration>) -> anyhow::Result<&'static str
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::path::{Path, PathBuf};
 
     fn args(listen: &[&str]) -> RouterArgs {
         RouterArgs {
-            listen: listen.iter().map(|s| s.to_string()).collect(),
-            connect: Vec::new(),
-            no_multicast_scouting: true,
-            cfg: Vec::new(),
-            config: None,
+            links: LinkArgs {
+                listen: listen.iter().map(|s| s.to_string()).collect(),
+                no_multicast_scouting: true,
+                ..LinkArgs::default()
+            },
+            config: ConfigArgs::default(),
             duration: None,
         }
     }
@@ -196,8 +164,8 @@ mod tests {
     fn the_launch_file_loads_and_any_file_becomes_a_router() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../launch/zenoh");
         let mut from_file = args(&[]);
-        from_file.no_multicast_scouting = false;
-        from_file.config = Some(dir.join("router.json5"));
+        from_file.links.no_multicast_scouting = false;
+        from_file.config.config = vec![dir.join("router.json5")];
         let config = from_file.zenoh_config().unwrap();
         assert_eq!(config.get_json("mode").unwrap(), "\"router\"");
         assert_eq!(
@@ -209,7 +177,7 @@ mod tests {
             vec!["tcp/0.0.0.0:7447".to_string()]
         );
 
-        from_file.config = Some(dir.join("client.json5"));
+        from_file.config.config = vec![dir.join("client.json5")];
         let config = from_file.zenoh_config().unwrap();
         assert_eq!(config.get_json("mode").unwrap(), "\"router\"");
     }
@@ -217,7 +185,7 @@ mod tests {
     #[test]
     fn a_project_configuration_is_refused() {
         let mut bad = args(&[]);
-        bad.config = Some(PathBuf::from("launch/paper.toml"));
+        bad.config.config = vec![PathBuf::from("launch/paper.toml")];
         let error = bad.zenoh_config().unwrap_err().to_string();
         assert!(error.contains("project configuration"), "{error}");
     }

@@ -10,7 +10,7 @@ use hmc_config::Config;
 use hmc_protocol::machine::Ledger;
 use hmc_protocol::{
     job_key, BatchResult, Header, JobOffer, Keys, Message, ResultAck, SessionId, Task, TaskKind,
-    TaskRequest, DEFAULT_NAMESPACE,
+    TaskRequest,
 };
 use hmc_supervisor::TrialOutcome;
 use std::collections::{BTreeMap, BTreeSet};
@@ -52,12 +52,7 @@ pub struct CoordinatorArgs {
 impl CoordinatorArgs {
     fn zenoh_flags_given(&self) -> bool {
         let z = &self.zenoh;
-        z.mode.is_some()
-            || !z.connect.is_empty()
-            || !z.listen.is_empty()
-            || z.no_multicast_scouting
-            || !z.cfg.is_empty()
-            || z.namespace != DEFAULT_NAMESPACE
+        *z != ZenohArgs::default()
     }
 }
 

@@ -1,7 +1,7 @@
 //! `hmc worker`: asks coordinators for leases of seeds, computes them in a
 //! thread pool and hands back each trial's outcome.
 
-use crate::cli::seconds;
+use crate::cli::{seconds, ConfigArgs};
 use crate::node::net::{self, ZenohArgs};
 use crate::node::rejects::Rejects;
 use anyhow::{bail, Context};
@@ -14,7 +14,6 @@ use hmc_protocol::{
 use hmc_supervisor::experiments::trial_outcome;
 use rayon::prelude::*;
 use std::collections::BTreeSet;
-use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{self, RecvTimeoutError};
 use std::sync::Arc;
@@ -40,9 +39,9 @@ pub struct WorkerArgs {
     /// The Zenoh session of the worker.
     #[command(flatten)]
     pub zenoh: ZenohArgs,
-    /// Zenoh configuration (FILE.json5).
-    #[arg(short, long, value_name = "FILE")]
-    pub config: Option<PathBuf>,
+    /// A Zenoh configuration (FILE.json5); the project configuration comes with each job.
+    #[command(flatten)]
+    pub config: ConfigArgs,
     /// Threads to run trials on [default: every core of this host].
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
     pub threads: Option<u32>,
@@ -128,7 +127,9 @@ pub fn run(args: &WorkerArgs) -> anyhow::Result<()> {
         .context("cannot start the worker's threads")?;
     crate::process::lifecycle::install().context("cannot install the signal handlers")?;
     crate::process::lifecycle::exit_when_stuck();
-    let session = args.zenoh.open(args.config.as_deref())?;
+    let session = args
+        .zenoh
+        .open(args.config.zenoh_file_only("hmc worker")?)?;
     let io = WorkerIo {
         session: &session,
         keys: args.zenoh.keys(),
