@@ -196,51 +196,79 @@ pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
         .collect();
     for round in 1..=args.repeat.max(1) {
         for row in &mut rows {
-            let variant = row.variant;
-            let cfg: Vec<String> = variant
-                .keys()
-                .iter()
-                .map(|s| s.to_string())
-                .chain(args.cfg.iter().cloned())
-                .collect();
-            let shown = if variant.keys().is_empty() {
-                "(Zenoh defaults)".to_string()
-            } else {
-                variant.keys().join(" ")
-            };
-            crate::outln!("\n[{}, round {round}] {shown}", variant.name())?;
-            let raw = raw_pattern(&exe, args.ticks, args.warmup, &cfg)
-                .with_context(|| format!("raw pattern, options {}", variant.name()))?;
-            crate::outln!(
-                "  raw:      {} ticks in {:.3} s: mean {:.0} us, p50 {:.0} us, p99 {:.0} us, max {:.0} us per tick",
-                args.ticks, raw.total_s, raw.mean_us, raw.p50_us, raw.p99_us, raw.max_us
+            let out = out_root
+                .path()
+                .join(format!("{}-{round}", row.variant.name()));
+            measure(
+                row,
+                round,
+                args,
+                &Setup {
+                    exe: &exe,
+                    rate_hz,
+                    out: &out,
+                },
             )?;
-            std::io::stdout().flush().ok();
-            if !args.raw_only {
-                let out = out_root.path().join(format!("{}-{round}", variant.name()));
-                let figures =
-                    lockstep(&exe, args.ticks, rate_hz, &out, &cfg).with_context(|| {
-                        format!("lockstep (hmc launch), options {}", variant.name())
-                    })?;
-                crate::outln!(
-                    "  lockstep: {} ticks in {:.3} s: {:.0} us per tick ({:.1} s for the whole launch); {:.2}x this round's raw",
-                    figures.ticks,
-                    figures.wall_s,
-                    figures.per_tick_us(),
-                    figures.launch_s,
-                    figures.per_tick_us() / raw.mean_us
-                )?;
-                if let Some(note) = &figures.after_run {
-                    crate::outln!("  note: {note}")?;
-                }
-                std::io::stdout().flush().ok();
-                row.lockstep.push(figures);
-            }
-            row.raw.push(raw);
         }
     }
     drop(out_root);
 
+    print_summary(&rows, args, target_s)
+}
+
+/// Where and how one measurement runs.
+struct Setup<'a> {
+    exe: &'a Path,
+    rate_hz: f64,
+    /// The launch's output directory.
+    out: &'a Path,
+}
+
+/// Measures one option set once: the raw pattern, then (unless `--raw-only`)
+/// the lockstep launch; prints both and keeps them in `row`.
+fn measure(row: &mut Row, round: u32, args: &BenchNetArgs, setup: &Setup) -> anyhow::Result<()> {
+    let variant = row.variant;
+    let cfg: Vec<String> = variant
+        .keys()
+        .iter()
+        .map(|s| s.to_string())
+        .chain(args.cfg.iter().cloned())
+        .collect();
+    crate::outln!(
+        "\n[{}, round {round}] {}",
+        variant.name(),
+        variant.keys().join(" ")
+    )?;
+    let raw = raw_pattern(setup.exe, args.ticks, args.warmup, &cfg)
+        .with_context(|| format!("raw pattern, options {}", variant.name()))?;
+    crate::outln!(
+        "  raw:      {} ticks in {:.3} s: mean {:.0} us, p50 {:.0} us, p99 {:.0} us, max {:.0} us per tick",
+        args.ticks, raw.total_s, raw.mean_us, raw.p50_us, raw.p99_us, raw.max_us
+    )?;
+    std::io::stdout().flush().ok();
+    if !args.raw_only {
+        let figures = lockstep(setup.exe, args.ticks, setup.rate_hz, setup.out, &cfg)
+            .with_context(|| format!("lockstep (hmc launch), options {}", variant.name()))?;
+        crate::outln!(
+            "  lockstep: {} ticks in {:.3} s: {:.0} us per tick ({:.1} s for the whole launch); {:.2}x this round's raw",
+            figures.ticks,
+            figures.wall_s,
+            figures.per_tick_us(),
+            figures.launch_s,
+            figures.per_tick_us() / raw.mean_us
+        )?;
+        if let Some(note) = &figures.after_run {
+            crate::outln!("  note: {note}")?;
+        }
+        std::io::stdout().flush().ok();
+        row.lockstep.push(figures);
+    }
+    row.raw.push(raw);
+    Ok(())
+}
+
+/// Prints the best round of every option set against the targets.
+fn print_summary(rows: &[Row], args: &BenchNetArgs, target_s: f64) -> anyhow::Result<()> {
     crate::outln!(
         "\nsummary: the best of {} round(s) of each (per tick: mean; lockstep = the plant's tick loop in `hmc launch`)",
         args.repeat.max(1)
@@ -256,7 +284,7 @@ pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
         "lockstep/raw",
         "target"
     )?;
-    for row in &rows {
+    for row in rows {
         let raw = row
             .raw
             .iter()
@@ -382,11 +410,9 @@ impl Children {
     fn finish(&mut self, timeout: Duration) {
         let deadline = Instant::now() + timeout;
         for (name, child) in &mut self.0 {
-            while Instant::now() < deadline && matches!(child.try_wait(), Ok(None)) {
-                std::thread::sleep(Duration::from_millis(20));
-            }
-            if matches!(child.try_wait(), Ok(None)) {
-                tracing::warn!(process = %name, "did not exit by itself: killing it");
+            let left = deadline.saturating_duration_since(Instant::now());
+            if let Ok(None) = crate::process::children::wait_or_kill(child, left) {
+                tracing::warn!(process = %name, "did not exit by itself: killed it");
             }
         }
     }
@@ -416,11 +442,54 @@ fn raw_pattern(exe: &Path, ticks: u64, warmup: u64, cfg: &[String]) -> anyhow::R
     let namespace = format!("hmc-bench-net/{}", std::process::id());
     let endpoint = net::loopback_endpoint()?;
     let session = zenoh_args(&namespace, Some(&endpoint), None, cfg).open(None)?;
+    let events = subscribe_raw(&session, &namespace)?;
+    let requests = [
+        net::declare_publisher::<ForceSample>(&session, request_key(&namespace, AgentId::One))?,
+        net::declare_publisher::<ForceSample>(&session, request_key(&namespace, AgentId::Two))?,
+    ];
+    let alive = net::declare_alive(&session, publisher_alive_key(&namespace))?;
+    let mut children = start_repliers(exe, &endpoint, &namespace, cfg)?;
+    wait_for_repliers(&events, &mut children)?;
+    for publisher in &requests {
+        net::wait_matching(publisher, STARTUP_TIMEOUT)?;
+    }
+
+    let run_id = u64::from(std::process::id());
+    let mut per_tick_us = Vec::with_capacity(ticks as usize);
+    let mut measured_from = Instant::now();
+    for tick in 0..warmup + ticks {
+        if tick == warmup {
+            measured_from = Instant::now();
+        }
+        let sent = Instant::now();
+        raw_tick(&requests, &events, run_id, tick)?;
+        if tick >= warmup {
+            per_tick_us.push(sent.elapsed().as_secs_f64() * 1e6);
+        }
+    }
+    let total_s = measured_from.elapsed().as_secs_f64();
+
+    // The repliers leave when the token goes; the session closes after them.
+    alive
+        .undeclare()
+        .wait()
+        .map_err(|e| anyhow::anyhow!("cannot undeclare the liveliness token: {e}"))?;
+    children.finish(Duration::from_secs(5));
+    drop(children);
+    session.close().wait().ok();
+    Ok(RawFigures::of(per_tick_us, total_s))
+}
+
+/// The repliers' answers and liveliness, as events.
+fn subscribe_raw(
+    session: &zenoh::Session,
+    namespace: &str,
+) -> anyhow::Result<mpsc::Receiver<Event>> {
     let (tx, events) = mpsc::channel();
     for id in AgentId::BOTH {
         let answers = tx.clone();
         session
-            .declare_subscriber(reply_key(&namespace, id))
+            .declare_subscriber(reply_key(namespace, id))
             .callback(move |sample| {
                 if let Ok(answer) = net::decode::<ForceSample>(&sample) {
                     drop(answers.send(Event::Answer(id, answer.header.tick)));
@@ -446,12 +515,16 @@ fn raw_pattern(exe: &Path, ticks: u64, warmup: u64, cfg: &[String]) -> anyhow::R
         .background()
         .wait()
         .map_err(|e| anyhow::anyhow!("cannot watch the repliers' liveliness: {e}"))?;
-    let requests = [
-        net::declare_publisher::<ForceSample>(&session, request_key(&namespace, AgentId::One))?,
-        net::declare_publisher::<ForceSample>(&session, request_key(&namespace, AgentId::Two))?,
-    ];
-    let alive = net::declare_alive(&session, publisher_alive_key(&namespace))?;
+    Ok(events)
+}
 
+/// Starts both repliers (`hmc bench-net --replier N`), connected to `endpoint`.
+fn start_repliers(
+    exe: &Path,
+    endpoint: &str,
+    namespace: &str,
+    cfg: &[String],
+) -> anyhow::Result<Children> {
     let mut children = Children(Vec::new());
     for id in ["1", "2"] {
         let mut command = Command::new(exe);
@@ -460,9 +533,9 @@ fn raw_pattern(exe: &Path, ticks: u64, warmup: u64, cfg: &[String]) -> anyhow::R
             "--replier",
             id,
             "--endpoint",
-            &endpoint,
+            endpoint,
             "--namespace",
-            &namespace,
+            namespace,
         ]);
         for item in cfg {
             command.arg(format!("--cfg={item}"));
@@ -474,7 +547,14 @@ fn raw_pattern(exe: &Path, ticks: u64, warmup: u64, cfg: &[String]) -> anyhow::R
             .with_context(|| format!("cannot start replier {id} ({})", exe.display()))?;
         children.0.push((format!("replier {id}"), child));
     }
+    Ok(children)
+}
 
+/// Waits until both repliers' tokens are up (or one of them exited).
+fn wait_for_repliers(
+    events: &mpsc::Receiver<Event>,
+    children: &mut Children,
+) -> anyhow::Result<()> {
     let deadline = Instant::now() + STARTUP_TIMEOUT;
     let mut ready = [false; 2];
     while !ready.iter().all(|&r| r) {
@@ -494,77 +574,68 @@ fn raw_pattern(exe: &Path, ticks: u64, warmup: u64, cfg: &[String]) -> anyhow::R
             }
         }
     }
-    for publisher in &requests {
-        net::wait_matching(publisher, STARTUP_TIMEOUT)?;
-    }
+    Ok(())
+}
 
-    let run_id = u64::from(std::process::id());
-    let mut per_tick_us = Vec::with_capacity(ticks as usize);
-    let mut measured_from = Instant::now();
-    for tick in 0..warmup + ticks {
-        if tick == warmup {
-            measured_from = Instant::now();
-        }
-        let sent = Instant::now();
-        for publisher in &requests {
-            net::put(
-                publisher,
-                &ForceSample {
-                    header: Header::new(hmc_protocol::SessionId::default(), run_id, tick),
-                    time_s: tick as f64 * 0.01,
-                    force_n: 1.0,
-                },
-            )?;
-        }
-        let deadline = sent + TICK_TIMEOUT;
-        let mut answered = [false; 2];
-        while !answered.iter().all(|&a| a) {
-            let left = deadline.saturating_duration_since(Instant::now());
-            match events.recv_timeout(left) {
-                Ok(Event::Answer(id, of_tick)) if of_tick == tick => {
-                    answered[id.index()] = true;
-                }
-                Ok(_) => {}
-                Err(RecvTimeoutError::Timeout) => bail!(
-                    "no answer from replier(s) {:?} for tick {tick} within {} ms",
-                    AgentId::BOTH
-                        .into_iter()
-                        .filter(|id| !answered[id.index()])
-                        .map(AgentId::number)
-                        .collect::<Vec<_>>(),
-                    TICK_TIMEOUT.as_millis()
-                ),
-                Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh session closed"),
+/// One tick of the raw pattern: both requests out, both answers back.
+fn raw_tick(
+    requests: &[zenoh::pubsub::Publisher<'_>; 2],
+    events: &mpsc::Receiver<Event>,
+    run_id: u64,
+    tick: u64,
+) -> anyhow::Result<()> {
+    let sent = Instant::now();
+    for publisher in requests {
+        net::put(
+            publisher,
+            &ForceSample {
+                header: Header::new(hmc_protocol::SessionId::default(), run_id, tick),
+                time_s: tick as f64 * 0.01,
+                force_n: 1.0,
+            },
+        )?;
+    }
+    let deadline = sent + TICK_TIMEOUT;
+    let mut answered = [false; 2];
+    while !answered.iter().all(|&a| a) {
+        let left = deadline.saturating_duration_since(Instant::now());
+        match events.recv_timeout(left) {
+            Ok(Event::Answer(id, of_tick)) if of_tick == tick => {
+                answered[id.index()] = true;
             }
-        }
-        if tick >= warmup {
-            per_tick_us.push(sent.elapsed().as_secs_f64() * 1e6);
+            Ok(_) => {}
+            Err(RecvTimeoutError::Timeout) => bail!(
+                "no answer from replier(s) {:?} for tick {tick} within {} ms",
+                AgentId::BOTH
+                    .into_iter()
+                    .filter(|id| !answered[id.index()])
+                    .map(AgentId::number)
+                    .collect::<Vec<_>>(),
+                TICK_TIMEOUT.as_millis()
+            ),
+            Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh session closed"),
         }
     }
-    let total_s = measured_from.elapsed().as_secs_f64();
+    Ok(())
+}
 
-    // The repliers leave when the token goes; the session closes after them.
-    alive
-        .undeclare()
-        .wait()
-        .map_err(|e| anyhow::anyhow!("cannot undeclare the liveliness token: {e}"))?;
-    children.finish(Duration::from_secs(5));
-    drop(children);
-    session.close().wait().ok();
-
-    let mean_us = per_tick_us.iter().sum::<f64>() / per_tick_us.len().max(1) as f64;
-    per_tick_us.sort_by(f64::total_cmp);
-    let percentile = |q| match per_tick_us.is_empty() {
-        true => 0.0,
-        false => quantile(&per_tick_us, q),
-    };
-    Ok(RawFigures {
-        total_s,
-        mean_us,
-        p50_us: percentile(0.5),
-        p99_us: percentile(0.99),
-        max_us: percentile(1.0),
-    })
+impl RawFigures {
+    /// The figures of the measured ticks' times (us) and their total (s).
+    fn of(mut per_tick_us: Vec<f64>, total_s: f64) -> Self {
+        let mean_us = per_tick_us.iter().sum::<f64>() / per_tick_us.len().max(1) as f64;
+        per_tick_us.sort_by(f64::total_cmp);
+        let percentile = |q| match per_tick_us.is_empty() {
+            true => 0.0,
+            false => quantile(&per_tick_us, q),
+        };
+        Self {
+            total_s,
+            mean_us,
+            p50_us: percentile(0.5),
+            p99_us: percentile(0.99),
+            max_us: percentile(1.0),
+        }
+    }
 }
 
 /// One replier of the raw pattern: answers each request inside the subscriber
