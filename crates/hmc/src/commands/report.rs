@@ -9,9 +9,9 @@ use hmc_config::Config;
 use hmc_supervisor::experiments::{baseline, learning_throughout, run_trials};
 use hmc_supervisor::paper::{self, GeneralizationPlan};
 use hmc_supervisor::robustness::{run_robustness, RobustnessPlan, RobustnessReport};
-use hmc_supervisor::{run_trial, Distribution, StudySummary};
+use hmc_supervisor::{run_trial, Distribution, StudySummary, TrialSummary};
 use std::fmt::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Arguments of `hmc report`.
@@ -48,32 +48,11 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
     let started = Instant::now();
     let mut md = String::new();
 
-    // Baseline and Fig. 4.
-    let base = run_trial(&baseline(&config), |_| {})?.metrics;
-    let bar = progress_bar(args.trials, "Fig. 4 monte carlo");
-    let outcomes = run_trials(&learning_throughout(&config), 0..args.trials, &|_| {
-        bar.inc(1)
-    });
-    bar.finish_and_clear();
     let baseline_summary = run_trial(&baseline(&config), |_| {})?;
-    let study = StudySummary::new(config.agent.hidden_units, &outcomes, &baseline_summary);
-    paper_figures::fig4(out, &outcomes, study.baseline_rms_interaction_n)?;
+    let base = baseline_summary.metrics;
+    let study = fig4(&config, args.trials, &baseline_summary, out)?;
     let mc = study.rms_interaction_n;
-
-    // Sweep.
-    let sizes: Vec<usize> = (1..=12).map(|i| 2 * i).collect();
-    let bar = progress_bar(args.sweep_trials * sizes.len() as u64, "hidden-size sweep");
-    let mut sweep = Vec::new();
-    for &hidden in &sizes {
-        let mut sized = config.clone();
-        sized.agent.hidden_units = hidden;
-        let outcomes = run_trials(&learning_throughout(&sized), 0..args.sweep_trials, &|_| {
-            bar.inc(1)
-        });
-        sweep.push(StudySummary::new(hidden, &outcomes, &baseline_summary));
-    }
-    bar.finish_and_clear();
-    paper_figures::sweep(out, &sweep)?;
+    let sweep = sweep(&config, args.sweep_trials, &baseline_summary, out)?;
     let best = sweep
         .iter()
         .filter_map(|s| s.rms_interaction_n.map(|d| (s.hidden_units, d.mean)))
@@ -85,38 +64,7 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
             .and_then(|s| s.rms_interaction_n)
             .map_or(f64::NAN, |d| d.mean)
     };
-
-    // Typical trial: figures of seed 0, medians over seeds.
-    let (typical0, records) = paper::typical(&config)?;
-    let starts: Vec<f64> = config.trial.phases.iter().map(|p| p.start_s).collect();
-    paper_figures::typical(out, &records, &starts)?;
-    let typicals: Vec<_> = (0..args.typical_trials)
-        .map(|seed| {
-            let mut c = config.clone();
-            c.trial.seed = seed;
-            paper::typical(&c).map(|(r, _)| r)
-        })
-        .collect::<Result<_, _>>()?;
-    let after = |r: &paper::TypicalReport| r.phases.last().expect("phases").metrics;
-    let t_peak_before = median(typicals.iter().map(|r| r.phases[0].peak_force_n()));
-    let t_peak_after = median(
-        typicals
-            .iter()
-            .map(|r| r.phases.last().expect("phases").peak_force_n()),
-    );
-    let t_p2p = median(
-        typicals
-            .iter()
-            .map(|r| after(r).peak_to_peak_f1_n.max(after(r).peak_to_peak_f2_n)),
-    );
-    let t_int_before = median(typicals.iter().map(|r| r.phases[0].metrics.peak_internal_n));
-    let t_int_after = median(typicals.iter().map(|r| after(r).peak_internal_n));
-    let t_err_before = median(
-        typicals
-            .iter()
-            .map(|r| r.phases[0].metrics.max_position_error_mm),
-    );
-    let t_err_after = median(typicals.iter().map(|r| after(r).max_position_error_mm));
+    let (typical0, t) = typical(&config, args.typical_trials, out)?;
 
     // Generalization.
     let plan = GeneralizationPlan::default();
@@ -151,15 +99,7 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
             best,
             two: mean_of(2),
             ten: mean_of(10),
-            t: [
-                t_peak_before,
-                t_peak_after,
-                t_p2p,
-                t_int_before,
-                t_int_after,
-                t_err_before,
-                t_err_after,
-            ],
+            t,
             typical_trials: args.typical_trials,
             generalization: &generalization,
             robustness: &robustness,
@@ -177,6 +117,75 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
     )?;
     hmc::outln!("wrote {} ({wall:.0} s)", path.display())?;
     Ok(())
+}
+
+/// The Monte Carlo study of Fig. 4 (its figure written to `out`).
+fn fig4(
+    config: &Config,
+    trials: u64,
+    baseline: &TrialSummary,
+    out: &Path,
+) -> anyhow::Result<StudySummary> {
+    let bar = progress_bar(trials, "Fig. 4 monte carlo");
+    let outcomes = run_trials(&learning_throughout(config), 0..trials, &|_| bar.inc(1));
+    bar.finish_and_clear();
+    let study = StudySummary::new(config.agent.hidden_units, &outcomes, baseline);
+    paper_figures::fig4(out, &outcomes, study.baseline_rms_interaction_n)?;
+    Ok(study)
+}
+
+/// The hidden-size sweep, 2 to 24 units (its figure written to `out`).
+fn sweep(
+    config: &Config,
+    trials: u64,
+    baseline: &TrialSummary,
+    out: &Path,
+) -> anyhow::Result<Vec<StudySummary>> {
+    let sizes: Vec<usize> = (1..=12).map(|i| 2 * i).collect();
+    let bar = progress_bar(trials * sizes.len() as u64, "hidden-size sweep");
+    let mut sweep = Vec::new();
+    for &hidden in &sizes {
+        let mut sized = config.clone();
+        sized.agent.hidden_units = hidden;
+        let outcomes = run_trials(&learning_throughout(&sized), 0..trials, &|_| bar.inc(1));
+        sweep.push(StudySummary::new(hidden, &outcomes, baseline));
+    }
+    bar.finish_and_clear();
+    paper_figures::sweep(out, &sweep)?;
+    Ok(sweep)
+}
+
+/// The typical trial: seed 0's report and figures, and the medians over
+/// `trials` seeds of peak force before and after, peak-to-peak after, peak
+/// internal force before and after, position error before and after.
+fn typical(
+    config: &Config,
+    trials: u64,
+    out: &Path,
+) -> anyhow::Result<(paper::TypicalReport, [f64; 7])> {
+    let (typical0, records) = paper::typical(config)?;
+    let starts: Vec<f64> = config.trial.phases.iter().map(|p| p.start_s).collect();
+    paper_figures::typical(out, &records, &starts)?;
+    let typicals: Vec<_> = (0..trials)
+        .map(|seed| {
+            let mut c = config.clone();
+            c.trial.seed = seed;
+            paper::typical(&c).map(|(r, _)| r)
+        })
+        .collect::<Result<_, _>>()?;
+    let first = |r: &paper::TypicalReport| r.phases[0].metrics;
+    let after = |r: &paper::TypicalReport| r.phases.last().expect("phases").metrics;
+    let of = |figure: &dyn Fn(&paper::TypicalReport) -> f64| median(typicals.iter().map(figure));
+    let medians = [
+        of(&|r| r.phases[0].peak_force_n()),
+        of(&|r| r.phases.last().expect("phases").peak_force_n()),
+        of(&|r| after(r).peak_to_peak_f1_n.max(after(r).peak_to_peak_f2_n)),
+        of(&|r| first(r).peak_internal_n),
+        of(&|r| after(r).peak_internal_n),
+        of(&|r| first(r).max_position_error_mm),
+        of(&|r| after(r).max_position_error_mm),
+    ];
+    Ok((typical0, medians))
 }
 
 struct Page<'a> {
