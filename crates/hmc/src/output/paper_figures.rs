@@ -154,26 +154,21 @@ pub fn robustness(out: &Path, report: &RobustnessReport) -> anyhow::Result<Vec<P
         })
         .collect();
     let grid = out.join("robustness-grid.png");
+    let labels = |factors: &[f64]| factors.iter().map(|&f| factor_label(f)).collect::<Vec<_>>();
     figures::heatmap(
         &grid,
         &format!(
             "RMS force after learning / baseline (damping {})",
             factor_label(damping)
         ),
-        "object mass (× Table II)",
-        "contact stiffness (× Table II)",
-        &plan
-            .mass_factors
-            .iter()
-            .map(|&f| factor_label(f))
-            .collect::<Vec<_>>(),
-        &plan
-            .stiffness_factors
-            .iter()
-            .map(|&f| factor_label(f))
-            .collect::<Vec<_>>(),
-        &values,
-        "%",
+        &figures::Grid {
+            x_label: "object mass (× Table II)",
+            y_label: "contact stiffness (× Table II)",
+            x_ticks: &labels(&plan.mass_factors),
+            y_ticks: &labels(&plan.stiffness_factors),
+            values: &values,
+            unit: "%",
+        },
     )?;
 
     let courses: Vec<(String, Vec<(f64, f64)>)> = report

@@ -32,7 +32,7 @@ mod tests;
 mod trace;
 
 pub use band::band_chart;
-pub use heatmap::heatmap;
+pub use heatmap::{heatmap, Grid};
 pub use histogram::histogram;
 pub use panels::time_series_panels;
 pub use trace::{forces_and_corrections, phases_from_modes, read_trace, trace_figures};

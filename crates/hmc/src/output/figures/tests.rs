@@ -276,32 +276,30 @@ fn heatmap_of_a_grid() {
                 .collect()
         })
         .collect();
-    heatmap(
-        &path,
-        "RMS interaction force after learning",
-        "object stiffness k (× paper)",
-        "object mass M",
-        &x_ticks,
-        &y_ticks,
-        &values,
-        "N",
-    )
-    .unwrap();
+    let grid = Grid {
+        x_label: "object stiffness k (× paper)",
+        y_label: "object mass M",
+        x_ticks: &x_ticks,
+        y_ticks: &y_ticks,
+        values: &values,
+        unit: "N",
+    };
+    heatmap(&path, "RMS interaction force after learning", &grid).unwrap();
     check_png(&path, SIZE);
     let empty = dir.path().join("empty.png");
-    heatmap(&empty, "Empty", "x", "y", &[], &[], &[], "N").unwrap();
+    let none = Grid {
+        x_ticks: &[],
+        y_ticks: &[],
+        values: &[],
+        ..grid
+    };
+    heatmap(&empty, "Empty", &none).unwrap();
     check_png(&empty, SIZE);
-    assert!(heatmap(
-        &dir.path().join("bad.png"),
-        "bad",
-        "x",
-        "y",
-        &x_ticks,
-        &y_ticks,
-        &[],
-        "N"
-    )
-    .is_err());
+    let bad = Grid {
+        values: &[],
+        ..grid
+    };
+    assert!(heatmap(&dir.path().join("bad.png"), "bad", &bad).is_err());
 }
 
 /// Draws Figs. 5 and 6 from a real trace: `hmc simulate --trace /tmp/t.csv`, then
