@@ -17,24 +17,9 @@ pub fn histogram(
     baseline: Option<f64>,
 ) -> anyhow::Result<()> {
     ensure!(bins > 0, "a histogram needs at least one bin");
-    let mut finite: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
-    finite.sort_by(f64::total_cmp);
+    let finite: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
     let left_out = values.len() - finite.len();
-    let data_range = finite_range(finite.iter().copied());
-    let (lo, width) = match data_range {
-        Some((lo, hi)) if hi > lo => (lo, (hi - lo) / bins as f64),
-        Some((v, _)) => {
-            // All equal: the value in the middle of the middle bin.
-            let width = if v != 0.0 { 0.02 * v.abs() } else { 0.1 };
-            (v - width * ((bins / 2) as f64 + 0.5), width)
-        }
-        None => (0.0, 1.0 / bins as f64),
-    };
-    let mut counts = vec![0usize; bins];
-    for v in &finite {
-        let k = ((v - lo) / width).floor().max(0.0) as usize;
-        counts[k.min(bins - 1)] += 1;
-    }
+    let Bins { lo, width, counts } = Bins::of(&finite, bins);
     let hi = lo + width * bins as f64;
     let x_extent = finite_range([lo, hi, baseline.unwrap_or(f64::NAN)]).unwrap_or((lo, hi));
     let (mut x0, x1) = padded(x_extent, 0.04);
@@ -73,62 +58,107 @@ pub fn histogram(
             .x_desc(x_label)
             .y_desc("trials")
             .draw()?;
-        let fill = PALETTE[0].mix(0.75);
-        chart.draw_series(
-            counts
-                .iter()
-                .enumerate()
-                .filter(|(_, &c)| c > 0)
-                .map(|(k, &c)| {
-                    let left = lo + width * k as f64;
-                    Rectangle::new([(left, 0.0), (left + width, c as f64)], fill.filled())
-                }),
-        )?;
-        chart.draw_series(
-            counts
-                .iter()
-                .enumerate()
-                .filter(|(_, &c)| c > 0)
-                .map(|(k, &c)| {
-                    let left = lo + width * k as f64;
-                    Rectangle::new(
-                        [(left, 0.0), (left + width, c as f64)],
-                        PALETTE[0].stroke_width(1),
-                    )
-                }),
-        )?;
+        draw_bars(&mut chart, lo, width, &counts)?;
         let (xs, ys) = chart.plotting_area().get_pixel_range();
         if let Some(b) = baseline.filter(|b| b.is_finite()) {
-            dashed(&mut chart, (b, 0.0), (b, top), REFERENCE.stroke_width(3))?;
-            let (px, py) = chart.backend_coord(&(b, top * 0.97));
-            let (h, dx) = if px > (xs.start + xs.end) / 2 {
-                (HPos::Right, -10)
-            } else {
-                (HPos::Left, 10)
-            };
-            root.draw_text(
-                &format!("baseline {}", short(b)),
-                &anchored(font(LEGEND_PX).color(&REFERENCE), h, VPos::Top),
-                (px + dx, py),
-            )?;
+            draw_baseline(root, &mut chart, b, top)?;
         }
-        let note = if finite.is_empty() {
+        if finite.is_empty() {
             no_data(root, &chart)?;
-            String::new()
-        } else {
-            let d = Distribution::of(&finite).context("no finite value")?;
-            let mut note = format!(
-                "n = {}     mean {}     median {}",
-                finite.len(),
-                short(d.mean),
-                short(d.median)
-            );
-            if left_out > 0 {
-                note.push_str(&format!("     ({left_out} non-finite left out)"));
-            }
-            note
-        };
+        }
+        let note = note(&finite, left_out);
         header(root, (xs.start, xs.end, ys.start), &note, &[])?;
         Ok(())
     })
+}
+
+/// Equal bins from `lo`, `width` wide, and how many values fell in each.
+struct Bins {
+    lo: f64,
+    width: f64,
+    counts: Vec<usize>,
+}
+
+impl Bins {
+    /// `bins` bins over the range of the finite values `finite`.
+    fn of(finite: &[f64], bins: usize) -> Self {
+        let (lo, width) = match finite_range(finite.iter().copied()) {
+            Some((lo, hi)) if hi > lo => (lo, (hi - lo) / bins as f64),
+            Some((v, _)) => {
+                // All equal: the value in the middle of the middle bin.
+                let width = if v != 0.0 { 0.02 * v.abs() } else { 0.1 };
+                (v - width * ((bins / 2) as f64 + 0.5), width)
+            }
+            None => (0.0, 1.0 / bins as f64),
+        };
+        let mut counts = vec![0usize; bins];
+        for v in finite {
+            let k = ((v - lo) / width).floor().max(0.0) as usize;
+            counts[k.min(bins - 1)] += 1;
+        }
+        Self { lo, width, counts }
+    }
+}
+
+/// The bars, filled and outlined.
+fn draw_bars(
+    chart: &mut Chart<'_, '_>,
+    lo: f64,
+    width: f64,
+    counts: &[usize],
+) -> anyhow::Result<()> {
+    let bars = || {
+        counts
+            .iter()
+            .enumerate()
+            .filter(|(_, &c)| c > 0)
+            .map(move |(k, &c)| {
+                let left = lo + width * k as f64;
+                [(left, 0.0), (left + width, c as f64)]
+            })
+    };
+    let fill = PALETTE[0].mix(0.75);
+    chart.draw_series(bars().map(|corners| Rectangle::new(corners, fill.filled())))?;
+    chart.draw_series(bars().map(|corners| Rectangle::new(corners, PALETTE[0].stroke_width(1))))?;
+    Ok(())
+}
+
+/// The baseline as a labelled dashed vertical line up to `top`.
+fn draw_baseline(
+    root: &Area<'_>,
+    chart: &mut Chart<'_, '_>,
+    b: f64,
+    top: f64,
+) -> anyhow::Result<()> {
+    let (xs, _) = chart.plotting_area().get_pixel_range();
+    dashed(chart, (b, 0.0), (b, top), REFERENCE.stroke_width(3))?;
+    let (px, py) = chart.backend_coord(&(b, top * 0.97));
+    let (h, dx) = if px > (xs.start + xs.end) / 2 {
+        (HPos::Right, -10)
+    } else {
+        (HPos::Left, 10)
+    };
+    root.draw_text(
+        &format!("baseline {}", short(b)),
+        &anchored(font(LEGEND_PX).color(&REFERENCE), h, VPos::Top),
+        (px + dx, py),
+    )?;
+    Ok(())
+}
+
+/// `n`, mean and median of the finite values, and how many were left out.
+fn note(finite: &[f64], left_out: usize) -> String {
+    let Some(d) = Distribution::of(finite) else {
+        return String::new();
+    };
+    let mut note = format!(
+        "n = {}     mean {}     median {}",
+        finite.len(),
+        short(d.mean),
+        short(d.median)
+    );
+    if left_out > 0 {
+        note.push_str(&format!("     ({left_out} non-finite left out)"));
+    }
+    note
 }
