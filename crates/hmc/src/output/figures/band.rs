@@ -55,40 +55,7 @@ pub fn band_chart(
             .build_cartesian_2d(x0..x1, y0..y1)?;
         mesh(&mut chart, x_label, y_label)?;
         let band_colour = PALETTE[0].mix(0.22);
-        // The band, one polygon per run of points with a finite low and high.
-        for run in points.split(|p| !(p.1.is_finite() && p.3.is_finite())) {
-            if run.len() >= 2 {
-                let outline: Vec<(f64, f64)> = run
-                    .iter()
-                    .map(|p| (p.0, p.3))
-                    .chain(run.iter().rev().map(|p| (p.0, p.1)))
-                    .collect();
-                chart.draw_series(std::iter::once(Polygon::new(outline, band_colour.filled())))?;
-            } else if let [p] = run {
-                chart.draw_series(std::iter::once(PathElement::new(
-                    vec![(p.0, p.1), (p.0, p.3)],
-                    band_colour.stroke_width(8),
-                )))?;
-            }
-        }
-        for bound in [
-            |p: &(f64, f64, f64, f64)| (p.0, p.1),
-            |p: &(f64, f64, f64, f64)| (p.0, p.3),
-        ] {
-            let line: Vec<(f64, f64)> = points.iter().map(bound).collect();
-            for run in finite_runs(&line) {
-                chart.draw_series(LineSeries::new(
-                    run.iter().copied(),
-                    PALETTE[0].mix(0.5).stroke_width(1),
-                ))?;
-            }
-        }
-        let mid: Vec<(f64, f64)> = points.iter().map(|p| (p.0, p.2)).collect();
-        chart.draw_series(LineSeries::new(
-            mid.iter().copied(),
-            PALETTE[0].stroke_width(3),
-        ))?;
-        chart.draw_series(mid.iter().map(|&p| Circle::new(p, 5, PALETTE[0].filled())))?;
+        draw_band(&mut chart, &points, band_colour)?;
         let entries = vec![
             (Key::Line(line_colour(0)), mid_label),
             (Key::Patch(band_colour), "p10–p90"),
@@ -114,4 +81,47 @@ pub fn band_chart(
         }
         Ok(())
     })
+}
+
+/// The band between low and high (one polygon per run of points where both are
+/// finite, a thick bar for a lone point), its edges, and the mid line with dots.
+fn draw_band(
+    chart: &mut Chart<'_, '_>,
+    points: &[(f64, f64, f64, f64)],
+    band_colour: RGBAColor,
+) -> anyhow::Result<()> {
+    for run in points.split(|p| !(p.1.is_finite() && p.3.is_finite())) {
+        if run.len() >= 2 {
+            let outline: Vec<(f64, f64)> = run
+                .iter()
+                .map(|p| (p.0, p.3))
+                .chain(run.iter().rev().map(|p| (p.0, p.1)))
+                .collect();
+            chart.draw_series(std::iter::once(Polygon::new(outline, band_colour.filled())))?;
+        } else if let [p] = run {
+            chart.draw_series(std::iter::once(PathElement::new(
+                vec![(p.0, p.1), (p.0, p.3)],
+                band_colour.stroke_width(8),
+            )))?;
+        }
+    }
+    for bound in [
+        |p: &(f64, f64, f64, f64)| (p.0, p.1),
+        |p: &(f64, f64, f64, f64)| (p.0, p.3),
+    ] {
+        let line: Vec<(f64, f64)> = points.iter().map(bound).collect();
+        for run in finite_runs(&line) {
+            chart.draw_series(LineSeries::new(
+                run.iter().copied(),
+                PALETTE[0].mix(0.5).stroke_width(1),
+            ))?;
+        }
+    }
+    let mid: Vec<(f64, f64)> = points.iter().map(|p| (p.0, p.2)).collect();
+    chart.draw_series(LineSeries::new(
+        mid.iter().copied(),
+        PALETTE[0].stroke_width(3),
+    ))?;
+    chart.draw_series(mid.iter().map(|&p| Circle::new(p, 5, PALETTE[0].filled())))?;
+    Ok(())
 }
