@@ -280,6 +280,34 @@ impl Coordinator {
         trials: u64,
         on_done: &(dyn Fn(&TrialOutcome) + Sync),
     ) -> anyhow::Result<Vec<TrialOutcome>> {
+        let (wake, woken) = mpsc::channel();
+        let job = self.new_job(config, trials, wake)?;
+        let served = self.serve(&job)?;
+        tracing::info!(
+            job = %job_key(job.id),
+            trials,
+            namespace = self.keys.namespace(),
+            "waiting for hmc worker processes"
+        );
+        let started = Instant::now();
+        let result = self.wait_for_outcomes(&job, &woken, on_done);
+        if result.is_ok() {
+            linger(&job);
+        }
+        drop(served);
+        job.rejects.log_summary("coordinator");
+        result?;
+        finish(&job, started)
+    }
+
+    /// The job of `trials` seeds of `config`, refused if the configuration does
+    /// not survive its TOML form (the workers would run other trials).
+    fn new_job(
+        &self,
+        config: &Config,
+        trials: u64,
+        wake: mpsc::Sender<()>,
+    ) -> anyhow::Result<Arc<Job>> {
         let config_toml = config.to_toml();
         let round_trip = Config::from_toml(&config_toml)
             .context("the configuration does not read back from its TOML form")?;
@@ -287,10 +315,8 @@ impl Coordinator {
             bail!("the configuration does not survive its TOML form exactly: workers would run other trials");
         }
         let id = crate::process::fresh_id();
-        let (wake, woken) = mpsc::channel();
-        let rejects = Arc::new(Rejects::default());
         let sender = crate::node::wire::session_id(&self.session);
-        let job = Arc::new(Job {
+        Ok(Arc::new(Job {
             id,
             session: sender,
             offer: JobOffer {
@@ -312,16 +338,19 @@ impl Coordinator {
                 last_activity: Instant::now(),
             }),
             wake,
-            rejects: rejects.clone(),
-        });
+            rejects: Arc::new(Rejects::default()),
+        }))
+    }
+
+    /// Declares what the workers of `job` talk to; undeclared when dropped.
+    fn serve(&self, job: &Arc<Job>) -> anyhow::Result<Served> {
         let keys = &self.keys;
         let session = &self.session;
         let fail = |what: String, e: zenoh::Error| anyhow::anyhow!("cannot declare {what}: {e}");
-
         // Declared in this order so that a worker that sees the task queryable
-        // also sees where its results go; dropped (undeclared) on return.
+        // also sees where its results go.
         let watched = job.clone();
-        let _liveliness = session
+        let liveliness = session
             .liveliness()
             .declare_subscriber(keys.all_workers_alive())
             .history(true)
@@ -338,9 +367,9 @@ impl Coordinator {
         let mut queryables = Vec::new();
         type Handler = fn(&Job, &Query);
         for (key, handler) in [
-            (keys.work_result(id), Job::on_result as Handler),
-            (keys.work_task(id), Job::on_task as Handler),
-            (keys.work_offer(id), Job::on_offer as Handler),
+            (keys.work_result(job.id), Job::on_result as Handler),
+            (keys.work_task(job.id), Job::on_task as Handler),
+            (keys.work_offer(job.id), Job::on_offer as Handler),
         ] {
             let served = job.clone();
             queryables.push(
@@ -351,61 +380,12 @@ impl Coordinator {
                     .map_err(|e| fail(format!("queryable {key}"), e))?,
             );
         }
-        let _alive = net::declare_alive(session, keys.coordinator_alive(id))?;
-        tracing::info!(
-            job = %job_key(id),
-            trials,
-            namespace = keys.namespace(),
-            "waiting for hmc worker processes"
-        );
-
-        let started = Instant::now();
-        let result = self.wait_for_outcomes(&job, &woken, on_done);
-        if result.is_ok() {
-            // Answer a little longer, so that the workers hear the job is done.
-            let grace = Instant::now() + DONE_GRACE;
-            while Instant::now() < grace {
-                {
-                    let state = job.lock();
-                    let mut serving = state.joined.keys().filter(|w| state.alive.contains(*w));
-                    if serving.all(|w| state.told_done.contains(w)) {
-                        break;
-                    }
-                }
-                std::thread::sleep(Duration::from_millis(20));
-            }
-        }
-        drop(queryables);
-        rejects.log_summary("coordinator");
-        result?;
-
-        let state = job.lock();
-        let ledger = &state.ledger;
-        let per_worker: Vec<String> = ledger
-            .per_worker
-            .iter()
-            .map(|(worker, n)| format!("{worker}: {n}"))
-            .collect();
-        tracing::info!(
-            job = %job_key(id),
-            trials,
-            seconds = started.elapsed().as_secs_f64(),
-            workers = ledger.per_worker.len(),
-            handed_out_again = ledger.handed_out_again,
-            duplicates = ledger.duplicates,
-            out_of_range = ledger.out_of_range,
-            "job done; trials per worker: {}",
-            per_worker.join(", ")
-        );
-        drop(state);
-        let ledger = std::mem::replace(&mut job.lock().ledger, Ledger::new(0));
-        let outcomes = ledger
-            .into_outcomes()
-            .context("a trial without outcome at the end of the job")?;
-        Ok(outcomes
-            .iter()
-            .map(crate::node::wire::trial_outcome)
-            .collect())
+        let alive = net::declare_alive(session, keys.coordinator_alive(job.id))?;
+        Ok(Served {
+            _queryables: queryables,
+            _alive: alive,
+            _liveliness: liveliness,
+        })
     }
 
     fn wait_for_outcomes(
@@ -480,4 +460,57 @@ impl Coordinator {
             }
         }
     }
+}
+
+/// What a coordinator declares for one job, undeclared when dropped: first the
+/// queryables and the token (workers see the job end), then the liveliness subscriber.
+struct Served {
+    _queryables: Vec<zenoh::query::Queryable<()>>,
+    _alive: zenoh::liveliness::LivelinessToken,
+    _liveliness: zenoh::pubsub::Subscriber<()>,
+}
+
+/// Answers a little longer once the job is done, so that the workers hear it.
+fn linger(job: &Job) {
+    let grace = Instant::now() + DONE_GRACE;
+    while Instant::now() < grace {
+        {
+            let state = job.lock();
+            let mut serving = state.joined.keys().filter(|w| state.alive.contains(*w));
+            if serving.all(|w| state.told_done.contains(w)) {
+                break;
+            }
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Logs who ran what and takes the outcomes, in seed order.
+fn finish(job: &Job, started: Instant) -> anyhow::Result<Vec<TrialOutcome>> {
+    let mut state = job.lock();
+    let ledger = &state.ledger;
+    let per_worker: Vec<String> = ledger
+        .per_worker
+        .iter()
+        .map(|(worker, n)| format!("{worker}: {n}"))
+        .collect();
+    tracing::info!(
+        job = %job_key(job.id),
+        trials = job.offer.trials,
+        seconds = started.elapsed().as_secs_f64(),
+        workers = ledger.per_worker.len(),
+        handed_out_again = ledger.handed_out_again,
+        duplicates = ledger.duplicates,
+        out_of_range = ledger.out_of_range,
+        "job done; trials per worker: {}",
+        per_worker.join(", ")
+    );
+    let ledger = std::mem::replace(&mut state.ledger, Ledger::new(0));
+    let outcomes = ledger
+        .into_outcomes()
+        .context("a trial without outcome at the end of the job")?;
+    Ok(outcomes
+        .iter()
+        .map(crate::node::wire::trial_outcome)
+        .collect())
 }
