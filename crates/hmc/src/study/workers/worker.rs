@@ -249,6 +249,87 @@ impl Serving<'_> {
     }
 }
 
+/// Where a worker computes the batches of one job and sends them back.
+struct Batch<'a> {
+    pool: &'a rayon::ThreadPool,
+    config: &'a Arc<Config>,
+    cancel: &'a Arc<AtomicBool>,
+    computed: &'a mpsc::Sender<Computed>,
+}
+
+impl Batch<'_> {
+    /// Computes the trials of `seeds` on the pool (none once cancelled).
+    fn spawn(&self, lease: u64, seeds: Vec<u64>) {
+        let (config, cancel, tx) = (
+            self.config.clone(),
+            self.cancel.clone(),
+            self.computed.clone(),
+        );
+        self.pool.spawn(move || {
+            let outcomes: Option<Vec<SeedOutcome>> = seeds
+                .par_iter()
+                .map(|&seed| {
+                    (!cancel.load(Ordering::Relaxed))
+                        .then(|| crate::node::wire::seed_outcome(&trial_outcome(&config, seed)))
+                })
+                .collect();
+            tx.send((lease, outcomes)).ok();
+        });
+    }
+}
+
+impl Serving<'_> {
+    /// Asks the coordinator for a batch and acts on its answer: compute it, wait
+    /// `retry_ms`, stop (done), or count a miss (no answer; the coordinator is
+    /// called gone after [`MISSES_BEFORE_GONE`]).
+    fn ask_for_work(
+        &mut self,
+        task_key: &str,
+        batch: &Batch,
+        next_ask: &mut Instant,
+        misses: &mut u32,
+    ) -> anyhow::Result<()> {
+        let request = TaskRequest {
+            header: self.header(),
+            worker: self.io.zid.clone(),
+            threads: self.io.threads,
+            want: self.io.threads.saturating_mul(SEEDS_PER_THREAD),
+            holding: self.in_flight.iter().copied().collect(),
+        };
+        match ask::<TaskRequest, Task>(self.io, task_key, Some(&request))? {
+            Some(Task {
+                kind: TaskKind::Batch { lease, seeds },
+                ..
+            }) => {
+                *misses = 0;
+                tracing::debug!(job = %job_key(self.job), lease, trials = seeds.len(), "took a batch");
+                self.in_flight.insert(lease);
+                batch.spawn(lease, seeds);
+            }
+            Some(Task {
+                kind: TaskKind::Wait { retry_ms },
+                ..
+            }) => {
+                *misses = 0;
+                *next_ask = Instant::now() + Duration::from_millis(retry_ms.min(5_000));
+            }
+            Some(Task {
+                kind: TaskKind::Done,
+                ..
+            }) => self.done = true,
+            None => {
+                *misses += 1;
+                if *misses >= MISSES_BEFORE_GONE {
+                    tracing::warn!(job = %job_key(self.job), "the coordinator is gone: giving the job up");
+                    self.done = true;
+                }
+                *next_ask = Instant::now() + Duration::from_millis(500);
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Serves one job until it is done or its coordinator is gone.
 fn serve(io: &WorkerIo<'_>, pool: &rayon::ThreadPool, offer: &JobOffer) -> anyhow::Result<()> {
     let job = offer.header.run_id;
@@ -281,55 +362,13 @@ fn serve(io: &WorkerIo<'_>, pool: &rayon::ThreadPool, offer: &JobOffer) -> anyho
                 break;
             }
         } else if serving.in_flight.len() < BATCHES_IN_FLIGHT && Instant::now() >= next_ask {
-            let request = TaskRequest {
-                header: serving.header(),
-                worker: io.zid.clone(),
-                threads: io.threads,
-                want: io.threads.saturating_mul(SEEDS_PER_THREAD),
-                holding: serving.in_flight.iter().copied().collect(),
+            let batch = Batch {
+                pool,
+                config: &config,
+                cancel: &cancel,
+                computed: &computed_tx,
             };
-            match ask::<TaskRequest, Task>(io, &task_key, Some(&request))? {
-                Some(Task {
-                    kind: TaskKind::Batch { lease, seeds },
-                    ..
-                }) => {
-                    misses = 0;
-                    tracing::debug!(job = %job_key(job), lease, trials = seeds.len(), "took a batch");
-                    serving.in_flight.insert(lease);
-                    let (config, cancel, tx) =
-                        (config.clone(), cancel.clone(), computed_tx.clone());
-                    pool.spawn(move || {
-                        let outcomes: Option<Vec<SeedOutcome>> = seeds
-                            .par_iter()
-                            .map(|&seed| {
-                                (!cancel.load(Ordering::Relaxed)).then(|| {
-                                    crate::node::wire::seed_outcome(&trial_outcome(&config, seed))
-                                })
-                            })
-                            .collect();
-                        tx.send((lease, outcomes)).ok();
-                    });
-                }
-                Some(Task {
-                    kind: TaskKind::Wait { retry_ms },
-                    ..
-                }) => {
-                    misses = 0;
-                    next_ask = Instant::now() + Duration::from_millis(retry_ms.min(5_000));
-                }
-                Some(Task {
-                    kind: TaskKind::Done,
-                    ..
-                }) => serving.done = true,
-                None => {
-                    misses += 1;
-                    if misses >= MISSES_BEFORE_GONE {
-                        tracing::warn!(job = %job_key(job), "the coordinator is gone: giving the job up");
-                        serving.done = true;
-                    }
-                    next_ask = Instant::now() + Duration::from_millis(500);
-                }
-            }
+            serving.ask_for_work(&task_key, &batch, &mut next_ask, &mut misses)?;
             continue;
         }
         // Wait for a batch to finish, or until the next request is due.
