@@ -111,14 +111,7 @@ pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
     let id = args.id;
     let own_config = args.config.project_config_if_given()?;
     let mut loaded = match &args.load_weights {
-        Some(path) => {
-            let hidden = own_config
-                .as_ref()
-                .map_or(hmc_agent::AgentParams::default().hidden_units, |c| {
-                    c.agent.hidden_units
-                });
-            Some(checkpoints::load(path, hidden)?)
-        }
+        Some(path) => Some(load_weights(path, own_config.as_ref())?),
         None => None,
     };
     let session = args.zenoh.open(args.config.zenoh_file()?)?;
@@ -143,57 +136,7 @@ pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
         "agent up, waiting for the supervisor"
     );
 
-    let wait = Duration::from_secs_f64(args.wait_timeout);
-    let save = args.save_weights.as_deref();
-    let mut idle_since = Instant::now();
-    let result = loop {
-        if let Err(interrupt) = lifecycle::check() {
-            let run_id = io.lock().machine.run_id();
-            if let Some(run_id) = run_id {
-                let message = format!("agent {id}: {interrupt}");
-                io.report(run_id, StatusKind::Failed { message }).ok();
-            }
-            break Err(interrupt.into());
-        }
-        let event = match events.recv_timeout(SIGNAL_POLL) {
-            Ok(event) => event,
-            // During a run, commands are rare (the plant's departure is watched
-            // instead); the timeout bounds only the wait for a run to begin.
-            Err(RecvTimeoutError::Timeout) => {
-                if io.lock().machine.run_id().is_none() && idle_since.elapsed() > wait {
-                    break Err(anyhow::anyhow!(
-                        "no command from the supervisor within {:.0} s",
-                        wait.as_secs_f64()
-                    ));
-                }
-                continue;
-            }
-            Err(RecvTimeoutError::Disconnected) => {
-                break Err(anyhow::anyhow!("the Zenoh session closed"))
-            }
-        };
-        idle_since = Instant::now();
-        let event = {
-            let mut shared = io.lock();
-            match event {
-                Event::Command(command) => shared.machine.on_command(command),
-                Event::PlantLeft(session) => shared.machine.on_plant_left(session),
-                Event::Malformed(cause, detail) => shared.machine.refuse(&cause, || detail),
-            }
-        };
-        match follow(
-            &io,
-            event,
-            &mut loaded,
-            args.load_weights.as_deref(),
-            own_config.as_ref(),
-            save,
-        ) {
-            Ok(true) => continue,
-            Ok(false) => break Ok(()),
-            Err(error) => break Err(error),
-        }
-    };
+    let result = serve(&io, &events, args, own_config.as_ref(), &mut loaded);
     for refusal in io.lock().machine.refusals().to_refusals() {
         tracing::warn!(
             cause = refusal.cause,
@@ -206,6 +149,77 @@ pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
         std::thread::sleep(Duration::from_millis(200));
     }
     result
+}
+
+/// The checkpoint at `path`, for the hidden size of `own_config` (the paper's without).
+fn load_weights(path: &std::path::Path, own_config: Option<&Config>) -> anyhow::Result<Agent> {
+    let hidden = own_config.map_or(hmc_agent::AgentParams::default().hidden_units, |c| {
+        c.agent.hidden_units
+    });
+    checkpoints::load(path, hidden)
+}
+
+/// Follows the supervisor's commands until it says stop, the wait for a run
+/// times out, or a stop signal comes (reported to the supervisor as a failure).
+fn serve(
+    io: &AgentIo,
+    events: &mpsc::Receiver<Event>,
+    args: &AgentArgs,
+    own_config: Option<&Config>,
+    loaded: &mut Option<Agent>,
+) -> anyhow::Result<()> {
+    let id = args.id;
+    let wait = Duration::from_secs_f64(args.wait_timeout);
+    let save = args.save_weights.as_deref();
+    let mut idle_since = Instant::now();
+    loop {
+        if let Err(interrupt) = lifecycle::check() {
+            let run_id = io.lock().machine.run_id();
+            if let Some(run_id) = run_id {
+                let message = format!("agent {id}: {interrupt}");
+                io.report(run_id, StatusKind::Failed { message }).ok();
+            }
+            return Err(interrupt.into());
+        }
+        let event = match events.recv_timeout(SIGNAL_POLL) {
+            Ok(event) => event,
+            // During a run, commands are rare (the plant's departure is watched
+            // instead); the timeout bounds only the wait for a run to begin.
+            Err(RecvTimeoutError::Timeout) => {
+                if io.lock().machine.run_id().is_none() && idle_since.elapsed() > wait {
+                    return Err(anyhow::anyhow!(
+                        "no command from the supervisor within {:.0} s",
+                        wait.as_secs_f64()
+                    ));
+                }
+                continue;
+            }
+            Err(RecvTimeoutError::Disconnected) => {
+                return Err(anyhow::anyhow!("the Zenoh session closed"))
+            }
+        };
+        idle_since = Instant::now();
+        let event = {
+            let mut shared = io.lock();
+            match event {
+                Event::Command(command) => shared.machine.on_command(command),
+                Event::PlantLeft(session) => shared.machine.on_plant_left(session),
+                Event::Malformed(cause, detail) => shared.machine.refuse(&cause, || detail),
+            }
+        };
+        match follow(
+            io,
+            event,
+            loaded,
+            args.load_weights.as_deref(),
+            own_config,
+            save,
+        ) {
+            Ok(true) => {}
+            Ok(false) => return Ok(()),
+            Err(error) => return Err(error),
+        }
+    }
 }
 
 /// Carries out what the machine decided; `false` when the process ends normally.
