@@ -753,6 +753,29 @@ fn lockstep(
     let _summary = stdout.join().ok();
     let log = stderr.join().unwrap_or_default();
     let status = status?;
+    let (done, after_run) = launch_outcome(out, status, &log)?;
+    if done.ticks != ticks {
+        tracing::warn!(
+            asked = ticks,
+            ran = done.ticks,
+            "the plant ran another number of ticks"
+        );
+    }
+    Ok(LockstepFigures {
+        ticks: done.ticks,
+        wall_s: done.wall_s,
+        launch_s,
+        after_run,
+    })
+}
+
+/// What a finished `hmc launch` left: the plant's done report (from the file the
+/// supervisor writes) and, if the launch failed after the run, why.
+fn launch_outcome(
+    out: &Path,
+    status: std::process::ExitStatus,
+    log: &str,
+) -> anyhow::Result<(hmc_protocol::DoneReport, Option<String>)> {
     let done_file = out.join(crate::node::supervisor::DONE_FILE);
     let done: hmc_protocol::DoneReport = match std::fs::read(&done_file) {
         Ok(bytes) => serde_json::from_slice(&bytes)
@@ -783,19 +806,7 @@ fn lockstep(
             errors.join(" | ")
         ))
     };
-    if done.ticks != ticks {
-        tracing::warn!(
-            asked = ticks,
-            ran = done.ticks,
-            "the plant ran another number of ticks"
-        );
-    }
-    Ok(LockstepFigures {
-        ticks: done.ticks,
-        wall_s: done.wall_s,
-        launch_s,
-        after_run,
-    })
+    Ok((done, after_run))
 }
 
 /// Reads a pipe to its end on a thread (so that neither pipe fills up).
