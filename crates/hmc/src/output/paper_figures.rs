@@ -125,6 +125,15 @@ fn factor_label(f: f64) -> String {
 /// baseline over mass and stiffness (nominal damping), and the course of the
 /// RMS force around each sudden change.
 pub fn robustness(out: &Path, report: &RobustnessReport) -> anyhow::Result<Vec<PathBuf>> {
+    Ok(vec![
+        robustness_grid(out, report)?,
+        robustness_changes(out, report)?,
+    ])
+}
+
+/// The grid's ratio after learning / baseline over mass and stiffness, at the
+/// damping factor nearest the nominal one.
+fn robustness_grid(out: &Path, report: &RobustnessReport) -> anyhow::Result<PathBuf> {
     let plan = &report.plan;
     let damping = plan
         .damping_factors
@@ -170,7 +179,12 @@ pub fn robustness(out: &Path, report: &RobustnessReport) -> anyhow::Result<Vec<P
             unit: "%",
         },
     )?;
+    Ok(grid)
+}
 
+/// The mean RMS force of each sudden change, second by second.
+fn robustness_changes(out: &Path, report: &RobustnessReport) -> anyhow::Result<PathBuf> {
+    let plan = &report.plan;
     let courses: Vec<(String, Vec<(f64, f64)>)> = report
         .changes
         .iter()
@@ -211,5 +225,5 @@ pub fn robustness(out: &Path, report: &RobustnessReport) -> anyhow::Result<Vec<P
             Phase::new(plan.change_at_s, "after the change"),
         ],
     )?;
-    Ok(vec![grid, changes])
+    Ok(changes)
 }
