@@ -4,6 +4,7 @@
 use clap::Args;
 use hmc::cli::{progress_bar, ConfigArgs};
 use hmc::output::files::{write_csv, write_json};
+use hmc::output::rows::distribution_columns;
 use hmc::study::distributed::DistributedRunner;
 use hmc_protocol::AgentStart;
 use hmc_supervisor::experiments::Distribution;
@@ -218,7 +219,8 @@ struct GridRow {
 
 impl From<&GridCell> for GridRow {
     fn from(c: &GridCell) -> Self {
-        let d = c.rms_interaction_n;
+        let [mean_n, median_n, p10_n, p90_n, min_n, max_n] =
+            distribution_columns(c.rms_interaction_n);
         Self {
             mass_factor: c.mass_factor,
             stiffness_factor: c.stiffness_factor,
@@ -228,12 +230,12 @@ impl From<&GridCell> for GridRow {
             damping_n_s_per_m: c.object.damping_n_s_per_m,
             trials: c.trials,
             baseline_n: c.baseline_rms_interaction_n,
-            mean_n: d.map(|d| d.mean),
-            median_n: d.map(|d| d.median),
-            p10_n: d.map(|d| d.p10),
-            p90_n: d.map(|d| d.p90),
-            min_n: d.map(|d| d.min),
-            max_n: d.map(|d| d.max),
+            mean_n,
+            median_n,
+            p10_n,
+            p90_n,
+            min_n,
+            max_n,
             mean_ratio: c.mean_ratio,
             median_ratio: c.median_ratio,
             p90_ratio: c.p90_ratio,

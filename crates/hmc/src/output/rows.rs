@@ -1,6 +1,6 @@
 //! Flat rows for CSV files (one column per figure; no nesting).
 
-use hmc_supervisor::{StudySummary, TickRecord, TrialOutcome};
+use hmc_supervisor::{Distribution, StudySummary, TickRecord, TrialOutcome};
 use serde::{Deserialize, Serialize};
 
 /// One trial of a study, as a `trials.csv` row.
@@ -134,18 +134,27 @@ pub struct SweepRow {
     pub failed: usize,
 }
 
+/// The six columns of a distribution (mean, median, p10, p90, min, max), empty
+/// where there is none: what every row with a distribution flattens it to.
+pub fn distribution_columns(d: Option<Distribution>) -> [Option<f64>; 6] {
+    d.map_or([None; 6], |d| {
+        [d.mean, d.median, d.p10, d.p90, d.min, d.max].map(Some)
+    })
+}
+
 impl From<&StudySummary> for SweepRow {
     fn from(s: &StudySummary) -> Self {
-        let d = s.rms_interaction_n;
+        let [mean_n, median_n, p10_n, p90_n, min_n, max_n] =
+            distribution_columns(s.rms_interaction_n);
         Self {
             hidden_units: s.hidden_units,
             trials: s.trials,
-            mean_n: d.map(|d| d.mean),
-            median_n: d.map(|d| d.median),
-            p10_n: d.map(|d| d.p10),
-            p90_n: d.map(|d| d.p90),
-            min_n: d.map(|d| d.min),
-            max_n: d.map(|d| d.max),
+            mean_n,
+            median_n,
+            p10_n,
+            p90_n,
+            min_n,
+            max_n,
             baseline_n: s.baseline_rms_interaction_n,
             worse_than_baseline: s.worse_than_baseline,
             hit_envelope: s.hit_envelope,
