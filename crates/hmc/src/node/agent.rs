@@ -54,6 +54,12 @@ enum Event {
     Malformed(String, String),
 }
 
+impl net::Inbox for Event {
+    fn malformed(cause: String, detail: String) -> Self {
+        Self::Malformed(cause, detail)
+    }
+}
+
 /// The learner of the run taken part in.
 struct Learner {
     config: Config,
@@ -325,18 +331,7 @@ fn declare(
     io: &Arc<AgentIo>,
 ) -> anyhow::Result<mpsc::Receiver<Event>> {
     let (tx, events) = mpsc::channel();
-    let commands = tx.clone();
-    net::subscribe_decoded(
-        session,
-        keys.command(),
-        move |command: Result<Command, _>| {
-            let event = match command {
-                Ok(command) => Event::Command(command),
-                Err(error) => Event::Malformed("malformed Command".into(), error.to_string()),
-            };
-            drop(commands.send(event));
-        },
-    )?;
+    net::forward(session, keys.command(), &tx, Event::Command)?;
     net::watch_claims(
         session,
         keys,

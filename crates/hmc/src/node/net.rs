@@ -259,21 +259,39 @@ pub fn subscribe_decoded<M: Message>(
         .map_err(|e| anyhow::anyhow!("cannot subscribe to {key}: {e}"))
 }
 
+/// What a node's loop receives: its inputs, and a sample that did not decode
+/// (cause, detail), which the protocol's machines count and log once.
+pub trait Inbox: Send + 'static {
+    /// A sample that did not decode.
+    fn malformed(cause: String, detail: String) -> Self;
+}
+
+impl Inbox for hmc_protocol::machine::PlantInput {
+    fn malformed(cause: String, detail: String) -> Self {
+        Self::Malformed(cause, detail)
+    }
+}
+
+impl Inbox for hmc_protocol::machine::SupervisorInput {
+    fn malformed(cause: String, detail: String) -> Self {
+        Self::Malformed(cause, detail)
+    }
+}
+
 /// Subscribes to `key` in the background and sends each sample to `tx`: as
 /// `input(message)` when it decodes as `M`, else as `malformed(cause, detail)`.
-pub fn forward<M: Message, I: Send + 'static>(
+pub fn forward<M: Message, I: Inbox>(
     session: &Session,
     key: String,
     tx: &std::sync::mpsc::Sender<I>,
     input: impl Fn(M) -> I + Send + Sync + 'static,
-    malformed: fn(String, String) -> I,
 ) -> anyhow::Result<()> {
     let tx = tx.clone();
     let cause = format!("malformed {}", M::NAME);
     subscribe_decoded(session, key, move |decoded: Result<M, _>| {
         let event = match decoded {
             Ok(message) => input(message),
-            Err(error) => malformed(cause.clone(), error.to_string()),
+            Err(error) => I::malformed(cause.clone(), error.to_string()),
         };
         drop(tx.send(event));
     })

@@ -19,7 +19,7 @@ use hmc_protocol::{
     AgentId, Applied, Clock, Command, CommandKind, Correction, DoneReport, ForceSample, Header,
     Keys, PlantState, RealtimeReport, Role, RunSpec, SessionId, Status, StatusKind,
 };
-use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
 use std::time::{Duration, Instant};
 use zenoh::pubsub::Publisher;
 use zenoh::Session;
@@ -92,24 +92,14 @@ pub fn run(args: &PlantArgs) -> anyhow::Result<()> {
     }
 }
 
-/// Sends what arrives on `key` to `tx` (see [`net::forward`]).
-fn forward<M: hmc_protocol::Message>(
-    session: &Session,
-    key: String,
-    tx: &Sender<PlantInput>,
-    input: impl Fn(M) -> PlantInput + Send + Sync + 'static,
-) -> anyhow::Result<()> {
-    net::forward(session, key, tx, input, PlantInput::Malformed)
-}
-
 fn declare(session: &Session, keys: &Keys) -> anyhow::Result<PlantIo> {
     let (tx, inputs) = mpsc::channel();
-    forward(session, keys.command(), &tx, PlantInput::Command)?;
+    net::forward(session, keys.command(), &tx, PlantInput::Command)?;
     for id in AgentId::BOTH {
-        forward(session, keys.correction(id), &tx, move |c: Correction| {
+        net::forward(session, keys.correction(id), &tx, move |c: Correction| {
             PlantInput::Correction(id, c)
         })?;
-        forward(
+        net::forward(
             session,
             keys.status(Role::Agent(id)),
             &tx,

@@ -24,7 +24,7 @@ use hmc_protocol::{
 use hmc_supervisor::{TickRecord, TrialRecorder, TrialSummary};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 use zenoh::pubsub::Publisher;
@@ -129,16 +129,6 @@ struct SupervisorIo {
     command: Publisher<'static>,
 }
 
-/// Sends what arrives on `key` to `tx` (see [`net::forward`]).
-fn forward<M: hmc_protocol::Message>(
-    session: &Session,
-    key: String,
-    tx: &Sender<SupervisorInput>,
-    input: impl Fn(M) -> SupervisorInput + Send + Sync + 'static,
-) -> anyhow::Result<()> {
-    net::forward(session, key, tx, input, SupervisorInput::Malformed)
-}
-
 fn declare(session: &Session, keys: &Keys) -> anyhow::Result<SupervisorIo> {
     let (tx, events) = mpsc::channel();
     let claims = tx.clone();
@@ -150,9 +140,9 @@ fn declare(session: &Session, keys: &Keys) -> anyhow::Result<SupervisorIo> {
         };
         drop(claims.send(input));
     })?;
-    forward(session, keys.plant_state(), &tx, SupervisorInput::State)?;
+    net::forward(session, keys.plant_state(), &tx, SupervisorInput::State)?;
     for id in AgentId::BOTH {
-        forward(session, keys.correction(id), &tx, move |c: Correction| {
+        net::forward(session, keys.correction(id), &tx, move |c: Correction| {
             SupervisorInput::Correction(id, c)
         })?;
     }
@@ -161,7 +151,7 @@ fn declare(session: &Session, keys: &Keys) -> anyhow::Result<SupervisorIo> {
         Role::Agent(AgentId::One),
         Role::Agent(AgentId::Two),
     ] {
-        forward(session, keys.status(role), &tx, SupervisorInput::Status)?;
+        net::forward(session, keys.status(role), &tx, SupervisorInput::Status)?;
     }
     Ok(SupervisorIo {
         session: wire::session_id(session),
