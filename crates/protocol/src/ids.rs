@@ -223,3 +223,34 @@ impl Members {
         }
     }
 }
+
+/// A `u64` id as a decimal string in human-readable formats (JSON: ids beyond
+/// 2^53 lose digits as JavaScript numbers) and as a number in postcard. JSON
+/// readers take either form.
+pub(crate) mod wide_id {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(id: &u64, serializer: S) -> Result<S::Ok, S::Error> {
+        if serializer.is_human_readable() {
+            serializer.collect_str(id)
+        } else {
+            serializer.serialize_u64(*id)
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(deserializer: D) -> Result<u64, D::Error> {
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Either {
+            Number(u64),
+            Text(String),
+        }
+        if !deserializer.is_human_readable() {
+            return u64::deserialize(deserializer);
+        }
+        match Either::deserialize(deserializer)? {
+            Either::Number(id) => Ok(id),
+            Either::Text(text) => text.parse().map_err(serde::de::Error::custom),
+        }
+    }
+}

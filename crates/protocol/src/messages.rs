@@ -9,7 +9,10 @@ use serde::{Deserialize, Serialize};
 pub struct Header {
     /// [`PROTOCOL_VERSION`] of the sender.
     pub protocol_version: u16,
-    /// The run this message belongs to.
+    /// The run this message belongs to: a decimal string in JSON (ids go
+    /// beyond 2^53, which JavaScript numbers cannot hold), a number on the wire.
+    #[serde(with = "crate::ids::wide_id")]
+    #[schemars(with = "String")]
     pub run_id: u64,
     /// The control tick it belongs to (0 for messages outside the tick loop).
     pub tick: u64,

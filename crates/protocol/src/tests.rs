@@ -139,6 +139,25 @@ fn payloads_decode_to_json_by_their_encoding() {
 }
 
 #[test]
+fn run_ids_beyond_2_53_are_strings_in_json_and_numbers_on_the_wire() {
+    let id = (1u64 << 53) + 1;
+    let header = Header::new(SessionId(1), id, 3);
+    let json = serde_json::to_value(header).unwrap();
+    assert_eq!(json["run_id"], "9007199254740993");
+    assert_eq!(json["tick"], 3);
+    assert_eq!(serde_json::from_value::<Header>(json).unwrap(), header);
+    // A number is read too (what a JSON writer without big ids sends).
+    let mut number = serde_json::to_value(header).unwrap();
+    number["run_id"] = serde_json::json!(7);
+    assert_eq!(serde_json::from_value::<Header>(number).unwrap().run_id, 7);
+    // Postcard keeps the varint: the golden bytes pin the rest.
+    let bytes = postcard::to_allocvec(&header).unwrap();
+    assert_eq!(postcard::from_bytes::<Header>(&bytes).unwrap(), header);
+    let schema = serde_json::to_value(schemars::schema_for!(Header)).unwrap();
+    assert_eq!(schema["properties"]["run_id"]["type"], "string");
+}
+
+#[test]
 fn unknown_encodings_and_bad_payloads_are_errors_not_panics() {
     let bytes = sample().encode();
     for encoding in [

@@ -240,21 +240,20 @@ impl Recording {
         Ok(())
     }
 
+    /// Writes `message` stamped with the wall clock at `log_time_ns` (ns since the
+    /// Unix epoch, as MCAP readers expect), the same for every message of a tick.
     fn write<T: Serialize>(
         &mut self,
         channel: u16,
         log_time_ns: u64,
         message: &T,
     ) -> anyhow::Result<()> {
-        let publish_time = SystemTime::now()
-            .duration_since(SystemTime::UNIX_EPOCH)
-            .map_or(0, |d| d.as_nanos() as u64);
         self.sequence = self.sequence.wrapping_add(1);
         let header = mcap::records::MessageHeader {
             channel_id: channel,
             sequence: self.sequence,
             log_time: log_time_ns,
-            publish_time,
+            publish_time: log_time_ns,
         };
         let data = serde_json::to_vec(message)?;
         self.mcap()?.write_to_known_channel(&header, &data)?;
@@ -264,7 +263,9 @@ impl Recording {
     /// Records one tick: the wire messages it consisted of and the combined row
     /// (with the corrections the plant applied, `held` where it held one at 0).
     /// The force samples, which only agent `i` subscribes to, are rebuilt from
-    /// the plant's state message, which carries the same readings.
+    /// the plant's state message, which carries the same readings. Every message
+    /// is logged at the wall-clock time it is recorded (a lockstep run is faster
+    /// than real time: plot against the messages' own `time_s` for simulated time).
     pub fn record(
         &mut self,
         tick: &TickRecord,
@@ -272,7 +273,9 @@ impl Recording {
         corrections: [Option<&Correction>; 2],
         held: [bool; 2],
     ) -> anyhow::Result<()> {
-        let log_time = (tick.observation.time_s * 1e9).round() as u64;
+        let log_time = SystemTime::now()
+            .duration_since(SystemTime::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as u64);
         self.write(self.channels.state, log_time, state)?;
         for i in 0..2 {
             let force = ForceSample {
