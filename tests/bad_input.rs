@@ -6,11 +6,11 @@
 
 mod common;
 
-use common::{agent_session, free_port, Children, AGENT, HMC, PLANT};
+use common::{agent_session, peer_session, run_with_limit, scratch, Role, System, HMC};
 use hmc_protocol::{
     AgentId, Correction, ForceSample, Header, Keys, Message, SessionId, PROTOCOL_VERSION,
 };
-use std::process::{Command as Process, Stdio};
+use std::process::Command as Process;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -89,58 +89,22 @@ fn bad_forces(run_id: u64, tick: u64, plant: SessionId) -> Vec<(&'static str, Ve
 
 #[test]
 fn no_bad_sample_reaches_the_integrator_or_the_learner() {
-    let namespace = format!("hmc-bad-input-{}", std::process::id());
-    let keys = Keys::new(&namespace);
-    let plant = format!("tcp/127.0.0.1:{}", free_port());
-    let supervisor = format!("tcp/127.0.0.1:{}", free_port());
-    let common = [
-        "--mode",
-        "peer",
-        "--no-multicast-scouting",
-        "--namespace",
-        namespace.as_str(),
-    ];
-    let spawn = |program: &str, head: &[&str], args: &[&str], out: Stdio| {
+    let out_dir = scratch("bad-input", "run");
+    let builder = System::builder("bad-input")
         // Agents log at info: the rogue learns their sessions from "agent up".
-        let level = if program == AGENT { "info" } else { "warn" };
-        Process::new(program)
-            .args(head)
-            .args(common)
-            .args(args)
-            .env("RUST_LOG", level)
-            .stdout(out)
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap()
-    };
-    let mut children = Children(vec![spawn(PLANT, &[], &["-l", &plant], Stdio::null())]);
-    let mut agents = Vec::new();
-    let mut logs = Vec::new();
-    for id in ["--id=1", "--id=2"] {
-        let mut agent = spawn(
-            AGENT,
-            &[],
-            &[id, "-e", &plant, "-e", &supervisor],
-            Stdio::null(),
-        );
-        let (session, log) = agent_session(&mut agent);
-        agents.push(session);
-        logs.push(log);
-        children.0.push(agent);
-    }
+        .log(Role::Agent(1), "info")
+        .log(Role::Agent(2), "info")
+        .supervisor_args(["--json", "--duration=60", "--learning=on"])
+        .supervisor_args([format!("--out={}", out_dir.path().display())]);
+    let keys = Keys::new(builder.namespace());
+    let plant = builder.start_role(Role::Plant);
+    let mut agent1 = builder.start_role(Role::Agent(1));
+    let mut agent2 = builder.start_role(Role::Agent(2));
+    let agents = [agent_session(&mut agent1), agent_session(&mut agent2)];
 
     // The rogue: connects to the plant, learns the run id and the plant's
     // session from its state messages, the agents' from their logs.
-    let mut config = zenoh::Config::default();
-    config.insert_json5("mode", "\"peer\"").unwrap();
-    config
-        .insert_json5("connect/endpoints", &format!("[\"{plant}\"]"))
-        .unwrap();
-    config.insert_json5("listen/endpoints", "[]").unwrap();
-    config
-        .insert_json5("scouting/multicast/enabled", "false")
-        .unwrap();
-    let session = zenoh::open(config).wait().unwrap();
+    let session = peer_session(&[builder.plant_endpoint()]);
     let current_tick = Arc::new(AtomicU64::new(0));
     let heard = Arc::new(std::sync::Mutex::new(None));
     let (seen, plant_header) = (current_tick.clone(), heard.clone());
@@ -155,26 +119,16 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
         .wait()
         .unwrap();
 
-    let args = [
-        "-l",
-        supervisor.as_str(),
-        "-e",
-        plant.as_str(),
-        "--json",
-        "--duration=60",
-        "--learning=on",
-    ];
-    let out_dir = std::env::temp_dir().join(format!("hmc-bad-input-{}", std::process::id()));
-    let out_arg = format!("--out={}", out_dir.display());
-    let mut args = args.to_vec();
-    args.push(&out_arg);
-    children
-        .0
-        .push(spawn(HMC, &["supervise"], &args, Stdio::piped()));
+    let mut system = System {
+        plant,
+        agent1,
+        agent2,
+        supervisor: builder.start_role(Role::Supervisor),
+    };
 
     let started = Instant::now();
     let mut sent = 0u64;
-    while children.0[3].try_wait().unwrap().is_none() {
+    while system.supervisor.running() {
         assert!(started.elapsed() < Duration::from_secs(60), "the run hangs");
         let tick = current_tick.load(Ordering::SeqCst);
         let Some(Header {
@@ -208,36 +162,27 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
         }
         std::thread::sleep(Duration::from_millis(2));
     }
-    let output = children.0.remove(3).wait_with_output().unwrap();
+    let output = system.supervisor.wait(Duration::from_secs(10));
     assert!(
         output.status.success(),
         "{}",
         String::from_utf8_lossy(&output.stderr)
     );
     let distributed: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
-    let in_process = Process::new(HMC)
-        .args(["simulate", "--json", "--duration=60", "--learning=on"])
-        .output()
-        .unwrap();
+    let in_process = run_with_limit(
+        Process::new(HMC).args(["simulate", "--json", "--duration=60", "--learning=on"]),
+        Duration::from_secs(60),
+    );
     let in_process: serde_json::Value = serde_json::from_slice(&in_process.stdout).unwrap();
     println!("{sent} bad samples sent during the run");
     assert!(sent > 500, "only {sent} bad samples were sent");
     assert_eq!(distributed, in_process, "a bad sample changed the run");
 
-    // Each cause is logged once by the process that refused it, then counted.
+    // Each cause is logged once by the process that refused it, then counted:
+    // the plant's whole log, once it has ended after the run.
     drop(session);
-    let mut plant_log = String::new();
-    std::thread::sleep(Duration::from_millis(500));
-    for child in &mut children.0 {
-        child.kill().ok();
-    }
-    use std::io::Read;
-    children.0[0]
-        .stderr
-        .take()
-        .unwrap()
-        .read_to_string(&mut plant_log)
-        .unwrap();
+    let plant_log =
+        String::from_utf8_lossy(&system.plant.wait(Duration::from_secs(10)).stderr).into_owned();
     for cause in [
         "malformed",
         "other run",
@@ -251,5 +196,4 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
             .count();
         assert!(lines <= 2, "{cause}: logged {lines} times\n{plant_log}");
     }
-    std::fs::remove_dir_all(out_dir).ok();
 }

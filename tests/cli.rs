@@ -3,15 +3,12 @@
 
 mod common;
 
-use common::{scratch, HMC};
+use common::{run_with_limit, scratch, HMC};
 use std::process::{Command, Output};
+use std::time::Duration;
 
 fn hmc(args: &[&str]) -> Output {
-    Command::new(HMC)
-        .args(args)
-        .env("RUST_LOG", "warn")
-        .output()
-        .expect("hmc runs")
+    run_with_limit(Command::new(HMC).args(args), Duration::from_secs(300))
 }
 
 fn stdout(output: &Output) -> String {
@@ -83,7 +80,8 @@ fn simulate_json_reports_every_figure() {
 
 #[test]
 fn simulate_human_summary_and_trace() {
-    let dir = scratch("cli", "trace");
+    let scratch_dir = scratch("cli", "trace");
+    let dir = scratch_dir.path();
     let trace = dir.join("trace.csv");
     let out = hmc(&[
         "simulate",
@@ -122,7 +120,6 @@ fn simulate_human_summary_and_trace() {
         );
     }
     assert_eq!(lines.count(), 1200, "12 s at 100 Hz");
-    std::fs::remove_dir_all(dir).ok();
 }
 
 #[test]
@@ -158,7 +155,8 @@ fn bad_configuration_names_the_key_or_file() {
 
 #[test]
 fn monte_carlo_writes_trials_and_summary() {
-    let dir = scratch("cli", "mc");
+    let scratch_dir = scratch("cli", "mc");
+    let dir = scratch_dir.path();
     let out = hmc(&[
         "experiment",
         "monte-carlo",
@@ -198,14 +196,14 @@ fn monte_carlo_writes_trials_and_summary() {
     ] {
         assert!(summary.get(key).is_some(), "{key}: {summary}");
     }
-    std::fs::remove_dir_all(dir).ok();
 }
 
 /// A trained controller saved as checkpoints, loaded again and frozen, acts as
 /// it learned; a damaged or mismatched checkpoint is refused with its path.
 #[test]
 fn checkpoints_save_load_and_refuse_bad_files() {
-    let dir = scratch("cli", "checkpoints");
+    let scratch_dir = scratch("cli", "checkpoints");
+    let dir = scratch_dir.path();
     let weights = dir.join("weights");
     let w = weights.to_str().unwrap();
     let out = hmc(&[
@@ -287,12 +285,12 @@ fn checkpoints_save_load_and_refuse_bad_files() {
         "{}",
         stderr(&truncated)
     );
-    std::fs::remove_dir_all(dir).ok();
 }
 
 #[test]
 fn robustness_writes_grid_changes_and_report() {
-    let dir = scratch("cli", "robustness");
+    let scratch_dir = scratch("cli", "robustness");
+    let dir = scratch_dir.path();
     let out = hmc(&[
         "experiment",
         "robustness",
@@ -344,14 +342,14 @@ fn robustness_writes_grid_changes_and_report() {
     ]);
     assert!(!out.status.success());
     assert!(stderr(&out).contains("change_at_s"), "{}", stderr(&out));
-    std::fs::remove_dir_all(dir).ok();
 }
 
 /// `hmc report` (with small study sizes) writes the page with the paper's numbers
 /// beside ours and every figure it links.
 #[test]
 fn report_writes_the_page_and_its_figures() {
-    let dir = scratch("cli", "report");
+    let scratch_dir = scratch("cli", "report");
+    let dir = scratch_dir.path();
     let out = hmc(&[
         "report",
         "--trials=6",
@@ -378,5 +376,4 @@ fn report_writes_the_page_and_its_figures() {
         let bytes = std::fs::read(dir.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
         assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{file} is not a PNG");
     }
-    std::fs::remove_dir_all(dir).ok();
 }

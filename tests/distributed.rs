@@ -3,9 +3,10 @@
 
 mod common;
 
-use common::{free_port, run_with_limit, scratch, wait_exit, AGENT, HMC, PLANT};
+use common::{run_with_limit, scratch, wait_for_bytes, System, HMC};
+use nix::sys::signal::Signal;
 use std::path::Path;
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
 fn json_of(output: &Output) -> serde_json::Value {
@@ -41,8 +42,9 @@ fn launch(out: &Path, args: &[&str]) -> serde_json::Value {
 /// numbers of `hmc simulate`; the run is recorded as MCAP and CSV.
 #[test]
 fn typical_trial_through_launch_equals_in_process() {
-    let out = scratch("dist", "typical");
-    let distributed = launch(&out, &[]);
+    let out_dir = scratch("dist", "typical");
+    let out = out_dir.path();
+    let distributed = launch(out, &[]);
     let in_process = simulate(&[]);
     assert_eq!(distributed, in_process);
     // Learning worked: far below the baseline's 8.7 N.
@@ -82,7 +84,6 @@ fn typical_trial_through_launch_equals_in_process() {
         );
     }
     assert!(!out.join("run.mcap.partial").exists());
-    std::fs::remove_dir_all(out).ok();
 }
 
 /// The supervisor hands its configuration and seed to the other processes:
@@ -90,7 +91,8 @@ fn typical_trial_through_launch_equals_in_process() {
 /// different ones than the defaults.
 #[test]
 fn lockstep_hands_out_config_and_seed() {
-    let out = scratch("dist", "config");
+    let out_dir = scratch("dist", "config");
+    let out = out_dir.path();
     let args = [
         "--duration=30",
         "--seed=7",
@@ -98,10 +100,9 @@ fn lockstep_hands_out_config_and_seed() {
         "--set=agent.hidden_units=6",
         "--set=plant.object.mass_kg=0.5",
     ];
-    let distributed = launch(&out, &args);
+    let distributed = launch(out, &args);
     assert_eq!(distributed, simulate(&args));
     assert_ne!(distributed, simulate(&["--duration=30", "--learning=on"]));
-    std::fs::remove_dir_all(out).ok();
 }
 
 /// A sudden change of the object (`trial.object_change`) happens at the same
@@ -109,40 +110,16 @@ fn lockstep_hands_out_config_and_seed() {
 /// and differ from those of the unchanged object.
 #[test]
 fn object_change_through_launch_equals_in_process() {
-    let out = scratch("dist", "object-change");
+    let out_dir = scratch("dist", "object-change");
+    let out = out_dir.path();
     let args = [
         "--duration=30",
         "--learning=on",
         "--set=trial.object_change={ at_s = 15.0, stiffness_n_per_m = 6004.0, mass_kg = 0.592 }",
     ];
-    let distributed = launch(&out, &args);
+    let distributed = launch(out, &args);
     assert_eq!(distributed, simulate(&args));
     assert_ne!(distributed, simulate(&args[..2]));
-    std::fs::remove_dir_all(out).ok();
-}
-
-/// Every child is killed when the test ends, whatever happens.
-struct Processes(Vec<(String, Child)>);
-
-impl Drop for Processes {
-    fn drop(&mut self) {
-        for (_, child) in &mut self.0 {
-            child.kill().ok();
-            child.wait().ok();
-        }
-    }
-}
-
-fn stderr_of(child: &mut Child) -> String {
-    use std::io::Read;
-    let mut text = String::new();
-    child
-        .stderr
-        .take()
-        .unwrap()
-        .read_to_string(&mut text)
-        .unwrap();
-    text
 }
 
 /// Processes started by hand (as on several terminals): an agent killed in the
@@ -150,92 +127,34 @@ fn stderr_of(child: &mut Child) -> String {
 /// error that names it, instead of hanging.
 #[test]
 fn an_agent_killed_mid_run_stops_plant_and_supervisor_with_a_clear_error() {
-    let out = scratch("dist", "kill");
-    let namespace = format!("hmc-kill-{}", std::process::id());
-    let plant_endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let supervisor_endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let common = [
-        "--mode",
-        "peer",
-        "--no-multicast-scouting",
-        "--namespace",
-        &namespace,
-    ];
-    let start = |program: &str, args: &[&str]| {
-        // A subcommand (`supervise`) must come before the flags.
-        let (subcommand, args) = match args.first() {
-            Some(&"supervise") => (Some("supervise"), &args[1..]),
-            _ => (None, args),
-        };
-        Command::new(program)
-            .args(subcommand)
-            .args(common)
-            .args(args)
-            .env("RUST_LOG", "warn")
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap()
-    };
-    let mut processes = Processes(vec![
-        (
-            "plant".into(),
-            start(PLANT, &["-l", &plant_endpoint, "--wait-timeout=30"]),
-        ),
-        (
-            "agent 1".into(),
-            start(
-                AGENT,
-                &["--id=1", "-e", &plant_endpoint, "-e", &supervisor_endpoint],
-            ),
-        ),
-        (
-            "agent 2".into(),
-            start(
-                AGENT,
-                &["--id=2", "-e", &plant_endpoint, "-e", &supervisor_endpoint],
-            ),
-        ),
-    ]);
-    let supervisor_out = format!("--out={}", out.display());
-    processes.0.push((
-        "supervisor".into(),
-        start(
-            HMC,
-            &[
-                "supervise",
-                "-l",
-                &supervisor_endpoint,
-                "-e",
-                &plant_endpoint,
-                "--tick-timeout-ms=1000",
-                &supervisor_out,
-            ],
-        ),
-    ));
+    let out_dir = scratch("dist", "kill");
+    let out = out_dir.path();
+    let mut system = System::builder("kill")
+        .plant_args(["--wait-timeout=30"])
+        .supervisor_args([
+            "--tick-timeout-ms=1000".to_string(),
+            format!("--out={}", out.display()),
+        ])
+        .start();
 
     // Wait until ticks are being recorded, then kill agent 2.
     let partial = out.join("ticks.csv.partial");
-    let started = Instant::now();
-    while std::fs::metadata(&partial).map_or(0, |m| m.len()) < 50_000 {
-        assert!(
-            started.elapsed() < Duration::from_secs(30),
-            "the run never started"
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    wait_for_bytes(
+        &partial,
+        50_000,
+        &mut system.supervisor,
+        Duration::from_secs(30),
+    );
     let killed_at = Instant::now();
-    processes.0[2].1.kill().unwrap();
+    system.agent2.signal(Signal::SIGKILL);
 
-    let plant_status =
-        wait_exit(&mut processes.0[0].1, Duration::from_secs(10)).expect("the plant hangs");
-    let supervisor_status =
-        wait_exit(&mut processes.0[3].1, Duration::from_secs(10)).expect("the supervisor hangs");
+    let plant = system.plant.wait(Duration::from_secs(10));
+    let supervisor = system.supervisor.wait(Duration::from_secs(10));
     let detected = killed_at.elapsed();
-    assert!(!plant_status.success());
-    assert!(!supervisor_status.success());
-    let plant_says = stderr_of(&mut processes.0[0].1);
-    let supervisor_says = stderr_of(&mut processes.0[3].1);
+    assert!(!plant.status.success());
+    assert!(!supervisor.status.success());
+    let plant_says = String::from_utf8_lossy(&plant.stderr);
+    let supervisor_says = String::from_utf8_lossy(&supervisor.stderr);
     assert!(plant_says.contains("agent 2"), "plant: {plant_says}");
     assert!(
         supervisor_says.contains("agent 2"),
@@ -245,17 +164,16 @@ fn an_agent_killed_mid_run_stops_plant_and_supervisor_with_a_clear_error() {
     // The recording made so far is still there to read.
     assert!(std::fs::metadata(&partial).unwrap().len() > 50_000);
     // Agent 1 exits by itself too (the plant went away).
-    wait_exit(&mut processes.0[1].1, Duration::from_secs(10)).expect("agent 1 hangs");
-    drop(processes);
-    std::fs::remove_dir_all(out).ok();
+    system.agent1.wait(Duration::from_secs(10));
 }
 
 /// Real-time mode paces the plant by the wall clock and reports its figures.
 #[test]
 fn realtime_mode_runs_at_the_control_rate() {
-    let out = scratch("dist", "realtime");
+    let out_dir = scratch("dist", "realtime");
+    let out = out_dir.path();
     let started = Instant::now();
-    let summary = launch(&out, &["--clock=realtime", "--duration=3", "--learning=on"]);
+    let summary = launch(out, &["--clock=realtime", "--duration=3", "--learning=on"]);
     let elapsed = started.elapsed();
     assert!(
         elapsed >= Duration::from_secs(3),
@@ -276,7 +194,6 @@ fn realtime_mode_runs_at_the_control_rate() {
     }
     let p50 = report["latency_p50_us"].as_f64().unwrap();
     assert!(p50 > 0.0 && p50 < 5_000.0, "{report}");
-    std::fs::remove_dir_all(out).ok();
 }
 
 /// `hmc experiment ... --distributed` runs the trials across the real processes
@@ -320,8 +237,10 @@ fn experiments_with_distributed_write_the_in_process_results() {
         ),
     ];
     for (name, args, files) in cases {
-        let local = scratch("dist", &format!("{name}-local"));
-        let remote = scratch("dist", &format!("{name}-remote"));
+        let local_dir = scratch("dist", &format!("{name}-local"));
+        let local = local_dir.path();
+        let remote_dir = scratch("dist", &format!("{name}-remote"));
+        let remote = remote_dir.path();
         for (dir, extra) in [(&local, None), (&remote, Some("--distributed"))] {
             let out = run_with_limit(
                 Command::new(HMC)
@@ -344,7 +263,5 @@ fn experiments_with_distributed_write_the_in_process_results() {
                 "{name}: {file} differs between in process and --distributed"
             );
         }
-        std::fs::remove_dir_all(local).ok();
-        std::fs::remove_dir_all(remote).ok();
     }
 }

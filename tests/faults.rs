@@ -3,112 +3,24 @@
 
 mod common;
 
-use common::{free_port, scratch, AGENT, HMC, PLANT};
-use std::path::Path;
-use std::process::{Child, Command, ExitStatus, Stdio};
-use std::time::{Duration, Instant};
+use common::{
+    children_of, run_with_limit, scratch, send_signal, wait_for_bytes, wait_until, Proc, Role,
+    System, HMC,
+};
+use nix::sys::signal::Signal;
+use std::process::Command;
+use std::time::Duration;
 
-/// The four processes of one system, killed (and continued, if stopped) on drop.
-struct System {
-    children: Vec<Child>,
-}
+/// The longest a study of these tests may take.
+const STUDY_LIMIT: Duration = Duration::from_secs(120);
 
-const PLANT_INDEX: usize = 0;
-const AGENT_2: usize = 2;
-const SUPERVISOR: usize = 3;
-
-impl System {
-    fn start(name: &str, supervise: &[&str]) -> Self {
-        let namespace = format!("hmc-faults-{name}-{}", std::process::id());
-        let plant = format!("tcp/127.0.0.1:{}", free_port());
-        let supervisor = format!("tcp/127.0.0.1:{}", free_port());
-        let common = [
-            "--mode",
-            "peer",
-            "--no-multicast-scouting",
-            "--namespace",
-            namespace.as_str(),
-        ];
-        let spawn = |program: &str, head: &[&str], args: &[&str]| {
-            Command::new(program)
-                .args(head)
-                .args(common)
-                .args(args)
-                .env("RUST_LOG", "warn")
-                .stdout(Stdio::piped())
-                .stderr(Stdio::piped())
-                .spawn()
-                .unwrap()
-        };
-        let mut children = vec![spawn(PLANT, &[], &["-l", &plant, "--wait-timeout=30"])];
-        for id in ["--id=1", "--id=2"] {
-            children.push(spawn(AGENT, &[], &[id, "-e", &plant, "-e", &supervisor]));
-        }
-        let mut args = vec!["-l", supervisor.as_str(), "-e", plant.as_str()];
-        args.extend_from_slice(supervise);
-        children.push(spawn(HMC, &["supervise"], &args));
-        Self { children }
-    }
-
-    fn signal(&self, index: usize, signal: &str) {
-        let pid = self.children[index].id().to_string();
-        assert!(Command::new("kill")
-            .args([signal, &pid])
-            .status()
-            .unwrap()
-            .success());
-    }
-
-    fn wait(&mut self, index: usize, limit: Duration) -> ExitStatus {
-        let started = Instant::now();
-        loop {
-            if let Some(status) = self.children[index].try_wait().unwrap() {
-                return status;
-            }
-            assert!(
-                started.elapsed() < limit,
-                "process {index} still running after {limit:?}"
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
-    }
-
-    fn stderr(&mut self, index: usize) -> String {
-        use std::io::Read;
-        let mut text = String::new();
-        self.children[index]
-            .stderr
-            .take()
-            .unwrap()
-            .read_to_string(&mut text)
-            .unwrap();
-        text
-    }
-}
-
-impl Drop for System {
-    fn drop(&mut self) {
-        for child in &mut self.children {
-            Command::new("kill")
-                .args(["-CONT", &child.id().to_string()])
-                .stderr(Stdio::null())
-                .status()
-                .ok();
-            child.kill().ok();
-            child.wait().ok();
-        }
-    }
-}
-
-fn wait_for_ticks(csv: &Path, bytes: u64) {
-    let started = Instant::now();
-    while std::fs::metadata(csv).map_or(0, |m| m.len()) < bytes {
-        assert!(
-            started.elapsed() < Duration::from_secs(30),
-            "the run never started"
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
+/// The four processes of one system in namespace hmc-faults-NAME-PID, the
+/// supervisor with `supervise` arguments.
+fn start(name: &str, supervise: &[&str]) -> System {
+    System::builder(&format!("faults-{name}"))
+        .plant_args(["--wait-timeout=30"])
+        .supervisor_args(supervise.iter().copied())
+        .start()
 }
 
 /// Real time: agent 2 frozen mid-run. The plant holds dx = 0 for actuator 2 from
@@ -116,9 +28,10 @@ fn wait_for_ticks(csv: &Path, bytes: u64) {
 /// silent agent and the tick; the plant's report counts the missed deadlines.
 #[test]
 fn a_frozen_agent_in_real_time_falls_back_to_dx_zero_and_is_reported() {
-    let out = scratch("faults", "sigstop");
+    let out_dir = scratch("faults", "sigstop");
+    let out = out_dir.path();
     let out_arg = format!("--out={}", out.display());
-    let mut system = System::start(
+    let mut system = start(
         "sigstop",
         &[
             "--clock=realtime",
@@ -127,12 +40,18 @@ fn a_frozen_agent_in_real_time_falls_back_to_dx_zero_and_is_reported() {
             &out_arg,
         ],
     );
-    wait_for_ticks(&out.join("ticks.csv.partial"), 40_000);
-    system.signal(AGENT_2, "-STOP");
-    let status = system.wait(SUPERVISOR, Duration::from_secs(30));
-    let says = system.stderr(SUPERVISOR);
+    let partial = out.join("ticks.csv.partial");
+    wait_for_bytes(
+        &partial,
+        40_000,
+        &mut system.supervisor,
+        Duration::from_secs(30),
+    );
+    system.agent2.signal(Signal::SIGSTOP);
+    let supervisor = system.supervisor.wait(Duration::from_secs(30));
+    let says = String::from_utf8_lossy(&supervisor.stderr);
     assert!(
-        status.success(),
+        supervisor.status.success(),
         "the run should finish on the fallback: {says}"
     );
     assert!(says.contains("agent 2 silent since tick"), "{says}");
@@ -176,82 +95,83 @@ fn a_frozen_agent_in_real_time_falls_back_to_dx_zero_and_is_reported() {
         says.contains(&format!("agent 2 silent since tick {first} ")),
         "the supervisor's log names another first tick than realtime.json ({first}): {says}"
     );
-    drop(system);
-    std::fs::remove_dir_all(out).ok();
 }
 
 /// Lockstep: the plant killed mid-run. Both agents and the supervisor exit with
 /// an error naming the plant, and the recording made so far stays readable.
 #[test]
 fn a_killed_plant_stops_agents_and_supervisor_and_the_recording_survives() {
-    let out = scratch("faults", "plant-kill");
+    let out_dir = scratch("faults", "plant-kill");
+    let out = out_dir.path();
     let out_arg = format!("--out={}", out.display());
     // A long run, so that the kill lands in its middle however loaded the machine.
-    let mut system = System::start(
+    let mut system = start(
         "plant-kill",
         &["--tick-timeout-ms=1000", "--duration=1200", &out_arg],
     );
     let partial = out.join("ticks.csv.partial");
-    wait_for_ticks(&partial, 100_000);
-    system.signal(PLANT_INDEX, "-KILL");
-    for index in [1, AGENT_2, SUPERVISOR] {
-        let status = system.wait(index, Duration::from_secs(15));
-        let says = system.stderr(index);
-        assert!(!status.success(), "process {index} should fail");
-        assert!(says.contains("plant"), "process {index}: {says}");
+    wait_for_bytes(
+        &partial,
+        100_000,
+        &mut system.supervisor,
+        Duration::from_secs(30),
+    );
+    system.plant.signal(Signal::SIGKILL);
+    for role in [Role::Agent(1), Role::Agent(2), Role::Supervisor] {
+        let output = system.get(role).wait(Duration::from_secs(15));
+        let says = String::from_utf8_lossy(&output.stderr);
+        let name = role.name();
+        assert!(!output.status.success(), "{name} should fail");
+        assert!(says.contains("plant"), "{name}: {says}");
     }
     let text = std::fs::read_to_string(&partial).unwrap();
     let mut reader = csv::ReaderBuilder::new().from_reader(text.as_bytes());
     let rows = reader.records().filter(|r| r.is_ok()).count();
     assert!(rows >= 300, "only {rows} rows survived");
-    drop(system);
-    std::fs::remove_dir_all(out).ok();
 }
 
 /// A Monte Carlo study killed (SIGKILL) in the middle loses no finished trial:
 /// `--resume` runs only the others and ends with the files of an uninterrupted run.
 #[test]
 fn a_killed_monte_carlo_resumes_to_the_uninterrupted_result() {
-    let killed = scratch("faults", "mc-killed");
-    let clean = scratch("faults", "mc-clean");
+    let killed_dir = scratch("faults", "mc-killed");
+    let killed = killed_dir.path();
+    let clean_dir = scratch("faults", "mc-clean");
+    let clean = clean_dir.path();
     let args = [
         "experiment",
         "monte-carlo",
         "--trials=24",
         "--set=trial.duration_s=60",
     ];
-    let mut run = Command::new(HMC)
-        .args(args)
-        .arg(format!("--out={}", killed.display()))
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut run = Proc::start(
+        "the study to kill",
+        Command::new(HMC)
+            .args(args)
+            .arg(format!("--out={}", killed.display()))
+            .env("RUST_LOG", "warn"),
+    );
     let journal = killed.join("trials.partial.csv");
-    let started = Instant::now();
     let rows =
         || std::fs::read_to_string(&journal).map_or(0, |t| t.lines().count().saturating_sub(1));
-    while rows() < 5 {
-        assert!(
-            started.elapsed() < Duration::from_secs(30),
-            "no trial finished"
-        );
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    run.kill().unwrap();
-    run.wait().unwrap();
+    assert!(
+        wait_until(Duration::from_secs(30), || rows() >= 5),
+        "no trial finished"
+    );
+    run.signal(Signal::SIGKILL);
+    run.wait(Duration::from_secs(10));
     let kept = rows();
     assert!(kept < 24, "the study had finished before the kill");
     assert!(!killed.join("summary.json").exists());
 
-    let resumed = Command::new(HMC)
-        .args(args)
-        .arg("--resume")
-        .arg(format!("--out={}", killed.display()))
-        .env("RUST_LOG", "info")
-        .output()
-        .unwrap();
+    let resumed = run_with_limit(
+        Command::new(HMC)
+            .args(args)
+            .arg("--resume")
+            .arg(format!("--out={}", killed.display()))
+            .env("RUST_LOG", "info"),
+        STUDY_LIMIT,
+    );
     assert!(
         resumed.status.success(),
         "{}",
@@ -259,11 +179,12 @@ fn a_killed_monte_carlo_resumes_to_the_uninterrupted_result() {
     );
     let log = String::from_utf8_lossy(&resumed.stderr);
     assert!(log.contains("resuming the study"), "{log}");
-    let uninterrupted = Command::new(HMC)
-        .args(args)
-        .arg(format!("--out={}", clean.display()))
-        .output()
-        .unwrap();
+    let uninterrupted = run_with_limit(
+        Command::new(HMC)
+            .args(args)
+            .arg(format!("--out={}", clean.display())),
+        STUDY_LIMIT,
+    );
     assert!(uninterrupted.status.success());
     for file in ["summary.json", "trials.csv"] {
         let a = std::fs::read(killed.join(file)).unwrap();
@@ -275,17 +196,16 @@ fn a_killed_monte_carlo_resumes_to_the_uninterrupted_result() {
     }
     assert!(!journal.exists());
     // Another configuration is refused.
-    let other = Command::new(HMC)
-        .args(args)
-        .args(["--resume", "--hidden=4"])
-        .arg(format!("--out={}", killed.display()))
-        .output()
-        .unwrap();
+    let other = run_with_limit(
+        Command::new(HMC)
+            .args(args)
+            .args(["--resume", "--hidden=4"])
+            .arg(format!("--out={}", killed.display())),
+        STUDY_LIMIT,
+    );
     assert!(!other.status.success());
     let refused = String::from_utf8_lossy(&other.stderr);
     assert!(refused.contains("--hidden differs"), "{refused}");
-    std::fs::remove_dir_all(killed).ok();
-    std::fs::remove_dir_all(clean).ok();
 }
 
 /// `monte-carlo --distributed --restart`: the plant killed in the middle of a
@@ -293,45 +213,40 @@ fn a_killed_monte_carlo_resumes_to_the_uninterrupted_result() {
 /// records which it was, and ends with the in-process result.
 #[test]
 fn a_distributed_study_survives_a_plant_crash_with_restart() {
-    let out = scratch("faults", "restart");
-    let clean = scratch("faults", "restart-clean");
+    let out_dir = scratch("faults", "restart");
+    let out = out_dir.path();
+    let clean_dir = scratch("faults", "restart-clean");
+    let clean = clean_dir.path();
     let args = [
         "experiment",
         "monte-carlo",
         "--trials=6",
         "--set=trial.duration_s=30",
     ];
-    let mut study = Command::new(HMC)
-        .args(args)
-        .args(["--distributed", "--restart"])
-        .arg(format!("--out={}", out.display()))
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    // The study's own plant: namespace hmc-experiment-<pid>-0.
-    let pattern = format!("hmc-plant.*hmc-experiment-{}-0", study.id());
+    let mut study = Proc::start(
+        "the study",
+        Command::new(HMC)
+            .args(args)
+            .args(["--distributed", "--restart"])
+            .arg(format!("--out={}", out.display()))
+            .env("RUST_LOG", "warn"),
+    );
     let journal = out.join("trials.partial.csv");
-    let started = Instant::now();
-    while std::fs::read_to_string(&journal).map_or(0, |t| t.lines().count()) < 2 {
-        assert!(
-            started.elapsed() < Duration::from_secs(60),
-            "no trial finished"
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    let killed = Command::new("pkill")
-        .args(["-KILL", "-f", &pattern])
-        .status()
-        .unwrap();
-    assert!(killed.success(), "no plant matched {pattern}");
-    let limit = Instant::now();
-    while study.try_wait().unwrap().is_none() {
-        assert!(limit.elapsed() < Duration::from_secs(90), "the study hangs");
-        std::thread::sleep(Duration::from_millis(50));
-    }
-    let output = study.wait_with_output().unwrap();
+    assert!(
+        wait_until(Duration::from_secs(60), || {
+            std::fs::read_to_string(&journal).map_or(0, |t| t.lines().count()) >= 2
+        }),
+        "no trial finished"
+    );
+    // The study's own plant: namespace hmc-experiment-<pid>-0.
+    let namespace = format!("hmc-experiment-{}-0", study.pid());
+    let children = children_of(study.pid());
+    let (plant, _) = children
+        .iter()
+        .find(|(_, cmdline)| cmdline.contains("hmc-plant") && cmdline.contains(&namespace))
+        .unwrap_or_else(|| panic!("no plant in namespace {namespace}: {children:?}"));
+    send_signal(*plant, Signal::SIGKILL);
+    let output = study.wait(Duration::from_secs(90));
     assert!(
         output.status.success(),
         "{}",
@@ -340,11 +255,12 @@ fn a_distributed_study_survives_a_plant_crash_with_restart() {
     let restarts: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("restarts.json")).unwrap()).unwrap();
     assert_eq!(restarts.as_array().unwrap().len(), 1, "{restarts}");
-    let in_process = Command::new(HMC)
-        .args(args)
-        .arg(format!("--out={}", clean.display()))
-        .output()
-        .unwrap();
+    let in_process = run_with_limit(
+        Command::new(HMC)
+            .args(args)
+            .arg(format!("--out={}", clean.display())),
+        STUDY_LIMIT,
+    );
     assert!(in_process.status.success());
     for file in ["summary.json", "trials.csv"] {
         assert!(
@@ -352,6 +268,4 @@ fn a_distributed_study_survives_a_plant_crash_with_restart() {
             "{file} differs after the restart"
         );
     }
-    std::fs::remove_dir_all(out).ok();
-    std::fs::remove_dir_all(clean).ok();
 }

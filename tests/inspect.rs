@@ -4,137 +4,58 @@
 
 mod common;
 
-use common::{free_port, run_with_limit, scratch, AGENT, HMC, PLANT};
+use common::{free_port, run_with_limit, scratch, wait_until, Builder, Proc, Role, System, HMC};
 use std::net::{SocketAddr, TcpStream};
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
-/// Every child of a test; all are killed when the test ends, passed or not.
-#[derive(Default)]
-struct Children(Vec<(String, Child)>);
-
-impl Children {
-    /// Starts `command` in the background, its stdout to `NAME.out` and its
-    /// stderr to `NAME.log` in `dir`.
-    fn spawn(&mut self, dir: &Path, name: &str, command: &mut Command) {
-        let out = std::fs::File::create(dir.join(format!("{name}.out"))).unwrap();
-        let log = std::fs::File::create(dir.join(format!("{name}.log"))).unwrap();
-        let child = command
-            .env("RUST_LOG", "warn")
-            .stdin(Stdio::null())
-            .stdout(out)
-            .stderr(log)
-            .spawn()
-            .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
-        self.0.push((name.to_string(), child));
-    }
-
-    /// Waits for the child called `name` to exit; panics after `limit`.
-    fn wait(&mut self, name: &str, limit: Duration) -> std::process::ExitStatus {
-        let (_, child) = self
-            .0
-            .iter_mut()
-            .find(|(n, _)| n == name)
-            .expect("known child");
-        let started = Instant::now();
-        loop {
-            if let Some(status) = child.try_wait().unwrap() {
-                return status;
-            }
-            assert!(
-                started.elapsed() < limit,
-                "{name} still running after {limit:?}"
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
-    }
+/// Whether something listens on loopback `endpoint` (`tcp/127.0.0.1:PORT`).
+fn listening(endpoint: &str) -> bool {
+    let address: SocketAddr = endpoint.strip_prefix("tcp/").unwrap().parse().unwrap();
+    TcpStream::connect_timeout(&address, Duration::from_millis(200)).is_ok()
 }
 
-impl Drop for Children {
-    fn drop(&mut self) {
-        for (_, child) in &mut self.0 {
-            child.kill().ok();
-            child.wait().ok();
-        }
-    }
-}
-
-/// Waits until something listens on `port`.
-fn wait_listening(port: u16, limit: Duration) {
-    let address = SocketAddr::from(([127, 0, 0, 1], port));
-    let started = Instant::now();
-    while TcpStream::connect_timeout(&address, Duration::from_millis(200)).is_err() {
-        assert!(
-            started.elapsed() < limit,
-            "nothing listens on {port} after {limit:?}"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
-/// A system of four processes in namespace `ns`: the plant listening on its own
-/// port, the agents connected to the plant and the supervisor, the supervisor
-/// running one trial with `trial` arguments. Returns the plant's endpoint.
-fn start_system(
-    children: &mut Children,
+/// A system of four processes in namespace `hmc-NAME-PID`: the plant listening
+/// on its own port, started first; then what `before_agents` starts; then the
+/// agents, connected to the plant and the supervisor, and the supervisor
+/// running one trial with `trial` arguments.
+fn start_system<T>(
+    name: &str,
     dir: &Path,
-    ns: &str,
     trial: &[&str],
-    before_agents: impl FnOnce(&mut Children, &str),
-) -> String {
-    let plant_port = free_port();
-    let supervisor_port = free_port();
-    let plant = format!("tcp/127.0.0.1:{plant_port}");
-    let supervisor = format!("tcp/127.0.0.1:{supervisor_port}");
-    let common = [
-        "--mode",
-        "peer",
-        "--no-multicast-scouting",
-        "--namespace",
-        ns,
-    ];
-    children.spawn(
-        dir,
-        "plant",
-        Command::new(PLANT).args(common).args(["-l", &plant]),
-    );
-    wait_listening(plant_port, Duration::from_secs(20));
-    before_agents(children, &plant);
+    before_agents: impl FnOnce(&Builder) -> T,
+) -> (Builder, System, T) {
+    let mut builder = System::builder(name)
+        .supervisor_args([format!("--out={}", dir.join("run").display())])
+        .supervisor_args(["--wait-timeout", "30"])
+        .supervisor_args(trial.iter().copied());
     // As docs/inspecting-traffic.md starts them: each agent listens on loopback
     // (so that an inspector told of it by gossip reaches it) and autoconnects to
     // nothing (so that the agents have no link to each other).
-    for id in ["1", "2"] {
+    for id in [1, 2] {
         let listen = format!("tcp/127.0.0.1:{}", free_port());
-        children.spawn(
-            dir,
-            &format!("agent{id}"),
-            Command::new(AGENT).args(common).args([
-                "--id",
-                id,
-                "-e",
-                &plant,
-                "-e",
-                &supervisor,
-                "-l",
-                &listen,
-                "--cfg",
-                "scouting/gossip/autoconnect:[]",
-            ]),
+        builder = builder.agent_args(
+            id,
+            ["-l", &listen, "--cfg", "scouting/gossip/autoconnect:[]"],
         );
     }
-    children.spawn(
-        dir,
-        "supervisor",
-        Command::new(HMC)
-            .arg("supervise")
-            .args(common)
-            .args(["-l", &supervisor, "-e", &plant])
-            .arg(format!("--out={}", dir.join("run").display()))
-            .args(["--wait-timeout", "30"])
-            .args(trial),
+    let plant = builder.start_role(Role::Plant);
+    assert!(
+        wait_until(Duration::from_secs(20), || listening(
+            builder.plant_endpoint()
+        )),
+        "nothing listens on {} after 20 s",
+        builder.plant_endpoint()
     );
-    plant
+    let before = before_agents(&builder);
+    let system = System {
+        plant,
+        agent1: builder.start_role(Role::Agent(1)),
+        agent2: builder.start_role(Role::Agent(2)),
+        supervisor: builder.start_role(Role::Supervisor),
+    };
+    (builder, system, before)
 }
 
 /// An inspector connected to the plant alone that listens nowhere (the
@@ -156,41 +77,39 @@ fn observer(subcommand: &str, plant: &str, ns: &str) -> Command {
     command
 }
 
-fn log(dir: &Path, name: &str) -> String {
-    std::fs::read_to_string(dir.join(format!("{name}.log"))).unwrap_or_default()
-}
-
 /// `hmc echo` prints one decoded JSON line per force sample, ticks in order.
 #[test]
 fn echo_prints_decoded_force_samples() {
-    let dir = scratch("inspect", "echo");
-    let ns = format!("inspect-echo-{}", std::process::id());
-    let mut children = Children::default();
+    let scratch_dir = scratch("inspect", "echo");
+    let dir = scratch_dir.path();
     // The echo subscribes before the agents and the supervisor exist, so that
     // it is there before the lockstep trial's first tick.
-    start_system(
-        &mut children,
-        &dir,
-        &ns,
+    let (builder, mut system, mut echo) = start_system(
+        "inspect-echo",
+        dir,
         &["--duration", "5", "--learning", "on"],
-        |children, plant| {
-            children.spawn(
-                &dir,
+        |system| {
+            let ns = system.namespace();
+            let mut echo = Proc::start(
                 "echo",
-                observer("echo", plant, &ns)
+                observer("echo", system.plant_endpoint(), ns)
                     .arg(format!("{ns}/plant/force/1"))
-                    .args(["--count", "5", "--timeout", "60"]),
+                    .args(["--count", "5", "--timeout", "60"])
+                    .env("RUST_LOG", "info"),
             );
-            std::thread::sleep(Duration::from_millis(500));
+            echo.wait_line(Duration::from_secs(20), |line| line.contains("subscribed"));
+            echo
         },
     );
-    let status = children.wait("echo", Duration::from_secs(90));
-    let output = std::fs::read_to_string(dir.join("echo.out")).unwrap_or_default();
+    let ns = builder.namespace();
+    let echoed = echo.wait(Duration::from_secs(90));
+    let output = String::from_utf8_lossy(&echoed.stdout);
     assert!(
-        status.success(),
-        "echo failed: {status}\n{output}\n{}\nsupervisor: {}",
-        log(&dir, "echo"),
-        log(&dir, "supervisor")
+        echoed.status.success(),
+        "echo failed: {}\n{output}\n{}\nsupervisor: {}",
+        echoed.status,
+        String::from_utf8_lossy(&echoed.stderr),
+        system.supervisor.stderr()
     );
     let lines: Vec<serde_json::Value> = output
         .lines()
@@ -207,27 +126,24 @@ fn echo_prints_decoded_force_samples() {
     }
     assert!(ticks.windows(2).all(|w| w[0] < w[1]), "ticks {ticks:?}");
 
-    let status = children.wait("supervisor", Duration::from_secs(90));
+    let supervisor = system.supervisor.wait(Duration::from_secs(90));
     assert!(
-        status.success(),
-        "supervisor failed: {status}\n{}",
-        log(&dir, "supervisor")
+        supervisor.status.success(),
+        "supervisor failed: {}\n{}",
+        supervisor.status,
+        String::from_utf8_lossy(&supervisor.stderr)
     );
-    drop(children);
-    std::fs::remove_dir_all(dir).ok();
 }
 
 /// `hmc topics --json` lists every key of a running trial with its message type
 /// and its rate (100 Hz in real time), and the four liveliness tokens.
 #[test]
 fn topics_lists_keys_types_rates_and_tokens() {
-    let dir = scratch("inspect", "topics");
-    let ns = format!("inspect-topics-{}", std::process::id());
-    let mut children = Children::default();
-    let plant = start_system(
-        &mut children,
-        &dir,
-        &ns,
+    let scratch_dir = scratch("inspect", "topics");
+    let dir = scratch_dir.path();
+    let (builder, mut system, ()) = start_system(
+        "inspect-topics",
+        dir,
         &[
             "--duration",
             "30",
@@ -236,11 +152,12 @@ fn topics_lists_keys_types_rates_and_tokens() {
             "--clock",
             "realtime",
         ],
-        |_, _| {},
+        |_| {},
     );
+    let (ns, plant) = (builder.namespace(), builder.plant_endpoint());
     // Ticks flow once one force sample arrives.
     let first = run_with_limit(
-        observer("echo", &plant, &ns)
+        observer("echo", plant, ns)
             .arg(format!("{ns}/plant/force/2"))
             .args(["--count", "1", "--timeout", "60"]),
         Duration::from_secs(90),
@@ -249,11 +166,11 @@ fn topics_lists_keys_types_rates_and_tokens() {
         first.status.success(),
         "{}\nsupervisor: {}",
         String::from_utf8_lossy(&first.stderr),
-        log(&dir, "supervisor")
+        system.supervisor.stderr()
     );
 
     let output = run_with_limit(
-        observer("topics", &plant, &ns).args(["--duration", "2", "--json"]),
+        observer("topics", plant, ns).args(["--duration", "2", "--json"]),
         Duration::from_secs(30),
     );
     let text = String::from_utf8_lossy(&output.stdout);
@@ -299,40 +216,34 @@ fn topics_lists_keys_types_rates_and_tokens() {
 
     // The table form names the same keys.
     let output = run_with_limit(
-        observer("topics", &plant, &ns).args(["--duration", "1"]),
+        observer("topics", plant, ns).args(["--duration", "1"]),
         Duration::from_secs(30),
     );
     let table = String::from_utf8_lossy(&output.stdout);
     assert!(output.status.success());
     assert!(table.starts_with("KEY"), "{table}");
     assert!(table.contains(&format!("{ns}/plant/state")), "{table}");
-    drop(children);
-    std::fs::remove_dir_all(dir).ok();
 }
 
 /// Without a system, `hmc echo --count` fails after its timeout, naming what
 /// it waited for, and `hmc topics` says that it saw nothing.
 #[test]
 fn inspection_without_a_system_ends_on_time() {
-    let ns = format!("inspect-none-{}", std::process::id());
+    let ns = common::namespace("inspect-none");
     let port = free_port();
     let listen = format!("tcp/127.0.0.1:{port}");
     let started = Instant::now();
-    let output = run_with_limit(
-        Command::new(HMC).args([
-            "echo",
-            "--count",
-            "1",
-            "--timeout",
-            "1",
-            "--no-multicast-scouting",
-            "-l",
-            &listen,
-            "--namespace",
-            &ns,
-        ]),
-        Duration::from_secs(30),
-    );
+    // An inspector that listens on a port of its own and connects nowhere.
+    let alone = |args: &[&str]| {
+        run_with_limit(
+            Command::new(HMC)
+                .args(args)
+                .args(["--no-multicast-scouting", "-l", &listen])
+                .args(["--namespace", &ns]),
+            Duration::from_secs(30),
+        )
+    };
+    let output = alone(&["echo", "--count", "1", "--timeout", "1"]);
     assert!(!output.status.success());
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(
@@ -341,19 +252,7 @@ fn inspection_without_a_system_ends_on_time() {
     );
     assert!(started.elapsed() < Duration::from_secs(20));
 
-    let output = run_with_limit(
-        Command::new(HMC).args([
-            "topics",
-            "--duration",
-            "0.5",
-            "--no-multicast-scouting",
-            "-l",
-            &listen,
-            "--namespace",
-            &ns,
-        ]),
-        Duration::from_secs(30),
-    );
+    let output = alone(&["topics", "--duration", "0.5"]);
     assert!(output.status.success());
     let stdout = String::from_utf8_lossy(&output.stdout);
     assert!(stdout.contains("no samples under"), "{stdout}");

@@ -5,133 +5,48 @@
 
 mod common;
 
-use common::{scratch, HMC};
-use std::io::Read;
+use common::{
+    children_of, gone, run_with_limit, scratch, send_signal, wait_for_bytes, wait_until, Proc, HMC,
+};
+use nix::sys::signal::Signal;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-/// `hmc launch` with its output captured in the background (so that a full
-/// pipe never blocks it), killed on drop.
-struct Launch {
-    child: Child,
-    stderr: Option<std::thread::JoinHandle<String>>,
-}
-
-impl Launch {
-    fn start(out: &Path, args: &[&str]) -> Self {
-        let mut child = Command::new(HMC)
+/// `hmc launch` into `out` with `args`, its output read in the background (so
+/// that a full pipe never blocks it).
+fn start_launch(out: &Path, args: &[&str]) -> Proc {
+    Proc::start_with_stdout(
+        "hmc launch",
+        Command::new(HMC)
             .arg("launch")
             .arg(format!("--out={}", out.display()))
             .args(args)
-            .env("RUST_LOG", "warn")
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("spawn hmc launch");
-        let mut pipe = child.stderr.take().unwrap();
-        let stderr = std::thread::spawn(move || {
-            let mut text = String::new();
-            pipe.read_to_string(&mut text).ok();
-            text
-        });
-        Self {
-            child,
-            stderr: Some(stderr),
-        }
-    }
-
-    fn pid(&self) -> u32 {
-        self.child.id()
-    }
-
-    /// Its stderr, once it has exited.
-    fn stderr(&mut self) -> String {
-        self.stderr
-            .take()
-            .map(|t| t.join().unwrap())
-            .unwrap_or_default()
-    }
+            .env("RUST_LOG", "warn"),
+        Stdio::null(),
+    )
 }
 
-impl Drop for Launch {
-    fn drop(&mut self) {
-        self.child.kill().ok();
-        self.child.wait().ok();
-    }
-}
-
-/// The fields of /proc/PID/stat after the command name: state, ppid, ...
-fn stat(pid: u32) -> Option<Vec<String>> {
-    let text = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    let after = &text[text.rfind(')')? + 1..];
-    Some(after.split_whitespace().map(str::to_string).collect())
-}
-
-/// A process that has ended (gone, or a zombie nobody reaped yet).
-fn gone(pid: u32) -> bool {
-    stat(pid).is_none_or(|fields| fields[0] == "Z" || fields[0] == "X")
-}
-
-/// The live children of `parent`, with their command lines.
-fn children_of(parent: u32) -> Vec<(u32, String)> {
-    let mut found = Vec::new();
-    for entry in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Some(pid) = entry
-            .file_name()
-            .to_str()
-            .and_then(|n| n.parse::<u32>().ok())
-        else {
-            continue;
-        };
-        let Some(fields) = stat(pid) else { continue };
-        if fields[1] == parent.to_string() && !gone(pid) {
-            let cmdline = std::fs::read(format!("/proc/{pid}/cmdline")).unwrap_or_default();
-            found.push((pid, String::from_utf8_lossy(&cmdline).replace('\0', " ")));
-        }
-    }
-    found
-}
-
-/// Waits until `file` has at least `bytes` bytes (the run is recording).
-fn wait_for_bytes(file: &Path, bytes: u64, launch: &mut Launch) {
-    let started = Instant::now();
-    while std::fs::metadata(file).map_or(0, |m| m.len()) < bytes {
-        if let Some(status) = launch.child.try_wait().unwrap() {
-            panic!("hmc launch ended early ({status}): {}", launch.stderr());
-        }
-        assert!(
-            started.elapsed() < Duration::from_secs(60),
-            "{} never reached {bytes} bytes",
-            file.display()
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
+/// Waits until the launch records (ticks.csv.partial in `out` has 2000 bytes).
+fn wait_for_recording(out: &Path, launch: &mut Proc) {
+    let partial = out.join("ticks.csv.partial");
+    wait_for_bytes(&partial, 2_000, launch, Duration::from_secs(60));
 }
 
 /// The four children of a running launch.
-fn four_children(launch: &Launch) -> Vec<(u32, String)> {
+fn four_children(launch: &Proc) -> Vec<(u32, String)> {
     let children = children_of(launch.pid());
     assert_eq!(children.len(), 4, "children of hmc launch: {children:?}");
     children
 }
 
-fn signal(pid: u32, signal: i32) {
-    // SAFETY: kill(2) on a process this test started (or its child).
-    assert_eq!(unsafe { libc::kill(pid as libc::pid_t, signal) }, 0);
-}
-
 /// Waits (up to `limit`) until every pid is gone; the time it took.
 fn time_until_gone(pids: &[u32], from: Instant, limit: Duration) -> Duration {
-    while !pids.iter().all(|&pid| gone(pid)) {
-        let alive: Vec<u32> = pids.iter().copied().filter(|&p| !gone(p)).collect();
-        assert!(
-            from.elapsed() < limit,
-            "still running after {limit:?}: {alive:?}"
-        );
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    let all_gone = wait_until(limit.saturating_sub(from.elapsed()), || {
+        pids.iter().all(|&pid| gone(pid))
+    });
+    let alive: Vec<u32> = pids.iter().copied().filter(|&p| !gone(p)).collect();
+    assert!(all_gone, "still running after {limit:?}: {alive:?}");
     from.elapsed()
 }
 
@@ -140,19 +55,19 @@ fn time_until_gone(pids: &[u32], from: Instant, limit: Duration) -> Duration {
 /// and launch exits 143.
 #[test]
 fn sigterm_to_launch_stops_every_process_and_a_second_launch_is_refused() {
-    let out = scratch("lifecycle", "sigterm");
-    let mut launch = Launch::start(&out, &["--clock=realtime", "--duration=60"]);
-    wait_for_bytes(&out.join("ticks.csv.partial"), 2_000, &mut launch);
+    let out_dir = scratch("lifecycle", "sigterm");
+    let out = out_dir.path();
+    let mut launch = start_launch(out, &["--clock=realtime", "--duration=60"]);
+    wait_for_recording(out, &mut launch);
     let children = four_children(&launch);
 
     let started = Instant::now();
-    let second = Command::new(HMC)
-        .args(["launch", "--clock=realtime", "--duration=60"])
-        .arg(format!("--out={}", out.display()))
-        .env("RUST_LOG", "warn")
-        .stdin(Stdio::null())
-        .output()
-        .unwrap();
+    let second = run_with_limit(
+        Command::new(HMC)
+            .args(["launch", "--clock=realtime", "--duration=60"])
+            .arg(format!("--out={}", out.display())),
+        Duration::from_secs(30),
+    );
     let refused_in = started.elapsed();
     let says = String::from_utf8_lossy(&second.stderr);
     assert!(!second.status.success(), "the second launch ran: {says}");
@@ -168,41 +83,33 @@ fn sigterm_to_launch_stops_every_process_and_a_second_launch_is_refused() {
     assert_eq!(four_children(&launch).len(), 4);
 
     let sent = Instant::now();
-    signal(launch.pid(), libc::SIGTERM);
+    launch.signal(Signal::SIGTERM);
     let pids: Vec<u32> = children.iter().map(|c| c.0).chain([launch.pid()]).collect();
-    let status = loop {
-        if let Some(status) = launch.child.try_wait().unwrap() {
-            break status;
-        }
-        assert!(
-            sent.elapsed() < Duration::from_secs(5),
-            "hmc launch still runs"
-        );
-        std::thread::sleep(Duration::from_millis(5));
-    };
+    let status = launch
+        .wait_timeout(Duration::from_secs(5))
+        .expect("hmc launch still runs");
     let all_gone = time_until_gone(&pids, sent, Duration::from_secs(5));
-    let log = launch.stderr();
+    let log = String::from_utf8_lossy(&launch.wait(Duration::ZERO).stderr).into_owned();
     println!(
         "second launch refused in {refused_in:?}; SIGTERM to every process gone: {all_gone:?} (exit {status})"
     );
     assert_eq!(status.code(), Some(143), "{log}");
     assert!(all_gone <= Duration::from_secs(2), "{all_gone:?}");
-    std::fs::remove_dir_all(out).ok();
 }
 
 /// SIGKILL to `hmc launch`: its children die with it (PR_SET_PDEATHSIG) within 1 s.
 #[test]
 fn sigkill_of_launch_takes_its_children_along() {
-    let out = scratch("lifecycle", "sigkill");
-    let mut launch = Launch::start(&out, &["--clock=realtime", "--duration=60"]);
-    wait_for_bytes(&out.join("ticks.csv.partial"), 2_000, &mut launch);
+    let out_dir = scratch("lifecycle", "sigkill");
+    let out = out_dir.path();
+    let mut launch = start_launch(out, &["--clock=realtime", "--duration=60"]);
+    wait_for_recording(out, &mut launch);
     let children: Vec<u32> = four_children(&launch).iter().map(|c| c.0).collect();
     let sent = Instant::now();
-    signal(launch.pid(), libc::SIGKILL);
+    launch.signal(Signal::SIGKILL);
     let all_gone = time_until_gone(&children, sent, Duration::from_secs(5));
     println!("SIGKILL of hmc launch to its children gone: {all_gone:?}");
     assert!(all_gone <= Duration::from_secs(1), "{all_gone:?}");
-    std::fs::remove_dir_all(out).ok();
 }
 
 /// The messages of an MCAP file as the Python `mcap` package reads them
@@ -218,11 +125,10 @@ with open(sys.argv[1], "rb") as f:
         ticks += channel.topic.endswith("/supervisor/tick")
 print(total, ticks)
 "#;
-    let output = Command::new("python3")
-        .args(["-c", script])
-        .arg(path)
-        .output()
-        .expect("python3 is needed (with `pip install mcap`)");
+    let output = run_with_limit(
+        Command::new("python3").args(["-c", script]).arg(path),
+        Duration::from_secs(60),
+    );
     let says = String::from_utf8_lossy(&output.stdout);
     assert!(
         output.status.success(),
@@ -253,20 +159,20 @@ fn crate_mcap_counts(path: &Path) -> (usize, usize) {
 /// to the same flushed tick.
 #[test]
 fn a_sigkilled_recorder_leaves_files_the_standard_readers_read() {
-    let out = scratch("lifecycle", "recorder-kill");
-    let mut launch = Launch::start(&out, &["--duration=1200", "--tick-timeout-ms=1000"]);
+    let out_dir = scratch("lifecycle", "recorder-kill");
+    let out = out_dir.path();
+    let mut launch = start_launch(out, &["--duration=1200", "--tick-timeout-ms=1000"]);
     let csv_path: PathBuf = out.join("ticks.csv.partial");
-    wait_for_bytes(&csv_path, 200_000, &mut launch);
+    wait_for_bytes(&csv_path, 200_000, &mut launch, Duration::from_secs(60));
     let (supervisor, _) = four_children(&launch)
         .into_iter()
         .find(|(_, cmdline)| cmdline.contains(" supervise "))
         .expect("the supervisor process");
-    signal(supervisor, libc::SIGKILL);
-    let limit = Instant::now() + Duration::from_secs(20);
-    while launch.child.try_wait().unwrap().is_none() {
-        assert!(Instant::now() < limit, "hmc launch did not end");
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    send_signal(supervisor, Signal::SIGKILL);
+    assert!(
+        launch.wait_timeout(Duration::from_secs(20)).is_some(),
+        "hmc launch did not end"
+    );
 
     let mcap_path = out.join("run.mcap.partial");
     let (python_total, python_ticks) = python_mcap_counts(&mcap_path);
@@ -298,19 +204,16 @@ fn a_sigkilled_recorder_leaves_files_the_standard_readers_read() {
         rows.len()
     );
     assert!(crate_ticks.abs_diff(rows.len()) <= 100);
-    std::fs::remove_dir_all(out).ok();
 }
 
-/// Runs `hmc ARGS` to its end; (exit code, stderr).
+/// Runs `hmc ARGS` to its end with its stdout to `stdout`; (exit code, stderr).
 fn hmc(args: &[&str], stdout: Stdio) -> (Option<i32>, String) {
-    let output = Command::new(HMC)
-        .args(args)
-        .env("RUST_LOG", "warn")
-        .stdin(Stdio::null())
-        .stdout(stdout)
-        .stderr(Stdio::piped())
-        .output()
-        .unwrap();
+    let output = Proc::start_with_stdout(
+        "hmc",
+        Command::new(HMC).args(args).env("RUST_LOG", "warn"),
+        stdout,
+    )
+    .wait(Duration::from_secs(60));
     (
         output.status.code(),
         String::from_utf8_lossy(&output.stderr).into_owned(),
@@ -321,18 +224,10 @@ fn hmc(args: &[&str], stdout: Stdio) -> (Option<i32>, String) {
 /// gives an error naming standard output; neither panics.
 #[test]
 fn output_errors_end_cleanly() {
-    let mut child = Command::new(HMC)
-        .args(["simulate", "--duration=1", "--json"])
-        .env("RUST_LOG", "warn")
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    drop(child.stdout.take()); // the reader goes away before anything is printed
-    let output = child.wait_with_output().unwrap();
-    let says = String::from_utf8_lossy(&output.stderr);
-    assert_eq!(output.status.code(), Some(141), "{says}");
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader); // the reader goes away before anything is printed
+    let (code, says) = hmc(&["simulate", "--duration=1", "--json"], Stdio::from(writer));
+    assert_eq!(code, Some(141), "{says}");
     assert!(!says.contains("panicked"), "{says}");
     assert!(
         says.trim().is_empty(),
@@ -356,7 +251,8 @@ fn output_errors_end_cleanly() {
 /// naming what is wrong.
 #[test]
 fn impossible_arguments_are_refused_before_anything_runs() {
-    let out = scratch("lifecycle", "small");
+    let out_dir = scratch("lifecycle", "small");
+    let out = out_dir.path();
     let out_arg = format!("--out={}", out.display());
     for (args, names) in [
         (vec!["simulate", "--duration=1e-300"], "trial.duration_s"),
@@ -415,5 +311,4 @@ fn impossible_arguments_are_refused_before_anything_runs() {
         })
         .collect();
     assert!(hidden.is_empty(), "{hidden:?}");
-    std::fs::remove_dir_all(out).ok();
 }

@@ -6,11 +6,12 @@
 
 mod common;
 
-use common::{free_port, scratch, wait_exit, AGENT, HMC, PLANT};
-use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::sync::mpsc;
+use common::{
+    free_port, namespace, run_with_limit, scratch, start_router, Proc, Role, System, AGENT, HMC,
+    PLANT,
+};
+use std::path::Path;
+use std::process::Command;
 use std::time::Duration;
 
 /// The trial both tests run (10 s of plant time, 1000 lockstep ticks).
@@ -32,139 +33,34 @@ fn zenoh_file(name: &str) -> String {
 
 /// `hmc simulate` with the same trial, in process.
 fn simulate() -> serde_json::Value {
-    let mut child = Command::new(HMC)
-        .args(["simulate", "--duration=10", "--learning=on", "--json"])
-        .env("RUST_LOG", "warn")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn hmc simulate");
-    let status = wait_exit(&mut child, Duration::from_secs(30));
-    if status.is_none() {
-        child.kill().ok();
-    }
-    let output = child.wait_with_output().unwrap();
+    let output = run_with_limit(
+        Command::new(HMC).args(["simulate", "--duration=10", "--learning=on", "--json"]),
+        Duration::from_secs(30),
+    );
     assert!(
-        status.is_some_and(|s| s.success()),
-        "hmc simulate: {status:?}\n{}",
+        output.status.success(),
+        "hmc simulate: {}\n{}",
+        output.status,
         String::from_utf8_lossy(&output.stderr)
     );
     serde_json::from_slice(&output.stdout).expect("hmc simulate --json prints JSON")
 }
 
-/// The processes of one test, each with its stdout and stderr in files of the
-/// scratch directory; every child still running is killed when the test ends,
-/// whatever happens.
-struct Processes {
-    dir: PathBuf,
-    children: Vec<(String, Child)>,
-}
-
-impl Processes {
-    fn new(dir: &Path) -> Self {
-        Processes {
-            dir: dir.to_path_buf(),
-            children: Vec::new(),
-        }
+/// The supervisor's successful run, then every other process's successful
+/// exit; the supervisor's `--json` summary.
+fn summary_of(system: &mut System) -> serde_json::Value {
+    let output = system.expect_success(Role::Supervisor, Duration::from_secs(30));
+    let text = String::from_utf8_lossy(&output.stdout).into_owned();
+    let summary = serde_json::from_str(&text).unwrap_or_else(|e| {
+        panic!(
+            "the supervisor printed no JSON ({e}): {text}\n{}",
+            system.logs()
+        )
+    });
+    for role in [Role::Plant, Role::Agent(1), Role::Agent(2)] {
+        system.expect_success(role, Duration::from_secs(10));
     }
-
-    /// Starts `command` as `name` (stdout and stderr to `name.out`, `name.err`).
-    fn start(&mut self, name: &str, mut command: Command) -> usize {
-        let file =
-            |ext: &str| std::fs::File::create(self.dir.join(format!("{name}.{ext}"))).unwrap();
-        let child = command
-            .env("RUST_LOG", "warn")
-            .stdin(Stdio::null())
-            .stdout(file("out"))
-            .stderr(file("err"))
-            .spawn()
-            .unwrap_or_else(|e| panic!("cannot start {name} ({command:?}): {e}"));
-        self.children.push((name.to_string(), child));
-        self.children.len() - 1
-    }
-
-    /// Everything the processes wrote to stderr, for a failure message.
-    fn logs(&self) -> String {
-        let mut text = String::new();
-        for (name, _) in &self.children {
-            let err =
-                std::fs::read_to_string(self.dir.join(format!("{name}.err"))).unwrap_or_default();
-            text.push_str(&format!("--- {name} stderr:\n{err}\n"));
-        }
-        text
-    }
-
-    /// Waits (bounded) for process `index` to exit and asserts success.
-    fn expect_success(&mut self, index: usize, limit: Duration) {
-        let status = wait_exit(&mut self.children[index].1, limit);
-        let name = &self.children[index].0;
-        assert!(
-            status.is_some_and(|s| s.success()),
-            "{name}: {}\n{}",
-            status.map_or(format!("still running after {limit:?}"), |s| s.to_string()),
-            self.logs()
-        );
-    }
-
-    /// The supervisor's `--json` summary (stdout of process `name`).
-    fn json_of(&self, name: &str) -> serde_json::Value {
-        let text = std::fs::read_to_string(self.dir.join(format!("{name}.out"))).unwrap();
-        serde_json::from_str(&text)
-            .unwrap_or_else(|e| panic!("{name} printed no JSON ({e}): {text}\n{}", self.logs()))
-    }
-}
-
-impl Drop for Processes {
-    fn drop(&mut self) {
-        for (_, child) in &mut self.children {
-            child.kill().ok();
-            child.wait().ok();
-        }
-    }
-}
-
-/// A router started as `hmc router`, waited for until it prints that it listens.
-struct Router(Child);
-
-impl Router {
-    fn start(endpoint: &str) -> Router {
-        let mut child = Command::new(HMC)
-            .args(["router", "-l", endpoint, "--no-multicast-scouting"])
-            // A backstop should the test process die without its Drop guard.
-            .arg("--duration=120")
-            .env("RUST_LOG", "warn")
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .expect("spawn hmc router");
-        let stdout = child.stdout.take().unwrap();
-        let (tx, rx) = mpsc::channel();
-        std::thread::spawn(move || {
-            let mut lines = BufReader::new(stdout).lines();
-            if let Some(Ok(line)) = lines.next() {
-                tx.send(line).ok();
-            }
-            // Keep reading until the router exits, so that it never blocks on stdout.
-            for _ in lines {}
-        });
-        let router = Router(child);
-        let line = rx
-            .recv_timeout(Duration::from_secs(15))
-            .expect("hmc router did not say it listens within 15 s");
-        assert!(
-            line.contains("listening on") && line.contains(endpoint),
-            "{line}"
-        );
-        router
-    }
-}
-
-impl Drop for Router {
-    fn drop(&mut self) {
-        self.0.kill().ok();
-        self.0.wait().ok();
-    }
+    summary
 }
 
 /// Client mode on loopback: `hmc router`, and the plant, both agents and the
@@ -172,50 +68,28 @@ impl Drop for Router {
 /// lockstep trial gives the in-process numbers, and every process exits 0.
 #[test]
 fn client_mode_through_hmc_router_equals_in_process() {
-    let dir = scratch("multihost", "client");
+    let scratch_dir = scratch("multihost", "client");
+    let dir = scratch_dir.path();
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let namespace = format!("hmc-mh-client-{}", std::process::id());
-    let _router = Router::start(&endpoint);
+    let (_router, line) = start_router(
+        Command::new(HMC)
+            .args(["router", "-l", &endpoint, "--no-multicast-scouting"])
+            // A backstop should the test process die without its Drop guard.
+            .arg("--duration=120")
+            .env("RUST_LOG", "warn"),
+    );
+    assert!(line.contains(&endpoint), "{line}");
     // `--no-multicast-scouting`: a client with multicast scouting on still binds
     // the multicast port to answer scouts, even with an endpoint to connect to.
-    let client = [
-        "--mode",
-        "client",
-        "-e",
-        &endpoint,
-        "--no-multicast-scouting",
-        "--namespace",
-        &namespace,
-    ];
-    let mut processes = Processes::new(&dir);
-    let mut plant = Command::new(PLANT);
-    plant.args(client).arg("--wait-timeout=30");
-    let plant = processes.start("plant", plant);
-    let mut agents = Vec::new();
-    for id in ["1", "2"] {
-        let mut agent = Command::new(AGENT);
-        agent
-            .args(["--id", id])
-            .args(client)
-            .arg("--wait-timeout=30");
-        agents.push(processes.start(&format!("agent{id}"), agent));
-    }
-    let mut supervisor = Command::new(HMC);
-    supervisor
-        .arg("supervise")
-        .args(client)
-        .args(TRIAL)
-        .arg(format!("--out={}", dir.join("run").display()));
-    let supervisor = processes.start("supervisor", supervisor);
-
-    processes.expect_success(supervisor, Duration::from_secs(30));
-    let distributed = processes.json_of("supervisor");
-    for index in [plant, agents[0], agents[1]] {
-        processes.expect_success(index, Duration::from_secs(10));
-    }
-    assert_eq!(distributed, simulate(), "{}", processes.logs());
-    drop(processes);
-    std::fs::remove_dir_all(dir).ok();
+    let mut system = System::builder("mh-client")
+        .clients_of(&endpoint)
+        .plant_args(["--wait-timeout=30"])
+        .agents_args(["--wait-timeout=30"])
+        .supervisor_args(TRIAL)
+        .supervisor_args([format!("--out={}", dir.join("run").display())])
+        .start();
+    let distributed = summary_of(&mut system);
+    assert_eq!(distributed, simulate(), "{}", system.logs());
 }
 
 /// Prefix of the network namespaces of this test; the process id follows.
@@ -223,11 +97,7 @@ const NETNS_PREFIX: &str = "hmcmh";
 
 /// Runs `ip ARGS`, returning its stderr on failure.
 fn ip(args: &[&str]) -> Result<(), String> {
-    let output = Command::new("ip")
-        .args(args)
-        .stdin(Stdio::null())
-        .output()
-        .map_err(|e| format!("cannot run `ip {}`: {e}", args.join(" ")))?;
+    let output = run_with_limit(Command::new("ip").args(args), Duration::from_secs(10));
     if output.status.success() {
         Ok(())
     } else {
@@ -243,9 +113,10 @@ fn ip(args: &[&str]) -> Result<(), String> {
 /// Deletes namespaces left by an earlier run of this test that was killed
 /// before its guard could (their process id is gone).
 fn delete_stale_namespaces() {
-    let Ok(output) = Command::new("ip").args(["netns", "list"]).output() else {
-        return;
-    };
+    let output = run_with_limit(
+        Command::new("ip").args(["netns", "list"]),
+        Duration::from_secs(10),
+    );
     for line in String::from_utf8_lossy(&output.stdout).lines() {
         let Some(name) = line.split_whitespace().next() else {
             continue;
@@ -328,14 +199,10 @@ impl Drop for Network {
 
 /// Peer mode across four hosts, as docs/multi-host.md tells: the plant, each
 /// agent and the supervisor in a network namespace of their own, started with
-/// the files of `launch/zenoh/` and `-e` to the others' addresses. Skips (and
-/// says why) where namespaces cannot be made: no `ip` or no privilege.
+/// the files of `launch/zenoh/` and `-e` to the others' addresses. Needs root
+/// and iproute2 (`ip netns`), and fails where namespaces cannot be made.
 #[test]
 fn peers_on_four_hosts_in_network_namespaces_equal_in_process() {
-    if let Err(error) = ip(&["-V"]) {
-        println!("SKIPPED peers_on_four_hosts_in_network_namespaces: no `ip` (iproute2): {error}");
-        return;
-    }
     delete_stale_namespaces();
     const PLANT_ADDRESS: &str = "198.51.100.1";
     const SUPERVISOR_ADDRESS: &str = "198.51.100.4";
@@ -345,56 +212,57 @@ fn peers_on_four_hosts_in_network_namespaces_equal_in_process() {
         ("agent2", "198.51.100.3"),
         ("supervisor", SUPERVISOR_ADDRESS),
     ];
-    let network = match Network::create(&hosts) {
-        Ok(network) => network,
-        Err(error) => {
-            println!("SKIPPED peers_on_four_hosts_in_network_namespaces: cannot create network namespaces: {error}");
-            return;
-        }
-    };
-    let dir = scratch("multihost", "netns");
-    let namespace = format!("hmc-mh-netns-{}", std::process::id());
+    let network = Network::create(&hosts).unwrap_or_else(|error| {
+        panic!("cannot create network namespaces (root and iproute2 are needed): {error}")
+    });
+    let scratch_dir = scratch("multihost", "netns");
+    let dir = scratch_dir.path();
+    let namespace = namespace("mh-netns");
     let plant_endpoint = format!("tcp/{PLANT_ADDRESS}:7447");
     let supervisor_endpoint = format!("tcp/{SUPERVISOR_ADDRESS}:7448");
-    let mut processes = Processes::new(&dir);
-
-    // The plant as documented: the file's listener (0.0.0.0:7447 of its host).
-    let mut plant = network.command(0, PLANT);
-    plant
-        .args(["--config", &zenoh_file("plant-peer.json5")])
-        .args(["--namespace", &namespace, "--wait-timeout=30"]);
-    let plant = processes.start("plant", plant);
+    let start = |role: Role, host: usize, program: &str, args: &[&str]| {
+        let mut command = network.command(host, program);
+        command
+            .args(args)
+            .args(["--namespace", &namespace])
+            .env("RUST_LOG", "warn");
+        Proc::start(&role.name(), &mut command)
+    };
+    let (plant_file, agent_file, supervisor_file) = (
+        zenoh_file("plant-peer.json5"),
+        zenoh_file("agent-peer.json5"),
+        zenoh_file("supervisor-peer.json5"),
+    );
+    let out = format!("--out={}", dir.join("run").display());
     // The supervisor with an explicit listener on its host's address (`-l`
     // replaces the file's `tcp/0.0.0.0:7448`).
-    let mut supervisor = network.command(3, HMC);
-    supervisor
-        .args([
-            "supervise",
-            "--config",
-            &zenoh_file("supervisor-peer.json5"),
-        ])
-        .args(["-l", &supervisor_endpoint, "-e", &plant_endpoint])
-        .args(["--namespace", &namespace])
-        .args(TRIAL)
-        .arg(format!("--out={}", dir.join("run").display()));
-    let supervisor = processes.start("supervisor", supervisor);
-    let mut agents = Vec::new();
-    for (host, id) in [(1, "1"), (2, "2")] {
-        let mut agent = network.command(host, AGENT);
-        agent
-            .args(["--id", id, "--config", &zenoh_file("agent-peer.json5")])
-            .args(["-e", &plant_endpoint, "-e", &supervisor_endpoint])
-            .args(["--namespace", &namespace, "--wait-timeout=30"]);
-        agents.push(processes.start(&format!("agent{id}"), agent));
-    }
-
-    processes.expect_success(supervisor, Duration::from_secs(30));
-    let distributed = processes.json_of("supervisor");
-    for index in [plant, agents[0], agents[1]] {
-        processes.expect_success(index, Duration::from_secs(10));
-    }
-    assert_eq!(distributed, simulate(), "{}", processes.logs());
-    drop(processes);
+    let mut supervisor = vec!["supervise", "--config", &supervisor_file];
+    supervisor.extend(["-l", &supervisor_endpoint, "-e", &plant_endpoint]);
+    supervisor.extend(TRIAL);
+    supervisor.push(&out);
+    let agent = |id| {
+        let links = ["-e", &plant_endpoint, "-e", &supervisor_endpoint];
+        [
+            &["--id", id, "--config", &agent_file][..],
+            &links,
+            &["--wait-timeout=30"],
+        ]
+        .concat()
+    };
+    let mut system = System {
+        // The plant as documented: the file's listener (0.0.0.0:7447 of its host).
+        plant: start(
+            Role::Plant,
+            0,
+            PLANT,
+            &["--config", &plant_file, "--wait-timeout=30"],
+        ),
+        supervisor: start(Role::Supervisor, 3, HMC, &supervisor),
+        agent1: start(Role::Agent(1), 1, AGENT, &agent("1")),
+        agent2: start(Role::Agent(2), 2, AGENT, &agent("2")),
+    };
+    let distributed = summary_of(&mut system);
+    assert_eq!(distributed, simulate(), "{}", system.logs());
+    drop(system);
     drop(network);
-    std::fs::remove_dir_all(dir).ok();
 }

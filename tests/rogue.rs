@@ -8,54 +8,14 @@
 mod common;
 
 use common::{
-    agent_session, free_port, run_with_limit, scratch, wait_exit, Children, AGENT, HMC, PLANT,
+    agent_session, free_port, peer_session, run_with_limit, scratch, Proc, Role, System, HMC,
 };
 use hmc_protocol::{Keys, PlantState, SessionId};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use zenoh::Wait;
-
-fn peer_flags(namespace: &str) -> [&str; 5] {
-    [
-        "--mode",
-        "peer",
-        "--no-multicast-scouting",
-        "--namespace",
-        namespace,
-    ]
-}
-
-fn spawn(program: &str, head: &[&str], namespace: &str, args: &[&str], stdout: Stdio) -> Child {
-    Command::new(program)
-        .args(head)
-        .args(peer_flags(namespace))
-        .args(args)
-        .env("RUST_LOG", "info")
-        .stdin(Stdio::null())
-        .stdout(stdout)
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap()
-}
-
-/// A Zenoh peer of the test that connects to `endpoints` and listens nowhere.
-fn rogue_session(endpoints: &[&str]) -> zenoh::Session {
-    let mut config = zenoh::Config::default();
-    config.insert_json5("mode", "\"peer\"").unwrap();
-    config
-        .insert_json5(
-            "connect/endpoints",
-            &serde_json::to_string(endpoints).unwrap(),
-        )
-        .unwrap();
-    config.insert_json5("listen/endpoints", "[]").unwrap();
-    config
-        .insert_json5("scouting/multicast/enabled", "false")
-        .unwrap();
-    zenoh::open(config).wait().unwrap()
-}
 
 /// The foreign keys a rogue declares as liveliness tokens.
 fn foreign_tokens(namespace: &str) -> Vec<String> {
@@ -78,49 +38,21 @@ fn foreign_tokens(namespace: &str) -> Vec<String> {
 /// Runs a trial with a rogue declaring and dropping foreign tokens once ticks
 /// flow; returns the supervisor's output and the run's refusals.json.
 fn run_with_rogue(clock: &str, duration: &str) -> (serde_json::Value, serde_json::Value) {
-    let namespace = format!("hmc-rogue-{clock}-{}", std::process::id());
-    let keys = Keys::new(&namespace);
-    let out = scratch("rogue", clock);
-    let plant = format!("tcp/127.0.0.1:{}", free_port());
-    let supervisor = format!("tcp/127.0.0.1:{}", free_port());
-    let mut children = Children(vec![spawn(
-        PLANT,
-        &[],
-        &namespace,
-        &["-l", &plant],
-        Stdio::null(),
-    )]);
-    for id in ["--id=1", "--id=2"] {
-        children.0.push(spawn(
-            AGENT,
-            &[],
-            &namespace,
-            &[id, "-e", &plant, "-e", &supervisor],
-            Stdio::null(),
-        ));
-    }
-    let out_arg = format!("--out={}", out.display());
-    let clock_arg = format!("--clock={clock}");
-    let duration_arg = format!("--duration={duration}");
-    children.0.push(spawn(
-        HMC,
-        &["supervise"],
-        &namespace,
-        &[
-            "-l",
-            &supervisor,
-            "-e",
-            &plant,
-            "--json",
-            "--learning=on",
-            &clock_arg,
-            &duration_arg,
-            &out_arg,
-        ],
-        Stdio::piped(),
-    ));
+    let out_dir = scratch("rogue", clock);
+    let out = out_dir.path();
+    let builder = System::builder(&format!("rogue-{clock}"))
+        .log_all("info")
+        .supervisor_args(["--json", "--learning=on"])
+        .supervisor_args([
+            format!("--clock={clock}"),
+            format!("--duration={duration}"),
+            format!("--out={}", out.display()),
+        ]);
+    let namespace = builder.namespace();
+    let keys = Keys::new(namespace);
+    let mut system = builder.start();
 
-    let rogue = rogue_session(&[&plant, &supervisor]);
+    let rogue = peer_session(&[builder.plant_endpoint(), builder.supervisor_endpoint()]);
     let tick = Arc::new(AtomicU64::new(0));
     let seen = tick.clone();
     let _state = rogue
@@ -147,7 +79,7 @@ fn run_with_rogue(clock: &str, duration: &str) -> (serde_json::Value, serde_json
         .unwrap();
     let started = Instant::now();
     let mut rounds = 0u32;
-    while children.0[3].try_wait().unwrap().is_none() {
+    while system.supervisor.running() {
         assert!(started.elapsed() < Duration::from_secs(90), "the run hangs");
         // Before the run is under way a second claimant would stop it (as it
         // should): the rogue waits for the ticks.
@@ -155,7 +87,7 @@ fn run_with_rogue(clock: &str, duration: &str) -> (serde_json::Value, serde_json
             std::thread::sleep(Duration::from_millis(5));
             continue;
         }
-        let tokens: Vec<_> = foreign_tokens(&namespace)
+        let tokens: Vec<_> = foreign_tokens(namespace)
             .into_iter()
             .filter_map(|key| rogue.liveliness().declare_token(key).wait().ok())
             .collect();
@@ -168,8 +100,7 @@ fn run_with_rogue(clock: &str, duration: &str) -> (serde_json::Value, serde_json
         rounds >= 3,
         "only {rounds} rounds of foreign tokens during the run"
     );
-    let supervisor = children.0.remove(3);
-    let output = supervisor.wait_with_output().unwrap();
+    let output = system.supervisor.wait(Duration::from_secs(10));
     assert!(
         output.status.success(),
         "the run failed with a rogue about:\n{}",
@@ -178,7 +109,6 @@ fn run_with_rogue(clock: &str, duration: &str) -> (serde_json::Value, serde_json
     let summary: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
     let refusals: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("refusals.json")).unwrap()).unwrap();
-    std::fs::remove_dir_all(&out).ok();
     (summary, refusals)
 }
 
@@ -221,34 +151,32 @@ fn foreign_tokens_during_a_real_time_run_are_counted_and_the_run_completes() {
 
 #[test]
 fn a_second_agent_1_stops_the_run_before_it_starts_naming_both_sessions() {
-    let namespace = format!("hmc-duplicate-{}", std::process::id());
+    // The agents listen and the supervisor connects to each of them.
+    let builder = System::builder("duplicate")
+        .given_links()
+        .log(Role::Agent(1), "info")
+        .log(Role::Agent(2), "info");
     let ports: Vec<String> = (0..4)
         .map(|_| format!("tcp/127.0.0.1:{}", free_port()))
         .collect();
     let (plant, agents) = (&ports[0], &ports[1..]);
-    let mut children = Children(vec![spawn(
-        PLANT,
-        &[],
-        &namespace,
-        &["-l", plant],
-        Stdio::null(),
-    )]);
+    let mut processes = vec![Proc::start(
+        "plant",
+        builder.command(Role::Plant).args(["-l", plant]),
+    )];
     let mut sessions = Vec::new();
-    let mut logs = Vec::new();
-    for (id, listen) in ["--id=1", "--id=1", "--id=2"].into_iter().zip(agents) {
-        let mut agent = spawn(
-            AGENT,
-            &[],
-            &namespace,
-            &[id, "-l", listen, "-e", plant],
-            Stdio::null(),
+    for (id, listen) in [1, 1, 2].into_iter().zip(agents) {
+        let mut agent = Proc::start(
+            &format!("an agent {id}"),
+            builder
+                .command(Role::Agent(id))
+                .args(["-l", listen, "-e", plant]),
         );
-        let (session, log) = agent_session(&mut agent);
-        sessions.push(session);
-        logs.push(log);
-        children.0.push(agent);
+        sessions.push(agent_session(&mut agent));
+        processes.push(agent);
     }
-    let out = scratch("rogue", "duplicate");
+    let out_dir = scratch("rogue", "duplicate");
+    let out = out_dir.path();
     let out_arg = format!("--out={}", out.display());
     let mut args = vec!["-e", plant.as_str()];
     for listen in agents {
@@ -256,10 +184,7 @@ fn a_second_agent_1_stops_the_run_before_it_starts_naming_both_sessions() {
     }
     args.extend(["--wait-timeout=20", &out_arg]);
     let output = run_with_limit(
-        Command::new(HMC)
-            .arg("supervise")
-            .args(peer_flags(&namespace))
-            .args(&args),
+        builder.command(Role::Supervisor).args(&args),
         Duration::from_secs(60),
     );
     let stderr = String::from_utf8_lossy(&output.stderr);
@@ -277,11 +202,10 @@ fn a_second_agent_1_stops_the_run_before_it_starts_naming_both_sessions() {
     assert!(!stderr.contains(&sessions[2].to_string()), "{stderr}");
     assert!(!out.join("run.mcap").exists(), "a run was recorded");
     // Told why, every other process stops with an error rather than waiting.
-    for child in &mut children.0 {
-        let status =
-            wait_exit(child, Duration::from_secs(10)).expect("a process outlived the refusal");
+    for process in &mut processes {
+        let status = process
+            .wait_timeout(Duration::from_secs(10))
+            .expect("a process outlived the refusal");
         assert!(!status.success());
     }
-    drop(logs);
-    std::fs::remove_dir_all(&out).ok();
 }

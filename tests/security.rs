@@ -5,12 +5,14 @@
 
 mod common;
 
-use common::{scratch, snoop_run_id, Children, AGENT, HMC, PLANT};
+use common::{
+    free_port, run_with_limit, scratch, snoop_run_id, start_router, wait_until, Proc, Role, System,
+    HMC,
+};
 use hmc_protocol::{AgentId, Correction, ForceSample, Header, Keys, Message};
 use rcgen::{BasicConstraints, CertificateParams, CertifiedIssuer, DnType, IsCa, KeyPair};
-use std::io::BufRead;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command as Process, Stdio};
+use std::process::Command as Process;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -100,62 +102,40 @@ fn credentials(user: &str, password: &str) -> [String; 2] {
 }
 
 /// A router of the shipped configuration, with keys and a dictionary of its own.
-fn start_router(dir: &Path) -> (Child, String, Certificates) {
+fn router(dir: &Path) -> (Proc, String, Certificates) {
     let certificates = Certificates::new(dir);
-    let (router, endpoint) = start_router_with(dir, &certificates);
+    let (router, endpoint) = router_with(dir, &certificates);
     (router, endpoint, certificates)
 }
 
-/// A router of the shipped configuration with the given keys.
-fn start_router_with(dir: &Path, certificates: &Certificates) -> (Child, String) {
+/// A router of the shipped configuration with the given keys, once it listens.
+fn router_with(dir: &Path, certificates: &Certificates) -> (Proc, String) {
     let users: String = ROLES.iter().map(|(u, p)| format!("{u}:{p}\n")).collect();
     std::fs::write(dir.join("users.txt"), users).unwrap();
-    let port = std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
-    let endpoint = format!("quic/localhost:{port}");
+    let endpoint = format!("quic/localhost:{}", free_port());
     let tls = "transport/link/tls";
-    let mut router = Process::new(HMC)
-        .arg("router")
-        .arg(format!("--config={}", secure("router.json5").display()))
-        .args(["-l", &endpoint])
-        .arg(format!(
-            "--cfg=transport/auth/usrpwd/dictionary_file:\"{}\"",
-            dir.join("users.txt").display()
-        ))
-        .arg(format!(
-            "--cfg={tls}/root_ca_certificate:\"{}\"",
-            certificates.path("ca.pem")
-        ))
-        .arg(format!(
-            "--cfg={tls}/listen_certificate:\"{}\"",
-            certificates.path("router.pem")
-        ))
-        .arg(format!(
-            "--cfg={tls}/listen_private_key:\"{}\"",
-            certificates.path("router-key.pem")
-        ))
-        .env("RUST_LOG", "info")
-        .stdout(Stdio::piped())
-        .stderr(std::fs::File::create(dir.join("router.log")).unwrap())
-        .spawn()
-        .unwrap();
-    // Wait until it listens: it says so on its first line.
-    let mut stdout = std::io::BufReader::new(router.stdout.take().unwrap());
-    let (said, heard) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        let mut line = String::new();
-        stdout.read_line(&mut line).ok();
-        said.send(line).ok();
-    });
-    let line = heard
-        .recv_timeout(Duration::from_secs(10))
-        .unwrap_or_default();
-    assert!(
-        line.contains("listening on"),
-        "the router does not listen: {line:?}"
+    let (router, _) = start_router(
+        Process::new(HMC)
+            .arg("router")
+            .arg(format!("--config={}", secure("router.json5").display()))
+            .args(["-l", &endpoint])
+            .arg(format!(
+                "--cfg=transport/auth/usrpwd/dictionary_file:\"{}\"",
+                dir.join("users.txt").display()
+            ))
+            .arg(format!(
+                "--cfg={tls}/root_ca_certificate:\"{}\"",
+                certificates.path("ca.pem")
+            ))
+            .arg(format!(
+                "--cfg={tls}/listen_certificate:\"{}\"",
+                certificates.path("router.pem")
+            ))
+            .arg(format!(
+                "--cfg={tls}/listen_private_key:\"{}\"",
+                certificates.path("router-key.pem")
+            ))
+            .env("RUST_LOG", "info"),
     );
     (router, endpoint)
 }
@@ -177,47 +157,24 @@ fn client(endpoint: &str, settings: &[String]) -> zenoh::Result<zenoh::Session> 
     zenoh::open(config).wait()
 }
 
-/// The last lines of every process's log in `dir`.
-fn logs(dir: &Path) -> String {
-    let mut text = String::new();
-    for role in ROLES.iter().map(|(role, _)| *role).chain(["router"]) {
-        let log = std::fs::read_to_string(dir.join(format!("{role}.log"))).unwrap_or_default();
-        let lines: Vec<&str> = log.lines().collect();
-        text += &format!(
-            "--- {role}\n{}\n",
-            lines[lines.len().saturating_sub(15)..].join("\n")
-        );
-    }
-    text
-}
-
 /// Without a certificate of the run's CA, or without the right password, no
 /// session is opened (the router's log tells the certificate was the reason);
 /// the certificate and the password of one role open one.
 #[test]
 fn a_session_without_credentials_cannot_connect() {
-    let dir = scratch("security", "credentials");
-    let (router, endpoint, certificates) = start_router(&dir);
-    let _router = Children(vec![router]);
+    let scratch_dir = scratch("security", "credentials");
+    let dir = scratch_dir.path();
+    let (mut router, endpoint, certificates) = router(dir);
     let (agent1, password) = ROLES[1];
     let certificate = certificates.client_args(agent1);
     let password_of = |user, password| credentials(user, password).to_vec();
-    let refused = |settings: Vec<String>, why: &str, what: &str| {
+    let mut refused = |settings: Vec<String>, why: &str, what: &str| {
         assert!(client(&endpoint, &settings).is_err(), "connected {what}");
-        if !why.is_empty() {
-            // The router may log the reason a moment after the client gave up.
-            let started = Instant::now();
-            while !std::fs::read_to_string(dir.join("router.log"))
-                .unwrap()
-                .contains(why)
-            {
-                assert!(
-                    started.elapsed() < Duration::from_secs(10),
-                    "refused {what}, but not for {why:?}"
-                );
-                std::thread::sleep(Duration::from_millis(20));
-            }
-        }
+        // The router may log the reason a moment after the client gave up.
+        assert!(
+            why.is_empty() || wait_until(Duration::from_secs(10), || router.stderr().contains(why)),
+            "refused {what}, but not for {why:?}"
+        );
     };
     // It trusts the router but presents no certificate of its own.
     let no_certificate = vec![
@@ -232,8 +189,9 @@ fn a_session_without_credentials_cannot_connect() {
         "without a certificate",
     );
     // A certificate of another authority, with the right password.
-    let foreign = scratch("security", "credentials-foreign");
-    let mut foreign_certificate = Certificates::new(&foreign).client_args(agent1);
+    let foreign_dir = scratch("security", "credentials-foreign");
+    let foreign = foreign_dir.path();
+    let mut foreign_certificate = Certificates::new(foreign).client_args(agent1);
     foreign_certificate[0] = certificate[0].clone(); // it trusts the router's CA
     refused(
         [foreign_certificate, password_of(agent1, password)].concat(),
@@ -260,25 +218,22 @@ fn a_session_without_credentials_cannot_connect() {
         .is_ok(),
         "the right certificate and password must connect"
     );
-    std::fs::remove_dir_all(dir).ok();
-    std::fs::remove_dir_all(foreign).ok();
 }
 
 /// The keys that `scripts/make-certs.sh` makes with openssl (the way docs/security.md
 /// tells users to make theirs) open a session of a role.
 #[test]
 fn the_shipped_certificate_script_makes_keys_that_connect() {
-    if Process::new("openssl").arg("version").output().is_err() {
-        println!("skipped: no openssl on this machine");
-        return;
-    }
-    let dir = scratch("security", "script");
+    let scratch_dir = scratch("security", "script");
+    let dir = scratch_dir.path();
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scripts/make-certs.sh");
-    let made = Process::new("bash")
-        .arg(script)
-        .args(["localhost", &dir.display().to_string()])
-        .output()
-        .unwrap();
+    // It needs openssl: a machine without it fails here.
+    let made = run_with_limit(
+        Process::new("bash")
+            .arg(script)
+            .args(["localhost", &dir.display().to_string()]),
+        Duration::from_secs(60),
+    );
     assert!(
         made.status.success(),
         "{}",
@@ -287,8 +242,7 @@ fn the_shipped_certificate_script_makes_keys_that_connect() {
     let certificates = Certificates {
         dir: dir.to_path_buf(),
     };
-    let (router, endpoint) = start_router_with(&dir, &certificates);
-    let _router = Children(vec![router]);
+    let (_router, endpoint) = router_with(dir, &certificates);
     let (plant, password) = ROLES[0];
     let settings = [
         certificates.client_args(plant),
@@ -298,7 +252,6 @@ fn the_shipped_certificate_script_makes_keys_that_connect() {
         client(&endpoint, &settings.concat()).is_ok(),
         "the script's keys do not connect"
     );
-    std::fs::remove_dir_all(dir).ok();
 }
 
 /// A full run through the secured router equals the run in process; meanwhile a
@@ -309,45 +262,27 @@ fn the_shipped_certificate_script_makes_keys_that_connect() {
 /// certificate but agent 2's password does the same and receives nothing.
 #[test]
 fn a_session_of_the_wrong_role_can_neither_act_as_agent_1_nor_read_its_force() {
-    let dir = scratch("security", "roles");
-    let (router, endpoint, certificates) = start_router(&dir);
-    let mut children = Children(vec![router]);
-    let spawn =
-        |program: &str, head: &[&str], role: usize, config: &str, tail: &[&str], out: Stdio| {
-            let (user, password) = ROLES[role];
-            let log = std::fs::File::create(dir.join(format!("{user}.log"))).unwrap();
-            Process::new(program)
-                .args(head)
-                .arg(format!("--config={}", secure(config).display()))
-                .args(["-e", &endpoint])
-                .args(credentials(user, password))
-                .args(certificates.client_args(user))
-                .args(tail)
-                .env("RUST_LOG", "info")
-                .stdout(out)
-                .stderr(log)
-                .spawn()
-                .unwrap()
-        };
-    children
-        .0
-        .push(spawn(PLANT, &[], 0, "plant.json5", &[], Stdio::null()));
-    children.0.push(spawn(
-        AGENT,
-        &["--id=1"],
-        1,
-        "agent1.json5",
-        &[],
-        Stdio::null(),
-    ));
-    children.0.push(spawn(
-        AGENT,
-        &["--id=2"],
-        2,
-        "agent2.json5",
-        &[],
-        Stdio::null(),
-    ));
+    let scratch_dir = scratch("security", "roles");
+    let dir = scratch_dir.path();
+    let (mut router, endpoint, certificates) = router(dir);
+    // A process of `role` with the shipped configuration `config`, logging at info.
+    let start = |role: Role, config: &str, args: &[&str]| {
+        let (user, password) = ROLES[role.index()];
+        let mut command = role.command();
+        command
+            .arg(format!("--config={}", secure(config).display()))
+            .args(["-e", &endpoint])
+            .args(credentials(user, password))
+            .args(certificates.client_args(user))
+            .args(args)
+            .env("RUST_LOG", "info");
+        Proc::start(&role.name(), &mut command)
+    };
+    let [plant, agent_1, agent_2] = [
+        start(Role::Plant, "plant.json5", &[]),
+        start(Role::Agent(1), "agent1.json5", &[]),
+        start(Role::Agent(2), "agent2.json5", &[]),
+    ];
 
     // The impostor: authenticated as agent 2.
     let keys = Keys::default();
@@ -412,23 +347,25 @@ fn a_session_of_the_wrong_role_can_neither_act_as_agent_1_nor_read_its_force() {
 
     let out_dir = dir.join("out");
     let out_arg = format!("--out={}", out_dir.display());
-    let mut supervisor = spawn(
-        HMC,
-        &["supervise"],
-        3,
-        "supervisor.json5",
-        &[
-            "--duration=30",
-            "--learning=on",
-            "--json",
-            "--wait-timeout=20",
-            &out_arg,
-        ],
-        Stdio::piped(),
-    );
+    let mut system = System {
+        plant,
+        agent1: agent_1,
+        agent2: agent_2,
+        supervisor: start(
+            Role::Supervisor,
+            "supervisor.json5",
+            &[
+                "--duration=30",
+                "--learning=on",
+                "--json",
+                "--wait-timeout=20",
+                &out_arg,
+            ],
+        ),
+    };
     let started = Instant::now();
     let mut forged = 0u64;
-    while supervisor.try_wait().unwrap().is_none() {
+    while system.supervisor.running() {
         assert!(
             started.elapsed() < Duration::from_secs(60),
             "the secured run hangs"
@@ -456,17 +393,18 @@ fn a_session_of_the_wrong_role_can_neither_act_as_agent_1_nor_read_its_force() {
         }
         std::thread::sleep(Duration::from_micros(200));
     }
-    let output = supervisor.wait_with_output().unwrap();
+    let output = system.supervisor.wait(Duration::from_secs(10));
     assert!(
         output.status.success(),
-        "the secured run failed; logs of every process:\n{}",
-        logs(&dir)
+        "the secured run failed; logs of every process:\n{}--- router stderr:\n{}",
+        system.logs(),
+        router.stderr()
     );
     let secured: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
-    let in_process = Process::new(HMC)
-        .args(["simulate", "--json", "--duration=30", "--learning=on"])
-        .output()
-        .unwrap();
+    let in_process = run_with_limit(
+        Process::new(HMC).args(["simulate", "--json", "--duration=30", "--learning=on"]),
+        Duration::from_secs(60),
+    );
     let in_process: serde_json::Value = serde_json::from_slice(&in_process.stdout).unwrap();
     println!(
         "forged {forged} corrections each; impostor received {} own forces, {} of agent 1's; \
@@ -491,5 +429,4 @@ fn a_session_of_the_wrong_role_can_neither_act_as_agent_1_nor_read_its_force() {
         "a session of mixed identity read forces"
     );
     assert_eq!(secured, in_process, "a forged correction reached the plant");
-    std::fs::remove_dir_all(dir).ok();
 }

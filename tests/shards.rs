@@ -42,7 +42,7 @@ fn monte_carlo(extra: &[&str], out: &Path) -> Output {
     hmc(&args, out)
 }
 
-fn merge(slices: &[&PathBuf], out: &Path) -> Output {
+fn merge(slices: &[&Path], out: &Path) -> Output {
     let mut args = vec!["experiment".to_string(), "merge".to_string()];
     args.extend(slices.iter().map(|d| d.display().to_string()));
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
@@ -51,7 +51,8 @@ fn merge(slices: &[&PathBuf], out: &Path) -> Output {
 
 #[test]
 fn merged_slices_equal_a_single_run_byte_for_byte() {
-    let root = scratch("shards", "equal");
+    let root_dir = scratch("shards", "equal");
+    let root = root_dir.path();
     let single = root.join("single");
     succeeds(monte_carlo(&[], &single));
     let slices: Vec<PathBuf> = (1..=3).map(|k| root.join(format!("slice-{k}"))).collect();
@@ -73,7 +74,7 @@ fn merged_slices_equal_a_single_run_byte_for_byte() {
         [2, 2, 3]
     );
     let merged = root.join("merged");
-    let refs: Vec<&PathBuf> = vec![&slices[2], &slices[0], &slices[1]];
+    let refs: Vec<&Path> = vec![&slices[2], &slices[0], &slices[1]];
     succeeds(merge(&refs, &merged));
     for file in ["study.toml", "trials.csv", "summary.json", "fig4.png"] {
         let a = std::fs::read(single.join(file)).unwrap();
@@ -83,12 +84,12 @@ fn merged_slices_equal_a_single_run_byte_for_byte() {
             "{file} of the merged slices differs from a single run"
         );
     }
-    std::fs::remove_dir_all(root).ok();
 }
 
 #[test]
 fn slices_that_are_not_one_study_are_refused() {
-    let root = scratch("shards", "refused");
+    let root_dir = scratch("shards", "refused");
+    let root = root_dir.path();
     let dir = |name: &str| root.join(name);
     succeeds(monte_carlo(&["--shard=1/2"], &dir("a1")));
     succeeds(monte_carlo(&["--shard=2/2"], &dir("a2")));
@@ -105,7 +106,7 @@ fn slices_that_are_not_one_study_are_refused() {
     assert!(error.contains("shard 1/2 is given twice"), "{error}");
     let error = fails(merge(&[&dir("a1"), &dir("b2")], &out));
     assert!(error.contains("not slices of one study"), "{error}");
-    let error = fails(merge(&[&dir("a1"), &root], &out));
+    let error = fails(merge(&[&dir("a1"), root], &out));
     assert!(error.contains("not the directory of a finished"), "{error}");
     assert!(!out.exists(), "a refused merge wrote files");
 
@@ -122,5 +123,4 @@ fn slices_that_are_not_one_study_are_refused() {
     assert!(error.contains("holds shard 2/2"), "{error}");
     let error = fails(monte_carlo(&["--shard=3/2"], &dir("c")));
     assert!(error.contains("expected K/N"), "{error}");
-    std::fs::remove_dir_all(root).ok();
 }

@@ -7,11 +7,11 @@
 
 mod common;
 
-use common::{free_port, scratch, wait_exit, Children, HMC};
+use common::{free_port, namespace, scratch, Proc, HMC};
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 use std::net::TcpStream;
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 use tungstenite::client::IntoClientRequest;
 use tungstenite::stream::MaybeTlsStream;
@@ -110,26 +110,24 @@ fn check_layout(ns: &str, fields: &BTreeMap<String, Value>) {
 
 #[test]
 fn a_foxglove_client_sees_the_channels_and_the_running_trial() {
-    let dir = scratch("view", "launch");
+    let scratch_dir = scratch("view", "launch");
+    let dir = scratch_dir.path();
     let port = free_port();
-    let ns = format!("view-{}", std::process::id());
-    let launch = Command::new(HMC)
-        .args([
-            "launch",
-            "--clock=realtime",
-            "--duration=20",
-            "--learning=on",
-        ])
-        .arg(format!("--foxglove=127.0.0.1:{port}"))
-        .arg(format!("--namespace={ns}"))
-        .arg(format!("--out={}", dir.join("run").display()))
-        .env("RUST_LOG", "warn")
-        .stdin(Stdio::null())
-        .stdout(std::fs::File::create(dir.join("launch.out")).unwrap())
-        .stderr(std::fs::File::create(dir.join("launch.log")).unwrap())
-        .spawn()
-        .unwrap();
-    let mut children = Children(vec![launch]);
+    let ns = namespace("view");
+    let mut launch = Proc::start(
+        "hmc launch",
+        Command::new(HMC)
+            .args([
+                "launch",
+                "--clock=realtime",
+                "--duration=20",
+                "--learning=on",
+            ])
+            .arg(format!("--foxglove=127.0.0.1:{port}"))
+            .arg(format!("--namespace={ns}"))
+            .arg(format!("--out={}", dir.join("run").display()))
+            .env("RUST_LOG", "warn"),
+    );
     let mut socket = connect(port, Duration::from_secs(60));
 
     let info = next_op(&mut socket, "serverInfo");
@@ -187,7 +185,7 @@ fn a_foxglove_client_sees_the_channels_and_the_running_trial() {
         assert!(
             started.elapsed() < Duration::from_secs(60),
             "no force sample within 60 s; launch log:\n{}",
-            std::fs::read_to_string(dir.join("launch.log")).unwrap_or_default()
+            launch.stderr()
         );
         let Some(Message::Binary(data)) = next(&mut socket, Duration::from_secs(1)) else {
             continue;
@@ -229,11 +227,10 @@ fn a_foxglove_client_sees_the_channels_and_the_running_trial() {
     drop(socket);
 
     // The launch ends with the trial, the viewer with it.
-    let status = wait_exit(&mut children.0[0], Duration::from_secs(60)).expect("launch ends");
+    let output = launch.output(Duration::from_secs(60)).expect("launch ends");
     assert!(
-        status.success(),
+        output.status.success(),
         "{}",
-        std::fs::read_to_string(dir.join("launch.log")).unwrap_or_default()
+        String::from_utf8_lossy(&output.stderr)
     );
-    std::fs::remove_dir_all(dir).ok();
 }

@@ -1,10 +1,16 @@
 //! Helpers of the system tests. Each file in `tests/` is a test crate of its own and
-//! takes what it needs with `mod common;`, so a helper unused by one of them is not
-//! dead code of the whole suite.
-#![allow(dead_code)]
+//! takes what it needs with `mod common;`, so a helper (or re-export) unused by one
+//! of them is not dead code of the whole suite.
+#![allow(dead_code, unused_imports)]
 
-use std::path::PathBuf;
-use std::process::{Child, Command, ExitStatus, Output, Stdio};
+mod process;
+mod system;
+
+pub use process::{children_of, gone, send_signal, Proc};
+pub use system::{Builder, Role, System};
+
+use std::path::Path;
+use std::process::{Command, Output};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -16,68 +22,76 @@ pub const PLANT: &str = env!("CARGO_BIN_EXE_hmc-plant");
 /// The `hmc-agent` binary of this build.
 pub const AGENT: &str = env!("CARGO_BIN_EXE_hmc-agent");
 
-/// An empty scratch directory `hmc-SUITE-PID-NAME` in the system's temporary
-/// directory (emptied first if a previous run left it).
-pub fn scratch(suite: &str, name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("hmc-{suite}-{}-{name}", std::process::id()));
-    std::fs::remove_dir_all(&dir).ok();
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+/// A new scratch directory `hmc-SUITE-NAME-*` in the system's temporary
+/// directory, removed when dropped.
+pub fn scratch(suite: &str, name: &str) -> tempfile::TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("hmc-{suite}-{name}-"))
+        .tempdir()
+        .unwrap()
 }
 
-/// A TCP port on loopback that was free a moment ago.
+/// A Zenoh namespace of this test process's own: `hmc-NAME-PID`.
+pub fn namespace(name: &str) -> String {
+    format!("hmc-{name}-{}", std::process::id())
+}
+
+/// A port on loopback that was free for TCP and UDP (QUIC) a moment ago.
 pub fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
+    (0..100)
+        .find_map(|_| {
+            let tcp = std::net::TcpListener::bind("127.0.0.1:0").ok()?;
+            let port = tcp.local_addr().ok()?.port();
+            std::net::UdpSocket::bind(("127.0.0.1", port)).ok()?;
+            Some(port)
+        })
+        .expect("no free port on loopback")
 }
 
-/// Waits up to `limit` for `child` to exit; `None` if it is still running.
-pub fn wait_exit(child: &mut Child, limit: Duration) -> Option<ExitStatus> {
+/// Polls `ready` every 5 ms for up to `limit`; whether it came true.
+#[must_use]
+pub fn wait_until(limit: Duration, mut ready: impl FnMut() -> bool) -> bool {
     let started = Instant::now();
-    while started.elapsed() < limit {
-        if let Some(status) = child.try_wait().unwrap() {
-            return Some(status);
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    None
-}
-
-/// Runs `command` to completion with its output captured (no stdin, warnings
-/// only in its log); kills it and panics after `limit`.
-pub fn run_with_limit(command: &mut Command, limit: Duration) -> Output {
-    let mut child = command
-        .env("RUST_LOG", "warn")
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("spawn");
-    let started = Instant::now();
-    while child.try_wait().unwrap().is_none() {
+    while !ready() {
         if started.elapsed() > limit {
-            child.kill().ok();
-            child.wait().ok();
-            panic!("{command:?} still running after {limit:?}");
+            return false;
         }
-        std::thread::sleep(Duration::from_millis(20));
+        std::thread::sleep(Duration::from_millis(5));
     }
-    child.wait_with_output().unwrap()
+    true
 }
 
-/// Child processes, killed and reaped when dropped, whatever the test's outcome.
-pub struct Children(pub Vec<Child>);
-
-impl Drop for Children {
-    fn drop(&mut self) {
-        for child in &mut self.0 {
-            child.kill().ok();
-            child.wait().ok();
+/// Waits up to `limit` until `file` has at least `bytes` bytes while `writer`
+/// runs; panics, with its stderr, if it ends first or the file stays short.
+pub fn wait_for_bytes(file: &Path, bytes: u64, writer: &mut Proc, limit: Duration) {
+    let len = || std::fs::metadata(file).map_or(0, |m| m.len());
+    let reached = wait_until(limit, || {
+        if len() < bytes && !writer.running() {
+            let log = writer.stderr();
+            panic!("{} ended early:\n{log}", writer.name());
         }
+        len() >= bytes
+    });
+    assert!(
+        reached,
+        "{} never reached {bytes} bytes in {limit:?}",
+        file.display()
+    );
+}
+
+/// Runs `command` to completion with its output captured (no stdin; warnings
+/// only in its log unless it sets `RUST_LOG`); kills it and panics after `limit`.
+pub fn run_with_limit(command: &mut Command, limit: Duration) -> Output {
+    if !command.get_envs().any(|(key, _)| key == "RUST_LOG") {
+        command.env("RUST_LOG", "warn");
     }
+    let program = std::path::Path::new(command.get_program());
+    let name = std::iter::once(program.file_name().unwrap_or_default())
+        .chain(command.get_args())
+        .map(|word| word.to_string_lossy())
+        .collect::<Vec<_>>()
+        .join(" ");
+    Proc::start(&name, command).wait(limit)
 }
 
 /// What a snooping session heard of the latest start command of the supervisor.
@@ -127,29 +141,39 @@ pub fn snoop_run_id(
 }
 
 /// The session an `hmc-agent` (logging at info) says it is up with, read from
-/// its stderr; the receiver keeps the rest of its log (and the pipe drained).
-pub fn agent_session(
-    child: &mut Child,
-) -> (hmc_protocol::SessionId, std::sync::mpsc::Receiver<String>) {
-    use std::io::{BufRead, BufReader};
-    let stderr = BufReader::new(child.stderr.take().unwrap());
-    let (tx, rx) = std::sync::mpsc::channel();
-    std::thread::spawn(move || {
-        for line in stderr.lines().map_while(Result::ok) {
-            if tx.send(line).is_err() {
-                break;
-            }
-        }
-    });
-    let deadline = Instant::now() + Duration::from_secs(20);
-    loop {
-        let left = deadline.saturating_duration_since(Instant::now());
-        let line = rx
-            .recv_timeout(left)
-            .expect("the agent never said it is up");
-        if let Some(rest) = line.split("session=").nth(1) {
-            let id = rest.split_whitespace().next().unwrap();
-            return (id.parse().unwrap(), rx);
-        }
-    }
+/// its stderr.
+pub fn agent_session(agent: &mut Proc) -> hmc_protocol::SessionId {
+    let line = agent.wait_line(Duration::from_secs(20), |line| line.contains("session="));
+    let rest = line.split("session=").nth(1).unwrap();
+    rest.split_whitespace().next().unwrap().parse().unwrap()
+}
+
+/// Starts `hmc router` (`command`) and waits for the first line of its stdout,
+/// which must say that it listens; the router and that line.
+pub fn start_router(command: &mut Command) -> (Proc, String) {
+    let mut router = Proc::start("hmc router", command);
+    let line = router.wait_stdout_line(Duration::from_secs(15), |_| true);
+    assert!(
+        line.contains("listening on"),
+        "the router does not listen: {line:?}"
+    );
+    (router, line)
+}
+
+/// A Zenoh peer of the test that connects to `endpoints` and listens nowhere.
+pub fn peer_session(endpoints: &[&str]) -> zenoh::Session {
+    use zenoh::Wait;
+    let mut config = zenoh::Config::default();
+    config.insert_json5("mode", "\"peer\"").unwrap();
+    config
+        .insert_json5(
+            "connect/endpoints",
+            &serde_json::to_string(endpoints).unwrap(),
+        )
+        .unwrap();
+    config.insert_json5("listen/endpoints", "[]").unwrap();
+    config
+        .insert_json5("scouting/multicast/enabled", "false")
+        .unwrap();
+    zenoh::open(config).wait().unwrap()
 }
