@@ -203,9 +203,10 @@ fn a_second_agent_1_stops_the_run_before_it_starts_naming_both_sessions() {
     assert!(!out.join("run.mcap").exists(), "a run was recorded");
     // Told why, every other process stops with an error rather than waiting.
     for process in &mut processes {
-        let status = process
-            .wait_timeout(Duration::from_secs(10))
-            .expect("a process outlived the refusal");
+        let Some(status) = process.wait_timeout(Duration::from_secs(10)) else {
+            let log = process.stderr();
+            panic!("{} outlived the refusal:\n{log}", process.name());
+        };
         assert!(!status.success());
     }
 }
