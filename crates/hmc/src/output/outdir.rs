@@ -14,7 +14,14 @@ use std::path::{Path, PathBuf};
 pub const LOCK_FILE: &str = ".hmc.lock";
 
 /// The files of one recorded run (and their `.partial` forms while it goes on).
-pub const RUN_FILES: [&str; 4] = ["run.mcap", "ticks.csv", "summary.json", "realtime.json"];
+pub const RUN_FILES: [&str; 6] = [
+    "run.mcap",
+    "ticks.csv",
+    "summary.json",
+    "realtime.json",
+    "refusals.json",
+    crate::node::supervisor::DONE_FILE,
+];
 
 /// The lock of an output directory, held until dropped. A lock held by this
 /// process or by its parent (`hmc launch` for the supervisor it started) is
@@ -134,7 +141,13 @@ mod tests {
     fn old_run_files_are_cleared_and_others_kept() {
         let dir = scratch("clear");
         std::fs::create_dir_all(&dir).unwrap();
-        for name in ["summary.json", "run.mcap.partial", "ticks.csv", "notes.txt"] {
+        for name in [
+            "summary.json",
+            "run.mcap.partial",
+            "ticks.csv",
+            "done.json",
+            "notes.txt",
+        ] {
             std::fs::write(dir.join(name), "old").unwrap();
         }
         clear_run_files(&dir).unwrap();
