@@ -6,7 +6,7 @@
 //! stochastic real-valued (SRV) unit draws the trajectory correction
 //! `dx ~ Normal(mu, sigma = 1 - r_hat)` in millimetres. The reward of eq. (6) for
 //! that action is measured at the next tick, when both nets are updated
-//! (SPEC section 5). Pure computation: no I/O, no clock; randomness from a seeded
+//! (docs/model.md, learning timing). Pure computation: no I/O, no clock; randomness from a seeded
 //! generator owned by the agent.
 
 pub mod batch;
@@ -225,7 +225,7 @@ impl<L: Lane, C: LaneNet<L>, E: LaneNet<L>> Srv<'_, L, C, E> {
     }
 
     /// The SRV update of both nets for `action`, which earned `reward`
-    /// (SPEC section 5). The forward passes of that action are still in the
+    /// (docs/model.md, learning timing). The forward passes of that action are still in the
     /// pass buffers: nothing has run the nets since.
     #[inline(always)]
     fn learn(&mut self, action: PendingAction<L>, reward: L) {

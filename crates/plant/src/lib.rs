@@ -4,7 +4,7 @@
 //! Pure computation, no I/O: [`Plant`] integrates the 14-state model of
 //! [`model`] with classic fourth-order Runge-Kutta at `dt` (1 ms) and advances one
 //! control period at a time, holding each actuator's trajectory correction
-//! constant in between (SPEC sections 1-3).
+//! constant in between (docs/model.md, frames, signs and plant details).
 
 /// `body` for every state index `i`, written out (no loop: a loop over the
 /// states of lane vectors would be vectorized across the states, with gathers).
@@ -105,7 +105,7 @@ pub struct Plant<L: Lane = f64> {
 }
 
 impl<L: Lane> Plant<L> {
-    /// Every lane in the initial state of SPEC section 3, following `trajectory`.
+    /// Every lane in the initial state (docs/model.md, plant details), following `trajectory`.
     fn build(params: &PlantParams, trajectory: Trajectory) -> Result<Self, PlantError> {
         let steps_per_tick = params
             .steps_per_tick()
@@ -238,7 +238,7 @@ fn along<L: Lane>(s: &LaneState<L>, k: &LaneState<L>, f: f64) -> LaneState<L> {
 }
 
 impl Plant {
-    /// A plant in the initial state of SPEC section 3, following `trajectory`.
+    /// A plant in the initial state (docs/model.md, plant details), following `trajectory`.
     pub fn new(params: &PlantParams, trajectory: Trajectory) -> Result<Self, PlantError> {
         Self::build(params, trajectory)
     }

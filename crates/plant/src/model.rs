@@ -1,4 +1,4 @@
-//! The 14-state model of SPEC sections 1-3: two opposed actuators (paper eqs. 1-3),
+//! The 14-state model of docs/model.md, frames, signs and plant details: two opposed actuators (paper eqs. 1-3),
 //! each in its own extension coordinate `y_i`, and the object (eq. 4).
 
 use crate::params::{ObjectParams, PlantParams};
@@ -167,7 +167,7 @@ impl Model {
         self.stroke_m
     }
 
-    /// The state of SPEC section 3: object at `x_M0`, actuators at their desired
+    /// The initial state (docs/model.md, plant details): object at `x_M0`, actuators at their desired
     /// positions, at rest, spools centred, pressures in static balance.
     pub fn initial_state(&self, object_position_m: f64) -> StateVector {
         let p1 = self.supply_pa * self.a2 / (self.a1 + self.a2);
@@ -194,7 +194,7 @@ impl Model {
         ]
     }
 
-    /// Force sensor readings for a state (SPEC section 2).
+    /// Force sensor readings for a state (docs/model.md, frames and signs).
     #[inline]
     pub fn sensor_forces(&self, s: &StateVector) -> SensorForces {
         let [f1_n, f2_n] = self.lane_forces(s);

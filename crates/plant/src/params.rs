@@ -92,7 +92,7 @@ impl Default for ObjectParams {
 }
 
 /// Physical end stops of the stroke: a stiff, damped, push-only contact at
-/// `y = 0` and `y = L` (not in the paper; SPEC section 3).
+/// `y = 0` and `y = L` (not in the paper; docs/model.md, plant details).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EndStopParams {

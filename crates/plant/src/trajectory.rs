@@ -16,7 +16,7 @@ pub enum Trajectory {
         /// Angular frequency (rad/s); the paper's 0.5 pi.
         angular_frequency_rad_s: f64,
     },
-    /// The start-stop test path of Fig. 7 (SPEC section 6): moves between `low_m`
+    /// The start-stop test path of Fig. 7 (docs/model.md, metrics and experiments): moves between `low_m`
     /// and `high_m`, each a half-cosine of `move_s` followed by a rest of `rest_s`,
     /// starting at rest at `low_m`.
     StartStop {
@@ -47,7 +47,7 @@ impl Trajectory {
         }
     }
 
-    /// SPEC section 6: 100 mm <-> 500 mm, half-cosine moves of 2 s, rests of 3 s.
+    /// docs/model.md, experiments: 100 mm <-> 500 mm, half-cosine moves of 2 s, rests of 3 s.
     pub fn paper_start_stop() -> Self {
         Self::StartStop {
             low_m: 0.1,

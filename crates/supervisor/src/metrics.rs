@@ -1,8 +1,8 @@
-//! Figures of merit over the metrics window of a trial (SPEC section 4).
+//! Figures of merit over the metrics window of a trial (docs/model.md, metrics and experiments).
 
 use serde::{Deserialize, Serialize};
 
-/// The figures the paper and SPEC report, over the window `[t0, t1)`.
+/// The figures the paper and the reference implementation report, over the window `[t0, t1)`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct WindowMetrics {
     /// RMS of `F1` (N).

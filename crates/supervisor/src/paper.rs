@@ -103,7 +103,7 @@ pub fn typical_report(
     }
 }
 
-/// Timing of the generalization test (SPEC section 6).
+/// Timing of the generalization test (docs/model.md, metrics and experiments).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct GeneralizationPlan {
     /// Pre-training on the sinusoid of eq. (8), learning throughout (s).

@@ -1,4 +1,4 @@
-//! The plant and the learner against the reference numbers of SPEC sections 4-6.
+//! The plant and the learner against the figures of an independent reference implementation (docs/model.md).
 
 use hmc_agent::Mode;
 use hmc_config::{Config, TrialConfig};
@@ -8,7 +8,7 @@ fn within_percent(value: f64, reference: f64, percent: f64) -> bool {
     (value - reference).abs() <= reference.abs() * percent / 100.0
 }
 
-/// SPEC section 4: with the RLNNs off, the last 10 s of a 120 s run.
+/// Reference figures (docs/model.md): with the RLNNs off, the last 10 s of a 120 s run.
 #[test]
 fn baseline_reproduces_spec_section_4_within_one_percent() {
     let config = experiments::baseline(&Config::paper());
@@ -63,7 +63,7 @@ fn a_learning_trial_brings_the_rms_force_below_3_n() {
     );
 }
 
-/// Fig. 4: 500 trials of 120 s of learning; the paper's mean is 1.2 N, SPEC's
+/// Fig. 4: 500 trials of 120 s of learning; the paper's mean is 1.2 N, the reference implementation's
 /// faithful learner about 1.3 N. No trial may stop or end worse than the baseline.
 #[test]
 fn monte_carlo_of_fig_4_reaches_the_paper_mean() {
@@ -123,7 +123,7 @@ fn studies_do_not_depend_on_the_thread_count() {
 
 /// Figs. 5 and 6: the typical trial (off 0-10 s, learning 10-110 s, frozen
 /// 110-120 s). Paper: peak-to-peak after learning < 3.5 N (-70 %), internal force
-/// 12 N -> < 3 N, position error unchanged. Medians over 40 seeds (SPEC gives
+/// 12 N -> < 3 N, position error unchanged. Medians over 40 seeds (the reference implementation gives
 /// medians of 100 for the faithful learner: peak 2.6 N, internal peak 2.6 N,
 /// position error 31 mm against 28 mm).
 #[test]
