@@ -5,8 +5,8 @@
 
 use crate::cli::ConfigArgs;
 use crate::node::net::{self, ZenohArgs};
-use crate::node::plant::SIGNAL_POLL;
 use crate::node::wire;
+use crate::node::SIGNAL_POLL;
 use crate::process::lifecycle;
 use crate::study::checkpoints;
 use anyhow::{bail, Context};

@@ -9,3 +9,15 @@ pub mod recording;
 pub mod rejects;
 pub mod supervisor;
 pub mod wire;
+
+/// The longest a loop sleeps before it looks at the stop signals again.
+pub const SIGNAL_POLL: std::time::Duration = std::time::Duration::from_millis(100);
+
+/// How long a node's loop may wait for its next input: until its machine's
+/// `timeout` (now if that has passed), and at most [`SIGNAL_POLL`].
+fn wait_for(timeout: Option<std::time::Instant>) -> std::time::Duration {
+    timeout.map_or(SIGNAL_POLL, |t| {
+        t.saturating_duration_since(std::time::Instant::now())
+            .min(SIGNAL_POLL)
+    })
+}

@@ -6,6 +6,7 @@
 use crate::cli::ConfigArgs;
 use crate::node::net::{self, ZenohArgs};
 use crate::node::wire;
+use crate::node::SIGNAL_POLL;
 use crate::process::lifecycle;
 use anyhow::{bail, Context};
 use clap::Args;
@@ -35,9 +36,6 @@ pub struct PlantArgs {
     #[arg(long, default_value_t = 60.0)]
     pub wait_timeout: f64,
 }
-
-/// The longest a loop sleeps before it looks at the stop signals again.
-pub const SIGNAL_POLL: Duration = Duration::from_millis(100);
 
 /// The plant's Zenoh endpoints.
 struct PlantIo {
@@ -258,12 +256,7 @@ impl Run<'_> {
                     return Ok(figures);
                 }
             }
-            let now = Instant::now();
-            let wait = self
-                .machine
-                .timeout()
-                .map_or(SIGNAL_POLL, |t| t.saturating_duration_since(now))
-                .min(SIGNAL_POLL);
+            let wait = super::wait_for(self.machine.timeout());
             match self.io.inputs.recv_timeout(wait) {
                 Ok(input) => {
                     note_claim(self.claims, &input);

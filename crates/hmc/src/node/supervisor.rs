@@ -4,7 +4,6 @@
 
 use crate::cli::{progress_bar, ConfigArgs};
 use crate::node::net::{self, ZenohArgs};
-use crate::node::plant::SIGNAL_POLL;
 use crate::node::recording::Recording;
 use crate::node::wire;
 use crate::process::lifecycle;
@@ -295,12 +294,7 @@ impl Run<'_> {
             if let Some(end) = self.outputs(on_tick)? {
                 break end;
             }
-            let now = Instant::now();
-            let wait = self
-                .machine
-                .timeout()
-                .map_or(SIGNAL_POLL, |t| t.saturating_duration_since(now))
-                .min(SIGNAL_POLL);
+            let wait = super::wait_for(self.machine.timeout());
             match self.io.events.recv_timeout(wait) {
                 Ok(input) => self.machine.handle(input, Instant::now()),
                 Err(RecvTimeoutError::Timeout) => {}

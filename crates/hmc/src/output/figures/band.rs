@@ -45,14 +45,7 @@ pub fn band_chart(
     }
     render(path, SIZE, |root| {
         let area = titled(root, title)?;
-        let mut chart = ChartBuilder::on(&area)
-            .margin_left(12)
-            .margin_right(36)
-            .margin_top(HEADER_PX)
-            .margin_bottom(8)
-            .x_label_area_size(62)
-            .y_label_area_size(96)
-            .build_cartesian_2d(x0..x1, y0..y1)?;
+        let mut chart = single_chart(&area, x0..x1, y0..y1)?;
         mesh(&mut chart, x_label, y_label)?;
         let band_colour = PALETTE[0].mix(0.22);
         draw_band(&mut chart, &points, band_colour)?;

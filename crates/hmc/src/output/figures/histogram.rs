@@ -30,14 +30,7 @@ pub fn histogram(
     let top = most as f64 * 1.15;
     render(path, SIZE, |root| {
         let area = titled(root, title)?;
-        let mut chart = ChartBuilder::on(&area)
-            .margin_left(12)
-            .margin_right(36)
-            .margin_top(HEADER_PX)
-            .margin_bottom(8)
-            .x_label_area_size(62)
-            .y_label_area_size(96)
-            .build_cartesian_2d(x0..x1, 0.0..top)?;
+        let mut chart = single_chart(&area, x0..x1, 0.0..top)?;
         chart
             .configure_mesh()
             .bold_line_style(GRID)

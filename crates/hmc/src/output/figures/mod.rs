@@ -155,6 +155,23 @@ fn render(
     })
 }
 
+/// The chart of a figure of one chart over `x` and `y`, with room above it for
+/// its caption and legend.
+fn single_chart<'a, 'b>(
+    area: &'a Area<'b>,
+    x: std::ops::Range<f64>,
+    y: std::ops::Range<f64>,
+) -> anyhow::Result<Chart<'a, 'b>> {
+    Ok(ChartBuilder::on(area)
+        .margin_left(12)
+        .margin_right(36)
+        .margin_top(HEADER_PX)
+        .margin_bottom(8)
+        .x_label_area_size(62)
+        .y_label_area_size(96)
+        .build_cartesian_2d(x, y)?)
+}
+
 /// Draws the title centred at the top of `root`; returns the area below it.
 fn titled<'a>(root: &Area<'a>, title: &str) -> anyhow::Result<Area<'a>> {
     let (w, _) = root.dim_in_pixel();
