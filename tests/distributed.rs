@@ -99,6 +99,41 @@ fn typical_trial_through_launch_equals_in_process() {
     assert!(!out.join("run.mcap.partial").exists());
 }
 
+/// `hmc launch` logs each process to its file in the run folder; the terminal
+/// gets the line that tells where to watch from, the warnings and the summary.
+#[test]
+fn launch_logs_each_process_to_its_file_and_says_where_to_watch() {
+    let out_dir = scratch("dist", "logs");
+    let out = out_dir.path();
+    let output = run_with_limit(
+        Command::new(HMC)
+            .args(["launch", "--duration=2"])
+            .arg(format!("--out={}", out.display()))
+            .env_remove("RUST_LOG"),
+        Duration::from_secs(120),
+    );
+    let terminal = String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "{terminal}");
+    assert!(
+        terminal.contains("--no-multicast-scouting -e tcp/127.0.0.1:"),
+        "{terminal}"
+    );
+    for (file, line) in [
+        ("plant.log", "run set up"),
+        ("agent-1.log", "agent up"),
+        ("agent-2.log", "agent up"),
+        ("supervisor.log", "every process ready"),
+    ] {
+        let log = std::fs::read_to_string(out.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
+        assert!(log.contains(line), "{file} lacks {line:?}:\n{log}");
+        assert!(
+            !terminal.contains(line),
+            "{line:?} reached the terminal:\n{terminal}"
+        );
+        assert!(!log.contains('\u{1b}'), "{file} has colour codes");
+    }
+}
+
 /// The supervisor hands its configuration and seed to the other processes:
 /// another seed, net size and object give the in-process numbers too, and
 /// different ones than the defaults.

@@ -133,16 +133,49 @@ pub fn command_line(first: &[&str], parts: &[&dyn ToArgs]) -> Vec<String> {
         .collect()
 }
 
-/// Logs through `tracing` to stderr, coloured only on a terminal; `RUST_LOG`
-/// filters (default `info`).
+/// The environment variable that sends a process's log to a file: `hmc launch`
+/// sets it for each process it starts (`OUT/plant.log`, ...).
+pub const LOG_FILE_VAR: &str = "HMC_LOG_FILE";
+
+/// Logs through `tracing`, filtered by `RUST_LOG` (default `info`): to stderr,
+/// coloured only on a terminal; or, when [`LOG_FILE_VAR`] names a file, to that
+/// file, with only warnings and errors on stderr unless `RUST_LOG` is set.
 pub fn init_logging() {
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    tracing_subscriber::fmt()
-        .with_env_filter(filter)
+    use tracing_subscriber::layer::SubscriberExt;
+    use tracing_subscriber::util::SubscriberInitExt;
+    use tracing_subscriber::{fmt, EnvFilter, Layer};
+    let asked = || EnvFilter::try_from_default_env().ok();
+    let filter = || asked().unwrap_or_else(|| EnvFilter::new("info"));
+    let path = std::env::var_os(LOG_FILE_VAR);
+    let (file, failed) = match path.as_ref().map(std::fs::File::create) {
+        Some(Ok(file)) => (Some(file), None),
+        Some(Err(error)) => (None, Some(error)),
+        None => (None, None),
+    };
+    let shown = match file {
+        Some(_) => asked().unwrap_or_else(|| EnvFilter::new("warn")),
+        None => filter(),
+    };
+    let to_file = file.map(|file| {
+        fmt::layer()
+            .with_writer(std::sync::Mutex::new(file))
+            .with_ansi(false)
+            .with_filter(filter())
+    });
+    let terminal = fmt::layer()
         .with_writer(std::io::stderr)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_filter(shown);
+    tracing_subscriber::registry()
+        .with(to_file)
+        .with(terminal)
         .init();
+    if let (Some(path), Some(error)) = (path, failed) {
+        tracing::warn!(
+            "cannot write the log to {}: {error}",
+            path.to_string_lossy()
+        );
+    }
 }
 
 /// A progress bar on stderr for `total` items; it draws nothing when stderr is

@@ -240,6 +240,7 @@ impl Supervisor {
             recording: None,
             record,
             bar: progress_bar(ticks, "ticks"),
+            squares: 0.0,
         };
         let result = run.drive(on_tick);
         *membership = run.machine.membership().clone();
@@ -265,6 +266,9 @@ impl Supervisor {
 /// recording: `hmc bench-net` reads its wall time from there.
 pub const DONE_FILE: &str = "done.json";
 
+/// Ticks between two updates of the progress line's figures (0.1 s at 100 Hz).
+const PROGRESS_EVERY_TICKS: u64 = 10;
+
 /// One trial being supervised: the protocol's machine and the records.
 struct Run<'a> {
     io: &'a SupervisorIo,
@@ -276,6 +280,9 @@ struct Run<'a> {
     recording: Option<Recording>,
     record: bool,
     bar: indicatif::ProgressBar,
+    /// Sum of the squared interaction force over the ticks so far (N²), for the
+    /// progress line.
+    squares: f64,
 }
 
 /// How a supervised run ended, as far as the machine is concerned.
@@ -378,6 +385,16 @@ impl Run<'_> {
                 let corrections = [tick.corrections[0].as_ref(), tick.corrections[1].as_ref()];
                 recording.record(&record, &tick.state, corrections, tick.applied.held)?;
             }
+        }
+        let forces = &record.observation.forces;
+        self.squares += 0.5 * (forces.f1_n.powi(2) + forces.f2_n.powi(2));
+        if k.is_multiple_of(PROGRESS_EVERY_TICKS) {
+            let rms = (self.squares / (k + 1) as f64).sqrt();
+            self.bar.set_message(format!(
+                "t {:.1} s, {}, RMS force so far {rms:.2} N",
+                record.observation.time_s,
+                record.mode.name()
+            ));
         }
         self.bar.set_position(k + 1);
         Ok(())

@@ -37,12 +37,17 @@ impl DistributedRunner {
             namespace: namespace.to_string(),
             ..ZenohArgs::default()
         };
-        let (system, (session, supervisor)) =
-            LocalSystem::start(&zenoh, &ConfigArgs::default(), RtArgs::default(), |zenoh| {
+        let (system, (session, supervisor)) = LocalSystem::start(
+            &zenoh,
+            &ConfigArgs::default(),
+            RtArgs::default(),
+            None,
+            |zenoh| {
                 let session = zenoh.open(None)?;
                 let supervisor = Supervisor::new(&session, zenoh)?;
                 Ok((session, supervisor))
-            })?;
+            },
+        )?;
         Ok(Self {
             supervisor,
             _session: session,

@@ -32,6 +32,10 @@ pub struct LaunchArgs {
     /// Real-time scheduling of the plant's and agents' tick threads (passed on to them).
     #[command(flatten, next_help_heading = "Real time")]
     pub rt: crate::process::rt::RtArgs,
+    /// Show every process's log on the terminal (as RUST_LOG=info does), not only
+    /// in its file in the run folder (`OUT/plant.log`, `OUT/agent-1.log`, ...).
+    #[arg(short, long)]
+    pub verbose: bool,
     /// Serve the run live to Foxglove (`hmc view` as one more process), on
     /// 127.0.0.1:8765 or `--foxglove=HOST:PORT`.
     #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, require_equals = true,
@@ -57,23 +61,50 @@ fn binary_dir() -> anyhow::Result<PathBuf> {
 struct Process {
     name: String,
     child: Child,
+    /// Its log file, if it has one.
+    log: Option<PathBuf>,
     status: Option<ExitStatus>,
 }
 
-fn spawn(dir: &Path, binary: &str, name: &str, args: &[String]) -> anyhow::Result<Process> {
+/// Where the launched processes log.
+pub struct Logs<'a> {
+    /// Each process logs to `DIR/NAME.log`.
+    dir: &'a Path,
+    /// Everything on the terminal too (`RUST_LOG=info` unless RUST_LOG is set),
+    /// not only warnings and errors.
+    detail: bool,
+}
+
+/// Starts `binary` of `dir` as the child `name`; with `logs`, its log goes to
+/// its file (see [`Logs`]).
+fn spawn(
+    dir: &Path,
+    binary: &str,
+    name: &str,
+    args: &[String],
+    logs: Option<&Logs>,
+) -> anyhow::Result<Process> {
     let path = dir.join(binary);
     let mut command = Command::new(&path);
     command.args(args);
+    let log = logs.map(|logs| logs.dir.join(format!("{}.log", name.replace(' ', "-"))));
+    if let (Some(logs), Some(file)) = (logs, &log) {
+        command.env(crate::cli::LOG_FILE_VAR, file);
+        if logs.detail && std::env::var_os("RUST_LOG").is_none() {
+            command.env("RUST_LOG", "info");
+        }
+    }
     let child = crate::process::children::spawn(command).with_context(|| {
         format!(
             "cannot start {} (is it built? `cargo build --release`)",
             path.display()
         )
     })?;
-    tracing::info!(process = name, pid = child.id(), "started");
+    tracing::debug!(process = name, pid = child.id(), "started");
     Ok(Process {
         name: name.to_string(),
         child,
+        log,
         status: None,
     })
 }
@@ -84,6 +115,7 @@ fn spawn_viewer(
     dir: &Path,
     supervisor: &crate::node::net::ZenohArgs,
     (host, port): &(String, u16),
+    logs: &Logs,
 ) -> anyhow::Result<Process> {
     let mut zenoh = supervisor.clone();
     zenoh.links.listen.clear();
@@ -91,7 +123,7 @@ fn spawn_viewer(
     zenoh.links.cfg.retain(|item| item != NO_AUTOCONNECT);
     let foxglove = format!("--foxglove={host}:{port}");
     let words = command_line(&["view", &foxglove, "--exit-with-plant"], &[&zenoh]);
-    spawn(dir, "hmc", "foxglove view", &words)
+    spawn(dir, "hmc", "foxglove view", &words, Some(logs))
 }
 
 /// Time the viewer is given to reach the supervisor before the agents start.
@@ -117,16 +149,24 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
     let duration = config.trial.duration_s;
     let limit = args.timeout.unwrap_or(duration + LAUNCH_MARGIN_S);
     let dir = binary_dir()?;
+    // Each process logs to its file in the run folder; the terminal shows their
+    // warnings, the supervisor's progress line and the summary (all of it with
+    // -v or RUST_LOG).
+    let logs = &Logs {
+        dir: &args.trial.out,
+        detail: args.verbose,
+    };
     // The supervisor is a process of its own, started before the agents (they
     // connect to it).
     let (system, (supervisor, viewer)) = LocalSystem::start(
         &args.zenoh,
         &args.config,
         args.rt,
+        Some(logs),
         |zenoh| {
             // The viewer first, so that it hears the supervisor's start command.
             let viewer = match &args.foxglove {
-                Some(address) => Some(spawn_viewer(&dir, zenoh, address)?),
+                Some(address) => Some(spawn_viewer(&dir, zenoh, address, logs)?),
                 None => None,
             };
             let mut zenoh = zenoh.clone();
@@ -146,6 +186,7 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
                 "hmc",
                 "supervisor",
                 &command_line(&["supervise"], &parts),
+                Some(logs),
             )?;
             if viewer.is_some() {
                 // The run's start command reaches the viewer only once the plant's
@@ -179,7 +220,9 @@ fn watch(processes: &mut [Process], supervisor: usize, limit: Duration) -> anyho
         for p in processes.iter_mut().filter(|p| p.status.is_none()) {
             if let Some(status) = p.child.try_wait()? {
                 if status.success() {
-                    tracing::info!(process = %p.name, "exited");
+                    tracing::debug!(process = %p.name, "exited");
+                } else if let Some(log) = &p.log {
+                    tracing::error!(process = %p.name, %status, "failed (its log: {})", log.display());
                 } else {
                     tracing::error!(process = %p.name, %status, "failed");
                 }
@@ -274,6 +317,7 @@ impl LocalSystem {
         zenoh: &ZenohArgs,
         config: &ConfigArgs,
         rt: RtArgs,
+        logs: Option<&Logs>,
         open_supervisor: impl FnOnce(&ZenohArgs) -> anyhow::Result<T>,
     ) -> anyhow::Result<(Self, T)> {
         let dir = binary_dir()?;
@@ -301,7 +345,7 @@ impl LocalSystem {
         };
         let plant = command_line(&[], &[&flags(&[], &[&plant_endpoint]), config, &rt]);
         let mut system = Self {
-            processes: vec![spawn(&dir, "hmc-plant", "plant", &plant)?],
+            processes: vec![spawn(&dir, "hmc-plant", "plant", &plant, logs)?],
         };
         let supervisor = open_supervisor(&flags(&[&plant_endpoint], &[&supervisor_endpoint]))?;
         for id in ["1", "2"] {
@@ -313,9 +357,13 @@ impl LocalSystem {
             let endpoint = crate::node::net::loopback_endpoint()?;
             let agent = flags(&[&plant_endpoint, &supervisor_endpoint], &[&endpoint]);
             let words = command_line(&["--id", id], &[&agent, config, &rt]);
-            system
-                .processes
-                .push(spawn(&dir, "hmc-agent", &format!("agent {id}"), &words)?);
+            system.processes.push(spawn(
+                &dir,
+                "hmc-agent",
+                &format!("agent {id}"),
+                &words,
+                logs,
+            )?);
         }
         Ok((system, supervisor))
     }
