@@ -126,8 +126,11 @@ fn a_foxglove_client_sees_the_channels_and_the_running_trial() {
             .arg(format!("--foxglove=127.0.0.1:{port}"))
             .arg(format!("--namespace={ns}"))
             .arg(format!("--out={}", dir.join("run").display()))
-            .env("RUST_LOG", "warn"),
+            .env("RUST_LOG", "warn,hmc::tools::launch=info"),
     );
+    // Launch says where to point Foxglove.
+    let url = format!("open ws://127.0.0.1:{port} in Foxglove");
+    launch.wait_line(Duration::from_secs(30), |line| line.contains(&url));
     let mut socket = connect(port, Duration::from_secs(60));
 
     let info = next_op(&mut socket, "serverInfo");

@@ -166,7 +166,14 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
         |zenoh| {
             // The viewer first, so that it hears the supervisor's start command.
             let viewer = match &args.foxglove {
-                Some(address) => Some(spawn_viewer(&dir, zenoh, address, logs)?),
+                Some(address) => {
+                    let (host, port) = address;
+                    let url = format!("ws://{}:{port}", crate::tools::view::url_host(host));
+                    tracing::info!(
+                        "live view: open {url} in Foxglove (Open connection, Foxglove WebSocket)"
+                    );
+                    Some(spawn_viewer(&dir, zenoh, address, logs)?)
+                }
                 None => None,
             };
             let mut zenoh = zenoh.clone();

@@ -289,7 +289,7 @@ fn watch_plant(
 }
 
 /// The host as written in a URL: IPv6 in brackets, any-address as loopback.
-fn url_host(host: &str) -> String {
+pub(crate) fn url_host(host: &str) -> String {
     match host {
         "0.0.0.0" => "127.0.0.1".to_string(),
         "::" => "[::1]".to_string(),
