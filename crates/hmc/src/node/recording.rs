@@ -21,7 +21,6 @@ use std::fs::File;
 use std::io::{self, Seek, SeekFrom, Write};
 use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
-use std::time::SystemTime;
 
 /// Ticks between two flushes of the files (1 s at the paper's 100 Hz).
 pub const FLUSH_EVERY_TICKS: u64 = 100;
@@ -273,9 +272,7 @@ impl Recording {
         corrections: [Option<&Correction>; 2],
         held: [bool; 2],
     ) -> anyhow::Result<()> {
-        let log_time = SystemTime::now()
-            .duration_since(SystemTime::UNIX_EPOCH)
-            .map_or(0, |d| d.as_nanos() as u64);
+        let log_time = crate::process::unix_time().as_nanos() as u64;
         self.write(self.channels.state, log_time, state)?;
         for i in 0..2 {
             let force = ForceSample {

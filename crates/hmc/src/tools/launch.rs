@@ -87,12 +87,14 @@ fn spawn(
     let path = dir.join(binary);
     let mut command = Command::new(&path);
     command.args(args);
-    let log = logs.map(|logs| logs.dir.join(format!("{}.log", name.replace(' ', "-"))));
-    if let (Some(logs), Some(file)) = (logs, &log) {
-        command.env(crate::cli::LOG_FILE_VAR, file);
+    let mut log = None;
+    if let Some(logs) = logs {
+        let file = logs.dir.join(format!("{}.log", name.replace(' ', "-")));
+        command.env(crate::cli::LOG_FILE_VAR, &file);
         if logs.detail && std::env::var_os("RUST_LOG").is_none() {
             command.env("RUST_LOG", "info");
         }
+        log = Some(file);
     }
     let child = crate::process::children::spawn(command).with_context(|| {
         format!(

@@ -16,7 +16,7 @@ use hmc_supervisor::TrialOutcome;
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::mpsc::{self, RecvTimeoutError};
 use std::sync::{Arc, Mutex, MutexGuard};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 use zenoh::query::Query;
 use zenoh::sample::SampleKind;
 use zenoh::{Session, Wait};
@@ -238,12 +238,6 @@ fn decode_query<M: Message>(query: &Query, job: u64) -> Result<M, (&'static str,
     Ok(message)
 }
 
-fn unix_ms() -> u64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_millis() as u64)
-}
-
 impl Coordinator {
     /// The coordinator that `args` ask for (`None` without `--workers`); refuses
     /// Zenoh flags and files without `--workers`.
@@ -324,7 +318,7 @@ impl Coordinator {
                 config_toml,
                 trials,
                 remaining: trials,
-                started_unix_ms: unix_ms(),
+                started_unix_ms: crate::process::unix_time().as_millis() as u64,
             },
             batch_size: self.args.batch_size,
             lease_timeout: Duration::from_secs_f64(self.args.lease_timeout),
