@@ -204,6 +204,7 @@ impl JsonSchema for SessionId {
 /// The sessions that hold the roles of one run, as the supervisor names them
 /// in its start command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct Members {
     /// The plant's session.
     pub plant: SessionId,

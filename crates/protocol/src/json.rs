@@ -1,10 +1,11 @@
-//! Decoding any hmc payload to JSON, chosen by its Zenoh encoding string, for
-//! inspection tools (`hmc echo`, `hmc topics`). Pure: no Zenoh here, the caller
-//! passes the encoding as text (e.g. `application/x-postcard;hmc.ForceSample.v1`).
+//! Decoding any hmc payload (postcard or JSON) to JSON, chosen by its Zenoh
+//! encoding string, for inspection tools (`hmc echo`, `hmc topics`); and the
+//! JSON schema of every message. Pure: no Zenoh here, the caller passes the
+//! encoding as text (e.g. `application/x-postcard;hmc.ForceSample.v2`).
 
 use crate::{
-    Command, Correction, DecodeError, ForceSample, Message, PlantState, Status, POSTCARD_ENCODING,
-    PROTOCOL_VERSION,
+    parse_encoding, BatchResult, Command, Correction, DecodeError, ForceSample, JobOffer, Message,
+    PlantState, ResultAck, Status, Task, TaskRequest, PROTOCOL_VERSION,
 };
 
 /// Why a payload could not be shown as JSON.
@@ -40,10 +41,10 @@ pub struct JsonMessage {
     pub value: serde_json::Value,
 }
 
-type Decoder = fn(&[u8]) -> Result<serde_json::Value, DecodeError>;
+type Decoder = fn(&str, &[u8]) -> Result<serde_json::Value, DecodeError>;
 
-fn to_json<M: Message>(bytes: &[u8]) -> Result<serde_json::Value, DecodeError> {
-    let message = M::decode(bytes)?;
+fn to_json<M: Message>(encoding: &str, bytes: &[u8]) -> Result<serde_json::Value, DecodeError> {
+    let message = M::decode_as(encoding, bytes)?;
     serde_json::to_value(&message).map_err(|e| DecodeError::Malformed {
         message: M::NAME,
         len: bytes.len(),
@@ -65,19 +66,11 @@ pub fn message_type_names() -> impl Iterator<Item = &'static str> {
     DECODERS.iter().map(|(name, _)| *name)
 }
 
-/// Splits `application/x-postcard;hmc.<Type>.v<N>` into type and version.
-fn parse(encoding: &str) -> Option<(&str, &str)> {
-    let schema = encoding
-        .strip_prefix(POSTCARD_ENCODING)?
-        .strip_prefix(';')?;
-    let rest = schema.strip_prefix("hmc.")?;
-    let (name, version) = rest.rsplit_once(".v")?;
-    Some((name, version))
-}
-
 fn lookup(encoding: &str) -> Result<(&'static str, Decoder), JsonDecodeError> {
     let unknown = || JsonDecodeError::UnknownEncoding(encoding.to_string());
-    let (name, version) = parse(encoding).ok_or_else(unknown)?;
+    let (name, version) = parse_encoding(encoding)
+        .and_then(|parsed| parsed.schema)
+        .ok_or_else(unknown)?;
     let &(name, decoder) = DECODERS
         .iter()
         .find(|(known, _)| *known == name)
@@ -104,6 +97,29 @@ pub fn decode_json(encoding: &str, payload: &[u8]) -> Result<JsonMessage, JsonDe
     let (type_name, decoder) = lookup(encoding)?;
     Ok(JsonMessage {
         type_name,
-        value: decoder(payload)?,
+        value: decoder(encoding, payload)?,
     })
+}
+
+/// A message type's JSON schema, as the recordings and the JSON wire use it.
+fn schema_of<M: Message>() -> (&'static str, serde_json::Value) {
+    let schema = serde_json::to_value(schemars::schema_for!(M)).expect("schemas serialize");
+    (M::NAME, schema)
+}
+
+/// The JSON schema of every message of the protocol (the system's and the
+/// Monte Carlo workers'), by type name.
+pub fn message_schemas() -> Vec<(&'static str, serde_json::Value)> {
+    vec![
+        schema_of::<ForceSample>(),
+        schema_of::<Correction>(),
+        schema_of::<PlantState>(),
+        schema_of::<Command>(),
+        schema_of::<Status>(),
+        schema_of::<JobOffer>(),
+        schema_of::<TaskRequest>(),
+        schema_of::<Task>(),
+        schema_of::<BatchResult>(),
+        schema_of::<ResultAck>(),
+    ]
 }

@@ -1,7 +1,8 @@
 //! What the hmc processes say to each other over Zenoh: every message type, the
 //! protocol version, the encoding names and every key expression, in one place.
 //!
-//! Messages are `serde` structs encoded with `postcard`. Each starts with a
+//! Messages are `serde` structs encoded with `postcard` or, for any other
+//! language, as JSON ([`Wire`]; every receiver reads both). Each starts with a
 //! [`Header`] (protocol version, run id, tick), so that a receiver can refuse a
 //! sample of another version or another run before it touches the payload.
 //! Keys live under a namespace (default `hmc`), so that several systems can
@@ -35,12 +36,16 @@ mod json;
 mod keys;
 pub mod machine;
 mod messages;
+mod wire;
 mod work;
 
 pub use ids::{AgentId, Members, Role, SessionId};
-pub use json::{decode_json, message_type_names, message_type_of, JsonDecodeError, JsonMessage};
+pub use json::{
+    decode_json, message_schemas, message_type_names, message_type_of, JsonDecodeError, JsonMessage,
+};
 pub use keys::{AliveKey, Claim, Keys, DEFAULT_NAMESPACE};
 pub use messages::*;
+pub use wire::{parse_encoding, Encoding, Wire, JSON_ENCODING, POSTCARD_ENCODING};
 pub use work::*;
 
 use serde::de::DeserializeOwned;
@@ -65,6 +70,14 @@ pub enum DecodeError {
         /// The decoder's reason.
         reason: String,
     },
+    /// The sample's encoding names another format or another message.
+    #[error("{message} expected, but the sample's encoding is {encoding:?}")]
+    Encoding {
+        /// Expected message type.
+        message: &'static str,
+        /// The encoding string of the sample.
+        encoding: String,
+    },
     /// Another protocol version.
     #[error("{message} of protocol version {found}, this build speaks version {expected}")]
     Version {
@@ -78,17 +91,22 @@ pub enum DecodeError {
 }
 
 /// A message type of the protocol.
-pub trait Message: Serialize + DeserializeOwned {
+pub trait Message: Serialize + DeserializeOwned + schemars::JsonSchema {
     /// Type name, used in the Zenoh encoding and in errors.
     const NAME: &'static str;
 
     /// The message's header.
     fn header(&self) -> &Header;
 
-    /// Zenoh encoding string naming this message type and version, e.g.
-    /// `application/x-postcard;hmc.ForceSample.v1`.
+    /// Zenoh encoding string naming this message type and version on `wire`,
+    /// e.g. `application/json;hmc.ForceSample.v2`.
+    fn encoding_on(wire: Wire) -> String {
+        format!("{};hmc.{}.v{PROTOCOL_VERSION}", wire.mime(), Self::NAME)
+    }
+
+    /// The postcard encoding string of this message type.
     fn encoding() -> String {
-        format!("{POSTCARD_ENCODING};hmc.{}.v{PROTOCOL_VERSION}", Self::NAME)
+        Self::encoding_on(Wire::Postcard)
     }
 
     /// The postcard bytes of this message.
@@ -96,22 +114,20 @@ pub trait Message: Serialize + DeserializeOwned {
         postcard::to_stdvec(self).expect("protocol messages always serialize")
     }
 
-    /// Decodes a payload, refusing other protocol versions and trailing bytes.
+    /// The bytes of this message on `wire`.
+    fn encode_on(&self, wire: Wire) -> Vec<u8> {
+        match wire {
+            Wire::Postcard => self.encode(),
+            Wire::Json => serde_json::to_vec(self).expect("protocol messages always serialize"),
+        }
+    }
+
+    /// Decodes postcard bytes, refusing other protocol versions and trailing bytes.
     fn decode(bytes: &[u8]) -> Result<Self, DecodeError> {
-        let malformed = |reason: String| DecodeError::Malformed {
-            message: Self::NAME,
-            len: bytes.len(),
-            reason,
-        };
+        let malformed = malformed::<Self>(bytes);
         let (version, _) =
             postcard::take_from_bytes::<u16>(bytes).map_err(|e| malformed(e.to_string()))?;
-        if version != PROTOCOL_VERSION {
-            return Err(DecodeError::Version {
-                message: Self::NAME,
-                found: version,
-                expected: PROTOCOL_VERSION,
-            });
-        }
+        check_version::<Self>(version)?;
         let (message, rest) =
             postcard::take_from_bytes::<Self>(bytes).map_err(|e| malformed(e.to_string()))?;
         if !rest.is_empty() {
@@ -119,10 +135,73 @@ pub trait Message: Serialize + DeserializeOwned {
         }
         Ok(message)
     }
+
+    /// Decodes JSON bytes, refusing other protocol versions, unknown fields and
+    /// anything after the message.
+    fn decode_json(bytes: &[u8]) -> Result<Self, DecodeError> {
+        #[derive(serde::Deserialize)]
+        struct Versioned {
+            header: VersionOnly,
+        }
+        #[derive(serde::Deserialize)]
+        struct VersionOnly {
+            protocol_version: u16,
+        }
+        let malformed = malformed::<Self>(bytes);
+        let versioned: Versioned =
+            serde_json::from_slice(bytes).map_err(|e| malformed(e.to_string()))?;
+        check_version::<Self>(versioned.header.protocol_version)?;
+        serde_json::from_slice(bytes).map_err(|e| malformed(e.to_string()))
+    }
+
+    /// Decodes a payload by the encoding string it came with: postcard or JSON,
+    /// refusing any other format and a schema that names another message or
+    /// another protocol version.
+    fn decode_as(encoding: &str, bytes: &[u8]) -> Result<Self, DecodeError> {
+        let refused = || DecodeError::Encoding {
+            message: Self::NAME,
+            encoding: encoding.to_string(),
+        };
+        let parsed = parse_encoding(encoding).ok_or_else(refused)?;
+        if let Some((name, version)) = parsed.schema {
+            if name != Self::NAME {
+                return Err(refused());
+            }
+            if version != PROTOCOL_VERSION.to_string() {
+                return Err(DecodeError::Version {
+                    message: Self::NAME,
+                    found: version.parse().map_err(|_| refused())?,
+                    expected: PROTOCOL_VERSION,
+                });
+            }
+        }
+        match parsed.wire {
+            Wire::Postcard => Self::decode(bytes),
+            Wire::Json => Self::decode_json(bytes),
+        }
+    }
 }
 
-/// Encoding prefix of every hmc publication.
-pub const POSTCARD_ENCODING: &str = "application/x-postcard";
+fn malformed<M: Message>(bytes: &[u8]) -> impl Fn(String) -> DecodeError {
+    let len = bytes.len();
+    move |reason| DecodeError::Malformed {
+        message: M::NAME,
+        len,
+        reason,
+    }
+}
+
+fn check_version<M: Message>(version: u16) -> Result<(), DecodeError> {
+    if version == PROTOCOL_VERSION {
+        Ok(())
+    } else {
+        Err(DecodeError::Version {
+            message: M::NAME,
+            found: version,
+            expected: PROTOCOL_VERSION,
+        })
+    }
+}
 
 #[cfg(test)]
 mod tests;

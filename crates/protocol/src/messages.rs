@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 
 /// First field of every message.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct Header {
     /// [`PROTOCOL_VERSION`] of the sender.
     pub protocol_version: u16,
@@ -35,6 +36,7 @@ impl Header {
 
 /// One force sensor reading, published by the plant for one agent.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct ForceSample {
     /// Run and tick.
     pub header: Header,
@@ -46,6 +48,7 @@ pub struct ForceSample {
 
 /// An agent's trajectory correction for one tick, with what it computed on the way.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct Correction {
     /// Run and tick (the tick of the force it answers).
     pub header: Header,
@@ -65,6 +68,7 @@ pub struct Correction {
 
 /// The plant's observation at a tick (for the supervisor's record).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct PlantState {
     /// Run and tick.
     pub header: Header,
@@ -88,6 +92,7 @@ pub struct PlantState {
 
 /// The corrections the plant applied over one tick.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct Applied {
     /// Correction applied to each actuator (mm).
     pub dx_mm: [f64; 2],
@@ -96,7 +101,8 @@ pub struct Applied {
 }
 
 /// How the plant keeps time.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub enum Clock {
     /// The plant owns simulated time: it waits for both corrections of a tick
     /// before integrating the next control period.
@@ -107,7 +113,8 @@ pub enum Clock {
 }
 
 /// Everything the processes need to run one trial.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct RunSpec {
     /// The project configuration, as TOML (seed and schedule included).
     pub config_toml: String,
@@ -124,7 +131,8 @@ pub struct RunSpec {
 }
 
 /// Where the agents of a run come from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub enum AgentStart {
     /// Fresh from the run's seed.
     Fresh,
@@ -134,7 +142,8 @@ pub enum AgentStart {
 }
 
 /// What the supervisor asks.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub enum CommandKind {
     /// Prepare the run described (build plant or agent, match publishers).
     Start(RunSpec),
@@ -148,7 +157,8 @@ pub enum CommandKind {
 }
 
 /// A command of the supervisor.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct Command {
     /// Run (tick 0).
     pub header: Header,
@@ -157,7 +167,8 @@ pub struct Command {
 }
 
 /// Real-time figures of the plant.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct RealtimeReport {
     /// Ticks whose deadline passed before the plant could start them.
     pub missed_ticks: u64,
@@ -178,7 +189,8 @@ pub struct RealtimeReport {
 }
 
 /// What the plant reports when a run ends.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct DoneReport {
     /// Ticks integrated.
     pub ticks: u64,
@@ -196,6 +208,7 @@ pub struct DoneReport {
 
 /// How many samples were refused for one cause.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct Refusals {
     /// The cause, e.g. `stale tick` or `not the holder of agent 1`.
     pub cause: String,
@@ -204,7 +217,8 @@ pub struct Refusals {
 }
 
 /// What a process reports about itself.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub enum StatusKind {
     /// Prepared for the run, publishers matched.
     Ready,
@@ -218,7 +232,8 @@ pub enum StatusKind {
 }
 
 /// A status report.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct Status {
     /// Run and tick (the tick at which it was sent), and the sender's session.
     pub header: Header,

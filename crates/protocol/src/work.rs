@@ -12,10 +12,12 @@
 //! `run_id` is the job id, its `tick` is 0.
 
 use crate::{Header, Keys, Message};
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
 /// A job as its coordinator offers it (the reply on `NS/work/<job>/offer`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct JobOffer {
     /// Job id (`run_id`).
     pub header: Header,
@@ -32,7 +34,8 @@ pub struct JobOffer {
 }
 
 /// A worker's request for work (the payload of a query on `NS/work/<job>/task`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct TaskRequest {
     /// Job id.
     pub header: Header,
@@ -48,7 +51,8 @@ pub struct TaskRequest {
 }
 
 /// What the coordinator gives.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub enum TaskKind {
     /// Run these seeds.
     Batch {
@@ -67,7 +71,8 @@ pub enum TaskKind {
 }
 
 /// The coordinator's reply to a [`TaskRequest`].
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct Task {
     /// Job id.
     pub header: Header,
@@ -77,7 +82,8 @@ pub struct Task {
 
 /// The figures of a trial over its metrics window, as the wire carries them
 /// (the supervisor library's metrics convert to and from this in `hmc`).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct WindowFigures {
     /// RMS of `F1` (N).
     pub rms_f1_n: f64,
@@ -106,7 +112,8 @@ pub struct WindowFigures {
 }
 
 /// The figures of a finished trial.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct TrialFigures {
     /// Figures over the metrics window.
     pub metrics: WindowFigures,
@@ -117,7 +124,8 @@ pub struct TrialFigures {
 }
 
 /// One seed's outcome, as a worker sends it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct SeedOutcome {
     /// Seed of the trial.
     pub seed: u64,
@@ -126,7 +134,8 @@ pub struct SeedOutcome {
 }
 
 /// The outcomes of a batch (the payload of a query on `NS/work/<job>/result`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct BatchResult {
     /// Job id.
     pub header: Header,
@@ -139,7 +148,8 @@ pub struct BatchResult {
 }
 
 /// The coordinator's acknowledgement of a [`BatchResult`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
 pub struct ResultAck {
     /// Job id.
     pub header: Header,
