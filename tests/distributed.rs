@@ -136,7 +136,7 @@ fn launch_logs_each_process_to_its_file_and_says_where_to_watch() {
 
 /// The supervisor hands its configuration and seed to the other processes:
 /// another seed, net size and object give the in-process numbers too, and
-/// different ones than the defaults.
+/// different ones than the defaults; so does the whole system on the JSON wire.
 #[test]
 fn lockstep_hands_out_config_and_seed() {
     let out_dir = scratch("dist", "config");
@@ -150,6 +150,8 @@ fn lockstep_hands_out_config_and_seed() {
     ];
     let distributed = launch(out, &args);
     assert_eq!(distributed, simulate(&args));
+    let on_json = launch(out, &[&args[..], &["--wire=json"]].concat());
+    assert_eq!(on_json, distributed);
     assert_ne!(distributed, simulate(&["--duration=30", "--learning=on"]));
 }
 

@@ -8,7 +8,7 @@
 
 mod validate;
 
-use hmc_agent::{AgentParams, Mode};
+use hmc_agent::{AgentId, AgentParams, Mode};
 use hmc_plant::{ObjectParams, PlantParams, Trajectory};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -52,6 +52,10 @@ pub struct TrialConfig {
     /// A sudden change of the object's parameters during the trial (none by default).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub object_change: Option<ObjectChange>,
+    /// Agents switched off for the whole trial, whatever the phase (`dx = 0`, no
+    /// learning), e.g. `[2]`: the baseline controller on that actuator.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub switched_off: Vec<AgentId>,
 }
 
 impl Default for TrialConfig {
@@ -62,6 +66,7 @@ impl Default for TrialConfig {
             seed: 0,
             phases: Self::typical_phases(),
             object_change: None,
+            switched_off: Vec::new(),
         }
     }
 }
@@ -154,6 +159,19 @@ impl TrialConfig {
             .rev()
             .find(|phase| (phase.start_s * control_rate_hz).round() as u64 <= tick)
             .map_or(Mode::Off, |phase| phase.mode)
+    }
+
+    /// Each agent's mode at control tick `tick`: the phase's, or off for an
+    /// agent in [`TrialConfig::switched_off`].
+    pub fn modes_at_tick(&self, tick: u64, control_rate_hz: f64) -> [Mode; 2] {
+        let phase = self.mode_at_tick(tick, control_rate_hz);
+        AgentId::BOTH.map(|id| {
+            if self.switched_off.contains(&id) {
+                Mode::Off
+            } else {
+                phase
+            }
+        })
     }
 
     /// Number of control ticks in the trial at `control_rate_hz`.

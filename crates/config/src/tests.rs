@@ -192,6 +192,35 @@ fn object_change_is_off_by_default_and_read_from_a_table() {
 }
 
 #[test]
+fn a_switched_off_agent_is_off_in_every_phase() {
+    let c = load(&["trial.switched_off=[2]"]).unwrap();
+    assert_eq!(c.trial.switched_off, [AgentId::Two]);
+    assert_eq!(c.trial.modes_at_tick(0, 100.0), [Mode::Off, Mode::Off]);
+    assert_eq!(
+        c.trial.modes_at_tick(1000, 100.0),
+        [Mode::Learning, Mode::Off]
+    );
+    assert_eq!(
+        c.trial.modes_at_tick(11_000, 100.0),
+        [Mode::Frozen, Mode::Off]
+    );
+    assert_eq!(Config::from_toml(&c.to_toml()).unwrap(), c);
+    assert!(
+        c.to_toml().contains("switched_off = [2]"),
+        "{}",
+        c.to_toml()
+    );
+    // None by default, and not written then (earlier files read the same).
+    assert!(!Config::paper().to_toml().contains("switched_off"));
+    assert_eq!(
+        Config::paper().trial.modes_at_tick(1000, 100.0),
+        [Mode::Learning; 2]
+    );
+    let error = load(&["trial.switched_off=[3]"]).unwrap_err().to_string();
+    assert!(error.contains("trial.switched_off"), "{error}");
+}
+
+#[test]
 fn impossible_object_changes_name_the_key() {
     for (overrides, key) in [
         (

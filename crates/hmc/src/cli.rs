@@ -325,6 +325,7 @@ mod tests {
                 ],
             },
             namespace: "lab/rig 2".into(),
+            wire: hmc_protocol::Wire::Json,
         };
         let config = ConfigArgs {
             config: vec!["my dir/setup.toml".into(), "zenoh.json5".into()],

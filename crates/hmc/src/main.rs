@@ -42,6 +42,8 @@ enum Command {
     Bench(commands::bench::BenchArgs),
     /// Measure the distributed system: lockstep cost per tick beside the raw Zenoh pattern.
     BenchNet(hmc::tools::bench_net::BenchNetArgs),
+    /// Write the JSON schema of every message (the JSON wire's and the recordings').
+    Schemas(commands::schemas::SchemasArgs),
 }
 
 fn main() -> std::process::ExitCode {
@@ -60,6 +62,7 @@ fn main() -> std::process::ExitCode {
         Command::BenchNet(args) => hmc::tools::bench_net::run(&args),
         Command::Launch(args) => hmc::tools::launch::run(&args),
         Command::Supervise(args) => hmc::node::supervisor::run(&args),
+        Command::Schemas(args) => commands::schemas::run(&args),
     };
     hmc::cli::exit_with(result)
 }

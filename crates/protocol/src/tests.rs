@@ -478,3 +478,30 @@ fn golden_bytes_pin_every_message_of_this_version() {
         );
     }
 }
+
+/// The schemas in the repository's `schemas/` are this build's: a client in
+/// another language reads the shapes this build sends and accepts.
+#[test]
+fn the_repositorys_schemas_are_this_builds() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../schemas");
+    let mut expected = std::collections::BTreeSet::new();
+    for (name, schema) in message_schemas() {
+        let file = format!("hmc.{name}.v{PROTOCOL_VERSION}.json");
+        let text = std::fs::read_to_string(dir.join(&file))
+            .unwrap_or_else(|e| panic!("schemas/{file}: {e}; write it with `hmc schemas`"));
+        let pretty = serde_json::to_string_pretty(&schema).unwrap() + "\n";
+        assert!(
+            text == pretty,
+            "schemas/{file} differs from this build's; write it anew with `hmc schemas`"
+        );
+        expected.insert(file);
+    }
+    let found: std::collections::BTreeSet<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|entry| entry.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(
+        found, expected,
+        "schemas/ holds exactly one file per message"
+    );
+}

@@ -129,8 +129,8 @@ fn run_lanes<const N: usize>(
         let [f1, f2] = plant.lane_forces();
         let desired_m = plant.desired_position_m();
         let object_m = plant.lane_state()[idx::OBJECT_POSITION];
-        let mode = config.trial.mode_at_tick(plant.tick(), rate);
-        let outputs = [agents[0].step(f1, mode), agents[1].step(f2, mode)];
+        let modes = config.trial.modes_at_tick(plant.tick(), rate);
+        let outputs = [agents[0].step(f1, modes[0]), agents[1].step(f2, modes[1])];
         for (lane, recorder) in recorders.iter_mut().enumerate() {
             if stopped[lane].is_none() {
                 let clipped = outputs.iter().map(|o| u64::from(o.clipped.lane(lane)));

@@ -123,10 +123,13 @@ pub fn run_trial_with_agents(
         let mode = config
             .trial
             .mode_at_tick(observation.tick, config.plant.control_rate_hz);
+        let modes = config
+            .trial
+            .modes_at_tick(observation.tick, config.plant.control_rate_hz);
         let forces = [observation.forces.f1_n, observation.forces.f2_n];
         let outputs = [
-            agents[0].step(forces[0], mode),
-            agents[1].step(forces[1], mode),
+            agents[0].step(forces[0], modes[0]),
+            agents[1].step(forces[1], modes[1]),
         ];
         let record = TickRecord {
             observation,
@@ -193,6 +196,23 @@ mod tests {
         let changed = forces(&config);
         assert_eq!(changed[..1501], unchanged[..1501]);
         assert_ne!(changed[1501], unchanged[1501]);
+    }
+
+    #[test]
+    fn a_switched_off_agent_never_moves_its_actuator() {
+        let mut config = Config::paper();
+        config.trial.duration_s = 20.0;
+        config.trial.metrics_window_s = 5.0;
+        config.trial.switched_off = vec![AgentId::Two];
+        let mut moved = [0usize; 2];
+        run_trial(&config, |r| {
+            for (count, agent) in moved.iter_mut().zip(&r.agents) {
+                *count += usize::from(agent.dx_mm != 0.0);
+            }
+        })
+        .unwrap();
+        assert_eq!(moved[1], 0);
+        assert!(moved[0] > 900, "agent 1 learns from 10 s on: {moved:?}");
     }
 
     #[test]

@@ -6,4 +6,5 @@ pub mod merge;
 pub mod paper_trials;
 pub mod report;
 pub mod robustness;
+pub mod schemas;
 pub mod simulate;

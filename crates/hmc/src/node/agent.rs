@@ -22,7 +22,6 @@ use std::path::{Path, PathBuf};
 use std::sync::mpsc::{self, RecvTimeoutError};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
-use zenoh::pubsub::Publisher;
 use zenoh::Session;
 
 /// Arguments of `hmc-agent`.
@@ -76,8 +75,8 @@ struct Shared {
 struct AgentIo {
     id: AgentId,
     session: SessionId,
-    correction: Publisher<'static>,
-    status: Publisher<'static>,
+    correction: net::Out<Correction>,
+    status: net::Out<Status>,
     shared: Mutex<Shared>,
 }
 
@@ -126,8 +125,8 @@ pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
     let io = Arc::new(AgentIo {
         id,
         session: me,
-        correction: net::declare_publisher::<Correction>(&session, keys.correction(id))?,
-        status: net::declare_publisher::<Status>(&session, keys.status(Role::Agent(id)))?,
+        correction: net::declare_publisher(&session, keys.correction(id), args.zenoh.wire)?,
+        status: net::declare_publisher(&session, keys.status(Role::Agent(id)), args.zenoh.wire)?,
         shared: Mutex::new(Shared {
             machine: AgentMachine::new(id, me),
             learner: None,
@@ -391,7 +390,7 @@ fn answer(
     let mode = learner
         .config
         .trial
-        .mode_at_tick(answer.tick, learner.config.plant.control_rate_hz);
+        .modes_at_tick(answer.tick, learner.config.plant.control_rate_hz)[io.id.index()];
     let output = learner.agent.step(answer.force_n, mode);
     let header = Header::new(io.session, answer.run_id, answer.tick);
     Some(wire::correction(header, &output))

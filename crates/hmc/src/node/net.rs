@@ -3,7 +3,8 @@
 
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
-use hmc_protocol::{AliveKey, Claim, DecodeError, Keys, Message, DEFAULT_NAMESPACE};
+use hmc_protocol::{AliveKey, Claim, DecodeError, Keys, Message, Wire, DEFAULT_NAMESPACE};
+use std::marker::PhantomData;
 use std::path::Path;
 use std::time::{Duration, Instant};
 use zenoh::pubsub::Publisher;
@@ -52,6 +53,10 @@ pub struct ZenohArgs {
     /// Key-expression namespace of this system.
     #[arg(long, default_value = DEFAULT_NAMESPACE)]
     pub namespace: String,
+    /// Encoding of what this process publishes: postcard or json (every
+    /// process reads both, by the encoding each sample names).
+    #[arg(long, default_value_t = Wire::Postcard, value_name = "postcard|json")]
+    pub wire: Wire,
 }
 
 impl Default for ZenohArgs {
@@ -60,6 +65,7 @@ impl Default for ZenohArgs {
             mode: None,
             links: LinkArgs::default(),
             namespace: DEFAULT_NAMESPACE.to_string(),
+            wire: Wire::Postcard,
         }
     }
 }
@@ -127,6 +133,7 @@ impl crate::cli::ToArgs for ZenohArgs {
         }
         words.extend(self.links.to_args());
         words.push(format!("--namespace={}", self.namespace));
+        words.push(format!("--wire={}", self.wire));
         words
     }
 }
@@ -177,39 +184,53 @@ impl LinkArgs {
     }
 }
 
+/// A publisher of message type `M` on one key, in one [`Wire`].
+pub struct Out<M> {
+    publisher: Publisher<'static>,
+    wire: Wire,
+    message: PhantomData<fn(&M)>,
+}
+
 /// A publisher of message type `M` on `key`: reliable delivery (blocking on
 /// congestion, so that no sample is dropped), express (no batching), real-time
-/// priority, and an encoding that names the message type.
+/// priority, and an encoding that names the wire and the message type.
 pub fn declare_publisher<M: Message>(
     session: &Session,
     key: String,
-) -> anyhow::Result<Publisher<'static>> {
-    session
+    wire: Wire,
+) -> anyhow::Result<Out<M>> {
+    let publisher = session
         .declare_publisher(key.clone())
-        .encoding(M::encoding())
+        .encoding(M::encoding_on(wire))
         .congestion_control(CongestionControl::Block)
         .priority(Priority::RealTime)
         .express(true)
         .wait()
-        .map_err(|e| anyhow::anyhow!("cannot declare publisher on {key}: {e}"))
+        .map_err(|e| anyhow::anyhow!("cannot declare publisher on {key}: {e}"))?;
+    Ok(Out {
+        publisher,
+        wire,
+        message: PhantomData,
+    })
 }
 
 /// Publishes `message`.
-pub fn put<M: Message>(publisher: &Publisher<'_>, message: &M) -> anyhow::Result<()> {
-    publisher
-        .put(message.encode())
+pub fn put<M: Message>(out: &Out<M>, message: &M) -> anyhow::Result<()> {
+    out.publisher
+        .put(message.encode_on(out.wire))
         .wait()
-        .map_err(|e| anyhow::anyhow!("cannot publish on {}: {e}", publisher.key_expr()))
+        .map_err(|e| anyhow::anyhow!("cannot publish on {}: {e}", out.publisher.key_expr()))
 }
 
-/// Decodes a sample's payload as `M`.
+/// Decodes a sample's payload as `M`, by the wire its encoding names.
 pub fn decode<M: Message>(sample: &Sample) -> Result<M, DecodeError> {
-    M::decode(&sample.payload().to_bytes())
+    M::decode_as(&sample.encoding().to_string(), &sample.payload().to_bytes())
 }
 
 /// Waits until `publisher` has at least one matching subscriber, so that the
 /// first publications are not lost before routes exist.
-pub fn wait_matching(publisher: &Publisher<'_>, timeout: Duration) -> anyhow::Result<()> {
+pub fn wait_matching<M>(out: &Out<M>, timeout: Duration) -> anyhow::Result<()> {
+    let publisher = &out.publisher;
     let deadline = Instant::now() + timeout;
     loop {
         let matching = publisher

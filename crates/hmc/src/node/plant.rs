@@ -18,11 +18,10 @@ use hmc_protocol::machine::{
 };
 use hmc_protocol::{
     AgentId, Applied, Clock, Command, CommandKind, Correction, DoneReport, ForceSample, Header,
-    Keys, PlantState, RealtimeReport, Role, RunSpec, SessionId, Status, StatusKind,
+    Keys, PlantState, RealtimeReport, Role, RunSpec, SessionId, Status, StatusKind, Wire,
 };
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
 use std::time::{Duration, Instant};
-use zenoh::pubsub::Publisher;
 use zenoh::Session;
 
 /// Arguments of `hmc-plant`.
@@ -40,9 +39,9 @@ pub struct PlantArgs {
 /// The plant's Zenoh endpoints.
 struct PlantIo {
     session: SessionId,
-    forces: [Publisher<'static>; 2],
-    state: Publisher<'static>,
-    status: Publisher<'static>,
+    forces: [net::Out<ForceSample>; 2],
+    state: net::Out<PlantState>,
+    status: net::Out<Status>,
     inputs: Receiver<PlantInput>,
 }
 
@@ -53,7 +52,7 @@ pub fn run(args: &PlantArgs) -> anyhow::Result<()> {
     let own_config = args.config.project_config_if_given()?;
     let session = args.zenoh.open(args.config.zenoh_file()?)?;
     let keys = args.zenoh.keys();
-    let io = declare(&session, &keys)?;
+    let io = declare(&session, &keys, args.zenoh.wire)?;
     let _alive = net::declare_alive(&session, keys.alive(Role::Plant, io.session))?;
     tracing::info!(
         namespace = keys.namespace(),
@@ -90,7 +89,7 @@ pub fn run(args: &PlantArgs) -> anyhow::Result<()> {
     }
 }
 
-fn declare(session: &Session, keys: &Keys) -> anyhow::Result<PlantIo> {
+fn declare(session: &Session, keys: &Keys, wire: Wire) -> anyhow::Result<PlantIo> {
     let (tx, inputs) = mpsc::channel();
     net::forward(session, keys.command(), &tx, PlantInput::Command)?;
     for id in AgentId::BOTH {
@@ -122,11 +121,11 @@ fn declare(session: &Session, keys: &Keys) -> anyhow::Result<PlantIo> {
     Ok(PlantIo {
         session: wire::session_id(session),
         forces: [
-            net::declare_publisher::<ForceSample>(session, keys.force(AgentId::One))?,
-            net::declare_publisher::<ForceSample>(session, keys.force(AgentId::Two))?,
+            net::declare_publisher(session, keys.force(AgentId::One), wire)?,
+            net::declare_publisher(session, keys.force(AgentId::Two), wire)?,
         ],
-        state: net::declare_publisher::<PlantState>(session, keys.plant_state())?,
-        status: net::declare_publisher::<Status>(session, keys.status(Role::Plant))?,
+        state: net::declare_publisher(session, keys.plant_state(), wire)?,
+        status: net::declare_publisher(session, keys.status(Role::Plant), wire)?,
         inputs,
     })
 }

@@ -18,7 +18,7 @@ use hmc_protocol::machine::{
 };
 use hmc_protocol::{
     AgentId, AgentStart, Clock, Command, CommandKind, Correction, Header, Keys, Members, Role,
-    RunSpec, SessionId,
+    RunSpec, SessionId, Wire,
 };
 use hmc_supervisor::{TickRecord, TrialRecorder, TrialSummary};
 use std::collections::BTreeMap;
@@ -26,7 +26,6 @@ use std::path::PathBuf;
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
-use zenoh::pubsub::Publisher;
 use zenoh::Session;
 
 /// How the plant keeps time (command-line form of [`Clock`]).
@@ -125,10 +124,10 @@ pub fn run(args: &SuperviseArgs) -> anyhow::Result<()> {
 struct SupervisorIo {
     session: SessionId,
     events: Receiver<SupervisorInput>,
-    command: Publisher<'static>,
+    command: net::Out<Command>,
 }
 
-fn declare(session: &Session, keys: &Keys) -> anyhow::Result<SupervisorIo> {
+fn declare(session: &Session, keys: &Keys, wire: Wire) -> anyhow::Result<SupervisorIo> {
     let (tx, events) = mpsc::channel();
     let claims = tx.clone();
     net::watch_claims(session, keys, keys.all_alive(), true, move |claim| {
@@ -155,7 +154,7 @@ fn declare(session: &Session, keys: &Keys) -> anyhow::Result<SupervisorIo> {
     Ok(SupervisorIo {
         session: wire::session_id(session),
         events,
-        command: net::declare_publisher::<Command>(session, keys.command())?,
+        command: net::declare_publisher(session, keys.command(), wire)?,
     })
 }
 
@@ -186,7 +185,7 @@ impl Supervisor {
     /// Declares everything on `session`.
     pub fn new(session: &Session, zenoh: &ZenohArgs) -> anyhow::Result<Self> {
         let keys = zenoh.keys();
-        let io = declare(session, &keys)?;
+        let io = declare(session, &keys, zenoh.wire)?;
         let token = net::declare_alive(session, keys.alive(Role::Supervisor, io.session))?;
         Ok(Self {
             io,

@@ -27,7 +27,7 @@ use crate::node::supervisor::TrialArgs;
 use crate::run_args::{Learning, ScheduleArgs};
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
-use hmc_protocol::{AgentId, ForceSample, Header};
+use hmc_protocol::{AgentId, ForceSample, Header, Wire};
 use hmc_supervisor::experiments::quantile;
 use std::io::{Read, Write};
 use std::path::Path;
@@ -74,6 +74,9 @@ pub struct BenchNetArgs {
     /// Rounds over all option sets; the summary shows each measurement's best round.
     #[arg(long, default_value_t = 2)]
     pub repeat: u32,
+    /// Encoding of every message of the measurement: postcard or json.
+    #[arg(long, default_value_t = Wire::Postcard, value_name = "postcard|json")]
+    pub wire: Wire,
     /// Measure only the raw pattern (skip `hmc launch`).
     #[arg(long)]
     pub raw_only: bool,
@@ -149,7 +152,7 @@ pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
             .namespace
             .as_deref()
             .context("--replier needs --namespace")?;
-        return replier(id, endpoint, namespace, &args.cfg);
+        return replier(id, endpoint, namespace, &args.cfg, args.wire);
     }
     if args.ticks == 0 {
         bail!("--ticks must be at least 1");
@@ -179,6 +182,7 @@ pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
         std::thread::available_parallelism().map_or(0, |n| n.get()),
         load_average()
     )?;
+    crate::outln!("wire: {}", args.wire)?;
     if !args.cfg.is_empty() {
         crate::outln!("extra Zenoh keys everywhere: {}", args.cfg.join(" "))?;
     }
@@ -239,7 +243,7 @@ fn measure(row: &mut Row, round: u32, args: &BenchNetArgs, setup: &Setup) -> any
         variant.name(),
         variant.keys().join(" ")
     )?;
-    let raw = raw_pattern(setup.exe, args.ticks, args.warmup, &cfg)
+    let raw = raw_pattern(setup.exe, args, &cfg)
         .with_context(|| format!("raw pattern, options {}", variant.name()))?;
     crate::outln!(
         "  raw:      {} ticks in {:.3} s: mean {:.0} us, p50 {:.0} us, p99 {:.0} us, max {:.0} us per tick",
@@ -247,7 +251,7 @@ fn measure(row: &mut Row, round: u32, args: &BenchNetArgs, setup: &Setup) -> any
     )?;
     std::io::stdout().flush().ok();
     if !args.raw_only {
-        let figures = lockstep(setup.exe, args.ticks, setup.rate_hz, setup.out, &cfg)
+        let figures = lockstep(setup.exe, args, setup.rate_hz, setup.out, &cfg)
             .with_context(|| format!("lockstep (hmc launch), options {}", variant.name()))?;
         crate::outln!(
             "  lockstep: {} ticks in {:.3} s: {:.0} us per tick ({:.1} s for the whole launch); {:.2}x this round's raw",
@@ -367,6 +371,7 @@ fn zenoh_args(
     listen: Option<&str>,
     connect: Option<&str>,
     cfg: &[String],
+    wire: Wire,
 ) -> ZenohArgs {
     let mut all = Vec::new();
     if listen.is_none() {
@@ -383,6 +388,7 @@ fn zenoh_args(
             cfg: all,
         },
         namespace: namespace.to_string(),
+        wire,
     }
 }
 
@@ -438,17 +444,18 @@ enum Event {
 }
 
 /// Measures the raw pattern: two replier processes, one message to each per tick.
-fn raw_pattern(exe: &Path, ticks: u64, warmup: u64, cfg: &[String]) -> anyhow::Result<RawFigures> {
+fn raw_pattern(exe: &Path, args: &BenchNetArgs, cfg: &[String]) -> anyhow::Result<RawFigures> {
+    let (ticks, warmup, wire) = (args.ticks, args.warmup, args.wire);
     let namespace = format!("hmc-bench-net/{}", std::process::id());
     let endpoint = net::loopback_endpoint()?;
-    let session = zenoh_args(&namespace, Some(&endpoint), None, cfg).open(None)?;
+    let session = zenoh_args(&namespace, Some(&endpoint), None, cfg, wire).open(None)?;
     let events = subscribe_raw(&session, &namespace)?;
     let requests = [
-        net::declare_publisher::<ForceSample>(&session, request_key(&namespace, AgentId::One))?,
-        net::declare_publisher::<ForceSample>(&session, request_key(&namespace, AgentId::Two))?,
+        net::declare_publisher(&session, request_key(&namespace, AgentId::One), wire)?,
+        net::declare_publisher(&session, request_key(&namespace, AgentId::Two), wire)?,
     ];
     let alive = net::declare_alive(&session, publisher_alive_key(&namespace))?;
-    let mut children = start_repliers(exe, &endpoint, &namespace, cfg)?;
+    let mut children = start_repliers(exe, &endpoint, &namespace, cfg, wire)?;
     wait_for_repliers(&events, &mut children)?;
     for publisher in &requests {
         net::wait_matching(publisher, STARTUP_TIMEOUT)?;
@@ -524,6 +531,7 @@ fn start_repliers(
     endpoint: &str,
     namespace: &str,
     cfg: &[String],
+    wire: Wire,
 ) -> anyhow::Result<Children> {
     let mut children = Children(Vec::new());
     for id in ["1", "2"] {
@@ -537,6 +545,7 @@ fn start_repliers(
             "--namespace",
             namespace,
         ]);
+        command.arg(format!("--wire={wire}"));
         for item in cfg {
             command.arg(format!("--cfg={item}"));
         }
@@ -579,7 +588,7 @@ fn wait_for_repliers(
 
 /// One tick of the raw pattern: both requests out, both answers back.
 fn raw_tick(
-    requests: &[zenoh::pubsub::Publisher<'_>; 2],
+    requests: &[net::Out<ForceSample>; 2],
     events: &mpsc::Receiver<Event>,
     run_id: u64,
     tick: u64,
@@ -640,11 +649,18 @@ impl RawFigures {
 
 /// One replier of the raw pattern: answers each request inside the subscriber
 /// callback, on its own reply key, until the benchmark goes away.
-fn replier(id: AgentId, endpoint: &str, namespace: &str, cfg: &[String]) -> anyhow::Result<()> {
-    let session = zenoh_args(namespace, None, Some(endpoint), cfg).open(None)?;
+fn replier(
+    id: AgentId,
+    endpoint: &str,
+    namespace: &str,
+    cfg: &[String],
+    wire: Wire,
+) -> anyhow::Result<()> {
+    let session = zenoh_args(namespace, None, Some(endpoint), cfg, wire).open(None)?;
     let reply = Arc::new(net::declare_publisher::<ForceSample>(
         &session,
         reply_key(namespace, id),
+        wire,
     )?);
     let answered = Arc::new(AtomicU64::new(0));
     let (publisher, count) = (reply.clone(), answered.clone());
@@ -707,11 +723,12 @@ fn replier(id: AgentId, endpoint: &str, namespace: &str, cfg: &[String]) -> anyh
 /// reads the plant's tick-loop wall time from its log.
 fn lockstep(
     exe: &Path,
-    ticks: u64,
+    args: &BenchNetArgs,
     rate_hz: f64,
     out: &Path,
     cfg: &[String],
 ) -> anyhow::Result<LockstepFigures> {
+    let ticks = args.ticks;
     // The launch's own limit, generous: 5 ms per tick plus a minute of start-up.
     let limit_s = 60.0 + ticks as f64 * 0.005;
     let trial = TrialArgs {
@@ -729,6 +746,7 @@ fn lockstep(
             cfg: cfg.to_vec(),
             ..Default::default()
         },
+        wire: args.wire,
         ..ZenohArgs::default()
     };
     let timeout = format!("--timeout={limit_s}");

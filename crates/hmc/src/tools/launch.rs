@@ -351,6 +351,7 @@ impl LocalSystem {
                     .collect(),
             },
             namespace: zenoh.namespace.clone(),
+            wire: zenoh.wire,
         };
         let plant = command_line(&[], &[&flags(&[], &[&plant_endpoint]), config, &rt]);
         let mut system = Self {

@@ -10,7 +10,7 @@ use hmc_config::Config;
 use hmc_protocol::machine::Ledger;
 use hmc_protocol::{
     job_key, BatchResult, Header, JobOffer, Keys, Message, ResultAck, SessionId, Task, TaskKind,
-    TaskRequest,
+    TaskRequest, Wire,
 };
 use hmc_supervisor::TrialOutcome;
 use std::collections::{BTreeMap, BTreeSet};
@@ -72,6 +72,8 @@ struct Job {
     batch_size: Option<u32>,
     lease_timeout: Duration,
     keys: Keys,
+    /// The encoding of the coordinator's replies.
+    wire: Wire,
     state: Mutex<JobState>,
     wake: mpsc::Sender<()>,
     rejects: Arc<Rejects>,
@@ -100,8 +102,8 @@ impl Job {
 
     fn reply<M: Message>(&self, query: &Query, key: &str, message: &M) {
         if let Err(error) = query
-            .reply(key.to_string(), message.encode())
-            .encoding(M::encoding())
+            .reply(key.to_string(), message.encode_on(self.wire))
+            .encoding(M::encoding_on(self.wire))
             .wait()
         {
             self.rejects
@@ -222,8 +224,9 @@ fn decode_query<M: Message>(query: &Query, job: u64) -> Result<M, (&'static str,
             format!("{} without payload", M::NAME),
         ));
     };
-    let message =
-        M::decode(&payload.to_bytes()).map_err(|e| ("malformed request", e.to_string()))?;
+    let encoding = query.encoding().map(|e| e.to_string()).unwrap_or_default();
+    let message = M::decode_as(&encoding, &payload.to_bytes())
+        .map_err(|e| ("malformed request", e.to_string()))?;
     if message.header().run_id != job {
         return Err((
             "other job",
@@ -323,6 +326,7 @@ impl Coordinator {
             batch_size: self.args.batch_size,
             lease_timeout: Duration::from_secs_f64(self.args.lease_timeout),
             keys: self.keys.clone(),
+            wire: self.args.zenoh.wire,
             state: Mutex::new(JobState {
                 ledger: Ledger::new(trials),
                 alive: BTreeSet::new(),

@@ -9,7 +9,7 @@ use clap::Args;
 use hmc_config::Config;
 use hmc_protocol::{
     job_key, BatchResult, Header, JobOffer, Keys, Message, ResultAck, SeedOutcome, Task, TaskKind,
-    TaskRequest,
+    TaskRequest, Wire,
 };
 use hmc_supervisor::experiments::trial_outcome;
 use rayon::prelude::*;
@@ -59,6 +59,7 @@ struct WorkerIo<'a> {
     keys: Keys,
     zid: String,
     threads: u32,
+    wire: Wire,
     rejects: Arc<Rejects>,
 }
 
@@ -85,7 +86,9 @@ fn ask_all<Q: Message, R: Message>(
         .consolidation(ConsolidationMode::None)
         .timeout(QUERY_TIMEOUT);
     if let Some(request) = request {
-        get = get.payload(request.encode()).encoding(Q::encoding());
+        get = get
+            .payload(request.encode_on(io.wire))
+            .encoding(Q::encoding_on(io.wire));
     }
     let replies = get
         .wait()
@@ -135,6 +138,7 @@ pub fn run(args: &WorkerArgs) -> anyhow::Result<()> {
         keys: args.zenoh.keys(),
         zid: session.zid().to_string(),
         threads,
+        wire: args.zenoh.wire,
         rejects: Arc::new(Rejects::default()),
     };
     let _alive = net::declare_alive(&session, io.keys.worker_alive(&io.zid))?;
