@@ -182,7 +182,13 @@ pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
         std::thread::available_parallelism().map_or(0, |n| n.get()),
         load_average()
     )?;
-    crate::outln!("wire: {}", args.wire)?;
+    crate::outln!(
+        "wire: {}; encoding and decoding the 5 messages of a lockstep tick costs {}",
+        args.wire,
+        Wire::ALL
+            .map(|wire| format!("{:.2} us in {wire}", codec_us_per_tick(wire)))
+            .join(", ")
+    )?;
     if !args.cfg.is_empty() {
         crate::outln!("extra Zenoh keys everywhere: {}", args.cfg.join(" "))?;
     }
@@ -269,6 +275,64 @@ fn measure(row: &mut Row, round: u32, args: &BenchNetArgs, setup: &Setup) -> any
     }
     row.raw.push(raw);
     Ok(())
+}
+
+/// CPU time to encode and decode, once each, what crosses the wire at one
+/// lockstep tick (two forces, two corrections, the plant state) on `wire`: the
+/// best of 5 rounds of 12,000 ticks (us per tick).
+fn codec_us_per_tick(wire: Wire) -> f64 {
+    use hmc_protocol::{Applied, Correction, Message, PlantState};
+    fn through<M: Message>(message: &M, wire: Wire, encoding: &str) -> M {
+        let bytes = message.encode_on(std::hint::black_box(wire));
+        M::decode_as(encoding, &bytes).expect("the bench's messages decode")
+    }
+    let header = Header::new(hmc_protocol::SessionId(u128::MAX / 3), u64::MAX / 7, 0);
+    let mut force = ForceSample {
+        header,
+        time_s: 0.0,
+        force_n: 1.0 / 3.0,
+    };
+    let mut correction = Correction {
+        header,
+        dx_mm: -0.123_456_789,
+        mu_mm: 0.2,
+        sigma_mm: 0.75,
+        reward: 0.61,
+        reward_estimate: 0.58,
+        clipped: false,
+    };
+    let mut state = PlantState {
+        header,
+        time_s: 0.0,
+        desired_position_m: 0.6,
+        object_position_m: 0.599_87,
+        object_velocity_m_s: 1e-3,
+        f1_n: 2.5,
+        f2_n: -2.25,
+        end_stop_steps: 0,
+        previous_tick: Applied::default(),
+    };
+    let encodings = (
+        ForceSample::encoding_on(wire),
+        Correction::encoding_on(wire),
+        PlantState::encoding_on(wire),
+    );
+    (0..5)
+        .map(|_| {
+            let started = Instant::now();
+            for tick in 0..12_000u64 {
+                let t = tick as f64 * 0.01;
+                (force.header.tick, force.time_s) = (tick, t);
+                (correction.header.tick, state.header.tick, state.time_s) = (tick, tick, t);
+                for _ in 0..2 {
+                    std::hint::black_box(through(&force, wire, &encodings.0));
+                    std::hint::black_box(through(&correction, wire, &encodings.1));
+                }
+                std::hint::black_box(through(&state, wire, &encodings.2));
+            }
+            started.elapsed().as_secs_f64() * 1e6 / 12_000.0
+        })
+        .fold(f64::INFINITY, f64::min)
 }
 
 /// Prints the best round of every option set against the targets.
