@@ -283,6 +283,21 @@ mod tests {
     }
 
     #[test]
+    fn inspectors_show_either_wire() {
+        let c = correction(0.5, 0.25);
+        for wire in Wire::ALL {
+            let encoding = Correction::encoding_on(wire);
+            assert_eq!(message_type_of(&encoding), Some("Correction"));
+            let shown = decode_json(&encoding, &c.encode_on(wire)).unwrap();
+            assert_eq!(shown.type_name, "Correction");
+            assert_eq!(shown.value["dx_mm"], 0.5, "{wire}");
+        }
+        let bytes = c.encode_on(Wire::Json);
+        assert!(decode_json("application/json;hmc.Nothing.v2", &bytes).is_err());
+        assert!(decode_json("application/json", &bytes).is_err());
+    }
+
+    #[test]
     fn wires_by_name() {
         for wire in Wire::ALL {
             assert_eq!(wire.name().parse::<Wire>(), Ok(wire));
