@@ -158,6 +158,21 @@ pub struct LaneOutput<L: Lane> {
     pub clipped: L::Mask,
 }
 
+impl<L: Lane> LaneOutput<L> {
+    /// What lane `i`'s agent did.
+    #[inline(always)]
+    pub fn lane(&self, i: usize) -> AgentOutput {
+        AgentOutput {
+            dx_mm: self.dx_mm.lane(i),
+            mu_mm: self.mu_mm.lane(i),
+            sigma_mm: self.sigma_mm.lane(i),
+            reward: self.reward.lane(i),
+            reward_estimate: self.reward_estimate.lane(i),
+            clipped: self.clipped.lane(i),
+        }
+    }
+}
+
 /// The memory of an SRV unit between ticks, borrowed from an [`Agent`] or an
 /// [`AgentLanes`]: one tick's logic for every lane width.
 struct Srv<'a, L: Lane, C, E> {
@@ -375,14 +390,7 @@ impl Agent {
         }
         .step(force_n, mode, || StandardNormal.sample(rng));
         self.envelope_hits += u64::from(out.clipped);
-        AgentOutput {
-            dx_mm: out.dx_mm,
-            mu_mm: out.mu_mm,
-            sigma_mm: out.sigma_mm,
-            reward: out.reward,
-            reward_estimate: out.reward_estimate,
-            clipped: out.clipped,
-        }
+        out.lane(0)
     }
 }
 

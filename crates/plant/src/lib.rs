@@ -174,6 +174,24 @@ impl<L: Lane> Plant<L> {
         self.model.lane_forces(&self.state)
     }
 
+    /// Everything a supervisor records at this tick, of lane `lane`.
+    #[inline(always)]
+    pub fn lane_observation(&self, lane: usize) -> Observation {
+        let time_s = self.time_s();
+        let [f1, f2] = self.lane_forces();
+        Observation {
+            tick: self.tick(),
+            time_s,
+            desired_position_m: self.trajectory.position_m(time_s),
+            object_position_m: self.state[idx::OBJECT_POSITION].lane(lane),
+            object_velocity_m_s: self.state[idx::OBJECT_VELOCITY].lane(lane),
+            forces: SensorForces {
+                f1_n: f1.lane(lane),
+                f2_n: f2.lane(lane),
+            },
+        }
+    }
+
     /// One integration step of `dt` with the corrections (m) held, counting
     /// end-stop contact; returns the lanes whose state is then unphysical.
     #[inline(always)]
@@ -260,15 +278,7 @@ impl Plant {
 
     /// Everything a supervisor records at this tick.
     pub fn observe(&self) -> Observation {
-        let time_s = self.time_s();
-        Observation {
-            tick: self.tick(),
-            time_s,
-            desired_position_m: self.trajectory.position_m(time_s),
-            object_position_m: self.state[idx::OBJECT_POSITION],
-            object_velocity_m_s: self.state[idx::OBJECT_VELOCITY],
-            forces: self.forces(),
-        }
+        self.lane_observation(0)
     }
 
     /// Integrates one control period with the corrections `dx` (mm, positive =

@@ -10,11 +10,10 @@
 //! target (SSE2 on x86-64, whatever the target has elsewhere), and the widest
 //! the CPU has is chosen at run time.
 
-use crate::trial::{TrialRecorder, TrialSummary, AGENT_IDS};
+use crate::trial::{TickRecord, TrialRecorder, TrialSummary, AGENT_IDS};
 use hmc_agent::{Agent, AgentLanes};
 use hmc_config::Config;
-use hmc_lanes::{Lane, Lanes, Mask};
-use hmc_plant::model::idx;
+use hmc_lanes::Lanes;
 use hmc_plant::{Plant, PlantError};
 
 /// Trials per batch.
@@ -24,12 +23,28 @@ pub const LANES: usize = 8;
 /// order of `seeds`: what [`run_trial`](crate::run_trial) gives for each,
 /// computed [`LANES`] at a time.
 pub fn run_batched(config: &Config, seeds: &[u64]) -> Vec<Result<TrialSummary, PlantError>> {
+    run_batched_observed(config, seeds, |_, _| {})
+}
+
+/// [`run_batched`], calling `on_tick(i, record)` at every tick of the trial of
+/// `seeds[i]`, with the record [`run_trial`](crate::run_trial) gives its
+/// `on_tick` (each trial's ticks in order, until it stops).
+pub fn run_batched_observed(
+    config: &Config,
+    seeds: &[u64],
+    mut on_tick: impl FnMut(usize, &TickRecord),
+) -> Vec<Result<TrialSummary, PlantError>> {
     seeds
         .chunks(LANES)
-        .flat_map(|chunk| {
+        .enumerate()
+        .flat_map(|(batch, chunk)| {
             // A short last chunk is padded with copies of its last seed.
             let lanes: [u64; LANES] = std::array::from_fn(|i| chunk[i.min(chunk.len() - 1)]);
-            let mut results = Vec::from(dispatch(config, lanes));
+            let mut results = Vec::from(dispatch(config, lanes, &mut |lane, record| {
+                if lane < chunk.len() {
+                    on_tick(batch * LANES + lane, record);
+                }
+            }));
             results.truncate(chunk.len());
             results
         })
@@ -73,44 +88,52 @@ impl SimdUnit {
 }
 
 /// [`run_lanes`] compiled for the widest vector unit the CPU has.
-fn dispatch(config: &Config, seeds: [u64; LANES]) -> [Result<TrialSummary, PlantError>; LANES] {
+fn dispatch<F: FnMut(usize, &TickRecord)>(
+    config: &Config,
+    seeds: [u64; LANES],
+    on_tick: &mut F,
+) -> [Result<TrialSummary, PlantError>; LANES] {
     match SimdUnit::detect() {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the CPU has AVX-512F (detected).
-        SimdUnit::Avx512 => unsafe { run_lanes_avx512(config, seeds) },
+        SimdUnit::Avx512 => unsafe { run_lanes_avx512(config, seeds, on_tick) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the CPU has AVX2 (detected).
-        SimdUnit::Avx2 => unsafe { run_lanes_avx2(config, seeds) },
-        _ => run_lanes(config, seeds),
+        SimdUnit::Avx2 => unsafe { run_lanes_avx2(config, seeds, on_tick) },
+        _ => run_lanes(config, seeds, on_tick),
     }
 }
 
 /// [`run_lanes`] with AVX-512F instructions.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
-fn run_lanes_avx512(
+fn run_lanes_avx512<F: FnMut(usize, &TickRecord)>(
     config: &Config,
     seeds: [u64; LANES],
+    on_tick: &mut F,
 ) -> [Result<TrialSummary, PlantError>; LANES] {
-    run_lanes(config, seeds)
+    run_lanes(config, seeds, on_tick)
 }
 
 /// [`run_lanes`] with AVX2 instructions.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn run_lanes_avx2(
+fn run_lanes_avx2<F: FnMut(usize, &TickRecord)>(
     config: &Config,
     seeds: [u64; LANES],
+    on_tick: &mut F,
 ) -> [Result<TrialSummary, PlantError>; LANES] {
-    run_lanes(config, seeds)
+    run_lanes(config, seeds, on_tick)
 }
 
 /// The trials of `seeds` side by side: the loop of
-/// [`run_trial_with_agents`](crate::run_trial_with_agents) with fresh agents.
+/// [`run_trial_with_agents`](crate::run_trial_with_agents) with fresh agents,
+/// `on_tick(lane, record)` at every tick of every lane not stopped.
 #[inline(always)]
-fn run_lanes<const N: usize>(
+fn run_lanes<const N: usize, F: FnMut(usize, &TickRecord)>(
     config: &Config,
     seeds: [u64; N],
+    on_tick: &mut F,
 ) -> [Result<TrialSummary, PlantError>; N] {
     let mut plant = match Plant::<Lanes<N>>::lanes(&config.plant, config.trajectory.clone()) {
         Ok(plant) => plant,
@@ -127,19 +150,17 @@ fn run_lanes<const N: usize>(
             plant.set_object(&change.object);
         }
         let [f1, f2] = plant.lane_forces();
-        let desired_m = plant.desired_position_m();
-        let object_m = plant.lane_state()[idx::OBJECT_POSITION];
         let mode = config.trial.mode_at_tick(plant.tick(), rate);
         let outputs = [agents[0].step(f1, mode), agents[1].step(f2, mode)];
         for (lane, recorder) in recorders.iter_mut().enumerate() {
             if stopped[lane].is_none() {
-                let clipped = outputs.iter().map(|o| u64::from(o.clipped.lane(lane)));
-                recorder.add(
-                    plant.tick(),
-                    [f1.lane(lane), f2.lane(lane)],
-                    desired_m - object_m.lane(lane),
-                    clipped.sum(),
-                );
+                let record = TickRecord {
+                    observation: plant.lane_observation(lane),
+                    mode,
+                    agents: outputs.map(|o| o.lane(lane)),
+                };
+                recorder.record(&record);
+                on_tick(lane, &record);
             }
         }
         plant.advance_tick([outputs[0].dx_mm, outputs[1].dx_mm], &mut stopped);
