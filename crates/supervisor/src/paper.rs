@@ -2,11 +2,13 @@
 //! the generalization test on the start-stop path (Figs. 7 and 8), with the
 //! figures of merit of each phase.
 
+use crate::batch::{run_batched_observed, LANES};
 use crate::metrics::{MetricsAccumulator, WindowMetrics};
 use crate::trial::{fresh_agents, run_trial_with_agents, TickRecord, TrialSummary};
 use hmc_agent::{Agent, Mode};
 use hmc_config::{Config, Phase, TrialConfig};
 use hmc_plant::{PlantError, Trajectory};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 /// Figures of merit over one phase of a trial.
@@ -25,42 +27,62 @@ impl PhaseFigures {
     }
 }
 
-/// Figures over `[window_s[0], window_s[1])` of recorded ticks.
-pub fn window_metrics(
-    records: &[TickRecord],
-    window_s: [f64; 2],
-    control_rate_hz: f64,
-) -> WindowMetrics {
+/// The accumulator of the figures over `[window_s[0], window_s[1])`.
+fn window_accumulator(window_s: [f64; 2], control_rate_hz: f64) -> MetricsAccumulator {
     let tick = |t: f64| (t * control_rate_hz).round() as u64;
-    let mut accumulator =
-        MetricsAccumulator::between(tick(window_s[0]), tick(window_s[1]), window_s);
-    for record in records {
-        let o = &record.observation;
-        accumulator.add(o.tick, o.forces.f1_n, o.forces.f2_n, o.position_error_m());
+    MetricsAccumulator::between(tick(window_s[0]), tick(window_s[1]), window_s)
+}
+
+/// The figures of every phase of a trial, accumulated tick by tick.
+#[derive(Debug, Clone)]
+pub struct PhaseRecorder {
+    phases: Vec<(Mode, MetricsAccumulator)>,
+}
+
+impl PhaseRecorder {
+    /// A recorder for the phases of `config`'s trial.
+    pub fn new(config: &Config) -> Self {
+        let phases = &config.trial.phases;
+        let rate = config.plant.control_rate_hz;
+        Self {
+            phases: phases
+                .iter()
+                .enumerate()
+                .map(|(i, phase)| {
+                    let end = phases
+                        .get(i + 1)
+                        .map_or(config.trial.duration_s, |next| next.start_s);
+                    (phase.mode, window_accumulator([phase.start_s, end], rate))
+                })
+                .collect(),
+        }
     }
-    accumulator.finish()
+
+    /// Adds one tick.
+    pub fn record(&mut self, record: &TickRecord) {
+        let o = &record.observation;
+        for (_, accumulator) in &mut self.phases {
+            accumulator.add(o.tick, o.forces.f1_n, o.forces.f2_n, o.position_error_m());
+        }
+    }
+
+    /// The figures of every phase so far.
+    pub fn finish(&self) -> Vec<PhaseFigures> {
+        self.phases
+            .iter()
+            .map(|(mode, accumulator)| PhaseFigures {
+                mode: *mode,
+                metrics: accumulator.finish(),
+            })
+            .collect()
+    }
 }
 
 /// The figures of every phase of a trial of `config`.
 pub fn phase_figures(config: &Config, records: &[TickRecord]) -> Vec<PhaseFigures> {
-    let phases = &config.trial.phases;
-    phases
-        .iter()
-        .enumerate()
-        .map(|(i, phase)| {
-            let end = phases
-                .get(i + 1)
-                .map_or(config.trial.duration_s, |next| next.start_s);
-            PhaseFigures {
-                mode: phase.mode,
-                metrics: window_metrics(
-                    records,
-                    [phase.start_s, end],
-                    config.plant.control_rate_hz,
-                ),
-            }
-        })
-        .collect()
+    let mut recorder = PhaseRecorder::new(config);
+    records.iter().for_each(|r| recorder.record(r));
+    recorder.finish()
 }
 
 /// The typical trial's outcome (Figs. 5 and 6).
@@ -85,21 +107,45 @@ pub fn typical(config: &Config) -> Result<(TypicalReport, Vec<TickRecord>), Plan
     Ok((typical_report(config, summary, &records), records))
 }
 
+/// The typical trial's report of every seed in `seeds` (`config`'s seed
+/// replaced), without the ticks: what [`typical`] reports for each, the
+/// trials [`LANES`] at a time in SIMD lanes, the batches in parallel.
+pub fn typicals(config: &Config, seeds: &[u64]) -> Vec<Result<TypicalReport, PlantError>> {
+    seeds
+        .par_chunks(LANES)
+        .flat_map_iter(|chunk| {
+            let mut recorders = vec![PhaseRecorder::new(config); chunk.len()];
+            let results = run_batched_observed(config, chunk, |i, r| recorders[i].record(r));
+            results
+                .into_iter()
+                .zip(recorders)
+                .map(|(result, recorder)| result.map(|s| TypicalReport::of(s, recorder.finish())))
+                .collect::<Vec<_>>()
+        })
+        .collect()
+}
+
 /// The typical trial's report from its summary and ticks (wherever it ran).
 pub fn typical_report(
     config: &Config,
     summary: TrialSummary,
     records: &[TickRecord],
 ) -> TypicalReport {
-    let phases = phase_figures(config, records);
-    let first = &phases[0];
-    let last = phases.last().expect("at least one phase");
-    TypicalReport {
-        summary,
-        peak_ratio_after_to_before: last.peak_force_n() / first.peak_force_n(),
-        position_error_ratio_after_to_before: last.metrics.max_position_error_mm
-            / first.metrics.max_position_error_mm,
-        phases,
+    TypicalReport::of(summary, phase_figures(config, records))
+}
+
+impl TypicalReport {
+    /// The report of a trial from its summary and the figures of its phases.
+    fn of(summary: TrialSummary, phases: Vec<PhaseFigures>) -> Self {
+        let first = &phases[0];
+        let last = phases.last().expect("at least one phase");
+        Self {
+            summary,
+            peak_ratio_after_to_before: last.peak_force_n() / first.peak_force_n(),
+            position_error_ratio_after_to_before: last.metrics.max_position_error_mm
+                / first.metrics.max_position_error_mm,
+            phases,
+        }
     }
 }
 
@@ -213,5 +259,33 @@ pub fn generalization_report(
         peak_reduction_frozen: reduction(1),
         peak_reduction_learning: reduction(2),
         phases,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn typicals_in_lanes_equal_typical_trials_one_by_one() {
+        let mut config = Config::paper();
+        config.trial.duration_s = 20.0;
+        config.trial.metrics_window_s = 5.0;
+        config.trial.phases = [
+            (0.0, Mode::Off),
+            (5.0, Mode::Learning),
+            (15.0, Mode::Frozen),
+        ]
+        .map(|(start_s, mode)| Phase { start_s, mode })
+        .to_vec();
+        config.validate().unwrap();
+        // Nine seeds: a full batch and a short one.
+        let seeds: Vec<u64> = (3..12).collect();
+        let lanes = typicals(&config, &seeds);
+        for (seed, lane) in seeds.iter().zip(lanes) {
+            let mut single = config.clone();
+            single.trial.seed = *seed;
+            assert_eq!(lane.unwrap(), typical(&single).unwrap().0, "seed {seed}");
+        }
     }
 }

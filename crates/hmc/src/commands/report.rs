@@ -166,12 +166,9 @@ fn typical(
     let (typical0, records) = paper::typical(config)?;
     let starts: Vec<f64> = config.trial.phases.iter().map(|p| p.start_s).collect();
     paper_figures::typical(out, &records, &starts)?;
-    let typicals: Vec<_> = (0..trials)
-        .map(|seed| {
-            let mut c = config.clone();
-            c.trial.seed = seed;
-            paper::typical(&c).map(|(r, _)| r)
-        })
+    let seeds: Vec<u64> = (0..trials).collect();
+    let typicals: Vec<_> = paper::typicals(config, &seeds)
+        .into_iter()
         .collect::<Result<_, _>>()?;
     let first = |r: &paper::TypicalReport| r.phases[0].metrics;
     let after = |r: &paper::TypicalReport| r.phases.last().expect("phases").metrics;
