@@ -19,7 +19,7 @@
 //! What "stable" means is fixed in advance, in [`RobustnessPlan::stable_ratio`]
 //! and the docs of [`GridCell::stable`] and [`ChangeResult::stable`].
 
-use crate::batch::{run_batched, LANES};
+use crate::batch::{run_batched, run_batched_observed, LANES};
 use crate::experiments::{baseline, learning_throughout, Distribution};
 use crate::metrics::{MetricsAccumulator, WindowMetrics};
 use crate::trial::{run_trial, TickRecord, TrialSummary};
@@ -348,7 +348,7 @@ impl RobustnessReport {
 /// Runs both studies on top of `config` (its plant, agents, trajectory,
 /// duration and metrics window; its phases and object change are replaced),
 /// calling `on_trial` after each trial. Every trial runs through `trial` if it is
-/// given (the `hmc` binary's `--distributed`), in process otherwise (the grid's
+/// given (the `hmc` binary's `--distributed`), in process otherwise (the
 /// learning trials [`LANES`] at a time in SIMD lanes): the numbers are the same.
 pub fn run_robustness(
     config: &Config,
@@ -367,7 +367,7 @@ pub fn run_robustness(
         duration_s: config.trial.duration_s,
         window_s: config.trial.metrics_window_s,
         grid,
-        changes: run_changes(config, plan, on_trial, trial.unwrap_or(&in_process))?,
+        changes: run_changes(config, plan, on_trial, trial)?,
     })
 }
 
@@ -379,6 +379,21 @@ fn jobs(cases: usize, trials: u64) -> Vec<Job> {
     (0..cases)
         .flat_map(|case| {
             std::iter::once((case, None)).chain((0..trials).map(move |s| (case, Some(s))))
+        })
+        .collect()
+}
+
+/// The jobs of [`jobs`] in batches: per case its baseline alone (`None`),
+/// then its seeds [`LANES`] at a time.
+fn batches(cases: usize, trials: u64) -> Vec<(usize, Option<Vec<u64>>)> {
+    let seeds: Vec<u64> = (0..trials).collect();
+    (0..cases)
+        .flat_map(|case| {
+            let batches: Vec<_> = seeds
+                .chunks(LANES)
+                .map(|c| (case, Some(c.to_vec())))
+                .collect();
+            std::iter::once((case, None)).chain(batches)
         })
         .collect()
 }
@@ -439,18 +454,8 @@ fn run_grid(
     on_trial: &(dyn Fn() + Sync),
 ) -> Result<Vec<GridCell>, RobustnessError> {
     grid(config, plan, |configs| {
-        // Per cell: its baseline alone, then its seeds in batches.
-        let work: Vec<(usize, Option<Vec<u64>>)> = (0..configs.len())
-            .flat_map(|case| {
-                let seeds: Vec<u64> = (0..plan.trials).collect();
-                let batches: Vec<_> = seeds
-                    .chunks(LANES)
-                    .map(|c| (case, Some(c.to_vec())))
-                    .collect();
-                std::iter::once((case, None)).chain(batches)
-            })
-            .collect();
-        work.into_par_iter()
+        batches(configs.len(), plan.trials)
+            .into_par_iter()
             .flat_map_iter(|(case, seeds)| {
                 let results: Vec<Result<TrialSummary, String>> = match seeds {
                     None => vec![in_process(&configs[case][0], &mut |_| {})],
@@ -577,50 +582,100 @@ struct WindowedTrial {
     rms_by_second_n: Vec<f64>,
 }
 
-/// Runs `config`'s trial, measuring the windows `windows_s` and every second.
+/// Measures a trial's windows and every second, tick by tick.
+#[derive(Debug, Clone)]
+struct WindowRecorder {
+    bounds: [[u64; 2]; 3],
+    accumulators: [MetricsAccumulator; 3],
+    per_second: u64,
+    squares: Vec<[f64; 3]>,
+}
+
+impl WindowRecorder {
+    /// A recorder of the windows `windows_s` of `config`'s trial.
+    fn new(config: &Config, windows_s: [[f64; 2]; 3]) -> Self {
+        let rate = config.plant.control_rate_hz;
+        let to_tick = |t: f64| (t * rate).round() as u64;
+        let per_second = to_tick(1.0).max(1);
+        let seconds = config.trial.ticks(rate).div_ceil(per_second) as usize;
+        Self {
+            bounds: windows_s.map(|[a, b]| [to_tick(a), to_tick(b)]),
+            accumulators: windows_s.map(|w| MetricsAccumulator::new(to_tick(w[0]), w)),
+            per_second,
+            squares: vec![[0.0f64; 3]; seconds],
+        }
+    }
+
+    /// Adds one tick.
+    fn record(&mut self, record: &TickRecord) {
+        let o = &record.observation;
+        let (f1, f2) = (o.forces.f1_n, o.forces.f2_n);
+        for (acc, [_, end]) in self.accumulators.iter_mut().zip(self.bounds) {
+            if o.tick < end {
+                acc.add(o.tick, f1, f2, o.position_error_m());
+            }
+        }
+        if let Some(bin) = self.squares.get_mut((o.tick / self.per_second) as usize) {
+            *bin = [bin[0] + f1 * f1, bin[1] + f2 * f2, bin[2] + 1.0];
+        }
+    }
+
+    /// The trial's figures, given its summary.
+    fn finish(&self, summary: TrialSummary) -> WindowedTrial {
+        WindowedTrial {
+            summary,
+            windows: self.accumulators.each_ref().map(|a| a.finish()),
+            rms_by_second_n: self
+                .squares
+                .iter()
+                .map(|&[s1, s2, n]| {
+                    let n = n.max(1.0);
+                    0.5 * ((s1 / n).sqrt() + (s2 / n).sqrt())
+                })
+                .collect(),
+        }
+    }
+}
+
+/// Runs `config`'s trial through `trial`, measuring the windows `windows_s`
+/// and every second.
 fn windowed_trial(
     config: &Config,
     windows_s: [[f64; 2]; 3],
     trial: &TrialFn,
 ) -> Result<WindowedTrial, String> {
-    let rate = config.plant.control_rate_hz;
-    let to_tick = |t: f64| (t * rate).round() as u64;
-    let bounds = windows_s.map(|[a, b]| [to_tick(a), to_tick(b)]);
-    let mut accumulators = windows_s.map(|w| MetricsAccumulator::new(to_tick(w[0]), w));
-    let per_second = to_tick(1.0).max(1);
-    let seconds = config.trial.ticks(rate).div_ceil(per_second) as usize;
-    let mut squares = vec![[0.0f64; 3]; seconds];
-    let summary = trial(config, &mut |record: &TickRecord| {
-        let o = &record.observation;
-        let (f1, f2) = (o.forces.f1_n, o.forces.f2_n);
-        for (acc, [_, end]) in accumulators.iter_mut().zip(bounds) {
-            if o.tick < end {
-                acc.add(o.tick, f1, f2, o.position_error_m());
-            }
-        }
-        if let Some(bin) = squares.get_mut((o.tick / per_second) as usize) {
-            *bin = [bin[0] + f1 * f1, bin[1] + f2 * f2, bin[2] + 1.0];
-        }
-    })?;
-    Ok(WindowedTrial {
-        summary,
-        windows: accumulators.map(|a| a.finish()),
-        rms_by_second_n: squares
-            .iter()
-            .map(|&[s1, s2, n]| {
-                let n = n.max(1.0);
-                0.5 * ((s1 / n).sqrt() + (s2 / n).sqrt())
-            })
-            .collect(),
-    })
+    let mut recorder = WindowRecorder::new(config, windows_s);
+    let summary = trial(config, &mut |r| recorder.record(r))?;
+    Ok(recorder.finish(summary))
 }
 
-/// The sudden changes of the object, every trial run by `trial`.
+/// The learning trials of `seeds` of `config` in SIMD lanes, measured as
+/// [`windowed_trial`] measures one.
+fn windowed_batch(
+    config: &Config,
+    windows_s: [[f64; 2]; 3],
+    seeds: &[u64],
+) -> Vec<Result<WindowedTrial, String>> {
+    let mut recorders = vec![WindowRecorder::new(config, windows_s); seeds.len()];
+    run_batched_observed(config, seeds, |i, r| recorders[i].record(r))
+        .into_iter()
+        .zip(&recorders)
+        .map(|(result, recorder)| {
+            result
+                .map(|s| recorder.finish(s))
+                .map_err(|e| e.to_string())
+        })
+        .collect()
+}
+
+/// The sudden changes of the object, every trial run by `trial` if it is
+/// given, in process otherwise (the learning trials of a change [`LANES`] at
+/// a time in SIMD lanes).
 fn run_changes(
     config: &Config,
     plan: &RobustnessPlan,
     on_trial: &(dyn Fn() + Sync),
-    trial: &TrialFn,
+    trial: Option<&TrialFn>,
 ) -> Result<Vec<ChangeResult>, RobustnessError> {
     plan.check(config)?;
     let at = plan.change_at_s;
@@ -643,14 +698,27 @@ fn run_changes(
             })
         })
         .collect::<Result<Vec<_>, _>>()?;
-    let results: Vec<Result<WindowedTrial, String>> = jobs(changes.len(), plan.trials)
-        .into_par_iter()
-        .map(|job| {
-            let result = windowed_trial(&seeded(&configs, job), windows_s, trial);
-            on_trial();
-            result
-        })
-        .collect();
+    let results: Vec<Result<WindowedTrial, String>> = match trial {
+        Some(trial) => jobs(changes.len(), plan.trials)
+            .into_par_iter()
+            .map(|job| {
+                let result = windowed_trial(&seeded(&configs, job), windows_s, trial);
+                on_trial();
+                result
+            })
+            .collect(),
+        None => batches(changes.len(), plan.trials)
+            .into_par_iter()
+            .flat_map_iter(|(case, seeds)| {
+                let results = match seeds {
+                    None => vec![windowed_trial(&configs[case][0], windows_s, &in_process)],
+                    Some(seeds) => windowed_batch(&configs[case][1], windows_s, &seeds),
+                };
+                results.iter().for_each(|_| on_trial());
+                results
+            })
+            .collect(),
+    };
     let per_case = plan.trials as usize + 1;
     Ok(changes
         .iter()
