@@ -29,13 +29,15 @@ fn same_rows(config: &Config, seeds: std::ops::Range<u64>) -> Vec<TrialOutcome> 
 }
 
 /// A short study of 6 hidden units on a stroke just long enough for the path
-/// and the envelope, so that actuators overshoot into the end stops.
+/// and the envelope, with ten times the position gain, so that corrections
+/// are cut and some actuators overshoot into the end stops.
 fn short_study() -> Config {
     let mut config = learning_throughout(&Config::paper());
     config.trial.duration_s = 30.0;
     config.trial.metrics_window_s = 10.0;
     config.agent.hidden_units = 6;
     config.plant.actuator.stroke_m = 0.45;
+    config.plant.actuator.position_gain_v_per_m = 2500.0;
     config.validate().unwrap();
     config
 }
@@ -49,8 +51,28 @@ fn batched_trials_write_the_rows_of_single_trials() {
         .filter_map(|o| o.result.as_ref().ok())
         .collect();
     assert_eq!(finished.len(), outcomes.len());
+    let envelope = finished.iter().filter(|s| s.envelope_hits > 0).count();
+    let end_stops = finished.iter().filter(|s| s.end_stop_steps > 0).count();
+    assert!(envelope > 0, "no trial hit the envelope");
+    assert!(end_stops > 0, "no trial reached an end stop");
     assert!(
-        finished.iter().any(|s| s.envelope_hits > 0),
-        "no trial hit the envelope"
+        end_stops < finished.len(),
+        "every trial reached an end stop"
     );
+}
+
+#[test]
+fn a_trial_that_stops_leaves_its_batch_mates_as_they_run_alone() {
+    // End stops damped too hard for the 1-ms RK4 step: some trials that reach
+    // one leave the physical range there (seeds 1, 2 and 11), the others run
+    // to the end.
+    let mut config = short_study();
+    config.plant.end_stop.damping_n_s_per_m = 1e6;
+    config.validate().unwrap();
+    let outcomes = same_rows(&config, 0..16);
+    for batch in outcomes.chunks(8) {
+        let stopped = batch.iter().filter(|o| o.result.is_err()).count();
+        assert!(stopped > 0, "no trial of the batch stopped early");
+        assert!(stopped < batch.len(), "every trial of the batch stopped");
+    }
 }
