@@ -27,22 +27,38 @@ pub fn logistic_lanes<L: Lane>(v: L) -> L {
 #[inline(always)]
 fn dot<L: Lane>(a: &[L], b: &[L]) -> L {
     let zero = L::splat(0.0);
-    let mut res = zero;
     let mut acc = [zero; 8];
-    let mut i = 0;
-    while a.len() - i >= 8 {
-        for (k, acc) in acc.iter_mut().enumerate() {
-            *acc += a[i + k] * b[i + k];
+    let (a8, b8) = (a.chunks_exact(8), b.chunks_exact(8));
+    let rest = a8.remainder().iter().zip(b8.remainder());
+    for (a, b) in a8.zip(b8) {
+        for ((acc, a), b) in acc.iter_mut().zip(a).zip(b) {
+            *acc += *a * *b;
         }
-        i += 8;
     }
+    let mut res = zero;
     for k in 0..4 {
         res += acc[k] + acc[k + 4];
     }
-    for k in i..a.len() {
-        res += a[k] * b[k];
+    for (a, b) in rest {
+        res += *a * *b;
     }
     res
+}
+
+/// The three columns (`H` each) of a net's `H x 3` hidden weights.
+#[inline(always)]
+fn columns<L>(hidden_weights: &[L], h: usize) -> [&[L]; INPUTS_WITH_BIAS] {
+    let (first, rest) = hidden_weights.split_at(h);
+    let (second, third) = rest.split_at(h);
+    [first, second, &third[..h]]
+}
+
+/// The three columns of [`columns`], mutable.
+#[inline(always)]
+fn columns_mut<L>(hidden_weights: &mut [L], h: usize) -> [&mut [L]; INPUTS_WITH_BIAS] {
+    let (first, rest) = hidden_weights.split_at_mut(h);
+    let (second, third) = rest.split_at_mut(h);
+    [first, second, &mut third[..h]]
 }
 
 /// One forward pass of a net given by its weights (`hidden_weights` column
@@ -57,10 +73,9 @@ pub fn forward_lanes<L: Lane>(
     hidden: &mut [L],
 ) -> L {
     let h = output_weights.len() - 1;
-    for j in 0..h {
-        let w = |i: usize| hidden_weights[i * h + j];
-        let activation = w(0) * inputs[0] + w(1) * inputs[1] + w(2) * inputs[2];
-        hidden[j] = logistic_lanes(activation);
+    let [w0, w1, w2] = columns(hidden_weights, h);
+    for (((z, a), b), c) in hidden[..h].iter_mut().zip(w0).zip(w1).zip(w2) {
+        *z = logistic_lanes(*a * inputs[0] + *b * inputs[1] + *c * inputs[2]);
     }
     let sum = dot(output_weights, hidden);
     match output_unit {
@@ -84,12 +99,12 @@ pub fn update_lanes<L: Lane>(
     apply: L::Mask,
 ) {
     let h = output_weights.len() - 1;
-    for j in 0..h {
-        let z = hidden[j];
-        let hidden_delta = delta * output_weights[j] * z * (L::splat(1.0) - z);
+    let [w0, w1, w2] = columns_mut(hidden_weights, h);
+    let units = output_weights[..h].iter().zip(&hidden[..h]);
+    for ((((v, z), a), b), c) in units.zip(w0).zip(w1).zip(w2) {
+        let hidden_delta = delta * *v * *z * (L::splat(1.0) - *z);
         let step = hidden_delta * hidden_rate;
-        for (i, input) in inputs.iter().enumerate() {
-            let w = &mut hidden_weights[i * h + j];
+        for (w, input) in [a, b, c].into_iter().zip(inputs) {
             *w = L::select(apply, *w + step * *input, *w);
         }
     }

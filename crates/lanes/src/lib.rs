@@ -312,7 +312,10 @@ impl<const N: usize> Lane for Lanes<N> {
     fn min(self, other: Self) -> Self {
         self.zip(other, f64::min)
     }
-    #[inline(always)]
+    /// Not inlined: the library calls would make the loop around it (over
+    /// the hidden units of a net) vectorized across its iterations, with
+    /// gathers and scatters of one lane at a time.
+    #[inline(never)]
     fn exp(self) -> Self {
         self.map(f64::exp)
     }
