@@ -32,6 +32,20 @@ fn best_of<T>(repeat: u32, mut f: impl FnMut() -> T) -> f64 {
         .fold(f64::INFINITY, f64::min)
 }
 
+/// CPU time this process has used so far, all threads (s): beside the wall
+/// time, it tells a study slowed by its own work from one that waited for a
+/// core.
+fn cpu_time_s() -> f64 {
+    // SAFETY: getrusage fills the zeroed struct it is given.
+    let usage = unsafe {
+        let mut usage: libc::rusage = std::mem::zeroed();
+        libc::getrusage(libc::RUSAGE_SELF, &mut usage);
+        usage
+    };
+    let seconds = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    seconds(usage.ru_utime) + seconds(usage.ru_stime)
+}
+
 /// The plant alone, written as plainly as possible: the 14 states in locals
 /// of one array, the model inline, RK4, no corrections, no checks. The
 /// reference the plant's cost is measured against; returns the final state.
@@ -165,14 +179,16 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     )?;
 
     if args.trials > 0 {
-        let started = Instant::now();
+        let (started, cpu) = (Instant::now(), cpu_time_s());
         let outcomes = run_trials(&config, 0..args.trials, &|_| {});
-        let wall = started.elapsed().as_secs_f64();
+        let (wall, cpu) = (started.elapsed().as_secs_f64(), cpu_time_s() - cpu);
         hmc::outln!(
-            "monte carlo: {} trials in {wall:.2} s on {} threads ({:.1} ms per trial per thread; {} stopped)",
+            "monte carlo: {} trials in {wall:.2} s on {} threads ({:.1} ms per trial per thread; \
+             {:.1} ms of CPU per trial; {} stopped)",
             args.trials,
             rayon::current_num_threads(),
             wall * 1e3 * rayon::current_num_threads() as f64 / args.trials as f64,
+            cpu * 1e3 / args.trials as f64,
             outcomes.iter().filter(|o| o.result.is_err()).count()
         )?;
     }
