@@ -76,3 +76,13 @@ fn a_trial_that_stops_leaves_its_batch_mates_as_they_run_alone() {
         assert!(stopped < batch.len(), "every trial of the batch stopped");
     }
 }
+
+#[test]
+fn an_agent_switched_off_is_off_in_every_lane() {
+    let mut config = short_study();
+    config.trial.switched_off = vec![hmc_agent::AgentId::Two];
+    config.validate().unwrap();
+    let off = same_rows(&config, 0..8);
+    let both: Vec<TrialOutcome> = (0..8).map(|s| trial_outcome(&short_study(), s)).collect();
+    assert_ne!(trials_csv(&off), trials_csv(&both));
+}

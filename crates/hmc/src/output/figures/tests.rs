@@ -302,25 +302,6 @@ fn heatmap_of_a_grid() {
     assert!(heatmap(&dir.path().join("bad.png"), "bad", &bad).is_err());
 }
 
-/// Draws Figs. 5 and 6 from a real trace: `hmc simulate --trace /tmp/t.csv`, then
-/// `HMC_TRACE=/tmp/t.csv HMC_FIGURES_OUT=/tmp/figs cargo test --release -p hmc
-/// --lib figures::tests::demo_from_a_trace -- --ignored` (defaults as shown).
-#[test]
-#[ignore = "needs a trace written by `hmc simulate --trace`"]
-fn demo_from_a_trace() {
-    let trace_path = std::env::var_os("HMC_TRACE").map_or("/tmp/t.csv".into(), PathBuf::from);
-    let out = std::env::var_os("HMC_FIGURES_OUT").map_or("/tmp/figs".into(), PathBuf::from);
-    let trace = read_trace(&trace_path).unwrap();
-    let first_mode = |mode: &str| trace.iter().find(|r| r.mode == mode).map(|r| r.t_s);
-    let mut phases = vec![Phase::new(trace[0].t_s, "before learning")];
-    phases.extend(first_mode("learning").map(|t| Phase::new(t, "during learning")));
-    phases.extend(first_mode("frozen").map(|t| Phase::new(t, "after learning")));
-    for path in trace_figures(&trace, &phases, &out).unwrap() {
-        check_png(&path, SIZE);
-        crate::outln!("{}", path.display()).unwrap();
-    }
-}
-
 #[test]
 fn decimation_keeps_the_extremes_in_order() {
     let run: Vec<(f64, f64)> = (0..1000).map(|k| (k as f64, (k % 7) as f64)).collect();
