@@ -167,13 +167,8 @@ pub trait Message: Serialize + DeserializeOwned + schemars::JsonSchema {
             if name != Self::NAME {
                 return Err(refused());
             }
-            if version != PROTOCOL_VERSION.to_string() {
-                return Err(DecodeError::Version {
-                    message: Self::NAME,
-                    found: version.parse().map_err(|_| refused())?,
-                    expected: PROTOCOL_VERSION,
-                });
-            }
+            // Parsed, not formatted: no allocation on the per-tick path.
+            check_version::<Self>(version.parse().map_err(|_| refused())?)?;
         }
         match parsed.wire {
             Wire::Postcard => Self::decode(bytes),

@@ -36,14 +36,11 @@ fn best_of<T>(repeat: u32, mut f: impl FnMut() -> T) -> f64 {
 /// time, it tells a study slowed by its own work from one that waited for a
 /// core.
 fn cpu_time_s() -> f64 {
-    // SAFETY: getrusage fills the zeroed struct it is given.
-    let usage = unsafe {
-        let mut usage: libc::rusage = std::mem::zeroed();
-        libc::getrusage(libc::RUSAGE_SELF, &mut usage);
-        usage
-    };
-    let seconds = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
-    seconds(usage.ru_utime) + seconds(usage.ru_stime)
+    use nix::sys::resource::{getrusage, UsageWho};
+    use nix::sys::time::TimeValLike;
+    getrusage(UsageWho::RUSAGE_SELF).map_or(f64::NAN, |usage| {
+        (usage.user_time() + usage.system_time()).num_microseconds() as f64 * 1e-6
+    })
 }
 
 /// The plant alone, written as plainly as possible: the 14 states in locals
