@@ -5,7 +5,9 @@
 //! (IEEE `+ - * /` and `sqrt` are exactly rounded, and nothing is fused), so a
 //! lane computes the very bits the scalar path computes; the compiler turns the
 //! per-lane loops into vector instructions. Branches become [`Lane::select`]s;
-//! `exp` stays the scalar library function per lane, for the same bits.
+//! `exp` is the project's own ([`exp`]), the same bits at every width.
+
+pub mod exp;
 
 use std::fmt::Debug;
 use std::ops::{Add, AddAssign, BitAnd, BitOr, Div, Mul, Neg, Not, Sub};
@@ -18,6 +20,8 @@ pub trait Mask:
     fn any(self) -> bool;
     /// Lane `i` (0 for a scalar).
     fn lane(self, i: usize) -> bool;
+    /// Sets lane `i`.
+    fn set_lane(&mut self, i: usize, value: bool);
     /// The same truth value in every lane.
     fn splat(value: bool) -> Self;
 }
@@ -44,7 +48,7 @@ pub trait Lane:
     /// The same value in every lane.
     fn splat(value: f64) -> Self;
     /// Lane `i`.
-    fn lane(self, i: usize) -> f64;
+    fn lane(&self, i: usize) -> f64;
     /// Sets lane `i`.
     fn set_lane(&mut self, i: usize, value: f64);
     /// `f64::sqrt` per lane.
@@ -57,7 +61,7 @@ pub trait Lane:
     fn max(self, other: Self) -> Self;
     /// `f64::min` per lane.
     fn min(self, other: Self) -> Self;
-    /// `f64::exp` per lane (the scalar library function, lane by lane).
+    /// [`exp::exp`] per lane.
     fn exp(self) -> Self;
     /// `self < other` per lane.
     fn lt(self, other: Self) -> Self::Mask;
@@ -83,6 +87,10 @@ impl Mask for bool {
         self
     }
     #[inline(always)]
+    fn set_lane(&mut self, _: usize, value: bool) {
+        *self = value;
+    }
+    #[inline(always)]
     fn splat(value: bool) -> Self {
         value
     }
@@ -96,8 +104,8 @@ impl Lane for f64 {
         value
     }
     #[inline(always)]
-    fn lane(self, _: usize) -> f64 {
-        self
+    fn lane(&self, _: usize) -> f64 {
+        *self
     }
     #[inline(always)]
     fn set_lane(&mut self, _: usize, value: f64) {
@@ -125,7 +133,7 @@ impl Lane for f64 {
     }
     #[inline(always)]
     fn exp(self) -> Self {
-        f64::exp(self)
+        exp::exp(self)
     }
     #[inline(always)]
     fn lt(self, other: Self) -> bool {
@@ -174,6 +182,10 @@ impl<const N: usize> Mask for LaneMask<N> {
     #[inline(always)]
     fn lane(self, i: usize) -> bool {
         self.0[i]
+    }
+    #[inline(always)]
+    fn set_lane(&mut self, i: usize, value: bool) {
+        self.0[i] = value;
     }
     #[inline(always)]
     fn splat(value: bool) -> Self {
@@ -285,7 +297,7 @@ impl<const N: usize> Lane for Lanes<N> {
         Lanes([value; N])
     }
     #[inline(always)]
-    fn lane(self, i: usize) -> f64 {
+    fn lane(&self, i: usize) -> f64 {
         self.0[i]
     }
     #[inline(always)]
@@ -312,12 +324,23 @@ impl<const N: usize> Lane for Lanes<N> {
     fn min(self, other: Self) -> Self {
         self.zip(other, f64::min)
     }
-    /// Not inlined: the library calls would make the loop around it (over
-    /// the hidden units of a net) vectorized across its iterations, with
-    /// gathers and scatters of one lane at a time.
-    #[inline(never)]
+    /// One vectorized pass over the lanes; the rare lanes outside
+    /// [`exp::exp_inside`]'s range are done one by one after it.
+    #[inline(always)]
     fn exp(self) -> Self {
-        self.map(f64::exp)
+        let mut out = self.0;
+        let mut outside = [false; N];
+        for (o, f) in out.iter_mut().zip(&mut outside) {
+            (*o, *f) = exp::exp_inside(*o);
+        }
+        if outside.iter().any(|&f| f) {
+            for ((o, f), x) in out.iter_mut().zip(outside).zip(self.0) {
+                if f {
+                    *o = exp::exp_outside(x);
+                }
+            }
+        }
+        Lanes(out)
     }
     #[inline(always)]
     fn lt(self, other: Self) -> LaneMask<N> {
@@ -397,7 +420,7 @@ mod tests {
                 (a.copysign(b).0[i], x.copysign(y)),
                 (a.max(b).0[i], x.max(y)),
                 (a.min(b).0[i], x.min(y)),
-                (a.exp().0[i], x.exp()),
+                (a.exp().0[i], exp::exp(x)),
                 (Lanes::select(m, a, b).0[i], if x < y { x } else { y }),
             ];
             for (k, (lane, scalar)) in pairs.into_iter().enumerate() {

@@ -6,20 +6,6 @@
 //! control period at a time, holding each actuator's trajectory correction
 //! constant in between (docs/model.md, frames, signs and plant details).
 
-/// `body` for every state index `i`, written out (no loop: a loop over the
-/// states of lane vectors would be vectorized across the states, with gathers).
-macro_rules! each_state {
-    ($i:ident => $body:expr) => {
-        each_state!(@ $i, $body, 0 1 2 3 4 5 6 7 8 9 10 11 12 13)
-    };
-    (@ $i:ident, $body:expr, $($n:literal)*) => {
-        $({
-            let $i = $n;
-            $body;
-        })*
-    };
-}
-
 pub mod model;
 pub mod params;
 pub mod trajectory;
@@ -194,43 +180,36 @@ impl<L: Lane> Plant<L> {
 
     /// One integration step of `dt` with the corrections (m) held, counting
     /// end-stop contact; returns the lanes whose state is then unphysical.
+    /// Every lane takes the one-trial RK4 step ([`rk4_step`]): a loop over
+    /// lanes that the compiler vectorizes, one lane per vector element.
     #[inline(always)]
     fn integrate_step(&mut self, corrections_m: [L; 2]) -> L::Mask {
-        self.rk4_step(corrections_m);
-        self.step += 1;
-        let y1 = self.state[idx::EXTENSION];
-        let y2 = self.state[idx::actuator(1) + idx::EXTENSION];
-        let touching = self.model.at_end_stop(y1) | self.model.at_end_stop(y2);
-        self.end_stop_steps = L::select(touching, self.end_stop_steps + 1.0, self.end_stop_steps);
-        self.model.unphysical(&self.state)
-    }
-
-    /// Commanded extensions of both actuators at time `t_s`.
-    #[inline(always)]
-    fn commands_m(&self, t_s: f64, corrections_m: [L; 2]) -> [L; 2] {
-        let [y1, y2] = self
-            .model
-            .desired_extensions_m(self.trajectory.position_m(t_s));
-        [corrections_m[0] + y1, corrections_m[1] + y2]
-    }
-
-    /// One classic fourth-order Runge-Kutta step of `dt`.
-    #[inline(always)]
-    fn rk4_step(&mut self, corrections_m: [L; 2]) {
         let h = self.dt_s;
         let t = self.time_s();
-        let start = self.commands_m(t, corrections_m);
-        let middle = self.commands_m(t + 0.5 * h, corrections_m);
-        let end = self.commands_m(t + h, corrections_m);
-        let s = self.state;
-        let m = &self.model;
-        let k1 = m.derivative(&s, start);
-        let k2 = m.derivative(&along(&s, &k1, 0.5 * h), middle);
-        let k3 = m.derivative(&along(&s, &k2, 0.5 * h), middle);
-        let k4 = m.derivative(&along(&s, &k3, h), end);
-        let sixth = h / 6.0;
-        let next = &mut self.state;
-        each_state!(i => next[i] = s[i] + (k1[i] + (k2[i] + k3[i]) * 2.0 + k4[i]) * sixth);
+        let desired = [t, t + 0.5 * h, t + h].map(|t| {
+            self.model
+                .desired_extensions_m(self.trajectory.position_m(t))
+        });
+        // Locals, which the loop's stores cannot alias, and no `array::map`
+        // inside the loop: the compiler then vectorizes it.
+        let (m, mut state, mut end_stop_steps) = (&self.model, self.state, self.end_stop_steps);
+        let mut unphysical = L::Mask::splat(false);
+        for lane in 0..L::WIDTH {
+            let mut s: StateVector = std::array::from_fn(|k| state[k].lane(lane));
+            let corrections = [corrections_m[0].lane(lane), corrections_m[1].lane(lane)];
+            rk4_step(m, &mut s, desired, corrections, h);
+            for (state, value) in state.iter_mut().zip(s) {
+                state.set_lane(lane, value);
+            }
+            let steps = end_stop_steps.lane(lane);
+            let touching = m.at_end_stop(s[idx::EXTENSION])
+                | m.at_end_stop(s[idx::actuator(1) + idx::EXTENSION]);
+            end_stop_steps.set_lane(lane, if touching { steps + 1.0 } else { steps });
+            unphysical.set_lane(lane, m.unphysical(&s));
+        }
+        (self.state, self.end_stop_steps) = (state, end_stop_steps);
+        self.step += 1;
+        unphysical
     }
 
     /// The error of a lane that left the physical range at the current step.
@@ -247,12 +226,32 @@ impl<L: Lane> Plant<L> {
     }
 }
 
+/// One classic fourth-order Runge-Kutta step of `dt` of one trial's state,
+/// from the desired extensions at the step's start, middle and end and the
+/// corrections (m) held over it.
+#[inline(always)]
+fn rk4_step(
+    m: &Model,
+    s: &mut StateVector,
+    desired: [[f64; 2]; 3],
+    corrections_m: [f64; 2],
+    h: f64,
+) {
+    let [start, middle, end] =
+        desired.map(|[y1, y2]| [corrections_m[0] + y1, corrections_m[1] + y2]);
+    let x = *s;
+    let k1 = m.derivative(&x, start);
+    let k2 = m.derivative(&along(&x, &k1, 0.5 * h), middle);
+    let k3 = m.derivative(&along(&x, &k2, 0.5 * h), middle);
+    let k4 = m.derivative(&along(&x, &k3, h), end);
+    let sixth = h / 6.0;
+    *s = std::array::from_fn(|i| x[i] + (k1[i] + (k2[i] + k3[i]) * 2.0 + k4[i]) * sixth);
+}
+
 /// `s + k * f`, state by state.
 #[inline(always)]
-fn along<L: Lane>(s: &LaneState<L>, k: &LaneState<L>, f: f64) -> LaneState<L> {
-    let mut out = *s;
-    each_state!(i => out[i] = s[i] + k[i] * f);
-    out
+fn along(s: &StateVector, k: &StateVector, f: f64) -> StateVector {
+    std::array::from_fn(|i| s[i] + k[i] * f)
 }
 
 impl Plant {

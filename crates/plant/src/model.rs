@@ -107,7 +107,7 @@ impl ObjectConstants {
 /// `sqrt(|dp|)` with the sign of `dp`: for every non-NaN `dp` the bits of
 /// `if dp >= 0 { sqrt(dp) } else { -sqrt(-dp) }`, without a branch.
 #[inline(always)]
-fn signed_sqrt<L: Lane>(dp: L) -> L {
+fn signed_sqrt(dp: f64) -> f64 {
     dp.abs().sqrt().copysign(dp)
 }
 
@@ -219,52 +219,56 @@ impl Model {
     /// Force of the end stops on an actuator at extension `y` moving at `v`
     /// (positive = pushes towards extension); zero inside the stroke.
     #[inline(always)]
-    pub fn end_stop_force_n<L: Lane>(&self, y: L, v: L) -> L {
-        let zero = L::splat(0.0);
-        let below = (y * -self.stop_stiffness - v * self.stop_damping).max(zero);
-        let above = ((y - self.stroke_m) * -self.stop_stiffness - v * self.stop_damping).min(zero);
-        let stroke = L::splat(self.stroke_m);
-        L::select(y.lt(zero), below, L::select(y.gt(stroke), above, zero))
+    pub fn end_stop_force_n(&self, y: f64, v: f64) -> f64 {
+        let below = (y * -self.stop_stiffness - v * self.stop_damping).max(0.0);
+        let above = ((y - self.stroke_m) * -self.stop_stiffness - v * self.stop_damping).min(0.0);
+        if y < 0.0 {
+            below
+        } else if y > self.stroke_m {
+            above
+        } else {
+            0.0
+        }
     }
 
     /// Whether an actuator at extension `y` touches an end stop.
     #[inline(always)]
-    pub fn at_end_stop<L: Lane>(&self, y: L) -> L::Mask {
-        y.lt(L::splat(0.0)) | y.gt(L::splat(self.stroke_m))
+    pub fn at_end_stop(&self, y: f64) -> bool {
+        (y < 0.0) | (y > self.stroke_m)
     }
 
     /// Chamber volumes of an actuator at extension `y` (m^3).
     #[inline(always)]
-    pub fn chamber_volumes_m3<L: Lane>(&self, y: L) -> [L; 2] {
+    pub fn chamber_volumes_m3(&self, y: f64) -> [f64; 2] {
         [
             y * self.a1 + self.line_volume,
-            (L::splat(self.stroke_m) - y) * self.a2 + self.line_volume,
+            (self.stroke_m - y) * self.a2 + self.line_volume,
         ]
     }
 
-    /// Lanes whose state is unphysical: a value infinite or NaN, or a chamber
-    /// volume not positive.
+    /// Whether a state is unphysical: a value infinite or NaN, or a chamber
+    /// volume not positive. No branch, so that a loop of it over lanes is
+    /// vectorized.
     #[inline(always)]
-    pub fn unphysical<L: Lane>(&self, s: &LaneState<L>) -> L::Mask {
-        let zero = L::splat(0.0);
+    pub fn unphysical(&self, s: &StateVector) -> bool {
         // `v * 0` is 0 for a finite `v` and NaN otherwise.
-        let mut probe = zero;
-        each_state!(i => probe += s[i] * 0.0);
+        let probe = s.iter().fold(0.0, |probe, v| probe + v * 0.0);
         let [a, b] = self.chamber_volumes_m3(s[idx::EXTENSION]);
         let [c, d] = self.chamber_volumes_m3(s[idx::actuator(1) + idx::EXTENSION]);
-        !probe.is_finite() | !a.gt(zero) | !b.gt(zero) | !c.gt(zero) | !d.gt(zero)
+        let positive = (a > 0.0) & (b > 0.0) & (c > 0.0) & (d > 0.0);
+        !probe.is_finite() | !positive
     }
 
     /// Time derivative of one actuator's six states (eq. 1 with flows 2-3), under
     /// load `load_n` (its sensor force) and commanded extension `command_m`.
     #[inline(always)]
-    fn actuator_derivative<L: Lane>(
+    fn actuator_derivative(
         &self,
-        s: &LaneState<L>,
+        s: &StateVector,
         o: usize,
-        load_n: L,
-        command_m: L,
-        out: &mut LaneState<L>,
+        load_n: f64,
+        command_m: f64,
+        out: &mut StateVector,
     ) {
         let y = s[o + idx::EXTENSION];
         let v = s[o + idx::VELOCITY];
@@ -274,16 +278,17 @@ impl Model {
         let vv = s[o + idx::SPOOL_VELOCITY];
 
         // Spool open to supply on chamber 1 (xv >= 0) or on chamber 2.
-        let forward = xv.ge(L::splat(0.0));
-        let supply = L::splat(self.supply_pa);
-        let drop1 = L::select(forward, supply - p1, p1 - self.return_pa);
-        let drop2 = L::select(forward, p2 - self.return_pa, supply - p2);
+        let (drop1, drop2) = if xv >= 0.0 {
+            (self.supply_pa - p1, p2 - self.return_pa)
+        } else {
+            (p1 - self.return_pa, self.supply_pa - p2)
+        };
         let opening = xv * self.orifice;
         let q1 = opening * signed_sqrt(drop1);
         let q2 = opening * signed_sqrt(drop2);
         let [vol1, vol2] = self.chamber_volumes_m3(y);
         let stop = self.end_stop_force_n(y, v);
-        let bulk = L::splat(self.bulk_modulus);
+        let bulk = self.bulk_modulus;
 
         out[o + idx::EXTENSION] = v;
         out[o + idx::VELOCITY] =
@@ -298,9 +303,9 @@ impl Model {
     /// Time derivative of the whole state, given each actuator's commanded
     /// extension (desired extension plus its correction, m).
     #[inline(always)]
-    pub fn derivative<L: Lane>(&self, s: &LaneState<L>, commands_m: [L; 2]) -> LaneState<L> {
+    pub fn derivative(&self, s: &StateVector, commands_m: [f64; 2]) -> StateVector {
         let [f1, f2] = self.lane_forces(s);
-        let mut out = [L::splat(0.0); STATE_DIM];
+        let mut out = [0.0; STATE_DIM];
         self.actuator_derivative(s, idx::actuator(0), f1, commands_m[0], &mut out);
         self.actuator_derivative(s, idx::actuator(1), f2, commands_m[1], &mut out);
         out[idx::OBJECT_POSITION] = s[idx::OBJECT_VELOCITY];
