@@ -74,8 +74,17 @@ pub fn forward_lanes<L: Lane>(
 ) -> L {
     let h = output_weights.len() - 1;
     let [w0, w1, w2] = columns(hidden_weights, h);
+    // The logistic units in three passes (`-v`, `e^-v`, `1 / (e^-v + 1)`,
+    // the operations of [`logistic_lanes`]): each pass alone is vectorized,
+    // where one loop of all three is not.
     for (((z, a), b), c) in hidden[..h].iter_mut().zip(w0).zip(w1).zip(w2) {
-        *z = logistic_lanes(*a * inputs[0] + *b * inputs[1] + *c * inputs[2]);
+        *z = -(*a * inputs[0] + *b * inputs[1] + *c * inputs[2]);
+        z.settle();
+    }
+    L::exp_all(&mut hidden[..h]);
+    for z in &mut hidden[..h] {
+        *z = L::splat(1.0) / (*z + 1.0);
+        z.settle();
     }
     let sum = dot(output_weights, hidden);
     match output_unit {
@@ -106,11 +115,13 @@ pub fn update_lanes<L: Lane>(
         let step = hidden_delta * hidden_rate;
         for (w, input) in [a, b, c].into_iter().zip(inputs) {
             *w = L::select(apply, *w + step * *input, *w);
+            w.settle();
         }
     }
     let rate = delta * output_rate;
     for (w, z) in output_weights.iter_mut().zip(hidden) {
         *w = L::select(apply, rate * *z + *w, *w);
+        w.settle();
     }
 }
 

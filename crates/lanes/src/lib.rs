@@ -63,6 +63,9 @@ pub trait Lane:
     fn min(self, other: Self) -> Self;
     /// [`exp::exp`] per lane.
     fn exp(self) -> Self;
+    /// [`Lane::exp`] of every value, in place: one loop over all their
+    /// lanes, which the compiler vectorizes.
+    fn exp_all(values: &mut [Self]);
     /// `self < other` per lane.
     fn lt(self, other: Self) -> Self::Mask;
     /// `self > other` per lane.
@@ -75,6 +78,11 @@ pub trait Lane:
     fn is_finite(self) -> Self::Mask;
     /// `yes` where `mask` holds, `no` elsewhere.
     fn select(mask: Self::Mask, yes: Self, no: Self) -> Self;
+    /// Marks a value stored in a loop over values (the units of a net):
+    /// for [`Lanes`], it keeps the compiler from vectorizing that loop
+    /// across its iterations, with gathers of one lane at a time, instead of
+    /// each operation across the lanes. Nothing for `f64`.
+    fn settle(&self);
 }
 
 impl Mask for bool {
@@ -136,6 +144,10 @@ impl Lane for f64 {
         exp::exp(self)
     }
     #[inline(always)]
+    fn exp_all(values: &mut [Self]) {
+        exp::exp_all(values);
+    }
+    #[inline(always)]
     fn lt(self, other: Self) -> bool {
         self < other
     }
@@ -163,6 +175,8 @@ impl Lane for f64 {
             no
         }
     }
+    #[inline(always)]
+    fn settle(&self) {}
 }
 
 /// `N` trials' values side by side.
@@ -289,6 +303,23 @@ impl<const N: usize> Lanes<N> {
     }
 }
 
+impl<const N: usize> Lanes<N> {
+    /// The lanes of `values`, value after value, where the type has no
+    /// padding (every width whose `N` f64s fill its 64-byte alignment or more).
+    #[inline(always)]
+    fn flatten(values: &mut [Self]) -> Option<&mut [f64]> {
+        if size_of::<Self>() != N * size_of::<f64>() {
+            return None;
+        }
+        // SAFETY: `Lanes<N>` is `repr(C)` around `[f64; N]` and, checked
+        // above, of exactly its size: a slice of `len` of them is `len * N`
+        // contiguous, initialised f64s, borrowed mutably for the same lifetime.
+        Some(unsafe {
+            std::slice::from_raw_parts_mut(values.as_mut_ptr().cast(), values.len() * N)
+        })
+    }
+}
+
 impl<const N: usize> Lane for Lanes<N> {
     type Mask = LaneMask<N>;
     const WIDTH: usize = N;
@@ -324,23 +355,18 @@ impl<const N: usize> Lane for Lanes<N> {
     fn min(self, other: Self) -> Self {
         self.zip(other, f64::min)
     }
-    /// One vectorized pass over the lanes; the rare lanes outside
-    /// [`exp::exp_inside`]'s range are done one by one after it.
     #[inline(always)]
     fn exp(self) -> Self {
         let mut out = self.0;
-        let mut outside = [false; N];
-        for (o, f) in out.iter_mut().zip(&mut outside) {
-            (*o, *f) = exp::exp_inside(*o);
-        }
-        if outside.iter().any(|&f| f) {
-            for ((o, f), x) in out.iter_mut().zip(outside).zip(self.0) {
-                if f {
-                    *o = exp::exp_outside(x);
-                }
-            }
-        }
+        exp::exp_all(&mut out);
         Lanes(out)
+    }
+    #[inline(always)]
+    fn exp_all(values: &mut [Self]) {
+        match Lanes::flatten(values) {
+            Some(flat) => exp::exp_all(flat),
+            None => values.iter_mut().for_each(|v| *v = v.exp()),
+        }
     }
     #[inline(always)]
     fn lt(self, other: Self) -> LaneMask<N> {
@@ -371,6 +397,10 @@ impl<const N: usize> Lane for Lanes<N> {
             }
         }
         Lanes(out)
+    }
+    #[inline(always)]
+    fn settle(&self) {
+        std::hint::black_box(self);
     }
 }
 
