@@ -64,10 +64,10 @@ fn reduce(x: f64) -> (i64, f64) {
     (k, head + (lost + r2 * p))
 }
 
-/// `2^k` for `-1022 <= k <= 1023`.
+/// `2^k` for `-1022 <= k <= 1023` (other `k` give other bits, without a panic).
 #[inline(always)]
 fn power_of_two(k: i64) -> f64 {
-    f64::from_bits(((k + 1023) as u64) << 52)
+    f64::from_bits((k.wrapping_add(1023) as u64) << 52)
 }
 
 /// The sign and exponent bits of `x`.
@@ -89,7 +89,7 @@ fn is_outside(x: f64) -> bool {
 pub fn exp_inside(x: f64) -> (f64, bool) {
     let (k, y) = reduce(x);
     // |k| <= 739 here; outside, `k` may be anything and the value is unused.
-    (y * power_of_two(k.clamp(-1022, 1023)), is_outside(x))
+    (y * power_of_two(k), is_outside(x))
 }
 
 /// `e^x` where [`exp_inside`] says `x` is outside its range: large,

@@ -160,15 +160,17 @@ impl<L: Lane> Plant<L> {
         self.model.lane_forces(&self.state)
     }
 
-    /// Everything a supervisor records at this tick, of lane `lane`.
+    /// Everything a supervisor records at this tick: `observer(lane)` gives
+    /// lane `lane`'s (the time, the path and the forces computed once for all).
     #[inline(always)]
-    pub fn lane_observation(&self, lane: usize) -> Observation {
-        let time_s = self.time_s();
+    pub fn lane_observer(&self) -> impl Fn(usize) -> Observation + '_ {
+        let (tick, time_s) = (self.tick(), self.time_s());
+        let desired_position_m = self.trajectory.position_m(time_s);
         let [f1, f2] = self.lane_forces();
-        Observation {
-            tick: self.tick(),
+        move |lane| Observation {
+            tick,
             time_s,
-            desired_position_m: self.trajectory.position_m(time_s),
+            desired_position_m,
             object_position_m: self.state[idx::OBJECT_POSITION].lane(lane),
             object_velocity_m_s: self.state[idx::OBJECT_VELOCITY].lane(lane),
             forces: SensorForces {
@@ -277,7 +279,7 @@ impl Plant {
 
     /// Everything a supervisor records at this tick.
     pub fn observe(&self) -> Observation {
-        self.lane_observation(0)
+        self.lane_observer()(0)
     }
 
     /// Integrates one control period with the corrections `dx` (mm, positive =

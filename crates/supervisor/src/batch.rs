@@ -153,15 +153,18 @@ fn run_lanes<const N: usize, F: FnMut(usize, &TickRecord)>(
         let mode = config.trial.mode_at_tick(plant.tick(), rate);
         let modes = config.trial.modes_at_tick(plant.tick(), rate);
         let outputs = [agents[0].step(f1, modes[0]), agents[1].step(f2, modes[1])];
-        for (lane, recorder) in recorders.iter_mut().enumerate() {
-            if stopped[lane].is_none() {
-                let record = TickRecord {
-                    observation: plant.lane_observation(lane),
-                    mode,
-                    agents: outputs.map(|o| o.lane(lane)),
-                };
-                recorder.record(&record);
-                on_tick(lane, &record);
+        {
+            let observe = plant.lane_observer();
+            for (lane, recorder) in recorders.iter_mut().enumerate() {
+                if stopped[lane].is_none() {
+                    let record = TickRecord {
+                        observation: observe(lane),
+                        mode,
+                        agents: outputs.map(|o| o.lane(lane)),
+                    };
+                    recorder.record(&record);
+                    on_tick(lane, &record);
+                }
             }
         }
         plant.advance_tick([outputs[0].dx_mm, outputs[1].dx_mm], &mut stopped);
