@@ -16,6 +16,7 @@ pub use trajectory::Trajectory;
 
 use hmc_lanes::{Lane, LaneMask, Lanes, Mask};
 use model::idx;
+use std::sync::Arc;
 
 /// Why the plant stopped integrating.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -88,6 +89,46 @@ pub struct Plant<L: Lane = f64> {
     step: u64,
     /// Per lane, integration steps that ended against an end stop (whole numbers).
     end_stop_steps: L,
+    /// The path's positions computed ahead, if given.
+    path: Option<Arc<PathTable>>,
+}
+
+/// The desired object position at the start, middle and end of every RK4 step
+/// of a trial, computed once: the batches of a study share it instead of each
+/// calling `sin` three times a step. The same values, so the same bits.
+#[derive(Debug)]
+pub struct PathTable {
+    trajectory: Trajectory,
+    dt_s: f64,
+    positions: Vec<[f64; 3]>,
+}
+
+impl PathTable {
+    /// The positions of `trajectory` for `steps` steps of `dt_s`.
+    pub fn new(trajectory: &Trajectory, dt_s: f64, steps: u64) -> Self {
+        Self {
+            positions: (0..steps)
+                .map(|step| step_positions(trajectory, dt_s, step))
+                .collect(),
+            trajectory: trajectory.clone(),
+            dt_s,
+        }
+    }
+
+    /// Whether it holds `steps` steps of `dt_s` of `trajectory`.
+    pub fn covers(&self, trajectory: &Trajectory, dt_s: f64, steps: u64) -> bool {
+        self.trajectory == *trajectory
+            && self.dt_s.to_bits() == dt_s.to_bits()
+            && self.positions.len() as u64 >= steps
+    }
+}
+
+/// The desired positions at the start, middle and end of step `step` of `h`.
+#[inline(always)]
+fn step_positions(trajectory: &Trajectory, h: f64, step: u64) -> [f64; 3] {
+    let t = step as f64 * h;
+    let at = |t: f64| trajectory.position_m(t);
+    [at(t), at(t + 0.5 * h), at(t + h)]
 }
 
 impl<L: Lane> Plant<L> {
@@ -111,7 +152,17 @@ impl<L: Lane> Plant<L> {
             steps_per_tick,
             step: 0,
             end_stop_steps: L::splat(0.0),
+            path: None,
         })
+    }
+
+    /// Reads the path from `table`, if it is this plant's trajectory at this
+    /// plant's step, as far as it goes (and computes the rest, as without).
+    pub fn with_path_table(mut self, table: Arc<PathTable>) -> Self {
+        if table.covers(&self.trajectory, self.dt_s, 0) {
+            self.path = Some(table);
+        }
+        self
     }
 
     /// The model constants.
@@ -187,11 +238,13 @@ impl<L: Lane> Plant<L> {
     #[inline(always)]
     fn integrate_step(&mut self, corrections_m: [L; 2]) -> L::Mask {
         let h = self.dt_s;
-        let t = self.time_s();
-        let desired = [t, t + 0.5 * h, t + h].map(|t| {
-            self.model
-                .desired_extensions_m(self.trajectory.position_m(t))
-        });
+        let positions = self
+            .path
+            .as_ref()
+            .and_then(|table| table.positions.get(self.step as usize))
+            .copied()
+            .unwrap_or_else(|| step_positions(&self.trajectory, h, self.step));
+        let desired = [0, 1, 2].map(|i| self.model.desired_extensions_m(positions[i]));
         // Locals, which the loop's stores cannot alias, and no `array::map`
         // inside the loop: the compiler then vectorizes it.
         let (m, mut state, mut end_stop_steps) = (&self.model, self.state, self.end_stop_steps);
@@ -534,5 +587,40 @@ mod lane_tests {
             );
         }
         assert!(batch.lane_end_stop_steps(2) > 0 && batch.lane_end_stop_steps(3) > 0);
+    }
+
+    /// A plant reading its path from a table (shorter than the run: the rest
+    /// is computed) integrates the bits of one computing it; a table of
+    /// another path or step is not used.
+    #[test]
+    fn a_path_table_changes_no_bit() {
+        let params = PlantParams::default();
+        let path = Trajectory::paper_sinusoid();
+        let corrections = [Lanes([1.5; 4]), Lanes([-0.5; 4])];
+        let run = |table: Option<PathTable>| {
+            let mut plant = Plant::<Lanes<4>>::lanes(&params, path.clone()).unwrap();
+            if let Some(table) = table {
+                plant = plant.with_path_table(Arc::new(table));
+            }
+            let mut stopped = Default::default();
+            for _ in 0..100 {
+                plant.advance_tick(corrections, &mut stopped);
+            }
+            (
+                plant.path.is_some(),
+                plant.lane_state().map(|v| v.0.map(f64::to_bits)),
+            )
+        };
+        let (_, without) = run(None);
+        let (used, with) = run(Some(PathTable::new(&path, params.dt_s, 500)));
+        assert!(used);
+        assert_eq!(with, without);
+        let other = Trajectory::paper_start_stop();
+        assert!(!run(Some(PathTable::new(&other, params.dt_s, 1000))).0);
+        assert!(!run(Some(PathTable::new(&path, 2e-3, 1000))).0);
+        // The table is what is read: a wrong one would change the state.
+        let mut wrong = PathTable::new(&path, params.dt_s, 500);
+        wrong.positions[10][1] += 1e-3;
+        assert_ne!(run(Some(wrong)).1, without);
     }
 }

@@ -14,7 +14,8 @@ use crate::trial::{TickRecord, TrialRecorder, TrialSummary, AGENT_IDS};
 use hmc_agent::{Agent, AgentLanes};
 use hmc_config::Config;
 use hmc_lanes::Lanes;
-use hmc_plant::{Plant, PlantError};
+use hmc_plant::{PathTable, Plant, PlantError};
+use std::sync::{Arc, Mutex};
 
 /// Trials per batch.
 pub const LANES: usize = 8;
@@ -126,6 +127,33 @@ fn run_lanes_avx2<F: FnMut(usize, &TickRecord)>(
     run_lanes(config, seeds, on_tick)
 }
 
+/// Trials longer than this many steps (about 33 min at 1 ms, a 48-MB table)
+/// compute their path as they go.
+const MAX_TABLE_STEPS: u64 = 2_000_000;
+
+/// The path of `config`'s trials, computed once for all the batches of a
+/// study: the last table made is kept and handed out while it covers the
+/// configuration asked for (a cache only: a plant without it computes the
+/// same values).
+fn path_table(config: &Config) -> Option<Arc<PathTable>> {
+    static LAST: Mutex<Option<Arc<PathTable>>> = Mutex::new(None);
+    let (trajectory, dt_s) = (&config.trajectory, config.plant.dt_s);
+    let steps = config.trial.ticks(config.plant.control_rate_hz)
+        * u64::from(config.plant.steps_per_tick().unwrap_or(1));
+    if steps > MAX_TABLE_STEPS {
+        return None;
+    }
+    let mut last = LAST.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    Some(
+        match last.as_ref().filter(|t| t.covers(trajectory, dt_s, steps)) {
+            Some(table) => table.clone(),
+            None => last
+                .insert(Arc::new(PathTable::new(trajectory, dt_s, steps)))
+                .clone(),
+        },
+    )
+}
+
 /// The trials of `seeds` side by side: the loop of
 /// [`run_trial_with_agents`](crate::run_trial_with_agents) with fresh agents,
 /// `on_tick(lane, record)` at every tick of every lane not stopped.
@@ -136,7 +164,10 @@ fn run_lanes<const N: usize, F: FnMut(usize, &TickRecord)>(
     on_tick: &mut F,
 ) -> [Result<TrialSummary, PlantError>; N] {
     let mut plant = match Plant::<Lanes<N>>::lanes(&config.plant, config.trajectory.clone()) {
-        Ok(plant) => plant,
+        Ok(plant) => match path_table(config) {
+            Some(table) => plant.with_path_table(table),
+            None => plant,
+        },
         Err(e) => return std::array::from_fn(|_| Err(e.clone())),
     };
     let mut agents = AGENT_IDS
