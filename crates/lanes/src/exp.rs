@@ -86,7 +86,7 @@ fn is_outside(x: f64) -> bool {
 /// (then the value is meaningless and [`exp_outside`] gives `e^x`). No
 /// branch and no call: a loop of it over lanes is vectorized.
 #[inline(always)]
-pub fn exp_inside(x: f64) -> (f64, bool) {
+fn exp_inside(x: f64) -> (f64, bool) {
     let (k, y) = reduce(x);
     // |k| <= 739 here; outside, `k` may be anything and the value is unused.
     (y * power_of_two(k), is_outside(x))
@@ -95,7 +95,7 @@ pub fn exp_inside(x: f64) -> (f64, bool) {
 /// `e^x` where [`exp_inside`] says `x` is outside its range: large,
 /// infinite or NaN.
 #[cold]
-pub fn exp_outside(x: f64) -> f64 {
+fn exp_outside(x: f64) -> f64 {
     if x.is_nan() {
         return x;
     }

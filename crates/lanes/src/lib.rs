@@ -1,9 +1,12 @@
-//! Lane types: the plant and the RLNN are written once over [`Lane`], and run
-//! over `f64` (one trial) or [`Lanes<N>`] (N trials side by side, one per lane).
+//! Lane types: one trial (`f64`) or [`Lanes<N>`] (N trials side by side, one
+//! per lane). The RLNN is written once over [`Lane`]; the plant's model is
+//! written for one trial, and a plant of lanes steps every lane with it in a
+//! loop the compiler vectorizes (the model's long chains defeat vectorizing
+//! operation by operation).
 //!
 //! Every operation of [`Lanes<N>`] is the `f64` operation applied lane by lane
-//! (IEEE `+ - * /` and `sqrt` are exactly rounded, and nothing is fused), so a
-//! lane computes the very bits the scalar path computes; the compiler turns the
+//! (IEEE `+ - * /` are exactly rounded, and nothing is fused), so a lane
+//! computes the very bits the scalar path computes; the compiler turns the
 //! per-lane loops into vector instructions. Branches become [`Lane::select`]s;
 //! `exp` is the project's own ([`exp`]), the same bits at every width.
 
@@ -51,16 +54,8 @@ pub trait Lane:
     fn lane(&self, i: usize) -> f64;
     /// Sets lane `i`.
     fn set_lane(&mut self, i: usize, value: f64);
-    /// `f64::sqrt` per lane.
-    fn sqrt(self) -> Self;
     /// `f64::abs` per lane.
     fn abs(self) -> Self;
-    /// `f64::copysign` per lane.
-    fn copysign(self, sign: Self) -> Self;
-    /// `f64::max` per lane.
-    fn max(self, other: Self) -> Self;
-    /// `f64::min` per lane.
-    fn min(self, other: Self) -> Self;
     /// [`exp::exp`] per lane.
     fn exp(self) -> Self;
     /// [`Lane::exp`] of every value, in place: one loop over all their
@@ -70,8 +65,6 @@ pub trait Lane:
     fn lt(self, other: Self) -> Self::Mask;
     /// `self > other` per lane.
     fn gt(self, other: Self) -> Self::Mask;
-    /// `self >= other` per lane.
-    fn ge(self, other: Self) -> Self::Mask;
     /// `self != other` per lane.
     fn ne(self, other: Self) -> Self::Mask;
     /// `f64::is_finite` per lane.
@@ -120,24 +113,8 @@ impl Lane for f64 {
         *self = value;
     }
     #[inline(always)]
-    fn sqrt(self) -> Self {
-        f64::sqrt(self)
-    }
-    #[inline(always)]
     fn abs(self) -> Self {
         f64::abs(self)
-    }
-    #[inline(always)]
-    fn copysign(self, sign: Self) -> Self {
-        f64::copysign(self, sign)
-    }
-    #[inline(always)]
-    fn max(self, other: Self) -> Self {
-        f64::max(self, other)
-    }
-    #[inline(always)]
-    fn min(self, other: Self) -> Self {
-        f64::min(self, other)
     }
     #[inline(always)]
     fn exp(self) -> Self {
@@ -154,10 +131,6 @@ impl Lane for f64 {
     #[inline(always)]
     fn gt(self, other: Self) -> bool {
         self > other
-    }
-    #[inline(always)]
-    fn ge(self, other: Self) -> bool {
-        self >= other
     }
     #[inline(always)]
     fn ne(self, other: Self) -> bool {
@@ -336,24 +309,8 @@ impl<const N: usize> Lane for Lanes<N> {
         self.0[i] = value;
     }
     #[inline(always)]
-    fn sqrt(self) -> Self {
-        self.map(f64::sqrt)
-    }
-    #[inline(always)]
     fn abs(self) -> Self {
         self.map(f64::abs)
-    }
-    #[inline(always)]
-    fn copysign(self, sign: Self) -> Self {
-        self.zip(sign, f64::copysign)
-    }
-    #[inline(always)]
-    fn max(self, other: Self) -> Self {
-        self.zip(other, f64::max)
-    }
-    #[inline(always)]
-    fn min(self, other: Self) -> Self {
-        self.zip(other, f64::min)
     }
     #[inline(always)]
     fn exp(self) -> Self {
@@ -375,10 +332,6 @@ impl<const N: usize> Lane for Lanes<N> {
     #[inline(always)]
     fn gt(self, other: Self) -> LaneMask<N> {
         self.test(other, |a, b| a > b)
-    }
-    #[inline(always)]
-    fn ge(self, other: Self) -> LaneMask<N> {
-        self.test(other, |a, b| a >= b)
     }
     #[inline(always)]
     fn ne(self, other: Self) -> LaneMask<N> {
@@ -445,11 +398,7 @@ mod tests {
                 ((a / b).0[i], x / y),
                 ((a * 3.0).0[i], x * 3.0),
                 ((-a).0[i], -x),
-                (a.sqrt().0[i], x.sqrt()),
                 (a.abs().0[i], x.abs()),
-                (a.copysign(b).0[i], x.copysign(y)),
-                (a.max(b).0[i], x.max(y)),
-                (a.min(b).0[i], x.min(y)),
                 (a.exp().0[i], exp::exp(x)),
                 (Lanes::select(m, a, b).0[i], if x < y { x } else { y }),
             ];
@@ -457,7 +406,6 @@ mod tests {
                 assert_eq!(bits(lane), bits(scalar), "op {k}, lane {i}: {x} {y}");
             }
             assert_eq!(a.gt(b).lane(i), x > y);
-            assert_eq!(a.ge(b).lane(i), x >= y);
             assert_eq!(a.ne(b).lane(i), x != y);
             assert_eq!(a.is_finite().lane(i), x.is_finite());
         }
