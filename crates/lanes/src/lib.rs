@@ -274,9 +274,6 @@ impl<const N: usize> Lanes<N> {
         }
         LaneMask(out)
     }
-}
-
-impl<const N: usize> Lanes<N> {
     /// The lanes of `values`, value after value, where the type has no
     /// padding (every width whose `N` f64s fill its 64-byte alignment or more).
     #[inline(always)]
@@ -409,6 +406,30 @@ mod tests {
             assert_eq!(a.ne(b).lane(i), x != y);
             assert_eq!(a.is_finite().lane(i), x.is_finite());
         }
+    }
+
+    /// `exp_all` over lanes (one flat loop for 8 lanes, value by value for
+    /// 4, whose type has padding) gives `exp` of every lane, a value past the
+    /// vectorized range included.
+    #[test]
+    fn exp_of_all_lanes_is_exp_of_each() {
+        fn check<const N: usize>() {
+            let mut values: Vec<Lanes<N>> = (0..5)
+                .map(|k| Lanes(std::array::from_fn(|i| (k * N + i) as f64 * 0.37 - 6.0)))
+                .collect();
+            values[3].0[1] = -600.0;
+            let expected: Vec<[u64; N]> = values
+                .iter()
+                .map(|v| v.0.map(|x| exp::exp(x).to_bits()))
+                .collect();
+            Lane::exp_all(&mut values);
+            let got: Vec<[u64; N]> = values.iter().map(|v| v.0.map(f64::to_bits)).collect();
+            assert_eq!(got, expected);
+        }
+        check::<8>();
+        check::<4>();
+        assert!(Lanes::<8>::flatten(&mut [Lanes([0.0; 8])]).is_some());
+        assert!(Lanes::<4>::flatten(&mut [Lanes([0.0; 4])]).is_none());
     }
 
     #[test]
