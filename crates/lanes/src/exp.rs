@@ -7,10 +7,9 @@
 //! a library call stops a loop over lanes from being vectorized. Here
 //! `x = k ln2 + r` with `|r| <= ln2 / 2`, `e^r` is its Taylor polynomial to
 //! `r^13` (truncation below 1e-17, by Estrin's scheme), and `2^k` goes into
-//! the exponent. No table
-//! (a table lookup would need gathers, which compilers often decline to
-//! vectorize), no branch, no fused operation. Within 1 ulp of glibc's result,
-//! and 95 % of results equal to it (tested).
+//! the exponent. No table (a table lookup would need gathers, which compilers
+//! often decline to vectorize), no branch, no fused operation. Within 1 ulp
+//! of glibc's result, and 95 % of results equal to it (tested).
 
 /// `1 / ln 2`.
 const INV_LN2: f64 = f64::from_bits(0x3ff7_1547_652b_82fe);
