@@ -383,17 +383,32 @@ fn jobs(cases: usize, trials: u64) -> Vec<Job> {
         .collect()
 }
 
-/// The jobs of [`jobs`] in batches: per case its baseline alone (`None`),
-/// then its seeds [`LANES`] at a time.
-fn batches(cases: usize, trials: u64) -> Vec<(usize, Option<Vec<u64>>)> {
+/// The trials of [`jobs`], in process: per case its baseline
+/// (`configs[case][0]`) alone by `alone`, then its learning trials
+/// (`configs[case][1]`) [`LANES`] seeds at a time by `batch`, the batches in
+/// parallel; results in the order of [`jobs`], `on_trial` after each.
+fn run_in_batches<T: Send>(
+    configs: &[[Config; 2]],
+    trials: u64,
+    on_trial: &(dyn Fn() + Sync),
+    alone: impl Fn(&Config) -> T + Sync,
+    batch: impl Fn(&Config, &[u64]) -> Vec<T> + Sync,
+) -> Vec<T> {
     let seeds: Vec<u64> = (0..trials).collect();
-    (0..cases)
+    let work: Vec<(usize, Option<&[u64]>)> = (0..configs.len())
         .flat_map(|case| {
-            let batches: Vec<_> = seeds
-                .chunks(LANES)
-                .map(|c| (case, Some(c.to_vec())))
-                .collect();
+            let batches = seeds.chunks(LANES).map(move |c| (case, Some(c)));
             std::iter::once((case, None)).chain(batches)
+        })
+        .collect();
+    work.into_par_iter()
+        .flat_map_iter(|(case, seeds)| {
+            let results = match seeds {
+                None => vec![alone(&configs[case][0])],
+                Some(seeds) => batch(&configs[case][1], seeds),
+            };
+            results.iter().for_each(|_| on_trial());
+            results
         })
         .collect()
 }
@@ -454,20 +469,18 @@ fn run_grid(
     on_trial: &(dyn Fn() + Sync),
 ) -> Result<Vec<GridCell>, RobustnessError> {
     grid(config, plan, |configs| {
-        batches(configs.len(), plan.trials)
-            .into_par_iter()
-            .flat_map_iter(|(case, seeds)| {
-                let results: Vec<Result<TrialSummary, String>> = match seeds {
-                    None => vec![in_process(&configs[case][0], &mut |_| {})],
-                    Some(seeds) => run_batched(&configs[case][1], &seeds)
-                        .into_iter()
-                        .map(|r| r.map_err(|e| e.to_string()))
-                        .collect(),
-                };
-                results.iter().for_each(|_| on_trial());
-                results
-            })
-            .collect()
+        run_in_batches(
+            configs,
+            plan.trials,
+            on_trial,
+            |config| in_process(config, &mut |_| {}),
+            |config, seeds| {
+                run_batched(config, seeds)
+                    .into_iter()
+                    .map(|r| r.map_err(|e| e.to_string()))
+                    .collect()
+            },
+        )
     })
 }
 
@@ -707,17 +720,13 @@ fn run_changes(
                 result
             })
             .collect(),
-        None => batches(changes.len(), plan.trials)
-            .into_par_iter()
-            .flat_map_iter(|(case, seeds)| {
-                let results = match seeds {
-                    None => vec![windowed_trial(&configs[case][0], windows_s, &in_process)],
-                    Some(seeds) => windowed_batch(&configs[case][1], windows_s, &seeds),
-                };
-                results.iter().for_each(|_| on_trial());
-                results
-            })
-            .collect(),
+        None => run_in_batches(
+            &configs,
+            plan.trials,
+            on_trial,
+            |config| windowed_trial(config, windows_s, &in_process),
+            |config, seeds| windowed_batch(config, windows_s, seeds),
+        ),
     };
     let per_case = plan.trials as usize + 1;
     Ok(changes
