@@ -11,6 +11,7 @@
 //! `exp` is the project's own ([`exp`]), the same bits at every width.
 
 pub mod exp;
+pub mod trig;
 
 use std::fmt::Debug;
 use std::ops::{Add, AddAssign, BitAnd, BitOr, Div, Mul, Neg, Not, Sub};

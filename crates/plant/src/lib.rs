@@ -91,11 +91,14 @@ pub struct Plant<L: Lane = f64> {
     end_stop_steps: L,
     /// The path's positions computed ahead, if given.
     path: Option<Arc<PathTable>>,
+    /// The path's positions at the start, middle and end of each step of the
+    /// current tick.
+    tick_path: Vec<[f64; 3]>,
 }
 
 /// The desired object position at the start, middle and end of every RK4 step
 /// of a trial, computed once: the batches of a study share it instead of each
-/// calling `sin` three times a step. The same values, so the same bits.
+/// computing the path three times a step. The same values, so the same bits.
 #[derive(Debug)]
 pub struct PathTable {
     trajectory: Trajectory,
@@ -106,10 +109,10 @@ pub struct PathTable {
 impl PathTable {
     /// The positions of `trajectory` for `steps` steps of `dt_s`.
     pub fn new(trajectory: &Trajectory, dt_s: f64, steps: u64) -> Self {
+        let mut positions = vec![[0.0; 3]; steps as usize];
+        step_positions(trajectory, dt_s, 0, &mut positions);
         Self {
-            positions: (0..steps)
-                .map(|step| step_positions(trajectory, dt_s, step))
-                .collect(),
+            positions,
             trajectory: trajectory.clone(),
             dt_s,
         }
@@ -123,12 +126,16 @@ impl PathTable {
     }
 }
 
-/// The desired positions at the start, middle and end of step `step` of `h`.
+/// The desired positions at the start, middle and end of the steps of `h`
+/// from step `first` on, one step per element of `out`: all times first,
+/// then the path of all of them in one vectorized pass.
 #[inline(always)]
-fn step_positions(trajectory: &Trajectory, h: f64, step: u64) -> [f64; 3] {
-    let t = step as f64 * h;
-    let at = |t: f64| trajectory.position_m(t);
-    [at(t), at(t + 0.5 * h), at(t + h)]
+fn step_positions(trajectory: &Trajectory, h: f64, first: u64, out: &mut [[f64; 3]]) {
+    for (step, times) in (first..).zip(out.iter_mut()) {
+        let t = step as f64 * h;
+        *times = [t, t + 0.5 * h, t + h];
+    }
+    trajectory.positions_m(out.as_flattened_mut());
 }
 
 impl<L: Lane> Plant<L> {
@@ -153,6 +160,7 @@ impl<L: Lane> Plant<L> {
             step: 0,
             end_stop_steps: L::splat(0.0),
             path: None,
+            tick_path: vec![[0.0; 3]; steps_per_tick as usize],
         })
     }
 
@@ -231,19 +239,29 @@ impl<L: Lane> Plant<L> {
         }
     }
 
-    /// One integration step of `dt` with the corrections (m) held, counting
-    /// end-stop contact; returns the lanes whose state is then unphysical.
-    /// Every lane takes the one-trial RK4 step ([`rk4_step`]): a loop over
-    /// lanes that the compiler vectorizes, one lane per vector element.
+    /// Puts the path's positions of the coming tick's steps in `tick_path`:
+    /// from the table while it goes, else computed.
     #[inline(always)]
-    fn integrate_step(&mut self, corrections_m: [L; 2]) -> L::Mask {
-        let h = self.dt_s;
-        let positions = self
+    fn plan_tick(&mut self) {
+        let steps = self.step as usize..self.step as usize + self.tick_path.len();
+        match self
             .path
             .as_ref()
-            .and_then(|table| table.positions.get(self.step as usize))
-            .copied()
-            .unwrap_or_else(|| step_positions(&self.trajectory, h, self.step));
+            .and_then(|table| table.positions.get(steps))
+        {
+            Some(positions) => self.tick_path.copy_from_slice(positions),
+            None => step_positions(&self.trajectory, self.dt_s, self.step, &mut self.tick_path),
+        }
+    }
+
+    /// One integration step of `dt` with the corrections (m) held, the path
+    /// at `positions` (its start, middle and end), counting end-stop contact;
+    /// returns the lanes whose state is then unphysical. Every lane takes the
+    /// one-trial RK4 step ([`rk4_step`]): a loop over lanes that the compiler
+    /// vectorizes, one lane per vector element.
+    #[inline(always)]
+    fn integrate_step(&mut self, corrections_m: [L; 2], positions: [f64; 3]) -> L::Mask {
+        let h = self.dt_s;
         let desired = [0, 1, 2].map(|i| self.model.desired_extensions_m(positions[i]));
         // Locals, which the loop's stores cannot alias, and no `array::map`
         // inside the loop: the compiler then vectorizes it.
@@ -339,8 +357,9 @@ impl Plant {
     /// extend further) held constant.
     pub fn advance_tick(&mut self, corrections_mm: [f64; 2]) -> Result<(), PlantError> {
         let corrections_m = corrections_mm.map(|dx| dx * 1e-3);
-        for _ in 0..self.steps_per_tick {
-            if self.integrate_step(corrections_m) {
+        self.plan_tick();
+        for i in 0..self.tick_path.len() {
+            if self.integrate_step(corrections_m, self.tick_path[i]) {
                 return Err(self.range_error(0));
             }
         }
@@ -371,8 +390,9 @@ impl<const N: usize> Plant<Lanes<N>> {
         stopped: &mut [Option<PlantError>; N],
     ) {
         let corrections_m = [corrections_mm[0] * 1e-3, corrections_mm[1] * 1e-3];
-        for _ in 0..self.steps_per_tick {
-            let bad = self.integrate_step(corrections_m);
+        self.plan_tick();
+        for i in 0..self.tick_path.len() {
+            let bad = self.integrate_step(corrections_m, self.tick_path[i]);
             if bad.any() {
                 self.stop_lanes(bad, stopped);
             }

@@ -1,5 +1,6 @@
 //! Desired object paths `x_M^d(t)`.
 
+use hmc_lanes::trig::{cos, sin, sin_all};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
@@ -57,7 +58,8 @@ impl Trajectory {
         }
     }
 
-    /// Desired object position at time `t_s` (m).
+    /// Desired object position at time `t_s` (m); its `sin` and `cos` are
+    /// the project's own ([`hmc_lanes::trig`]), the same bits on every host.
     #[inline]
     pub fn position_m(&self, t_s: f64) -> f64 {
         match *self {
@@ -65,7 +67,7 @@ impl Trajectory {
                 amplitude_m,
                 offset_m,
                 angular_frequency_rad_s,
-            } => offset_m + amplitude_m * (angular_frequency_rad_s * t_s).sin(),
+            } => offset_m + amplitude_m * sin(angular_frequency_rad_s * t_s),
             Self::StartStop {
                 low_m,
                 high_m,
@@ -84,10 +86,32 @@ impl Trajectory {
                 let progress = if in_move >= move_s {
                     1.0
                 } else {
-                    0.5 * (1.0 - (PI * in_move / move_s).cos())
+                    0.5 * (1.0 - cos(PI * in_move / move_s))
                 };
                 from + (to - from) * progress
             }
+        }
+    }
+
+    /// [`Trajectory::position_m`] at every time of `times_s`, in place (s in,
+    /// m out): the same bits, in loops the compiler vectorizes.
+    #[inline]
+    pub fn positions_m(&self, times_s: &mut [f64]) {
+        match *self {
+            Self::Sinusoid {
+                amplitude_m,
+                offset_m,
+                angular_frequency_rad_s,
+            } => {
+                times_s
+                    .iter_mut()
+                    .for_each(|t| *t *= angular_frequency_rad_s);
+                sin_all(times_s);
+                times_s
+                    .iter_mut()
+                    .for_each(|s| *s = offset_m + amplitude_m * *s);
+            }
+            Self::StartStop { .. } => times_s.iter_mut().for_each(|t| *t = self.position_m(*t)),
         }
     }
 
@@ -133,5 +157,20 @@ mod tests {
         // Peak speed equals eq. 8's 0.1 pi m/s.
         let speed = (path.position_m(1.0005) - path.position_m(0.9995)) / 1e-3;
         assert!((speed - 0.1 * PI).abs() < 1e-6, "speed {speed}");
+    }
+
+    #[test]
+    fn positions_are_position_at_each_time() {
+        for path in [Trajectory::paper_sinusoid(), Trajectory::paper_start_stop()] {
+            let times: Vec<f64> = (0..5000).map(|k| k as f64 * 0.0237).collect();
+            let each: Vec<u64> = times
+                .iter()
+                .map(|&t| path.position_m(t).to_bits())
+                .collect();
+            let mut all = times.clone();
+            path.positions_m(&mut all);
+            let all: Vec<u64> = all.iter().map(|x| x.to_bits()).collect();
+            assert_eq!(all, each, "{path:?}");
+        }
     }
 }

@@ -12,7 +12,7 @@ use std::time::Instant;
 /// Arguments of `hmc bench`.
 #[derive(Debug, Args)]
 pub struct BenchArgs {
-    /// Repetitions of the single-trial measurements (the best is reported).
+    /// Rounds of the single-trial measurements, each once per round (the best is reported).
     #[arg(long, default_value_t = 10)]
     pub repeat: u32,
     /// Trials of the Monte Carlo measurement (0 skips it).
@@ -22,14 +22,23 @@ pub struct BenchArgs {
     pub config: ConfigArgs,
 }
 
-fn best_of<T>(repeat: u32, mut f: impl FnMut() -> T) -> f64 {
-    (0..repeat.max(1))
-        .map(|_| {
+/// Runs every measurement once per round, `repeat` rounds, and returns the
+/// best time of each. Taken side by side, the figures move alike when the
+/// machine's speed changes during the bench (a shared VM's can swing by 1.5x
+/// within an hour), so their ratios hold.
+fn best_in_rounds<const N: usize>(
+    repeat: u32,
+    mut runs: [&mut dyn FnMut() -> anyhow::Result<()>; N],
+) -> anyhow::Result<[f64; N]> {
+    let mut best = [f64::INFINITY; N];
+    for _ in 0..repeat.max(1) {
+        for (run, best) in runs.iter_mut().zip(&mut best) {
             let started = Instant::now();
-            std::hint::black_box(f());
-            started.elapsed().as_secs_f64()
-        })
-        .fold(f64::INFINITY, f64::min)
+            run()?;
+            *best = best.min(started.elapsed().as_secs_f64());
+        }
+    }
+    Ok(best)
 }
 
 /// CPU time this process has used so far, all threads (s): beside the wall
@@ -43,10 +52,25 @@ fn cpu_time_s() -> f64 {
     })
 }
 
+/// The desired path as plain code writes it: the sinusoid with the standard
+/// library's `sin` (the plant uses the project's own, [`hmc_lanes::trig`]);
+/// another path as the plant computes it.
+fn plain_path(path: &Trajectory) -> impl Fn(f64) -> f64 + '_ {
+    move |t| match *path {
+        Trajectory::Sinusoid {
+            amplitude_m,
+            offset_m,
+            angular_frequency_rad_s,
+        } => offset_m + amplitude_m * (angular_frequency_rad_s * t).sin(),
+        _ => path.position_m(t),
+    }
+}
+
 /// The plant alone, written as plainly as possible: the 14 states in locals
 /// of one array, the model inline, RK4, no corrections, no checks. The
 /// reference the plant's cost is measured against; returns the final state.
 fn plain_plant(p: &PlantParams, path: &Trajectory, steps: u64) -> [f64; 14] {
+    let desired = plain_path(path);
     let a = &p.actuator;
     let o = &p.object;
     let omega = 2.0 * std::f64::consts::PI * a.valve_natural_frequency_hz;
@@ -97,7 +121,7 @@ fn plain_plant(p: &PlantParams, path: &Trajectory, steps: u64) -> [f64; 14] {
         d[13] = (f1 - f2) / o.mass_kg;
         d
     };
-    let x0 = path.position_m(0.0);
+    let x0 = desired(0.0);
     let p1 = ps * a.annulus_area_m2 / (a.piston_area_m2 + a.annulus_area_m2);
     let p2 = p1 * a.piston_area_m2 / a.annulus_area_m2;
     let (y1, y2) = (x0 - half, p.mount_distance_m - x0 - half);
@@ -108,11 +132,11 @@ fn plain_plant(p: &PlantParams, path: &Trajectory, steps: u64) -> [f64; 14] {
     let add = |s: &[f64; 14], k: &[f64; 14], c: f64| std::array::from_fn(|i| s[i] + c * k[i]);
     for step in 0..steps {
         let t = step as f64 * h;
-        let k1 = f(&s, path.position_m(t));
-        let mid = path.position_m(t + 0.5 * h);
+        let k1 = f(&s, desired(t));
+        let mid = desired(t + 0.5 * h);
         let k2 = f(&add(&s, &k1, 0.5 * h), mid);
         let k3 = f(&add(&s, &k2, 0.5 * h), mid);
-        let k4 = f(&add(&s, &k3, h), path.position_m(t + h));
+        let k4 = f(&add(&s, &k3, h), desired(t + h));
         s = std::array::from_fn(|i| s[i] + h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]));
     }
     s
@@ -133,41 +157,48 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         )
     };
 
-    let reference = best_of(args.repeat, || {
-        plain_plant(
-            &config.plant,
-            &config.trajectory,
-            std::hint::black_box(steps),
-        )
-    });
+    let seeds: Vec<u64> = (0..LANES as u64).collect();
+    let [reference, plant_only, trial, batch] = best_in_rounds(
+        args.repeat,
+        [
+            &mut || {
+                let steps = std::hint::black_box(steps);
+                std::hint::black_box(plain_plant(&config.plant, &config.trajectory, steps));
+                Ok(())
+            },
+            &mut || {
+                let mut plant = Plant::new(&config.plant, config.trajectory.clone())?;
+                for _ in 0..ticks {
+                    plant.advance_tick([0.0, 0.0])?;
+                }
+                Ok(())
+            },
+            &mut || {
+                std::hint::black_box(run_trial(&config, |_| {}).ok());
+                Ok(())
+            },
+            &mut || {
+                std::hint::black_box(run_batched(&config, &seeds));
+                Ok(())
+            },
+        ],
+    )?;
+    let batch = batch / LANES as f64;
     hmc::outln!(
         "plain scalar reference (plant alone): {}",
         per_trial(reference)
     )?;
-
-    let plant_only = best_of(args.repeat, || -> anyhow::Result<()> {
-        let mut plant = Plant::new(&config.plant, config.trajectory.clone())?;
-        for _ in 0..ticks {
-            plant.advance_tick([0.0, 0.0])?;
-        }
-        Ok(())
-    });
     hmc::outln!(
         "plant alone: {}; {:.2}x the reference",
         per_trial(plant_only),
         plant_only / reference
     )?;
-
-    let trial = best_of(args.repeat, || run_trial(&config, |_| {}));
     hmc::outln!(
         "learning trial: {:.1} ms per {} s trial (plant and both RLNNs, {ticks} ticks); {:.2}x the reference",
         trial * 1e3,
         config.trial.duration_s,
         trial / reference
     )?;
-
-    let seeds: Vec<u64> = (0..LANES as u64).collect();
-    let batch = best_of(args.repeat, || run_batched(&config, &seeds)) / LANES as f64;
     hmc::outln!(
         "learning trial, batched ({LANES} lanes, {}): {:.1} ms per trial; {:.2}x the reference",
         SimdUnit::detect().name(),
