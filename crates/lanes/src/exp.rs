@@ -116,13 +116,29 @@ fn exp_outside(x: f64) -> f64 {
 /// vectorizes; all values one by one if one is outside.
 #[inline(always)]
 pub fn exp_all(values: &mut [f64]) {
-    let outside = values.iter().fold(false, |any, &x| any | is_outside(x));
+    // `for` loops, not `for_each` and `fold`: those are functions of their
+    // own, which a caller compiled for a wider unit may not inline.
+    let mut outside = false;
+    for &x in values.iter() {
+        outside |= is_outside(x);
+    }
     if outside {
-        values.iter_mut().for_each(|v| *v = exp(*v));
+        for v in values.iter_mut() {
+            *v = exp(*v);
+        }
     } else {
-        values.iter_mut().for_each(|v| *v = exp_inside(*v).0);
+        for v in values.iter_mut() {
+            *v = exp_inside(*v).0;
+        }
     }
 }
+
+on_avx2_where_present!(
+    /// [`exp_all`], on AVX2 where the CPU has it: for one trial's short loops.
+    exp_all_widest,
+    exp_all_avx2,
+    exp_all
+);
 
 /// `e^x`, one value.
 #[inline(always)]
@@ -189,6 +205,22 @@ mod tests {
             let (ours, libm) = (exp(x), x.exp());
             assert!(exp_inside(x).1, "{x} is outside");
             assert!(ulps(ours, libm) <= 1, "exp({x}): {ours:e} vs {libm:e}");
+        }
+    }
+
+    #[test]
+    fn exp_of_all_is_exp_of_each() {
+        let mut rng = ChaCha8Rng::seed_from_u64(14);
+        let mut values: Vec<f64> = (0..1001).map(|_| rng.random_range(-40.0..40.0)).collect();
+        for outside in [None, Some(600.0), Some(f64::NAN)] {
+            values.extend(outside);
+            let each: Vec<u64> = values.iter().map(|&x| exp(x).to_bits()).collect();
+            for pass in [exp_all, exp_all_widest] {
+                let mut all = values.clone();
+                pass(&mut all);
+                let all: Vec<u64> = all.iter().map(|x| x.to_bits()).collect();
+                assert_eq!(all, each, "with {outside:?}");
+            }
         }
     }
 }

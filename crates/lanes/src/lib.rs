@@ -10,6 +10,29 @@
 //! per-lane loops into vector instructions. Branches become [`Lane::select`]s;
 //! `exp` is the project's own ([`exp`]), the same bits at every width.
 
+/// Defines `$widest(values)`: `$all(values)` compiled for AVX2 where the
+/// CPU has it, else for the target's baseline. For callers compiled for the
+/// baseline (one trial): the same bits on either, since nothing is fused.
+macro_rules! on_avx2_where_present {
+    ($(#[$doc:meta])* $widest:ident, $avx2:ident, $all:path) => {
+        $(#[$doc])*
+        pub fn $widest(values: &mut [f64]) {
+            #[cfg(target_arch = "x86_64")]
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2 (detected).
+                return unsafe { $avx2(values) };
+            }
+            $all(values)
+        }
+
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = "avx2")]
+        fn $avx2(values: &mut [f64]) {
+            $all(values)
+        }
+    };
+}
+
 pub mod exp;
 pub mod trig;
 
@@ -123,7 +146,7 @@ impl Lane for f64 {
     }
     #[inline(always)]
     fn exp_all(values: &mut [Self]) {
-        exp::exp_all(values);
+        exp::exp_all_widest(values);
     }
     #[inline(always)]
     fn lt(self, other: Self) -> bool {

@@ -132,12 +132,28 @@ fn is_outside(x: f64) -> bool {
 /// vectorizes; all values one by one if one is outside.
 #[inline(always)]
 pub fn sin_all(values: &mut [f64]) {
-    if values.iter().fold(false, |any, &x| any | is_outside(x)) {
-        values.iter_mut().for_each(|v| *v = sin(*v));
+    // `for` loops, as in [`crate::exp::exp_all`].
+    let mut outside = false;
+    for &x in values.iter() {
+        outside |= is_outside(x);
+    }
+    if outside {
+        for v in values.iter_mut() {
+            *v = sin(*v);
+        }
     } else {
-        values.iter_mut().for_each(|v| *v = inside(*v, false));
+        for v in values.iter_mut() {
+            *v = inside(*v, false);
+        }
     }
 }
+
+on_avx2_where_present!(
+    /// [`sin_all`], on AVX2 where the CPU has it: for one trial's short loops.
+    sin_all_widest,
+    sin_all_avx2,
+    sin_all
+);
 
 /// `sin(x)` for `|x| >= 2^20`, infinite or NaN: the C library's.
 #[cold]
@@ -228,10 +244,12 @@ mod tests {
         for outside in [None, Some(3e6), Some(f64::NAN)] {
             values.extend(outside);
             let each: Vec<u64> = values.iter().map(|&x| sin(x).to_bits()).collect();
-            let mut all = values.clone();
-            sin_all(&mut all);
-            let all: Vec<u64> = all.iter().map(|x| x.to_bits()).collect();
-            assert_eq!(all, each, "with {outside:?}");
+            for pass in [sin_all, sin_all_widest] {
+                let mut all = values.clone();
+                pass(&mut all);
+                let all: Vec<u64> = all.iter().map(|x| x.to_bits()).collect();
+                assert_eq!(all, each, "with {outside:?}");
+            }
         }
     }
 }

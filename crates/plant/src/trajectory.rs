@@ -1,6 +1,6 @@
 //! Desired object paths `x_M^d(t)`.
 
-use hmc_lanes::trig::{cos, sin, sin_all};
+use hmc_lanes::trig::{cos, sin, sin_all_widest};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::PI;
 
@@ -106,7 +106,7 @@ impl Trajectory {
                 times_s
                     .iter_mut()
                     .for_each(|t| *t *= angular_frequency_rad_s);
-                sin_all(times_s);
+                sin_all_widest(times_s);
                 times_s
                     .iter_mut()
                     .for_each(|s| *s = offset_m + amplitude_m * *s);
