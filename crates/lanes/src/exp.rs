@@ -111,26 +111,17 @@ fn exp_outside(x: f64) -> f64 {
     y * power_of_two(half) * power_of_two(k - half)
 }
 
-/// `e^x` of every value, in place: two passes without branches (is any
-/// value outside [`exp_inside`]'s range, then the values), which the compiler
-/// vectorizes; all values one by one if one is outside.
+/// `e^x` of every value, in place, in loops the compiler vectorizes
+/// ([`crate::map_all`]).
 #[inline(always)]
 pub fn exp_all(values: &mut [f64]) {
-    // `for` loops, not `for_each` and `fold`: those are functions of their
-    // own, which a caller compiled for a wider unit may not inline.
-    let mut outside = false;
-    for &x in values.iter() {
-        outside |= is_outside(x);
-    }
-    if outside {
-        for v in values.iter_mut() {
-            *v = exp(*v);
-        }
-    } else {
-        for v in values.iter_mut() {
-            *v = exp_inside(*v).0;
-        }
-    }
+    crate::map_all(
+        values,
+        is_outside,
+        #[inline(always)]
+        |x| exp_inside(x).0,
+        exp,
+    );
 }
 
 on_avx2_where_present!(

@@ -33,6 +33,52 @@ macro_rules! on_avx2_where_present {
     };
 }
 
+/// Width of the chunks of [`map_all`]: one AVX-512 register of `f64`, two AVX2 ones.
+const CHUNK: usize = 8;
+
+/// A function of one value over a slice, in place: `fast(x)` where no value
+/// is `outside` (it must be right there, and is written without branches),
+/// else `each(x)` for every value. Two passes (is any value outside, then the
+/// values), both in chunks of [`CHUNK`] with the last one padded with zeros
+/// (0 must not be outside): loops of fixed length, which the compiler
+/// vectorizes whole, with no scalar remainder. `for` loops, not `for_each` or
+/// `fold`, which are functions of their own that a caller compiled for a
+/// wider unit may not inline; for the same reason, the functions passed
+/// should be `#[inline(always)]` (closures too).
+#[inline(always)]
+fn map_all(
+    values: &mut [f64],
+    outside: impl Fn(f64) -> bool,
+    fast: impl Fn(f64) -> f64,
+    each: impl Fn(f64) -> f64,
+) {
+    let mut any_outside = false;
+    for &x in values.iter() {
+        any_outside |= outside(x);
+    }
+    if any_outside {
+        for v in values.iter_mut() {
+            *v = each(*v);
+        }
+        return;
+    }
+    let mut chunks = values.chunks_exact_mut(CHUNK);
+    for chunk in &mut chunks {
+        for v in chunk.iter_mut() {
+            *v = fast(*v);
+        }
+    }
+    let rest = chunks.into_remainder();
+    if !rest.is_empty() {
+        let mut padded = [0.0; CHUNK];
+        padded[..rest.len()].copy_from_slice(rest);
+        for v in padded.iter_mut() {
+            *v = fast(*v);
+        }
+        rest.copy_from_slice(&padded[..rest.len()]);
+    }
+}
+
 pub mod exp;
 pub mod trig;
 
@@ -381,6 +427,32 @@ impl<const N: usize> Lane for Lanes<N> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every length, shorter and longer than a chunk, gets every value mapped
+    /// (the padded last chunk included), and nothing else changed.
+    #[test]
+    fn map_all_maps_every_length() {
+        for len in 0..=3 * CHUNK + 1 {
+            let values: Vec<f64> = (0..len).map(|i| i as f64 * 0.37 - 2.0).collect();
+            let mut exps = values.clone();
+            exp::exp_all(&mut exps);
+            let mut sines = values.clone();
+            trig::sin_all(&mut sines);
+            for (i, x) in values.iter().enumerate() {
+                assert_eq!(
+                    exps[i].to_bits(),
+                    exp::exp(*x).to_bits(),
+                    "exp, {len} values"
+                );
+                assert_eq!(
+                    sines[i].to_bits(),
+                    trig::sin(*x).to_bits(),
+                    "sin, {len} values"
+                );
+            }
+            assert_eq!((exps.len(), sines.len()), (len, len));
+        }
+    }
 
     /// Values that exercise signs, zeros, infinities and NaN.
     const SAMPLES: [f64; 8] = [

@@ -127,25 +127,17 @@ fn is_outside(x: f64) -> bool {
     (x.abs() >= LARGE) | x.is_nan()
 }
 
-/// [`sin`] of every value, in place: two passes without branches (is any
-/// value outside the reduction's range, then the values), which the compiler
-/// vectorizes; all values one by one if one is outside.
+/// [`sin`] of every value, in place, in loops the compiler vectorizes
+/// ([`crate::map_all`]).
 #[inline(always)]
 pub fn sin_all(values: &mut [f64]) {
-    // `for` loops, as in [`crate::exp::exp_all`].
-    let mut outside = false;
-    for &x in values.iter() {
-        outside |= is_outside(x);
-    }
-    if outside {
-        for v in values.iter_mut() {
-            *v = sin(*v);
-        }
-    } else {
-        for v in values.iter_mut() {
-            *v = inside(*v, false);
-        }
-    }
+    crate::map_all(
+        values,
+        is_outside,
+        #[inline(always)]
+        |x| inside(x, false),
+        sin,
+    );
 }
 
 on_avx2_where_present!(
