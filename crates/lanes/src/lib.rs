@@ -8,7 +8,8 @@
 //! (IEEE `+ - * /` are exactly rounded, and nothing is fused), so a lane
 //! computes the very bits the scalar path computes; the compiler turns the
 //! per-lane loops into vector instructions. Branches become [`Lane::select`]s;
-//! `exp` is the project's own ([`exp`]), the same bits at every width.
+//! `exp` ([`exp`]) and the path's `sin` and `cos` ([`trig`]) are the
+//! project's own, the same bits at every width and on every host.
 
 /// Defines `$widest(values)`: `$all(values)` compiled for AVX2 where the
 /// CPU has it, else for the target's baseline. For callers compiled for the
