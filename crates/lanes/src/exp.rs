@@ -198,20 +198,4 @@ mod tests {
             assert!(ulps(ours, libm) <= 1, "exp({x}): {ours:e} vs {libm:e}");
         }
     }
-
-    #[test]
-    fn exp_of_all_is_exp_of_each() {
-        let mut rng = ChaCha8Rng::seed_from_u64(14);
-        let mut values: Vec<f64> = (0..1001).map(|_| rng.random_range(-40.0..40.0)).collect();
-        for outside in [None, Some(600.0), Some(f64::NAN)] {
-            values.extend(outside);
-            let each: Vec<u64> = values.iter().map(|&x| exp(x).to_bits()).collect();
-            for pass in [exp_all, exp_all_widest] {
-                let mut all = values.clone();
-                pass(&mut all);
-                let all: Vec<u64> = all.iter().map(|x| x.to_bits()).collect();
-                assert_eq!(all, each, "with {outside:?}");
-            }
-        }
-    }
 }

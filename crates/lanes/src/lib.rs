@@ -429,30 +429,51 @@ impl<const N: usize> Lane for Lanes<N> {
 mod tests {
     use super::*;
 
-    /// Every length, shorter and longer than a chunk, gets every value mapped
-    /// (the padded last chunk included), and nothing else changed.
-    #[test]
-    fn map_all_maps_every_length() {
-        for len in 0..=3 * CHUNK + 1 {
-            let values: Vec<f64> = (0..len).map(|i| i as f64 * 0.37 - 2.0).collect();
-            let mut exps = values.clone();
-            exp::exp_all(&mut exps);
-            let mut sines = values.clone();
-            trig::sin_all(&mut sines);
-            for (i, x) in values.iter().enumerate() {
+    /// `all` is `one` at every value: at every length around a few chunks
+    /// (the padded last chunk included) and at a long one, values `scale`
+    /// wide, and with one value `outside` the fast pass's range.
+    fn assert_maps(name: &str, all: fn(&mut [f64]), one: fn(f64) -> f64, scale: f64, outside: f64) {
+        for len in (0..=3 * CHUNK + 1).chain([1001]) {
+            let mut values: Vec<f64> = (0..len).map(|i| (i % 97) as f64 / 97.0 - 0.5).collect();
+            values.iter_mut().for_each(|v| *v *= scale);
+            for with_outside in [false, true] {
+                if with_outside && len > 0 {
+                    values[len / 2] = outside;
+                }
+                let mut mapped = values.clone();
+                all(&mut mapped);
+                let got: Vec<u64> = mapped.iter().map(|x| x.to_bits()).collect();
+                let want: Vec<u64> = values.iter().map(|&x| one(x).to_bits()).collect();
                 assert_eq!(
-                    exps[i].to_bits(),
-                    exp::exp(*x).to_bits(),
-                    "exp, {len} values"
-                );
-                assert_eq!(
-                    sines[i].to_bits(),
-                    trig::sin(*x).to_bits(),
-                    "sin, {len} values"
+                    got, want,
+                    "{name}, {len} values, one outside: {with_outside}"
                 );
             }
-            assert_eq!((exps.len(), sines.len()), (len, len));
         }
+    }
+
+    #[test]
+    fn slice_functions_are_their_value_functions() {
+        for outside in [f64::NAN, f64::INFINITY] {
+            assert_maps("exp_all", exp::exp_all, exp::exp, 80.0, outside);
+            assert_maps(
+                "exp_all_widest",
+                exp::exp_all_widest,
+                exp::exp,
+                80.0,
+                outside,
+            );
+            assert_maps("sin_all", trig::sin_all, trig::sin, 400.0, outside);
+            assert_maps(
+                "sin_all_widest",
+                trig::sin_all_widest,
+                trig::sin,
+                400.0,
+                outside,
+            );
+        }
+        assert_maps("exp_all", exp::exp_all, exp::exp, 80.0, 600.0);
+        assert_maps("sin_all", trig::sin_all, trig::sin, 400.0, 3e6);
     }
 
     /// Values that exercise signs, zeros, infinities and NaN.

@@ -104,20 +104,22 @@ fn inside(x: f64, cosine: bool) -> f64 {
 /// `sin(x)`.
 #[inline(always)]
 pub fn sin(x: f64) -> f64 {
-    if is_outside(x) {
-        outside_sin(x)
-    } else {
-        inside(x, false)
-    }
+    sin_or_cos(x, false)
 }
 
 /// `cos(x)`.
 #[inline(always)]
 pub fn cos(x: f64) -> f64 {
+    sin_or_cos(x, true)
+}
+
+/// `sin(x)` (`cosine: false`) or `cos(x)` (`true`).
+#[inline(always)]
+fn sin_or_cos(x: f64, cosine: bool) -> f64 {
     if is_outside(x) {
-        outside_cos(x)
+        outside(x, cosine)
     } else {
-        inside(x, true)
+        inside(x, cosine)
     }
 }
 
@@ -147,16 +149,14 @@ on_avx2_where_present!(
     sin_all
 );
 
-/// `sin(x)` for `|x| >= 2^20`, infinite or NaN: the C library's.
+/// [`sin_or_cos`] for `|x| >= 2^20`, infinite or NaN: the C library's.
 #[cold]
-fn outside_sin(x: f64) -> f64 {
-    x.sin()
-}
-
-/// `cos(x)` for `|x| >= 2^20`, infinite or NaN: the C library's.
-#[cold]
-fn outside_cos(x: f64) -> f64 {
-    x.cos()
+fn outside(x: f64, cosine: bool) -> f64 {
+    if cosine {
+        x.cos()
+    } else {
+        x.sin()
+    }
 }
 
 #[cfg(test)]
@@ -227,21 +227,5 @@ mod tests {
         // part of pi/2 would lose.
         assert_eq!(sin(PI), 1.2246467991473532e-16);
         assert_eq!(sin(-PI), -1.2246467991473532e-16);
-    }
-
-    #[test]
-    fn sin_of_all_is_sin_of_each() {
-        let mut rng = ChaCha8Rng::seed_from_u64(13);
-        let mut values: Vec<f64> = (0..1001).map(|_| rng.random_range(-200.0..200.0)).collect();
-        for outside in [None, Some(3e6), Some(f64::NAN)] {
-            values.extend(outside);
-            let each: Vec<u64> = values.iter().map(|&x| sin(x).to_bits()).collect();
-            for pass in [sin_all, sin_all_widest] {
-                let mut all = values.clone();
-                pass(&mut all);
-                let all: Vec<u64> = all.iter().map(|x| x.to_bits()).collect();
-                assert_eq!(all, each, "with {outside:?}");
-            }
-        }
     }
 }
