@@ -39,10 +39,10 @@ const CHUNK: usize = 8;
 
 /// A function of one value over a slice, in place: `fast(x)` where no value
 /// is `outside` (it must be right there, and is written without branches),
-/// else `each(x)` for every value. Two passes (is any value outside, then the
-/// values), both in chunks of [`CHUNK`] with the last one padded with zeros
-/// (0 must not be outside): loops of fixed length, which the compiler
-/// vectorizes whole, with no scalar remainder. `for` loops, not `for_each` or
+/// else `each(x)` for every value. Two passes: is any value outside, then
+/// the values in chunks of [`CHUNK`], the last one padded with zeros (0 must
+/// not be outside), loops of fixed length that the compiler vectorizes whole,
+/// with no scalar remainder. `for` loops, not `for_each` or
 /// `fold`, which are functions of their own that a caller compiled for a
 /// wider unit may not inline; for the same reason, the functions passed
 /// should be `#[inline(always)]` (closures too).

@@ -88,43 +88,71 @@ impl SimdUnit {
     }
 }
 
+/// `f()` compiled for the widest vector unit the CPU has: `f` runs inside a
+/// function with that unit's target features. It must be an
+/// `#[inline(always)]` closure over `#[inline(always)]` code, or it stays
+/// compiled for the baseline.
+#[inline(always)]
+fn on_widest_unit<R>(f: impl FnOnce() -> R) -> R {
+    match SimdUnit::detect() {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the CPU has AVX-512F (detected).
+        SimdUnit::Avx512 => unsafe { on_avx512(f) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: the CPU has AVX2 (detected).
+        SimdUnit::Avx2 => unsafe { on_avx2(f) },
+        _ => f(),
+    }
+}
+
+/// `f()` with AVX-512F instructions.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn on_avx512<R>(f: impl FnOnce() -> R) -> R {
+    f()
+}
+
+/// `f()` with AVX2 instructions.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn on_avx2<R>(f: impl FnOnce() -> R) -> R {
+    f()
+}
+
 /// [`run_lanes`] compiled for the widest vector unit the CPU has.
 fn dispatch<F: FnMut(usize, &TickRecord)>(
     config: &Config,
     seeds: [u64; LANES],
     on_tick: &mut F,
 ) -> [Result<TrialSummary, PlantError>; LANES] {
-    match SimdUnit::detect() {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: the CPU has AVX-512F (detected).
-        SimdUnit::Avx512 => unsafe { run_lanes_avx512(config, seeds, on_tick) },
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: the CPU has AVX2 (detected).
-        SimdUnit::Avx2 => unsafe { run_lanes_avx2(config, seeds, on_tick) },
-        _ => run_lanes(config, seeds, on_tick),
+    on_widest_unit(
+        #[inline(always)]
+        || run_lanes(config, seeds, on_tick),
+    )
+}
+
+/// The plants alone of [`LANES`] trials of `config` in lanes, on the widest
+/// vector unit, without corrections, as a batch reads its path: the floor of
+/// a batched trial's cost (a benchmark's figure). Returns the state of lane 0.
+pub fn plants_alone_in_lanes(config: &Config) -> Result<[f64; 14], PlantError> {
+    let mut plant = Plant::<Lanes<LANES>>::lanes(&config.plant, config.trajectory.clone())?;
+    if let Some(table) = path_table(config) {
+        plant = plant.with_path_table(table);
     }
-}
-
-/// [`run_lanes`] with AVX-512F instructions.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-fn run_lanes_avx512<F: FnMut(usize, &TickRecord)>(
-    config: &Config,
-    seeds: [u64; LANES],
-    on_tick: &mut F,
-) -> [Result<TrialSummary, PlantError>; LANES] {
-    run_lanes(config, seeds, on_tick)
-}
-
-/// [`run_lanes`] with AVX2 instructions.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn run_lanes_avx2<F: FnMut(usize, &TickRecord)>(
-    config: &Config,
-    seeds: [u64; LANES],
-    on_tick: &mut F,
-) -> [Result<TrialSummary, PlantError>; LANES] {
-    run_lanes(config, seeds, on_tick)
+    let ticks = config.trial.ticks(config.plant.control_rate_hz);
+    on_widest_unit(
+        #[inline(always)]
+        || {
+            let mut stopped = std::array::from_fn(|_| None);
+            for _ in 0..ticks {
+                plant.advance_tick([Lanes([0.0; LANES]); 2], &mut stopped);
+            }
+            match stopped.into_iter().flatten().next() {
+                Some(error) => Err(error),
+                None => Ok(plant.lane_state().map(|v| v.0[0])),
+            }
+        },
+    )
 }
 
 /// Trials longer than this many steps (about 33 min at 1 ms, a 48-MB table)

@@ -4,7 +4,7 @@
 use clap::Args;
 use hmc::cli::ConfigArgs;
 use hmc_plant::{Plant, PlantParams, Trajectory};
-use hmc_supervisor::batch::{run_batched, SimdUnit, LANES};
+use hmc_supervisor::batch::{plants_alone_in_lanes, run_batched, SimdUnit, LANES};
 use hmc_supervisor::experiments::{learning_throughout, run_trials};
 use hmc_supervisor::run_trial;
 use std::time::Instant;
@@ -158,7 +158,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     };
 
     let seeds: Vec<u64> = (0..LANES as u64).collect();
-    let [reference, plant_only, trial, batch] = best_in_rounds(
+    let [reference, plant_only, trial, plants_batch, batch] = best_in_rounds(
         args.repeat,
         [
             &mut || {
@@ -178,12 +178,16 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
                 Ok(())
             },
             &mut || {
+                std::hint::black_box(plants_alone_in_lanes(&config)?);
+                Ok(())
+            },
+            &mut || {
                 std::hint::black_box(run_batched(&config, &seeds));
                 Ok(())
             },
         ],
     )?;
-    let batch = batch / LANES as f64;
+    let (plants_batch, batch) = (plants_batch / LANES as f64, batch / LANES as f64);
     hmc::outln!(
         "plain scalar reference (plant alone): {}",
         per_trial(reference)
@@ -199,9 +203,15 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         config.trial.duration_s,
         trial / reference
     )?;
+    let unit = SimdUnit::detect().name();
+    hmc::outln!(
+        "plant alone, batched ({LANES} lanes, {unit}): {:.1} ms per trial; {:.2}x the reference",
+        plants_batch * 1e3,
+        plants_batch / reference
+    )?;
     hmc::outln!(
         "learning trial, batched ({LANES} lanes, {}): {:.1} ms per trial; {:.2}x the reference",
-        SimdUnit::detect().name(),
+        unit,
         batch * 1e3,
         batch / reference
     )?;
