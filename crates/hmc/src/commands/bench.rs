@@ -12,7 +12,7 @@ use std::time::Instant;
 /// Arguments of `hmc bench`.
 #[derive(Debug, Args)]
 pub struct BenchArgs {
-    /// Rounds of the single-trial measurements, each once per round (the best is reported).
+    /// Rounds of the single-trial measurements, each once per round (the best time and the median ratio are reported).
     #[arg(long, default_value_t = 10)]
     pub repeat: u32,
     /// Trials of the Monte Carlo measurement (0 skips it).
@@ -22,23 +22,50 @@ pub struct BenchArgs {
     pub config: ConfigArgs,
 }
 
-/// Runs every measurement once per round, `repeat` rounds, and returns the
-/// best time of each. Taken side by side, the figures move alike when the
-/// machine's speed changes during the bench (a shared VM's can swing by 1.5x
-/// within an hour), so their ratios hold.
-fn best_in_rounds<const N: usize>(
-    repeat: u32,
-    mut runs: [&mut dyn FnMut() -> anyhow::Result<()>; N],
-) -> anyhow::Result<[f64; N]> {
-    let mut best = [f64::INFINITY; N];
-    for _ in 0..repeat.max(1) {
-        for (run, best) in runs.iter_mut().zip(&mut best) {
-            let started = Instant::now();
-            run()?;
-            *best = best.min(started.elapsed().as_secs_f64());
+/// The times (s) of every measurement in every round of [`in_rounds`].
+struct Rounds<const N: usize>(Vec<[f64; N]>);
+
+impl<const N: usize> Rounds<N> {
+    /// The best time of measurement `i`.
+    fn best(&self, i: usize) -> f64 {
+        self.0
+            .iter()
+            .map(|round| round[i])
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// Measurement `i` against measurement 0: the median of the rounds'
+    /// ratios, each of two runs a few tens of ms apart.
+    fn ratio(&self, i: usize) -> f64 {
+        let mut ratios: Vec<f64> = self.0.iter().map(|round| round[i] / round[0]).collect();
+        ratios.sort_by(f64::total_cmp);
+        let middle = ratios.len() / 2;
+        if ratios.len() % 2 == 1 {
+            ratios[middle]
+        } else {
+            0.5 * (ratios[middle - 1] + ratios[middle])
         }
     }
-    Ok(best)
+}
+
+/// Runs every measurement once per round, `repeat` rounds. Side by side, the
+/// measurements of a round see the machine at the same speed (a shared VM's
+/// can swing by 1.5x within an hour, and by more from one second to the next).
+fn in_rounds<const N: usize>(
+    repeat: u32,
+    mut runs: [&mut dyn FnMut() -> anyhow::Result<()>; N],
+) -> anyhow::Result<Rounds<N>> {
+    let mut rounds = Vec::new();
+    for _ in 0..repeat.max(1) {
+        let mut times = [0.0; N];
+        for (run, time) in runs.iter_mut().zip(&mut times) {
+            let started = Instant::now();
+            run()?;
+            *time = started.elapsed().as_secs_f64();
+        }
+        rounds.push(times);
+    }
+    Ok(Rounds(rounds))
 }
 
 /// CPU time this process has used so far, all threads (s): beside the wall
@@ -158,7 +185,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     };
 
     let seeds: Vec<u64> = (0..LANES as u64).collect();
-    let [reference, plant_only, trial, plants_batch, batch] = best_in_rounds(
+    let rounds = in_rounds(
         args.repeat,
         [
             &mut || {
@@ -187,33 +214,41 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
             },
         ],
     )?;
-    let (plants_batch, batch) = (plants_batch / LANES as f64, batch / LANES as f64);
+    // Each figure: its best time, and its ratio to the reference as the
+    // median of the rounds' ratios (best against best beside it).
+    let against = |i: usize, per: f64| {
+        format!(
+            "{:.2}x the reference (best against best: {:.2}x)",
+            rounds.ratio(i) / per,
+            rounds.best(i) / per / rounds.best(0)
+        )
+    };
+    let lanes = LANES as f64;
     hmc::outln!(
         "plain scalar reference (plant alone): {}",
-        per_trial(reference)
+        per_trial(rounds.best(0))
     )?;
     hmc::outln!(
-        "plant alone: {}; {:.2}x the reference",
-        per_trial(plant_only),
-        plant_only / reference
+        "plant alone: {}; {}",
+        per_trial(rounds.best(1)),
+        against(1, 1.0)
     )?;
     hmc::outln!(
-        "learning trial: {:.1} ms per {} s trial (plant and both RLNNs, {ticks} ticks); {:.2}x the reference",
-        trial * 1e3,
+        "learning trial: {:.1} ms per {} s trial (plant and both RLNNs, {ticks} ticks); {}",
+        rounds.best(2) * 1e3,
         config.trial.duration_s,
-        trial / reference
+        against(2, 1.0)
     )?;
     let unit = SimdUnit::detect().name();
     hmc::outln!(
-        "plant alone, batched ({LANES} lanes, {unit}): {:.1} ms per trial; {:.2}x the reference",
-        plants_batch * 1e3,
-        plants_batch / reference
+        "plant alone, batched ({LANES} lanes, {unit}): {:.1} ms per trial; {}",
+        rounds.best(3) / lanes * 1e3,
+        against(3, lanes)
     )?;
     hmc::outln!(
-        "learning trial, batched ({LANES} lanes, {}): {:.1} ms per trial; {:.2}x the reference",
-        unit,
-        batch * 1e3,
-        batch / reference
+        "learning trial, batched ({LANES} lanes, {unit}): {:.1} ms per trial; {}",
+        rounds.best(4) / lanes * 1e3,
+        against(4, lanes)
     )?;
 
     if args.trials > 0 {
