@@ -64,8 +64,8 @@ fn batched_trials_write_the_rows_of_single_trials() {
 #[test]
 fn a_trial_that_stops_leaves_its_batch_mates_as_they_run_alone() {
     // End stops damped too hard for the 1-ms RK4 step: some trials that reach
-    // one leave the physical range there (of seeds 16 to 31: 17, 21, 25, 26,
-    // 28 and 31), the others run to the end.
+    // one leave the physical range there (of seeds 16 to 31: 17, 21, 26, 28
+    // and 31), the others run to the end.
     let mut config = short_study();
     config.plant.end_stop.damping_n_s_per_m = 1e6;
     config.validate().unwrap();

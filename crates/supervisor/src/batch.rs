@@ -135,10 +135,7 @@ fn dispatch<F: FnMut(usize, &TickRecord)>(
 /// vector unit, without corrections, as a batch reads its path: the floor of
 /// a batched trial's cost (a benchmark's figure). Returns the state of lane 0.
 pub fn plants_alone_in_lanes(config: &Config) -> Result<[f64; 14], PlantError> {
-    let mut plant = Plant::<Lanes<LANES>>::lanes(&config.plant, config.trajectory.clone())?;
-    if let Some(table) = path_table(config) {
-        plant = plant.with_path_table(table);
-    }
+    let mut plant = plants::<LANES>(config)?;
     let ticks = config.trial.ticks(config.plant.control_rate_hz);
     on_widest_unit(
         #[inline(always)]
@@ -182,6 +179,15 @@ fn path_table(config: &Config) -> Option<Arc<PathTable>> {
     )
 }
 
+/// The plants of `N` trials of `config` in lanes, reading the study's path table.
+fn plants<const N: usize>(config: &Config) -> Result<Plant<Lanes<N>>, PlantError> {
+    let plant = Plant::<Lanes<N>>::lanes(&config.plant, config.trajectory.clone())?;
+    Ok(match path_table(config) {
+        Some(table) => plant.with_path_table(table),
+        None => plant,
+    })
+}
+
 /// The trials of `seeds` side by side: the loop of
 /// [`run_trial_with_agents`](crate::run_trial_with_agents) with fresh agents,
 /// `on_tick(lane, record)` at every tick of every lane not stopped.
@@ -191,11 +197,8 @@ fn run_lanes<const N: usize, F: FnMut(usize, &TickRecord)>(
     seeds: [u64; N],
     on_tick: &mut F,
 ) -> [Result<TrialSummary, PlantError>; N] {
-    let mut plant = match Plant::<Lanes<N>>::lanes(&config.plant, config.trajectory.clone()) {
-        Ok(plant) => match path_table(config) {
-            Some(table) => plant.with_path_table(table),
-            None => plant,
-        },
+    let mut plant = match plants::<N>(config) {
+        Ok(plant) => plant,
         Err(e) => return std::array::from_fn(|_| Err(e.clone())),
     };
     let mut agents = AGENT_IDS
