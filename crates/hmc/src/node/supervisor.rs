@@ -60,6 +60,9 @@ pub struct TrialArgs {
 }
 
 const TICK_TIMEOUT_MS: u64 = 2000;
+/// How long a supervisor that failed keeps telling late processes to stop:
+/// past Zenoh's first retry of a link that failed to open (1 s).
+const STOP_LINGER: Duration = Duration::from_secs(2);
 const WAIT_TIMEOUT_S: f64 = 30.0;
 const OUT_DIR: &str = "results/run";
 
@@ -248,6 +251,10 @@ impl Supervisor {
     }
 
     /// Tells every process to stop (with the error that ended the work, if any).
+    /// After an error, for [`STOP_LINGER`], it tells again each process whose
+    /// liveliness token arrives only then: its link came up after the first
+    /// stop, which it missed (a process declares its command subscriber before
+    /// its token, so it hears the second one).
     pub fn stop(&self, error: Option<&anyhow::Error>) {
         let stop = Command {
             header: Header::new(self.io.session, 0, 0),
@@ -256,7 +263,21 @@ impl Supervisor {
             },
         };
         net::put(&self.io.command, &stop).ok();
-        std::thread::sleep(Duration::from_millis(100));
+        if error.is_none() {
+            std::thread::sleep(Duration::from_millis(100));
+            return;
+        }
+        let until = Instant::now() + STOP_LINGER;
+        while let Some(left) = until.checked_duration_since(Instant::now()) {
+            match self.io.events.recv_timeout(left) {
+                Ok(SupervisorInput::Claim(claim)) => {
+                    tracing::debug!(session = %claim.session, "telling a late process to stop");
+                    net::put(&self.io.command, &stop).ok();
+                }
+                Ok(_) => {}
+                Err(_) => break,
+            }
+        }
     }
 }
 
