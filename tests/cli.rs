@@ -47,6 +47,20 @@ fn every_subcommand_has_help() {
 }
 
 #[test]
+fn only_the_processes_that_publish_take_a_wire() {
+    for tool in ["echo", "topics", "view"] {
+        let out = hmc(&[tool, "--wire", "json"]);
+        assert_eq!(out.status.code(), Some(2), "{tool} took --wire");
+        assert!(stderr(&out).contains("--wire"), "{tool}: {}", stderr(&out));
+        assert!(!stdout(&hmc(&[tool, "--help"])).contains("--wire"), "{tool}");
+    }
+    for process in ["supervise", "launch", "worker", "bench-net"] {
+        let help = stdout(&hmc(&[process, "--help"]));
+        assert!(help.contains("--wire"), "{process}: {help}");
+    }
+}
+
+#[test]
 fn simulate_json_reports_every_figure() {
     let out = hmc(&[
         "simulate",

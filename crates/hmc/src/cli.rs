@@ -280,7 +280,7 @@ pub fn seconds(text: &str) -> Result<f64, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::node::net::{LinkArgs, ZenohArgs, ZenohMode};
+    use crate::node::net::{LinkArgs, SessionArgs, ZenohArgs, ZenohMode};
     use crate::node::supervisor::{ClockArg, TrialArgs};
     use crate::process::rt::RtArgs;
     use crate::run_args::{Learning, ScheduleArgs};
@@ -314,17 +314,19 @@ mod tests {
         // Struct literals, not `..Default::default()`: a new field must be set
         // here, and then fails this test unless its `to_args` passes it on.
         let zenoh = ZenohArgs {
-            mode: Some(ZenohMode::Client),
-            links: LinkArgs {
-                connect: vec!["tcp/10.0.0.1:7447".into(), "quic/[::1]:7448".into()],
-                listen: vec!["tcp/0.0.0.0:7449".into()],
-                no_multicast_scouting: true,
-                cfg: vec![
-                    "transport/unicast/lowlatency:true".into(),
-                    r#"connect/endpoints:["tcp/a:1", "tcp/b:2"]"#.into(),
-                ],
+            session: SessionArgs {
+                mode: Some(ZenohMode::Client),
+                links: LinkArgs {
+                    connect: vec!["tcp/10.0.0.1:7447".into(), "quic/[::1]:7448".into()],
+                    listen: vec!["tcp/0.0.0.0:7449".into()],
+                    no_multicast_scouting: true,
+                    cfg: vec![
+                        "transport/unicast/lowlatency:true".into(),
+                        r#"connect/endpoints:["tcp/a:1", "tcp/b:2"]"#.into(),
+                    ],
+                },
+                namespace: "lab/rig 2".into(),
             },
-            namespace: "lab/rig 2".into(),
             wire: hmc_protocol::Wire::Json,
         };
         let config = ConfigArgs {

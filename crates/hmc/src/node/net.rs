@@ -42,9 +42,10 @@ pub struct LinkArgs {
 
 /// The Zenoh flags of every hmc process but the router: the session mode, its
 /// links and the namespace of the system (the configuration file comes with
-/// `--config FILE.json5`, see [`crate::cli::ConfigArgs`]).
+/// `--config FILE.json5`, see [`crate::cli::ConfigArgs`]). The tools that only
+/// read (echo, topics, view) take these alone.
 #[derive(Debug, Clone, PartialEq, Args)]
-pub struct ZenohArgs {
+pub struct SessionArgs {
     /// Zenoh session mode [default: peer, or the Zenoh configuration file's].
     #[arg(short, long, value_enum)]
     pub mode: Option<ZenohMode>,
@@ -53,20 +54,33 @@ pub struct ZenohArgs {
     /// Key-expression namespace of this system.
     #[arg(long, default_value = DEFAULT_NAMESPACE)]
     pub namespace: String,
+}
+
+impl Default for SessionArgs {
+    fn default() -> Self {
+        Self {
+            mode: None,
+            links: LinkArgs::default(),
+            namespace: DEFAULT_NAMESPACE.to_string(),
+        }
+    }
+}
+
+/// [`SessionArgs`] and the wire of a process that publishes.
+#[derive(Debug, Clone, Default, PartialEq, Args)]
+pub struct ZenohArgs {
+    #[command(flatten)]
+    pub session: SessionArgs,
     /// Encoding of what this process publishes: postcard or json (every
     /// process reads both, by the encoding each sample names).
     #[arg(long, default_value_t = Wire::Postcard, value_name = "postcard|json")]
     pub wire: Wire,
 }
 
-impl Default for ZenohArgs {
-    fn default() -> Self {
-        Self {
-            mode: None,
-            links: LinkArgs::default(),
-            namespace: DEFAULT_NAMESPACE.to_string(),
-            wire: Wire::Postcard,
-        }
+impl std::ops::Deref for ZenohArgs {
+    type Target = SessionArgs;
+    fn deref(&self) -> &SessionArgs {
+        &self.session
     }
 }
 
@@ -91,7 +105,7 @@ fn low_latency_defaults() -> anyhow::Result<zenoh::Config> {
     Ok(config)
 }
 
-impl ZenohArgs {
+impl SessionArgs {
     /// The key expressions of this system.
     pub fn keys(&self) -> Keys {
         Keys::new(&self.namespace)
@@ -121,7 +135,7 @@ impl ZenohArgs {
     }
 }
 
-impl crate::cli::ToArgs for ZenohArgs {
+impl crate::cli::ToArgs for SessionArgs {
     fn to_args(&self) -> Vec<String> {
         let mut words = Vec::new();
         if let Some(mode) = self.mode {
@@ -133,6 +147,13 @@ impl crate::cli::ToArgs for ZenohArgs {
         }
         words.extend(self.links.to_args());
         words.push(format!("--namespace={}", self.namespace));
+        words
+    }
+}
+
+impl crate::cli::ToArgs for ZenohArgs {
+    fn to_args(&self) -> Vec<String> {
+        let mut words = self.session.to_args();
         words.push(format!("--wire={}", self.wire));
         words
     }

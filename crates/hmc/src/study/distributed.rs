@@ -3,7 +3,7 @@
 //! supervisor, one trial after another with the same processes.
 
 use crate::cli::ConfigArgs;
-use crate::node::net::ZenohArgs;
+use crate::node::net::{SessionArgs, ZenohArgs};
 use crate::node::supervisor::{Supervisor, TrialArgs};
 use crate::process::children::Forwarder;
 use crate::process::rt::RtArgs;
@@ -34,7 +34,10 @@ impl DistributedRunner {
         crate::process::lifecycle::install().context("cannot install the signal handlers")?;
         crate::process::lifecycle::exit_when_stuck();
         let zenoh = ZenohArgs {
-            namespace: namespace.to_string(),
+            session: SessionArgs {
+                namespace: namespace.to_string(),
+                ..SessionArgs::default()
+            },
             ..ZenohArgs::default()
         };
         let (system, (session, supervisor)) = LocalSystem::start(

@@ -22,7 +22,7 @@
 //! away or after a silence, and are killed at the end anyway.
 
 use crate::cli::command_line;
-use crate::node::net::{self, ZenohArgs, ZenohMode};
+use crate::node::net::{self, SessionArgs, ZenohArgs, ZenohMode};
 use crate::node::supervisor::TrialArgs;
 use crate::run_args::{Learning, ScheduleArgs};
 use anyhow::{bail, Context};
@@ -444,14 +444,16 @@ fn zenoh_args(
     }
     all.extend(cfg.iter().cloned());
     ZenohArgs {
-        mode: Some(ZenohMode::Peer),
-        links: crate::node::net::LinkArgs {
-            connect: connect.into_iter().map(str::to_string).collect(),
-            listen: listen.into_iter().map(str::to_string).collect(),
-            no_multicast_scouting: true,
-            cfg: all,
+        session: SessionArgs {
+            mode: Some(ZenohMode::Peer),
+            links: crate::node::net::LinkArgs {
+                connect: connect.into_iter().map(str::to_string).collect(),
+                listen: listen.into_iter().map(str::to_string).collect(),
+                no_multicast_scouting: true,
+                cfg: all,
+            },
+            namespace: namespace.to_string(),
         },
-        namespace: namespace.to_string(),
         wire,
     }
 }
@@ -806,12 +808,14 @@ fn lockstep(
         ..TrialArgs::default()
     };
     let zenoh = ZenohArgs {
-        links: crate::node::net::LinkArgs {
-            cfg: cfg.to_vec(),
-            ..Default::default()
+        session: SessionArgs {
+            links: crate::node::net::LinkArgs {
+                cfg: cfg.to_vec(),
+                ..Default::default()
+            },
+            ..SessionArgs::default()
         },
         wire: args.wire,
-        ..ZenohArgs::default()
     };
     let timeout = format!("--timeout={limit_s}");
     let mut command = Command::new(exe);

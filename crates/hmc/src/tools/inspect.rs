@@ -7,7 +7,7 @@
 //! flags; they only subscribe and query, they publish nothing.
 
 use crate::cli::ConfigArgs;
-use crate::node::net::ZenohArgs;
+use crate::node::net::SessionArgs;
 use anyhow::{bail, Context};
 use clap::Args;
 use hmc_protocol::{decode_json, message_type_of};
@@ -45,7 +45,7 @@ pub struct EchoArgs {
     #[arg(long, value_name = "S")]
     pub timeout: Option<f64>,
     #[command(flatten)]
-    pub zenoh: ZenohArgs,
+    pub zenoh: SessionArgs,
     #[command(flatten)]
     pub config: ConfigArgs,
 }
@@ -60,7 +60,7 @@ pub struct TopicsArgs {
     #[arg(long)]
     pub json: bool,
     #[command(flatten)]
-    pub zenoh: ZenohArgs,
+    pub zenoh: SessionArgs,
     #[command(flatten)]
     pub config: ConfigArgs,
 }
@@ -149,7 +149,7 @@ pub(crate) fn zenoh_file<'a>(
 /// advertises no address for the system's processes to try; it reaches every
 /// process of a launched system through the gossip of the one it connects to.
 pub(crate) fn open_inspector(
-    zenoh: &ZenohArgs,
+    zenoh: &SessionArgs,
     file: Option<&Path>,
 ) -> anyhow::Result<zenoh::Session> {
     let mut zenoh = zenoh.clone();

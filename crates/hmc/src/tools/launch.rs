@@ -3,7 +3,7 @@
 //! off, supervised until the trial ends or one of them fails.
 
 use crate::cli::{command_line, ConfigArgs, ToArgs};
-use crate::node::net::{ZenohArgs, ZenohMode};
+use crate::node::net::{SessionArgs, ZenohArgs, ZenohMode};
 use crate::node::supervisor::TrialArgs;
 use crate::process::rt::RtArgs;
 use anyhow::{bail, Context};
@@ -119,7 +119,7 @@ fn spawn_viewer(
     (host, port): &(String, u16),
     logs: &Logs,
 ) -> anyhow::Result<Process> {
-    let mut zenoh = supervisor.clone();
+    let mut zenoh = supervisor.session.clone();
     zenoh.links.listen.clear();
     // The viewer, an inspector, reaches the other processes by gossip autoconnect.
     zenoh.links.cfg.retain(|item| item != NO_AUTOCONNECT);
@@ -180,6 +180,7 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
             };
             let mut zenoh = zenoh.clone();
             zenoh
+                .session
                 .links
                 .listen
                 .extend(args.zenoh.links.listen.iter().cloned());
@@ -333,24 +334,26 @@ impl LocalSystem {
         let plant_endpoint = crate::node::net::loopback_endpoint()?;
         let supervisor_endpoint = crate::node::net::loopback_endpoint()?;
         let flags = |connect: &[&str], listen: &[&str]| ZenohArgs {
-            mode: Some(ZenohMode::Peer),
-            links: crate::node::net::LinkArgs {
-                connect: connect
-                    .iter()
-                    .map(|s| s.to_string())
-                    .chain(zenoh.links.connect.iter().cloned())
-                    .collect(),
-                listen: listen.iter().map(|s| s.to_string()).collect(),
-                no_multicast_scouting: true,
-                // The system's processes connect where they are told and to nothing
-                // they hear of by gossip (the links are fixed; no redundant session
-                // attempts); inspectors do autoconnect, and so reach every process.
-                cfg: [NO_AUTOCONNECT.to_string()]
-                    .into_iter()
-                    .chain(zenoh.links.cfg.iter().cloned())
-                    .collect(),
+            session: SessionArgs {
+                mode: Some(ZenohMode::Peer),
+                links: crate::node::net::LinkArgs {
+                    connect: connect
+                        .iter()
+                        .map(|s| s.to_string())
+                        .chain(zenoh.links.connect.iter().cloned())
+                        .collect(),
+                    listen: listen.iter().map(|s| s.to_string()).collect(),
+                    no_multicast_scouting: true,
+                    // The system's processes connect where they are told and to nothing
+                    // they hear of by gossip (the links are fixed; no redundant session
+                    // attempts); inspectors do autoconnect, and so reach every process.
+                    cfg: [NO_AUTOCONNECT.to_string()]
+                        .into_iter()
+                        .chain(zenoh.links.cfg.iter().cloned())
+                        .collect(),
+                },
+                namespace: zenoh.namespace.clone(),
             },
-            namespace: zenoh.namespace.clone(),
             wire: zenoh.wire,
         };
         let plant = command_line(&[], &[&flags(&[], &[&plant_endpoint]), config, &rt]);

@@ -6,7 +6,7 @@
 //! It publishes nothing on Zenoh.
 
 use crate::cli::ConfigArgs;
-use crate::node::net::ZenohArgs;
+use crate::node::net::SessionArgs;
 use anyhow::Context;
 use clap::Args;
 use hmc_agent::Mode;
@@ -40,7 +40,7 @@ pub struct ViewArgs {
     #[arg(long)]
     pub exit_with_plant: bool,
     #[command(flatten)]
-    pub zenoh: ZenohArgs,
+    pub zenoh: SessionArgs,
     #[command(flatten)]
     pub config: ConfigArgs,
 }
