@@ -52,7 +52,10 @@ fn only_the_processes_that_publish_take_a_wire() {
         let out = hmc(&[tool, "--wire", "json"]);
         assert_eq!(out.status.code(), Some(2), "{tool} took --wire");
         assert!(stderr(&out).contains("--wire"), "{tool}: {}", stderr(&out));
-        assert!(!stdout(&hmc(&[tool, "--help"])).contains("--wire"), "{tool}");
+        assert!(
+            !stdout(&hmc(&[tool, "--help"])).contains("--wire"),
+            "{tool}"
+        );
     }
     for process in ["supervise", "launch", "worker", "bench-net"] {
         let help = stdout(&hmc(&[process, "--help"]));

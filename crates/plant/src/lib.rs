@@ -85,14 +85,13 @@ pub struct Plant<L: Lane = f64> {
     trajectory: Trajectory,
     state: LaneState<L>,
     dt_s: f64,
-    steps_per_tick: u32,
     step: u64,
     /// Per lane, integration steps that ended against an end stop (whole numbers).
     end_stop_steps: L,
     /// The path's positions computed ahead, if given.
     path: Option<Arc<PathTable>>,
     /// The path's positions at the start, middle and end of each step of the
-    /// current tick.
+    /// current tick (one element per integration step of a tick).
     tick_path: Vec<[f64; 3]>,
 }
 
@@ -156,7 +155,6 @@ impl<L: Lane> Plant<L> {
             trajectory,
             state,
             dt_s: params.dt_s,
-            steps_per_tick,
             step: 0,
             end_stop_steps: L::splat(0.0),
             path: None,
@@ -201,12 +199,12 @@ impl<L: Lane> Plant<L> {
 
     /// Index of the current control tick.
     pub fn tick(&self) -> u64 {
-        self.step / u64::from(self.steps_per_tick)
+        self.step / u64::from(self.steps_per_tick())
     }
 
     /// Integration steps per control tick.
     pub fn steps_per_tick(&self) -> u32 {
-        self.steps_per_tick
+        self.tick_path.len() as u32
     }
 
     /// Desired object position now (m).
