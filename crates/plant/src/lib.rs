@@ -212,19 +212,15 @@ impl<L: Lane> Plant<L> {
         self.trajectory.position_m(self.time_s())
     }
 
-    /// Force sensor readings `[F1, F2]` now, per lane (N).
-    pub fn lane_forces(&self) -> [L; 2] {
-        self.model.lane_forces(&self.state)
-    }
-
-    /// Everything a supervisor records at this tick: `observer(lane)` gives
+    /// The force sensor readings `[F1, F2]` of every lane now (N), and
+    /// everything a supervisor records at this tick: `observer(lane)` gives
     /// lane `lane`'s (the time, the path and the forces computed once for all).
     #[inline(always)]
-    pub fn lane_observer(&self) -> impl Fn(usize) -> Observation + '_ {
+    pub fn lane_observer(&self) -> ([L; 2], impl Fn(usize) -> Observation + '_) {
         let (tick, time_s) = (self.tick(), self.time_s());
         let desired_position_m = self.trajectory.position_m(time_s);
-        let [f1, f2] = self.lane_forces();
-        move |lane| Observation {
+        let forces @ [f1, f2] = self.model.lane_forces(&self.state);
+        let observer = move |lane| Observation {
             tick,
             time_s,
             desired_position_m,
@@ -234,7 +230,8 @@ impl<L: Lane> Plant<L> {
                 f1_n: f1.lane(lane),
                 f2_n: f2.lane(lane),
             },
-        }
+        };
+        (forces, observer)
     }
 
     /// Puts the path's positions of the coming tick's steps in `tick_path`:
@@ -348,7 +345,7 @@ impl Plant {
 
     /// Everything a supervisor records at this tick.
     pub fn observe(&self) -> Observation {
-        self.lane_observer()(0)
+        self.lane_observer().1(0)
     }
 
     /// Integrates one control period with the corrections `dx` (mm, positive =

@@ -211,12 +211,11 @@ fn run_lanes<const N: usize, F: FnMut(usize, &TickRecord)>(
         if let Some(change) = object_change.as_ref().filter(|c| c.tick == tick) {
             plant.set_object(&change.object);
         }
-        let [f1, f2] = plant.lane_forces();
         let mode = config.trial.mode_at_tick(plant.tick(), rate);
         let modes = config.trial.modes_at_tick(plant.tick(), rate);
-        let outputs = [agents[0].step(f1, modes[0]), agents[1].step(f2, modes[1])];
-        {
-            let observe = plant.lane_observer();
+        let outputs = {
+            let ([f1, f2], observe) = plant.lane_observer();
+            let outputs = [agents[0].step(f1, modes[0]), agents[1].step(f2, modes[1])];
             for (lane, recorder) in recorders.iter_mut().enumerate() {
                 if stopped[lane].is_none() {
                     let record = TickRecord {
@@ -228,7 +227,8 @@ fn run_lanes<const N: usize, F: FnMut(usize, &TickRecord)>(
                     on_tick(lane, &record);
                 }
             }
-        }
+            outputs
+        };
         plant.advance_tick([outputs[0].dx_mm, outputs[1].dx_mm], &mut stopped);
         if stopped.iter().all(Option::is_some) {
             break;
