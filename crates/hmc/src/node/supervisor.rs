@@ -6,6 +6,7 @@ use crate::cli::{progress_bar, ConfigArgs};
 use crate::node::net::{self, ZenohArgs};
 use crate::node::recording::Recording;
 use crate::node::wire;
+use crate::node::SIGNAL_POLL;
 use crate::process::lifecycle;
 use crate::run_args::{print_human, ScheduleArgs};
 use anyhow::bail;
@@ -251,10 +252,10 @@ impl Supervisor {
     }
 
     /// Tells every process to stop (with the error that ended the work, if any).
-    /// After an error, for [`STOP_LINGER`], it tells again each process whose
-    /// liveliness token arrives only then: its link came up after the first
-    /// stop, which it missed (a process declares its command subscriber before
-    /// its token, so it hears the second one).
+    /// After an error, for [`STOP_LINGER`] or until a stop signal, it tells
+    /// again each process whose liveliness token arrives only then: its link
+    /// came up after the first stop, which it missed (a process declares its
+    /// command subscriber before its token, so it hears the second one).
     pub fn stop(&self, error: Option<&anyhow::Error>) {
         let stop = Command {
             header: Header::new(self.io.session, 0, 0),
@@ -268,14 +269,17 @@ impl Supervisor {
             return;
         }
         let until = Instant::now() + STOP_LINGER;
-        while let Some(left) = until.checked_duration_since(Instant::now()) {
-            match self.io.events.recv_timeout(left) {
+        while lifecycle::check().is_ok() {
+            let Some(left) = until.checked_duration_since(Instant::now()) else {
+                break;
+            };
+            match self.io.events.recv_timeout(left.min(SIGNAL_POLL)) {
                 Ok(SupervisorInput::Claim(claim)) => {
                     tracing::debug!(session = %claim.session, "telling a late process to stop");
                     net::put(&self.io.command, &stop).ok();
                 }
-                Ok(_) => {}
-                Err(_) => break,
+                Ok(_) | Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => break,
             }
         }
     }
