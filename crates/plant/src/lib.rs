@@ -345,7 +345,8 @@ impl Plant {
 
     /// Everything a supervisor records at this tick.
     pub fn observe(&self) -> Observation {
-        self.lane_observer().1(0)
+        let (_, observe) = self.lane_observer();
+        observe(0)
     }
 
     /// Integrates one control period with the corrections `dx` (mm, positive =
