@@ -1,7 +1,7 @@
 //! What a user does to the whole system, with the real binaries: SIGTERM and
 //! SIGKILL to `hmc launch`, a second launch into the same output directory,
 //! and a SIGKILL of the recorder read back by readers that are not ours (the
-//! mcap crate's, and the Python `mcap` package's: `pip install mcap`).
+//! mcap crate's, and the Python `mcap` package's, in the tests' own virtual environment).
 
 mod common;
 
@@ -126,13 +126,13 @@ with open(sys.argv[1], "rb") as f:
 print(total, ticks)
 "#;
     let output = run_with_limit(
-        Command::new("python3").args(["-c", script]).arg(path),
+        Command::new(common::python()).args(["-c", script]).arg(path),
         Duration::from_secs(60),
     );
     let says = String::from_utf8_lossy(&output.stdout);
     assert!(
         output.status.success(),
-        "the Python mcap reader failed (is `pip install mcap` done?): {}{says}",
+        "the Python mcap reader failed: {}{says}",
         String::from_utf8_lossy(&output.stderr)
     );
     let counts: Vec<usize> = says

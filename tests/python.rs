@@ -47,7 +47,7 @@ fn a_python_agent_2_sending_dx_0_equals_agent_2_switched_off_in_process() {
     let mut agent1 = builder.start_role(Role::Agent(1));
     let mut python = Proc::start(
         "python agent 2",
-        Command::new("python3").arg(SCRIPT).args([
+        Command::new(common::python()).arg(SCRIPT).args([
             "--id=2",
             "-e",
             builder.plant_endpoint(),

@@ -4,9 +4,11 @@
 #![allow(dead_code, unused_imports)]
 
 mod process;
+mod python;
 mod system;
 
 pub use process::{children_of, gone, send_signal, Proc};
+pub use python::{python, python_with_gym};
 pub use system::{Builder, Role, System};
 
 use std::path::Path;

@@ -93,7 +93,7 @@ impl SimdUnit {
 /// `#[inline(always)]` closure over `#[inline(always)]` code, or it stays
 /// compiled for the baseline.
 #[inline(always)]
-fn on_widest_unit<R>(f: impl FnOnce() -> R) -> R {
+pub(crate) fn on_widest_unit<R>(f: impl FnOnce() -> R) -> R {
     match SimdUnit::detect() {
         #[cfg(target_arch = "x86_64")]
         // SAFETY: the CPU has AVX-512F (detected).
@@ -160,7 +160,7 @@ const MAX_TABLE_STEPS: u64 = 2_000_000;
 /// study: the last table made is kept and handed out while it covers the
 /// configuration asked for (a cache only: a plant without it computes the
 /// same values).
-fn path_table(config: &Config) -> Option<Arc<PathTable>> {
+pub(crate) fn path_table(config: &Config) -> Option<Arc<PathTable>> {
     static LAST: Mutex<Option<Arc<PathTable>>> = Mutex::new(None);
     let (trajectory, dt_s) = (&config.trajectory, config.plant.dt_s);
     let steps = config.trial.ticks(config.plant.control_rate_hz)

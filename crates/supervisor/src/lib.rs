@@ -3,6 +3,7 @@
 //! No I/O: the `hmc` binary writes files and talks to the other processes.
 
 pub mod batch;
+pub mod env;
 pub mod experiments;
 pub mod metrics;
 pub mod paper;

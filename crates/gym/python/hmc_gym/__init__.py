@@ -1,0 +1,60 @@
+"""The task of Karpenko, Anderson & Sepehri, *Coordination of Hydraulic
+Manipulators by Reinforcement Learning*, as environments of the field:
+
+- ``hmc_gym.parallel_env(config=None, set=None, render_mode=None)``: a
+  PettingZoo ``ParallelEnv`` with agents ``"agent_1"`` and ``"agent_2"``;
+- ``gymnasium.make("hmc_gym/Agent-v0", agent=2, other="rlnn")``: one agent for
+  a Gymnasium learner, the other the paper's RLNN (``"rlnn"``) or ``dx = 0``
+  (``"off"``);
+- ``gymnasium.make_vec("hmc_gym/Agent-v0", num_envs=N,
+  vectorization_mode="vector_entry_point", threads=2)``: N trials stepped in
+  SIMD lanes, with Gymnasium's next-step autoreset;
+- ``hmc_gym.Rlnn(agent=I, seed=S)``: the paper's learner, an online policy;
+- ``hmc_gym.serve(policy, agent=I, connect=[...])``: any policy as agent I of
+  the distributed system (needs ``eclipse-zenoh``, the ``wire`` extra).
+
+Each agent observes only its own force sensor, ``[F_i(t), F_i(t - 10 ms)]``
+(N), acts with its trajectory correction ``dx_i`` (mm, within the envelope)
+and earns the reward of the paper's eq. (6) for its own force. One step is one
+10-ms control tick; an episode is the configured trial (120 s: 12,000 steps)
+and ends truncated. ``config`` is a project TOML file, ``set`` a dict of the
+keys the command line's ``--set`` takes.
+"""
+
+import gymnasium
+
+from hmc_gym._native import Rlnn
+from hmc_gym.envs import AGENTS, AgentEnv, AgentVectorEnv, HmcParallelEnv, parallel_env
+
+__all__ = [
+    "AGENTS",
+    "AgentEnv",
+    "AgentVectorEnv",
+    "HmcParallelEnv",
+    "Rlnn",
+    "parallel_env",
+    "serve",
+]
+
+gymnasium.register(
+    id="hmc_gym/Agent-v0",
+    entry_point="hmc_gym.envs:AgentEnv",
+    vector_entry_point="hmc_gym.envs:AgentVectorEnv",
+)
+
+
+def serve(policy, agent, connect=(), listen=(), wire="json", namespace="hmc", wait_timeout=60.0):
+    """Runs ``policy`` (observation -> action) as agent ``agent`` of the
+    distributed system until the supervisor stops the run; the exit code
+    (0: the run ended normally). See ``hmc_gym.wire.serve``."""
+    from hmc_gym.wire import serve as serve_on_the_wire
+
+    return serve_on_the_wire(
+        policy,
+        agent=agent,
+        connect=connect,
+        listen=listen,
+        wire=wire,
+        namespace=namespace,
+        wait_timeout=wait_timeout,
+    )

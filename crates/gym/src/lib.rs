@@ -1,0 +1,548 @@
+//! `hmc_gym._native`: the Python bindings of the environments of
+//! [`hmc_supervisor::env`] and of the paper's RLNN. Thin: every decision is in
+//! the pure libraries; this file converts arguments, results and errors. The
+//! Gymnasium and PettingZoo classes are Python (`python/hmc_gym/`).
+
+use hmc_agent::{Agent, AgentId, AgentOutput};
+use hmc_config::Config;
+use hmc_supervisor::env::{End, Episodes, Seat, SeedStream, StepError, VecEnv};
+use numpy::ndarray::Array2;
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1};
+use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
+use std::path::PathBuf;
+
+/// The project configuration of `config` (a TOML file; the paper's values
+/// when `None`) with the overrides of `set` (`{"section.key": value}`), as
+/// the command line's `--config` and `--set` take them.
+fn load_config(config: Option<PathBuf>, set: Option<&Bound<'_, PyDict>>) -> PyResult<Config> {
+    let mut overrides = Vec::new();
+    if let Some(set) = set {
+        for (key, value) in set.iter() {
+            let key: String = key.extract().map_err(|_| {
+                PyTypeError::new_err(format!(
+                    "set: the key {key:?} is not a string: expected a dotted key such as \
+                     \"plant.object.mass_kg\""
+                ))
+            })?;
+            // A string is passed as the command line passes it (TOML, or a bare word).
+            let text = match value.cast::<PyString>() {
+                Ok(text) => text.to_string(),
+                Err(_) => toml_text(&value).map_err(|e| {
+                    PyTypeError::new_err(format!("set[{key:?}]: {e}"))
+                })?,
+            };
+            overrides.push(format!("{key}={text}"));
+        }
+    }
+    Config::load(config.as_deref(), &overrides).map_err(|e| {
+        let mut message = e.to_string();
+        let mut source = std::error::Error::source(&e);
+        while let Some(cause) = source {
+            message.push_str(&format!(": {cause}"));
+            source = cause.source();
+        }
+        PyValueError::new_err(message)
+    })
+}
+
+/// A Python value as TOML text: booleans, numbers, strings, and lists and
+/// dicts of them.
+fn toml_text(value: &Bound<'_, PyAny>) -> Result<String, String> {
+    if let Ok(b) = value.cast::<PyBool>() {
+        return Ok(b.is_true().to_string());
+    }
+    if value.is_instance_of::<PyInt>() {
+        return value
+            .extract::<i64>()
+            .map(|i| i.to_string())
+            .map_err(|_| format!("{value} does not fit a 64-bit integer"));
+    }
+    if let Ok(f) = value.cast::<PyFloat>() {
+        return Ok(format!("{:?}", f.value()));
+    }
+    if let Ok(s) = value.cast::<PyString>() {
+        return serde_json::to_string(&s.to_string()).map_err(|e| e.to_string());
+    }
+    if value.is_instance_of::<PyList>() || value.is_instance_of::<PyTuple>() {
+        let items: Result<Vec<String>, String> = value
+            .try_iter()
+            .map_err(|e| e.to_string())?
+            .map(|item| toml_text(&item.map_err(|e| e.to_string())?))
+            .collect();
+        return Ok(format!("[{}]", items?.join(", ")));
+    }
+    if let Ok(dict) = value.cast::<PyDict>() {
+        let mut fields = Vec::new();
+        for (k, v) in dict.iter() {
+            let k: String = k.extract().map_err(|_| format!("the key {k} is not a string"))?;
+            let k = serde_json::to_string(&k).map_err(|e| e.to_string())?;
+            fields.push(format!("{k} = {}", toml_text(&v)?));
+        }
+        return Ok(format!("{{{}}}", fields.join(", ")));
+    }
+    Err(format!(
+        "{} of type {} has no TOML form: expected a bool, number, string, list or dict",
+        value,
+        value.get_type()
+    ))
+}
+
+/// An agent's number (1 or 2) as an [`AgentId`].
+fn agent_id(agent: i64) -> PyResult<AgentId> {
+    match agent {
+        1 => Ok(AgentId::One),
+        2 => Ok(AgentId::Two),
+        _ => Err(PyValueError::new_err(format!(
+            "agent={agent}: expected 1 or 2"
+        ))),
+    }
+}
+
+/// A seat's name as the Python classes take it.
+fn seat(name: &str) -> PyResult<Seat> {
+    match name {
+        "external" => Ok(Seat::External),
+        "rlnn" => Ok(Seat::Rlnn),
+        "off" => Ok(Seat::Off),
+        _ => Err(PyValueError::new_err(format!(
+            "other={name:?}: expected \"rlnn\" (the paper's learner) or \"off\" (dx = 0)"
+        ))),
+    }
+}
+
+fn step_error(e: StepError) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+/// How an episode ended, for Python: `("truncated", figures as JSON)` or
+/// `("terminated", the plant's error)`.
+fn end_for_python(end: &End) -> (&'static str, String) {
+    match end {
+        End::Truncated(summary) => (
+            "truncated",
+            serde_json::to_string(summary).expect("a summary always serializes"),
+        ),
+        End::Terminated(error) => ("terminated", error.to_string()),
+    }
+}
+
+/// One episode at a time, the seats as given: the engine of the PettingZoo
+/// and Gymnasium classes.
+#[pyclass(module = "hmc_gym._native")]
+struct Trial {
+    config: Config,
+    seats: [Seat; 2],
+    episode: Episodes<1>,
+    stream: SeedStream,
+}
+
+/// Observations of both agents, `((F1(t), F1(t - dt)), (F2(t), F2(t - dt)))`.
+type Observations = ((f64, f64), (f64, f64));
+
+fn observations_for_python(o: [[f64; 2]; 2]) -> Observations {
+    ((o[0][0], o[0][1]), (o[1][0], o[1][1]))
+}
+
+#[pymethods]
+impl Trial {
+    /// A trial of the configuration, agent 1 in `seat_1`, agent 2 in `seat_2`
+    /// ("external", "rlnn" or "off").
+    #[new]
+    #[pyo3(signature = (config=None, set=None, seat_1="external", seat_2="external"))]
+    fn new(
+        config: Option<PathBuf>,
+        set: Option<&Bound<'_, PyDict>>,
+        seat_1: &str,
+        seat_2: &str,
+    ) -> PyResult<Self> {
+        let config = load_config(config, set)?;
+        let seats = [seat(seat_1)?, seat(seat_2)?];
+        let episode = new_episode(&config, seats, config.trial.seed)?;
+        Ok(Self {
+            stream: SeedStream::new(config.trial.seed),
+            config,
+            seats,
+            episode,
+        })
+    }
+
+    /// Starts the episode with `seed` (the stream's next when `None`); both
+    /// agents' first observations.
+    #[pyo3(signature = (seed=None))]
+    fn reset(&mut self, seed: Option<u64>) -> PyResult<Observations> {
+        let seed = self.stream.next(seed);
+        self.episode = new_episode(&self.config, self.seats, seed)?;
+        Ok(observations_for_python(self.episode.observations(0)))
+    }
+
+    /// One control tick with the external agents' corrections (mm):
+    /// `(observations, (reward 1, reward 2), end)`, `end` as `end_for_python`
+    /// or `None`.
+    fn step(
+        &mut self,
+        dx_1_mm: f64,
+        dx_2_mm: f64,
+    ) -> PyResult<(Observations, (f64, f64), Option<(&'static str, String)>)> {
+        let [transition] = self
+            .episode
+            .step(&[[dx_1_mm, dx_2_mm]])
+            .map_err(step_error)?;
+        let t = transition.ok_or_else(|| step_error(StepError::Ended))?;
+        Ok((
+            observations_for_python(t.observations),
+            (t.rewards[0], t.rewards[1]),
+            t.end.as_ref().map(end_for_python),
+        ))
+    }
+
+    /// The current control tick.
+    #[getter]
+    fn tick(&self) -> u64 {
+        self.episode.tick()
+    }
+
+    /// The episode's seed.
+    #[getter]
+    fn seed(&self) -> u64 {
+        self.episode.seeds()[0]
+    }
+
+    /// Control ticks in an episode.
+    #[getter]
+    fn ticks(&self) -> u64 {
+        self.config.trial.ticks(self.config.plant.control_rate_hz)
+    }
+
+    /// The envelope `|dx| <= dx_max_mm` (mm).
+    #[getter]
+    fn dx_max_mm(&self) -> f64 {
+        self.config.agent.dx_max_mm
+    }
+
+    /// The configuration as TOML.
+    fn config_toml(&self) -> String {
+        self.config.to_toml()
+    }
+}
+
+fn new_episode<const N: usize>(
+    config: &Config,
+    seats: [Seat; 2],
+    seeds: [u64; N],
+) -> PyResult<Episodes<N>> {
+    Episodes::new(config, seats, seeds).map_err(|e| PyValueError::new_err(e.to_string()))
+}
+
+/// Many trials of one configuration stepped in SIMD lanes, one agent
+/// external and the other in `other`'s seat, with Gymnasium's next-step autoreset.
+#[pyclass(module = "hmc_gym._native")]
+struct VecTrials {
+    env: VecEnv,
+    config: Config,
+    /// The external agent's index (0 or 1).
+    agent: usize,
+    pool: Option<rayon::ThreadPool>,
+}
+
+/// Arrays of one vector step: observations `(N, 2)`, rewards, terminated, truncated.
+type VecArrays<'py> = (
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyArray1<bool>>,
+);
+
+#[pymethods]
+impl VecTrials {
+    /// `num_envs` trials; the caller plays agent `agent`, the other agent is
+    /// `other` ("rlnn" or "off"); `threads` > 1 steps the batches on that many threads.
+    #[new]
+    #[pyo3(signature = (num_envs, agent=2, other="rlnn", config=None, set=None, threads=1))]
+    fn new(
+        num_envs: usize,
+        agent: i64,
+        other: &str,
+        config: Option<PathBuf>,
+        set: Option<&Bound<'_, PyDict>>,
+        threads: usize,
+    ) -> PyResult<Self> {
+        if num_envs == 0 {
+            return Err(PyValueError::new_err("num_envs=0: expected at least 1"));
+        }
+        let id = agent_id(agent)?;
+        let config = load_config(config, set)?;
+        let other_seat = seat(other)?;
+        if other_seat == Seat::External {
+            return Err(PyValueError::new_err(
+                "other=\"external\": the vector plays one agent; expected \"rlnn\" or \"off\"",
+            ));
+        }
+        let mut seats = [other_seat; 2];
+        seats[id.index()] = Seat::External;
+        let pool = match threads {
+            0 => return Err(PyValueError::new_err("threads=0: expected at least 1")),
+            1 => None,
+            n => Some(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(n)
+                    .build()
+                    .map_err(|e| PyValueError::new_err(format!("threads={n}: {e}")))?,
+            ),
+        };
+        let env = VecEnv::new(&config, seats, num_envs, &[])
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        Ok(Self {
+            env,
+            config,
+            agent: id.index(),
+            pool,
+        })
+    }
+
+    /// Resets every environment (or those of `mask`), with `seeds[i]` for
+    /// environment `i` (`None`: its stream's next); the observations `(N, 2)`.
+    #[pyo3(signature = (seeds, mask=None))]
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        seeds: Vec<Option<u64>>,
+        mask: Option<Vec<bool>>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        self.env
+            .reset(&seeds, mask.as_deref())
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        let n = self.env.episodes().len();
+        let mut obs = Array2::zeros((n, 2));
+        for env in 0..n {
+            let o = self.env.episodes().observations(env)[self.agent];
+            obs[[env, 0]] = o[0];
+            obs[[env, 1]] = o[1];
+        }
+        Ok(obs.into_pyarray(py))
+    }
+
+    /// One step of every environment with `actions[i]` (mm) for environment
+    /// `i`: the arrays of the step, and `(i, end)` for each that ended.
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        actions: PyReadonlyArray1<'py, f64>,
+    ) -> PyResult<(VecArrays<'py>, Vec<(usize, &'static str, String)>)> {
+        let n = self.env.episodes().len();
+        let actions = actions.as_slice()?;
+        if actions.len() != n {
+            return Err(PyValueError::new_err(format!(
+                "{} actions for {n} environments",
+                actions.len()
+            )));
+        }
+        let agent = self.agent;
+        let pairs: Vec<[f64; 2]> = actions
+            .iter()
+            .map(|&a| {
+                let mut pair = [0.0; 2];
+                pair[agent] = a;
+                pair
+            })
+            .collect();
+        let (env, pool) = (&mut self.env, self.pool.as_ref());
+        let steps = py.detach(|| env.step(&pairs, pool)).map_err(step_error)?;
+        let mut obs = Array2::zeros((n, 2));
+        let mut rewards = Vec::with_capacity(n);
+        let (mut terminated, mut truncated) = (vec![false; n], vec![false; n]);
+        let mut ended = Vec::new();
+        for (i, s) in steps.iter().enumerate() {
+            obs[[i, 0]] = s.observations[agent][0];
+            obs[[i, 1]] = s.observations[agent][1];
+            rewards.push(s.rewards[agent]);
+            if let Some(end) = &s.end {
+                let (kind, payload) = end_for_python(end);
+                terminated[i] = kind == "terminated";
+                truncated[i] = kind == "truncated";
+                ended.push((i, kind, payload));
+            }
+        }
+        Ok((
+            (
+                obs.into_pyarray(py),
+                rewards.into_pyarray(py),
+                terminated.into_pyarray(py),
+                truncated.into_pyarray(py),
+            ),
+            ended,
+        ))
+    }
+
+    /// Each environment's current seed.
+    fn seeds(&self) -> Vec<u64> {
+        let envs = self.env.episodes();
+        (0..envs.len()).map(|i| envs.seed(i)).collect()
+    }
+
+    /// How many environments run alone, out of step with their batch.
+    #[getter]
+    fn alone(&self) -> usize {
+        self.env.episodes().alone()
+    }
+
+    /// The envelope `|dx| <= dx_max_mm` (mm).
+    #[getter]
+    fn dx_max_mm(&self) -> f64 {
+        self.config.agent.dx_max_mm
+    }
+
+    /// Control ticks in an episode.
+    #[getter]
+    fn ticks(&self) -> u64 {
+        self.config.trial.ticks(self.config.plant.control_rate_hz)
+    }
+}
+
+/// The paper's RLNN as an online learner: called once per control tick with
+/// its agent's observation, it learns from the reward of its last action and
+/// returns its next correction, following the configuration's phases.
+#[pyclass(module = "hmc_gym._native")]
+struct Rlnn {
+    agent: Agent,
+    id: AgentId,
+    config: Config,
+    tick: u64,
+    last: Option<AgentOutput>,
+}
+
+#[pymethods]
+impl Rlnn {
+    /// The RLNN of agent `agent` (1 or 2) in the trial with seed `seed`
+    /// (default: the configuration's), as `hmc simulate --seed` starts it.
+    #[new]
+    #[pyo3(signature = (agent, seed=None, config=None, set=None))]
+    fn new(
+        agent: i64,
+        seed: Option<u64>,
+        config: Option<PathBuf>,
+        set: Option<&Bound<'_, PyDict>>,
+    ) -> PyResult<Self> {
+        let id = agent_id(agent)?;
+        let mut config = load_config(config, set)?;
+        if let Some(seed) = seed {
+            config.trial.seed = seed;
+        }
+        Ok(Self {
+            agent: Agent::for_trial(&config.agent, config.trial.seed, id),
+            id,
+            config,
+            tick: 0,
+            last: None,
+        })
+    }
+
+    /// The action for `observation` (`[F(t), F(t - dt)]`, N; its own delay
+    /// line holds `F(t - dt)`): `[dx]` in mm, as the environments take it.
+    fn __call__<'py>(
+        &mut self,
+        py: Python<'py>,
+        observation: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let force_n: f64 = observation
+            .get_item(0)
+            .and_then(|f| f.extract())
+            .map_err(|_| {
+                PyTypeError::new_err(format!(
+                    "observation {observation}: expected [F(t), F(t - dt)] in N"
+                ))
+            })?;
+        Ok(PyArray1::from_slice(py, &[self.act(force_n)?]))
+    }
+
+    /// The correction (mm) for this tick's force reading `force_n` (N).
+    fn act(&mut self, force_n: f64) -> PyResult<f64> {
+        if !force_n.is_finite() {
+            return Err(PyValueError::new_err(format!(
+                "force {force_n}: expected a finite reading in N"
+            )));
+        }
+        let rate = self.config.plant.control_rate_hz;
+        let mode = self.config.trial.modes_at_tick(self.tick, rate)[self.id.index()];
+        let out = self.agent.step(force_n, mode);
+        self.tick += 1;
+        self.last = Some(out);
+        Ok(out.dx_mm)
+    }
+
+    /// Ticks taken.
+    #[getter]
+    fn tick(&self) -> u64 {
+        self.tick
+    }
+
+    /// The agent's number.
+    #[getter]
+    fn agent(&self) -> u8 {
+        self.id.number()
+    }
+
+    /// The seed of its trial.
+    #[getter]
+    fn seed(&self) -> u64 {
+        self.config.trial.seed
+    }
+
+    /// What it did at the last tick: `dx_mm`, `mu_mm`, `sigma_mm`, `reward`,
+    /// `reward_estimate`, `clipped` (`None` before the first).
+    #[getter]
+    fn last<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
+        let Some(out) = self.last else {
+            return Ok(None);
+        };
+        let dict = PyDict::new(py);
+        dict.set_item("dx_mm", out.dx_mm)?;
+        dict.set_item("mu_mm", out.mu_mm)?;
+        dict.set_item("sigma_mm", out.sigma_mm)?;
+        dict.set_item("reward", out.reward)?;
+        dict.set_item("reward_estimate", out.reward_estimate)?;
+        dict.set_item("clipped", out.clipped)?;
+        Ok(Some(dict))
+    }
+
+    /// Refuses a run whose configuration (TOML, as the supervisor hands it
+    /// out) or seed is not this learner's, naming the first difference.
+    fn check_run(&self, config_toml: &str, seed: u64) -> PyResult<()> {
+        let run = Config::from_toml(config_toml)
+            .map_err(|e| PyValueError::new_err(format!("the run's configuration: {e}")))?;
+        if seed != self.config.trial.seed {
+            return Err(PyValueError::new_err(format!(
+                "the run has seed {seed}, this Rlnn seed {}",
+                self.config.trial.seed
+            )));
+        }
+        let (ours, theirs) = (to_value(&self.config), to_value(&run));
+        match hmc_config::first_difference(&ours, &theirs) {
+            None => Ok(()),
+            Some((key, mine, run)) => Err(PyValueError::new_err(format!(
+                "the run's configuration differs from this Rlnn's at `{key}`: {run} in the run, \
+                 {mine} here"
+            ))),
+        }
+    }
+}
+
+/// A configuration as a TOML value (for [`hmc_config::first_difference`]).
+fn to_value(config: &Config) -> toml::Value {
+    toml::Value::Table(
+        config
+            .to_toml()
+            .parse()
+            .expect("a configuration's TOML parses"),
+    )
+}
+
+/// The module `hmc_gym._native`.
+#[pymodule]
+fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Trial>()?;
+    m.add_class::<VecTrials>()?;
+    m.add_class::<Rlnn>()?;
+    Ok(())
+}

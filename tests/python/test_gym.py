@@ -1,0 +1,212 @@
+"""The environments of hmc_gym against the project's own trial (`hmc
+simulate`) and against the ecosystem's conformance tests. Run by tests/gym.rs
+in the tests' virtual environment; HMC names the `hmc` binary of the build."""
+
+import json
+import os
+import subprocess
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from pettingzoo.test import parallel_api_test, parallel_seed_test
+
+import hmc_gym
+
+HMC = os.environ["HMC"]
+
+#: A short learning trial: 3 s, figures over the last second.
+SHORT = {"trial.duration_s": 3.0, "trial.metrics_window_s": 1.0}
+LEARNING = {"trial.phases": [{"start_s": 0.0, "mode": "learning"}]}
+
+
+def simulate(*args):
+    """`hmc simulate --json ARGS` as a dict."""
+    out = subprocess.run([HMC, "simulate", "--json", *args], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout)
+
+
+def cli_set(overrides):
+    """`--set` arguments for the keys of a `set` dict whose values are TOML text."""
+    return [word for key, text in overrides.items() for word in ("--set", f"{key}={text}")]
+
+
+def run_two_rlnns(seed, set):
+    """An episode of parallel_env driven by two Rlnns; the last infos and the
+    number of steps."""
+    env = hmc_gym.parallel_env(set=set)
+    observations, _ = env.reset(seed=seed)
+    learners = {a: hmc_gym.Rlnn(agent=i + 1, seed=seed, set=set) for i, a in enumerate(hmc_gym.AGENTS)}
+    steps = 0
+    while env.agents:
+        actions = {a: learners[a](observations[a]) for a in env.agents}
+        observations, rewards, terminated, truncated, infos = env.step(actions)
+        steps += 1
+        for a in hmc_gym.AGENTS:
+            # The reward of eq. (6) is the one the learner earns at its next tick.
+            assert 0.0 <= rewards[a] <= 1.0
+    assert all(truncated.values()) and not any(terminated.values())
+    assert infos["agent_1"] == infos["agent_2"]
+    return infos["agent_1"], steps
+
+
+@pytest.mark.parametrize(
+    "seed, extra",
+    [
+        (0, {}),
+        (7, {"agent.hidden_units": 6}),
+        # A narrow envelope: the RLNN's draws are cut to it hundreds of times.
+        (3, {"agent.dx_max_mm": 0.3}),
+    ],
+)
+def test_two_rlnns_in_the_parallel_env_are_hmc_simulate_bit_for_bit(seed, extra):
+    set = {**LEARNING, **extra}
+    figures, steps = run_two_rlnns(seed, set)
+    expected = simulate("--learning=on", f"--seed={seed}", *cli_set({k: str(v) for k, v in extra.items()}))
+    assert steps == 12_000
+    assert figures == expected
+    assert figures["seed"] == seed
+    if "agent.dx_max_mm" in extra:
+        assert figures["envelope_hits"] > 100, figures
+    # It learned: far below the baseline's 8.7 N.
+    assert 0.3 < figures["rms_interaction_n"] < 4.0, figures
+
+
+def test_the_configured_schedule_and_a_config_file_reach_the_learner(tmp_path):
+    # The typical trial (off, learning, frozen) from a file, shortened by `set`.
+    path = tmp_path / "short.toml"
+    path.write_text("[trial]\nduration_s = 30.0\nphases = [{start_s = 0.0, mode = \"off\"}, "
+                    "{start_s = 5.0, mode = \"learning\"}, {start_s = 25.0, mode = \"frozen\"}]\n")
+    env = hmc_gym.parallel_env(config=str(path), set={"trial.metrics_window_s": 5.0})
+    observations, _ = env.reset(seed=11)
+    learners = {a: hmc_gym.Rlnn(agent=i + 1, seed=11, config=str(path),
+                                set={"trial.metrics_window_s": 5.0}) for i, a in enumerate(hmc_gym.AGENTS)}
+    while env.agents:
+        observations, _, _, _, infos = env.step({a: learners[a](observations[a]) for a in env.agents})
+    expected = simulate(f"--config={path}", "--seed=11", "--set", "trial.metrics_window_s=5.0")
+    assert infos["agent_1"] == expected
+    assert learners["agent_1"].tick == 3000
+    assert learners["agent_1"].last["mu_mm"] != 0.0
+
+
+def test_the_parallel_env_passes_pettingzoo_api_and_seed_tests():
+    env = hmc_gym.parallel_env(set=SHORT)
+    parallel_api_test(env, num_cycles=1000)
+    parallel_seed_test(lambda: hmc_gym.parallel_env(set=SHORT), num_cycles=500)
+
+
+def test_the_agent_env_passes_gymnasium_check_env():
+    for other in ("rlnn", "off"):
+        env = gymnasium.make("hmc_gym/Agent-v0", agent=2, other=other, set=SHORT, render_mode="ansi")
+        check_env(env.unwrapped, skip_render_check=False)
+        assert "F2" in env.unwrapped.render() or env.unwrapped.render() is None
+
+
+def test_one_agent_with_the_rlnn_beside_it_is_the_trial_of_two_rlnns():
+    """agent 1 from Python, agent 2 the RLNN inside: the same figures as both
+    RLNNs in process."""
+    set = {**LEARNING, "trial.duration_s": 20.0, "trial.metrics_window_s": 5.0}
+    env = gymnasium.make("hmc_gym/Agent-v0", agent=1, other="rlnn", set=set)
+    observation, _ = env.reset(seed=5)
+    learner = hmc_gym.Rlnn(agent=1, seed=5, set=set)
+    truncated = False
+    while not truncated:
+        observation, reward, terminated, truncated, info = env.step(learner(observation))
+        assert not terminated
+    assert info == simulate("--learning=on", "--seed=5", "--duration=20", "--set", "trial.metrics_window_s=5.0")
+    # Agent 2 off: the run of `trial.switched_off=[2]`.
+    env = gymnasium.make("hmc_gym/Agent-v0", agent=1, other="off", set=set)
+    observation, _ = env.reset(seed=5)
+    learner = hmc_gym.Rlnn(agent=1, seed=5, set=set)
+    truncated = False
+    while not truncated:
+        observation, _, _, truncated, info = env.step(learner(observation))
+    assert info == simulate("--learning=on", "--seed=5", "--duration=20", "--set", "trial.metrics_window_s=5.0",
+                            "--set", "trial.switched_off=[2]")
+
+
+def short_vectors(num_envs, other, threads=1):
+    """The native vector env and Gymnasium's own SyncVectorEnv of the same env."""
+    set = {"trial.duration_s": 0.2, "trial.metrics_window_s": 0.1}  # 20 steps an episode
+    native = gymnasium.make_vec("hmc_gym/Agent-v0", num_envs=num_envs, vectorization_mode="vector_entry_point",
+                                other=other, set=set, threads=threads)
+    reference = gymnasium.make_vec("hmc_gym/Agent-v0", num_envs=num_envs, vectorization_mode="sync",
+                                   other=other, set=set)
+    return native, reference
+
+
+def assert_same(a, b, where):
+    for name, x, y in zip(("observations", "rewards", "terminated", "truncated"), a[:4], b[:4]):
+        np.testing.assert_array_equal(x, y, err_msg=f"{name} at {where}")
+        assert x.dtype == y.dtype, (name, x.dtype, y.dtype)
+    assert a[4].keys() == b[4].keys(), where
+    for key in a[4]:
+        np.testing.assert_array_equal(a[4][key], b[4][key], err_msg=f"info {key} at {where}")
+
+
+@pytest.mark.parametrize("other, threads", [("rlnn", 1), ("off", 2)])
+def test_the_native_vector_env_steps_and_autoresets_as_gymnasiums_sync_vector_env(other, threads):
+    native, reference = short_vectors(11, other, threads)
+    assert native.metadata["autoreset_mode"] == gymnasium.vector.AutoresetMode.NEXT_STEP
+    a, b = native.reset(seed=40), reference.reset(seed=40)
+    np.testing.assert_array_equal(a[0], b[0])
+    rng = np.random.default_rng(0)
+    ends = 0
+    for step in range(65):
+        actions = rng.uniform(-10, 10, size=(11, 1))
+        if step == 30:
+            # Three environments reset by hand mid-episode: they go on alone.
+            mask = np.zeros(11, dtype=np.bool_)
+            mask[[1, 5, 9]] = True
+            a, b = native.reset(options={"reset_mask": mask}), reference.reset(options={"reset_mask": mask})
+            np.testing.assert_array_equal(a[0], b[0])
+        a, b = native.step(actions), reference.step(actions)
+        assert_same(a, b, f"step {step}")
+        ends += int(a[3].sum())
+        if "rms_interaction_n" in a[4]:
+            assert a[4]["_rms_interaction_n"].sum() == a[3].sum()
+    assert ends >= 2 * 11, ends
+    assert native.unwrapped._vec.alone == 3
+    assert native.unwrapped.seeds == [env.unwrapped._trial.seed for env in reference.unwrapped.envs]
+
+
+def test_bad_input_is_a_clear_python_error():
+    env = hmc_gym.parallel_env(set=SHORT)
+    env.reset(seed=1)
+    with pytest.raises(ValueError, match="agent_2 is nan"):
+        env.step({"agent_1": np.array([0.0]), "agent_2": np.array([np.nan])})
+    with pytest.raises(ValueError, match=r"shape \(3,\)"):
+        env.step({"agent_1": np.zeros(3), "agent_2": np.zeros(1)})
+    with pytest.raises(KeyError, match="agent_2"):
+        env.step({"agent_1": np.zeros(1)})
+    with pytest.raises(TypeError, match="expected a number"):
+        env.step({"agent_1": "left", "agent_2": 0.0})
+    # The refused steps changed nothing: the trial is where it was.
+    assert env.step({"agent_1": 0.0, "agent_2": 0.0})[0]["agent_1"].shape == (2,)
+    with pytest.raises(ValueError, match="agent.hiden_units|hiden_units"):
+        hmc_gym.parallel_env(set={"agent.hiden_units": 4})
+    with pytest.raises(ValueError, match="agent.hidden_units"):
+        hmc_gym.Rlnn(agent=1, set={"agent.hidden_units": 0})
+    with pytest.raises(TypeError, match="no TOML form"):
+        hmc_gym.parallel_env(set={"trial.duration_s": object()})
+    with pytest.raises(ValueError, match="no-such.toml"):
+        hmc_gym.parallel_env(config="no-such.toml")
+    with pytest.raises(ValueError, match="seed=-1"):
+        env.reset(seed=-1)
+    with pytest.raises(ValueError, match="agent=3"):
+        gymnasium.make("hmc_gym/Agent-v0", agent=3)
+    with pytest.raises(ValueError, match="other="):
+        gymnasium.make("hmc_gym/Agent-v0", other="ppo")
+    vec = gymnasium.make_vec("hmc_gym/Agent-v0", num_envs=4, vectorization_mode="vector_entry_point", set=SHORT)
+    vec.reset(seed=0)
+    with pytest.raises(ValueError, match=r"shape \(3, 1\)"):
+        vec.step(np.zeros((3, 1)))
+    with pytest.raises(ValueError, match="environment 2 is inf"):
+        vec.step(np.array([0.0, 0.0, np.inf, 0.0]))
+    with pytest.raises(RuntimeError, match="reset"):
+        done = hmc_gym.parallel_env(set={"trial.duration_s": 0.01, "trial.metrics_window_s": 0.01})
+        done.reset(seed=0)
+        done.step({"agent_1": 0.0, "agent_2": 0.0})
+        done.step({"agent_1": 0.0, "agent_2": 0.0})
