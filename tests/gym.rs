@@ -77,13 +77,23 @@ fn an_rlnn_served_from_python_as_agent_2_is_the_trial_in_process_bit_for_bit() {
         served.stderr()
     );
     let distributed: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
-    for (name, process) in [("plant", &mut plant), ("agent 1", &mut agent1), ("python", &mut served)] {
+    for (name, process) in [
+        ("plant", &mut plant),
+        ("agent 1", &mut agent1),
+        ("python", &mut served),
+    ] {
         let status = process.wait_timeout(Duration::from_secs(20));
         assert!(status.is_some_and(|s| s.success()), "{name}: {status:?}");
     }
-    assert!(served.stderr().contains("ticks 2000"), "{}", served.stderr());
+    assert!(
+        served.stderr().contains("ticks 2000"),
+        "{}",
+        served.stderr()
+    );
     let simulate = run_with_limit(
-        Command::new(HMC).args(["simulate", "--json"]).args(schedule),
+        Command::new(HMC)
+            .args(["simulate", "--json"])
+            .args(schedule),
         Duration::from_secs(60),
     );
     assert!(simulate.status.success());

@@ -126,7 +126,9 @@ with open(sys.argv[1], "rb") as f:
 print(total, ticks)
 "#;
     let output = run_with_limit(
-        Command::new(common::python()).args(["-c", script]).arg(path),
+        Command::new(common::python())
+            .args(["-c", script])
+            .arg(path),
         Duration::from_secs(60),
     );
     let says = String::from_utf8_lossy(&output.stdout);

@@ -76,13 +76,29 @@ pub fn python() -> &'static Path {
         run(
             &format!("installing {REQUIREMENTS} into {}", dir.display()),
             Command::new(&python)
-                .args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check"])
+                .args([
+                    "-m",
+                    "pip",
+                    "install",
+                    "--quiet",
+                    "--disable-pip-version-check",
+                ])
                 .args(["--no-input", "-r", REQUIREMENTS]),
         );
         std::fs::write(&stamp, wanted)
             .unwrap_or_else(|e| panic!("cannot write {}: {e}", stamp.display()));
         python
     })
+}
+
+/// `PATH` with the directory of `python` first.
+fn with_bin_first(python: &Path) -> std::ffi::OsString {
+    let bin = python
+        .parent()
+        .expect("the interpreter is in a bin directory");
+    let rest = std::env::var_os("PATH").unwrap_or_default();
+    std::env::join_paths(std::iter::once(bin.to_path_buf()).chain(std::env::split_paths(&rest)))
+        .expect("PATH entries join")
 }
 
 /// The interpreter of [`python`] with the `hmc_gym` package of this checkout
@@ -96,10 +112,18 @@ pub fn python_with_gym() -> &'static Path {
         run(
             &format!("building and installing {GYM_PACKAGE} (pip, maturin)"),
             Command::new(python)
-                .args(["-m", "pip", "install", "--quiet", "--disable-pip-version-check"])
+                .args([
+                    "-m",
+                    "pip",
+                    "install",
+                    "--quiet",
+                    "--disable-pip-version-check",
+                ])
                 .args(["--no-input", "--no-build-isolation", "--no-deps"])
                 .args(["--force-reinstall", GYM_PACKAGE])
-                .env("CARGO_TARGET_DIR", target_dir().join("gym-build")),
+                .env("CARGO_TARGET_DIR", target_dir().join("gym-build"))
+                // The build backend runs the `maturin` of the environment.
+                .env("PATH", with_bin_first(python)),
         );
     });
     python

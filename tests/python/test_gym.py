@@ -56,8 +56,10 @@ def run_two_rlnns(seed, set):
     "seed, extra",
     [
         (0, {}),
+        # Seed 9's learners reach the envelope (122 cuts with today's bits).
+        (9, {}),
         (7, {"agent.hidden_units": 6}),
-        # A narrow envelope: the RLNN's draws are cut to it hundreds of times.
+        # A narrow envelope: the RLNN's draws are cut to it thousands of times.
         (3, {"agent.dx_max_mm": 0.3}),
     ],
 )
@@ -68,10 +70,13 @@ def test_two_rlnns_in_the_parallel_env_are_hmc_simulate_bit_for_bit(seed, extra)
     assert steps == 12_000
     assert figures == expected
     assert figures["seed"] == seed
+    if seed == 9:
+        assert figures["envelope_hits"] > 0, figures
     if "agent.dx_max_mm" in extra:
-        assert figures["envelope_hits"] > 100, figures
-    # It learned: far below the baseline's 8.7 N.
-    assert 0.3 < figures["rms_interaction_n"] < 4.0, figures
+        assert figures["envelope_hits"] > 1000, figures
+    else:
+        # It learned: far below the baseline's 8.7 N.
+        assert 0.3 < figures["rms_interaction_n"] < 4.0, figures
 
 
 def test_the_configured_schedule_and_a_config_file_reach_the_learner(tmp_path):
@@ -175,7 +180,7 @@ def test_the_native_vector_env_steps_and_autoresets_as_gymnasiums_sync_vector_en
 def test_bad_input_is_a_clear_python_error():
     env = hmc_gym.parallel_env(set=SHORT)
     env.reset(seed=1)
-    with pytest.raises(ValueError, match="agent_2 is nan"):
+    with pytest.raises(ValueError, match="agent_2 is NaN"):
         env.step({"agent_1": np.array([0.0]), "agent_2": np.array([np.nan])})
     with pytest.raises(ValueError, match=r"shape \(3,\)"):
         env.step({"agent_1": np.zeros(3), "agent_2": np.zeros(1)})

@@ -29,9 +29,8 @@ fn load_config(config: Option<PathBuf>, set: Option<&Bound<'_, PyDict>>) -> PyRe
             // A string is passed as the command line passes it (TOML, or a bare word).
             let text = match value.cast::<PyString>() {
                 Ok(text) => text.to_string(),
-                Err(_) => toml_text(&value).map_err(|e| {
-                    PyTypeError::new_err(format!("set[{key:?}]: {e}"))
-                })?,
+                Err(_) => toml_text(&value)
+                    .map_err(|e| PyTypeError::new_err(format!("set[{key:?}]: {e}")))?,
             };
             overrides.push(format!("{key}={text}"));
         }
@@ -76,7 +75,9 @@ fn toml_text(value: &Bound<'_, PyAny>) -> Result<String, String> {
     if let Ok(dict) = value.cast::<PyDict>() {
         let mut fields = Vec::new();
         for (k, v) in dict.iter() {
-            let k: String = k.extract().map_err(|_| format!("the key {k} is not a string"))?;
+            let k: String = k
+                .extract()
+                .map_err(|_| format!("the key {k} is not a string"))?;
             let k = serde_json::to_string(&k).map_err(|e| e.to_string())?;
             fields.push(format!("{k} = {}", toml_text(&v)?));
         }
@@ -159,7 +160,7 @@ impl Trial {
     ) -> PyResult<Self> {
         let config = load_config(config, set)?;
         let seats = [seat(seat_1)?, seat(seat_2)?];
-        let episode = new_episode(&config, seats, config.trial.seed)?;
+        let episode = new_episode(&config, seats, [config.trial.seed])?;
         Ok(Self {
             stream: SeedStream::new(config.trial.seed),
             config,
@@ -173,7 +174,7 @@ impl Trial {
     #[pyo3(signature = (seed=None))]
     fn reset(&mut self, seed: Option<u64>) -> PyResult<Observations> {
         let seed = self.stream.next(seed);
-        self.episode = new_episode(&self.config, self.seats, seed)?;
+        self.episode = new_episode(&self.config, self.seats, [seed])?;
         Ok(observations_for_python(self.episode.observations(0)))
     }
 

@@ -71,7 +71,7 @@ pub struct Transition {
 
 /// The seeds of one environment's episodes: the seed given to a reset, else
 /// the next draw of a stream (ChaCha8 seeded with the last seed given; the
-/// configuration's seed before any was given). One environment alone and the
+/// configuration's seed before any was given), below 2^63. One environment alone and the
 /// same environment in a vector take the same seeds.
 #[derive(Debug, Clone)]
 pub struct SeedStream {
@@ -94,7 +94,8 @@ impl SeedStream {
                 *self = Self::new(seed);
                 seed
             }
-            None => self.stream.next_u64(),
+            // Below 2^63: a draw fits numpy's default integer (Gymnasium's infos).
+            None => self.stream.next_u64() >> 1,
         }
     }
 }
@@ -127,7 +128,9 @@ impl<const N: usize> Episodes<N> {
         }
         let rlnns = std::array::from_fn(|i| {
             (seats[i] == Seat::Rlnn).then(|| {
-                AgentLanes::of(seeds.map(|seed| Agent::for_trial(&config.agent, seed, AGENT_IDS[i])))
+                AgentLanes::of(
+                    seeds.map(|seed| Agent::for_trial(&config.agent, seed, AGENT_IDS[i])),
+                )
             })
         });
         let mut episodes = Self {
@@ -217,12 +220,16 @@ impl<const N: usize> Episodes<N> {
             let (forces, observe) = self.plant.lane_observer();
             let outputs: [[AgentOutput; 2]; N] = {
                 let lane_outputs: [Option<_>; 2] = std::array::from_fn(|i| {
-                    self.rlnns[i].as_mut().map(|rlnn| rlnn.step(forces[i], modes[i]))
+                    self.rlnns[i]
+                        .as_mut()
+                        .map(|rlnn| rlnn.step(forces[i], modes[i]))
                 });
                 std::array::from_fn(|lane| {
                     std::array::from_fn(|i| match (self.seats[i], &lane_outputs[i]) {
                         (Seat::Rlnn, Some(out)) => out.lane(lane),
-                        (Seat::External, _) => external(actions[lane][i], forces[i].lane(lane), limit),
+                        (Seat::External, _) => {
+                            external(actions[lane][i], forces[i].lane(lane), limit)
+                        }
                         _ => AgentOutput {
                             reward: reward(forces[i].lane(lane)),
                             ..AgentOutput::default()
@@ -256,7 +263,9 @@ impl<const N: usize> Episodes<N> {
             let end = match stopped[lane].take() {
                 Some(error) => Some(End::Terminated(error)),
                 None => last.then(|| {
-                    End::Truncated(self.recorders[lane].finish(self.plant.lane_end_stop_steps(lane)))
+                    End::Truncated(
+                        self.recorders[lane].finish(self.plant.lane_end_stop_steps(lane)),
+                    )
                 }),
             };
             self.ended[lane] = end.clone();
@@ -570,7 +579,11 @@ impl VecEnv {
     }
 
     /// Resets every environment, or those of `mask` (see [`VecEpisodes::reset`]).
-    pub fn reset(&mut self, seeds: &[Option<u64>], mask: Option<&[bool]>) -> Result<(), PlantError> {
+    pub fn reset(
+        &mut self,
+        seeds: &[Option<u64>],
+        mask: Option<&[bool]>,
+    ) -> Result<(), PlantError> {
         match mask {
             None => {
                 self.envs.reset_all(seeds)?;
@@ -654,13 +667,18 @@ mod tests {
     fn drive<const N: usize>(episodes: &mut Episodes<N>, agents: &mut [[Agent; 2]; N]) -> Vec<End> {
         let config = episodes.config().clone();
         let mut ends: Vec<Option<End>> = vec![None; N];
-        let mut observations: [[[f64; 2]; 2]; N] = std::array::from_fn(|l| episodes.observations(l));
+        let mut observations: [[[f64; 2]; 2]; N] =
+            std::array::from_fn(|l| episodes.observations(l));
         while ends.iter().any(Option::is_none) {
             let modes = config
                 .trial
                 .modes_at_tick(episodes.tick(), config.plant.control_rate_hz);
             let actions: [[f64; 2]; N] = std::array::from_fn(|lane| {
-                std::array::from_fn(|i| agents[lane][i].step(observations[lane][i][0], modes[i]).dx_mm)
+                std::array::from_fn(|i| {
+                    agents[lane][i]
+                        .step(observations[lane][i][0], modes[i])
+                        .dx_mm
+                })
             });
             for (lane, t) in episodes.step(&actions).unwrap().into_iter().enumerate() {
                 let t = t.expect("no lane ends early here");
@@ -696,7 +714,10 @@ mod tests {
         // Outside: the caller plays both agents with the one-trial RLNN.
         let mut one = Episodes::new(&config, [Seat::External; 2], [3]).unwrap();
         let mut agents = [fresh_agents(&with_seed(&config, 3))];
-        assert_eq!(drive(&mut one, &mut agents), [End::Truncated(expected[3].clone())]);
+        assert_eq!(
+            drive(&mut one, &mut agents),
+            [End::Truncated(expected[3].clone())]
+        );
         assert!(expected[3].metrics.rms_interaction_n < 8.0, "it learned");
         assert_eq!(one.step(&[[0.0; 2]]), Err(StepError::Ended));
     }
@@ -729,7 +750,9 @@ mod tests {
         );
         assert_eq!(episodes.tick(), 0);
         // Agent 2 is nobody's: its action is not read.
-        let t = episodes.step(&[[1.0, f64::NAN]]).unwrap()[0].clone().unwrap();
+        let t = episodes.step(&[[1.0, f64::NAN]]).unwrap()[0]
+            .clone()
+            .unwrap();
         assert_eq!(episodes.tick(), 1);
         assert_eq!(t.observations[0][1], before[0][0]);
         // Out of the envelope: cut to it, and counted.
@@ -738,7 +761,10 @@ mod tests {
         let mut episodes = Episodes::new(&config, [Seat::External, Seat::Off], [0]).unwrap();
         let mut last = None;
         for _ in 0..5 {
-            last = episodes.step(&[[25.0, 0.0]]).unwrap()[0].clone().unwrap().end;
+            last = episodes.step(&[[25.0, 0.0]]).unwrap()[0]
+                .clone()
+                .unwrap()
+                .end;
         }
         match last {
             Some(End::Truncated(summary)) => assert_eq!(summary.envelope_hits, 5),
@@ -760,7 +786,11 @@ mod tests {
         for step in 0..25 {
             let steps = vec.step(&actions, None).unwrap();
             let resets = steps.iter().filter(|s| s.reset).count();
-            assert_eq!(resets, if step == 10 || step == 21 { count } else { 0 }, "step {step}");
+            assert_eq!(
+                resets,
+                if step == 10 || step == 21 { count } else { 0 },
+                "step {step}"
+            );
             let s = &steps[4];
             if s.reset {
                 alone = Episodes::new(&config, seats, [stream.next(None)]).unwrap();
@@ -768,7 +798,10 @@ mod tests {
                 assert_eq!(s.rewards, [0.0; 2]);
             } else {
                 let t = alone.step(&[actions[4]]).unwrap()[0].clone().unwrap();
-                assert_eq!((s.observations, s.rewards, &s.end), (t.observations, t.rewards, &t.end));
+                assert_eq!(
+                    (s.observations, s.rewards, &s.end),
+                    (t.observations, t.rewards, &t.end)
+                );
                 assert_eq!(s.end.is_some(), step == 9 || step == 20, "step {step}");
             }
         }
@@ -785,7 +818,10 @@ mod tests {
         assert_eq!(vec.episodes().alone(), 1);
         let mut fresh = Episodes::new(&config, seats, [vec.episodes().seed(4)]).unwrap();
         for _ in 0..3 {
-            let (a, b) = (vec.step(&actions, None).unwrap(), twin.step(&actions, None).unwrap());
+            let (a, b) = (
+                vec.step(&actions, None).unwrap(),
+                twin.step(&actions, None).unwrap(),
+            );
             let t = fresh.step(&[actions[4]]).unwrap()[0].clone().unwrap();
             assert_eq!(a[4].observations, t.observations);
             for env in (0..count).filter(|&e| e != 4) {
@@ -793,10 +829,16 @@ mod tests {
             }
         }
         // Two threads: the same steps.
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(2)
+            .build()
+            .unwrap();
         let mut threaded = vec.clone();
         for _ in 0..12 {
-            assert_eq!(vec.step(&actions, None), threaded.step(&actions, Some(&pool)));
+            assert_eq!(
+                vec.step(&actions, None),
+                threaded.step(&actions, Some(&pool))
+            );
         }
     }
 }
