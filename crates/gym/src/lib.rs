@@ -7,8 +7,8 @@ use hmc_agent::{Agent, AgentId, AgentOutput};
 use hmc_config::Config;
 use hmc_supervisor::env::{End, Episodes, Seat, SeedStream, StepError, VecEnv};
 use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1};
-use pyo3::exceptions::{PyTypeError, PyValueError};
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1};
+use pyo3::exceptions::{PyKeyError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 use std::path::PathBuf;
@@ -117,15 +117,33 @@ fn step_error(e: StepError) -> PyErr {
     PyValueError::new_err(e.to_string())
 }
 
+/// How an episode ended, as Python gets it.
+type PyEnd = (&'static str, String);
+
 /// How an episode ended, for Python: `("truncated", figures as JSON)` or
 /// `("terminated", the plant's error)`.
-fn end_for_python(end: &End) -> (&'static str, String) {
+fn end_for_python(end: &End) -> PyEnd {
     match end {
         End::Truncated(summary) => (
             "truncated",
             serde_json::to_string(summary).expect("a summary always serializes"),
         ),
         End::Terminated(error) => ("terminated", error.to_string()),
+    }
+}
+
+/// The agents' names in the environments, in actuator order.
+const AGENT_NAMES: [&str; 2] = ["agent_1", "agent_2"];
+
+/// An action that needs no conversion: a float, or a float64 array of one element.
+fn fast_action(value: &Bound<'_, PyAny>) -> Option<f64> {
+    if let Ok(f) = value.cast::<PyFloat>() {
+        return Some(f.value());
+    }
+    let array = value.cast::<PyArray1<f64>>().ok()?.try_readonly().ok()?;
+    match array.as_slice() {
+        Ok([dx]) => Some(*dx),
+        _ => None,
     }
 }
 
@@ -185,7 +203,7 @@ impl Trial {
         &mut self,
         dx_1_mm: f64,
         dx_2_mm: f64,
-    ) -> PyResult<(Observations, (f64, f64), Option<(&'static str, String)>)> {
+    ) -> PyResult<(Observations, (f64, f64), Option<PyEnd>)> {
         let [transition] = self
             .episode
             .step(&[[dx_1_mm, dx_2_mm]])
@@ -196,6 +214,63 @@ impl Trial {
             (t.rewards[0], t.rewards[1]),
             t.end.as_ref().map(end_for_python),
         ))
+    }
+
+    /// PettingZoo's step in one call: `actions` maps `"agent_1"` and
+    /// `"agent_2"` to their actions; `action` converts any value that is not
+    /// a float or a one-element float64 array. Returns the observations,
+    /// rewards, terminations, truncations and (empty) infos of both agents,
+    /// and the end, if the episode ended (the caller fills the infos then).
+    fn step_agents<'py>(
+        &mut self,
+        py: Python<'py>,
+        actions: &Bound<'py, PyAny>,
+        action: &Bound<'py, PyAny>,
+    ) -> PyResult<(Bound<'py, PyTuple>, Option<PyEnd>)> {
+        let dict = actions.cast::<PyDict>().map_err(|_| {
+            PyTypeError::new_err(format!(
+                "actions {actions}: expected a dict {{agent: action}}"
+            ))
+        })?;
+        let mut dx = [0.0; 2];
+        for (value, name) in dx.iter_mut().zip(AGENT_NAMES) {
+            let given = dict.get_item(name)?.ok_or_else(|| {
+                PyKeyError::new_err(format!(
+                    "no action for '{name}': expected one for each of {AGENT_NAMES:?}"
+                ))
+            })?;
+            *value =
+                fast_action(&given).map_or_else(|| action.call1((name, &given))?.extract(), Ok)?;
+        }
+        let (observations, rewards, end) = self.step(dx[0], dx[1])?;
+        let obs = [observations.0, observations.1];
+        let per_agent = |f: &dyn Fn(usize) -> Bound<'py, PyAny>| -> PyResult<Bound<'py, PyDict>> {
+            let d = PyDict::new(py);
+            for (i, name) in AGENT_NAMES.iter().enumerate() {
+                d.set_item(name, f(i))?;
+            }
+            Ok(d)
+        };
+        let done = |kind: &str| {
+            let flag = end.as_ref().is_some_and(|e| e.0 == kind);
+            per_agent(&|_| PyBool::new(py, flag).to_owned().into_any())
+        };
+        let out = PyTuple::new(
+            py,
+            [
+                per_agent(&|i| PyArray1::from_slice(py, &[obs[i].0, obs[i].1]).into_any())?,
+                per_agent(&|i| PyFloat::new(py, [rewards.0, rewards.1][i]).into_any())?,
+                done("terminated")?,
+                done("truncated")?,
+                per_agent(&|_| PyDict::new(py).into_any())?,
+            ],
+        )?;
+        Ok((out, end))
+    }
+
+    /// Both agents' observations of the current tick.
+    fn observations(&self) -> Observations {
+        observations_for_python(self.episode.observations(0))
     }
 
     /// The current control tick.
@@ -330,7 +405,7 @@ impl VecTrials {
         &mut self,
         py: Python<'py>,
         actions: PyReadonlyArray1<'py, f64>,
-    ) -> PyResult<(VecArrays<'py>, Vec<(usize, &'static str, String)>)> {
+    ) -> PyResult<(VecArrays<'py>, Vec<(usize, PyEnd)>)> {
         let n = self.env.episodes().len();
         let actions = actions.as_slice()?;
         if actions.len() != n {
@@ -359,10 +434,10 @@ impl VecTrials {
             obs[[i, 1]] = s.observations[agent][1];
             rewards.push(s.rewards[agent]);
             if let Some(end) = &s.end {
-                let (kind, payload) = end_for_python(end);
-                terminated[i] = kind == "terminated";
-                truncated[i] = kind == "truncated";
-                ended.push((i, kind, payload));
+                let end = end_for_python(end);
+                terminated[i] = end.0 == "terminated";
+                truncated[i] = end.0 == "truncated";
+                ended.push((i, end));
             }
         }
         Ok((

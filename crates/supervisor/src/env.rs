@@ -312,7 +312,7 @@ enum Unit {
     /// batch, or an environment that left it).
     Batch(Box<Episodes<LANES>>, [Option<usize>; LANES]),
     /// One episode: environment `members[0]`.
-    Alone(Episodes<1>, [Option<usize>; 1]),
+    Alone(Box<Episodes<1>>, [Option<usize>; 1]),
 }
 
 impl Unit {
@@ -450,11 +450,11 @@ impl VecEpisodes {
             let episode = Episodes::new(&self.config, self.seats, [seed])?;
             let (u, lane) = self.places[env];
             match &mut self.units[u] {
-                Unit::Alone(old, _) => *old = episode,
+                Unit::Alone(old, _) => **old = episode,
                 Unit::Batch(_, members) => {
                     members[lane] = None;
                     self.places[env] = (self.units.len(), 0);
-                    self.units.push(Unit::Alone(episode, [Some(env)]));
+                    self.units.push(Unit::Alone(Box::new(episode), [Some(env)]));
                 }
             }
         }

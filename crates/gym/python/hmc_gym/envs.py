@@ -76,7 +76,6 @@ class HmcParallelEnv(ParallelEnv):
         self.agents = []
         self._observation_spaces = {a: _observation_space() for a in AGENTS}
         self._action_spaces = {a: _action_space(self._trial.dx_max_mm) for a in AGENTS}
-        self._last = None
 
     def observation_space(self, agent):
         return self._observation_spaces[agent]
@@ -87,39 +86,24 @@ class HmcParallelEnv(ParallelEnv):
     def reset(self, seed=None, options=None):
         first, second = self._trial.reset(_seed(seed))
         self.agents = list(AGENTS)
-        self._last = (first, second)
         observations = {"agent_1": np.array(first), "agent_2": np.array(second)}
         return observations, {"agent_1": {}, "agent_2": {}}
 
     def step(self, actions):
         if not self.agents:
             raise RuntimeError("step() after the episode ended: call reset() first")
-        try:
-            dx_1, dx_2 = actions["agent_1"], actions["agent_2"]
-        except KeyError as missing:
-            raise KeyError(f"no action for {missing}: expected one for each of {AGENTS}") from None
-        except TypeError:
-            raise TypeError(f"actions {actions!r}: expected a dict {{agent: action}}") from None
-        (first, second), (r_1, r_2), end = self._trial.step(
-            _action("agent_1", dx_1), _action("agent_2", dx_2)
-        )
-        self._last = (first, second)
-        observations = {"agent_1": np.array(first), "agent_2": np.array(second)}
-        rewards = {"agent_1": r_1, "agent_2": r_2}
+        result, end = self._trial.step_agents(actions, _action)
         if end is None:
-            done = {"agent_1": False, "agent_2": False}
-            return observations, rewards, done, dict(done), {"agent_1": {}, "agent_2": {}}
-        kind, payload = end
+            return result
+        observations, rewards, terminated, truncated, _ = result
         self.agents = []
-        info = _end_info(kind, payload)
-        terminated = {a: kind == "terminated" for a in AGENTS}
-        truncated = {a: kind == "truncated" for a in AGENTS}
+        info = _end_info(*end)
         return observations, rewards, terminated, truncated, {a: dict(info) for a in AGENTS}
 
     def render(self):
-        if self.render_mode != "ansi" or self._last is None:
+        if self.render_mode != "ansi" or not self.agents:
             return None
-        (f_1, _), (f_2, _) = self._last
+        (f_1, _), (f_2, _) = self._trial.observations()
         return f"tick {self._trial.tick}: F1 {f_1:+.3f} N, F2 {f_2:+.3f} N"
 
     def close(self):
@@ -238,7 +222,7 @@ class AgentVectorEnv(VectorEnv):
             raise ValueError(f"the action of environment {bad} is {array[bad]}: expected a finite dx in mm")
         (observations, rewards, terminated, truncated), ended = self._vec.step(array)
         infos = {}
-        for env, kind, payload in ended:
+        for env, (kind, payload) in ended:
             infos = self._add_info(infos, _end_info(kind, payload), env)
         return observations, rewards, terminated, truncated, infos
 
