@@ -166,11 +166,6 @@ impl<const N: usize> Episodes<N> {
         self.plant.tick()
     }
 
-    /// Whether lane `lane`'s episode has ended.
-    pub fn has_ended(&self, lane: usize) -> bool {
-        self.ended[lane].is_some()
-    }
-
     /// Lane `lane`'s observations of the current tick (agent 1 first).
     pub fn observations(&self, lane: usize) -> [[f64; 2]; 2] {
         let now = self.plant.lane_observer().0;
@@ -618,23 +613,29 @@ impl VecEnv {
             unreachable!("a validated configuration builds its plant: {error}");
         }
         let transitions = self.envs.step(actions, &self.pending, pool)?;
-        let mut steps: Vec<EnvStep> = (0..self.envs.len())
-            .map(|env| EnvStep {
-                observations: self.envs.observations(env),
-                rewards: [0.0; 2],
-                end: None,
-                reset: self.pending[env],
-            })
-            .collect();
-        self.pending.fill(false);
+        let mut steps: Vec<Option<EnvStep>> = vec![None; self.envs.len()];
         for (env, transition) in transitions {
-            self.pending[env] = transition.end.is_some();
-            steps[env] = EnvStep {
+            steps[env] = Some(EnvStep {
                 observations: transition.observations,
                 rewards: transition.rewards,
                 end: transition.end,
                 reset: false,
-            };
+            });
+        }
+        let steps: Vec<EnvStep> = steps
+            .into_iter()
+            .enumerate()
+            .map(|(env, step)| {
+                step.unwrap_or_else(|| EnvStep {
+                    observations: self.envs.observations(env),
+                    rewards: [0.0; 2],
+                    end: None,
+                    reset: self.pending[env],
+                })
+            })
+            .collect();
+        for (pending, step) in self.pending.iter_mut().zip(&steps) {
+            *pending = step.end.is_some();
         }
         Ok(steps)
     }
