@@ -267,3 +267,34 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::plain_plant;
+    use hmc_config::Config;
+    use hmc_plant::Plant;
+
+    /// The reference computes the plant's trial (so the ratio compares the same
+    /// work): over 1 s without corrections, every state agrees to 1e-9 relative
+    /// (the path's `sin` differs in its last bits), and the state has moved.
+    #[test]
+    fn the_plain_reference_computes_what_the_plant_computes() {
+        let config = Config::paper();
+        let plain = plain_plant(&config.plant, &config.trajectory, 1000);
+        let mut plant = Plant::new(&config.plant, config.trajectory.clone()).unwrap();
+        let start = *plant.state();
+        for _ in 0..100 {
+            plant.advance_tick([0.0; 2]).unwrap();
+        }
+        let state = plant.state();
+        for (i, (ours, theirs)) in state.iter().zip(&plain).enumerate() {
+            let scale = ours.abs().max(theirs.abs());
+            assert!(
+                (ours - theirs).abs() <= 1e-9 * scale,
+                "state {i}: plant {ours:e}, reference {theirs:e}"
+            );
+        }
+        let moved = state.iter().zip(&start).filter(|(a, b)| a != b).count();
+        assert!(moved >= 12, "{moved} of 14 states moved");
+    }
+}
