@@ -40,18 +40,18 @@ fn the_environments_pass_their_python_tests() {
 }
 
 /// Trained in process, deployed over Zenoh: `hmc_gym.Rlnn(agent=2)` served by
-/// `hmc_gym.serve` beside hmc-plant, hmc-agent --id 1 and the supervisor is,
-/// bit for bit, `hmc simulate --learning on`.
-#[test]
-fn an_rlnn_served_from_python_as_agent_2_is_the_trial_in_process_bit_for_bit() {
+/// `hmc_gym.serve` on `wire` beside hmc-plant, hmc-agent --id 1 and the
+/// supervisor (all on `wire`) is, bit for bit, `hmc simulate --learning on`.
+fn served_rlnn_is_the_trial_in_process(wire: &str) {
     let python = python_with_gym();
-    let dir = scratch("gym", "serve");
+    let dir = scratch("gym", wire);
     let out = dir.path().join("run");
     let schedule = ["--learning=on", "--duration=20", "--seed=4"];
-    let builder = System::builder("gym")
-        .args(Role::Plant, ["--wire=json"])
-        .agent_args(1, ["--wire=json"])
-        .supervisor_args(["--wire=json", "--json"])
+    let wire_flag = format!("--wire={wire}");
+    let builder = System::builder(&format!("gym-{wire}"))
+        .args(Role::Plant, [wire_flag.as_str()])
+        .agent_args(1, [wire_flag.as_str()])
+        .supervisor_args([wire_flag.as_str(), "--json"])
         .supervisor_args(schedule)
         .supervisor_args([format!("--out={}", out.display())]);
     let mut plant = builder.start_role(Role::Plant);
@@ -60,7 +60,7 @@ fn an_rlnn_served_from_python_as_agent_2_is_the_trial_in_process_bit_for_bit() {
         "import sys, hmc_gym\n\
          learner = hmc_gym.Rlnn(agent=2, seed=4, set={{'trial.duration_s': 20.0, \
          'trial.phases': [{{'start_s': 0.0, 'mode': 'learning'}}]}})\n\
-         code = hmc_gym.serve(learner, agent=2, connect=['{}', '{}'], namespace='{}')\n\
+         code = hmc_gym.serve(learner, agent=2, connect=['{}', '{}'], namespace='{}', wire='{wire}')\n\
          print('ticks', learner.tick, file=sys.stderr)\n\
          sys.exit(code)\n",
         builder.plant_endpoint(),
@@ -90,6 +90,7 @@ fn an_rlnn_served_from_python_as_agent_2_is_the_trial_in_process_bit_for_bit() {
         "{}",
         served.stderr()
     );
+    assert!(!served.stderr().contains("refused"), "{}", served.stderr());
     let simulate = run_with_limit(
         Command::new(HMC)
             .args(["simulate", "--json"])
@@ -100,4 +101,14 @@ fn an_rlnn_served_from_python_as_agent_2_is_the_trial_in_process_bit_for_bit() {
     let in_process: serde_json::Value = serde_json::from_slice(&simulate.stdout).unwrap();
     assert_eq!(distributed, in_process);
     assert!(distributed["rms_interaction_n"].as_f64().unwrap() < 5.0);
+}
+
+#[test]
+fn an_rlnn_served_from_python_on_postcard_is_the_trial_in_process_bit_for_bit() {
+    served_rlnn_is_the_trial_in_process("postcard");
+}
+
+#[test]
+fn an_rlnn_served_from_python_on_json_is_the_trial_in_process_bit_for_bit() {
+    served_rlnn_is_the_trial_in_process("json");
 }

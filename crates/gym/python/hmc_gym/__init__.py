@@ -43,7 +43,7 @@ gymnasium.register(
 )
 
 
-def serve(policy, agent, connect=(), listen=(), wire="json", namespace="hmc", wait_timeout=60.0):
+def serve(policy, agent, connect=(), listen=(), wire="postcard", namespace="hmc", wait_timeout=60.0):
     """Runs ``policy`` (observation -> action) as agent ``agent`` of the
     distributed system until the supervisor stops the run; the exit code
     (0: the run ended normally). See ``hmc_gym.wire.serve``."""

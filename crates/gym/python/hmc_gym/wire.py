@@ -12,9 +12,6 @@ protocol of docs/protocol.md:
 3. answer every force sample of the run, tick by tick, with the policy's
    correction for ``[F(t), F(t - dt)]``, from Zenoh's callback;
 4. return on ``Stop`` (0 after a normal end) or when the plant leaves.
-
-The processes the agent talks to must publish JSON: start them with
-``--wire json``.
 """
 
 import json
@@ -24,11 +21,16 @@ import sys
 import threading
 import time
 
+from hmc_gym import postcard
+
 PROTOCOL_VERSION = 2
+_MIME = {"json": "application/json", "postcard": "application/x-postcard"}
+_DECODERS = {"ForceSample": postcard.decode_force_sample, "Command": postcard.decode_command}
+_ENCODERS = {"Correction": postcard.encode_correction, "Status": postcard.encode_status}
 
 
-def _encoding(type_name):
-    return f"application/json;hmc.{type_name}.v{PROTOCOL_VERSION}"
+def _encoding(wire, type_name):
+    return f"{_MIME[wire]};hmc.{type_name}.v{PROTOCOL_VERSION}"
 
 
 def _reward(force_n):
@@ -50,7 +52,7 @@ def session_id(zid):
 
 
 class _WireAgent:
-    def __init__(self, zenoh, session, namespace, agent, policy, dx_max_mm):
+    def __init__(self, zenoh, session, namespace, agent, policy, dx_max_mm, wire):
         import numpy as np
 
         self._np = np
@@ -58,6 +60,7 @@ class _WireAgent:
         self.id = agent
         self.policy = policy
         self.dx_max_mm = dx_max_mm
+        self.wire = wire
         self.me = session_id(session.zid())
         self.run = None
         self.next_tick = 0
@@ -68,13 +71,13 @@ class _WireAgent:
         ns = namespace
         self.correction = session.declare_publisher(
             f"{ns}/agent/{agent}/correction",
-            encoding=zenoh.Encoding(_encoding("Correction")),
+            encoding=zenoh.Encoding(_encoding(wire, "Correction")),
             congestion_control=zenoh.CongestionControl.BLOCK,
             priority=zenoh.Priority.REAL_TIME,
             express=True,
         )
         self.status = session.declare_publisher(
-            f"{ns}/agent/{agent}/status", encoding=zenoh.Encoding(_encoding("Status"))
+            f"{ns}/agent/{agent}/status", encoding=zenoh.Encoding(_encoding(wire, "Status"))
         )
         self.subscribers = [
             session.declare_subscriber(f"{ns}/supervisor/command", self.on_command),
@@ -97,17 +100,31 @@ class _WireAgent:
 
     @staticmethod
     def decode(sample, type_name):
-        if str(sample.encoding) != _encoding(type_name):
+        """The message of a sample as the JSON wire's dict, or None when it is
+        not a `type_name` of this protocol version on either wire."""
+        encoding = str(sample.encoding)
+        payload = sample.payload.to_bytes()
+        if encoding == _encoding("json", type_name):
+            message = json.loads(payload)
+        elif encoding == _encoding("postcard", type_name):
+            message = _DECODERS[type_name](payload)
+        else:
             return None
-        message = json.loads(sample.payload.to_bytes())
         if message["header"]["protocol_version"] != PROTOCOL_VERSION:
             return None
         return message
 
+    def put(self, publisher, type_name, message):
+        """Publishes `message` (the JSON wire's dict) on the agent's wire."""
+        if self.wire == "json":
+            publisher.put(json.dumps(message))
+        else:
+            publisher.put(_ENCODERS[type_name](message))
+
     def on_command(self, sample):
         try:
             command = self.decode(sample, "Command")
-        except (ValueError, KeyError, TypeError):
+        except (ValueError, KeyError, TypeError, UnicodeDecodeError):
             command = None
         if command is None:
             self.refuse("malformed Command", str(sample.encoding))
@@ -136,7 +153,7 @@ class _WireAgent:
     def on_force(self, sample):
         try:
             force = self.decode(sample, "ForceSample")
-        except (ValueError, KeyError, TypeError):
+        except (ValueError, KeyError, TypeError, UnicodeDecodeError):
             force = None
         if force is None:
             self.refuse("malformed ForceSample", str(sample.encoding))
@@ -159,10 +176,10 @@ class _WireAgent:
             except Exception as error:  # the policy's own failure ends the run
                 self.events.put(("policy failed", f"{type(error).__name__}: {error}"))
                 return
-        self.correction.put(json.dumps({"header": self.header(run_id, header["tick"]), **fields}))
+        self.put(self.correction, "Correction", {"header": self.header(run_id, header["tick"]), **fields})
 
     def report(self, run_id, kind):
-        self.status.put(json.dumps({"header": self.header(run_id, 0), "role": {"Agent": self.id}, "kind": kind}))
+        self.put(self.status, "Status", {"header": self.header(run_id, 0), "role": {"Agent": self.id}, "kind": kind})
 
     def on_start(self, run_id, spec, sender):
         members = spec["members"]
@@ -234,17 +251,17 @@ def _run_seed(config_toml):
     return tomllib.loads(config_toml).get("trial", {}).get("seed", 0)
 
 
-def serve(policy, agent, connect=(), listen=(), wire="json", namespace="hmc", wait_timeout=60.0, dx_max_mm=10.0):
+def serve(policy, agent, connect=(), listen=(), wire="postcard", namespace="hmc", wait_timeout=60.0, dx_max_mm=10.0):
     """Runs ``policy`` (``[F(t), F(t - dt)]`` -> ``dx`` in mm) as agent
     ``agent`` (1 or 2) of the distributed system until the run ends; returns
     the exit code (0 after a normal end). ``connect`` and ``listen`` are Zenoh
     endpoints (``tcp/127.0.0.1:7447``); multicast scouting is off. A policy's
     correction is cut to the envelope ``dx_max_mm`` (an Rlnn's own is used as
-    it is)."""
+    it is). ``wire`` is what it publishes; it reads both."""
     if agent not in (1, 2):
         raise ValueError(f"agent={agent!r}: expected 1 or 2")
-    if wire != "json":
-        raise ValueError(f"wire={wire!r}: a Python agent speaks the JSON wire (start the others with --wire json)")
+    if wire not in _MIME:
+        raise ValueError(f"wire={wire!r}: expected \"postcard\" or \"json\"")
     try:
         import zenoh
     except ImportError as error:
@@ -255,7 +272,7 @@ def serve(policy, agent, connect=(), listen=(), wire="json", namespace="hmc", wa
     config.insert_json5("listen/endpoints", json.dumps(list(listen)))
     config.insert_json5("scouting/multicast/enabled", "false")
     with zenoh.open(config) as session:
-        node = _WireAgent(zenoh, session, namespace, agent, policy, dx_max_mm)
+        node = _WireAgent(zenoh, session, namespace, agent, policy, dx_max_mm, wire)
         node.log(f"up as session {node.me}, waiting for the supervisor")
         code = node.serve(wait_timeout)
         for cause, count in node.refused.items():
