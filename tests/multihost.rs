@@ -1,8 +1,8 @@
 //! The distributed system as it runs across hosts (docs/multi-host.md): in
 //! client mode through `hmc router` on loopback, and in peer mode with every
 //! process on its own host, the hosts being network namespaces on a bridge
-//! (TEST-NET-2 addresses, 198.51.100.0/24). Both against the in-process
-//! simulation, bit for bit.
+//! (TEST-NET-2 addresses, 198.51.100.0/24), in a user namespace when not run
+//! as root. Both against the in-process simulation, bit for bit.
 
 mod common;
 
@@ -10,8 +10,9 @@ use common::{
     free_port, namespace, run_with_limit, scratch, start_router, Proc, Role, System, AGENT, HMC,
     PLANT,
 };
+use std::io::{BufRead, BufReader, Read};
 use std::path::Path;
-use std::process::Command;
+use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 /// The trial both tests run (10 s of plant time, 1000 lockstep ticks).
@@ -92,17 +93,14 @@ fn client_mode_through_hmc_router_equals_in_process() {
     assert_eq!(distributed, simulate(), "{}", system.logs());
 }
 
-/// Prefix of the network namespaces of this test; the process id follows.
-const NETNS_PREFIX: &str = "hmcmh";
-
-/// Runs `ip ARGS`, returning its stderr on failure.
-fn ip(args: &[&str]) -> Result<(), String> {
-    let output = run_with_limit(Command::new("ip").args(args), Duration::from_secs(10));
+/// Runs `program ARGS` to completion, returning its stderr on failure.
+fn run(program: &str, args: &[&str]) -> Result<(), String> {
+    let output = run_with_limit(Command::new(program).args(args), Duration::from_secs(10));
     if output.status.success() {
         Ok(())
     } else {
         Err(format!(
-            "`ip {}` failed ({}): {}",
+            "`{program} {}` failed ({}): {}",
             args.join(" "),
             output.status,
             String::from_utf8_lossy(&output.stderr).trim()
@@ -110,111 +108,172 @@ fn ip(args: &[&str]) -> Result<(), String> {
     }
 }
 
-/// Deletes namespaces left by an earlier run of this test that was killed
-/// before its guard could (their process id is gone).
-fn delete_stale_namespaces() {
-    let output = run_with_limit(
-        Command::new("ip").args(["netns", "list"]),
-        Duration::from_secs(10),
-    );
-    for line in String::from_utf8_lossy(&output.stdout).lines() {
-        let Some(name) = line.split_whitespace().next() else {
-            continue;
-        };
-        let Some(rest) = name.strip_prefix(NETNS_PREFIX) else {
-            continue;
-        };
-        let pid: String = rest.chars().take_while(char::is_ascii_digit).collect();
-        if !pid.is_empty() && !Path::new(&format!("/proc/{pid}")).exists() {
-            ip(&["netns", "del", name]).ok();
+/// A network namespace of its own, held by a `cat` that reads the test's pipe:
+/// it ends (and with its last process the namespace) when the holder is
+/// dropped or the test process dies.
+struct Holder {
+    child: Child,
+    pid: String,
+}
+
+impl Holder {
+    fn new() -> Result<Holder, String> {
+        let mut child = Command::new("unshare")
+            .args(["--net", "--", "sh", "-c", "echo up; exec cat"])
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .map_err(|e| format!("cannot start `unshare --net`: {e}"))?;
+        let pid = child.id().to_string();
+        // The line comes after the namespace was made (or never).
+        let mut line = String::new();
+        BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .ok();
+        if line.trim() != "up" {
+            let mut stderr = String::new();
+            child
+                .stderr
+                .take()
+                .unwrap()
+                .read_to_string(&mut stderr)
+                .ok();
+            child.kill().ok();
+            child.wait().ok();
+            return Err(format!("`unshare --net` failed: {}", stderr.trim()));
         }
+        Ok(Holder { child, pid })
+    }
+
+    /// Runs `ip ARGS` in this namespace.
+    fn ip(&self, args: &[&str]) -> Result<(), String> {
+        run(
+            "nsenter",
+            &[&["-t", &self.pid, "-n", "ip"][..], args].concat(),
+        )
+    }
+}
+
+impl Drop for Holder {
+    fn drop(&mut self) {
+        self.child.kill().ok();
+        self.child.wait().ok();
     }
 }
 
 /// The test's network: one namespace per host, each with `eth0` on a bridge in
-/// a switch namespace. Nothing is created in the test process's own namespace,
-/// and every namespace (with its veth ends and the bridge) is deleted on drop.
+/// a switch namespace. Nothing is created in the test process's own namespace;
+/// every namespace (with its veth ends and the bridge) ends with its holder
+/// and the processes started in it.
 struct Network {
-    switch: String,
-    hosts: Vec<String>,
+    _switch: Holder,
+    hosts: Vec<Holder>,
 }
 
 impl Network {
-    /// Creates the switch and one host per `(name, address)`.
-    fn create(hosts: &[(&str, &str)]) -> Result<Network, String> {
-        let prefix = format!("{NETNS_PREFIX}{}", std::process::id());
-        let switch = format!("{prefix}-sw");
-        ip(&["netns", "add", &switch])?;
-        let mut network = Network {
-            switch: switch.clone(),
-            hosts: Vec::new(),
-        };
-        let sw = switch.as_str();
-        ip(&["-n", sw, "link", "add", "br0", "type", "bridge"])?;
-        ip(&["-n", sw, "link", "set", "br0", "up"])?;
-        for (index, (name, address)) in hosts.iter().enumerate() {
-            let host = format!("{prefix}-{name}");
-            ip(&["netns", "add", &host])?;
-            network.hosts.push(host.clone());
+    /// Creates the switch and one host per address.
+    fn create(addresses: &[&str]) -> Result<Network, String> {
+        let switch = Holder::new()?;
+        switch.ip(&["link", "add", "br0", "type", "bridge"])?;
+        switch.ip(&["link", "set", "br0", "up"])?;
+        let mut hosts = Vec::new();
+        for (index, address) in addresses.iter().enumerate() {
+            let host = Holder::new()?;
             let port = format!("p{index}");
-            ip(&[
-                "-n", sw, "link", "add", &port, "type", "veth", "peer", "name", "eth0", "netns",
-                &host,
+            switch.ip(&[
+                "link", "add", &port, "type", "veth", "peer", "name", "eth0", "netns", &host.pid,
             ])?;
-            ip(&["-n", sw, "link", "set", &port, "master", "br0"])?;
-            ip(&["-n", sw, "link", "set", &port, "up"])?;
-            ip(&[
-                "-n",
-                &host,
-                "addr",
-                "add",
-                &format!("{address}/24"),
-                "dev",
-                "eth0",
-            ])?;
-            ip(&["-n", &host, "link", "set", "eth0", "up"])?;
-            ip(&["-n", &host, "link", "set", "lo", "up"])?;
+            switch.ip(&["link", "set", &port, "master", "br0"])?;
+            switch.ip(&["link", "set", &port, "up"])?;
+            host.ip(&["addr", "add", &format!("{address}/24"), "dev", "eth0"])?;
+            host.ip(&["link", "set", "eth0", "up"])?;
+            host.ip(&["link", "set", "lo", "up"])?;
+            hosts.push(host);
         }
-        Ok(network)
+        Ok(Network {
+            _switch: switch,
+            hosts,
+        })
     }
 
-    /// `program` to be run on host `index` (`ip netns exec`, which execs it:
-    /// the child's process id is the program's).
+    /// `program` to be run on host `index` (`nsenter`, which execs it: the
+    /// child's process id is the program's).
     fn command(&self, index: usize, program: &str) -> Command {
-        let mut command = Command::new("ip");
-        command.args(["netns", "exec", &self.hosts[index], program]);
+        let mut command = Command::new("nsenter");
+        command.args(["-t", &self.hosts[index].pid, "-n", "--", program]);
         command
     }
 }
 
-impl Drop for Network {
-    fn drop(&mut self) {
-        for name in self.hosts.iter().chain([&self.switch]) {
-            if let Err(error) = ip(&["netns", "del", name]) {
-                eprintln!("warning: {error}");
-            }
-        }
-    }
+/// Whether this process runs as root (of its user namespace): `/proc/self`
+/// belongs to the effective user.
+fn is_root() -> bool {
+    use std::os::unix::fs::MetadataExt;
+    std::fs::metadata("/proc/self").is_ok_and(|m| m.uid() == 0)
+}
+
+/// Set in the environment of the test re-run in a user namespace.
+const IN_USER_NAMESPACE: &str = "HMC_MULTIHOST_USER_NAMESPACE";
+
+/// Runs test `name` of this binary again in a user namespace of its own, as
+/// its root (`unshare --user --map-root-user --net`), and fails as it fails;
+/// where unprivileged user namespaces are disabled, fails naming the sysctls.
+fn rerun_in_user_namespace(name: &str) {
+    assert!(
+        std::env::var_os(IN_USER_NAMESPACE).is_none(),
+        "not root inside the user namespace"
+    );
+    let unshare = ["--user", "--map-root-user", "--net", "--"];
+    let probe = run_with_limit(
+        Command::new("unshare").args(unshare).arg("true"),
+        Duration::from_secs(10),
+    );
+    assert!(
+        probe.status.success(),
+        "not root, and no user namespace can be made ({}: {}): network namespaces \
+         need root or unprivileged user namespaces (sysctl kernel.unprivileged_userns_clone=1 \
+         where it exists, user.max_user_namespaces > 0)",
+        probe.status,
+        String::from_utf8_lossy(&probe.stderr).trim()
+    );
+    let output = run_with_limit(
+        Command::new("unshare")
+            .args(unshare)
+            .arg(std::env::current_exe().unwrap())
+            .args([name, "--exact", "--nocapture", "--test-threads=1"])
+            .env(IN_USER_NAMESPACE, "1"),
+        Duration::from_secs(180),
+    );
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let log = format!("{stdout}\n{}", String::from_utf8_lossy(&output.stderr));
+    assert!(output.status.success(), "in a user namespace: {log}");
+    assert!(stdout.contains("1 passed"), "the test did not run: {log}");
 }
 
 /// Peer mode across four hosts, as docs/multi-host.md tells: the plant, each
 /// agent and the supervisor in a network namespace of their own, started with
-/// the files of `launch/zenoh/` and `-e` to the others' addresses. Needs root
-/// and iproute2 (`ip netns`), and fails where namespaces cannot be made.
+/// the files of `launch/zenoh/` and `-e` to the others' addresses. Needs
+/// iproute2 and util-linux (`unshare`, `nsenter`); not as root, it runs in a
+/// user namespace, and fails where none can be made.
 #[test]
 fn peers_on_four_hosts_in_network_namespaces_equal_in_process() {
-    delete_stale_namespaces();
+    if !is_root() {
+        return rerun_in_user_namespace(
+            "peers_on_four_hosts_in_network_namespaces_equal_in_process",
+        );
+    }
     const PLANT_ADDRESS: &str = "198.51.100.1";
     const SUPERVISOR_ADDRESS: &str = "198.51.100.4";
+    // The plant, agent 1, agent 2 and the supervisor.
     let hosts = [
-        ("plant", PLANT_ADDRESS),
-        ("agent1", "198.51.100.2"),
-        ("agent2", "198.51.100.3"),
-        ("supervisor", SUPERVISOR_ADDRESS),
+        PLANT_ADDRESS,
+        "198.51.100.2",
+        "198.51.100.3",
+        SUPERVISOR_ADDRESS,
     ];
-    let network = Network::create(&hosts).unwrap_or_else(|error| {
-        panic!("cannot create network namespaces (root and iproute2 are needed): {error}")
-    });
+    let network = Network::create(&hosts)
+        .unwrap_or_else(|error| panic!("cannot create network namespaces: {error}"));
     let scratch_dir = scratch("multihost", "netns");
     let dir = scratch_dir.path();
     let namespace = namespace("mh-netns");
