@@ -4,10 +4,10 @@
 mod common;
 
 use common::{
-    children_of, run_with_limit, scratch, send_signal, wait_for_bytes, wait_until, Proc, Role,
-    System, HMC,
+    children_of, run_with_limit, scratch, send_signal, wait_for_bytes, Proc, Role, System, HMC,
 };
 use nix::sys::signal::Signal;
+use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 
@@ -154,10 +154,9 @@ fn a_killed_monte_carlo_resumes_to_the_uninterrupted_result() {
     let journal = killed.join("trials.partial.csv");
     let rows =
         || std::fs::read_to_string(&journal).map_or(0, |t| t.lines().count().saturating_sub(1));
-    assert!(
-        wait_until(Duration::from_secs(30), || rows() >= 5),
-        "no trial finished"
-    );
+    run.wait_until(Duration::from_secs(30), "5 trials finished", |_| {
+        rows() >= 5
+    });
     run.signal(Signal::SIGKILL);
     run.wait(Duration::from_secs(10));
     let kept = rows();
@@ -232,12 +231,9 @@ fn a_distributed_study_survives_a_plant_crash_with_restart() {
             .env("RUST_LOG", "warn"),
     );
     let journal = out.join("trials.partial.csv");
-    assert!(
-        wait_until(Duration::from_secs(60), || {
-            std::fs::read_to_string(&journal).map_or(0, |t| t.lines().count()) >= 2
-        }),
-        "no trial finished"
-    );
+    study.wait_until(Duration::from_secs(60), "a trial finished", |_| {
+        std::fs::read_to_string(&journal).map_or(0, |t| t.lines().count()) >= 2
+    });
     // The study's own plant: namespace hmc-experiment-<pid>-0.
     let namespace = format!("hmc-experiment-{}-0", study.pid());
     let children = children_of(study.pid());
@@ -266,6 +262,43 @@ fn a_distributed_study_survives_a_plant_crash_with_restart() {
         assert!(
             std::fs::read(out.join(file)).unwrap() == std::fs::read(clean.join(file)).unwrap(),
             "{file} differs after the restart"
+        );
+    }
+}
+
+/// The harness: a wait for a line or a file from a child fails as soon as the
+/// child exits, with its stderr, not at the end of its limit.
+#[test]
+fn a_wait_on_a_child_fails_as_soon_as_it_exits() {
+    let limit = Duration::from_secs(600);
+    let waits: [(&str, fn(&mut Proc, Duration)); 3] = [
+        ("a stderr line", |child, limit| {
+            child.wait_line(limit, |line| line.contains("never"));
+        }),
+        ("a stdout line", |child, limit| {
+            child.wait_stdout_line(limit, |line| line.contains("never"));
+        }),
+        ("a file", |child, limit| {
+            wait_for_bytes(Path::new("/nonexistent/hmc"), 1, child, limit);
+        }),
+    ];
+    for (what, wait) in waits {
+        let mut child = Proc::start(
+            "the short-lived child",
+            Command::new("sh").args(["-c", "echo out; echo its last words >&2; exit 3"]),
+        );
+        let started = std::time::Instant::now();
+        let panic =
+            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| wait(&mut child, limit)))
+                .expect_err("the wait returned");
+        let message = panic.downcast_ref::<String>().cloned().unwrap_or_default();
+        assert!(message.contains("its last words"), "{what}: {message}");
+        assert!(message.contains("exit status: 3"), "{what}: {message}");
+        // A tenth of the limit: the wait noticed the exit, it did not time out.
+        assert!(
+            started.elapsed() < limit / 10,
+            "{what}: {:?}",
+            started.elapsed()
         );
     }
 }

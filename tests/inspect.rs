@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{free_port, run_with_limit, scratch, wait_until, Builder, Proc, Role, System, HMC};
+use common::{free_port, run_with_limit, scratch, Builder, Proc, Role, System, HMC};
 use std::net::{SocketAddr, TcpStream};
 use std::path::Path;
 use std::process::Command;
@@ -40,13 +40,12 @@ fn start_system<T>(
             ["-l", &listen, "--cfg", "scouting/gossip/autoconnect:[]"],
         );
     }
-    let plant = builder.start_role(Role::Plant);
-    assert!(
-        wait_until(Duration::from_secs(20), || listening(
-            builder.plant_endpoint()
-        )),
-        "nothing listens on {} after 20 s",
-        builder.plant_endpoint()
+    let mut plant = builder.start_role(Role::Plant);
+    let endpoint = builder.plant_endpoint();
+    plant.wait_until(
+        Duration::from_secs(20),
+        &format!("listening on {endpoint}"),
+        |_| listening(endpoint),
     );
     let before = before_agents(&builder);
     let system = System {

@@ -6,8 +6,7 @@
 mod common;
 
 use common::{
-    free_port, run_with_limit, scratch, snoop_run_id, start_router, wait_until, Proc, Role, System,
-    HMC,
+    free_port, run_with_limit, scratch, snoop_run_id, start_router, Proc, Role, System, HMC,
 };
 use hmc_protocol::{AgentId, Correction, ForceSample, Header, Keys, Message};
 use rcgen::{BasicConstraints, CertificateParams, CertifiedIssuer, DnType, IsCa, KeyPair};
@@ -171,10 +170,13 @@ fn a_session_without_credentials_cannot_connect() {
     let mut refused = |settings: Vec<String>, why: &str, what: &str| {
         assert!(client(&endpoint, &settings).is_err(), "connected {what}");
         // The router may log the reason a moment after the client gave up.
-        assert!(
-            why.is_empty() || wait_until(Duration::from_secs(10), || router.stderr().contains(why)),
-            "refused {what}, but not for {why:?}"
-        );
+        if !why.is_empty() {
+            router.wait_until(
+                Duration::from_secs(10),
+                &format!("refused {what} for {why:?}"),
+                |r| r.stderr().contains(why),
+            );
+        }
     };
     // It trusts the router but presents no certificate of its own.
     let no_certificate = vec![

@@ -62,21 +62,13 @@ pub fn wait_until(limit: Duration, mut ready: impl FnMut() -> bool) -> bool {
 }
 
 /// Waits up to `limit` until `file` has at least `bytes` bytes while `writer`
-/// runs; panics, with its stderr, if it ends first or the file stays short.
+/// runs; panics, with its stderr, as soon as it ends first, or if the file
+/// stays short.
 pub fn wait_for_bytes(file: &Path, bytes: u64, writer: &mut Proc, limit: Duration) {
-    let len = || std::fs::metadata(file).map_or(0, |m| m.len());
-    let reached = wait_until(limit, || {
-        if len() < bytes && !writer.running() {
-            let log = writer.stderr();
-            panic!("{} ended early:\n{log}", writer.name());
-        }
-        len() >= bytes
+    let what = format!("{} had {bytes} bytes", file.display());
+    writer.wait_until(limit, &what, |_| {
+        std::fs::metadata(file).is_ok_and(|m| m.len() >= bytes)
     });
-    assert!(
-        reached,
-        "{} never reached {bytes} bytes in {limit:?}",
-        file.display()
-    );
 }
 
 /// Runs `command` to completion with its output captured (no stdin; warnings

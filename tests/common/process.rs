@@ -13,6 +13,9 @@ use wait_timeout::ChildExt;
 /// hold it), and how long a killed process may take to be reaped.
 const PIPE_CLOSE: Duration = Duration::from_secs(10);
 
+/// How often a wait on a process looks whether it has exited.
+const POLL: Duration = Duration::from_millis(5);
+
 /// The lines of one pipe, read by a thread of their own (so that a full pipe
 /// never blocks the process), kept from the start.
 struct Lines {
@@ -184,6 +187,13 @@ impl Proc {
         })
     }
 
+    /// Everything an exited process wrote to stderr, read to the end of the
+    /// pipe (or for [`PIPE_CLOSE`], if a child of it holds the pipe).
+    fn last_stderr(&mut self) -> String {
+        self.stderr.finish(Instant::now() + PIPE_CLOSE);
+        self.stderr()
+    }
+
     /// Everything the process wrote to stderr so far.
     pub fn stderr(&mut self) -> String {
         self.stderr.text()
@@ -191,10 +201,9 @@ impl Proc {
 
     /// The next line of stderr that matches `matches` (from the start, then
     /// after the line found last), waiting up to `limit` for it; panics, with
-    /// its stderr, if none comes.
+    /// its stderr, if none comes or the process exits without it.
     pub fn wait_line(&mut self, limit: Duration, matches: impl FnMut(&str) -> bool) -> String {
-        let found = self.stderr.wait_for(Instant::now() + limit, matches);
-        found.unwrap_or_else(|| self.no_line(limit))
+        self.wait_for_line(false, limit, matches)
     }
 
     /// The first line of stderr to arrive from now on that matches `matches`,
@@ -210,17 +219,87 @@ impl Proc {
         limit: Duration,
         matches: impl FnMut(&str) -> bool,
     ) -> String {
-        let stdout = self.stdout.as_mut().expect("stdout is read");
-        let found = stdout.wait_for(Instant::now() + limit, matches);
-        found.unwrap_or_else(|| self.no_line(limit))
+        assert!(
+            self.stdout.is_some(),
+            "the stdout of {} is not read",
+            self.name
+        );
+        self.wait_for_line(true, limit, matches)
     }
 
-    fn no_line(&mut self, limit: Duration) -> ! {
-        let state = match self.child.try_wait().unwrap() {
-            Some(status) => format!("exited ({status})"),
-            None => format!("no such line after {limit:?}"),
+    /// Polls `ready` every 5 ms for up to `limit` while the process runs;
+    /// panics, with its stderr, as soon as it exits first, or after `limit`.
+    pub fn wait_until(
+        &mut self,
+        limit: Duration,
+        what: &str,
+        mut ready: impl FnMut(&mut Proc) -> bool,
+    ) {
+        let deadline = Instant::now() + limit;
+        while !ready(self) {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                // It may have made it true just before it exited.
+                if ready(self) {
+                    return;
+                }
+                let log = self.last_stderr();
+                panic!(
+                    "{} exited ({status}) before {what}; stderr:\n{log}",
+                    self.name
+                );
+            }
+            if Instant::now() > deadline {
+                let log = self.stderr();
+                panic!("{}: not {what} after {limit:?}; stderr:\n{log}", self.name);
+            }
+            std::thread::sleep(POLL);
+        }
+    }
+
+    /// The next line of stdout (or stderr) that matches `matches`, waiting up
+    /// to `limit` while the process runs.
+    fn wait_for_line(
+        &mut self,
+        stdout: bool,
+        limit: Duration,
+        mut matches: impl FnMut(&str) -> bool,
+    ) -> String {
+        let deadline = Instant::now() + limit;
+        loop {
+            let exited = self.child.try_wait().unwrap().is_some();
+            let lines = match stdout {
+                true => self.stdout.as_mut().unwrap(),
+                false => &mut self.stderr,
+            };
+            // After the exit, what is still in the pipe (until it closes).
+            let until = match exited {
+                true => Instant::now() + PIPE_CLOSE,
+                false => (Instant::now() + POLL).min(deadline),
+            };
+            if let Some(line) = lines.wait_for(until, &mut matches) {
+                return line;
+            }
+            let ended = exited || lines.closed;
+            if ended || Instant::now() >= deadline {
+                self.no_line(limit, ended);
+            }
+        }
+    }
+
+    /// Panics with the process's stderr and state: `ended` if it exited or
+    /// closed the pipe, else it ran for `limit` without the line.
+    fn no_line(&mut self, limit: Duration, ended: bool) -> ! {
+        let status = match ended {
+            true => self.child.wait_timeout(PIPE_CLOSE).unwrap(),
+            false => None,
         };
-        let log = self.stderr();
+        let (state, log) = match status {
+            Some(status) => (
+                format!("exited ({status}) without the line"),
+                self.last_stderr(),
+            ),
+            None => (format!("no such line after {limit:?}"), self.stderr()),
+        };
         panic!("{}: {state}; stderr:\n{log}", self.name)
     }
 }
