@@ -126,25 +126,27 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
         supervisor: builder.start_role(Role::Supervisor),
     };
 
+    // One round of every bad sample per tick the rogue hears (at most).
     let started = Instant::now();
-    let mut sent = 0u64;
+    let (mut sent, mut rounds, mut last_tick) = (0u64, 0u64, 0u64);
     while system.supervisor.running() {
         assert!(started.elapsed() < Duration::from_secs(60), "the run hangs");
         let tick = current_tick.load(Ordering::SeqCst);
-        let Some(Header {
-            run_id: id,
-            sender: plant,
-            ..
-        }) = *heard.lock().unwrap()
+        let header = *heard.lock().unwrap();
+        // Until the run is under way, a stale tick cannot be told from the next one.
+        let (
+            Some(Header {
+                run_id: id,
+                sender: plant,
+                ..
+            }),
+            true,
+        ) = (header, tick >= 10 && tick != last_tick)
         else {
             std::thread::sleep(Duration::from_millis(1));
             continue;
         };
-        if tick < 10 {
-            // Until the run is under way, a stale tick cannot be told from the next one.
-            std::thread::sleep(Duration::from_millis(1));
-            continue;
-        }
+        last_tick = tick;
         for agent in AgentId::BOTH {
             let holder = agents[agent.index()];
             let rogue = agents[agent.other().index()];
@@ -160,7 +162,7 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
                 .unwrap();
             sent += 1;
         }
-        std::thread::sleep(Duration::from_millis(2));
+        rounds += 1;
     }
     let output = system.supervisor.wait(Duration::from_secs(10));
     assert!(
@@ -174,12 +176,13 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
         Duration::from_secs(60),
     );
     let in_process: serde_json::Value = serde_json::from_slice(&in_process.stdout).unwrap();
-    println!("{sent} bad samples sent during the run");
-    assert!(sent > 500, "only {sent} bad samples were sent");
+    println!("{sent} bad samples sent during the run, in {rounds} rounds");
+    assert!(rounds > 0, "no bad sample was sent during the run");
     assert_eq!(distributed, in_process, "a bad sample changed the run");
 
     // Each cause is logged once by the process that refused it, then counted:
-    // the plant's whole log, once it has ended after the run.
+    // the plant's whole log, once it has ended after the run. That every cause
+    // is there proves the samples reached the plant during the run.
     drop(session);
     let plant_log =
         String::from_utf8_lossy(&system.plant.wait(Duration::from_secs(10)).stderr).into_owned();
@@ -194,6 +197,9 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
             .lines()
             .filter(|l| l.contains("refused a sample") && l.contains(cause))
             .count();
-        assert!(lines <= 2, "{cause}: logged {lines} times\n{plant_log}");
+        assert!(
+            (1..=2).contains(&lines),
+            "{cause}: logged {lines} times\n{plant_log}"
+        );
     }
 }

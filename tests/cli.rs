@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{run_with_limit, scratch, HMC};
+use common::{run_with_limit, scratch, AGENT, HMC, PLANT};
 use std::process::{Command, Output};
 use std::time::Duration;
 
@@ -19,31 +19,68 @@ fn stderr(output: &Output) -> String {
     String::from_utf8_lossy(&output.stderr).into_owned()
 }
 
+/// The subcommands a `--help` page lists under `Commands:` (clap's own `help`
+/// left out).
+fn subcommands(help: &str) -> Vec<String> {
+    help.lines()
+        .skip_while(|line| *line != "Commands:")
+        .skip(1)
+        .take_while(|line| !line.trim().is_empty())
+        .filter_map(|line| line.split_whitespace().next())
+        .filter(|name| *name != "help")
+        .map(str::to_string)
+        .collect()
+}
+
+/// Every command of clap's tree, as `hmc --help` and its subcommands' pages
+/// list them, has a help page of its own; the walk finds the whole tree.
 #[test]
 fn every_subcommand_has_help() {
-    for args in [
-        vec!["--help"],
-        vec!["simulate", "--help"],
-        vec!["experiment", "--help"],
-        vec!["experiment", "monte-carlo", "--help"],
-        vec!["experiment", "sweep", "--help"],
-        vec!["bench", "--help"],
-        vec!["experiment", "typical", "--help"],
-        vec!["experiment", "generalization", "--help"],
-        vec!["experiment", "robustness", "--help"],
-        vec!["report", "--help"],
-        vec!["launch", "--help"],
-        vec!["supervise", "--help"],
-        vec!["echo", "--help"],
-        vec!["topics", "--help"],
-        vec!["router", "--help"],
-        vec!["worker", "--help"],
-        vec!["bench-net", "--help"],
-    ] {
+    let mut pending = vec![Vec::<String>::new()];
+    let mut seen = Vec::new();
+    while let Some(path) = pending.pop() {
+        let args: Vec<&str> = path.iter().map(String::as_str).chain(["--help"]).collect();
         let out = hmc(&args);
         assert!(out.status.success(), "{args:?}: {}", stderr(&out));
-        assert!(stdout(&out).contains("Usage"), "{args:?}");
+        let help = stdout(&out);
+        assert!(help.contains("Usage: hmc"), "{args:?}: {help}");
+        for name in subcommands(&help) {
+            pending.push([path.clone(), vec![name]].concat());
+        }
+        seen.push(path.join(" "));
     }
+    for command in [
+        "simulate",
+        "experiment monte-carlo",
+        "experiment merge",
+        "launch",
+        "supervise",
+        "view",
+        "schemas",
+        "bench-net",
+    ] {
+        assert!(
+            seen.iter().any(|c| c == command),
+            "{command} not walked: {seen:?}"
+        );
+    }
+}
+
+/// `hmc-plant --help` and `hmc-agent --help` each say first what the process is.
+#[test]
+fn the_processes_have_their_own_headlines() {
+    let headline = |program: &str| {
+        let out = run_with_limit(Command::new(program).arg("--help"), Duration::from_secs(30));
+        assert!(out.status.success(), "{program}: {}", stderr(&out));
+        stdout(&out).lines().next().unwrap_or_default().to_string()
+    };
+    let (hmc, plant, agent) = (headline(HMC), headline(PLANT), headline(AGENT));
+    assert!(plant.contains("plant"), "{plant}");
+    assert!(agent.contains("agent"), "{agent}");
+    assert!(
+        plant != agent && plant != hmc && agent != hmc,
+        "{hmc}\n{plant}\n{agent}"
+    );
 }
 
 #[test]

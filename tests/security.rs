@@ -366,7 +366,7 @@ fn a_session_of_the_wrong_role_can_neither_act_as_agent_1_nor_read_its_force() {
         ),
     };
     let started = Instant::now();
-    let mut forged = 0u64;
+    let (mut forged, mut last_tick) = (0u64, 0u64);
     while system.supervisor.running() {
         assert!(
             started.elapsed() < Duration::from_secs(60),
@@ -375,7 +375,9 @@ fn a_session_of_the_wrong_role_can_neither_act_as_agent_1_nor_read_its_force() {
         let (run, now) = (snoop.run_id(), tick.load(Ordering::SeqCst));
         // The forgery carries agent 1's own session: only the access control
         // can tell it from agent 1's corrections.
-        if let (true, Some(members)) = (run != 0, snoop.members()) {
+        // One forgery per tick heard.
+        if let (true, Some(members)) = (run != 0 && now != last_tick, snoop.members()) {
+            last_tick = now;
             let forgery = Correction {
                 header: Header::new(members.agents[0], run, now),
                 dx_mm: 5.0,
@@ -415,7 +417,7 @@ fn a_session_of_the_wrong_role_can_neither_act_as_agent_1_nor_read_its_force() {
         stolen_forces.load(Ordering::SeqCst),
         mixed_forces.load(Ordering::SeqCst)
     );
-    assert!(forged > 1000, "only {forged} forgeries were sent");
+    assert!(forged > 0, "no forgery was sent during the run");
     assert!(
         own_forces.load(Ordering::SeqCst) > 1000,
         "the impostor's session did not work"

@@ -2,10 +2,12 @@
 
 use clap::Parser;
 
-/// One RLNN agent of the hmc system: hears only `NS/plant/force/ID`, publishes
-/// only `NS/agent/ID/correction`. Takes its run configuration from the supervisor.
+/// An agent of the hmc system: the RLNN that corrects one actuator's path.
+///
+/// It hears only `NS/plant/force/ID` and publishes only `NS/agent/ID/correction`;
+/// it takes its run configuration from the supervisor.
 #[derive(Debug, Parser)]
-#[command(name = "hmc-agent", version, about)]
+#[command(name = "hmc-agent", version)]
 struct Cli {
     #[command(flatten, next_help_heading = "Real time")]
     rt: hmc::process::rt::RtArgs,

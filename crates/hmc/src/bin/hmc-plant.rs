@@ -2,11 +2,13 @@
 
 use clap::Parser;
 
-/// The plant of the hmc system: integrates both actuators and the object (RK4,
-/// 1 ms), publishes force i on `NS/plant/force/i`, applies the corrections of
-/// `NS/agent/i/correction`. Takes its run configuration from the supervisor.
+/// The plant of the hmc system: both hydraulic actuators and the object, simulated.
+///
+/// It integrates them (RK4, 1 ms), publishes force i on `NS/plant/force/i` and
+/// applies the corrections of `NS/agent/i/correction`; it takes its run
+/// configuration from the supervisor.
 #[derive(Debug, Parser)]
-#[command(name = "hmc-plant", version, about)]
+#[command(name = "hmc-plant", version)]
 struct Cli {
     #[command(flatten, next_help_heading = "Real time")]
     rt: hmc::process::rt::RtArgs,
