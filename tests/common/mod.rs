@@ -86,11 +86,13 @@ pub fn run_with_limit(command: &mut Command, limit: Duration) -> Output {
     Proc::start(&name, command).wait(limit)
 }
 
-/// What a snooping session heard of the latest start command of the supervisor.
+/// What a snooping session heard of the latest start and stop commands of the
+/// supervisor.
 #[derive(Default)]
 pub struct Snoop {
     run_id: AtomicU64,
     members: std::sync::Mutex<Option<hmc_protocol::Members>>,
+    stop_run_id: std::sync::Mutex<Option<u64>>,
 }
 
 impl Snoop {
@@ -103,10 +105,15 @@ impl Snoop {
     pub fn members(&self) -> Option<hmc_protocol::Members> {
         *self.members.lock().unwrap()
     }
+
+    /// The run id of the latest stop, if one was heard.
+    pub fn stop_run_id(&self) -> Option<u64> {
+        *self.stop_run_id.lock().unwrap()
+    }
 }
 
-/// The latest start command the supervisor sent, as `session` hears it; the
-/// subscriber lives as long as the returned handle.
+/// The latest start and stop commands the supervisor sent, as `session` hears
+/// them; the subscriber lives as long as the returned handle.
 pub fn snoop_run_id(
     session: &zenoh::Session,
     keys: &hmc_protocol::Keys,
@@ -117,16 +124,22 @@ pub fn snoop_run_id(
     let seen = snoop.clone();
     let subscriber = session
         .declare_subscriber(keys.command())
-        .callback(move |sample| {
-            if let Ok(Command {
-                header,
-                kind: CommandKind::Start(spec),
-            }) = Command::decode(&sample.payload().to_bytes())
-            {
-                *seen.members.lock().unwrap() = Some(spec.members);
-                seen.run_id.store(header.run_id, Ordering::SeqCst);
-            }
-        })
+        .callback(
+            move |sample| match Command::decode(&sample.payload().to_bytes()) {
+                Ok(Command {
+                    header,
+                    kind: CommandKind::Start(spec),
+                }) => {
+                    *seen.members.lock().unwrap() = Some(spec.members);
+                    seen.run_id.store(header.run_id, Ordering::SeqCst);
+                }
+                Ok(Command {
+                    header,
+                    kind: CommandKind::Stop { .. },
+                }) => *seen.stop_run_id.lock().unwrap() = Some(header.run_id),
+                _ => {}
+            },
+        )
         .wait()
         .unwrap();
     (subscriber, snoop)

@@ -136,7 +136,9 @@ impl fmt::Display for Role {
 }
 
 /// The Zenoh session of a process (its 16-byte Zenoh id, read little-endian),
-/// written as 32 hex digits in keys and JSON, as an integer in postcard.
+/// written as 32 hex digits in keys and JSON, as an integer in postcard. Read
+/// from 1 to 32 hex digits: Zenoh's own clients print the id without its
+/// leading zeros (Python's `str(session.zid())`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default)]
 pub struct SessionId(pub u128);
 
@@ -157,8 +159,10 @@ impl FromStr for SessionId {
     type Err = String;
 
     fn from_str(text: &str) -> Result<Self, String> {
-        if text.len() != 32 || !text.bytes().all(|b| b.is_ascii_hexdigit()) {
-            return Err(format!("{text:?}: expected a session id of 32 hex digits"));
+        if !(1..=32).contains(&text.len()) || !text.bytes().all(|b| b.is_ascii_hexdigit()) {
+            return Err(format!(
+                "{text:?}: expected a session id of 1 to 32 hex digits"
+            ));
         }
         u128::from_str_radix(text, 16)
             .map(Self)
@@ -195,8 +199,8 @@ impl JsonSchema for SessionId {
     fn json_schema(_: &mut schemars::SchemaGenerator) -> schemars::Schema {
         schemars::json_schema!({
             "type": "string",
-            "pattern": "^[0-9a-f]{32}$",
-            "description": "Zenoh session id of the sender, 32 hex digits"
+            "pattern": "^[0-9a-fA-F]{1,32}$",
+            "description": "Zenoh session id, 32 hex digits (1 to 32 are read: leading zeros may be left out, as Zenoh prints the id)"
         })
     }
 }

@@ -107,8 +107,8 @@ pub enum Clock {
     /// The plant owns simulated time: it waits for both corrections of a tick
     /// before integrating the next control period.
     Lockstep,
-    /// The plant integrates paced by the wall clock and applies the latest
-    /// correction it has (zero-order hold).
+    /// The plant integrates paced by the wall clock: each agent's correction
+    /// of the tick if it came within half a period, else `dx = 0`.
     Realtime,
 }
 
@@ -149,7 +149,8 @@ pub enum CommandKind {
     Start(RunSpec),
     /// Every process is ready: begin ticking.
     Go,
-    /// End the run and exit; `reason` is empty after a normal end.
+    /// Exit (the supervisor sends it after its last run, with that run's id);
+    /// `reason` is empty after a normal end. In the middle of a run it fails it.
     Stop {
         /// Why the supervisor stops the run early, if it does.
         reason: String,
@@ -220,7 +221,9 @@ pub struct Refusals {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub enum StatusKind {
-    /// Prepared for the run, publishers matched.
+    /// Prepared for the run: an agent once its correction publisher has a
+    /// matching subscriber; the plant once its state publisher has one and
+    /// both agents' ready reports reached it.
     Ready,
     /// The run ended normally.
     Done(DoneReport),

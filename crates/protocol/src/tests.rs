@@ -202,6 +202,41 @@ fn unknown_encodings_and_bad_payloads_are_errors_not_panics() {
     assert!(decoded.value["force_n"].is_null());
 }
 
+/// Zenoh's own clients print a session id without its leading zeros (about
+/// one in 16 has fewer than 32 digits): keys and JSON take 1 to 32 hex digits,
+/// and every id is written back with 32.
+#[test]
+fn session_ids_as_zenoh_prints_them_are_read_and_written_with_32_digits() {
+    let short = "bc7f9a2e01d4c3b5a6978812ee0f1d2"; // 31 digits
+    let session: SessionId = short.parse().unwrap();
+    assert_eq!(
+        session,
+        SessionId(0x0bc7_f9a2_e01d_4c3b_5a69_7881_2ee0_f1d2)
+    );
+    assert_eq!(session.to_string(), format!("0{short}"));
+    assert_eq!("7".parse::<SessionId>().unwrap(), SessionId(7));
+    assert_eq!("ABCDEF".parse::<SessionId>().unwrap(), SessionId(0xabcdef));
+    for bad in ["", "g", "+1", " 1", &"1".repeat(33)] {
+        let error = bad.parse::<SessionId>().unwrap_err();
+        assert!(error.contains("1 to 32 hex digits"), "{bad:?}: {error}");
+    }
+    let keys = Keys::new("hmc");
+    assert_eq!(
+        keys.classify_alive(&format!("hmc/alive/agent/1/{short}")),
+        AliveKey::Claim(Claim {
+            role: Role::Agent(AgentId::One),
+            session
+        })
+    );
+    let mut json = serde_json::to_value(Header::new(session, 5, 3)).unwrap();
+    assert_eq!(json["sender"], format!("0{short}"));
+    json["sender"] = short.into();
+    assert_eq!(
+        serde_json::from_value::<Header>(json).unwrap().sender,
+        session
+    );
+}
+
 #[test]
 fn only_the_systems_roles_are_claims() {
     let keys = Keys::new("hmc");
@@ -215,7 +250,7 @@ fn only_the_systems_roles_are_claims() {
         format!("hmc/alive/agent/255/{session}"),
         format!("hmc/alive/agent/-1/{session}"),
         "hmc/alive/agent/1/not-hex".to_string(),
-        "hmc/alive/agent/1/123".to_string(),
+        format!("hmc/alive/agent/1/{}", "1".repeat(33)),
         format!("hmc/alive/robot/{session}"),
         format!("hmc/alive/plant/{session}/extra"),
         "hmc/alive/plant".to_string(),
@@ -480,11 +515,12 @@ fn golden_bytes_pin_every_message_of_this_version() {
 }
 
 /// The schemas in the repository's `schemas/` are this build's: a client in
-/// another language reads the shapes this build sends and accepts.
+/// another language reads the shapes this build sends and accepts. (That
+/// `schemas/` holds nothing else, and the recordings' channels, is checked in
+/// `hmc`, which adds the recordings' tick row.)
 #[test]
 fn the_repositorys_schemas_are_this_builds() {
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../schemas");
-    let mut expected = std::collections::BTreeSet::new();
     for (name, schema) in message_schemas() {
         let file = format!("hmc.{name}.v{PROTOCOL_VERSION}.json");
         let text = std::fs::read_to_string(dir.join(&file))
@@ -494,14 +530,5 @@ fn the_repositorys_schemas_are_this_builds() {
             text == pretty,
             "schemas/{file} differs from this build's; write it anew with `hmc schemas`"
         );
-        expected.insert(file);
     }
-    let found: std::collections::BTreeSet<String> = std::fs::read_dir(&dir)
-        .unwrap()
-        .map(|entry| entry.unwrap().file_name().to_string_lossy().into_owned())
-        .collect();
-    assert_eq!(
-        found, expected,
-        "schemas/ holds exactly one file per message"
-    );
 }

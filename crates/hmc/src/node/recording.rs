@@ -147,6 +147,16 @@ struct Channels {
     tick: u16,
 }
 
+/// The JSON schema of every type on the JSON wire and in the recordings, by
+/// type name: the protocol's messages and the recording's tick row. `hmc
+/// schemas` writes them to `schemas/`; a test keeps that current.
+pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
+    let mut all = hmc_protocol::message_schemas();
+    let row = serde_json::to_value(schemars::schema_for!(TraceRow)).expect("schemas serialize");
+    all.push(("TraceRow", row));
+    all
+}
+
 fn add_channel<T: JsonSchema>(
     writer: &mut mcap::Writer<CrashSafeFile>,
     topic: &str,
@@ -337,6 +347,63 @@ impl Drop for Recording {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every channel of a recording has its schema in the repository's
+    /// `schemas/`, as this build writes it, and `schemas/` holds exactly the
+    /// files of [`schemas`], each current.
+    #[test]
+    fn every_channels_schema_is_in_the_repositorys_schemas() {
+        let repository = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../schemas");
+        let file = |name: &str| {
+            repository.join(format!(
+                "hmc.{name}.v{}.json",
+                hmc_protocol::PROTOCOL_VERSION
+            ))
+        };
+        let read = |name: &str| -> serde_json::Value {
+            let path = file(name);
+            let text = std::fs::read_to_string(&path)
+                .unwrap_or_else(|e| panic!("{}: {e}; write it with `hmc schemas`", path.display()));
+            serde_json::from_str(&text).unwrap()
+        };
+        let mut expected = std::collections::BTreeSet::new();
+        for (name, schema) in schemas() {
+            let path = file(name);
+            let pretty = serde_json::to_string_pretty(&schema).unwrap() + "\n";
+            assert!(
+                std::fs::read_to_string(&path).is_ok_and(|text| text == pretty),
+                "{} is not this build's; write it anew with `hmc schemas`",
+                path.display()
+            );
+            expected.insert(path.file_name().unwrap().to_owned());
+        }
+        let found: std::collections::BTreeSet<_> = std::fs::read_dir(&repository)
+            .unwrap()
+            .map(|entry| entry.unwrap().file_name())
+            .collect();
+        assert_eq!(found, expected, "schemas/ holds one file per type");
+
+        let dir = tempfile::tempdir().unwrap();
+        let [mcap_path, _] = Recording::create(dir.path(), &Keys::new("hmc"))
+            .unwrap()
+            .finish()
+            .unwrap();
+        let bytes = std::fs::read(mcap_path).unwrap();
+        let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
+        assert_eq!(summary.channels.len(), 6);
+        for channel in summary.channels.values() {
+            let schema = channel.schema.as_ref().expect("a schema");
+            assert_eq!(schema.encoding, "jsonschema", "{}", channel.topic);
+            let data: serde_json::Value = serde_json::from_slice(&schema.data).unwrap();
+            assert_eq!(
+                data,
+                read(&schema.name),
+                "{}: {}",
+                channel.topic,
+                schema.name
+            );
+        }
+    }
 
     fn messages_in(bytes: &[u8]) -> usize {
         let mut count = 0;

@@ -24,6 +24,7 @@ use hmc_protocol::{
 use hmc_supervisor::{TickRecord, TrialRecorder, TrialSummary};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
@@ -182,6 +183,9 @@ pub struct Supervisor {
     io: SupervisorIo,
     keys: Keys,
     membership: Mutex<Membership>,
+    /// The id of the latest run handed out (0 before the first): the final
+    /// stop carries it.
+    last_run: AtomicU64,
     _token: zenoh::liveliness::LivelinessToken,
 }
 
@@ -195,6 +199,7 @@ impl Supervisor {
             io,
             keys,
             membership: Mutex::new(Membership::default()),
+            last_run: AtomicU64::new(0),
             _token: token,
         })
     }
@@ -211,9 +216,11 @@ impl Supervisor {
     ) -> anyhow::Result<TrialSummary> {
         let mut membership = self.membership.lock().unwrap_or_else(|e| e.into_inner());
         let ticks = config.trial.ticks(config.plant.control_rate_hz);
+        let run_id = crate::process::fresh_id();
+        self.last_run.store(run_id, Ordering::Relaxed);
         let setup = SupervisorSetup {
             session: self.io.session,
-            run_id: crate::process::fresh_id(),
+            run_id,
             spec: RunSpec {
                 config_toml: config.to_toml(),
                 clock: match trial.clock {
@@ -251,14 +258,15 @@ impl Supervisor {
         result
     }
 
-    /// Tells every process to stop (with the error that ended the work, if any).
+    /// Tells every process to stop (with the error that ended the work, if any),
+    /// in a stop that carries the latest run's id.
     /// After an error, for [`STOP_LINGER`] or until a stop signal, it tells
     /// again each process whose liveliness token arrives only then: its link
     /// came up after the first stop, which it missed (a process declares its
     /// command subscriber before its token, so it hears the second one).
     pub fn stop(&self, error: Option<&anyhow::Error>) {
         let stop = Command {
-            header: Header::new(self.io.session, 0, 0),
+            header: Header::new(self.io.session, self.last_run.load(Ordering::Relaxed), 0),
             kind: CommandKind::Stop {
                 reason: error.map(|e| format!("{e:#}")).unwrap_or_default(),
             },

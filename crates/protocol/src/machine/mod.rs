@@ -9,7 +9,7 @@
 //! |---|---|---|
 //! | [`Membership`] | supervisor, plant | which session holds each role; refuses a second claimant |
 //! | [`SupervisorRun`] | supervisor | start-up handshake, tick assembly, stalls, interruption |
-//! | [`PlantRun`] | plant | agents' ready reports, go, tick gating, correction acceptance, real-time deadlines and the zero-order hold |
+//! | [`PlantRun`] | plant | agents' ready reports, go, tick gating, correction acceptance, real-time deadlines, `dx = 0` for a missed one |
 //! | [`AgentMachine`] | agent | start, ready, which force samples to answer, stop |
 //! | [`Ledger`] | Monte Carlo coordinator | which worker holds which seeds, what waits again, which outcome counts |
 //!
