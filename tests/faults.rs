@@ -271,7 +271,8 @@ fn a_distributed_study_survives_a_plant_crash_with_restart() {
 #[test]
 fn a_wait_on_a_child_fails_as_soon_as_it_exits() {
     let limit = Duration::from_secs(600);
-    let waits: [(&str, fn(&mut Proc, Duration)); 3] = [
+    type Wait = fn(&mut Proc, Duration);
+    let waits: [(&str, Wait); 3] = [
         ("a stderr line", |child, limit| {
             child.wait_line(limit, |line| line.contains("never"));
         }),
