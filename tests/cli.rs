@@ -420,6 +420,7 @@ fn report_writes_the_page_and_its_figures() {
         "8.708 / 8.695 N",
         "Fig. 4",
         "generalization",
+        "while the path stands still",
         "robustness",
         "## Where and why",
     ] {

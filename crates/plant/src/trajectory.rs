@@ -93,6 +93,19 @@ impl Trajectory {
         }
     }
 
+    /// Whether the path stands still at time `t_s` (a rest of the start-stop
+    /// path; the sinusoid never rests).
+    pub fn at_rest(&self, t_s: f64) -> bool {
+        match *self {
+            Self::Sinusoid { .. } => false,
+            Self::StartStop { move_s, rest_s, .. } => {
+                let period = move_s + rest_s;
+                let index = (t_s / period).floor().max(0.0);
+                t_s - index * period >= move_s
+            }
+        }
+    }
+
     /// [`Trajectory::position_m`] at every time of `times_s`, in place (s in,
     /// m out): the same bits, in loops the compiler vectorizes.
     #[inline]
@@ -145,6 +158,22 @@ mod tests {
     #[test]
     fn start_stop_moves_then_rests() {
         let path = Trajectory::paper_start_stop();
+        // At rest exactly where the position does not change.
+        for k in 0..6000 {
+            let t = f64::from(k) * 0.01 + 0.003;
+            let still = path.position_m(t) == path.position_m(t + 0.005);
+            assert_eq!(path.at_rest(t), still, "t = {t}");
+        }
+        for (t, rest) in [
+            (0.0, false),
+            (1.99, false),
+            (2.0, true),
+            (4.99, true),
+            (5.0, false),
+        ] {
+            assert_eq!(path.at_rest(t), rest, "t = {t}");
+        }
+        assert!(!Trajectory::paper_sinusoid().at_rest(1.0));
         assert!((path.position_m(0.0) - 0.1).abs() < 1e-12);
         assert!((path.position_m(1.0) - 0.3).abs() < 1e-12);
         for t in [2.0, 3.0, 4.99] {

@@ -174,6 +174,18 @@ impl Default for GeneralizationPlan {
 }
 
 impl GeneralizationPlan {
+    /// The intervals of the test whose loads at rest the paper compares: the
+    /// frozen phase, then the two halves of the learning phase (the last one
+    /// the end of its interval 3).
+    pub fn standstill_windows_s(&self) -> [[f64; 2]; 3] {
+        let middle = 0.5 * (self.learning_from_s + self.duration_s);
+        [
+            [self.frozen_from_s, self.learning_from_s],
+            [self.learning_from_s, middle],
+            [middle, self.duration_s],
+        ]
+    }
+
     /// The pre-training trial: `config` on the sinusoid, learning throughout.
     pub fn pretraining(&self, config: &Config) -> Config {
         let mut pretraining = config.clone();
@@ -210,6 +222,38 @@ impl GeneralizationPlan {
     }
 }
 
+/// The load of the object while the path stands still, over one interval:
+/// "the loading of the object when the motion is stopped" (paper, Fig. 8).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Standstill {
+    /// The interval `[from, to)` (s).
+    pub window_s: [f64; 2],
+    /// Control ticks in it at which the path stands still.
+    pub ticks: u64,
+    /// Mean of the absolute internal force `(F1 + F2) / 2` at those ticks (N).
+    pub mean_abs_internal_n: f64,
+    /// Peak of the absolute internal force at those ticks (N).
+    pub peak_abs_internal_n: f64,
+}
+
+/// The load at rest over `window_s` of the ticks of a trial of `config`.
+fn standstill(config: &Config, window_s: [f64; 2], records: &[TickRecord]) -> Standstill {
+    let tick = |t: f64| (t * config.plant.control_rate_hz).round() as u64;
+    let loads: Vec<f64> = records
+        .iter()
+        .map(|r| &r.observation)
+        .filter(|o| (tick(window_s[0])..tick(window_s[1])).contains(&o.tick))
+        .filter(|o| config.trajectory.at_rest(o.time_s))
+        .map(|o| (0.5 * (o.forces.f1_n + o.forces.f2_n)).abs())
+        .collect();
+    Standstill {
+        window_s,
+        ticks: loads.len() as u64,
+        mean_abs_internal_n: loads.iter().sum::<f64>() / loads.len() as f64,
+        peak_abs_internal_n: loads.iter().copied().fold(0.0, f64::max),
+    }
+}
+
 /// The generalization test's outcome (Figs. 7 and 8).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GeneralizationReport {
@@ -223,6 +267,10 @@ pub struct GeneralizationReport {
     pub peak_reduction_frozen: f64,
     /// `1 - peak(learning) / peak(off)`.
     pub peak_reduction_learning: f64,
+    /// The load at rest in each of [`GeneralizationPlan::standstill_windows_s`]:
+    /// the paper's "further refined to reduce the loading of the object when
+    /// the motion is stopped" compares the first with the last.
+    pub standstill: Vec<Standstill>,
 }
 
 /// Pre-trains both agents on the sinusoid, then runs the start-stop test with
@@ -258,6 +306,11 @@ pub fn generalization_report(
         pretraining,
         peak_reduction_frozen: reduction(1),
         peak_reduction_learning: reduction(2),
+        standstill: plan
+            .standstill_windows_s()
+            .iter()
+            .map(|&window_s| standstill(test, window_s, records))
+            .collect(),
         phases,
     }
 }
@@ -265,6 +318,31 @@ pub fn generalization_report(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Seed 0: learning again lowers the load at rest below the frozen
+    /// weights' (the paper's "further refined"), on 900 rest ticks a window.
+    #[test]
+    fn learning_again_lowers_the_load_while_the_path_stands_still() {
+        let plan = GeneralizationPlan::default();
+        let (report, _, _) = generalization(&Config::paper(), &plan).unwrap();
+        let windows: Vec<[f64; 2]> = report.standstill.iter().map(|r| r.window_s).collect();
+        assert_eq!(windows, [[15.0, 30.0], [30.0, 45.0], [45.0, 60.0]]);
+        for rest in &report.standstill {
+            assert_eq!(rest.ticks, 900, "{rest:?}");
+            assert!(rest.mean_abs_internal_n > 0.1, "{rest:?}");
+            assert!(
+                rest.mean_abs_internal_n <= rest.peak_abs_internal_n,
+                "{rest:?}"
+            );
+            assert!(rest.peak_abs_internal_n < 13.0, "{rest:?}");
+        }
+        let [frozen, _, late] = [0, 1, 2].map(|i| report.standstill[i].mean_abs_internal_n);
+        assert!((1.5..4.0).contains(&frozen), "{frozen}");
+        assert!(
+            late < 0.8 * frozen,
+            "frozen {frozen} N, end of learning {late} N"
+        );
+    }
 
     #[test]
     fn typicals_in_lanes_equal_typical_trials_one_by_one() {

@@ -141,6 +141,15 @@ pub fn generalization(args: &GeneralizationArgs) -> anyhow::Result<()> {
         100.0 * report.peak_reduction_frozen,
         100.0 * report.peak_reduction_learning
     )?;
+    for rest in &report.standstill {
+        let [from, to] = rest.window_s;
+        hmc::outln!(
+            "  while the path stands still, {from:.0}-{to:.0} s: mean abs(internal force) {:.2} N, peak {:.2} N ({} ticks)",
+            rest.mean_abs_internal_n,
+            rest.peak_abs_internal_n,
+            rest.ticks
+        )?;
+    }
     match checkpoints {
         Some([one, two]) => hmc::outln!(
             "  wrote {} (pre-trained checkpoints {}, {})",

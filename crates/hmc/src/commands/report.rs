@@ -263,15 +263,12 @@ fn write_table(md: &mut String, p: &Page) -> std::fmt::Result {
         None => writeln!(md, "| sweep | 10 | | no trial finished | |")?,
     }
     writeln!(md, "| typical: peak abs(F) before / after learning (medians of {}) | ~13 N / | / 2.6 N | {tpb:.2} / {tpa:.2} N | |", p.typical_trials)?;
-    writeln!(md, "| typical: peak-to-peak after learning | < 3.5 N (-70 %) | 4.4 N | {tp2p:.2} N ({:.0} % of the peak before) | (4) |", 100.0 * tpa / tpb)?;
+    writeln!(md, "| typical: peak-to-peak after learning, and its improvement on the peak before | < 3.5 N, 70 % | 4.4 N | {tp2p:.2} N, {:.0} % | (4) |", 100.0 * (1.0 - tp2p / tpb))?;
     writeln!(md, "| typical: internal force peak before / after | 12 N / < 3 N | / 2.6 N | {tib:.2} / {tia:.2} N | |")?;
     writeln!(md, "| typical: largest position error before / after | unchanged | 28 / 31 mm | {teb:.1} / {tea:.1} mm | (5) |")?;
     writeln!(md, "| generalization: peak force reduction, pre-trained and frozen | over 60 % | | {:.1} % | |", 100.0 * g.peak_reduction_frozen)?;
-    writeln!(
-        md,
-        "| generalization: with additional learning | further refined | | {:.1} % | (6) |",
-        100.0 * g.peak_reduction_learning
-    )?;
+    let [frozen, early, late] = standstill(g);
+    writeln!(md, "| generalization: mean abs(internal force) while the path stands still, frozen / learning again / end of learning | further refined to reduce the loading of the object when the motion is stopped | | {} / {} / {} | (6) |", load(frozen), load(early), load(late))?;
     let stable_cells = r.grid.iter().filter(|c| c.stable).count();
     let stable_changes = r.changes.iter().filter(|c| c.stable).count();
     writeln!(md, "| robustness: objects where learning is stable | \"accommodates various objects\" (omitted) | | {stable_cells} of {} | (7) |", r.grid.len())?;
@@ -319,15 +316,42 @@ fn write_differences(md: &mut String, p: &Page) -> std::fmt::Result {
     writeln!(md, "1. **Mean after learning** {:.3} N against the paper's 1.2 N; the reference implementation's faithful learner gives about 1.3 N. The paper leaves the input scaling, the exact gradient conventions and the handling of the correction envelope open; the model we follow takes the forces in newtons, unscaled (docs/model.md). Our learner departs from the literal one in two places, both needed for a bounded run (README): the SRV unit learns from its own drawn perturbation, and an anti-windup rule keeps `mu` from winding up beyond the 10-mm envelope.", mc.mean)?;
     writeln!(md, "2. **No trial is lost**: without bounds about 0.4 % of trials drift out of the stroke (reference implementation); here the envelope, the end stops and the anti-windup rule keep every trial ({} of {} trials touched the envelope at least once).", p.study.hit_envelope, p.study.trials)?;
     writeln!(md, "3. **The sweep's optimum**: the paper found 10 hidden units ideal. Here 2 units are clearly worse than 10, as in the paper, but the mean keeps falling beyond 10 (best: {} hidden units). The paper does not say how it chose, nor whether it weighed cost.", p.best.map_or("none".to_string(), |b| b.0.to_string()))?;
-    writeln!(md, "4. **Peak-to-peak after learning** stays above the paper's 3.5 N, as the reference implementation's faithful learner (4.4 N) does; the paper's learner evidently differs in something it does not state (scaling the inputs changes the result a lot). Part of the residual is needed to accelerate the object (`M x_M''`), which no correction can remove.")?;
+    writeln!(md, "4. **Peak-to-peak after learning** stays above the paper's 3.5 N, as the reference implementation's faithful learner (4.4 N) does (the paper's \"70% improvement\" sets its 3.5 N against the peaks of nearly 13 N before learning, and so does the table: {:.2} N against {:.2} N); the paper's learner evidently differs in something it does not state (scaling the inputs changes the result a lot). Part of the residual is needed to accelerate the object (`M x_M''`), which no correction can remove.", p.t[2], p.t[0])?;
     writeln!(md, "5. **Position error** grows by about 10 % ({teb:.1} -> {tea:.1} mm), as with the reference implementation (28 -> 31 mm); the paper says it is unchanged. A likely cause: the difference of the two corrections shifts the object without changing the squeeze, so the forces (all that the agents see) do not penalise it.")?;
-    writeln!(md, "6. **Learning again after the frozen phase** first makes the peaks larger (exploration restarts with the estimator's sigma), then they fall again; the paper reports a further refinement. Seed 0: peaks {:.2} N (off), {:.2} N (frozen), {:.2} N (learning).", g.phases[0].peak_force_n(), g.phases[1].peak_force_n(), g.phases[2].peak_force_n())?;
+    let [frozen, early, late] = standstill(g);
+    let verdict = if late.mean_abs_internal_n < frozen.mean_abs_internal_n {
+        "reproduced"
+    } else {
+        "not reproduced"
+    };
+    writeln!(md, "6. **Learning again after the frozen phase** (seed 0): the paper says that the weights are \"further refined to reduce the loading of the object when the motion is stopped\", so the figure is the internal force while the path stands still (its rests of {} ticks in each interval), not the peak over the whole interval: mean abs(internal force) at rest {} with the frozen pre-trained weights ({}), {} in the first half of learning ({}) and {} at its end ({}): {verdict}. The peak interaction force over each phase, moves included, is what the paper's \"over 60 %\" compares: {:.2} N (off), {:.2} N (frozen), {:.2} N (learning again, {:.1} % below off); exploration restarts with learning, so the peaks of the moves grow at first.",
+        frozen.ticks, load(frozen), span(frozen), load(early), span(early), load(late), span(late),
+        g.phases[0].peak_force_n(), g.phases[1].peak_force_n(), g.phases[2].peak_force_n(), 100.0 * g.peak_reduction_learning)?;
     writeln!(md, "7. **Robustness** (the paper omitted its results): mass x{:?}, stiffness x{:?}, damping x{:?}, {} trials each; \"stable\" = the mean RMS after learning below {:.0} % of that object's baseline, no trial stopped, none worse than its baseline. Unstable objects: {}. Unstable changes: {}. Beyond the grid (measured once with `hmc experiment robustness --stiffness ... --damping ...`, not recomputed by this report) learning breaks down for very soft objects (stiffness x0.1: the reward of eq. 6 is flat below 1 N), very stiff ones (x32: the baseline exceeds 100 N where eq. 6 gives no reward) and high damping (x8 and more); RK4 at 1 ms itself becomes unstable near 2d/M = 2.8 per ms (mass x1/16, damping x16).",
         r.plan.mass_factors, r.plan.stiffness_factors, r.plan.damping_factors, r.plan.trials, 100.0 * r.plan.stable_ratio,
         list(r.unstable_cells().map(|c| format!("m x{} k x{} d x{}", c.mass_factor, c.stiffness_factor, c.damping_factor))),
         list(r.unstable_changes().map(|c| format!("{:?} x{}", c.parameter, c.factor))))?;
     writeln!(md, "\nConfiguration: the paper's (`launch/paper.toml`), hidden units {}, dt {} s, control rate {} Hz.", p.config.agent.hidden_units, p.config.plant.dt_s, p.config.plant.control_rate_hz)?;
     Ok(())
+}
+
+/// The generalization test's loads at rest: frozen, first and second half of
+/// learning again (its three standstill windows).
+fn standstill(g: &paper::GeneralizationReport) -> [&paper::Standstill; 3] {
+    [0, 1, 2].map(|i| &g.standstill[i])
+}
+
+/// A load at rest: "mean N (peak N)".
+fn load(rest: &paper::Standstill) -> String {
+    format!(
+        "{:.2} N (peak {:.2} N)",
+        rest.mean_abs_internal_n, rest.peak_abs_internal_n
+    )
+}
+
+/// A window of the test: "15-30 s".
+fn span(rest: &paper::Standstill) -> String {
+    format!("{:.0}-{:.0} s", rest.window_s[0], rest.window_s[1])
 }
 
 fn list(items: impl Iterator<Item = String>) -> String {
