@@ -6,8 +6,7 @@
 mod common;
 
 use common::{
-    free_port, run_with_limit, scratch, snoop_run_id, start_router, wait_until, Proc, Role, System,
-    HMC,
+    free_port, run_with_limit, scratch, snoop_run_id, start_router, Proc, Role, System, HMC,
 };
 use hmc_protocol::{AgentId, Correction, ForceSample, Header, Keys, Message};
 use rcgen::{BasicConstraints, CertificateParams, CertifiedIssuer, DnType, IsCa, KeyPair};
@@ -171,10 +170,13 @@ fn a_session_without_credentials_cannot_connect() {
     let mut refused = |settings: Vec<String>, why: &str, what: &str| {
         assert!(client(&endpoint, &settings).is_err(), "connected {what}");
         // The router may log the reason a moment after the client gave up.
-        assert!(
-            why.is_empty() || wait_until(Duration::from_secs(10), || router.stderr().contains(why)),
-            "refused {what}, but not for {why:?}"
-        );
+        if !why.is_empty() {
+            router.wait_until(
+                Duration::from_secs(10),
+                &format!("refused {what} for {why:?}"),
+                |r| r.stderr().contains(why),
+            );
+        }
     };
     // It trusts the router but presents no certificate of its own.
     let no_certificate = vec![
@@ -364,7 +366,7 @@ fn a_session_of_the_wrong_role_can_neither_act_as_agent_1_nor_read_its_force() {
         ),
     };
     let started = Instant::now();
-    let mut forged = 0u64;
+    let (mut forged, mut last_tick) = (0u64, 0u64);
     while system.supervisor.running() {
         assert!(
             started.elapsed() < Duration::from_secs(60),
@@ -373,7 +375,9 @@ fn a_session_of_the_wrong_role_can_neither_act_as_agent_1_nor_read_its_force() {
         let (run, now) = (snoop.run_id(), tick.load(Ordering::SeqCst));
         // The forgery carries agent 1's own session: only the access control
         // can tell it from agent 1's corrections.
-        if let (true, Some(members)) = (run != 0, snoop.members()) {
+        // One forgery per tick heard.
+        if let (true, Some(members)) = (run != 0 && now != last_tick, snoop.members()) {
+            last_tick = now;
             let forgery = Correction {
                 header: Header::new(members.agents[0], run, now),
                 dx_mm: 5.0,
@@ -413,7 +417,7 @@ fn a_session_of_the_wrong_role_can_neither_act_as_agent_1_nor_read_its_force() {
         stolen_forces.load(Ordering::SeqCst),
         mixed_forces.load(Ordering::SeqCst)
     );
-    assert!(forged > 1000, "only {forged} forgeries were sent");
+    assert!(forged > 0, "no forgery was sent during the run");
     assert!(
         own_forces.load(Ordering::SeqCst) > 1000,
         "the impostor's session did not work"

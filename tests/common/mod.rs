@@ -64,21 +64,13 @@ pub fn wait_until(limit: Duration, mut ready: impl FnMut() -> bool) -> bool {
 }
 
 /// Waits up to `limit` until `file` has at least `bytes` bytes while `writer`
-/// runs; panics, with its stderr, if it ends first or the file stays short.
+/// runs; panics, with its stderr, as soon as it ends first, or if the file
+/// stays short.
 pub fn wait_for_bytes(file: &Path, bytes: u64, writer: &mut Proc, limit: Duration) {
-    let len = || std::fs::metadata(file).map_or(0, |m| m.len());
-    let reached = wait_until(limit, || {
-        if len() < bytes && !writer.running() {
-            let log = writer.stderr();
-            panic!("{} ended early:\n{log}", writer.name());
-        }
-        len() >= bytes
+    let what = format!("{} had {bytes} bytes", file.display());
+    writer.wait_until(limit, &what, |_| {
+        std::fs::metadata(file).is_ok_and(|m| m.len() >= bytes)
     });
-    assert!(
-        reached,
-        "{} never reached {bytes} bytes in {limit:?}",
-        file.display()
-    );
 }
 
 /// Runs `command` to completion with its output captured (no stdin; warnings
@@ -96,11 +88,13 @@ pub fn run_with_limit(command: &mut Command, limit: Duration) -> Output {
     Proc::start(&name, command).wait(limit)
 }
 
-/// What a snooping session heard of the latest start command of the supervisor.
+/// What a snooping session heard of the latest start and stop commands of the
+/// supervisor.
 #[derive(Default)]
 pub struct Snoop {
     run_id: AtomicU64,
     members: std::sync::Mutex<Option<hmc_protocol::Members>>,
+    stop_run_id: std::sync::Mutex<Option<u64>>,
 }
 
 impl Snoop {
@@ -113,10 +107,15 @@ impl Snoop {
     pub fn members(&self) -> Option<hmc_protocol::Members> {
         *self.members.lock().unwrap()
     }
+
+    /// The run id of the latest stop, if one was heard.
+    pub fn stop_run_id(&self) -> Option<u64> {
+        *self.stop_run_id.lock().unwrap()
+    }
 }
 
-/// The latest start command the supervisor sent, as `session` hears it; the
-/// subscriber lives as long as the returned handle.
+/// The latest start and stop commands the supervisor sent, as `session` hears
+/// them; the subscriber lives as long as the returned handle.
 pub fn snoop_run_id(
     session: &zenoh::Session,
     keys: &hmc_protocol::Keys,
@@ -127,16 +126,22 @@ pub fn snoop_run_id(
     let seen = snoop.clone();
     let subscriber = session
         .declare_subscriber(keys.command())
-        .callback(move |sample| {
-            if let Ok(Command {
-                header,
-                kind: CommandKind::Start(spec),
-            }) = Command::decode(&sample.payload().to_bytes())
-            {
-                *seen.members.lock().unwrap() = Some(spec.members);
-                seen.run_id.store(header.run_id, Ordering::SeqCst);
-            }
-        })
+        .callback(
+            move |sample| match Command::decode(&sample.payload().to_bytes()) {
+                Ok(Command {
+                    header,
+                    kind: CommandKind::Start(spec),
+                }) => {
+                    *seen.members.lock().unwrap() = Some(spec.members);
+                    seen.run_id.store(header.run_id, Ordering::SeqCst);
+                }
+                Ok(Command {
+                    header,
+                    kind: CommandKind::Stop { .. },
+                }) => *seen.stop_run_id.lock().unwrap() = Some(header.run_id),
+                _ => {}
+            },
+        )
         .wait()
         .unwrap();
     (subscriber, snoop)
