@@ -78,6 +78,16 @@ pub enum DecodeError {
         /// The encoding string of the sample.
         encoding: String,
     },
+    /// A payload longer than any message of its type can be.
+    #[error("{message} payload of {len} bytes, over the limit of {max} bytes")]
+    TooLarge {
+        /// Expected message type.
+        message: &'static str,
+        /// Payload length.
+        len: usize,
+        /// The type's limit ([`Message::MAX_BYTES`]).
+        max: usize,
+    },
     /// Another protocol version.
     #[error("{message} of protocol version {found}, this build speaks version {expected}")]
     Version {
@@ -94,6 +104,10 @@ pub enum DecodeError {
 pub trait Message: Serialize + DeserializeOwned + schemars::JsonSchema {
     /// Type name, used in the Zenoh encoding and in errors.
     const NAME: &'static str;
+
+    /// The longest payload of this type that is decoded: a message of a run is
+    /// under 1 kB, its start command a few kB with the configuration.
+    const MAX_BYTES: usize = MAX_RUN_MESSAGE_BYTES;
 
     /// The message's header.
     fn header(&self) -> &Header;
@@ -158,6 +172,7 @@ pub trait Message: Serialize + DeserializeOwned + schemars::JsonSchema {
     /// refusing any other format and a schema that names another message or
     /// another protocol version.
     fn decode_as(encoding: &str, bytes: &[u8]) -> Result<Self, DecodeError> {
+        check_size::<Self>(bytes.len())?;
         let refused = || DecodeError::Encoding {
             message: Self::NAME,
             encoding: encoding.to_string(),
@@ -175,6 +190,22 @@ pub trait Message: Serialize + DeserializeOwned + schemars::JsonSchema {
             Wire::Json => Self::decode_json(bytes),
         }
     }
+}
+
+/// [`Message::MAX_BYTES`] of the messages of a run (64 KiB).
+pub const MAX_RUN_MESSAGE_BYTES: usize = 64 * 1024;
+
+/// Refuses a payload of `len` bytes longer than `M` can be, before any decoding
+/// (a receiver checks the length before it copies the payload).
+pub fn check_size<M: Message>(len: usize) -> Result<(), DecodeError> {
+    if len > M::MAX_BYTES {
+        return Err(DecodeError::TooLarge {
+            message: M::NAME,
+            len,
+            max: M::MAX_BYTES,
+        });
+    }
+    Ok(())
 }
 
 fn malformed<M: Message>(bytes: &[u8]) -> impl Fn(String) -> DecodeError {

@@ -174,7 +174,8 @@ pub struct RealtimeReport {
     pub missed_ticks: u64,
     /// Corrections that arrived after the tick they belonged to had ended.
     pub late_corrections: u64,
-    /// Corrections that never arrived.
+    /// Corrections that never reached the plant, in time or late, before its
+    /// last tick was integrated (2 per tick, less on-time and late ones).
     pub missing_corrections: u64,
     /// Ticks at which each agent missed its deadline (and its actuator got dx = 0).
     pub missed_deadlines: [u64; 2],

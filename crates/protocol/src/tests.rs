@@ -505,3 +505,27 @@ fn the_repositorys_schemas_are_this_builds() {
         "schemas/ holds exactly one file per message"
     );
 }
+
+/// A payload over 64 KiB is refused by its length, before any decoding, on
+/// either wire; the work messages take larger batches.
+#[test]
+fn payloads_over_the_limit_are_refused_before_decoding() {
+    let mut big = sample().encode();
+    big.resize(MAX_RUN_MESSAGE_BYTES + 1, 0);
+    for encoding in [
+        ForceSample::encoding(),
+        ForceSample::encoding_on(Wire::Json),
+    ] {
+        let refused = ForceSample::decode_as(&encoding, &big).unwrap_err();
+        assert_eq!(
+            refused,
+            DecodeError::TooLarge {
+                message: "ForceSample",
+                len: MAX_RUN_MESSAGE_BYTES + 1,
+                max: MAX_RUN_MESSAGE_BYTES
+            }
+        );
+    }
+    assert!(check_size::<Correction>(MAX_RUN_MESSAGE_BYTES).is_ok());
+    assert!(check_size::<BatchResult>(MAX_RUN_MESSAGE_BYTES + 1).is_ok());
+}

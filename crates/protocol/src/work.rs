@@ -163,6 +163,8 @@ macro_rules! work_message {
     ($($t:ident),*) => {$(
         impl Message for $t {
             const NAME: &'static str = stringify!($t);
+            // A batch's results grow with its seeds.
+            const MAX_BYTES: usize = 16 << 20;
             fn header(&self) -> &Header {
                 &self.header
             }

@@ -7,7 +7,8 @@
 //! due at `go + (k + 1) * period`; corrections are awaited until half a period
 //! after it was published; an agent that missed that deadline gets `dx = 0`
 //! for the tick (the paper's baseline controller) and its late corrections are
-//! never applied. An agent that leaves keeps its actuator at `dx = 0`.
+//! never applied. An agent that leaves keeps its actuator at `dx = 0`. The
+//! supervisor's departure ends the run at once, in either clock.
 
 use super::{Membership, MembershipError, Refused, Tally};
 use crate::{
@@ -136,6 +137,15 @@ pub enum PlantError {
     AgentLeft {
         /// The agent.
         agent: AgentId,
+        /// The tick, once ticking.
+        tick: Option<u64>,
+    },
+    /// The supervisor's liveliness token was dropped: nobody records the run
+    /// or will stop it.
+    #[error("the supervisor (session {session}) went away (its liveliness token was dropped) {}: the run stops", at(*.tick))]
+    SupervisorLeft {
+        /// The supervisor's session.
+        session: SessionId,
         /// The tick, once ticking.
         tick: Option<u64>,
     },
@@ -385,6 +395,14 @@ impl PlantRun {
     }
 
     fn on_release(&mut self, claim: Claim) {
+        let supervisor = self.setup.members.supervisor;
+        if claim.role == Role::Supervisor && claim.session == supervisor {
+            let tick = self.current_tick();
+            return self.fail(PlantError::SupervisorLeft {
+                session: supervisor,
+                tick,
+            });
+        }
         let Role::Agent(id) = claim.role else {
             return;
         };

@@ -78,8 +78,9 @@ pub enum SupervisorOutput {
     Done {
         /// The plant's report.
         report: DoneReport,
-        /// Corrections that never reached the supervisor.
-        missing_corrections: u64,
+        /// Corrections that never reached the supervisor (its recording has
+        /// no agent output for them); not the plant's `missing_corrections`.
+        unrecorded_corrections: u64,
     },
     /// Stopped on request after `ticks` recorded ticks (the stop was sent).
     Interrupted {
@@ -131,6 +132,21 @@ pub enum SupervisorError {
         /// The tick, once running.
         tick: Option<u64>,
     },
+    /// Lockstep: the plant applied another correction than its agent sent.
+    #[error("the plant reports dx = {applied_mm} mm applied for agent {agent} over tick {tick}, but agent {agent} sent {sent_mm} mm")]
+    WrongApplied {
+        /// The tick.
+        tick: u64,
+        /// The agent.
+        agent: AgentId,
+        /// What the plant reports it applied (mm; 0 when held).
+        applied_mm: f64,
+        /// What the agent sent (mm).
+        sent_mm: f64,
+    },
+    /// The plant's report of the finished run does not fit the run.
+    #[error("the plant's report of the finished run {0}")]
+    BadDone(String),
     /// No tick completed for too long.
     #[error("no progress for {secs:.1} s at tick {tick}: nothing from {}", roles(.silent))]
     NoProgress {
@@ -157,10 +173,88 @@ fn at(tick: Option<u64>) -> String {
     })
 }
 
+/// Lockstep: the error if what the plant reports it applied over `tick`
+/// is not, bit for bit, what each agent sent for it.
+fn wrong_applied(
+    tick: u64,
+    applied: &Applied,
+    corrections: &[Option<Correction>; 2],
+) -> Option<SupervisorError> {
+    AgentId::BOTH.into_iter().find_map(|agent| {
+        let i = agent.index();
+        let sent_mm = corrections[i]?.dx_mm;
+        let applied_mm = applied.dx_mm[i];
+        (applied.held[i] || applied_mm.to_bits() != sent_mm.to_bits()).then_some(
+            SupervisorError::WrongApplied {
+                tick,
+                agent,
+                applied_mm,
+                sent_mm,
+            },
+        )
+    })
+}
+
+/// The most corrections of one agent for one tick that the supervisor keeps
+/// beside the first (from the holder's session: a repeat, or one forged for a
+/// future tick that the plant refused).
+const OTHER_CORRECTIONS: usize = 4;
+
 #[derive(Debug, Clone, Default, PartialEq)]
 struct PartialTick {
     state: Option<PlantState>,
     corrections: [Option<Correction>; 2],
+    /// Other corrections for the tick, from each agent's holder.
+    others: Vec<(AgentId, Correction)>,
+}
+
+impl PartialTick {
+    /// Keeps a correction of agent `id`: the first, or (up to
+    /// [`OTHER_CORRECTIONS`]) one of another value.
+    fn offer(&mut self, id: AgentId, correction: Correction) {
+        let slot = &mut self.corrections[id.index()];
+        match slot {
+            None => *slot = Some(correction),
+            Some(first) if first.dx_mm.to_bits() == correction.dx_mm.to_bits() => {}
+            Some(_) => {
+                let kept = self.others.iter().filter(|(other, _)| *other == id).count();
+                if kept < OTHER_CORRECTIONS {
+                    self.others.push((id, correction));
+                }
+            }
+        }
+    }
+
+    /// Whether each agent's correction of the value in `applied` came (and
+    /// none was held).
+    fn holds(&self, applied: &Applied) -> bool {
+        AgentId::BOTH.into_iter().all(|id| {
+            let i = id.index();
+            let matches = |c: &Correction| c.dx_mm.to_bits() == applied.dx_mm[i].to_bits();
+            !applied.held[i]
+                && (self.corrections[i].as_ref().is_some_and(matches)
+                    || self.others.iter().any(|(o, c)| *o == id && matches(c)))
+        })
+    }
+
+    /// Takes, for each agent the plant did not hold, the correction whose
+    /// value is the one the plant applied, if it came.
+    fn settle(&mut self, applied: &Applied) {
+        for id in AgentId::BOTH {
+            let i = id.index();
+            let matches = |c: &Correction| c.dx_mm.to_bits() == applied.dx_mm[i].to_bits();
+            if applied.held[i] || self.corrections[i].as_ref().is_none_or(matches) {
+                continue;
+            }
+            if let Some(at) = self
+                .others
+                .iter()
+                .position(|(other, c)| *other == id && matches(c))
+            {
+                self.corrections[i] = Some(self.others.swap_remove(at).1);
+            }
+        }
+    }
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -185,8 +279,23 @@ struct Running {
     next_tick: u64,
     done: Option<DoneReport>,
     last_progress: Instant,
-    missing_corrections: u64,
+    unrecorded_corrections: u64,
     held_since: [Option<u64>; 2],
+}
+
+impl Running {
+    /// What the plant applied over tick `k` of `ticks`, once known: from the
+    /// next tick's state, or for the last tick from the plant's report.
+    fn applied_over(&self, k: u64, ticks: u64) -> Option<Applied> {
+        match k + 1 == ticks {
+            true => self.done.as_ref().map(|done| done.last_tick),
+            false => self
+                .pending
+                .get(&(k + 1))
+                .and_then(|p| p.state)
+                .map(|next| next.previous_tick),
+        }
+    }
 }
 
 /// One supervised run.
@@ -340,9 +449,7 @@ impl SupervisorRun {
             }
             SupervisorInput::Correction(id, correction) => {
                 if self.accept(Role::Agent(id), &correction.header, "correction") {
-                    self.with_pending(correction.header.tick, now, |p| {
-                        p.corrections[id.index()] = Some(correction)
-                    });
+                    self.with_pending(correction.header.tick, now, |p| p.offer(id, correction));
                 }
             }
         }
@@ -480,8 +587,28 @@ impl SupervisorRun {
                 }
             }
             (StatusKind::Done(report), Phase::Running(r)) if role == Role::Plant => {
-                r.done = Some(report);
-                self.emit_ticks(now);
+                let (ticks, realtime) =
+                    (self.setup.ticks, self.setup.spec.clock == Clock::Realtime);
+                let wrong = if report.ticks != ticks {
+                    Some(format!(
+                        "counts {} ticks; the run has {ticks}",
+                        report.ticks
+                    ))
+                } else if report.realtime.is_some() != realtime {
+                    Some(match realtime {
+                        true => "lacks the real-time figures of a real-time run".to_string(),
+                        false => "has real-time figures in a lockstep run".to_string(),
+                    })
+                } else {
+                    None
+                };
+                match wrong {
+                    Some(wrong) => self.fail(SupervisorError::BadDone(wrong)),
+                    None => {
+                        r.done = Some(report);
+                        self.emit_ticks(now);
+                    }
+                }
             }
             _ => {}
         }
@@ -503,7 +630,7 @@ impl SupervisorRun {
             next_tick: 0,
             done: None,
             last_progress,
-            missing_corrections: 0,
+            unrecorded_corrections: 0,
             held_since: [None; 2],
         });
     }
@@ -526,24 +653,24 @@ impl SupervisorRun {
             let Some(state) = r.pending.get(&k).and_then(|p| p.state) else {
                 break;
             };
-            let last = k + 1 == ticks;
-            let applied = match (last, &r.done) {
-                (true, Some(done)) => done.last_tick,
-                (true, None) => break,
-                (false, _) => match r.pending.get(&(k + 1)).and_then(|p| p.state) {
-                    Some(next) => next.previous_tick,
-                    None => break,
-                },
+            let Some(applied) = r.applied_over(k, ticks) else {
+                break;
             };
             let partial = &r.pending[&k];
-            let complete = partial.corrections.iter().all(Option::is_some);
+            // Lockstep: complete once each agent's correction of the value the
+            // plant applied came (a wrong value shows at the stall).
+            let complete = match realtime {
+                true => partial.corrections.iter().all(Option::is_some),
+                false => partial.holds(&applied),
+            };
             let overtaken = realtime
                 && (r.done.is_some() || r.pending.get(&(k + 2)).is_some_and(|p| p.state.is_some()));
             if !(complete || overtaken) {
                 break;
             }
-            let partial = r.pending.remove(&k).unwrap_or_default();
-            r.missing_corrections +=
+            let mut partial = r.pending.remove(&k).unwrap_or_default();
+            partial.settle(&applied);
+            r.unrecorded_corrections +=
                 partial.corrections.iter().filter(|c| c.is_none()).count() as u64;
             for id in AgentId::BOTH {
                 let i = id.index();
@@ -575,11 +702,11 @@ impl SupervisorRun {
         }
         if r.next_tick >= ticks {
             if let Some(report) = r.done.take() {
-                let missing_corrections = r.missing_corrections;
+                let unrecorded_corrections = r.unrecorded_corrections;
                 self.phase = Phase::Over;
                 self.outputs.push_back(SupervisorOutput::Done {
                     report,
-                    missing_corrections,
+                    unrecorded_corrections,
                 });
             }
         }
@@ -616,8 +743,20 @@ impl SupervisorRun {
             Phase::Running(r) if now >= r.last_progress + self.setup.stall => {
                 let k = r.next_tick;
                 let partial = r.pending.get(&k);
+                let applied = r.applied_over(k, self.setup.ticks);
+                // Lockstep: the plant applied a value its agent did not send.
+                if let (Some(partial), Some(applied), Clock::Lockstep) =
+                    (partial, applied, self.setup.spec.clock)
+                {
+                    let mut partial = partial.clone();
+                    partial.settle(&applied);
+                    if let Some(error) = wrong_applied(k, &applied, &partial.corrections) {
+                        return self.fail(error);
+                    }
+                }
                 let mut silent = Vec::new();
-                if partial.and_then(|p| p.state).is_none() {
+                // The plant owes the tick's state, and what it applied over it.
+                if partial.and_then(|p| p.state).is_none() || applied.is_none() {
                     silent.push(Role::Plant);
                 }
                 for id in AgentId::BOTH {

@@ -5,8 +5,8 @@
 
 use super::*;
 use crate::{
-    AgentId, AgentStart, Claim, Clock, Command, CommandKind, Correction, ForceSample, Header,
-    Members, PlantState, Role, RunSpec, SessionId, Status, StatusKind,
+    AgentId, AgentStart, Applied, Claim, Clock, Command, CommandKind, Correction, DoneReport,
+    ForceSample, Header, Members, PlantState, Role, RunSpec, SessionId, Status, StatusKind,
 };
 use proptest::prelude::*;
 use std::time::{Duration, Instant};
@@ -311,11 +311,22 @@ impl Sim {
                     self.applied_sum[1] += applied.dx_mm[1];
                 }
                 PlantOutput::Finished(figures) => {
+                    let realtime =
+                        self.plant.as_ref().map(|p| p.setup().clock) == Some(Clock::Realtime);
                     let report = crate::DoneReport {
                         ticks: self.ticks,
                         end_stop_steps: 0,
                         wall_s: 0.0,
-                        realtime: None,
+                        realtime: realtime.then(|| crate::RealtimeReport {
+                            missed_ticks: figures.missed_ticks,
+                            late_corrections: figures.late_corrections,
+                            missing_corrections: 0,
+                            missed_deadlines: figures.missed_deadlines,
+                            first_missed_tick: figures.first_missed_tick,
+                            latency_p50_us: 0.0,
+                            latency_p99_us: 0.0,
+                            latency_max_us: 0.0,
+                        }),
                         last_tick: figures.last_tick,
                         refusals: figures.refusals.to_refusals(),
                     };
@@ -913,4 +924,202 @@ fn a_plant_that_knows_a_second_claimant_refuses_to_start() {
     assert!(text.contains("two processes claim agent 1"), "{text}");
     assert!(text.contains(&ROGUE.to_string()), "{text}");
     assert!(plant.is_over());
+}
+
+/// The supervisor's token dropping ends the plant's run at once, in either
+/// clock, with an error that names the supervisor.
+#[test]
+fn the_supervisors_departure_stops_the_plant() {
+    for clock in [Clock::Lockstep, Clock::Realtime] {
+        let now = Instant::now();
+        let setup = PlantSetup {
+            run_id: RUN,
+            members: Members {
+                plant: PLANT,
+                agents: AGENTS,
+                supervisor: SUPERVISOR,
+            },
+            clock,
+            ticks: 10,
+            period: PERIOD,
+            tick_timeout: Duration::from_secs(1),
+            wait: Duration::from_secs(1),
+            dx_max_mm: DX_MAX,
+        };
+        let mut plant = PlantRun::new(setup, &Membership::default(), now);
+        // Another session of the supervisor's role leaving changes nothing.
+        plant.handle(
+            PlantInput::Release(Claim {
+                role: Role::Supervisor,
+                session: ROGUE,
+            }),
+            now,
+        );
+        assert_eq!(plant.poll(now), None, "{clock:?}");
+        plant.handle(
+            PlantInput::Release(Claim {
+                role: Role::Supervisor,
+                session: SUPERVISOR,
+            }),
+            now,
+        );
+        let Some(PlantOutput::Failed(error)) = plant.poll(now) else {
+            panic!("{clock:?}: the plant went on without its supervisor")
+        };
+        let text = error.to_string();
+        assert!(text.contains("the supervisor"), "{text}");
+        assert!(text.contains(&SUPERVISOR.to_string()), "{text}");
+        assert!(plant.is_over());
+    }
+}
+
+/// A supervisor of a 3-tick run of `clock` with every member ready and the go
+/// sent: the stand-in plant and agents of the tests below feed it by hand.
+fn running_supervisor(clock: Clock, now: Instant) -> SupervisorRun {
+    let setup = SupervisorSetup {
+        session: SUPERVISOR,
+        run_id: RUN,
+        spec: spec(clock),
+        ticks: 3,
+        wait: Duration::from_secs(1),
+        stall: Duration::from_secs(1),
+        start_every: Duration::from_millis(250),
+    };
+    let mut sup = SupervisorRun::new(setup, Membership::default(), now);
+    let members = [
+        (Role::Plant, PLANT),
+        (Role::Agent(AgentId::One), AGENTS[0]),
+        (Role::Agent(AgentId::Two), AGENTS[1]),
+    ];
+    for (role, session) in members {
+        sup.handle(SupervisorInput::Claim(Claim { role, session }), now);
+    }
+    for (role, session) in members {
+        let header = Header::new(session, RUN, 0);
+        let kind = StatusKind::Ready;
+        sup.handle(SupervisorInput::Status(Status { header, role, kind }), now);
+    }
+    while let Some(output) = sup.poll(now) {
+        if matches!(
+            output,
+            SupervisorOutput::Send(Command {
+                kind: CommandKind::Go,
+                ..
+            })
+        ) {
+            return sup;
+        }
+    }
+    panic!("no go")
+}
+
+fn stand_in_state(tick: u64, previous_tick: Applied) -> SupervisorInput {
+    SupervisorInput::State(PlantState {
+        header: Header::new(PLANT, RUN, tick),
+        time_s: tick as f64 * 0.01,
+        desired_position_m: 0.0,
+        object_position_m: 0.0,
+        object_velocity_m_s: 0.0,
+        f1_n: 0.0,
+        f2_n: 0.0,
+        end_stop_steps: 0,
+        previous_tick,
+    })
+}
+
+fn stand_in_correction(id: AgentId, tick: u64, dx_mm: f64) -> SupervisorInput {
+    SupervisorInput::Correction(
+        id,
+        Correction {
+            header: Header::new(AGENTS[id.index()], RUN, tick),
+            dx_mm,
+            mu_mm: dx_mm,
+            sigma_mm: 0.0,
+            reward: 0.0,
+            reward_estimate: 0.0,
+            clipped: false,
+        },
+    )
+}
+
+/// The failure the supervisor's outputs end in, as text.
+fn failure(sup: &mut SupervisorRun, now: Instant) -> String {
+    while let Some(output) = sup.poll(now) {
+        if let SupervisorOutput::Failed(error) = output {
+            return error.to_string();
+        }
+    }
+    panic!("no failure")
+}
+
+/// Lockstep: a plant that reports dx = 0 applied while both agents sent
+/// -1.86 mm is caught at that tick (once the run stalls on it), naming the
+/// agent and both values.
+#[test]
+fn a_plant_that_reports_other_corrections_than_the_agents_sent_fails_the_run() {
+    let now = Instant::now();
+    let mut sup = running_supervisor(Clock::Lockstep, now);
+    sup.handle(stand_in_state(0, Applied::default()), now);
+    for id in AgentId::BOTH {
+        sup.handle(stand_in_correction(id, 0, -1.86), now);
+    }
+    sup.handle(stand_in_state(1, Applied::default()), now);
+    // Not before the stall: the agents' own corrections may still be on the way.
+    assert!(sup.poll(now).is_none());
+    let text = failure(&mut sup, now + Duration::from_secs(2));
+    assert!(text.contains("tick 0"), "{text}");
+    assert!(text.contains("agent 1"), "{text}");
+    assert!(
+        text.contains("dx = 0 mm") && text.contains("-1.86 mm"),
+        "{text}"
+    );
+}
+
+/// A Done of another tick count, or without the real-time figures of a
+/// real-time run, is refused, saying which.
+#[test]
+fn a_done_report_that_does_not_fit_the_run_fails_it() {
+    let done = |ticks, realtime| DoneReport {
+        ticks,
+        end_stop_steps: 0,
+        wall_s: 0.1,
+        realtime,
+        last_tick: Applied::default(),
+        refusals: Vec::new(),
+    };
+    let cases = [
+        (
+            Clock::Lockstep,
+            done(2, None),
+            "counts 2 ticks; the run has 3",
+        ),
+        (
+            Clock::Realtime,
+            done(3, None),
+            "lacks the real-time figures",
+        ),
+    ];
+    for (clock, report, says) in cases {
+        let now = Instant::now();
+        let mut sup = running_supervisor(clock, now);
+        let header = Header::new(PLANT, RUN, 3);
+        let kind = StatusKind::Done(report);
+        let role = Role::Plant;
+        sup.handle(SupervisorInput::Status(Status { header, role, kind }), now);
+        let text = failure(&mut sup, now);
+        assert!(text.contains(says), "{clock:?}: {text}");
+    }
+}
+
+/// A stall for want of the plant's next state names the plant.
+#[test]
+fn no_progress_for_want_of_the_next_state_names_the_plant() {
+    let now = Instant::now();
+    let mut sup = running_supervisor(Clock::Lockstep, now);
+    sup.handle(stand_in_state(0, Applied::default()), now);
+    for id in AgentId::BOTH {
+        sup.handle(stand_in_correction(id, 0, 0.5), now);
+    }
+    let text = failure(&mut sup, now + Duration::from_secs(2));
+    assert!(text.ends_with("nothing from plant"), "{text}");
 }
