@@ -35,7 +35,7 @@ pub struct AgentArgs {
     #[command(flatten)]
     pub config: ConfigArgs,
     /// How long to wait for the supervisor's commands (s).
-    #[arg(long, default_value_t = 60.0)]
+    #[arg(long, default_value_t = 60.0, value_parser = crate::cli::seconds)]
     pub wait_timeout: f64,
     /// Start the first fresh run from this checkpoint instead of the seed's
     /// weights (its net size must match `agent.hidden_units` of --config, default 10).
@@ -44,6 +44,10 @@ pub struct AgentArgs {
     /// Save this agent's checkpoint here after each run (and when told to stop).
     #[arg(long, value_name = "FILE.hmcw")]
     pub save_weights: Option<PathBuf>,
+    /// For the system tests only: answer every force sample this many ms late
+    /// (an agent of known latency). Hidden from --help.
+    #[arg(long, hide = true, default_value_t = 0, value_name = "MS")]
+    pub test_answer_delay_ms: u64,
 }
 
 /// What reaches the agent's main thread.
@@ -119,7 +123,7 @@ pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
         Some(path) => Some(load_weights(path, own_config.as_ref())?),
         None => None,
     };
-    let session = args.zenoh.open(args.config.zenoh_file()?)?;
+    let session = args.zenoh.open_watched(args.config.zenoh_file()?)?;
     let keys = args.zenoh.keys();
     let me = wire::session_id(&session);
     let io = Arc::new(AgentIo {
@@ -132,7 +136,8 @@ pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
             learner: None,
         }),
     });
-    let events = declare(&session, &keys, &io)?;
+    let delay = Duration::from_millis(args.test_answer_delay_ms);
+    let events = declare(&session, &keys, &io, delay)?;
     let _alive = net::declare_alive(&session, keys.alive(Role::Agent(id), me))?;
     tracing::info!(
         %id,
@@ -141,7 +146,8 @@ pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
         "agent up, waiting for the supervisor"
     );
 
-    let result = serve(&io, &events, args, own_config.as_ref(), &mut loaded);
+    let result =
+        serve(&io, &events, args, own_config.as_ref(), &mut loaded).map_err(net::blame_router);
     for refusal in io.lock().machine.refusals().to_refusals() {
         tracing::warn!(
             cause = refusal.cause,
@@ -186,6 +192,7 @@ fn serve(
             }
             return Err(interrupt.into());
         }
+        net::check_router()?;
         let event = match events.recv_timeout(SIGNAL_POLL) {
             Ok(event) => event,
             // During a run, commands are rare (the plant's departure is watched
@@ -323,11 +330,13 @@ fn save_checkpoint(io: &AgentIo, path: Option<&Path>) -> anyhow::Result<()> {
 }
 
 /// Subscribes to the commands, the plant's liveliness and (the fast path,
-/// answered inside the callback) the agent's own force sensor.
+/// answered inside the callback, `delay` after the sample came) the agent's
+/// own force sensor.
 fn declare(
     session: &Session,
     keys: &Keys,
     io: &Arc<AgentIo>,
+    delay: Duration,
 ) -> anyhow::Result<mpsc::Receiver<Event>> {
     let (tx, events) = mpsc::channel();
     net::forward(session, keys.command(), &tx, Event::Command)?;
@@ -351,7 +360,11 @@ fn declare(
         keys.force(io.id),
         move |force: Result<ForceSample, _>| {
             crate::process::rt::enter_tick_thread();
+            let received = Instant::now();
             if let Some(correction) = answer(&io, force) {
+                if !delay.is_zero() {
+                    std::thread::sleep(delay.saturating_sub(received.elapsed()));
+                }
                 if let Err(error) = net::put(&io.correction, &correction) {
                     tracing::error!("{error:#}");
                 }
@@ -371,11 +384,8 @@ fn answer(
     let force = match force {
         Ok(force) => force,
         Err(error) => {
-            log_event(
-                &shared
-                    .machine
-                    .refuse("malformed ForceSample", || error.to_string()),
-            );
+            let cause = net::cause_of::<ForceSample>(&error);
+            log_event(&shared.machine.refuse(&cause, || error.to_string()));
             return None;
         }
     };

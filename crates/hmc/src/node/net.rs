@@ -128,10 +128,115 @@ impl SessionArgs {
 
     /// Opens the session.
     pub fn open(&self, file: Option<&Path>) -> anyhow::Result<Session> {
-        let config = self.zenoh_config(file)?;
-        zenoh::open(config)
-            .wait()
-            .map_err(|e| anyhow::anyhow!("cannot open the Zenoh session: {e}"))
+        open_session(self.zenoh_config(file)?)
+    }
+
+    /// Opens the session of a process of the system (plant, agent, supervisor):
+    /// links that take no message longer than a run's, and in client mode the
+    /// router watched (see [`check_router`]).
+    pub fn open_watched(&self, file: Option<&Path>) -> anyhow::Result<Session> {
+        let mut config = self.zenoh_config(file)?;
+        cap_link_messages(&mut config)?;
+        let client = config.get_json("mode").is_ok_and(|m| m == "\"client\"");
+        let endpoints = config
+            .get_json("connect/endpoints")
+            .ok()
+            .and_then(|json| serde_json::from_str::<Vec<String>>(&json).ok())
+            .map_or_else(|| "its endpoints".to_string(), |e| e.join(", "));
+        let session = open_session(config)?;
+        if client {
+            watch_router(&session, endpoints);
+        }
+        Ok(session)
+    }
+}
+
+/// The key of the largest message a link reassembles from fragments.
+const LINK_MAX_MESSAGE: &str = "transport/link/rx/max_message_size";
+
+/// Lowers what a link of a process of the system reassembles to the largest
+/// message of a run ([`hmc_protocol::MAX_RUN_MESSAGE_BYTES`]; Zenoh's default is
+/// 1 GiB): a larger sample is dropped by Zenoh before it takes memory. A lower
+/// value of the configuration stays.
+fn cap_link_messages(config: &mut zenoh::Config) -> anyhow::Result<()> {
+    let cap = hmc_protocol::MAX_RUN_MESSAGE_BYTES;
+    let current = config
+        .get_json(LINK_MAX_MESSAGE)
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok());
+    if current.is_none_or(|c| c > cap) {
+        config
+            .insert_json5(LINK_MAX_MESSAGE, &cap.to_string())
+            .map_err(|e| anyhow::anyhow!("invalid Zenoh setting {LINK_MAX_MESSAGE}: {e}"))?;
+    }
+    Ok(())
+}
+
+fn open_session(config: zenoh::Config) -> anyhow::Result<Session> {
+    zenoh::open(config)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("cannot open the Zenoh session: {e}"))
+}
+
+/// How often a client looks at its link to the router.
+const ROUTER_POLL: Duration = Duration::from_millis(50);
+
+/// How long a process that failed waits to learn whether the router's loss
+/// was the cause: the loss drops every token learnt through it at once, which
+/// can reach a node's loop before [`ROUTER_POLL`] sees the link gone.
+const ROUTER_GRACE: Duration = Duration::from_millis(300);
+
+/// Whether a router is watched, and what was lost once it was.
+static ROUTER: std::sync::OnceLock<std::sync::OnceLock<String>> = std::sync::OnceLock::new();
+
+/// Starts a thread that looks every [`ROUTER_POLL`] at the routers `session`
+/// (a client) is connected to, and notes their loss (once it had one) as "lost the router at
+/// `endpoints`" for [`check_router`].
+fn watch_router(session: &Session, endpoints: String) {
+    let info = session.info();
+    let lost = ROUTER.get_or_init(std::sync::OnceLock::new);
+    let watch = move || {
+        let mut seen = false;
+        loop {
+            let connected = info.routers_zid().wait().next().is_some();
+            if seen && !connected {
+                tracing::warn!("lost the router at {endpoints}");
+                lost.get_or_init(|| format!("lost the router at {endpoints}"));
+                return;
+            }
+            seen |= connected;
+            std::thread::sleep(ROUTER_POLL);
+        }
+    };
+    if let Err(error) = std::thread::Builder::new()
+        .name("hmc-router-watch".to_string())
+        .spawn(watch)
+    {
+        tracing::warn!("cannot watch the link to the router: {error}");
+    }
+}
+
+/// `Err("lost the router at ...")` once a watched client lost its router.
+pub fn check_router() -> anyhow::Result<()> {
+    match ROUTER.get().and_then(|lost| lost.get()) {
+        Some(lost) => bail!("{lost}"),
+        None => Ok(()),
+    }
+}
+
+/// `error`, led by the router's loss if a watched client lost it by now or
+/// within [`ROUTER_GRACE`] (what the process saw first was its consequence).
+pub fn blame_router(error: anyhow::Error) -> anyhow::Error {
+    let Some(lost) = ROUTER.get() else {
+        return error;
+    };
+    let until = Instant::now() + ROUTER_GRACE;
+    while lost.get().is_none() && Instant::now() < until {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    match lost.get() {
+        Some(lost) if !format!("{error:#}").contains(lost.as_str()) => error.context(lost.clone()),
+        _ => error,
     }
 }
 
@@ -243,9 +348,20 @@ pub fn put<M: Message>(out: &Out<M>, message: &M) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("cannot publish on {}: {e}", out.publisher.key_expr()))
 }
 
-/// Decodes a sample's payload as `M`, by the wire its encoding names.
+/// Decodes a sample's payload as `M`, by the wire its encoding names; one
+/// longer than `M` can be is refused before it is copied.
 pub fn decode<M: Message>(sample: &Sample) -> Result<M, DecodeError> {
+    hmc_protocol::check_size::<M>(sample.payload().len())?;
     M::decode_as(&sample.encoding().to_string(), &sample.payload().to_bytes())
+}
+
+/// The cause a refused sample of type `M` is counted under: "oversized M" for
+/// one over [`Message::MAX_BYTES`], else "malformed M".
+pub fn cause_of<M: Message>(error: &DecodeError) -> String {
+    match error {
+        DecodeError::TooLarge { .. } => format!("oversized {}", M::NAME),
+        _ => format!("malformed {}", M::NAME),
+    }
 }
 
 /// Waits until `publisher` has at least one matching subscriber, so that the
@@ -329,11 +445,10 @@ pub fn forward<M: Message, I: Inbox>(
     input: impl Fn(M) -> I + Send + Sync + 'static,
 ) -> anyhow::Result<()> {
     let tx = tx.clone();
-    let cause = format!("malformed {}", M::NAME);
     subscribe_decoded(session, key, move |decoded: Result<M, _>| {
         let event = match decoded {
             Ok(message) => input(message),
-            Err(error) => I::malformed(cause.clone(), error.to_string()),
+            Err(error) => I::malformed(cause_of::<M>(&error), error.to_string()),
         };
         drop(tx.send(event));
     })
@@ -377,7 +492,6 @@ pub fn subscribe<M: Message>(
     deliver: impl Fn(M) + Send + Sync + 'static,
 ) -> anyhow::Result<()> {
     let rejects = rejects.clone();
-    let cause = format!("malformed {}", M::NAME);
     session
         .declare_subscriber(key.clone())
         .callback(move |sample| {
@@ -385,7 +499,7 @@ pub fn subscribe<M: Message>(
             crate::process::rt::enter_tick_thread();
             match decode::<M>(&sample) {
                 Ok(message) => deliver(message),
-                Err(error) => rejects.reject(&cause, error),
+                Err(error) => rejects.reject(&cause_of::<M>(&error), error),
             }
         })
         .background()

@@ -32,7 +32,7 @@ pub struct PlantArgs {
     #[command(flatten)]
     pub config: ConfigArgs,
     /// How long to wait for the supervisor's commands (s).
-    #[arg(long, default_value_t = 60.0)]
+    #[arg(long, default_value_t = 60.0, value_parser = crate::cli::seconds)]
     pub wait_timeout: f64,
 }
 
@@ -50,7 +50,7 @@ pub fn run(args: &PlantArgs) -> anyhow::Result<()> {
     lifecycle::install()?;
     lifecycle::exit_when_stuck();
     let own_config = args.config.project_config_if_given()?;
-    let session = args.zenoh.open(args.config.zenoh_file()?)?;
+    let session = args.zenoh.open_watched(args.config.zenoh_file()?)?;
     let keys = args.zenoh.keys();
     let io = declare(&session, &keys, args.zenoh.wire)?;
     let _alive = net::declare_alive(&session, keys.alive(Role::Plant, io.session))?;
@@ -61,12 +61,16 @@ pub fn run(args: &PlantArgs) -> anyhow::Result<()> {
     );
     let wait = Duration::from_secs_f64(args.wait_timeout);
     let mut claims = Membership::default();
+    let mut supervisor = None;
     loop {
-        let Some((header, spec)) = next_start(&io, &mut claims, wait)? else {
+        let Some((header, spec)) =
+            next_start(&io, &mut claims, wait, supervisor).map_err(net::blame_router)?
+        else {
             tracing::info!("stop: exiting");
             return Ok(());
         };
         let run_id = header.run_id;
+        supervisor = Some(spec.members.supervisor);
         match serve_run(&io, &mut claims, run_id, &spec, own_config.as_ref(), wait) {
             Ok(report) => {
                 tracing::info!(
@@ -78,6 +82,7 @@ pub fn run(args: &PlantArgs) -> anyhow::Result<()> {
                 publish_status(&io, run_id, report.ticks, StatusKind::Done(report))?;
             }
             Err(error) => {
+                let error = net::blame_router(error);
                 let message = format!("plant: {error:#}");
                 tracing::error!(run_id, "{message}");
                 publish_status(&io, run_id, 0, StatusKind::Failed { message }).ok();
@@ -104,20 +109,14 @@ fn declare(session: &Session, keys: &Keys, wire: Wire) -> anyhow::Result<PlantIo
         )?;
     }
     let claims = tx.clone();
-    net::watch_claims(
-        session,
-        keys,
-        format!("{}/alive/agent/**", keys.namespace()),
-        true,
-        move |claim| {
-            let input = match claim {
-                Ok((claim, true)) => PlantInput::Claim(claim),
-                Ok((claim, false)) => PlantInput::Release(claim),
-                Err(why) => PlantInput::Malformed("foreign liveliness token".into(), why),
-            };
-            drop(claims.send(input));
-        },
-    )?;
+    net::watch_claims(session, keys, keys.all_alive(), true, move |claim| {
+        let input = match claim {
+            Ok((claim, true)) => PlantInput::Claim(claim),
+            Ok((claim, false)) => PlantInput::Release(claim),
+            Err(why) => PlantInput::Malformed("foreign liveliness token".into(), why),
+        };
+        drop(claims.send(input));
+    })?;
     Ok(PlantIo {
         session: wire::session_id(session),
         forces: [
@@ -151,15 +150,17 @@ fn note_claim(claims: &mut Membership, input: &PlantInput) {
 }
 
 /// The next start command (`None`: told to stop), passing over everything but
-/// the agents' claims.
+/// the agents' claims and the departure of `supervisor` (of the last run).
 fn next_start(
     io: &PlantIo,
     claims: &mut Membership,
     timeout: Duration,
+    supervisor: Option<SessionId>,
 ) -> anyhow::Result<Option<(Header, RunSpec)>> {
     let deadline = Instant::now() + timeout;
     loop {
         lifecycle::check()?;
+        net::check_router()?;
         let left = deadline.saturating_duration_since(Instant::now());
         if left.is_zero() {
             bail!(
@@ -174,6 +175,14 @@ fn next_start(
                 CommandKind::Stop { reason } => bail!("stopped by the supervisor: {reason}"),
                 CommandKind::Go => {}
             },
+            Ok(PlantInput::Release(claim))
+                if claim.role == Role::Supervisor && Some(claim.session) == supervisor =>
+            {
+                bail!(
+                    "the supervisor (session {}) went away between runs (its liveliness token was dropped)",
+                    claim.session
+                )
+            }
             Ok(input) => note_claim(claims, &input),
             Err(RecvTimeoutError::Timeout) => {}
             Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh session closed"),
@@ -223,7 +232,8 @@ fn serve_run(
         claims,
         plant,
         object_change: config.scheduled_object_change(),
-        latency: Histogram::new(3).context("a latency histogram")?,
+        latency: latency_histogram()?,
+        latency_beyond_range: 0,
         started: None,
     };
     let figures = run.drive()?;
@@ -239,10 +249,23 @@ struct Run<'a> {
     plant: Plant,
     /// The trial's sudden object change, if any (as `run_trial` applies it).
     object_change: Option<ScheduledObjectChange>,
-    /// Correction latencies (ns), to 3 significant figures: the plant's memory
-    /// does not grow with the length of a real-time run.
+    /// Correction latencies (ns), 1 us to 60 s to 3 significant figures: the
+    /// plant's memory does not grow with the length of a real-time run.
     latency: Histogram<u64>,
+    /// Latencies beyond the histogram's range (not in its percentiles).
+    latency_beyond_range: u64,
     started: Option<Instant>,
+}
+
+/// The longest correction latency the histogram is sure to hold (its top
+/// bucket reaches 68.7 s).
+const LATENCY_MAX: Duration = Duration::from_secs(60);
+
+/// An empty histogram of correction latencies in ns, at 3 significant figures
+/// from 1 us (ns resolution below 2 us) to [`LATENCY_MAX`] (about 220 kB).
+fn latency_histogram() -> anyhow::Result<Histogram<u64>> {
+    let max_ns = u64::try_from(LATENCY_MAX.as_nanos()).context("latency range")?;
+    Histogram::new_with_bounds(1, max_ns, 3).context("a latency histogram")
 }
 
 impl Run<'_> {
@@ -250,6 +273,7 @@ impl Run<'_> {
     fn drive(&mut self) -> anyhow::Result<PlantFigures> {
         loop {
             lifecycle::check()?;
+            net::check_router()?;
             while let Some(output) = self.machine.poll(Instant::now()) {
                 if let Some(figures) = self.act(output)? {
                     return Ok(figures);
@@ -284,7 +308,7 @@ impl Run<'_> {
                 applied, latency, ..
             } => {
                 for took in latency.into_iter().flatten() {
-                    self.latency.saturating_record(took.as_nanos() as u64);
+                    self.record_latency(took);
                 }
                 self.plant.advance_tick(applied.dx_mm)?;
             }
@@ -298,6 +322,24 @@ impl Run<'_> {
             PlantOutput::Failed(error) => return Err(error.into()),
         }
         Ok(None)
+    }
+
+    /// Adds one correction latency to the histogram; one beyond its range is
+    /// counted apart and logged (once), never clamped into the percentiles.
+    fn record_latency(&mut self, took: Duration) {
+        let recorded = u64::try_from(took.as_nanos())
+            .map_err(|e| e.to_string())
+            .and_then(|ns| self.latency.record(ns).map_err(|e| format!("{e:?}")));
+        if let Err(why) = recorded {
+            if self.latency_beyond_range == 0 {
+                tracing::warn!(
+                    "a correction latency of {:.3} s is beyond the histogram's {} s ({why}): left out of the percentiles, counted apart",
+                    took.as_secs_f64(),
+                    LATENCY_MAX.as_secs()
+                );
+            }
+            self.latency_beyond_range += 1;
+        }
     }
 
     /// Publishes both forces of the current tick (the critical path first), then
@@ -353,6 +395,13 @@ impl Run<'_> {
             latency_p99_us: self.latency.value_at_quantile(0.99) as f64 / 1e3,
             latency_max_us: self.latency.max() as f64 / 1e3,
         });
+        if self.latency_beyond_range > 0 {
+            tracing::warn!(
+                count = self.latency_beyond_range,
+                "correction latencies beyond {} s, left out of the percentiles",
+                LATENCY_MAX.as_secs()
+            );
+        }
         for refusal in figures.refusals.to_refusals() {
             tracing::warn!(
                 cause = refusal.cause,
@@ -368,5 +417,28 @@ impl Run<'_> {
             last_tick: figures.last_tick,
             refusals: figures.refusals.to_refusals(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The histogram holds 1 us to 60 s at 3 significant figures, and refuses
+    /// (rather than clamps) what lies beyond.
+    #[test]
+    fn the_latency_histogram_covers_1_us_to_60_s_at_3_significant_figures() {
+        let mut histogram = latency_histogram().unwrap();
+        for ns in [1_000u64, 437_000, 2_345_678, 59_000_000_000] {
+            histogram.clear();
+            histogram.record(ns).unwrap();
+            let read = histogram.value_at_quantile(0.5);
+            let error = read.abs_diff(ns) as f64 / ns as f64;
+            assert!(error < 1e-3, "{ns} ns reads {read} ns");
+            assert_eq!(histogram.max(), histogram.highest_equivalent(ns));
+        }
+        // The top bucket ends at the next power of two past 60 s (68.7 s).
+        assert!(histogram.record(100_000_000_000).is_err());
+        assert_eq!(histogram.len(), 1, "nothing clamped in");
     }
 }

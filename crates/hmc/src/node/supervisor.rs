@@ -50,7 +50,7 @@ pub struct TrialArgs {
     #[arg(long, default_value_t = TICK_TIMEOUT_MS, value_parser = clap::value_parser!(u64).range(1..))]
     pub tick_timeout_ms: u64,
     /// How long to wait for the other processes to appear and get ready (s).
-    #[arg(long, default_value_t = WAIT_TIMEOUT_S)]
+    #[arg(long, default_value_t = WAIT_TIMEOUT_S, value_parser = crate::cli::seconds)]
     pub wait_timeout: f64,
     /// Directory for run.mcap, ticks.csv and summary.json.
     #[arg(long, default_value = OUT_DIR)]
@@ -115,7 +115,7 @@ pub fn run(args: &SuperviseArgs) -> anyhow::Result<()> {
     lifecycle::install()?;
     lifecycle::exit_when_stuck();
     let config = args.trial.schedule.apply(args.config.load()?)?;
-    let session = args.zenoh.open(args.config.zenoh_file()?)?;
+    let session = args.zenoh.open_watched(args.config.zenoh_file()?)?;
     let summary = supervise(&session, &args.zenoh, &config, &args.trial)?;
     if args.trial.json {
         crate::outln!("{}", serde_json::to_string_pretty(&summary)?)?;
@@ -171,7 +171,9 @@ pub fn supervise(
     trial: &TrialArgs,
 ) -> anyhow::Result<TrialSummary> {
     let supervisor = Supervisor::new(session, zenoh)?;
-    let result = supervisor.run(config, trial, AgentStart::Fresh, true, &mut |_| {});
+    let result = supervisor
+        .run(config, trial, AgentStart::Fresh, true, &mut |_| {})
+        .map_err(net::blame_router);
     supervisor.stop(result.as_ref().err());
     result
 }
@@ -269,7 +271,7 @@ impl Supervisor {
             return;
         }
         let until = Instant::now() + STOP_LINGER;
-        while lifecycle::check().is_ok() {
+        while lifecycle::check().is_ok() && net::check_router().is_ok() {
             let Some(left) = until.checked_duration_since(Instant::now()) else {
                 break;
             };
@@ -322,6 +324,7 @@ impl Run<'_> {
             if lifecycle::interrupted().is_some() {
                 self.machine.interrupt("interrupted");
             }
+            net::check_router()?;
             if let Some(end) = self.outputs(on_tick)? {
                 break end;
             }
@@ -354,12 +357,14 @@ impl Run<'_> {
                 ),
                 SupervisorOutput::Done {
                     report,
-                    missing_corrections,
+                    unrecorded_corrections,
                 } => {
+                    // missing_corrections: the plant's count, as in realtime.json.
                     tracing::info!(
                         ticks = report.ticks,
                         wall_s = report.wall_s,
-                        missing_corrections,
+                        missing_corrections = report.realtime.map(|rt| rt.missing_corrections),
+                        unrecorded_corrections,
                         "run done"
                     );
                     return Ok(Some(End::Done(report)));
