@@ -37,7 +37,7 @@ pub struct ScheduleArgs {
     #[arg(long, value_enum)]
     pub learning: Option<Learning>,
     /// Simulated duration (s); default: the configuration's (120 s).
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", value_parser = crate::cli::seconds)]
     pub duration: Option<f64>,
     /// Seed of the trial; default: the configuration's (0).
     #[arg(long, value_name = "N")]

@@ -208,6 +208,8 @@ pub(super) fn print_summary(s: &StudySummary, seconds: f64) -> anyhow::Result<()
 }
 
 fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
+    let range = args.shard.map_or(0..args.trials, |s| s.seeds(args.trials));
+    hmc::study::check_size("--trials", range.end - range.start)?;
     let mut config = args.config.load()?;
     if let Some(hidden) = args.hidden {
         config = with_hidden(config, hidden)?;
@@ -233,7 +235,6 @@ fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
         config_toml: config.to_toml(),
     };
     let (journal, done) = TrialJournal::open(&args.out, &kept, args.resume)?;
-    let range = args.shard.map_or(0..args.trials, |s| s.seeds(args.trials));
     let (outcomes, summary, baseline) = study(
         &config,
         range.clone(),
@@ -279,6 +280,7 @@ fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
 
 fn sweep(args: &SweepArgs) -> anyhow::Result<()> {
     args.config.refuse_zenoh_file("hmc experiment")?;
+    hmc::study::check_size("--trials", args.trials)?;
     let base = args.config.load()?;
     let runner = match args.distributed {
         true => Some(Restartable::start(&args.out, false)?),

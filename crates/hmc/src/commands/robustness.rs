@@ -65,6 +65,7 @@ struct Output<'a> {
 /// Runs `hmc experiment robustness`.
 pub fn run(args: &RobustnessArgs) -> anyhow::Result<()> {
     args.config.refuse_zenoh_file("hmc experiment")?;
+    hmc::study::check_size("--trials", args.trials)?;
     let config = args.config.load()?;
     let plan = RobustnessPlan {
         trials: args.trials,
