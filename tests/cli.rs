@@ -394,3 +394,55 @@ fn report_writes_the_page_and_its_figures() {
         assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{file} is not a PNG");
     }
 }
+
+/// A study too large for the machine is refused up front, naming --trials,
+/// before any file of it is written (no abort on a failed allocation).
+#[test]
+fn a_study_beyond_the_machine_is_refused_before_anything_is_written() {
+    let dir = scratch("cli", "huge-study");
+    for trials in ["100000000000", "18446744073709551615"] {
+        let out = dir.path().join(trials);
+        let output = hmc(&[
+            "experiment",
+            "monte-carlo",
+            "--trials",
+            trials,
+            &format!("--out={}", out.display()),
+        ]);
+        let says = stderr(&output);
+        assert_eq!(output.status.code(), Some(1), "{trials}: {says}");
+        assert!(says.contains(&format!("--trials {trials}")), "{says}");
+        assert!(!out.exists(), "{trials}: {} was created", out.display());
+    }
+}
+
+/// Every numeric flag that a value cannot fit names itself in the error.
+#[test]
+fn every_numeric_flag_names_itself_in_its_error() {
+    let cases: [(&[&str], &str); 8] = [
+        (&["simulate", "--duration=-5"], "--duration"),
+        (&["simulate", "--duration", "nan"], "--duration"),
+        (&["simulate", "--seed=-1"], "--seed"),
+        (&["experiment", "monte-carlo", "--trials", "0"], "--trials"),
+        (
+            &["experiment", "monte-carlo", "--hidden", "100000000000"],
+            "--hidden",
+        ),
+        (
+            &["experiment", "sweep", "--trials", "18446744073709551616"],
+            "--trials",
+        ),
+        (&["supervise", "--wait-timeout=-1"], "--wait-timeout"),
+        (
+            &["supervise", "--tick-timeout-ms", "0"],
+            "--tick-timeout-ms",
+        ),
+    ];
+    for (args, flag) in cases {
+        let output = hmc(args);
+        let says = stderr(&output);
+        assert!(!output.status.success(), "{args:?} was accepted");
+        assert!(says.contains(flag), "{args:?}: {says}");
+        assert!(!says.contains("panicked"), "{args:?}: {says}");
+    }
+}

@@ -242,8 +242,50 @@ fn realtime_mode_runs_at_the_control_rate() {
     ] {
         assert!(report.get(key).is_some(), "{key}: {report}");
     }
+    // A correction crosses Zenoh twice between processes (force out, correction
+    // back): tens of microseconds at least; on time, within the 5-ms deadline.
+    assert_latency_within(&report, 10.0, DEADLINE_US);
+}
+
+/// Half the 10-ms period: a correction later than this is not applied, so no
+/// latency of the histogram exceeds it (plus the loop's wake-up).
+const DEADLINE_US: f64 = 5_000.0;
+
+/// `realtime.json`'s latencies are ordered and lie between `low_us` and
+/// `high_us` (plus 10 % for the loop's wake-up on the high side).
+fn assert_latency_within(report: &serde_json::Value, low_us: f64, high_us: f64) {
+    let [p50, p99, max] = ["latency_p50_us", "latency_p99_us", "latency_max_us"].map(|key| {
+        report[key]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{key}: {report}"))
+    });
+    assert!(low_us <= p50 && p50 <= p99 && p99 <= max, "{report}");
+    assert!(max <= 1.1 * high_us, "{report}");
+}
+
+/// An agent that answers 2 ms late (the agents' hidden test flag): the plant's
+/// median correction latency is at least those 2 ms, and within the deadline.
+#[test]
+fn realtime_latency_measures_an_agent_that_answers_late() {
+    let out_dir = scratch("dist", "rt-delay");
+    let out = out_dir.path();
+    let delay_ms: u32 = 2;
+    let mut system = System::builder("rt-delay")
+        .agents_args([format!("--test-answer-delay-ms={delay_ms}")])
+        .supervisor_args([
+            "--clock=realtime".to_string(),
+            "--duration=2".to_string(),
+            format!("--out={}", out.display()),
+        ])
+        .start();
+    system.expect_success(common::Role::Supervisor, Duration::from_secs(60));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("realtime.json")).unwrap()).unwrap();
+    let delay_us = 1_000.0 * f64::from(delay_ms);
+    assert_latency_within(&report, delay_us, DEADLINE_US);
     let p50 = report["latency_p50_us"].as_f64().unwrap();
-    assert!(p50 > 0.0 && p50 < 5_000.0, "{report}");
+    // The delay itself, plus at most 2 ms of transport and scheduling.
+    assert!(p50 <= delay_us + 2_000.0, "{report}");
 }
 
 /// `hmc experiment ... --distributed` runs the trials across the real processes

@@ -1,15 +1,16 @@
 //! Process faults, with real processes: an agent frozen (SIGSTOP) in real time,
-//! the plant killed (SIGKILL) in lockstep.
+//! the plant, the supervisor or the router of client-mode processes killed
+//! (SIGKILL).
 
 mod common;
 
 use common::{
-    children_of, run_with_limit, scratch, send_signal, wait_for_bytes, wait_until, Proc, Role,
-    System, HMC,
+    children_of, free_port, run_with_limit, scratch, send_signal, start_router, wait_for_bytes,
+    wait_until, Proc, Role, System, HMC,
 };
 use nix::sys::signal::Signal;
 use std::process::Command;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// The longest a study of these tests may take.
 const STUDY_LIMIT: Duration = Duration::from_secs(120);
@@ -31,15 +32,17 @@ fn a_frozen_agent_in_real_time_falls_back_to_dx_zero_and_is_reported() {
     let out_dir = scratch("faults", "sigstop");
     let out = out_dir.path();
     let out_arg = format!("--out={}", out.display());
-    let mut system = start(
-        "sigstop",
-        &[
+    // The supervisor at info: its `run done` line repeats the plant's counts.
+    let mut system = System::builder("faults-sigstop")
+        .plant_args(["--wait-timeout=30"])
+        .supervisor_args([
             "--clock=realtime",
             "--duration=6",
             "--learning=on",
             &out_arg,
-        ],
-    );
+        ])
+        .log(Role::Supervisor, "info")
+        .start();
     let partial = out.join("ticks.csv.partial");
     wait_for_bytes(
         &partial,
@@ -95,6 +98,13 @@ fn a_frozen_agent_in_real_time_falls_back_to_dx_zero_and_is_reported() {
         says.contains(&format!("agent 2 silent since tick {first} ")),
         "the supervisor's log names another first tick than realtime.json ({first}): {says}"
     );
+    // One meaning per counter: the log's missing_corrections is realtime.json's.
+    let missing = report["missing_corrections"].as_u64().unwrap();
+    assert!(
+        says.contains(&format!("missing_corrections={missing} ")),
+        "the supervisor's log disagrees with realtime.json ({missing}): {says}"
+    );
+    assert!(missing <= 2 * 600, "{report}");
 }
 
 /// Lockstep: the plant killed mid-run. Both agents and the supervisor exit with
@@ -128,6 +138,105 @@ fn a_killed_plant_stops_agents_and_supervisor_and_the_recording_survives() {
     let mut reader = csv::ReaderBuilder::new().from_reader(text.as_bytes());
     let rows = reader.records().filter(|r| r.is_ok()).count();
     assert!(rows >= 300, "only {rows} rows survived");
+}
+
+/// Every process of a system fails within `limit` of `since`, its stderr
+/// containing `cause`.
+fn expect_all_fail(
+    system: &mut System,
+    roles: &[Role],
+    since: Instant,
+    limit: Duration,
+    cause: &str,
+) {
+    for &role in roles {
+        let left = limit.saturating_sub(since.elapsed());
+        let name = role.name();
+        let Some(output) = system.get(role).output(left) else {
+            panic!(
+                "{name} still running {limit:?} after the kill\n{}",
+                system.logs()
+            );
+        };
+        let says = String::from_utf8_lossy(&output.stderr);
+        assert!(!output.status.success(), "{name} should fail: {says}");
+        assert!(
+            says.contains(cause),
+            "{name} does not say {cause:?}: {says}"
+        );
+    }
+}
+
+/// Client mode, lockstep: the router killed mid-run. The plant, both agents
+/// and the supervisor are all gone within 5 s, each naming the router.
+#[test]
+fn a_killed_router_ends_every_client_within_5_s_naming_it() {
+    let out_dir = scratch("faults", "router-kill");
+    let out = out_dir.path();
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let (router, _) = start_router(
+        Command::new(HMC)
+            .args(["router", "-l", &endpoint, "--no-multicast-scouting"])
+            .arg("--duration=300")
+            .env("RUST_LOG", "warn"),
+    );
+    let mut system = System::builder("faults-router-kill")
+        .clients_of(&endpoint)
+        .plant_args(["--wait-timeout=60"])
+        .agents_args(["--wait-timeout=60"])
+        .supervisor_args([
+            "--tick-timeout-ms=2000".to_string(),
+            "--duration=1200".to_string(),
+            format!("--out={}", out.display()),
+        ])
+        .start();
+    wait_for_bytes(
+        &out.join("ticks.csv.partial"),
+        50_000,
+        &mut system.supervisor,
+        Duration::from_secs(30),
+    );
+    router.signal(Signal::SIGKILL);
+    let killed = Instant::now();
+    let roles = [
+        Role::Plant,
+        Role::Agent(1),
+        Role::Agent(2),
+        Role::Supervisor,
+    ];
+    let cause = format!("lost the router at {endpoint}");
+    expect_all_fail(&mut system, &roles, killed, Duration::from_secs(5), &cause);
+    println!("every process gone {:?} after the router", killed.elapsed());
+}
+
+/// Lockstep: the supervisor killed mid-run. The plant stops at once, naming
+/// it, and the agents follow (the plant went away).
+#[test]
+fn a_killed_supervisor_stops_the_plant_and_the_agents() {
+    let out_dir = scratch("faults", "supervisor-kill");
+    let out = out_dir.path();
+    let out_arg = format!("--out={}", out.display());
+    let mut system = start(
+        "supervisor-kill",
+        &["--tick-timeout-ms=1000", "--duration=1200", &out_arg],
+    );
+    wait_for_bytes(
+        &out.join("ticks.csv.partial"),
+        50_000,
+        &mut system.supervisor,
+        Duration::from_secs(30),
+    );
+    system.supervisor.signal(Signal::SIGKILL);
+    let killed = Instant::now();
+    let limit = Duration::from_secs(5);
+    expect_all_fail(&mut system, &[Role::Plant], killed, limit, "the supervisor");
+    expect_all_fail(
+        &mut system,
+        &[Role::Agent(1), Role::Agent(2)],
+        killed,
+        limit,
+        "plant",
+    );
 }
 
 /// A Monte Carlo study killed (SIGKILL) in the middle loses no finished trial:

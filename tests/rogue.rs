@@ -3,12 +3,14 @@
 //! dropped during a run, and a second `hmc-agent --id 1`. A lockstep run must
 //! still equal `hmc simulate` bit for bit, a real-time run must complete, the
 //! refusals must be counted in the run's `refusals.json`, and a duplicate
-//! agent must stop the run before it starts, naming both sessions.
+//! agent must stop the run before it starts, naming both sessions. Samples of
+//! 50 MB on a correction key take no memory of the plant.
 
 mod common;
 
 use common::{
-    agent_session, free_port, peer_session, run_with_limit, scratch, Proc, Role, System, HMC,
+    agent_session, free_port, peer_session, run_with_limit, scratch, wait_for_bytes, Proc, Role,
+    System, HMC,
 };
 use hmc_protocol::{Keys, PlantState, SessionId};
 use std::process::Command;
@@ -209,4 +211,59 @@ fn a_second_agent_1_stops_the_run_before_it_starts_naming_both_sessions() {
         };
         assert!(!status.success());
     }
+}
+
+/// The resident memory of process `pid` (kB), from /proc.
+fn resident_kb(pid: u32) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+    let line = status.lines().find(|l| l.starts_with("VmRSS:")).unwrap();
+    line.split_whitespace().nth(1).unwrap().parse().unwrap()
+}
+
+/// Three 50-MB samples on agent 1's correction key during a lockstep run: a
+/// message of the protocol is under 1 kB, and samples over 64 kB are refused
+/// at the link (or before decoding); the plant's resident memory grows by less
+/// than 8 MB and the run goes on.
+#[test]
+fn samples_of_50_mb_take_no_memory_of_the_plant() {
+    let out_dir = scratch("rogue", "oversized");
+    let out = out_dir.path();
+    let builder = System::builder("rogue-oversized").supervisor_args([
+        "--duration=1200".to_string(),
+        format!("--out={}", out.display()),
+    ]);
+    let keys = Keys::new(builder.namespace());
+    let mut system = builder.start();
+    let rogue = peer_session(&[builder.plant_endpoint(), builder.supervisor_endpoint()]);
+    let partial = out.join("ticks.csv.partial");
+    wait_for_bytes(
+        &partial,
+        50_000,
+        &mut system.supervisor,
+        Duration::from_secs(30),
+    );
+    let before = resident_kb(system.plant.pid());
+    let publisher = rogue
+        .declare_publisher(keys.correction(hmc_protocol::AgentId::One))
+        .wait()
+        .unwrap();
+    for _ in 0..3 {
+        publisher.put(vec![0x5a_u8; 50 << 20]).wait().unwrap();
+    }
+    // The run goes on past the flood (a further 100 kB of ticks.csv).
+    let reached = std::fs::metadata(&partial).unwrap().len() + 100_000;
+    wait_for_bytes(
+        &partial,
+        reached,
+        &mut system.supervisor,
+        Duration::from_secs(60),
+    );
+    let after = resident_kb(system.plant.pid());
+    println!("plant resident: {before} kB before, {after} kB after");
+    assert!(before > 1_000, "{before} kB: not a resident size");
+    assert!(
+        after < before + 8_000,
+        "the plant grew from {before} kB to {after} kB"
+    );
+    assert!(system.plant.running(), "{}", system.logs());
 }
