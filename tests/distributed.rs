@@ -247,20 +247,20 @@ fn realtime_mode_runs_at_the_control_rate() {
     assert_latency_within(&report, 10.0, DEADLINE_US);
 }
 
-/// Half the 10-ms period: a correction later than this is not applied, so no
-/// latency of the histogram exceeds it (plus the loop's wake-up).
+/// Half the 10-ms period: a correction the plant takes later than this is late,
+/// never applied, so no latency of the histogram exceeds it.
 const DEADLINE_US: f64 = 5_000.0;
 
-/// `realtime.json`'s latencies are ordered and lie between `low_us` and
-/// `high_us` (plus 10 % for the loop's wake-up on the high side).
-fn assert_latency_within(report: &serde_json::Value, low_us: f64, high_us: f64) {
+/// `realtime.json`'s latencies are ordered, the median at least `low_us`, and
+/// none beyond `deadline_us`.
+fn assert_latency_within(report: &serde_json::Value, low_us: f64, deadline_us: f64) {
     let [p50, p99, max] = ["latency_p50_us", "latency_p99_us", "latency_max_us"].map(|key| {
         report[key]
             .as_f64()
             .unwrap_or_else(|| panic!("{key}: {report}"))
     });
     assert!(low_us <= p50 && p50 <= p99 && p99 <= max, "{report}");
-    assert!(max <= 1.1 * high_us, "{report}");
+    assert!(max <= deadline_us, "{report}");
 }
 
 /// An agent that answers 2 ms late (the agents' hidden test flag): the plant's

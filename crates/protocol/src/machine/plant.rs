@@ -447,6 +447,13 @@ impl PlantRun {
         }
         let tick = c.header.tick;
         let realtime = self.setup.clock == Clock::Realtime;
+        // Real time: a loop that takes this correction only after the tick's
+        // deadline integrates the tick without it first (it is late).
+        if let Phase::Collecting(collecting) = &self.phase {
+            if realtime && now >= collecting.deadline {
+                self.advance();
+            }
+        }
         match &mut self.phase {
             Phase::Collecting(collecting) if tick == collecting.tick => {
                 let slot = &mut collecting.dx[id.index()];

@@ -1123,3 +1123,67 @@ fn no_progress_for_want_of_the_next_state_names_the_plant() {
     let text = failure(&mut sup, now + Duration::from_secs(2));
     assert!(text.ends_with("nothing from plant"), "{text}");
 }
+
+/// Real time: a correction the plant's loop takes only after the tick's
+/// deadline (the loop ran late) is late, not applied: the tick is held at 0.
+#[test]
+fn a_correction_taken_after_the_deadline_is_late_in_real_time() {
+    let now = Instant::now();
+    let setup = PlantSetup {
+        run_id: RUN,
+        members: Members {
+            plant: PLANT,
+            agents: AGENTS,
+            supervisor: SUPERVISOR,
+        },
+        clock: Clock::Realtime,
+        ticks: 10,
+        period: PERIOD,
+        tick_timeout: Duration::from_secs(1),
+        wait: Duration::from_secs(1),
+        dx_max_mm: DX_MAX,
+    };
+    let mut plant = PlantRun::new(setup, &Membership::default(), now);
+    for id in AgentId::BOTH {
+        let header = Header::new(AGENTS[id.index()], RUN, 0);
+        let (role, kind) = (Role::Agent(id), StatusKind::Ready);
+        plant.handle(PlantInput::Status(Status { header, role, kind }), now);
+    }
+    let header = Header::new(SUPERVISOR, RUN, 0);
+    let go = Command {
+        header,
+        kind: CommandKind::Go,
+    };
+    plant.handle(PlantInput::Command(go), now);
+    let sent = now + PERIOD;
+    while !matches!(plant.poll(sent), Some(PlantOutput::Publish { tick: 0, .. })) {}
+    let late = sent + PERIOD / 2 + Duration::from_micros(1);
+    for id in AgentId::BOTH {
+        let header = Header::new(AGENTS[id.index()], RUN, 0);
+        let correction = Correction {
+            header,
+            dx_mm: 1.0,
+            mu_mm: 1.0,
+            sigma_mm: 0.0,
+            reward: 0.0,
+            reward_estimate: 0.0,
+            clipped: false,
+        };
+        plant.handle(PlantInput::Correction(id, correction), late);
+    }
+    let advance =
+        std::iter::from_fn(|| plant.poll(late)).find(|o| matches!(o, PlantOutput::Advance { .. }));
+    let Some(PlantOutput::Advance {
+        tick,
+        applied,
+        latency,
+    }) = advance
+    else {
+        panic!("tick 0 was not integrated")
+    };
+    assert_eq!(
+        (tick, applied.dx_mm, applied.held),
+        (0, [0.0; 2], [true; 2])
+    );
+    assert_eq!(latency, [None; 2]);
+}
