@@ -317,7 +317,7 @@ impl Sim {
                         ticks: self.ticks,
                         end_stop_steps: 0,
                         wall_s: 0.0,
-                        realtime: realtime.then(|| crate::RealtimeReport {
+                        realtime: realtime.then_some(crate::RealtimeReport {
                             missed_ticks: figures.missed_ticks,
                             late_corrections: figures.late_corrections,
                             missing_corrections: 0,
