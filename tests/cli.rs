@@ -161,7 +161,11 @@ fn bad_configuration_names_the_key_or_file() {
         stderr(&out)
     );
 
+    // A flag's impossible value names the flag (the configuration key's, the key).
     let out = hmc(&["simulate", "--duration=-5"]);
+    assert!(!out.status.success());
+    assert!(stderr(&out).contains("--duration"), "{}", stderr(&out));
+    let out = hmc(&["simulate", "--set", "trial.duration_s=-5"]);
     assert!(!out.status.success());
     assert!(
         stderr(&out).contains("trial.duration_s"),
