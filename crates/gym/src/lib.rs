@@ -5,7 +5,7 @@
 
 use hmc_agent::{Agent, AgentId, AgentOutput};
 use hmc_config::Config;
-use hmc_supervisor::env::{End, Episodes, Seat, SeedStream, StepError, VecEnv};
+use hmc_supervisor::env::{End, Episodes, Helpers, Seat, SeedStream, StepError, VecEnv};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1};
 use pyo3::exceptions::{PyKeyError, PyTypeError, PyValueError};
@@ -319,7 +319,8 @@ struct VecTrials {
     config: Config,
     /// The external agent's index (0 or 1).
     agent: usize,
-    pool: Option<rayon::ThreadPool>,
+    /// The threads beside the caller's that share a step.
+    helpers: Helpers,
 }
 
 /// Arrays of one vector step: observations `(N, 2)`, rewards, terminated, truncated.
@@ -357,23 +358,18 @@ impl VecTrials {
         }
         let mut seats = [other_seat; 2];
         seats[id.index()] = Seat::External;
-        let pool = match threads {
-            0 => return Err(PyValueError::new_err("threads=0: expected at least 1")),
-            1 => None,
-            n => Some(
-                rayon::ThreadPoolBuilder::new()
-                    .num_threads(n)
-                    .build()
-                    .map_err(|e| PyValueError::new_err(format!("threads={n}: {e}")))?,
-            ),
-        };
+        if threads == 0 {
+            return Err(PyValueError::new_err("threads=0: expected at least 1"));
+        }
+        let helpers = Helpers::new(threads)
+            .map_err(|e| PyValueError::new_err(format!("threads={threads}: {e}")))?;
         let env = VecEnv::new(&config, seats, num_envs, &[])
             .map_err(|e| PyValueError::new_err(e.to_string()))?;
         Ok(Self {
             env,
             config,
             agent: id.index(),
-            pool,
+            helpers,
         })
     }
 
@@ -423,8 +419,10 @@ impl VecTrials {
                 pair
             })
             .collect();
-        let (env, pool) = (&mut self.env, self.pool.as_ref());
-        let steps = py.detach(|| env.step(&pairs, pool)).map_err(step_error)?;
+        let (env, helpers) = (&mut self.env, &self.helpers);
+        let steps = py
+            .detach(|| env.step(&pairs, Some(helpers)))
+            .map_err(step_error)?;
         let mut obs = Array2::zeros((n, 2));
         let mut rewards = Vec::with_capacity(n);
         let (mut terminated, mut truncated) = (vec![false; n], vec![false; n]);

@@ -1,0 +1,309 @@
+//! The paper's task as an environment driven from outside, one control tick a
+//! step: the loop of [`run_trial_with_agents`](crate::run_trial_with_agents)
+//! with the caller in the seat of one agent or both. Each agent observes only
+//! its own force sensor, `[F_i(t), F_i(t - dt)]` (N), acts with its correction
+//! `dx_i` (mm, cut to the envelope) and earns the reward of eq. (6) for the
+//! force its action leads to. An episode is the configured trial and ends
+//! truncated after its last tick (or terminated, if the plant leaves its
+//! physical range).
+//!
+//! [`Episodes<N>`] steps `N` episodes of one configuration in SIMD lanes, lane
+//! `i` computing the bits its episode alone computes; [`VecEpisodes`] holds any
+//! number of environments in such batches and resets each on its own, as the
+//! vector environments of Gymnasium do. Pure logic: no I/O, no clock.
+
+mod helper;
+mod vector;
+
+pub use helper::Helpers;
+pub use vector::{EnvStep, VecEnv, VecEpisodes};
+
+use crate::batch::{on_widest_unit, LANES};
+use crate::trial::{TickRecord, TrialRecorder, TrialSummary, AGENT_IDS};
+use hmc_agent::{reward, Agent, AgentLanes, AgentOutput};
+use hmc_config::{Config, ScheduledObjectChange};
+use hmc_lanes::{Lane, Lanes};
+use hmc_plant::{Plant, PlantError};
+use rand::{RngCore, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Who plays an agent of the task.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Seat {
+    /// The caller: its action arrives with each step.
+    External,
+    /// The paper's RLNN, seeded by the episode's seed, following the
+    /// configuration's phases.
+    Rlnn,
+    /// Nobody: `dx = 0` (the baseline controller).
+    Off,
+}
+
+/// Why a step was refused (nothing was stepped).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StepError {
+    /// An action is NaN or infinite.
+    #[error("the action of agent_{agent} is {value}: expected a finite correction in mm")]
+    NotFinite {
+        /// The agent (1 or 2).
+        agent: u8,
+        /// The value given.
+        value: f64,
+    },
+    /// The episode has ended: it must be reset first.
+    #[error("the episode has ended: reset it before stepping again")]
+    Ended,
+}
+
+/// How an episode ended.
+#[derive(Debug, Clone, PartialEq)]
+pub enum End {
+    /// Its last tick was taken: the trial's figures.
+    Truncated(TrialSummary),
+    /// The plant left its physical range.
+    Terminated(PlantError),
+}
+
+/// What one lane's step gives.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Transition {
+    /// Each agent's observation of the new tick, `[F_i(t), F_i(t - dt)]` (N).
+    pub observations: [[f64; 2]; 2],
+    /// Each agent's reward, eq. (6) of its force at the new tick.
+    pub rewards: [f64; 2],
+    /// Set when the episode ended with this step.
+    pub end: Option<End>,
+}
+
+/// The seeds of one environment's episodes: the seed given to a reset, else
+/// the next draw of a stream (ChaCha8 seeded with the last seed given; the
+/// configuration's seed before any was given), below 2^63. One environment alone and the
+/// same environment in a vector take the same seeds.
+#[derive(Debug, Clone)]
+pub struct SeedStream {
+    stream: ChaCha8Rng,
+}
+
+impl SeedStream {
+    /// A stream that starts from `seed`.
+    pub fn new(seed: u64) -> Self {
+        Self {
+            stream: ChaCha8Rng::seed_from_u64(seed),
+        }
+    }
+
+    /// The seed of the next episode: `given`, which restarts the stream, or
+    /// the stream's next draw.
+    pub fn next(&mut self, given: Option<u64>) -> u64 {
+        match given {
+            Some(seed) => {
+                *self = Self::new(seed);
+                seed
+            }
+            // Below 2^63: a draw fits numpy's default integer (Gymnasium's infos).
+            None => self.stream.next_u64() >> 1,
+        }
+    }
+}
+
+/// `N` episodes of one configuration in lanes, all at the same tick.
+#[derive(Debug, Clone)]
+pub struct Episodes<const N: usize> {
+    config: Config,
+    seats: [Seat; 2],
+    seeds: [u64; N],
+    plant: Plant<Lanes<N>>,
+    /// The RLNNs of the RLNN seats.
+    rlnns: [Option<AgentLanes<N>>; 2],
+    recorders: [TrialRecorder; N],
+    /// Lanes whose episode ended, and how.
+    ended: [Option<End>; N],
+    /// Forces `[F1, F2]` of the tick before the current one, per lane.
+    previous: [Lanes<N>; 2],
+    ticks: u64,
+    object_change: Option<ScheduledObjectChange>,
+}
+
+impl<const N: usize> Episodes<N> {
+    /// Fresh episodes of `config` with `seeds`, the seats as given. The plant's
+    /// settings were validated with the configuration, so it always builds.
+    pub fn new(config: &Config, seats: [Seat; 2], seeds: [u64; N]) -> Result<Self, PlantError> {
+        let mut plant = Plant::<Lanes<N>>::lanes(&config.plant, config.trajectory.clone())?;
+        if let Some(table) = crate::batch::path_table(config) {
+            plant = plant.with_path_table(table);
+        }
+        let rlnns = std::array::from_fn(|i| {
+            (seats[i] == Seat::Rlnn).then(|| {
+                AgentLanes::of(
+                    seeds.map(|seed| Agent::for_trial(&config.agent, seed, AGENT_IDS[i])),
+                )
+            })
+        });
+        let mut episodes = Self {
+            seats,
+            seeds,
+            rlnns,
+            recorders: seeds.map(|seed| TrialRecorder::new(config, seed)),
+            ended: std::array::from_fn(|_| None),
+            previous: [Lanes([0.0; N]); 2],
+            ticks: config.trial.ticks(config.plant.control_rate_hz),
+            object_change: config.scheduled_object_change(),
+            config: config.clone(),
+            plant,
+        };
+        episodes.change_object();
+        // The first reading is its own predecessor (the agents' delay line).
+        episodes.previous = episodes.plant.lane_observer().0;
+        Ok(episodes)
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// Each lane's seed.
+    pub fn seeds(&self) -> [u64; N] {
+        self.seeds
+    }
+
+    /// The current control tick.
+    pub fn tick(&self) -> u64 {
+        self.plant.tick()
+    }
+
+    /// Lane `lane`'s observations of the current tick (agent 1 first).
+    pub fn observations(&self, lane: usize) -> [[f64; 2]; 2] {
+        let now = self.plant.lane_observer().0;
+        std::array::from_fn(|i| [now[i].lane(lane), self.previous[i].lane(lane)])
+    }
+
+    /// Applies the configuration's object change if it acts at the current tick.
+    fn change_object(&mut self) {
+        let tick = self.plant.tick();
+        if let Some(change) = self.object_change.as_ref().filter(|c| c.tick == tick) {
+            self.plant.set_object(&change.object);
+        }
+    }
+
+    /// One control tick of every lane not ended: `actions[lane]` are the
+    /// corrections (mm) of the external seats (ignored for the others).
+    /// Refused, with nothing stepped, if an external action is not finite or
+    /// every lane has ended. Ended lanes give `None`.
+    pub fn step(&mut self, actions: &[[f64; 2]; N]) -> Result<[Option<Transition>; N], StepError> {
+        if self.ended.iter().all(Option::is_some) {
+            return Err(StepError::Ended);
+        }
+        for (action, ended) in actions.iter().zip(&self.ended) {
+            if ended.is_none() {
+                check_actions(self.seats, action)?;
+            }
+        }
+        Ok(if N == LANES {
+            on_widest_unit(
+                #[inline(always)]
+                || self.tick_lanes(actions),
+            )
+        } else {
+            self.tick_lanes(actions)
+        })
+    }
+
+    /// [`Episodes::step`] after the checks.
+    #[inline(always)]
+    fn tick_lanes(&mut self, actions: &[[f64; 2]; N]) -> [Option<Transition>; N] {
+        let rate = self.config.plant.control_rate_hz;
+        let tick = self.plant.tick();
+        let mode = self.config.trial.mode_at_tick(tick, rate);
+        let modes = self.config.trial.modes_at_tick(tick, rate);
+        let limit = self.config.agent.dx_max_mm;
+        let (forces, outputs) = {
+            let (forces, observe) = self.plant.lane_observer();
+            let outputs: [[AgentOutput; 2]; N] = {
+                let lane_outputs: [Option<_>; 2] = std::array::from_fn(|i| {
+                    self.rlnns[i]
+                        .as_mut()
+                        .map(|rlnn| rlnn.step(forces[i], modes[i]))
+                });
+                std::array::from_fn(|lane| {
+                    std::array::from_fn(|i| match (self.seats[i], &lane_outputs[i]) {
+                        (Seat::Rlnn, Some(out)) => out.lane(lane),
+                        (Seat::External, _) => {
+                            external(actions[lane][i], forces[i].lane(lane), limit)
+                        }
+                        _ => AgentOutput {
+                            reward: reward(forces[i].lane(lane)),
+                            ..AgentOutput::default()
+                        },
+                    })
+                })
+            };
+            for (lane, recorder) in self.recorders.iter_mut().enumerate() {
+                if self.ended[lane].is_none() {
+                    recorder.record(&TickRecord {
+                        observation: observe(lane),
+                        mode,
+                        agents: outputs[lane],
+                    });
+                }
+            }
+            (forces, outputs)
+        };
+        let dx: [Lanes<N>; 2] =
+            std::array::from_fn(|i| Lanes(std::array::from_fn(|lane| outputs[lane][i].dx_mm)));
+        let mut stopped: [Option<PlantError>; N] = std::array::from_fn(|_| None);
+        self.plant.advance_tick(dx, &mut stopped);
+        self.previous = forces;
+        self.change_object();
+        let now = self.plant.lane_observer().0;
+        let last = self.plant.tick() >= self.ticks;
+        std::array::from_fn(|lane| {
+            if self.ended[lane].is_some() {
+                return None;
+            }
+            let end = match stopped[lane].take() {
+                Some(error) => Some(End::Terminated(error)),
+                None => last.then(|| {
+                    End::Truncated(
+                        self.recorders[lane].finish(self.plant.lane_end_stop_steps(lane)),
+                    )
+                }),
+            };
+            self.ended[lane] = end.clone();
+            Some(Transition {
+                observations: std::array::from_fn(|i| [now[i].lane(lane), forces[i].lane(lane)]),
+                rewards: std::array::from_fn(|i| reward(now[i].lane(lane))),
+                end,
+            })
+        })
+    }
+}
+
+/// Refuses a non-finite action of an external seat.
+fn check_actions(seats: [Seat; 2], actions: &[f64; 2]) -> Result<(), StepError> {
+    for ((seat, value), id) in seats.iter().zip(actions).zip(AGENT_IDS) {
+        if *seat == Seat::External && !value.is_finite() {
+            return Err(StepError::NotFinite {
+                agent: id.number(),
+                value: *value,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// What an external agent did: its action cut to the envelope `[-limit, limit]`,
+/// counted as an envelope hit when it lies on or beyond it (an RLNN's action
+/// lies on it exactly when its drawn correction was cut).
+#[inline(always)]
+fn external(action_mm: f64, force_n: f64, limit: f64) -> AgentOutput {
+    AgentOutput {
+        dx_mm: action_mm.clamp(-limit, limit),
+        reward: reward(force_n),
+        clipped: action_mm.abs() >= limit,
+        ..AgentOutput::default()
+    }
+}
+
+#[cfg(test)]
+mod tests;
