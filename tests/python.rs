@@ -1,5 +1,5 @@
 //! An agent in another language: the Python example (`examples/python/hmc_agent.py`,
-//! Eclipse Zenoh's Python API and nothing else) takes agent 2's place on the
+//! `hmc_gym.serve` on Eclipse Zenoh's Python API) takes agent 2's place on the
 //! JSON wire, beside the Rust plant, agent 1 and supervisor.
 
 mod common;
@@ -47,8 +47,9 @@ fn a_python_agent_2_sending_dx_0_equals_agent_2_switched_off_in_process() {
     let mut agent1 = builder.start_role(Role::Agent(1));
     let mut python = Proc::start(
         "python agent 2",
-        Command::new(common::python()).arg(SCRIPT).args([
+        Command::new(common::python_with_gym()).arg(SCRIPT).args([
             "--id=2",
+            "--wire=json",
             "-e",
             builder.plant_endpoint(),
             "-e",

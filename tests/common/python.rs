@@ -75,20 +75,26 @@ pub fn python() -> &'static Path {
         );
         run(
             &format!("installing {REQUIREMENTS} into {}", dir.display()),
-            Command::new(&python)
-                .args([
-                    "-m",
-                    "pip",
-                    "install",
-                    "--quiet",
-                    "--disable-pip-version-check",
-                ])
-                .args(["--no-input", "-r", REQUIREMENTS]),
+            pip_install(&python).args(["-r", REQUIREMENTS]),
         );
         std::fs::write(&stamp, wanted)
             .unwrap_or_else(|e| panic!("cannot write {}: {e}", stamp.display()));
         python
     })
+}
+
+/// `python -m pip install`, quiet and never asking.
+fn pip_install(python: &Path) -> Command {
+    let mut command = Command::new(python);
+    command.args([
+        "-m",
+        "pip",
+        "install",
+        "--quiet",
+        "--disable-pip-version-check",
+        "--no-input",
+    ]);
+    command
 }
 
 /// `PATH` with the directory of `python` first.
@@ -111,15 +117,8 @@ pub fn python_with_gym() -> &'static Path {
         let _lock = lock();
         run(
             &format!("building and installing {GYM_PACKAGE} (pip, maturin)"),
-            Command::new(python)
-                .args([
-                    "-m",
-                    "pip",
-                    "install",
-                    "--quiet",
-                    "--disable-pip-version-check",
-                ])
-                .args(["--no-input", "--no-build-isolation", "--no-deps"])
+            pip_install(python)
+                .args(["--no-build-isolation", "--no-deps"])
                 .args(["--force-reinstall", GYM_PACKAGE])
                 .env("CARGO_TARGET_DIR", target_dir().join("gym-build"))
                 // The build backend runs the `maturin` of the environment.
