@@ -6,7 +6,7 @@ mod common;
 
 use common::{
     children_of, free_port, run_with_limit, scratch, send_signal, start_router, wait_for_bytes,
-    wait_until, Proc, Role, System, HMC,
+    Proc, Role, System, HMC,
 };
 use nix::sys::signal::Signal;
 use std::path::Path;

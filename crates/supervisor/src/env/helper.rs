@@ -65,7 +65,7 @@ fn serve(shared: &Shared) {
                 _ => {}
             }
             spins = spins.wrapping_add(1);
-            if spins % 256 != 0 || idle_since.elapsed() < SPIN {
+            if !spins.is_multiple_of(256) || idle_since.elapsed() < SPIN {
                 std::hint::spin_loop();
             } else {
                 std::thread::park_timeout(Duration::from_millis(1));

@@ -194,7 +194,7 @@ fn the_vector_resets_each_environment_the_step_after_its_end_with_its_next_seed(
         let helpers = if step % 2 == 0 { &two } else { &three };
         assert_eq!(
             vec.step(&actions, None),
-            threaded.step(&actions, Some(&helpers))
+            threaded.step(&actions, Some(helpers))
         );
     }
 }
