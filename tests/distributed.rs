@@ -357,3 +357,71 @@ fn experiments_with_distributed_write_the_in_process_results() {
         }
     }
 }
+
+/// The TCP sockets of process `pid`: (listening, local port, remote port),
+/// from its descriptors and the kernel's socket tables.
+fn tcp_sockets(pid: u32) -> Vec<(bool, u16, u16)> {
+    let inodes: Vec<String> = std::fs::read_dir(format!("/proc/{pid}/fd"))
+        .map(|dir| {
+            dir.flatten()
+                .filter_map(|fd| std::fs::read_link(fd.path()).ok())
+                .filter_map(|link| {
+                    let link = link.to_string_lossy().into_owned();
+                    Some(
+                        link.strip_prefix("socket:[")?
+                            .strip_suffix(']')?
+                            .to_string(),
+                    )
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    let port = |field: &str| u16::from_str_radix(field.rsplit(':').next().unwrap_or(""), 16).ok();
+    ["tcp", "tcp6"]
+        .iter()
+        .filter_map(|table| std::fs::read_to_string(format!("/proc/{pid}/net/{table}")).ok())
+        .flat_map(|text| text.lines().skip(1).map(str::to_string).collect::<Vec<_>>())
+        .filter_map(|line| {
+            let f: Vec<&str> = line.split_whitespace().collect();
+            (f.len() > 9 && inodes.iter().any(|i| i == f[9]))
+                .then(|| Some((f[3] == "0A", port(f[1])?, port(f[2])?)))
+                .flatten()
+        })
+        .collect()
+}
+
+/// The agents started as the README starts them by hand (peers, each told to
+/// connect to the plant and the supervisor, nothing else) listen nowhere and
+/// have links to those two only: none to each other, gossip notwithstanding.
+#[test]
+fn the_agents_listen_nowhere_and_link_to_the_plant_and_the_supervisor_only() {
+    let builder = System::builder("links").supervisor_args(["--clock=realtime", "--duration=60"]);
+    let port_of = |endpoint: &str| endpoint.rsplit(':').next().unwrap().parse::<u16>().unwrap();
+    let allowed = [
+        port_of(builder.plant_endpoint()),
+        port_of(builder.supervisor_endpoint()),
+    ];
+    let mut system = builder.start();
+    // Once both agents have two links (to the plant and the supervisor, if
+    // all is well), and a while after, for gossip to act.
+    let linked = |pid| tcp_sockets(pid).iter().filter(|s| !s.0).count() >= 2;
+    let (one, two) = (system.agent1.pid(), system.agent2.pid());
+    assert!(
+        common::wait_until(Duration::from_secs(20), || linked(one) && linked(two)),
+        "the agents never had two links each\n{}",
+        system.logs()
+    );
+    std::thread::sleep(Duration::from_secs(2));
+    for (name, pid) in [("agent 1", one), ("agent 2", two)] {
+        let sockets = tcp_sockets(pid);
+        assert!(!sockets.is_empty(), "{name}: no sockets read");
+        for (listening, local, remote) in sockets {
+            assert!(!listening, "{name} listens on port {local}");
+            assert!(
+                allowed.contains(&remote),
+                "{name} has a link from port {local} to port {remote}, not the plant's or the \
+                 supervisor's {allowed:?}"
+            );
+        }
+    }
+}

@@ -123,7 +123,10 @@ pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
         Some(path) => Some(load_weights(path, own_config.as_ref())?),
         None => None,
     };
-    let session = args.zenoh.open_watched(args.config.zenoh_file()?)?;
+    let session = args.zenoh.open_watched(
+        args.config.zenoh_file()?,
+        crate::node::net::Listen::NowhereUnlessTold,
+    )?;
     let keys = args.zenoh.keys();
     let me = wire::session_id(&session);
     let io = Arc::new(AgentIo {

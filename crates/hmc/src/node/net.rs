@@ -134,8 +134,16 @@ impl SessionArgs {
     /// Opens the session of a process of the system (plant, agent, supervisor):
     /// links that take no message longer than a run's, and in client mode the
     /// router watched (see [`check_router`]).
-    pub fn open_watched(&self, file: Option<&Path>) -> anyhow::Result<Session> {
+    pub fn open_watched(&self, file: Option<&Path>, listen: Listen) -> anyhow::Result<Session> {
         let mut config = self.zenoh_config(file)?;
+        let told = file.is_some()
+            || !self.links.listen.is_empty()
+            || self.links.cfg.iter().any(|item| item.starts_with("listen"));
+        if listen == Listen::NowhereUnlessTold && !told {
+            config
+                .insert_json5("listen/endpoints", "[]")
+                .map_err(|e| anyhow::anyhow!("invalid Zenoh setting listen/endpoints: {e}"))?;
+        }
         cap_link_messages(&mut config)?;
         let client = config.get_json("mode").is_ok_and(|m| m == "\"client\"");
         let endpoints = config
@@ -149,6 +157,17 @@ impl SessionArgs {
         }
         Ok(session)
     }
+}
+
+/// Where a process of the system listens when neither a Zenoh configuration
+/// file nor `--listen` says.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Listen {
+    /// Where Zenoh's defaults listen (a peer: `tcp/[::]:0`, every interface).
+    ZenohDefault,
+    /// Nowhere: the process only connects (an agent: nothing can link to it,
+    /// gossip included, so the two agents never share a link).
+    NowhereUnlessTold,
 }
 
 /// The key of the largest message a link reassembles from fragments.

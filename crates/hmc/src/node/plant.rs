@@ -50,7 +50,10 @@ pub fn run(args: &PlantArgs) -> anyhow::Result<()> {
     lifecycle::install()?;
     lifecycle::exit_when_stuck();
     let own_config = args.config.project_config_if_given()?;
-    let session = args.zenoh.open_watched(args.config.zenoh_file()?)?;
+    let session = args.zenoh.open_watched(
+        args.config.zenoh_file()?,
+        crate::node::net::Listen::ZenohDefault,
+    )?;
     let keys = args.zenoh.keys();
     let io = declare(&session, &keys, args.zenoh.wire)?;
     let _alive = net::declare_alive(&session, keys.alive(Role::Plant, io.session))?;

@@ -116,7 +116,10 @@ pub fn run(args: &SuperviseArgs) -> anyhow::Result<()> {
     lifecycle::install()?;
     lifecycle::exit_when_stuck();
     let config = args.trial.schedule.apply(args.config.load()?)?;
-    let session = args.zenoh.open_watched(args.config.zenoh_file()?)?;
+    let session = args.zenoh.open_watched(
+        args.config.zenoh_file()?,
+        crate::node::net::Listen::ZenohDefault,
+    )?;
     let summary = supervise(&session, &args.zenoh, &config, &args.trial)?;
     if args.trial.json {
         crate::outln!("{}", serde_json::to_string_pretty(&summary)?)?;
