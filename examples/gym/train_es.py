@@ -62,7 +62,7 @@ def main():
     parser.add_argument("--pairs", type=int, default=32, help="antithetic pairs per generation")
     parser.add_argument("--episode", type=float, default=20.0, help="training episode length (s)")
     parser.add_argument("--sigma", type=float, default=0.05, help="perturbation width")
-    parser.add_argument("--rate", type=float, default=0.02, help="step size")
+    parser.add_argument("--rate", type=float, default=0.1, help="step size")
     parser.add_argument("--threads", type=int, default=2)
     args = parser.parse_args()
 
@@ -86,7 +86,9 @@ def main():
                   f"median RMS {np.median(rms):.3f} N, theta {np.round(theta, 3)}")
     elapsed = time.perf_counter() - started
     steps = args.generations * n * envs.unwrapped._vec.ticks
-    print(f"trained in {elapsed:.1f} s ({steps / elapsed / 1e6:.2f} M env-steps/s)")
+    print(f"trained in {elapsed:.1f} s ({steps / elapsed / 1e6:.2f} M env-steps/s): "
+          f"{args.generations * n} episodes of {args.episode:g} s, "
+          f"{args.generations * n * args.episode / 3600:.1f} h of simulated experience")
 
     evaluation = gymnasium.make_vec("hmc_gym/Agent-v0", num_envs=8, vectorization_mode="vector_entry_point",
                                     agent=2, other="off")
@@ -96,7 +98,8 @@ def main():
     print("RMS interaction force over 110-120 s, agent 1 off, agent 2:")
     print(f"  off (dx = 0):                  {np.median(baseline):.3f} N")
     print(f"  evolution strategy, trained:   {np.median(es_rms):.3f} N (median of 8 seeds)")
-    print(f"  the paper's RLNN, learning:    {np.median(rlnn):.3f} N (median of 4 seeds, online within the trial)")
+    print(f"  the paper's RLNN, learning:    {np.median(rlnn):.3f} N (median of 4 seeds; it learns online, "
+          "within the one 120-s trial)")
 
 
 if __name__ == "__main__":
