@@ -285,21 +285,10 @@ impl Trial {
         self.episode.seeds()[0]
     }
 
-    /// Control ticks in an episode.
-    #[getter]
-    fn ticks(&self) -> u64 {
-        self.config.trial.ticks(self.config.plant.control_rate_hz)
-    }
-
     /// The envelope `|dx| <= dx_max_mm` (mm).
     #[getter]
     fn dx_max_mm(&self) -> f64 {
         self.config.agent.dx_max_mm
-    }
-
-    /// The configuration as TOML.
-    fn config_toml(&self) -> String {
-        self.config.to_toml()
     }
 }
 
