@@ -1,16 +1,23 @@
 //! The Python package of the environments (crates/gym), built into the tests'
 //! virtual environment: its own tests (tests/python/, pytest: the trial equals
 //! `hmc simulate` bit for bit, PettingZoo's and Gymnasium's conformance tests,
-//! the vector env against Gymnasium's SyncVectorEnv), and a policy served from
-//! Python as agent 2 of the real distributed system.
+//! the vector env against Gymnasium's SyncVectorEnv), and policies served from
+//! Python as agent 2 of the real distributed system: the paper's RLNN
+//! (`hmc_gym.Rlnn`) on each wire, and the example agent of
+//! `examples/python/hmc_agent.py` (`dx = 0`).
 
 mod common;
 
-use common::{python_with_gym, run_with_limit, scratch, Proc, Role, System, HMC};
+use common::{python_with_gym, run_with_limit, scratch, Builder, Proc, Role, System, HMC};
+use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
 
 const PYTHON_TESTS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../tests/python");
+const EXAMPLE: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/../../examples/python/hmc_agent.py"
+);
 
 #[test]
 fn the_environments_pass_their_python_tests() {
@@ -39,67 +46,103 @@ fn the_environments_pass_their_python_tests() {
     assert!((10..100).contains(&passed), "{summary}");
 }
 
-/// Trained in process, deployed over Zenoh: `hmc_gym.Rlnn(agent=2)` served by
-/// `hmc_gym.serve` on `wire` beside hmc-plant, hmc-agent --id 1 and the
-/// supervisor (all on `wire`) is, bit for bit, `hmc simulate --learning on`.
-fn served_rlnn_is_the_trial_in_process(wire: &str) {
+/// A run of the system with agent 2 in Python: hmc-plant, hmc-agent --id 1 and
+/// the supervisor on `wire` with `schedule`, recording in `out`, and the
+/// tests' Python with the arguments `python_args` gives for the builder's
+/// endpoints and namespace. Asserts that every process ended well; the
+/// supervisor's summary and the Python process's stderr.
+fn with_python_agent_2(
+    name: &str,
+    wire: &str,
+    schedule: &[&str],
+    out: &Path,
+    python_args: impl FnOnce(&Builder) -> Vec<String>,
+) -> (serde_json::Value, String) {
+    // First, as it may build the environment: the plant waits for its run.
     let python = python_with_gym();
-    let dir = scratch("gym", wire);
-    let out = dir.path().join("run");
-    let schedule = ["--learning=on", "--duration=20", "--seed=4"];
     let wire_flag = format!("--wire={wire}");
-    let builder = System::builder(&format!("gym-{wire}"))
+    let builder = System::builder(name)
         .args(Role::Plant, [wire_flag.as_str()])
         .agent_args(1, [wire_flag.as_str()])
         .supervisor_args([wire_flag.as_str(), "--json"])
-        .supervisor_args(schedule)
+        .supervisor_args(schedule.iter().copied())
         .supervisor_args([format!("--out={}", out.display())]);
     let mut plant = builder.start_role(Role::Plant);
     let mut agent1 = builder.start_role(Role::Agent(1));
-    let script = format!(
-        "import sys, hmc_gym\n\
-         learner = hmc_gym.Rlnn(agent=2, seed=4, set={{'trial.duration_s': 20.0, \
-         'trial.phases': [{{'start_s': 0.0, 'mode': 'learning'}}]}})\n\
-         code = hmc_gym.serve(learner, agent=2, connect=['{}', '{}'], namespace='{}', wire='{wire}')\n\
-         print('ticks', learner.tick, file=sys.stderr)\n\
-         sys.exit(code)\n",
-        builder.plant_endpoint(),
-        builder.supervisor_endpoint(),
-        builder.namespace()
+    let mut python = Proc::start(
+        "python agent 2",
+        Command::new(python).args(python_args(&builder)),
     );
-    let mut served = Proc::start("python agent 2", Command::new(python).args(["-c", &script]));
     let mut supervisor = builder.start_role(Role::Supervisor);
     let output = supervisor.wait(Duration::from_secs(120));
     assert!(
         output.status.success(),
         "supervisor:\n{}\npython:\n{}",
         String::from_utf8_lossy(&output.stderr),
-        served.stderr()
+        python.stderr()
     );
-    let distributed: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    let summary: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
     for (name, process) in [
         ("plant", &mut plant),
         ("agent 1", &mut agent1),
-        ("python", &mut served),
+        ("python", &mut python),
     ] {
         let status = process.wait_timeout(Duration::from_secs(20));
-        assert!(status.is_some_and(|s| s.success()), "{name}: {status:?}");
+        assert!(
+            status.is_some_and(|s| s.success()),
+            "{name}: {status:?}\n{}",
+            process.stderr()
+        );
     }
-    assert!(
-        served.stderr().contains("ticks 2000"),
-        "{}",
-        served.stderr()
-    );
-    assert!(!served.stderr().contains("refused"), "{}", served.stderr());
-    let simulate = run_with_limit(
-        Command::new(HMC)
-            .args(["simulate", "--json"])
-            .args(schedule),
+    let stderr = python.stderr();
+    assert!(stderr.contains("ready for run"), "{stderr}");
+    assert!(!stderr.contains("refused"), "{stderr}");
+    (summary, stderr)
+}
+
+/// `hmc simulate --json ARGS`.
+fn simulate(args: &[&str]) -> serde_json::Value {
+    let output = run_with_limit(
+        Command::new(HMC).args(["simulate", "--json"]).args(args),
         Duration::from_secs(60),
     );
-    assert!(simulate.status.success());
-    let in_process: serde_json::Value = serde_json::from_slice(&simulate.stdout).unwrap();
-    assert_eq!(distributed, in_process);
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    serde_json::from_slice(&output.stdout).unwrap()
+}
+
+/// Trained in process, deployed over Zenoh: `hmc_gym.Rlnn(agent=2)` served by
+/// `hmc_gym.serve` on `wire` beside hmc-plant, hmc-agent --id 1 and the
+/// supervisor (all on `wire`) is, bit for bit, `hmc simulate --learning on`.
+fn served_rlnn_is_the_trial_in_process(wire: &str) {
+    let dir = scratch("gym", wire);
+    let schedule = ["--learning=on", "--duration=20", "--seed=4"];
+    let (distributed, stderr) = with_python_agent_2(
+        &format!("gym-{wire}"),
+        wire,
+        &schedule,
+        &dir.path().join("run"),
+        |builder| {
+            let script = format!(
+                "import sys, hmc_gym\n\
+                 learner = hmc_gym.Rlnn(agent=2, seed=4, set={{'trial.duration_s': 20.0, \
+                 'trial.phases': [{{'start_s': 0.0, 'mode': 'learning'}}]}})\n\
+                 code = hmc_gym.serve(learner, agent=2, connect=['{}', '{}'], namespace='{}', \
+                 wire='{wire}')\n\
+                 print('ticks', learner.tick, file=sys.stderr)\n\
+                 sys.exit(code)\n",
+                builder.plant_endpoint(),
+                builder.supervisor_endpoint(),
+                builder.namespace()
+            );
+            vec!["-c".into(), script]
+        },
+    );
+    assert!(stderr.contains("ticks 2000"), "{stderr}");
+    assert_eq!(distributed, simulate(&schedule));
     assert!(distributed["rms_interaction_n"].as_f64().unwrap() < 5.0);
 }
 
@@ -111,4 +154,62 @@ fn an_rlnn_served_from_python_on_postcard_is_the_trial_in_process_bit_for_bit() 
 #[test]
 fn an_rlnn_served_from_python_on_json_is_the_trial_in_process_bit_for_bit() {
     served_rlnn_is_the_trial_in_process("json");
+}
+
+/// The columns of a trace CSV (ticks.csv or `hmc simulate --trace`), by name.
+fn columns(path: &Path) -> Vec<(String, Vec<String>)> {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let mut columns: Vec<(String, Vec<String>)> =
+        header.iter().map(|h| (h.to_string(), Vec::new())).collect();
+    for line in lines {
+        for (column, cell) in columns.iter_mut().zip(line.split(',')) {
+            column.1.push(cell.to_string());
+        }
+    }
+    columns
+}
+
+/// The example agent (`dx = 0`) as agent 2 on the JSON wire: the run is, bit
+/// for bit, the run in process with agent 2 switched off: the same summary,
+/// and every column of the trace but agent 2's net outputs (the policy has no
+/// net; it reports 0).
+#[test]
+fn the_example_agent_2_sending_dx_0_equals_agent_2_switched_off_in_process() {
+    let dir = scratch("gym", "example");
+    let out = dir.path().join("run");
+    let schedule = ["--duration=30"];
+    let (distributed, _) = with_python_agent_2("gym-example", "json", &schedule, &out, |b| {
+        [EXAMPLE, "--id=2", "--wire=json", "-e", b.plant_endpoint()]
+            .into_iter()
+            .chain(["-e", b.supervisor_endpoint(), "--namespace", b.namespace()])
+            .map(String::from)
+            .collect()
+    });
+    let trace = dir.path().join("in-process.csv");
+    let trace_flag = format!("--trace={}", trace.display());
+    // Agent 2 learning in process is another run (so this test can fail).
+    assert_ne!(distributed, simulate(&[schedule[0], &trace_flag]));
+    let in_process = simulate(&[schedule[0], &trace_flag, "--set", "trial.switched_off=[2]"]);
+    assert_eq!(distributed, in_process);
+
+    let (ours, theirs) = (columns(&out.join("ticks.csv")), columns(&trace));
+    assert_eq!(ours.len(), theirs.len());
+    for ((name, ours), (their_name, theirs)) in ours.iter().zip(&theirs) {
+        assert_eq!(name, their_name);
+        assert_eq!(ours.len(), 3000, "{name}: one row per tick");
+        match name.as_str() {
+            // The policy has no nets: it reports mu = sigma = r_hat = 0.
+            "mu2_mm" | "sigma2_mm" | "r_hat2" => {
+                assert!(
+                    ours.iter().all(|v| v.parse::<f64>().unwrap() == 0.0),
+                    "{name}"
+                )
+            }
+            _ => assert!(ours == theirs, "column {name} differs"),
+        }
+    }
+    let dx2 = &ours.iter().find(|(name, _)| name == "dx2_mm").unwrap().1;
+    assert!(dx2.iter().all(|v| v.parse::<f64>().unwrap() == 0.0));
 }
