@@ -3,7 +3,7 @@
 //! first test that needs it and reused by every later one (a file lock makes
 //! test binaries that run at once wait for each other, not build it twice).
 //! Nothing is installed by hand: a fresh machine needs only `python3` with its
-//! `venv` module.
+//! `venv` module (`HMC_TEST_PYTHON` names another interpreter).
 
 use std::fs::File;
 use std::path::{Path, PathBuf};
@@ -58,14 +58,16 @@ pub fn python() -> &'static Path {
         let _lock = lock();
         let dir = target_dir().join("python-env");
         let python = dir.join("bin").join("python");
-        let wanted = std::fs::read_to_string(REQUIREMENTS)
+        let base = std::env::var("HMC_TEST_PYTHON").unwrap_or_else(|_| "python3".into());
+        let requirements = std::fs::read_to_string(REQUIREMENTS)
             .unwrap_or_else(|e| panic!("cannot read {REQUIREMENTS}: {e}"));
+        // What the environment was made from: another interpreter remakes it too.
+        let wanted = format!("# made by {base}\n{requirements}");
         let stamp = dir.join("requirements.installed");
         if std::fs::read_to_string(&stamp).ok().as_deref() == Some(wanted.as_str()) {
             return python;
         }
         let _ = std::fs::remove_dir_all(&dir);
-        let base = std::env::var("HMC_TEST_PYTHON").unwrap_or_else(|_| "python3".into());
         run(
             &format!(
                 "making the tests' virtual environment with `{base} -m venv` (on Debian and \
