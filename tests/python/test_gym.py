@@ -109,27 +109,26 @@ def test_the_agent_env_passes_gymnasium_check_env():
         assert "F2" in env.unwrapped.render() or env.unwrapped.render() is None
 
 
-def test_one_agent_with_the_rlnn_beside_it_is_the_trial_of_two_rlnns():
-    """agent 1 from Python, agent 2 the RLNN inside: the same figures as both
-    RLNNs in process."""
+@pytest.mark.parametrize(
+    "other, extra",
+    [
+        # Agent 2 the RLNN inside: the same figures as both RLNNs in process.
+        ("rlnn", []),
+        # Agent 2 off: the run of `trial.switched_off=[2]`.
+        ("off", ["--set", "trial.switched_off=[2]"]),
+    ],
+)
+def test_agent_1_from_python_beside_agent_2_inside_is_the_trial_in_process(other, extra):
     set = {**LEARNING, "trial.duration_s": 20.0, "trial.metrics_window_s": 5.0}
-    env = gymnasium.make("hmc_gym/Agent-v0", agent=1, other="rlnn", set=set)
+    env = gymnasium.make("hmc_gym/Agent-v0", agent=1, other=other, set=set)
     observation, _ = env.reset(seed=5)
     learner = hmc_gym.Rlnn(agent=1, seed=5, set=set)
     truncated = False
     while not truncated:
-        observation, reward, terminated, truncated, info = env.step(learner(observation))
+        observation, _, terminated, truncated, info = env.step(learner(observation))
         assert not terminated
-    assert info == simulate("--learning=on", "--seed=5", "--duration=20", "--set", "trial.metrics_window_s=5.0")
-    # Agent 2 off: the run of `trial.switched_off=[2]`.
-    env = gymnasium.make("hmc_gym/Agent-v0", agent=1, other="off", set=set)
-    observation, _ = env.reset(seed=5)
-    learner = hmc_gym.Rlnn(agent=1, seed=5, set=set)
-    truncated = False
-    while not truncated:
-        observation, _, _, truncated, info = env.step(learner(observation))
     assert info == simulate("--learning=on", "--seed=5", "--duration=20", "--set", "trial.metrics_window_s=5.0",
-                            "--set", "trial.switched_off=[2]")
+                            *extra)
 
 
 def short_vectors(num_envs, other, threads=1):

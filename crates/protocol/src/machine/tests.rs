@@ -902,20 +902,7 @@ fn a_plant_that_knows_a_second_claimant_refuses_to_start() {
             session,
         });
     }
-    let setup = PlantSetup {
-        run_id: RUN,
-        members: Members {
-            plant: PLANT,
-            agents: AGENTS,
-            supervisor: SUPERVISOR,
-        },
-        clock: Clock::Lockstep,
-        ticks: 10,
-        period: PERIOD,
-        tick_timeout: Duration::from_secs(1),
-        wait: Duration::from_secs(1),
-        dx_max_mm: DX_MAX,
-    };
+    let setup = ten_tick_setup(Clock::Lockstep);
     let mut plant = PlantRun::new(setup, &claims, now);
     let Some(PlantOutput::Failed(error)) = plant.poll(now) else {
         panic!("the plant went on with two agents 1")
@@ -926,26 +913,32 @@ fn a_plant_that_knows_a_second_claimant_refuses_to_start() {
     assert!(plant.is_over());
 }
 
+/// A run of 10 ticks with the test's members and `clock`, waiting and timing
+/// out after 1 s.
+fn ten_tick_setup(clock: Clock) -> PlantSetup {
+    PlantSetup {
+        run_id: RUN,
+        members: Members {
+            plant: PLANT,
+            agents: AGENTS,
+            supervisor: SUPERVISOR,
+        },
+        clock,
+        ticks: 10,
+        period: PERIOD,
+        tick_timeout: Duration::from_secs(1),
+        wait: Duration::from_secs(1),
+        dx_max_mm: DX_MAX,
+    }
+}
+
 /// The supervisor's token dropping ends the plant's run at once, in either
 /// clock, with an error that names the supervisor.
 #[test]
 fn the_supervisors_departure_stops_the_plant() {
     for clock in [Clock::Lockstep, Clock::Realtime] {
         let now = Instant::now();
-        let setup = PlantSetup {
-            run_id: RUN,
-            members: Members {
-                plant: PLANT,
-                agents: AGENTS,
-                supervisor: SUPERVISOR,
-            },
-            clock,
-            ticks: 10,
-            period: PERIOD,
-            tick_timeout: Duration::from_secs(1),
-            wait: Duration::from_secs(1),
-            dx_max_mm: DX_MAX,
-        };
+        let setup = ten_tick_setup(clock);
         let mut plant = PlantRun::new(setup, &Membership::default(), now);
         // Another session of the supervisor's role leaving changes nothing.
         plant.handle(
@@ -1129,20 +1122,7 @@ fn no_progress_for_want_of_the_next_state_names_the_plant() {
 #[test]
 fn a_correction_taken_after_the_deadline_is_late_in_real_time() {
     let now = Instant::now();
-    let setup = PlantSetup {
-        run_id: RUN,
-        members: Members {
-            plant: PLANT,
-            agents: AGENTS,
-            supervisor: SUPERVISOR,
-        },
-        clock: Clock::Realtime,
-        ticks: 10,
-        period: PERIOD,
-        tick_timeout: Duration::from_secs(1),
-        wait: Duration::from_secs(1),
-        dx_max_mm: DX_MAX,
-    };
+    let setup = ten_tick_setup(Clock::Realtime);
     let mut plant = PlantRun::new(setup, &Membership::default(), now);
     for id in AgentId::BOTH {
         let header = Header::new(AGENTS[id.index()], RUN, 0);
