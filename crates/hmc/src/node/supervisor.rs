@@ -116,6 +116,8 @@ pub fn run(args: &SuperviseArgs) -> anyhow::Result<()> {
     lifecycle::install()?;
     lifecycle::exit_when_stuck();
     let config = args.trial.schedule.apply(args.config.load()?)?;
+    // Before the session starts Zenoh's threads, so that they inherit it.
+    crate::process::rt::yield_to_tick_threads();
     let session = args.zenoh.open_watched(
         args.config.zenoh_file()?,
         crate::node::net::Listen::ZenohDefault,

@@ -96,6 +96,30 @@ pub fn enter_tick_thread() {
     }
 }
 
+/// How many nice steps the supervisor takes below the tick-critical processes:
+/// it hears and records every tick, but none waits for it.
+pub const SUPERVISOR_NICE: i32 = 10;
+
+/// Lowers the calling thread, and the threads it starts from now on, by
+/// [`SUPERVISOR_NICE`] steps (at most to 19; Linux applies nice per thread and
+/// new threads inherit it). On a machine that the plant, the agents and the
+/// supervisor share, the tick's critical path then wins every contest for a core.
+pub fn yield_to_tick_threads() {
+    let nice = (current_nice() + SUPERVISOR_NICE).min(19);
+    // SAFETY: setpriority(2) on the calling thread (who 0) with a valid nice value.
+    if unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, nice) } != 0 {
+        let error = std::io::Error::last_os_error();
+        tracing::warn!("cannot lower the supervisor's priority to nice {nice}: {error}");
+    }
+}
+
+/// The nice value of the calling thread.
+pub fn current_nice() -> i32 {
+    // SAFETY: getpriority(2) on the calling thread; -1 is a valid result, so
+    // errno is what tells failure apart (it cannot fail for who 0).
+    unsafe { libc::getpriority(libc::PRIO_PROCESS, 0) }
+}
+
 /// The scheduling policy of the calling thread (`SCHED_FIFO`, `SCHED_OTHER`, ...).
 pub fn current_policy() -> i32 {
     let mut policy = 0;
@@ -110,6 +134,21 @@ pub fn current_policy() -> i32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn yielding_lowers_the_thread_and_what_it_starts_by_ten_nice_steps() {
+        let (before, after, child) = std::thread::spawn(|| {
+            let before = current_nice();
+            yield_to_tick_threads();
+            let child = std::thread::spawn(current_nice).join().unwrap();
+            (before, current_nice(), child)
+        })
+        .join()
+        .unwrap();
+        assert_eq!(after, (before + SUPERVISOR_NICE).min(19));
+        assert_eq!(child, after, "a thread started after inherits it");
+        assert!(after > before || before == 19);
+    }
 
     #[test]
     fn only_the_thread_that_enters_changes_policy() {

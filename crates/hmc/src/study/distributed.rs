@@ -46,6 +46,7 @@ impl DistributedRunner {
             RtArgs::default(),
             None,
             |zenoh| {
+                crate::process::rt::yield_to_tick_threads();
                 let session = zenoh.open(None)?;
                 let supervisor = Supervisor::new(&session, zenoh)?;
                 Ok((session, supervisor))
