@@ -9,8 +9,7 @@ use hmc::study::distributed::DistributedRunner;
 use hmc_protocol::AgentStart;
 use hmc_supervisor::experiments::Distribution;
 use hmc_supervisor::robustness::{
-    run_robustness, ChangeResult, GridCell, RobustnessPlan, RobustnessReport, TrialFn,
-    WindowFigures,
+    run_robustness, ChangeResult, ChangeWindow, GridCell, RobustnessPlan, RobustnessReport, TrialFn,
 };
 use serde::Serialize;
 use std::path::PathBuf;
@@ -171,7 +170,7 @@ fn print_summary(r: &RobustnessReport, wall_s: f64) -> anyhow::Result<()> {
         let name = c.parameter.map_or("none".to_string(), |p| {
             format!("{} x{}", p.name(), c.factor)
         });
-        let mean = |w: &WindowFigures| figure(w.rms_n.map(|d| d.mean));
+        let mean = |w: &ChangeWindow| figure(w.rms_n.map(|d| d.mean));
         hmc::outln!(
             "    {name:<14} {:>6} N {:>7} N ({:>6} N)  {:>7} N ({:>6} N)   {}",
             mean(&c.before),
