@@ -1,0 +1,406 @@
+//! `hmc bench-net`: what the distributed system costs per tick, printed (a
+//! benchmark, not a test).
+//!
+//! For each set of Zenoh options it measures, with the same configuration:
+//!
+//! 1. the raw Zenoh pattern of the lockstep loop: this process publishes one
+//!    message to each of two replier processes per tick and waits for both
+//!    answers (subscriber callbacks feeding a std channel, as in the plant); each
+//!    replier answers inside its subscriber callback (as the agents do);
+//! 2. the real system in lockstep: `hmc launch` (plant, both agents and the
+//!    supervisor as processes, learning on), timed by the plant's tick loop
+//!    (the `wall_s` of its `run done` log line).
+//!
+//! The raw pattern sends a `ForceSample` each way (2 messages out, 2 back per
+//! tick); the real system also publishes the plant state, integrates the plant,
+//! steps and trains both RLNNs, and its supervisor hears and records every
+//! message. Rounds run over all option sets in turn; the summary shows the best
+//! round of each measurement, as `hmc bench` does.
+//!
+//! The repliers are this binary again, started with the hidden `--replier`
+//! flag; they exit by themselves when the benchmark's liveliness token goes
+//! away or after a silence, and are killed at the end anyway.
+
+use anyhow::{bail, Context};
+use clap::{Args, ValueEnum};
+use hmc_protocol::{AgentId, ForceSample, Header, Wire};
+use std::io::Write;
+use std::path::Path;
+use std::time::Instant;
+
+mod keys;
+mod lockstep;
+mod raw;
+mod replier;
+
+use lockstep::{lockstep, LockstepFigures};
+use raw::{raw_pattern, RawFigures};
+use replier::replier;
+
+/// The figures' target: the real system at most this many times the raw pattern per tick.
+const TARGET_RATIO: f64 = 1.15;
+/// The figures' target: this many seconds of tick loop for 12,000 ticks.
+const TARGET_S_PER_12K: f64 = 3.0;
+/// Arguments of `hmc bench-net`.
+#[derive(Debug, Args)]
+pub struct BenchNetArgs {
+    /// Measured ticks of each measurement (the lockstep trial lasts this many control ticks).
+    #[arg(long, default_value_t = 12_000)]
+    pub ticks: u64,
+    /// Unmeasured ticks of the raw pattern before the measured ones.
+    #[arg(long, default_value_t = 1_000)]
+    pub warmup: u64,
+    /// Zenoh option sets to try, in this order (comma-separated).
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_values_t = [Variant::Default, Variant::NoQos, Variant::Lowlatency, Variant::NoBatching]
+    )]
+    pub options: Vec<Variant>,
+    /// Another Zenoh configuration key for every process of every measurement (repeatable).
+    #[arg(long = "cfg", value_name = "KEY:VALUE")]
+    pub cfg: Vec<String>,
+    /// Rounds over all option sets; the summary shows each measurement's best round.
+    #[arg(long, default_value_t = 2)]
+    pub repeat: u32,
+    /// Encoding of every message of the measurement: postcard or json.
+    #[arg(long, default_value_t = Wire::Postcard, value_name = "postcard|json")]
+    pub wire: Wire,
+    /// Measure only the raw pattern (skip `hmc launch`).
+    #[arg(long)]
+    pub raw_only: bool,
+    /// Internal: be replier 1 or 2 of the raw pattern (the benchmark starts them).
+    #[arg(long, hide = true)]
+    pub replier: Option<AgentId>,
+    /// Internal: the benchmark's endpoint, for a replier.
+    #[arg(long, hide = true, requires = "replier")]
+    pub endpoint: Option<String>,
+    /// Internal: the key-expression namespace of the raw pattern, for a replier.
+    #[arg(long, hide = true, requires = "replier")]
+    pub namespace: Option<String>,
+}
+
+/// A set of Zenoh options to measure.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Variant {
+    /// Zenoh's defaults (hmc's own default is `lowlatency`).
+    Default,
+    /// `transport/unicast/qos/enabled:false` (one priority queue instead of eight).
+    NoQos,
+    /// `transport/unicast/lowlatency:true` with the `transport/unicast/qos/enabled:false` it requires.
+    Lowlatency,
+    /// `transport/link/tx/queue/batching/enabled:false` (no adaptive batching).
+    NoBatching,
+}
+
+impl Variant {
+    /// The variant's name on the command line.
+    fn name(self) -> &'static str {
+        match self {
+            Variant::Default => "default",
+            Variant::NoQos => "no-qos",
+            Variant::Lowlatency => "lowlatency",
+            Variant::NoBatching => "no-batching",
+        }
+    }
+
+    /// The Zenoh keys of the variant, as `--cfg` values.
+    fn keys(self) -> &'static [&'static str] {
+        match self {
+            // hmc's processes default to the low-latency transport: the other
+            // variants turn it off explicitly.
+            Variant::Default => &[
+                "transport/unicast/lowlatency:false",
+                "transport/unicast/qos/enabled:true",
+            ],
+            Variant::NoQos => &[
+                "transport/unicast/lowlatency:false",
+                "transport/unicast/qos/enabled:false",
+            ],
+            Variant::Lowlatency => &[
+                "transport/unicast/lowlatency:true",
+                "transport/unicast/qos/enabled:false",
+            ],
+            Variant::NoBatching => &[
+                "transport/unicast/lowlatency:false",
+                "transport/unicast/qos/enabled:true",
+                "transport/link/tx/queue/batching/enabled:false",
+            ],
+        }
+    }
+}
+
+/// Runs `hmc bench-net` (or one replier of it, with `--replier`).
+pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
+    if let Some(id) = args.replier {
+        let endpoint = args
+            .endpoint
+            .as_deref()
+            .context("--replier needs --endpoint")?;
+        let namespace = args
+            .namespace
+            .as_deref()
+            .context("--replier needs --namespace")?;
+        return replier(id, endpoint, namespace, &args.cfg, args.wire);
+    }
+    if args.ticks == 0 {
+        bail!("--ticks must be at least 1");
+    }
+    if args.options.is_empty() {
+        bail!("--options: name at least one option set");
+    }
+    let exe = std::env::current_exe().context("cannot locate the hmc executable")?;
+    let rate_hz = hmc_config::Config::load(None, &[])
+        .context("the built-in configuration")?
+        .plant
+        .control_rate_hz;
+    let out_root = tempfile::Builder::new()
+        .prefix("hmc-bench-net-")
+        .tempdir()
+        .context("a scratch directory for the launches")?;
+
+    let target_s = TARGET_S_PER_12K * args.ticks as f64 / 12_000.0;
+    crate::outln!(
+        "hmc bench-net: {} measured ticks per measurement (raw pattern after {} warm-up ticks); \
+         loopback TCP, peer mode, multicast scouting off",
+        args.ticks,
+        args.warmup
+    )?;
+    crate::outln!(
+        "machine: {} cores, load average {} at start",
+        std::thread::available_parallelism().map_or(0, |n| n.get()),
+        load_average()
+    )?;
+    crate::outln!(
+        "wire: {}; encoding and decoding the 5 messages of a lockstep tick costs {}",
+        args.wire,
+        Wire::ALL
+            .map(|wire| format!("{:.2} us in {wire}", codec_us_per_tick(wire)))
+            .join(", ")
+    )?;
+    if !args.cfg.is_empty() {
+        crate::outln!("extra Zenoh keys everywhere: {}", args.cfg.join(" "))?;
+    }
+
+    // Rounds outside, option sets inside: a burst of load from elsewhere on the
+    // machine then spreads over every option set instead of spoiling one.
+    let mut rows: Vec<Row> = args
+        .options
+        .iter()
+        .map(|&variant| Row {
+            variant,
+            raw: Vec::new(),
+            lockstep: Vec::new(),
+        })
+        .collect();
+    for round in 1..=args.repeat.max(1) {
+        for row in &mut rows {
+            let out = out_root
+                .path()
+                .join(format!("{}-{round}", row.variant.name()));
+            measure(
+                row,
+                round,
+                args,
+                &Setup {
+                    exe: &exe,
+                    rate_hz,
+                    out: &out,
+                },
+            )?;
+        }
+    }
+    drop(out_root);
+
+    print_summary(&rows, args, target_s)
+}
+
+/// Where and how one measurement runs.
+struct Setup<'a> {
+    exe: &'a Path,
+    rate_hz: f64,
+    /// The launch's output directory.
+    out: &'a Path,
+}
+
+/// Measures one option set once: the raw pattern, then (unless `--raw-only`)
+/// the lockstep launch; prints both and keeps them in `row`.
+fn measure(row: &mut Row, round: u32, args: &BenchNetArgs, setup: &Setup) -> anyhow::Result<()> {
+    let variant = row.variant;
+    let cfg: Vec<String> = variant
+        .keys()
+        .iter()
+        .map(|s| s.to_string())
+        .chain(args.cfg.iter().cloned())
+        .collect();
+    crate::outln!(
+        "\n[{}, round {round}] {}",
+        variant.name(),
+        variant.keys().join(" ")
+    )?;
+    let raw = raw_pattern(setup.exe, args, &cfg)
+        .with_context(|| format!("raw pattern, options {}", variant.name()))?;
+    crate::outln!(
+        "  raw:      {} ticks in {:.3} s: mean {:.0} us, p50 {:.0} us, p99 {:.0} us, max {:.0} us per tick",
+        args.ticks, raw.total_s, raw.mean_us, raw.p50_us, raw.p99_us, raw.max_us
+    )?;
+    std::io::stdout().flush().ok();
+    if !args.raw_only {
+        let figures = lockstep(setup.exe, args, setup.rate_hz, setup.out, &cfg)
+            .with_context(|| format!("lockstep (hmc launch), options {}", variant.name()))?;
+        crate::outln!(
+            "  lockstep: {} ticks in {:.3} s: {:.0} us per tick ({:.1} s for the whole launch); {:.2}x this round's raw",
+            figures.ticks,
+            figures.wall_s,
+            figures.per_tick_us(),
+            figures.launch_s,
+            figures.per_tick_us() / raw.mean_us
+        )?;
+        if let Some(note) = &figures.after_run {
+            crate::outln!("  note: {note}")?;
+        }
+        std::io::stdout().flush().ok();
+        row.lockstep.push(figures);
+    }
+    row.raw.push(raw);
+    Ok(())
+}
+
+/// CPU time to encode and decode, once each, what crosses the wire at one
+/// lockstep tick (two forces, two corrections, the plant state) on `wire`: the
+/// best of 5 rounds of 12,000 ticks (us per tick).
+fn codec_us_per_tick(wire: Wire) -> f64 {
+    use hmc_protocol::{Applied, Correction, Message, PlantState};
+    fn through<M: Message>(message: &M, wire: Wire, encoding: &str) -> M {
+        let bytes = message.encode_on(std::hint::black_box(wire));
+        M::decode_as(encoding, &bytes).expect("the bench's messages decode")
+    }
+    let header = Header::new(hmc_protocol::SessionId(u128::MAX / 3), u64::MAX / 7, 0);
+    let mut force = ForceSample {
+        header,
+        time_s: 0.0,
+        force_n: 1.0 / 3.0,
+    };
+    let mut correction = Correction {
+        header,
+        dx_mm: -0.123_456_789,
+        mu_mm: 0.2,
+        sigma_mm: 0.75,
+        reward: 0.61,
+        reward_estimate: 0.58,
+        clipped: false,
+    };
+    let mut state = PlantState {
+        header,
+        time_s: 0.0,
+        desired_position_m: 0.6,
+        object_position_m: 0.599_87,
+        object_velocity_m_s: 1e-3,
+        f1_n: 2.5,
+        f2_n: -2.25,
+        end_stop_steps: 0,
+        previous_tick: Applied::default(),
+    };
+    let encodings = (
+        ForceSample::encoding_on(wire),
+        Correction::encoding_on(wire),
+        PlantState::encoding_on(wire),
+    );
+    (0..5)
+        .map(|_| {
+            let started = Instant::now();
+            for tick in 0..12_000u64 {
+                let t = tick as f64 * 0.01;
+                (force.header.tick, force.time_s) = (tick, t);
+                (correction.header.tick, state.header.tick, state.time_s) = (tick, tick, t);
+                for _ in 0..2 {
+                    std::hint::black_box(through(&force, wire, &encodings.0));
+                    std::hint::black_box(through(&correction, wire, &encodings.1));
+                }
+                std::hint::black_box(through(&state, wire, &encodings.2));
+            }
+            started.elapsed().as_secs_f64() * 1e6 / 12_000.0
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// Prints the best round of every option set against the targets.
+fn print_summary(rows: &[Row], args: &BenchNetArgs, target_s: f64) -> anyhow::Result<()> {
+    crate::outln!(
+        "\nsummary: the best of {} round(s) of each (per tick: mean; lockstep = the plant's tick loop in `hmc launch`)",
+        args.repeat.max(1)
+    )?;
+    crate::outln!(
+        "{:<12} {:>8} {:>12} {:>11} {:>11} {:>13} {:>13} {:>7}",
+        "options",
+        "raw s",
+        "raw us/tick",
+        "raw p99 us",
+        "lockstep s",
+        "lock us/tick",
+        "lockstep/raw",
+        "target"
+    )?;
+    for row in rows {
+        let raw = row
+            .raw
+            .iter()
+            .min_by(|a, b| a.total_s.total_cmp(&b.total_s))
+            .expect("one round at least");
+        let lockstep = row
+            .lockstep
+            .iter()
+            .min_by(|a, b| a.per_tick_us().total_cmp(&b.per_tick_us()));
+        let (wall, per_tick, ratio, met) = match lockstep {
+            Some(l) => {
+                let ratio = l.per_tick_us() / raw.mean_us;
+                let met = ratio <= TARGET_RATIO && l.wall_s <= target_s;
+                (
+                    format!("{:.3}", l.wall_s),
+                    format!("{:.0}", l.per_tick_us()),
+                    format!("{ratio:.2}x"),
+                    if met { "met" } else { "missed" },
+                )
+            }
+            None => ("-".into(), "-".into(), "-".into(), "-"),
+        };
+        crate::outln!(
+            "{:<12} {:>8.3} {:>12.0} {:>11.0} {:>11} {:>13} {:>13} {:>7}",
+            row.variant.name(),
+            raw.total_s,
+            raw.mean_us,
+            raw.p99_us,
+            wall,
+            per_tick,
+            ratio,
+            met
+        )?;
+    }
+    crate::outln!(
+        "target: lockstep/raw <= {TARGET_RATIO}x per tick and lockstep <= {target_s:.2} s for {} ticks ({:.0} us per tick)",
+        args.ticks,
+        target_s / args.ticks as f64 * 1e6
+    )?;
+    Ok(())
+}
+
+/// Every round's figures of one option set.
+struct Row {
+    variant: Variant,
+    raw: Vec<RawFigures>,
+    lockstep: Vec<LockstepFigures>,
+}
+
+/// The first three fields of `/proc/loadavg`, or "unknown".
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .map(|text| {
+            text.split_whitespace()
+                .take(3)
+                .collect::<Vec<_>>()
+                .join(" ")
+        })
+        .unwrap_or_else(|| "unknown".to_string())
+}
