@@ -12,12 +12,10 @@
 pub mod batch;
 pub mod net;
 pub mod reward;
-pub mod snapshot;
 
 pub use batch::AgentLanes;
 pub use net::{Net, OutputUnit};
 pub use reward::reward;
-pub use snapshot::{Snapshot, SnapshotError};
 
 use hmc_lanes::{Lane, Mask};
 use net::{ForwardPass, LaneNet, ScalarNet};
@@ -89,8 +87,18 @@ impl Mode {
     }
 }
 
-/// Which of the two actuators an agent drives (the protocol's type: exactly two values).
-pub use hmc_protocol::AgentId;
+/// Which of the two actuators an agent drives (exactly two values).
+pub use hmc_ids::AgentId;
+
+/// Settings of another net size than the agent's weights have.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("the weights have {found} hidden units, the settings ask for {expected}")]
+pub struct NetSizeMismatch {
+    /// Hidden units of the weights.
+    pub found: usize,
+    /// Hidden units of the settings.
+    pub expected: usize,
+}
 
 /// What an agent reports for one tick.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
@@ -332,9 +340,9 @@ impl Agent {
 
     /// Puts the agent (weights, generator, delay line) under other settings;
     /// refused for another net size, which the weights cannot take.
-    pub fn set_params(&mut self, params: AgentParams) -> Result<(), SnapshotError> {
+    pub fn set_params(&mut self, params: AgentParams) -> Result<(), NetSizeMismatch> {
         if params.hidden_units != self.params.hidden_units {
-            return Err(SnapshotError::HiddenUnits {
+            return Err(NetSizeMismatch {
                 found: self.params.hidden_units,
                 expected: params.hidden_units,
             });

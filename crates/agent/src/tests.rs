@@ -110,60 +110,6 @@ fn same_seed_same_run_other_seed_or_agent_other_run() {
 }
 
 #[test]
-fn checkpoint_restores_bit_exactly_and_continues_identically() {
-    let mut agent = paper_agent(11, AgentId::Two);
-    run(&mut agent, 0..1234, Mode::Learning);
-    let bytes = Snapshot::encode(&agent);
-    let mut restored = Snapshot::decode(&bytes, Some(10)).unwrap();
-    assert_eq!(restored, agent);
-    let a = run(&mut agent, 1234..3000, Mode::Learning);
-    let b = run(&mut restored, 1234..3000, Mode::Learning);
-    let bits = |v: &[AgentOutput]| -> Vec<u64> { v.iter().map(|o| o.dx_mm.to_bits()).collect() };
-    assert_eq!(bits(&a), bits(&b));
-    assert_eq!(Snapshot::encode(&agent), Snapshot::encode(&restored));
-}
-
-#[test]
-fn checkpoint_refuses_truncated_corrupt_foreign_and_mismatched_bytes() {
-    let mut agent = paper_agent(1, AgentId::One);
-    run(&mut agent, 0..10, Mode::Learning);
-    let bytes = Snapshot::encode(&agent);
-
-    let err = Snapshot::decode(&bytes[..bytes.len() - 1], None).unwrap_err();
-    assert!(matches!(err, SnapshotError::Truncated { .. }), "{err}");
-    let err = Snapshot::decode(&bytes[..10], None).unwrap_err();
-    assert!(matches!(err, SnapshotError::Truncated { .. }), "{err}");
-
-    let mut flipped = bytes.clone();
-    flipped[40] ^= 0x10;
-    let err = Snapshot::decode(&flipped, None).unwrap_err();
-    assert!(matches!(err, SnapshotError::Checksum { .. }), "{err}");
-
-    let mut foreign = bytes.clone();
-    foreign[0] = b'X';
-    assert!(matches!(
-        Snapshot::decode(&foreign, None),
-        Err(SnapshotError::BadMagic { .. })
-    ));
-
-    let mut other_version = bytes.clone();
-    other_version[4] = 9;
-    assert!(matches!(
-        Snapshot::decode(&other_version, None),
-        Err(SnapshotError::Version { found: 9, .. })
-    ));
-
-    let err = Snapshot::decode(&bytes, Some(12)).unwrap_err();
-    assert_eq!(
-        err,
-        SnapshotError::HiddenUnits {
-            found: 10,
-            expected: 12
-        }
-    );
-}
-
-#[test]
 fn delay_line_holds_the_previous_sample() {
     let mut line = TappedDelayLine::default();
     assert_eq!(line.push(3.0), (3.0, 3.0));

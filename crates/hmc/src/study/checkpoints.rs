@@ -1,9 +1,10 @@
 //! Weight checkpoints of both agents on disk: `DIR/agent-1.hmcw` and
 //! `DIR/agent-2.hmcw`, in the versioned, checksummed format of
-//! [`hmc_agent::Snapshot`] (see `docs/checkpoints.md`).
+//! [`Snapshot`] (see `docs/checkpoints.md`).
 
+use super::snapshot::Snapshot;
 use anyhow::{bail, Context};
-use hmc_agent::{Agent, AgentId, AgentParams, Snapshot};
+use hmc_agent::{Agent, AgentId, AgentParams};
 use std::path::{Path, PathBuf};
 
 /// The checkpoint file of agent `id` in `dir`.

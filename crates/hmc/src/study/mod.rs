@@ -6,6 +6,7 @@ pub mod checkpoints;
 pub mod distributed;
 pub mod journal;
 pub mod shards;
+pub mod snapshot;
 pub mod workers;
 
 /// Refuses, naming `flag`, a study of `trials` trials whose results would not

@@ -1,4 +1,4 @@
-//! Weight checkpoints: an agent's complete state (both nets, the generator, the
+//! The checkpoint format: an agent's complete state (both nets, the generator, the
 //! delay line and the action waiting for its reward) as a versioned, checksummed
 //! byte string, restored bit-exactly.
 //!
@@ -13,7 +13,7 @@
 //! | n | payload: the agent, postcard-encoded |
 //! | 4 | CRC-32 (IEEE) of all bytes before it |
 
-use crate::Agent;
+use hmc_agent::Agent;
 
 /// Errors reading a checkpoint.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -143,5 +143,82 @@ impl Snapshot {
             )));
         }
         Ok(agent)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hmc_agent::{AgentId, AgentOutput, AgentParams, Mode};
+
+    fn paper_agent(seed: u64, id: AgentId) -> Agent {
+        Agent::for_trial(&AgentParams::default(), seed, id)
+    }
+
+    /// A force signal like the baseline's: 12 |cos| plus a little ripple.
+    fn run(agent: &mut Agent, ticks: std::ops::Range<u64>, mode: Mode) -> Vec<AgentOutput> {
+        ticks
+            .map(|k| {
+                let t = k as f64 * 0.01;
+                let force =
+                    12.0 * (0.5 * std::f64::consts::PI * t).cos().abs() + 0.3 * (7.0 * t).sin();
+                agent.step(force, mode)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn checkpoint_restores_bit_exactly_and_continues_identically() {
+        let mut agent = paper_agent(11, AgentId::Two);
+        run(&mut agent, 0..1234, Mode::Learning);
+        let bytes = Snapshot::encode(&agent);
+        let mut restored = Snapshot::decode(&bytes, Some(10)).unwrap();
+        assert_eq!(restored, agent);
+        let a = run(&mut agent, 1234..3000, Mode::Learning);
+        let b = run(&mut restored, 1234..3000, Mode::Learning);
+        let bits =
+            |v: &[AgentOutput]| -> Vec<u64> { v.iter().map(|o| o.dx_mm.to_bits()).collect() };
+        assert_eq!(bits(&a), bits(&b));
+        assert_eq!(Snapshot::encode(&agent), Snapshot::encode(&restored));
+    }
+
+    #[test]
+    fn checkpoint_refuses_truncated_corrupt_foreign_and_mismatched_bytes() {
+        let mut agent = paper_agent(1, AgentId::One);
+        run(&mut agent, 0..10, Mode::Learning);
+        let bytes = Snapshot::encode(&agent);
+
+        let err = Snapshot::decode(&bytes[..bytes.len() - 1], None).unwrap_err();
+        assert!(matches!(err, SnapshotError::Truncated { .. }), "{err}");
+        let err = Snapshot::decode(&bytes[..10], None).unwrap_err();
+        assert!(matches!(err, SnapshotError::Truncated { .. }), "{err}");
+
+        let mut flipped = bytes.clone();
+        flipped[40] ^= 0x10;
+        let err = Snapshot::decode(&flipped, None).unwrap_err();
+        assert!(matches!(err, SnapshotError::Checksum { .. }), "{err}");
+
+        let mut foreign = bytes.clone();
+        foreign[0] = b'X';
+        assert!(matches!(
+            Snapshot::decode(&foreign, None),
+            Err(SnapshotError::BadMagic { .. })
+        ));
+
+        let mut other_version = bytes.clone();
+        other_version[4] = 9;
+        assert!(matches!(
+            Snapshot::decode(&other_version, None),
+            Err(SnapshotError::Version { found: 9, .. })
+        ));
+
+        let err = Snapshot::decode(&bytes, Some(12)).unwrap_err();
+        assert_eq!(
+            err,
+            SnapshotError::HiddenUnits {
+                found: 10,
+                expected: 12
+            }
+        );
     }
 }
