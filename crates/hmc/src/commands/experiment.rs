@@ -4,7 +4,7 @@ use anyhow::Context;
 use clap::{Args, Subcommand};
 use hmc::cli::{progress_bar, ConfigArgs};
 use hmc::output::files::{write_csv, write_json};
-use hmc::output::rows::{SweepRow, TrialRow};
+use hmc::output::rows::SweepRow;
 use hmc::study::distributed::DistributedRunner;
 use hmc::study::journal::TrialJournal;
 use hmc_config::Config;
@@ -176,37 +176,6 @@ fn study(
     Ok((outcomes, summary, baseline))
 }
 
-pub(super) fn print_summary(s: &StudySummary, seconds: f64) -> anyhow::Result<()> {
-    match s.rms_interaction_n {
-        Some(d) => hmc::outln!(
-            "{} trials, {} hidden units, {seconds:.1} s: RMS interaction force mean {:.3} N, \
-             median {:.3} N, p10-p90 {:.3}-{:.3} N, min {:.3} N, max {:.3} N (baseline {:.3} N)",
-            s.trials,
-            s.hidden_units,
-            d.mean,
-            d.median,
-            d.p10,
-            d.p90,
-            d.min,
-            d.max,
-            s.baseline_rms_interaction_n
-        )?,
-        None => hmc::outln!(
-            "{} trials, {} hidden units: none finished",
-            s.trials,
-            s.hidden_units
-        )?,
-    }
-    hmc::outln!(
-        "  worse than baseline {}, hit the envelope {}, hit the end stops {}, stopped {}",
-        s.worse_than_baseline,
-        s.hit_envelope,
-        s.hit_end_stops,
-        s.failed
-    )?;
-    Ok(())
-}
-
 fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
     let range = args.shard.map_or(0..args.trials, |s| s.seeds(args.trials));
     hmc::study::check_size("--trials", range.end - range.start)?;
@@ -247,10 +216,7 @@ fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
     if slice.is_some() {
         hmc::study::shards::finish(&args.out, &outcomes, &baseline)?;
     } else {
-        let rows: Vec<TrialRow> = outcomes.iter().map(TrialRow::from).collect();
-        write_csv(&args.out.join("trials.csv"), &rows)?;
-        write_json(&args.out.join("summary.json"), &summary)?;
-        hmc::output::paper_figures::fig4(&args.out, &outcomes, summary.baseline_rms_interaction_n)?;
+        super::study_files::write(&args.out, &outcomes, &summary)?;
     }
     if let Some(runner) = &runner {
         let restarts = runner.restarts();
@@ -272,7 +238,7 @@ fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
             args.trials,
             shard.count
         )?,
-        None => print_summary(&summary, seconds)?,
+        None => super::study_files::print_summary(&summary, seconds)?,
     }
     hmc::outln!("  wrote {}", display_dir(&args.out))?;
     Ok(())
@@ -298,7 +264,7 @@ fn sweep(args: &SweepArgs) -> anyhow::Result<()> {
             runner.as_ref(),
             None,
         )?;
-        print_summary(&summary, started.elapsed().as_secs_f64())?;
+        super::study_files::print_summary(&summary, started.elapsed().as_secs_f64())?;
         summaries.push(summary);
     }
     let rows: Vec<SweepRow> = summaries.iter().map(SweepRow::from).collect();

@@ -2,8 +2,7 @@
 //! into the files of one study (the logic is in `hmc::study::shards`).
 
 use clap::Args;
-use hmc::output::files::{write_atomically, write_csv, write_json};
-use hmc::output::rows::TrialRow;
+use hmc::output::files::write_atomically;
 use std::path::PathBuf;
 
 /// Arguments of `hmc experiment merge`.
@@ -24,16 +23,12 @@ pub fn run(args: &MergeArgs) -> anyhow::Result<()> {
     write_atomically(&args.out.join("study.toml"), |out| {
         Ok(out.write_all(merged.study_toml.as_bytes())?)
     })?;
-    let rows: Vec<TrialRow> = merged.outcomes.iter().map(TrialRow::from).collect();
-    write_csv(&args.out.join("trials.csv"), &rows)?;
-    write_json(&args.out.join("summary.json"), &merged.summary)?;
-    let baseline = merged.summary.baseline_rms_interaction_n;
-    hmc::output::paper_figures::fig4(&args.out, &merged.outcomes, baseline)?;
+    super::study_files::write(&args.out, &merged.outcomes, &merged.summary)?;
     hmc::outln!(
         "merged {} slices (the time below is the merge's)",
         args.slices.len()
     )?;
-    super::experiment::print_summary(&merged.summary, started.elapsed().as_secs_f64())?;
+    super::study_files::print_summary(&merged.summary, started.elapsed().as_secs_f64())?;
     hmc::outln!("  wrote {}", args.out.display())?;
     Ok(())
 }

@@ -1,4 +1,5 @@
-//! One module per subcommand of `hmc`.
+//! One module per subcommand of `hmc`, and what two of them share
+//! (`study_files`: a Monte Carlo study's files).
 
 pub mod bench;
 pub mod experiment;
@@ -8,3 +9,4 @@ pub mod report;
 pub mod robustness;
 pub mod schemas;
 pub mod simulate;
+pub mod study_files;
