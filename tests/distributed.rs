@@ -3,40 +3,10 @@
 
 mod common;
 
-use common::{run_with_limit, scratch, wait_for_bytes, System, HMC};
+use common::{launch, run_with_limit, scratch, simulate, wait_for_bytes, System, HMC};
 use nix::sys::signal::Signal;
-use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Command;
 use std::time::{Duration, Instant};
-
-fn json_of(output: &Output) -> serde_json::Value {
-    let text = String::from_utf8_lossy(&output.stdout);
-    assert!(
-        output.status.success(),
-        "failed: {}\n{}",
-        output.status,
-        String::from_utf8_lossy(&output.stderr)
-    );
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("not JSON ({e}): {text}"))
-}
-
-fn simulate(args: &[&str]) -> serde_json::Value {
-    json_of(&run_with_limit(
-        Command::new(HMC).arg("simulate").arg("--json").args(args),
-        Duration::from_secs(60),
-    ))
-}
-
-fn launch(out: &Path, args: &[&str]) -> serde_json::Value {
-    json_of(&run_with_limit(
-        Command::new(HMC)
-            .arg("launch")
-            .arg("--json")
-            .arg(format!("--out={}", out.display()))
-            .args(args),
-        Duration::from_secs(120),
-    ))
-}
 
 /// The typical trial of the paper through `hmc launch` gives, bit for bit, the
 /// numbers of `hmc simulate`; the run is recorded as MCAP and CSV.

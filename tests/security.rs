@@ -1,12 +1,14 @@
-//! The secured configuration of `launch/secure/`: a router with mutual TLS,
+//! The secured layouts. `launch/secure/`: a router with mutual TLS,
 //! user/password authentication and an access-control list that enforces the
-//! paper's decentralization on the network. Real processes, all clients of the
-//! router; the keys are made when the tests run.
+//! paper's decentralization on the network; real processes, all clients of the
+//! router, the keys made when the tests run. `hmc launch --secure`: the same
+//! checks in every process, peers linked directly, keys made by the launch.
 
 mod common;
 
 use common::{
-    free_port, run_with_limit, scratch, snoop_run_id, start_router, Proc, Role, System, HMC,
+    children_of, free_port, json_of, run_with_limit, scratch, session_named, simulate,
+    snoop_run_id, start_router, wait_until, Proc, Role, System, HMC,
 };
 use hmc_protocol::{AgentId, Correction, ForceSample, Header, Keys, Message};
 use rcgen::{BasicConstraints, CertificateParams, CertifiedIssuer, DnType, IsCa, KeyPair};
@@ -433,4 +435,282 @@ fn a_session_of_the_wrong_role_can_neither_act_as_agent_1_nor_read_its_force() {
         "a session of mixed identity read forces"
     );
     assert_eq!(secured, in_process, "a forged correction reached the plant");
+}
+
+/// The Zenoh configuration of `role` that `hmc launch --secure` wrote in `out`,
+/// connecting to `endpoint` only, with `settings` (key, JSON5 value) on top.
+/// Access control is off in it: an impostor does not run the list.
+fn launched_config(
+    out: &Path,
+    role: &str,
+    endpoint: &str,
+    settings: &[(&str, String)],
+) -> zenoh::Config {
+    let file = out.join("secure").join(format!("{role}.json5"));
+    let mut config = zenoh::Config::from_file(&file).unwrap();
+    let mut set = |key: &str, value: &str| {
+        config
+            .insert_json5(key, value)
+            .unwrap_or_else(|e| panic!("{key} = {value}: {e}"))
+    };
+    set("connect/endpoints", &format!("[\"{endpoint}\"]"));
+    set("access_control/enabled", "false");
+    // A refused link fails `open` instead of being retried in the background.
+    set("connect/exit_on_failure", "true");
+    set("connect/timeout_ms", "2000");
+    for (key, value) in settings {
+        set(key, value);
+    }
+    config
+}
+
+/// The one `--listen=ENDPOINT` of a command line.
+fn listen_endpoint(command_line: &str) -> Option<String> {
+    command_line
+        .split(' ')
+        .find_map(|word| word.strip_prefix("--listen="))
+        .map(str::to_string)
+}
+
+/// `hmc launch --secure`: the run gives the numbers of `hmc simulate`, bit for bit,
+/// with the processes linked directly (the agents listen nowhere). Meanwhile,
+/// sessions that connect to the plant without running the access-control list:
+/// one with agent 2's stolen certificate and password forges agent 1's
+/// corrections (right run id, agent 1's session, the tick the plant waits for)
+/// and subscribes to force 1: the plant's list drops both (its own force 2
+/// arrives); one with agent 1's certificate and agent 2's password receives
+/// nothing; one with a certificate of another authority, one without a password
+/// and one with a wrong password are refused.
+#[test]
+fn a_secured_launch_equals_in_process_and_its_plant_refuses_impostors() {
+    let scratch_dir = scratch("security", "launch");
+    let out = scratch_dir.path().join("out");
+    // Long enough (6,000 ticks) for the refusals and the forgeries to happen
+    // while the plant runs.
+    let trial = ["--duration=60", "--learning=on"];
+    let mut launch = Proc::start(
+        "hmc launch --secure",
+        Process::new(HMC)
+            .args(["launch", "--secure", "--json"])
+            .arg(format!("--out={}", out.display()))
+            .args(trial)
+            // The processes' files log at info (agent 1's session is read there).
+            .env_remove("RUST_LOG"),
+    );
+    let mut children = Vec::new();
+    assert!(
+        wait_until(Duration::from_secs(30), || {
+            children = children_of(launch.pid());
+            children.len() == 4
+        }),
+        "hmc launch --secure did not start four processes: {children:?}\n{}",
+        launch.stderr()
+    );
+    let find = |name: &str| {
+        children
+            .iter()
+            .find(|(_, command)| command.contains(name))
+            .map(|(_, command)| command.clone())
+            .unwrap_or_else(|| panic!("no {name} among {children:?}"))
+    };
+    let plant = listen_endpoint(&find("hmc-plant")).expect("the plant listens");
+    assert!(plant.starts_with("quic/127.0.0.1:"), "{plant}");
+    for (_, command) in children.iter().filter(|(_, c)| c.contains("hmc-agent")) {
+        assert_eq!(
+            listen_endpoint(command),
+            None,
+            "an agent listens: {command}"
+        );
+    }
+    let mode = |path: &Path| {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::metadata(path).unwrap().permissions().mode() & 0o777
+    };
+    assert_eq!(mode(&out.join("secure")), 0o700);
+    assert_eq!(mode(&out.join("secure/agent1-key.pem")), 0o600);
+
+    // Agent 1's session, as its log tells it (the forgeries carry it).
+    let mut agent1 = None;
+    assert!(
+        wait_until(Duration::from_secs(30), || {
+            agent1 = std::fs::read_to_string(out.join("agent-1.log"))
+                .ok()
+                .and_then(|log| session_named(&log));
+            agent1.is_some()
+        }),
+        "agent 1 never logged its session"
+    );
+    let agent1 = agent1.unwrap();
+
+    let keys = Keys::default();
+    let secure = |file: &str| format!("\"{}\"", out.join("secure").join(file).display());
+    let password_of = |role: &str| {
+        let config =
+            zenoh::Config::from_file(out.join("secure").join(format!("{role}.json5"))).unwrap();
+        config.get_json("transport/auth/usrpwd/password").unwrap()
+    };
+    // Agent 2's own identity, stolen.
+    let session = zenoh::open(launched_config(&out, "agent2", &plant, &[]))
+        .wait()
+        .unwrap();
+    // Agent 1's certificate with agent 2's password.
+    let mixed = zenoh::open(launched_config(
+        &out,
+        "agent2",
+        &plant,
+        &[
+            (
+                "transport/link/tls/connect_certificate",
+                secure("agent1.pem"),
+            ),
+            (
+                "transport/link/tls/connect_private_key",
+                secure("agent1-key.pem"),
+            ),
+        ],
+    ))
+    .wait()
+    .unwrap();
+    assert_ne!(password_of("agent1"), password_of("agent2"));
+
+    let counter = |session: &zenoh::Session, actuator: AgentId, tick: Option<Arc<AtomicU64>>| {
+        let count = Arc::new(AtomicU64::new(0));
+        let (heard, seen) = (count.clone(), tick.clone());
+        let subscriber = session
+            .declare_subscriber(keys.force(actuator))
+            .callback(move |s| {
+                heard.fetch_add(1, Ordering::SeqCst);
+                if let (Some(seen), Ok(force)) =
+                    (&seen, ForceSample::decode(&s.payload().to_bytes()))
+                {
+                    seen.store(force.header.tick, Ordering::SeqCst);
+                }
+            })
+            .wait()
+            .unwrap();
+        (subscriber, count)
+    };
+    let tick = Arc::new(AtomicU64::new(0));
+    let (_own, own_forces) = counter(&session, AgentId::Two, Some(tick.clone()));
+    let (_stolen, stolen_forces) = counter(&session, AgentId::One, None);
+    let (_mixed1, mixed1) = counter(&mixed, AgentId::One, None);
+    let (_mixed2, mixed2) = counter(&mixed, AgentId::Two, None);
+    // The run id, from a force-2 sample's header.
+    let run_id = Arc::new(AtomicU64::new(0));
+    let seen_run = run_id.clone();
+    let _run = session
+        .declare_subscriber(keys.force(AgentId::Two))
+        .callback(move |s| {
+            if let Ok(force) = ForceSample::decode(&s.payload().to_bytes()) {
+                seen_run.store(force.header.run_id, Ordering::SeqCst);
+            }
+        })
+        .wait()
+        .unwrap();
+
+    // Refused at the link: a certificate of another authority (with agent 1's
+    // password), no password, a wrong password.
+    let foreign_dir = scratch("security", "launch-foreign");
+    let foreign = Certificates::new(foreign_dir.path());
+    let refused: [(&str, Vec<(&str, String)>); 3] = [
+        (
+            "a certificate of another authority",
+            vec![
+                (
+                    "transport/link/tls/connect_certificate",
+                    format!("\"{}\"", foreign.path("agent1.pem")),
+                ),
+                (
+                    "transport/link/tls/connect_private_key",
+                    format!("\"{}\"", foreign.path("agent1-key.pem")),
+                ),
+            ],
+        ),
+        (
+            "no password",
+            vec![("transport/auth/usrpwd/password", "null".to_string())],
+        ),
+        (
+            "a wrong password",
+            vec![("transport/auth/usrpwd/password", "\"wrong\"".to_string())],
+        ),
+    ];
+    // Tried while the plant runs, beside the forgeries (a refused session
+    // waits out its connect timeout).
+    let refusals: Vec<_> = refused
+        .into_iter()
+        .map(|(what, settings)| {
+            let config = launched_config(&out, "agent1", &plant, &settings);
+            std::thread::spawn(move || (what, zenoh::open(config).wait().is_err()))
+        })
+        .collect();
+    let started = Instant::now();
+    let (mut forged, mut last_tick) = (0u64, 0u64);
+    while launch.running() {
+        assert!(
+            started.elapsed() < Duration::from_secs(90),
+            "the secured launch hangs"
+        );
+        let (run, now) = (run_id.load(Ordering::SeqCst), tick.load(Ordering::SeqCst));
+        if run != 0 && now != last_tick {
+            last_tick = now;
+            let forgery = Correction {
+                header: Header::new(agent1, run, now),
+                dx_mm: 5.0,
+                mu_mm: 5.0,
+                sigma_mm: 0.0,
+                reward: 1.0,
+                reward_estimate: 1.0,
+                clipped: false,
+            };
+            for impostor in [&session, &mixed] {
+                impostor
+                    .put(keys.correction(AgentId::One), forgery.encode())
+                    .wait()
+                    .unwrap();
+            }
+            forged += 1;
+        }
+        std::thread::sleep(Duration::from_micros(200));
+    }
+    let secured = json_of(&launch.wait(Duration::from_secs(10)));
+    for refusal in refusals {
+        let (what, refused) = refusal.join().unwrap();
+        assert!(refused, "the plant took a session with {what}");
+    }
+    let plant_log = std::fs::read_to_string(out.join("plant.log")).unwrap();
+    assert!(
+        plant_log.contains("invalid peer certificate"),
+        "the plant did not log the foreign certificate:\n{plant_log}"
+    );
+    let count = |c: &Arc<AtomicU64>| c.load(Ordering::SeqCst);
+    println!(
+        "forged {forged} corrections each; impostor received {} own forces, {} of agent 1's; \
+         mixed identity received {} + {} forces",
+        count(&own_forces),
+        count(&stolen_forces),
+        count(&mixed1),
+        count(&mixed2)
+    );
+    assert!(
+        forged > 100,
+        "only {forged} forgeries were sent during the run"
+    );
+    // Agent 2's session worked: about one force 2 per tick of the 6,000.
+    assert!(
+        (1000..=6000).contains(&count(&own_forces)),
+        "{} forces 2",
+        count(&own_forces)
+    );
+    assert_eq!(count(&stolen_forces), 0, "agent 2's session read force 1");
+    assert_eq!(
+        count(&mixed1) + count(&mixed2),
+        0,
+        "a session of mixed identity read forces"
+    );
+    assert_eq!(
+        secured,
+        simulate(&trial),
+        "a forged correction reached the plant"
+    );
 }

@@ -117,6 +117,39 @@ pub fn run_with_limit(command: &mut Command, limit: Duration) -> Output {
     Proc::start(&name, command).wait(limit)
 }
 
+/// The JSON that a successful command printed; panics with its stderr otherwise.
+pub fn json_of(output: &Output) -> serde_json::Value {
+    let text = String::from_utf8_lossy(&output.stdout);
+    assert!(
+        output.status.success(),
+        "failed: {}\n{}",
+        output.status,
+        String::from_utf8_lossy(&output.stderr)
+    );
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("not JSON ({e}): {text}"))
+}
+
+/// `hmc simulate --json ARGS`: the trial in process, the reference of every
+/// distributed run.
+pub fn simulate(args: &[&str]) -> serde_json::Value {
+    json_of(&run_with_limit(
+        Command::new(HMC).arg("simulate").arg("--json").args(args),
+        Duration::from_secs(60),
+    ))
+}
+
+/// `hmc launch --json --out=OUT ARGS`, to its end.
+pub fn launch(out: &Path, args: &[&str]) -> serde_json::Value {
+    json_of(&run_with_limit(
+        Command::new(HMC)
+            .arg("launch")
+            .arg("--json")
+            .arg(format!("--out={}", out.display()))
+            .args(args),
+        Duration::from_secs(120),
+    ))
+}
+
 /// What a snooping session heard of the latest start and stop commands of the
 /// supervisor.
 #[derive(Default)]
@@ -180,8 +213,13 @@ pub fn snoop_run_id(
 /// its stderr.
 pub fn agent_session(agent: &mut Proc) -> hmc_protocol::SessionId {
     let line = agent.wait_line(Duration::from_secs(20), |line| line.contains("session="));
-    let rest = line.split("session=").nth(1).unwrap();
-    rest.split_whitespace().next().unwrap().parse().unwrap()
+    session_named(&line).unwrap_or_else(|| panic!("no session in {line:?}"))
+}
+
+/// The session that the first `session=HEX` of a log names.
+pub fn session_named(log: &str) -> Option<hmc_protocol::SessionId> {
+    let rest = log.split("session=").nth(1)?;
+    rest.split_whitespace().next()?.parse().ok()
 }
 
 /// Starts `hmc router` (`command`) and waits for the first line of its stdout,

@@ -533,6 +533,12 @@ pub fn loopback_endpoint() -> anyhow::Result<String> {
     Ok(format!("tcp/127.0.0.1:{}", listener.local_addr()?.port()))
 }
 
+/// A QUIC endpoint on loopback, on a UDP port that was free a moment ago.
+pub fn loopback_quic_endpoint() -> anyhow::Result<String> {
+    let socket = std::net::UdpSocket::bind("127.0.0.1:0").context("no free loopback UDP port")?;
+    Ok(format!("quic/127.0.0.1:{}", socket.local_addr()?.port()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -12,6 +12,28 @@ pub fn write_atomically(
     path: &Path,
     write: impl FnOnce(&mut dyn Write) -> anyhow::Result<()>,
 ) -> anyhow::Result<()> {
+    write_atomically_as(path, Access::Everyone, write)
+}
+
+/// Who may read a file written here.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Access {
+    /// As the umask allows.
+    Everyone,
+    /// The owner only (0600), from its first byte: keys, passwords.
+    Owner,
+}
+
+/// Writes `contents` to `path` atomically, readable by its owner only.
+pub fn write_private(path: &Path, contents: &[u8]) -> anyhow::Result<()> {
+    write_atomically_as(path, Access::Owner, |out| Ok(out.write_all(contents)?))
+}
+
+fn write_atomically_as(
+    path: &Path,
+    access: Access,
+    write: impl FnOnce(&mut dyn Write) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("cannot create directory {}", dir.display()))?;
@@ -21,7 +43,7 @@ pub fn write_atomically(
         .with_context(|| format!("{} is not a file path", path.display()))?;
     let temporary = path.with_file_name(format!(".{}.partial", name.to_string_lossy()));
     let written = (|| {
-        let file = File::create(&temporary)
+        let file = create(&temporary, access)
             .with_context(|| format!("cannot create {}", temporary.display()))?;
         let mut out = BufWriter::new(file);
         write(&mut out).with_context(|| format!("cannot write {}", path.display()))?;
@@ -44,6 +66,22 @@ pub fn write_atomically(
         std::fs::remove_file(&temporary).ok();
     }
     written
+}
+
+/// Creates (or truncates) `path`; for [`Access::Owner`] with mode 0600, also when
+/// a file of another mode was left there.
+fn create(path: &Path, access: Access) -> std::io::Result<File> {
+    use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
+    let mut options = std::fs::OpenOptions::new();
+    options.write(true).create(true).truncate(true);
+    if access == Access::Owner {
+        options.mode(0o600);
+    }
+    let file = options.open(path)?;
+    if access == Access::Owner {
+        file.set_permissions(std::fs::Permissions::from_mode(0o600))?;
+    }
+    Ok(file)
 }
 
 /// Writes `value` as pretty JSON to `path`, atomically.

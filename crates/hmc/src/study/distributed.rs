@@ -7,7 +7,7 @@ use crate::node::net::{SessionArgs, ZenohArgs};
 use crate::node::supervisor::{Supervisor, TrialArgs};
 use crate::process::children::Forwarder;
 use crate::process::rt::RtArgs;
-use crate::tools::launch::LocalSystem;
+use crate::tools::launch::{Layout, LocalSystem};
 use anyhow::Context;
 use hmc_config::Config;
 use hmc_protocol::AgentStart;
@@ -41,6 +41,7 @@ impl DistributedRunner {
             ..ZenohArgs::default()
         };
         let (system, (session, supervisor)) = LocalSystem::start(
+            Layout::Plain,
             &zenoh,
             &ConfigArgs::default(),
             RtArgs::default(),

@@ -1,11 +1,13 @@
 //! `hmc launch`: the whole system on loopback: the plant, both agents and the
 //! supervisor as four processes with explicit endpoints and multicast scouting
-//! off, supervised until the trial ends or one of them fails.
+//! off, supervised until the trial ends or one of them fails; with `--secure`,
+//! over mutual TLS with passwords and access control in every process.
 
 use crate::cli::{command_line, ConfigArgs, ToArgs};
 use crate::node::net::{SessionArgs, ZenohArgs, ZenohMode};
 use crate::node::supervisor::TrialArgs;
 use crate::process::rt::RtArgs;
+use crate::tools::secure::{Role, SecureRun};
 use anyhow::{bail, Context};
 use clap::Args;
 use std::path::{Path, PathBuf};
@@ -41,6 +43,15 @@ pub struct LaunchArgs {
     #[arg(long, value_name = "HOST:PORT", num_args = 0..=1, require_equals = true,
           default_missing_value = crate::tools::view::DEFAULT_ADDRESS, value_parser = crate::tools::view::parse_address)]
     pub foxglove: Option<(String, u16)>,
+    /// The secured layout: throw-away keys and passwords for this run in
+    /// `OUT/secure/` (a new certificate authority each run, its key never
+    /// written), QUIC links with mutual TLS (each certificate's common name is
+    /// its process's role), user/password authentication, and the access-control
+    /// list of launch/secure/ applied by every process to its links
+    /// (docs/security.md). Not with --foxglove, --connect, --listen, another
+    /// --namespace or a Zenoh configuration file.
+    #[arg(long)]
+    pub secure: bool,
 }
 
 /// Zenoh setting of the launched processes: connect to no peer learnt of by gossip.
@@ -145,6 +156,9 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
     if args.zenoh.mode == Some(ZenohMode::Client) {
         bail!("hmc launch runs its processes as peers on loopback; for client mode (a router), start them yourself (docs/multihost.md)");
     }
+    if args.secure {
+        refuse_with_secure(args)?;
+    }
     // One run per output directory, and none of an earlier run's files in it.
     let _lock = crate::output::outdir::OutputLock::acquire(&args.trial.out)?;
     crate::output::outdir::clear_run_files(&args.trial.out)?;
@@ -158,9 +172,19 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
         dir: &args.trial.out,
         detail: args.verbose,
     };
+    let secure = match args.secure {
+        true => Some(SecureRun::make(&args.trial.out.join("secure"))?),
+        false => None,
+    };
+    let layout = match &secure {
+        Some(run) => Layout::Secured(run),
+        None => Layout::Plain,
+    };
+    let supervisor_config = layout.config(Role::Supervisor, &args.config);
     // The supervisor is a process of its own, started before the agents (they
     // connect to it).
     let (system, (supervisor, viewer)) = LocalSystem::start(
+        layout,
         &args.zenoh,
         &args.config,
         args.rt,
@@ -190,7 +214,7 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
                     zenoh.namespace
                 );
             }
-            let parts: [&dyn ToArgs; 3] = [&zenoh, &args.config, &args.trial];
+            let parts: [&dyn ToArgs; 3] = [&zenoh, &supervisor_config, &args.trial];
             let supervisor = spawn(
                 &dir,
                 "hmc",
@@ -214,6 +238,29 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
     let outcome = watch(&mut processes, SUPERVISOR, Duration::from_secs_f64(limit));
     stop_all(&mut processes);
     outcome
+}
+
+/// What `--secure` cannot be combined with, named.
+fn refuse_with_secure(args: &LaunchArgs) -> anyhow::Result<()> {
+    let links = &args.zenoh.links;
+    let conflict = if args.foxglove.is_some() {
+        Some("--foxglove (the viewer has no certificate)")
+    } else if !links.connect.is_empty() || !links.listen.is_empty() {
+        Some("--connect or --listen (the secured processes link to each other only)")
+    } else if args.zenoh.namespace != hmc_protocol::DEFAULT_NAMESPACE {
+        Some("--namespace (the access-control list names the keys of `hmc`)")
+    } else if let Some(file) = args.config.zenoh_file()? {
+        bail!(
+            "--secure writes the Zenoh configuration of every process itself: --config {} is not taken",
+            file.display()
+        );
+    } else {
+        None
+    };
+    match conflict {
+        Some(flag) => bail!("--secure cannot be combined with {flag}"),
+        None => Ok(()),
+    }
 }
 
 /// Waits until the supervisor ends (then gives the others 5 s to follow) or a
@@ -309,6 +356,36 @@ fn stop_with(processes: &mut [Process], signal: i32) {
     }
 }
 
+/// How the launched processes link up.
+#[derive(Clone, Copy)]
+pub enum Layout<'a> {
+    /// Peers over TCP; the agents listen on loopback too, for inspectors.
+    Plain,
+    /// Peers over QUIC with mutual TLS, passwords and access control in every
+    /// process, each with its Zenoh configuration of `run`; the agents listen
+    /// nowhere.
+    Secured(&'a SecureRun),
+}
+
+impl Layout<'_> {
+    /// An endpoint on loopback for a process to listen on.
+    fn endpoint(self) -> anyhow::Result<String> {
+        match self {
+            Layout::Plain => crate::node::net::loopback_endpoint(),
+            Layout::Secured(_) => crate::node::net::loopback_quic_endpoint(),
+        }
+    }
+
+    /// `config`, with `role`'s Zenoh configuration file if the layout has one.
+    fn config(self, role: Role, config: &ConfigArgs) -> ConfigArgs {
+        let mut config = config.clone();
+        if let Layout::Secured(run) = self {
+            config.config.push(run.zenoh_file(role));
+        }
+        config
+    }
+}
+
 /// The plant and both agents as child processes on loopback, for a supervisor
 /// that runs in this process (the experiments' `--distributed`). Dropping it
 /// waits briefly for the children to exit (after the supervisor's stop), then
@@ -320,10 +397,12 @@ pub struct LocalSystem {
 impl LocalSystem {
     /// Starts the plant, lets `open_supervisor` start the supervisor with the
     /// returned flags (listening where the agents will connect: a session in this
-    /// process, or a process of its own), then starts both agents. Every process
-    /// gets `zenoh`'s namespace, connect endpoints and `--cfg` settings on top of
-    /// its loopback links, and `config`; `rt` goes to the plant and agents.
+    /// process, or a process of its own), then starts both agents, linked as
+    /// `layout` says. Every process gets `zenoh`'s namespace, connect endpoints
+    /// and `--cfg` settings on top of its loopback links, and `config`; `rt` goes
+    /// to the plant and agents.
     pub fn start<T>(
+        layout: Layout,
         zenoh: &ZenohArgs,
         config: &ConfigArgs,
         rt: RtArgs,
@@ -331,8 +410,8 @@ impl LocalSystem {
         open_supervisor: impl FnOnce(&ZenohArgs) -> anyhow::Result<T>,
     ) -> anyhow::Result<(Self, T)> {
         let dir = binary_dir()?;
-        let plant_endpoint = crate::node::net::loopback_endpoint()?;
-        let supervisor_endpoint = crate::node::net::loopback_endpoint()?;
+        let plant_endpoint = layout.endpoint()?;
+        let supervisor_endpoint = layout.endpoint()?;
         let flags = |connect: &[&str], listen: &[&str]| ZenohArgs {
             session: SessionArgs {
                 mode: Some(ZenohMode::Peer),
@@ -356,20 +435,32 @@ impl LocalSystem {
             },
             wire: zenoh.wire,
         };
-        let plant = command_line(&[], &[&flags(&[], &[&plant_endpoint]), config, &rt]);
+        let plant = command_line(
+            &[],
+            &[
+                &flags(&[], &[&plant_endpoint]),
+                &layout.config(Role::Plant, config),
+                &rt,
+            ],
+        );
         let mut system = Self {
             processes: vec![spawn(&dir, "hmc-plant", "plant", &plant, logs)?],
         };
         let supervisor = open_supervisor(&flags(&[&plant_endpoint], &[&supervisor_endpoint]))?;
         for id in ["1", "2"] {
             // Agents connect to the plant and the supervisor only (no gossip
-            // autoconnect): they have no link to each other. They listen on
-            // loopback so that an inspector connected to any one process, told
-            // of them by gossip, reaches them too (peers do not forward other
-            // peers' samples).
-            let endpoint = crate::node::net::loopback_endpoint()?;
-            let agent = flags(&[&plant_endpoint, &supervisor_endpoint], &[&endpoint]);
-            let words = command_line(&["--id", id], &[&agent, config, &rt]);
+            // autoconnect): they have no link to each other. In the plain layout
+            // they listen on loopback so that an inspector connected to any one
+            // process, told of them by gossip, reaches them too (peers do not
+            // forward other peers' samples); secured, nowhere.
+            let listen = match layout {
+                Layout::Plain => vec![crate::node::net::loopback_endpoint()?],
+                Layout::Secured(_) => Vec::new(),
+            };
+            let listen: Vec<&str> = listen.iter().map(String::as_str).collect();
+            let agent = flags(&[&plant_endpoint, &supervisor_endpoint], &listen);
+            let config = layout.config(Role::agent(id)?, config);
+            let words = command_line(&["--id", id], &[&agent, &config, &rt]);
             system.processes.push(spawn(
                 &dir,
                 "hmc-agent",
