@@ -714,3 +714,29 @@ fn a_secured_launch_equals_in_process_and_its_plant_refuses_impostors() {
         "a forged correction reached the plant"
     );
 }
+
+/// `hmc launch --secure` refuses, naming it, a flag that would put a process or a
+/// key outside its list, before it starts anything.
+#[test]
+fn a_secured_launch_refuses_what_it_cannot_secure() {
+    let scratch_dir = scratch("security", "refused-flags");
+    let out = format!("--out={}", scratch_dir.path().join("out").display());
+    for (flag, named) in [
+        ("--foxglove", "--foxglove"),
+        ("--namespace=other", "--namespace"),
+        ("--listen=tcp/127.0.0.1:7447", "--listen"),
+        ("--config=x.json5", "x.json5"),
+    ] {
+        let output = run_with_limit(
+            Process::new(HMC).args(["launch", "--secure", flag, &out]),
+            Duration::from_secs(20),
+        );
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(!output.status.success(), "{flag} was taken");
+        assert!(stderr.contains(named), "{flag}: {stderr}");
+    }
+    assert!(
+        !scratch_dir.path().join("out").exists(),
+        "a refused launch wrote files"
+    );
+}

@@ -172,10 +172,10 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
         dir: &args.trial.out,
         detail: args.verbose,
     };
-    let secure = match args.secure {
-        true => Some(SecureRun::make(&args.trial.out.join("secure"))?),
-        false => None,
-    };
+    let secure = args
+        .secure
+        .then(|| SecureRun::make(&args.trial.out.join("secure")))
+        .transpose()?;
     let layout = match &secure {
         Some(run) => Layout::Secured(run),
         None => Layout::Plain,
@@ -240,27 +240,25 @@ pub fn run(args: &LaunchArgs) -> anyhow::Result<()> {
     outcome
 }
 
-/// What `--secure` cannot be combined with, named.
+/// Refuses, naming it, what `--secure` cannot be combined with.
 fn refuse_with_secure(args: &LaunchArgs) -> anyhow::Result<()> {
     let links = &args.zenoh.links;
-    let conflict = if args.foxglove.is_some() {
-        Some("--foxglove (the viewer has no certificate)")
-    } else if !links.connect.is_empty() || !links.listen.is_empty() {
-        Some("--connect or --listen (the secured processes link to each other only)")
-    } else if args.zenoh.namespace != hmc_protocol::DEFAULT_NAMESPACE {
-        Some("--namespace (the access-control list names the keys of `hmc`)")
-    } else if let Some(file) = args.config.zenoh_file()? {
+    if args.foxglove.is_some() {
+        bail!("--secure cannot be combined with --foxglove (the viewer has no certificate of the run)");
+    }
+    if !links.connect.is_empty() || !links.listen.is_empty() {
+        bail!("--secure cannot be combined with --connect or --listen (the secured processes link to each other only)");
+    }
+    if args.zenoh.namespace != hmc_protocol::DEFAULT_NAMESPACE {
+        bail!("--secure cannot be combined with --namespace (the access-control list names the keys of `hmc`)");
+    }
+    if let Some(file) = args.config.zenoh_file()? {
         bail!(
             "--secure writes the Zenoh configuration of every process itself: --config {} is not taken",
             file.display()
         );
-    } else {
-        None
-    };
-    match conflict {
-        Some(flag) => bail!("--secure cannot be combined with {flag}"),
-        None => Ok(()),
     }
+    Ok(())
 }
 
 /// Waits until the supervisor ends (then gives the others 5 s to follow) or a
