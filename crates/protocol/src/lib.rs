@@ -55,7 +55,9 @@ use serde::Serialize;
 /// golden bytes of every message in the tests pin the shape of this version).
 /// Version 2: the sender's session in every header, the run's members in the
 /// start command, applied corrections and refusals in the plant's reports.
-pub const PROTOCOL_VERSION: u16 = 2;
+/// Version 3: the agents' end reports (`Report` asks, `AgentDone` answers with
+/// their refusals); latencies of a real-time run without any measured are `null`.
+pub const PROTOCOL_VERSION: u16 = 3;
 
 /// Why a payload was refused.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -113,7 +115,7 @@ pub trait Message: Serialize + DeserializeOwned + schemars::JsonSchema {
     fn header(&self) -> &Header;
 
     /// Zenoh encoding string naming this message type and version on `wire`,
-    /// e.g. `application/json;hmc.ForceSample.v2`.
+    /// e.g. `application/json;hmc.ForceSample.v3`.
     fn encoding_on(wire: Wire) -> String {
         format!("{};hmc.{}.v{PROTOCOL_VERSION}", wire.mime(), Self::NAME)
     }

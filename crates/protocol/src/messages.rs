@@ -155,6 +155,10 @@ pub enum CommandKind {
         /// Why the supervisor stops the run early, if it does.
         reason: String,
     },
+    /// The plant reported the run done: each agent answers with
+    /// [`StatusKind::AgentDone`] (repeated until both did or the supervisor's
+    /// wait for them is over).
+    Report,
 }
 
 /// A command of the supervisor.
@@ -182,12 +186,13 @@ pub struct RealtimeReport {
     pub missed_deadlines: [u64; 2],
     /// The first tick at which each agent missed its deadline.
     pub first_missed_tick: [Option<u64>; 2],
-    /// Median correction latency, force published to correction received (us).
-    pub latency_p50_us: f64,
-    /// 99th percentile of the latency (us).
-    pub latency_p99_us: f64,
-    /// Largest latency (us).
-    pub latency_max_us: f64,
+    /// Median latency of the corrections taken in time, force published to
+    /// correction received (us); `None` when none was.
+    pub latency_p50_us: Option<f64>,
+    /// 99th percentile of the latency (us); `None` when nothing was measured.
+    pub latency_p99_us: Option<f64>,
+    /// Largest latency (us); `None` when nothing was measured.
+    pub latency_max_us: Option<f64>,
 }
 
 /// What the plant reports when a run ends.
@@ -232,6 +237,11 @@ pub enum StatusKind {
     Failed {
         /// What went wrong.
         message: String,
+    },
+    /// An agent's answer to [`CommandKind::Report`]: the run is over for it.
+    AgentDone {
+        /// Samples the agent refused during the run, by cause.
+        refusals: Vec<Refusals>,
     },
 }
 

@@ -52,10 +52,10 @@ fn every_message_round_trips_exactly() {
 #[test]
 fn other_versions_truncations_and_garbage_are_refused() {
     let mut bytes = sample().encode();
-    bytes[0] = 3; // protocol version 3 (varint)
+    bytes[0] = 4; // protocol version 4 (varint)
     assert!(matches!(
         ForceSample::decode(&bytes),
-        Err(DecodeError::Version { found: 3, .. })
+        Err(DecodeError::Version { found: 4, .. })
     ));
     let bytes = sample().encode();
     assert!(matches!(
@@ -104,7 +104,7 @@ fn keys_and_encodings() {
     assert_eq!(keys.alive_of(Role::Plant), "lab/rig/alive/plant/*");
     assert_eq!(
         ForceSample::encoding(),
-        "application/x-postcard;hmc.ForceSample.v2"
+        "application/x-postcard;hmc.ForceSample.v3"
     );
 }
 
@@ -300,7 +300,8 @@ proptest::proptest! {
     }
 }
 
-/// One sample of every message type, as pinned in [`GOLDEN`].
+/// One sample of every message type (and of the variants an agent in another
+/// language speaks), as pinned in [`GOLDEN`].
 fn golden_samples() -> Vec<(&'static str, Vec<u8>)> {
     let header = Header::new(SessionId(0x0123_4567_89ab_cdef), 0x55aa, 12_000);
     let members = Members {
@@ -393,9 +394,9 @@ fn golden_samples() -> Vec<(&'static str, Vec<u8>)> {
                         missing_corrections: 3,
                         missed_deadlines: [4, 5],
                         first_missed_tick: [Some(6), None],
-                        latency_p50_us: 400.0,
-                        latency_p99_us: 800.0,
-                        latency_max_us: 1600.0,
+                        latency_p50_us: Some(400.0),
+                        latency_p99_us: Some(800.0),
+                        latency_max_us: None,
                     }),
                     last_tick: applied,
                     refusals: vec![Refusals {
@@ -403,6 +404,34 @@ fn golden_samples() -> Vec<(&'static str, Vec<u8>)> {
                         count: 7,
                     }],
                 }),
+            }
+            .encode(),
+        ),
+        (
+            "Command (Report)",
+            Command {
+                header,
+                kind: CommandKind::Report,
+            }
+            .encode(),
+        ),
+        (
+            "Status (AgentDone)",
+            Status {
+                header,
+                role: Role::Agent(AgentId::One),
+                kind: StatusKind::AgentDone {
+                    refusals: vec![
+                        Refusals {
+                            cause: "not the plant".into(),
+                            count: 300,
+                        },
+                        Refusals {
+                            cause: "stale tick".into(),
+                            count: 1,
+                        },
+                    ],
+                },
             }
             .encode(),
         ),
@@ -477,16 +506,18 @@ fn golden_samples() -> Vec<(&'static str, Vec<u8>)> {
 /// The bytes of [`golden_samples`] at this [`PROTOCOL_VERSION`]. A change of
 /// any message's shape changes these: bump the version and pin them anew.
 const GOLDEN: &[(&str, &str)] = &[
-    ("ForceSample", "02aaab01e05def9bafcdf8acd19101000000000000e03f00000000000000c0"),
-    ("Correction", "02aaab01e05def9bafcdf8acd19101000000000000c03f000000000000d03f000000000000e03f000000000000e83f000000000000f03f01"),
-    ("PlantState", "02aaab01e05def9bafcdf8acd19101000000000000f03f000000000000d03f000000000000c03f000000000000e0bf000000000000204000000000000020c003000000000000f83f000000000000d0bf0001"),
-    ("Command", "02aaab01e05def9bafcdf8acd1910100075b747269616c5d01d00f0101020304"),
-    ("Status", "02aaab01e05def9bafcdf8acd19101010201e05d000000000000000440010102030405010600000000000000794000000000000089400000000000009940000000000000f83f000000000000d0bf0001010a7374616c65207469636b07"),
-    ("JobOffer", "02aaab01e05def9bafcdf8acd19101075b747269616c5df403900380d095ffbc31"),
-    ("TaskRequest", "02aaab01e05def9bafcdf8acd1910102773102080103"),
-    ("Task", "02aaab01e05def9bafcdf8acd191010009020001"),
-    ("BatchResult", "02aaab01e05def9bafcdf8acd1910102773109020000000000000000f03f0000000000000040000000000000f83f0000000000000840000000000000104000000000000014400000000000001840000000000000e03f000000000000e83f0000000000003c400000000000805b400000000000005e40e807010201010572616e6765"),
-    ("ResultAck", "02aaab01e05def9bafcdf8acd191010200"),
+    ("ForceSample", "03aaab01e05def9bafcdf8acd19101000000000000e03f00000000000000c0"),
+    ("Correction", "03aaab01e05def9bafcdf8acd19101000000000000c03f000000000000d03f000000000000e03f000000000000e83f000000000000f03f01"),
+    ("PlantState", "03aaab01e05def9bafcdf8acd19101000000000000f03f000000000000d03f000000000000c03f000000000000e0bf000000000000204000000000000020c003000000000000f83f000000000000d0bf0001"),
+    ("Command", "03aaab01e05def9bafcdf8acd1910100075b747269616c5d01d00f0101020304"),
+    ("Status", "03aaab01e05def9bafcdf8acd19101010201e05d00000000000000044001010203040501060001000000000000794001000000000000894000000000000000f83f000000000000d0bf0001010a7374616c65207469636b07"),
+    ("Command (Report)", "03aaab01e05def9bafcdf8acd1910103"),
+    ("Status (AgentDone)", "03aaab01e05def9bafcdf8acd19101010103020d6e6f742074686520706c616e74ac020a7374616c65207469636b01"),
+    ("JobOffer", "03aaab01e05def9bafcdf8acd19101075b747269616c5df403900380d095ffbc31"),
+    ("TaskRequest", "03aaab01e05def9bafcdf8acd1910102773102080103"),
+    ("Task", "03aaab01e05def9bafcdf8acd191010009020001"),
+    ("BatchResult", "03aaab01e05def9bafcdf8acd1910102773109020000000000000000f03f0000000000000040000000000000f83f0000000000000840000000000000104000000000000014400000000000001840000000000000e03f000000000000e83f0000000000003c400000000000805b400000000000005e40e807010201010572616e6765"),
+    ("ResultAck", "03aaab01e05def9bafcdf8acd191010200"),
 ];
 
 fn hex(bytes: &[u8]) -> String {
@@ -495,7 +526,7 @@ fn hex(bytes: &[u8]) -> String {
 
 #[test]
 fn golden_bytes_pin_every_message_of_this_version() {
-    assert_eq!(PROTOCOL_VERSION, 2, "a new version needs new golden bytes");
+    assert_eq!(PROTOCOL_VERSION, 3, "a new version needs new golden bytes");
     let actual: Vec<(&str, String)> = golden_samples()
         .into_iter()
         .map(|(name, bytes)| (name, hex(&bytes)))

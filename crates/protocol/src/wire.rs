@@ -150,9 +150,9 @@ mod tests {
                     missing_corrections: 3,
                     missed_deadlines: [4, 5],
                     first_missed_tick: [None, Some(9)],
-                    latency_p50_us: 12.5,
-                    latency_p99_us: 80.0,
-                    latency_max_us: 1e3,
+                    latency_p50_us: Some(12.5),
+                    latency_p99_us: None,
+                    latency_max_us: Some(1e3),
                 }),
                 last_tick: Applied {
                     dx_mm: [0.25, -1.0 / 3.0],
@@ -188,6 +188,22 @@ mod tests {
                 },
             };
             assert_eq!(round_trip(&stop, wire), stop, "{wire}");
+            let report = Command {
+                header: header(),
+                kind: CommandKind::Report,
+            };
+            assert_eq!(round_trip(&report, wire), report, "{wire}");
+            let agent_done = Status {
+                header: header(),
+                role: Role::Agent(AgentId::One),
+                kind: StatusKind::AgentDone {
+                    refusals: vec![Refusals {
+                        cause: "malformed ForceSample".into(),
+                        count: u64::MAX,
+                    }],
+                },
+            };
+            assert_eq!(round_trip(&agent_done, wire), agent_done, "{wire}");
             let task = Task {
                 header: header(),
                 kind: TaskKind::Batch {
@@ -208,16 +224,37 @@ mod tests {
         // floats as Python's repr writes them.
         for run_id in ["\"18446744073709551609\"", "18446744073709551609"] {
             let text = format!(
-                r#"{{"header": {{"protocol_version": 2, "run_id": {run_id}, "tick": 7,
+                r#"{{"header": {{"protocol_version": 3, "run_id": {run_id}, "tick": 7,
                     "sender": "00000000000000000000000000000abc"}},
                    "dx_mm": 0.3333333333333333, "mu_mm": -5e-324, "sigma_mm": 0.30000000000000004,
                    "reward": 2.2250738585072014e-308, "reward_estimate": -0.0, "clipped": true}}"#
             );
             let decoded =
-                Correction::decode_as("application/json;hmc.Correction.v2", text.as_bytes())
+                Correction::decode_as("application/json;hmc.Correction.v3", text.as_bytes())
                     .unwrap();
             assert_eq!(decoded, correction(1.0 / 3.0, -5e-324));
         }
+        // A Python agent's end report, and the command that asks for it.
+        let text = r#"{"header": {"protocol_version": 3, "run_id": "5", "tick": 0,
+            "sender": "00000000000000000000000000000abc"}, "role": {"Agent": 2},
+            "kind": {"AgentDone": {"refusals": [{"cause": "out of order", "count": 2}]}}}"#;
+        let status = Status::decode_as("application/json;hmc.Status.v3", text.as_bytes()).unwrap();
+        assert_eq!(
+            status.kind,
+            StatusKind::AgentDone {
+                refusals: vec![Refusals {
+                    cause: "out of order".into(),
+                    count: 2
+                }]
+            }
+        );
+        let report = Command {
+            header: Header::new(SessionId(4), 5, 0),
+            kind: CommandKind::Report,
+        };
+        let json: serde_json::Value =
+            serde_json::from_slice(&report.encode_on(Wire::Json)).unwrap();
+        assert_eq!(json["kind"], "Report");
         // The field names are the schemas' (and the recordings').
         let json: serde_json::Value =
             serde_json::from_slice(&correction(1.0, 2.0).encode_on(Wire::Json)).unwrap();
@@ -235,10 +272,10 @@ mod tests {
         };
         // Another version, an unknown field, a missing field, a number out of
         // range, a non-finite float (JSON has none: null), bytes after the message.
-        let v3 = good.replace("\"protocol_version\":2", "\"protocol_version\":3");
+        let v4 = good.replace("\"protocol_version\":3", "\"protocol_version\":4");
         assert!(matches!(
-            refused(&json, &v3),
-            DecodeError::Version { found: 3, .. }
+            refused(&json, &v4),
+            DecodeError::Version { found: 4, .. }
         ));
         for (payload, reason) in [
             (
@@ -259,9 +296,9 @@ mod tests {
         // An encoding that names another message, another version or another
         // format; JSON announced as postcard.
         for encoding in [
-            "application/json;hmc.ForceSample.v2",
-            "text/plain;hmc.Correction.v2",
-            "application/json;ros.Correction.v2",
+            "application/json;hmc.ForceSample.v3",
+            "text/plain;hmc.Correction.v3",
+            "application/json;ros.Correction.v3",
         ] {
             assert!(
                 matches!(refused(encoding, &good), DecodeError::Encoding { .. }),
@@ -293,7 +330,7 @@ mod tests {
             assert_eq!(shown.value["dx_mm"], 0.5, "{wire}");
         }
         let bytes = c.encode_on(Wire::Json);
-        assert!(decode_json("application/json;hmc.Nothing.v2", &bytes).is_err());
+        assert!(decode_json("application/json;hmc.Nothing.v3", &bytes).is_err());
         assert!(decode_json("application/json", &bytes).is_err());
     }
 

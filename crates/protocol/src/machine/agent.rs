@@ -2,7 +2,7 @@
 //! samples to answer. The learning itself stays with the caller.
 
 use super::{Refused, Tally};
-use crate::{AgentId, Command, CommandKind, ForceSample, Members, RunSpec, SessionId};
+use crate::{AgentId, Command, CommandKind, ForceSample, Members, Refusals, RunSpec, SessionId};
 
 /// What an agent does after a command or a departure.
 #[derive(Debug, Clone, PartialEq)]
@@ -19,6 +19,13 @@ pub enum AgentEvent {
     AnnounceReady {
         /// The run.
         run_id: u64,
+    },
+    /// Report `AgentDone` with these refusals of the run.
+    Report {
+        /// The run.
+        run_id: u64,
+        /// What the agent refused since the run's start, by cause.
+        refusals: Vec<Refusals>,
     },
     /// Exit normally.
     Exit,
@@ -47,6 +54,8 @@ struct Run {
     members: Members,
     ticks: Option<u64>,
     next_tick: u64,
+    /// Refusals since the run's start.
+    tally: Tally,
 }
 
 /// The protocol state of one agent process, across runs.
@@ -79,13 +88,17 @@ impl AgentMachine {
         self.run.as_ref().map(|run| run.run_id)
     }
 
-    /// Refusals so far.
+    /// Refusals so far, of every run and between them.
     pub fn refusals(&self) -> &Tally {
         &self.tally
     }
 
-    /// Counts a refusal; the event to log if it is the first of its cause.
+    /// Counts a refusal (in the run's tally too, during a run); the event to
+    /// log if it is the first of its cause.
     pub fn refuse(&mut self, cause: &str, detail: impl FnOnce() -> String) -> AgentEvent {
+        if let Some(run) = self.run.as_mut() {
+            run.tally.add(cause);
+        }
         if self.tally.add(cause) {
             AgentEvent::Refused(Refused {
                 cause: cause.to_string(),
@@ -113,6 +126,13 @@ impl AgentMachine {
                 AgentEvent::Fail(format!("stopped by the supervisor: {reason}"))
             }
             CommandKind::Go => AgentEvent::Nothing,
+            CommandKind::Report => match &self.run {
+                Some(run) if run.run_id == command.header.run_id => AgentEvent::Report {
+                    run_id: run.run_id,
+                    refusals: run.tally.to_refusals(),
+                },
+                _ => AgentEvent::Nothing,
+            },
             CommandKind::Start(spec) => self.on_start(command.header.run_id, sender, spec),
         }
     }
@@ -145,6 +165,7 @@ impl AgentMachine {
             members,
             ticks: None,
             next_tick: 0,
+            tally: Tally::default(),
         });
         AgentEvent::Prepare { run_id, spec }
     }

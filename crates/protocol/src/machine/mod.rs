@@ -8,9 +8,9 @@
 //! | machine | where it runs | what it decides |
 //! |---|---|---|
 //! | [`Membership`] | supervisor, plant | which session holds each role; refuses a second claimant |
-//! | [`SupervisorRun`] | supervisor | start-up handshake, tick assembly, stalls, interruption |
+//! | [`SupervisorRun`] | supervisor | start-up handshake, tick assembly, stalls, interruption, the wait for the agents' end reports |
 //! | [`PlantRun`] | plant | agents' ready reports, go, tick gating, correction acceptance, real-time deadlines, `dx = 0` for a missed one |
-//! | [`AgentMachine`] | agent | start, ready, which force samples to answer, stop |
+//! | [`AgentMachine`] | agent | start, ready, which force samples to answer, the end report, stop |
 //! | [`Ledger`] | Monte Carlo coordinator | which worker holds which seeds, what waits again, which outcome counts |
 //!
 //! A run, as every process sees it (states in `docs/protocol.md`):
@@ -25,7 +25,11 @@
 //!    corrections (lockstep) or until half a period has passed (real time),
 //!    integrates, and so on. Every receiver accepts a run's messages only from
 //!    the session that holds the sender's role.
-//! 4. The plant reports `Done` (or `Failed`); the supervisor sends `Stop`.
+//! 4. The plant reports `Done` (or `Failed`). Once every tick is recorded the
+//!    supervisor asks the agents for their end reports (`Report`, repeated
+//!    every 250 ms) and waits a bounded time for each one's `AgentDone` (its
+//!    refusals of the run); an agent that does not answer is named, not
+//!    waited for. Then it sends `Stop` (or the next run's `Start`).
 
 mod agent;
 mod ledger;

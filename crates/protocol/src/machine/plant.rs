@@ -338,8 +338,8 @@ impl PlantRun {
             {
                 self.outputs.push_back(PlantOutput::Ready)
             }
-            // Other starts, and goes of other runs: nothing to do.
-            CommandKind::Go | CommandKind::Start(_) => {}
+            // Other starts, goes of other runs, the agents' report: nothing to do.
+            CommandKind::Go | CommandKind::Start(_) | CommandKind::Report => {}
         }
     }
 

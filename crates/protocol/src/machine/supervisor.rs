@@ -4,7 +4,7 @@
 use super::{Membership, MembershipError, Refused, Tally};
 use crate::{
     AgentId, Applied, Claim, Clock, Command, CommandKind, Correction, DoneReport, Header, Members,
-    PlantState, Role, RunSpec, SessionId, Status, StatusKind,
+    PlantState, Refusals, Role, RunSpec, SessionId, Status, StatusKind,
 };
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::time::{Duration, Instant};
@@ -31,8 +31,11 @@ pub struct SupervisorSetup {
     pub wait: Duration,
     /// How long without a completed tick before the run is declared stalled.
     pub stall: Duration,
-    /// How often the start command is repeated until everyone is ready.
+    /// How often the start command is repeated until everyone is ready (and
+    /// the report command until both agents answered).
     pub start_every: Duration,
+    /// How long to wait for the agents' end reports once the plant's came.
+    pub reports: Duration,
 }
 
 /// What reaches the supervisor.
@@ -81,6 +84,9 @@ pub enum SupervisorOutput {
         /// Corrections that never reached the supervisor (its recording has
         /// no agent output for them); not the plant's `missing_corrections`.
         unrecorded_corrections: u64,
+        /// Each agent's refusals of the run, from its end report; `None` for
+        /// one that did not report within [`SupervisorSetup::reports`].
+        agents: [Option<Vec<Refusals>>; 2],
     },
     /// Stopped on request after `ticks` recorded ticks (the stop was sent).
     Interrupted {
@@ -269,7 +275,19 @@ enum Phase {
         next_start: Instant,
     },
     Running(Running),
+    Reporting(Reporting),
     Over,
+}
+
+/// The plant's report is in and every tick recorded: waiting for the agents'.
+#[derive(Debug, Clone, PartialEq)]
+struct Reporting {
+    members: Members,
+    done: DoneReport,
+    unrecorded_corrections: u64,
+    agents: [Option<Vec<Refusals>>; 2],
+    until: Instant,
+    next_ask: Instant,
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -352,6 +370,7 @@ impl SupervisorRun {
                 until, next_start, ..
             } => Some((*until).min(*next_start)),
             Phase::Running(r) => Some(r.last_progress + self.setup.stall),
+            Phase::Reporting(r) => Some(r.until.min(r.next_ask)),
             Phase::Over => None,
         }
     }
@@ -377,6 +396,7 @@ impl SupervisorRun {
     fn tick(&self) -> Option<u64> {
         match &self.phase {
             Phase::Running(r) => Some(r.next_tick),
+            Phase::Reporting(_) => Some(self.setup.ticks),
             _ => None,
         }
     }
@@ -385,6 +405,7 @@ impl SupervisorRun {
         match &self.phase {
             Phase::Starting { members, .. } => Some(*members),
             Phase::Running(r) => Some(r.members),
+            Phase::Reporting(r) => Some(r.members),
             _ => None,
         }
     }
@@ -489,6 +510,10 @@ impl SupervisorRun {
         if claim.role == Role::Supervisor || members.holder(claim.role) != claim.session {
             return;
         }
+        // Every tick is recorded: a missing report only ends the wait for it.
+        if matches!(self.phase, Phase::Reporting(_)) {
+            return;
+        }
         let tick = self.tick();
         if let Phase::Running(r) = &self.phase {
             if r.done.is_some() {
@@ -575,6 +600,20 @@ impl SupervisorRun {
         }
         let tick = self.tick();
         match (status.kind, &mut self.phase) {
+            // Every tick is recorded: a failure now only ends the wait for a report.
+            (StatusKind::Failed { message }, Phase::Reporting(_)) => {
+                self.outputs.push_back(SupervisorOutput::Notice(format!(
+                    "{role} failed after the run's last tick: {message}"
+                )));
+            }
+            (StatusKind::AgentDone { refusals }, Phase::Reporting(r)) => {
+                if let Role::Agent(id) = role {
+                    r.agents[id.index()].get_or_insert(refusals);
+                    if r.agents.iter().all(Option::is_some) {
+                        self.finish();
+                    }
+                }
+            }
             (StatusKind::Failed { message }, _) => self.fail(SupervisorError::ProcessFailed {
                 role,
                 tick,
@@ -701,15 +740,29 @@ impl SupervisorRun {
             r.last_progress = now;
         }
         if r.next_tick >= ticks {
-            if let Some(report) = r.done.take() {
-                let unrecorded_corrections = r.unrecorded_corrections;
-                self.phase = Phase::Over;
-                self.outputs.push_back(SupervisorOutput::Done {
-                    report,
-                    unrecorded_corrections,
+            if let Some(done) = r.done.take() {
+                self.phase = Phase::Reporting(Reporting {
+                    members: r.members,
+                    done,
+                    unrecorded_corrections: r.unrecorded_corrections,
+                    agents: [None, None],
+                    until: now + self.setup.reports,
+                    next_ask: now,
                 });
             }
         }
+    }
+
+    /// Ends the run with the agents' reports that came.
+    fn finish(&mut self) {
+        let Phase::Reporting(r) = std::mem::replace(&mut self.phase, Phase::Over) else {
+            return;
+        };
+        self.outputs.push_back(SupervisorOutput::Done {
+            report: r.done,
+            unrecorded_corrections: r.unrecorded_corrections,
+            agents: r.agents,
+        });
     }
 
     /// The next thing to do at `now`: runs the timers first.
@@ -739,6 +792,25 @@ impl SupervisorRun {
                     kind: CommandKind::Start(self.setup.spec.clone()),
                 };
                 self.outputs.push_back(SupervisorOutput::Send(start));
+            }
+            Phase::Reporting(r) if now >= r.until => {
+                let secs = self.setup.reports.as_secs_f64();
+                for id in AgentId::BOTH {
+                    if r.agents[id.index()].is_none() {
+                        self.outputs.push_back(SupervisorOutput::Notice(format!(
+                            "agent {id} did not report its refusals within {secs:.1} s of the plant's end: they are unknown"
+                        )));
+                    }
+                }
+                self.finish();
+            }
+            Phase::Reporting(r) if now >= r.next_ask => {
+                r.next_ask = now + self.setup.start_every;
+                let report = Command {
+                    header: self.header(),
+                    kind: CommandKind::Report,
+                };
+                self.outputs.push_back(SupervisorOutput::Send(report));
             }
             Phase::Running(r) if now >= r.last_progress + self.setup.stall => {
                 let k = r.next_tick;

@@ -18,6 +18,8 @@ const ROGUE: SessionId = SessionId(0xbad);
 const RUN: u64 = 77;
 const DX_MAX: f64 = 10.0;
 const PERIOD: Duration = Duration::from_millis(10);
+/// The supervisor's wait for the agents' end reports.
+const REPORTS: Duration = Duration::from_secs(2);
 
 /// A stand-in for the physics: each force depends on everything applied so far.
 fn forces(tick: u64, applied_sum: [f64; 2]) -> [f64; 2] {
@@ -127,6 +129,8 @@ struct Sim {
     recorded: Vec<AssembledTick>,
     outcome: Option<Outcome>,
     plant_figures: Option<PlantFigures>,
+    /// The agents' end reports, as the supervisor's `Done` carried them.
+    agent_reports: Option<[Option<Vec<crate::Refusals>>; 2]>,
 }
 
 impl Sim {
@@ -140,6 +144,7 @@ impl Sim {
             wait: Duration::from_secs(30),
             stall: Duration::from_secs(5),
             start_every: Duration::from_millis(250),
+            reports: REPORTS,
         };
         let mut sim = Self {
             now,
@@ -154,6 +159,7 @@ impl Sim {
             recorded: Vec::new(),
             outcome: None,
             plant_figures: None,
+            agent_reports: None,
         };
         for (role, session) in [
             (Role::Plant, PLANT),
@@ -271,6 +277,11 @@ impl Sim {
             AgentEvent::AnnounceReady { .. } => {
                 self.send(Self::status(AGENTS[i], Role::Agent(id), StatusKind::Ready))
             }
+            AgentEvent::Report { refusals, .. } => self.send(Self::status(
+                AGENTS[i],
+                Role::Agent(id),
+                StatusKind::AgentDone { refusals },
+            )),
             _ => {}
         }
     }
@@ -323,9 +334,9 @@ impl Sim {
                             missing_corrections: 0,
                             missed_deadlines: figures.missed_deadlines,
                             first_missed_tick: figures.first_missed_tick,
-                            latency_p50_us: 0.0,
-                            latency_p99_us: 0.0,
-                            latency_max_us: 0.0,
+                            latency_p50_us: None,
+                            latency_p99_us: None,
+                            latency_max_us: None,
                         }),
                         last_tick: figures.last_tick,
                         refusals: figures.refusals.to_refusals(),
@@ -348,7 +359,8 @@ impl Sim {
             match output {
                 SupervisorOutput::Send(command) => self.send(Msg::Command(command)),
                 SupervisorOutput::Tick(tick) => self.recorded.push(tick),
-                SupervisorOutput::Done { .. } => {
+                SupervisorOutput::Done { agents, .. } => {
+                    self.agent_reports = Some(agents);
                     self.outcome = Some(Outcome::Done(std::mem::take(&mut self.recorded)))
                 }
                 SupervisorOutput::Failed(error) => {
@@ -530,7 +542,12 @@ fn applied(ticks: &[AssembledTick]) -> Vec<[f64; 2]> {
 
 #[test]
 fn a_lockstep_run_gives_the_direct_computation() {
-    let (outcome, _) = Sim::new(50, Clock::Lockstep).run(in_order);
+    let (outcome, sim) = Sim::new(50, Clock::Lockstep).run(in_order);
+    // Both agents reported, refusing nothing.
+    assert_eq!(
+        sim.agent_reports,
+        Some([Some(Vec::new()), Some(Vec::new())])
+    );
     let Outcome::Done(ticks) = outcome else {
         panic!("{outcome:?}")
     };
@@ -765,6 +782,7 @@ fn lone_supervisor(now: Instant) -> SupervisorRun {
         wait: Duration::from_secs(1),
         stall: Duration::from_secs(1),
         start_every: Duration::from_millis(250),
+        reports: REPORTS,
     };
     SupervisorRun::new(setup, Membership::default(), now)
 }
@@ -977,6 +995,7 @@ fn running_supervisor(clock: Clock, now: Instant) -> SupervisorRun {
         wait: Duration::from_secs(1),
         stall: Duration::from_secs(1),
         start_every: Duration::from_millis(250),
+        reports: REPORTS,
     };
     let mut sup = SupervisorRun::new(setup, Membership::default(), now);
     let members = [
@@ -1166,4 +1185,238 @@ fn a_correction_taken_after_the_deadline_is_late_in_real_time() {
         (0, [0.0; 2], [true; 2])
     );
     assert_eq!(latency, [None; 2]);
+}
+
+/// Forces from a rogue session to agent 1 during a run are counted in agent
+/// 1's end report, exactly, and in nobody else's; both clocks.
+#[test]
+fn an_agents_refusals_reach_the_supervisor_in_its_end_report() {
+    for clock in [Clock::Lockstep, Clock::Realtime] {
+        let forged = [40, 55, 70];
+        let (outcome, sim) = Sim::new(20, clock).run(|step| Fate {
+            pick: 0,
+            action: match forged.contains(&step) {
+                true => Action::Rogue(Rogue::Force(AgentId::One)),
+                false => Action::Deliver,
+            },
+        });
+        assert!(
+            matches!(outcome, Outcome::Done(_)),
+            "{clock:?}: {outcome:?}"
+        );
+        let refused = vec![crate::Refusals {
+            cause: "not the plant".into(),
+            count: forged.len() as u64,
+        }];
+        assert_eq!(
+            sim.agent_reports,
+            Some([Some(refused), Some(Vec::new())]),
+            "{clock:?}"
+        );
+    }
+}
+
+/// An agent's end report counts the refusals of its run only: not those
+/// before the run's start (its log has them), nor another run's report command.
+#[test]
+fn an_agent_reports_the_refusals_of_its_run() {
+    let mut agent = AgentMachine::new(AgentId::One, AGENTS[0]);
+    let force = |sender, tick| ForceSample {
+        header: Header::new(sender, RUN, tick),
+        time_s: 0.0,
+        force_n: 1.0,
+    };
+    let report = |run_id| Command {
+        header: Header::new(SUPERVISOR, run_id, 0),
+        kind: CommandKind::Report,
+    };
+    assert!(agent.on_force(&force(PLANT, 0)).is_err());
+    assert_eq!(agent.on_command(report(RUN)), AgentEvent::Nothing);
+    let mut spec = spec(Clock::Lockstep);
+    spec.members = Members {
+        plant: PLANT,
+        agents: AGENTS,
+        supervisor: SUPERVISOR,
+    };
+    let start = agent.on_command(Command {
+        header: Header::new(SUPERVISOR, RUN, 0),
+        kind: CommandKind::Start(spec),
+    });
+    assert!(matches!(start, AgentEvent::Prepare { .. }));
+    agent.prepared(2);
+    for _ in 0..3 {
+        assert!(agent.on_force(&force(ROGUE, 0)).is_err());
+    }
+    assert!(agent.on_force(&force(PLANT, 0)).is_ok());
+    assert!(agent.on_force(&force(PLANT, 0)).is_err());
+    assert_eq!(agent.on_command(report(RUN + 1)), AgentEvent::Nothing);
+    let expected = AgentEvent::Report {
+        run_id: RUN,
+        refusals: vec![
+            crate::Refusals {
+                cause: "not the plant".into(),
+                count: 3,
+            },
+            crate::Refusals {
+                cause: "stale tick".into(),
+                count: 1,
+            },
+        ],
+    };
+    assert_eq!(agent.on_command(report(RUN)), expected);
+    // Asked again (a report may be lost), it reports the same.
+    assert_eq!(agent.on_command(report(RUN)), expected);
+    assert_eq!(agent.refusals().total(), 5, "the process's own tally");
+}
+
+/// The 3-tick supervisor of [`running_supervisor`] fed every tick (both agents
+/// at 0.5 mm) and the plant's report: it has just asked for the agents'.
+fn reporting_supervisor(now: Instant) -> SupervisorRun {
+    let mut sup = running_supervisor(Clock::Lockstep, now);
+    let applied = Applied {
+        dx_mm: [0.5; 2],
+        held: [false; 2],
+    };
+    for tick in 0..3 {
+        let previous = if tick == 0 {
+            Applied::default()
+        } else {
+            applied
+        };
+        sup.handle(stand_in_state(tick, previous), now);
+        for id in AgentId::BOTH {
+            sup.handle(stand_in_correction(id, tick, 0.5), now);
+        }
+    }
+    let report = DoneReport {
+        ticks: 3,
+        end_stop_steps: 0,
+        wall_s: 0.1,
+        realtime: None,
+        last_tick: applied,
+        refusals: Vec::new(),
+    };
+    let (header, role) = (Header::new(PLANT, RUN, 3), Role::Plant);
+    let kind = StatusKind::Done(report);
+    sup.handle(SupervisorInput::Status(Status { header, role, kind }), now);
+    let outputs: Vec<_> = std::iter::from_fn(|| sup.poll(now)).collect();
+    assert_eq!(
+        outputs
+            .iter()
+            .filter(|o| matches!(o, SupervisorOutput::Tick(_)))
+            .count(),
+        3
+    );
+    assert!(matches!(
+        outputs.last(),
+        Some(SupervisorOutput::Send(Command {
+            kind: CommandKind::Report,
+            ..
+        }))
+    ));
+    sup
+}
+
+fn agent_done(session: SessionId, id: AgentId, refusals: Vec<crate::Refusals>) -> SupervisorInput {
+    SupervisorInput::Status(Status {
+        header: Header::new(session, RUN, 0),
+        role: Role::Agent(id),
+        kind: StatusKind::AgentDone { refusals },
+    })
+}
+
+/// Both agents' reports end the run at once, carrying their refusals.
+#[test]
+fn the_run_ends_once_both_agents_reported() {
+    let now = Instant::now();
+    let mut sup = reporting_supervisor(now);
+    let refused = vec![crate::Refusals {
+        cause: "malformed".into(),
+        count: 9,
+    }];
+    sup.handle(agent_done(AGENTS[1], AgentId::Two, refused.clone()), now);
+    assert_eq!(sup.poll(now), None);
+    sup.handle(agent_done(AGENTS[0], AgentId::One, Vec::new()), now);
+    let Some(SupervisorOutput::Done { agents, .. }) = sup.poll(now) else {
+        panic!("no done")
+    };
+    assert_eq!(agents, [Some(Vec::new()), Some(refused)]);
+    assert!(sup.is_over());
+}
+
+/// An agent that never reports is asked again every 250 ms, then after the
+/// bound named in a notice and `None` in the done: the run is not failed. A
+/// report from another session of its role does not stand in for it.
+#[test]
+fn the_wait_for_a_missing_agent_report_is_bounded() {
+    let now = Instant::now();
+    let mut sup = reporting_supervisor(now);
+    sup.handle(agent_done(AGENTS[0], AgentId::One, Vec::new()), now);
+    sup.handle(agent_done(ROGUE, AgentId::Two, Vec::new()), now);
+    assert!(matches!(sup.poll(now), Some(SupervisorOutput::Refused(_))));
+    let mut asked = 0;
+    let mut at = now;
+    while at < now + REPORTS {
+        assert_eq!(sup.timeout().map(|t| t <= now + REPORTS), Some(true));
+        match sup.poll(at) {
+            Some(SupervisorOutput::Send(Command {
+                kind: CommandKind::Report,
+                ..
+            })) => asked += 1,
+            None => {}
+            other => panic!("{other:?} before the wait is over"),
+        }
+        at += Duration::from_millis(50);
+    }
+    // Asked at 0.25, 0.5, ..., 1.75 s (the first ask came with the ticks).
+    assert_eq!(asked, 7);
+    let Some(SupervisorOutput::Notice(notice)) = sup.poll(now + REPORTS) else {
+        panic!("no notice")
+    };
+    assert!(notice.starts_with("agent 2 did not report"), "{notice}");
+    let Some(SupervisorOutput::Done { agents, .. }) = sup.poll(now + REPORTS) else {
+        panic!("no done")
+    };
+    assert_eq!(agents, [Some(Vec::new()), None]);
+    assert!(sup.is_over());
+}
+
+/// While the supervisor waits for the reports, an agent's departure or
+/// failure only ends the wait for it: every tick is recorded.
+#[test]
+fn an_agent_failing_after_the_last_tick_does_not_fail_the_run() {
+    let now = Instant::now();
+    let mut sup = reporting_supervisor(now);
+    sup.handle(
+        SupervisorInput::Release(Claim {
+            role: Role::Agent(AgentId::One),
+            session: AGENTS[0],
+        }),
+        now,
+    );
+    sup.handle(
+        SupervisorInput::Status(Status {
+            header: Header::new(AGENTS[1], RUN, 0),
+            role: Role::Agent(AgentId::Two),
+            kind: StatusKind::Failed {
+                message: "interrupted".into(),
+            },
+        }),
+        now,
+    );
+    let Some(SupervisorOutput::Notice(notice)) = sup.poll(now) else {
+        panic!("no notice")
+    };
+    assert!(notice.contains("agent 2 failed after"), "{notice}");
+    let outputs: Vec<_> = std::iter::from_fn(|| sup.poll(now + REPORTS)).collect();
+    assert!(
+        matches!(
+            outputs.last(),
+            Some(SupervisorOutput::Done {
+                agents: [None, None],
+                ..
+            })
+        ),
+        "{outputs:?}"
+    );
 }
