@@ -264,6 +264,10 @@ fn follow(
                 tracing::info!(id = %io.id, run_id, "ready");
                 return Ok(true);
             }
+            AgentEvent::Report { run_id, refusals } => {
+                io.report(run_id, StatusKind::AgentDone { refusals })?;
+                return Ok(true);
+            }
             AgentEvent::Exit => {
                 save_checkpoint(io, save)?;
                 tracing::info!(id = %io.id, "exiting");

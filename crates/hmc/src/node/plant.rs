@@ -176,7 +176,7 @@ fn next_start(
                 CommandKind::Start(spec) => return Ok(Some((header, spec))),
                 CommandKind::Stop { reason } if reason.is_empty() => return Ok(None),
                 CommandKind::Stop { reason } => bail!("stopped by the supervisor: {reason}"),
-                CommandKind::Go => {}
+                CommandKind::Go | CommandKind::Report => {}
             },
             Ok(PlantInput::Release(claim))
                 if claim.role == Role::Supervisor && Some(claim.session) == supervisor =>
@@ -387,6 +387,9 @@ impl Run<'_> {
     /// The plant's report of the finished run.
     fn report(&self, figures: PlantFigures) -> DoneReport {
         let setup = self.machine.setup();
+        // An empty histogram reads 0 everywhere: nothing measured is None.
+        let measured = !self.latency.is_empty();
+        let latency_us = |ns: u64| measured.then(|| ns as f64 / 1e3);
         let realtime = (setup.clock == Clock::Realtime).then(|| RealtimeReport {
             missed_ticks: figures.missed_ticks,
             late_corrections: figures.late_corrections,
@@ -394,9 +397,9 @@ impl Run<'_> {
                 .saturating_sub(figures.on_time_corrections + figures.late_corrections),
             missed_deadlines: figures.missed_deadlines,
             first_missed_tick: figures.first_missed_tick,
-            latency_p50_us: self.latency.value_at_quantile(0.5) as f64 / 1e3,
-            latency_p99_us: self.latency.value_at_quantile(0.99) as f64 / 1e3,
-            latency_max_us: self.latency.max() as f64 / 1e3,
+            latency_p50_us: latency_us(self.latency.value_at_quantile(0.5)),
+            latency_p99_us: latency_us(self.latency.value_at_quantile(0.99)),
+            latency_max_us: latency_us(self.latency.max()),
         });
         if self.latency_beyond_range > 0 {
             tracing::warn!(

@@ -15,7 +15,6 @@ use hmc_agent::AgentOutput;
 use hmc_config::Config;
 use hmc_protocol::machine::{
     AssembledTick, Membership, SupervisorInput, SupervisorOutput, SupervisorRun, SupervisorSetup,
-    Tally,
 };
 use hmc_protocol::{
     AgentId, AgentStart, Clock, Command, CommandKind, Correction, Header, Keys, Members, Role,
@@ -62,6 +61,9 @@ pub struct TrialArgs {
 }
 
 const TICK_TIMEOUT_MS: u64 = 2000;
+/// How long the supervisor waits for the agents' end reports after the
+/// plant's: an agent answers at once, so only a stuck or gone one takes it.
+const REPORT_WAIT: Duration = Duration::from_secs(2);
 /// How long a supervisor that failed keeps telling late processes to stop:
 /// past Zenoh's first retry of a link that failed to open (1 s).
 const STOP_LINGER: Duration = Duration::from_secs(2);
@@ -244,6 +246,7 @@ impl Supervisor {
             wait: Duration::from_secs_f64(trial.wait_timeout),
             stall: Duration::from_millis(trial.tick_timeout_ms) + Duration::from_secs(3),
             start_every: Duration::from_millis(250),
+            reports: REPORT_WAIT,
         };
         let mut run = Run {
             io: &self.io,
@@ -324,7 +327,11 @@ struct Run<'a> {
 
 /// How a supervised run ended, as far as the machine is concerned.
 enum End {
-    Done(hmc_protocol::DoneReport),
+    /// The plant's report, and each agent's refusals if it reported them.
+    Done(
+        hmc_protocol::DoneReport,
+        [Option<Vec<hmc_protocol::Refusals>>; 2],
+    ),
     Interrupted(u64),
 }
 
@@ -369,6 +376,7 @@ impl Run<'_> {
                 SupervisorOutput::Done {
                     report,
                     unrecorded_corrections,
+                    agents,
                 } => {
                     // missing_corrections: the plant's count, as in realtime.json.
                     tracing::info!(
@@ -378,7 +386,7 @@ impl Run<'_> {
                         unrecorded_corrections,
                         "run done"
                     );
-                    return Ok(Some(End::Done(report)));
+                    return Ok(Some(End::Done(report, agents)));
                 }
                 SupervisorOutput::Interrupted { ticks } => {
                     return Ok(Some(End::Interrupted(ticks)))
@@ -442,13 +450,14 @@ impl Run<'_> {
 
     /// Completes the recording and writes the run's summary files.
     fn finish(&mut self, end: End) -> anyhow::Result<TrialSummary> {
-        let (end_stop_steps, realtime, plant_refusals) = match &end {
-            End::Done(report) => (
+        let (end_stop_steps, realtime, plant_refusals, [agent_1, agent_2]) = match &end {
+            End::Done(report, agents) => (
                 report.end_stop_steps,
                 report.realtime,
                 report.refusals.clone(),
+                agents.clone(),
             ),
-            End::Interrupted(_) => (0, None, Vec::new()),
+            End::Interrupted(_) => (0, None, Vec::new(), [None, None]),
         };
         let summary = std::mem::replace(
             &mut self.recorder,
@@ -456,11 +465,10 @@ impl Run<'_> {
         )
         .finish(end_stop_steps);
         let refusals = Refusals {
-            plant: plant_refusals
-                .into_iter()
-                .map(|r| (r.cause, r.count))
-                .collect(),
-            supervisor: tally_map(self.machine.refusals()),
+            plant: by_cause(plant_refusals),
+            agent_1: agent_1.map(by_cause),
+            agent_2: agent_2.map(by_cause),
+            supervisor: by_cause(self.machine.refusals().to_refusals()),
         };
         if self.record {
             let out = &self.trial.out;
@@ -470,7 +478,7 @@ impl Run<'_> {
             }
             std::fs::create_dir_all(out).ok();
             match &end {
-                End::Done(report) => {
+                End::Done(report, _) => {
                     crate::output::files::write_json(&out.join("summary.json"), &summary)?;
                     crate::output::files::write_json(&out.join(DONE_FILE), report)?;
                 }
@@ -488,7 +496,7 @@ impl Run<'_> {
             crate::output::files::write_json(&out.join("refusals.json"), &refusals)?;
         }
         match end {
-            End::Done(_) => Ok(summary),
+            End::Done(..) => Ok(summary),
             End::Interrupted(ticks) => {
                 let interrupt = lifecycle::interrupted().unwrap_or(lifecycle::Interrupt {
                     signal: signal_hook::consts::SIGTERM,
@@ -506,18 +514,24 @@ impl Run<'_> {
     }
 }
 
-fn tally_map(tally: &Tally) -> BTreeMap<String, u64> {
-    tally
-        .to_refusals()
-        .into_iter()
-        .map(|r| (r.cause, r.count))
-        .collect()
+/// Refusals by cause; a cause a peer's report names twice counts once, summed.
+fn by_cause(refusals: Vec<hmc_protocol::Refusals>) -> BTreeMap<String, u64> {
+    let mut counts = BTreeMap::new();
+    for r in refusals {
+        let count: &mut u64 = counts.entry(r.cause).or_default();
+        *count = count.saturating_add(r.count);
+    }
+    counts
 }
 
-/// `refusals.json`: samples refused during the run, by process and cause.
+/// `refusals.json`: samples refused during the run, by process and cause. An
+/// agent that did not send its end report in time (or an interrupted run's)
+/// is `null`: its refusals are unknown, not none.
 #[derive(serde::Serialize)]
 struct Refusals {
     plant: BTreeMap<String, u64>,
+    agent_1: Option<BTreeMap<String, u64>>,
+    agent_2: Option<BTreeMap<String, u64>>,
     supervisor: BTreeMap<String, u64>,
 }
 
