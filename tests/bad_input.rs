@@ -2,11 +2,12 @@
 //! another protocol version, another run id, stale and future ticks, NaN and
 //! out-of-envelope corrections, NaN forces — sent by a rogue Zenoh session to the
 //! plant and to agent 1. None may reach the integrator or the learner: the run
-//! must give exactly the numbers of the same trial in process.
+//! must give exactly the numbers of the same trial in process, and agent 1's
+//! end report (refusals.json) counts every bad force it got.
 
 mod common;
 
-use common::{agent_session, peer_session, run_with_limit, scratch, Role, System, HMC};
+use common::{agent_session, free_port, peer_session, run_with_limit, scratch, Role, System, HMC};
 use hmc_protocol::{
     AgentId, Correction, ForceSample, Header, Keys, Message, SessionId, PROTOCOL_VERSION,
 };
@@ -60,6 +61,10 @@ fn bad_corrections(
     ]
 }
 
+/// The last tick at which the rogue sends: 1,000 lockstep ticks (a thousand
+/// round trips through the plant) before the run ends and the agents report.
+const FLOOD_UNTIL: u64 = 5_000;
+
 fn bad_forces(run_id: u64, tick: u64, plant: SessionId) -> Vec<(&'static str, Vec<u8>)> {
     let force = |run_id, tick, force_n| {
         ForceSample {
@@ -90,7 +95,11 @@ fn bad_forces(run_id: u64, tick: u64, plant: SessionId) -> Vec<(&'static str, Ve
 #[test]
 fn no_bad_sample_reaches_the_integrator_or_the_learner() {
     let out_dir = scratch("bad-input", "run");
+    // Agent 1 listens for the rogue: peers do not pass the rogue's forces on
+    // from the plant (which does not subscribe to them) to an agent.
+    let agent1_endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let builder = System::builder("bad-input")
+        .agent_args(1, ["-l", agent1_endpoint.as_str()])
         // Agents log at info: the rogue learns their sessions from "agent up".
         .log(Role::Agent(1), "info")
         .log(Role::Agent(2), "info")
@@ -102,9 +111,9 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
     let mut agent2 = builder.start_role(Role::Agent(2));
     let agents = [agent_session(&mut agent1), agent_session(&mut agent2)];
 
-    // The rogue: connects to the plant, learns the run id and the plant's
-    // session from its state messages, the agents' from their logs.
-    let session = peer_session(&[builder.plant_endpoint()]);
+    // The rogue: connects to the plant and to agent 1, learns the run id and
+    // the plant's session from its state messages, the agents' from their logs.
+    let session = peer_session(&[builder.plant_endpoint(), agent1_endpoint.as_str()]);
     let current_tick = Arc::new(AtomicU64::new(0));
     let heard = Arc::new(std::sync::Mutex::new(None));
     let (seen, plant_header) = (current_tick.clone(), heard.clone());
@@ -129,6 +138,7 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
     // One round of every bad sample per tick the rogue hears (at most).
     let started = Instant::now();
     let (mut sent, mut rounds, mut last_tick) = (0u64, 0u64, 0u64);
+    let mut forces_sent = 0u64;
     while system.supervisor.running() {
         assert!(started.elapsed() < Duration::from_secs(60), "the run hangs");
         let tick = current_tick.load(Ordering::SeqCst);
@@ -141,7 +151,10 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
                 ..
             }),
             true,
-        ) = (header, tick >= 10 && tick != last_tick)
+        ) = (
+            header,
+            (10..FLOOD_UNTIL).contains(&tick) && tick != last_tick,
+        )
         else {
             std::thread::sleep(Duration::from_millis(1));
             continue;
@@ -161,6 +174,7 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
                 .wait()
                 .unwrap();
             sent += 1;
+            forces_sent += 1;
         }
         rounds += 1;
     }
@@ -179,6 +193,26 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
     println!("{sent} bad samples sent during the run, in {rounds} rounds");
     assert!(rounds > 0, "no bad sample was sent during the run");
     assert_eq!(distributed, in_process, "a bad sample changed the run");
+
+    // Agent 1 refused every bad force, each once, and reported them all: the
+    // last was sent 1,000 ticks before the end. Agent 2 got none.
+    let refusals: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out_dir.path().join("refusals.json")).unwrap())
+            .unwrap();
+    println!("refusals.json: {refusals}");
+    let agent_1 = refusals["agent_1"].as_object().expect("agent 1 reported");
+    let count = |cause: &str| agent_1.get(cause).and_then(|c| c.as_u64()).unwrap_or(0);
+    let total: u64 = agent_1.values().filter_map(|c| c.as_u64()).sum();
+    assert_eq!(total, forces_sent, "{refusals}");
+    // One of each of these per round, whatever the agent's tick; the stale,
+    // the future and the NaN one are refused as stale, future or non-finite
+    // by where the agent is when they come.
+    for cause in ["malformed ForceSample", "other run", "not the plant"] {
+        assert_eq!(count(cause), rounds, "{cause}: {refusals}");
+    }
+    assert!(count("stale tick") >= rounds, "{refusals}");
+    assert!(count("future tick") >= rounds, "{refusals}");
+    assert_eq!(refusals["agent_2"], serde_json::json!({}), "{refusals}");
 
     // Each cause is logged once by the process that refused it, then counted:
     // the plant's whole log, once it has ended after the run. That every cause

@@ -245,6 +245,13 @@ fn realtime_mode_runs_at_the_control_rate() {
     // A correction crosses Zenoh twice between processes (force out, correction
     // back): tens of microseconds at least; on time, within the 5-ms deadline.
     assert_latency_within(&report, 10.0, DEADLINE_US);
+    // A plain run: every process reported, refusing nothing.
+    let refusals: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("refusals.json")).unwrap()).unwrap();
+    let none = serde_json::json!({});
+    for process in ["plant", "agent_1", "agent_2", "supervisor"] {
+        assert_eq!(refusals[process], none, "{process}: {refusals}");
+    }
 }
 
 /// Half the 10-ms period: a correction the plant takes later than this is late,
@@ -286,6 +293,34 @@ fn realtime_latency_measures_an_agent_that_answers_late() {
     let p50 = report["latency_p50_us"].as_f64().unwrap();
     // The delay itself, plus at most 2 ms of transport and scheduling.
     assert!(p50 <= delay_us + 2_000.0, "{report}");
+}
+
+/// Agents that answer 8 ms late miss every 5-ms deadline: every tick is held
+/// for both, and with no correction applied on time there is no latency to
+/// report (`null`, not the 0 of an empty histogram).
+#[test]
+fn realtime_without_any_correction_on_time_reports_no_latency() {
+    let out_dir = scratch("dist", "rt-all-late");
+    let out = out_dir.path();
+    let mut system = System::builder("rt-all-late")
+        .agents_args(["--test-answer-delay-ms=8"])
+        .supervisor_args([
+            "--clock=realtime".to_string(),
+            "--duration=1".to_string(),
+            format!("--out={}", out.display()),
+        ])
+        .start();
+    system.expect_success(common::Role::Supervisor, Duration::from_secs(60));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("realtime.json")).unwrap()).unwrap();
+    assert_eq!(
+        report["missed_deadlines"],
+        serde_json::json!([100, 100]),
+        "{report}"
+    );
+    for key in ["latency_p50_us", "latency_p99_us", "latency_max_us"] {
+        assert!(report[key].is_null(), "{key}: {report}");
+    }
 }
 
 /// `hmc experiment ... --distributed` runs the trials across the real processes

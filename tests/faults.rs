@@ -106,6 +106,17 @@ fn a_frozen_agent_in_real_time_falls_back_to_dx_zero_and_is_reported() {
         "the supervisor's log disagrees with realtime.json ({missing}): {says}"
     );
     assert!(missing <= 2 * 600, "{report}");
+    // Frozen, agent 2 cannot answer the supervisor's report command: after its
+    // bounded wait the supervisor names it, and refusals.json has it unknown.
+    let refusals: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("refusals.json")).unwrap()).unwrap();
+    assert!(refusals["agent_2"].is_null(), "{refusals}");
+    assert_eq!(refusals["agent_1"], serde_json::json!({}), "{refusals}");
+    assert!(
+        says.contains("agent 2 did not report its refusals"),
+        "{says}"
+    );
+    assert!(!says.contains("agent 1 did not report"), "{says}");
 }
 
 /// Lockstep: the plant killed mid-run. Both agents and the supervisor exit with

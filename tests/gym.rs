@@ -143,6 +143,17 @@ fn served_rlnn_is_the_trial_in_process(wire: &str) {
     );
     assert!(stderr.contains("ticks 2000"), "{stderr}");
     assert_eq!(distributed, simulate(&schedule));
+    // The Python agent answered the report command on its wire, as hmc-agent did.
+    let refusals: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("run/refusals.json")).unwrap())
+            .unwrap();
+    for agent in ["agent_1", "agent_2"] {
+        assert_eq!(
+            refusals[agent],
+            serde_json::json!({}),
+            "{agent}: {refusals}"
+        );
+    }
     assert!(distributed["rms_interaction_n"].as_f64().unwrap() < 5.0);
 }
 

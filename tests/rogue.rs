@@ -125,6 +125,18 @@ fn count(refusals: &serde_json::Value, process: &str, cause: &str) -> u64 {
     refusals[process][cause].as_u64().unwrap_or(0)
 }
 
+/// The agents, peers of the plant and the supervisor only, never hear the
+/// rogue (Zenoh peers do not pass its tokens on): their end reports came, empty.
+fn assert_agents_refused_nothing(refusals: &serde_json::Value) {
+    for agent in ["agent_1", "agent_2"] {
+        assert_eq!(
+            refusals[agent],
+            serde_json::json!({}),
+            "{agent}: {refusals}"
+        );
+    }
+}
+
 #[test]
 fn foreign_tokens_during_a_lockstep_run_change_nothing_and_are_counted() {
     let (distributed, refusals) = run_with_rogue("lockstep", "60");
@@ -134,6 +146,7 @@ fn foreign_tokens_during_a_lockstep_run_change_nothing_and_are_counted() {
     );
     let in_process: serde_json::Value = serde_json::from_slice(&in_process.stdout).unwrap();
     assert_eq!(distributed, in_process, "a rogue token changed the run");
+    assert_agents_refused_nothing(&refusals);
     for process in ["plant", "supervisor"] {
         assert!(
             count(&refusals, process, "foreign liveliness token") > 0,
@@ -150,6 +163,7 @@ fn foreign_tokens_during_a_lockstep_run_change_nothing_and_are_counted() {
 fn foreign_tokens_during_a_real_time_run_are_counted_and_the_run_completes() {
     let (summary, refusals) = run_with_rogue("realtime", "3");
     assert!(summary["samples"].as_u64().unwrap_or(0) > 0, "{summary}");
+    assert_agents_refused_nothing(&refusals);
     for process in ["plant", "supervisor"] {
         assert!(
             count(&refusals, process, "foreign liveliness token") > 0,

@@ -4,7 +4,8 @@ the Rust processes (serde's shapes: unsigned integers as LEB128 varints,
 length-prefixed, enum variants by index, fixed arrays and structs field after
 field). Decoded messages are the dicts of the JSON wire, so the agent's logic
 is one for both wires. Only what an agent needs: ``ForceSample`` and
-``Command`` in, ``Correction`` and ``Status`` out."""
+``Command`` in, ``Correction`` and ``Status`` (``Ready``, ``Failed``,
+``AgentDone``) out."""
 
 import struct
 
@@ -114,8 +115,10 @@ def decode_command(data):
         kind = "Go"
     elif variant == 2:
         kind = {"Stop": {"reason": r.string()}}
+    elif variant == 3:
+        kind = "Report"
     else:
-        raise DecodeError(f"command variant {variant}: expected 0 (Start), 1 (Go) or 2 (Stop)")
+        raise DecodeError(f"command variant {variant}: expected 0 (Start), 1 (Go), 2 (Stop) or 3 (Report)")
     return r.end({"header": header, "kind": kind})
 
 
@@ -140,12 +143,21 @@ def encode_correction(message):
     )
 
 
+def _string(text):
+    data = text.encode("utf-8")
+    return _varint(len(data)) + data
+
+
 def encode_status(message):
-    """A status of an agent: ``Ready`` or ``{"Failed": {"message": ...}}``."""
+    """A status of an agent: ``Ready``, ``{"Failed": {"message": ...}}`` or
+    ``{"AgentDone": {"refusals": [{"cause": ..., "count": ...}, ...]}}``."""
     role = message["role"]
     out = _header(message["header"]) + bytes([1, role["Agent"]])
     kind = message["kind"]
     if kind == "Ready":
         return out + _varint(0)
-    text = kind["Failed"]["message"].encode("utf-8")
-    return out + _varint(2) + _varint(len(text)) + text
+    if "AgentDone" in kind:
+        refusals = kind["AgentDone"]["refusals"]
+        out += _varint(3) + _varint(len(refusals))
+        return out + b"".join(_string(r["cause"]) + _varint(r["count"]) for r in refusals)
+    return out + _varint(2) + _string(kind["Failed"]["message"])

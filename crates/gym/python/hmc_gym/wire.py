@@ -2,7 +2,7 @@
 of ``hmc-agent --id I`` beside the real plant, the other agent and the
 supervisor, on Eclipse Zenoh's Python API (``pip install eclipse-zenoh==1.10.2``,
 the package's ``wire`` extra). It speaks the JSON wire
-(``application/json;hmc.<Type>.v2``) and follows the agent's side of the
+(``application/json;hmc.<Type>.v3``) and follows the agent's side of the
 protocol of docs/protocol.md:
 
 1. declare the liveliness token ``NS/alive/agent/I/<session>``;
@@ -11,7 +11,9 @@ protocol of docs/protocol.md:
    or seed), wait until the correction publisher is matched, report ``Ready``;
 3. answer every force sample of the run, tick by tick, with the policy's
    correction for ``[F(t), F(t - dt)]``, from Zenoh's callback;
-4. return on ``Stop`` (0 after a normal end) or when the plant leaves.
+4. on ``Report`` of its run, report ``AgentDone`` with the samples it refused
+   since the run's ``Start``, by cause;
+5. return on ``Stop`` (0 after a normal end) or when the plant leaves.
 """
 
 import json
@@ -23,7 +25,7 @@ import time
 
 from hmc_gym import postcard
 
-PROTOCOL_VERSION = 2
+PROTOCOL_VERSION = 3
 _MIME = {"json": "application/json", "postcard": "application/x-postcard"}
 _DECODERS = {"ForceSample": postcard.decode_force_sample, "Command": postcard.decode_command}
 _ENCODERS = {"Correction": postcard.encode_correction, "Status": postcard.encode_status}
@@ -65,9 +67,10 @@ class _WireAgent:
         self.run = None
         self.next_tick = 0
         self.previous = None
-        self.lock = threading.Lock()
+        self.lock = threading.RLock()  # on_force calls refuse() while it holds the lock
         self.events = queue.Queue()
         self.refused = {}
+        self.run_refused = {}
         ns = namespace
         self.correction = session.declare_publisher(
             f"{ns}/agent/{agent}/correction",
@@ -93,8 +96,13 @@ class _WireAgent:
         return {"protocol_version": PROTOCOL_VERSION, "run_id": str(run_id), "tick": tick, "sender": self.me}
 
     def refuse(self, cause, detail):
-        count = self.refused.get(cause, 0)
-        self.refused[cause] = count + 1
+        """Counts a refusal (for the run's report too, during a run); logs the
+        first of its cause."""
+        with self.lock:
+            count = self.refused.get(cause, 0)
+            self.refused[cause] = count + 1
+            if self.run is not None:
+                self.run_refused[cause] = self.run_refused.get(cause, 0) + 1
         if count == 0:
             self.log(f"refused a sample ({cause}): {detail}")
 
@@ -204,6 +212,7 @@ class _WireAgent:
                 self.run = (run_id, members)
                 self.next_tick = 0
                 self.previous = None
+                self.run_refused = {}
         deadline = time.monotonic() + 10.0
         while not self.correction.matching_status.matching:
             if time.monotonic() > deadline:
@@ -237,6 +246,11 @@ class _WireAgent:
             if isinstance(kind, dict) and "Start" in kind:
                 if not self.on_start(run_id, kind["Start"], sender):
                     return 1
+            elif kind == "Report":
+                if self.run is not None and self.run[0] == run_id:
+                    with self.lock:
+                        refusals = [{"cause": c, "count": n} for c, n in sorted(self.run_refused.items())]
+                    self.report(run_id, {"AgentDone": {"refusals": refusals}})
             elif isinstance(kind, dict) and "Stop" in kind:
                 reason = kind["Stop"]["reason"]
                 if reason:
