@@ -484,7 +484,8 @@ mod tests {
             "hmc/plant/force/1",
             &ForceSample::encoding(),
             SampleKind::Put,
-            &[2, 0, 0xff],
+            // This version's header, cut short.
+            &[hmc_protocol::PROTOCOL_VERSION as u8, 0, 0xff],
         );
         assert!(broken["error"].as_str().unwrap().contains("malformed"));
         assert!(broken.get("type").is_none());
