@@ -327,9 +327,10 @@ struct Run<'a> {
 
 /// How a supervised run ended, as far as the machine is concerned.
 enum End {
-    /// The plant's report, and each agent's refusals if it reported them.
+    /// The plant's report (boxed: an interrupted run's end is a few bytes),
+    /// and each agent's refusals if it reported them.
     Done(
-        hmc_protocol::DoneReport,
+        Box<hmc_protocol::DoneReport>,
         [Option<Vec<hmc_protocol::Refusals>>; 2],
     ),
     Interrupted(u64),
@@ -386,7 +387,7 @@ impl Run<'_> {
                         unrecorded_corrections,
                         "run done"
                     );
-                    return Ok(Some(End::Done(report, agents)));
+                    return Ok(Some(End::Done(Box::new(report), agents)));
                 }
                 SupervisorOutput::Interrupted { ticks } => {
                     return Ok(Some(End::Interrupted(ticks)))
@@ -480,7 +481,7 @@ impl Run<'_> {
             match &end {
                 End::Done(report, _) => {
                     crate::output::files::write_json(&out.join("summary.json"), &summary)?;
-                    crate::output::files::write_json(&out.join(DONE_FILE), report)?;
+                    crate::output::files::write_json(&out.join(DONE_FILE), &**report)?;
                 }
                 End::Interrupted(ticks) => crate::output::files::write_json(
                     &out.join("summary.json"),
