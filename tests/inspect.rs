@@ -120,7 +120,11 @@ fn echo_prints_decoded_force_samples() {
         assert_eq!(line["type"], "ForceSample", "{line}");
         assert_eq!(line["key"], format!("{ns}/plant/force/1"), "{line}");
         assert!(line["message"]["force_n"].is_f64(), "{line}");
-        assert_eq!(line["message"]["header"]["protocol_version"], 2, "{line}");
+        assert_eq!(
+            line["message"]["header"]["protocol_version"],
+            hmc_protocol::PROTOCOL_VERSION,
+            "{line}"
+        );
         ticks.push(line["message"]["header"]["tick"].as_u64().expect("tick"));
     }
     assert!(ticks.windows(2).all(|w| w[0] < w[1]), "ticks {ticks:?}");
