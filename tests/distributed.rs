@@ -400,7 +400,12 @@ fn tcp_sockets(pid: u32) -> Vec<(bool, u16, u16)> {
 /// have links to those two only: none to each other, gossip notwithstanding.
 #[test]
 fn the_agents_listen_nowhere_and_link_to_the_plant_and_the_supervisor_only() {
-    let builder = System::builder("links").supervisor_args(["--clock=realtime", "--duration=60"]);
+    let out = scratch("dist", "links");
+    let builder = System::builder("links").supervisor_args([
+        "--clock=realtime".to_string(),
+        "--duration=60".to_string(),
+        format!("--out={}", out.path().display()),
+    ]);
     let port_of = |endpoint: &str| endpoint.rsplit(':').next().unwrap().parse::<u16>().unwrap();
     let allowed = [
         port_of(builder.plant_endpoint()),
