@@ -9,7 +9,7 @@
 //! [`CrashSafeFile`]), so the standard readers read every message up to the
 //! last flush. The output directory is locked for the run ([`crate::output::outdir`]).
 
-use crate::output::outdir::{partial, OutputLock};
+use crate::output::outdir::{partial, run_file, OutputLock};
 use crate::output::rows::TraceRow;
 use anyhow::Context;
 use hmc_protocol::{AgentId, Correction, ForceSample, Keys, PlantState};
@@ -176,8 +176,8 @@ impl Recording {
     pub fn create(dir: &Path, keys: &Keys) -> anyhow::Result<Self> {
         let lock = OutputLock::acquire(dir)?;
         crate::output::outdir::clear_run_files(dir)?;
-        let mcap_path = dir.join("run.mcap");
-        let csv_path = dir.join("ticks.csv");
+        let mcap_path = dir.join(run_file::MCAP);
+        let csv_path = dir.join(run_file::TICKS);
         let open = |path: &Path| -> anyhow::Result<File> {
             File::create(partial(path))
                 .with_context(|| format!("cannot create {}", partial(path).display()))

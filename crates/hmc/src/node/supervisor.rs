@@ -7,6 +7,7 @@ use crate::node::net::{self, ZenohArgs};
 use crate::node::recording::Recording;
 use crate::node::wire;
 use crate::node::SIGNAL_POLL;
+use crate::output::outdir::run_file;
 use crate::process::lifecycle;
 use crate::run_args::{print_human, ScheduleArgs};
 use anyhow::bail;
@@ -303,11 +304,6 @@ impl Supervisor {
     }
 }
 
-/// The plant's report of a finished run (ticks, tick-loop wall time, end-stop
-/// steps, real-time figures, refusals), as the supervisor writes it beside the
-/// recording: `hmc bench-net` reads its wall time from there.
-pub const DONE_FILE: &str = "done.json";
-
 /// Ticks between two updates of the progress line's figures (0.1 s at 100 Hz).
 const PROGRESS_EVERY_TICKS: u64 = 10;
 
@@ -482,11 +478,11 @@ impl Run<'_> {
             std::fs::create_dir_all(out).ok();
             match &end {
                 End::Done(report, _) => {
-                    crate::output::files::write_json(&out.join("summary.json"), &summary)?;
-                    crate::output::files::write_json(&out.join(DONE_FILE), &**report)?;
+                    crate::output::files::write_json(&out.join(run_file::SUMMARY), &summary)?;
+                    crate::output::files::write_json(&out.join(run_file::DONE), &**report)?;
                 }
                 End::Interrupted(ticks) => crate::output::files::write_json(
-                    &out.join("summary.json"),
+                    &out.join(run_file::SUMMARY),
                     &Interrupted {
                         interrupted_at_tick: *ticks,
                         ticks: self.machine_ticks(),
@@ -494,9 +490,9 @@ impl Run<'_> {
                 )?,
             }
             if let Some(rt) = realtime {
-                crate::output::files::write_json(&out.join("realtime.json"), &rt)?;
+                crate::output::files::write_json(&out.join(run_file::REALTIME), &rt)?;
             }
-            crate::output::files::write_json(&out.join("refusals.json"), &refusals)?;
+            crate::output::files::write_json(&out.join(run_file::REFUSALS), &refusals)?;
         }
         match end {
             End::Done(..) => Ok(summary),

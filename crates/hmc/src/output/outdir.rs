@@ -13,14 +13,33 @@ use std::path::{Path, PathBuf};
 /// Name of the lock file in an output directory.
 pub const LOCK_FILE: &str = ".hmc.lock";
 
-/// The files of one recorded run (and their `.partial` forms while it goes on).
+/// The names of the files of one recorded run (each with a `.partial` form
+/// while the run goes on); [`RUN_FILES`] lists them all.
+pub mod run_file {
+    /// Every message of the run (MCAP).
+    pub const MCAP: &str = "run.mcap";
+    /// One row per tick.
+    pub const TICKS: &str = "ticks.csv";
+    /// The trial's figures, as `hmc simulate --json` prints them.
+    pub const SUMMARY: &str = "summary.json";
+    /// The real-time figures (real-time runs).
+    pub const REALTIME: &str = "realtime.json";
+    /// Every process's refusals by cause.
+    pub const REFUSALS: &str = "refusals.json";
+    /// The plant's report of the finished run (ticks, tick-loop wall time,
+    /// end-stop steps, real-time figures, refusals), written by the supervisor:
+    /// `hmc bench-net` reads its wall time from there.
+    pub const DONE: &str = "done.json";
+}
+
+/// The files of one recorded run.
 pub const RUN_FILES: [&str; 6] = [
-    "run.mcap",
-    "ticks.csv",
-    "summary.json",
-    "realtime.json",
-    "refusals.json",
-    crate::node::supervisor::DONE_FILE,
+    run_file::MCAP,
+    run_file::TICKS,
+    run_file::SUMMARY,
+    run_file::REALTIME,
+    run_file::REFUSALS,
+    run_file::DONE,
 ];
 
 /// The lock of an output directory, held until dropped. A lock held by this

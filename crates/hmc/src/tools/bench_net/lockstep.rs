@@ -108,7 +108,7 @@ fn launch_outcome(
     status: std::process::ExitStatus,
     log: &str,
 ) -> anyhow::Result<(hmc_protocol::DoneReport, Option<String>)> {
-    let done_file = out.join(crate::node::supervisor::DONE_FILE);
+    let done_file = out.join(crate::output::outdir::run_file::DONE);
     let done: hmc_protocol::DoneReport = match std::fs::read(&done_file) {
         Ok(bytes) => serde_json::from_slice(&bytes)
             .with_context(|| format!("{} is not a done report", done_file.display()))?,
