@@ -7,11 +7,10 @@
 
 mod common;
 
-use common::{agent_session, free_port, peer_session, run_with_limit, scratch, Role, System, HMC};
+use common::{agent_session, free_port, peer_session, scratch, Role, System};
 use hmc_protocol::{
     AgentId, Correction, ForceSample, Header, Keys, Message, SessionId, PROTOCOL_VERSION,
 };
-use std::process::Command as Process;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -185,11 +184,7 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
         String::from_utf8_lossy(&output.stderr)
     );
     let distributed: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
-    let in_process = run_with_limit(
-        Process::new(HMC).args(["simulate", "--json", "--duration=60", "--learning=on"]),
-        Duration::from_secs(60),
-    );
-    let in_process: serde_json::Value = serde_json::from_slice(&in_process.stdout).unwrap();
+    let in_process = common::simulate(&["--duration=60", "--learning=on"]);
     println!("{sent} bad samples sent during the run, in {rounds} rounds");
     assert!(rounds > 0, "no bad sample was sent during the run");
     assert_eq!(distributed, in_process, "a bad sample changed the run");

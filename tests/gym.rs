@@ -100,20 +100,6 @@ fn with_python_agent_2(
     (summary, stderr)
 }
 
-/// `hmc simulate --json ARGS`.
-fn simulate(args: &[&str]) -> serde_json::Value {
-    let output = run_with_limit(
-        Command::new(HMC).args(["simulate", "--json"]).args(args),
-        Duration::from_secs(60),
-    );
-    assert!(
-        output.status.success(),
-        "{}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    serde_json::from_slice(&output.stdout).unwrap()
-}
-
 /// Trained in process, deployed over Zenoh: `hmc_gym.Rlnn(agent=2)` served by
 /// `hmc_gym.serve` on `wire` beside hmc-plant, hmc-agent --id 1 and the
 /// supervisor (all on `wire`) is, bit for bit, `hmc simulate --learning on`.
@@ -142,7 +128,7 @@ fn served_rlnn_is_the_trial_in_process(wire: &str) {
         },
     );
     assert!(stderr.contains("ticks 2000"), "{stderr}");
-    assert_eq!(distributed, simulate(&schedule));
+    assert_eq!(distributed, common::simulate(&schedule));
     // The Python agent answered the report command on its wire, as hmc-agent did.
     let refusals: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.path().join("run/refusals.json")).unwrap())
@@ -201,8 +187,9 @@ fn the_example_agent_2_sending_dx_0_equals_agent_2_switched_off_in_process() {
     let trace = dir.path().join("in-process.csv");
     let trace_flag = format!("--trace={}", trace.display());
     // Agent 2 learning in process is another run (so this test can fail).
-    assert_ne!(distributed, simulate(&[schedule[0], &trace_flag]));
-    let in_process = simulate(&[schedule[0], &trace_flag, "--set", "trial.switched_off=[2]"]);
+    assert_ne!(distributed, common::simulate(&[schedule[0], &trace_flag]));
+    let in_process =
+        common::simulate(&[schedule[0], &trace_flag, "--set", "trial.switched_off=[2]"]);
     assert_eq!(distributed, in_process);
 
     let (ours, theirs) = (columns(&out.join("ticks.csv")), columns(&trace));

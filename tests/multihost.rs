@@ -15,7 +15,8 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
-/// The trial both tests run (10 s of plant time, 1000 lockstep ticks).
+/// The trial both tests run (10 s of plant time, 1000 lockstep ticks); its first
+/// two flags are the schedule `hmc simulate` takes too.
 const TRIAL: [&str; 4] = [
     "--duration=10",
     "--learning=on",
@@ -30,21 +31,6 @@ fn zenoh_file(name: &str) -> String {
         .join(name)
         .display()
         .to_string()
-}
-
-/// `hmc simulate` with the same trial, in process.
-fn simulate() -> serde_json::Value {
-    let output = run_with_limit(
-        Command::new(HMC).args(["simulate", "--duration=10", "--learning=on", "--json"]),
-        Duration::from_secs(30),
-    );
-    assert!(
-        output.status.success(),
-        "hmc simulate: {}\n{}",
-        output.status,
-        String::from_utf8_lossy(&output.stderr)
-    );
-    serde_json::from_slice(&output.stdout).expect("hmc simulate --json prints JSON")
 }
 
 /// The supervisor's successful run, then every other process's successful
@@ -90,7 +76,12 @@ fn client_mode_through_hmc_router_equals_in_process() {
         .supervisor_args([format!("--out={}", dir.join("run").display())])
         .start();
     let distributed = summary_of(&mut system);
-    assert_eq!(distributed, simulate(), "{}", system.logs());
+    assert_eq!(
+        distributed,
+        common::simulate(&TRIAL[..2]),
+        "{}",
+        system.logs()
+    );
 }
 
 /// Runs `program ARGS` to completion, returning its stderr on failure.
@@ -321,7 +312,12 @@ fn peers_on_four_hosts_in_network_namespaces_equal_in_process() {
         agent2: start(Role::Agent(2), 2, AGENT, &agent("2")),
     };
     let distributed = summary_of(&mut system);
-    assert_eq!(distributed, simulate(), "{}", system.logs());
+    assert_eq!(
+        distributed,
+        common::simulate(&TRIAL[..2]),
+        "{}",
+        system.logs()
+    );
     drop(system);
     drop(network);
 }

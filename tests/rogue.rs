@@ -11,10 +11,9 @@ mod common;
 
 use common::{
     agent_session, free_port, peer_session, run_with_limit, scratch, snoop_run_id, wait_for_bytes,
-    wait_until, Proc, Role, System, HMC,
+    wait_until, Proc, Role, System,
 };
 use hmc_protocol::{Keys, PlantState, SessionId};
-use std::process::Command;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -140,11 +139,7 @@ fn assert_agents_refused_nothing(refusals: &serde_json::Value) {
 #[test]
 fn foreign_tokens_during_a_lockstep_run_change_nothing_and_are_counted() {
     let (distributed, refusals) = run_with_rogue("lockstep", "60");
-    let in_process = run_with_limit(
-        Command::new(HMC).args(["simulate", "--json", "--duration=60", "--learning=on"]),
-        Duration::from_secs(60),
-    );
-    let in_process: serde_json::Value = serde_json::from_slice(&in_process.stdout).unwrap();
+    let in_process = common::simulate(&["--duration=60", "--learning=on"]);
     assert_eq!(distributed, in_process, "a rogue token changed the run");
     assert_agents_refused_nothing(&refusals);
     for process in ["plant", "supervisor"] {

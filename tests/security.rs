@@ -10,7 +10,7 @@ use common::{
     children_of, free_port, json_of, run_with_limit, scratch, session_named, simulate,
     snoop_run_id, start_router, wait_until, Proc, Role, System, HMC,
 };
-use hmc_protocol::{AgentId, Correction, ForceSample, Header, Keys, Message};
+use hmc_protocol::{AgentId, Correction, ForceSample, Header, Keys, Message, SessionId};
 use rcgen::{BasicConstraints, CertificateParams, CertifiedIssuer, DnType, IsCa, KeyPair};
 use std::path::{Path, PathBuf};
 use std::process::Command as Process;
@@ -375,26 +375,10 @@ fn a_session_of_the_wrong_role_can_neither_act_as_agent_1_nor_read_its_force() {
             "the secured run hangs"
         );
         let (run, now) = (snoop.run_id(), tick.load(Ordering::SeqCst));
-        // The forgery carries agent 1's own session: only the access control
-        // can tell it from agent 1's corrections.
         // One forgery per tick heard.
         if let (true, Some(members)) = (run != 0 && now != last_tick, snoop.members()) {
             last_tick = now;
-            let forgery = Correction {
-                header: Header::new(members.agents[0], run, now),
-                dx_mm: 5.0,
-                mu_mm: 5.0,
-                sigma_mm: 0.0,
-                reward: 1.0,
-                reward_estimate: 1.0,
-                clipped: false,
-            };
-            for impostor in [&session, &mixed] {
-                impostor
-                    .put(keys.correction(AgentId::One), forgery.encode())
-                    .wait()
-                    .unwrap();
-            }
+            forge_correction_1(&[&session, &mixed], &keys, members.agents[0], run, now);
             forged += 1;
         }
         std::thread::sleep(Duration::from_micros(200));
@@ -407,11 +391,7 @@ fn a_session_of_the_wrong_role_can_neither_act_as_agent_1_nor_read_its_force() {
         router.stderr()
     );
     let secured: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
-    let in_process = run_with_limit(
-        Process::new(HMC).args(["simulate", "--json", "--duration=30", "--learning=on"]),
-        Duration::from_secs(60),
-    );
-    let in_process: serde_json::Value = serde_json::from_slice(&in_process.stdout).unwrap();
+    let in_process = common::simulate(&["--duration=30", "--learning=on"]);
     println!(
         "forged {forged} corrections each; impostor received {} own forces, {} of agent 1's; \
          mixed identity received {} forces",
@@ -654,21 +634,7 @@ fn a_secured_launch_equals_in_process_and_its_plant_refuses_impostors() {
         let (run, now) = (run_id.load(Ordering::SeqCst), tick.load(Ordering::SeqCst));
         if run != 0 && now != last_tick {
             last_tick = now;
-            let forgery = Correction {
-                header: Header::new(agent1, run, now),
-                dx_mm: 5.0,
-                mu_mm: 5.0,
-                sigma_mm: 0.0,
-                reward: 1.0,
-                reward_estimate: 1.0,
-                clipped: false,
-            };
-            for impostor in [&session, &mixed] {
-                impostor
-                    .put(keys.correction(AgentId::One), forgery.encode())
-                    .wait()
-                    .unwrap();
-            }
+            forge_correction_1(&[&session, &mixed], &keys, agent1, run, now);
             forged += 1;
         }
         std::thread::sleep(Duration::from_micros(200));
@@ -739,4 +705,31 @@ fn a_secured_launch_refuses_what_it_cannot_secure() {
         !scratch_dir.path().join("out").exists(),
         "a refused launch wrote files"
     );
+}
+
+/// Puts from each of `impostors` a correction of agent 1 for `tick` of `run`
+/// that carries agent 1's own session `agent1`: only the access control can
+/// tell it from agent 1's.
+fn forge_correction_1(
+    impostors: &[&zenoh::Session],
+    keys: &Keys,
+    agent1: SessionId,
+    run: u64,
+    tick: u64,
+) {
+    let forgery = Correction {
+        header: Header::new(agent1, run, tick),
+        dx_mm: 5.0,
+        mu_mm: 5.0,
+        sigma_mm: 0.0,
+        reward: 1.0,
+        reward_estimate: 1.0,
+        clipped: false,
+    };
+    for impostor in impostors {
+        impostor
+            .put(keys.correction(AgentId::One), forgery.encode())
+            .wait()
+            .unwrap();
+    }
 }
