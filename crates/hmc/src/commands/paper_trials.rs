@@ -125,7 +125,7 @@ pub fn generalization(args: &GeneralizationArgs) -> anyhow::Result<()> {
     hmc::output::paper_figures::generalization(&args.out, &records, &starts)?;
     // The pre-trained agents live in the agent processes when distributed.
     let checkpoints = match &pretrained {
-        Some(agents) => Some(hmc::study::checkpoints::save_pair(
+        Some(agents) => Some(hmc::output::checkpoints::save_pair(
             &args.out.join("pretrained"),
             agents,
         )?),

@@ -3,6 +3,7 @@
 use anyhow::Context;
 use clap::Args;
 use hmc::cli::ConfigArgs;
+use hmc::output::checkpoints::SettingsWin;
 use hmc::output::rows::TraceRow;
 use hmc::run_args::{print_human, ScheduleArgs};
 use hmc_supervisor::{fresh_agents, run_trial_with_agents};
@@ -25,12 +26,30 @@ pub struct SimulateArgs {
     /// Which agent settings win when the checkpoints of --load-weights were
     /// trained with other settings than the configuration's (refused without it).
     #[arg(long, value_enum, requires = "load_weights")]
-    pub weights_settings: Option<hmc::study::checkpoints::SettingsWin>,
+    pub weights_settings: Option<WeightsSettings>,
     /// Save both agents' checkpoints in DIR when the trial ends.
     #[arg(long, value_name = "DIR")]
     pub save_weights: Option<PathBuf>,
     #[command(flatten)]
     pub config: ConfigArgs,
+}
+
+/// `--weights-settings`: which agent settings win (see [`SettingsWin`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum WeightsSettings {
+    /// The settings stored in the checkpoint (the run's configuration takes them).
+    Checkpoint,
+    /// The configuration's settings (the checkpoint's weights under them).
+    Config,
+}
+
+impl From<WeightsSettings> for SettingsWin {
+    fn from(flag: WeightsSettings) -> Self {
+        match flag {
+            WeightsSettings::Checkpoint => Self::Checkpoint,
+            WeightsSettings::Config => Self::Config,
+        }
+    }
 }
 
 /// Runs `hmc simulate`.
@@ -50,14 +69,14 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     let keep_trace = args.trace.is_some();
     let mut agents = match &args.load_weights {
         Some(dir) => {
-            let mut agents = hmc::study::checkpoints::load_pair(dir, config.agent.hidden_units)?;
+            let mut agents = hmc::output::checkpoints::load_pair(dir, config.agent.hidden_units)?;
             for (agent, id) in agents.iter_mut().zip(hmc_agent::AgentId::BOTH) {
-                let path = hmc::study::checkpoints::checkpoint_path(dir, id);
-                hmc::study::checkpoints::reconcile(
+                let path = hmc::output::checkpoints::checkpoint_path(dir, id);
+                hmc::output::checkpoints::reconcile(
                     &path,
                     agent,
                     &mut config.agent,
-                    args.weights_settings,
+                    args.weights_settings.map(SettingsWin::from),
                 )?;
             }
             config
@@ -74,7 +93,7 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     })
     .context("the trial stopped")?;
     if let Some(dir) = &args.save_weights {
-        let paths = hmc::study::checkpoints::save_pair(dir, &agents)?;
+        let paths = hmc::output::checkpoints::save_pair(dir, &agents)?;
         tracing::info!(agent_1 = %paths[0].display(), agent_2 = %paths[1].display(), "checkpoints written");
     }
     if let Some(path) = &args.trace {

@@ -1,9 +1,12 @@
-//! What the studies leave on disk: files written atomically, one writer per
-//! directory, flat CSV rows, and the PNG figures (drawing blocks and the
-//! paper's figures composed from them).
+//! What the runs and studies leave on disk: files written atomically, one
+//! writer per directory, flat CSV rows, the agents' checkpoints (and their
+//! format), and the PNG figures (drawing blocks and the paper's figures
+//! composed from them).
 
+pub mod checkpoints;
 pub mod figures;
 pub mod files;
 pub mod outdir;
 pub mod paper_figures;
 pub mod rows;
+pub mod snapshot;

@@ -1,12 +1,10 @@
 //! Studies that span processes or hosts: trials across the real processes
 //! (`--distributed`), Monte Carlo over `hmc worker`s and in array-job shards, and
-//! what makes a study resumable (its journal, the agents' checkpoints).
+//! what makes a study resumable (its journal).
 
-pub mod checkpoints;
 pub mod distributed;
 pub mod journal;
 pub mod shards;
-pub mod snapshot;
 pub mod workers;
 
 /// Refuses, naming `flag`, a study of `trials` trials whose results would not

@@ -46,7 +46,7 @@ pub fn load_pair(dir: &Path, hidden_units: usize) -> anyhow::Result<[Agent; 2]> 
 
 /// Which agent settings win when a checkpoint was trained with other settings
 /// than the configuration gives (`--weights-settings`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SettingsWin {
     /// The settings stored in the checkpoint (the run's configuration takes them).
     Checkpoint,
