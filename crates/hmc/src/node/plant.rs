@@ -393,8 +393,7 @@ impl Run<'_> {
         let realtime = (setup.clock == Clock::Realtime).then(|| RealtimeReport {
             missed_ticks: figures.missed_ticks,
             late_corrections: figures.late_corrections,
-            missing_corrections: (2 * setup.ticks)
-                .saturating_sub(figures.on_time_corrections + figures.late_corrections),
+            missing_corrections: figures.missing_corrections,
             missed_deadlines: figures.missed_deadlines,
             first_missed_tick: figures.first_missed_tick,
             latency_p50_us: latency_us(self.latency.value_at_quantile(0.5)),

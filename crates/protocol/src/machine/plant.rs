@@ -97,6 +97,9 @@ pub struct PlantFigures {
     pub late_corrections: u64,
     /// Corrections applied in time.
     pub on_time_corrections: u64,
+    /// Corrections of the run's ticks (two a tick) that were neither applied in
+    /// time nor came late: never heard at all.
+    pub missing_corrections: u64,
     /// Ticks at which each agent's correction was held at 0.
     pub missed_deadlines: [u64; 2],
     /// The first such tick, per agent.
@@ -540,6 +543,9 @@ impl PlantRun {
         let next = c.tick + 1;
         if next >= self.setup.ticks {
             self.figures.last_tick = applied;
+            let heard = self.figures.on_time_corrections + self.figures.late_corrections;
+            let due = self.setup.ticks * AgentId::BOTH.len() as u64;
+            self.figures.missing_corrections = due.saturating_sub(heard);
             self.outputs
                 .push_back(PlantOutput::Finished(self.figures.clone()));
             return;

@@ -683,6 +683,8 @@ fn real_time_holds_a_late_agent_at_zero_and_every_count_agrees() {
     assert_eq!(plant.missed_deadlines, [0, 40]);
     assert_eq!(plant.first_missed_tick, [None, Some(0)]);
     assert_eq!(plant.late_corrections, 40 - 1);
+    // Agent 2's correction of the last tick would come after the run ended.
+    assert_eq!(plant.missing_corrections, 80 - 40 - 39);
     for tick in &ticks {
         assert_eq!(tick.applied.held, [false, true]);
         assert_eq!(tick.applied.dx_mm[1], 0.0);
@@ -706,6 +708,7 @@ fn real_time_with_answers_in_time_holds_nothing() {
     assert_eq!(plant.missed_deadlines, [0, 0]);
     assert_eq!(plant.missed_ticks, 0);
     assert_eq!(plant.on_time_corrections, 60);
+    assert_eq!(plant.missing_corrections, 0);
 }
 
 #[test]
