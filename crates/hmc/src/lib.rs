@@ -8,8 +8,11 @@
 //! - [`study`]: experiments that span processes or hosts (distributed trials,
 //!   workers, shards) and what makes them resumable (journal, checkpoints).
 //! - [`output`]: crash-safe files, CSV rows and the figures.
+//! - [`system`]: the plant and agents (and a supervisor) started as processes
+//!   on this host, plainly or secured.
 //! - [`tools`]: launch, inspection, router, Foxglove view, network benchmark.
-//! - [`cli`], [`run_args`]: the flags and terminal output every binary shares.
+//! - [`cli`], [`run_args`]: the flags every binary shares, turned into the
+//!   plain settings the runtime takes.
 
 pub mod cli;
 pub mod node;
@@ -17,4 +20,5 @@ pub mod output;
 pub mod process;
 pub mod run_args;
 pub mod study;
+pub mod system;
 pub mod tools;

@@ -23,25 +23,25 @@ enum Command {
     #[command(subcommand)]
     Experiment(commands::experiment::Experiment),
     /// Run the whole system on loopback: plant, two agents and supervisor as processes.
-    Launch(hmc::tools::launch::LaunchArgs),
+    Launch(commands::launch::LaunchArgs),
     /// Be the supervisor of processes started elsewhere (other terminals or hosts).
-    Supervise(hmc::node::supervisor::SuperviseArgs),
+    Supervise(commands::supervise::SuperviseArgs),
     /// Print decoded samples of a key expression as JSON lines.
-    Echo(hmc::tools::inspect::EchoArgs),
+    Echo(commands::inspect::EchoArgs),
     /// List the live keys, their message types and rates.
-    Topics(hmc::tools::inspect::TopicsArgs),
+    Topics(commands::inspect::TopicsArgs),
     /// Serve a running system live to Foxglove (WebSocket), as forces, corrections, state and phase.
-    View(hmc::tools::view::ViewArgs),
+    View(commands::view::ViewArgs),
     /// Run a Zenoh router for client-mode processes (a stand-in for zenohd).
-    Router(hmc::tools::router::RouterArgs),
+    Router(commands::router::RouterArgs),
     /// Serve Monte Carlo trials to a coordinator over Zenoh.
-    Worker(hmc::study::workers::WorkerArgs),
+    Worker(commands::worker::WorkerArgs),
     /// Run the paper's experiments and write one page with the paper's numbers beside ours.
     Report(commands::report::ReportArgs),
     /// Measure the simulator: ns per RK4 step, ms per learning trial, Monte Carlo wall time.
     Bench(commands::bench::BenchArgs),
     /// Measure the distributed system: lockstep cost per tick beside the raw Zenoh pattern.
-    BenchNet(hmc::tools::bench_net::BenchNetArgs),
+    BenchNet(commands::bench_net::BenchNetArgs),
     /// Write the JSON schema of every message (the JSON wire's and the recordings').
     Schemas(commands::schemas::SchemasArgs),
 }
@@ -52,16 +52,16 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Simulate(args) => commands::simulate::run(&args),
         Command::Experiment(experiment) => commands::experiment::run(&experiment),
-        Command::Echo(args) => hmc::tools::inspect::echo(&args),
-        Command::Topics(args) => hmc::tools::inspect::topics(&args),
-        Command::View(args) => hmc::tools::view::run(&args),
-        Command::Router(args) => hmc::tools::router::run(&args),
-        Command::Worker(args) => hmc::study::workers::run(&args),
+        Command::Echo(args) => hmc::tools::inspect::echo(&args.settings()),
+        Command::Topics(args) => hmc::tools::inspect::topics(&args.settings()),
+        Command::View(args) => hmc::tools::view::run(&args.settings()),
+        Command::Router(args) => hmc::tools::router::run(&args.settings()),
+        Command::Worker(args) => hmc::study::workers::run(&args.settings()),
         Command::Report(args) => commands::report::run(&args),
         Command::Bench(args) => commands::bench::run(&args),
-        Command::BenchNet(args) => hmc::tools::bench_net::run(&args),
-        Command::Launch(args) => hmc::tools::launch::run(&args),
-        Command::Supervise(args) => hmc::node::supervisor::run(&args),
+        Command::BenchNet(args) => hmc::tools::bench_net::run(&args.settings()),
+        Command::Launch(args) => commands::launch::run(&args),
+        Command::Supervise(args) => commands::supervise::run(&args),
         Command::Schemas(args) => commands::schemas::run(&args),
     };
     hmc::cli::exit_with(result)

@@ -1,31 +1,30 @@
 //! What a trial runs, as the command line says it: schedule, duration, seed;
 //! and the short human summary of its outcome.
 
-use anyhow::Context;
+use crate::node::settings::{Learning, Schedule};
+use clap::builder::PossibleValue;
 use clap::{Args, ValueEnum};
-use hmc_agent::Mode;
-use hmc_config::{Config, TrialConfig};
+use hmc_config::Config;
 use hmc_supervisor::TrialSummary;
 
-/// Which learning schedule a trial follows.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum Learning {
-    /// RLNNs off for the whole trial (the baseline).
-    Off,
-    /// Learning for the whole trial (the Monte Carlo setting).
-    On,
-    /// The paper's typical trial: off 0-10 s, learning 10-110 s, frozen after.
-    Typical,
-    /// Weights fixed for the whole trial (with `--load-weights`: a trained controller).
-    Frozen,
-}
+/// The command-line form of [`Learning`], with each value's help.
+impl ValueEnum for Learning {
+    fn value_variants<'a>() -> &'a [Self] {
+        &Learning::ALL
+    }
 
-impl Learning {
-    /// The value's name on the command line.
-    pub fn name(self) -> String {
-        self.to_possible_value()
-            .map(|v| v.get_name().to_string())
-            .unwrap_or_default()
+    fn to_possible_value(&self) -> Option<PossibleValue> {
+        let help = match self {
+            Learning::Off => "RLNNs off for the whole trial (the baseline)",
+            Learning::On => "Learning for the whole trial (the Monte Carlo setting)",
+            Learning::Typical => {
+                "The paper's typical trial: off 0-10 s, learning 10-110 s, frozen after"
+            }
+            Learning::Frozen => {
+                "Weights fixed for the whole trial (with `--load-weights`: a trained controller)"
+            }
+        };
+        Some(PossibleValue::new(self.name()).help(help))
     }
 }
 
@@ -44,42 +43,14 @@ pub struct ScheduleArgs {
     pub seed: Option<u64>,
 }
 
-impl crate::cli::ToArgs for ScheduleArgs {
-    fn to_args(&self) -> Vec<String> {
-        let mut args = Vec::new();
-        if let Some(learning) = self.learning {
-            args.push(format!("--learning={}", learning.name()));
-        }
-        if let Some(duration) = self.duration {
-            args.push(format!("--duration={duration}"));
-        }
-        if let Some(seed) = self.seed {
-            args.push(format!("--seed={seed}"));
-        }
-        args
-    }
-}
-
 impl ScheduleArgs {
-    /// `config` with the schedule, duration and seed asked for.
-    pub fn apply(&self, mut config: Config) -> anyhow::Result<Config> {
-        if let Some(learning) = self.learning {
-            config.trial.phases = match learning {
-                Learning::Off => TrialConfig::constant_phases(Mode::Off),
-                Learning::On => TrialConfig::constant_phases(Mode::Learning),
-                Learning::Typical => TrialConfig::typical_phases(),
-                Learning::Frozen => TrialConfig::constant_phases(Mode::Frozen),
-            };
+    /// The schedule asked for.
+    pub fn schedule(&self) -> Schedule {
+        Schedule {
+            learning: self.learning,
+            duration: self.duration,
+            seed: self.seed,
         }
-        if let Some(duration) = self.duration {
-            config.trial.duration_s = duration;
-            config.trial.metrics_window_s = config.trial.metrics_window_s.min(duration);
-        }
-        if let Some(seed) = self.seed {
-            config.trial.seed = seed;
-        }
-        config.validate().context("invalid trial arguments")?;
-        Ok(config)
     }
 }
 

@@ -10,14 +10,14 @@ use clap::Parser;
 #[command(name = "hmc-agent", version)]
 struct Cli {
     #[command(flatten, next_help_heading = "Real time")]
-    rt: hmc::process::rt::RtArgs,
+    rt: hmc::cli::processes::RtArgs,
     #[command(flatten)]
-    agent: hmc::node::agent::AgentArgs,
+    agent: hmc::cli::processes::AgentArgs,
 }
 
 fn main() -> std::process::ExitCode {
     hmc::cli::init_logging();
     let cli = Cli::parse();
-    cli.rt.apply();
-    hmc::cli::exit_with(hmc::node::agent::run(&cli.agent))
+    cli.rt.settings().apply();
+    hmc::cli::exit_with(hmc::node::agent::run(&cli.agent.settings()))
 }

@@ -11,14 +11,14 @@ use clap::Parser;
 #[command(name = "hmc-plant", version)]
 struct Cli {
     #[command(flatten, next_help_heading = "Real time")]
-    rt: hmc::process::rt::RtArgs,
+    rt: hmc::cli::processes::RtArgs,
     #[command(flatten)]
-    plant: hmc::node::plant::PlantArgs,
+    plant: hmc::cli::processes::PlantArgs,
 }
 
 fn main() -> std::process::ExitCode {
     hmc::cli::init_logging();
     let cli = Cli::parse();
-    cli.rt.apply();
-    hmc::cli::exit_with(hmc::node::plant::run(&cli.plant))
+    cli.rt.settings().apply();
+    hmc::cli::exit_with(hmc::node::plant::run(&cli.plant.settings()))
 }

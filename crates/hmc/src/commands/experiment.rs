@@ -2,9 +2,10 @@
 
 use anyhow::Context;
 use clap::{Args, Subcommand};
-use hmc::cli::{progress_bar, ConfigArgs};
+use hmc::cli::ConfigArgs;
 use hmc::output::files::{write_csv, write_json};
 use hmc::output::rows::SweepRow;
+use hmc::output::terminal::progress_bar;
 use hmc::study::distributed::DistributedRunner;
 use hmc::study::journal::TrialJournal;
 use hmc_config::Config;
@@ -64,7 +65,7 @@ pub struct MonteCarloArgs {
     pub config: ConfigArgs,
     /// Running the trials on `hmc worker` processes (docs/workers.md).
     #[command(flatten, next_help_heading = "Workers (--workers)")]
-    pub workers: hmc::study::workers::CoordinatorArgs,
+    pub workers: super::worker::CoordinatorArgs,
 }
 
 /// Arguments of `hmc experiment sweep`.
@@ -183,7 +184,8 @@ fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
     if let Some(hidden) = args.hidden {
         config = with_hidden(config, hidden)?;
     }
-    let workers = hmc::study::workers::Coordinator::open(&args.workers, &args.config)?;
+    let workers =
+        hmc::study::workers::Coordinator::open(&args.workers.settings(), &args.config.sources())?;
     let started = Instant::now();
     let runner = match args.distributed {
         true => Some(Restartable::start(&args.out, args.restart)?),

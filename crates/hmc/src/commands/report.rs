@@ -3,8 +3,9 @@
 //! the reasons where they differ.
 
 use clap::Args;
-use hmc::cli::{progress_bar, ConfigArgs};
+use hmc::cli::ConfigArgs;
 use hmc::output::paper_figures;
+use hmc::output::terminal::progress_bar;
 use hmc_config::Config;
 use hmc_supervisor::experiments::{baseline, learning_throughout, run_trials};
 use hmc_supervisor::paper::{self, GeneralizationPlan};

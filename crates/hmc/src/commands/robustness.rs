@@ -2,9 +2,10 @@
 //! changes of the object (the tests the paper omits "for the sake of brevity").
 
 use clap::Args;
-use hmc::cli::{progress_bar, ConfigArgs};
+use hmc::cli::ConfigArgs;
 use hmc::output::files::{write_csv, write_json};
 use hmc::output::rows::distribution_columns;
+use hmc::output::terminal::progress_bar;
 use hmc::study::distributed::DistributedRunner;
 use hmc_protocol::AgentStart;
 use hmc_supervisor::experiments::Distribution;

@@ -55,7 +55,7 @@ impl From<WeightsSettings> for SettingsWin {
 /// Runs `hmc simulate`.
 pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     args.config.refuse_zenoh_file("hmc simulate")?;
-    let mut config = args.schedule.apply(args.config.load()?)?;
+    let mut config = args.schedule.schedule().apply(args.config.load()?)?;
     if let Some(path) = &args.trace {
         // Refused before the trial runs, not after.
         if path.is_dir() {

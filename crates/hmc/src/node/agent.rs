@@ -3,14 +3,13 @@
 //! and which force samples to answer is decided by the protocol's
 //! [`AgentMachine`]; the learning is the agent library's.
 
-use crate::cli::ConfigArgs;
-use crate::node::net::{self, ZenohArgs};
+use crate::node::net::{self, ZenohSettings};
+use crate::node::settings::ConfigSources;
 use crate::node::wire;
 use crate::node::SIGNAL_POLL;
 use crate::output::checkpoints;
 use crate::process::lifecycle;
 use anyhow::{bail, Context};
-use clap::Args;
 use hmc_agent::{Agent, AgentId};
 use hmc_config::Config;
 use hmc_protocol::machine::{AgentEvent, AgentMachine};
@@ -24,29 +23,22 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 use zenoh::Session;
 
-/// Arguments of `hmc-agent`.
-#[derive(Debug, Args)]
-pub struct AgentArgs {
-    /// Which actuator this agent drives: 1 (left) or 2 (right).
-    #[arg(long)]
+/// What an agent process runs with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AgentSettings {
+    /// Which actuator this agent drives.
     pub id: AgentId,
-    #[command(flatten)]
-    pub zenoh: ZenohArgs,
-    #[command(flatten)]
-    pub config: ConfigArgs,
+    /// Its Zenoh session and wire.
+    pub zenoh: ZenohSettings,
+    /// Its own configuration (checked against the supervisor's), and the Zenoh file.
+    pub config: ConfigSources,
     /// How long to wait for the supervisor's commands (s).
-    #[arg(long, default_value_t = 60.0, value_parser = crate::cli::seconds)]
     pub wait_timeout: f64,
-    /// Start the first fresh run from this checkpoint instead of the seed's
-    /// weights (its net size must match `agent.hidden_units` of --config, default 10).
-    #[arg(long, value_name = "FILE.hmcw")]
+    /// The checkpoint the first fresh run starts from, instead of the seed's weights.
     pub load_weights: Option<PathBuf>,
-    /// Save this agent's checkpoint here after each run (and when told to stop).
-    #[arg(long, value_name = "FILE.hmcw")]
+    /// Where to save this agent's checkpoint after each run (and when told to stop).
     pub save_weights: Option<PathBuf>,
-    /// For the system tests only: answer every force sample this many ms late
-    /// (an agent of known latency). Hidden from --help.
-    #[arg(long, hide = true, default_value_t = 0, value_name = "MS")]
+    /// For the system tests only: answer every force sample this many ms late.
     pub test_answer_delay_ms: u64,
 }
 
@@ -114,7 +106,7 @@ fn log_event(event: &AgentEvent) {
 }
 
 /// Runs the agent process until the supervisor says stop.
-pub fn run(args: &AgentArgs) -> anyhow::Result<()> {
+pub fn run(args: &AgentSettings) -> anyhow::Result<()> {
     lifecycle::install()?;
     lifecycle::exit_when_stuck();
     let id = args.id;
@@ -178,7 +170,7 @@ fn load_weights(path: &std::path::Path, own_config: Option<&Config>) -> anyhow::
 fn serve(
     io: &AgentIo,
     events: &mpsc::Receiver<Event>,
-    args: &AgentArgs,
+    args: &AgentSettings,
     own_config: Option<&Config>,
     loaded: &mut Option<Agent>,
 ) -> anyhow::Result<()> {

@@ -1,8 +1,8 @@
-//! Zenoh wiring shared by every process: the usual Zenoh command-line flags,
-//! opening a session, typed publishers and decoding of samples.
+//! Zenoh wiring shared by every process: the usual Zenoh settings (and the
+//! words of their flags, for a child), opening a session, typed publishers and decoding of samples.
 
+use crate::process::children::ToArgs;
 use anyhow::{bail, Context};
-use clap::{Args, ValueEnum};
 use hmc_protocol::{AliveKey, Claim, DecodeError, Keys, Message, Wire, DEFAULT_NAMESPACE};
 use std::marker::PhantomData;
 use std::path::Path;
@@ -13,7 +13,7 @@ use zenoh::sample::{Sample, SampleKind};
 use zenoh::{Session, Wait};
 
 /// Zenoh session mode.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ZenohMode {
     /// Connect to other peers directly.
     Peer,
@@ -21,65 +21,67 @@ pub enum ZenohMode {
     Client,
 }
 
+impl ZenohMode {
+    /// The mode's name, as Zenoh's configuration and `--mode` spell it.
+    pub fn name(self) -> &'static str {
+        match self {
+            ZenohMode::Peer => "peer",
+            ZenohMode::Client => "client",
+        }
+    }
+}
+
 /// The links of a Zenoh session, as zenoh's own examples take them: where to
 /// connect, where to listen, scouting, and any configuration key. The router
-/// takes these alone; every other process takes them within [`ZenohArgs`].
-#[derive(Debug, Clone, Default, PartialEq, Args)]
-pub struct LinkArgs {
-    /// Endpoints to connect to, e.g. `tcp/127.0.0.1:7447` (repeatable).
-    #[arg(short = 'e', long, value_name = "ENDPOINT")]
+/// takes these alone; every other process takes them within [`ZenohSettings`].
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Links {
+    /// Endpoints to connect to.
     pub connect: Vec<String>,
-    /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7447` (repeatable).
-    #[arg(short, long, value_name = "ENDPOINT")]
+    /// Endpoints to listen on.
     pub listen: Vec<String>,
-    /// Disable multicast scouting (set endpoints instead).
-    #[arg(long)]
+    /// Multicast scouting off.
     pub no_multicast_scouting: bool,
-    /// Any Zenoh configuration key, e.g. `--cfg transport/unicast/lowlatency:true` (repeatable).
-    #[arg(long = "cfg", value_name = "KEY:VALUE")]
+    /// Zenoh configuration items, `KEY:VALUE`.
     pub cfg: Vec<String>,
 }
 
-/// The Zenoh flags of every hmc process but the router: the session mode, its
-/// links and the namespace of the system (the configuration file comes with
-/// `--config FILE.json5`, see [`crate::cli::ConfigArgs`]). The tools that only
-/// read (echo, topics, view) take these alone.
-#[derive(Debug, Clone, PartialEq, Args)]
-pub struct SessionArgs {
-    /// Zenoh session mode [default: peer, or the Zenoh configuration file's].
-    #[arg(short, long, value_enum)]
+/// The Zenoh session of every hmc process but the router: the session mode,
+/// its links and the namespace of the system (the configuration file comes
+/// with the [`ConfigSources`](crate::node::settings::ConfigSources)). The tools
+/// that only read (echo, topics, view) take these alone.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SessionSettings {
+    /// The mode, if not the configuration file's (or Zenoh's default, peer).
     pub mode: Option<ZenohMode>,
-    #[command(flatten)]
-    pub links: LinkArgs,
-    /// Key-expression namespace of this system.
-    #[arg(long, default_value = DEFAULT_NAMESPACE)]
+    /// The links.
+    pub links: Links,
+    /// Key-expression namespace of the system.
     pub namespace: String,
 }
 
-impl Default for SessionArgs {
+impl Default for SessionSettings {
     fn default() -> Self {
         Self {
             mode: None,
-            links: LinkArgs::default(),
+            links: Links::default(),
             namespace: DEFAULT_NAMESPACE.to_string(),
         }
     }
 }
 
-/// [`SessionArgs`] and the wire of a process that publishes.
-#[derive(Debug, Clone, Default, PartialEq, Args)]
-pub struct ZenohArgs {
-    #[command(flatten)]
-    pub session: SessionArgs,
-    /// Encoding of what this process publishes: postcard or json (every
-    /// process reads both, by the encoding each sample names).
-    #[arg(long, default_value_t = Wire::Postcard, value_name = "postcard|json")]
+/// [`SessionSettings`] and the wire of a process that publishes.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ZenohSettings {
+    /// The session.
+    pub session: SessionSettings,
+    /// The encoding of what the process publishes.
     pub wire: Wire,
 }
 
-impl std::ops::Deref for ZenohArgs {
-    type Target = SessionArgs;
-    fn deref(&self) -> &SessionArgs {
+impl std::ops::Deref for ZenohSettings {
+    type Target = SessionSettings;
+    fn deref(&self) -> &SessionSettings {
         &self.session
     }
 }
@@ -105,7 +107,7 @@ fn low_latency_defaults() -> anyhow::Result<zenoh::Config> {
     Ok(config)
 }
 
-impl SessionArgs {
+impl SessionSettings {
     /// The key expressions of this system.
     pub fn keys(&self) -> Keys {
         Keys::new(&self.namespace)
@@ -115,12 +117,9 @@ impl SessionArgs {
     pub fn zenoh_config(&self, file: Option<&Path>) -> anyhow::Result<zenoh::Config> {
         let mut config = self.links.zenoh_config(file)?;
         if let Some(mode) = self.mode {
-            let mode = match mode {
-                ZenohMode::Peer => "\"peer\"",
-                ZenohMode::Client => "\"client\"",
-            };
+            let mode = format!("\"{}\"", mode.name());
             config
-                .insert_json5("mode", mode)
+                .insert_json5("mode", &mode)
                 .map_err(|e| anyhow::anyhow!("invalid Zenoh setting mode = {mode}: {e}"))?;
         }
         Ok(config)
@@ -259,15 +258,11 @@ pub fn blame_router(error: anyhow::Error) -> anyhow::Error {
     }
 }
 
-impl crate::cli::ToArgs for SessionArgs {
+impl ToArgs for SessionSettings {
     fn to_args(&self) -> Vec<String> {
         let mut words = Vec::new();
         if let Some(mode) = self.mode {
-            let mode = match mode {
-                ZenohMode::Peer => "peer",
-                ZenohMode::Client => "client",
-            };
-            words.push(format!("--mode={mode}"));
+            words.push(format!("--mode={}", mode.name()));
         }
         words.extend(self.links.to_args());
         words.push(format!("--namespace={}", self.namespace));
@@ -275,7 +270,7 @@ impl crate::cli::ToArgs for SessionArgs {
     }
 }
 
-impl crate::cli::ToArgs for ZenohArgs {
+impl ToArgs for ZenohSettings {
     fn to_args(&self) -> Vec<String> {
         let mut words = self.session.to_args();
         words.push(format!("--wire={}", self.wire));
@@ -283,7 +278,7 @@ impl crate::cli::ToArgs for ZenohArgs {
     }
 }
 
-impl crate::cli::ToArgs for LinkArgs {
+impl ToArgs for Links {
     fn to_args(&self) -> Vec<String> {
         let mut words = Vec::new();
         words.extend(self.connect.iter().map(|e| format!("--connect={e}")));
@@ -296,7 +291,7 @@ impl crate::cli::ToArgs for LinkArgs {
     }
 }
 
-impl LinkArgs {
+impl Links {
     /// The Zenoh configuration: the file (if any), then the flags on top.
     pub fn zenoh_config(&self, file: Option<&Path>) -> anyhow::Result<zenoh::Config> {
         let mut config = match file {
@@ -580,7 +575,7 @@ mod tests {
             ]
         );
         for (path, name) in files.iter().zip(&names) {
-            let config = ZenohArgs::default()
+            let config = ZenohSettings::default()
                 .zenoh_config(Some(path))
                 .unwrap_or_else(|e| panic!("{name}: {e:#}"));
             assert_eq!(
@@ -609,13 +604,13 @@ mod tests {
     #[test]
     fn flags_win_over_a_launch_file() {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../launch/zenoh");
-        let flags = LinkArgs {
+        let flags = Links {
             connect: vec![
                 "tcp/198.51.100.1:7447".to_string(),
                 "tcp/198.51.100.4:7448".to_string(),
             ],
             listen: vec!["tcp/198.51.100.2:7449".to_string()],
-            ..LinkArgs::default()
+            ..Links::default()
         };
         let config = flags
             .zenoh_config(Some(&dir.join("agent-peer.json5")))
@@ -629,9 +624,9 @@ mod tests {
             r#"["tcp/198.51.100.2:7449"]"#
         );
 
-        let client = LinkArgs {
+        let client = Links {
             connect: vec!["tcp/198.51.100.10:7447".to_string()],
-            ..LinkArgs::default()
+            ..Links::default()
         }
         .zenoh_config(Some(&dir.join("client.json5")))
         .unwrap();
@@ -651,7 +646,7 @@ mod tests {
             r#"{ mode: "peer", listen: { endpoints: { peer: ["tcp/127.0.0.1:0"], router: ["tcp/127.0.0.1:7447"] } } }"#,
         )
         .unwrap();
-        let config = ZenohArgs::default().zenoh_config(Some(&path));
+        let config = ZenohSettings::default().zenoh_config(Some(&path));
         std::fs::remove_file(&path).ok();
         let listen = get(&config.unwrap(), "listen/endpoints");
         assert!(

@@ -3,13 +3,12 @@
 //! publish and when, and which corrections to apply, is decided by the
 //! protocol's [`PlantRun`]; this file moves samples in and publications out.
 
-use crate::cli::ConfigArgs;
-use crate::node::net::{self, ZenohArgs};
+use crate::node::net::{self, ZenohSettings};
+use crate::node::settings::ConfigSources;
 use crate::node::wire;
 use crate::node::SIGNAL_POLL;
 use crate::process::lifecycle;
 use anyhow::{bail, Context};
-use clap::Args;
 use hdrhistogram::Histogram;
 use hmc_config::{Config, ScheduledObjectChange};
 use hmc_plant::Plant;
@@ -24,15 +23,14 @@ use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
 use std::time::{Duration, Instant};
 use zenoh::Session;
 
-/// Arguments of `hmc-plant`.
-#[derive(Debug, Args)]
-pub struct PlantArgs {
-    #[command(flatten)]
-    pub zenoh: ZenohArgs,
-    #[command(flatten)]
-    pub config: ConfigArgs,
+/// What the plant process runs with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlantSettings {
+    /// Its Zenoh session and wire.
+    pub zenoh: ZenohSettings,
+    /// Its own configuration (checked against the supervisor's), and the Zenoh file.
+    pub config: ConfigSources,
     /// How long to wait for the supervisor's commands (s).
-    #[arg(long, default_value_t = 60.0, value_parser = crate::cli::seconds)]
     pub wait_timeout: f64,
 }
 
@@ -46,7 +44,7 @@ struct PlantIo {
 }
 
 /// Runs the plant process until the supervisor says stop.
-pub fn run(args: &PlantArgs) -> anyhow::Result<()> {
+pub fn run(args: &PlantSettings) -> anyhow::Result<()> {
     lifecycle::install()?;
     lifecycle::exit_when_stuck();
     let own_config = args.config.project_config_if_given()?;

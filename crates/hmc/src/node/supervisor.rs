@@ -2,16 +2,15 @@
 //! run's configuration and seed, starts the trial, records every tick, prints
 //! the summary and tells the processes to stop.
 
-use crate::cli::{progress_bar, ConfigArgs};
-use crate::node::net::{self, ZenohArgs};
+use crate::node::net::{self, ZenohSettings};
 use crate::node::recording::Recording;
 use crate::node::wire;
 use crate::node::SIGNAL_POLL;
 use crate::output::outdir::run_file;
+use crate::output::terminal::progress_bar;
+use crate::process::children::ToArgs;
 use crate::process::lifecycle;
-use crate::run_args::{print_human, ScheduleArgs};
 use anyhow::bail;
-use clap::{Args, ValueEnum};
 use hmc_agent::AgentOutput;
 use hmc_config::Config;
 use hmc_protocol::machine::{
@@ -30,108 +29,57 @@ use std::sync::Mutex;
 use std::time::{Duration, Instant};
 use zenoh::Session;
 
-/// How the plant keeps time (command-line form of [`Clock`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum ClockArg {
-    /// The plant waits for both corrections of every tick (deterministic).
-    Lockstep,
-    /// The plant runs at 100 Hz of wall time, holding the latest corrections.
-    Realtime,
-}
-
-/// What a distributed trial runs and where its results go.
-#[derive(Debug, Clone, PartialEq, Args)]
-pub struct TrialArgs {
-    #[command(flatten)]
-    pub schedule: ScheduleArgs,
-    /// Lockstep (default) or real time.
-    #[arg(long, value_enum, default_value_t = ClockArg::Lockstep)]
-    pub clock: ClockArg,
+/// What a distributed trial runs with, and where its results go.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrialSettings {
+    /// Lockstep or real time.
+    pub clock: Clock,
     /// How long the plant waits for a correction before it calls an agent silent (ms).
-    #[arg(long, default_value_t = TICK_TIMEOUT_MS, value_parser = clap::value_parser!(u64).range(1..))]
     pub tick_timeout_ms: u64,
     /// How long to wait for the other processes to appear and get ready (s).
-    #[arg(long, default_value_t = WAIT_TIMEOUT_S, value_parser = crate::cli::seconds)]
     pub wait_timeout: f64,
     /// Directory for run.mcap, ticks.csv and summary.json.
-    #[arg(long, default_value = OUT_DIR)]
     pub out: PathBuf,
-    /// Print the summary as one JSON object (as `hmc simulate --json`).
-    #[arg(long)]
-    pub json: bool,
 }
 
-const TICK_TIMEOUT_MS: u64 = 2000;
+/// The default of `--tick-timeout-ms`.
+pub const TICK_TIMEOUT_MS: u64 = 2000;
 /// How long the supervisor waits for the agents' end reports after the
 /// plant's: an agent answers at once, so only a stuck or gone one takes it.
 const REPORT_WAIT: Duration = Duration::from_secs(2);
 /// How long a supervisor that failed keeps telling late processes to stop:
 /// past Zenoh's first retry of a link that failed to open (1 s).
 const STOP_LINGER: Duration = Duration::from_secs(2);
-const WAIT_TIMEOUT_S: f64 = 30.0;
-const OUT_DIR: &str = "results/run";
+/// The default of `--wait-timeout` (s).
+pub const WAIT_TIMEOUT_S: f64 = 30.0;
+/// The default of `--out`.
+pub const OUT_DIR: &str = "results/run";
 
 /// The flags' defaults.
-impl Default for TrialArgs {
+impl Default for TrialSettings {
     fn default() -> Self {
         Self {
-            schedule: ScheduleArgs::default(),
-            clock: ClockArg::Lockstep,
+            clock: Clock::Lockstep,
             tick_timeout_ms: TICK_TIMEOUT_MS,
             wait_timeout: WAIT_TIMEOUT_S,
             out: PathBuf::from(OUT_DIR),
-            json: false,
         }
     }
 }
 
-impl crate::cli::ToArgs for TrialArgs {
+impl ToArgs for TrialSettings {
     fn to_args(&self) -> Vec<String> {
-        let mut args = self.schedule.to_args();
         let clock = match self.clock {
-            ClockArg::Lockstep => "lockstep",
-            ClockArg::Realtime => "realtime",
+            Clock::Lockstep => "lockstep",
+            Clock::Realtime => "realtime",
         };
-        args.push(format!("--clock={clock}"));
-        args.push(format!("--tick-timeout-ms={}", self.tick_timeout_ms));
-        args.push(format!("--wait-timeout={}", self.wait_timeout));
-        args.push(format!("--out={}", self.out.display()));
-        if self.json {
-            args.push("--json".to_string());
-        }
-        args
+        vec![
+            format!("--clock={clock}"),
+            format!("--tick-timeout-ms={}", self.tick_timeout_ms),
+            format!("--wait-timeout={}", self.wait_timeout),
+            format!("--out={}", self.out.display()),
+        ]
     }
-}
-
-/// Arguments of `hmc supervise`.
-#[derive(Debug, Args)]
-pub struct SuperviseArgs {
-    #[command(flatten)]
-    pub zenoh: ZenohArgs,
-    #[command(flatten)]
-    pub config: ConfigArgs,
-    #[command(flatten)]
-    pub trial: TrialArgs,
-}
-
-/// Runs `hmc supervise`: one trial across the processes.
-pub fn run(args: &SuperviseArgs) -> anyhow::Result<()> {
-    lifecycle::install()?;
-    lifecycle::exit_when_stuck();
-    let config = args.trial.schedule.apply(args.config.load()?)?;
-    // Before the session starts Zenoh's threads, so that they inherit it.
-    crate::process::rt::yield_to_tick_threads();
-    let session = args.zenoh.open_watched(
-        args.config.zenoh_file()?,
-        crate::node::net::Listen::ZenohDefault,
-    )?;
-    let summary = supervise(&session, &args.zenoh, &config, &args.trial)?;
-    if args.trial.json {
-        crate::outln!("{}", serde_json::to_string_pretty(&summary)?)?;
-    } else {
-        print_human(&config, &summary)?;
-    }
-    Ok(())
 }
 
 struct SupervisorIo {
@@ -175,9 +123,9 @@ fn declare(session: &Session, keys: &Keys, wire: Wire) -> anyhow::Result<Supervi
 /// returns the trial's summary.
 pub fn supervise(
     session: &Session,
-    zenoh: &ZenohArgs,
+    zenoh: &ZenohSettings,
     config: &Config,
-    trial: &TrialArgs,
+    trial: &TrialSettings,
 ) -> anyhow::Result<TrialSummary> {
     let supervisor = Supervisor::new(session, zenoh)?;
     let result = supervisor
@@ -201,7 +149,7 @@ pub struct Supervisor {
 
 impl Supervisor {
     /// Declares everything on `session`.
-    pub fn new(session: &Session, zenoh: &ZenohArgs) -> anyhow::Result<Self> {
+    pub fn new(session: &Session, zenoh: &ZenohSettings) -> anyhow::Result<Self> {
         let keys = zenoh.keys();
         let io = declare(session, &keys, zenoh.wire)?;
         let token = net::declare_alive(session, keys.alive(Role::Supervisor, io.session))?;
@@ -219,7 +167,7 @@ impl Supervisor {
     pub fn run(
         &self,
         config: &Config,
-        trial: &TrialArgs,
+        trial: &TrialSettings,
         agents: AgentStart,
         record: bool,
         on_tick: &mut dyn FnMut(&TickRecord),
@@ -233,10 +181,7 @@ impl Supervisor {
             run_id,
             spec: RunSpec {
                 config_toml: config.to_toml(),
-                clock: match trial.clock {
-                    ClockArg::Lockstep => Clock::Lockstep,
-                    ClockArg::Realtime => Clock::Realtime,
-                },
+                clock: trial.clock,
                 tick_timeout_ms: trial.tick_timeout_ms,
                 agents,
                 members: Members {
@@ -312,7 +257,7 @@ struct Run<'a> {
     io: &'a SupervisorIo,
     keys: &'a Keys,
     config: &'a Config,
-    trial: &'a TrialArgs,
+    trial: &'a TrialSettings,
     machine: SupervisorRun,
     recorder: TrialRecorder,
     recording: Option<Recording>,

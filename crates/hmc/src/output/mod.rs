@@ -1,7 +1,7 @@
 //! What the runs and studies leave on disk: files written atomically, one
 //! writer per directory, flat CSV rows, the agents' checkpoints (and their
 //! format), and the PNG figures (drawing blocks and the paper's figures
-//! composed from them).
+//! composed from them); and the terminal's lines and progress bars.
 
 pub mod checkpoints;
 pub mod figures;
@@ -10,3 +10,4 @@ pub mod outdir;
 pub mod paper_figures;
 pub mod rows;
 pub mod snapshot;
+pub mod terminal;

@@ -7,21 +7,17 @@
 //! `CAP_IPC_LOCK` or a `memlock` limit) the process warns once and runs as
 //! usual. See docs/realtime.md.
 
-use clap::Args;
+use crate::process::children::ToArgs;
 use std::cell::Cell;
 use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
 
-/// The real-time flags of the plant and the agents (and `hmc launch`, which
-/// passes them on).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Args)]
-pub struct RtArgs {
-    /// Run the tick-critical threads under SCHED_FIFO at this priority (1-99;
-    /// needs CAP_SYS_NICE or an rtprio limit, else a warning and normal priority).
-    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(1..=99))]
+/// The real-time settings of the plant and the agents (and `hmc launch`,
+/// which passes them on).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RtSettings {
+    /// The `SCHED_FIFO` priority of the tick-critical threads (1-99), if any.
     pub rt_priority: Option<u8>,
-    /// Lock all of the process's memory in RAM (mlockall; needs CAP_IPC_LOCK or
-    /// a memlock limit, else a warning).
-    #[arg(long)]
+    /// Lock all of the process's memory in RAM (mlockall).
     pub lock_memory: bool,
 }
 
@@ -34,7 +30,7 @@ thread_local! {
     static ENTERED: Cell<bool> = const { Cell::new(false) };
 }
 
-impl RtArgs {
+impl RtSettings {
     /// Applies the process-wide part (locked memory) and remembers the priority
     /// for [`enter_tick_thread`].
     pub fn apply(&self) {
@@ -54,7 +50,7 @@ impl RtArgs {
     }
 }
 
-impl crate::cli::ToArgs for RtArgs {
+impl ToArgs for RtSettings {
     fn to_args(&self) -> Vec<String> {
         let mut words = Vec::new();
         if let Some(priority) = self.rt_priority {
@@ -157,7 +153,7 @@ mod tests {
         enter_tick_thread();
         assert_eq!(current_policy(), before);
 
-        RtArgs {
+        RtSettings {
             rt_priority: Some(10),
             lock_memory: false,
         }

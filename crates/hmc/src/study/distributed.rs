@@ -2,12 +2,12 @@
 //! plant and both agents as child processes on loopback, this process as their
 //! supervisor, one trial after another with the same processes.
 
-use crate::cli::ConfigArgs;
-use crate::node::net::{SessionArgs, ZenohArgs};
-use crate::node::supervisor::{Supervisor, TrialArgs};
+use crate::node::net::{SessionSettings, ZenohSettings};
+use crate::node::settings::ConfigSources;
+use crate::node::supervisor::{Supervisor, TrialSettings};
 use crate::process::children::Forwarder;
-use crate::process::rt::RtArgs;
-use crate::tools::launch::{Layout, LocalSystem};
+use crate::process::rt::RtSettings;
+use crate::system::{Layout, LocalSystem};
 use anyhow::Context;
 use hmc_config::Config;
 use hmc_protocol::AgentStart;
@@ -22,7 +22,7 @@ pub struct DistributedRunner {
     _session: zenoh::Session,
     _forwarder: Forwarder,
     _system: LocalSystem,
-    trial: TrialArgs,
+    trial: TrialSettings,
 }
 
 impl DistributedRunner {
@@ -33,18 +33,18 @@ impl DistributedRunner {
         crate::process::lifecycle::check()?;
         crate::process::lifecycle::install().context("cannot install the signal handlers")?;
         crate::process::lifecycle::exit_when_stuck();
-        let zenoh = ZenohArgs {
-            session: SessionArgs {
+        let zenoh = ZenohSettings {
+            session: SessionSettings {
                 namespace: namespace.to_string(),
-                ..SessionArgs::default()
+                ..SessionSettings::default()
             },
-            ..ZenohArgs::default()
+            ..ZenohSettings::default()
         };
         let (system, (session, supervisor)) = LocalSystem::start(
             Layout::Plain,
             &zenoh,
-            &ConfigArgs::default(),
-            RtArgs::default(),
+            &ConfigSources::default(),
+            RtSettings::default(),
             None,
             |zenoh| {
                 crate::process::rt::yield_to_tick_threads();
@@ -58,9 +58,9 @@ impl DistributedRunner {
             _session: session,
             _forwarder: Forwarder::start(system.pids())?,
             _system: system,
-            trial: TrialArgs {
+            trial: TrialSettings {
                 out: out.to_path_buf(),
-                ..TrialArgs::default()
+                ..TrialSettings::default()
             },
         })
     }

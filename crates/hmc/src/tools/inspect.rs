@@ -6,10 +6,9 @@
 //! Both join the Zenoh network as one more peer (or client) with the usual
 //! flags; they only subscribe and query, they publish nothing.
 
-use crate::cli::ConfigArgs;
-use crate::node::net::SessionArgs;
+use crate::node::net::SessionSettings;
+use crate::node::settings::ConfigSources;
 use anyhow::{bail, Context};
-use clap::Args;
 use hmc_protocol::{decode_json, message_type_of};
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
@@ -31,38 +30,33 @@ const POLL: Duration = Duration::from_millis(100);
 /// Samples `hmc echo` holds while its output catches up; more are dropped.
 const ECHO_QUEUE: usize = 16_384;
 
-/// Arguments of `hmc echo`.
-#[derive(Debug, Args)]
-pub struct EchoArgs {
+/// What `hmc echo` prints.
+#[derive(Debug, PartialEq)]
+pub struct EchoSettings {
     /// Key expression to subscribe to, e.g. `hmc/plant/force/1` or `hmc/**`
     /// [default: NAMESPACE/**].
-    #[arg(value_name = "KEYEXPR")]
     pub key_expr: Option<String>,
     /// Stop after N samples (fail if fewer arrive before `--timeout`).
-    #[arg(long, value_name = "N")]
     pub count: Option<u64>,
     /// Stop after S seconds.
-    #[arg(long, value_name = "S")]
     pub timeout: Option<f64>,
-    #[command(flatten)]
-    pub zenoh: SessionArgs,
-    #[command(flatten)]
-    pub config: ConfigArgs,
+    /// The Zenoh session.
+    pub zenoh: SessionSettings,
+    /// The Zenoh configuration file, if any.
+    pub config: ConfigSources,
 }
 
-/// Arguments of `hmc topics`.
-#[derive(Debug, Args)]
-pub struct TopicsArgs {
+/// What `hmc topics` counts.
+#[derive(Debug, PartialEq)]
+pub struct TopicsSettings {
     /// How long to count samples (s).
-    #[arg(long, value_name = "S", default_value_t = 2.0)]
     pub duration: f64,
     /// Print one JSON object instead of a table.
-    #[arg(long)]
     pub json: bool,
-    #[command(flatten)]
-    pub zenoh: SessionArgs,
-    #[command(flatten)]
-    pub config: ConfigArgs,
+    /// The Zenoh session.
+    pub zenoh: SessionSettings,
+    /// The Zenoh configuration file, if any.
+    pub config: ConfigSources,
 }
 
 /// The JSON line `hmc echo` prints for one sample: `{"key", "type", "message"}`
@@ -129,7 +123,7 @@ fn seconds(value: f64, flag: &str) -> anyhow::Result<Duration> {
 
 /// The Zenoh configuration file; inspection reads no project configuration.
 pub(crate) fn zenoh_file<'a>(
-    config: &'a ConfigArgs,
+    config: &'a ConfigSources,
     command: &str,
 ) -> anyhow::Result<Option<&'a Path>> {
     if let Some(path) = config.project_file()? {
@@ -149,7 +143,7 @@ pub(crate) fn zenoh_file<'a>(
 /// advertises no address for the system's processes to try; it reaches every
 /// process of a launched system through the gossip of the one it connects to.
 pub(crate) fn open_inspector(
-    zenoh: &SessionArgs,
+    zenoh: &SessionSettings,
     file: Option<&Path>,
 ) -> anyhow::Result<zenoh::Session> {
     let mut zenoh = zenoh.clone();
@@ -192,7 +186,7 @@ fn print_line(out: &mut impl Write, line: &str) -> anyhow::Result<bool> {
 }
 
 /// Runs `hmc echo`.
-pub fn echo(args: &EchoArgs) -> anyhow::Result<()> {
+pub fn echo(args: &EchoSettings) -> anyhow::Result<()> {
     let timeout = args.timeout.map(|t| seconds(t, "--timeout")).transpose()?;
     let key_expr = args
         .key_expr
@@ -379,7 +373,7 @@ fn table(report: &Value) -> String {
 }
 
 /// Runs `hmc topics`.
-pub fn topics(args: &TopicsArgs) -> anyhow::Result<()> {
+pub fn topics(args: &TopicsSettings) -> anyhow::Result<()> {
     let duration = seconds(args.duration, "--duration")?;
     let keys = args.zenoh.keys();
     let key_expr = keys.everything();

@@ -2,30 +2,26 @@
 //! `zenohd` (which takes minutes to install). It routes every key expression
 //! (it knows no namespace) and runs until Ctrl-C, SIGTERM or `--duration`.
 
-use crate::cli::ConfigArgs;
-use crate::node::net::LinkArgs;
+use crate::node::net::Links;
+use crate::node::settings::ConfigSources;
 use anyhow::{bail, Context};
-use clap::Args;
 use std::time::Duration;
 use zenoh::Wait;
 
-/// Arguments of `hmc router`.
-#[derive(Debug, Args)]
-pub struct RouterArgs {
+/// What `hmc router` runs with.
+#[derive(Debug, PartialEq)]
+pub struct RouterSettings {
     /// Where the router listens [default: the configuration file's, else Zenoh's
     /// `tcp/[::]:7447`], which other routers it connects to, scouting (clients
     /// need `-e` with this router's endpoint without multicast) and any key.
-    #[command(flatten)]
-    pub links: LinkArgs,
+    pub links: Links,
     /// A Zenoh configuration (FILE.json5), e.g. `launch/zenoh/router.json5`; flags win over it.
-    #[command(flatten)]
-    pub config: ConfigArgs,
+    pub config: ConfigSources,
     /// Stop after this many seconds [default: run until Ctrl-C or SIGTERM].
-    #[arg(long, value_name = "S")]
     pub duration: Option<f64>,
 }
 
-impl RouterArgs {
+impl RouterSettings {
     /// The Zenoh configuration of the router: the file, the flags, and
     /// `mode: "router"` on top (whatever the file says).
     pub fn zenoh_config(&self) -> anyhow::Result<zenoh::Config> {
@@ -59,7 +55,7 @@ pub fn listen_endpoints(config: &zenoh::Config) -> Vec<String> {
 
 /// Runs `hmc router`: opens the session, prints one line to stdout once it
 /// listens, and waits for Ctrl-C, SIGTERM or the end of `--duration`.
-pub fn run(args: &RouterArgs) -> anyhow::Result<()> {
+pub fn run(args: &RouterSettings) -> anyhow::Result<()> {
     let duration = match args.duration {
         Some(s) if !(s.is_finite() && s > 0.0) => {
             bail!("--duration {s}: expected a positive number of seconds")
@@ -128,14 +124,14 @@ mod tests {
     use super::*;
     use std::path::{Path, PathBuf};
 
-    fn args(listen: &[&str]) -> RouterArgs {
-        RouterArgs {
-            links: LinkArgs {
+    fn args(listen: &[&str]) -> RouterSettings {
+        RouterSettings {
+            links: Links {
                 listen: listen.iter().map(|s| s.to_string()).collect(),
                 no_multicast_scouting: true,
-                ..LinkArgs::default()
+                ..Links::default()
             },
-            config: ConfigArgs::default(),
+            config: ConfigSources::default(),
             duration: None,
         }
     }
@@ -165,7 +161,7 @@ mod tests {
         let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../launch/zenoh");
         let mut from_file = args(&[]);
         from_file.links.no_multicast_scouting = false;
-        from_file.config.config = vec![dir.join("router.json5")];
+        from_file.config.files = vec![dir.join("router.json5")];
         let config = from_file.zenoh_config().unwrap();
         assert_eq!(config.get_json("mode").unwrap(), "\"router\"");
         assert_eq!(
@@ -177,7 +173,7 @@ mod tests {
             vec!["tcp/0.0.0.0:7447".to_string()]
         );
 
-        from_file.config.config = vec![dir.join("client.json5")];
+        from_file.config.files = vec![dir.join("client.json5")];
         let config = from_file.zenoh_config().unwrap();
         assert_eq!(config.get_json("mode").unwrap(), "\"router\"");
     }
@@ -185,7 +181,7 @@ mod tests {
     #[test]
     fn a_project_configuration_is_refused() {
         let mut bad = args(&[]);
-        bad.config.config = vec![PathBuf::from("launch/paper.toml")];
+        bad.config.files = vec![PathBuf::from("launch/paper.toml")];
         let error = bad.zenoh_config().unwrap_err().to_string();
         assert!(error.contains("project configuration"), "{error}");
     }

@@ -5,10 +5,9 @@
 //! travel on, with the JSON schemas of the MCAP recording, plus a phase channel.
 //! It publishes nothing on Zenoh.
 
-use crate::cli::ConfigArgs;
-use crate::node::net::SessionArgs;
+use crate::node::net::SessionSettings;
+use crate::node::settings::ConfigSources;
 use anyhow::Context;
-use clap::Args;
 use hmc_agent::Mode;
 use hmc_config::Config;
 use hmc_protocol::{
@@ -26,23 +25,20 @@ use zenoh::Wait;
 /// How often the main loop looks at Ctrl-C and its deadline.
 const POLL: Duration = Duration::from_millis(100);
 
-/// Arguments of `hmc view`.
-#[derive(Debug, Args)]
-pub struct ViewArgs {
+/// What `hmc view` serves.
+#[derive(Debug, PartialEq)]
+pub struct ViewSettings {
     /// Where the Foxglove WebSocket server listens, HOST:PORT (port 0: any free port).
-    #[arg(long, value_name = "HOST:PORT", default_value = DEFAULT_ADDRESS, value_parser = parse_address)]
     pub foxglove: (String, u16),
     /// Stop after S seconds [default: run until Ctrl-C or SIGTERM].
-    #[arg(long, value_name = "S", value_parser = crate::cli::seconds)]
     pub duration: Option<f64>,
     /// Exit when the plant of the system ends (its liveliness token, once seen,
     /// drops), as `hmc launch --foxglove` runs it.
-    #[arg(long)]
     pub exit_with_plant: bool,
-    #[command(flatten)]
-    pub zenoh: SessionArgs,
-    #[command(flatten)]
-    pub config: ConfigArgs,
+    /// The Zenoh session.
+    pub zenoh: SessionSettings,
+    /// The Zenoh configuration file, if any.
+    pub config: ConfigSources,
 }
 
 /// Foxglove's usual address for a local WebSocket server.
@@ -211,7 +207,7 @@ impl Channels {
 }
 
 /// Runs `hmc view`.
-pub fn run(args: &ViewArgs) -> anyhow::Result<()> {
+pub fn run(args: &ViewSettings) -> anyhow::Result<()> {
     let limit = args.duration.map(Duration::from_secs_f64);
     let file = crate::tools::inspect::zenoh_file(&args.config, "hmc view")?;
     let interrupted = crate::tools::inspect::interrupted_flag()?;

@@ -1,11 +1,10 @@
 //! The coordinator: hands out leases of seeds to the workers that ask, keeps
 //! their outcomes in its ledger and summarises the study in seed order.
 
-use crate::cli::{seconds, ConfigArgs};
-use crate::node::net::{self, ZenohArgs};
+use crate::node::net::{self, ZenohSettings};
 use crate::node::rejects::Rejects;
+use crate::node::settings::ConfigSources;
 use anyhow::{bail, Context};
-use clap::Args;
 use hmc_config::Config;
 use hmc_protocol::machine::Ledger;
 use hmc_protocol::{
@@ -27,32 +26,27 @@ const WAIT_RETRY_MS: u64 = 100;
 /// served it hear that the job is done.
 const DONE_GRACE: Duration = Duration::from_secs(1);
 
-/// Flags of `hmc experiment monte-carlo` that farm the trials out to `hmc worker`
+/// How `hmc experiment monte-carlo` farms the trials out to `hmc worker`
 /// processes (see docs/workers.md).
-#[derive(Debug, Clone, Args)]
-pub struct CoordinatorArgs {
+#[derive(Debug, Clone, PartialEq)]
+pub struct CoordinatorSettings {
     /// Run the trials on `hmc worker` processes over Zenoh instead of in this process.
-    #[arg(long)]
     pub workers: bool,
     /// Most trials handed to a worker at a time [default: two per thread of the worker].
-    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
     pub batch_size: Option<u32>,
     /// Seconds a worker may hold a batch before it is handed to another worker too.
-    #[arg(long, value_name = "S", default_value_t = 600.0, value_parser = seconds)]
     pub lease_timeout: f64,
     /// Fail when no worker has taken part for this long (s): none connected, or
     /// none asked for trials or held any.
-    #[arg(long, value_name = "S", default_value_t = 60.0, value_parser = seconds)]
     pub worker_timeout: f64,
     /// The Zenoh session of the coordinator.
-    #[command(flatten)]
-    pub zenoh: ZenohArgs,
+    pub zenoh: ZenohSettings,
 }
 
-impl CoordinatorArgs {
+impl CoordinatorSettings {
     fn zenoh_flags_given(&self) -> bool {
         let z = &self.zenoh;
-        *z != ZenohArgs::default()
+        *z != ZenohSettings::default()
     }
 }
 
@@ -60,7 +54,7 @@ impl CoordinatorArgs {
 pub struct Coordinator {
     session: Session,
     keys: Keys,
-    args: CoordinatorArgs,
+    args: CoordinatorSettings,
 }
 
 /// State shared by the coordinator's loop and its Zenoh callbacks.
@@ -244,7 +238,10 @@ fn decode_query<M: Message>(query: &Query, job: u64) -> Result<M, (&'static str,
 impl Coordinator {
     /// The coordinator that `args` ask for (`None` without `--workers`); refuses
     /// Zenoh flags and files without `--workers`.
-    pub fn open(args: &CoordinatorArgs, config: &ConfigArgs) -> anyhow::Result<Option<Self>> {
+    pub fn open(
+        args: &CoordinatorSettings,
+        config: &ConfigSources,
+    ) -> anyhow::Result<Option<Self>> {
         let file = config.zenoh_file()?;
         if !args.workers {
             if let Some(path) = file {

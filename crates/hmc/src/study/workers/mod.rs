@@ -18,5 +18,5 @@
 mod coordinator;
 mod worker;
 
-pub use coordinator::{Coordinator, CoordinatorArgs};
-pub use worker::{run, WorkerArgs};
+pub use coordinator::{Coordinator, CoordinatorSettings};
+pub use worker::{run, WorkerSettings};

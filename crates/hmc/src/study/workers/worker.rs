@@ -1,11 +1,10 @@
 //! `hmc worker`: asks coordinators for leases of seeds, computes them in a
 //! thread pool and hands back each trial's outcome.
 
-use crate::cli::{seconds, ConfigArgs};
-use crate::node::net::{self, ZenohArgs};
+use crate::node::net::{self, ZenohSettings};
 use crate::node::rejects::Rejects;
+use crate::node::settings::ConfigSources;
 use anyhow::{bail, Context};
-use clap::Args;
 use hmc_config::Config;
 use hmc_protocol::{
     job_key, BatchResult, Header, JobOffer, Keys, Message, ResultAck, SeedOutcome, Task, TaskKind,
@@ -33,23 +32,18 @@ const JOB_POLL: Duration = Duration::from_millis(200);
 /// Queries that find no coordinator before a worker gives a job up.
 const MISSES_BEFORE_GONE: u32 = 3;
 
-/// Arguments of `hmc worker`.
-#[derive(Debug, Clone, Args)]
-pub struct WorkerArgs {
+/// What `hmc worker` runs with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WorkerSettings {
     /// The Zenoh session of the worker.
-    #[command(flatten)]
-    pub zenoh: ZenohArgs,
+    pub zenoh: ZenohSettings,
     /// A Zenoh configuration (FILE.json5); the project configuration comes with each job.
-    #[command(flatten)]
-    pub config: ConfigArgs,
+    pub config: ConfigSources,
     /// Threads to run trials on [default: every core of this host].
-    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u32).range(1..))]
     pub threads: Option<u32>,
     /// Serve one job, then exit.
-    #[arg(long)]
     pub once: bool,
     /// Exit when no job has come for this long (s) [default: wait for jobs forever].
-    #[arg(long, value_name = "S", value_parser = seconds)]
     pub idle_timeout: Option<f64>,
 }
 
@@ -118,7 +112,7 @@ fn ask_all<Q: Message, R: Message>(
 }
 
 /// Runs `hmc worker`: serves jobs until `--once` or `--idle-timeout` ends it.
-pub fn run(args: &WorkerArgs) -> anyhow::Result<()> {
+pub fn run(args: &WorkerSettings) -> anyhow::Result<()> {
     let threads = match args.threads {
         Some(n) => n,
         None => std::thread::available_parallelism().map_or(1, |n| n.get() as u32),

@@ -1,11 +1,11 @@
 //! The real system in lockstep: `hmc launch` with learning on, timed by the
 //! plant's tick loop (the done report the supervisor writes).
 
-use super::BenchNetArgs;
-use crate::cli::command_line;
-use crate::node::net::{SessionArgs, ZenohArgs};
-use crate::node::supervisor::TrialArgs;
-use crate::run_args::{Learning, ScheduleArgs};
+use super::BenchNetSettings;
+use crate::node::net::{Links, SessionSettings, ZenohSettings};
+use crate::node::settings::{Learning, Schedule};
+use crate::node::supervisor::TrialSettings;
+use crate::process::children::command_line;
 use anyhow::{bail, Context};
 use std::io::Read;
 use std::path::Path;
@@ -35,7 +35,7 @@ impl LockstepFigures {
 /// reads the plant's tick-loop wall time from its log.
 pub(super) fn lockstep(
     exe: &Path,
-    args: &BenchNetArgs,
+    args: &BenchNetSettings,
     rate_hz: f64,
     out: &Path,
     cfg: &[String],
@@ -43,29 +43,31 @@ pub(super) fn lockstep(
     let ticks = args.ticks;
     // The launch's own limit, generous: 5 ms per tick plus a minute of start-up.
     let limit_s = 60.0 + ticks as f64 * 0.005;
-    let trial = TrialArgs {
-        schedule: ScheduleArgs {
-            learning: Some(Learning::On),
-            duration: Some(ticks as f64 / rate_hz),
-            seed: None,
-        },
-        json: true,
-        out: out.to_path_buf(),
-        ..TrialArgs::default()
+    let schedule = Schedule {
+        learning: Some(Learning::On),
+        duration: Some(ticks as f64 / rate_hz),
+        seed: None,
     };
-    let zenoh = ZenohArgs {
-        session: SessionArgs {
-            links: crate::node::net::LinkArgs {
+    let trial = TrialSettings {
+        out: out.to_path_buf(),
+        ..TrialSettings::default()
+    };
+    let zenoh = ZenohSettings {
+        session: SessionSettings {
+            links: Links {
                 cfg: cfg.to_vec(),
                 ..Default::default()
             },
-            ..SessionArgs::default()
+            ..SessionSettings::default()
         },
         wire: args.wire,
     };
     let timeout = format!("--timeout={limit_s}");
     let mut command = Command::new(exe);
-    command.args(command_line(&["launch", &timeout], &[&trial, &zenoh]));
+    command.args(command_line(
+        &["launch", &timeout, "--json"],
+        &[&schedule, &trial, &zenoh],
+    ));
     let started = Instant::now();
     command
         .env("RUST_LOG", "hmc=info")

@@ -22,7 +22,6 @@
 //! away or after a silence, and are killed at the end anyway.
 
 use anyhow::{bail, Context};
-use clap::{Args, ValueEnum};
 use hmc_protocol::{AgentId, ForceSample, Header, Wire};
 use std::io::Write;
 use std::path::Path;
@@ -41,48 +40,33 @@ use replier::replier;
 const TARGET_RATIO: f64 = 1.15;
 /// The figures' target: this many seconds of tick loop for 12,000 ticks.
 const TARGET_S_PER_12K: f64 = 3.0;
-/// Arguments of `hmc bench-net`.
-#[derive(Debug, Args)]
-pub struct BenchNetArgs {
+/// What `hmc bench-net` measures (or, with `replier`, which replier this process is).
+#[derive(Debug, PartialEq)]
+pub struct BenchNetSettings {
     /// Measured ticks of each measurement (the lockstep trial lasts this many control ticks).
-    #[arg(long, default_value_t = 12_000)]
     pub ticks: u64,
     /// Unmeasured ticks of the raw pattern before the measured ones.
-    #[arg(long, default_value_t = 1_000)]
     pub warmup: u64,
     /// Zenoh option sets to try, in this order (comma-separated).
-    #[arg(
-        long,
-        value_enum,
-        value_delimiter = ',',
-        default_values_t = [Variant::Default, Variant::NoQos, Variant::Lowlatency, Variant::NoBatching]
-    )]
     pub options: Vec<Variant>,
     /// Another Zenoh configuration key for every process of every measurement (repeatable).
-    #[arg(long = "cfg", value_name = "KEY:VALUE")]
     pub cfg: Vec<String>,
     /// Rounds over all option sets; the summary shows each measurement's best round.
-    #[arg(long, default_value_t = 2)]
     pub repeat: u32,
     /// Encoding of every message of the measurement: postcard or json.
-    #[arg(long, default_value_t = Wire::Postcard, value_name = "postcard|json")]
     pub wire: Wire,
     /// Measure only the raw pattern (skip `hmc launch`).
-    #[arg(long)]
     pub raw_only: bool,
     /// Internal: be replier 1 or 2 of the raw pattern (the benchmark starts them).
-    #[arg(long, hide = true)]
     pub replier: Option<AgentId>,
     /// Internal: the benchmark's endpoint, for a replier.
-    #[arg(long, hide = true, requires = "replier")]
     pub endpoint: Option<String>,
     /// Internal: the key-expression namespace of the raw pattern, for a replier.
-    #[arg(long, hide = true, requires = "replier")]
     pub namespace: Option<String>,
 }
 
 /// A set of Zenoh options to measure.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Variant {
     /// Zenoh's defaults (hmc's own default is `lowlatency`).
     Default,
@@ -95,8 +79,16 @@ pub enum Variant {
 }
 
 impl Variant {
+    /// Every variant.
+    pub const ALL: [Variant; 4] = [
+        Variant::Default,
+        Variant::NoQos,
+        Variant::Lowlatency,
+        Variant::NoBatching,
+    ];
+
     /// The variant's name on the command line.
-    fn name(self) -> &'static str {
+    pub fn name(self) -> &'static str {
         match self {
             Variant::Default => "default",
             Variant::NoQos => "no-qos",
@@ -132,7 +124,7 @@ impl Variant {
 }
 
 /// Runs `hmc bench-net` (or one replier of it, with `--replier`).
-pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
+pub fn run(args: &BenchNetSettings) -> anyhow::Result<()> {
     if let Some(id) = args.replier {
         let endpoint = args
             .endpoint
@@ -226,7 +218,12 @@ struct Setup<'a> {
 
 /// Measures one option set once: the raw pattern, then (unless `--raw-only`)
 /// the lockstep launch; prints both and keeps them in `row`.
-fn measure(row: &mut Row, round: u32, args: &BenchNetArgs, setup: &Setup) -> anyhow::Result<()> {
+fn measure(
+    row: &mut Row,
+    round: u32,
+    args: &BenchNetSettings,
+    setup: &Setup,
+) -> anyhow::Result<()> {
     let variant = row.variant;
     let cfg: Vec<String> = variant
         .keys()
@@ -326,7 +323,7 @@ fn codec_us_per_tick(wire: Wire) -> f64 {
 }
 
 /// Prints the best round of every option set against the targets.
-fn print_summary(rows: &[Row], args: &BenchNetArgs, target_s: f64) -> anyhow::Result<()> {
+fn print_summary(rows: &[Row], args: &BenchNetSettings, target_s: f64) -> anyhow::Result<()> {
     crate::outln!(
         "\nsummary: the best of {} round(s) of each (per tick: mean; lockstep = the plant's tick loop in `hmc launch`)",
         args.repeat.max(1)

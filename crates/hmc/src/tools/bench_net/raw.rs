@@ -3,8 +3,8 @@
 //! answers (subscriber callbacks feeding a std channel, as in the plant).
 
 use super::keys::{publisher_alive_key, reply_key, request_key};
-use super::BenchNetArgs;
-use crate::node::net::{self, SessionArgs, ZenohArgs, ZenohMode};
+use super::BenchNetSettings;
+use crate::node::net::{self, Links, SessionSettings, ZenohMode, ZenohSettings};
 use anyhow::{bail, Context};
 use hmc_protocol::{AgentId, ForceSample, Header, Wire};
 use hmc_supervisor::experiments::quantile;
@@ -29,23 +29,23 @@ pub(super) struct RawFigures {
 }
 
 /// The Zenoh arguments of one process of the raw pattern.
-pub(super) fn zenoh_args(
+pub(super) fn zenoh_settings(
     namespace: &str,
     listen: Option<&str>,
     connect: Option<&str>,
     cfg: &[String],
     wire: Wire,
-) -> ZenohArgs {
+) -> ZenohSettings {
     let mut all = Vec::new();
     if listen.is_none() {
         // A replier listens nowhere: it only connects to the benchmark, as the agents do.
         all.push("listen/endpoints:[]".to_string());
     }
     all.extend(cfg.iter().cloned());
-    ZenohArgs {
-        session: SessionArgs {
+    ZenohSettings {
+        session: SessionSettings {
             mode: Some(ZenohMode::Peer),
-            links: crate::node::net::LinkArgs {
+            links: Links {
                 connect: connect.into_iter().map(str::to_string).collect(),
                 listen: listen.into_iter().map(str::to_string).collect(),
                 no_multicast_scouting: true,
@@ -95,13 +95,13 @@ enum Event {
 /// Measures the raw pattern: two replier processes, one message to each per tick.
 pub(super) fn raw_pattern(
     exe: &Path,
-    args: &BenchNetArgs,
+    args: &BenchNetSettings,
     cfg: &[String],
 ) -> anyhow::Result<RawFigures> {
     let (ticks, warmup, wire) = (args.ticks, args.warmup, args.wire);
     let namespace = format!("hmc-bench-net/{}", std::process::id());
     let endpoint = net::loopback_endpoint()?;
-    let session = zenoh_args(&namespace, Some(&endpoint), None, cfg, wire).open(None)?;
+    let session = zenoh_settings(&namespace, Some(&endpoint), None, cfg, wire).open(None)?;
     let events = subscribe_raw(&session, &namespace)?;
     let requests = [
         net::declare_publisher(&session, request_key(&namespace, AgentId::One), wire)?,

@@ -2,7 +2,7 @@
 //! each request inside its subscriber callback, as the agents do.
 
 use super::keys::{publisher_alive_key, replier_alive_key, reply_key, request_key};
-use super::raw::{zenoh_args, STARTUP_TIMEOUT};
+use super::raw::{zenoh_settings, STARTUP_TIMEOUT};
 use crate::node::net;
 use anyhow::bail;
 use hmc_protocol::{AgentId, ForceSample, Wire};
@@ -25,7 +25,7 @@ pub(super) fn replier(
     cfg: &[String],
     wire: Wire,
 ) -> anyhow::Result<()> {
-    let session = zenoh_args(namespace, None, Some(endpoint), cfg, wire).open(None)?;
+    let session = zenoh_settings(namespace, None, Some(endpoint), cfg, wire).open(None)?;
     let reply = Arc::new(net::declare_publisher::<ForceSample>(
         &session,
         reply_key(namespace, id),
