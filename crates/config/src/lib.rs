@@ -297,12 +297,6 @@ impl Config {
             })
     }
 
-    /// Checks every value that has the right type but could not be meant: see
-    /// the error's key for what was expected.
-    pub fn validate(&self) -> Result<(), ConfigError> {
-        validate::config(self)
-    }
-
     /// This configuration as TOML text (what a process hands another).
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("a config always serializes")

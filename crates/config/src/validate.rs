@@ -34,8 +34,16 @@ fn finite(key: &str, value: f64) -> Result<(), ConfigError> {
     }
 }
 
+impl Config {
+    /// Checks every value that has the right type but could not be meant: see
+    /// the error's key for what was expected.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        config(self)
+    }
+}
+
 /// Validates every section of `c`.
-pub(crate) fn config(c: &Config) -> Result<(), ConfigError> {
+fn config(c: &Config) -> Result<(), ConfigError> {
     let p = &c.plant;
     positive("plant.dt_s", p.dt_s)?;
     positive("plant.control_rate_hz", p.control_rate_hz)?;

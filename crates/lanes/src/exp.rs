@@ -112,10 +112,10 @@ fn exp_outside(x: f64) -> f64 {
 }
 
 /// `e^x` of every value, in place, in loops the compiler vectorizes
-/// ([`crate::map_all`]).
+/// ([`crate::map::map_all`]).
 #[inline(always)]
 pub fn exp_all(values: &mut [f64]) {
-    crate::map_all(
+    crate::map::map_all(
         values,
         is_outside,
         #[inline(always)]

@@ -130,10 +130,10 @@ fn is_outside(x: f64) -> bool {
 }
 
 /// [`sin`] of every value, in place, in loops the compiler vectorizes
-/// ([`crate::map_all`]).
+/// ([`crate::map::map_all`]).
 #[inline(always)]
 pub fn sin_all(values: &mut [f64]) {
-    crate::map_all(
+    crate::map::map_all(
         values,
         is_outside,
         #[inline(always)]

@@ -1,7 +1,7 @@
 //! The real system in lockstep: `hmc launch` with learning on, timed by the
 //! plant's tick loop (the done report the supervisor writes).
 
-use super::BenchNetSettings;
+use super::settings::BenchNetSettings;
 use crate::node::net::{Links, SessionSettings, ZenohSettings};
 use crate::node::settings::{Learning, Schedule};
 use crate::node::supervisor::TrialSettings;

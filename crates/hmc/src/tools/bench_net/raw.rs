@@ -3,7 +3,7 @@
 //! answers (subscriber callbacks feeding a std channel, as in the plant).
 
 use super::keys::{publisher_alive_key, reply_key, request_key};
-use super::BenchNetSettings;
+use super::settings::BenchNetSettings;
 use crate::node::net::{self, Links, SessionSettings, ZenohMode, ZenohSettings};
 use anyhow::{bail, Context};
 use hmc_protocol::{AgentId, ForceSample, Header, Wire};
