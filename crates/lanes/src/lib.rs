@@ -34,8 +34,8 @@ macro_rules! on_avx2_where_present {
     };
 }
 
-mod map;
 pub mod exp;
+mod map;
 pub mod trig;
 
 use std::fmt::Debug;
