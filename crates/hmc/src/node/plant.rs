@@ -1,12 +1,14 @@
 //! The plant process: integrates the two actuators and the object, publishes each
 //! force sensor on its own key, and applies the two agents' corrections. What to
 //! publish and when, and which corrections to apply, is decided by the
-//! protocol's [`PlantRun`]; this file moves samples in and publications out.
+//! protocol's [`PlantRun`], which command starts the next run by its
+//! [`PlantIdle`]; this file moves samples in and publications out. Whether the
+//! supervisor's plant and trajectory match this plant's `--config` is checked
+//! here: it is configuration, not protocol.
 
 use crate::cli::ConfigArgs;
 use crate::node::net::{self, ZenohArgs};
 use crate::node::wire;
-use crate::node::SIGNAL_POLL;
 use crate::process::lifecycle;
 use anyhow::{bail, Context};
 use clap::Args;
@@ -14,11 +16,11 @@ use hdrhistogram::Histogram;
 use hmc_config::{Config, ScheduledObjectChange};
 use hmc_plant::Plant;
 use hmc_protocol::machine::{
-    Membership, PlantFigures, PlantInput, PlantOutput, PlantRun, PlantSetup,
+    PlantFigures, PlantIdle, PlantIdleOutput, PlantInput, PlantOutput, PlantRun, PlantSetup,
 };
 use hmc_protocol::{
-    AgentId, Applied, Clock, Command, CommandKind, Correction, DoneReport, ForceSample, Header,
-    Keys, PlantState, RealtimeReport, Role, RunSpec, SessionId, Status, StatusKind, Wire,
+    AgentId, Applied, Clock, Correction, DoneReport, ForceSample, Header, Keys, PlantState,
+    RealtimeReport, Role, RunSpec, SessionId, Status, StatusKind, Wire,
 };
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
 use std::time::{Duration, Instant};
@@ -63,19 +65,15 @@ pub fn run(args: &PlantArgs) -> anyhow::Result<()> {
         "plant up, waiting for the supervisor"
     );
     let wait = Duration::from_secs_f64(args.wait_timeout);
-    let mut claims = Membership::default();
-    let mut supervisor = None;
+    let mut idle = PlantIdle::new(io.session, wait, Instant::now());
     loop {
-        let Some((header, spec)) =
-            next_start(&io, &mut claims, wait, supervisor).map_err(net::blame_router)?
-        else {
+        let Some((run_id, spec)) = next_start(&io, &mut idle).map_err(net::blame_router)? else {
             tracing::info!("stop: exiting");
             return Ok(());
         };
-        let run_id = header.run_id;
-        supervisor = Some(spec.members.supervisor);
-        match serve_run(&io, &mut claims, run_id, &spec, own_config.as_ref(), wait) {
-            Ok(report) => {
+        match serve_run(&io, &idle, run_id, &spec, own_config.as_ref(), wait) {
+            Ok((report, run)) => {
+                idle = PlantIdle::after(&run, Instant::now());
                 tracing::info!(
                     run_id,
                     ticks = report.ticks,
@@ -143,73 +141,47 @@ fn publish_status(io: &PlantIo, run_id: u64, tick: u64, kind: StatusKind) -> any
     )
 }
 
-/// Keeps `claims` up to date with a liveliness input.
-fn note_claim(claims: &mut Membership, input: &PlantInput) {
-    match input {
-        PlantInput::Claim(claim) => claims.claim(*claim),
-        PlantInput::Release(claim) => claims.release(*claim),
-        _ => {}
-    }
-}
-
-/// The next start command (`None`: told to stop), passing over everything but
-/// the agents' claims and the departure of `supervisor` (of the last run).
-fn next_start(
-    io: &PlantIo,
-    claims: &mut Membership,
-    timeout: Duration,
-    supervisor: Option<SessionId>,
-) -> anyhow::Result<Option<(Header, RunSpec)>> {
-    let deadline = Instant::now() + timeout;
+/// The next start command (`None`: told to stop without a reason), as the
+/// machine between runs decides.
+fn next_start(io: &PlantIo, idle: &mut PlantIdle) -> anyhow::Result<Option<(u64, RunSpec)>> {
     loop {
         lifecycle::check()?;
         net::check_router()?;
-        let left = deadline.saturating_duration_since(Instant::now());
-        if left.is_zero() {
-            bail!(
-                "no command from the supervisor within {:.0} s",
-                timeout.as_secs_f64()
-            );
-        }
-        match io.inputs.recv_timeout(left.min(SIGNAL_POLL)) {
-            Ok(PlantInput::Command(Command { header, kind })) => match kind {
-                CommandKind::Start(spec) => return Ok(Some((header, spec))),
-                CommandKind::Stop { reason } if reason.is_empty() => return Ok(None),
-                CommandKind::Stop { reason } => bail!("stopped by the supervisor: {reason}"),
-                CommandKind::Go | CommandKind::Report => {}
-            },
-            Ok(PlantInput::Release(claim))
-                if claim.role == Role::Supervisor && Some(claim.session) == supervisor =>
+        let output = match idle.poll(Instant::now()) {
+            Some(output) => Some(output),
+            None => match io
+                .inputs
+                .recv_timeout(super::wait_for(Some(idle.timeout())))
             {
-                bail!(
-                    "the supervisor (session {}) went away between runs (its liveliness token was dropped)",
-                    claim.session
-                )
-            }
-            Ok(input) => note_claim(claims, &input),
-            Err(RecvTimeoutError::Timeout) => {}
-            Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh session closed"),
+                Ok(input) => idle.handle(input),
+                Err(RecvTimeoutError::Timeout) => None,
+                Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh session closed"),
+            },
+        };
+        match output {
+            None => {}
+            Some(PlantIdleOutput::Start { run_id, spec }) => return Ok(Some((run_id, spec))),
+            Some(PlantIdleOutput::Exit) => return Ok(None),
+            Some(PlantIdleOutput::Refused(refused)) => tracing::warn!(
+                cause = refused.cause,
+                "refused between runs: {} (further ones with this cause are only counted)",
+                refused.detail
+            ),
+            Some(PlantIdleOutput::Failed(error)) => return Err(error.into()),
         }
     }
 }
 
-/// Prepares and runs one trial.
+/// Prepares and runs one trial; its report and the ended run.
 fn serve_run(
     io: &PlantIo,
-    claims: &mut Membership,
+    idle: &PlantIdle,
     run_id: u64,
     spec: &RunSpec,
     own_config: Option<&Config>,
     wait: Duration,
-) -> anyhow::Result<DoneReport> {
+) -> anyhow::Result<(DoneReport, PlantRun)> {
     crate::process::rt::enter_tick_thread();
-    if spec.members.plant != io.session {
-        bail!(
-            "the supervisor names another plant (session {}) for run {run_id}; this one is {}: is a second plant running?",
-            spec.members.plant,
-            io.session
-        );
-    }
     let config = Config::from_toml(&spec.config_toml).context("the supervisor's configuration")?;
     if let Some(own) = own_config {
         if own.plant != config.plant || own.trajectory != config.trajectory {
@@ -231,8 +203,7 @@ fn serve_run(
     tracing::info!(run_id, clock = ?spec.clock, "run set up, waiting for both agents");
     let mut run = Run {
         io,
-        machine: PlantRun::new(setup, claims, Instant::now()),
-        claims,
+        machine: idle.run(setup, Instant::now()),
         plant,
         object_change: config.scheduled_object_change(),
         latency: latency_histogram()?,
@@ -240,15 +211,13 @@ fn serve_run(
         started: None,
     };
     let figures = run.drive()?;
-    Ok(run.report(figures))
+    Ok((run.report(figures), run.machine))
 }
 
 /// One trial in progress: the protocol's machine and the physics.
 struct Run<'a> {
     io: &'a PlantIo,
     machine: PlantRun,
-    /// The agents' claims, kept for the next run.
-    claims: &'a mut Membership,
     plant: Plant,
     /// The trial's sudden object change, if any (as `run_trial` applies it).
     object_change: Option<ScheduledObjectChange>,
@@ -284,10 +253,7 @@ impl Run<'_> {
             }
             let wait = super::wait_for(self.machine.timeout());
             match self.io.inputs.recv_timeout(wait) {
-                Ok(input) => {
-                    note_claim(self.claims, &input);
-                    self.machine.handle(input, Instant::now());
-                }
+                Ok(input) => self.machine.handle(input, Instant::now()),
                 Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh session closed"),
             }

@@ -10,6 +10,7 @@
 //! | [`Membership`] | supervisor, plant | which session holds each role; refuses a second claimant |
 //! | [`SupervisorRun`] | supervisor | start-up handshake, tick assembly, stalls, interruption, the wait for the agents' end reports |
 //! | [`PlantRun`] | plant | agents' ready reports, go, tick gating, correction acceptance, real-time deadlines, `dx = 0` for a missed one |
+//! | [`PlantIdle`] | plant | between runs: which command starts the next run, stop, the last supervisor's departure, a start naming another plant |
 //! | [`AgentMachine`] | agent | start, ready, which force samples to answer, the end report, stop |
 //! | [`Ledger`] | Monte Carlo coordinator | which worker holds which seeds, what waits again, which outcome counts |
 //!
@@ -42,7 +43,10 @@ mod tests;
 pub use agent::{AgentEvent, AgentMachine, Answer};
 pub use ledger::Ledger;
 pub use membership::{Membership, MembershipError};
-pub use plant::{PlantError, PlantFigures, PlantInput, PlantOutput, PlantRun, PlantSetup};
+pub use plant::{
+    PlantError, PlantFigures, PlantIdle, PlantIdleError, PlantIdleOutput, PlantInput, PlantOutput,
+    PlantRun, PlantSetup,
+};
 pub use supervisor::{
     AssembledTick, SupervisorError, SupervisorInput, SupervisorOutput, SupervisorRun,
     SupervisorSetup,

@@ -120,6 +120,8 @@ struct Sim {
     ticks: u64,
     supervisor: SupervisorRun,
     plant: Option<PlantRun>,
+    /// The plant before its run.
+    plant_idle: PlantIdle,
     agents: [AgentMachine; 2],
     learners: [Learner; 2],
     applied_sum: [f64; 2],
@@ -151,6 +153,7 @@ impl Sim {
             ticks,
             supervisor: SupervisorRun::new(setup, Membership::default(), now),
             plant: None,
+            plant_idle: PlantIdle::new(PLANT, Duration::from_secs(30), now),
             agents: AgentId::BOTH.map(|id| AgentMachine::new(id, AGENTS[id.index()])),
             learners: [Learner::default(); 2],
             applied_sum: [0.0; 2],
@@ -205,26 +208,6 @@ impl Sim {
                 self.supervisor.handle(input, now);
             }
             Dest::Plant => {
-                if let (None, Msg::Command(c)) = (&self.plant, &msg) {
-                    // The plant's I/O loop: the first start creates the run.
-                    if let CommandKind::Start(spec) = &c.kind {
-                        let setup = PlantSetup {
-                            run_id: c.header.run_id,
-                            members: spec.members,
-                            clock: spec.clock,
-                            ticks: self.ticks,
-                            period: PERIOD,
-                            tick_timeout: Duration::from_millis(spec.tick_timeout_ms),
-                            wait: Duration::from_secs(30),
-                            dx_max_mm: DX_MAX,
-                        };
-                        self.plant = Some(PlantRun::new(setup, &Membership::default(), now));
-                    }
-                    return;
-                }
-                let Some(plant) = self.plant.as_mut() else {
-                    return;
-                };
                 let input = match msg {
                     Msg::Command(c) => PlantInput::Command(c),
                     Msg::Correction(id, c) => PlantInput::Correction(id, c),
@@ -233,7 +216,24 @@ impl Sim {
                     Msg::Release(c) => PlantInput::Release(c),
                     Msg::Force(..) | Msg::State(_) => return,
                 };
-                plant.handle(input, now);
+                if let Some(plant) = self.plant.as_mut() {
+                    return plant.handle(input, now);
+                }
+                // The plant's I/O loop: the start its idle machine takes creates the run.
+                if let Some(PlantIdleOutput::Start { run_id, spec }) = self.plant_idle.handle(input)
+                {
+                    let setup = PlantSetup {
+                        run_id,
+                        members: spec.members,
+                        clock: spec.clock,
+                        ticks: self.ticks,
+                        period: PERIOD,
+                        tick_timeout: Duration::from_millis(spec.tick_timeout_ms),
+                        wait: Duration::from_secs(30),
+                        dx_max_mm: DX_MAX,
+                    };
+                    self.plant = Some(self.plant_idle.run(setup, now));
+                }
             }
             Dest::Agent(id) => {
                 let i = id.index();
@@ -1422,4 +1422,168 @@ fn an_agent_failing_after_the_last_tick_does_not_fail_the_run() {
         ),
         "{outputs:?}"
     );
+}
+
+/// A command of `sender` for run `run_id`.
+fn command(sender: SessionId, run_id: u64, kind: CommandKind) -> PlantInput {
+    PlantInput::Command(Command {
+        header: Header::new(sender, run_id, 0),
+        kind,
+    })
+}
+
+/// The test's start of run `run_id`, naming `plant` as the plant.
+fn start_naming(plant: SessionId, run_id: u64) -> PlantInput {
+    let mut spec = spec(Clock::Lockstep);
+    spec.members = Members {
+        plant,
+        agents: AGENTS,
+        supervisor: SUPERVISOR,
+    };
+    command(SUPERVISOR, run_id, CommandKind::Start(spec))
+}
+
+/// The plant after a run of the test's members that the supervisor stopped,
+/// with `claims` known.
+fn idle_after_a_run(claims: &Membership, now: Instant) -> PlantIdle {
+    let mut run = PlantRun::new(ten_tick_setup(Clock::Lockstep), claims, now);
+    run.handle(
+        command(SUPERVISOR, RUN, CommandKind::Stop { reason: "x".into() }),
+        now,
+    );
+    assert!(matches!(run.poll(now), Some(PlantOutput::Failed(_))));
+    PlantIdle::after(&run, now)
+}
+
+fn idle_failure(output: Option<PlantIdleOutput>) -> String {
+    match output {
+        Some(PlantIdleOutput::Failed(error)) => error.to_string(),
+        other => panic!("the plant went on: {other:?}"),
+    }
+}
+
+#[test]
+fn a_start_naming_this_plant_starts_its_run_and_others_are_passed_over() {
+    let now = Instant::now();
+    let mut idle = PlantIdle::new(PLANT, Duration::from_secs(1), now);
+    for nothing in [
+        command(SUPERVISOR, RUN, CommandKind::Go),
+        command(SUPERVISOR, RUN, CommandKind::Report),
+        PlantInput::Claim(Claim {
+            role: Role::Agent(AgentId::One),
+            session: AGENTS[0],
+        }),
+    ] {
+        assert_eq!(idle.handle(nothing), None);
+    }
+    let Some(PlantIdleOutput::Start { run_id, spec }) = idle.handle(start_naming(PLANT, RUN))
+    else {
+        panic!("the start was not taken")
+    };
+    assert_eq!((run_id, spec.members.plant), (RUN, PLANT));
+}
+
+#[test]
+fn a_stop_without_a_reason_exits_and_one_with_a_reason_fails_naming_it() {
+    let now = Instant::now();
+    let mut idle = PlantIdle::new(PLANT, Duration::from_secs(1), now);
+    let stop = |reason: &str| {
+        command(
+            SUPERVISOR,
+            RUN,
+            CommandKind::Stop {
+                reason: reason.into(),
+            },
+        )
+    };
+    assert_eq!(idle.handle(stop("")), Some(PlantIdleOutput::Exit));
+    let text = idle_failure(idle.handle(stop("the study is interrupted")));
+    assert_eq!(text, "stopped by the supervisor: the study is interrupted");
+}
+
+#[test]
+fn a_start_naming_another_plant_is_refused_naming_both_sessions() {
+    let now = Instant::now();
+    let mut idle = PlantIdle::new(PLANT, Duration::from_secs(1), now);
+    let text = idle_failure(idle.handle(start_naming(ROGUE, RUN)));
+    assert!(text.contains("names another plant"), "{text}");
+    assert!(text.contains(&ROGUE.to_string()), "{text}");
+    assert!(text.contains(&PLANT.to_string()), "{text}");
+    assert!(text.contains(&RUN.to_string()), "{text}");
+}
+
+#[test]
+fn without_a_command_the_wait_ends_with_an_error() {
+    let now = Instant::now();
+    let wait = Duration::from_secs(7);
+    let idle = PlantIdle::new(PLANT, wait, now);
+    assert_eq!(idle.timeout(), now + wait);
+    assert_eq!(idle.poll(now + wait - Duration::from_nanos(1)), None);
+    let text = idle_failure(idle.poll(now + wait));
+    assert_eq!(text, "no command from the supervisor within 7 s");
+}
+
+#[test]
+fn the_last_supervisors_departure_between_runs_stops_the_plant() {
+    let now = Instant::now();
+    let gone = |session| {
+        PlantInput::Release(Claim {
+            role: Role::Supervisor,
+            session,
+        })
+    };
+    // Before any run no supervisor is known: a departure means nothing.
+    let mut first = PlantIdle::new(PLANT, Duration::from_secs(1), now);
+    assert_eq!(first.handle(gone(SUPERVISOR)), None);
+    let mut idle = idle_after_a_run(&Membership::default(), now);
+    assert_eq!(idle.handle(gone(ROGUE)), None);
+    let text = idle_failure(idle.handle(gone(SUPERVISOR)));
+    assert!(text.contains("went away between runs"), "{text}");
+    assert!(text.contains(&SUPERVISOR.to_string()), "{text}");
+}
+
+#[test]
+fn after_a_run_only_its_supervisor_commands_and_its_repeated_start_is_passed_over() {
+    let now = Instant::now();
+    let mut idle = idle_after_a_run(&Membership::default(), now);
+    assert_eq!(idle.timeout(), now + Duration::from_secs(1));
+    let foreign = command(ROGUE, RUN + 1, CommandKind::Stop { reason: "".into() });
+    let Some(PlantIdleOutput::Refused(refused)) = idle.handle(foreign.clone()) else {
+        panic!("a foreign stop was not refused")
+    };
+    assert_eq!(
+        refused.cause,
+        "command from a session that is not the supervisor"
+    );
+    assert_eq!(idle.handle(foreign), None, "only the first is logged");
+    assert_eq!(idle.refusals().total(), 2);
+    assert_eq!(idle.handle(start_naming(PLANT, RUN)), None);
+    assert!(matches!(
+        idle.handle(start_naming(PLANT, RUN + 1)),
+        Some(PlantIdleOutput::Start { run_id, .. }) if run_id == RUN + 1
+    ));
+}
+
+/// Claims seen during a run and between runs reach the next run: a second
+/// agent 1 that appeared meanwhile fails it before it begins.
+#[test]
+fn the_claims_are_kept_from_run_to_run() {
+    let now = Instant::now();
+    let agent_1 = |session| Claim {
+        role: Role::Agent(AgentId::One),
+        session,
+    };
+    let mut claims = Membership::default();
+    claims.claim(agent_1(AGENTS[0]));
+    let mut idle = idle_after_a_run(&claims, now);
+    assert_eq!(idle.handle(PlantInput::Claim(agent_1(ROGUE))), None);
+    let mut next = idle.run(ten_tick_setup(Clock::Lockstep), now);
+    let Some(PlantOutput::Failed(error)) = next.poll(now) else {
+        panic!("the next run began with two agents 1")
+    };
+    assert!(error.to_string().contains("two processes claim agent 1"));
+    // Without the second claimant (its token dropped) the next run waits.
+    idle.handle(PlantInput::Release(agent_1(ROGUE)));
+    let mut next = idle.run(ten_tick_setup(Clock::Lockstep), now);
+    assert_eq!(next.poll(now), None);
 }
