@@ -3,10 +3,8 @@
 //! JSON schema of every message. Pure: no Zenoh here, the caller passes the
 //! encoding as text (e.g. `application/x-postcard;hmc.ForceSample.v3`).
 
-use crate::{
-    parse_encoding, BatchResult, Command, Correction, DecodeError, ForceSample, JobOffer, Message,
-    PlantState, ResultAck, Status, Task, TaskRequest, PROTOCOL_VERSION,
-};
+use crate::registry::REGISTRY;
+use crate::{parse_encoding, DecodeError, Message, PROTOCOL_VERSION};
 
 /// Why a payload could not be shown as JSON.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -43,7 +41,18 @@ pub struct JsonMessage {
 
 type Decoder = fn(&str, &[u8]) -> Result<serde_json::Value, DecodeError>;
 
-fn to_json<M: Message>(encoding: &str, bytes: &[u8]) -> Result<serde_json::Value, DecodeError> {
+/// A message of the registry (`registry.rs`): its name, decoder and schema.
+pub(crate) struct Entry {
+    pub name: &'static str,
+    pub to_json: Decoder,
+    pub schema: fn() -> serde_json::Value,
+}
+
+/// Decodes a payload of `M` by its encoding, to JSON.
+pub(crate) fn to_json<M: Message>(
+    encoding: &str,
+    bytes: &[u8],
+) -> Result<serde_json::Value, DecodeError> {
     let message = M::decode_as(encoding, bytes)?;
     serde_json::to_value(&message).map_err(|e| DecodeError::Malformed {
         message: M::NAME,
@@ -52,18 +61,9 @@ fn to_json<M: Message>(encoding: &str, bytes: &[u8]) -> Result<serde_json::Value
     })
 }
 
-/// Every message type of the protocol with its decoder.
-const DECODERS: [(&str, Decoder); 5] = [
-    (ForceSample::NAME, to_json::<ForceSample>),
-    (Correction::NAME, to_json::<Correction>),
-    (PlantState::NAME, to_json::<PlantState>),
-    (Command::NAME, to_json::<Command>),
-    (Status::NAME, to_json::<Status>),
-];
-
-/// Names of every message type of the protocol.
-pub fn message_type_names() -> impl Iterator<Item = &'static str> {
-    DECODERS.iter().map(|(name, _)| *name)
+/// A message type's JSON schema, as the recordings and the JSON wire use it.
+pub(crate) fn schema_of<M: Message>() -> serde_json::Value {
+    serde_json::to_value(schemars::schema_for!(M)).expect("schemas serialize")
 }
 
 fn lookup(encoding: &str) -> Result<(&'static str, Decoder), JsonDecodeError> {
@@ -71,9 +71,9 @@ fn lookup(encoding: &str) -> Result<(&'static str, Decoder), JsonDecodeError> {
     let (name, version) = parse_encoding(encoding)
         .and_then(|parsed| parsed.schema)
         .ok_or_else(unknown)?;
-    let &(name, decoder) = DECODERS
+    let entry = REGISTRY
         .iter()
-        .find(|(known, _)| *known == name)
+        .find(|entry| entry.name == name)
         .ok_or_else(unknown)?;
     if version != PROTOCOL_VERSION.to_string() {
         return Err(JsonDecodeError::Version {
@@ -82,7 +82,7 @@ fn lookup(encoding: &str) -> Result<(&'static str, Decoder), JsonDecodeError> {
             expected: PROTOCOL_VERSION,
         });
     }
-    Ok((name, decoder))
+    Ok((entry.name, entry.to_json))
 }
 
 /// The message type an encoding string names, if it is one of this build's
@@ -101,25 +101,11 @@ pub fn decode_json(encoding: &str, payload: &[u8]) -> Result<JsonMessage, JsonDe
     })
 }
 
-/// A message type's JSON schema, as the recordings and the JSON wire use it.
-fn schema_of<M: Message>() -> (&'static str, serde_json::Value) {
-    let schema = serde_json::to_value(schemars::schema_for!(M)).expect("schemas serialize");
-    (M::NAME, schema)
-}
-
 /// The JSON schema of every message of the protocol (the system's and the
 /// Monte Carlo workers'), by type name.
 pub fn message_schemas() -> Vec<(&'static str, serde_json::Value)> {
-    vec![
-        schema_of::<ForceSample>(),
-        schema_of::<Correction>(),
-        schema_of::<PlantState>(),
-        schema_of::<Command>(),
-        schema_of::<Status>(),
-        schema_of::<JobOffer>(),
-        schema_of::<TaskRequest>(),
-        schema_of::<Task>(),
-        schema_of::<BatchResult>(),
-        schema_of::<ResultAck>(),
-    ]
+    REGISTRY
+        .iter()
+        .map(|entry| (entry.name, (entry.schema)()))
+        .collect()
 }

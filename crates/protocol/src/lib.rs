@@ -36,15 +36,15 @@ mod json;
 mod keys;
 pub mod machine;
 mod messages;
+mod registry;
 mod wire;
 mod work;
 
 pub use ids::{AgentId, Members, Role, SessionId};
-pub use json::{
-    decode_json, message_schemas, message_type_names, message_type_of, JsonDecodeError, JsonMessage,
-};
+pub use json::{decode_json, message_schemas, message_type_of, JsonDecodeError, JsonMessage};
 pub use keys::{AliveKey, Claim, Keys, DEFAULT_NAMESPACE};
 pub use messages::*;
+pub use registry::{MAX_WORK_MESSAGE_BYTES, MESSAGES, RUN_MESSAGES};
 pub use wire::{parse_encoding, Encoding, Wire, JSON_ENCODING, POSTCARD_ENCODING};
 pub use work::*;
 

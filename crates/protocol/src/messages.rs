@@ -1,6 +1,6 @@
 //! The message types.
 
-use crate::{Members, Message, Role, SessionId, PROTOCOL_VERSION};
+use crate::{Members, Role, SessionId, PROTOCOL_VERSION};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
@@ -256,16 +256,3 @@ pub struct Status {
     /// What.
     pub kind: StatusKind,
 }
-
-macro_rules! message {
-    ($($t:ident),*) => {$(
-        impl Message for $t {
-            const NAME: &'static str = stringify!($t);
-            fn header(&self) -> &Header {
-                &self.header
-            }
-        }
-    )*};
-}
-
-message!(ForceSample, Correction, PlantState, Command, Status);

@@ -115,16 +115,29 @@ fn payloads_decode_to_json_by_their_encoding() {
     assert_eq!(decoded.type_name, "ForceSample");
     assert_eq!(decoded.value["header"]["tick"], 7);
     assert_eq!(decoded.value["force_n"], -3.25);
+    assert_eq!(
+        MESSAGES,
+        [
+            "ForceSample",
+            "Correction",
+            "PlantState",
+            "Command",
+            "Status",
+            "JobOffer",
+            "TaskRequest",
+            "Task",
+            "BatchResult",
+            "ResultAck"
+        ]
+    );
     for (encoding, name) in [
         (ForceSample::encoding(), "ForceSample"),
-        (Correction::encoding(), "Correction"),
-        (PlantState::encoding(), "PlantState"),
-        (Command::encoding(), "Command"),
-        (Status::encoding(), "Status"),
+        (Status::encoding_on(Wire::Json), "Status"),
+        (BatchResult::encoding(), "BatchResult"),
+        (ResultAck::encoding_on(Wire::Json), "ResultAck"),
     ] {
         assert_eq!(message_type_of(&encoding), Some(name));
     }
-    assert_eq!(message_type_names().count(), 5);
     let status = Status {
         header: Header::new(SessionId(0xabc), 9, 100),
         role: Role::Agent(AgentId::Two),
@@ -190,7 +203,7 @@ fn unknown_encodings_and_bad_payloads_are_errors_not_panics() {
     assert!(decode_json(&Command::encoding(), &bytes).is_err());
     for len in 0..64u8 {
         let garbage: Vec<u8> = (0..len).map(|i| i.wrapping_mul(37) ^ 0xA5).collect();
-        for name in message_type_names() {
+        for name in MESSAGES {
             let encoding = format!("application/x-postcard;hmc.{name}.v{PROTOCOL_VERSION}");
             let _ = decode_json(&encoding, &garbage);
         }
@@ -301,8 +314,9 @@ proptest::proptest! {
 }
 
 /// One sample of every message type (and of the variants an agent in another
-/// language speaks), as pinned in [`GOLDEN`].
-fn golden_samples() -> Vec<(&'static str, Vec<u8>)> {
+/// language speaks), as pinned in [`GOLDEN`]: `(name, bytes)`, where a
+/// variant's name is its type's followed by ` (Variant)`.
+pub(crate) fn golden_samples() -> Vec<(&'static str, Vec<u8>)> {
     let header = Header::new(SessionId(0x0123_4567_89ab_cdef), 0x55aa, 12_000);
     let members = Members {
         plant: SessionId(1),
@@ -543,6 +557,52 @@ fn golden_bytes_pin_every_message_of_this_version() {
             "{name} changed its bytes; pinned now:\n{printed}"
         );
     }
+}
+
+/// The type a golden sample's name is of: `Command (Report)` is a `Command`.
+pub(crate) fn golden_type(name: &str) -> &str {
+    name.split_once(" (")
+        .map_or(name, |(type_name, _)| type_name)
+}
+
+/// The golden samples and the registry of messages list the same types, and
+/// every sample decodes to JSON by its encoding on either wire (as `hmc echo`
+/// shows it), and that JSON reads back the same on the JSON wire.
+#[test]
+fn every_registered_message_has_golden_bytes_and_decodes_to_json() {
+    let samples = golden_samples();
+    for name in MESSAGES {
+        assert!(
+            samples
+                .iter()
+                .any(|(sample, _)| golden_type(sample) == *name),
+            "{name} is registered without a golden sample"
+        );
+    }
+    for (sample, bytes) in &samples {
+        let name = golden_type(sample);
+        assert!(
+            MESSAGES.contains(&name),
+            "golden sample {sample:?} of an unregistered type"
+        );
+        let postcard = format!("application/x-postcard;hmc.{name}.v{PROTOCOL_VERSION}");
+        let shown = decode_json(&postcard, bytes).unwrap_or_else(|e| panic!("{sample}: {e}"));
+        assert_eq!(shown.type_name, name);
+        let json = serde_json::to_vec(&shown.value).unwrap();
+        let again = decode_json(
+            &format!("application/json;hmc.{name}.v{PROTOCOL_VERSION}"),
+            &json,
+        )
+        .unwrap_or_else(|e| panic!("{sample} on the JSON wire: {e}"));
+        assert_eq!(again, shown, "{sample}");
+    }
+    assert_eq!(
+        message_schemas()
+            .iter()
+            .map(|(name, _)| *name)
+            .collect::<Vec<_>>(),
+        MESSAGES
+    );
 }
 
 /// The schemas in the repository's `schemas/` are this build's: a client in

@@ -360,12 +360,9 @@ mod tests {
         fn json_decoders_never_panic(text in "\\PC{0,300}", nested in 0usize..300) {
             let deep = format!("{}{text}", "[".repeat(nested));
             for payload in [text.as_bytes(), deep.as_bytes()] {
-                let _ = ForceSample::decode_json(payload);
-                let _ = Correction::decode_json(payload);
-                let _ = PlantState::decode_json(payload);
-                let _ = Command::decode_json(payload);
-                let _ = Status::decode_json(payload);
-                let _ = BatchResult::decode_json(payload);
+                for name in MESSAGES {
+                    let _ = decode_json(&format!("application/json;hmc.{name}.v3"), payload);
+                }
             }
         }
     }

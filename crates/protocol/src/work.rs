@@ -11,7 +11,7 @@
 //! idempotent by seed, so a batch computed twice does no harm. The header's
 //! `run_id` is the job id, its `tick` is 0.
 
-use crate::{Header, Keys, Message};
+use crate::{Header, Keys};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
@@ -159,21 +159,6 @@ pub struct ResultAck {
     pub done: bool,
 }
 
-macro_rules! work_message {
-    ($($t:ident),*) => {$(
-        impl Message for $t {
-            const NAME: &'static str = stringify!($t);
-            // A batch's results grow with its seeds.
-            const MAX_BYTES: usize = 16 << 20;
-            fn header(&self) -> &Header {
-                &self.header
-            }
-        }
-    )*};
-}
-
-work_message!(JobOffer, TaskRequest, Task, BatchResult, ResultAck);
-
 /// A job id as it appears in key expressions (16 hex digits).
 pub fn job_key(job: u64) -> String {
     format!("{job:016x}")
@@ -226,7 +211,7 @@ impl Keys {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{AliveKey, DecodeError, SessionId, PROTOCOL_VERSION};
+    use crate::{AliveKey, DecodeError, Message, SessionId, PROTOCOL_VERSION};
 
     fn figures() -> TrialFigures {
         TrialFigures {

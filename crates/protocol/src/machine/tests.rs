@@ -6,7 +6,8 @@
 use super::*;
 use crate::{
     AgentId, AgentStart, Applied, Claim, Clock, Command, CommandKind, Correction, DoneReport,
-    ForceSample, Header, Members, PlantState, Role, RunSpec, SessionId, Status, StatusKind,
+    ForceSample, Header, Members, Message, PlantState, Role, RunSpec, SessionId, Status,
+    StatusKind,
 };
 use proptest::prelude::*;
 use std::time::{Duration, Instant};
@@ -90,6 +91,38 @@ fn route(msg: &Msg) -> Vec<Dest> {
             Role::Agent(_) => vec![Supervisor, Plant],
             Role::Supervisor => vec![Supervisor],
         },
+    }
+}
+
+/// A registered message of a run as the simulated network carries it, from
+/// its postcard bytes; `None` for a type the network does not know.
+fn msg_of(name: &str, bytes: &[u8]) -> Option<Msg> {
+    let msg = match name {
+        n if n == Command::NAME => Msg::Command(Command::decode(bytes).ok()?),
+        n if n == Status::NAME => Msg::Status(Status::decode(bytes).ok()?),
+        n if n == ForceSample::NAME => Msg::Force(AgentId::One, ForceSample::decode(bytes).ok()?),
+        n if n == Correction::NAME => {
+            Msg::Correction(AgentId::Two, Correction::decode(bytes).ok()?)
+        }
+        n if n == PlantState::NAME => Msg::State(PlantState::decode(bytes).ok()?),
+        _ => return None,
+    };
+    Some(msg)
+}
+
+/// Every message of a run in the registry is carried by the simulated network
+/// and reaches someone, so the machines' tests cannot miss one.
+#[test]
+fn every_run_message_of_the_registry_is_routed() {
+    let samples = crate::tests::golden_samples();
+    for name in crate::RUN_MESSAGES {
+        let (_, bytes) = samples
+            .iter()
+            .find(|(sample, _)| crate::tests::golden_type(sample) == *name)
+            .unwrap_or_else(|| panic!("{name}: no golden sample"));
+        let msg = msg_of(name, bytes)
+            .unwrap_or_else(|| panic!("{name} is not carried by the simulated network"));
+        assert!(!route(&msg).is_empty(), "{name} reaches nobody");
     }
 }
 
