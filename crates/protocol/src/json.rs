@@ -3,8 +3,8 @@
 //! JSON schema of every message. Pure: no Zenoh here, the caller passes the
 //! encoding as text (e.g. `application/x-postcard;hmc.ForceSample.v3`).
 
-use crate::registry::REGISTRY;
-use crate::{parse_encoding, DecodeError, Message, PROTOCOL_VERSION};
+use crate::registry::{Decoder, REGISTRY};
+use crate::{parse_encoding, DecodeError, PROTOCOL_VERSION};
 
 /// Why a payload could not be shown as JSON.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -37,33 +37,6 @@ pub struct JsonMessage {
     pub type_name: &'static str,
     /// The message, as `serde_json` renders it (non-finite floats become `null`).
     pub value: serde_json::Value,
-}
-
-type Decoder = fn(&str, &[u8]) -> Result<serde_json::Value, DecodeError>;
-
-/// A message of the registry (`registry.rs`): its name, decoder and schema.
-pub(crate) struct Entry {
-    pub name: &'static str,
-    pub to_json: Decoder,
-    pub schema: fn() -> serde_json::Value,
-}
-
-/// Decodes a payload of `M` by its encoding, to JSON.
-pub(crate) fn to_json<M: Message>(
-    encoding: &str,
-    bytes: &[u8],
-) -> Result<serde_json::Value, DecodeError> {
-    let message = M::decode_as(encoding, bytes)?;
-    serde_json::to_value(&message).map_err(|e| DecodeError::Malformed {
-        message: M::NAME,
-        len: bytes.len(),
-        reason: format!("not representable as JSON: {e}"),
-    })
-}
-
-/// A message type's JSON schema, as the recordings and the JSON wire use it.
-pub(crate) fn schema_of<M: Message>() -> serde_json::Value {
-    serde_json::to_value(schemars::schema_for!(M)).expect("schemas serialize")
 }
 
 fn lookup(encoding: &str) -> Result<(&'static str, Decoder), JsonDecodeError> {

@@ -4,15 +4,42 @@
 //! tests check that each one has golden bytes and, for a run's, a route in the
 //! simulated network of the machine tests.
 
-use crate::json::{schema_of, to_json, Entry};
 use crate::{
-    BatchResult, Command, Correction, ForceSample, Header, JobOffer, Message, PlantState,
-    ResultAck, Status, Task, TaskRequest,
+    BatchResult, Command, Correction, DecodeError, ForceSample, Header, JobOffer, Message,
+    PlantState, ResultAck, Status, Task, TaskRequest,
 };
 
 /// [`Message::MAX_BYTES`] of the Monte Carlo work messages (16 MiB): a batch's
 /// results grow with its seeds.
 pub const MAX_WORK_MESSAGE_BYTES: usize = 16 << 20;
+
+/// A decoder of one message type's payload, to JSON.
+pub(crate) type Decoder = fn(&str, &[u8]) -> Result<serde_json::Value, DecodeError>;
+
+/// A message of the registry: its name, decoder and schema.
+pub(crate) struct Entry {
+    pub name: &'static str,
+    pub to_json: Decoder,
+    pub schema: fn() -> serde_json::Value,
+}
+
+/// Decodes a payload of `M` by its encoding, to JSON.
+pub(crate) fn to_json<M: Message>(
+    encoding: &str,
+    bytes: &[u8],
+) -> Result<serde_json::Value, DecodeError> {
+    let message = M::decode_as(encoding, bytes)?;
+    serde_json::to_value(&message).map_err(|e| DecodeError::Malformed {
+        message: M::NAME,
+        len: bytes.len(),
+        reason: format!("not representable as JSON: {e}"),
+    })
+}
+
+/// A message type's JSON schema, as the recordings and the JSON wire use it.
+pub(crate) fn schema_of<M: Message>() -> serde_json::Value {
+    serde_json::to_value(schemars::schema_for!(M)).expect("schemas serialize")
+}
 
 macro_rules! messages {
     (run: $($run:ident),+; work: $($work:ident),+ $(;)?) => {

@@ -36,6 +36,7 @@ mod agent;
 mod ledger;
 mod membership;
 mod plant;
+mod plant_idle;
 mod supervisor;
 #[cfg(test)]
 mod tests;
@@ -43,10 +44,8 @@ mod tests;
 pub use agent::{AgentEvent, AgentMachine, Answer};
 pub use ledger::Ledger;
 pub use membership::{Membership, MembershipError};
-pub use plant::{
-    PlantError, PlantFigures, PlantIdle, PlantIdleError, PlantIdleOutput, PlantInput, PlantOutput,
-    PlantRun, PlantSetup,
-};
+pub use plant::{PlantError, PlantFigures, PlantInput, PlantOutput, PlantRun, PlantSetup};
+pub use plant_idle::{PlantIdle, PlantIdleError, PlantIdleOutput};
 pub use supervisor::{
     AssembledTick, SupervisorError, SupervisorInput, SupervisorOutput, SupervisorRun,
     SupervisorSetup,

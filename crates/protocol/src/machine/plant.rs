@@ -12,8 +12,8 @@
 
 use super::{Membership, MembershipError, Refused, Tally};
 use crate::{
-    AgentId, Applied, Claim, Clock, Command, CommandKind, Correction, Members, Role, RunSpec,
-    SessionId, Status, StatusKind,
+    AgentId, Applied, Claim, Clock, Command, CommandKind, Correction, Members, Role, SessionId,
+    Status, StatusKind,
 };
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
@@ -211,7 +211,7 @@ pub struct PlantRun {
     figures: PlantFigures,
     outputs: VecDeque<PlantOutput>,
     /// Every claim seen, kept for the next run.
-    claims: Membership,
+    pub(super) claims: Membership,
 }
 
 impl PlantRun {
@@ -633,192 +633,10 @@ impl PlantRun {
 }
 
 /// Keeps `claims` up to date with a liveliness input.
-fn note_claim(claims: &mut Membership, input: &PlantInput) {
+pub(super) fn note_claim(claims: &mut Membership, input: &PlantInput) {
     match input {
         PlantInput::Claim(claim) => claims.claim(*claim),
         PlantInput::Release(claim) => claims.release(*claim),
         _ => {}
-    }
-}
-
-/// What the plant does between runs.
-#[derive(Debug, Clone, PartialEq)]
-pub enum PlantIdleOutput {
-    /// Set up run `run_id` as `spec` describes (it names this plant), then
-    /// serve it with [`PlantIdle::run`].
-    Start {
-        /// The run.
-        run_id: u64,
-        /// Its description.
-        spec: RunSpec,
-    },
-    /// Told to stop without a reason: exit normally.
-    Exit,
-    /// The first refusal of its cause.
-    Refused(Refused),
-    /// No run will come.
-    Failed(PlantIdleError),
-}
-
-/// Why the plant stops between runs.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum PlantIdleError {
-    /// No command in time.
-    #[error("no command from the supervisor within {secs:.0} s")]
-    NoCommand {
-        /// The wait (s).
-        secs: f64,
-    },
-    /// A stop with a reason.
-    #[error("stopped by the supervisor: {reason}")]
-    Stopped {
-        /// The supervisor's reason.
-        reason: String,
-    },
-    /// The supervisor of the last run went away.
-    #[error("the supervisor (session {session}) went away between runs (its liveliness token was dropped)")]
-    SupervisorLeft {
-        /// The supervisor's session.
-        session: SessionId,
-    },
-    /// A start names another session as the plant.
-    #[error("the supervisor names another plant (session {named}) for run {run_id}; this one is {this}: is a second plant running?")]
-    OtherPlant {
-        /// The run.
-        run_id: u64,
-        /// The plant the start names.
-        named: SessionId,
-        /// This plant's session.
-        this: SessionId,
-    },
-}
-
-/// The plant between runs (and before the first): which command starts the
-/// next run, or why none will; it keeps the agents' claims for the next run.
-#[derive(Debug, Clone)]
-pub struct PlantIdle {
-    session: SessionId,
-    wait: Duration,
-    until: Instant,
-    /// The last run served, and its supervisor.
-    last: Option<(u64, SessionId)>,
-    claims: Membership,
-    tally: Tally,
-}
-
-impl PlantIdle {
-    /// The plant of session `session` at `now`, before any run, waiting up to
-    /// `wait` for a command.
-    pub fn new(session: SessionId, wait: Duration, now: Instant) -> Self {
-        Self {
-            session,
-            wait,
-            until: now + wait,
-            last: None,
-            claims: Membership::default(),
-            tally: Tally::default(),
-        }
-    }
-
-    /// The plant once `run` has ended, at `now`: it waits the run's `wait` for
-    /// a command of the run's supervisor.
-    pub fn after(run: &PlantRun, now: Instant) -> Self {
-        let setup = run.setup();
-        Self {
-            session: setup.members.plant,
-            wait: setup.wait,
-            until: now + setup.wait,
-            last: Some((setup.run_id, setup.members.supervisor)),
-            claims: run.claims.clone(),
-            tally: Tally::default(),
-        }
-    }
-
-    /// The run `setup` describes (after a [`PlantIdleOutput::Start`]), set up
-    /// at `now` with the claims known so far.
-    pub fn run(&self, setup: PlantSetup, now: Instant) -> PlantRun {
-        PlantRun::new(setup, &self.claims, now)
-    }
-
-    /// Refusals between these runs.
-    pub fn refusals(&self) -> &Tally {
-        &self.tally
-    }
-
-    /// When to call [`poll`](Self::poll) at the latest.
-    pub fn timeout(&self) -> Instant {
-        self.until
-    }
-
-    /// The wait's end, once `now` is past it.
-    pub fn poll(&self, now: Instant) -> Option<PlantIdleOutput> {
-        let secs = self.wait.as_secs_f64();
-        (now >= self.until).then_some(PlantIdleOutput::Failed(PlantIdleError::NoCommand { secs }))
-    }
-
-    fn refuse(&mut self, cause: &str, detail: impl FnOnce() -> String) -> Option<PlantIdleOutput> {
-        self.tally.add(cause).then(|| {
-            PlantIdleOutput::Refused(Refused {
-                cause: cause.to_string(),
-                detail: detail(),
-            })
-        })
-    }
-
-    /// Feeds what arrived: what to do, if anything.
-    pub fn handle(&mut self, input: PlantInput) -> Option<PlantIdleOutput> {
-        note_claim(&mut self.claims, &input);
-        match input {
-            PlantInput::Command(command) => self.on_command(command),
-            PlantInput::Release(claim)
-                if claim.role == Role::Supervisor
-                    && self.last.is_some_and(|(_, s)| s == claim.session) =>
-            {
-                Some(PlantIdleOutput::Failed(PlantIdleError::SupervisorLeft {
-                    session: claim.session,
-                }))
-            }
-            PlantInput::Malformed(cause, detail) => self.refuse(&cause, || detail),
-            // The agents' late reports and corrections, claims: nothing to do.
-            PlantInput::Correction(..)
-            | PlantInput::Status(_)
-            | PlantInput::Claim(_)
-            | PlantInput::Release(_) => None,
-        }
-    }
-
-    fn on_command(&mut self, command: Command) -> Option<PlantIdleOutput> {
-        let sender = command.header.sender;
-        let run_id = command.header.run_id;
-        if let Some((last, supervisor)) = self.last {
-            if sender != supervisor {
-                return self.refuse("command from a session that is not the supervisor", || {
-                    format!(
-                        "{:?} from session {sender} (the supervisor is {supervisor})",
-                        command.kind
-                    )
-                });
-            }
-            if run_id == last && matches!(command.kind, CommandKind::Start(_)) {
-                // A repeated start of the run just served.
-                return None;
-            }
-        }
-        match command.kind {
-            CommandKind::Start(spec) if spec.members.plant != self.session => {
-                Some(PlantIdleOutput::Failed(PlantIdleError::OtherPlant {
-                    run_id,
-                    named: spec.members.plant,
-                    this: self.session,
-                }))
-            }
-            CommandKind::Start(spec) => Some(PlantIdleOutput::Start { run_id, spec }),
-            CommandKind::Stop { reason } if reason.is_empty() => Some(PlantIdleOutput::Exit),
-            CommandKind::Stop { reason } => {
-                Some(PlantIdleOutput::Failed(PlantIdleError::Stopped { reason }))
-            }
-            // The agents' business.
-            CommandKind::Go | CommandKind::Report => None,
-        }
     }
 }
