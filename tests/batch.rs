@@ -3,8 +3,8 @@
 
 use hmc::output::rows::TrialRow;
 use hmc_config::Config;
-use hmc_supervisor::experiments::{learning_throughout, run_seeds, trial_outcome};
-use hmc_supervisor::TrialOutcome;
+use hmc_experiments::experiments::{learning_throughout, run_seeds, trial_outcome};
+use hmc_experiments::TrialOutcome;
 
 /// The bytes of trials.csv for `outcomes`, as `hmc experiment monte-carlo` writes them.
 fn trials_csv(outcomes: &[TrialOutcome]) -> String {

@@ -1,11 +1,11 @@
 //! `hmc_gym._native`: the Python bindings of the environments of
-//! [`hmc_supervisor::env`] and of the paper's RLNN. Thin: every decision is in
+//! [`hmc_experiments::env`] and of the paper's RLNN. Thin: every decision is in
 //! the pure libraries; this file converts arguments, results and errors. The
 //! Gymnasium and PettingZoo classes are Python (`python/hmc_gym/`).
 
 use hmc_agent::{Agent, AgentId, AgentOutput};
 use hmc_config::Config;
-use hmc_supervisor::env::{End, Episodes, Helpers, Seat, SeedStream, StepError, VecEnv};
+use hmc_experiments::env::{End, Episodes, Helpers, Seat, SeedStream, StepError, VecEnv};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1};
 use pyo3::exceptions::{PyKeyError, PyTypeError, PyValueError};

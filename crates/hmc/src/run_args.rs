@@ -5,7 +5,7 @@ use anyhow::Context;
 use clap::{Args, ValueEnum};
 use hmc_agent::Mode;
 use hmc_config::{Config, TrialConfig};
-use hmc_supervisor::TrialSummary;
+use hmc_experiments::TrialSummary;
 
 /// Which learning schedule a trial follows.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]

@@ -81,7 +81,7 @@ pub struct Task {
 }
 
 /// The figures of a trial over its metrics window, as the wire carries them
-/// (the supervisor library's metrics convert to and from this in `hmc`).
+/// (the metrics of hmc-experiments convert to and from this in `hmc`).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct WindowFigures {

@@ -3,10 +3,10 @@
 
 use clap::Args;
 use hmc::cli::ConfigArgs;
+use hmc_experiments::batch::{plants_alone_in_lanes, run_batched, SimdUnit, LANES};
+use hmc_experiments::experiments::{learning_throughout, run_trials};
+use hmc_experiments::run_trial;
 use hmc_plant::{Plant, PlantParams, Trajectory};
-use hmc_supervisor::batch::{plants_alone_in_lanes, run_batched, SimdUnit, LANES};
-use hmc_supervisor::experiments::{learning_throughout, run_trials};
-use hmc_supervisor::run_trial;
 use std::time::Instant;
 
 /// Arguments of `hmc bench`.

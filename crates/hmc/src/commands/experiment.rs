@@ -8,9 +8,9 @@ use hmc::output::rows::SweepRow;
 use hmc::study::distributed::DistributedRunner;
 use hmc::study::journal::TrialJournal;
 use hmc_config::Config;
+use hmc_experiments::experiments;
+use hmc_experiments::{run_trial, StudySummary, TrialOutcome, TrialSummary};
 use hmc_protocol::AgentStart;
-use hmc_supervisor::experiments;
-use hmc_supervisor::{run_trial, StudySummary, TrialOutcome, TrialSummary};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -313,7 +313,7 @@ impl Restartable {
 
     /// Runs the trial of `config` (seed `seed`); after a failure, with restarts
     /// on, starts new processes and runs it once more.
-    fn run(&self, config: &Config, seed: u64) -> anyhow::Result<hmc_supervisor::TrialSummary> {
+    fn run(&self, config: &Config, seed: u64) -> anyhow::Result<hmc_experiments::TrialSummary> {
         let first = self
             .runner
             .borrow()

@@ -6,9 +6,9 @@ use hmc::cli::ConfigArgs;
 use hmc::output::files::{write_csv, write_json};
 use hmc::output::rows::TraceRow;
 use hmc::study::distributed::DistributedRunner;
+use hmc_experiments::paper::{self, GeneralizationPlan, PhaseFigures};
+use hmc_experiments::TickRecord;
 use hmc_protocol::AgentStart;
-use hmc_supervisor::paper::{self, GeneralizationPlan, PhaseFigures};
-use hmc_supervisor::TickRecord;
 use std::path::{Path, PathBuf};
 
 /// Arguments of `hmc experiment typical`.

@@ -6,10 +6,10 @@ use clap::Args;
 use hmc::cli::{progress_bar, ConfigArgs};
 use hmc::output::paper_figures;
 use hmc_config::Config;
-use hmc_supervisor::experiments::{baseline, learning_throughout, run_trials};
-use hmc_supervisor::paper::{self, GeneralizationPlan};
-use hmc_supervisor::robustness::{run_robustness, RobustnessPlan, RobustnessReport};
-use hmc_supervisor::{run_trial, Distribution, StudySummary, TrialSummary};
+use hmc_experiments::experiments::{baseline, learning_throughout, run_trials};
+use hmc_experiments::paper::{self, GeneralizationPlan};
+use hmc_experiments::robustness::{run_robustness, RobustnessPlan, RobustnessReport};
+use hmc_experiments::{run_trial, Distribution, StudySummary, TrialSummary};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -187,7 +187,7 @@ fn typical(
 
 struct Page<'a> {
     config: &'a Config,
-    base: &'a hmc_supervisor::WindowMetrics,
+    base: &'a hmc_experiments::WindowMetrics,
     study: &'a StudySummary,
     mc: Option<Distribution>,
     best: Option<(usize, f64)>,

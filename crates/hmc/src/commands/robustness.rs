@@ -6,11 +6,11 @@ use hmc::cli::{progress_bar, ConfigArgs};
 use hmc::output::files::{write_csv, write_json};
 use hmc::output::rows::distribution_columns;
 use hmc::study::distributed::DistributedRunner;
-use hmc_protocol::AgentStart;
-use hmc_supervisor::experiments::Distribution;
-use hmc_supervisor::robustness::{
+use hmc_experiments::experiments::Distribution;
+use hmc_experiments::robustness::{
     run_robustness, ChangeResult, ChangeWindow, GridCell, RobustnessPlan, RobustnessReport, TrialFn,
 };
+use hmc_protocol::AgentStart;
 use serde::Serialize;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -85,8 +85,8 @@ pub fn run(args: &RobustnessArgs) -> anyhow::Result<()> {
         false => None,
     };
     let across_processes = |trial: &hmc_config::Config,
-                            on_tick: &mut dyn FnMut(&hmc_supervisor::TickRecord)|
-     -> Result<hmc_supervisor::TrialSummary, String> {
+                            on_tick: &mut dyn FnMut(&hmc_experiments::TickRecord)|
+     -> Result<hmc_experiments::TrialSummary, String> {
         let runner = runner
             .as_ref()
             .expect("distributed")

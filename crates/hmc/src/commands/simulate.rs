@@ -6,7 +6,7 @@ use hmc::cli::ConfigArgs;
 use hmc::output::checkpoints::SettingsWin;
 use hmc::output::rows::TraceRow;
 use hmc::run_args::{print_human, ScheduleArgs};
-use hmc_supervisor::{fresh_agents, run_trial_with_agents};
+use hmc_experiments::{fresh_agents, run_trial_with_agents};
 use std::path::PathBuf;
 
 /// Arguments of `hmc simulate`.

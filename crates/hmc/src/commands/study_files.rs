@@ -4,7 +4,7 @@
 
 use hmc::output::files::{write_csv, write_json};
 use hmc::output::rows::TrialRow;
-use hmc_supervisor::{StudySummary, TrialOutcome};
+use hmc_experiments::{StudySummary, TrialOutcome};
 use std::path::Path;
 
 /// Writes `trials.csv`, `summary.json` and `fig4.png` of a study into `out`.

@@ -376,7 +376,7 @@ impl Run<'_> {
     }
 
     /// Applies the trial's object change if `tick` is its tick: just before the
-    /// tick's forces are read, as `hmc_supervisor::run_trial` does.
+    /// tick's forces are read, as `hmc_experiments::run_trial` does.
     fn change_object_at(&mut self, tick: u64) {
         if let Some(change) = self.object_change.as_ref().filter(|c| c.tick == tick) {
             tracing::info!(tick, object = ?change.object, "object changed");

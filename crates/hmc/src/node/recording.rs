@@ -12,8 +12,8 @@
 use crate::output::outdir::{partial, run_file, OutputLock};
 use crate::output::rows::TraceRow;
 use anyhow::Context;
+use hmc_experiments::TickRecord;
 use hmc_protocol::{AgentId, Correction, ForceSample, Keys, PlantState};
-use hmc_supervisor::TickRecord;
 use schemars::JsonSchema;
 use serde::Serialize;
 use std::collections::BTreeMap;

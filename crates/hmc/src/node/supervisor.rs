@@ -14,6 +14,7 @@ use anyhow::bail;
 use clap::{Args, ValueEnum};
 use hmc_agent::AgentOutput;
 use hmc_config::Config;
+use hmc_experiments::{TickRecord, TrialRecorder, TrialSummary};
 use hmc_protocol::machine::{
     AssembledTick, Membership, SupervisorInput, SupervisorOutput, SupervisorRun, SupervisorSetup,
 };
@@ -21,7 +22,6 @@ use hmc_protocol::{
     AgentId, AgentStart, Clock, Command, CommandKind, Correction, Header, Keys, Members, Role,
     RunSpec, SessionId, Wire,
 };
-use hmc_supervisor::{TickRecord, TrialRecorder, TrialSummary};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};

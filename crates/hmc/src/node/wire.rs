@@ -2,11 +2,11 @@
 //! owns its shapes and knows nothing of the plant, the agent or the metrics).
 
 use hmc_agent::AgentOutput;
+use hmc_experiments::{TrialOutcome, TrialSummary, WindowMetrics};
 use hmc_plant::{Observation, SensorForces};
 use hmc_protocol::{
     Applied, Correction, Header, PlantState, SeedOutcome, SessionId, TrialFigures, WindowFigures,
 };
-use hmc_supervisor::{TrialOutcome, TrialSummary, WindowMetrics};
 
 /// The protocol's id of a Zenoh session.
 pub fn session_id(session: &zenoh::Session) -> SessionId {

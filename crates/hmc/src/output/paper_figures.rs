@@ -3,8 +3,8 @@
 
 use crate::output::figures::{self, Panel, Phase, Series};
 use crate::output::rows::TraceRow;
-use hmc_supervisor::robustness::RobustnessReport;
-use hmc_supervisor::{StudySummary, TickRecord, TrialOutcome};
+use hmc_experiments::robustness::RobustnessReport;
+use hmc_experiments::{StudySummary, TickRecord, TrialOutcome};
 use std::path::{Path, PathBuf};
 
 fn phases(starts: &[f64], labels: &[&str]) -> Vec<Phase> {

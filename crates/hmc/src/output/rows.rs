@@ -1,6 +1,6 @@
 //! Flat rows for CSV files (one column per figure; no nesting).
 
-use hmc_supervisor::{Distribution, StudySummary, TickRecord, TrialOutcome};
+use hmc_experiments::{Distribution, StudySummary, TickRecord, TrialOutcome};
 use serde::{Deserialize, Serialize};
 
 /// One trial of a study, as a `trials.csv` row.
@@ -77,7 +77,7 @@ impl TrialRow {
                 result: Err(self.error.clone()),
             });
         }
-        let metrics = hmc_supervisor::WindowMetrics {
+        let metrics = hmc_experiments::WindowMetrics {
             rms_f1_n: self.rms_f1_n?,
             rms_f2_n: self.rms_f2_n?,
             rms_interaction_n: self.rms_interaction_n?,
@@ -93,7 +93,7 @@ impl TrialRow {
         };
         Some(TrialOutcome {
             seed: self.seed,
-            result: Ok(hmc_supervisor::TrialSummary {
+            result: Ok(hmc_experiments::TrialSummary {
                 seed: self.seed,
                 metrics,
                 envelope_hits: self.envelope_hits?,

@@ -10,8 +10,8 @@ use crate::process::rt::RtArgs;
 use crate::tools::launch::{Layout, LocalSystem};
 use anyhow::Context;
 use hmc_config::Config;
+use hmc_experiments::{TickRecord, TrialSummary};
 use hmc_protocol::AgentStart;
-use hmc_supervisor::{TickRecord, TrialSummary};
 use std::path::Path;
 
 /// A supervisor and its own plant and agent processes.

@@ -7,7 +7,7 @@
 
 use crate::output::rows::TrialRow;
 use anyhow::{bail, Context};
-use hmc_supervisor::TrialOutcome;
+use hmc_experiments::TrialOutcome;
 use std::collections::BTreeMap;
 use std::fs::{File, OpenOptions};
 use std::path::{Path, PathBuf};

@@ -11,7 +11,7 @@ pub mod workers;
 /// fit in this machine's memory (each trial's outcome, seed and row are held
 /// until the files are written): before anything is written or run.
 pub fn check_size(flag: &str, trials: u64) -> anyhow::Result<()> {
-    let per_trial = std::mem::size_of::<hmc_supervisor::TrialOutcome>()
+    let per_trial = std::mem::size_of::<hmc_experiments::TrialOutcome>()
         + std::mem::size_of::<u64>()
         + std::mem::size_of::<crate::output::rows::TrialRow>();
     let needed = u128::from(trials) * per_trial as u128;

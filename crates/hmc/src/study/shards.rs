@@ -8,7 +8,7 @@
 
 use crate::output::rows::TrialRow;
 use anyhow::{bail, Context};
-use hmc_supervisor::{StudySummary, TrialOutcome, TrialSummary};
+use hmc_experiments::{StudySummary, TrialOutcome, TrialSummary};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::ops::Range;

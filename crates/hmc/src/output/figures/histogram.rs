@@ -1,7 +1,7 @@
 //! A histogram with a dashed reference line (Fig. 4).
 
 use super::*;
-use hmc_supervisor::experiments::Distribution;
+use hmc_experiments::experiments::Distribution;
 
 /// A histogram of `values` in `bins` equal bins over their range (Fig. 4: RMS
 /// interaction force after learning, one value per trial), y axis "trials", with

@@ -7,12 +7,12 @@ use crate::node::rejects::Rejects;
 use anyhow::{bail, Context};
 use clap::Args;
 use hmc_config::Config;
+use hmc_experiments::TrialOutcome;
 use hmc_protocol::machine::Ledger;
 use hmc_protocol::{
     job_key, BatchResult, Header, JobOffer, Keys, Message, ResultAck, SessionId, Task, TaskKind,
     TaskRequest, Wire,
 };
-use hmc_supervisor::TrialOutcome;
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::mpsc::{self, RecvTimeoutError};
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -270,7 +270,7 @@ impl Coordinator {
 
     /// Runs the trials of `config` (its phases as given) for seeds `0..trials`
     /// on the workers, calling `on_done` after each; the outcomes come back in
-    /// seed order, as [`hmc_supervisor::experiments::run_trials`] gives them.
+    /// seed order, as [`hmc_experiments::experiments::run_trials`] gives them.
     pub fn run_trials(
         &self,
         config: &Config,

@@ -7,11 +7,11 @@ use crate::node::rejects::Rejects;
 use anyhow::{bail, Context};
 use clap::Args;
 use hmc_config::Config;
+use hmc_experiments::experiments::trial_outcome;
 use hmc_protocol::{
     job_key, BatchResult, Header, JobOffer, Keys, Message, ResultAck, SeedOutcome, Task, TaskKind,
     TaskRequest, Wire,
 };
-use hmc_supervisor::experiments::trial_outcome;
 use rayon::prelude::*;
 use std::collections::BTreeSet;
 use std::sync::atomic::{AtomicBool, Ordering};

@@ -2,7 +2,7 @@
 
 use hmc_agent::Mode;
 use hmc_config::{Config, TrialConfig};
-use hmc_supervisor::{experiments, run_trial};
+use hmc_experiments::{experiments, run_trial};
 
 fn within_percent(value: f64, reference: f64, percent: f64) -> bool {
     (value - reference).abs() <= reference.abs() * percent / 100.0
@@ -71,7 +71,7 @@ fn monte_carlo_of_fig_4_reaches_the_paper_mean() {
     let baseline = run_trial(&experiments::baseline(&config), |_| {}).unwrap();
     let outcomes =
         experiments::run_trials(&experiments::learning_throughout(&config), 0..500, &|_| {});
-    let summary = hmc_supervisor::StudySummary::new(10, &outcomes, &baseline);
+    let summary = hmc_experiments::StudySummary::new(10, &outcomes, &baseline);
     println!("monte carlo: {summary:?}");
     let d = summary.rms_interaction_n.unwrap();
     assert_eq!(summary.failed, 0);
@@ -97,7 +97,7 @@ fn two_hidden_units_are_clearly_worse_than_ten() {
             .iter()
             .map(|o| o.result.as_ref().unwrap().metrics.rms_interaction_n)
             .collect();
-        hmc_supervisor::Distribution::of(&rms).unwrap().mean
+        hmc_experiments::Distribution::of(&rms).unwrap().mean
     };
     let (two, ten) = (mean(2), mean(10));
     println!("mean RMS: 2 hidden {two:.3} N, 10 hidden {ten:.3} N");
@@ -132,12 +132,12 @@ fn typical_trial_of_figs_5_and_6() {
         .map(|seed| {
             let mut config = Config::paper();
             config.trial.seed = seed;
-            hmc_supervisor::paper::typical(&config).unwrap().0
+            hmc_experiments::paper::typical(&config).unwrap().0
         })
         .collect();
-    let median = |f: &dyn Fn(&hmc_supervisor::paper::TypicalReport) -> f64| {
+    let median = |f: &dyn Fn(&hmc_experiments::paper::TypicalReport) -> f64| {
         let values: Vec<f64> = reports.iter().map(f).collect();
-        hmc_supervisor::Distribution::of(&values).unwrap().median
+        hmc_experiments::Distribution::of(&values).unwrap().median
     };
     let peak_ratio = median(&|r| r.peak_ratio_after_to_before);
     let internal_after = median(&|r| r.phases[2].metrics.peak_internal_n);
@@ -171,9 +171,9 @@ fn typical_trial_of_figs_5_and_6() {
 /// the peak forces fall by over 60 % without further training.
 #[test]
 fn generalization_of_figs_7_and_8() {
-    let plan = hmc_supervisor::paper::GeneralizationPlan::default();
+    let plan = hmc_experiments::paper::GeneralizationPlan::default();
     let (report, records, _) =
-        hmc_supervisor::paper::generalization(&Config::paper(), &plan).unwrap();
+        hmc_experiments::paper::generalization(&Config::paper(), &plan).unwrap();
     assert_eq!(records.len(), 6_000);
     println!(
         "generalization: peaks off {:.2} N, frozen {:.2} N, learning {:.2} N; reduction frozen {:.1} %, learning {:.1} %",

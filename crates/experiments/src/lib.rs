@@ -1,6 +1,8 @@
-//! The supervisor's pure logic: the trial loop that steps the plant and both
-//! agents, the metrics the paper reports, and its statistical experiments.
-//! No I/O: the `hmc` binary writes files and talks to the other processes.
+//! The experiments, pure: the trial loop that steps the plant and both agents
+//! (one trial, or a batch in SIMD lanes), the metrics the paper reports, its
+//! studies and figures' data, the robustness studies and the Gymnasium
+//! environment core. No I/O: the `hmc` binary writes files and talks to the
+//! other processes.
 
 pub mod batch;
 pub mod env;
