@@ -51,9 +51,8 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
     let baseline_summary = run_trial(&baseline(&config), |_| {})?;
     let base = baseline_summary.metrics;
     let study = fig4(&config, args.trials, &baseline_summary, out)?;
-    let mc = study.rms_interaction_n;
     let sweep = sweep(&config, args.sweep_trials, &baseline_summary, out)?;
-    let best = sweep
+    let best_hidden = sweep
         .iter()
         .filter_map(|s| s.rms_interaction_n.map(|d| (s.hidden_units, d.mean)))
         .min_by(|a, b| a.1.total_cmp(&b.1));
@@ -64,7 +63,7 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
             .and_then(|s| s.rms_interaction_n)
             .map_or(f64::NAN, |d| d.mean)
     };
-    let (typical0, t) = typical(&config, args.typical_trials, out)?;
+    let (typical0, typical_medians) = typical(&config, args.typical_trials, out)?;
 
     // Generalization.
     let plan = GeneralizationPlan::default();
@@ -93,13 +92,13 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
         &mut md,
         &Page {
             config: &config,
-            base: &base,
+            baseline: &base,
             study: &study,
-            mc,
-            best,
-            two: mean_of(2),
-            ten: mean_of(10),
-            t,
+            monte_carlo: study.rms_interaction_n,
+            best_hidden,
+            sweep_mean_2_hidden_n: mean_of(2),
+            sweep_mean_10_hidden_n: mean_of(10),
+            typical: typical_medians,
             typical_trials: args.typical_trials,
             generalization: &generalization,
             robustness: &robustness,
@@ -156,13 +155,12 @@ fn sweep(
 }
 
 /// The typical trial: seed 0's report and figures, and the medians over
-/// `trials` seeds of peak force before and after, peak-to-peak after, peak
-/// internal force before and after, position error before and after.
+/// `trials` seeds.
 fn typical(
     config: &Config,
     trials: u64,
     out: &Path,
-) -> anyhow::Result<(paper::TypicalReport, [f64; 7])> {
+) -> anyhow::Result<(paper::TypicalReport, TypicalMedians)> {
     let (typical0, records) = paper::typical(config)?;
     let starts: Vec<f64> = config.trial.phases.iter().map(|p| p.start_s).collect();
     paper_figures::typical(out, &records, &starts)?;
@@ -173,27 +171,49 @@ fn typical(
     let first = |r: &paper::TypicalReport| r.phases[0].metrics;
     let after = |r: &paper::TypicalReport| r.phases.last().expect("phases").metrics;
     let of = |figure: &dyn Fn(&paper::TypicalReport) -> f64| median(typicals.iter().map(figure));
-    let medians = [
-        of(&|r| r.phases[0].peak_force_n()),
-        of(&|r| r.phases.last().expect("phases").peak_force_n()),
-        of(&|r| after(r).peak_to_peak_f1_n.max(after(r).peak_to_peak_f2_n)),
-        of(&|r| first(r).peak_internal_n),
-        of(&|r| after(r).peak_internal_n),
-        of(&|r| first(r).max_position_error_mm),
-        of(&|r| after(r).max_position_error_mm),
-    ];
+    let medians = TypicalMedians {
+        peak_force_before_n: of(&|r| r.phases[0].peak_force_n()),
+        peak_force_after_n: of(&|r| r.phases.last().expect("phases").peak_force_n()),
+        peak_to_peak_after_n: of(&|r| after(r).peak_to_peak_f1_n.max(after(r).peak_to_peak_f2_n)),
+        peak_internal_before_n: of(&|r| first(r).peak_internal_n),
+        peak_internal_after_n: of(&|r| after(r).peak_internal_n),
+        max_position_error_before_mm: of(&|r| first(r).max_position_error_mm),
+        max_position_error_after_mm: of(&|r| after(r).max_position_error_mm),
+    };
     Ok((typical0, medians))
 }
 
+/// Medians over the typical trials, before learning (the first phase, RLNNs
+/// off) and after it (the last phase).
+#[derive(Clone, Copy)]
+struct TypicalMedians {
+    /// Peak `max(|F1|, |F2|)` (N).
+    peak_force_before_n: f64,
+    peak_force_after_n: f64,
+    /// Peak-to-peak interaction force after learning, the larger of F1 and F2 (N).
+    peak_to_peak_after_n: f64,
+    /// Peak internal force (N).
+    peak_internal_before_n: f64,
+    peak_internal_after_n: f64,
+    /// Largest position error (mm).
+    max_position_error_before_mm: f64,
+    max_position_error_after_mm: f64,
+}
+
+/// What the page reports.
 struct Page<'a> {
     config: &'a Config,
-    base: &'a hmc_experiments::WindowMetrics,
+    /// The baseline trial's figures (RLNNs off).
+    baseline: &'a hmc_experiments::WindowMetrics,
     study: &'a StudySummary,
-    mc: Option<Distribution>,
-    best: Option<(usize, f64)>,
-    two: f64,
-    ten: f64,
-    t: [f64; 7],
+    /// Fig. 4's RMS interaction force after learning; `None` if no trial finished.
+    monte_carlo: Option<Distribution>,
+    /// The sweep's hidden size of the lowest mean RMS, and that mean (N).
+    best_hidden: Option<(usize, f64)>,
+    /// The sweep's mean RMS with 2 and with 10 hidden units (N; NaN if none finished).
+    sweep_mean_2_hidden_n: f64,
+    sweep_mean_10_hidden_n: f64,
+    typical: TypicalMedians,
     typical_trials: u64,
     generalization: &'a paper::GeneralizationReport,
     robustness: &'a RobustnessReport,
@@ -209,8 +229,8 @@ fn write_page(md: &mut String, p: &Page) -> std::fmt::Result {
 }
 
 /// The Monte Carlo distribution, NaN where no trial finished.
-fn monte_carlo(p: &Page) -> Distribution {
-    p.mc.unwrap_or(Distribution {
+fn monte_carlo_or_nan(p: &Page) -> Distribution {
+    p.monte_carlo.unwrap_or(Distribution {
         mean: f64::NAN,
         median: f64::NAN,
         p10: f64::NAN,
@@ -221,8 +241,16 @@ fn monte_carlo(p: &Page) -> Distribution {
 }
 
 fn write_table(md: &mut String, p: &Page) -> std::fmt::Result {
-    let mc = monte_carlo(p);
-    let [tpb, tpa, tp2p, tib, tia, teb, tea] = p.t;
+    let mc = monte_carlo_or_nan(p);
+    let TypicalMedians {
+        peak_force_before_n,
+        peak_force_after_n,
+        peak_to_peak_after_n,
+        peak_internal_before_n,
+        peak_internal_after_n,
+        max_position_error_before_mm,
+        max_position_error_after_mm,
+    } = p.typical;
     let (g, r) = (p.generalization, p.robustness);
     writeln!(md, "# Reproduction report: Karpenko, Anderson & Sepehri, coordination of hydraulic manipulators by RL\n")?;
     writeln!(md, "Generated by `hmc report` in {:.0} s ({} Monte Carlo trials, seeds from 0). Every number below is recomputed by this command; \"reference\" is an independent reference implementation of the same model (docs/model.md).\n", p.wall, p.study.trials)?;
@@ -230,7 +258,7 @@ fn write_table(md: &mut String, p: &Page) -> std::fmt::Result {
         md,
         "| figure | paper | reference implementation | hmc | |\n|---|---|---|---|---|"
     )?;
-    let b = p.base;
+    let b = p.baseline;
     writeln!(
         md,
         "| baseline RMS F1 / F2, last 10 s | 8.7 N | 8.708 / 8.695 N | {:.3} / {:.3} N | |",
@@ -258,14 +286,14 @@ fn write_table(md: &mut String, p: &Page) -> std::fmt::Result {
         mc.median, mc.p10, mc.p90
     )?;
     writeln!(md, "| Fig. 4: trials worse than baseline / stopped | | 0.4 % leave the stroke | {} / {} | (2) |", p.study.worse_than_baseline, p.study.failed)?;
-    match p.best {
-        Some((h, m)) => writeln!(md, "| sweep: best hidden size (mean RMS) | 10 | | {h} ({m:.3} N); 2: {:.3} N, 10: {:.3} N | (3) |", p.two, p.ten)?,
+    match p.best_hidden {
+        Some((h, m)) => writeln!(md, "| sweep: best hidden size (mean RMS) | 10 | | {h} ({m:.3} N); 2: {:.3} N, 10: {:.3} N | (3) |", p.sweep_mean_2_hidden_n, p.sweep_mean_10_hidden_n)?,
         None => writeln!(md, "| sweep | 10 | | no trial finished | |")?,
     }
-    writeln!(md, "| typical: peak abs(F) before / after learning (medians of {}) | ~13 N / | / 2.6 N | {tpb:.2} / {tpa:.2} N | |", p.typical_trials)?;
-    writeln!(md, "| typical: peak-to-peak after learning, and its improvement on the peak before | < 3.5 N, 70 % | 4.4 N | {tp2p:.2} N, {:.0} % | (4) |", 100.0 * (1.0 - tp2p / tpb))?;
-    writeln!(md, "| typical: internal force peak before / after | 12 N / < 3 N | / 2.6 N | {tib:.2} / {tia:.2} N | |")?;
-    writeln!(md, "| typical: largest position error before / after | unchanged | 28 / 31 mm | {teb:.1} / {tea:.1} mm | (5) |")?;
+    writeln!(md, "| typical: peak abs(F) before / after learning (medians of {}) | ~13 N / | / 2.6 N | {peak_force_before_n:.2} / {peak_force_after_n:.2} N | |", p.typical_trials)?;
+    writeln!(md, "| typical: peak-to-peak after learning, and its improvement on the peak before | < 3.5 N, 70 % | 4.4 N | {peak_to_peak_after_n:.2} N, {:.0} % | (4) |", 100.0 * (1.0 - peak_to_peak_after_n / peak_force_before_n))?;
+    writeln!(md, "| typical: internal force peak before / after | 12 N / < 3 N | / 2.6 N | {peak_internal_before_n:.2} / {peak_internal_after_n:.2} N | |")?;
+    writeln!(md, "| typical: largest position error before / after | unchanged | 28 / 31 mm | {max_position_error_before_mm:.1} / {max_position_error_after_mm:.1} mm | (5) |")?;
     writeln!(md, "| generalization: peak force reduction, pre-trained and frozen | over 60 % | | {:.1} % | |", 100.0 * g.peak_reduction_frozen)?;
     let [frozen, early, late] = standstill(g);
     writeln!(md, "| generalization: mean abs(internal force) while the path stands still, frozen / learning again / end of learning | further refined to reduce the loading of the object when the motion is stopped | | {} / {} / {} | (6) |", load(frozen), load(early), load(late))?;
@@ -309,15 +337,15 @@ fn write_figures(md: &mut String) -> std::fmt::Result {
 }
 
 fn write_differences(md: &mut String, p: &Page) -> std::fmt::Result {
-    let mc = monte_carlo(p);
-    let [_, _, _, _, _, teb, tea] = p.t;
+    let mc = monte_carlo_or_nan(p);
+    let typical = p.typical;
     let (g, r) = (p.generalization, p.robustness);
     writeln!(md, "## Where and why the numbers differ\n")?;
     writeln!(md, "1. **Mean after learning** {:.3} N against the paper's 1.2 N; the reference implementation's faithful learner gives about 1.3 N. The paper leaves the input scaling, the exact gradient conventions and the handling of the correction envelope open; the model we follow takes the forces in newtons, unscaled (docs/model.md). Our learner departs from the literal one in two places, both needed for a bounded run (README): the SRV unit learns from its own drawn perturbation, and an anti-windup rule keeps `mu` from winding up beyond the 10-mm envelope.", mc.mean)?;
     writeln!(md, "2. **No trial is lost**: without bounds about 0.4 % of trials drift out of the stroke (reference implementation); here the envelope, the end stops and the anti-windup rule keep every trial ({} of {} trials touched the envelope at least once).", p.study.hit_envelope, p.study.trials)?;
-    writeln!(md, "3. **The sweep's optimum**: the paper found 10 hidden units ideal. Here 2 units are clearly worse than 10, as in the paper, but the mean keeps falling beyond 10 (best: {} hidden units). The paper does not say how it chose, nor whether it weighed cost.", p.best.map_or("none".to_string(), |b| b.0.to_string()))?;
-    writeln!(md, "4. **Peak-to-peak after learning** stays above the paper's 3.5 N, as the reference implementation's faithful learner (4.4 N) does (the paper's \"70% improvement\" sets its 3.5 N against the peaks of nearly 13 N before learning, and so does the table: {:.2} N against {:.2} N); the paper's learner evidently differs in something it does not state (scaling the inputs changes the result a lot). Part of the residual is needed to accelerate the object (`M x_M''`), which no correction can remove.", p.t[2], p.t[0])?;
-    writeln!(md, "5. **Position error** grows by about 10 % ({teb:.1} -> {tea:.1} mm), as with the reference implementation (28 -> 31 mm); the paper says it is unchanged. A likely cause: the difference of the two corrections shifts the object without changing the squeeze, so the forces (all that the agents see) do not penalise it.")?;
+    writeln!(md, "3. **The sweep's optimum**: the paper found 10 hidden units ideal. Here 2 units are clearly worse than 10, as in the paper, but the mean keeps falling beyond 10 (best: {} hidden units). The paper does not say how it chose, nor whether it weighed cost.", p.best_hidden.map_or("none".to_string(), |b| b.0.to_string()))?;
+    writeln!(md, "4. **Peak-to-peak after learning** stays above the paper's 3.5 N, as the reference implementation's faithful learner (4.4 N) does (the paper's \"70% improvement\" sets its 3.5 N against the peaks of nearly 13 N before learning, and so does the table: {:.2} N against {:.2} N); the paper's learner evidently differs in something it does not state (scaling the inputs changes the result a lot). Part of the residual is needed to accelerate the object (`M x_M''`), which no correction can remove.", typical.peak_to_peak_after_n, typical.peak_force_before_n)?;
+    writeln!(md, "5. **Position error** grows by about 10 % ({:.1} -> {:.1} mm), as with the reference implementation (28 -> 31 mm); the paper says it is unchanged. A likely cause: the difference of the two corrections shifts the object without changing the squeeze, so the forces (all that the agents see) do not penalise it.", typical.max_position_error_before_mm, typical.max_position_error_after_mm)?;
     let [frozen, early, late] = standstill(g);
     let verdict = if late.mean_abs_internal_n < frozen.mean_abs_internal_n {
         "reproduced"

@@ -485,7 +485,7 @@ impl Run<'_> {
                     &out.join(run_file::SUMMARY),
                     &Interrupted {
                         interrupted_at_tick: *ticks,
-                        ticks: self.machine_ticks(),
+                        ticks: self.configured_ticks(),
                     },
                 )?,
             }
@@ -502,13 +502,14 @@ impl Run<'_> {
                 });
                 Err(anyhow::Error::new(interrupt).context(format!(
                     "the run was stopped after {ticks} of {} ticks; the recording holds them",
-                    self.machine_ticks()
+                    self.configured_ticks()
                 )))
             }
         }
     }
 
-    fn machine_ticks(&self) -> u64 {
+    /// The trial's ticks as the configuration sets them (duration times control rate).
+    fn configured_ticks(&self) -> u64 {
         self.config.trial.ticks(self.config.plant.control_rate_hz)
     }
 }
