@@ -1,7 +1,7 @@
 //! The sudden-change study: learning throughout, and halfway one parameter of
 //! the object jumps by a factor.
 
-use super::{Case, Measure, ObjectParameter, RobustnessError, RobustnessPlan, Study};
+use super::{Case, CaseResults, Measure, ObjectParameter, RobustnessError, RobustnessPlan, Study};
 use crate::experiments::Distribution;
 use crate::metrics::{MetricsAccumulator, WindowMetrics};
 use crate::trial::{TickRecord, TrialSummary};
@@ -209,10 +209,10 @@ fn change_result(
     at_s: f64,
     object_after: ObjectParams,
     windows_s: [[f64; 2]; 3],
-    results: &[Result<WindowedTrial, String>],
+    results: &CaseResults<WindowedTrial>,
     plan: &RobustnessPlan,
 ) -> ChangeResult {
-    let (base, trials) = results.split_first().expect("a baseline and the trials");
+    let (base, trials) = (&results.baseline, &results.learning);
     let base_ok = base.as_ref().ok();
     let finished: Vec<&WindowedTrial> = trials.iter().filter_map(|r| r.as_ref().ok()).collect();
     let [before, transient, readapted] =

@@ -1,6 +1,6 @@
 //! The grid study: objects of other characteristics.
 
-use super::{Case, Measure, ObjectParameter, RobustnessError, RobustnessPlan, Study};
+use super::{Case, CaseResults, Measure, ObjectParameter, RobustnessError, RobustnessPlan, Study};
 use crate::experiments::Distribution;
 use crate::trial::{TickRecord, TrialSummary};
 use hmc_plant::ObjectParams;
@@ -87,14 +87,14 @@ pub(super) fn run(study: &Study) -> Result<Vec<GridCell>, RobustnessError> {
         .collect())
 }
 
-/// The cell of `factors` from its results (the baseline first).
+/// The cell of `factors` from its results.
 fn cell(
     [mass_factor, stiffness_factor, damping_factor]: [f64; 3],
     object: &ObjectParams,
-    results: &[Result<TrialSummary, String>],
+    results: &CaseResults<TrialSummary>,
     plan: &RobustnessPlan,
 ) -> GridCell {
-    let (base, trials) = results.split_first().expect("a baseline and the trials");
+    let (base, trials) = (&results.baseline, &results.learning);
     let base_rms = base.as_ref().ok().map(|s| s.metrics.rms_interaction_n);
     let finished: Vec<&TrialSummary> = trials.iter().filter_map(|r| r.as_ref().ok()).collect();
     let rms: Vec<f64> = finished

@@ -343,8 +343,13 @@ impl Case {
     }
 }
 
-/// The results of a case's trials, in order (`Err`: why the trial stopped).
-type Trials<T> = Vec<Result<T, String>>;
+/// The results of a case's trials (`Err`: why the trial stopped).
+struct CaseResults<T> {
+    /// The baseline run (RLNNs off).
+    baseline: Result<T, String>,
+    /// The learning trials, seeds in order.
+    learning: Vec<Result<T, String>>,
+}
 
 /// What a study measures of each trial: fed every tick in order, then finished
 /// with the trial's summary.
@@ -360,7 +365,7 @@ trait Measure: Clone {
 impl<'a> Study<'a> {
     /// Every case's baseline and `plan.trials` learning trials (seeds
     /// `0..trials`), each measured by a fresh `measure(config)`: results per
-    /// case, the baseline first, then the seeds in order; `on_trial` after each.
+    /// case; `on_trial` after each.
     ///
     /// Through `trial` if given, every trial on its own (in parallel); in
     /// process otherwise, the baselines alone and the learning trials
@@ -369,7 +374,7 @@ impl<'a> Study<'a> {
         &self,
         cases: &[Case],
         measure: impl Fn(&Config) -> M + Sync,
-    ) -> Vec<Trials<M::Trial>> {
+    ) -> Vec<CaseResults<M::Trial>> {
         let one = |config: &Config| {
             let mut m = measure(config);
             let summary = match self.trial {
@@ -388,28 +393,42 @@ impl<'a> Study<'a> {
         };
         let seeds: Vec<u64> = (0..self.plan.trials).collect();
         let chunk = if self.trial.is_some() { 1 } else { LANES };
-        let work: Vec<(usize, Option<&[u64]>)> = (0..cases.len())
-            .flat_map(|case| {
-                let batches = seeds.chunks(chunk).map(move |c| (case, Some(c)));
-                std::iter::once((case, None)).chain(batches)
+        let work: Vec<(usize, &[u64])> = (0..cases.len())
+            .flat_map(|case| seeds.chunks(chunk).map(move |c| (case, c)))
+            .collect();
+        let (baselines, batches) = rayon::join(
+            || {
+                cases
+                    .par_iter()
+                    .map(|case| {
+                        let result = one(&case.baseline);
+                        (self.on_trial)();
+                        result
+                    })
+                    .collect::<Vec<_>>()
+            },
+            || {
+                work.into_par_iter()
+                    .map(|(case, seeds)| {
+                        let trials = match seeds {
+                            [seed] if self.trial.is_some() => vec![one(&cases[case].seeded(*seed))],
+                            seeds => lanes(&cases[case].learning, seeds),
+                        };
+                        trials.iter().for_each(|_| (self.on_trial)());
+                        (case, trials)
+                    })
+                    .collect::<Vec<_>>()
+            },
+        );
+        let mut results: Vec<CaseResults<M::Trial>> = baselines
+            .into_iter()
+            .map(|baseline| CaseResults {
+                baseline,
+                learning: Vec::new(),
             })
             .collect();
-        let mut results: Vec<Vec<_>> = cases.iter().map(|_| Vec::new()).collect();
-        let done: Vec<(usize, Trials<M::Trial>)> = work
-            .into_par_iter()
-            .map(|(case, seeds)| {
-                let case_ = &cases[case];
-                let trials = match seeds {
-                    None => vec![one(&case_.baseline)],
-                    Some([seed]) if self.trial.is_some() => vec![one(&case_.seeded(*seed))],
-                    Some(seeds) => lanes(&case_.learning, seeds),
-                };
-                trials.iter().for_each(|_| (self.on_trial)());
-                (case, trials)
-            })
-            .collect();
-        for (case, trials) in done {
-            results[case].extend(trials);
+        for (case, trials) in batches {
+            results[case].learning.extend(trials);
         }
         results
     }
