@@ -92,6 +92,52 @@ pub fn wait_or_kill(child: &mut Child, limit: Duration) -> io::Result<Option<Exi
     Ok(status)
 }
 
+/// Named children, each started by [`spawn`], killed and reaped when the guard
+/// is dropped (on every path out of their owner).
+#[derive(Default)]
+pub struct Children(Vec<(String, Child)>);
+
+impl Children {
+    /// Starts `command` as the child `name`.
+    pub fn spawn(&mut self, name: &str, command: Command) -> io::Result<()> {
+        self.0.push((name.to_string(), spawn(command)?));
+        Ok(())
+    }
+
+    /// The first child that has exited, with its status.
+    pub fn exited(&mut self) -> io::Result<Option<(&str, ExitStatus)>> {
+        for (name, child) in &mut self.0 {
+            if let Some(status) = child.try_wait()? {
+                return Ok(Some((name.as_str(), status)));
+            }
+        }
+        Ok(None)
+    }
+
+    /// Waits up to `limit` for every child to exit by itself, then kills the
+    /// rest, naming each in a warning.
+    pub fn finish(mut self, limit: Duration) {
+        let deadline = Instant::now() + limit;
+        for (name, child) in &mut self.0 {
+            let left = deadline.saturating_duration_since(Instant::now());
+            if let Ok(None) = wait_or_kill(child, left) {
+                tracing::warn!(process = %name, "did not exit by itself: killed it");
+            }
+        }
+    }
+}
+
+impl Drop for Children {
+    fn drop(&mut self) {
+        for (_, child) in &mut self.0 {
+            if matches!(child.try_wait(), Ok(None)) {
+                child.kill().ok();
+            }
+            child.wait().ok();
+        }
+    }
+}
+
 /// Time a child has to end after a forwarded stop signal before it is killed.
 pub const STOP_GRACE: Duration = Duration::from_millis(1500);
 

@@ -9,7 +9,8 @@
 //!    replier answers inside its subscriber callback (as the agents do);
 //! 2. the real system in lockstep: `hmc launch` (plant, both agents and the
 //!    supervisor as processes, learning on), timed by the plant's tick loop
-//!    (the `wall_s` of its `run done` log line).
+//!    (the `wall_s` of the plant's done report, `done.json`, that the
+//!    supervisor writes).
 //!
 //! The raw pattern sends a `ForceSample` each way (2 messages out, 2 back per
 //! tick); the real system also publishes the plant state, integrates the plant,

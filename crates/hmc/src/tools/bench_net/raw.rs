@@ -5,11 +5,12 @@
 use super::keys::{publisher_alive_key, reply_key, request_key};
 use super::BenchNetArgs;
 use crate::node::net::{self, SessionArgs, ZenohArgs, ZenohMode};
+use crate::process::children::Children;
 use anyhow::{bail, Context};
 use hmc_experiments::experiments::quantile;
 use hmc_protocol::{AgentId, ForceSample, Header, Wire};
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::mpsc::{self, RecvTimeoutError};
 use std::time::{Duration, Instant};
 use zenoh::sample::SampleKind;
@@ -54,33 +55,6 @@ pub(super) fn zenoh_args(
             namespace: namespace.to_string(),
         },
         wire,
-    }
-}
-
-/// Child processes killed when dropped (on every path out).
-struct Children(Vec<(String, Child)>);
-
-impl Children {
-    /// Waits up to `timeout` for every child to exit by itself, then kills the rest.
-    fn finish(&mut self, timeout: Duration) {
-        let deadline = Instant::now() + timeout;
-        for (name, child) in &mut self.0 {
-            let left = deadline.saturating_duration_since(Instant::now());
-            if let Ok(None) = crate::process::children::wait_or_kill(child, left) {
-                tracing::warn!(process = %name, "did not exit by itself: killed it");
-            }
-        }
-    }
-}
-
-impl Drop for Children {
-    fn drop(&mut self) {
-        for (_, child) in &mut self.0 {
-            if matches!(child.try_wait(), Ok(None)) {
-                child.kill().ok();
-            }
-            child.wait().ok();
-        }
     }
 }
 
@@ -135,7 +109,6 @@ pub(super) fn raw_pattern(
         .wait()
         .map_err(|e| anyhow::anyhow!("cannot undeclare the liveliness token: {e}"))?;
     children.finish(Duration::from_secs(5));
-    drop(children);
     session.close().wait().ok();
     Ok(RawFigures::of(per_tick_us, total_s))
 }
@@ -186,7 +159,7 @@ fn start_repliers(
     cfg: &[String],
     wire: Wire,
 ) -> anyhow::Result<Children> {
-    let mut children = Children(Vec::new());
+    let mut children = Children::default();
     for id in ["1", "2"] {
         let mut command = Command::new(exe);
         command.args([
@@ -205,9 +178,9 @@ fn start_repliers(
         // Zenoh's start-up lines of each replier are noise here.
         let log_filter = std::env::var("RUST_LOG").unwrap_or_else(|_| "warn".to_string());
         command.env("RUST_LOG", log_filter).stdin(Stdio::null());
-        let child = crate::process::children::spawn(command)
+        children
+            .spawn(&format!("replier {id}"), command)
             .with_context(|| format!("cannot start replier {id} ({})", exe.display()))?;
-        children.0.push((format!("replier {id}"), child));
     }
     Ok(children)
 }
@@ -230,10 +203,8 @@ fn wait_for_repliers(
             ),
             Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh session closed"),
         }
-        for (name, child) in &mut children.0 {
-            if let Some(status) = child.try_wait()? {
-                bail!("{name} exited before it was ready ({status})");
-            }
+        if let Some((name, status)) = children.exited()? {
+            bail!("{name} exited before it was ready ({status})");
         }
     }
     Ok(())
