@@ -98,16 +98,16 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
     // from the plant (which does not subscribe to them) to an agent.
     let agent1_endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let builder = System::builder("bad-input")
-        .agent_args(1, ["-l", agent1_endpoint.as_str()])
+        .agent_args(AgentId::One, ["-l", agent1_endpoint.as_str()])
         // Agents log at info: the rogue learns their sessions from "agent up".
-        .log(Role::Agent(1), "info")
-        .log(Role::Agent(2), "info")
+        .log(Role::Agent(AgentId::One), "info")
+        .log(Role::Agent(AgentId::Two), "info")
         .supervisor_args(["--json", "--duration=60", "--learning=on"])
         .supervisor_args([format!("--out={}", out_dir.path().display())]);
     let keys = Keys::new(builder.namespace());
     let plant = builder.start_role(Role::Plant);
-    let mut agent1 = builder.start_role(Role::Agent(1));
-    let mut agent2 = builder.start_role(Role::Agent(2));
+    let mut agent1 = builder.start_role(Role::Agent(AgentId::One));
+    let mut agent2 = builder.start_role(Role::Agent(AgentId::Two));
     let agents = [agent_session(&mut agent1), agent_session(&mut agent2)];
 
     // The rogue: connects to the plant and to agent 1, learns the run id and

@@ -8,6 +8,7 @@ use common::{
     children_of, free_port, run_with_limit, scratch, send_signal, start_router, wait_for_bytes,
     Proc, Role, System, HMC,
 };
+use hmc_protocol::AgentId;
 use nix::sys::signal::Signal;
 use std::path::Path;
 use std::process::Command;
@@ -139,7 +140,11 @@ fn a_killed_plant_stops_agents_and_supervisor_and_the_recording_survives() {
         Duration::from_secs(30),
     );
     system.plant.signal(Signal::SIGKILL);
-    for role in [Role::Agent(1), Role::Agent(2), Role::Supervisor] {
+    for role in [
+        Role::Agent(AgentId::One),
+        Role::Agent(AgentId::Two),
+        Role::Supervisor,
+    ] {
         let output = system.get(role).wait(Duration::from_secs(15));
         let says = String::from_utf8_lossy(&output.stderr);
         let name = role.name();
@@ -212,8 +217,8 @@ fn a_killed_router_ends_every_client_within_5_s_naming_it() {
     let killed = Instant::now();
     let roles = [
         Role::Plant,
-        Role::Agent(1),
-        Role::Agent(2),
+        Role::Agent(AgentId::One),
+        Role::Agent(AgentId::Two),
         Role::Supervisor,
     ];
     let cause = format!("lost the router at {endpoint}");
@@ -244,7 +249,7 @@ fn a_killed_supervisor_stops_the_plant_and_the_agents() {
     expect_all_fail(&mut system, &[Role::Plant], killed, limit, "the supervisor");
     expect_all_fail(
         &mut system,
-        &[Role::Agent(1), Role::Agent(2)],
+        &[Role::Agent(AgentId::One), Role::Agent(AgentId::Two)],
         killed,
         limit,
         "plant",

@@ -9,6 +9,7 @@
 mod common;
 
 use common::{python_with_gym, run_with_limit, scratch, Builder, Proc, Role, System, HMC};
+use hmc_protocol::AgentId;
 use std::path::Path;
 use std::process::Command;
 use std::time::Duration;
@@ -63,12 +64,12 @@ fn with_python_agent_2(
     let wire_flag = format!("--wire={wire}");
     let builder = System::builder(name)
         .args(Role::Plant, [wire_flag.as_str()])
-        .agent_args(1, [wire_flag.as_str()])
+        .agent_args(AgentId::One, [wire_flag.as_str()])
         .supervisor_args([wire_flag.as_str(), "--json"])
         .supervisor_args(schedule.iter().copied())
         .supervisor_args([format!("--out={}", out.display())]);
     let mut plant = builder.start_role(Role::Plant);
-    let mut agent1 = builder.start_role(Role::Agent(1));
+    let mut agent1 = builder.start_role(Role::Agent(AgentId::One));
     let mut python = Proc::start(
         "python agent 2",
         Command::new(python).args(python_args(&builder)),

@@ -5,6 +5,7 @@
 mod common;
 
 use common::{free_port, run_with_limit, scratch, Builder, Proc, Role, System, HMC};
+use hmc_protocol::AgentId;
 use std::net::{SocketAddr, TcpStream};
 use std::path::Path;
 use std::process::Command;
@@ -33,7 +34,7 @@ fn start_system<T>(
     // As docs/inspecting-traffic.md starts them: each agent listens on loopback
     // (so that an inspector told of it by gossip reaches it) and autoconnects to
     // nothing (so that the agents have no link to each other).
-    for id in [1, 2] {
+    for id in AgentId::BOTH {
         let listen = format!("tcp/127.0.0.1:{}", free_port());
         builder = builder.agent_args(
             id,
@@ -50,8 +51,8 @@ fn start_system<T>(
     let before = before_agents(&builder);
     let system = System {
         plant,
-        agent1: builder.start_role(Role::Agent(1)),
-        agent2: builder.start_role(Role::Agent(2)),
+        agent1: builder.start_role(Role::Agent(AgentId::One)),
+        agent2: builder.start_role(Role::Agent(AgentId::Two)),
         supervisor: builder.start_role(Role::Supervisor),
     };
     (builder, system, before)

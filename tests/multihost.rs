@@ -10,6 +10,7 @@ use common::{
     free_port, namespace, run_with_limit, scratch, start_router, Proc, Role, System, AGENT, HMC,
     PLANT,
 };
+use hmc_protocol::AgentId;
 use std::io::{BufRead, BufReader, Read};
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
@@ -44,7 +45,11 @@ fn summary_of(system: &mut System) -> serde_json::Value {
             system.logs()
         )
     });
-    for role in [Role::Plant, Role::Agent(1), Role::Agent(2)] {
+    for role in [
+        Role::Plant,
+        Role::Agent(AgentId::One),
+        Role::Agent(AgentId::Two),
+    ] {
         system.expect_success(role, Duration::from_secs(10));
     }
     summary
@@ -308,8 +313,8 @@ fn peers_on_four_hosts_in_network_namespaces_equal_in_process() {
             &["--config", &plant_file, "--wait-timeout=30"],
         ),
         supervisor: start(Role::Supervisor, 3, HMC, &supervisor),
-        agent1: start(Role::Agent(1), 1, AGENT, &agent("1")),
-        agent2: start(Role::Agent(2), 2, AGENT, &agent("2")),
+        agent1: start(Role::Agent(AgentId::One), 1, AGENT, &agent("1")),
+        agent2: start(Role::Agent(AgentId::Two), 2, AGENT, &agent("2")),
     };
     let distributed = summary_of(&mut system);
     assert_eq!(

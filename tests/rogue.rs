@@ -13,7 +13,7 @@ use common::{
     agent_session, free_port, peer_session, run_with_limit, scratch, snoop_run_id, wait_for_bytes,
     wait_until, Proc, Role, System,
 };
-use hmc_protocol::{Keys, PlantState, SessionId};
+use hmc_protocol::{AgentId, Keys, PlantState, SessionId};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -172,8 +172,8 @@ fn a_second_agent_1_stops_the_run_before_it_starts_naming_both_sessions() {
     // The agents listen and the supervisor connects to each of them.
     let builder = System::builder("duplicate")
         .given_links()
-        .log(Role::Agent(1), "info")
-        .log(Role::Agent(2), "info");
+        .log(Role::Agent(AgentId::One), "info")
+        .log(Role::Agent(AgentId::Two), "info");
     let ports: Vec<String> = (0..4)
         .map(|_| format!("tcp/127.0.0.1:{}", free_port()))
         .collect();
@@ -183,7 +183,10 @@ fn a_second_agent_1_stops_the_run_before_it_starts_naming_both_sessions() {
         builder.command(Role::Plant).args(["-l", plant]),
     )];
     let mut sessions = Vec::new();
-    for (id, listen) in [1, 1, 2].into_iter().zip(agents) {
+    for (id, listen) in [AgentId::One, AgentId::One, AgentId::Two]
+        .into_iter()
+        .zip(agents)
+    {
         let mut agent = Proc::start(
             &format!("an agent {id}"),
             builder
@@ -260,7 +263,7 @@ fn samples_of_50_mb_take_no_memory_of_the_plant() {
     );
     let before = resident_kb(system.plant.pid());
     let publisher = rogue
-        .declare_publisher(keys.correction(hmc_protocol::AgentId::One))
+        .declare_publisher(keys.correction(AgentId::One))
         .wait()
         .unwrap();
     for _ in 0..3 {

@@ -284,8 +284,8 @@ fn a_session_of_the_wrong_role_can_neither_act_as_agent_1_nor_read_its_force() {
     };
     let [plant, agent_1, agent_2] = [
         start(Role::Plant, "plant.json5", &[]),
-        start(Role::Agent(1), "agent1.json5", &[]),
-        start(Role::Agent(2), "agent2.json5", &[]),
+        start(Role::Agent(AgentId::One), "agent1.json5", &[]),
+        start(Role::Agent(AgentId::Two), "agent2.json5", &[]),
     ];
 
     // The impostor: authenticated as agent 2.

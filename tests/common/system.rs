@@ -2,6 +2,7 @@
 //! started by a builder and handed back as named guards.
 
 use super::{free_port, namespace, Proc, AGENT, HMC, PLANT};
+use hmc_protocol::AgentId;
 use std::process::{Command, Output};
 use std::time::Duration;
 
@@ -9,7 +10,7 @@ use std::time::Duration;
 #[derive(Clone, Copy, PartialEq, Eq, Debug)]
 pub enum Role {
     Plant,
-    Agent(u8),
+    Agent(AgentId),
     Supervisor,
 }
 
@@ -18,7 +19,7 @@ impl Role {
     pub fn index(self) -> usize {
         match self {
             Role::Plant => 0,
-            Role::Agent(id) => usize::from(id),
+            Role::Agent(id) => 1 + id.index(),
             Role::Supervisor => 3,
         }
     }
@@ -100,8 +101,8 @@ impl System {
     pub fn get(&mut self, role: Role) -> &mut Proc {
         match role {
             Role::Plant => &mut self.plant,
-            Role::Agent(1) => &mut self.agent1,
-            Role::Agent(_) => &mut self.agent2,
+            Role::Agent(AgentId::One) => &mut self.agent1,
+            Role::Agent(AgentId::Two) => &mut self.agent2,
             Role::Supervisor => &mut self.supervisor,
         }
     }
@@ -111,8 +112,8 @@ impl System {
         let mut text = String::new();
         for role in [
             Role::Plant,
-            Role::Agent(1),
-            Role::Agent(2),
+            Role::Agent(AgentId::One),
+            Role::Agent(AgentId::Two),
             Role::Supervisor,
         ] {
             let process = self.get(role);
@@ -168,7 +169,7 @@ impl Builder {
     }
 
     /// More arguments of agent `id`.
-    pub fn agent_args<I: IntoIterator<Item: Into<String>>>(self, id: u8, args: I) -> Self {
+    pub fn agent_args<I: IntoIterator<Item: Into<String>>>(self, id: AgentId, args: I) -> Self {
         self.args(Role::Agent(id), args)
     }
 
@@ -178,7 +179,8 @@ impl Builder {
         I: IntoIterator<Item: Into<String>>,
     {
         let args: Vec<String> = args.into_iter().map(Into::into).collect();
-        self.agent_args(1, args.clone()).agent_args(2, args)
+        self.agent_args(AgentId::One, args.clone())
+            .agent_args(AgentId::Two, args)
     }
 
     pub fn supervisor_args<I: IntoIterator<Item: Into<String>>>(self, args: I) -> Self {
@@ -246,8 +248,8 @@ impl Builder {
     pub fn start(&self) -> System {
         System {
             plant: self.start_role(Role::Plant),
-            agent1: self.start_role(Role::Agent(1)),
-            agent2: self.start_role(Role::Agent(2)),
+            agent1: self.start_role(Role::Agent(AgentId::One)),
+            agent2: self.start_role(Role::Agent(AgentId::Two)),
             supervisor: self.start_role(Role::Supervisor),
         }
     }
