@@ -3,7 +3,7 @@
 
 mod common;
 
-use common::{run_with_limit, scratch, AGENT, HMC, PLANT};
+use common::{run_with_limit, scratch, simulate, AGENT, HMC, PLANT};
 use std::process::{Command, Output};
 use std::time::Duration;
 
@@ -102,16 +102,7 @@ fn only_the_processes_that_publish_take_a_wire() {
 
 #[test]
 fn simulate_json_reports_every_figure() {
-    let out = hmc(&[
-        "simulate",
-        "--learning",
-        "off",
-        "--duration",
-        "20",
-        "--json",
-    ]);
-    assert!(out.status.success(), "{}", stderr(&out));
-    let value: serde_json::Value = serde_json::from_str(&stdout(&out)).unwrap();
+    let value = simulate(&["--learning", "off", "--duration", "20"]);
     for key in [
         "rms_f1_n",
         "rms_f2_n",
@@ -264,44 +255,20 @@ fn checkpoints_save_load_and_refuse_bad_files() {
     let dir = scratch_dir.path();
     let weights = dir.join("weights");
     let w = weights.to_str().unwrap();
-    let out = hmc(&[
-        "simulate",
-        "--learning",
-        "on",
-        "--duration",
-        "30",
-        "--save-weights",
-        w,
-        "--json",
-    ]);
-    assert!(out.status.success(), "{}", stderr(&out));
+    simulate(&["--learning", "on", "--duration", "30", "--save-weights", w]);
     for id in [1, 2] {
         assert!(weights.join(format!("agent-{id}.hmcw")).exists());
     }
-    let trained = hmc(&[
-        "simulate",
+    let trained = simulate(&[
         "--learning",
         "frozen",
         "--duration",
         "20",
         "--load-weights",
         w,
-        "--json",
     ]);
-    assert!(trained.status.success(), "{}", stderr(&trained));
-    let untrained = hmc(&[
-        "simulate",
-        "--learning",
-        "frozen",
-        "--duration",
-        "20",
-        "--json",
-    ]);
-    let rms = |o: &Output| -> f64 {
-        serde_json::from_str::<serde_json::Value>(&stdout(o)).unwrap()["rms_interaction_n"]
-            .as_f64()
-            .unwrap()
-    };
+    let untrained = simulate(&["--learning", "frozen", "--duration", "20"]);
+    let rms = |summary: &serde_json::Value| summary["rms_interaction_n"].as_f64().unwrap();
     assert!(
         rms(&trained) < 0.5 * rms(&untrained),
         "{} vs {}",

@@ -3,7 +3,10 @@
 
 mod common;
 
-use common::{launch, run_with_limit, scratch, simulate, wait_for_bytes, System, HMC};
+use common::{
+    assert_same_files, launch, run_study, run_with_limit, scratch, simulate, wait_for_bytes,
+    System, HMC,
+};
 use nix::sys::signal::Signal;
 use std::process::Command;
 use std::time::{Duration, Instant};
@@ -338,28 +341,14 @@ fn experiments_with_distributed_write_the_in_process_results() {
         let local = local_dir.path();
         let remote_dir = scratch("dist", &format!("{name}-remote"));
         let remote = remote_dir.path();
-        for (dir, extra) in [(&local, None), (&remote, Some("--distributed"))] {
-            let out = run_with_limit(
-                Command::new(HMC)
-                    .args(args)
-                    .args(extra)
-                    .arg(format!("--out={}", dir.display())),
-                Duration::from_secs(60),
-            );
-            assert!(
-                out.status.success(),
-                "{name} {extra:?}: {}",
-                String::from_utf8_lossy(&out.stderr)
-            );
-        }
-        for file in files {
-            let a = std::fs::read(local.join(file)).unwrap();
-            let b = std::fs::read(remote.join(file)).unwrap();
-            assert!(
-                a == b,
-                "{name}: {file} differs between in process and --distributed"
-            );
-        }
+        run_study(args, local);
+        run_study(&[args, &["--distributed"]].concat(), remote);
+        assert_same_files(
+            remote,
+            local,
+            files,
+            &format!("({name}) with --distributed"),
+        );
     }
 }
 

@@ -5,8 +5,8 @@
 mod common;
 
 use common::{
-    children_of, free_port, run_with_limit, scratch, send_signal, start_router, wait_for_bytes,
-    Proc, Role, System, HMC,
+    assert_same_files, children_of, free_port, run_study, run_with_limit, scratch, send_signal,
+    start_router, wait_for_bytes, Proc, Role, System, HMC,
 };
 use hmc_protocol::AgentId;
 use nix::sys::signal::Signal;
@@ -304,21 +304,13 @@ fn a_killed_monte_carlo_resumes_to_the_uninterrupted_result() {
     );
     let log = String::from_utf8_lossy(&resumed.stderr);
     assert!(log.contains("resuming the study"), "{log}");
-    let uninterrupted = run_with_limit(
-        Command::new(HMC)
-            .args(args)
-            .arg(format!("--out={}", clean.display())),
-        STUDY_LIMIT,
+    run_study(&args, clean);
+    assert_same_files(
+        killed,
+        clean,
+        &["summary.json", "trials.csv"],
+        &format!("after resuming ({kept} trials were kept)"),
     );
-    assert!(uninterrupted.status.success());
-    for file in ["summary.json", "trials.csv"] {
-        let a = std::fs::read(killed.join(file)).unwrap();
-        let b = std::fs::read(clean.join(file)).unwrap();
-        assert!(
-            a == b,
-            "{file} differs after resuming ({kept} trials were kept)"
-        );
-    }
     assert!(!journal.exists());
     // Another configuration is refused.
     let other = run_with_limit(
@@ -377,19 +369,13 @@ fn a_distributed_study_survives_a_plant_crash_with_restart() {
     let restarts: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("restarts.json")).unwrap()).unwrap();
     assert_eq!(restarts.as_array().unwrap().len(), 1, "{restarts}");
-    let in_process = run_with_limit(
-        Command::new(HMC)
-            .args(args)
-            .arg(format!("--out={}", clean.display())),
-        STUDY_LIMIT,
+    run_study(&args, clean);
+    assert_same_files(
+        out,
+        clean,
+        &["summary.json", "trials.csv"],
+        "after the restart",
     );
-    assert!(in_process.status.success());
-    for file in ["summary.json", "trials.csv"] {
-        assert!(
-            std::fs::read(out.join(file)).unwrap() == std::fs::read(clean.join(file)).unwrap(),
-            "{file} differs after the restart"
-        );
-    }
 }
 
 /// The harness: a wait for a line or a file from a child fails as soon as the

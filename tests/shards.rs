@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{run_with_limit, scratch, HMC};
+use common::{assert_same_files, run_with_limit, scratch, HMC};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::Duration;
@@ -76,14 +76,12 @@ fn merged_slices_equal_a_single_run_byte_for_byte() {
     let merged = root.join("merged");
     let refs: Vec<&Path> = vec![&slices[2], &slices[0], &slices[1]];
     succeeds(merge(&refs, &merged));
-    for file in ["study.toml", "trials.csv", "summary.json", "fig4.png"] {
-        let a = std::fs::read(single.join(file)).unwrap();
-        let b = std::fs::read(merged.join(file)).unwrap();
-        assert!(
-            a == b,
-            "{file} of the merged slices differs from a single run"
-        );
-    }
+    assert_same_files(
+        &merged,
+        &single,
+        &["study.toml", "trials.csv", "summary.json", "fig4.png"],
+        "in the merged slices from a single run",
+    );
 }
 
 #[test]

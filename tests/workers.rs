@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{free_port, namespace, scratch, Proc, HMC};
+use common::{assert_same_files, free_port, namespace, run_study, scratch, Proc, HMC};
 use nix::sys::signal::Signal;
 use std::path::Path;
 use std::process::Command;
@@ -84,17 +84,13 @@ fn coordinator_flags(namespace: &str, ports: &[u16], extra: &[&str]) -> Vec<Stri
 /// The study's files are those of the same study in process, byte for byte.
 fn assert_same_as_in_process(study: &[&str], distributed: &Path, scratch_dir: &Path) {
     let local = scratch_dir.join("in-process");
-    expect_success(
-        &mut monte_carlo("in-process study", study, &local, &[]),
-        Duration::from_secs(30),
+    run_study(&[&["experiment", "monte-carlo"], study].concat(), &local);
+    assert_same_files(
+        distributed,
+        &local,
+        &["summary.json", "trials.csv"],
+        "on the workers",
     );
-    for file in ["summary.json", "trials.csv"] {
-        let read = |dir: &Path| {
-            std::fs::read_to_string(dir.join(file))
-                .unwrap_or_else(|e| panic!("{}: {e}", dir.join(file).display()))
-        };
-        assert_eq!(read(distributed), read(&local), "{file} differs");
-    }
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(distributed.join("summary.json")).unwrap())
             .unwrap();

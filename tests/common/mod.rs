@@ -138,6 +138,37 @@ pub fn simulate(args: &[&str]) -> serde_json::Value {
     ))
 }
 
+/// `hmc ARGS --out=OUT` (a study: in process, the reference of the same study
+/// distributed, resumed, restarted, merged or on workers; or one of those), to
+/// its end; panics with its stderr if it fails.
+pub fn run_study(args: &[&str], out: &Path) {
+    let output = run_with_limit(
+        Command::new(HMC)
+            .args(args)
+            .arg(format!("--out={}", out.display())),
+        Duration::from_secs(120),
+    );
+    assert!(
+        output.status.success(),
+        "hmc {} failed ({}):\n{}",
+        args.join(" "),
+        output.status,
+        String::from_utf8_lossy(&output.stderr)
+    );
+}
+
+/// Asserts that each of `files` has the same bytes in `dir` as in `reference`;
+/// `what` says how `dir`'s run differs, for the message.
+pub fn assert_same_files(dir: &Path, reference: &Path, files: &[&str], what: &str) {
+    for file in files {
+        let read = |d: &Path| {
+            std::fs::read(d.join(file))
+                .unwrap_or_else(|e| panic!("{}: {e}", d.join(file).display()))
+        };
+        assert!(read(dir) == read(reference), "{file} differs {what}");
+    }
+}
+
 /// `hmc launch --json --out=OUT ARGS`, to its end.
 pub fn launch(out: &Path, args: &[&str]) -> serde_json::Value {
     json_of(&run_with_limit(
