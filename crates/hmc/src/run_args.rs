@@ -5,7 +5,7 @@ use crate::node::settings::{Learning, Schedule};
 use clap::builder::PossibleValue;
 use clap::{Args, ValueEnum};
 use hmc_config::Config;
-use hmc_supervisor::TrialSummary;
+use hmc_experiments::TrialSummary;
 
 /// The command-line form of [`Learning`], with each value's help.
 impl ValueEnum for Learning {

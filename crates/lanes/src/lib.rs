@@ -388,7 +388,7 @@ mod tests {
     /// (the padded last chunk included) and at a long one, values `scale`
     /// wide, and with one value `outside` the fast pass's range.
     fn assert_maps(name: &str, all: fn(&mut [f64]), one: fn(f64) -> f64, scale: f64, outside: f64) {
-        for len in (0..=3 * CHUNK + 1).chain([1001]) {
+        for len in (0..=3 * crate::map::CHUNK + 1).chain([1001]) {
             let mut values: Vec<f64> = (0..len).map(|i| (i % 97) as f64 / 97.0 - 0.5).collect();
             values.iter_mut().for_each(|v| *v *= scale);
             for with_outside in [false, true] {

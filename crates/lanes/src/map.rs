@@ -2,7 +2,7 @@
 //! own `exp`, `sin` and `cos` are vectorized with.
 
 /// Width of the chunks of [`map_all`]: one AVX-512 register of `f64`, two AVX2 ones.
-const CHUNK: usize = 8;
+pub(crate) const CHUNK: usize = 8;
 
 /// A function of one value over a slice, in place: `fast(x)` where no value
 /// is `outside` (it must be right there, and is written without branches),

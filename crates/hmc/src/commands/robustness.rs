@@ -7,11 +7,11 @@ use hmc::output::files::{write_csv, write_json};
 use hmc::output::rows::distribution_columns;
 use hmc::output::terminal::progress_bar;
 use hmc::study::distributed::DistributedRunner;
-use hmc_protocol::AgentStart;
-use hmc_supervisor::experiments::Distribution;
-use hmc_supervisor::robustness::{
+use hmc_experiments::experiments::Distribution;
+use hmc_experiments::robustness::{
     run_robustness, ChangeResult, ChangeWindow, GridCell, RobustnessPlan, RobustnessReport, TrialFn,
 };
+use hmc_protocol::AgentStart;
 use serde::Serialize;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -86,8 +86,8 @@ pub fn run(args: &RobustnessArgs) -> anyhow::Result<()> {
         false => None,
     };
     let across_processes = |trial: &hmc_config::Config,
-                            on_tick: &mut dyn FnMut(&hmc_supervisor::TickRecord)|
-     -> Result<hmc_supervisor::TrialSummary, String> {
+                            on_tick: &mut dyn FnMut(&hmc_experiments::TickRecord)|
+     -> Result<hmc_experiments::TrialSummary, String> {
         let runner = runner
             .as_ref()
             .expect("distributed")

@@ -13,6 +13,7 @@ use crate::process::lifecycle;
 use anyhow::bail;
 use hmc_agent::AgentOutput;
 use hmc_config::Config;
+use hmc_experiments::{TickRecord, TrialRecorder, TrialSummary};
 use hmc_protocol::machine::{
     AssembledTick, Membership, SupervisorInput, SupervisorOutput, SupervisorRun, SupervisorSetup,
 };
@@ -20,7 +21,6 @@ use hmc_protocol::{
     AgentId, AgentStart, Clock, Command, CommandKind, Correction, Header, Keys, Members, Role,
     RunSpec, SessionId, Wire,
 };
-use hmc_supervisor::{TickRecord, TrialRecorder, TrialSummary};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -430,7 +430,7 @@ impl Run<'_> {
                     &out.join(run_file::SUMMARY),
                     &Interrupted {
                         interrupted_at_tick: *ticks,
-                        ticks: self.machine_ticks(),
+                        ticks: self.configured_ticks(),
                     },
                 )?,
             }
@@ -447,13 +447,14 @@ impl Run<'_> {
                 });
                 Err(anyhow::Error::new(interrupt).context(format!(
                     "the run was stopped after {ticks} of {} ticks; the recording holds them",
-                    self.machine_ticks()
+                    self.configured_ticks()
                 )))
             }
         }
     }
 
-    fn machine_ticks(&self) -> u64 {
+    /// The trial's ticks as the configuration sets them (duration times control rate).
+    fn configured_ticks(&self) -> u64 {
         self.config.trial.ticks(self.config.plant.control_rate_hz)
     }
 }
