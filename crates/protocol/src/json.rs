@@ -1,11 +1,11 @@
 //! Decoding any hmc payload (postcard or JSON) to JSON, chosen by its Zenoh
 //! encoding string, for inspection tools (`hmc echo`, `hmc topics`); and the
 //! JSON schema of every message. Pure: no Zenoh here, the caller passes the
-//! encoding as text (e.g. `application/x-postcard;hmc.ForceSample.v3`).
+//! encoding as text (e.g. `application/x-postcard;hmc.ForceSample.v4`).
 
 use crate::{
     parse_encoding, BatchResult, Command, Correction, DecodeError, ForceSample, JobOffer, Message,
-    PlantState, ResultAck, Status, Task, TaskRequest, PROTOCOL_VERSION,
+    PlantState, ResultAck, Status, Task, TaskRequest, TickLog, PROTOCOL_VERSION,
 };
 
 /// Why a payload could not be shown as JSON.
@@ -53,10 +53,11 @@ fn to_json<M: Message>(encoding: &str, bytes: &[u8]) -> Result<serde_json::Value
 }
 
 /// Every message type of the protocol with its decoder.
-const DECODERS: [(&str, Decoder); 5] = [
+const DECODERS: [(&str, Decoder); 6] = [
     (ForceSample::NAME, to_json::<ForceSample>),
     (Correction::NAME, to_json::<Correction>),
     (PlantState::NAME, to_json::<PlantState>),
+    (TickLog::NAME, to_json::<TickLog>),
     (Command::NAME, to_json::<Command>),
     (Status::NAME, to_json::<Status>),
 ];
@@ -114,6 +115,7 @@ pub fn message_schemas() -> Vec<(&'static str, serde_json::Value)> {
         schema_of::<ForceSample>(),
         schema_of::<Correction>(),
         schema_of::<PlantState>(),
+        schema_of::<TickLog>(),
         schema_of::<Command>(),
         schema_of::<Status>(),
         schema_of::<JobOffer>(),

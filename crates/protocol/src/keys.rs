@@ -40,9 +40,15 @@ impl Keys {
         format!("{}/agent/{id}/correction", self.namespace)
     }
 
-    /// The plant's full observation at each tick (for the supervisor).
+    /// The plant's full observation at each tick: a channel of the
+    /// recording, rebuilt from the [`tick_log`](Self::tick_log).
     pub fn plant_state(&self) -> String {
         format!("{}/plant/state", self.namespace)
+    }
+
+    /// The plant's logs of its ticks (for the supervisor).
+    pub fn tick_log(&self) -> String {
+        format!("{}/plant/ticks", self.namespace)
     }
 
     /// The supervisor's commands.

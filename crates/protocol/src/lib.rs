@@ -57,7 +57,9 @@ use serde::Serialize;
 /// start command, applied corrections and refusals in the plant's reports.
 /// Version 3: the agents' end reports (`Report` asks, `AgentDone` answers with
 /// their refusals); latencies of a real-time run without any measured are `null`.
-pub const PROTOCOL_VERSION: u16 = 3;
+/// Version 4: the plant logs its ticks to the supervisor in batches
+/// (`TickLog`); the supervisor no longer reads the states and corrections.
+pub const PROTOCOL_VERSION: u16 = 4;
 
 /// Why a payload was refused.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -115,7 +117,7 @@ pub trait Message: Serialize + DeserializeOwned + schemars::JsonSchema {
     fn header(&self) -> &Header;
 
     /// Zenoh encoding string naming this message type and version on `wire`,
-    /// e.g. `application/json;hmc.ForceSample.v3`.
+    /// e.g. `application/json;hmc.ForceSample.v4`.
     fn encoding_on(wire: Wire) -> String {
         format!("{};hmc.{}.v{PROTOCOL_VERSION}", wire.mime(), Self::NAME)
     }

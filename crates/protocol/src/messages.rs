@@ -66,7 +66,8 @@ pub struct Correction {
     pub clipped: bool,
 }
 
-/// The plant's observation at a tick (for the supervisor's record).
+/// The plant's observation at a tick (for the supervisor's record: it travels
+/// in a `TickLog`, and is a message of its own in the recording).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct PlantState {
@@ -99,6 +100,42 @@ pub struct Applied {
     /// Whether each was held at 0 because its agent missed the deadline (real time).
     pub held: [bool; 2],
 }
+
+/// The plant's record of a run of consecutive ticks, for the supervisor: the
+/// plant sends one every [`TICK_LOG_TICKS`] ticks, in real time also once
+/// [`TICK_LOG_EVERY`] has passed since its first tick was integrated, and the
+/// last before its `Done`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct TickLog {
+    /// Run, the first tick of the log, and the plant's session.
+    pub header: Header,
+    /// The ticks, in order from `header.tick`, each once (1 to
+    /// [`TICK_LOG_TICKS`]).
+    pub ticks: Vec<LoggedTick>,
+}
+
+/// One tick as the plant saw it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct LoggedTick {
+    /// The state published at the tick (its forces went to the agents).
+    pub state: PlantState,
+    /// What the plant applied over the tick.
+    pub applied: Applied,
+    /// Each agent's correction of the tick as the plant received it: the one
+    /// applied, or for one held at 0 (real time) the one that came late, if
+    /// it came before the log left; `None`: none came by then.
+    pub corrections: [Option<Correction>; 2],
+}
+
+/// Ticks of a full [`TickLog`]: 0.4 s of the paper's trial, under
+/// [`crate::MAX_RUN_MESSAGE_BYTES`] on either wire whatever the values (a test
+/// encodes the longest).
+pub const TICK_LOG_TICKS: usize = 40;
+
+/// Real time: the longest a tick waits in the plant for its log to leave.
+pub const TICK_LOG_EVERY: std::time::Duration = std::time::Duration::from_millis(100);
 
 /// How the plant keeps time.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
@@ -268,4 +305,11 @@ macro_rules! message {
     )*};
 }
 
-message!(ForceSample, Correction, PlantState, Command, Status);
+message!(
+    ForceSample,
+    Correction,
+    PlantState,
+    TickLog,
+    Command,
+    Status
+);

@@ -52,10 +52,10 @@ fn every_message_round_trips_exactly() {
 #[test]
 fn other_versions_truncations_and_garbage_are_refused() {
     let mut bytes = sample().encode();
-    bytes[0] = 4; // protocol version 4 (varint)
+    bytes[0] = 5; // protocol version 5 (varint)
     assert!(matches!(
         ForceSample::decode(&bytes),
-        Err(DecodeError::Version { found: 4, .. })
+        Err(DecodeError::Version { found: 5, .. })
     ));
     let bytes = sample().encode();
     assert!(matches!(
@@ -104,7 +104,7 @@ fn keys_and_encodings() {
     assert_eq!(keys.alive_of(Role::Plant), "lab/rig/alive/plant/*");
     assert_eq!(
         ForceSample::encoding(),
-        "application/x-postcard;hmc.ForceSample.v3"
+        "application/x-postcard;hmc.ForceSample.v4"
     );
 }
 
@@ -119,12 +119,13 @@ fn payloads_decode_to_json_by_their_encoding() {
         (ForceSample::encoding(), "ForceSample"),
         (Correction::encoding(), "Correction"),
         (PlantState::encoding(), "PlantState"),
+        (TickLog::encoding(), "TickLog"),
         (Command::encoding(), "Command"),
         (Status::encoding(), "Status"),
     ] {
         assert_eq!(message_type_of(&encoding), Some(name));
     }
-    assert_eq!(message_type_names().count(), 5);
+    assert_eq!(message_type_names().count(), 6);
     let status = Status {
         header: Header::new(SessionId(0xabc), 9, 100),
         role: Role::Agent(AgentId::Two),
@@ -366,6 +367,39 @@ fn golden_samples() -> Vec<(&'static str, Vec<u8>)> {
             .encode(),
         ),
         (
+            TickLog::NAME,
+            TickLog {
+                header,
+                ticks: vec![LoggedTick {
+                    state: PlantState {
+                        header,
+                        time_s: 1.0,
+                        desired_position_m: 0.25,
+                        object_position_m: 0.125,
+                        object_velocity_m_s: -0.5,
+                        f1_n: 8.0,
+                        f2_n: -8.0,
+                        end_stop_steps: 3,
+                        previous_tick: applied,
+                    },
+                    applied,
+                    corrections: [
+                        Some(Correction {
+                            header,
+                            dx_mm: 0.125,
+                            mu_mm: 0.25,
+                            sigma_mm: 0.5,
+                            reward: 0.75,
+                            reward_estimate: 1.0,
+                            clipped: true,
+                        }),
+                        None,
+                    ],
+                }],
+            }
+            .encode(),
+        ),
+        (
             Command::NAME,
             Command {
                 header,
@@ -506,18 +540,19 @@ fn golden_samples() -> Vec<(&'static str, Vec<u8>)> {
 /// The bytes of [`golden_samples`] at this [`PROTOCOL_VERSION`]. A change of
 /// any message's shape changes these: bump the version and pin them anew.
 const GOLDEN: &[(&str, &str)] = &[
-    ("ForceSample", "03aaab01e05def9bafcdf8acd19101000000000000e03f00000000000000c0"),
-    ("Correction", "03aaab01e05def9bafcdf8acd19101000000000000c03f000000000000d03f000000000000e03f000000000000e83f000000000000f03f01"),
-    ("PlantState", "03aaab01e05def9bafcdf8acd19101000000000000f03f000000000000d03f000000000000c03f000000000000e0bf000000000000204000000000000020c003000000000000f83f000000000000d0bf0001"),
-    ("Command", "03aaab01e05def9bafcdf8acd1910100075b747269616c5d01d00f0101020304"),
-    ("Status", "03aaab01e05def9bafcdf8acd19101010201e05d00000000000000044001010203040501060001000000000000794001000000000000894000000000000000f83f000000000000d0bf0001010a7374616c65207469636b07"),
-    ("Command (Report)", "03aaab01e05def9bafcdf8acd1910103"),
-    ("Status (AgentDone)", "03aaab01e05def9bafcdf8acd19101010103020d6e6f742074686520706c616e74ac020a7374616c65207469636b01"),
-    ("JobOffer", "03aaab01e05def9bafcdf8acd19101075b747269616c5df403900380d095ffbc31"),
-    ("TaskRequest", "03aaab01e05def9bafcdf8acd1910102773102080103"),
-    ("Task", "03aaab01e05def9bafcdf8acd191010009020001"),
-    ("BatchResult", "03aaab01e05def9bafcdf8acd1910102773109020000000000000000f03f0000000000000040000000000000f83f0000000000000840000000000000104000000000000014400000000000001840000000000000e03f000000000000e83f0000000000003c400000000000805b400000000000005e40e807010201010572616e6765"),
-    ("ResultAck", "03aaab01e05def9bafcdf8acd191010200"),
+    ("ForceSample", "04aaab01e05def9bafcdf8acd19101000000000000e03f00000000000000c0"),
+    ("Correction", "04aaab01e05def9bafcdf8acd19101000000000000c03f000000000000d03f000000000000e03f000000000000e83f000000000000f03f01"),
+    ("PlantState", "04aaab01e05def9bafcdf8acd19101000000000000f03f000000000000d03f000000000000c03f000000000000e0bf000000000000204000000000000020c003000000000000f83f000000000000d0bf0001"),
+    ("TickLog", "04aaab01e05def9bafcdf8acd191010104aaab01e05def9bafcdf8acd19101000000000000f03f000000000000d03f000000000000c03f000000000000e0bf000000000000204000000000000020c003000000000000f83f000000000000d0bf0001000000000000f83f000000000000d0bf00010104aaab01e05def9bafcdf8acd19101000000000000c03f000000000000d03f000000000000e03f000000000000e83f000000000000f03f0100"),
+    ("Command", "04aaab01e05def9bafcdf8acd1910100075b747269616c5d01d00f0101020304"),
+    ("Status", "04aaab01e05def9bafcdf8acd19101010201e05d00000000000000044001010203040501060001000000000000794001000000000000894000000000000000f83f000000000000d0bf0001010a7374616c65207469636b07"),
+    ("Command (Report)", "04aaab01e05def9bafcdf8acd1910103"),
+    ("Status (AgentDone)", "04aaab01e05def9bafcdf8acd19101010103020d6e6f742074686520706c616e74ac020a7374616c65207469636b01"),
+    ("JobOffer", "04aaab01e05def9bafcdf8acd19101075b747269616c5df403900380d095ffbc31"),
+    ("TaskRequest", "04aaab01e05def9bafcdf8acd1910102773102080103"),
+    ("Task", "04aaab01e05def9bafcdf8acd191010009020001"),
+    ("BatchResult", "04aaab01e05def9bafcdf8acd1910102773109020000000000000000f03f0000000000000040000000000000f83f0000000000000840000000000000104000000000000014400000000000001840000000000000e03f000000000000e83f0000000000003c400000000000805b400000000000005e40e807010201010572616e6765"),
+    ("ResultAck", "04aaab01e05def9bafcdf8acd191010200"),
 ];
 
 fn hex(bytes: &[u8]) -> String {
@@ -526,7 +561,7 @@ fn hex(bytes: &[u8]) -> String {
 
 #[test]
 fn golden_bytes_pin_every_message_of_this_version() {
-    assert_eq!(PROTOCOL_VERSION, 3, "a new version needs new golden bytes");
+    assert_eq!(PROTOCOL_VERSION, 4, "a new version needs new golden bytes");
     let actual: Vec<(&str, String)> = golden_samples()
         .into_iter()
         .map(|(name, bytes)| (name, hex(&bytes)))
@@ -586,4 +621,70 @@ fn payloads_over_the_limit_are_refused_before_decoding() {
     }
     assert!(check_size::<Correction>(MAX_RUN_MESSAGE_BYTES).is_ok());
     assert!(check_size::<BatchResult>(MAX_RUN_MESSAGE_BYTES + 1).is_ok());
+}
+
+/// A full tick log of the longest values (every float 24 characters in JSON,
+/// the largest ids and ticks) fits under the run's limit on either wire.
+#[test]
+fn the_longest_full_tick_log_fits_the_limit_on_either_wire() {
+    let header = Header {
+        protocol_version: PROTOCOL_VERSION,
+        run_id: u64::MAX,
+        tick: u64::MAX,
+        sender: SessionId(u128::MAX),
+    };
+    let long = -1.2345678901234567e-300;
+    let correction = Correction {
+        header,
+        dx_mm: long,
+        mu_mm: long,
+        sigma_mm: long,
+        reward: long,
+        reward_estimate: long,
+        clipped: false,
+    };
+    let applied = Applied {
+        dx_mm: [long; 2],
+        held: [false; 2],
+    };
+    let entry = LoggedTick {
+        state: PlantState {
+            header,
+            time_s: long,
+            desired_position_m: long,
+            object_position_m: long,
+            object_velocity_m_s: long,
+            f1_n: long,
+            f2_n: long,
+            end_stop_steps: u64::MAX,
+            previous_tick: applied,
+        },
+        applied,
+        corrections: [Some(correction); 2],
+    };
+    let log = TickLog {
+        header,
+        ticks: vec![entry; TICK_LOG_TICKS],
+    };
+    for wire in [Wire::Postcard, Wire::Json] {
+        let bytes = log.encode_on(wire);
+        assert!(
+            bytes.len() <= MAX_RUN_MESSAGE_BYTES,
+            "{wire:?}: {} bytes",
+            bytes.len()
+        );
+        // Not far under either: the log is as long as the limit lets it be.
+        if wire == Wire::Json {
+            assert!(
+                bytes.len() > MAX_RUN_MESSAGE_BYTES * 3 / 4,
+                "{} bytes",
+                bytes.len()
+            );
+        }
+        let encoding = TickLog::encoding_on(wire);
+        assert_eq!(
+            TickLog::decode_as(&encoding, &bytes).unwrap().ticks.len(),
+            TICK_LOG_TICKS
+        );
+    }
 }

@@ -2,7 +2,7 @@
 of ``hmc-agent --id I`` beside the real plant, the other agent and the
 supervisor, on Eclipse Zenoh's Python API (``pip install eclipse-zenoh==1.10.2``,
 the package's ``wire`` extra). It speaks the JSON wire
-(``application/json;hmc.<Type>.v3``) and follows the agent's side of the
+(``application/json;hmc.<Type>.v4``) and follows the agent's side of the
 protocol of docs/protocol.md:
 
 1. declare the liveliness token ``NS/alive/agent/I/<session>``;
@@ -25,7 +25,7 @@ import time
 
 from hmc_gym import postcard
 
-PROTOCOL_VERSION = 3
+PROTOCOL_VERSION = 4
 _MIME = {"json": "application/json", "postcard": "application/x-postcard"}
 _DECODERS = {"ForceSample": postcard.decode_force_sample, "Command": postcard.decode_command}
 _ENCODERS = {"Correction": postcard.encode_correction, "Status": postcard.encode_status}

@@ -1,7 +1,8 @@
 //! The plant process: integrates the two actuators and the object, publishes each
 //! force sensor on its own key, and applies the two agents' corrections. What to
 //! publish and when, and which corrections to apply, is decided by the
-//! protocol's [`PlantRun`]; this file moves samples in and publications out.
+//! protocol's [`PlantRun`], which also keeps the log of the ticks for the
+//! supervisor; this file moves samples in and publications out.
 
 use crate::cli::ConfigArgs;
 use crate::node::net::{self, ZenohArgs};
@@ -18,7 +19,7 @@ use hmc_protocol::machine::{
 };
 use hmc_protocol::{
     AgentId, Applied, Clock, Command, CommandKind, Correction, DoneReport, ForceSample, Header,
-    Keys, PlantState, RealtimeReport, Role, RunSpec, SessionId, Status, StatusKind, Wire,
+    Keys, PlantState, RealtimeReport, Role, RunSpec, SessionId, Status, StatusKind, TickLog, Wire,
 };
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
 use std::time::{Duration, Instant};
@@ -40,7 +41,7 @@ pub struct PlantArgs {
 struct PlantIo {
     session: SessionId,
     forces: [net::Out<ForceSample>; 2],
-    state: net::Out<PlantState>,
+    ticks: net::Out<TickLog>,
     status: net::Out<Status>,
     inputs: Receiver<PlantInput>,
 }
@@ -126,7 +127,7 @@ fn declare(session: &Session, keys: &Keys, wire: Wire) -> anyhow::Result<PlantIo
             net::declare_publisher(session, keys.force(AgentId::One), wire)?,
             net::declare_publisher(session, keys.force(AgentId::Two), wire)?,
         ],
-        state: net::declare_publisher(session, keys.plant_state(), wire)?,
+        ticks: net::declare_publisher(session, keys.tick_log(), wire)?,
         status: net::declare_publisher(session, keys.status(Role::Plant), wire)?,
         inputs,
     })
@@ -217,7 +218,7 @@ fn serve_run(
         }
     }
     let plant = Plant::new(&config.plant, config.trajectory.clone())?;
-    net::wait_matching(&io.state, Duration::from_secs(10))?;
+    net::wait_matching(&io.ticks, Duration::from_secs(10))?;
     let setup = PlantSetup {
         run_id,
         members: spec.members,
@@ -305,8 +306,10 @@ impl Run<'_> {
             PlantOutput::Publish { tick, previous } => {
                 self.started.get_or_insert_with(Instant::now);
                 self.change_object_at(tick);
-                self.publish_tick(previous)?;
+                let state = self.publish_tick(previous)?;
+                self.machine.published(state, Instant::now());
             }
+            PlantOutput::Log(log) => net::put(&self.io.ticks, &log)?,
             PlantOutput::Advance {
                 applied, latency, ..
             } => {
@@ -345,9 +348,9 @@ impl Run<'_> {
         }
     }
 
-    /// Publishes both forces of the current tick (the critical path first), then
-    /// the full state for the supervisor.
-    fn publish_tick(&self, previous: Applied) -> anyhow::Result<()> {
+    /// Publishes both forces of the current tick; returns its full state, for
+    /// the supervisor's log.
+    fn publish_tick(&self, previous: Applied) -> anyhow::Result<PlantState> {
         let observation = self.plant.observe();
         let header = Header::new(
             self.io.session,
@@ -369,10 +372,12 @@ impl Run<'_> {
                 },
             )?;
         }
-        net::put(
-            &self.io.state,
-            &wire::plant_state(header, &observation, self.plant.end_stop_steps(), previous),
-        )
+        Ok(wire::plant_state(
+            header,
+            &observation,
+            self.plant.end_stop_steps(),
+            previous,
+        ))
     }
 
     /// Applies the trial's object change if `tick` is its tick: just before the

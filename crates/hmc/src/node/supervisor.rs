@@ -18,8 +18,8 @@ use hmc_protocol::machine::{
     AssembledTick, Membership, SupervisorInput, SupervisorOutput, SupervisorRun, SupervisorSetup,
 };
 use hmc_protocol::{
-    AgentId, AgentStart, Clock, Command, CommandKind, Correction, Header, Keys, Members, Role,
-    RunSpec, SessionId, Wire,
+    AgentId, AgentStart, Clock, Command, CommandKind, Header, Keys, Members, Role, RunSpec,
+    SessionId, Wire,
 };
 use hmc_supervisor::{TickRecord, TrialRecorder, TrialSummary};
 use std::collections::BTreeMap;
@@ -151,12 +151,7 @@ fn declare(session: &Session, keys: &Keys, wire: Wire) -> anyhow::Result<Supervi
         };
         drop(claims.send(input));
     })?;
-    net::forward(session, keys.plant_state(), &tx, SupervisorInput::State)?;
-    for id in AgentId::BOTH {
-        net::forward(session, keys.correction(id), &tx, move |c: Correction| {
-            SupervisorInput::Correction(id, c)
-        })?;
-    }
+    net::forward(session, keys.tick_log(), &tx, SupervisorInput::TickLog)?;
     for role in [
         Role::Plant,
         Role::Agent(AgentId::One),

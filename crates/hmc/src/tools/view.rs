@@ -13,6 +13,7 @@ use hmc_agent::Mode;
 use hmc_config::Config;
 use hmc_protocol::{
     decode_json, AgentId, Command, CommandKind, Correction, ForceSample, Keys, PlantState, Role,
+    TickLog,
 };
 use schemars::JsonSchema;
 use serde::Serialize;
@@ -119,7 +120,9 @@ impl Schedule {
 /// The Foxglove channels of one namespace, by Zenoh key.
 struct Channels {
     by_key: HashMap<String, Arc<foxglove::RawChannel>>,
-    state_key: String,
+    /// The plant's tick logs, and the channel of the states they carry.
+    tick_log_key: String,
+    state: Arc<foxglove::RawChannel>,
     command_key: String,
     phase: Arc<foxglove::RawChannel>,
 }
@@ -154,15 +157,12 @@ impl Channels {
                 channel::<Correction>(context, &correction)?,
             );
         }
-        let state_key = keys.plant_state();
-        by_key.insert(
-            state_key.clone(),
-            channel::<PlantState>(context, &state_key)?,
-        );
+        let state = channel::<PlantState>(context, &keys.plant_state())?;
         let phase = channel::<PhaseSample>(context, &format!("{}/view/phase", keys.namespace()))?;
         Ok(Self {
             by_key,
-            state_key,
+            tick_log_key: keys.tick_log(),
+            state,
             command_key: keys.command(),
             phase,
         })
@@ -193,19 +193,31 @@ impl Channels {
             }
             return;
         }
+        // The states come in the plant's logs, a run of ticks at a time.
+        if key == self.tick_log_key {
+            if let Ok(log) = serde_json::from_value::<TickLog>(decoded.value) {
+                for entry in &log.ticks {
+                    self.log_state(&entry.state, schedule);
+                }
+            }
+            return;
+        }
         let Some(channel) = self.by_key.get(key) else {
             return;
         };
         if let Ok(bytes) = serde_json::to_vec(&decoded.value) {
             channel.log(&bytes);
         }
-        if key == self.state_key {
-            if let Ok(state) = serde_json::from_value::<PlantState>(decoded.value) {
-                let phase = schedule.lock().expect("schedule lock").phase(&state);
-                if let Ok(bytes) = serde_json::to_vec(&phase) {
-                    self.phase.log(&bytes);
-                }
-            }
+    }
+
+    /// Logs one state of the plant, and the phase of the trial at its tick.
+    fn log_state(&self, state: &PlantState, schedule: &Mutex<Schedule>) {
+        if let Ok(bytes) = serde_json::to_vec(state) {
+            self.state.log(&bytes);
+        }
+        let phase = schedule.lock().expect("schedule lock").phase(state);
+        if let Ok(bytes) = serde_json::to_vec(&phase) {
+            self.phase.log(&bytes);
         }
     }
 }

@@ -9,11 +9,17 @@
 //! for the tick (the paper's baseline controller) and its late corrections are
 //! never applied. An agent that leaves keeps its actuator at `dx = 0`. The
 //! supervisor's departure ends the run at once, in either clock.
+//!
+//! The machine also keeps the log of the ticks for the supervisor: the state
+//! of each tick (handed in by [`PlantRun::published`]), what was applied over
+//! it and the corrections as received, sent as a [`TickLog`] every
+//! [`TICK_LOG_TICKS`] ticks (in real time at least every [`TICK_LOG_EVERY`]),
+//! the last one just before the run is finished.
 
 use super::{Membership, MembershipError, Refused, Tally};
 use crate::{
-    AgentId, Applied, Claim, Clock, Command, CommandKind, Correction, Members, Role, SessionId,
-    Status, StatusKind,
+    AgentId, Applied, Claim, Clock, Command, CommandKind, Correction, Header, LoggedTick, Members,
+    PlantState, Role, SessionId, Status, StatusKind, TickLog, TICK_LOG_EVERY, TICK_LOG_TICKS,
 };
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
@@ -61,8 +67,9 @@ pub enum PlantInput {
 pub enum PlantOutput {
     /// Report `Ready` for the run.
     Ready,
-    /// Publish the forces and the state of `tick` (`previous` is what was
-    /// applied over the tick before it).
+    /// Publish the forces of `tick` and hand its state to
+    /// [`PlantRun::published`] (`previous` is what was applied over the tick
+    /// before it, the state's `previous_tick`).
     Publish {
         /// The tick.
         tick: u64,
@@ -78,6 +85,8 @@ pub enum PlantOutput {
         /// Time from the forces' publication to each correction used.
         latency: [Option<Duration>; 2],
     },
+    /// Send this log of the ticks to the supervisor.
+    Log(TickLog),
     /// The first refusal of its cause.
     Refused(Refused),
     /// An agent missed its first deadline, or went away (real time).
@@ -195,7 +204,10 @@ struct Collecting {
     tick: u64,
     sent: Instant,
     deadline: Instant,
-    dx: [Option<(f64, Duration)>; 2],
+    /// The tick's state, once published.
+    state: Option<PlantState>,
+    /// Each correction taken, and its latency.
+    dx: [Option<(Correction, Duration)>; 2],
 }
 
 /// One run of the plant.
@@ -209,6 +221,9 @@ pub struct PlantRun {
     gone: [bool; 2],
     previous: Applied,
     figures: PlantFigures,
+    /// Ticks integrated and not yet logged, and when the first of them was.
+    log: Vec<LoggedTick>,
+    log_since: Option<Instant>,
     outputs: VecDeque<PlantOutput>,
 }
 
@@ -228,6 +243,8 @@ impl PlantRun {
             gone: [false; 2],
             previous: Applied::default(),
             figures: PlantFigures::default(),
+            log: Vec::with_capacity(TICK_LOG_TICKS),
+            log_since: None,
             outputs: VecDeque::new(),
         };
         for id in AgentId::BOTH {
@@ -292,6 +309,18 @@ impl PlantRun {
             Phase::Collecting(c) => Some(c.tick),
             _ => None,
         }
+    }
+
+    /// Takes the state of the tick just published (after
+    /// [`PlantOutput::Publish`]) for the tick log, at `now`.
+    pub fn published(&mut self, state: PlantState, now: Instant) {
+        if let Phase::Collecting(c) = &mut self.phase {
+            if c.tick == state.header.tick {
+                c.state = Some(state);
+            }
+        }
+        // Real time: nobody to wait for when both agents left.
+        self.advance_if_complete(now);
     }
 
     /// Feeds what arrived at `now`.
@@ -454,7 +483,7 @@ impl PlantRun {
         // deadline integrates the tick without it first (it is late).
         if let Phase::Collecting(collecting) = &self.phase {
             if realtime && now >= collecting.deadline {
-                self.advance();
+                self.advance(now);
             }
         }
         match &mut self.phase {
@@ -465,8 +494,8 @@ impl PlantRun {
                         format!("agent {id}: a second correction for tick {tick}")
                     });
                 }
-                *slot = Some((c.dx_mm, now.saturating_duration_since(collecting.sent)));
-                self.advance_if_complete();
+                *slot = Some((c, now.saturating_duration_since(collecting.sent)));
+                self.advance_if_complete(now);
             }
             Phase::Collecting(Collecting { tick: current, .. })
             | Phase::Due { tick: current, .. }
@@ -475,6 +504,7 @@ impl PlantRun {
                 let current = *current;
                 if realtime {
                     self.figures.late_corrections += 1;
+                    self.log_late(id, c);
                 } else {
                     self.refuse("stale tick", || {
                         format!("agent {id}: tick {tick} while at {current}")
@@ -494,20 +524,43 @@ impl PlantRun {
         }
     }
 
+    /// Keeps a late correction in the log of its tick, if the log has not
+    /// left yet and holds none for the agent.
+    fn log_late(&mut self, id: AgentId, c: Correction) {
+        let first = self.log.first().map(|t| t.state.header.tick);
+        let at = first.and_then(|first| c.header.tick.checked_sub(first));
+        let entry = at.and_then(|at| self.log.get_mut(usize::try_from(at).ok()?));
+        if let Some(entry) = entry {
+            entry.corrections[id.index()].get_or_insert(c);
+        }
+    }
+
     /// Integrates the tick being collected if every correction it waits for is in.
-    fn advance_if_complete(&mut self) {
+    fn advance_if_complete(&mut self, now: Instant) {
         let Phase::Collecting(c) = &self.phase else {
             return;
         };
         let waiting = (0..2).any(|i| c.dx[i].is_none() && !self.gone[i]);
-        if !waiting {
-            self.advance();
+        if !waiting && c.state.is_some() {
+            self.advance(now);
         }
+    }
+
+    /// Sends the ticks logged so far.
+    fn send_log(&mut self) {
+        let Some(first) = self.log.first() else {
+            return;
+        };
+        let header = Header::new(self.session(), self.setup.run_id, first.state.header.tick);
+        let ticks = std::mem::replace(&mut self.log, Vec::with_capacity(TICK_LOG_TICKS));
+        self.log_since = None;
+        self.outputs
+            .push_back(PlantOutput::Log(TickLog { header, ticks }));
     }
 
     /// Integrates the tick being collected with what it has; in real time a
     /// missing correction is held at 0.
-    fn advance(&mut self) {
+    fn advance(&mut self, now: Instant) {
         let Phase::Collecting(c) = std::mem::replace(&mut self.phase, Phase::Over) else {
             return;
         };
@@ -516,8 +569,8 @@ impl PlantRun {
         for id in AgentId::BOTH {
             let i = id.index();
             match c.dx[i] {
-                Some((dx, took)) => {
-                    applied.dx_mm[i] = dx;
+                Some((correction, took)) => {
+                    applied.dx_mm[i] = correction.dx_mm;
                     latency[i] = Some(took);
                     self.figures.on_time_corrections += 1;
                 }
@@ -540,7 +593,25 @@ impl PlantRun {
             latency,
         });
         self.previous = applied;
+        if let Some(state) = c.state {
+            self.log.push(LoggedTick {
+                state,
+                applied,
+                corrections: c.dx.map(|dx| dx.map(|(correction, _)| correction)),
+            });
+            self.log_since.get_or_insert(now);
+        }
         let next = c.tick + 1;
+        let realtime = self.setup.clock == Clock::Realtime;
+        let log_due = self.log.len() >= TICK_LOG_TICKS
+            || next >= self.setup.ticks
+            || (realtime
+                && self
+                    .log_since
+                    .is_some_and(|since| now.saturating_duration_since(since) >= TICK_LOG_EVERY));
+        if log_due {
+            self.send_log();
+        }
         if next >= self.setup.ticks {
             self.figures.last_tick = applied;
             let heard = self.figures.on_time_corrections + self.figures.late_corrections;
@@ -597,17 +668,16 @@ impl PlantRun {
                     tick,
                     sent: now,
                     deadline: now + answer_window,
+                    state: None,
                     dx: [None; 2],
                 });
                 self.outputs.push_back(PlantOutput::Publish {
                     tick,
                     previous: self.previous,
                 });
-                // Real time: nobody to wait for when both agents left.
-                self.advance_if_complete();
             }
             Phase::Collecting(c) if now >= c.deadline => match self.setup.clock {
-                Clock::Realtime => self.advance(),
+                Clock::Realtime => self.advance(now),
                 Clock::Lockstep => {
                     let (tick, agents) = (
                         c.tick,

@@ -6,7 +6,8 @@
 use super::*;
 use crate::{
     AgentId, AgentStart, Applied, Claim, Clock, Command, CommandKind, Correction, DoneReport,
-    ForceSample, Header, Members, PlantState, Role, RunSpec, SessionId, Status, StatusKind,
+    ForceSample, Header, LoggedTick, Members, PlantState, Role, RunSpec, SessionId, Status,
+    StatusKind, TickLog, TICK_LOG_TICKS,
 };
 use proptest::prelude::*;
 use std::time::{Duration, Instant};
@@ -63,7 +64,7 @@ enum Msg {
     Status(Status),
     Force(AgentId, ForceSample),
     Correction(AgentId, Correction),
-    State(PlantState),
+    TickLog(TickLog),
     Claim(Claim),
     Release(Claim),
 }
@@ -82,9 +83,9 @@ fn route(msg: &Msg) -> Vec<Dest> {
     match msg {
         Msg::Command(_) => vec![Plant, agents[0], agents[1]],
         Msg::Status(s) if matches!(s.role, Role::Agent(_)) => vec![Supervisor, Plant],
-        Msg::Status(_) | Msg::State(_) => vec![Supervisor],
+        Msg::Status(_) | Msg::TickLog(_) => vec![Supervisor],
         Msg::Force(id, _) => vec![Agent(*id)],
-        Msg::Correction(..) => vec![Plant, Supervisor],
+        Msg::Correction(..) => vec![Plant],
         Msg::Claim(c) | Msg::Release(c) => match c.role {
             Role::Plant => vec![Supervisor, agents[0], agents[1]],
             Role::Agent(_) => vec![Supervisor, Plant],
@@ -197,10 +198,9 @@ impl Sim {
                 let input = match msg {
                     Msg::Claim(c) => SupervisorInput::Claim(c),
                     Msg::Release(c) => SupervisorInput::Release(c),
-                    Msg::State(s) => SupervisorInput::State(s),
-                    Msg::Correction(id, c) => SupervisorInput::Correction(id, c),
+                    Msg::TickLog(log) => SupervisorInput::TickLog(log),
                     Msg::Status(s) => SupervisorInput::Status(s),
-                    Msg::Command(_) | Msg::Force(..) => return,
+                    Msg::Command(_) | Msg::Force(..) | Msg::Correction(..) => return,
                 };
                 self.supervisor.handle(input, now);
             }
@@ -231,7 +231,7 @@ impl Sim {
                     Msg::Status(s) => PlantInput::Status(s),
                     Msg::Claim(c) => PlantInput::Claim(c),
                     Msg::Release(c) => PlantInput::Release(c),
-                    Msg::Force(..) | Msg::State(_) => return,
+                    Msg::Force(..) | Msg::TickLog(_) => return,
                 };
                 plant.handle(input, now);
             }
@@ -305,18 +305,12 @@ impl Sim {
                         };
                         self.send(Msg::Force(id, sample));
                     }
-                    self.send(Msg::State(PlantState {
-                        header: Header::new(PLANT, RUN, tick),
-                        time_s: tick as f64 * 0.01,
-                        desired_position_m: 0.0,
-                        object_position_m: 0.0,
-                        object_velocity_m_s: 0.0,
-                        f1_n: f[0],
-                        f2_n: f[1],
-                        end_stop_steps: 0,
-                        previous_tick: previous,
-                    }));
+                    let state = stand_in_plant_state(tick, f, previous);
+                    if let Some(plant) = self.plant.as_mut() {
+                        plant.published(state, now);
+                    }
                 }
+                PlantOutput::Log(log) => self.send(Msg::TickLog(log)),
                 PlantOutput::Advance { applied, .. } => {
                     self.applied_sum[0] += applied.dx_mm[0];
                     self.applied_sum[1] += applied.dx_mm[1];
@@ -612,7 +606,14 @@ fn a_second_claimant_during_the_run_is_counted_and_changes_nothing() {
     let plant = sim.plant_figures.expect("finished");
     assert_eq!(plant.refusals.count("second claimant of agent 1"), 1);
     assert!(plant.refusals.count("not the holder of agent 1") > 10);
-    assert!(sim.supervisor.refusals().count("not the holder of agent 1") > 10);
+    // The supervisor sees no corrections, only the claim.
+    assert_eq!(sim.supervisor.refusals().total(), 1);
+    assert_eq!(
+        sim.supervisor
+            .refusals()
+            .count("second claimant of agent 1"),
+        1
+    );
 }
 
 #[test]
@@ -693,6 +694,18 @@ fn real_time_holds_a_late_agent_at_zero_and_every_count_agrees() {
             tick.corrections[0].map(|c| c.dx_mm)
         );
     }
+    // Agent 2's late corrections are in the log of their tick if they came
+    // before it left: not the last tick of a log, which leaves at once.
+    let late: Vec<bool> = ticks.iter().map(|t| t.corrections[1].is_some()).collect();
+    for (k, tick) in ticks.iter().enumerate() {
+        if let Some(c) = tick.corrections[1] {
+            assert_eq!(c.header.tick, k as u64);
+        }
+    }
+    let logged_late = late.iter().filter(|&&l| l).count();
+    // A log every 100 ms (11 ticks of 10 ms), 4 of them: 36 of 40 late.
+    assert_eq!(logged_late, 36, "{late:?}");
+    assert!(!late[39], "the last tick's came after the run");
 }
 
 #[test]
@@ -1028,33 +1041,67 @@ fn running_supervisor(clock: Clock, now: Instant) -> SupervisorRun {
     panic!("no go")
 }
 
-fn stand_in_state(tick: u64, previous_tick: Applied) -> SupervisorInput {
-    SupervisorInput::State(PlantState {
+/// The state of `tick` as the stand-in plant publishes it.
+fn stand_in_plant_state(tick: u64, f: [f64; 2], previous_tick: Applied) -> PlantState {
+    PlantState {
         header: Header::new(PLANT, RUN, tick),
         time_s: tick as f64 * 0.01,
         desired_position_m: 0.0,
         object_position_m: 0.0,
         object_velocity_m_s: 0.0,
-        f1_n: 0.0,
-        f2_n: 0.0,
+        f1_n: f[0],
+        f2_n: f[1],
         end_stop_steps: 0,
         previous_tick,
+    }
+}
+
+fn stand_in_correction(id: AgentId, tick: u64, dx_mm: f64) -> Correction {
+    Correction {
+        header: Header::new(AGENTS[id.index()], RUN, tick),
+        dx_mm,
+        mu_mm: dx_mm,
+        sigma_mm: 0.0,
+        reward: 0.0,
+        reward_estimate: 0.0,
+        clipped: false,
+    }
+}
+
+/// Tick `tick` as the plant logs it: both agents sent `sent`, it applied `applied`.
+fn logged(tick: u64, sent: f64, applied: Applied) -> LoggedTick {
+    LoggedTick {
+        state: stand_in_plant_state(tick, [0.0; 2], Applied::default()),
+        applied,
+        corrections: AgentId::BOTH.map(|id| Some(stand_in_correction(id, tick, sent))),
+    }
+}
+
+/// Both agents' `dx` applied, none held.
+fn both(dx: f64) -> Applied {
+    Applied {
+        dx_mm: [dx; 2],
+        held: [false; 2],
+    }
+}
+
+/// The plant's log of `ticks`, from `sender`.
+fn tick_log(sender: SessionId, ticks: Vec<LoggedTick>) -> SupervisorInput {
+    let first = ticks.first().map_or(0, |t| t.state.header.tick);
+    SupervisorInput::TickLog(TickLog {
+        header: Header::new(sender, RUN, first),
+        ticks,
     })
 }
 
-fn stand_in_correction(id: AgentId, tick: u64, dx_mm: f64) -> SupervisorInput {
-    SupervisorInput::Correction(
-        id,
-        Correction {
-            header: Header::new(AGENTS[id.index()], RUN, tick),
-            dx_mm,
-            mu_mm: dx_mm,
-            sigma_mm: 0.0,
-            reward: 0.0,
-            reward_estimate: 0.0,
-            clipped: false,
-        },
-    )
+/// The ticks the supervisor records now.
+fn recorded(sup: &mut SupervisorRun, now: Instant) -> Vec<u64> {
+    std::iter::from_fn(|| sup.poll(now))
+        .filter_map(|o| match o {
+            SupervisorOutput::Tick(t) => Some(t.state.header.tick),
+            _ => None,
+        })
+        .collect()
 }
 
 /// The failure the supervisor's outputs end in, as text.
@@ -1067,27 +1114,169 @@ fn failure(sup: &mut SupervisorRun, now: Instant) -> String {
     panic!("no failure")
 }
 
-/// Lockstep: a plant that reports dx = 0 applied while both agents sent
-/// -1.86 mm is caught at that tick (once the run stalls on it), naming the
-/// agent and both values.
+/// A plant whose log says dx = 0 applied while the corrections it logged say
+/// -1.86 mm fails the run at that tick, naming the agent and both values.
 #[test]
-fn a_plant_that_reports_other_corrections_than_the_agents_sent_fails_the_run() {
+fn a_plant_that_logs_other_corrections_than_it_applied_fails_the_run() {
     let now = Instant::now();
     let mut sup = running_supervisor(Clock::Lockstep, now);
-    sup.handle(stand_in_state(0, Applied::default()), now);
-    for id in AgentId::BOTH {
-        sup.handle(stand_in_correction(id, 0, -1.86), now);
-    }
-    sup.handle(stand_in_state(1, Applied::default()), now);
-    // Not before the stall: the agents' own corrections may still be on the way.
-    assert!(sup.poll(now).is_none());
-    let text = failure(&mut sup, now + Duration::from_secs(2));
+    sup.handle(tick_log(PLANT, vec![logged(0, -1.86, both(0.0))]), now);
+    let text = failure(&mut sup, now);
     assert!(text.contains("tick 0"), "{text}");
     assert!(text.contains("agent 1"), "{text}");
     assert!(
         text.contains("dx = 0 mm") && text.contains("-1.86 mm"),
         "{text}"
     );
+}
+
+/// A log that holds an agent in lockstep, holds one at anything but 0, applies
+/// one without its correction, or carries another session's correction fails
+/// the run, saying which.
+#[test]
+fn a_log_that_contradicts_the_run_fails_it() {
+    let held = |dx| Applied {
+        dx_mm: [dx, 0.5],
+        held: [true, false],
+    };
+    let mut foreign = logged(0, 0.5, both(0.5));
+    foreign.corrections[1] = foreign.corrections[1].map(|mut c| {
+        c.header.sender = ROGUE;
+        c
+    });
+    let mut without = logged(0, 0.5, both(0.5));
+    without.corrections[0] = None;
+    let cases = [
+        (
+            Clock::Lockstep,
+            logged(0, 0.5, held(0.0)),
+            "holds agent 1 at 0 in a lockstep run",
+        ),
+        (
+            Clock::Realtime,
+            logged(0, 0.5, held(0.25)),
+            "holds agent 1 at 0.25 mm, not 0",
+        ),
+        (
+            Clock::Realtime,
+            without,
+            "applies 0.5 mm for agent 1 without its correction",
+        ),
+        (Clock::Lockstep, foreign, "for agent 2 (held by"),
+    ];
+    for (clock, entry, says) in cases {
+        let now = Instant::now();
+        let mut sup = running_supervisor(clock, now);
+        sup.handle(tick_log(PLANT, vec![entry]), now);
+        let text = failure(&mut sup, now);
+        assert!(text.contains("the plant's log of tick 0"), "{text}");
+        assert!(text.contains(says), "{clock:?}: {text}");
+    }
+}
+
+/// A log with a gap or a repeated tick, one from a session that is not the
+/// plant's, or one overlapping the ticks recorded is refused and counted, and
+/// records nothing; repeats of recorded logs are passed over; a log that came
+/// ahead waits for the one before it.
+#[test]
+fn tick_logs_are_taken_in_order_each_tick_once() {
+    let now = Instant::now();
+    let mut sup = running_supervisor(Clock::Lockstep, now);
+    let tick = |k| logged(k, 0.5, both(0.5));
+    sup.handle(tick_log(PLANT, vec![tick(0), tick(2)]), now);
+    sup.handle(tick_log(PLANT, vec![tick(0), tick(0)]), now);
+    sup.handle(tick_log(ROGUE, vec![tick(0)]), now);
+    assert_eq!(recorded(&mut sup, now), Vec::<u64>::new());
+    assert_eq!(sup.refusals().count("tick log with a gap or repeat"), 2);
+    assert_eq!(sup.refusals().count("not the holder of plant"), 1);
+    // Tick 2 comes ahead of tick 1; tick 0 again is a repeat.
+    sup.handle(tick_log(PLANT, vec![tick(0)]), now);
+    sup.handle(tick_log(PLANT, vec![tick(2)]), now);
+    sup.handle(tick_log(PLANT, vec![tick(0)]), now);
+    assert_eq!(recorded(&mut sup, now), vec![0]);
+    sup.handle(tick_log(PLANT, vec![tick(1)]), now);
+    assert_eq!(recorded(&mut sup, now), vec![1, 2]);
+    sup.handle(tick_log(PLANT, vec![tick(1), tick(2)]), now);
+    sup.handle(tick_log(PLANT, vec![tick(2), tick(3)]), now);
+    assert_eq!(
+        sup.refusals().count("tick log overlapping recorded ticks"),
+        0
+    );
+    // Beyond the run's 3 ticks.
+    assert_eq!(sup.refusals().count("tick log with a gap or repeat"), 3);
+    assert_eq!(sup.refusals().total(), 4);
+}
+
+/// The plant logs every tick once, in order, in logs of at most
+/// [`TICK_LOG_TICKS`], the last one before it reports the run finished; each
+/// tick's log holds its state, what was applied and both corrections.
+#[test]
+fn the_plant_logs_every_tick_before_it_finishes() {
+    let now = Instant::now();
+    let setup = PlantSetup {
+        ticks: 100,
+        ..ten_tick_setup(Clock::Lockstep)
+    };
+    let mut plant = PlantRun::new(setup, &Membership::default(), now);
+    for id in AgentId::BOTH {
+        let header = Header::new(AGENTS[id.index()], RUN, 0);
+        let (role, kind) = (Role::Agent(id), StatusKind::Ready);
+        plant.handle(PlantInput::Status(Status { header, role, kind }), now);
+    }
+    let go = Command {
+        header: Header::new(SUPERVISOR, RUN, 0),
+        kind: CommandKind::Go,
+    };
+    plant.handle(PlantInput::Command(go), now);
+    let mut logs = Vec::new();
+    let mut finished_after = None;
+    for _ in 0..10_000 {
+        let Some(output) = plant.poll(now) else {
+            break;
+        };
+        match output {
+            PlantOutput::Publish { tick, previous } => {
+                plant.published(stand_in_plant_state(tick, [1.0, 2.0], previous), now);
+                for id in AgentId::BOTH {
+                    let dx = 0.01 * tick as f64;
+                    let correction = stand_in_correction(id, tick, dx);
+                    plant.handle(PlantInput::Correction(id, correction), now);
+                }
+            }
+            PlantOutput::Log(log) => logs.push(log),
+            PlantOutput::Finished(_) => finished_after = Some(logs.len()),
+            other => assert!(
+                matches!(other, PlantOutput::Advance { .. } | PlantOutput::Ready),
+                "{other:?}"
+            ),
+        }
+    }
+    assert_eq!(finished_after, Some(3), "the last log comes before the end");
+    let sizes: Vec<usize> = logs.iter().map(|l| l.ticks.len()).collect();
+    assert_eq!(
+        sizes,
+        [TICK_LOG_TICKS, TICK_LOG_TICKS, 100 - 2 * TICK_LOG_TICKS]
+    );
+    let entries: Vec<&LoggedTick> = logs.iter().flat_map(|l| &l.ticks).collect();
+    for (k, entry) in entries.iter().enumerate() {
+        let k = k as u64;
+        assert_eq!(entry.state.header.tick, k);
+        let dx = 0.01 * k as f64;
+        assert_eq!(entry.applied, both(dx));
+        for id in AgentId::BOTH {
+            assert_eq!(
+                entry.corrections[id.index()],
+                Some(stand_in_correction(id, k, dx))
+            );
+        }
+        if k > 0 {
+            assert_eq!(entry.state.previous_tick, entries[k as usize - 1].applied);
+        }
+    }
+    for log in &logs {
+        assert_eq!(log.header.tick, log.ticks[0].state.header.tick);
+        assert_eq!((log.header.sender, log.header.run_id), (PLANT, RUN));
+    }
 }
 
 /// A Done of another tick count, or without the real-time figures of a
@@ -1126,15 +1315,13 @@ fn a_done_report_that_does_not_fit_the_run_fails_it() {
     }
 }
 
-/// A stall for want of the plant's next state names the plant.
+/// A stall for want of the plant's next log names the plant.
 #[test]
-fn no_progress_for_want_of_the_next_state_names_the_plant() {
+fn no_progress_for_want_of_the_next_log_names_the_plant() {
     let now = Instant::now();
     let mut sup = running_supervisor(Clock::Lockstep, now);
-    sup.handle(stand_in_state(0, Applied::default()), now);
-    for id in AgentId::BOTH {
-        sup.handle(stand_in_correction(id, 0, 0.5), now);
-    }
+    sup.handle(tick_log(PLANT, vec![logged(0, 0.5, both(0.5))]), now);
+    assert_eq!(recorded(&mut sup, now), vec![0]);
     let text = failure(&mut sup, now + Duration::from_secs(2));
     assert!(text.ends_with("nothing from plant"), "{text}");
 }
@@ -1276,21 +1463,9 @@ fn an_agent_reports_the_refusals_of_its_run() {
 /// at 0.5 mm) and the plant's report: it has just asked for the agents'.
 fn reporting_supervisor(now: Instant) -> SupervisorRun {
     let mut sup = running_supervisor(Clock::Lockstep, now);
-    let applied = Applied {
-        dx_mm: [0.5; 2],
-        held: [false; 2],
-    };
-    for tick in 0..3 {
-        let previous = if tick == 0 {
-            Applied::default()
-        } else {
-            applied
-        };
-        sup.handle(stand_in_state(tick, previous), now);
-        for id in AgentId::BOTH {
-            sup.handle(stand_in_correction(id, tick, 0.5), now);
-        }
-    }
+    let applied = both(0.5);
+    let ticks = (0..3).map(|k| logged(k, 0.5, applied)).collect();
+    sup.handle(tick_log(PLANT, ticks), now);
     let report = DoneReport {
         ticks: 3,
         end_stop_steps: 0,

@@ -1,13 +1,16 @@
-//! The supervisor's side of a run: membership, the start-up handshake, and the
-//! assembly of every tick from the plant's state and both corrections.
+//! The supervisor's side of a run: membership, the start-up handshake, and
+//! (in [`ticks`]) every tick from the plant's tick logs.
+
+mod ticks;
 
 use super::{Membership, MembershipError, Refused, Tally};
 use crate::{
     AgentId, Applied, Claim, Clock, Command, CommandKind, Correction, DoneReport, Header, Members,
-    PlantState, Refusals, Role, RunSpec, SessionId, Status, StatusKind,
+    PlantState, Refusals, Role, RunSpec, SessionId, Status, StatusKind, TickLog,
 };
-use std::collections::{BTreeMap, BTreeSet, VecDeque};
+use std::collections::{BTreeSet, VecDeque};
 use std::time::{Duration, Instant};
+use ticks::Running;
 
 /// The processes that report ready before a run can go.
 const WORKERS: [Role; 3] = [
@@ -45,10 +48,8 @@ pub enum SupervisorInput {
     Claim(Claim),
     /// A liveliness token disappeared.
     Release(Claim),
-    /// The plant's state of a tick.
-    State(PlantState),
-    /// A correction from the key of an agent.
-    Correction(AgentId, Correction),
+    /// The plant's log of a run of ticks.
+    TickLog(TickLog),
     /// A status report.
     Status(Status),
     /// A sample that did not decode, or a foreign key: `(cause, detail)`.
@@ -60,7 +61,8 @@ pub enum SupervisorInput {
 pub struct AssembledTick {
     /// The plant's state at the tick.
     pub state: PlantState,
-    /// Each agent's correction, if it arrived.
+    /// Each agent's correction as the plant logged it: the one applied, or
+    /// (held, real time) one that came late; `None` if none came.
     pub corrections: [Option<Correction>; 2],
     /// What the plant applied over the tick.
     pub applied: Applied,
@@ -81,7 +83,7 @@ pub enum SupervisorOutput {
     Done {
         /// The plant's report.
         report: DoneReport,
-        /// Corrections that never reached the supervisor (its recording has
+        /// Corrections missing from the plant's tick logs (its recording has
         /// no agent output for them); not the plant's `missing_corrections`.
         unrecorded_corrections: u64,
         /// Each agent's refusals of the run, from its end report; `None` for
@@ -138,8 +140,8 @@ pub enum SupervisorError {
         /// The tick, once running.
         tick: Option<u64>,
     },
-    /// Lockstep: the plant applied another correction than its agent sent.
-    #[error("the plant reports dx = {applied_mm} mm applied for agent {agent} over tick {tick}, but agent {agent} sent {sent_mm} mm")]
+    /// The plant applied another correction than the one it logged.
+    #[error("the plant reports dx = {applied_mm} mm applied for agent {agent} over tick {tick}, but the correction of agent {agent} it logged says {sent_mm} mm")]
     WrongApplied {
         /// The tick.
         tick: u64,
@@ -147,8 +149,16 @@ pub enum SupervisorError {
         agent: AgentId,
         /// What the plant reports it applied (mm; 0 when held).
         applied_mm: f64,
-        /// What the agent sent (mm).
+        /// What the logged correction says (mm).
         sent_mm: f64,
+    },
+    /// A tick of the plant's log that contradicts the run.
+    #[error("the plant's log of tick {tick} {detail}")]
+    BadLog {
+        /// The tick.
+        tick: u64,
+        /// What is wrong.
+        detail: String,
     },
     /// The plant's report of the finished run does not fit the run.
     #[error("the plant's report of the finished run {0}")]
@@ -179,90 +189,6 @@ fn at(tick: Option<u64>) -> String {
     })
 }
 
-/// Lockstep: the error if what the plant reports it applied over `tick`
-/// is not, bit for bit, what each agent sent for it.
-fn wrong_applied(
-    tick: u64,
-    applied: &Applied,
-    corrections: &[Option<Correction>; 2],
-) -> Option<SupervisorError> {
-    AgentId::BOTH.into_iter().find_map(|agent| {
-        let i = agent.index();
-        let sent_mm = corrections[i]?.dx_mm;
-        let applied_mm = applied.dx_mm[i];
-        (applied.held[i] || applied_mm.to_bits() != sent_mm.to_bits()).then_some(
-            SupervisorError::WrongApplied {
-                tick,
-                agent,
-                applied_mm,
-                sent_mm,
-            },
-        )
-    })
-}
-
-/// The most corrections of one agent for one tick that the supervisor keeps
-/// beside the first (from the holder's session: a repeat, or one forged for a
-/// future tick that the plant refused).
-const OTHER_CORRECTIONS: usize = 4;
-
-#[derive(Debug, Clone, Default, PartialEq)]
-struct PartialTick {
-    state: Option<PlantState>,
-    corrections: [Option<Correction>; 2],
-    /// Other corrections for the tick, from each agent's holder.
-    others: Vec<(AgentId, Correction)>,
-}
-
-impl PartialTick {
-    /// Keeps a correction of agent `id`: the first, or (up to
-    /// [`OTHER_CORRECTIONS`]) one of another value.
-    fn offer(&mut self, id: AgentId, correction: Correction) {
-        let slot = &mut self.corrections[id.index()];
-        match slot {
-            None => *slot = Some(correction),
-            Some(first) if first.dx_mm.to_bits() == correction.dx_mm.to_bits() => {}
-            Some(_) => {
-                let kept = self.others.iter().filter(|(other, _)| *other == id).count();
-                if kept < OTHER_CORRECTIONS {
-                    self.others.push((id, correction));
-                }
-            }
-        }
-    }
-
-    /// Whether each agent's correction of the value in `applied` came (and
-    /// none was held).
-    fn holds(&self, applied: &Applied) -> bool {
-        AgentId::BOTH.into_iter().all(|id| {
-            let i = id.index();
-            let matches = |c: &Correction| c.dx_mm.to_bits() == applied.dx_mm[i].to_bits();
-            !applied.held[i]
-                && (self.corrections[i].as_ref().is_some_and(matches)
-                    || self.others.iter().any(|(o, c)| *o == id && matches(c)))
-        })
-    }
-
-    /// Takes, for each agent the plant did not hold, the correction whose
-    /// value is the one the plant applied, if it came.
-    fn settle(&mut self, applied: &Applied) {
-        for id in AgentId::BOTH {
-            let i = id.index();
-            let matches = |c: &Correction| c.dx_mm.to_bits() == applied.dx_mm[i].to_bits();
-            if applied.held[i] || self.corrections[i].as_ref().is_none_or(matches) {
-                continue;
-            }
-            if let Some(at) = self
-                .others
-                .iter()
-                .position(|(other, c)| *other == id && matches(c))
-            {
-                self.corrections[i] = Some(self.others.swap_remove(at).1);
-            }
-        }
-    }
-}
-
 #[derive(Debug, Clone, PartialEq)]
 enum Phase {
     AwaitMembers {
@@ -288,32 +214,6 @@ struct Reporting {
     agents: [Option<Vec<Refusals>>; 2],
     until: Instant,
     next_ask: Instant,
-}
-
-#[derive(Debug, Clone, PartialEq)]
-struct Running {
-    members: Members,
-    pending: BTreeMap<u64, PartialTick>,
-    next_tick: u64,
-    done: Option<DoneReport>,
-    last_progress: Instant,
-    unrecorded_corrections: u64,
-    held_since: [Option<u64>; 2],
-}
-
-impl Running {
-    /// What the plant applied over tick `k` of `ticks`, once known: from the
-    /// next tick's state, or for the last tick from the plant's report.
-    fn applied_over(&self, k: u64, ticks: u64) -> Option<Applied> {
-        match k + 1 == ticks {
-            true => self.done.as_ref().map(|done| done.last_tick),
-            false => self
-                .pending
-                .get(&(k + 1))
-                .and_then(|p| p.state)
-                .map(|next| next.previous_tick),
-        }
-    }
 }
 
 /// One supervised run.
@@ -463,16 +363,7 @@ impl SupervisorRun {
             _ if self.phase == Phase::Over => {}
             SupervisorInput::Malformed(cause, detail) => self.refuse(&cause, || detail),
             SupervisorInput::Status(status) => self.on_status(status, now),
-            SupervisorInput::State(state) => {
-                if self.accept(Role::Plant, &state.header, "plant state") {
-                    self.with_pending(state.header.tick, now, |p| p.state = Some(state));
-                }
-            }
-            SupervisorInput::Correction(id, correction) => {
-                if self.accept(Role::Agent(id), &correction.header, "correction") {
-                    self.with_pending(correction.header.tick, now, |p| p.offer(id, correction));
-                }
-            }
+            SupervisorInput::TickLog(log) => self.on_tick_log(log, now),
         }
     }
 
@@ -532,43 +423,6 @@ impl SupervisorRun {
             role: claim.role,
             tick,
         });
-    }
-
-    /// Whether a run message with `header` from the key of `role` is accepted.
-    fn accept(&mut self, role: Role, header: &Header, what: &str) -> bool {
-        let Phase::Running(r) = &self.phase else {
-            return false;
-        };
-        let holder = r.members.holder(role);
-        let next = r.next_tick;
-        if header.sender != holder {
-            self.refuse(&format!("not the holder of {role}"), || {
-                format!("{what} from session {} ({role} is {holder})", header.sender)
-            });
-            false
-        } else if header.run_id != self.setup.run_id {
-            let run_id = self.setup.run_id;
-            self.refuse("other run", || {
-                format!("{what} of run {} (this run is {run_id})", header.run_id)
-            });
-            false
-        } else if header.tick >= self.setup.ticks {
-            let ticks = self.setup.ticks;
-            self.refuse("future tick", || {
-                format!("{what} for tick {} of {ticks}", header.tick)
-            });
-            false
-        } else {
-            // Ticks already recorded are repeats: nothing to do.
-            header.tick >= next
-        }
-    }
-
-    fn with_pending(&mut self, tick: u64, now: Instant, update: impl FnOnce(&mut PartialTick)) {
-        if let Phase::Running(r) = &mut self.phase {
-            update(r.pending.entry(tick).or_default());
-        }
-        self.emit_ticks(now);
     }
 
     fn on_status(&mut self, status: Status, now: Instant) {
@@ -645,7 +499,7 @@ impl SupervisorRun {
                     Some(wrong) => self.fail(SupervisorError::BadDone(wrong)),
                     None => {
                         r.done = Some(report);
-                        self.emit_ticks(now);
+                        self.try_report(now);
                     }
                 }
             }
@@ -662,95 +516,7 @@ impl SupervisorRun {
             kind: CommandKind::Go,
         }));
         // The stall clock starts with the go.
-        let last_progress = now;
-        self.phase = Phase::Running(Running {
-            members,
-            pending: BTreeMap::new(),
-            next_tick: 0,
-            done: None,
-            last_progress,
-            unrecorded_corrections: 0,
-            held_since: [None; 2],
-        });
-    }
-
-    /// Emits every tick that is complete as far as it will get: its state, what
-    /// the plant applied over it (from the next state, or the plant's report
-    /// for the last tick) and both corrections, or in real time whatever came
-    /// by the time the plant is two ticks further.
-    fn emit_ticks(&mut self, now: Instant) {
-        let realtime = self.setup.spec.clock == Clock::Realtime;
-        let ticks = self.setup.ticks;
-        let Phase::Running(r) = &mut self.phase else {
-            return;
-        };
-        loop {
-            let k = r.next_tick;
-            if k >= ticks {
-                break;
-            }
-            let Some(state) = r.pending.get(&k).and_then(|p| p.state) else {
-                break;
-            };
-            let Some(applied) = r.applied_over(k, ticks) else {
-                break;
-            };
-            let partial = &r.pending[&k];
-            // Lockstep: complete once each agent's correction of the value the
-            // plant applied came (a wrong value shows at the stall).
-            let complete = match realtime {
-                true => partial.corrections.iter().all(Option::is_some),
-                false => partial.holds(&applied),
-            };
-            let overtaken = realtime
-                && (r.done.is_some() || r.pending.get(&(k + 2)).is_some_and(|p| p.state.is_some()));
-            if !(complete || overtaken) {
-                break;
-            }
-            let mut partial = r.pending.remove(&k).unwrap_or_default();
-            partial.settle(&applied);
-            r.unrecorded_corrections +=
-                partial.corrections.iter().filter(|c| c.is_none()).count() as u64;
-            for id in AgentId::BOTH {
-                let i = id.index();
-                match (applied.held[i], r.held_since[i]) {
-                    (true, None) => {
-                        r.held_since[i] = Some(k);
-                        self.outputs.push_back(SupervisorOutput::Notice(format!(
-                            "agent {id} silent since tick {k} (t = {:.2} s): the plant holds dx = 0 for it",
-                            state.time_s
-                        )));
-                    }
-                    (false, Some(since)) => {
-                        r.held_since[i] = None;
-                        self.outputs.push_back(SupervisorOutput::Notice(format!(
-                            "agent {id} answers again at tick {k} (silent since {since})"
-                        )));
-                    }
-                    _ => {}
-                }
-            }
-            self.outputs
-                .push_back(SupervisorOutput::Tick(AssembledTick {
-                    state,
-                    corrections: partial.corrections,
-                    applied,
-                }));
-            r.next_tick += 1;
-            r.last_progress = now;
-        }
-        if r.next_tick >= ticks {
-            if let Some(done) = r.done.take() {
-                self.phase = Phase::Reporting(Reporting {
-                    members: r.members,
-                    done,
-                    unrecorded_corrections: r.unrecorded_corrections,
-                    agents: [None, None],
-                    until: now + self.setup.reports,
-                    next_ask: now,
-                });
-            }
-        }
+        self.phase = Phase::Running(Running::new(members, now));
     }
 
     /// Ends the run with the agents' reports that came.
@@ -813,33 +579,11 @@ impl SupervisorRun {
                 self.outputs.push_back(SupervisorOutput::Send(report));
             }
             Phase::Running(r) if now >= r.last_progress + self.setup.stall => {
-                let k = r.next_tick;
-                let partial = r.pending.get(&k);
-                let applied = r.applied_over(k, self.setup.ticks);
-                // Lockstep: the plant applied a value its agent did not send.
-                if let (Some(partial), Some(applied), Clock::Lockstep) =
-                    (partial, applied, self.setup.spec.clock)
-                {
-                    let mut partial = partial.clone();
-                    partial.settle(&applied);
-                    if let Some(error) = wrong_applied(k, &applied, &partial.corrections) {
-                        return self.fail(error);
-                    }
-                }
-                let mut silent = Vec::new();
-                // The plant owes the tick's state, and what it applied over it.
-                if partial.and_then(|p| p.state).is_none() || applied.is_none() {
-                    silent.push(Role::Plant);
-                }
-                for id in AgentId::BOTH {
-                    if partial.and_then(|p| p.corrections[id.index()]).is_none() {
-                        silent.push(Role::Agent(id));
-                    }
-                }
-                let secs = self.setup.stall.as_secs_f64();
+                // Only the plant's logs make progress now: it owes the tick.
+                let (tick, secs) = (r.next_tick, self.setup.stall.as_secs_f64());
                 self.fail(SupervisorError::NoProgress {
-                    tick: k,
-                    silent,
+                    tick,
+                    silent: vec![Role::Plant],
                     secs,
                 });
             }

@@ -1,0 +1,258 @@
+//! The supervisor's ticks: the plant's tick logs, checked against the run and
+//! against themselves, taken in order, each tick once.
+//!
+//! A log is refused and counted (the run goes on, and stalls if the plant never
+//! sends the ticks again) when it is not from the plant's holder, of another
+//! run, beyond the run's ticks, not numbered one by one from its header's tick
+//! (`tick log with a gap or repeat`), overlapping ticks already recorded, or
+//! too far ahead of them. A log whose ticks contradict the run fails it: a
+//! correction not of its agent's holder, run or tick; one applied without its
+//! correction, or with another value; one held in lockstep, or held at
+//! anything but 0.
+
+use super::{AssembledTick, Phase, Reporting, SupervisorError, SupervisorOutput, SupervisorRun};
+use crate::{AgentId, Clock, DoneReport, LoggedTick, Members, TickLog, TICK_LOG_TICKS};
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+/// The most logs kept that came ahead of the next tick (a reordering network).
+const LOGS_AHEAD: usize = 8;
+
+/// The run is under way: ticks are recorded as the plant's logs come.
+#[derive(Debug, Clone, PartialEq)]
+pub(super) struct Running {
+    pub(super) members: Members,
+    /// The next tick to record.
+    pub(super) next_tick: u64,
+    /// Logs that came before the ones before them, by first tick.
+    ahead: BTreeMap<u64, TickLog>,
+    /// The plant's report, once it came.
+    pub(super) done: Option<DoneReport>,
+    pub(super) last_progress: Instant,
+    unrecorded_corrections: u64,
+    /// Since when each agent is held at 0, while it is.
+    held_since: [Option<u64>; 2],
+}
+
+impl Running {
+    /// Running from `now` (the go), with `members`.
+    pub(super) fn new(members: Members, now: Instant) -> Self {
+        Self {
+            members,
+            next_tick: 0,
+            ahead: BTreeMap::new(),
+            done: None,
+            last_progress: now,
+            unrecorded_corrections: 0,
+            held_since: [None; 2],
+        }
+    }
+}
+
+/// Why a tick log is refused: its ticks are not `first, first + 1, ...`, or
+/// reach beyond the run's `ticks`.
+fn numbering(log: &TickLog, ticks: u64) -> Result<(), String> {
+    let first = log.header.tick;
+    if log.ticks.is_empty() || log.ticks.len() > TICK_LOG_TICKS {
+        return Err(format!(
+            "a log from tick {first} of {} ticks (1 to {TICK_LOG_TICKS})",
+            log.ticks.len()
+        ));
+    }
+    for (tick, entry) in (first..).zip(&log.ticks) {
+        let found = entry.state.header.tick;
+        if found != tick {
+            return Err(format!(
+                "tick {found} where tick {tick} belongs, in a log from tick {first}"
+            ));
+        }
+        if tick >= ticks {
+            return Err(format!("tick {tick} of a run of {ticks} ticks"));
+        }
+    }
+    Ok(())
+}
+
+/// The error if tick `k` as logged contradicts the run of `members` and
+/// `run_id` on `clock`.
+fn contradiction(
+    entry: &LoggedTick,
+    k: u64,
+    members: &Members,
+    run_id: u64,
+    clock: Clock,
+) -> Option<SupervisorError> {
+    let bad = |detail: String| Some(SupervisorError::BadLog { tick: k, detail });
+    let state = &entry.state.header;
+    if state.sender != members.plant || state.run_id != run_id {
+        return bad(format!(
+            "holds a state of session {} and run {}",
+            state.sender, state.run_id
+        ));
+    }
+    for agent in AgentId::BOTH {
+        let i = agent.index();
+        let (applied_mm, held) = (entry.applied.dx_mm[i], entry.applied.held[i]);
+        if let Some(c) = &entry.corrections[i] {
+            let holder = members.agents[i];
+            if c.header.sender != holder || c.header.run_id != run_id || c.header.tick != k {
+                return bad(format!(
+                    "holds a correction of session {}, run {}, tick {} for agent {agent} (held by {holder})",
+                    c.header.sender, c.header.run_id, c.header.tick
+                ));
+            }
+        }
+        match (held, entry.corrections[i]) {
+            (true, _) if clock == Clock::Lockstep => {
+                return bad(format!("holds agent {agent} at 0 in a lockstep run"))
+            }
+            (true, _) if applied_mm != 0.0 => {
+                return bad(format!("holds agent {agent} at {applied_mm} mm, not 0"))
+            }
+            (true, _) => {}
+            (false, None) => {
+                return bad(format!(
+                    "applies {applied_mm} mm for agent {agent} without its correction"
+                ))
+            }
+            (false, Some(c)) if c.dx_mm.to_bits() != applied_mm.to_bits() => {
+                return Some(SupervisorError::WrongApplied {
+                    tick: k,
+                    agent,
+                    applied_mm,
+                    sent_mm: c.dx_mm,
+                })
+            }
+            (false, Some(_)) => {}
+        }
+    }
+    None
+}
+
+impl SupervisorRun {
+    /// Takes a log of the plant's ticks at `now`.
+    pub(super) fn on_tick_log(&mut self, log: TickLog, now: Instant) {
+        let Phase::Running(r) = &self.phase else {
+            return;
+        };
+        let (holder, next, run_id) = (r.members.plant, r.next_tick, self.setup.run_id);
+        let (first, len) = (log.header.tick, log.ticks.len() as u64);
+        if log.header.sender != holder {
+            return self.refuse("not the holder of plant", || {
+                format!(
+                    "tick log from session {} (plant is {holder})",
+                    log.header.sender
+                )
+            });
+        }
+        if log.header.run_id != run_id {
+            return self.refuse("other run", || {
+                format!(
+                    "tick log of run {} (this run is {run_id})",
+                    log.header.run_id
+                )
+            });
+        }
+        if let Err(detail) = numbering(&log, self.setup.ticks) {
+            return self.refuse("tick log with a gap or repeat", || detail);
+        }
+        // Every tick already recorded: a repeat, nothing to do.
+        if first + len <= next {
+            return;
+        }
+        if first < next {
+            return self.refuse("tick log overlapping recorded ticks", || {
+                format!("ticks {first} to {} while {next} is next", first + len - 1)
+            });
+        }
+        if first > next {
+            let Phase::Running(r) = &mut self.phase else {
+                return;
+            };
+            if r.ahead.len() < LOGS_AHEAD || r.ahead.contains_key(&first) {
+                r.ahead.entry(first).or_insert(log);
+                return;
+            }
+            return self.refuse("tick log too far ahead", || {
+                format!("a log from tick {first} while {next} is next ({LOGS_AHEAD} kept ahead)")
+            });
+        }
+        let mut log = Some(log);
+        while let Some(next_log) = log.take() {
+            if !self.record(next_log, now) {
+                return;
+            }
+            if let Phase::Running(r) = &mut self.phase {
+                log = r.ahead.remove(&r.next_tick);
+            }
+        }
+        self.try_report(now);
+    }
+
+    /// Records every tick of `log`, which starts at the next tick; false if
+    /// one contradicts the run (which then fails).
+    fn record(&mut self, log: TickLog, now: Instant) -> bool {
+        let (run_id, clock) = (self.setup.run_id, self.setup.spec.clock);
+        for entry in log.ticks {
+            let Phase::Running(r) = &mut self.phase else {
+                return false;
+            };
+            let k = r.next_tick;
+            if let Some(error) = contradiction(&entry, k, &r.members, run_id, clock) {
+                self.fail(error);
+                return false;
+            }
+            let missing = entry.corrections.iter().filter(|c| c.is_none()).count();
+            r.unrecorded_corrections += missing as u64;
+            for id in AgentId::BOTH {
+                let i = id.index();
+                match (entry.applied.held[i], r.held_since[i]) {
+                    (true, None) => {
+                        r.held_since[i] = Some(k);
+                        self.outputs.push_back(SupervisorOutput::Notice(format!(
+                            "agent {id} silent since tick {k} (t = {:.2} s): the plant holds dx = 0 for it",
+                            entry.state.time_s
+                        )));
+                    }
+                    (false, Some(since)) => {
+                        r.held_since[i] = None;
+                        self.outputs.push_back(SupervisorOutput::Notice(format!(
+                            "agent {id} answers again at tick {k} (silent since {since})"
+                        )));
+                    }
+                    _ => {}
+                }
+            }
+            self.outputs
+                .push_back(SupervisorOutput::Tick(AssembledTick {
+                    state: entry.state,
+                    corrections: entry.corrections,
+                    applied: entry.applied,
+                }));
+            r.next_tick += 1;
+            r.last_progress = now;
+        }
+        true
+    }
+
+    /// Moves on to the agents' reports once the plant's came and every tick
+    /// is recorded.
+    pub(super) fn try_report(&mut self, now: Instant) {
+        let Phase::Running(r) = &mut self.phase else {
+            return;
+        };
+        if r.next_tick < self.setup.ticks {
+            return;
+        }
+        if let Some(done) = r.done.take() {
+            self.phase = Phase::Reporting(Reporting {
+                members: r.members,
+                done,
+                unrecorded_corrections: r.unrecorded_corrections,
+                agents: [None, None],
+                until: now + self.setup.reports,
+                next_ask: now,
+            });
+        }
+    }
+}
