@@ -190,18 +190,27 @@ fn topics_lists_keys_types_rates_and_tokens() {
             .find(|k| k["key"] == key.as_str())
             .unwrap_or_else(|| panic!("no {key} in {report}"))
     };
-    for (key, kind) in [
-        (format!("{ns}/plant/force/1"), "ForceSample"),
-        (format!("{ns}/plant/force/2"), "ForceSample"),
-        (format!("{ns}/plant/state"), "PlantState"),
-        (format!("{ns}/agent/1/correction"), "Correction"),
-        (format!("{ns}/agent/2/correction"), "Correction"),
+    // 100 Hz of wall time (a loaded machine may miss some ticks); the plant's
+    // tick log every 100 ms.
+    for (key, kind, rates) in [
+        (format!("{ns}/plant/force/1"), "ForceSample", 20.0..=110.0),
+        (format!("{ns}/plant/force/2"), "ForceSample", 20.0..=110.0),
+        (format!("{ns}/plant/ticks"), "TickLog", 2.0..=11.0),
+        (
+            format!("{ns}/agent/1/correction"),
+            "Correction",
+            20.0..=110.0,
+        ),
+        (
+            format!("{ns}/agent/2/correction"),
+            "Correction",
+            20.0..=110.0,
+        ),
     ] {
         let row = find(key);
         assert_eq!(row["type"], kind, "{row}");
         let rate = row["rate_hz"].as_f64().expect("rate");
-        // 100 Hz of wall time; a loaded machine may miss some ticks.
-        assert!((20.0..=110.0).contains(&rate), "{row}");
+        assert!(rates.contains(&rate), "{row}");
     }
     let alive: Vec<&str> = report["alive"]
         .as_array()
@@ -225,7 +234,7 @@ fn topics_lists_keys_types_rates_and_tokens() {
     let table = String::from_utf8_lossy(&output.stdout);
     assert!(output.status.success());
     assert!(table.starts_with("KEY"), "{table}");
-    assert!(table.contains(&format!("{ns}/plant/state")), "{table}");
+    assert!(table.contains(&format!("{ns}/plant/ticks")), "{table}");
 }
 
 /// Without a system, `hmc echo --count` fails after its timeout, naming what

@@ -13,7 +13,7 @@ use common::{
     agent_session, free_port, peer_session, run_with_limit, scratch, snoop_run_id, wait_for_bytes,
     wait_until, Proc, Role, System,
 };
-use hmc_protocol::{Keys, PlantState, SessionId};
+use hmc_protocol::{Keys, SessionId, TickLog};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -58,14 +58,14 @@ fn run_with_rogue(clock: &str, duration: &str) -> (serde_json::Value, serde_json
     let (_commands, snoop) = snoop_run_id(&rogue, &keys);
     let (tick, run_id) = (Arc::new(AtomicU64::new(0)), Arc::new(AtomicU64::new(0)));
     let (seen, seen_run) = (tick.clone(), run_id.clone());
-    let _state = rogue
-        .declare_subscriber(keys.plant_state())
+    let _log = rogue
+        .declare_subscriber(keys.tick_log())
         .callback(move |sample| {
-            if let Ok(state) =
-                <PlantState as hmc_protocol::Message>::decode(&sample.payload().to_bytes())
+            if let Ok(log) =
+                <TickLog as hmc_protocol::Message>::decode(&sample.payload().to_bytes())
             {
-                seen.store(state.header.tick, Ordering::SeqCst);
-                seen_run.store(state.header.run_id, Ordering::SeqCst);
+                seen.store(log.header.tick, Ordering::SeqCst);
+                seen_run.store(log.header.run_id, Ordering::SeqCst);
             }
         })
         .wait()
@@ -108,11 +108,11 @@ fn run_with_rogue(clock: &str, duration: &str) -> (serde_json::Value, serde_json
         "the run failed with a rogue about:\n{}",
         String::from_utf8_lossy(&output.stderr)
     );
-    // The final stop carries the run's id (as the plant's states do).
+    // The final stop carries the run's id (as the plant's tick logs do).
     let stopped = wait_until(Duration::from_secs(10), || snoop.stop_run_id().is_some());
     assert!(stopped, "no stop heard");
     let run_id = run_id.load(Ordering::SeqCst);
-    assert_ne!(run_id, 0, "no plant state heard");
+    assert_ne!(run_id, 0, "no tick log heard");
     assert_eq!(snoop.stop_run_id(), Some(run_id), "the stop's run id");
     let summary: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
     let refusals: serde_json::Value =

@@ -268,10 +268,13 @@ fn measure(row: &mut Row, round: u32, args: &BenchNetArgs, setup: &Setup) -> any
 }
 
 /// CPU time to encode and decode, once each, what crosses the wire at one
-/// lockstep tick (two forces, two corrections, the plant state) on `wire`: the
-/// best of 5 rounds of 12,000 ticks (us per tick).
+/// lockstep tick (two forces, two corrections, and a full tick log every
+/// [`TICK_LOG_TICKS`](hmc_protocol::TICK_LOG_TICKS) ticks) on `wire`: the best
+/// of 5 rounds of 12,000 ticks (us per tick).
 fn codec_us_per_tick(wire: Wire) -> f64 {
-    use hmc_protocol::{Applied, Correction, Message, PlantState};
+    use hmc_protocol::{
+        Applied, Correction, LoggedTick, Message, PlantState, TickLog, TICK_LOG_TICKS,
+    };
     fn through<M: Message>(message: &M, wire: Wire, encoding: &str) -> M {
         let bytes = message.encode_on(std::hint::black_box(wire));
         M::decode_as(encoding, &bytes).expect("the bench's messages decode")
@@ -291,7 +294,7 @@ fn codec_us_per_tick(wire: Wire) -> f64 {
         reward_estimate: 0.58,
         clipped: false,
     };
-    let mut state = PlantState {
+    let state = PlantState {
         header,
         time_s: 0.0,
         desired_position_m: 0.6,
@@ -302,10 +305,19 @@ fn codec_us_per_tick(wire: Wire) -> f64 {
         end_stop_steps: 0,
         previous_tick: Applied::default(),
     };
+    let entry = LoggedTick {
+        state,
+        applied: Applied::default(),
+        corrections: [Some(correction); 2],
+    };
+    let mut log = TickLog {
+        header,
+        ticks: vec![entry; TICK_LOG_TICKS],
+    };
     let encodings = (
         ForceSample::encoding_on(wire),
         Correction::encoding_on(wire),
-        PlantState::encoding_on(wire),
+        TickLog::encoding_on(wire),
     );
     (0..5)
         .map(|_| {
@@ -313,12 +325,15 @@ fn codec_us_per_tick(wire: Wire) -> f64 {
             for tick in 0..12_000u64 {
                 let t = tick as f64 * 0.01;
                 (force.header.tick, force.time_s) = (tick, t);
-                (correction.header.tick, state.header.tick, state.time_s) = (tick, tick, t);
+                correction.header.tick = tick;
                 for _ in 0..2 {
                     std::hint::black_box(through(&force, wire, &encodings.0));
                     std::hint::black_box(through(&correction, wire, &encodings.1));
                 }
-                std::hint::black_box(through(&state, wire, &encodings.2));
+                if (tick + 1).is_multiple_of(TICK_LOG_TICKS as u64) {
+                    log.header.tick = tick + 1 - TICK_LOG_TICKS as u64;
+                    std::hint::black_box(through(&log, wire, &encodings.2));
+                }
             }
             started.elapsed().as_secs_f64() * 1e6 / 12_000.0
         })
