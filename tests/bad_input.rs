@@ -111,13 +111,14 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
     let agents = [agent_session(&mut agent1), agent_session(&mut agent2)];
 
     // The rogue: connects to the plant and to agent 1, learns the run id and
-    // the plant's session from its forces to agent 1, the agents' from their logs.
+    // the plant's session from its forces to agent 2 (it forges agent 1's: it
+    // would hear its own), the agents' from their logs.
     let session = peer_session(&[builder.plant_endpoint(), agent1_endpoint.as_str()]);
     let current_tick = Arc::new(AtomicU64::new(0));
     let heard = Arc::new(std::sync::Mutex::new(None));
     let (seen, plant_header) = (current_tick.clone(), heard.clone());
     let _force = session
-        .declare_subscriber(keys.force(AgentId::One))
+        .declare_subscriber(keys.force(AgentId::Two))
         .callback(move |sample| {
             if let Ok(force) = ForceSample::decode(&sample.payload().to_bytes()) {
                 seen.store(force.header.tick, Ordering::SeqCst);
