@@ -14,7 +14,7 @@
 //! |---|---|---|
 //! | `NS/plant/force/1`, `NS/plant/force/2` | plant | agent 1 only, agent 2 only (and recorders) |
 //! | `NS/agent/1/correction`, `NS/agent/2/correction` | agent 1, agent 2 | plant (and recorders) |
-//! | `NS/plant/state` | plant | supervisor |
+//! | `NS/plant/ticks` (a [`TickLog`] of 40 ticks) | plant | supervisor |
 //! | `NS/supervisor/command` | supervisor | plant, agents |
 //! | `NS/plant/status`, `NS/agent/I/status` | plant, agent I | supervisor |
 //! | `NS/alive/plant/<session>`, `NS/alive/agent/I/<session>`, `NS/alive/supervisor/<session>` | liveliness tokens (a role's claim) | anyone |

@@ -192,10 +192,19 @@ fn at(tick: Option<u64>) -> String {
 /// Where a run stands.
 #[derive(Debug, Clone, PartialEq)]
 enum Phase {
-    AwaitReady { ready: [bool; 2], until: Instant },
-    AwaitGo { until: Instant },
-    Due { tick: u64, at: Instant },
-    Collecting(Collecting),
+    AwaitReady {
+        ready: [bool; 2],
+        until: Instant,
+    },
+    AwaitGo {
+        until: Instant,
+    },
+    Due {
+        tick: u64,
+        at: Instant,
+    },
+    /// Boxed: it holds the tick's state and corrections.
+    Collecting(Box<Collecting>),
     Over,
 }
 
@@ -497,30 +506,24 @@ impl PlantRun {
                 *slot = Some((c, now.saturating_duration_since(collecting.sent)));
                 self.advance_if_complete(now);
             }
-            Phase::Collecting(Collecting { tick: current, .. })
-            | Phase::Due { tick: current, .. }
-                if tick < *current =>
-            {
-                let current = *current;
-                if realtime {
-                    self.figures.late_corrections += 1;
-                    self.log_late(id, c);
-                } else {
-                    self.refuse("stale tick", || {
-                        format!("agent {id}: tick {tick} while at {current}")
-                    });
+            _ => match self.current_tick() {
+                Some(current) if tick < current => {
+                    if realtime {
+                        self.figures.late_corrections += 1;
+                        self.log_late(id, c);
+                    } else {
+                        self.refuse("stale tick", || {
+                            format!("agent {id}: tick {tick} while at {current}")
+                        });
+                    }
                 }
-            }
-            Phase::Collecting(Collecting { tick: current, .. })
-            | Phase::Due { tick: current, .. } => {
-                let current = *current;
-                self.refuse("future tick", || {
+                Some(current) => self.refuse("future tick", || {
                     format!("agent {id}: tick {tick} while at {current}")
-                });
-            }
-            _ => self.refuse("correction before the run began", || {
-                format!("agent {id}: tick {tick}")
-            }),
+                }),
+                None => self.refuse("correction before the run began", || {
+                    format!("agent {id}: tick {tick}")
+                }),
+            },
         }
     }
 
@@ -664,13 +667,13 @@ impl PlantRun {
                         self.setup.period / 2
                     }
                 };
-                self.phase = Phase::Collecting(Collecting {
+                self.phase = Phase::Collecting(Box::new(Collecting {
                     tick,
                     sent: now,
                     deadline: now + answer_window,
                     state: None,
                     dx: [None; 2],
-                });
+                }));
                 self.outputs.push_back(PlantOutput::Publish {
                     tick,
                     previous: self.previous,
