@@ -173,7 +173,7 @@ pub fn run(args: &BenchNetArgs) -> anyhow::Result<()> {
         load_average()
     )?;
     crate::outln!(
-        "wire: {}; encoding and decoding the 5 messages of a lockstep tick costs {}",
+        "wire: {}; encoding and decoding the messages of a lockstep tick (4, and a 40th of a tick log) costs {}",
         args.wire,
         Wire::ALL
             .map(|wire| format!("{:.2} us in {wire}", codec_us_per_tick(wire)))
