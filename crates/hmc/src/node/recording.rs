@@ -271,8 +271,9 @@ impl Recording {
 
     /// Records one tick: the wire messages it consisted of and the combined row
     /// (with the corrections the plant applied, `held` where it held one at 0).
-    /// The force samples, which only agent `i` subscribes to, are rebuilt from
-    /// the plant's state message, which carries the same readings. Every message
+    /// All come from the plant's tick log: the state and the corrections as it
+    /// logged them, and the force samples, which only agent `i` subscribes to,
+    /// rebuilt from the state, which carries the same readings. Every message
     /// is logged at the wall-clock time it is recorded (a lockstep run is faster
     /// than real time: plot against the messages' own `time_s` for simulated time).
     pub fn record(
