@@ -14,7 +14,7 @@
 //! |---|---|---|
 //! | `NS/plant/force/1`, `NS/plant/force/2` | plant | agent 1 only, agent 2 only (and recorders) |
 //! | `NS/agent/1/correction`, `NS/agent/2/correction` | agent 1, agent 2 | plant (and recorders) |
-//! | `NS/plant/state` | plant | supervisor |
+//! | `NS/plant/ticks` (a [`TickLog`] of 40 ticks) | plant | supervisor |
 //! | `NS/supervisor/command` | supervisor | plant, agents |
 //! | `NS/plant/status`, `NS/agent/I/status` | plant, agent I | supervisor |
 //! | `NS/alive/plant/<session>`, `NS/alive/agent/I/<session>`, `NS/alive/supervisor/<session>` | liveliness tokens (a role's claim) | anyone |
@@ -57,7 +57,9 @@ use serde::Serialize;
 /// start command, applied corrections and refusals in the plant's reports.
 /// Version 3: the agents' end reports (`Report` asks, `AgentDone` answers with
 /// their refusals); latencies of a real-time run without any measured are `null`.
-pub const PROTOCOL_VERSION: u16 = 3;
+/// Version 4: the plant logs its ticks to the supervisor in batches
+/// (`TickLog`); the supervisor no longer reads the states and corrections.
+pub const PROTOCOL_VERSION: u16 = 4;
 
 /// Why a payload was refused.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -115,7 +117,7 @@ pub trait Message: Serialize + DeserializeOwned + schemars::JsonSchema {
     fn header(&self) -> &Header;
 
     /// Zenoh encoding string naming this message type and version on `wire`,
-    /// e.g. `application/json;hmc.ForceSample.v3`.
+    /// e.g. `application/json;hmc.ForceSample.v4`.
     fn encoding_on(wire: Wire) -> String {
         format!("{};hmc.{}.v{PROTOCOL_VERSION}", wire.mime(), Self::NAME)
     }

@@ -6,7 +6,7 @@
 
 use crate::{
     BatchResult, Command, Correction, DecodeError, ForceSample, Header, JobOffer, Message,
-    PlantState, ResultAck, Status, Task, TaskRequest,
+    PlantState, ResultAck, Status, Task, TaskRequest, TickLog,
 };
 
 /// [`Message::MAX_BYTES`] of the Monte Carlo work messages (16 MiB): a batch's
@@ -42,9 +42,15 @@ pub(crate) fn schema_of<M: Message>() -> serde_json::Value {
 }
 
 macro_rules! messages {
-    (run: $($run:ident),+; work: $($work:ident),+ $(;)?) => {
+    (run: $($run:ident),+; record: $($record:ident),+; work: $($work:ident),+ $(;)?) => {
         $(impl Message for $run {
             const NAME: &'static str = stringify!($run);
+            fn header(&self) -> &Header {
+                &self.header
+            }
+        })+
+        $(impl Message for $record {
+            const NAME: &'static str = stringify!($record);
             fn header(&self) -> &Header {
                 &self.header
             }
@@ -60,19 +66,24 @@ macro_rules! messages {
         /// The type names of the messages of a run (plant, agents, supervisor).
         pub const RUN_MESSAGES: &[&str] = &[$(stringify!($run)),+];
 
-        /// The type names of every message: a run's, then the Monte Carlo
-        /// workers'.
-        pub const MESSAGES: &[&str] = &[$(stringify!($run),)+ $(stringify!($work)),+];
+        /// The type names of every message: a run's on the wire, a run's in
+        /// its recordings only, then the Monte Carlo workers'.
+        pub const MESSAGES: &[&str] =
+            &[$(stringify!($run),)+ $(stringify!($record),)+ $(stringify!($work)),+];
 
         /// Every message with its decoder and schema, in the order of [`MESSAGES`].
         pub(crate) const REGISTRY: &[Entry] = &[
             $(Entry { name: stringify!($run), to_json: to_json::<$run>, schema: schema_of::<$run> },)+
+            $(Entry { name: stringify!($record), to_json: to_json::<$record>, schema: schema_of::<$record> },)+
             $(Entry { name: stringify!($work), to_json: to_json::<$work>, schema: schema_of::<$work> },)+
         ];
     };
 }
 
 messages! {
-    run: ForceSample, Correction, PlantState, Command, Status;
+    run: ForceSample, Correction, TickLog, Command, Status;
+    // Recorded (MCAP, the live view) and carried inside a `TickLog`; no key of
+    // the wire has it alone.
+    record: PlantState;
     work: JobOffer, TaskRequest, Task, BatchResult, ResultAck;
 }
