@@ -119,6 +119,7 @@ pub fn run(args: &AgentSettings) -> anyhow::Result<()> {
         args.config.zenoh_file()?,
         crate::node::net::Listen::NowhereUnlessTold,
     )?;
+    crate::process::rt::enter_zenoh_threads();
     let keys = args.zenoh.keys();
     let me = wire::session_id(&session);
     let io = Arc::new(AgentIo {

@@ -54,6 +54,7 @@ pub fn run(args: &PlantSettings) -> anyhow::Result<()> {
         args.config.zenoh_file()?,
         crate::node::net::Listen::ZenohDefault,
     )?;
+    crate::process::rt::enter_zenoh_threads();
     let keys = args.zenoh.keys();
     let io = declare(&session, &keys, args.zenoh.wire)?;
     let _alive = net::declare_alive(&session, keys.alive(Role::Plant, io.session))?;

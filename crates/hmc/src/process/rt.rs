@@ -3,7 +3,8 @@
 //! tick loop, the threads that deliver its corrections and the agents' force
 //! callbacks), `--lock-memory` locks the process's pages (`mlockall`) so that
 //! no page fault stalls a tick. Logging, recording and everything else keep the
-//! normal scheduler. Without the privilege (`CAP_SYS_NICE`, an `rtprio` limit,
+//! normal scheduler, but for the Zenoh runtime threads that carry a tick's
+//! messages ([`ZENOH_TICK_THREADS`]). Without the privilege (`CAP_SYS_NICE`, an `rtprio` limit,
 //! `CAP_IPC_LOCK` or a `memlock` limit) the process warns once and runs as
 //! usual. See docs/realtime.md.
 
@@ -63,14 +64,103 @@ impl ToArgs for RtSettings {
     }
 }
 
+/// The name prefixes of Zenoh's runtime threads that carry a tick's messages:
+/// `rx-*` read the links and run the subscribers' callbacks, `tx-*` write the
+/// batches a publication queued, `net-*` run the links' own tasks. The
+/// application (`app-*`) and acceptor (`acc-*`) runtimes are off the tick's path.
+pub const ZENOH_TICK_THREADS: [&str; 3] = ["rx-", "tx-", "net-"];
+
+/// Puts the Zenoh runtime threads of this process that carry a tick's messages
+/// ([`ZENOH_TICK_THREADS`]) under `SCHED_FIFO` at the `--rt-priority` asked for
+/// (nothing without the flag). Call it once a session is open; the tick
+/// threads call it again when they enter, for the threads of links opened
+/// since. A missing privilege is logged once per process.
+pub fn enter_zenoh_threads() {
+    let priority = PRIORITY.load(Ordering::Relaxed);
+    if priority == 0 {
+        return;
+    }
+    match raise_named_threads(&ZENOH_TICK_THREADS, priority) {
+        Ok(raised) if !raised.is_empty() => {
+            tracing::debug!(threads = ?raised, priority, "Zenoh threads under SCHED_FIFO");
+        }
+        Ok(_) => {}
+        Err(error) => warn_unprivileged(priority, &error),
+    }
+}
+
+/// Puts every thread of this process whose name starts with one of `prefixes`
+/// and that is not under `SCHED_FIFO` at `priority` yet under it; the names of
+/// those it changed. A thread that ended meanwhile is passed over.
+fn raise_named_threads(prefixes: &[&str], priority: u8) -> std::io::Result<Vec<String>> {
+    let param = libc::sched_param {
+        sched_priority: i32::from(priority),
+    };
+    let mut raised = Vec::new();
+    for entry in std::fs::read_dir("/proc/self/task")? {
+        let task = entry?.path();
+        let Some(tid) = task
+            .file_name()
+            .and_then(|n| n.to_str())
+            .and_then(|n| n.parse::<libc::pid_t>().ok())
+        else {
+            continue;
+        };
+        let Ok(comm) = std::fs::read_to_string(task.join("comm")) else {
+            continue;
+        };
+        let name = comm.trim_end();
+        if !prefixes.iter().any(|prefix| name.starts_with(prefix)) || fifo_at(tid) == Some(priority)
+        {
+            continue;
+        }
+        // SAFETY: sched_setscheduler(2) on a thread id of this process with a
+        // valid policy and parameter; it only changes that thread's scheduling.
+        if unsafe { libc::sched_setscheduler(tid, libc::SCHED_FIFO, &param) } != 0 {
+            let error = std::io::Error::last_os_error();
+            if error.raw_os_error() == Some(libc::ESRCH) {
+                continue;
+            }
+            return Err(error);
+        }
+        raised.push(name.to_string());
+    }
+    Ok(raised)
+}
+
+/// The `SCHED_FIFO` priority of thread `tid`, if it runs under that policy.
+fn fifo_at(tid: libc::pid_t) -> Option<u8> {
+    let mut param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: sched_getscheduler(2) and sched_getparam(2) on a thread id, into
+    // a valid pointer.
+    let policy = unsafe { libc::sched_getscheduler(tid) };
+    if policy != libc::SCHED_FIFO || unsafe { libc::sched_getparam(tid, &mut param) } != 0 {
+        return None;
+    }
+    u8::try_from(param.sched_priority).ok()
+}
+
+/// Logs, once per process, that `--rt-priority` lacks the privilege.
+fn warn_unprivileged(priority: u8, error: &std::io::Error) {
+    if !WARNED.swap(true, Ordering::SeqCst) {
+        tracing::warn!(
+            "--rt-priority {priority}: cannot use SCHED_FIFO ({error}): it needs CAP_SYS_NICE \
+             (e.g. `setcap cap_sys_nice+ep`) or an rtprio limit in /etc/security/limits.conf \
+             (docs/realtime.md); the tick threads run at normal priority"
+        );
+    }
+}
+
 /// Puts the calling thread under `SCHED_FIFO` at the `--rt-priority` asked
-/// for (once per thread; nothing without the flag). Call it on a tick-critical
-/// thread; a missing privilege is logged once per process.
+/// for (once per thread; nothing without the flag), and with it the Zenoh
+/// threads of links opened since the session ([`enter_zenoh_threads`]). Call
+/// it on a tick-critical thread; a missing privilege is logged once per process.
 pub fn enter_tick_thread() {
     let priority = PRIORITY.load(Ordering::Relaxed);
     if priority == 0 || ENTERED.with(|entered| entered.replace(true)) {
         return;
     }
+    enter_zenoh_threads();
     let param = libc::sched_param {
         sched_priority: i32::from(priority),
     };
@@ -82,13 +172,8 @@ pub fn enter_tick_thread() {
     let name = thread.name().unwrap_or("unnamed");
     if error == 0 {
         tracing::debug!(thread = name, priority, "SCHED_FIFO");
-    } else if !WARNED.swap(true, Ordering::SeqCst) {
-        tracing::warn!(
-            "--rt-priority {priority}: cannot use SCHED_FIFO ({}): it needs CAP_SYS_NICE \
-             (e.g. `setcap cap_sys_nice+ep`) or an rtprio limit in /etc/security/limits.conf \
-             (docs/realtime.md); the tick threads run at normal priority",
-            std::io::Error::from_raw_os_error(error)
-        );
+    } else {
+        warn_unprivileged(priority, &std::io::Error::from_raw_os_error(error));
     }
 }
 
@@ -173,5 +258,70 @@ mod tests {
         );
         // The test's own thread was not touched.
         assert_eq!(current_policy(), before);
+    }
+
+    /// A thread named `name` that sends its thread id and waits for `release`.
+    fn parked(
+        name: &str,
+        release: std::sync::Arc<std::sync::Barrier>,
+    ) -> (libc::pid_t, std::thread::JoinHandle<()>) {
+        let (tx, rx) = std::sync::mpsc::channel();
+        let handle = std::thread::Builder::new()
+            .name(name.to_string())
+            .spawn(move || {
+                // SAFETY: gettid(2) takes no argument and cannot fail.
+                tx.send(unsafe { libc::gettid() }).unwrap();
+                release.wait();
+            })
+            .unwrap();
+        (rx.recv().unwrap(), handle)
+    }
+
+    #[test]
+    fn threads_named_like_zenohs_get_the_priority_and_the_others_are_left_alone() {
+        // Prefixes of this test's own, so that no Zenoh session of another test
+        // running in this process is touched.
+        let prefixes = ["rttest-rx-", "rttest-tx-"];
+        let release = std::sync::Arc::new(std::sync::Barrier::new(4));
+        let (rx, rx_handle) = parked("rttest-rx-0", release.clone());
+        let (tx, tx_handle) = parked("rttest-tx-0", release.clone());
+        let (other, other_handle) = parked("rttest-app-0", release.clone());
+        let result = raise_named_threads(&prefixes, 7);
+        let policies = [rx, tx, other].map(fifo_at);
+        // SAFETY: sched_getscheduler(2) on a thread id.
+        let other_policy = unsafe { libc::sched_getscheduler(other) };
+        release.wait();
+        for handle in [rx_handle, tx_handle, other_handle] {
+            handle.join().unwrap();
+        }
+        match result {
+            // With the privilege (root with CAP_SYS_NICE, as here and in CI).
+            Ok(mut raised) => {
+                raised.sort();
+                assert_eq!(raised, ["rttest-rx-0", "rttest-tx-0"]);
+                assert_eq!(policies, [Some(7), Some(7), None]);
+                assert_eq!(other_policy, libc::SCHED_OTHER);
+            }
+            Err(error) => assert_eq!(error.raw_os_error(), Some(libc::EPERM), "{error}"),
+        }
+    }
+
+    #[test]
+    fn a_thread_already_at_the_priority_is_not_counted_again() {
+        let release = std::sync::Arc::new(std::sync::Barrier::new(2));
+        let (tid, handle) = parked("rttest-again-0", release.clone());
+        let first = raise_named_threads(&["rttest-again-"], 8);
+        let second = raise_named_threads(&["rttest-again-"], 8);
+        let policy = fifo_at(tid);
+        release.wait();
+        handle.join().unwrap();
+        match first {
+            Ok(first) => {
+                assert_eq!(first, ["rttest-again-0"]);
+                assert_eq!(second.unwrap(), Vec::<String>::new());
+                assert_eq!(policy, Some(8));
+            }
+            Err(error) => assert_eq!(error.raw_os_error(), Some(libc::EPERM), "{error}"),
+        }
     }
 }
