@@ -66,9 +66,11 @@ impl ToArgs for RtSettings {
 
 /// The name prefixes of Zenoh's runtime threads that carry a tick's messages:
 /// `rx-*` read the links and run the subscribers' callbacks, `tx-*` write the
-/// batches a publication queued, `net-*` run the links' own tasks. The
-/// application (`app-*`) and acceptor (`acc-*`) runtimes are off the tick's path.
-pub const ZENOH_TICK_THREADS: [&str; 3] = ["rx-", "tx-", "net-"];
+/// batches a publication queued, and the reactor that wakes them on a socket's
+/// readiness is the one of the runtime that opened the socket: `acc-*` for a
+/// link a listener accepted, `net-*` for one a connect opened. The application
+/// runtime (`app-*`) is off the tick's path.
+pub const ZENOH_TICK_THREADS: [&str; 4] = ["rx-", "tx-", "acc-", "net-"];
 
 /// Puts the Zenoh runtime threads of this process that carry a tick's messages
 /// ([`ZENOH_TICK_THREADS`]) under `SCHED_FIFO` at the `--rt-priority` asked for
