@@ -4,9 +4,9 @@
 //! callbacks), `--lock-memory` locks the process's pages (`mlockall`) so that
 //! no page fault stalls a tick. Logging, recording and everything else keep the
 //! normal scheduler, but for the Zenoh runtime threads that carry a tick's
-//! messages ([`ZENOH_TICK_THREADS`]). Without the privilege (`CAP_SYS_NICE`, an `rtprio` limit,
-//! `CAP_IPC_LOCK` or a `memlock` limit) the process warns once and runs as
-//! usual. See docs/realtime.md.
+//! messages ([`ZENOH_TICK_THREADS`]). Without the privilege (`CAP_SYS_NICE`,
+//! an `rtprio` limit, `CAP_IPC_LOCK` or a `memlock` limit) the process warns
+//! once and runs as usual. See docs/realtime.md.
 
 use crate::process::children::ToArgs;
 use std::cell::Cell;
@@ -87,7 +87,13 @@ pub fn enter_zenoh_threads() {
             tracing::debug!(threads = ?raised, priority, "Zenoh threads under SCHED_FIFO");
         }
         Ok(_) => {}
-        Err(error) => warn_unprivileged(priority, &error),
+        Err(error) if error.raw_os_error() == Some(libc::EPERM) => {
+            warn_unprivileged(priority, &error);
+        }
+        Err(error) => tracing::warn!(
+            "--rt-priority {priority}: cannot put Zenoh's threads (/proc/self/task) under \
+             SCHED_FIFO: {error}; they run at normal priority"
+        ),
     }
 }
 
