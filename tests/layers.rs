@@ -182,8 +182,13 @@ fn imports(src: &Path) -> BTreeMap<PathBuf, BTreeSet<PathBuf>> {
         };
         let own_parent = module[..module.len().saturating_sub(1)].to_vec();
         let mut named: Vec<Vec<String>> = paths_after(&text, "crate");
-        for path in paths_after(&text, "super") {
-            named.push(own_parent.iter().cloned().chain(path).collect());
+        for mut path in paths_after(&text, "super") {
+            let mut base = own_parent.clone();
+            while path.first().is_some_and(|s| s == "super") {
+                path.remove(0);
+                base.pop();
+            }
+            named.push(base.into_iter().chain(path).collect());
         }
         let not_reexports: String = text
             .lines()
@@ -354,11 +359,7 @@ fn dependencies(name: &str) -> Vec<(String, Vec<String>)> {
         return Vec::new();
     };
     deps.iter()
-        .filter(|(_, spec)| {
-            !spec
-                .get("optional")
-                .is_some_and(|o| o.as_bool() == Some(true))
-        })
+        .filter(|(_, spec)| spec.get("optional").and_then(|o| o.as_bool()) != Some(true))
         .map(|(dep, spec)| {
             let features = spec
                 .get("features")

@@ -1,7 +1,8 @@
 //! The sudden-change study: learning throughout, and halfway one parameter of
 //! the object jumps by a factor.
 
-use super::{Case, CaseResults, Measure, ObjectParameter, RobustnessError, RobustnessPlan, Study};
+use super::plan::{ObjectParameter, RobustnessError, RobustnessPlan};
+use super::study::{Case, CaseResults, Measure, Study};
 use crate::experiments::Distribution;
 use crate::metrics::{MetricsAccumulator, WindowMetrics};
 use crate::trial::{TickRecord, TrialSummary};

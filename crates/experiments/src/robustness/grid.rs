@@ -1,6 +1,7 @@
 //! The grid study: objects of other characteristics.
 
-use super::{Case, CaseResults, Measure, ObjectParameter, RobustnessError, RobustnessPlan, Study};
+use super::plan::{ObjectParameter, RobustnessError, RobustnessPlan};
+use super::study::{Case, CaseResults, Measure, Study};
 use crate::experiments::Distribution;
 use crate::trial::{TickRecord, TrialSummary};
 use hmc_plant::ObjectParams;

@@ -497,30 +497,6 @@ pub fn watch_claims(
         .map_err(|e| anyhow::anyhow!("cannot watch the liveliness tokens {key_expr}: {e}"))
 }
 
-/// Subscribes to `key` in the background: each sample that decodes as `M` goes to
-/// `deliver`; one that does not is refused and counted in `rejects`.
-pub fn subscribe<M: Message>(
-    session: &Session,
-    key: String,
-    rejects: &std::sync::Arc<crate::node::rejects::Rejects>,
-    deliver: impl Fn(M) + Send + Sync + 'static,
-) -> anyhow::Result<()> {
-    let rejects = rejects.clone();
-    session
-        .declare_subscriber(key.clone())
-        .callback(move |sample| {
-            // The threads that deliver the plant's corrections are tick-critical.
-            crate::process::rt::enter_tick_thread();
-            match decode::<M>(&sample) {
-                Ok(message) => deliver(message),
-                Err(error) => rejects.reject(&cause_of::<M>(&error), error),
-            }
-        })
-        .background()
-        .wait()
-        .map_err(|e| anyhow::anyhow!("cannot subscribe to {key}: {e}"))
-}
-
 /// `tcp/127.0.0.1:PORT` with a port that was free a moment ago: an endpoint for
 /// a process on this host to listen on.
 pub fn loopback_endpoint() -> anyhow::Result<String> {

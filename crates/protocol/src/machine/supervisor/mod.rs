@@ -1,230 +1,21 @@
 //! The supervisor's side of a run: membership, the start-up handshake, and
 //! (in [`ticks`]) every tick from the plant's tick logs.
 
+mod state;
 mod ticks;
+
+pub use state::{
+    AssembledTick, SupervisorError, SupervisorInput, SupervisorOutput, SupervisorRun,
+    SupervisorSetup,
+};
+use state::{Phase, Running, SUPERVISED_ROLES};
 
 use super::{Membership, MembershipError, Refused, Tally};
 use crate::{
-    AgentId, Applied, Claim, Clock, Command, CommandKind, Correction, DoneReport, Header, Members,
-    PlantState, Refusals, Role, RunSpec, SessionId, Status, StatusKind, TickLog,
+    AgentId, Claim, Clock, Command, CommandKind, Header, Members, Role, Status, StatusKind,
 };
 use std::collections::{BTreeSet, VecDeque};
-use std::time::{Duration, Instant};
-use ticks::Running;
-
-/// The processes that report ready before a run can go.
-const WORKERS: [Role; 3] = [
-    Role::Plant,
-    Role::Agent(AgentId::One),
-    Role::Agent(AgentId::Two),
-];
-
-/// What a supervised run is set up with.
-#[derive(Debug, Clone, PartialEq)]
-pub struct SupervisorSetup {
-    /// The supervisor's own session.
-    pub session: SessionId,
-    /// The run.
-    pub run_id: u64,
-    /// What to run (its members are filled in when known).
-    pub spec: RunSpec,
-    /// Ticks of the trial.
-    pub ticks: u64,
-    /// How long to wait for the processes to appear, then to get ready.
-    pub wait: Duration,
-    /// How long without a completed tick before the run is declared stalled.
-    pub stall: Duration,
-    /// How often the start command is repeated until everyone is ready (and
-    /// the report command until both agents answered).
-    pub start_every: Duration,
-    /// How long to wait for the agents' end reports once the plant's came.
-    pub reports: Duration,
-}
-
-/// What reaches the supervisor.
-#[derive(Debug, Clone, PartialEq)]
-pub enum SupervisorInput {
-    /// A liveliness token appeared.
-    Claim(Claim),
-    /// A liveliness token disappeared.
-    Release(Claim),
-    /// The plant's log of a run of ticks.
-    TickLog(TickLog),
-    /// A status report.
-    Status(Status),
-    /// A sample that did not decode, or a foreign key: `(cause, detail)`.
-    Malformed(String, String),
-}
-
-/// One tick, complete as far as it will get.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct AssembledTick {
-    /// The plant's state at the tick.
-    pub state: PlantState,
-    /// Each agent's correction as the plant logged it: the one applied, or
-    /// (held, real time) one that came late; `None` if none came.
-    pub corrections: [Option<Correction>; 2],
-    /// What the plant applied over the tick.
-    pub applied: Applied,
-}
-
-/// What the supervisor does next.
-#[derive(Debug, Clone, PartialEq)]
-pub enum SupervisorOutput {
-    /// Publish this command.
-    Send(Command),
-    /// Record this tick (ticks come in order, each once).
-    Tick(AssembledTick),
-    /// Worth a log line.
-    Notice(String),
-    /// The first refusal of its cause.
-    Refused(Refused),
-    /// The run ended normally.
-    Done {
-        /// The plant's report.
-        report: DoneReport,
-        /// Corrections missing from the plant's tick logs (its recording has
-        /// no agent output for them); not the plant's `missing_corrections`.
-        unrecorded_corrections: u64,
-        /// Each agent's refusals of the run, from its end report; `None` for
-        /// one that did not report within [`SupervisorSetup::reports`].
-        agents: [Option<Vec<Refusals>>; 2],
-    },
-    /// Stopped on request after `ticks` recorded ticks (the stop was sent).
-    Interrupted {
-        /// Ticks recorded.
-        ticks: u64,
-    },
-    /// The run cannot go on.
-    Failed(SupervisorError),
-}
-
-/// Why a supervised run stopped.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum SupervisorError {
-    /// The members could not be found (missing ones after the wait, or a
-    /// contested role at once).
-    #[error("{error} after {secs:.0} s")]
-    Membership {
-        /// Why.
-        error: MembershipError,
-        /// How long it waited.
-        secs: f64,
-    },
-    /// A second claimant of a role appeared before the run began.
-    #[error("{0}: the run does not start")]
-    Contested(MembershipError),
-    /// Not every process reported ready.
-    #[error("not ready after {secs:.0} s: {}", roles(.missing))]
-    NotReady {
-        /// Who did not.
-        missing: Vec<Role>,
-        /// The wait (s).
-        secs: f64,
-    },
-    /// A process reported failure.
-    #[error("{role} failed {}: {message}", at(*.tick))]
-    ProcessFailed {
-        /// Who.
-        role: Role,
-        /// The tick, once running.
-        tick: Option<u64>,
-        /// Its message.
-        message: String,
-    },
-    /// A member's token disappeared.
-    #[error("{role} went away {} (its liveliness token was dropped)", at(*.tick))]
-    Left {
-        /// Who.
-        role: Role,
-        /// The tick, once running.
-        tick: Option<u64>,
-    },
-    /// The plant applied another correction than the one it logged.
-    #[error("the plant reports dx = {applied_mm} mm applied for agent {agent} over tick {tick}, but the correction of agent {agent} it logged says {sent_mm} mm")]
-    WrongApplied {
-        /// The tick.
-        tick: u64,
-        /// The agent.
-        agent: AgentId,
-        /// What the plant reports it applied (mm; 0 when held).
-        applied_mm: f64,
-        /// What the logged correction says (mm).
-        sent_mm: f64,
-    },
-    /// A tick of the plant's log that contradicts the run.
-    #[error("the plant's log of tick {tick} {detail}")]
-    BadLog {
-        /// The tick.
-        tick: u64,
-        /// What is wrong.
-        detail: String,
-    },
-    /// The plant's report of the finished run does not fit the run.
-    #[error("the plant's report of the finished run {0}")]
-    BadDone(String),
-    /// No tick completed for too long.
-    #[error("no progress for {secs:.1} s at tick {tick}: nothing from {}", roles(.silent))]
-    NoProgress {
-        /// The tick waited for.
-        tick: u64,
-        /// Whose messages are missing.
-        silent: Vec<Role>,
-        /// The stall limit (s).
-        secs: f64,
-    },
-}
-
-fn roles(roles: &[Role]) -> String {
-    roles
-        .iter()
-        .map(Role::to_string)
-        .collect::<Vec<_>>()
-        .join(", ")
-}
-
-fn at(tick: Option<u64>) -> String {
-    tick.map_or("before the run began".to_string(), |t| {
-        format!("at tick {t}")
-    })
-}
-
-#[derive(Debug, Clone, PartialEq)]
-enum Phase {
-    AwaitMembers {
-        until: Instant,
-    },
-    Starting {
-        members: Members,
-        ready: BTreeSet<Role>,
-        until: Instant,
-        next_start: Instant,
-    },
-    Running(Running),
-    Reporting(Reporting),
-    Over,
-}
-
-/// The plant's report is in and every tick recorded: waiting for the agents'.
-#[derive(Debug, Clone, PartialEq)]
-struct Reporting {
-    members: Members,
-    done: DoneReport,
-    unrecorded_corrections: u64,
-    agents: [Option<Vec<Refusals>>; 2],
-    until: Instant,
-    next_ask: Instant,
-}
-
-/// One supervised run.
-#[derive(Debug, Clone)]
-pub struct SupervisorRun {
-    setup: SupervisorSetup,
-    membership: Membership,
-    phase: Phase,
-    tally: Tally,
-    outputs: VecDeque<SupervisorOutput>,
-}
+use std::time::Instant;
 
 impl SupervisorRun {
     /// A run set up at `now`, with the claims known so far (the supervisor's
@@ -475,7 +266,7 @@ impl SupervisorRun {
             }),
             (StatusKind::Ready, Phase::Starting { ready, .. }) => {
                 ready.insert(role);
-                if WORKERS.iter().all(|r| ready.contains(r)) {
+                if SUPERVISED_ROLES.iter().all(|r| ready.contains(r)) {
                     self.go(now);
                 }
             }
@@ -548,7 +339,10 @@ impl SupervisorRun {
                 }
             }
             Phase::Starting { ready, until, .. } if now >= *until => {
-                let missing = WORKERS.into_iter().filter(|r| !ready.contains(r)).collect();
+                let missing = SUPERVISED_ROLES
+                    .into_iter()
+                    .filter(|r| !ready.contains(r))
+                    .collect();
                 self.fail(SupervisorError::NotReady { missing, secs });
             }
             Phase::Starting { next_start, .. } if now >= *next_start => {

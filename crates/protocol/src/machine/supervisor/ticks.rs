@@ -10,44 +10,14 @@
 //! correction, or with another value; one held in lockstep, or held at
 //! anything but 0.
 
-use super::{AssembledTick, Phase, Reporting, SupervisorError, SupervisorOutput, SupervisorRun};
-use crate::{AgentId, Clock, DoneReport, LoggedTick, Members, TickLog, TICK_LOG_TICKS};
-use std::collections::BTreeMap;
+use super::state::{
+    AssembledTick, Phase, Reporting, SupervisorError, SupervisorOutput, SupervisorRun,
+};
+use crate::{AgentId, Clock, LoggedTick, Members, TickLog, TICK_LOG_TICKS};
 use std::time::Instant;
 
 /// The most logs kept that came ahead of the next tick (a reordering network).
 const LOGS_AHEAD: usize = 8;
-
-/// The run is under way: ticks are recorded as the plant's logs come.
-#[derive(Debug, Clone, PartialEq)]
-pub(super) struct Running {
-    pub(super) members: Members,
-    /// The next tick to record.
-    pub(super) next_tick: u64,
-    /// Logs that came before the ones before them, by first tick.
-    ahead: BTreeMap<u64, TickLog>,
-    /// The plant's report, once it came.
-    pub(super) done: Option<DoneReport>,
-    pub(super) last_progress: Instant,
-    unrecorded_corrections: u64,
-    /// Since when each agent is held at 0, while it is.
-    held_since: [Option<u64>; 2],
-}
-
-impl Running {
-    /// Running from `now` (the go), with `members`.
-    pub(super) fn new(members: Members, now: Instant) -> Self {
-        Self {
-            members,
-            next_tick: 0,
-            ahead: BTreeMap::new(),
-            done: None,
-            last_progress: now,
-            unrecorded_corrections: 0,
-            held_since: [None; 2],
-        }
-    }
-}
 
 /// Why a tick log is refused: its ticks are not `first, first + 1, ...`, or
 /// reach beyond the run's `ticks`.
