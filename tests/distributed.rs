@@ -384,9 +384,23 @@ fn tcp_sockets(pid: u32) -> Vec<(bool, u16, u16)> {
         .collect()
 }
 
+/// The names of the threads of process `pid`, from /proc.
+fn thread_names(pid: u32) -> Vec<String> {
+    std::fs::read_dir(format!("/proc/{pid}/task"))
+        .map(|tasks| {
+            tasks
+                .flatten()
+                .filter_map(|task| std::fs::read_to_string(task.path().join("comm")).ok())
+                .map(|name| name.trim_end().to_string())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
 /// The agents started as the README starts them by hand (peers, each told to
 /// connect to the plant and the supervisor, nothing else) listen nowhere and
 /// have links to those two only: none to each other, gossip notwithstanding.
+/// Every process runs Zenoh's links on one runtime.
 #[test]
 fn the_agents_listen_nowhere_and_link_to_the_plant_and_the_supervisor_only() {
     let out = scratch("dist", "links");
@@ -411,6 +425,26 @@ fn the_agents_listen_nowhere_and_link_to_the_plant_and_the_supervisor_only() {
         system.logs()
     );
     std::thread::sleep(Duration::from_secs(2));
+    // Zenoh's link threads are the one runtime of `hmc::process::zenoh_runtime`:
+    // `acc-*` workers, no `rx-*` or `net-*` runtime of their own.
+    for (name, pid) in [
+        ("the plant", system.plant.pid()),
+        ("agent 1", one),
+        ("agent 2", two),
+        ("the supervisor", system.supervisor.pid()),
+    ] {
+        let threads = thread_names(pid);
+        assert!(
+            threads.iter().any(|t| t.starts_with("acc-")),
+            "{name}: no acc-* thread in {threads:?}"
+        );
+        assert!(
+            !threads
+                .iter()
+                .any(|t| t.starts_with("rx-") || t.starts_with("net-")),
+            "{name}: Zenoh's rx or net runtime has threads of its own: {threads:?}"
+        );
+    }
     for (name, pid) in [("agent 1", one), ("agent 2", two)] {
         let sockets = tcp_sockets(pid);
         assert!(!sockets.is_empty(), "{name}: no sockets read");

@@ -47,6 +47,7 @@ enum Command {
 }
 
 fn main() -> std::process::ExitCode {
+    hmc::process::zenoh_runtime::choose();
     init_logging();
     let cli = Cli::parse();
     let result = match cli.command {

@@ -16,6 +16,7 @@ struct Cli {
 }
 
 fn main() -> std::process::ExitCode {
+    hmc::process::zenoh_runtime::choose();
     hmc::cli::init_logging();
     let cli = Cli::parse();
     cli.rt.settings().apply();
