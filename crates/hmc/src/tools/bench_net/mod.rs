@@ -23,6 +23,7 @@
 //! away or after a silence, and are killed at the end anyway.
 
 use anyhow::{bail, Context};
+use hmc_experiments::experiments::quantile;
 use hmc_protocol::{ForceSample, Header, Wire};
 use std::io::Write;
 use std::path::Path;
@@ -262,11 +263,12 @@ fn codec_us_per_tick(wire: Wire) -> f64 {
 /// Prints the best round of every option set against the targets.
 fn print_summary(rows: &[Row], args: &BenchNetSettings, target_s: f64) -> anyhow::Result<()> {
     crate::outln!(
-        "\nsummary: the best of {} round(s) of each (per tick: mean; lockstep = the plant's tick loop in `hmc launch`)",
+        "\nsummary: the best of {} round(s) of each (per tick: mean; lockstep = the plant's tick loop in `hmc launch`); \
+         median ratio = the median of the rounds' own lockstep/raw, which the target is judged on",
         args.repeat.max(1)
     )?;
     crate::outln!(
-        "{:<12} {:>8} {:>12} {:>11} {:>11} {:>13} {:>13} {:>7}",
+        "{:<12} {:>8} {:>12} {:>11} {:>11} {:>13} {:>13} {:>13} {:>7}",
         "options",
         "raw s",
         "raw us/tick",
@@ -274,6 +276,7 @@ fn print_summary(rows: &[Row], args: &BenchNetSettings, target_s: f64) -> anyhow
         "lockstep s",
         "lock us/tick",
         "lockstep/raw",
+        "median ratio",
         "target"
     )?;
     for row in rows {
@@ -286,21 +289,22 @@ fn print_summary(rows: &[Row], args: &BenchNetSettings, target_s: f64) -> anyhow
             .lockstep
             .iter()
             .min_by(|a, b| a.per_tick_us().total_cmp(&b.per_tick_us()));
-        let (wall, per_tick, ratio, met) = match lockstep {
-            Some(l) => {
+        let (wall, per_tick, ratio, median, met) = match (lockstep, row.median_ratio()) {
+            (Some(l), Some(median)) => {
                 let ratio = l.per_tick_us() / raw.mean_us;
-                let met = ratio <= TARGET_RATIO && l.wall_s <= target_s;
+                let met = median <= TARGET_RATIO && l.wall_s <= target_s;
                 (
                     format!("{:.3}", l.wall_s),
                     format!("{:.0}", l.per_tick_us()),
                     format!("{ratio:.2}x"),
+                    format!("{median:.2}x"),
                     if met { "met" } else { "missed" },
                 )
             }
-            None => ("-".into(), "-".into(), "-".into(), "-"),
+            _ => ("-".into(), "-".into(), "-".into(), "-".into(), "-"),
         };
         crate::outln!(
-            "{:<12} {:>8.3} {:>12.0} {:>11.0} {:>11} {:>13} {:>13} {:>7}",
+            "{:<12} {:>8.3} {:>12.0} {:>11.0} {:>11} {:>13} {:>13} {:>13} {:>7}",
             row.variant.name(),
             raw.total_s,
             raw.mean_us,
@@ -308,6 +312,7 @@ fn print_summary(rows: &[Row], args: &BenchNetSettings, target_s: f64) -> anyhow
             wall,
             per_tick,
             ratio,
+            median,
             met
         )?;
     }
@@ -326,6 +331,25 @@ struct Row {
     lockstep: Vec<LockstepFigures>,
 }
 
+impl Row {
+    /// The median of the rounds' own ratios, lockstep per tick over the same
+    /// round's raw mean: a burst of load that slows one measurement of a round
+    /// moves one ratio, not the median. `None` without a lockstep round.
+    fn median_ratio(&self) -> Option<f64> {
+        let mut ratios: Vec<f64> = self
+            .raw
+            .iter()
+            .zip(&self.lockstep)
+            .map(|(raw, lockstep)| lockstep.per_tick_us() / raw.mean_us)
+            .collect();
+        if ratios.is_empty() {
+            return None;
+        }
+        ratios.sort_by(f64::total_cmp);
+        Some(quantile(&ratios, 0.5))
+    }
+}
+
 /// The first three fields of `/proc/loadavg`, or "unknown".
 fn load_average() -> String {
     std::fs::read_to_string("/proc/loadavg")
@@ -337,4 +361,46 @@ fn load_average() -> String {
                 .join(" ")
         })
         .unwrap_or_else(|| "unknown".to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn raw(mean_us: f64) -> RawFigures {
+        RawFigures {
+            total_s: mean_us * 1e-2,
+            mean_us,
+            p50_us: mean_us,
+            p99_us: mean_us,
+            max_us: mean_us,
+        }
+    }
+
+    fn lockstep(per_tick_us: f64) -> LockstepFigures {
+        LockstepFigures {
+            ticks: 10_000,
+            wall_s: per_tick_us * 1e-2,
+            launch_s: 1.0,
+            after_run: None,
+        }
+    }
+
+    /// The median ratio pairs each round's lockstep with that round's raw, and
+    /// one spoiled round (here the raw of round 2 ran fast) does not move it.
+    #[test]
+    fn the_median_ratio_is_the_median_of_the_rounds_own_ratios() {
+        let row = Row {
+            variant: Variant::Lowlatency,
+            raw: vec![raw(100.0), raw(50.0), raw(120.0)],
+            lockstep: vec![lockstep(110.0), lockstep(150.0), lockstep(144.0)],
+        };
+        let median = row.median_ratio().unwrap();
+        assert!((median - 1.2).abs() < 1e-12, "{median}");
+        let raw_only = Row {
+            lockstep: Vec::new(),
+            ..row
+        };
+        assert_eq!(raw_only.median_ratio(), None);
+    }
 }
