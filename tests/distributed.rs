@@ -458,3 +458,45 @@ fn the_agents_listen_nowhere_and_link_to_the_plant_and_the_supervisor_only() {
         }
     }
 }
+
+/// Under `--rt-priority` the plant and the agents keep Zenoh's own runtimes
+/// (`rx-*` beside `acc-*`), whose threads each take the priority; the
+/// supervisor, which has no such flag, runs the one runtime.
+#[test]
+fn under_rt_priority_the_plant_and_the_agents_keep_zenohs_own_runtimes() {
+    let out = scratch("dist", "rt-runtimes");
+    let mut system = System::builder("rt-runtimes")
+        .plant_args(["--rt-priority=1"])
+        .agents_args(["--rt-priority=1"])
+        .supervisor_args([
+            "--clock=realtime".to_string(),
+            "--duration=60".to_string(),
+            format!("--out={}", out.path().display()),
+        ])
+        .start();
+    let (one, two) = (system.agent1.pid(), system.agent2.pid());
+    let linked = |pid| tcp_sockets(pid).iter().filter(|s| !s.0).count() >= 2;
+    assert!(
+        common::wait_until(Duration::from_secs(20), || linked(one) && linked(two)),
+        "the agents never had two links each\n{}",
+        system.logs()
+    );
+    let has = |pid, prefix: &str| thread_names(pid).iter().any(|t| t.starts_with(prefix));
+    for (name, pid) in [
+        ("the plant", system.plant.pid()),
+        ("agent 1", one),
+        ("agent 2", two),
+    ] {
+        assert!(
+            has(pid, "rx-"),
+            "{name}: no rx-* thread in {:?}",
+            thread_names(pid)
+        );
+    }
+    let supervisor = system.supervisor.pid();
+    assert!(
+        !has(supervisor, "rx-") && has(supervisor, "acc-"),
+        "the supervisor: {:?}",
+        thread_names(supervisor)
+    );
+}
