@@ -384,23 +384,9 @@ fn tcp_sockets(pid: u32) -> Vec<(bool, u16, u16)> {
         .collect()
 }
 
-/// The names of the threads of process `pid`, from /proc.
-fn thread_names(pid: u32) -> Vec<String> {
-    std::fs::read_dir(format!("/proc/{pid}/task"))
-        .map(|tasks| {
-            tasks
-                .flatten()
-                .filter_map(|task| std::fs::read_to_string(task.path().join("comm")).ok())
-                .map(|name| name.trim_end().to_string())
-                .collect()
-        })
-        .unwrap_or_default()
-}
-
 /// The agents started as the README starts them by hand (peers, each told to
 /// connect to the plant and the supervisor, nothing else) listen nowhere and
 /// have links to those two only: none to each other, gossip notwithstanding.
-/// Every process runs Zenoh's links on one runtime.
 #[test]
 fn the_agents_listen_nowhere_and_link_to_the_plant_and_the_supervisor_only() {
     let out = scratch("dist", "links");
@@ -425,26 +411,6 @@ fn the_agents_listen_nowhere_and_link_to_the_plant_and_the_supervisor_only() {
         system.logs()
     );
     std::thread::sleep(Duration::from_secs(2));
-    // Zenoh's link threads are the one runtime of `hmc::process::zenoh_runtime`:
-    // `acc-*` workers, no `rx-*` or `net-*` runtime of their own.
-    for (name, pid) in [
-        ("the plant", system.plant.pid()),
-        ("agent 1", one),
-        ("agent 2", two),
-        ("the supervisor", system.supervisor.pid()),
-    ] {
-        let threads = thread_names(pid);
-        assert!(
-            threads.iter().any(|t| t.starts_with("acc-")),
-            "{name}: no acc-* thread in {threads:?}"
-        );
-        assert!(
-            !threads
-                .iter()
-                .any(|t| t.starts_with("rx-") || t.starts_with("net-")),
-            "{name}: Zenoh's rx or net runtime has threads of its own: {threads:?}"
-        );
-    }
     for (name, pid) in [("agent 1", one), ("agent 2", two)] {
         let sockets = tcp_sockets(pid);
         assert!(!sockets.is_empty(), "{name}: no sockets read");
@@ -457,46 +423,4 @@ fn the_agents_listen_nowhere_and_link_to_the_plant_and_the_supervisor_only() {
             );
         }
     }
-}
-
-/// Under `--rt-priority` the plant and the agents keep Zenoh's own runtimes
-/// (`rx-*` beside `acc-*`), whose threads each take the priority; the
-/// supervisor, which has no such flag, runs the one runtime.
-#[test]
-fn under_rt_priority_the_plant_and_the_agents_keep_zenohs_own_runtimes() {
-    let out = scratch("dist", "rt-runtimes");
-    let mut system = System::builder("rt-runtimes")
-        .plant_args(["--rt-priority=1"])
-        .agents_args(["--rt-priority=1"])
-        .supervisor_args([
-            "--clock=realtime".to_string(),
-            "--duration=60".to_string(),
-            format!("--out={}", out.path().display()),
-        ])
-        .start();
-    let (one, two) = (system.agent1.pid(), system.agent2.pid());
-    let linked = |pid| tcp_sockets(pid).iter().filter(|s| !s.0).count() >= 2;
-    assert!(
-        common::wait_until(Duration::from_secs(20), || linked(one) && linked(two)),
-        "the agents never had two links each\n{}",
-        system.logs()
-    );
-    let has = |pid, prefix: &str| thread_names(pid).iter().any(|t| t.starts_with(prefix));
-    for (name, pid) in [
-        ("the plant", system.plant.pid()),
-        ("agent 1", one),
-        ("agent 2", two),
-    ] {
-        assert!(
-            has(pid, "rx-"),
-            "{name}: no rx-* thread in {:?}",
-            thread_names(pid)
-        );
-    }
-    let supervisor = system.supervisor.pid();
-    assert!(
-        !has(supervisor, "rx-") && has(supervisor, "acc-"),
-        "the supervisor: {:?}",
-        thread_names(supervisor)
-    );
 }

@@ -49,10 +49,6 @@ enum Command {
 fn main() -> std::process::ExitCode {
     init_logging();
     let cli = Cli::parse();
-    // `hmc launch --rt-priority` leaves the choice to its plant and agents.
-    let real_time =
-        matches!(&cli.command, Command::Launch(a) if a.rt.settings().rt_priority.is_some());
-    hmc::process::zenoh_runtime::choose(real_time);
     let result = match cli.command {
         Command::Simulate(args) => commands::simulate::run(&args),
         Command::Experiment(experiment) => commands::experiment::run(&experiment),

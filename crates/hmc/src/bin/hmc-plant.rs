@@ -19,7 +19,6 @@ struct Cli {
 fn main() -> std::process::ExitCode {
     hmc::cli::init_logging();
     let cli = Cli::parse();
-    hmc::process::zenoh_runtime::choose(cli.rt.settings().rt_priority.is_some());
     cli.rt.settings().apply();
     hmc::cli::exit_with(hmc::node::plant::run(&cli.plant.settings()))
 }

@@ -1,11 +1,9 @@
 //! What every hmc process does the same way: children that never outlive it,
-//! an orderly stop on SIGINT/SIGTERM, the real-time scheduling flags, and the
-//! threads Zenoh's runtime runs on.
+//! an orderly stop on SIGINT/SIGTERM, and the real-time scheduling flags.
 
 pub mod children;
 pub mod lifecycle;
 pub mod rt;
-pub mod zenoh_runtime;
 
 /// An id no other run or job of this host or another is likely to have: the
 /// wall clock in ns mixed with this process's id (run ids, Monte Carlo job ids).

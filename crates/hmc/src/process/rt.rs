@@ -69,10 +69,7 @@ impl ToArgs for RtSettings {
 /// batches a publication queued, and the reactor that wakes them on a socket's
 /// readiness is the one of the runtime that opened the socket: `acc-*` for a
 /// link a listener accepted, `net-*` for one a connect opened. The application
-/// runtime (`app-*`) is off the tick's path. Without `--rt-priority`, hmc's
-/// processes hand `rx` and `net` over to `acc` ([`crate::process::zenoh_runtime`]);
-/// with it, where these names matter, the plant and the agents keep Zenoh's
-/// own runtimes and every name here.
+/// runtime (`app-*`) is off the tick's path.
 pub const ZENOH_TICK_THREADS: [&str; 4] = ["rx-", "tx-", "acc-", "net-"];
 
 /// Puts the Zenoh runtime threads of this process that carry a tick's messages
