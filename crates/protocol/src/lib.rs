@@ -31,6 +31,7 @@
 //! How the processes use these messages (membership, handshakes, ticks,
 //! deadlines) is in [`machine`]: pure state machines with the clock passed in.
 
+mod finite;
 mod ids;
 mod json;
 mod keys;
@@ -40,6 +41,7 @@ mod registry;
 mod wire;
 mod work;
 
+pub use finite::first_non_finite;
 pub use ids::{AgentId, Members, Role, SessionId};
 pub use json::{decode_json, message_schemas, message_type_of, JsonDecodeError, JsonMessage};
 pub use keys::{AliveKey, Claim, Keys, DEFAULT_NAMESPACE};
@@ -92,6 +94,15 @@ pub enum DecodeError {
         /// The type's limit ([`Message::MAX_BYTES`]).
         max: usize,
     },
+    /// A float field that is NaN or infinite (possible on postcard; JSON has
+    /// no such numbers and refuses them as malformed).
+    #[error("non-finite value in {message}.{field}")]
+    NonFinite {
+        /// The message type.
+        message: &'static str,
+        /// The path of the field, e.g. `ticks[3].state.f1_n`.
+        field: String,
+    },
     /// Another protocol version.
     #[error("{message} of protocol version {found}, this build speaks version {expected}")]
     Version {
@@ -102,6 +113,21 @@ pub enum DecodeError {
         /// This build's version.
         expected: u16,
     },
+}
+
+impl DecodeError {
+    /// The cause a refused payload is counted under: `oversized M` for one
+    /// over [`Message::MAX_BYTES`], `non-finite value in M.FIELD`, else
+    /// `malformed M` (the detail is in the error's text).
+    pub fn cause(&self) -> String {
+        match self {
+            Self::TooLarge { message, .. } => format!("oversized {message}"),
+            Self::NonFinite { .. } => self.to_string(),
+            Self::Malformed { message, .. }
+            | Self::Encoding { message, .. }
+            | Self::Version { message, .. } => format!("malformed {message}"),
+        }
+    }
 }
 
 /// A message type of the protocol.
@@ -140,7 +166,8 @@ pub trait Message: Serialize + DeserializeOwned + schemars::JsonSchema {
         }
     }
 
-    /// Decodes postcard bytes, refusing other protocol versions and trailing bytes.
+    /// Decodes postcard bytes, refusing other protocol versions, trailing bytes
+    /// and non-finite floats.
     fn decode(bytes: &[u8]) -> Result<Self, DecodeError> {
         let malformed = malformed::<Self>(bytes);
         let (version, _) =
@@ -151,11 +178,11 @@ pub trait Message: Serialize + DeserializeOwned + schemars::JsonSchema {
         if !rest.is_empty() {
             return Err(malformed(format!("{} trailing bytes", rest.len())));
         }
-        Ok(message)
+        check_finite(message)
     }
 
-    /// Decodes JSON bytes, refusing other protocol versions, unknown fields and
-    /// anything after the message.
+    /// Decodes JSON bytes, refusing other protocol versions, unknown fields,
+    /// anything after the message and non-finite floats.
     fn decode_json(bytes: &[u8]) -> Result<Self, DecodeError> {
         #[derive(serde::Deserialize)]
         struct Versioned {
@@ -169,7 +196,7 @@ pub trait Message: Serialize + DeserializeOwned + schemars::JsonSchema {
         let versioned: Versioned =
             serde_json::from_slice(bytes).map_err(|e| malformed(e.to_string()))?;
         check_version::<Self>(versioned.header.protocol_version)?;
-        serde_json::from_slice(bytes).map_err(|e| malformed(e.to_string()))
+        check_finite(serde_json::from_slice(bytes).map_err(|e| malformed(e.to_string()))?)
     }
 
     /// Decodes a payload by the encoding string it came with: postcard or JSON,
@@ -218,6 +245,17 @@ fn malformed<M: Message>(bytes: &[u8]) -> impl Fn(String) -> DecodeError {
         message: M::NAME,
         len,
         reason,
+    }
+}
+
+/// `message` if every float of it is finite.
+fn check_finite<M: Message>(message: M) -> Result<M, DecodeError> {
+    match first_non_finite(&message) {
+        None => Ok(message),
+        Some(field) => Err(DecodeError::NonFinite {
+            message: M::NAME,
+            field,
+        }),
     }
 }
 

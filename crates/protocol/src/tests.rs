@@ -210,11 +210,12 @@ fn unknown_encodings_and_bad_payloads_are_errors_not_panics() {
             let _ = decode_json(&encoding, &garbage);
         }
     }
-    // Non-finite floats become null rather than failing.
+    // A non-finite float is refused, naming the field (the inspectors show
+    // what the processes would refuse).
     let mut f = sample();
     f.force_n = f64::NAN;
-    let decoded = decode_json(&ForceSample::encoding(), &f.encode()).unwrap();
-    assert!(decoded.value["force_n"].is_null());
+    let error = decode_json(&ForceSample::encoding(), &f.encode()).unwrap_err();
+    assert_eq!(error.to_string(), "non-finite value in ForceSample.force_n");
 }
 
 /// Zenoh's own clients print a session id without its leading zeros (about

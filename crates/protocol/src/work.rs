@@ -221,8 +221,8 @@ mod tests {
                 rms_interaction_n: 1.0 / 3.0,
                 peak_f1_n: f64::MAX,
                 peak_f2_n: -0.0,
-                peak_to_peak_f1_n: f64::NAN,
-                peak_to_peak_f2_n: f64::INFINITY,
+                peak_to_peak_f1_n: f64::EPSILON,
+                peak_to_peak_f2_n: -f64::MAX,
                 rms_internal_n: 2.5,
                 peak_internal_n: 3.5,
                 max_position_error_mm: 1e-300,
@@ -256,9 +256,21 @@ mod tests {
                 },
             ],
         };
-        // NaN is not equal to itself: compare the bytes of a second encoding.
+        // Compare the bytes of a second encoding (the sign of -0.0).
         let decoded = BatchResult::decode(&result.encode()).unwrap();
         assert_eq!(bits(&decoded), bits(&result));
+        // A non-finite figure is refused, naming it.
+        let mut nan = result.clone();
+        if let Ok(figures) = &mut nan.outcomes[0].result {
+            figures.metrics.peak_to_peak_f1_n = f64::NAN;
+        }
+        let error = BatchResult::decode(&nan.encode()).unwrap_err().to_string();
+        assert!(
+            error.contains(
+                "non-finite value in BatchResult.outcomes[0].result.Ok.metrics.peak_to_peak_f1_n"
+            ),
+            "{error}"
+        );
         let offer = JobOffer {
             header,
             config_toml: "[trial]\nseed = 0\n".into(),

@@ -46,6 +46,10 @@ pub struct AgentSettings {
 enum Event {
     Command(Command),
     PlantLeft(SessionId),
+    /// A supervisor's token appeared (`true`) or went.
+    Supervisor(SessionId, bool),
+    /// The force callback found the run cannot go on (a conflict).
+    Failed(String),
     Malformed(String, String),
 }
 
@@ -207,11 +211,23 @@ fn serve(
             }
         };
         idle_since = Instant::now();
+        if let Event::Failed(message) = &event {
+            // The supervisor learns why from the agent, not from its departure.
+            if let Some(run_id) = io.lock().machine.run_id() {
+                let message = format!("agent {id}: {message}");
+                io.report(run_id, StatusKind::Failed { message }).ok();
+            }
+        }
         let event = {
             let mut shared = io.lock();
             match event {
                 Event::Command(command) => shared.machine.on_command(command),
                 Event::PlantLeft(session) => shared.machine.on_plant_left(session),
+                Event::Supervisor(session, alive) => {
+                    shared.machine.on_supervisor_token(session, alive);
+                    AgentEvent::Nothing
+                }
+                Event::Failed(message) => AgentEvent::Fail(message),
                 Event::Malformed(cause, detail) => shared.machine.refuse(&cause, || detail),
             }
         };
@@ -339,7 +355,24 @@ fn declare(
     delay: Duration,
 ) -> anyhow::Result<mpsc::Receiver<Event>> {
     let (tx, events) = mpsc::channel();
+    // The supervisors' tokens first (with history): a command is followed
+    // only from the one session that holds one.
+    let to_main = tx.clone();
+    net::watch_claims(
+        session,
+        keys,
+        keys.alive_of(Role::Supervisor),
+        true,
+        move |claim| {
+            let event = match claim {
+                Ok((claim, alive)) => Event::Supervisor(claim.session, alive),
+                Err(why) => Event::Malformed("foreign liveliness token".into(), why),
+            };
+            drop(to_main.send(event));
+        },
+    )?;
     net::forward(session, keys.command(), &tx, Event::Command)?;
+    let to_main = tx.clone();
     net::watch_claims(
         session,
         keys,
@@ -351,7 +384,7 @@ fn declare(
                 Ok((_, true)) => return,
                 Err(why) => Event::Malformed("foreign liveliness token".into(), why),
             };
-            drop(tx.send(event));
+            drop(to_main.send(event));
         },
     )?;
     let io = io.clone();
@@ -361,7 +394,7 @@ fn declare(
         move |force: Result<ForceSample, _>| {
             crate::process::rt::enter_tick_thread();
             let received = Instant::now();
-            if let Some(correction) = answer(&io, force) {
+            if let Some(correction) = answer(&io, force, &tx) {
                 if !delay.is_zero() {
                     std::thread::sleep(delay.saturating_sub(received.elapsed()));
                 }
@@ -378,19 +411,24 @@ fn declare(
 fn answer(
     io: &AgentIo,
     force: Result<ForceSample, hmc_protocol::DecodeError>,
+    to_main: &mpsc::Sender<Event>,
 ) -> Option<Correction> {
     let mut shared = io.lock();
     let shared = &mut *shared;
     let force = match force {
         Ok(force) => force,
         Err(error) => {
-            let cause = net::cause_of::<ForceSample>(&error);
+            let cause = error.cause();
             log_event(&shared.machine.refuse(&cause, || error.to_string()));
             return None;
         }
     };
     let answer = match shared.machine.on_force(&force) {
         Ok(answer) => answer,
+        Err(AgentEvent::Fail(message)) => {
+            drop(to_main.send(Event::Failed(message)));
+            return None;
+        }
         Err(event) => {
             log_event(&event);
             return None;

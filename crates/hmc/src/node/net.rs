@@ -369,15 +369,6 @@ pub fn decode<M: Message>(sample: &Sample) -> Result<M, DecodeError> {
     M::decode_as(&sample.encoding().to_string(), &sample.payload().to_bytes())
 }
 
-/// The cause a refused sample of type `M` is counted under: "oversized M" for
-/// one over [`Message::MAX_BYTES`], else "malformed M".
-pub fn cause_of<M: Message>(error: &DecodeError) -> String {
-    match error {
-        DecodeError::TooLarge { .. } => format!("oversized {}", M::NAME),
-        _ => format!("malformed {}", M::NAME),
-    }
-}
-
 /// Waits until `publisher` has at least one matching subscriber, so that the
 /// first publications are not lost before routes exist.
 pub fn wait_matching<M>(out: &Out<M>, timeout: Duration) -> anyhow::Result<()> {
@@ -462,7 +453,7 @@ pub fn forward<M: Message, I: Inbox>(
     subscribe_decoded(session, key, move |decoded: Result<M, _>| {
         let event = match decoded {
             Ok(message) => input(message),
-            Err(error) => I::malformed(cause_of::<M>(&error), error.to_string()),
+            Err(error) => I::malformed(error.cause(), error.to_string()),
         };
         drop(tx.send(event));
     })

@@ -1,8 +1,11 @@
 //! An agent's side of the protocol: which commands to follow and which force
 //! samples to answer. The learning itself stays with the caller.
 
-use super::{Refused, Tally};
-use crate::{AgentId, Command, CommandKind, ForceSample, Members, Refusals, RunSpec, SessionId};
+use super::{same_bits, Conflict, Refused, Tally};
+use crate::{
+    AgentId, Command, CommandKind, ForceSample, Members, Refusals, Role, RunSpec, SessionId,
+};
+use std::collections::BTreeSet;
 
 /// What an agent does after a command or a departure.
 #[derive(Debug, Clone, PartialEq)]
@@ -52,8 +55,13 @@ pub struct Answer {
 struct Run {
     run_id: u64,
     members: Members,
+    /// The start command as first taken: a repeat must be the same.
+    spec: RunSpec,
     ticks: Option<u64>,
     next_tick: u64,
+    /// The force sample answered at each tick: a second, different one from
+    /// the plant's session for an answered tick is a conflict.
+    answered: Vec<ForceSample>,
     /// Refusals since the run's start.
     tally: Tally,
 }
@@ -64,6 +72,8 @@ pub struct AgentMachine {
     id: AgentId,
     session: SessionId,
     run: Option<Run>,
+    /// The sessions that hold a supervisor's liveliness token now.
+    supervisors: BTreeSet<SessionId>,
     tally: Tally,
 }
 
@@ -74,8 +84,17 @@ impl AgentMachine {
             id,
             session,
             run: None,
+            supervisors: BTreeSet::new(),
             tally: Tally::default(),
         }
+    }
+
+    /// A supervisor's liveliness token of `session` appeared (`alive`) or went.
+    pub fn on_supervisor_token(&mut self, session: SessionId, alive: bool) {
+        match alive {
+            true => self.supervisors.insert(session),
+            false => self.supervisors.remove(&session),
+        };
     }
 
     /// This agent's session.
@@ -119,6 +138,21 @@ impl AgentMachine {
                     format!("from session {sender} (the supervisor is {supervisor})")
                 });
             }
+        } else if self.supervisors.len() != 1 || !self.supervisors.contains(&sender) {
+            let holders: Vec<String> = self.supervisors.iter().map(|s| s.to_string()).collect();
+            return self.refuse(
+                "command from a session without the supervisor's token",
+                || {
+                    format!(
+                        "{} from session {sender} (supervisor tokens: {})",
+                        super::plant_idle::command_name(&command.kind),
+                        match holders.is_empty() {
+                            true => "none".to_string(),
+                            false => holders.join(", "),
+                        }
+                    )
+                },
+            );
         }
         match command.kind {
             CommandKind::Stop { reason } if reason.is_empty() => AgentEvent::Exit,
@@ -138,8 +172,19 @@ impl AgentMachine {
     }
 
     fn on_start(&mut self, run_id: u64, sender: SessionId, spec: RunSpec) -> AgentEvent {
-        if self.run_id() == Some(run_id) {
-            return match self.run.as_ref().and_then(|run| run.ticks) {
+        if let Some(run) = self.run.as_ref().filter(|run| run.run_id == run_id) {
+            if !same_bits(&spec, &run.spec) {
+                let conflict = Conflict::between(
+                    "start commands",
+                    Role::Supervisor,
+                    sender,
+                    format!("run {run_id}"),
+                    &run.spec,
+                    &spec,
+                );
+                return AgentEvent::Fail(conflict.to_string());
+            }
+            return match run.ticks {
                 Some(_) => AgentEvent::AnnounceReady { run_id },
                 None => AgentEvent::Nothing,
             };
@@ -163,8 +208,10 @@ impl AgentMachine {
         self.run = Some(Run {
             run_id,
             members,
+            spec: spec.clone(),
             ticks: None,
             next_tick: 0,
+            answered: Vec::new(),
             tally: Tally::default(),
         });
         AgentEvent::Prepare { run_id, spec }
@@ -181,7 +228,8 @@ impl AgentMachine {
         }
     }
 
-    /// A force sample arrived: the tick to answer, or why not (the event to log).
+    /// A force sample arrived: the tick to answer, or why not (the event to
+    /// log; [`AgentEvent::Fail`] for a conflict with the one answered).
     pub fn on_force(&mut self, force: &ForceSample) -> Result<Answer, AgentEvent> {
         let header = force.header;
         let Some(run) = self.run.as_mut().filter(|run| run.ticks.is_some()) else {
@@ -195,13 +243,30 @@ impl AgentMachine {
         } else if header.run_id != run_id {
             "other run"
         } else if header.tick < expected {
-            "stale tick"
+            let first = usize::try_from(header.tick)
+                .ok()
+                .and_then(|k| run.answered.get(k));
+            match first {
+                Some(first) if !same_bits(first, force) => {
+                    let conflict = Conflict::between(
+                        "force samples",
+                        Role::Plant,
+                        plant,
+                        format!("tick {} of run {run_id}", header.tick),
+                        first,
+                        force,
+                    );
+                    return Err(AgentEvent::Fail(conflict.to_string()));
+                }
+                _ => "stale tick",
+            }
         } else if header.tick > expected {
             "future tick"
         } else if !force.force_n.is_finite() {
             "non-finite force"
         } else {
             run.next_tick += 1;
+            run.answered.push(*force);
             return Ok(Answer {
                 run_id,
                 tick: header.tick,

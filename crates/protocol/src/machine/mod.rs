@@ -48,11 +48,103 @@ pub use plant::{PlantError, PlantFigures, PlantInput, PlantOutput, PlantRun, Pla
 pub use plant_idle::{PlantIdle, PlantIdleError, PlantIdleOutput};
 pub use supervisor::{
     AssembledTick, SupervisorError, SupervisorInput, SupervisorOutput, SupervisorRun,
-    SupervisorSetup,
+    SupervisorSetup, REPORT_LINGER,
 };
 
-use crate::Refusals;
+use crate::{Refusals, Role, SessionId};
+use serde::Serialize;
 use std::collections::BTreeMap;
+
+/// Two different messages from one sender where a run keeps only one (of a
+/// tick, or of the run's end): proof of an impostor with a copied session id,
+/// or of a bug. Identical repeats are harmless; a conflict fails the run.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("two different {what} from the {role}'s session {session} for {place} (an impostor with a copied session id, or a bug): {first}, then {second}")]
+pub struct Conflict {
+    /// What was sent twice, e.g. `tick logs` or `corrections`.
+    pub what: &'static str,
+    /// The role the sender holds.
+    pub role: Role,
+    /// The sender's session.
+    pub session: SessionId,
+    /// Where, e.g. `tick 12 of run 5` or `ticks 0..39`.
+    pub place: String,
+    /// The first one, as far as it differs.
+    pub first: String,
+    /// The second one.
+    pub second: String,
+}
+
+impl Conflict {
+    /// The conflict of `first` and `second`, shown by their first field that
+    /// differs (`dx_mm = 0.5`).
+    pub fn between<M: Serialize>(
+        what: &'static str,
+        role: Role,
+        session: SessionId,
+        place: String,
+        first: &M,
+        second: &M,
+    ) -> Self {
+        let (first, second) = first_difference(first, second);
+        Self {
+            what,
+            role,
+            session,
+            place,
+            first,
+            second,
+        }
+    }
+}
+
+/// The first field in which `a` and `b` differ, as `path = value` of each.
+fn first_difference<M: Serialize>(a: &M, b: &M) -> (String, String) {
+    fn walk(
+        path: String,
+        a: &serde_json::Value,
+        b: &serde_json::Value,
+    ) -> Option<(String, String)> {
+        use serde_json::Value;
+        let at = |key: &str| match path.is_empty() {
+            true => key.to_string(),
+            false => format!("{path}.{key}"),
+        };
+        match (a, b) {
+            (Value::Object(x), Value::Object(y)) if x.len() == y.len() => x
+                .iter()
+                .find_map(|(key, value)| walk(at(key), value, y.get(key)?)),
+            (Value::Array(x), Value::Array(y)) if x.len() == y.len() => x
+                .iter()
+                .zip(y)
+                .enumerate()
+                .find_map(|(i, (p, q))| walk(format!("{path}[{i}]"), p, q)),
+            _ if a == b => None,
+            _ => {
+                let show = |v: &Value| {
+                    let text = v.to_string();
+                    match text.char_indices().nth(120) {
+                        Some((cut, _)) => format!("{path} = {}...", &text[..cut]),
+                        None => format!("{path} = {text}"),
+                    }
+                };
+                Some((show(a), show(b)))
+            }
+        }
+    }
+    let (a, b) = (serde_json::to_value(a), serde_json::to_value(b));
+    match (a, b) {
+        (Ok(a), Ok(b)) => walk(String::new(), &a, &b),
+        _ => None,
+    }
+    .unwrap_or_else(|| ("(a signed zero)".into(), "(the other)".into()))
+}
+
+/// Whether two messages are the same bit for bit (their postcard bytes: a NaN
+/// or a signed zero is told apart, as `==` on floats would not).
+pub fn same_bits<M: Serialize>(a: &M, b: &M) -> bool {
+    postcard::to_stdvec(a).ok() == postcard::to_stdvec(b).ok()
+}
 
 /// Refused inputs by cause. A machine reports the first refusal of each cause
 /// as an output (for the log) and counts the rest.

@@ -16,10 +16,11 @@
 //! [`TICK_LOG_TICKS`] ticks (in real time at least every [`TICK_LOG_EVERY`]),
 //! the last one just before the run is finished.
 
-use super::{Membership, MembershipError, Refused, Tally};
+use super::{same_bits, Conflict, Membership, MembershipError, Refused, Tally};
 use crate::{
     AgentId, Applied, Claim, Clock, Command, CommandKind, Correction, Header, LoggedTick, Members,
-    PlantState, Role, SessionId, Status, StatusKind, TickLog, TICK_LOG_EVERY, TICK_LOG_TICKS,
+    PlantState, Role, RunSpec, SessionId, Status, StatusKind, TickLog, TICK_LOG_EVERY,
+    TICK_LOG_TICKS,
 };
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
@@ -164,6 +165,9 @@ pub enum PlantError {
     /// Another process claims an agent's role before the run began.
     #[error("{0}: the run does not start")]
     Contested(MembershipError),
+    /// Two different messages where the run keeps one.
+    #[error("{0}")]
+    Conflict(Box<Conflict>),
     /// Lockstep: no correction in time.
     #[error("{} silent: no correction for tick {tick} within {} ms", names(.agents), .timeout.as_millis())]
     Silent {
@@ -236,6 +240,11 @@ pub struct PlantRun {
     outputs: VecDeque<PlantOutput>,
     /// Every claim seen, kept for the next run.
     pub(super) claims: Membership,
+    /// The start command of the run, as first taken (a repeat must be the same).
+    pub(super) spec: Option<RunSpec>,
+    /// Each tick's correction of each agent as taken (applied, or late after
+    /// a hold at 0): a second, different one for the same tick is a conflict.
+    taken: Vec<[Option<Correction>; 2]>,
 }
 
 impl PlantRun {
@@ -258,6 +267,8 @@ impl PlantRun {
             log_since: None,
             outputs: VecDeque::new(),
             claims: claims.clone(),
+            spec: None,
+            taken: Vec::new(),
         };
         for id in AgentId::BOTH {
             for session in claims.claimants(Role::Agent(id)) {
@@ -360,6 +371,12 @@ impl PlantRun {
                     command.kind, command.header.sender
                 )
             });
+        }
+        if let (CommandKind::Start(spec), Some(first)) = (&command.kind, &self.spec) {
+            if command.header.run_id == self.setup.run_id && !same_bits(spec, first) {
+                let conflict = start_conflict(first, spec, supervisor, self.setup.run_id);
+                return self.fail(PlantError::Conflict(Box::new(conflict)));
+            }
         }
         match command.kind {
             CommandKind::Stop { reason } => {
@@ -502,23 +519,31 @@ impl PlantRun {
         match &mut self.phase {
             Phase::Collecting(collecting) if tick == collecting.tick => {
                 let slot = &mut collecting.dx[id.index()];
-                if slot.is_some() {
-                    return self.refuse("duplicate correction", || {
-                        format!("agent {id}: a second correction for tick {tick}")
-                    });
+                if let Some((first, _)) = slot {
+                    let first = *first;
+                    return self.repeated(id, first, c);
                 }
                 *slot = Some((c, now.saturating_duration_since(collecting.sent)));
                 self.advance_if_complete(now);
             }
             _ => match self.current_tick() {
                 Some(current) if tick < current => {
-                    if realtime {
-                        self.figures.late_corrections += 1;
-                        self.log_late(id, c);
-                    } else {
-                        self.refuse("stale tick", || {
-                            format!("agent {id}: tick {tick} while at {current}")
-                        });
+                    let taken = usize::try_from(tick)
+                        .ok()
+                        .and_then(|k| self.taken.get(k))
+                        .and_then(|slots| slots[id.index()]);
+                    match taken {
+                        Some(first) if same_bits(&first, &c) && !realtime => self
+                            .refuse("stale tick", || {
+                                format!("agent {id}: tick {tick} while at {current}")
+                            }),
+                        Some(first) => self.repeated(id, first, c),
+                        // Real time: the first for a tick held at 0.
+                        None => {
+                            self.figures.late_corrections += 1;
+                            self.keep_taken(tick, id, c);
+                            self.log_late(id, c);
+                        }
                     }
                 }
                 Some(current) => self.refuse("future tick", || {
@@ -529,6 +554,37 @@ impl PlantRun {
                 }),
             },
         }
+    }
+
+    /// A second correction of agent `id` for a tick that has one: refused if
+    /// the same bit for bit, else the run fails, naming both.
+    fn repeated(&mut self, id: AgentId, first: Correction, second: Correction) {
+        let tick = second.header.tick;
+        if same_bits(&first, &second) {
+            return self.refuse("duplicate correction", || {
+                format!("agent {id}: the same correction again for tick {tick}")
+            });
+        }
+        let conflict = Conflict::between(
+            "corrections",
+            Role::Agent(id),
+            second.header.sender,
+            format!("tick {tick} of run {}", self.setup.run_id),
+            &first,
+            &second,
+        );
+        self.fail(PlantError::Conflict(Box::new(conflict)));
+    }
+
+    /// Remembers the correction of agent `id` taken for `tick`.
+    fn keep_taken(&mut self, tick: u64, id: AgentId, c: Correction) {
+        let Ok(k) = usize::try_from(tick) else {
+            return;
+        };
+        if self.taken.len() <= k {
+            self.taken.resize(k + 1, [None; 2]);
+        }
+        self.taken[k][id.index()].get_or_insert(c);
     }
 
     /// Keeps a late correction in the log of its tick, if the log has not
@@ -592,6 +648,11 @@ impl PlantRun {
                         )));
                     }
                 }
+            }
+        }
+        for id in AgentId::BOTH {
+            if let Some((correction, _)) = c.dx[id.index()] {
+                self.keep_taken(c.tick, id, correction);
             }
         }
         self.outputs.push_back(PlantOutput::Advance {
@@ -703,6 +764,24 @@ impl PlantRun {
             _ => {}
         }
     }
+}
+
+/// The conflict of a start command of run `run_id` that differs from the
+/// first one taken.
+pub(super) fn start_conflict(
+    first: &RunSpec,
+    second: &RunSpec,
+    supervisor: SessionId,
+    run_id: u64,
+) -> Conflict {
+    Conflict::between(
+        "start commands",
+        Role::Supervisor,
+        supervisor,
+        format!("run {run_id}"),
+        first,
+        second,
+    )
 }
 
 /// Keeps `claims` up to date with a liveliness input.

@@ -1,8 +1,8 @@
 //! The plant between runs (and before the first): which command starts the
 //! next run, or why none will.
 
-use super::plant::note_claim;
-use super::{Membership, PlantInput, PlantRun, PlantSetup, Refused, Tally};
+use super::plant::{note_claim, start_conflict};
+use super::{same_bits, Conflict, Membership, PlantInput, PlantRun, PlantSetup, Refused, Tally};
 use crate::{Command, CommandKind, Role, RunSpec, SessionId};
 use std::time::{Duration, Instant};
 
@@ -46,6 +46,9 @@ pub enum PlantIdleError {
         /// The supervisor's session.
         session: SessionId,
     },
+    /// A repeated start of the last run differs from the first.
+    #[error("{0}")]
+    Conflict(Box<Conflict>),
     /// A start names another session as the plant.
     #[error("the supervisor names another plant (session {named}) for run {run_id}; this one is {this}: is a second plant running?")]
     OtherPlant {
@@ -67,6 +70,8 @@ pub struct PlantIdle {
     until: Instant,
     /// The last run served, and its supervisor.
     last: Option<(u64, SessionId)>,
+    /// The start command of the last run served, or of the run to set up.
+    spec: Option<RunSpec>,
     claims: Membership,
     tally: Tally,
 }
@@ -80,6 +85,7 @@ impl PlantIdle {
             wait,
             until: now + wait,
             last: None,
+            spec: None,
             claims: Membership::default(),
             tally: Tally::default(),
         }
@@ -94,6 +100,7 @@ impl PlantIdle {
             wait: setup.wait,
             until: now + setup.wait,
             last: Some((setup.run_id, setup.members.supervisor)),
+            spec: run.spec.clone(),
             claims: run.claims.clone(),
             tally: Tally::default(),
         }
@@ -102,7 +109,9 @@ impl PlantIdle {
     /// The run `setup` describes (after a [`PlantIdleOutput::Start`]), set up
     /// at `now` with the claims known so far.
     pub fn run(&self, setup: PlantSetup, now: Instant) -> PlantRun {
-        PlantRun::new(setup, &self.claims, now)
+        let mut run = PlantRun::new(setup, &self.claims, now);
+        run.spec = self.spec.clone();
+        run
     }
 
     /// Refusals between these runs.
@@ -152,6 +161,12 @@ impl PlantIdle {
         }
     }
 
+    /// Whether `session` is the one session that holds a supervisor's token.
+    fn holds_supervisor_token(&self, session: SessionId) -> bool {
+        let mut holders = self.claims.claimants(Role::Supervisor);
+        holders.next() == Some(session) && holders.next().is_none()
+    }
+
     fn on_command(&mut self, command: Command) -> Option<PlantIdleOutput> {
         let sender = command.header.sender;
         let run_id = command.header.run_id;
@@ -164,10 +179,38 @@ impl PlantIdle {
                     )
                 });
             }
-            if run_id == last && matches!(command.kind, CommandKind::Start(_)) {
-                // A repeated start of the run just served.
-                return None;
+            if let CommandKind::Start(spec) = &command.kind {
+                if run_id == last {
+                    // A repeated start of the run just served: the same, or a conflict.
+                    let first = self
+                        .spec
+                        .as_ref()
+                        .filter(|first| !same_bits(spec, *first))?;
+                    let conflict = start_conflict(first, spec, sender, run_id);
+                    return Some(PlantIdleOutput::Failed(PlantIdleError::Conflict(Box::new(
+                        conflict,
+                    ))));
+                }
             }
+        } else if !self.holds_supervisor_token(sender) {
+            let holders: Vec<String> = self
+                .claims
+                .claimants(Role::Supervisor)
+                .map(|s| s.to_string())
+                .collect();
+            return self.refuse(
+                "command from a session without the supervisor's token",
+                || {
+                    format!(
+                        "{} from session {sender} (supervisor tokens: {})",
+                        command_name(&command.kind),
+                        match holders.is_empty() {
+                            true => "none".to_string(),
+                            false => holders.join(", "),
+                        }
+                    )
+                },
+            );
         }
         match command.kind {
             CommandKind::Start(spec) if spec.members.plant != self.session => {
@@ -177,7 +220,10 @@ impl PlantIdle {
                     this: self.session,
                 }))
             }
-            CommandKind::Start(spec) => Some(PlantIdleOutput::Start { run_id, spec }),
+            CommandKind::Start(spec) => {
+                self.spec = Some(spec.clone());
+                Some(PlantIdleOutput::Start { run_id, spec })
+            }
             CommandKind::Stop { reason } if reason.is_empty() => Some(PlantIdleOutput::Exit),
             CommandKind::Stop { reason } => {
                 Some(PlantIdleOutput::Failed(PlantIdleError::Stopped { reason }))
@@ -185,5 +231,15 @@ impl PlantIdle {
             // The agents' business.
             CommandKind::Go | CommandKind::Report => None,
         }
+    }
+}
+
+/// A command's name for a log line (a start's configuration is long).
+pub(super) fn command_name(kind: &CommandKind) -> &'static str {
+    match kind {
+        CommandKind::Start(_) => "Start",
+        CommandKind::Go => "Go",
+        CommandKind::Stop { .. } => "Stop",
+        CommandKind::Report => "Report",
     }
 }

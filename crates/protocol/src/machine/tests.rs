@@ -89,7 +89,7 @@ fn route(msg: &Msg) -> Vec<Dest> {
         Msg::Claim(c) | Msg::Release(c) => match c.role {
             Role::Plant => vec![Supervisor, agents[0], agents[1]],
             Role::Agent(_) => vec![Supervisor, Plant],
-            Role::Supervisor => vec![Supervisor],
+            Role::Supervisor => vec![Supervisor, Plant, agents[0], agents[1]],
         },
     }
 }
@@ -198,6 +198,7 @@ impl Sim {
             agent_reports: None,
         };
         for (role, session) in [
+            (Role::Supervisor, SUPERVISOR),
             (Role::Plant, PLANT),
             (Role::Agent(AgentId::One), AGENTS[0]),
             (Role::Agent(AgentId::Two), AGENTS[1]),
@@ -273,6 +274,11 @@ impl Sim {
                     Msg::Command(c) => self.agents[i].on_command(c),
                     Msg::Release(c) if c.role == Role::Plant => {
                         self.agents[i].on_plant_left(c.session)
+                    }
+                    Msg::Claim(c) | Msg::Release(c) if c.role == Role::Supervisor => {
+                        let alive = matches!(msg, Msg::Claim(_));
+                        self.agents[i].on_supervisor_token(c.session, alive);
+                        AgentEvent::Nothing
                     }
                     Msg::Force(_, f) => match self.agents[i].on_force(&f) {
                         Ok(answer) => {
@@ -357,7 +363,7 @@ impl Sim {
                         realtime: realtime.then_some(crate::RealtimeReport {
                             missed_ticks: figures.missed_ticks,
                             late_corrections: figures.late_corrections,
-                            missing_corrections: 0,
+                            missing_corrections: figures.missing_corrections,
                             missed_deadlines: figures.missed_deadlines,
                             first_missed_tick: figures.first_missed_tick,
                             latency_p50_us: None,
@@ -756,9 +762,28 @@ fn real_time_with_answers_in_time_holds_nothing() {
     assert_eq!(plant.missing_corrections, 0);
 }
 
+/// Agent `id` of `session`, with [`SUPERVISOR`]'s token known.
+fn agent_machine(id: AgentId, session: SessionId) -> AgentMachine {
+    let mut agent = AgentMachine::new(id, session);
+    agent.on_supervisor_token(SUPERVISOR, true);
+    agent
+}
+
+/// The plant between runs, waiting `wait` from `now`, with [`SUPERVISOR`]'s
+/// token known.
+fn idle_plant(wait: Duration, now: Instant) -> PlantIdle {
+    let mut idle = PlantIdle::new(PLANT, wait, now);
+    let claim = Claim {
+        role: Role::Supervisor,
+        session: SUPERVISOR,
+    };
+    assert_eq!(idle.handle(PlantInput::Claim(claim)), None);
+    idle
+}
+
 #[test]
 fn a_duplicate_agent_refuses_a_start_that_names_another_holder() {
-    let mut duplicate = AgentMachine::new(AgentId::One, ROGUE);
+    let mut duplicate = agent_machine(AgentId::One, ROGUE);
     let mut spec = spec(Clock::Lockstep);
     spec.members = Members {
         plant: PLANT,
@@ -782,7 +807,7 @@ fn a_duplicate_agent_refuses_a_start_that_names_another_holder() {
 
 #[test]
 fn an_agent_answers_only_the_plants_next_tick() {
-    let mut agent = AgentMachine::new(AgentId::Two, AGENTS[1]);
+    let mut agent = agent_machine(AgentId::Two, AGENTS[1]);
     let mut spec = spec(Clock::Lockstep);
     spec.members = Members {
         plant: PLANT,
@@ -918,8 +943,9 @@ proptest! {
         match outcome {
             Outcome::Done(ticks) => prop_assert_eq!(applied(&ticks), reference(25)),
             Outcome::Failed(message) => prop_assert!(
-                message.contains("claim") || message.contains("went away"),
-                "only a rogue claim may stop a run without drops: {}", message
+                message.contains("claim") || message.contains("went away")
+                    || message.contains("two different corrections"),
+                "only a rogue claim or a copied session may stop a run without drops: {}", message
             ),
         }
     }
@@ -1442,7 +1468,7 @@ fn an_agents_refusals_reach_the_supervisor_in_its_end_report() {
 /// before the run's start (its log has them), nor another run's report command.
 #[test]
 fn an_agent_reports_the_refusals_of_its_run() {
-    let mut agent = AgentMachine::new(AgentId::One, AGENTS[0]);
+    let mut agent = agent_machine(AgentId::One, AGENTS[0]);
     let force = |sender, tick| ForceSample {
         header: Header::new(sender, RUN, tick),
         time_s: 0.0,
@@ -1547,7 +1573,10 @@ fn the_run_ends_once_both_agents_reported() {
     sup.handle(agent_done(AGENTS[1], AgentId::Two, refused.clone()), now);
     assert_eq!(sup.poll(now), None);
     sup.handle(agent_done(AGENTS[0], AgentId::One, Vec::new()), now);
-    let Some(SupervisorOutput::Done { agents, .. }) = sup.poll(now) else {
+    // It still listens for a conflicting report for a moment.
+    assert_eq!(sup.poll(now), None);
+    assert_eq!(sup.timeout(), Some(now + REPORT_LINGER));
+    let Some(SupervisorOutput::Done { agents, .. }) = sup.poll(now + REPORT_LINGER) else {
         panic!("no done")
     };
     assert_eq!(agents, [Some(Vec::new()), Some(refused)]);
@@ -1672,7 +1701,7 @@ fn idle_failure(output: Option<PlantIdleOutput>) -> String {
 #[test]
 fn a_start_naming_this_plant_starts_its_run_and_others_are_passed_over() {
     let now = Instant::now();
-    let mut idle = PlantIdle::new(PLANT, Duration::from_secs(1), now);
+    let mut idle = idle_plant(Duration::from_secs(1), now);
     for nothing in [
         command(SUPERVISOR, RUN, CommandKind::Go),
         command(SUPERVISOR, RUN, CommandKind::Report),
@@ -1693,7 +1722,7 @@ fn a_start_naming_this_plant_starts_its_run_and_others_are_passed_over() {
 #[test]
 fn a_stop_without_a_reason_exits_and_one_with_a_reason_fails_naming_it() {
     let now = Instant::now();
-    let mut idle = PlantIdle::new(PLANT, Duration::from_secs(1), now);
+    let mut idle = idle_plant(Duration::from_secs(1), now);
     let stop = |reason: &str| {
         command(
             SUPERVISOR,
@@ -1711,7 +1740,7 @@ fn a_stop_without_a_reason_exits_and_one_with_a_reason_fails_naming_it() {
 #[test]
 fn a_start_naming_another_plant_is_refused_naming_both_sessions() {
     let now = Instant::now();
-    let mut idle = PlantIdle::new(PLANT, Duration::from_secs(1), now);
+    let mut idle = idle_plant(Duration::from_secs(1), now);
     let text = idle_failure(idle.handle(start_naming(ROGUE, RUN)));
     assert!(text.contains("names another plant"), "{text}");
     assert!(text.contains(&ROGUE.to_string()), "{text}");
@@ -1723,7 +1752,7 @@ fn a_start_naming_another_plant_is_refused_naming_both_sessions() {
 fn without_a_command_the_wait_ends_with_an_error() {
     let now = Instant::now();
     let wait = Duration::from_secs(7);
-    let idle = PlantIdle::new(PLANT, wait, now);
+    let idle = idle_plant(wait, now);
     assert_eq!(idle.timeout(), now + wait);
     assert_eq!(idle.poll(now + wait - Duration::from_nanos(1)), None);
     let text = idle_failure(idle.poll(now + wait));
@@ -1740,7 +1769,7 @@ fn the_last_supervisors_departure_between_runs_stops_the_plant() {
         })
     };
     // Before any run no supervisor is known: a departure means nothing.
-    let mut first = PlantIdle::new(PLANT, Duration::from_secs(1), now);
+    let mut first = idle_plant(Duration::from_secs(1), now);
     assert_eq!(first.handle(gone(SUPERVISOR)), None);
     let mut idle = idle_after_a_run(&Membership::default(), now);
     assert_eq!(idle.handle(gone(ROGUE)), None);

@@ -4,15 +4,17 @@
 mod state;
 mod ticks;
 
+pub use state::REPORT_LINGER;
 pub use state::{
     AssembledTick, SupervisorError, SupervisorInput, SupervisorOutput, SupervisorRun,
     SupervisorSetup,
 };
 use state::{Phase, Running, SUPERVISED_ROLES};
 
-use super::{Membership, MembershipError, Refused, Tally};
+use super::{same_bits, Conflict, Membership, MembershipError, Refused, Tally};
 use crate::{
-    AgentId, Claim, Clock, Command, CommandKind, Header, Members, Role, Status, StatusKind,
+    AgentId, Claim, Clock, Command, CommandKind, DoneReport, Header, Members, Refusals, Role,
+    Status, StatusKind,
 };
 use std::collections::{BTreeSet, VecDeque};
 use std::time::Instant;
@@ -33,6 +35,7 @@ impl SupervisorRun {
             membership,
             tally: Tally::default(),
             outputs: VecDeque::new(),
+            recorded: Vec::new(),
         };
         run.try_members(now);
         run
@@ -61,7 +64,10 @@ impl SupervisorRun {
                 until, next_start, ..
             } => Some((*until).min(*next_start)),
             Phase::Running(r) => Some(r.last_progress + self.setup.stall),
-            Phase::Reporting(r) => Some(r.until.min(r.next_ask)),
+            Phase::Reporting(r) => Some(match r.linger_until {
+                Some(linger) => linger,
+                None => r.until.min(r.next_ask),
+            }),
             Phase::Over => None,
         }
     }
@@ -252,11 +258,52 @@ impl SupervisorRun {
                 )));
             }
             (StatusKind::AgentDone { refusals }, Phase::Reporting(r)) => {
-                if let Role::Agent(id) = role {
-                    r.agents[id.index()].get_or_insert(refusals);
-                    if r.agents.iter().all(Option::is_some) {
-                        self.finish();
+                let Role::Agent(id) = role else {
+                    return;
+                };
+                let session = status.header.sender;
+                let error = match &r.agents[id.index()] {
+                    Some(first) if first != &refusals => {
+                        Some(SupervisorError::Conflict(Box::new(Conflict::between(
+                            "end reports",
+                            role,
+                            session,
+                            format!("run {}", self.setup.run_id),
+                            first,
+                            &refusals,
+                        ))))
                     }
+                    Some(_) => None,
+                    None => match report_fault(&refusals) {
+                        Some(detail) => Some(SupervisorError::BadAgentDone { agent: id, detail }),
+                        None => {
+                            r.agents[id.index()] = Some(refusals);
+                            if r.agents.iter().all(Option::is_some) {
+                                r.linger_until.get_or_insert(now + REPORT_LINGER);
+                            }
+                            None
+                        }
+                    },
+                };
+                if let Some(error) = error {
+                    self.fail(error);
+                }
+            }
+            (StatusKind::Done(report), Phase::Reporting(r)) if role == Role::Plant => {
+                if !same_bits(&r.done, &report) {
+                    let conflict =
+                        done_conflict(status.header.sender, self.setup.run_id, &r.done, &report);
+                    self.fail(SupervisorError::Conflict(Box::new(conflict)));
+                }
+            }
+            (StatusKind::Done(report), Phase::Running(r))
+                if role == Role::Plant && r.done.is_some() =>
+            {
+                let first = r.done.as_ref().expect("checked");
+                if !same_bits(first, &report) {
+                    let conflict =
+                        done_conflict(status.header.sender, self.setup.run_id, first, &report);
+                    self.fail(SupervisorError::Conflict(Box::new(conflict)));
                 }
             }
             (StatusKind::Failed { message }, _) => self.fail(SupervisorError::ProcessFailed {
@@ -353,6 +400,11 @@ impl SupervisorRun {
                 };
                 self.outputs.push_back(SupervisorOutput::Send(start));
             }
+            Phase::Reporting(r) if r.linger_until.is_some_and(|linger| now >= linger) => {
+                self.finish();
+            }
+            // Both reports are in: only the linger is left.
+            Phase::Reporting(r) if r.linger_until.is_some() => {}
             Phase::Reporting(r) if now >= r.until => {
                 let secs = self.setup.reports.as_secs_f64();
                 for id in AgentId::BOTH {
@@ -384,4 +436,38 @@ impl SupervisorRun {
             _ => {}
         }
     }
+}
+
+/// The conflict of two different `Done` reports of the plant's session.
+fn done_conflict(
+    session: crate::SessionId,
+    run_id: u64,
+    first: &DoneReport,
+    second: &DoneReport,
+) -> Conflict {
+    Conflict::between(
+        "end reports",
+        Role::Plant,
+        session,
+        format!("run {run_id}"),
+        first,
+        second,
+    )
+}
+
+/// Why an agent's list of refusals cannot be a report: a cause named twice,
+/// an empty cause or a count of 0.
+fn report_fault(refusals: &[Refusals]) -> Option<String> {
+    let mut seen = BTreeSet::new();
+    refusals.iter().find_map(|r| {
+        if r.cause.is_empty() {
+            Some("names a refusal without a cause".to_string())
+        } else if r.count == 0 {
+            Some(format!("counts 0 refusals of {:?}", r.cause))
+        } else if !seen.insert(r.cause.as_str()) {
+            Some(format!("names the cause {:?} twice", r.cause))
+        } else {
+            None
+        }
+    })
 }

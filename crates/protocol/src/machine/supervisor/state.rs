@@ -2,10 +2,10 @@
 //! errors, and the state of a run in each phase. The handshake is in the
 //! module above, the ticks in `ticks`.
 
-use super::super::{Membership, MembershipError, Refused, Tally};
+use super::super::{Conflict, Membership, MembershipError, Refused, Tally};
 use crate::{
-    AgentId, Applied, Claim, Command, Correction, DoneReport, Members, PlantState, Refusals, Role,
-    RunSpec, SessionId, Status, TickLog,
+    AgentId, Applied, Claim, Command, Correction, DoneReport, LoggedTick, Members, PlantState,
+    Refusals, Role, RunSpec, SessionId, Status, TickLog,
 };
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::time::{Duration, Instant};
@@ -16,6 +16,11 @@ pub(super) const SUPERVISED_ROLES: [Role; 3] = [
     Role::Agent(AgentId::One),
     Role::Agent(AgentId::Two),
 ];
+
+/// How long the supervisor still listens once both agents' end reports are
+/// in: a second, different report from an agent's session (an impostor's that
+/// came first, then the agent's own) fails the run instead of being missed.
+pub const REPORT_LINGER: Duration = Duration::from_millis(50);
 
 /// What a supervised run is set up with.
 #[derive(Debug, Clone, PartialEq)]
@@ -161,6 +166,17 @@ pub enum SupervisorError {
     /// The plant's report of the finished run does not fit the run.
     #[error("the plant's report of the finished run {0}")]
     BadDone(String),
+    /// An agent's end report that cannot be one.
+    #[error("the end report of agent {agent} {detail}")]
+    BadAgentDone {
+        /// The agent.
+        agent: AgentId,
+        /// What is wrong.
+        detail: String,
+    },
+    /// Two different messages from one sender where the run keeps one.
+    #[error("{0}")]
+    Conflict(Box<Conflict>),
     /// No tick completed for too long.
     #[error("no progress for {secs:.1} s at tick {tick}: nothing from {}", roles(.silent))]
     NoProgress {
@@ -212,6 +228,8 @@ pub(super) struct Reporting {
     pub(super) agents: [Option<Vec<Refusals>>; 2],
     pub(super) until: Instant,
     pub(super) next_ask: Instant,
+    /// Once both agents' reports are in: when the run ends ([`REPORT_LINGER`]).
+    pub(super) linger_until: Option<Instant>,
 }
 
 /// One supervised run.
@@ -222,6 +240,8 @@ pub struct SupervisorRun {
     pub(super) phase: Phase,
     pub(super) tally: Tally,
     pub(super) outputs: VecDeque<SupervisorOutput>,
+    /// Every tick recorded, in order: a repeat of one is compared with it.
+    pub(super) recorded: Vec<LoggedTick>,
 }
 
 /// The run is under way: ticks are recorded as the plant's logs come.

@@ -10,10 +10,11 @@
 //! correction, or with another value; one held in lockstep, or held at
 //! anything but 0.
 
+use super::super::{same_bits, Conflict};
 use super::state::{
     AssembledTick, Phase, Reporting, SupervisorError, SupervisorOutput, SupervisorRun,
 };
-use crate::{AgentId, Clock, LoggedTick, Members, TickLog, TICK_LOG_TICKS};
+use crate::{AgentId, Clock, DoneReport, LoggedTick, Members, Role, TickLog, TICK_LOG_TICKS};
 use std::time::Instant;
 
 /// The most logs kept that came ahead of the next tick (a reordering network).
@@ -102,10 +103,13 @@ fn contradiction(
 impl SupervisorRun {
     /// Takes a log of the plant's ticks at `now`.
     pub(super) fn on_tick_log(&mut self, log: TickLog, now: Instant) {
-        let Phase::Running(r) = &self.phase else {
-            return;
+        let (holder, next) = match &self.phase {
+            Phase::Running(r) => (r.members.plant, r.next_tick),
+            // Every tick is recorded: a log now can only repeat one.
+            Phase::Reporting(r) => (r.members.plant, self.setup.ticks),
+            _ => return,
         };
-        let (holder, next, run_id) = (r.members.plant, r.next_tick, self.setup.run_id);
+        let run_id = self.setup.run_id;
         let (first, len) = (log.header.tick, log.ticks.len() as u64);
         if log.header.sender != holder {
             return self.refuse("not the holder of plant", || {
@@ -126,21 +130,31 @@ impl SupervisorRun {
         if let Err(detail) = numbering(&log, self.setup.ticks) {
             return self.refuse("tick log with a gap or repeat", || detail);
         }
-        // Every tick already recorded: a repeat, nothing to do.
-        if first + len <= next {
-            return;
-        }
         if first < next {
+            if let Some(conflict) = self.conflict_with_recorded(&log) {
+                return self.fail(SupervisorError::Conflict(Box::new(conflict)));
+            }
+            // Every tick already recorded, the same: a repeat, nothing to do.
+            if first + len <= next {
+                return;
+            }
             return self.refuse("tick log overlapping recorded ticks", || {
                 format!("ticks {first} to {} while {next} is next", first + len - 1)
             });
         }
+        let Phase::Running(r) = &mut self.phase else {
+            return;
+        };
         if first > next {
-            let Phase::Running(r) = &mut self.phase else {
+            if let Some(kept) = r.ahead.get(&first) {
+                if !same_bits(kept, &log) {
+                    let conflict = log_conflict(kept, &log);
+                    return self.fail(SupervisorError::Conflict(Box::new(conflict)));
+                }
                 return;
-            };
-            if r.ahead.len() < LOGS_AHEAD || r.ahead.contains_key(&first) {
-                r.ahead.entry(first).or_insert(log);
+            }
+            if r.ahead.len() < LOGS_AHEAD {
+                r.ahead.insert(first, log);
                 return;
             }
             return self.refuse("tick log too far ahead", || {
@@ -157,6 +171,31 @@ impl SupervisorRun {
             }
         }
         self.try_report(now);
+    }
+
+    /// The conflict of a log's ticks that were recorded already with what was
+    /// recorded for them, if any differs.
+    fn conflict_with_recorded(&self, log: &TickLog) -> Option<Conflict> {
+        let first = usize::try_from(log.header.tick).ok()?;
+        let recorded = self.recorded.get(first..)?;
+        let (at, (kept, again)) = recorded
+            .iter()
+            .zip(&log.ticks)
+            .enumerate()
+            .find(|(_, (kept, again))| !same_bits(*kept, *again))?;
+        let tick = first + at;
+        Some(Conflict::between(
+            "tick logs",
+            Role::Plant,
+            log.header.sender,
+            format!(
+                "tick {tick} (a log of ticks {first} to {}) of run {}",
+                first + log.ticks.len() - 1,
+                log.header.run_id
+            ),
+            kept,
+            again,
+        ))
     }
 
     /// Records every tick of `log`, which starts at the next tick; false if
@@ -201,6 +240,7 @@ impl SupervisorRun {
                 }));
             r.next_tick += 1;
             r.last_progress = now;
+            self.recorded.push(entry);
         }
         true
     }
@@ -215,6 +255,13 @@ impl SupervisorRun {
             return;
         }
         if let Some(done) = r.done.take() {
+            let clock = self.setup.spec.clock;
+            if let Some(wrong) = done_contradiction(&done, &self.recorded, clock) {
+                return self.fail(SupervisorError::BadDone(wrong));
+            }
+            let Phase::Running(r) = &self.phase else {
+                return;
+            };
             self.phase = Phase::Reporting(Reporting {
                 members: r.members,
                 done,
@@ -222,7 +269,91 @@ impl SupervisorRun {
                 agents: [None, None],
                 until: now + self.setup.reports,
                 next_ask: now,
+                linger_until: None,
             });
         }
     }
+}
+
+/// The conflict of two different logs of the plant's session from one tick.
+fn log_conflict(first: &TickLog, second: &TickLog) -> Conflict {
+    Conflict::between(
+        "tick logs",
+        Role::Plant,
+        second.header.sender,
+        format!(
+            "a log from tick {} of run {}",
+            second.header.tick, second.header.run_id
+        ),
+        first,
+        second,
+    )
+}
+
+/// Where the plant's `Done` contradicts the ticks it logged (all of them
+/// recorded): what it applied over the last tick, the end-stop steps (never
+/// fewer than the last state counted), and in real time each agent's missed
+/// deadlines, first missed tick, and late plus missing corrections (every
+/// correction held at 0 either came late or never came).
+fn done_contradiction(done: &DoneReport, recorded: &[LoggedTick], clock: Clock) -> Option<String> {
+    let last = recorded.last()?;
+    let k = last.state.header.tick;
+    for agent in AgentId::BOTH {
+        let i = agent.index();
+        let (said, logged) = (done.last_tick.dx_mm[i], last.applied.dx_mm[i]);
+        if said.to_bits() != logged.to_bits() {
+            return Some(format!(
+                "says last_tick.dx_mm[{i}] = {said} mm, but its log of tick {k} applied {logged} mm"
+            ));
+        }
+        let (said, logged) = (done.last_tick.held[i], last.applied.held[i]);
+        if said != logged {
+            return Some(format!(
+                "says last_tick.held[{i}] = {said}, but its log of tick {k} says {logged}"
+            ));
+        }
+    }
+    if done.end_stop_steps < last.state.end_stop_steps {
+        return Some(format!(
+            "says end_stop_steps = {}, but its log of tick {k} counted {} already",
+            done.end_stop_steps, last.state.end_stop_steps
+        ));
+    }
+    let Some(realtime) = (clock == Clock::Realtime)
+        .then_some(done.realtime)
+        .flatten()
+    else {
+        return None;
+    };
+    let mut held_total = 0;
+    for agent in AgentId::BOTH {
+        let i = agent.index();
+        let held: Vec<u64> = recorded
+            .iter()
+            .filter(|t| t.applied.held[i])
+            .map(|t| t.state.header.tick)
+            .collect();
+        held_total += held.len() as u64;
+        if realtime.missed_deadlines[i] != held.len() as u64 {
+            return Some(format!(
+                "says realtime.missed_deadlines[{i}] = {}, but its log holds agent {agent} at 0 in {} ticks",
+                realtime.missed_deadlines[i],
+                held.len()
+            ));
+        }
+        let first = held.first().copied();
+        if realtime.first_missed_tick[i] != first {
+            return Some(format!(
+                "says realtime.first_missed_tick[{i}] = {:?}, but its log first holds agent {agent} at 0 at tick {first:?}",
+                realtime.first_missed_tick[i]
+            ));
+        }
+    }
+    let (late, missing) = (realtime.late_corrections, realtime.missing_corrections);
+    if late.checked_add(missing) != Some(held_total) {
+        return Some(format!(
+            "says realtime.late_corrections + missing_corrections = {late} + {missing}, but its log holds {held_total} corrections at 0"
+        ));
+    }
+    None
 }
