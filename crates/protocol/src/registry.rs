@@ -77,6 +77,21 @@ macro_rules! messages {
             $(Entry { name: stringify!($record), to_json: to_json::<$record>, schema: schema_of::<$record> },)+
             $(Entry { name: stringify!($work), to_json: to_json::<$work>, schema: schema_of::<$work> },)+
         ];
+
+        /// The postcard bytes of the message of type `name` that `value` (its
+        /// JSON) describes, for the tests that edit messages as JSON.
+        #[cfg(test)]
+        pub(crate) fn encode_postcard(name: &str, value: &serde_json::Value) -> Option<Vec<u8>> {
+            fn encode<M: Message>(value: &serde_json::Value) -> Option<Vec<u8>> {
+                serde_json::from_value::<M>(value.clone()).ok().map(|m| m.encode())
+            }
+            match name {
+                $(stringify!($run) => encode::<$run>(value),)+
+                $(stringify!($record) => encode::<$record>(value),)+
+                $(stringify!($work) => encode::<$work>(value),)+
+                _ => None,
+            }
+        }
     };
 }
 

@@ -750,3 +750,87 @@ fn the_longest_full_tick_log_fits_the_limit_on_either_wire() {
         );
     }
 }
+
+/// The paths of the float leaves of a message's JSON (`ticks[0].state.f1_n`).
+fn float_paths(value: &serde_json::Value, path: &str, out: &mut Vec<String>) {
+    let at = |key: &str| match path.is_empty() {
+        true => key.to_string(),
+        false => format!("{path}.{key}"),
+    };
+    match value {
+        serde_json::Value::Object(map) => map
+            .iter()
+            .for_each(|(key, v)| float_paths(v, &at(key), out)),
+        serde_json::Value::Array(items) => items
+            .iter()
+            .enumerate()
+            .for_each(|(i, v)| float_paths(v, &format!("{path}[{i}]"), out)),
+        serde_json::Value::Number(n) if n.is_f64() => out.push(path.to_string()),
+        _ => {}
+    }
+}
+
+/// Every float field of every registered message, one at a time made NaN,
+/// +inf or -inf, is refused on postcard as `non-finite value in Type.field`,
+/// and on JSON (which has no such numbers: `NaN`, `null`, `1e999`) as
+/// malformed; the walk finds the fields from the golden samples, so a new
+/// field of any message is walked too.
+#[test]
+fn every_float_of_every_message_is_finite_or_refused_on_both_wires() {
+    let mut walked = 0;
+    for (sample, bytes) in golden_samples() {
+        let name = golden_type(sample);
+        let postcard = format!("application/x-postcard;hmc.{name}.v{PROTOCOL_VERSION}");
+        let json = format!("application/json;hmc.{name}.v{PROTOCOL_VERSION}");
+        let value = decode_json(&postcard, &bytes).unwrap().value;
+        let mut paths = Vec::new();
+        float_paths(&value, "", &mut paths);
+        for (index, path) in paths.iter().enumerate() {
+            // The field alone gets a value of its own, found in the bytes.
+            let marker = 1234.5 + index as f64 / 1024.0;
+            let mut marked = value.clone();
+            let pointer = format!(
+                "/{}",
+                path.replace('.', "/").replace('[', "/").replace(']', "")
+            );
+            *marked.pointer_mut(&pointer).unwrap() = serde_json::json!(marker);
+            let text = serde_json::to_vec(&marked).unwrap();
+            let message = decode_json(&json, &text).unwrap_or_else(|e| panic!("{sample}: {e}"));
+            let encoded = crate::registry::encode_postcard(name, &message.value).unwrap();
+            let at = encoded
+                .windows(8)
+                .position(|w| w == marker.to_le_bytes())
+                .unwrap_or_else(|| panic!("{sample}.{path}: the marker is not in the bytes"));
+            for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+                let mut bytes = encoded.clone();
+                bytes[at..at + 8].copy_from_slice(&bad.to_le_bytes());
+                let error = decode_json(&postcard, &bytes).unwrap_err().to_string();
+                assert_eq!(
+                    error,
+                    format!("non-finite value in {name}.{path}"),
+                    "{sample}"
+                );
+            }
+            let as_text = String::from_utf8(text.clone()).unwrap();
+            for bad in ["NaN", "null", "1e999", "-Infinity"] {
+                let text = as_text.replace(&serde_json::json!(marker).to_string(), bad);
+                match decode_json(&json, text.as_bytes()) {
+                    Err(error) => assert!(
+                        error.to_string().contains("malformed"),
+                        "{sample}.{path} as {bad}: {error}"
+                    ),
+                    // An optional float: null is None, not a number.
+                    Ok(message) => assert!(
+                        bad == "null"
+                            && message.value.pointer(&pointer) == Some(&serde_json::Value::Null),
+                        "{sample}.{path} as {bad}: {message:?}"
+                    ),
+                }
+            }
+            walked += 1;
+        }
+    }
+    // ForceSample 2, Correction 5, PlantState 8, TickLog 17, DoneReport's
+    // and the work messages' figures: far more than 40 fields in all.
+    assert!((40..1000).contains(&walked), "{walked} float fields walked");
+}

@@ -1823,3 +1823,383 @@ fn the_claims_are_kept_from_run_to_run() {
     let mut next = idle.run(ten_tick_setup(Clock::Lockstep), now);
     assert_eq!(next.poll(now), None);
 }
+
+/// A log from the plant's session whose ticks differ from ones recorded
+/// fails the run, naming the session, the tick and both values, whichever
+/// came first (a forger's with a copied session id, or the plant's own);
+/// an identical repeat changes nothing. The same for a log kept ahead.
+#[test]
+fn two_different_logs_of_a_tick_fail_the_run_naming_both() {
+    let now = Instant::now();
+    let forged = |k| logged(k, 9.0, both(9.0));
+    for first_forged in [true, false] {
+        let mut sup = running_supervisor(Clock::Lockstep, now);
+        let (first, second) = match first_forged {
+            true => (forged(0), logged(0, 0.5, both(0.5))),
+            false => (logged(0, 0.5, both(0.5)), forged(0)),
+        };
+        sup.handle(tick_log(PLANT, vec![first]), now);
+        assert_eq!(recorded(&mut sup, now), [0]);
+        sup.handle(tick_log(PLANT, vec![first]), now);
+        assert_eq!(recorded(&mut sup, now), Vec::<u64>::new(), "a repeat");
+        sup.handle(tick_log(PLANT, vec![second]), now);
+        let text = failure(&mut sup, now);
+        assert!(
+            text.starts_with("two different tick logs from the plant's session"),
+            "{text}"
+        );
+        assert!(text.contains(&PLANT.to_string()), "{text}");
+        assert!(text.contains("tick 0"), "{text}");
+        assert!(text.contains("9.0") && text.contains("0.5"), "{text}");
+        assert!(text.contains("copied session id"), "{text}");
+    }
+    // Ahead of the next tick: the second of two different logs from tick 2.
+    let mut sup = running_supervisor(Clock::Lockstep, now);
+    sup.handle(tick_log(PLANT, vec![logged(2, 0.5, both(0.5))]), now);
+    sup.handle(tick_log(PLANT, vec![logged(2, 0.5, both(0.5))]), now);
+    sup.handle(tick_log(PLANT, vec![forged(2)]), now);
+    let text = failure(&mut sup, now);
+    assert!(text.contains("two different tick logs"), "{text}");
+    // While the agents report, every tick is recorded: a forged log of any
+    // of them still fails the run.
+    let mut sup = reporting_supervisor(now);
+    sup.handle(tick_log(PLANT, vec![forged(1)]), now);
+    assert!(failure(&mut sup, now).contains("two different tick logs"));
+}
+
+fn plant_done(report: DoneReport) -> SupervisorInput {
+    let (header, role) = (Header::new(PLANT, RUN, 3), Role::Plant);
+    let kind = StatusKind::Done(report);
+    SupervisorInput::Status(Status { header, role, kind })
+}
+
+/// The plant's `Done` is checked against its tick logs: what it applied over
+/// the last tick, its end-stop steps and, in real time, the missed deadlines
+/// per agent and the late and missing corrections.
+#[test]
+fn a_done_that_contradicts_the_tick_logs_fails_naming_the_field_the_tick_and_both_values() {
+    let now = Instant::now();
+    let good = DoneReport {
+        ticks: 3,
+        end_stop_steps: 0,
+        wall_s: 0.1,
+        realtime: None,
+        last_tick: both(0.5),
+        refusals: Vec::new(),
+    };
+    let mut zero_dx = good.clone();
+    zero_dx.last_tick.dx_mm = [0.0, 0.0];
+    let mut held = good.clone();
+    held.last_tick.held[1] = true;
+    for (report, says) in [
+        (
+            zero_dx,
+            "says last_tick.dx_mm[0] = 0 mm, but its log of tick 2 applied 0.5 mm",
+        ),
+        (
+            held,
+            "says last_tick.held[1] = true, but its log of tick 2 says false",
+        ),
+    ] {
+        let mut sup = running_supervisor(Clock::Lockstep, now);
+        let ticks = (0..3).map(|k| logged(k, 0.5, both(0.5))).collect();
+        sup.handle(tick_log(PLANT, ticks), now);
+        sup.handle(plant_done(report), now);
+        let text = failure(&mut sup, now);
+        assert!(text.contains(says), "{text}");
+    }
+    // Real time: agent 2 held at 0 at tick 1; a report that says agent 2
+    // missed no deadline is refused; the true one goes on to the reports.
+    let held_2 = Applied {
+        dx_mm: [0.5, 0.0],
+        held: [false, true],
+    };
+    let realtime = |missed: u64, late: u64, missing: u64| crate::RealtimeReport {
+        missed_ticks: 0,
+        late_corrections: late,
+        missing_corrections: missing,
+        missed_deadlines: [0, missed],
+        first_missed_tick: [None, (missed > 0).then_some(1)],
+        latency_p50_us: None,
+        latency_p99_us: None,
+        latency_max_us: None,
+    };
+    for (figures, says) in [
+        (realtime(0, 0, 0), Some("realtime.missed_deadlines[1] = 0")),
+        (
+            realtime(1, 1, 1),
+            Some("late_corrections + missing_corrections = 1 + 1"),
+        ),
+        (realtime(1, 0, 1), None),
+    ] {
+        let mut sup = running_supervisor(Clock::Realtime, now);
+        let mut ticks: Vec<_> = (0..3).map(|k| logged(k, 0.5, both(0.5))).collect();
+        ticks[1].applied = held_2;
+        ticks[1].corrections[1] = None;
+        sup.handle(tick_log(PLANT, ticks), now);
+        let report = DoneReport {
+            realtime: Some(figures),
+            ..good.clone()
+        };
+        sup.handle(plant_done(report), now);
+        let outputs: Vec<_> = std::iter::from_fn(|| sup.poll(now)).collect();
+        let failed = outputs.iter().find_map(|o| match o {
+            SupervisorOutput::Failed(error) => Some(error.to_string()),
+            _ => None,
+        });
+        match says {
+            Some(says) => assert!(
+                failed.as_deref().is_some_and(|t| t.contains(says)),
+                "{failed:?}"
+            ),
+            None => assert_eq!(failed, None),
+        }
+    }
+}
+
+/// A second, different `Done` of the plant or `AgentDone` of an agent fails
+/// the run, also while the supervisor lingers after both reports; the same
+/// again is harmless.
+#[test]
+fn two_different_end_reports_fail_the_run() {
+    let now = Instant::now();
+    let done = DoneReport {
+        ticks: 3,
+        end_stop_steps: 0,
+        wall_s: 0.1,
+        realtime: None,
+        last_tick: both(0.5),
+        refusals: Vec::new(),
+    };
+    let forged = DoneReport {
+        wall_s: 0.001,
+        ..done.clone()
+    };
+    let mut sup = reporting_supervisor(now);
+    sup.handle(plant_done(done), now);
+    assert_eq!(sup.poll(now), None, "the same again");
+    sup.handle(plant_done(forged), now);
+    let text = failure(&mut sup, now);
+    assert!(
+        text.contains("two different end reports from the plant's session"),
+        "{text}"
+    );
+    assert!(
+        text.contains("wall_s = 0.1") && text.contains("wall_s = 0.001"),
+        "{text}"
+    );
+
+    let forged = vec![crate::Refusals {
+        cause: "FORGED".into(),
+        count: 424242,
+    }];
+    let mut sup = reporting_supervisor(now);
+    sup.handle(agent_done(AGENTS[0], AgentId::One, forged), now);
+    sup.handle(agent_done(AGENTS[1], AgentId::Two, Vec::new()), now);
+    assert_eq!(sup.poll(now), None, "lingering");
+    sup.handle(agent_done(AGENTS[0], AgentId::One, Vec::new()), now);
+    let text = failure(&mut sup, now);
+    assert!(
+        text.contains("two different end reports from the agent 1's session"),
+        "{text}"
+    );
+    assert!(text.contains("424242"), "{text}");
+
+    let twice = vec![
+        crate::Refusals {
+            cause: "stale tick".into(),
+            count: 1,
+        };
+        2
+    ];
+    let mut sup = reporting_supervisor(now);
+    sup.handle(agent_done(AGENTS[1], AgentId::Two, twice), now);
+    let text = failure(&mut sup, now);
+    assert!(
+        text.contains("end report of agent 2 names the cause \"stale tick\" twice"),
+        "{text}"
+    );
+}
+
+/// The plant takes one correction per agent and tick: the same again is a
+/// refused duplicate (or stale), a different one fails the run naming both.
+#[test]
+fn two_different_corrections_of_a_tick_fail_the_plant_run() {
+    let now = Instant::now();
+    let ready = |plant: &mut PlantRun| {
+        for id in AgentId::BOTH {
+            let header = Header::new(AGENTS[id.index()], RUN, 0);
+            let (role, kind) = (Role::Agent(id), StatusKind::Ready);
+            plant.handle(PlantInput::Status(Status { header, role, kind }), now);
+        }
+        plant.handle(command(SUPERVISOR, RUN, CommandKind::Go), now);
+        while plant.poll(now).is_some() {}
+    };
+    let send = |plant: &mut PlantRun, tick, dx| {
+        let c = stand_in_correction(AgentId::One, tick, dx);
+        plant.handle(PlantInput::Correction(AgentId::One, c), now);
+    };
+    let failure_of = |plant: &mut PlantRun| {
+        std::iter::from_fn(|| plant.poll(now)).find_map(|o| match o {
+            PlantOutput::Failed(error) => Some(error.to_string()),
+            _ => None,
+        })
+    };
+    // In the tick being collected.
+    let mut plant = PlantRun::new(ten_tick_setup(Clock::Lockstep), &Membership::default(), now);
+    ready(&mut plant);
+    send(&mut plant, 0, 0.5);
+    send(&mut plant, 0, 0.5);
+    assert_eq!(failure_of(&mut plant), None);
+    assert_eq!(plant.refusals().count("duplicate correction"), 1);
+    send(&mut plant, 0, 0.25);
+    let text = failure_of(&mut plant).expect("a conflict");
+    assert!(
+        text.contains("two different corrections from the agent 1's session"),
+        "{text}"
+    );
+    assert!(text.contains("dx_mm = 0.5, then dx_mm = 0.25"), "{text}");
+    // For a tick integrated already.
+    let mut plant = PlantRun::new(ten_tick_setup(Clock::Lockstep), &Membership::default(), now);
+    ready(&mut plant);
+    send(&mut plant, 0, 0.5);
+    let c = stand_in_correction(AgentId::Two, 0, 0.5);
+    plant.handle(PlantInput::Correction(AgentId::Two, c), now);
+    while plant.poll(now).is_some() {}
+    let state = stand_in_plant_state(0, [0.0; 2], Applied::default());
+    plant.published(state, now);
+    send(&mut plant, 0, 0.5);
+    assert_eq!(failure_of(&mut plant), None);
+    assert_eq!(plant.refusals().count("stale tick"), 1);
+    send(&mut plant, 0, 3.0);
+    assert!(failure_of(&mut plant).is_some_and(|t| t.contains("two different corrections")));
+}
+
+/// The agent answers one force sample per tick: the same again is stale, a
+/// different one from the plant's session fails, naming both; a repeated
+/// start of its run must be the same too.
+#[test]
+fn two_different_force_samples_or_starts_fail_the_agent() {
+    let mut agent = agent_machine(AgentId::Two, AGENTS[1]);
+    let mut spec = spec(Clock::Lockstep);
+    spec.members = Members {
+        plant: PLANT,
+        agents: AGENTS,
+        supervisor: SUPERVISOR,
+    };
+    let start = |spec: &RunSpec| Command {
+        header: Header::new(SUPERVISOR, RUN, 0),
+        kind: CommandKind::Start(spec.clone()),
+    };
+    assert!(matches!(
+        agent.on_command(start(&spec)),
+        AgentEvent::Prepare { .. }
+    ));
+    agent.prepared(5);
+    assert!(matches!(
+        agent.on_command(start(&spec)),
+        AgentEvent::AnnounceReady { .. }
+    ));
+    let force = |force_n| ForceSample {
+        header: Header::new(PLANT, RUN, 0),
+        time_s: 0.0,
+        force_n,
+    };
+    assert!(agent.on_force(&force(2.0)).is_ok());
+    assert!(matches!(
+        agent.on_force(&force(2.0)),
+        Err(AgentEvent::Nothing | AgentEvent::Refused(_))
+    ));
+    assert_eq!(agent.refusals().count("stale tick"), 1);
+    let Err(AgentEvent::Fail(text)) = agent.on_force(&force(-7.5)) else {
+        panic!("a conflicting force was not a failure")
+    };
+    assert!(
+        text.contains("two different force samples from the plant's session"),
+        "{text}"
+    );
+    assert!(
+        text.contains("force_n = 2.0, then force_n = -7.5"),
+        "{text}"
+    );
+    let mut other = spec.clone();
+    other.tick_timeout_ms += 1;
+    let AgentEvent::Fail(text) = agent.on_command(start(&other)) else {
+        panic!("a different start was followed")
+    };
+    assert!(
+        text.contains("two different start commands from the supervisor's session"),
+        "{text}"
+    );
+    assert!(
+        text.contains("tick_timeout_ms = 2000, then tick_timeout_ms = 2001"),
+        "{text}"
+    );
+}
+
+/// Before a run, a command is followed only from the one session that holds
+/// a supervisor's token: a token-less session's start or stop is refused and
+/// counted, and the idle process neither exits nor starts; two supervisors'
+/// tokens: nobody is followed.
+#[test]
+fn commands_come_only_from_the_supervisors_token_holder() {
+    let now = Instant::now();
+    let cause = "command from a session without the supervisor's token";
+    let rogue_start = || {
+        let mut spec = spec(Clock::Lockstep);
+        spec.members = Members {
+            plant: PLANT,
+            agents: AGENTS,
+            supervisor: ROGUE,
+        };
+        Command {
+            header: Header::new(ROGUE, RUN, 0),
+            kind: CommandKind::Start(spec),
+        }
+    };
+    let rogue_stop = Command {
+        header: Header::new(ROGUE, RUN, 0),
+        kind: CommandKind::Stop { reason: "x".into() },
+    };
+    // The agent.
+    let mut agent = agent_machine(AgentId::One, AGENTS[0]);
+    let event = agent.on_command(rogue_start());
+    assert!(
+        matches!(&event, AgentEvent::Refused(r) if r.cause == cause),
+        "{event:?}"
+    );
+    assert_eq!(agent.on_command(rogue_stop.clone()), AgentEvent::Nothing);
+    assert_eq!(agent.refusals().count(cause), 2);
+    assert_eq!(agent.run_id(), None);
+    agent.on_supervisor_token(ROGUE, true);
+    let mut spec = spec(Clock::Lockstep);
+    spec.members = Members {
+        plant: PLANT,
+        agents: AGENTS,
+        supervisor: SUPERVISOR,
+    };
+    let real = Command {
+        header: Header::new(SUPERVISOR, RUN, 0),
+        kind: CommandKind::Start(spec.clone()),
+    };
+    assert_eq!(
+        agent.on_command(real.clone()),
+        AgentEvent::Nothing,
+        "two tokens"
+    );
+    agent.on_supervisor_token(ROGUE, false);
+    assert!(matches!(agent.on_command(real), AgentEvent::Prepare { .. }));
+    // The plant between runs.
+    let mut idle = idle_plant(Duration::from_secs(1), now);
+    let refused = idle.handle(PlantInput::Command(rogue_start()));
+    assert!(
+        matches!(&refused, Some(PlantIdleOutput::Refused(r)) if r.cause == cause),
+        "{refused:?}"
+    );
+    assert_eq!(idle.handle(PlantInput::Command(rogue_stop)), None);
+    assert_eq!(idle.refusals().count(cause), 2);
+    assert!(matches!(
+        idle.handle(start_naming(PLANT, RUN)),
+        Some(PlantIdleOutput::Start { .. })
+    ));
+}
