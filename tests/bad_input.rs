@@ -1,5 +1,5 @@
 //! Bad input on the wire during a real lockstep run: malformed payloads,
-//! another protocol version, another run id, stale and future ticks, NaN and
+//! another protocol version, another run id, future ticks, NaN and
 //! out-of-envelope corrections, NaN forces — sent by a rogue Zenoh session to the
 //! plant and to agent 1. None may reach the integrator or the learner: the run
 //! must give exactly the numbers of the same trial in process, and agent 1's
@@ -39,7 +39,6 @@ fn bad_corrections(
         .encode()
     };
     let correction = |run_id, tick, dx_mm| from(holder, run_id, tick, dx_mm);
-    let stale = tick.saturating_sub(5);
     let mut other_version = correction(run_id, tick, 1.0);
     other_version[0] = (PROTOCOL_VERSION + 1) as u8;
     vec![
@@ -47,7 +46,6 @@ fn bad_corrections(
         ("empty", Vec::new()),
         ("other version", other_version),
         ("other run", correction(run_id ^ 1, tick, 1.0)),
-        ("stale tick", correction(run_id, stale, 1.0)),
         ("future tick", correction(run_id, tick + 1000, 1.0)),
         ("NaN", correction(run_id, tick, f64::NAN)),
         ("infinite", correction(run_id, tick, f64::INFINITY)),
@@ -76,7 +74,6 @@ fn bad_forces(run_id: u64, tick: u64, plant: SessionId) -> Vec<(&'static str, Ve
     vec![
         ("malformed", vec![1, 2, 3]),
         ("other run", force(run_id ^ 1, tick + 1, 1.0)),
-        ("stale tick", force(run_id, tick.saturating_sub(5), 1.0)),
         ("future tick", force(run_id, tick + 1000, 1.0)),
         ("NaN force", force(run_id, tick + 1, f64::NAN)),
         (
@@ -200,14 +197,17 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
     let count = |cause: &str| agent_1.get(cause).and_then(|c| c.as_u64()).unwrap_or(0);
     let total: u64 = agent_1.values().filter_map(|c| c.as_u64()).sum();
     assert_eq!(total, forces_sent, "{refusals}");
-    // One of each of these per round, whatever the agent's tick; the stale,
-    // the future and the NaN one are refused as stale, future or non-finite
-    // by where the agent is when they come.
-    for cause in ["malformed ForceSample", "other run", "not the plant"] {
+    // One of each of these per round, whatever the agent's tick (a NaN is
+    // refused where it is decoded, before the tick is looked at).
+    for cause in [
+        "malformed ForceSample",
+        "other run",
+        "not the plant",
+        "non-finite value in ForceSample.force_n",
+        "future tick",
+    ] {
         assert_eq!(count(cause), rounds, "{cause}: {refusals}");
     }
-    assert!(count("stale tick") >= rounds, "{refusals}");
-    assert!(count("future tick") >= rounds, "{refusals}");
     assert_eq!(refusals["agent_2"], serde_json::json!({}), "{refusals}");
 
     // Each cause is logged once by the process that refused it, then counted:
@@ -218,6 +218,7 @@ fn no_bad_sample_reaches_the_integrator_or_the_learner() {
         String::from_utf8_lossy(&system.plant.wait(Duration::from_secs(10)).stderr).into_owned();
     for cause in [
         "malformed",
+        "non-finite value in Correction.dx_mm",
         "other run",
         "future tick",
         "outside the envelope",

@@ -13,7 +13,10 @@ use common::{
     agent_session, free_port, peer_session, run_with_limit, scratch, snoop_run_id, wait_for_bytes,
     wait_until, Proc, Role, System,
 };
-use hmc_protocol::{AgentId, Keys, SessionId, TickLog};
+use hmc_protocol::{
+    AgentId, AgentStart, Clock, Command, CommandKind, Header, Keys, Message, RunSpec, SessionId,
+    TickLog,
+};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -285,4 +288,134 @@ fn samples_of_50_mb_take_no_memory_of_the_plant() {
         "the plant grew from {before} kB to {after} kB"
     );
     assert!(system.plant.running(), "{}", system.logs());
+}
+
+/// A session that copies the plant's session id from a tick log and sends
+/// logs of later ticks (another object position) ahead of the plant's own:
+/// once the plant's logs of those ticks come, the run fails, naming the
+/// conflict, the session and the tick; nothing is summarized as a success.
+#[test]
+fn tick_logs_under_the_plants_copied_session_fail_the_run_naming_the_conflict() {
+    let out_dir = scratch("rogue", "copied-session");
+    let out = out_dir.path();
+    let builder = System::builder("copied-session")
+        .supervisor_args(["--json", "--duration=20", "--learning=on"])
+        .supervisor_args([format!("--out={}", out.display())]);
+    let keys = Keys::new(builder.namespace());
+    let mut system = builder.start();
+    let rogue = peer_session(&[builder.plant_endpoint(), builder.supervisor_endpoint()]);
+    let heard: Arc<std::sync::Mutex<Option<TickLog>>> = Default::default();
+    let first_log = heard.clone();
+    let _log = rogue
+        .declare_subscriber(keys.tick_log())
+        .callback(move |sample| {
+            let decoded = <TickLog as Message>::decode(&sample.payload().to_bytes());
+            if let Ok(log) = decoded {
+                first_log.lock().unwrap().get_or_insert(log);
+            }
+        })
+        .wait()
+        .unwrap();
+    assert!(
+        wait_until(Duration::from_secs(30), || heard.lock().unwrap().is_some()),
+        "no tick log heard"
+    );
+    let real = heard.lock().unwrap().clone().unwrap();
+    // Four logs ahead of the one heard: 160 ticks later, the object elsewhere.
+    let shift = 4 * real.ticks.len() as u64;
+    let mut forged = real.clone();
+    forged.header.tick += shift;
+    for entry in &mut forged.ticks {
+        entry.state.header.tick += shift;
+        entry.state.object_position_m += 0.25;
+        for c in entry.corrections.iter_mut().flatten() {
+            c.header.tick += shift;
+        }
+    }
+    rogue.put(keys.tick_log(), forged.encode()).wait().unwrap();
+    let output = system.supervisor.wait(Duration::from_secs(60));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success(), "the run ended well:\n{stderr}");
+    let plant = real.header.sender.to_string();
+    assert!(
+        stderr.contains(&format!(
+            "two different tick logs from the plant's session {plant}"
+        )),
+        "{stderr}"
+    );
+    assert!(stderr.contains("copied session id"), "{stderr}");
+    assert!(
+        stderr.contains(&format!("tick {}", forged.header.tick)),
+        "{stderr}"
+    );
+    assert!(!out.join("summary.json").exists(), "a summary was written");
+}
+
+/// A session without the supervisor's token that sends a start naming the
+/// real plant and agents (with a configuration that does not parse) is
+/// refused by each, which stays up; the real supervisor's run then completes
+/// and equals the trial in process.
+#[test]
+fn a_start_from_a_session_without_the_supervisors_token_is_refused() {
+    let out_dir = scratch("rogue", "tokenless-start");
+    let out = out_dir.path();
+    // The agents listen for the rogue too: peers do not pass its samples on.
+    let listen: Vec<String> = (0..2)
+        .map(|_| format!("tcp/127.0.0.1:{}", free_port()))
+        .collect();
+    let builder = System::builder("tokenless-start")
+        .log_all("info")
+        .agent_args(AgentId::One, ["-l", listen[0].as_str()])
+        .agent_args(AgentId::Two, ["-l", listen[1].as_str()])
+        .supervisor_args(["--json", "--duration=5", "--learning=on"])
+        .supervisor_args([format!("--out={}", out.display())]);
+    let keys = Keys::new(builder.namespace());
+    let mut plant = builder.start_role(Role::Plant);
+    let mut agent1 = builder.start_role(Role::Agent(AgentId::One));
+    let mut agent2 = builder.start_role(Role::Agent(AgentId::Two));
+    let plant_session = {
+        let line = plant.wait_line(Duration::from_secs(20), |l| l.contains("session="));
+        common::session_named(&line).unwrap()
+    };
+    let members = hmc_protocol::Members {
+        plant: plant_session,
+        agents: [agent_session(&mut agent1), agent_session(&mut agent2)],
+        supervisor: SessionId(0),
+    };
+    let rogue = peer_session(&[builder.plant_endpoint(), &listen[0], &listen[1]]);
+    let mut spec_members = members;
+    spec_members.supervisor = SessionId::from_le_bytes(rogue.zid().to_le_bytes());
+    let start = Command {
+        header: Header::new(spec_members.supervisor, 42, 0),
+        kind: CommandKind::Start(RunSpec {
+            config_toml: "not [toml".into(),
+            clock: Clock::Lockstep,
+            tick_timeout_ms: 2000,
+            agents: AgentStart::Fresh,
+            members: spec_members,
+        }),
+    };
+    let cause = "command from a session without the supervisor's token";
+    for _ in 0..20 {
+        rogue.put(keys.command(), start.encode()).wait().unwrap();
+        std::thread::sleep(Duration::from_millis(25));
+    }
+    for process in [&mut plant, &mut agent1, &mut agent2] {
+        let name = process.name().to_string();
+        process.wait_line(Duration::from_secs(10), |l| l.contains(cause));
+        assert!(process.running(), "{name} exited on a token-less start");
+    }
+    let mut system = System {
+        plant,
+        agent1,
+        agent2,
+        supervisor: builder.start_role(Role::Supervisor),
+    };
+    let output = system.expect_success(Role::Supervisor, Duration::from_secs(60));
+    let distributed: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    let in_process = common::simulate(&["--duration=5", "--learning=on"]);
+    assert_eq!(
+        distributed, in_process,
+        "the token-less start changed the run"
+    );
 }

@@ -692,6 +692,33 @@ fn a_secured_launch_refuses_what_it_cannot_secure() {
         ("--namespace=other", "--namespace"),
         ("--listen=tcp/127.0.0.1:7447", "--listen"),
         ("--config=x.json5", "x.json5"),
+        // Any Zenoh key, whatever it touches: access control, links,
+        // authentication, scouting, the transport.
+        (
+            "--cfg=access_control/enabled:false",
+            "--cfg access_control/enabled:false",
+        ),
+        (
+            "--cfg=listen/endpoints:[\"tcp/127.0.0.1:7447\"]",
+            "--cfg listen/endpoints",
+        ),
+        (
+            "--cfg=connect/endpoints:[\"tcp/127.0.0.1:7447\"]",
+            "--cfg connect/endpoints",
+        ),
+        (
+            "--cfg=transport/auth/usrpwd/user:\"agent2\"",
+            "--cfg transport/auth/usrpwd/user",
+        ),
+        (
+            "--cfg=scouting/multicast/enabled:true",
+            "--cfg scouting/multicast/enabled",
+        ),
+        (
+            "--cfg=transport/link/tls/enable_mtls:false",
+            "--cfg transport/link/tls/enable_mtls",
+        ),
+        ("--cfg=mode:\"client\"", "--cfg mode"),
     ] {
         let output = run_with_limit(
             Process::new(HMC).args(["launch", "--secure", flag, &out]),

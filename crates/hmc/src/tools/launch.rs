@@ -170,6 +170,12 @@ fn refuse_with_secure(args: &LaunchSettings) -> anyhow::Result<()> {
     if !links.connect.is_empty() || !links.listen.is_empty() {
         bail!("--secure cannot be combined with --connect or --listen (the secured processes link to each other only)");
     }
+    // Every key of the secured configuration is part of the protection (the
+    // links, authentication, the access-control list, scouting): none is
+    // open to change.
+    if let Some(item) = links.cfg.first() {
+        bail!("--secure cannot be combined with --cfg (here --cfg {item}): the secured layout writes every process's Zenoh configuration itself, and no key of it may be changed");
+    }
     if args.zenoh.namespace != hmc_protocol::DEFAULT_NAMESPACE {
         bail!("--secure cannot be combined with --namespace (the access-control list names the keys of `hmc`)");
     }
