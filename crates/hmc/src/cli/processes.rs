@@ -21,7 +21,8 @@ pub struct PlantArgs {
     pub zenoh: ZenohArgs,
     #[command(flatten)]
     pub config: ConfigArgs,
-    /// How long to wait for the supervisor's commands (s).
+    /// How long to wait for a start (before the first run and between runs),
+    /// then for the agents' ready reports and the go (s); the plant fails after it.
     #[arg(long, default_value_t = 60.0, value_parser = super::seconds)]
     pub wait_timeout: f64,
 }
@@ -47,7 +48,8 @@ pub struct AgentArgs {
     pub zenoh: ZenohArgs,
     #[command(flatten)]
     pub config: ConfigArgs,
-    /// How long to wait for the supervisor's commands (s).
+    /// How long to wait for the first start command (s); the agent fails
+    /// after it. Between runs it waits until the plant leaves or a stop comes.
     #[arg(long, default_value_t = 60.0, value_parser = super::seconds)]
     pub wait_timeout: f64,
     /// Start the first fresh run from this checkpoint instead of the seed's
@@ -83,7 +85,8 @@ impl AgentArgs {
 pub enum ClockArg {
     /// The plant waits for both corrections of every tick (deterministic).
     Lockstep,
-    /// The plant runs at 100 Hz of wall time, holding the latest corrections.
+    /// The plant ticks on the wall clock at the control rate; a correction
+    /// that misses its deadline (half a period) gets dx = 0 for that tick.
     Realtime,
 }
 
@@ -95,7 +98,8 @@ pub struct TrialArgs {
     /// Lockstep (default) or real time.
     #[arg(long, value_enum, default_value_t = ClockArg::Lockstep)]
     pub clock: ClockArg,
-    /// How long the plant waits for a correction before it calls an agent silent (ms).
+    /// Lockstep: how long the plant waits for a tick's correction before the
+    /// run fails, naming the silent agent (ms).
     #[arg(long, default_value_t = TICK_TIMEOUT_MS, value_parser = clap::value_parser!(u64).range(1..))]
     pub tick_timeout_ms: u64,
     /// How long to wait for the other processes to appear and get ready (s).
