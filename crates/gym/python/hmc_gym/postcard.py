@@ -20,21 +20,21 @@ class _Reader:
         self.at = 0
 
     def varint(self, bits):
-        value = shift = 0
-        while True:
+        """An unsigned integer of `bits` bits, as postcard reads it: at most
+        ceil(bits / 7) bytes, the last of them without a continuation bit and
+        with no bit beyond the type's."""
+        value = 0
+        for k in range((bits + 6) // 7):
             if self.at >= len(self.data):
                 raise DecodeError("the message ends inside a number")
             byte = self.data[self.at]
             self.at += 1
-            value |= (byte & 0x7F) << shift
+            value |= (byte & 0x7F) << (7 * k)
             if not byte & 0x80:
-                break
-            shift += 7
-            if shift >= bits + 7:
-                raise DecodeError("a number is longer than its type")
-        if value >> bits:
-            raise DecodeError(f"a number does not fit {bits} bits")
-        return value
+                if value >> bits:
+                    raise DecodeError(f"a number does not fit {bits} bits")
+                return value
+        raise DecodeError("a number is longer than its type")
 
     def f64(self):
         if self.at + 8 > len(self.data):
