@@ -601,9 +601,27 @@ fn to_value(config: &Config) -> toml::Value {
     )
 }
 
+/// What an agent takes from a run's configuration (the TOML of its `Start`),
+/// read as `hmc-agent` reads it (`Config::from_toml`: the paper's value for a
+/// key left out, the same validation): `ticks` (what `hmc-agent` passes to
+/// `AgentMachine::prepared`: `round(trial.duration_s * plant.control_rate_hz)`),
+/// `dx_max_mm` (the envelope) and `seed`. A configuration that does not load
+/// raises `ValueError` with its message.
+#[pyfunction]
+fn run_config<'py>(py: Python<'py>, config_toml: &str) -> PyResult<Bound<'py, PyDict>> {
+    let config = Config::from_toml(config_toml)
+        .map_err(|e| PyValueError::new_err(format!("the supervisor's configuration: {e}")))?;
+    let dict = PyDict::new(py);
+    dict.set_item("ticks", config.trial.ticks(config.plant.control_rate_hz))?;
+    dict.set_item("dx_max_mm", config.agent.dx_max_mm)?;
+    dict.set_item("seed", config.trial.seed)?;
+    Ok(dict)
+}
+
 /// The module `hmc_gym._native`.
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(run_config, m)?)?;
     m.add_class::<Trial>()?;
     m.add_class::<VecTrials>()?;
     m.add_class::<Rlnn>()?;

@@ -43,10 +43,10 @@ gymnasium.register(
 )
 
 
-def serve(policy, agent, connect=(), listen=(), wire="postcard", namespace="hmc", wait_timeout=60.0):
+def serve(policy, agent, connect=(), listen=(), wire="postcard", namespace="hmc", wait_timeout=60.0, dx_max_mm=None):
     """Runs ``policy`` (observation -> action) as agent ``agent`` of the
-    distributed system until the supervisor stops the run; the exit code
-    (0: the run ended normally). See ``hmc_gym.wire.serve``."""
+    distributed system until the supervisor stops it; the exit code, as
+    hmc-agent's (0: the run ended normally). See ``hmc_gym.wire.serve``."""
     from hmc_gym.wire import serve as serve_on_the_wire
 
     return serve_on_the_wire(
@@ -57,4 +57,5 @@ def serve(policy, agent, connect=(), listen=(), wire="postcard", namespace="hmc"
         wire=wire,
         namespace=namespace,
         wait_timeout=wait_timeout,
+        dx_max_mm=dx_max_mm,
     )

@@ -1,34 +1,53 @@
 """A policy as an agent of the distributed system: ``serve`` takes the place
 of ``hmc-agent --id I`` beside the real plant, the other agent and the
 supervisor, on Eclipse Zenoh's Python API (``pip install eclipse-zenoh==1.10.2``,
-the package's ``wire`` extra). It speaks the JSON wire
-(``application/json;hmc.<Type>.v4``) and follows the agent's side of the
-protocol of docs/protocol.md:
+the package's ``wire`` extra). It reads both wires, publishes the one it is
+given, and follows the agent's rules of docs/protocol.md exactly as
+``hmc-agent`` does (``AgentMachine`` in crates/protocol/src/machine/agent.rs,
+the node in crates/hmc/src/node/agent.rs), with the same causes of refusal and
+the same exits:
 
-1. declare the liveliness token ``NS/alive/agent/I/<session>``;
-2. on the supervisor's ``Start`` naming this session as agent I, check the run
-   against the policy (an :class:`hmc_gym.Rlnn` refuses another configuration
-   or seed), wait until the correction publisher is matched, report ``Ready``;
-3. answer every force sample of the run, tick by tick, with the policy's
-   correction for ``[F(t), F(t - dt)]``, from Zenoh's callback;
-4. on ``Report`` of its run, report ``AgentDone`` with the samples it refused
-   since the run's ``Start``, by cause;
-5. return on ``Stop`` (0 after a normal end) or when the plant leaves.
+1. declare the liveliness token ``NS/alive/agent/I/<session>``; watch the
+   tokens of the plant (``NS/alive/plant/*``) and of the supervisor
+   (``NS/alive/supervisor/*``, with history);
+2. take a command only from the one session that holds the supervisor's token
+   before the first run, and from the run's supervisor from then on; on a
+   ``Start`` naming this session as agent I, read the run's configuration (as
+   hmc-agent does, :func:`hmc_gym._native.run_config`), check it against the
+   policy (an :class:`hmc_gym.Rlnn` refuses another configuration or seed),
+   wait until the correction publisher is matched, report ``Ready``;
+3. answer every force sample of the run's plant, of the run, with the next
+   tick, with the policy's correction for ``[F(t), F(t - dt)]``, from Zenoh's
+   callback; refuse everything else by cause (:mod:`hmc_gym.receive` checks
+   every sample whole before it is used);
+4. on ``Report`` of its run, report ``AgentDone`` with what it refused since
+   the run's ``Start``, by cause;
+5. end with 0 on ``Stop`` without a reason or when the plant leaves after the
+   run's last tick, with 1 and a message naming why otherwise.
+
+:class:`AgentMachine` holds the rules (no Zenoh, no threads: the unit tests of
+tests/python/test_serve.py drive it); :class:`_WireAgent` is the Zenoh node.
 """
 
+import decimal
 import json
 import math
 import queue
+import struct
 import sys
 import threading
 import time
+import traceback
 
-from hmc_gym import postcard
+from hmc_gym import postcard, receive
 
-PROTOCOL_VERSION = 4
-_MIME = {"json": "application/json", "postcard": "application/x-postcard"}
-_DECODERS = {"ForceSample": postcard.decode_force_sample, "Command": postcard.decode_command}
+PROTOCOL_VERSION = receive.PROTOCOL_VERSION
+_MIME = {"json": receive.JSON, "postcard": receive.POSTCARD}
 _ENCODERS = {"Correction": postcard.encode_correction, "Status": postcard.encode_status}
+# How often the main loop wakes up while it waits (hmc-agent: SIGNAL_POLL).
+_POLL_S = 0.05
+# How long a prepared run waits for the plant's subscription to its corrections.
+_MATCHING_S = 10.0
 
 
 def _encoding(wire, type_name):
@@ -50,10 +69,224 @@ def _reward(force_n):
 def session_id(zid):
     """The protocol's session id of a Zenoh id: 32 hex digits (Python's
     ``str(zid)`` drops leading zeros)."""
-    return str(zid).rjust(32, "0")
+    return f"{receive.session_id(str(zid)):032x}"
+
+
+def _hex(session):
+    return f"{session:032x}"
+
+
+def rust_float(x):
+    """`x` as Rust's ``{}`` writes an f64 (hmc-agent's messages): the
+    shortest digits that read back, never an exponent, no ``.0`` on an integer."""
+    if math.isnan(x):
+        return "NaN"
+    if math.isinf(x):
+        return "inf" if x > 0 else "-inf"
+    text = format(decimal.Decimal(repr(x)), "f")
+    if "." in text:
+        text = text.rstrip("0").rstrip(".")
+    return text
+
+
+def _bits(x):
+    return struct.pack("<d", x)
+
+
+class _Run:
+    def __init__(self, run_id, spec):
+        self.run_id = run_id
+        self.spec = spec
+        self.members = spec["members"]
+        self.ticks = None  # set once prepared
+        self.next_tick = 0
+        # The sample answered at each tick: (time_s, force_n) as their bits.
+        self.answered = []
+        self.tally = {}
+
+
+class AgentMachine:
+    """The protocol state of one agent process, across runs: which commands
+    to follow and which force samples to answer, as the Rust
+    ``AgentMachine`` decides (plus the rules of the supervisor's token, of a
+    conflicting force sample and of a conflicting ``Start``). Sessions are
+    integers; every method returns the event to carry out:
+
+    - ``("prepare", run_id, spec)``: build the learner, then :meth:`prepared`;
+    - ``("ready", run_id)``: report ``Ready``;
+    - ``("report", run_id, refusals)``: report ``AgentDone``;
+    - ``("answer", run_id, tick, force_n)`` (:meth:`on_force` only);
+    - ``("exit",)``: end normally (0); ``("fail", message)``: end with 1;
+    - ``("refused", cause, detail)``: the first refusal of its cause (log it);
+    - ``None``: nothing to do.
+    """
+
+    def __init__(self, agent, session):
+        self.id = agent
+        self.session = session
+        self.run = None
+        self.tally = {}
+        self.supervisor_tokens = {}  # token key -> session
+
+    def refuse(self, cause, detail):
+        """Counts a refusal (in the run's tally too, during a run); the event
+        to log if it is the first of its cause."""
+        if self.run is not None:
+            self.run.tally[cause] = self.run.tally.get(cause, 0) + 1
+        count = self.tally.get(cause, 0) + 1
+        self.tally[cause] = count
+        return ("refused", cause, detail) if count == 1 else None
+
+    def refusals(self, tally=None):
+        """A tally as reports carry it, by cause in byte order (Rust's BTreeMap)."""
+        tally = self.tally if tally is None else tally
+        return [{"cause": cause, "count": tally[cause]} for cause in sorted(tally)]
+
+    def on_supervisor_token(self, key, session, appeared):
+        """A token ``NS/alive/supervisor/<session>`` appeared or went."""
+        if appeared:
+            self.supervisor_tokens[key] = session
+        else:
+            self.supervisor_tokens.pop(key, None)
+        return None
+
+    def on_command(self, command):
+        header, kind = command["header"], command["kind"]
+        sender = header["sender"]
+        if self.run is not None:
+            supervisor = self.run.members["supervisor"]
+            if sender != supervisor:
+                return self.refuse(
+                    "command from a session that is not the supervisor",
+                    f"from session {_hex(sender)} (the supervisor is {_hex(supervisor)})",
+                )
+        else:
+            holders = sorted(set(self.supervisor_tokens.values()))
+            if holders != [sender]:
+                held = ", ".join(_hex(s) for s in holders) or "none"
+                return self.refuse(
+                    "command from a session without the supervisor's token",
+                    f"from session {_hex(sender)} (sessions that hold the supervisor's token: {held})",
+                )
+        if isinstance(kind, dict) and "Stop" in kind:
+            reason = kind["Stop"]["reason"]
+            return ("fail", f"stopped by the supervisor: {reason}") if reason else ("exit",)
+        if kind == "Go":
+            return None
+        if kind == "Report":
+            if self.run is not None and self.run.run_id == header["run_id"]:
+                return ("report", self.run.run_id, self.refusals(self.run.tally))
+            return None
+        return self._on_start(header["run_id"], sender, kind["Start"])
+
+    def _on_start(self, run_id, sender, spec):
+        run = self.run
+        if run is not None and run.run_id == run_id:
+            if spec != run.spec:
+                return (
+                    "fail",
+                    f"two different Start commands from the supervisor's session {_hex(sender)} for run "
+                    f"{run_id} (an impostor with a copied session id, or a bug)",
+                )
+            return ("ready", run_id) if run.ticks is not None else None
+        members = spec["members"]
+        if members["supervisor"] != sender:
+            return self.refuse(
+                "start naming another supervisor",
+                f"run {run_id} from session {_hex(sender)} names supervisor {_hex(members['supervisor'])}",
+            )
+        holder = members["agents"][self.id - 1]
+        if holder != self.session:
+            return (
+                "fail",
+                f"another process holds agent {self.id} in run {run_id}: session {_hex(holder)} "
+                f"(this one is {_hex(self.session)}); stop one of them",
+            )
+        self.run = _Run(run_id, spec)
+        return ("prepare", run_id, spec)
+
+    def prepared(self, ticks):
+        """The run of the last ``prepare`` is ready, with `ticks` ticks."""
+        if self.run is None:
+            return None
+        self.run.ticks = ticks
+        return ("ready", self.run.run_id)
+
+    def on_force(self, force):
+        """A force sample arrived (decoded whole): the tick to answer, or why not."""
+        header = force["header"]
+        run = self.run
+        if run is None or run.ticks is None:
+            return self.refuse("no run", f"force for run {header['run_id']} before any start")
+        plant, run_id, expected = run.members["plant"], run.run_id, run.next_tick
+        tick = header["tick"]
+        sample = (_bits(force["time_s"]), _bits(force["force_n"]))
+        if header["sender"] != plant:
+            cause = "not the plant"
+        elif header["run_id"] != run_id:
+            cause = "other run"
+        elif tick < expected:
+            if run.answered[tick] != sample:
+                first = struct.unpack("<d", run.answered[tick][1])[0]
+                return (
+                    "fail",
+                    f"two different force samples from the plant's session {_hex(plant)} for tick {tick} of run "
+                    f"{run_id} (an impostor with a copied session id, or a bug): {rust_float(first)} N, then "
+                    f"{rust_float(force['force_n'])} N",
+                )
+            cause = "stale tick"
+        elif tick > expected:
+            cause = "future tick"
+        elif not math.isfinite(force["force_n"]):  # the decoder refuses them first
+            cause = "non-finite force"
+        else:
+            run.next_tick += 1
+            run.answered.append(sample)
+            return ("answer", run_id, tick, force["force_n"])
+        return self.refuse(
+            cause,
+            f"run {header['run_id']}, tick {tick} (expected {expected}), F = {rust_float(force['force_n'])} N, "
+            f"from session {_hex(header['sender'])} (the plant is {_hex(plant)})",
+        )
+
+    def on_plant_left(self, session):
+        """A plant's liveliness token went."""
+        run = self.run
+        if run is None or session != run.members["plant"]:
+            return None
+        if run.ticks is not None and run.next_tick >= run.ticks:
+            return ("exit",)
+        return ("fail", f"the plant went away during run {run.run_id} (next tick {run.next_tick})")
+
+
+def policy_action(action):
+    """The correction (mm) of a policy's `action` and why it cannot be one:
+    ``(dx, None)`` for one finite number (a scalar or an array of one
+    element), ``(None, "non-finite policy output")`` for NaN or infinity,
+    ``(None, "malformed policy output")`` for anything else (a string, a
+    bool, None, an empty or longer array)."""
+    import numpy as np
+
+    if isinstance(action, (bool, np.bool_, str, bytes)):
+        return None, "malformed policy output"
+    try:
+        array = np.asarray(action)
+    except Exception:  # a ragged list, an object numpy cannot take
+        return None, "malformed policy output"
+    if array.dtype.kind not in "iuf" or array.size != 1:
+        return None, "malformed policy output"
+    try:
+        dx = float(array.reshape(-1)[0])
+    except (OverflowError, ValueError):
+        return None, "malformed policy output"
+    if not math.isfinite(dx):
+        return None, "non-finite policy output"
+    return dx, None
 
 
 class _WireAgent:
+    """The Zenoh node: samples into the machine, its decisions out."""
+
     def __init__(self, zenoh, session, namespace, agent, policy, dx_max_mm, wire):
         import numpy as np
 
@@ -61,17 +294,17 @@ class _WireAgent:
         self.zenoh = zenoh
         self.id = agent
         self.policy = policy
-        self.dx_max_mm = dx_max_mm
+        self.dx_max_given = dx_max_mm
+        self.dx_max_mm = 10.0 if dx_max_mm is None else dx_max_mm
         self.wire = wire
-        self.me = session_id(session.zid())
-        self.run = None
-        self.next_tick = 0
+        self.me = receive.session_id(str(session.zid()))
+        self.machine = AgentMachine(agent, self.me)
         self.previous = None
-        self.lock = threading.RLock()  # on_force calls refuse() while it holds the lock
+        self.done = False  # once set, no more force sample is answered
+        self.lock = threading.RLock()
         self.events = queue.Queue()
-        self.refused = {}
-        self.run_refused = {}
         ns = namespace
+        self.prefix = f"{ns}/alive/"
         self.correction = session.declare_publisher(
             f"{ns}/agent/{agent}/correction",
             encoding=zenoh.Encoding(_encoding(wire, "Correction")),
@@ -80,198 +313,242 @@ class _WireAgent:
             express=True,
         )
         self.status = session.declare_publisher(
-            f"{ns}/agent/{agent}/status", encoding=zenoh.Encoding(_encoding(wire, "Status"))
+            f"{ns}/agent/{agent}/status",
+            encoding=zenoh.Encoding(_encoding(wire, "Status")),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            priority=zenoh.Priority.REAL_TIME,
+            express=True,
         )
+        liveliness = session.liveliness()
         self.subscribers = [
-            session.declare_subscriber(f"{ns}/supervisor/command", self.on_command),
-            session.declare_subscriber(f"{ns}/plant/force/{agent}", self.on_force),
-            session.liveliness().declare_subscriber(f"{ns}/alive/plant/*", self.on_plant),
+            session.declare_subscriber(f"{ns}/supervisor/command", self.guarded(self.on_command)),
+            session.declare_subscriber(f"{ns}/plant/force/{agent}", self.guarded(self.on_force)),
+            liveliness.declare_subscriber(f"{ns}/alive/plant/*", self.guarded(self.on_plant)),
+            liveliness.declare_subscriber(
+                f"{ns}/alive/supervisor/*", self.guarded(self.on_supervisor), history=True
+            ),
         ]
-        self.token = session.liveliness().declare_token(f"{ns}/alive/agent/{agent}/{self.me}")
+        self.token = liveliness.declare_token(f"{ns}/alive/agent/{agent}/{_hex(self.me)}")
 
     def log(self, text):
         print(f"agent {self.id}: {text}", file=sys.stderr, flush=True)
 
     def header(self, run_id, tick):
-        return {"protocol_version": PROTOCOL_VERSION, "run_id": str(run_id), "tick": tick, "sender": self.me}
+        return {"protocol_version": PROTOCOL_VERSION, "run_id": str(run_id), "tick": tick, "sender": _hex(self.me)}
 
-    def refuse(self, cause, detail):
-        """Counts a refusal (for the run's report too, during a run); logs the
-        first of its cause."""
-        with self.lock:
-            count = self.refused.get(cause, 0)
-            self.refused[cause] = count + 1
-            if self.run is not None:
-                self.run_refused[cause] = self.run_refused.get(cause, 0) + 1
-        if count == 0:
-            self.log(f"refused a sample ({cause}): {detail}")
+    def guarded(self, callback):
+        """`callback` for Zenoh: an exception never leaves it; one (a bug of
+        this module) ends `serve` with 1, naming it."""
 
-    @staticmethod
-    def decode(sample, type_name):
-        """The message of a sample as the JSON wire's dict, or None when it is
-        not a `type_name` of this protocol version on either wire."""
-        encoding = str(sample.encoding)
-        payload = sample.payload.to_bytes()
-        if encoding == _encoding("json", type_name):
-            message = json.loads(payload)
-        elif encoding == _encoding("postcard", type_name):
-            message = _DECODERS[type_name](payload)
-        else:
-            return None
-        if message["header"]["protocol_version"] != PROTOCOL_VERSION:
-            return None
-        return message
+        def call(sample):
+            try:
+                callback(sample)
+            except Exception as error:
+                where = traceback.format_exc(limit=-3).strip().replace("\n", " | ")
+                self.events.put(("internal", f"{type(error).__name__}: {error} ({where})"))
+
+        return call
+
+    def log_event(self, event):
+        if event is not None and event[0] == "refused":
+            self.log(f"refused a sample ({event[1]}): {event[2]} (further ones with this cause are only counted)")
 
     def put(self, publisher, type_name, message):
         """Publishes `message` (the JSON wire's dict) on the agent's wire."""
         if self.wire == "json":
-            publisher.put(json.dumps(message))
+            publisher.put(json.dumps(message, allow_nan=False))
         else:
             publisher.put(_ENCODERS[type_name](message))
 
-    def on_command(self, sample):
+    def decoded(self, sample, type_name):
+        """The message of a sample, or None when it is refused (counted)."""
         try:
-            command = self.decode(sample, "Command")
-        except (ValueError, KeyError, TypeError, UnicodeDecodeError):
-            command = None
-        if command is None:
-            self.refuse("malformed Command", str(sample.encoding))
-            return
-        self.events.put(("command", command))
+            return receive.decode(str(sample.encoding), sample.payload, type_name)
+        except receive.Refused as refused:
+            with self.lock:
+                self.log_event(self.machine.refuse(refused.cause, refused.detail))
+            return None
+
+    def on_command(self, sample):
+        command = self.decoded(sample, "Command")
+        if command is not None:
+            self.events.put(("command", command))
+
+    def claim(self, sample, role):
+        """The session of a token ``NS/alive/<role>/<session>``, or None (a
+        foreign token, counted)."""
+        key = str(sample.key_expr)
+        segment = key[len(self.prefix) + len(role) + 1 :] if key.startswith(f"{self.prefix}{role}/") else key
+        try:
+            return key, receive.session_id(segment)
+        except ValueError as error:
+            self.events.put(("refuse", "foreign liveliness token", f"{key}: {error}"))
+            return key, None
 
     def on_plant(self, sample):
-        if sample.kind == self.zenoh.SampleKind.DELETE:
-            self.events.put(("plant left", str(sample.key_expr).rsplit("/", 1)[-1]))
+        _, session = self.claim(sample, "plant")
+        if session is not None and sample.kind == self.zenoh.SampleKind.DELETE:
+            self.events.put(("plant left", session))
+
+    def on_supervisor(self, sample):
+        key, session = self.claim(sample, "supervisor")
+        if session is not None:
+            self.events.put(("supervisor", key, session, sample.kind == self.zenoh.SampleKind.PUT))
 
     def act(self, force_n):
-        """The policy's correction and what the agent reports beside it."""
+        """The policy's correction and what the agent reports beside it. A
+        policy's non-finite or malformed action is handled as the RLNN's
+        non-finite draw (``clip_to_envelope``): dx = 0, ``clipped``, counted
+        under its cause."""
         previous = force_n if self.previous is None else self.previous
         self.previous = force_n
         action = self.policy(self._np.array([force_n, previous]))
-        dx = float(self._np.asarray(action, dtype=self._np.float64).reshape(-1)[0])
         last = getattr(self.policy, "last", None)
         if isinstance(last, dict):  # an Rlnn: what its nets computed
             return {k: last[k] for k in ("dx_mm", "mu_mm", "sigma_mm", "reward", "reward_estimate", "clipped")}
-        if not math.isfinite(dx):
-            raise ValueError(f"the policy returned {dx}: expected a finite dx in mm")
-        cut = min(max(dx, -self.dx_max_mm), self.dx_max_mm)
+        dx, cause = policy_action(action)
+        if cause is not None:
+            self.log_event(self.machine.refuse(cause, f"the policy returned {action!r} for F = {force_n!r} N: dx = 0"))
+            cut, clipped = 0.0, True
+        else:
+            cut = min(max(dx, -self.dx_max_mm), self.dx_max_mm)
+            clipped = cut != dx
         return {"dx_mm": cut, "mu_mm": 0.0, "sigma_mm": 0.0, "reward": _reward(force_n),
-                "reward_estimate": 0.0, "clipped": cut != dx}
+                "reward_estimate": 0.0, "clipped": clipped}
 
     def on_force(self, sample):
-        try:
-            force = self.decode(sample, "ForceSample")
-        except (ValueError, KeyError, TypeError, UnicodeDecodeError):
-            force = None
+        force = self.decoded(sample, "ForceSample")
         if force is None:
-            self.refuse("malformed ForceSample", str(sample.encoding))
             return
-        header = force["header"]
         with self.lock:
-            if self.run is None:
-                self.refuse("no run", f"force for run {header['run_id']}")
+            if self.done:
                 return
-            run_id, members = self.run
-            if header["sender"] != members["plant"] or int(header["run_id"]) != run_id:
-                self.refuse("not this run's plant", json.dumps(header))
+            event = self.machine.on_force(force)
+            if event is None or event[0] != "answer":
+                if event is not None and event[0] == "fail":
+                    self.done = True
+                    self.events.put(("fail", event[1]))
+                self.log_event(event)
                 return
-            if header["tick"] != self.next_tick:
-                self.refuse("out of order", f"tick {header['tick']}, expected {self.next_tick}")
-                return
-            self.next_tick += 1
+            _, run_id, tick, force_n = event
             try:
-                fields = self.act(force["force_n"])
+                fields = self.act(force_n)
             except Exception as error:  # the policy's own failure ends the run
+                self.done = True
                 self.events.put(("policy failed", f"{type(error).__name__}: {error}"))
                 return
-        self.put(self.correction, "Correction", {"header": self.header(run_id, header["tick"]), **fields})
+        self.put(self.correction, "Correction", {"header": self.header(run_id, tick), **fields})
 
     def report(self, run_id, kind):
         self.put(self.status, "Status", {"header": self.header(run_id, 0), "role": {"Agent": self.id}, "kind": kind})
 
-    def on_start(self, run_id, spec, sender):
-        members = spec["members"]
-        if members["supervisor"] != sender:
-            self.refuse("start naming another supervisor", sender)
-            return True
-        holder = members["agents"][self.id - 1]
-        if holder != self.me:
-            self.log(f"another process holds agent {self.id} in run {run_id}: session {holder} (this one is {self.me})")
-            return False
+    def fail_run(self, run_id, message):
+        """Reports ``Failed`` for a run that cannot be prepared; the exit code."""
+        self.log(message)
+        self.report(run_id, {"Failed": {"message": f"agent {self.id}: {message}"}})
+        return 1
+
+    def prepare(self, run_id, spec):
+        """Builds the run as hmc-agent does; the exit code if it cannot."""
+        from hmc_gym import _native
+
+        try:
+            run = _native.run_config(spec["config_toml"])
+        except ValueError as error:
+            return self.fail_run(run_id, str(error))
         check = getattr(self.policy, "check_run", None)
         if check is not None:
-            seed = _run_seed(spec["config_toml"])
             try:
-                check(spec["config_toml"], seed)
+                check(spec["config_toml"], run["seed"])
             except ValueError as error:
-                self.log(f"refuses run {run_id}: {error}")
-                self.report(run_id, {"Failed": {"message": f"agent {self.id}: {error}"}})
-                return False
+                return self.fail_run(run_id, f"refuses run {run_id}: {error}")
         with self.lock:
-            if self.run is None or self.run[0] != run_id:
-                self.run = (run_id, members)
-                self.next_tick = 0
-                self.previous = None
-                self.run_refused = {}
-        deadline = time.monotonic() + 10.0
+            self.previous = None
+            if self.dx_max_given is None:
+                self.dx_max_mm = run["dx_max_mm"]
+        deadline = time.monotonic() + _MATCHING_S
         while not self.correction.matching_status.matching:
             if time.monotonic() > deadline:
-                self.log("nobody reads the corrections")
-                return False
+                return self.fail_run(
+                    run_id,
+                    f"no subscriber for {self.correction.key_expr} after {_MATCHING_S:.1f} s: is the process "
+                    "that reads it running and connected?",
+                )
             time.sleep(0.005)
-        self.report(run_id, "Ready")
-        self.log(f"ready for run {run_id}")
-        return True
+        with self.lock:
+            return self.follow(self.machine.prepared(run["ticks"]))
+
+    def follow(self, event):
+        """Carries out what the machine decided: the exit code, or None to go on."""
+        self.log_event(event)
+        if event is None or event[0] == "refused":
+            return None
+        what = event[0]
+        if what == "prepare":
+            return self.prepare(event[1], event[2])
+        if what == "ready":
+            self.report(event[1], "Ready")
+            self.log(f"ready for run {event[1]}")
+            return None
+        if what == "report":
+            self.report(event[1], {"AgentDone": {"refusals": event[2]}})
+            return None
+        if what == "exit":
+            self.log("exiting")
+            return 0
+        self.log(event[1])  # "fail"
+        return 1
 
     def serve(self, wait_s):
+        idle_since = time.monotonic()
         while True:
             try:
-                what, event = self.events.get(timeout=wait_s if self.run is None else None)
+                event = self.events.get(timeout=_POLL_S)
             except queue.Empty:
-                self.log(f"no command within {wait_s:.0f} s")
+                # The wait timeout bounds only the wait for a run to begin.
+                if self.machine.run is None and time.monotonic() - idle_since > wait_s:
+                    self.log(f"no command from the supervisor within {wait_s:.0f} s")
+                    return 1
+                continue
+            idle_since = time.monotonic()
+            what = event[0]
+            if what == "fail":
+                self.log(event[1])
                 return 1
             if what == "policy failed":
-                self.log(f"the policy failed: {event}")
+                self.log(f"the policy failed: {event[1]}")
                 return 1
-            if what == "plant left":
-                if self.run is not None and event == self.run[1]["plant"]:
-                    self.log("the plant left")
-                    return 0
-                continue
-            header, kind = event["header"], event["kind"]
-            run_id, sender = int(header["run_id"]), header["sender"]
-            if self.run is not None and sender != self.run[1]["supervisor"]:
-                self.refuse("command from a session that is not the supervisor", sender)
-                continue
-            if isinstance(kind, dict) and "Start" in kind:
-                if not self.on_start(run_id, kind["Start"], sender):
-                    return 1
-            elif kind == "Report":
-                if self.run is not None and self.run[0] == run_id:
-                    with self.lock:
-                        refusals = [{"cause": c, "count": n} for c, n in sorted(self.run_refused.items())]
-                    self.report(run_id, {"AgentDone": {"refusals": refusals}})
-            elif isinstance(kind, dict) and "Stop" in kind:
-                reason = kind["Stop"]["reason"]
-                if reason:
-                    self.log(f"stopped by the supervisor: {reason}")
-                return 1 if reason else 0
+            if what == "internal":
+                self.log(f"internal error in a Zenoh callback: {event[1]}")
+                return 1
+            with self.lock:
+                if what == "command":
+                    decided = self.machine.on_command(event[1])
+                elif what == "plant left":
+                    decided = self.machine.on_plant_left(event[1])
+                elif what == "supervisor":
+                    decided = self.machine.on_supervisor_token(event[1], event[2], event[3])
+                else:  # "refuse"
+                    decided = self.machine.refuse(event[1], event[2])
+            if decided is not None and decided[0] in ("exit", "fail"):
+                with self.lock:
+                    self.done = True
+            code = self.follow(decided)
+            if code is not None:
+                return code
 
 
-def _run_seed(config_toml):
-    """The seed of a run's configuration."""
-    import tomllib
-
-    return tomllib.loads(config_toml).get("trial", {}).get("seed", 0)
-
-
-def serve(policy, agent, connect=(), listen=(), wire="postcard", namespace="hmc", wait_timeout=60.0, dx_max_mm=10.0):
+def serve(policy, agent, connect=(), listen=(), wire="postcard", namespace="hmc", wait_timeout=60.0, dx_max_mm=None):
     """Runs ``policy`` (``[F(t), F(t - dt)]`` -> ``dx`` in mm) as agent
-    ``agent`` (1 or 2) of the distributed system until the run ends; returns
-    the exit code (0 after a normal end). ``connect`` and ``listen`` are Zenoh
-    endpoints (``tcp/127.0.0.1:7447``); multicast scouting is off. A policy's
-    correction is cut to the envelope ``dx_max_mm`` (an Rlnn's own is used as
-    it is). ``wire`` is what it publishes; it reads both."""
+    ``agent`` (1 or 2) of the distributed system until the supervisor stops
+    it; returns the exit code, as hmc-agent's (0 after a normal end, 1 with
+    the reason in the log otherwise). ``connect`` and ``listen`` are Zenoh
+    endpoints (``tcp/127.0.0.1:7447``); multicast scouting is off, and a link
+    takes no message over 64 KiB (as the Rust processes' links). A policy's
+    correction is cut to the envelope: ``dx_max_mm``, or the run's
+    ``agent.dx_max_mm`` when not given (an Rlnn's own is used as it is); a
+    non-finite or malformed action is sent as dx = 0 and counted. ``wire``
+    is what it publishes; it reads both."""
     if agent not in (1, 2):
         raise ValueError(f"agent={agent!r}: expected 1 or 2")
     if wire not in _MIME:
@@ -285,10 +562,14 @@ def serve(policy, agent, connect=(), listen=(), wire="postcard", namespace="hmc"
     config.insert_json5("connect/endpoints", json.dumps(list(connect)))
     config.insert_json5("listen/endpoints", json.dumps(list(listen)))
     config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("transport/link/rx/max_message_size", str(receive.MAX_RUN_MESSAGE_BYTES))
     with zenoh.open(config) as session:
         node = _WireAgent(zenoh, session, namespace, agent, policy, dx_max_mm, wire)
-        node.log(f"up as session {node.me}, waiting for the supervisor")
+        node.log(f"up as session {_hex(node.me)}, waiting for the supervisor")
         code = node.serve(wait_timeout)
-        for cause, count in node.refused.items():
-            node.log(f"refused {count} sample(s): {cause}")
+        with node.lock:
+            node.done = True
+            refusals = node.machine.refusals()
+        for refusal in refusals:
+            node.log(f"refused {refusal['count']} sample(s): {refusal['cause']}")
     return code
