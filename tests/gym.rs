@@ -4,8 +4,11 @@
 //! the vector env against Gymnasium's SyncVectorEnv), and policies served from
 //! Python as agent 2 of the real distributed system: the paper's RLNN
 //! (`hmc_gym.Rlnn`) on each wire, and the example agent of
-//! `examples/python/hmc_agent.py` (`dx = 0`).
+//! `examples/python/hmc_agent.py` (`dx = 0`). And the agent's rules, one
+//! table of cases run against `hmc-agent` and against `hmc_gym.serve` alike
+//! (tests/agent_rules: a scripted stand-in for the plant and the supervisor).
 
+mod agent_rules;
 mod common;
 
 use common::{python_with_gym, run_with_limit, scratch, Builder, Proc, Role, System, HMC};
@@ -211,4 +214,94 @@ fn the_example_agent_2_sending_dx_0_equals_agent_2_switched_off_in_process() {
     }
     let dx2 = &ours.iter().find(|(name, _)| name == "dx2_mm").unwrap().1;
     assert!(dx2.iter().all(|v| v.parse::<f64>().unwrap() == 0.0));
+}
+
+/// The table of `agent_rules::cases` against `hmc_gym.serve` serving the RLNN.
+#[test]
+fn hmc_gym_serve_follows_the_agent_rules_case_by_case() {
+    agent_rules::every_case_holds_for(agent_rules::Agent::Python);
+}
+
+/// The same table against `hmc-agent --id 2`.
+#[test]
+fn hmc_agent_follows_the_agent_rules_case_by_case() {
+    agent_rules::every_case_holds_for(agent_rules::Agent::Rust);
+}
+
+/// The same forces to both agents: the same RLNN corrections, bit for bit.
+#[test]
+fn both_agents_answer_the_same_forces_with_the_same_corrections() {
+    let rust = agent_rules::corrections_of_a_plain_run(agent_rules::Agent::Rust);
+    let python = agent_rules::corrections_of_a_plain_run(agent_rules::Agent::Python);
+    assert_eq!(rust.len(), agent_rules::TICKS as usize);
+    assert!(
+        rust.iter().any(|&dx| f64::from_bits(dx) != 0.0),
+        "the RLNN learns"
+    );
+    assert_eq!(rust, python);
+}
+
+/// A policy's action that is no finite number is sent as the RLNN's
+/// non-finite draw is: dx = 0, clipped, counted under its cause; a finite one
+/// is cut to the run's envelope.
+#[test]
+fn a_python_policys_non_finite_or_malformed_action_is_sent_as_dx_0_and_counted() {
+    let policy = "def policy(observation, ticks=[0]):\n    \
+                  k = ticks[0]\n    ticks[0] += 1\n    \
+                  return [[math.nan], [math.inf], 'x', [], [1.0, 2.0], [0.25], [20.0]][k % 7]";
+    let case = agent_rules::case(
+        "a policy of bad actions",
+        |s| {
+            s.run()?;
+            s.drop_plant()
+        },
+        Some(vec![
+            ("malformed policy output", 21),
+            ("non-finite policy output", 15),
+        ]),
+    );
+    let answered = agent_rules::python_policy_run(&case, policy).unwrap();
+    assert_eq!(answered.len(), agent_rules::TICKS as usize);
+    for (k, correction) in answered.iter().enumerate() {
+        let (dx, clipped) = match k % 7 {
+            5 => (0.25, false),
+            6 => (10.0, true),
+            _ => (0.0, true),
+        };
+        assert_eq!(
+            (correction.dx_mm, correction.clipped),
+            (dx, clipped),
+            "tick {k}"
+        );
+        assert_eq!(
+            (
+                correction.mu_mm,
+                correction.sigma_mm,
+                correction.reward_estimate
+            ),
+            (0.0, 0.0, 0.0)
+        );
+        let force = agent_rules::force(k as u64).force_n;
+        assert_eq!(correction.reward, hmc_agent::reward(force), "tick {k}");
+    }
+}
+
+/// A policy that raises stops the agent, naming the error.
+#[test]
+fn a_python_policy_that_raises_stops_the_agent_naming_it() {
+    let policy = "def policy(observation):\n    raise RuntimeError('broken policy')";
+    let case = agent_rules::Case {
+        exit: 1,
+        says: "the policy failed: RuntimeError: broken policy".into(),
+        ..agent_rules::case(
+            "a policy that raises",
+            |s| {
+                s.start()?;
+                s.send_force(&agent_rules::force(0))
+            },
+            None,
+        )
+    };
+    let answered = agent_rules::python_policy_run(&case, policy).unwrap();
+    assert!(answered.is_empty());
 }
