@@ -47,7 +47,7 @@ fn the_environments_pass_their_python_tests() {
         .find(|(_, word)| word.starts_with("passed"))
         .and_then(|(count, _)| count.parse().ok())
         .unwrap_or(0);
-    assert!((10..100).contains(&passed), "{summary}");
+    assert!((60..300).contains(&passed), "{summary}");
 }
 
 /// A run of the system with agent 2 in Python: hmc-plant, hmc-agent --id 1 and

@@ -732,7 +732,7 @@ pub fn cases() -> Vec<Case> {
         Case {
             says: format!(
                 "two different force samples from the plant's session {PLANT} for tick 4 of run {RUN} \
-                 (an impostor with a copied session id, or a bug): {} N, then 0.5 N",
+                 (an impostor with a copied session id, or a bug): force_n = {}, then force_n = 0.5",
                 force(4).force_n
             ),
             exit: 1,
@@ -827,8 +827,9 @@ pub fn cases() -> Vec<Case> {
         ),
         Case {
             says: format!(
-                "two different Start commands from the supervisor's session {SUPERVISOR} for run {RUN} \
-                 (an impostor with a copied session id, or a bug)"
+                "two different start commands from the supervisor's session {SUPERVISOR} for run {RUN} \
+                 (an impostor with a copied session id, or a bug): tick_timeout_ms = 2000, then \
+                 tick_timeout_ms = 2001"
             ),
             exit: 1,
             ..case(

@@ -210,15 +210,17 @@ def test_another_force_for_an_answered_tick_fails_the_run_bit_for_bit():
     assert machine.on_force(force(0, force_n=2.0, time_s=-0.0))[0] == "fail"  # -0.0 is not 0.0
     event = machine.on_force(force(1, force_n=1e-7))
     assert event == ("fail", f"two different force samples from the plant's session {PLANT:032x} for tick 1 of run 7 "
-                             "(an impostor with a copied session id, or a bug): 0.1 N, then 0.0000001 N")
+                             "(an impostor with a copied session id, or a bug): force_n = 0.1, then force_n = 0.0000001")
 
 
 def test_a_repeated_start_of_the_run_must_be_the_same():
     machine = prepared_machine()
     assert machine.on_command(start()) == ("ready", 7)
-    assert machine.on_command(start(config="[trial]\nduration_s = 0.6\n")) == (
-        "fail", f"two different Start commands from the supervisor's session {SUPERVISOR:032x} for run 7 "
-                "(an impostor with a copied session id, or a bug)")
+    what, text = machine.on_command(start(config="[trial]\nduration_s = 0.6\n"))
+    assert what == "fail"
+    assert text.startswith(f"two different start commands from the supervisor's session {SUPERVISOR:032x} for run 7 "
+                           "(an impostor with a copied session id, or a bug): config_toml = ")
+    assert text.endswith(', then config_toml = "[trial]\\nduration_s = 0.6\\n"'), text
 
 
 def test_the_plant_leaving_ends_well_only_after_the_last_tick():

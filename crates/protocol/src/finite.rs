@@ -117,7 +117,7 @@ macro_rules! no_float {
     };
 }
 
-impl<'a> ser::Serializer for &'a mut Walker {
+impl ser::Serializer for &mut Walker {
     type Ok = ();
     type Error = Found;
     type SerializeSeq = Self;

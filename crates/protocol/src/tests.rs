@@ -789,10 +789,7 @@ fn every_float_of_every_message_is_finite_or_refused_on_both_wires() {
             // The field alone gets a value of its own, found in the bytes.
             let marker = 1234.5 + index as f64 / 1024.0;
             let mut marked = value.clone();
-            let pointer = format!(
-                "/{}",
-                path.replace('.', "/").replace('[', "/").replace(']', "")
-            );
+            let pointer = format!("/{}", path.replace(['.', '['], "/").replace(']', ""));
             *marked.pointer_mut(&pointer).unwrap() = serde_json::json!(marker);
             let text = serde_json::to_vec(&marked).unwrap();
             let message = decode_json(&json, &text).unwrap_or_else(|e| panic!("{sample}: {e}"));

@@ -76,6 +76,40 @@ def _hex(session):
     return f"{session:032x}"
 
 
+def _first_difference(a, b, path=""):
+    """The first field in which two decoded messages differ, as ``path =
+    value`` of each, in the words of hmc's Rust processes (floats as
+    :func:`rust_float`, session ids in hex, the rest as compact JSON cut at
+    120 characters)."""
+
+    def show(value, at):
+        if isinstance(value, float):
+            text = rust_float(value)
+        elif isinstance(value, int) and not isinstance(value, bool) and ".members" in f".{at}":
+            text = json.dumps(_hex(value))
+        else:
+            text = json.dumps(value, ensure_ascii=False, separators=(",", ":"))
+        return f"{at} = {text[:120]}..." if len(text) > 120 else f"{at} = {text}"
+
+    def walk(x, y, at):
+        if isinstance(x, dict) and isinstance(y, dict) and len(x) == len(y):
+            for key, value in x.items():
+                if key in y:
+                    found = walk(value, y[key], f"{at}.{key}" if at else key)
+                    if found:
+                        return found
+            return None
+        if isinstance(x, list) and isinstance(y, list) and len(x) == len(y):
+            for i, (p, q) in enumerate(zip(x, y)):
+                found = walk(p, q, f"{at}[{i}]")
+                if found:
+                    return found
+            return None
+        return None if x == y else (show(x, at), show(y, at))
+
+    return walk(a, b, path) or ("(a signed zero)", "(the other)")
+
+
 def rust_float(x):
     """`x` as Rust's ``{}`` writes an f64 (hmc-agent's messages): the
     shortest digits that read back, never an exponent, no ``.0`` on an integer."""
@@ -183,10 +217,11 @@ class AgentMachine:
         run = self.run
         if run is not None and run.run_id == run_id:
             if spec != run.spec:
+                first, second = _first_difference(run.spec, spec)
                 return (
                     "fail",
-                    f"two different Start commands from the supervisor's session {_hex(sender)} for run "
-                    f"{run_id} (an impostor with a copied session id, or a bug)",
+                    f"two different start commands from the supervisor's session {_hex(sender)} for run "
+                    f"{run_id} (an impostor with a copied session id, or a bug): {first}, then {second}",
                 )
             return ("ready", run_id) if run.ticks is not None else None
         members = spec["members"]
@@ -227,18 +262,21 @@ class AgentMachine:
             cause = "other run"
         elif tick < expected:
             if run.answered[tick] != sample:
-                first = struct.unpack("<d", run.answered[tick][1])[0]
+                # The first field that differs, as hmc-agent names it.
+                at = 0 if run.answered[tick][0] != sample[0] else 1
+                name = ("time_s", "force_n")[at]
+                first = struct.unpack("<d", run.answered[tick][at])[0]
                 return (
                     "fail",
                     f"two different force samples from the plant's session {_hex(plant)} for tick {tick} of run "
-                    f"{run_id} (an impostor with a copied session id, or a bug): {rust_float(first)} N, then "
-                    f"{rust_float(force['force_n'])} N",
+                    f"{run_id} (an impostor with a copied session id, or a bug): {name} = {rust_float(first)}, "
+                    f"then {name} = {rust_float(force[name])}",
                 )
             cause = "stale tick"
         elif tick > expected:
             cause = "future tick"
         elif not math.isfinite(force["force_n"]):  # the decoder refuses them first
-            cause = "non-finite force"
+            cause = "non-finite value in ForceSample.force_n"
         else:
             run.next_tick += 1
             run.answered.append(sample)

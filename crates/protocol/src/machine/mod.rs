@@ -121,8 +121,13 @@ fn first_difference<M: Serialize>(a: &M, b: &M) -> (String, String) {
                 .find_map(|(i, (p, q))| walk(format!("{path}[{i}]"), p, q)),
             _ if a == b => None,
             _ => {
+                // Floats as Rust's `{}` writes them (shortest digits, no
+                // exponent), the rest as JSON.
                 let show = |v: &Value| {
-                    let text = v.to_string();
+                    let text = match v.as_f64().filter(|_| v.is_f64()) {
+                        Some(x) => x.to_string(),
+                        None => v.to_string(),
+                    };
                     match text.char_indices().nth(120) {
                         Some((cut, _)) => format!("{path} = {}...", &text[..cut]),
                         None => format!("{path} = {text}"),

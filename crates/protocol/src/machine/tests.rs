@@ -1850,7 +1850,7 @@ fn two_different_logs_of_a_tick_fail_the_run_naming_both() {
         );
         assert!(text.contains(&PLANT.to_string()), "{text}");
         assert!(text.contains("tick 0"), "{text}");
-        assert!(text.contains("9.0") && text.contains("0.5"), "{text}");
+        assert!(text.contains(" = 9") && text.contains(" = 0.5"), "{text}");
         assert!(text.contains("copied session id"), "{text}");
     }
     // Ahead of the next tick: the second of two different logs from tick 2.
@@ -2118,10 +2118,7 @@ fn two_different_force_samples_or_starts_fail_the_agent() {
         text.contains("two different force samples from the plant's session"),
         "{text}"
     );
-    assert!(
-        text.contains("force_n = 2.0, then force_n = -7.5"),
-        "{text}"
-    );
+    assert!(text.contains("force_n = 2, then force_n = -7.5"), "{text}");
     let mut other = spec.clone();
     other.tick_timeout_ms += 1;
     let AgentEvent::Fail(text) = agent.on_command(start(&other)) else {

@@ -289,22 +289,17 @@ impl SupervisorRun {
                     self.fail(error);
                 }
             }
-            (StatusKind::Done(report), Phase::Reporting(r)) if role == Role::Plant => {
-                if !same_bits(&r.done, &report) {
-                    let conflict =
-                        done_conflict(status.header.sender, self.setup.run_id, &r.done, &report);
-                    self.fail(SupervisorError::Conflict(Box::new(conflict)));
-                }
-            }
-            (StatusKind::Done(report), Phase::Running(r))
-                if role == Role::Plant && r.done.is_some() =>
-            {
-                let first = r.done.as_ref().expect("checked");
-                if !same_bits(first, &report) {
-                    let conflict =
-                        done_conflict(status.header.sender, self.setup.run_id, first, &report);
-                    self.fail(SupervisorError::Conflict(Box::new(conflict)));
-                }
+            // A second, different Done is a conflict (the same is harmless).
+            (
+                StatusKind::Done(report),
+                Phase::Reporting(state::Reporting { done: first, .. })
+                | Phase::Running(Running {
+                    done: Some(first), ..
+                }),
+            ) if role == Role::Plant && !same_bits(first, &report) => {
+                let conflict =
+                    done_conflict(status.header.sender, self.setup.run_id, first, &report);
+                self.fail(SupervisorError::Conflict(Box::new(conflict)));
             }
             (StatusKind::Failed { message }, _) => self.fail(SupervisorError::ProcessFailed {
                 role,

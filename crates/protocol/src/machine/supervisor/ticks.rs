@@ -319,12 +319,9 @@ fn done_contradiction(done: &DoneReport, recorded: &[LoggedTick], clock: Clock) 
             done.end_stop_steps, last.state.end_stop_steps
         ));
     }
-    let Some(realtime) = (clock == Clock::Realtime)
+    let realtime = (clock == Clock::Realtime)
         .then_some(done.realtime)
-        .flatten()
-    else {
-        return None;
-    };
+        .flatten()?;
     let mut held_total = 0;
     for agent in AgentId::BOTH {
         let i = agent.index();
