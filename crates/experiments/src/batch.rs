@@ -10,6 +10,7 @@
 //! target (SSE2 on x86-64, whatever the target has elsewhere), and the widest
 //! the CPU has is chosen at run time.
 
+use crate::tick::TickSequence;
 use crate::trial::{TickRecord, TrialRecorder, TrialSummary, AGENT_IDS};
 use hmc_agent::{Agent, AgentLanes};
 use hmc_config::Config;
@@ -205,17 +206,17 @@ fn run_lanes<const N: usize, F: FnMut(usize, &TickRecord)>(
         .map(|id| AgentLanes::of(seeds.map(|seed| Agent::for_trial(&config.agent, seed, id))));
     let mut recorders = seeds.map(|seed| TrialRecorder::new(config, seed));
     let mut stopped: [Option<PlantError>; N] = std::array::from_fn(|_| None);
-    let rate = config.plant.control_rate_hz;
-    let object_change = config.scheduled_object_change();
-    for tick in 0..config.trial.ticks(rate) {
-        if let Some(change) = object_change.as_ref().filter(|c| c.tick == tick) {
-            plant.set_object(&change.object);
-        }
-        let mode = config.trial.mode_at_tick(plant.tick(), rate);
-        let modes = config.trial.modes_at_tick(plant.tick(), rate);
+    let sequence = TickSequence::of(config);
+    for _ in 0..sequence.ticks() {
+        sequence.enter(&mut plant);
+        let modes = sequence.modes(plant.tick());
+        let mode = modes.phase;
         let outputs = {
             let ([f1, f2], observe) = plant.lane_observer();
-            let outputs = [agents[0].step(f1, modes[0]), agents[1].step(f2, modes[1])];
+            let outputs = [
+                agents[0].step(f1, modes.agents[0]),
+                agents[1].step(f2, modes.agents[1]),
+            ];
             for (lane, recorder) in recorders.iter_mut().enumerate() {
                 if stopped[lane].is_none() {
                     let record = TickRecord {
@@ -229,7 +230,7 @@ fn run_lanes<const N: usize, F: FnMut(usize, &TickRecord)>(
             }
             outputs
         };
-        plant.advance_tick([outputs[0].dx_mm, outputs[1].dx_mm], &mut stopped);
+        sequence.leave_lanes(&mut plant, [outputs[0].dx_mm, outputs[1].dx_mm], &mut stopped);
         if stopped.iter().all(Option::is_some) {
             break;
         }

@@ -10,10 +10,12 @@ pub mod experiments;
 pub mod metrics;
 pub mod paper;
 pub mod robustness;
+pub mod tick;
 pub mod trial;
 
 pub use experiments::{Distribution, StudySummary, TrialOutcome};
 pub use metrics::{MetricsAccumulator, WindowMetrics};
+pub use tick::{TickModes, TickSequence};
 pub use trial::{
     fresh_agents, run_trial, run_trial_with_agents, TickRecord, TrialRecorder, TrialSummary,
     AGENT_IDS,

@@ -2,6 +2,7 @@
 //! the control rate, each agent fed only its own force sensor.
 
 use crate::metrics::{MetricsAccumulator, WindowMetrics};
+use crate::tick::TickSequence;
 use hmc_agent::{Agent, AgentId, AgentOutput, Mode};
 use hmc_config::Config;
 use hmc_plant::{Observation, Plant, PlantError};
@@ -112,33 +113,24 @@ pub fn run_trial_with_agents(
     let seed = config.trial.seed;
     let mut plant = Plant::new(&config.plant, config.trajectory.clone())?;
     let mut recorder = TrialRecorder::new(config, seed);
-    // A sudden change of the object acts just before the observation of its
-    // tick, as in the distributed plant.
-    let object_change = config.scheduled_object_change();
-    for tick in 0..config.trial.ticks(config.plant.control_rate_hz) {
-        if let Some(change) = object_change.as_ref().filter(|c| c.tick == tick) {
-            plant.set_object(&change.object);
-        }
+    let sequence = TickSequence::of(config);
+    for _ in 0..sequence.ticks() {
+        sequence.enter(&mut plant);
         let observation = plant.observe();
-        let mode = config
-            .trial
-            .mode_at_tick(observation.tick, config.plant.control_rate_hz);
-        let modes = config
-            .trial
-            .modes_at_tick(observation.tick, config.plant.control_rate_hz);
+        let modes = sequence.modes(observation.tick);
         let forces = [observation.forces.f1_n, observation.forces.f2_n];
         let outputs = [
-            agents[0].step(forces[0], modes[0]),
-            agents[1].step(forces[1], modes[1]),
+            agents[0].step(forces[0], modes.agents[0]),
+            agents[1].step(forces[1], modes.agents[1]),
         ];
         let record = TickRecord {
             observation,
-            mode,
+            mode: modes.phase,
             agents: outputs,
         };
         recorder.record(&record);
         on_tick(&record);
-        plant.advance_tick([outputs[0].dx_mm, outputs[1].dx_mm])?;
+        sequence.leave(&mut plant, [outputs[0].dx_mm, outputs[1].dx_mm])?;
     }
     Ok(recorder.finish(plant.end_stop_steps()))
 }

@@ -21,7 +21,8 @@ pub use vector::{EnvStep, VecEnv, VecEpisodes};
 use crate::batch::{on_widest_unit, LANES};
 use crate::trial::{TickRecord, TrialRecorder, TrialSummary, AGENT_IDS};
 use hmc_agent::{reward, Agent, AgentLanes, AgentOutput};
-use hmc_config::{Config, ScheduledObjectChange};
+use crate::tick::TickSequence;
+use hmc_config::Config;
 use hmc_lanes::{Lane, Lanes};
 use hmc_plant::{Plant, PlantError};
 use rand::{RngCore, SeedableRng};
@@ -120,8 +121,7 @@ pub struct Episodes<const N: usize> {
     ended: [Option<End>; N],
     /// Forces `[F1, F2]` of the tick before the current one, per lane.
     previous: [Lanes<N>; 2],
-    ticks: u64,
-    object_change: Option<ScheduledObjectChange>,
+    sequence: TickSequence,
 }
 
 impl<const N: usize> Episodes<N> {
@@ -146,12 +146,11 @@ impl<const N: usize> Episodes<N> {
             recorders: seeds.map(|seed| TrialRecorder::new(config, seed)),
             ended: std::array::from_fn(|_| None),
             previous: [Lanes([0.0; N]); 2],
-            ticks: config.trial.ticks(config.plant.control_rate_hz),
-            object_change: config.scheduled_object_change(),
+            sequence: TickSequence::of(config),
             config: config.clone(),
             plant,
         };
-        episodes.change_object();
+        episodes.sequence.enter(&mut episodes.plant);
         // The first reading is its own predecessor (the agents' delay line).
         episodes.previous = episodes.plant.lane_observer().0;
         Ok(episodes)
@@ -176,14 +175,6 @@ impl<const N: usize> Episodes<N> {
     pub fn observations(&self, lane: usize) -> [[f64; 2]; 2] {
         let now = self.plant.lane_observer().0;
         std::array::from_fn(|i| [now[i].lane(lane), self.previous[i].lane(lane)])
-    }
-
-    /// Applies the configuration's object change if it acts at the current tick.
-    fn change_object(&mut self) {
-        let tick = self.plant.tick();
-        if let Some(change) = self.object_change.as_ref().filter(|c| c.tick == tick) {
-            self.plant.set_object(&change.object);
-        }
     }
 
     /// One control tick of every lane not ended: `actions[lane]` are the
@@ -212,10 +203,8 @@ impl<const N: usize> Episodes<N> {
     /// [`Episodes::step`] after the checks.
     #[inline(always)]
     fn tick_lanes(&mut self, actions: &[[f64; 2]; N]) -> [Option<Transition>; N] {
-        let rate = self.config.plant.control_rate_hz;
-        let tick = self.plant.tick();
-        let mode = self.config.trial.mode_at_tick(tick, rate);
-        let modes = self.config.trial.modes_at_tick(tick, rate);
+        let modes = self.sequence.modes(self.plant.tick());
+        let mode = modes.phase;
         let limit = self.config.agent.dx_max_mm;
         let (forces, outputs) = {
             let (forces, observe) = self.plant.lane_observer();
@@ -223,7 +212,7 @@ impl<const N: usize> Episodes<N> {
                 let lane_outputs: [Option<_>; 2] = std::array::from_fn(|i| {
                     self.rlnns[i]
                         .as_mut()
-                        .map(|rlnn| rlnn.step(forces[i], modes[i]))
+                        .map(|rlnn| rlnn.step(forces[i], modes.agents[i]))
                 });
                 std::array::from_fn(|lane| {
                     std::array::from_fn(|i| match (self.seats[i], &lane_outputs[i]) {
@@ -252,11 +241,12 @@ impl<const N: usize> Episodes<N> {
         let dx: [Lanes<N>; 2] =
             std::array::from_fn(|i| Lanes(std::array::from_fn(|lane| outputs[lane][i].dx_mm)));
         let mut stopped: [Option<PlantError>; N] = std::array::from_fn(|_| None);
-        self.plant.advance_tick(dx, &mut stopped);
+        self.sequence.leave_lanes(&mut self.plant, dx, &mut stopped);
         self.previous = forces;
-        self.change_object();
+        // The next tick's object change acts before its forces are read.
+        self.sequence.enter(&mut self.plant);
         let now = self.plant.lane_observer().0;
-        let last = self.plant.tick() >= self.ticks;
+        let last = self.plant.tick() >= self.sequence.ticks();
         std::array::from_fn(|lane| {
             if self.ended[lane].is_some() {
                 return None;

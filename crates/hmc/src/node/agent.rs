@@ -12,6 +12,7 @@ use crate::process::lifecycle;
 use anyhow::{bail, Context};
 use hmc_agent::{Agent, AgentId};
 use hmc_config::Config;
+use hmc_experiments::TickSequence;
 use hmc_protocol::machine::{AgentEvent, AgentMachine};
 use hmc_protocol::{
     AgentStart, Command, Correction, ForceSample, Header, Keys, Role, RunSpec, SessionId, Status,
@@ -61,7 +62,8 @@ impl net::Inbox for Event {
 
 /// The learner of the run taken part in.
 struct Learner {
-    config: Config,
+    /// The run's ticks and their modes (the plant's order, the agent's side).
+    sequence: TickSequence,
     agent: Agent,
 }
 
@@ -327,8 +329,9 @@ fn prepare(
             None => bail!("asked to continue, but this process has run nothing yet"),
         },
     };
-    let ticks = config.trial.ticks(config.plant.control_rate_hz);
-    io.lock().learner = Some(Learner { config, agent });
+    let sequence = TickSequence::of(&config);
+    let ticks = sequence.ticks();
+    io.lock().learner = Some(Learner { sequence, agent });
     net::wait_matching(&io.correction, Duration::from_secs(10))?;
     Ok(ticks)
 }
@@ -435,10 +438,7 @@ fn answer(
         }
     };
     let learner = shared.learner.as_mut()?;
-    let mode = learner
-        .config
-        .trial
-        .modes_at_tick(answer.tick, learner.config.plant.control_rate_hz)[io.id.index()];
+    let mode = learner.sequence.modes(answer.tick).agents[io.id.index()];
     let output = learner.agent.step(answer.force_n, mode);
     let header = Header::new(io.session, answer.run_id, answer.tick);
     Some(wire::correction(header, &output))

@@ -13,7 +13,8 @@ use crate::node::wire;
 use crate::process::lifecycle;
 use anyhow::{bail, Context};
 use hdrhistogram::Histogram;
-use hmc_config::{Config, ScheduledObjectChange};
+use hmc_config::Config;
+use hmc_experiments::TickSequence;
 use hmc_plant::Plant;
 use hmc_protocol::machine::{
     PlantFigures, PlantIdle, PlantIdleOutput, PlantInput, PlantOutput, PlantRun, PlantSetup,
@@ -189,12 +190,13 @@ fn serve_run(
         }
     }
     let plant = Plant::new(&config.plant, config.trajectory.clone())?;
+    let sequence = TickSequence::of(&config);
     net::wait_matching(&io.ticks, Duration::from_secs(10))?;
     let setup = PlantSetup {
         run_id,
         members: spec.members,
         clock: spec.clock,
-        ticks: config.trial.ticks(config.plant.control_rate_hz),
+        ticks: sequence.ticks(),
         period: Duration::from_secs_f64(1.0 / config.plant.control_rate_hz),
         tick_timeout: Duration::from_millis(spec.tick_timeout_ms),
         wait,
@@ -205,7 +207,7 @@ fn serve_run(
         io,
         machine: idle.run(setup, Instant::now()),
         plant,
-        object_change: config.scheduled_object_change(),
+        sequence,
         latency: latency_histogram()?,
         latency_beyond_range: 0,
         started: None,
@@ -219,8 +221,9 @@ struct Run<'a> {
     io: &'a PlantIo,
     machine: PlantRun,
     plant: Plant,
-    /// The trial's sudden object change, if any (as `run_trial` applies it).
-    object_change: Option<ScheduledObjectChange>,
+    /// The order of every tick (the object change, the integration), as
+    /// every other loop that runs a tick takes it.
+    sequence: TickSequence,
     /// Correction latencies (ns), 1 us to 60 s to 3 significant figures: the
     /// plant's memory does not grow with the length of a real-time run.
     latency: Histogram<u64>,
@@ -270,7 +273,9 @@ impl Run<'_> {
             }
             PlantOutput::Publish { tick, previous } => {
                 self.started.get_or_insert_with(Instant::now);
-                self.change_object_at(tick);
+                if let Some(object) = self.sequence.enter(&mut self.plant) {
+                    tracing::info!(tick, ?object, "object changed");
+                }
                 let state = self.publish_tick(previous)?;
                 self.machine.published(state, Instant::now());
             }
@@ -281,7 +286,7 @@ impl Run<'_> {
                 for took in latency.into_iter().flatten() {
                     self.record_latency(took);
                 }
-                self.plant.advance_tick(applied.dx_mm)?;
+                self.sequence.leave(&mut self.plant, applied.dx_mm)?;
             }
             PlantOutput::Refused(refused) => tracing::warn!(
                 cause = refused.cause,
@@ -343,15 +348,6 @@ impl Run<'_> {
             self.plant.end_stop_steps(),
             previous,
         ))
-    }
-
-    /// Applies the trial's object change if `tick` is its tick: just before the
-    /// tick's forces are read, as `hmc_experiments::run_trial` does.
-    fn change_object_at(&mut self, tick: u64) {
-        if let Some(change) = self.object_change.as_ref().filter(|c| c.tick == tick) {
-            tracing::info!(tick, object = ?change.object, "object changed");
-            self.plant.set_object(&change.object);
-        }
     }
 
     /// The plant's report of the finished run.
