@@ -230,7 +230,11 @@ fn run_lanes<const N: usize, F: FnMut(usize, &TickRecord)>(
             }
             outputs
         };
-        sequence.leave_lanes(&mut plant, [outputs[0].dx_mm, outputs[1].dx_mm], &mut stopped);
+        sequence.leave_lanes(
+            &mut plant,
+            [outputs[0].dx_mm, outputs[1].dx_mm],
+            &mut stopped,
+        );
         if stopped.iter().all(Option::is_some) {
             break;
         }

@@ -11,7 +11,7 @@
 //!    then stands at tick `k + 1`.
 
 use hmc_agent::Mode;
-use hmc_config::{Config, ScheduledObjectChange, TrialConfig};
+use hmc_config::{Config, ScheduledObjectChange};
 use hmc_lanes::{Lane, Lanes};
 use hmc_plant::{ObjectParams, Plant, PlantError};
 
@@ -28,21 +28,29 @@ pub struct TickModes {
 /// change that acts at one of them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TickSequence {
-    trial: TrialConfig,
-    rate_hz: f64,
     ticks: u64,
     object_change: Option<ScheduledObjectChange>,
+    /// Each phase's first tick and mode, in the configuration's order (as
+    /// `TrialConfig::mode_at_tick` rounds them).
+    phases: Vec<(u64, Mode)>,
+    /// Which agents are switched off whatever the phase.
+    off: [bool; 2],
 }
 
 impl TickSequence {
     /// The ticks of the trial of `config`.
     pub fn of(config: &Config) -> Self {
         let rate_hz = config.plant.control_rate_hz;
+        let trial = &config.trial;
         Self {
-            trial: config.trial.clone(),
-            rate_hz,
-            ticks: config.trial.ticks(rate_hz),
+            ticks: trial.ticks(rate_hz),
             object_change: config.scheduled_object_change(),
+            phases: trial
+                .phases
+                .iter()
+                .map(|phase| ((phase.start_s * rate_hz).round() as u64, phase.mode))
+                .collect(),
+            off: hmc_agent::AgentId::BOTH.map(|id| trial.switched_off.contains(&id)),
         }
     }
 
@@ -54,9 +62,16 @@ impl TickSequence {
     /// The phase and the agents' modes of tick `tick`.
     #[inline]
     pub fn modes(&self, tick: u64) -> TickModes {
+        // The last phase begun by `tick` (as `TrialConfig::mode_at_tick`).
+        let phase = self
+            .phases
+            .iter()
+            .rev()
+            .find(|(start, _)| *start <= tick)
+            .map_or(Mode::Off, |(_, mode)| *mode);
         TickModes {
-            phase: self.trial.mode_at_tick(tick, self.rate_hz),
-            agents: self.trial.modes_at_tick(tick, self.rate_hz),
+            phase,
+            agents: self.off.map(|off| if off { Mode::Off } else { phase }),
         }
     }
 
@@ -126,5 +141,11 @@ mod tests {
         assert_eq!(modes(1000).phase, Mode::Learning);
         assert_eq!(modes(1000).agents, [Mode::Learning, Mode::Off]);
         assert_eq!(modes(11_000).phase, Mode::Frozen);
+        // The same as the configuration's own reading, tick for tick.
+        for tick in (0..12_100).step_by(7) {
+            let rate = config.plant.control_rate_hz;
+            assert_eq!(modes(tick).phase, config.trial.mode_at_tick(tick, rate));
+            assert_eq!(modes(tick).agents, config.trial.modes_at_tick(tick, rate));
+        }
     }
 }

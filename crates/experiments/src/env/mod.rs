@@ -19,9 +19,9 @@ pub use helper::Helpers;
 pub use vector::{EnvStep, VecEnv, VecEpisodes};
 
 use crate::batch::{on_widest_unit, LANES};
+use crate::tick::TickSequence;
 use crate::trial::{TickRecord, TrialRecorder, TrialSummary, AGENT_IDS};
 use hmc_agent::{reward, Agent, AgentLanes, AgentOutput};
-use crate::tick::TickSequence;
 use hmc_config::Config;
 use hmc_lanes::{Lane, Lanes};
 use hmc_plant::{Plant, PlantError};
