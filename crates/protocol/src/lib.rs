@@ -31,6 +31,7 @@
 //! How the processes use these messages (membership, handshakes, ticks,
 //! deadlines) is in [`machine`]: pure state machines with the clock passed in.
 
+mod cause;
 mod finite;
 mod ids;
 mod json;
@@ -41,6 +42,7 @@ mod registry;
 mod wire;
 mod work;
 
+pub use cause::Cause;
 pub use finite::first_non_finite;
 pub use ids::{AgentId, Members, Role, SessionId};
 pub use json::{decode_json, message_schemas, message_type_of, JsonDecodeError, JsonMessage};
@@ -119,13 +121,16 @@ impl DecodeError {
     /// The cause a refused payload is counted under: `oversized M` for one
     /// over [`Message::MAX_BYTES`], `non-finite value in M.FIELD`, else
     /// `malformed M` (the detail is in the error's text).
-    pub fn cause(&self) -> String {
+    pub fn cause(&self) -> Cause {
         match self {
-            Self::TooLarge { message, .. } => format!("oversized {message}"),
-            Self::NonFinite { .. } => self.to_string(),
+            Self::TooLarge { message, .. } => Cause::Oversized(message),
+            Self::NonFinite { message, field } => Cause::NonFinite {
+                message,
+                field: field.clone(),
+            },
             Self::Malformed { message, .. }
             | Self::Encoding { message, .. }
-            | Self::Version { message, .. } => format!("malformed {message}"),
+            | Self::Version { message, .. } => Cause::Malformed(message),
         }
     }
 }

@@ -15,8 +15,8 @@ use hmc_config::Config;
 use hmc_experiments::TickSequence;
 use hmc_protocol::machine::{AgentEvent, AgentMachine};
 use hmc_protocol::{
-    AgentStart, Command, Correction, ForceSample, Header, Keys, Role, RunSpec, SessionId, Status,
-    StatusKind,
+    AgentStart, Cause, Command, Correction, ForceSample, Header, Keys, Role, RunSpec, SessionId,
+    Status, StatusKind,
 };
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{self, RecvTimeoutError};
@@ -51,11 +51,11 @@ enum Event {
     Supervisor(SessionId, bool),
     /// The force callback found the run cannot go on (a conflict).
     Failed(String),
-    Malformed(String, String),
+    Malformed(Cause, String),
 }
 
 impl net::Inbox for Event {
-    fn malformed(cause: String, detail: String) -> Self {
+    fn malformed(cause: Cause, detail: String) -> Self {
         Self::Malformed(cause, detail)
     }
 }
@@ -104,7 +104,7 @@ impl AgentIo {
 fn log_event(event: &AgentEvent) {
     if let AgentEvent::Refused(refused) = event {
         tracing::warn!(
-            cause = refused.cause,
+            cause = %refused.cause,
             "refused a sample: {} (further ones with this cause are only counted)",
             refused.detail
         );
@@ -152,7 +152,7 @@ pub fn run(args: &AgentSettings) -> anyhow::Result<()> {
         serve(&io, &events, args, own_config.as_ref(), &mut loaded).map_err(net::blame_router);
     for refusal in io.lock().machine.refusals().to_refusals() {
         tracing::warn!(
-            cause = refusal.cause,
+            cause = %refusal.cause,
             count = refusal.count,
             "refused samples"
         );
@@ -230,7 +230,7 @@ fn serve(
                     AgentEvent::Nothing
                 }
                 Event::Failed(message) => AgentEvent::Fail(message),
-                Event::Malformed(cause, detail) => shared.machine.refuse(&cause, || detail),
+                Event::Malformed(cause, detail) => shared.machine.refuse(cause, || detail),
             }
         };
         match follow(
@@ -369,7 +369,7 @@ fn declare(
         move |claim| {
             let event = match claim {
                 Ok((claim, alive)) => Event::Supervisor(claim.session, alive),
-                Err(why) => Event::Malformed("foreign liveliness token".into(), why),
+                Err(why) => Event::Malformed(Cause::ForeignToken, why),
             };
             drop(to_main.send(event));
         },
@@ -385,7 +385,7 @@ fn declare(
             let event = match claim {
                 Ok((claim, false)) => Event::PlantLeft(claim.session),
                 Ok((_, true)) => return,
-                Err(why) => Event::Malformed("foreign liveliness token".into(), why),
+                Err(why) => Event::Malformed(Cause::ForeignToken, why),
             };
             drop(to_main.send(event));
         },
@@ -422,7 +422,7 @@ fn answer(
         Ok(force) => force,
         Err(error) => {
             let cause = error.cause();
-            log_event(&shared.machine.refuse(&cause, || error.to_string()));
+            log_event(&shared.machine.refuse(cause, || error.to_string()));
             return None;
         }
     };

@@ -3,7 +3,7 @@
 
 use crate::process::children::ToArgs;
 use anyhow::{bail, Context};
-use hmc_protocol::{AliveKey, Claim, DecodeError, Keys, Message, Wire, DEFAULT_NAMESPACE};
+use hmc_protocol::{AliveKey, Cause, Claim, DecodeError, Keys, Message, Wire, DEFAULT_NAMESPACE};
 use std::marker::PhantomData;
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -426,17 +426,17 @@ pub fn subscribe_decoded<M: Message>(
 /// (cause, detail), which the protocol's machines count and log once.
 pub trait Inbox: Send + 'static {
     /// A sample that did not decode.
-    fn malformed(cause: String, detail: String) -> Self;
+    fn malformed(cause: Cause, detail: String) -> Self;
 }
 
 impl Inbox for hmc_protocol::machine::PlantInput {
-    fn malformed(cause: String, detail: String) -> Self {
+    fn malformed(cause: Cause, detail: String) -> Self {
         Self::Malformed(cause, detail)
     }
 }
 
 impl Inbox for hmc_protocol::machine::SupervisorInput {
-    fn malformed(cause: String, detail: String) -> Self {
+    fn malformed(cause: Cause, detail: String) -> Self {
         Self::Malformed(cause, detail)
     }
 }

@@ -20,7 +20,7 @@ use hmc_protocol::machine::{
     PlantFigures, PlantIdle, PlantIdleOutput, PlantInput, PlantOutput, PlantRun, PlantSetup,
 };
 use hmc_protocol::{
-    AgentId, Applied, Clock, Correction, DoneReport, ForceSample, Header, Keys, PlantState,
+    AgentId, Applied, Cause, Clock, Correction, DoneReport, ForceSample, Header, Keys, PlantState,
     RealtimeReport, Role, RunSpec, SessionId, Status, StatusKind, TickLog, Wire,
 };
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
@@ -115,7 +115,7 @@ fn declare(session: &Session, keys: &Keys, wire: Wire) -> anyhow::Result<PlantIo
         let input = match claim {
             Ok((claim, true)) => PlantInput::Claim(claim),
             Ok((claim, false)) => PlantInput::Release(claim),
-            Err(why) => PlantInput::Malformed("foreign liveliness token".into(), why),
+            Err(why) => PlantInput::Malformed(Cause::ForeignToken, why),
         };
         drop(claims.send(input));
     })?;
@@ -164,7 +164,7 @@ fn next_start(io: &PlantIo, idle: &mut PlantIdle) -> anyhow::Result<Option<(u64,
             Some(PlantIdleOutput::Start { run_id, spec }) => return Ok(Some((run_id, spec))),
             Some(PlantIdleOutput::Exit) => return Ok(None),
             Some(PlantIdleOutput::Refused(refused)) => tracing::warn!(
-                cause = refused.cause,
+                cause = %refused.cause,
                 "refused between runs: {} (further ones with this cause are only counted)",
                 refused.detail
             ),
@@ -289,7 +289,7 @@ impl Run<'_> {
                 self.sequence.leave(&mut self.plant, applied.dx_mm)?;
             }
             PlantOutput::Refused(refused) => tracing::warn!(
-                cause = refused.cause,
+                cause = %refused.cause,
                 "refused a sample: {} (further ones with this cause are only counted)",
                 refused.detail
             ),
@@ -375,7 +375,7 @@ impl Run<'_> {
         }
         for refusal in figures.refusals.to_refusals() {
             tracing::warn!(
-                cause = refusal.cause,
+                cause = %refusal.cause,
                 count = refusal.count,
                 "refused samples"
             );

@@ -18,7 +18,7 @@ use hmc_protocol::machine::{
     AssembledTick, Membership, SupervisorInput, SupervisorOutput, SupervisorRun, SupervisorSetup,
 };
 use hmc_protocol::{
-    AgentId, AgentStart, Clock, Command, CommandKind, Header, Keys, Members, Role, RunSpec,
+    AgentId, AgentStart, Cause, Clock, Command, CommandKind, Header, Keys, Members, Role, RunSpec,
     SessionId, Wire,
 };
 use std::collections::BTreeMap;
@@ -95,7 +95,7 @@ fn declare(session: &Session, keys: &Keys, wire: Wire) -> anyhow::Result<Supervi
         let input = match claim {
             Ok((claim, true)) => SupervisorInput::Claim(claim),
             Ok((claim, false)) => SupervisorInput::Release(claim),
-            Err(why) => SupervisorInput::Malformed("foreign liveliness token".into(), why),
+            Err(why) => SupervisorInput::Malformed(Cause::ForeignToken, why),
         };
         drop(claims.send(input));
     })?;
@@ -308,7 +308,7 @@ impl Run<'_> {
                 SupervisorOutput::Tick(tick) => self.record(&tick, on_tick)?,
                 SupervisorOutput::Notice(text) => tracing::warn!("{text}"),
                 SupervisorOutput::Refused(refused) => tracing::warn!(
-                    cause = refused.cause,
+                    cause = %refused.cause,
                     "refused a sample: {} (further ones with this cause are only counted)",
                     refused.detail
                 ),

@@ -3,7 +3,7 @@
 
 use super::{same_bits, Conflict, Refused, Tally};
 use crate::{
-    AgentId, Command, CommandKind, ForceSample, Members, Refusals, Role, RunSpec, SessionId,
+    AgentId, Cause, Command, CommandKind, ForceSample, Members, Refusals, Role, RunSpec, SessionId,
 };
 use std::collections::BTreeSet;
 
@@ -114,13 +114,13 @@ impl AgentMachine {
 
     /// Counts a refusal (in the run's tally too, during a run); the event to
     /// log if it is the first of its cause.
-    pub fn refuse(&mut self, cause: &str, detail: impl FnOnce() -> String) -> AgentEvent {
+    pub fn refuse(&mut self, cause: Cause, detail: impl FnOnce() -> String) -> AgentEvent {
         if let Some(run) = self.run.as_mut() {
-            run.tally.add(cause);
+            run.tally.add(&cause);
         }
-        if self.tally.add(cause) {
+        if self.tally.add(&cause) {
             AgentEvent::Refused(Refused {
-                cause: cause.to_string(),
+                cause,
                 detail: detail(),
             })
         } else {
@@ -134,25 +134,22 @@ impl AgentMachine {
         if let Some(run) = &self.run {
             let supervisor = run.members.supervisor;
             if sender != supervisor {
-                return self.refuse("command from a session that is not the supervisor", || {
+                return self.refuse(Cause::NotTheSupervisor, || {
                     format!("from session {sender} (the supervisor is {supervisor})")
                 });
             }
         } else if self.supervisors.len() != 1 || !self.supervisors.contains(&sender) {
             let holders: Vec<String> = self.supervisors.iter().map(|s| s.to_string()).collect();
-            return self.refuse(
-                "command from a session without the supervisor's token",
-                || {
-                    format!(
-                        "{} from session {sender} (supervisor tokens: {})",
-                        super::plant_idle::command_name(&command.kind),
-                        match holders.is_empty() {
-                            true => "none".to_string(),
-                            false => holders.join(", "),
-                        }
-                    )
-                },
-            );
+            return self.refuse(Cause::NoSupervisorToken, || {
+                format!(
+                    "{} from session {sender} (supervisor tokens: {})",
+                    super::plant_idle::command_name(&command.kind),
+                    match holders.is_empty() {
+                        true => "none".to_string(),
+                        false => holders.join(", "),
+                    }
+                )
+            });
         }
         match command.kind {
             CommandKind::Stop { reason } if reason.is_empty() => AgentEvent::Exit,
@@ -191,7 +188,7 @@ impl AgentMachine {
         }
         let members = spec.members;
         if members.supervisor != sender {
-            return self.refuse("start naming another supervisor", || {
+            return self.refuse(Cause::StartNamingAnotherSupervisor, || {
                 format!(
                     "run {run_id} from session {sender} names supervisor {}",
                     members.supervisor
@@ -233,15 +230,15 @@ impl AgentMachine {
     pub fn on_force(&mut self, force: &ForceSample) -> Result<Answer, AgentEvent> {
         let header = force.header;
         let Some(run) = self.run.as_mut().filter(|run| run.ticks.is_some()) else {
-            return Err(self.refuse("no run", || {
+            return Err(self.refuse(Cause::NoRun, || {
                 format!("force for run {} before any start", header.run_id)
             }));
         };
         let (plant, run_id, expected) = (run.members.plant, run.run_id, run.next_tick);
         let cause = if header.sender != plant {
-            "not the plant"
+            Cause::NotThePlant
         } else if header.run_id != run_id {
-            "other run"
+            Cause::OtherRun
         } else if header.tick < expected {
             let first = usize::try_from(header.tick)
                 .ok()
@@ -258,12 +255,16 @@ impl AgentMachine {
                     );
                     return Err(AgentEvent::Fail(conflict.to_string()));
                 }
-                _ => "stale tick",
+                _ => Cause::StaleTick,
             }
         } else if header.tick > expected {
-            "future tick"
+            Cause::FutureTick
         } else if !force.force_n.is_finite() {
-            "non-finite force"
+            // Decoded messages cannot hold one; a caller's own can.
+            Cause::NonFinite {
+                message: "ForceSample",
+                field: "force_n".into(),
+            }
         } else {
             run.next_tick += 1;
             run.answered.push(*force);

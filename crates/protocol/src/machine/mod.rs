@@ -51,7 +51,7 @@ pub use supervisor::{
     SupervisorSetup, REPORT_LINGER,
 };
 
-use crate::{Refusals, Role, SessionId};
+use crate::{Cause, Refusals, Role, SessionId};
 use serde::Serialize;
 use std::collections::BTreeMap;
 
@@ -160,7 +160,7 @@ pub struct Tally {
 
 impl Tally {
     /// Counts one refusal; true if it is the first of its cause.
-    pub fn add(&mut self, cause: &str) -> bool {
+    pub fn add(&mut self, cause: &Cause) -> bool {
         let count = self.counts.entry(cause.to_string()).or_insert(0);
         *count += 1;
         *count == 1
@@ -172,8 +172,8 @@ impl Tally {
     }
 
     /// Count of one cause.
-    pub fn count(&self, cause: &str) -> u64 {
-        self.counts.get(cause).copied().unwrap_or(0)
+    pub fn count(&self, cause: &Cause) -> u64 {
+        self.counts.get(&cause.to_string()).copied().unwrap_or(0)
     }
 
     /// The counts, as reports carry them.
@@ -192,7 +192,7 @@ impl Tally {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Refused {
     /// The cause (the key of the tally).
-    pub cause: String,
+    pub cause: Cause,
     /// What exactly was refused.
     pub detail: String,
 }

@@ -18,8 +18,8 @@
 
 use super::{same_bits, Conflict, Membership, MembershipError, Refused, Tally};
 use crate::{
-    AgentId, Applied, Claim, Clock, Command, CommandKind, Correction, Header, LoggedTick, Members,
-    PlantState, Role, RunSpec, SessionId, Status, StatusKind, TickLog, TICK_LOG_EVERY,
+    AgentId, Applied, Cause, Claim, Clock, Command, CommandKind, Correction, Header, LoggedTick,
+    Members, PlantState, Role, RunSpec, SessionId, Status, StatusKind, TickLog, TICK_LOG_EVERY,
     TICK_LOG_TICKS,
 };
 use std::collections::VecDeque;
@@ -60,7 +60,7 @@ pub enum PlantInput {
     /// A liveliness token disappeared.
     Release(Claim),
     /// A sample that did not decode, or a foreign key: `(cause, detail)`.
-    Malformed(String, String),
+    Malformed(Cause, String),
 }
 
 /// What the plant does next.
@@ -311,10 +311,10 @@ impl PlantRun {
         }
     }
 
-    fn refuse(&mut self, cause: &str, detail: impl FnOnce() -> String) {
-        if self.figures.refusals.add(cause) {
+    fn refuse(&mut self, cause: Cause, detail: impl FnOnce() -> String) {
+        if self.figures.refusals.add(&cause) {
             self.outputs.push_back(PlantOutput::Refused(Refused {
-                cause: cause.to_string(),
+                cause,
                 detail: detail(),
             }));
         }
@@ -358,14 +358,14 @@ impl PlantRun {
             PlantInput::Status(status) => self.on_status(status),
             PlantInput::Claim(claim) => self.on_claim(claim),
             PlantInput::Release(claim) => self.on_release(claim),
-            PlantInput::Malformed(cause, detail) => self.refuse(&cause, || detail),
+            PlantInput::Malformed(cause, detail) => self.refuse(cause, || detail),
         }
     }
 
     fn on_command(&mut self, command: Command, now: Instant) {
         let supervisor = self.setup.members.supervisor;
         if command.header.sender != supervisor {
-            return self.refuse("command from a session that is not the supervisor", || {
+            return self.refuse(Cause::NotTheSupervisor, || {
                 format!(
                     "{:?} from session {} (the supervisor is {supervisor})",
                     command.kind, command.header.sender
@@ -414,7 +414,7 @@ impl PlantRun {
         }
         let holder = self.setup.members.agents[id.index()];
         if status.header.sender != holder {
-            return self.refuse(&format!("not the holder of agent {id}"), || {
+            return self.refuse(Cause::NotHolder(Role::Agent(id)), || {
                 format!(
                     "ready report from session {} (agent {id} is {holder})",
                     status.header.sender
@@ -448,7 +448,7 @@ impl PlantRun {
                 sessions,
             }));
         }
-        self.refuse(&format!("second claimant of agent {id}"), || {
+        self.refuse(Cause::SecondClaimant(Role::Agent(id)), || {
             format!(
                 "session {} claims agent {id}, held by {holder} in this run: its samples are refused",
                 claim.session
@@ -489,7 +489,7 @@ impl PlantRun {
         let holder = self.setup.members.agents[id.index()];
         let run_id = self.setup.run_id;
         if c.header.sender != holder {
-            return self.refuse(&format!("not the holder of agent {id}"), || {
+            return self.refuse(Cause::NotHolder(Role::Agent(id)), || {
                 format!(
                     "correction from session {} (agent {id} is {holder})",
                     c.header.sender
@@ -497,13 +497,13 @@ impl PlantRun {
             });
         }
         if c.header.run_id != run_id {
-            return self.refuse("other run", || {
+            return self.refuse(Cause::OtherRun, || {
                 format!("agent {id}: run {} instead of {run_id}", c.header.run_id)
             });
         }
         let dx_max = self.setup.dx_max_mm;
         if !c.dx_mm.is_finite() || c.dx_mm.abs() > dx_max {
-            return self.refuse("correction outside the envelope", || {
+            return self.refuse(Cause::OutsideEnvelope, || {
                 format!("agent {id}: dx = {} mm (envelope {dx_max} mm)", c.dx_mm)
             });
         }
@@ -534,7 +534,7 @@ impl PlantRun {
                         .and_then(|slots| slots[id.index()]);
                     match taken {
                         Some(first) if same_bits(&first, &c) && !realtime => self
-                            .refuse("stale tick", || {
+                            .refuse(Cause::StaleTick, || {
                                 format!("agent {id}: tick {tick} while at {current}")
                             }),
                         Some(first) => self.repeated(id, first, c),
@@ -546,10 +546,10 @@ impl PlantRun {
                         }
                     }
                 }
-                Some(current) => self.refuse("future tick", || {
+                Some(current) => self.refuse(Cause::FutureTick, || {
                     format!("agent {id}: tick {tick} while at {current}")
                 }),
-                None => self.refuse("correction before the run began", || {
+                None => self.refuse(Cause::CorrectionBeforeRun, || {
                     format!("agent {id}: tick {tick}")
                 }),
             },
@@ -561,7 +561,7 @@ impl PlantRun {
     fn repeated(&mut self, id: AgentId, first: Correction, second: Correction) {
         let tick = second.header.tick;
         if same_bits(&first, &second) {
-            return self.refuse("duplicate correction", || {
+            return self.refuse(Cause::DuplicateCorrection, || {
                 format!("agent {id}: the same correction again for tick {tick}")
             });
         }

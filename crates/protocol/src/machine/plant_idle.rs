@@ -3,7 +3,7 @@
 
 use super::plant::{note_claim, start_conflict};
 use super::{same_bits, Conflict, Membership, PlantInput, PlantRun, PlantSetup, Refused, Tally};
-use crate::{Command, CommandKind, Role, RunSpec, SessionId};
+use crate::{Cause, Command, CommandKind, Role, RunSpec, SessionId};
 use std::time::{Duration, Instant};
 
 /// What the plant does between runs.
@@ -130,10 +130,10 @@ impl PlantIdle {
         (now >= self.until).then_some(PlantIdleOutput::Failed(PlantIdleError::NoCommand { secs }))
     }
 
-    fn refuse(&mut self, cause: &str, detail: impl FnOnce() -> String) -> Option<PlantIdleOutput> {
-        self.tally.add(cause).then(|| {
+    fn refuse(&mut self, cause: Cause, detail: impl FnOnce() -> String) -> Option<PlantIdleOutput> {
+        self.tally.add(&cause).then(|| {
             PlantIdleOutput::Refused(Refused {
-                cause: cause.to_string(),
+                cause,
                 detail: detail(),
             })
         })
@@ -152,7 +152,7 @@ impl PlantIdle {
                     session: claim.session,
                 }))
             }
-            PlantInput::Malformed(cause, detail) => self.refuse(&cause, || detail),
+            PlantInput::Malformed(cause, detail) => self.refuse(cause, || detail),
             // The agents' late reports and corrections, claims: nothing to do.
             PlantInput::Correction(..)
             | PlantInput::Status(_)
@@ -172,7 +172,7 @@ impl PlantIdle {
         let run_id = command.header.run_id;
         if let Some((last, supervisor)) = self.last {
             if sender != supervisor {
-                return self.refuse("command from a session that is not the supervisor", || {
+                return self.refuse(Cause::NotTheSupervisor, || {
                     format!(
                         "{:?} from session {sender} (the supervisor is {supervisor})",
                         command.kind
@@ -198,19 +198,16 @@ impl PlantIdle {
                 .claimants(Role::Supervisor)
                 .map(|s| s.to_string())
                 .collect();
-            return self.refuse(
-                "command from a session without the supervisor's token",
-                || {
-                    format!(
-                        "{} from session {sender} (supervisor tokens: {})",
-                        command_name(&command.kind),
-                        match holders.is_empty() {
-                            true => "none".to_string(),
-                            false => holders.join(", "),
-                        }
-                    )
-                },
-            );
+            return self.refuse(Cause::NoSupervisorToken, || {
+                format!(
+                    "{} from session {sender} (supervisor tokens: {})",
+                    command_name(&command.kind),
+                    match holders.is_empty() {
+                        true => "none".to_string(),
+                        false => holders.join(", "),
+                    }
+                )
+            });
         }
         match command.kind {
             CommandKind::Start(spec) if spec.members.plant != self.session => {

@@ -5,9 +5,9 @@
 
 use super::*;
 use crate::{
-    AgentId, AgentStart, Applied, Claim, Clock, Command, CommandKind, Correction, DoneReport,
-    ForceSample, Header, LoggedTick, Members, Message, PlantState, Role, RunSpec, SessionId,
-    Status, StatusKind, TickLog, TICK_LOG_TICKS,
+    AgentId, AgentStart, Applied, Cause, Claim, Clock, Command, CommandKind, Correction,
+    DoneReport, ForceSample, Header, LoggedTick, Members, Message, PlantState, Role, RunSpec,
+    SessionId, Status, StatusKind, TickLog, TICK_LOG_TICKS,
 };
 use proptest::prelude::*;
 use std::time::{Duration, Instant};
@@ -642,14 +642,24 @@ fn a_second_claimant_during_the_run_is_counted_and_changes_nothing() {
     };
     assert_eq!(applied(&ticks), reference(30));
     let plant = sim.plant_figures.expect("finished");
-    assert_eq!(plant.refusals.count("second claimant of agent 1"), 1);
-    assert!(plant.refusals.count("not the holder of agent 1") > 10);
+    assert_eq!(
+        plant
+            .refusals
+            .count(&Cause::SecondClaimant(Role::Agent(AgentId::One))),
+        1
+    );
+    assert!(
+        plant
+            .refusals
+            .count(&Cause::NotHolder(Role::Agent(AgentId::One)))
+            > 10
+    );
     // The supervisor sees no corrections, only the claim.
     assert_eq!(sim.supervisor.refusals().total(), 1);
     assert_eq!(
         sim.supervisor
             .refusals()
-            .count("second claimant of agent 1"),
+            .count(&Cause::SecondClaimant(Role::Agent(AgentId::One))),
         1
     );
 }
@@ -671,7 +681,7 @@ fn a_foreign_supervisors_stop_is_refused() {
         sim.plant_figures
             .unwrap()
             .refusals
-            .count("command from a session that is not the supervisor"),
+            .count(&Cause::NotTheSupervisor),
         1
     );
 }
@@ -1245,8 +1255,8 @@ fn tick_logs_are_taken_in_order_each_tick_once() {
     sup.handle(tick_log(PLANT, vec![tick(0), tick(0)]), now);
     sup.handle(tick_log(ROGUE, vec![tick(0)]), now);
     assert_eq!(recorded(&mut sup, now), Vec::<u64>::new());
-    assert_eq!(sup.refusals().count("tick log with a gap or repeat"), 2);
-    assert_eq!(sup.refusals().count("not the holder of plant"), 1);
+    assert_eq!(sup.refusals().count(&Cause::TickLogNumbering), 2);
+    assert_eq!(sup.refusals().count(&Cause::NotHolder(Role::Plant)), 1);
     // Tick 2 comes ahead of tick 1; tick 0 again is a repeat.
     sup.handle(tick_log(PLANT, vec![tick(0)]), now);
     sup.handle(tick_log(PLANT, vec![tick(2)]), now);
@@ -1256,12 +1266,9 @@ fn tick_logs_are_taken_in_order_each_tick_once() {
     assert_eq!(recorded(&mut sup, now), vec![1, 2]);
     sup.handle(tick_log(PLANT, vec![tick(1), tick(2)]), now);
     sup.handle(tick_log(PLANT, vec![tick(2), tick(3)]), now);
-    assert_eq!(
-        sup.refusals().count("tick log overlapping recorded ticks"),
-        0
-    );
+    assert_eq!(sup.refusals().count(&Cause::TickLogOverlap), 0);
     // Beyond the run's 3 ticks.
-    assert_eq!(sup.refusals().count("tick log with a gap or repeat"), 3);
+    assert_eq!(sup.refusals().count(&Cause::TickLogNumbering), 3);
     assert_eq!(sup.refusals().total(), 4);
 }
 
@@ -1787,10 +1794,7 @@ fn after_a_run_only_its_supervisor_commands_and_its_repeated_start_is_passed_ove
     let Some(PlantIdleOutput::Refused(refused)) = idle.handle(foreign.clone()) else {
         panic!("a foreign stop was not refused")
     };
-    assert_eq!(
-        refused.cause,
-        "command from a session that is not the supervisor"
-    );
+    assert_eq!(refused.cause, Cause::NotTheSupervisor);
     assert_eq!(idle.handle(foreign), None, "only the first is logged");
     assert_eq!(idle.refusals().total(), 2);
     assert_eq!(idle.handle(start_naming(PLANT, RUN)), None);
@@ -2051,7 +2055,7 @@ fn two_different_corrections_of_a_tick_fail_the_plant_run() {
     send(&mut plant, 0, 0.5);
     send(&mut plant, 0, 0.5);
     assert_eq!(failure_of(&mut plant), None);
-    assert_eq!(plant.refusals().count("duplicate correction"), 1);
+    assert_eq!(plant.refusals().count(&Cause::DuplicateCorrection), 1);
     send(&mut plant, 0, 0.25);
     let text = failure_of(&mut plant).expect("a conflict");
     assert!(
@@ -2070,7 +2074,7 @@ fn two_different_corrections_of_a_tick_fail_the_plant_run() {
     plant.published(state, now);
     send(&mut plant, 0, 0.5);
     assert_eq!(failure_of(&mut plant), None);
-    assert_eq!(plant.refusals().count("stale tick"), 1);
+    assert_eq!(plant.refusals().count(&Cause::StaleTick), 1);
     send(&mut plant, 0, 3.0);
     assert!(failure_of(&mut plant).is_some_and(|t| t.contains("two different corrections")));
 }
@@ -2110,7 +2114,7 @@ fn two_different_force_samples_or_starts_fail_the_agent() {
         agent.on_force(&force(2.0)),
         Err(AgentEvent::Nothing | AgentEvent::Refused(_))
     ));
-    assert_eq!(agent.refusals().count("stale tick"), 1);
+    assert_eq!(agent.refusals().count(&Cause::StaleTick), 1);
     let Err(AgentEvent::Fail(text)) = agent.on_force(&force(-7.5)) else {
         panic!("a conflicting force was not a failure")
     };
@@ -2141,7 +2145,7 @@ fn two_different_force_samples_or_starts_fail_the_agent() {
 #[test]
 fn commands_come_only_from_the_supervisors_token_holder() {
     let now = Instant::now();
-    let cause = "command from a session without the supervisor's token";
+    let cause = Cause::NoSupervisorToken;
     let rogue_start = || {
         let mut spec = spec(Clock::Lockstep);
         spec.members = Members {
@@ -2166,7 +2170,7 @@ fn commands_come_only_from_the_supervisors_token_holder() {
         "{event:?}"
     );
     assert_eq!(agent.on_command(rogue_stop.clone()), AgentEvent::Nothing);
-    assert_eq!(agent.refusals().count(cause), 2);
+    assert_eq!(agent.refusals().count(&cause), 2);
     assert_eq!(agent.run_id(), None);
     agent.on_supervisor_token(ROGUE, true);
     let mut spec = spec(Clock::Lockstep);
@@ -2194,7 +2198,7 @@ fn commands_come_only_from_the_supervisors_token_holder() {
         "{refused:?}"
     );
     assert_eq!(idle.handle(PlantInput::Command(rogue_stop)), None);
-    assert_eq!(idle.refusals().count(cause), 2);
+    assert_eq!(idle.refusals().count(&cause), 2);
     assert!(matches!(
         idle.handle(start_naming(PLANT, RUN)),
         Some(PlantIdleOutput::Start { .. })

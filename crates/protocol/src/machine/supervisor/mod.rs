@@ -13,8 +13,8 @@ use state::{Phase, Running, SUPERVISED_ROLES};
 
 use super::{same_bits, Conflict, Membership, MembershipError, Refused, Tally};
 use crate::{
-    AgentId, Claim, Clock, Command, CommandKind, DoneReport, Header, Members, Refusals, Role,
-    Status, StatusKind,
+    AgentId, Cause, Claim, Clock, Command, CommandKind, DoneReport, Header, Members, Refusals,
+    Role, Status, StatusKind,
 };
 use std::collections::{BTreeSet, VecDeque};
 use std::time::Instant;
@@ -76,10 +76,10 @@ impl SupervisorRun {
         Header::new(self.setup.session, self.setup.run_id, 0)
     }
 
-    fn refuse(&mut self, cause: &str, detail: impl FnOnce() -> String) {
-        if self.tally.add(cause) {
+    fn refuse(&mut self, cause: Cause, detail: impl FnOnce() -> String) {
+        if self.tally.add(&cause) {
             self.outputs.push_back(SupervisorOutput::Refused(Refused {
-                cause: cause.to_string(),
+                cause,
                 detail: detail(),
             }));
         }
@@ -158,7 +158,7 @@ impl SupervisorRun {
                 self.on_release(claim);
             }
             _ if self.phase == Phase::Over => {}
-            SupervisorInput::Malformed(cause, detail) => self.refuse(&cause, || detail),
+            SupervisorInput::Malformed(cause, detail) => self.refuse(cause, || detail),
             SupervisorInput::Status(status) => self.on_status(status, now),
             SupervisorInput::TickLog(log) => self.on_tick_log(log, now),
         }
@@ -180,7 +180,7 @@ impl SupervisorRun {
             }
             Phase::Running(r) if r.members.holder(claim.role) != claim.session => {
                 let (role, holder) = (claim.role, r.members.holder(claim.role));
-                self.refuse(&format!("second claimant of {role}"), || {
+                self.refuse(Cause::SecondClaimant(role), || {
                     format!(
                         "session {} claims {role}, held by {holder} in this run: its messages are refused",
                         claim.session
@@ -242,7 +242,7 @@ impl SupervisorRun {
                     sessions,
                 }));
             }
-            return self.refuse(&format!("not the holder of {role}"), || {
+            return self.refuse(Cause::NotHolder(role), || {
                 format!(
                     "status from session {} ({role} is {holder})",
                     status.header.sender

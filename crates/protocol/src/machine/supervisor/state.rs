@@ -4,8 +4,8 @@
 
 use super::super::{Conflict, Membership, MembershipError, Refused, Tally};
 use crate::{
-    AgentId, Applied, Claim, Command, Correction, DoneReport, LoggedTick, Members, PlantState,
-    Refusals, Role, RunSpec, SessionId, Status, TickLog,
+    AgentId, Applied, Cause, Claim, Command, Correction, DoneReport, LoggedTick, Members,
+    PlantState, Refusals, Role, RunSpec, SessionId, Status, TickLog,
 };
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::time::{Duration, Instant};
@@ -56,7 +56,7 @@ pub enum SupervisorInput {
     /// A status report.
     Status(Status),
     /// A sample that did not decode, or a foreign key: `(cause, detail)`.
-    Malformed(String, String),
+    Malformed(Cause, String),
 }
 
 /// One tick, complete as far as it will get.

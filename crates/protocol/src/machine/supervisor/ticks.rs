@@ -14,7 +14,9 @@ use super::super::{same_bits, Conflict};
 use super::state::{
     AssembledTick, Phase, Reporting, SupervisorError, SupervisorOutput, SupervisorRun,
 };
-use crate::{AgentId, Clock, DoneReport, LoggedTick, Members, Role, TickLog, TICK_LOG_TICKS};
+use crate::{
+    AgentId, Cause, Clock, DoneReport, LoggedTick, Members, Role, TickLog, TICK_LOG_TICKS,
+};
 use std::time::Instant;
 
 /// The most logs kept that came ahead of the next tick (a reordering network).
@@ -112,7 +114,7 @@ impl SupervisorRun {
         let run_id = self.setup.run_id;
         let (first, len) = (log.header.tick, log.ticks.len() as u64);
         if log.header.sender != holder {
-            return self.refuse("not the holder of plant", || {
+            return self.refuse(Cause::NotHolder(Role::Plant), || {
                 format!(
                     "tick log from session {} (plant is {holder})",
                     log.header.sender
@@ -120,7 +122,7 @@ impl SupervisorRun {
             });
         }
         if log.header.run_id != run_id {
-            return self.refuse("other run", || {
+            return self.refuse(Cause::OtherRun, || {
                 format!(
                     "tick log of run {} (this run is {run_id})",
                     log.header.run_id
@@ -128,7 +130,7 @@ impl SupervisorRun {
             });
         }
         if let Err(detail) = numbering(&log, self.setup.ticks) {
-            return self.refuse("tick log with a gap or repeat", || detail);
+            return self.refuse(Cause::TickLogNumbering, || detail);
         }
         if first < next {
             if let Some(conflict) = self.conflict_with_recorded(&log) {
@@ -138,7 +140,7 @@ impl SupervisorRun {
             if first + len <= next {
                 return;
             }
-            return self.refuse("tick log overlapping recorded ticks", || {
+            return self.refuse(Cause::TickLogOverlap, || {
                 format!("ticks {first} to {} while {next} is next", first + len - 1)
             });
         }
@@ -157,7 +159,7 @@ impl SupervisorRun {
                 r.ahead.insert(first, log);
                 return;
             }
-            return self.refuse("tick log too far ahead", || {
+            return self.refuse(Cause::TickLogTooFarAhead, || {
                 format!("a log from tick {first} while {next} is next ({LOGS_AHEAD} kept ahead)")
             });
         }
