@@ -62,6 +62,8 @@ struct Run {
     /// The force sample answered at each tick: a second, different one from
     /// the plant's session for an answered tick is a conflict.
     answered: Vec<ForceSample>,
+    /// A conflict failed the run: nothing more is answered.
+    failed: bool,
     /// Refusals since the run's start.
     tally: Tally,
 }
@@ -209,6 +211,7 @@ impl AgentMachine {
             ticks: None,
             next_tick: 0,
             answered: Vec::new(),
+            failed: false,
             tally: Tally::default(),
         });
         AgentEvent::Prepare { run_id, spec }
@@ -234,6 +237,9 @@ impl AgentMachine {
                 format!("force for run {} before any start", header.run_id)
             }));
         };
+        if run.failed {
+            return Err(AgentEvent::Nothing);
+        }
         let (plant, run_id, expected) = (run.members.plant, run.run_id, run.next_tick);
         let cause = if header.sender != plant {
             Cause::NotThePlant
@@ -253,6 +259,7 @@ impl AgentMachine {
                         first,
                         force,
                     );
+                    run.failed = true;
                     return Err(AgentEvent::Fail(conflict.to_string()));
                 }
                 _ => Cause::StaleTick,

@@ -2123,6 +2123,12 @@ fn two_different_force_samples_or_starts_fail_the_agent() {
         "{text}"
     );
     assert!(text.contains("force_n = 2, then force_n = -7.5"), "{text}");
+    // Failed: not even the next tick is answered.
+    let next = ForceSample {
+        header: Header::new(PLANT, RUN, 1),
+        ..force(2.0)
+    };
+    assert_eq!(agent.on_force(&next), Err(AgentEvent::Nothing));
     let mut other = spec.clone();
     other.tick_timeout_ms += 1;
     let AgentEvent::Fail(text) = agent.on_command(start(&other)) else {
