@@ -1,7 +1,7 @@
 //! An agent's side of the protocol: which commands to follow and which force
 //! samples to answer. The learning itself stays with the caller.
 
-use super::{same_bits, Conflict, Refused, Tally};
+use super::{same_bits, Again, Conflict, Refused, Taken, Tally};
 use crate::{
     AgentId, Cause, Command, CommandKind, ForceSample, Members, Refusals, Role, RunSpec, SessionId,
 };
@@ -61,7 +61,7 @@ struct Run {
     next_tick: u64,
     /// The force sample answered at each tick: a second, different one from
     /// the plant's session for an answered tick is a conflict.
-    answered: Vec<ForceSample>,
+    answered: Taken<ForceSample>,
     /// A conflict failed the run: nothing more is answered.
     failed: bool,
     /// Refusals since the run's start.
@@ -210,7 +210,7 @@ impl AgentMachine {
             spec: spec.clone(),
             ticks: None,
             next_tick: 0,
-            answered: Vec::new(),
+            answered: Taken::default(),
             failed: false,
             tally: Tally::default(),
         });
@@ -246,24 +246,19 @@ impl AgentMachine {
         } else if header.run_id != run_id {
             Cause::OtherRun
         } else if header.tick < expected {
-            let first = usize::try_from(header.tick)
-                .ok()
-                .and_then(|k| run.answered.get(k));
-            match first {
-                Some(first) if !same_bits(first, force) => {
-                    let conflict = Conflict::between(
-                        "force samples",
-                        Role::Plant,
-                        plant,
-                        format!("tick {} of run {run_id}", header.tick),
-                        first,
-                        force,
-                    );
-                    run.failed = true;
-                    return Err(AgentEvent::Fail(conflict.to_string()));
-                }
-                _ => Cause::StaleTick,
+            if let Again::Differs(first) = run.answered.again(header.tick, force) {
+                let conflict = Conflict::with_taken(
+                    "force samples",
+                    Role::Plant,
+                    plant,
+                    format!("tick {} of run {run_id}", header.tick),
+                    first,
+                    force,
+                );
+                run.failed = true;
+                return Err(AgentEvent::Fail(conflict.to_string()));
             }
+            Cause::StaleTick
         } else if header.tick > expected {
             Cause::FutureTick
         } else if !force.force_n.is_finite() {
@@ -274,7 +269,7 @@ impl AgentMachine {
             }
         } else {
             run.next_tick += 1;
-            run.answered.push(*force);
+            run.answered.take(header.tick, *force);
             return Ok(Answer {
                 run_id,
                 tick: header.tick,

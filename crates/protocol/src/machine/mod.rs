@@ -145,6 +145,107 @@ fn first_difference<M: Serialize>(a: &M, b: &M) -> (String, String) {
     .unwrap_or_else(|| ("(a signed zero)".into(), "(the other)".into()))
 }
 
+/// How many of the latest messages [`Taken`] keeps whole, to name the field
+/// of a conflict (older ones are kept as a digest of their bits).
+const KEPT_WHOLE: usize = 256;
+
+/// What a run keeps of each message it took once per index (a tick): a
+/// digest of its bits, so that a second, different one is told apart however
+/// late it comes, in 8 bytes a tick (a long real-time run does not grow by
+/// its messages); and the latest [`KEPT_WHOLE`] whole, to name how they differ.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Taken<M> {
+    digests: Vec<Option<u64>>,
+    recent: std::collections::VecDeque<(u64, M)>,
+}
+
+/// A message compared with the one taken at its index.
+#[derive(Debug, PartialEq)]
+pub(crate) enum Again<'a, M> {
+    /// None was taken there.
+    First,
+    /// The same bits.
+    Same,
+    /// Other bits; the one taken, if it is still kept whole.
+    Differs(Option<&'a M>),
+}
+
+impl<M> Default for Taken<M> {
+    fn default() -> Self {
+        Self {
+            digests: Vec::new(),
+            recent: std::collections::VecDeque::new(),
+        }
+    }
+}
+
+impl<M: Serialize> Taken<M> {
+    /// Takes `message` at `index` if none was taken there.
+    pub(crate) fn take(&mut self, index: u64, message: M) {
+        let Ok(at) = usize::try_from(index) else {
+            return;
+        };
+        if self.digests.len() <= at {
+            self.digests.resize(at + 1, None);
+        }
+        if self.digests[at].is_none() {
+            self.digests[at] = Some(digest(&message));
+            if self.recent.len() == KEPT_WHOLE {
+                self.recent.pop_front();
+            }
+            self.recent.push_back((index, message));
+        }
+    }
+
+    /// `message` against the one taken at `index`.
+    pub(crate) fn again(&self, index: u64, message: &M) -> Again<'_, M> {
+        let Some(taken) = usize::try_from(index)
+            .ok()
+            .and_then(|at| self.digests.get(at).copied().flatten())
+        else {
+            return Again::First;
+        };
+        if taken == digest(message) {
+            return Again::Same;
+        }
+        let whole = self.recent.iter().find(|(at, _)| *at == index);
+        Again::Differs(whole.map(|(_, first)| first))
+    }
+}
+
+/// A digest of a message's postcard bytes.
+fn digest<M: Serialize>(message: &M) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let mut hasher = std::collections::hash_map::DefaultHasher::new();
+    postcard::to_stdvec(message).ok().hash(&mut hasher);
+    hasher.finish()
+}
+
+impl Conflict {
+    /// The conflict of a message with one taken before, shown by the field
+    /// that differs if the first is still kept whole, else by the second alone.
+    pub(crate) fn with_taken<M: Serialize>(
+        what: &'static str,
+        role: Role,
+        session: SessionId,
+        place: String,
+        first: Option<&M>,
+        second: &M,
+    ) -> Self {
+        match first {
+            Some(first) => Self::between(what, role, session, place, first, second),
+            None => Self {
+                what,
+                role,
+                session,
+                place,
+                first: "(an older one, kept as a digest)".into(),
+                second: serde_json::to_string(second).unwrap_or_default(),
+            },
+        }
+    }
+}
+
 /// Whether two messages are the same bit for bit (their postcard bytes: a NaN
 /// or a signed zero is told apart, as `==` on floats would not).
 pub fn same_bits<M: Serialize>(a: &M, b: &M) -> bool {

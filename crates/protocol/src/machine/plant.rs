@@ -16,7 +16,7 @@
 //! [`TICK_LOG_TICKS`] ticks (in real time at least every [`TICK_LOG_EVERY`]),
 //! the last one just before the run is finished.
 
-use super::{same_bits, Conflict, Membership, MembershipError, Refused, Tally};
+use super::{same_bits, Again, Conflict, Membership, MembershipError, Refused, Taken, Tally};
 use crate::{
     AgentId, Applied, Cause, Claim, Clock, Command, CommandKind, Correction, Header, LoggedTick,
     Members, PlantState, Role, RunSpec, SessionId, Status, StatusKind, TickLog, TICK_LOG_EVERY,
@@ -244,7 +244,7 @@ pub struct PlantRun {
     pub(super) spec: Option<RunSpec>,
     /// Each tick's correction of each agent as taken (applied, or late after
     /// a hold at 0): a second, different one for the same tick is a conflict.
-    taken: Vec<[Option<Correction>; 2]>,
+    taken: [Taken<Correction>; 2],
 }
 
 impl PlantRun {
@@ -268,7 +268,7 @@ impl PlantRun {
             outputs: VecDeque::new(),
             claims: claims.clone(),
             spec: None,
-            taken: Vec::new(),
+            taken: Default::default(),
         };
         for id in AgentId::BOTH {
             for session in claims.claimants(Role::Agent(id)) {
@@ -520,30 +520,33 @@ impl PlantRun {
             Phase::Collecting(collecting) if tick == collecting.tick => {
                 let slot = &mut collecting.dx[id.index()];
                 if let Some((first, _)) = slot {
-                    let first = *first;
-                    return self.repeated(id, first, c);
+                    let (same, first) = (same_bits(first, &c), *first);
+                    return self.repeated(id, same, Some(first), c);
                 }
                 *slot = Some((c, now.saturating_duration_since(collecting.sent)));
                 self.advance_if_complete(now);
             }
             _ => match self.current_tick() {
                 Some(current) if tick < current => {
-                    let taken = usize::try_from(tick)
-                        .ok()
-                        .and_then(|k| self.taken.get(k))
-                        .and_then(|slots| slots[id.index()]);
-                    match taken {
-                        Some(first) if same_bits(&first, &c) && !realtime => self
-                            .refuse(Cause::StaleTick, || {
-                                format!("agent {id}: tick {tick} while at {current}")
-                            }),
-                        Some(first) => self.repeated(id, first, c),
+                    let again = match self.taken[id.index()].again(tick, &c) {
+                        Again::First => None,
+                        Again::Same => Some((true, None)),
+                        Again::Differs(first) => Some((false, first.copied())),
+                    };
+                    match again {
+                        Some((true, _)) if !realtime => self.refuse(Cause::StaleTick, || {
+                            format!("agent {id}: tick {tick} while at {current}")
+                        }),
+                        Some((same, first)) => self.repeated(id, same, first, c),
                         // Real time: the first for a tick held at 0.
-                        None => {
+                        None if realtime => {
                             self.figures.late_corrections += 1;
-                            self.keep_taken(tick, id, c);
+                            self.taken[id.index()].take(tick, c);
                             self.log_late(id, c);
                         }
+                        None => self.refuse(Cause::StaleTick, || {
+                            format!("agent {id}: tick {tick} while at {current}")
+                        }),
                     }
                 }
                 Some(current) => self.refuse(Cause::FutureTick, || {
@@ -556,35 +559,25 @@ impl PlantRun {
         }
     }
 
-    /// A second correction of agent `id` for a tick that has one: refused if
-    /// the same bit for bit, else the run fails, naming both.
-    fn repeated(&mut self, id: AgentId, first: Correction, second: Correction) {
+    /// A second correction of agent `id` for a tick that has one (`first`,
+    /// if still kept whole): refused if the `same` bit for bit, else the run
+    /// fails, naming both.
+    fn repeated(&mut self, id: AgentId, same: bool, first: Option<Correction>, second: Correction) {
         let tick = second.header.tick;
-        if same_bits(&first, &second) {
+        if same {
             return self.refuse(Cause::DuplicateCorrection, || {
                 format!("agent {id}: the same correction again for tick {tick}")
             });
         }
-        let conflict = Conflict::between(
+        let conflict = Conflict::with_taken(
             "corrections",
             Role::Agent(id),
             second.header.sender,
             format!("tick {tick} of run {}", self.setup.run_id),
-            &first,
+            first.as_ref(),
             &second,
         );
         self.fail(PlantError::Conflict(Box::new(conflict)));
-    }
-
-    /// Remembers the correction of agent `id` taken for `tick`.
-    fn keep_taken(&mut self, tick: u64, id: AgentId, c: Correction) {
-        let Ok(k) = usize::try_from(tick) else {
-            return;
-        };
-        if self.taken.len() <= k {
-            self.taken.resize(k + 1, [None; 2]);
-        }
-        self.taken[k][id.index()].get_or_insert(c);
     }
 
     /// Keeps a late correction in the log of its tick, if the log has not
@@ -652,7 +645,7 @@ impl PlantRun {
         }
         for id in AgentId::BOTH {
             if let Some((correction, _)) = c.dx[id.index()] {
-                self.keep_taken(c.tick, id, correction);
+                self.taken[id.index()].take(c.tick, correction);
             }
         }
         self.outputs.push_back(PlantOutput::Advance {

@@ -2210,3 +2210,47 @@ fn commands_come_only_from_the_supervisors_token_holder() {
         Some(PlantIdleOutput::Start { .. })
     ));
 }
+
+/// What a run keeps of the messages it took: every one as a digest (a second,
+/// different one is told apart however late), the latest whole (to name the
+/// field that differs).
+#[test]
+fn taken_messages_are_told_apart_for_ever_and_named_while_recent() {
+    let mut taken = Taken::default();
+    for tick in 0..1000 {
+        taken.take(tick, stand_in_correction(AgentId::One, tick, tick as f64));
+    }
+    let again = |tick| stand_in_correction(AgentId::One, tick, tick as f64);
+    let other = |tick| stand_in_correction(AgentId::One, tick, -1.0);
+    assert_eq!(taken.again(5, &again(5)), Again::Same);
+    assert_eq!(taken.again(1000, &again(1000)), Again::First);
+    assert_eq!(
+        taken.again(5, &other(5)),
+        Again::Differs(None),
+        "an old one: its digest"
+    );
+    assert_eq!(
+        taken.again(999, &other(999)),
+        Again::Differs(Some(&again(999)))
+    );
+    // -0.0 is not 0.0.
+    taken.take(2000, stand_in_correction(AgentId::One, 2000, 0.0));
+    let negative = stand_in_correction(AgentId::One, 2000, -0.0);
+    assert!(matches!(
+        taken.again(2000, &negative),
+        Again::Differs(Some(_))
+    ));
+    let old = Conflict::with_taken(
+        "corrections",
+        Role::Agent(AgentId::One),
+        AGENTS[0],
+        "tick 5".into(),
+        None,
+        &other(5),
+    );
+    assert!(
+        old.to_string()
+            .contains("(an older one, kept as a digest), then {"),
+        "{old}"
+    );
+}

@@ -35,7 +35,8 @@ impl SupervisorRun {
             membership,
             tally: Tally::default(),
             outputs: VecDeque::new(),
-            recorded: Vec::new(),
+            recorded: Default::default(),
+            holds: Default::default(),
         };
         run.try_members(now);
         run

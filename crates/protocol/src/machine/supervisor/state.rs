@@ -2,7 +2,7 @@
 //! errors, and the state of a run in each phase. The handshake is in the
 //! module above, the ticks in `ticks`.
 
-use super::super::{Conflict, Membership, MembershipError, Refused, Tally};
+use super::super::{Conflict, Membership, MembershipError, Refused, Taken, Tally};
 use crate::{
     AgentId, Applied, Cause, Claim, Command, Correction, DoneReport, LoggedTick, Members,
     PlantState, Refusals, Role, RunSpec, SessionId, Status, TickLog,
@@ -240,8 +240,19 @@ pub struct SupervisorRun {
     pub(super) phase: Phase,
     pub(super) tally: Tally,
     pub(super) outputs: VecDeque<SupervisorOutput>,
-    /// Every tick recorded, in order: a repeat of one is compared with it.
-    pub(super) recorded: Vec<LoggedTick>,
+    /// Every tick recorded: a repeat of one is compared with it.
+    pub(super) recorded: Taken<LoggedTick>,
+    /// What the plant's `Done` is checked against.
+    pub(super) holds: Holds,
+}
+
+/// What the recorded ticks say of the run's end: the last tick, and each
+/// agent's ticks held at 0 and the first of them.
+#[derive(Debug, Clone, Default)]
+pub(super) struct Holds {
+    pub(super) last: Option<LoggedTick>,
+    pub(super) held: [u64; 2],
+    pub(super) first_held: [Option<u64>; 2],
 }
 
 /// The run is under way: ticks are recorded as the plant's logs come.

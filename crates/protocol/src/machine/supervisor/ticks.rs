@@ -10,9 +10,9 @@
 //! correction, or with another value; one held in lockstep, or held at
 //! anything but 0.
 
-use super::super::{same_bits, Conflict};
+use super::super::{same_bits, Again, Conflict};
 use super::state::{
-    AssembledTick, Phase, Reporting, SupervisorError, SupervisorOutput, SupervisorRun,
+    AssembledTick, Holds, Phase, Reporting, SupervisorError, SupervisorOutput, SupervisorRun,
 };
 use crate::{
     AgentId, Cause, Clock, DoneReport, LoggedTick, Members, Role, TickLog, TICK_LOG_TICKS,
@@ -178,26 +178,24 @@ impl SupervisorRun {
     /// The conflict of a log's ticks that were recorded already with what was
     /// recorded for them, if any differs.
     fn conflict_with_recorded(&self, log: &TickLog) -> Option<Conflict> {
-        let first = usize::try_from(log.header.tick).ok()?;
-        let recorded = self.recorded.get(first..)?;
-        let (at, (kept, again)) = recorded
-            .iter()
-            .zip(&log.ticks)
-            .enumerate()
-            .find(|(_, (kept, again))| !same_bits(*kept, *again))?;
-        let tick = first + at;
-        Some(Conflict::between(
-            "tick logs",
-            Role::Plant,
-            log.header.sender,
-            format!(
-                "tick {tick} (a log of ticks {first} to {}) of run {}",
-                first + log.ticks.len() - 1,
-                log.header.run_id
-            ),
-            kept,
-            again,
-        ))
+        let first = log.header.tick;
+        let last = first + log.ticks.len() as u64 - 1;
+        (first..).zip(&log.ticks).find_map(|(tick, again)| {
+            let Again::Differs(kept) = self.recorded.again(tick, again) else {
+                return None;
+            };
+            Some(Conflict::with_taken(
+                "tick logs",
+                Role::Plant,
+                log.header.sender,
+                format!(
+                    "tick {tick} (a log of ticks {first} to {last}) of run {}",
+                    log.header.run_id
+                ),
+                kept,
+                again,
+            ))
+        })
     }
 
     /// Records every tick of `log`, which starts at the next tick; false if
@@ -242,7 +240,15 @@ impl SupervisorRun {
                 }));
             r.next_tick += 1;
             r.last_progress = now;
-            self.recorded.push(entry);
+            let holds = &mut self.holds;
+            for i in 0..2 {
+                if entry.applied.held[i] {
+                    holds.held[i] += 1;
+                    holds.first_held[i].get_or_insert(k);
+                }
+            }
+            holds.last = Some(entry);
+            self.recorded.take(k, entry);
         }
         true
     }
@@ -258,7 +264,7 @@ impl SupervisorRun {
         }
         if let Some(done) = r.done.take() {
             let clock = self.setup.spec.clock;
-            if let Some(wrong) = done_contradiction(&done, &self.recorded, clock) {
+            if let Some(wrong) = done_contradiction(&done, &self.holds, clock) {
                 return self.fail(SupervisorError::BadDone(wrong));
             }
             let Phase::Running(r) = &self.phase else {
@@ -297,8 +303,8 @@ fn log_conflict(first: &TickLog, second: &TickLog) -> Conflict {
 /// fewer than the last state counted), and in real time each agent's missed
 /// deadlines, first missed tick, and late plus missing corrections (every
 /// correction held at 0 either came late or never came).
-fn done_contradiction(done: &DoneReport, recorded: &[LoggedTick], clock: Clock) -> Option<String> {
-    let last = recorded.last()?;
+fn done_contradiction(done: &DoneReport, holds: &Holds, clock: Clock) -> Option<String> {
+    let last = holds.last.as_ref()?;
     let k = last.state.header.tick;
     for agent in AgentId::BOTH {
         let i = agent.index();
@@ -324,23 +330,16 @@ fn done_contradiction(done: &DoneReport, recorded: &[LoggedTick], clock: Clock) 
     let realtime = (clock == Clock::Realtime)
         .then_some(done.realtime)
         .flatten()?;
-    let mut held_total = 0;
     for agent in AgentId::BOTH {
         let i = agent.index();
-        let held: Vec<u64> = recorded
-            .iter()
-            .filter(|t| t.applied.held[i])
-            .map(|t| t.state.header.tick)
-            .collect();
-        held_total += held.len() as u64;
-        if realtime.missed_deadlines[i] != held.len() as u64 {
+        let held = holds.held[i];
+        if realtime.missed_deadlines[i] != held {
             return Some(format!(
-                "says realtime.missed_deadlines[{i}] = {}, but its log holds agent {agent} at 0 in {} ticks",
-                realtime.missed_deadlines[i],
-                held.len()
+                "says realtime.missed_deadlines[{i}] = {}, but its log holds agent {agent} at 0 in {held} ticks",
+                realtime.missed_deadlines[i]
             ));
         }
-        let first = held.first().copied();
+        let first = holds.first_held[i];
         if realtime.first_missed_tick[i] != first {
             return Some(format!(
                 "says realtime.first_missed_tick[{i}] = {:?}, but its log first holds agent {agent} at 0 at tick {first:?}",
@@ -348,6 +347,7 @@ fn done_contradiction(done: &DoneReport, recorded: &[LoggedTick], clock: Clock) 
             ));
         }
     }
+    let held_total = holds.held[0] + holds.held[1];
     let (late, missing) = (realtime.late_corrections, realtime.missing_corrections);
     if late.checked_add(missing) != Some(held_total) {
         return Some(format!(
