@@ -280,3 +280,43 @@ def test_the_runs_ticks_come_from_its_configuration_as_hmc_agent_reads_it():
     assert (paper["ticks"], paper["dx_max_mm"], paper["seed"]) == (12_000, 10.0, 0)
     with pytest.raises(ValueError, match="the supervisor's configuration"):
         _native.run_config("[trial]\nduration_s = 'long'\n")
+
+
+def rust_cause(name):
+    """Whether `name` is one of the protocol's causes (hmc_protocol::Cause)."""
+    import re
+
+    for pattern in _native.refusal_causes():
+        regex = re.escape(pattern)
+        for hole in ("<Type>", "<field>", "<role>"):
+            regex = regex.replace(re.escape(hole), ".+")
+        if re.fullmatch(regex, name):
+            return True
+    return False
+
+
+def test_every_cause_the_agent_counts_is_one_of_the_protocols():
+    # The refusals of a run with every bad input this agent refuses.
+    idle = AgentMachine(2, ME)
+    idle.on_command(command({"Stop": {"reason": ""}}))
+    idle.on_force(force(0))
+    machine = prepared_machine()
+    machine.on_command(command("Report", sender=OTHER))
+    machine.on_command(start(sender=OTHER, supervisor=SUPERVISOR))
+    for bad in [force(0, sender=OTHER), force(0, run_id=8), force(2), force(0, force_n=math.nan)]:
+        machine.on_force(bad)
+    machine.on_force(force(0))
+    machine.on_force(force(0))
+    causes = set(machine.tally) | set(idle.tally)
+    for encoding, payload, type_name in [
+        (JSON_FORCE, b"{", "ForceSample"),
+        (JSON_FORCE, b" " * (64 * 1024 + 1), "ForceSample"),
+        (POSTCARD_FORCE, force_postcard(force_n=math.inf), "ForceSample"),
+        (JSON_COMMAND, b"[]", "Command"),
+    ]:
+        causes.add(refused(encoding, payload, type_name))
+    assert len(causes) >= 10, causes
+    assert [c for c in causes if not rust_cause(c)] == []
+    # A policy's output is the Python agent's own: not a cause of the wire's.
+    assert not rust_cause("non-finite policy output")
+    assert rust_cause("not the holder of agent 2") and not rust_cause("not the holder")

@@ -618,10 +618,22 @@ fn run_config<'py>(py: Python<'py>, config_toml: &str) -> PyResult<Bound<'py, Py
     Ok(dict)
 }
 
+/// The names of every refusal cause of the protocol, as patterns (`<Type>`,
+/// `<field>`, `<role>` stand for their parameters): what `hmc_gym.serve`
+/// counts under must be among them (the Python tests check it).
+#[pyfunction]
+fn refusal_causes() -> Vec<String> {
+    hmc_protocol::Cause::catalogue()
+        .into_iter()
+        .map(|(name, ..)| name)
+        .collect()
+}
+
 /// The module `hmc_gym._native`.
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(run_config, m)?)?;
+    m.add_function(wrap_pyfunction!(refusal_causes, m)?)?;
     m.add_class::<Trial>()?;
     m.add_class::<VecTrials>()?;
     m.add_class::<Rlnn>()?;
