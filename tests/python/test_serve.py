@@ -320,3 +320,13 @@ def test_every_cause_the_agent_counts_is_one_of_the_protocols():
     # A policy's output is the Python agent's own: not a cause of the wire's.
     assert not rust_cause("non-finite policy output")
     assert rust_cause("not the holder of agent 2") and not rust_cause("not the holder")
+
+
+def test_a_repeated_report_is_the_first_one_whatever_came_since():
+    machine = prepared_machine()
+    machine.on_force(force(0, sender=OTHER))
+    first = machine.on_command(command("Report"))
+    assert first == ("report", 7, [{"cause": "not the plant", "count": 1}])
+    machine.on_force(force(0, sender=OTHER))
+    machine.on_force(force(0, run_id=8))
+    assert machine.on_command(command("Report")) == first

@@ -137,6 +137,7 @@ class _Run:
         # The sample answered at each tick: (time_s, force_n) as their bits.
         self.answered = []
         self.tally = {}
+        self.report = None  # the end report, once asked for
 
 
 class AgentMachine:
@@ -209,7 +210,11 @@ class AgentMachine:
             return None
         if kind == "Report":
             if self.run is not None and self.run.run_id == header["run_id"]:
-                return ("report", self.run.run_id, self.refusals(self.run.tally))
+                # The first report is the run's; a repeated Report gets the
+                # same (as hmc-agent: two reports never differ).
+                if self.run.report is None:
+                    self.run.report = self.refusals(self.run.tally)
+                return ("report", self.run.run_id, self.run.report)
             return None
         return self._on_start(header["run_id"], sender, kind["Start"])
 

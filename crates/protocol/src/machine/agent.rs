@@ -64,6 +64,8 @@ struct Run {
     answered: Taken<ForceSample>,
     /// A conflict failed the run: nothing more is answered.
     failed: bool,
+    /// The end report, once asked for.
+    report: Option<Vec<Refusals>>,
     /// Refusals since the run's start.
     tally: Tally,
 }
@@ -159,10 +161,16 @@ impl AgentMachine {
                 AgentEvent::Fail(format!("stopped by the supervisor: {reason}"))
             }
             CommandKind::Go => AgentEvent::Nothing,
-            CommandKind::Report => match &self.run {
+            // The first report is the run's: what was refused from its start
+            // to then. A repeated `Report` gets the same (a later refusal is
+            // the process's, in its log), so that two reports never differ.
+            CommandKind::Report => match &mut self.run {
                 Some(run) if run.run_id == command.header.run_id => AgentEvent::Report {
                     run_id: run.run_id,
-                    refusals: run.tally.to_refusals(),
+                    refusals: run
+                        .report
+                        .get_or_insert_with(|| run.tally.to_refusals())
+                        .clone(),
                 },
                 _ => AgentEvent::Nothing,
             },
@@ -212,6 +220,7 @@ impl AgentMachine {
             next_tick: 0,
             answered: Taken::default(),
             failed: false,
+            report: None,
             tally: Tally::default(),
         });
         AgentEvent::Prepare { run_id, spec }

@@ -1519,9 +1519,11 @@ fn an_agent_reports_the_refusals_of_its_run() {
         ],
     };
     assert_eq!(agent.on_command(report(RUN)), expected);
-    // Asked again (a report may be lost), it reports the same.
+    // Asked again (a report may be lost), it reports the same, even after
+    // one more refusal: two reports of one run never differ.
+    assert!(agent.on_force(&force(ROGUE, 1)).is_err());
     assert_eq!(agent.on_command(report(RUN)), expected);
-    assert_eq!(agent.refusals().total(), 5, "the process's own tally");
+    assert_eq!(agent.refusals().total(), 6, "the process's own tally");
 }
 
 /// The 3-tick supervisor of [`running_supervisor`] fed every tick (both agents
