@@ -1,7 +1,7 @@
 //! An agent's side of the protocol: which commands to follow and which force
 //! samples to answer. The learning itself stays with the caller.
 
-use super::{same_bits, Again, Conflict, Refused, Taken, Tally};
+use super::{same_bits, without_token, Again, Conflict, Refused, Taken, Tally};
 use crate::{
     AgentId, Cause, Command, CommandKind, ForceSample, Members, Refusals, Role, RunSpec, SessionId,
 };
@@ -142,18 +142,10 @@ impl AgentMachine {
                     format!("from session {sender} (the supervisor is {supervisor})")
                 });
             }
-        } else if self.supervisors.len() != 1 || !self.supervisors.contains(&sender) {
-            let holders: Vec<String> = self.supervisors.iter().map(|s| s.to_string()).collect();
-            return self.refuse(Cause::NoSupervisorToken, || {
-                format!(
-                    "{} from session {sender} (supervisor tokens: {})",
-                    super::plant_idle::command_name(&command.kind),
-                    match holders.is_empty() {
-                        true => "none".to_string(),
-                        false => holders.join(", "),
-                    }
-                )
-            });
+        } else if let Some(detail) =
+            without_token(&command.kind, sender, self.supervisors.iter().copied())
+        {
+            return self.refuse(Cause::NoSupervisorToken, || detail);
         }
         match command.kind {
             CommandKind::Stop { reason } if reason.is_empty() => AgentEvent::Exit,
@@ -181,14 +173,7 @@ impl AgentMachine {
     fn on_start(&mut self, run_id: u64, sender: SessionId, spec: RunSpec) -> AgentEvent {
         if let Some(run) = self.run.as_ref().filter(|run| run.run_id == run_id) {
             if !same_bits(&spec, &run.spec) {
-                let conflict = Conflict::between(
-                    "start commands",
-                    Role::Supervisor,
-                    sender,
-                    format!("run {run_id}"),
-                    &run.spec,
-                    &spec,
-                );
+                let conflict = Conflict::of_starts(&run.spec, &spec, sender, run_id);
                 return AgentEvent::Fail(conflict.to_string());
             }
             return match run.ticks {

@@ -51,7 +51,7 @@ pub use supervisor::{
     SupervisorSetup, REPORT_LINGER,
 };
 
-use crate::{Cause, Refusals, Role, SessionId};
+use crate::{Cause, CommandKind, Refusals, Role, RunSpec, SessionId};
 use serde::Serialize;
 use std::collections::BTreeMap;
 
@@ -213,12 +213,26 @@ impl<M: Serialize> Taken<M> {
     }
 }
 
-/// A digest of a message's postcard bytes.
+/// A digest of a message's postcard bytes, hashed as they are written (no
+/// copy of them on the per-tick path).
 fn digest<M: Serialize>(message: &M) -> u64 {
-    use std::hash::{Hash, Hasher};
-    let mut hasher = std::collections::hash_map::DefaultHasher::new();
-    postcard::to_stdvec(message).ok().hash(&mut hasher);
-    hasher.finish()
+    use std::hash::Hasher;
+    struct Hashing(std::collections::hash_map::DefaultHasher);
+    impl postcard::ser_flavors::Flavor for Hashing {
+        type Output = u64;
+        fn try_push(&mut self, byte: u8) -> postcard::Result<()> {
+            self.0.write_u8(byte);
+            Ok(())
+        }
+        fn try_extend(&mut self, bytes: &[u8]) -> postcard::Result<()> {
+            self.0.write(bytes);
+            Ok(())
+        }
+        fn finalize(self) -> postcard::Result<u64> {
+            Ok(self.0.finish())
+        }
+    }
+    postcard::serialize_with_flavor(message, Hashing(Default::default())).unwrap_or(0)
 }
 
 impl Conflict {
@@ -243,6 +257,53 @@ impl Conflict {
                 second: serde_json::to_string(second).unwrap_or_default(),
             },
         }
+    }
+}
+
+/// Why a command of `sender` is not followed before a run, if it is not:
+/// `sender` must be the one session among `holders` of a supervisor's token.
+/// The detail of the refusal ([`Cause::NoSupervisorToken`]).
+pub(crate) fn without_token(
+    kind: &CommandKind,
+    sender: SessionId,
+    holders: impl Iterator<Item = SessionId>,
+) -> Option<String> {
+    let holders: Vec<SessionId> = holders.collect();
+    if holders == [sender] {
+        return None;
+    }
+    let named: Vec<String> = holders.iter().map(SessionId::to_string).collect();
+    let kind = match kind {
+        CommandKind::Start(_) => "Start",
+        CommandKind::Go => "Go",
+        CommandKind::Stop { .. } => "Stop",
+        CommandKind::Report => "Report",
+    };
+    Some(format!(
+        "{kind} from session {sender} (supervisor tokens: {})",
+        match named.is_empty() {
+            true => "none".to_string(),
+            false => named.join(", "),
+        }
+    ))
+}
+
+impl Conflict {
+    /// Two different start commands of run `run_id` from `supervisor`.
+    pub(crate) fn of_starts(
+        first: &RunSpec,
+        second: &RunSpec,
+        supervisor: SessionId,
+        run_id: u64,
+    ) -> Self {
+        Self::between(
+            "start commands",
+            Role::Supervisor,
+            supervisor,
+            format!("run {run_id}"),
+            first,
+            second,
+        )
     }
 }
 

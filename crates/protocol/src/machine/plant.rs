@@ -374,7 +374,7 @@ impl PlantRun {
         }
         if let (CommandKind::Start(spec), Some(first)) = (&command.kind, &self.spec) {
             if command.header.run_id == self.setup.run_id && !same_bits(spec, first) {
-                let conflict = start_conflict(first, spec, supervisor, self.setup.run_id);
+                let conflict = Conflict::of_starts(first, spec, supervisor, self.setup.run_id);
                 return self.fail(PlantError::Conflict(Box::new(conflict)));
             }
         }
@@ -757,24 +757,6 @@ impl PlantRun {
             _ => {}
         }
     }
-}
-
-/// The conflict of a start command of run `run_id` that differs from the
-/// first one taken.
-pub(super) fn start_conflict(
-    first: &RunSpec,
-    second: &RunSpec,
-    supervisor: SessionId,
-    run_id: u64,
-) -> Conflict {
-    Conflict::between(
-        "start commands",
-        Role::Supervisor,
-        supervisor,
-        format!("run {run_id}"),
-        first,
-        second,
-    )
 }
 
 /// Keeps `claims` up to date with a liveliness input.

@@ -1,8 +1,11 @@
 //! The plant between runs (and before the first): which command starts the
 //! next run, or why none will.
 
-use super::plant::{note_claim, start_conflict};
-use super::{same_bits, Conflict, Membership, PlantInput, PlantRun, PlantSetup, Refused, Tally};
+use super::plant::note_claim;
+use super::{
+    same_bits, without_token, Conflict, Membership, PlantInput, PlantRun, PlantSetup, Refused,
+    Tally,
+};
 use crate::{Cause, Command, CommandKind, Role, RunSpec, SessionId};
 use std::time::{Duration, Instant};
 
@@ -161,12 +164,6 @@ impl PlantIdle {
         }
     }
 
-    /// Whether `session` is the one session that holds a supervisor's token.
-    fn holds_supervisor_token(&self, session: SessionId) -> bool {
-        let mut holders = self.claims.claimants(Role::Supervisor);
-        holders.next() == Some(session) && holders.next().is_none()
-    }
-
     fn on_command(&mut self, command: Command) -> Option<PlantIdleOutput> {
         let sender = command.header.sender;
         let run_id = command.header.run_id;
@@ -186,28 +183,18 @@ impl PlantIdle {
                         .spec
                         .as_ref()
                         .filter(|first| !same_bits(spec, *first))?;
-                    let conflict = start_conflict(first, spec, sender, run_id);
+                    let conflict = Conflict::of_starts(first, spec, sender, run_id);
                     return Some(PlantIdleOutput::Failed(PlantIdleError::Conflict(Box::new(
                         conflict,
                     ))));
                 }
             }
-        } else if !self.holds_supervisor_token(sender) {
-            let holders: Vec<String> = self
-                .claims
-                .claimants(Role::Supervisor)
-                .map(|s| s.to_string())
-                .collect();
-            return self.refuse(Cause::NoSupervisorToken, || {
-                format!(
-                    "{} from session {sender} (supervisor tokens: {})",
-                    command_name(&command.kind),
-                    match holders.is_empty() {
-                        true => "none".to_string(),
-                        false => holders.join(", "),
-                    }
-                )
-            });
+        } else if let Some(detail) = without_token(
+            &command.kind,
+            sender,
+            self.claims.claimants(Role::Supervisor),
+        ) {
+            return self.refuse(Cause::NoSupervisorToken, || detail);
         }
         match command.kind {
             CommandKind::Start(spec) if spec.members.plant != self.session => {
@@ -228,15 +215,5 @@ impl PlantIdle {
             // The agents' business.
             CommandKind::Go | CommandKind::Report => None,
         }
-    }
-}
-
-/// A command's name for a log line (a start's configuration is long).
-pub(super) fn command_name(kind: &CommandKind) -> &'static str {
-    match kind {
-        CommandKind::Start(_) => "Start",
-        CommandKind::Go => "Go",
-        CommandKind::Stop { .. } => "Stop",
-        CommandKind::Report => "Report",
     }
 }
