@@ -5,7 +5,7 @@ import pytest
 
 from hmc_gym import postcard
 
-HEADER = {"protocol_version": 4, "run_id": str(0x55AA), "tick": 12_000, "sender": f"{0x0123456789ABCDEF:032x}"}
+HEADER = {"protocol_version": 5, "run_id": str(0x55AA), "tick": 12_000, "sender": f"{0x0123456789ABCDEF:032x}"}
 GOLDEN = {
     "ForceSample": "04aaab01e05def9bafcdf8acd19101000000000000e03f00000000000000c0",
     "Correction": "04aaab01e05def9bafcdf8acd19101000000000000c03f000000000000d03f000000000000e03f"

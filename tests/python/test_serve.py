@@ -22,7 +22,7 @@ PLANT, SUPERVISOR, ME, OTHER = 0xA1, 0xB2, 0xC3, 0xD4
 
 def header(run_id=7, tick=0, sender=PLANT, **fields):
     sender = sender if isinstance(sender, str) else f"{sender:032x}"
-    return {"protocol_version": 4, "run_id": str(run_id), "tick": tick, "sender": sender, **fields}
+    return {"protocol_version": 5, "run_id": str(run_id), "tick": tick, "sender": sender, **fields}
 
 
 def force_json(**changes):
@@ -51,7 +51,7 @@ def refused(encoding, payload, type_name="ForceSample"):
 
 def test_a_force_sample_decodes_on_both_wires_with_ids_as_integers():
     expected = {
-        "header": {"protocol_version": 4, "run_id": 7, "tick": 0, "sender": PLANT},
+        "header": {"protocol_version": 5, "run_id": 7, "tick": 0, "sender": PLANT},
         "time_s": 0.01,
         "force_n": 2.5,
     }
@@ -155,7 +155,7 @@ def test_commands_decode_as_serde_reads_them():
 
 def force(tick, force_n=2.5, run_id=7, sender=PLANT, time_s=None):
     time_s = tick / 100 if time_s is None else time_s
-    return {"header": {"protocol_version": 4, "run_id": run_id, "tick": tick, "sender": sender},
+    return {"header": {"protocol_version": 5, "run_id": run_id, "tick": tick, "sender": sender},
             "time_s": time_s, "force_n": force_n}
 
 

@@ -10,6 +10,7 @@ mod validate;
 
 use hmc_agent::{AgentId, AgentParams, Mode};
 use hmc_plant::{ObjectParams, PlantParams, Trajectory};
+pub use hmc_safety::{Faults, Limits};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -25,6 +26,10 @@ pub struct Config {
     pub trajectory: Trajectory,
     /// Duration, phases and metrics window of a trial.
     pub trial: TrialConfig,
+    /// The limits every tick is checked against, and the safe hold after a trip.
+    pub safety: Limits,
+    /// Faults the simulated plant injects (none by default).
+    pub faults: Faults,
 }
 
 /// From `start_s` on (until the next phase), the agents run in `mode`.

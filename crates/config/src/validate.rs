@@ -120,7 +120,30 @@ fn config(c: &Config) -> Result<(), ConfigError> {
     rk4_step(c)?;
     trajectory(c)?;
     agent(c)?;
-    trial(c)
+    trial(c)?;
+    safety(c)
+}
+
+/// The `[safety]` limits and the `[faults]`.
+fn safety(c: &Config) -> Result<(), ConfigError> {
+    if let Some((key, expected)) = c.safety.invalid() {
+        let found = toml::Value::try_from(&c.safety)
+            .ok()
+            .and_then(|t| t.get(key).map(ToString::to_string))
+            .unwrap_or_default();
+        return Err(invalid(&format!("safety.{key}"), expected, found));
+    }
+    if let Some((key, expected)) = c.faults.invalid(c.agent.dx_max_mm) {
+        let found = toml::Value::try_from(&c.faults)
+            .ok()
+            .and_then(|t| {
+                let (fault, field) = key.split_once('.')?;
+                t.get(fault)?.get(field).map(ToString::to_string)
+            })
+            .unwrap_or_default();
+        return Err(invalid(&format!("faults.{key}"), &expected, found));
+    }
+    Ok(())
 }
 
 /// `|R(z)|` of the classical Runge-Kutta scheme, `R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24`,

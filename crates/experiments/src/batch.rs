@@ -10,11 +10,11 @@
 //! target (SSE2 on x86-64, whatever the target has elsewhere), and the widest
 //! the CPU has is chosen at run time.
 
-use crate::tick::TickSequence;
-use crate::trial::{TickRecord, TrialRecorder, TrialSummary, AGENT_IDS};
+use crate::tick::{Guard, TickSequence};
+use crate::trial::{applied_outputs, TickRecord, TrialRecorder, TrialSummary, AGENT_IDS};
 use hmc_agent::{Agent, AgentLanes};
 use hmc_config::Config;
-use hmc_lanes::Lanes;
+use hmc_lanes::{Lane, Lanes};
 use hmc_plant::{PathTable, Plant, PlantError};
 use std::sync::{Arc, Mutex};
 
@@ -206,41 +206,76 @@ fn run_lanes<const N: usize, F: FnMut(usize, &TickRecord)>(
         .map(|id| AgentLanes::of(seeds.map(|seed| Agent::for_trial(&config.agent, seed, id))));
     let mut recorders = seeds.map(|seed| TrialRecorder::new(config, seed));
     let mut stopped: [Option<PlantError>; N] = std::array::from_fn(|_| None);
+    let mut guards: [Guard; N] = std::array::from_fn(|_| Guard::of(config));
+    // Lanes whose safety layer tripped: their trial is run again alone (below).
+    let mut tripped: [Option<u64>; N] = [None; N];
     let sequence = TickSequence::of(config);
     for _ in 0..sequence.ticks() {
         sequence.enter(&mut plant);
-        let modes = sequence.modes(plant.tick());
+        let tick = plant.tick();
+        let modes = sequence.modes(tick);
         let mode = modes.phase;
-        let outputs = {
-            let ([f1, f2], observe) = plant.lane_observer();
-            let outputs = [
-                agents[0].step(f1, modes.agents[0]),
-                agents[1].step(f2, modes.agents[1]),
-            ];
-            for (lane, recorder) in recorders.iter_mut().enumerate() {
-                if stopped[lane].is_none() {
-                    let record = TickRecord {
-                        observation: observe(lane),
-                        mode,
-                        agents: outputs.map(|o| o.lane(lane)),
-                    };
-                    recorder.record(&record);
-                    on_tick(lane, &record);
-                }
+        let time_s = plant.time_s();
+        let dx = {
+            let (mut forces, observe) = plant.lane_observer();
+            for (lane, guard) in guards.iter_mut().enumerate() {
+                let sensed = guard.sense(tick, [forces[0].lane(lane), forces[1].lane(lane)]);
+                forces[0].set_lane(lane, sensed[0]);
+                forces[1].set_lane(lane, sensed[1]);
             }
-            outputs
+            let outputs = [
+                agents[0].step(forces[0], modes.agents[0]),
+                agents[1].step(forces[1], modes.agents[1]),
+            ];
+            let mut dx = [outputs[0].dx_mm, outputs[1].dx_mm];
+            for (lane, recorder) in recorders.iter_mut().enumerate() {
+                if stopped[lane].is_some() || tripped[lane].is_some() {
+                    continue;
+                }
+                let sensed = [forces[0].lane(lane), forces[1].lane(lane)];
+                let proposed = [dx[0].lane(lane), dx[1].lane(lane)];
+                let received = guards[lane].receive(tick, proposed);
+                if guards[lane].check(tick, time_s, sensed, received).hold {
+                    tripped[lane] = Some(tick);
+                    continue;
+                }
+                dx[0].set_lane(lane, received[0]);
+                dx[1].set_lane(lane, received[1]);
+                let mut observation = observe(lane);
+                observation.forces = sensed.into();
+                let record = TickRecord {
+                    observation,
+                    mode,
+                    agents: applied_outputs(outputs.map(|o| o.lane(lane)), received),
+                    hold: false,
+                };
+                recorder.record(&record);
+                on_tick(lane, &record);
+            }
+            dx
         };
-        sequence.leave_lanes(
-            &mut plant,
-            [outputs[0].dx_mm, outputs[1].dx_mm],
-            &mut stopped,
-        );
-        if stopped.iter().all(Option::is_some) {
+        sequence.leave_lanes(&mut plant, dx, &mut stopped);
+        let over = |lane: usize| stopped[lane].is_some() || tripped[lane].is_some();
+        if (0..N).all(over) {
             break;
         }
     }
-    std::array::from_fn(|lane| match stopped[lane].take() {
-        Some(e) => Err(e),
-        None => Ok(recorders[lane].finish(plant.lane_end_stop_steps(lane))),
+    std::array::from_fn(|lane| match (stopped[lane].take(), tripped[lane]) {
+        // The hold of a tripped lane, alone: the same bits up to the trip (a
+        // lane computes what its trial alone computes), then the hold.
+        (_, Some(trip_tick)) => {
+            let mut alone = config.clone();
+            alone.trial.seed = seeds[lane];
+            crate::trial::run_trial(&alone, |record| {
+                if record.observation.tick >= trip_tick {
+                    on_tick(lane, record);
+                }
+            })
+        }
+        (Some(e), None) => Err(e),
+        (None, None) => Ok(recorders[lane].finish(
+            plant.lane_end_stop_steps(lane),
+            guards[lane].monitor().report(),
+        )),
     })
 }

@@ -15,7 +15,7 @@ pub mod trial;
 
 pub use experiments::{Distribution, StudySummary, TrialOutcome};
 pub use metrics::{MetricsAccumulator, WindowMetrics};
-pub use tick::{TickModes, TickSequence};
+pub use tick::{Guard, TickModes, TickSequence};
 pub use trial::{
     fresh_agents, run_trial, run_trial_with_agents, TickRecord, TrialRecorder, TrialSummary,
     AGENT_IDS,

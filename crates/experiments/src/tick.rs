@@ -4,16 +4,22 @@
 //!
 //! 1. [`TickSequence::enter`]: the plant stands at tick `k`; the object change
 //!    that acts at `k` is applied, before anything reads the tick's forces;
-//! 2. [`TickSequence::modes`]: the phase of tick `k` and each agent's mode;
-//! 3. the agents answer the tick's forces (the caller's business);
-//! 4. [`TickSequence::leave`] (or [`TickSequence::leave_lanes`]): one control
+//! 2. [`Guard::sense`]: the sensors' readings of the tick (a force fault acts
+//!    here), which the agents and the record see; [`TickSequence::modes`]:
+//!    the phase of tick `k` and each agent's mode;
+//! 3. the agents answer the tick's forces (the caller's business), and
+//!    [`Guard::receive`] gives their corrections as the plant receives them;
+//! 4. [`Guard::gate`]: the safety check, before the integrator takes the
+//!    corrections (0 in the safe hold);
+//! 5. [`TickSequence::leave`] (or [`TickSequence::leave_lanes`]): one control
 //!    period integrated with the tick's corrections held constant; the plant
-//!    then stands at tick `k + 1`.
+//!    then stands at tick `k + 1`. The run ends at [`Guard::end_tick`].
 
 use hmc_agent::Mode;
 use hmc_config::{Config, ScheduledObjectChange};
 use hmc_lanes::{Lane, Lanes};
 use hmc_plant::{ObjectParams, Plant, PlantError};
+use hmc_safety::{Check, FaultInjector, Monitor, Sample};
 
 /// The phase and the agents' modes of one tick.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -102,6 +108,76 @@ impl TickSequence {
         stopped: &mut [Option<PlantError>; N],
     ) {
         plant.advance_tick(dx_mm, stopped);
+    }
+}
+
+/// The safety layer of one trial as the simulated plant takes it: the faults
+/// it injects into what it measures and receives, and the safety monitor.
+#[derive(Debug, Clone)]
+pub struct Guard {
+    faults: FaultInjector,
+    monitor: Monitor,
+}
+
+impl Guard {
+    /// The faults and limits of `config`.
+    pub fn of(config: &Config) -> Self {
+        let rate_hz = config.plant.control_rate_hz;
+        Self {
+            faults: FaultInjector::new(&config.faults, rate_hz),
+            monitor: Monitor::new(&config.safety, rate_hz),
+        }
+    }
+
+    /// Step 2: the sensors' readings at `tick` of the true forces `forces_n`
+    /// (once a tick, in order).
+    #[inline]
+    pub fn sense(&mut self, tick: u64, forces_n: [f64; 2]) -> [f64; 2] {
+        self.faults.sense(tick, forces_n)
+    }
+
+    /// Step 3: the corrections `dx_mm` of `tick` as the plant receives them.
+    #[inline]
+    pub fn receive(&self, tick: u64, dx_mm: [f64; 2]) -> [f64; 2] {
+        [0, 1].map(|i| self.faults.receive(tick, i, dx_mm[i]))
+    }
+
+    /// Step 4 of a lockstep tick of `plant`, whose sensors read `forces_n`:
+    /// the corrections to integrate (`dx_mm`, or 0 in the safe hold, whose
+    /// first tick stands the plant's reference still) and the check.
+    #[inline]
+    pub fn gate(
+        &mut self,
+        plant: &mut Plant,
+        forces_n: [f64; 2],
+        dx_mm: [f64; 2],
+    ) -> ([f64; 2], Check) {
+        let check = self.check(plant.tick(), plant.time_s(), forces_n, dx_mm);
+        if check.tripped_now {
+            plant.hold_reference();
+        }
+        (if check.hold { [0.0; 2] } else { dx_mm }, check)
+    }
+
+    /// The safety check of a lockstep tick (no deadlines to miss).
+    #[inline]
+    pub fn check(&mut self, tick: u64, time_s: f64, forces_n: [f64; 2], dx_mm: [f64; 2]) -> Check {
+        let sample = Sample {
+            forces_n,
+            dx_mm,
+            missed: [false; 2],
+        };
+        self.monitor.check(tick, time_s, &sample)
+    }
+
+    /// The monitor: its trip and margins.
+    pub fn monitor(&self) -> &Monitor {
+        &self.monitor
+    }
+
+    /// The tick at which a run of `ticks` ends (earlier after a trip).
+    pub fn end_tick(&self, ticks: u64) -> u64 {
+        self.monitor.end_tick(ticks)
     }
 }
 

@@ -2,10 +2,11 @@
 //! the control rate, each agent fed only its own force sensor.
 
 use crate::metrics::{MetricsAccumulator, WindowMetrics};
-use crate::tick::TickSequence;
+use crate::tick::{Guard, TickSequence};
 use hmc_agent::{Agent, AgentId, AgentOutput, Mode};
 use hmc_config::Config;
 use hmc_plant::{Observation, Plant, PlantError};
+use hmc_safety::SafetyReport;
 use serde::{Deserialize, Serialize};
 
 /// Identifiers of the two agents, in actuator order.
@@ -18,8 +19,12 @@ pub struct TickRecord {
     pub observation: Observation,
     /// The agents' mode at this tick.
     pub mode: Mode,
-    /// What each agent did (agent 1 first).
+    /// What each agent did (agent 1 first), its `dx_mm` the correction the
+    /// plant applied: as received (a correction fault acts there), 0 in the
+    /// safe hold.
     pub agents: [AgentOutput; 2],
+    /// Whether the tick is in the safe hold (both dx = 0, the reference still).
+    pub hold: bool,
 }
 
 /// Outcome of a finished trial.
@@ -34,6 +39,8 @@ pub struct TrialSummary {
     pub envelope_hits: u64,
     /// Integration steps that ended with an actuator against an end stop.
     pub end_stop_steps: u64,
+    /// Whether the safety layer tripped, and the margins it saw.
+    pub safety: SafetyReport,
 }
 
 /// Accumulates what the supervisor reports, from the same per-tick data in
@@ -77,13 +84,14 @@ impl TrialRecorder {
         self.envelope_hits += clipped;
     }
 
-    /// The summary, given the plant's end-stop count.
-    pub fn finish(&self, end_stop_steps: u64) -> TrialSummary {
+    /// The summary, given the plant's end-stop count and the safety record.
+    pub fn finish(&self, end_stop_steps: u64, safety: SafetyReport) -> TrialSummary {
         TrialSummary {
             seed: self.seed,
             metrics: self.metrics.finish(),
             envelope_hits: self.envelope_hits,
             end_stop_steps,
+            safety,
         }
     }
 }
@@ -96,6 +104,17 @@ pub fn run_trial(
 ) -> Result<TrialSummary, PlantError> {
     let mut agents = fresh_agents(config);
     run_trial_with_agents(config, &mut agents, on_tick)
+}
+
+/// `outputs` with the corrections the plant applied.
+#[inline]
+pub(crate) fn applied_outputs(
+    mut outputs: [AgentOutput; 2],
+    applied_mm: [f64; 2],
+) -> [AgentOutput; 2] {
+    outputs[0].dx_mm = applied_mm[0];
+    outputs[1].dx_mm = applied_mm[1];
+    outputs
 }
 
 /// The two agents of the trial of `config`, as its seed initialises them.
@@ -114,25 +133,30 @@ pub fn run_trial_with_agents(
     let mut plant = Plant::new(&config.plant, config.trajectory.clone())?;
     let mut recorder = TrialRecorder::new(config, seed);
     let sequence = TickSequence::of(config);
-    for _ in 0..sequence.ticks() {
+    let mut guard = Guard::of(config);
+    while plant.tick() < guard.end_tick(sequence.ticks()) {
         sequence.enter(&mut plant);
-        let observation = plant.observe();
+        let mut observation = plant.observe();
+        let forces = guard.sense(observation.tick, observation.forces.into());
+        observation.forces = forces.into();
         let modes = sequence.modes(observation.tick);
-        let forces = [observation.forces.f1_n, observation.forces.f2_n];
         let outputs = [
             agents[0].step(forces[0], modes.agents[0]),
             agents[1].step(forces[1], modes.agents[1]),
         ];
+        let received = guard.receive(observation.tick, [outputs[0].dx_mm, outputs[1].dx_mm]);
+        let (applied, check) = guard.gate(&mut plant, forces, received);
         let record = TickRecord {
             observation,
             mode: modes.phase,
-            agents: outputs,
+            agents: applied_outputs(outputs, applied),
+            hold: check.hold,
         };
         recorder.record(&record);
         on_tick(&record);
-        sequence.leave(&mut plant, [outputs[0].dx_mm, outputs[1].dx_mm])?;
+        sequence.leave(&mut plant, applied)?;
     }
-    Ok(recorder.finish(plant.end_stop_steps()))
+    Ok(recorder.finish(plant.end_stop_steps(), guard.monitor().report()))
 }
 
 #[cfg(test)]

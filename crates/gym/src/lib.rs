@@ -120,8 +120,8 @@ fn step_error(e: StepError) -> PyErr {
 /// How an episode ended, as Python gets it.
 type PyEnd = (&'static str, String);
 
-/// How an episode ended, for Python: `("truncated", figures as JSON)` or
-/// `("terminated", the plant's error)`.
+/// How an episode ended, for Python: `("truncated", figures as JSON)`,
+/// `("terminated", the plant's error)` or `("tripped", the safety stop as JSON)`.
 fn end_for_python(end: &End) -> PyEnd {
     match end {
         End::Truncated(summary) => (
@@ -129,6 +129,10 @@ fn end_for_python(end: &End) -> PyEnd {
             serde_json::to_string(summary).expect("a summary always serializes"),
         ),
         End::Terminated(error) => ("terminated", error.to_string()),
+        End::Tripped(trip) => (
+            "tripped",
+            serde_json::to_string(trip).expect("a trip always serializes"),
+        ),
     }
 }
 

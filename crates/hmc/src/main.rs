@@ -32,6 +32,8 @@ enum Command {
     Topics(commands::inspect::TopicsArgs),
     /// Serve a running system live to Foxglove (WebSocket), as forces, corrections, state and phase.
     View(commands::view::ViewArgs),
+    /// Trip every plant of the namespace (an operator's e-stop), or clear a latched stop with --reset.
+    Estop(commands::estop::EstopArgs),
     /// Run a Zenoh router for client-mode processes (a stand-in for zenohd).
     Router(commands::router::RouterArgs),
     /// Serve Monte Carlo trials to a coordinator over Zenoh.
@@ -56,6 +58,7 @@ fn main() -> std::process::ExitCode {
         Command::Topics(args) => hmc::tools::inspect::topics(&args.settings()),
         Command::View(args) => hmc::tools::view::run(&args.settings()),
         Command::Router(args) => hmc::tools::router::run(&args.settings()),
+        Command::Estop(args) => hmc::tools::estop::run(&args.settings()),
         Command::Worker(args) => hmc::study::workers::run(&args.settings()),
         Command::Report(args) => commands::report::run(&args),
         Command::Bench(args) => commands::bench::run(&args),

@@ -93,6 +93,9 @@ pub struct Plant<L: Lane = f64> {
     /// The path's positions at the start, middle and end of each step of the
     /// current tick (one element per integration step of a tick).
     tick_path: Vec<[f64; 3]>,
+    /// The safe hold: the desired position stands still here from the tick
+    /// it was set at on.
+    held_position_m: Option<f64>,
 }
 
 /// The desired object position at the start, middle and end of every RK4 step
@@ -159,6 +162,7 @@ impl<L: Lane> Plant<L> {
             end_stop_steps: L::splat(0.0),
             path: None,
             tick_path: vec![[0.0; 3]; steps_per_tick as usize],
+            held_position_m: None,
         })
     }
 
@@ -209,7 +213,20 @@ impl<L: Lane> Plant<L> {
 
     /// Desired object position now (m).
     pub fn desired_position_m(&self) -> f64 {
-        self.trajectory.position_m(self.time_s())
+        self.held_position_m
+            .unwrap_or_else(|| self.trajectory.position_m(self.time_s()))
+    }
+
+    /// The safe hold: the desired position stands still at its value now,
+    /// from now on (a second call changes nothing).
+    pub fn hold_reference(&mut self) {
+        let now = self.desired_position_m();
+        self.held_position_m.get_or_insert(now);
+    }
+
+    /// Whether the reference stands still (the safe hold).
+    pub fn reference_held(&self) -> bool {
+        self.held_position_m.is_some()
     }
 
     /// The force sensor readings `[F1, F2]` of every lane now (N), and
@@ -218,7 +235,7 @@ impl<L: Lane> Plant<L> {
     #[inline(always)]
     pub fn lane_observer(&self) -> ([L; 2], impl Fn(usize) -> Observation + '_) {
         let (tick, time_s) = (self.tick(), self.time_s());
-        let desired_position_m = self.trajectory.position_m(time_s);
+        let desired_position_m = self.desired_position_m();
         let forces @ [f1, f2] = self.model.lane_forces(&self.state);
         let observer = move |lane| Observation {
             tick,
@@ -238,6 +255,9 @@ impl<L: Lane> Plant<L> {
     /// from the table while it goes, else computed.
     #[inline(always)]
     fn plan_tick(&mut self) {
+        if let Some(held) = self.held_position_m {
+            return self.tick_path.fill([held; 3]);
+        }
         let steps = self.step as usize..self.step as usize + self.tick_path.len();
         match self
             .path

@@ -48,6 +48,18 @@ pub struct SensorForces {
     pub f2_n: f64,
 }
 
+impl From<SensorForces> for [f64; 2] {
+    fn from(f: SensorForces) -> Self {
+        [f.f1_n, f.f2_n]
+    }
+}
+
+impl From<[f64; 2]> for SensorForces {
+    fn from([f1_n, f2_n]: [f64; 2]) -> Self {
+        Self { f1_n, f2_n }
+    }
+}
+
 impl SensorForces {
     /// Internal (squeeze) force of the object, `(F1 + F2) / 2`.
     pub fn internal_n(&self) -> f64 {

@@ -51,6 +51,12 @@ impl Keys {
         format!("{}/plant/ticks", self.namespace)
     }
 
+    /// Operators' e-stops and resets ([`crate::Estop`]), for every plant of
+    /// the namespace.
+    pub fn estop(&self) -> String {
+        format!("{}/estop", self.namespace)
+    }
+
     /// The supervisor's commands.
     pub fn command(&self) -> String {
         format!("{}/supervisor/command", self.namespace)

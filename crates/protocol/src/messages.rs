@@ -1,6 +1,7 @@
 //! The message types.
 
 use crate::{Members, Role, SessionId, PROTOCOL_VERSION};
+pub use hmc_safety::{Trip, TripCause};
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
@@ -99,6 +100,9 @@ pub struct Applied {
     pub dx_mm: [f64; 2],
     /// Whether each was held at 0 because its agent missed the deadline (real time).
     pub held: [bool; 2],
+    /// Whether both were held at 0 by the latched safety stop (the safe hold:
+    /// the reference stands still too).
+    pub hold: bool,
 }
 
 /// The plant's record of a run of consecutive ticks, for the supervisor: the
@@ -248,6 +252,20 @@ pub struct DoneReport {
     pub last_tick: Applied,
     /// Samples the plant refused during the run, by cause.
     pub refusals: Vec<Refusals>,
+    /// The latched safety stop, if the run tripped: it then ended after its
+    /// safe hold, `ticks` earlier than the trial's.
+    pub trip: Option<Box<Trip>>,
+}
+
+/// An operator's e-stop, or its reset, for every plant of the namespace.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Estop {
+    /// The sender (run and tick 0).
+    pub header: Header,
+    /// `false`: trip now (within one tick); `true`: clear a plant's latched
+    /// stop between runs.
+    pub reset: bool,
 }
 
 /// How many samples were refused for one cause.

@@ -5,7 +5,7 @@
 //! simulated network of the machine tests.
 
 use crate::{
-    BatchResult, Command, Correction, DecodeError, ForceSample, Header, JobOffer, Message,
+    BatchResult, Command, Correction, DecodeError, Estop, ForceSample, Header, JobOffer, Message,
     PlantState, ResultAck, Status, Task, TaskRequest, TickLog,
 };
 
@@ -96,7 +96,7 @@ macro_rules! messages {
 }
 
 messages! {
-    run: ForceSample, Correction, TickLog, Command, Status;
+    run: ForceSample, Correction, TickLog, Command, Status, Estop;
     // Recorded (MCAP, the live view) and carried inside a `TickLog`; no key of
     // the wire has it alone.
     record: PlantState;

@@ -52,10 +52,10 @@ fn every_message_round_trips_exactly() {
 #[test]
 fn other_versions_truncations_and_garbage_are_refused() {
     let mut bytes = sample().encode();
-    bytes[0] = 5; // protocol version 5 (varint)
+    bytes[0] = 6; // protocol version 6 (varint)
     assert!(matches!(
         ForceSample::decode(&bytes),
-        Err(DecodeError::Version { found: 5, .. })
+        Err(DecodeError::Version { found: 6, .. })
     ));
     let bytes = sample().encode();
     assert!(matches!(
@@ -104,7 +104,7 @@ fn keys_and_encodings() {
     assert_eq!(keys.alive_of(Role::Plant), "lab/rig/alive/plant/*");
     assert_eq!(
         ForceSample::encoding(),
-        "application/x-postcard;hmc.ForceSample.v4"
+        "application/x-postcard;hmc.ForceSample.v5"
     );
 }
 
@@ -123,6 +123,7 @@ fn payloads_decode_to_json_by_their_encoding() {
             "TickLog",
             "Command",
             "Status",
+            "Estop",
             "PlantState",
             "JobOffer",
             "TaskRequest",
@@ -319,6 +320,18 @@ proptest::proptest! {
 /// One sample of every message type (and of the variants an agent in another
 /// language speaks), as pinned in [`GOLDEN`]: `(name, bytes)`, where a
 /// variant's name is its type's followed by ` (Variant)`.
+/// A safety record with a trip and margins, for the samples.
+pub(crate) fn safety_report() -> hmc_safety::SafetyReport {
+    let mut monitor = hmc_safety::Monitor::new(&hmc_safety::Limits::default(), 100.0);
+    let sample = hmc_safety::Sample {
+        forces_n: [2.5, 400.0],
+        dx_mm: [0.5, -0.25],
+        missed: [false, true],
+    };
+    monitor.check(7, 0.07, &sample);
+    monitor.report()
+}
+
 pub(crate) fn golden_samples() -> Vec<(&'static str, Vec<u8>)> {
     let header = Header::new(SessionId(0x0123_4567_89ab_cdef), 0x55aa, 12_000);
     let members = Members {
@@ -329,6 +342,7 @@ pub(crate) fn golden_samples() -> Vec<(&'static str, Vec<u8>)> {
     let applied = Applied {
         dx_mm: [1.5, -0.25],
         held: [false, true],
+        hold: false,
     };
     let figures = WindowFigures {
         rms_f1_n: 1.0,
@@ -453,6 +467,15 @@ pub(crate) fn golden_samples() -> Vec<(&'static str, Vec<u8>)> {
                         cause: "stale tick".into(),
                         count: 7,
                     }],
+                    trip: Some(Box::new(Trip {
+                        cause: TripCause::MaxForceN,
+                        agent: Some(1),
+                        tick: 3000,
+                        time_s: 30.0,
+                        value: Some(500.0),
+                        limit: Some(300.0),
+                        from: None,
+                    })),
                 }),
             }
             .encode(),
@@ -531,6 +554,7 @@ pub(crate) fn golden_samples() -> Vec<(&'static str, Vec<u8>)> {
                             metrics: figures,
                             envelope_hits: 1,
                             end_stop_steps: 2,
+                            safety: safety_report(),
                         }),
                     },
                     SeedOutcome {
@@ -538,6 +562,14 @@ pub(crate) fn golden_samples() -> Vec<(&'static str, Vec<u8>)> {
                         result: Err("range".into()),
                     },
                 ],
+            }
+            .encode(),
+        ),
+        (
+            Estop::NAME,
+            Estop {
+                header,
+                reset: true,
             }
             .encode(),
         ),
@@ -556,19 +588,20 @@ pub(crate) fn golden_samples() -> Vec<(&'static str, Vec<u8>)> {
 /// The bytes of [`golden_samples`] at this [`PROTOCOL_VERSION`]. A change of
 /// any message's shape changes these: bump the version and pin them anew.
 const GOLDEN: &[(&str, &str)] = &[
-    ("ForceSample", "04aaab01e05def9bafcdf8acd19101000000000000e03f00000000000000c0"),
-    ("Correction", "04aaab01e05def9bafcdf8acd19101000000000000c03f000000000000d03f000000000000e03f000000000000e83f000000000000f03f01"),
-    ("PlantState", "04aaab01e05def9bafcdf8acd19101000000000000f03f000000000000d03f000000000000c03f000000000000e0bf000000000000204000000000000020c003000000000000f83f000000000000d0bf0001"),
-    ("TickLog", "04aaab01e05def9bafcdf8acd191010104aaab01e05def9bafcdf8acd19101000000000000f03f000000000000d03f000000000000c03f000000000000e0bf000000000000204000000000000020c003000000000000f83f000000000000d0bf0001000000000000f83f000000000000d0bf00010104aaab01e05def9bafcdf8acd19101000000000000c03f000000000000d03f000000000000e03f000000000000e83f000000000000f03f0100"),
-    ("Command", "04aaab01e05def9bafcdf8acd1910100075b747269616c5d01d00f0101020304"),
-    ("Status", "04aaab01e05def9bafcdf8acd19101010201e05d00000000000000044001010203040501060001000000000000794001000000000000894000000000000000f83f000000000000d0bf0001010a7374616c65207469636b07"),
-    ("Command (Report)", "04aaab01e05def9bafcdf8acd1910103"),
-    ("Status (AgentDone)", "04aaab01e05def9bafcdf8acd19101010103020d6e6f742074686520706c616e74ac020a7374616c65207469636b01"),
-    ("JobOffer", "04aaab01e05def9bafcdf8acd19101075b747269616c5df403900380d095ffbc31"),
-    ("TaskRequest", "04aaab01e05def9bafcdf8acd1910102773102080103"),
-    ("Task", "04aaab01e05def9bafcdf8acd191010009020001"),
-    ("BatchResult", "04aaab01e05def9bafcdf8acd1910102773109020000000000000000f03f0000000000000040000000000000f83f0000000000000840000000000000104000000000000014400000000000001840000000000000e03f000000000000e83f0000000000003c400000000000805b400000000000005e40e807010201010572616e6765"),
-    ("ResultAck", "04aaab01e05def9bafcdf8acd191010200"),
+    ("ForceSample", "05aaab01e05def9bafcdf8acd19101000000000000e03f00000000000000c0"),
+    ("Correction", "05aaab01e05def9bafcdf8acd19101000000000000c03f000000000000d03f000000000000e03f000000000000e83f000000000000f03f01"),
+    ("PlantState", "05aaab01e05def9bafcdf8acd19101000000000000f03f000000000000d03f000000000000c03f000000000000e0bf000000000000204000000000000020c003000000000000f83f000000000000d0bf000100"),
+    ("TickLog", "05aaab01e05def9bafcdf8acd191010105aaab01e05def9bafcdf8acd19101000000000000f03f000000000000d03f000000000000c03f000000000000e0bf000000000000204000000000000020c003000000000000f83f000000000000d0bf000100000000000000f83f000000000000d0bf0001000105aaab01e05def9bafcdf8acd19101000000000000c03f000000000000d03f000000000000e03f000000000000e83f000000000000f03f0100"),
+    ("Command", "05aaab01e05def9bafcdf8acd1910100075b747269616c5d01d00f0101020304"),
+    ("Status", "05aaab01e05def9bafcdf8acd19101010201e05d00000000000000044001010203040501060001000000000000794001000000000000894000000000000000f83f000000000000d0bf000100010a7374616c65207469636b0701000101b8170000000000003e40010000000000407f40010000000000c0724000"),
+    ("Command (Report)", "05aaab01e05def9bafcdf8acd1910103"),
+    ("Status (AgentDone)", "05aaab01e05def9bafcdf8acd19101010103020d6e6f742074686520706c616e74ac020a7374616c65207469636b01"),
+    ("JobOffer", "05aaab01e05def9bafcdf8acd19101075b747269616c5df403900380d095ffbc31"),
+    ("TaskRequest", "05aaab01e05def9bafcdf8acd1910102773102080103"),
+    ("Task", "05aaab01e05def9bafcdf8acd191010009020001"),
+    ("BatchResult", "05aaab01e05def9bafcdf8acd1910102773109020000000000000000f03f0000000000000040000000000000f83f0000000000000840000000000000104000000000000014400000000000001840000000000000e03f000000000000e83f0000000000003c400000000000805b400000000000005e40e8070102010101000102010701ec51b81e85ebb13f010000000000007940010000000000c0724000000000000000044000000000000079400000000000c07240000000000000e03f000000000000d03f000000000000244001011400011401010572616e6765"),
+    ("Estop", "05aaab01e05def9bafcdf8acd1910101"),
+    ("ResultAck", "05aaab01e05def9bafcdf8acd191010200"),
 ];
 
 fn hex(bytes: &[u8]) -> String {
@@ -577,7 +610,7 @@ fn hex(bytes: &[u8]) -> String {
 
 #[test]
 fn golden_bytes_pin_every_message_of_this_version() {
-    assert_eq!(PROTOCOL_VERSION, 4, "a new version needs new golden bytes");
+    assert_eq!(PROTOCOL_VERSION, 5, "a new version needs new golden bytes");
     let actual: Vec<(&str, String)> = golden_samples()
         .into_iter()
         .map(|(name, bytes)| (name, hex(&bytes)))
@@ -708,6 +741,7 @@ fn the_longest_full_tick_log_fits_the_limit_on_either_wire() {
     let applied = Applied {
         dx_mm: [long; 2],
         held: [false; 2],
+        hold: false,
     };
     let entry = LoggedTick {
         state: PlantState {

@@ -157,11 +157,13 @@ mod tests {
                 last_tick: Applied {
                     dx_mm: [0.25, -1.0 / 3.0],
                     held: [false, true],
+                    hold: false,
                 },
                 refusals: vec![Refusals {
                     cause: "stale tick".into(),
                     count: 2,
                 }],
+                trip: None,
             }),
         };
         let state = PlantState {
@@ -224,21 +226,21 @@ mod tests {
         // floats as Python's repr writes them.
         for run_id in ["\"18446744073709551609\"", "18446744073709551609"] {
             let text = format!(
-                r#"{{"header": {{"protocol_version": 4, "run_id": {run_id}, "tick": 7,
+                r#"{{"header": {{"protocol_version": 5, "run_id": {run_id}, "tick": 7,
                     "sender": "00000000000000000000000000000abc"}},
                    "dx_mm": 0.3333333333333333, "mu_mm": -5e-324, "sigma_mm": 0.30000000000000004,
                    "reward": 2.2250738585072014e-308, "reward_estimate": -0.0, "clipped": true}}"#
             );
             let decoded =
-                Correction::decode_as("application/json;hmc.Correction.v4", text.as_bytes())
+                Correction::decode_as("application/json;hmc.Correction.v5", text.as_bytes())
                     .unwrap();
             assert_eq!(decoded, correction(1.0 / 3.0, -5e-324));
         }
         // A Python agent's end report, and the command that asks for it.
-        let text = r#"{"header": {"protocol_version": 4, "run_id": "5", "tick": 0,
+        let text = r#"{"header": {"protocol_version": 5, "run_id": "5", "tick": 0,
             "sender": "00000000000000000000000000000abc"}, "role": {"Agent": 2},
             "kind": {"AgentDone": {"refusals": [{"cause": "out of order", "count": 2}]}}}"#;
-        let status = Status::decode_as("application/json;hmc.Status.v4", text.as_bytes()).unwrap();
+        let status = Status::decode_as("application/json;hmc.Status.v5", text.as_bytes()).unwrap();
         assert_eq!(
             status.kind,
             StatusKind::AgentDone {
@@ -272,10 +274,10 @@ mod tests {
         };
         // Another version, an unknown field, a missing field, a number out of
         // range, a non-finite float (JSON has none: null), bytes after the message.
-        let v5 = good.replace("\"protocol_version\":4", "\"protocol_version\":5");
+        let v6 = good.replace("\"protocol_version\":5", "\"protocol_version\":6");
         assert!(matches!(
-            refused(&json, &v5),
-            DecodeError::Version { found: 5, .. }
+            refused(&json, &v6),
+            DecodeError::Version { found: 6, .. }
         ));
         for (payload, reason) in [
             (
@@ -296,9 +298,9 @@ mod tests {
         // An encoding that names another message, another version or another
         // format; JSON announced as postcard.
         for encoding in [
-            "application/json;hmc.ForceSample.v4",
-            "text/plain;hmc.Correction.v4",
-            "application/json;ros.Correction.v4",
+            "application/json;hmc.ForceSample.v5",
+            "text/plain;hmc.Correction.v5",
+            "application/json;ros.Correction.v5",
         ] {
             assert!(
                 matches!(refused(encoding, &good), DecodeError::Encoding { .. }),
@@ -330,7 +332,7 @@ mod tests {
             assert_eq!(shown.value["dx_mm"], 0.5, "{wire}");
         }
         let bytes = c.encode_on(Wire::Json);
-        assert!(decode_json("application/json;hmc.Nothing.v4", &bytes).is_err());
+        assert!(decode_json("application/json;hmc.Nothing.v5", &bytes).is_err());
         assert!(decode_json("application/json", &bytes).is_err());
     }
 

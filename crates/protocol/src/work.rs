@@ -112,7 +112,7 @@ pub struct WindowFigures {
 }
 
 /// The figures of a finished trial.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct TrialFigures {
     /// Figures over the metrics window.
@@ -121,6 +121,8 @@ pub struct TrialFigures {
     pub envelope_hits: u64,
     /// Integration steps against an end stop.
     pub end_stop_steps: u64,
+    /// Whether the safety layer tripped, and the margins it saw.
+    pub safety: hmc_safety::SafetyReport,
 }
 
 /// One seed's outcome, as a worker sends it.
@@ -231,6 +233,7 @@ mod tests {
             },
             envelope_hits: 3,
             end_stop_steps: 0,
+            safety: crate::tests::safety_report(),
         }
     }
 

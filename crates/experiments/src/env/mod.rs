@@ -19,12 +19,13 @@ pub use helper::Helpers;
 pub use vector::{EnvStep, VecEnv, VecEpisodes};
 
 use crate::batch::{on_widest_unit, LANES};
-use crate::tick::TickSequence;
-use crate::trial::{TickRecord, TrialRecorder, TrialSummary, AGENT_IDS};
+use crate::tick::{Guard, TickSequence};
+use crate::trial::{applied_outputs, TickRecord, TrialRecorder, TrialSummary, AGENT_IDS};
 use hmc_agent::{reward, Agent, AgentLanes, AgentOutput};
 use hmc_config::Config;
 use hmc_lanes::{Lane, Lanes};
 use hmc_plant::{Plant, PlantError};
+use hmc_safety::Trip;
 use rand::{RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -60,9 +61,11 @@ pub enum StepError {
 #[derive(Debug, Clone, PartialEq)]
 pub enum End {
     /// Its last tick was taken: the trial's figures.
-    Truncated(TrialSummary),
+    Truncated(Box<TrialSummary>),
     /// The plant left its physical range.
     Terminated(PlantError),
+    /// The safety layer tripped (the episode ends at the trip, before its hold).
+    Tripped(Trip),
 }
 
 /// What one lane's step gives.
@@ -72,6 +75,9 @@ pub struct Transition {
     pub observations: [[f64; 2]; 2],
     /// Each agent's reward, eq. (6) of its force at the new tick.
     pub rewards: [f64; 2],
+    /// 1 when the step crossed a safety limit (whether or not it tripped),
+    /// else 0: the constraint cost of safe RL.
+    pub cost: f64,
     /// Set when the episode ended with this step.
     pub end: Option<End>,
 }
@@ -119,9 +125,13 @@ pub struct Episodes<const N: usize> {
     recorders: [TrialRecorder; N],
     /// Lanes whose episode ended, and how.
     ended: [Option<End>; N],
-    /// Forces `[F1, F2]` of the tick before the current one, per lane.
+    /// The sensors' readings `[F1, F2]` of the current tick, per lane.
+    now: [Lanes<N>; 2],
+    /// Those of the tick before the current one, per lane.
     previous: [Lanes<N>; 2],
     sequence: TickSequence,
+    /// Each lane's faults and safety monitor.
+    guards: [Guard; N],
 }
 
 impl<const N: usize> Episodes<N> {
@@ -145,15 +155,32 @@ impl<const N: usize> Episodes<N> {
             rlnns,
             recorders: seeds.map(|seed| TrialRecorder::new(config, seed)),
             ended: std::array::from_fn(|_| None),
+            now: [Lanes([0.0; N]); 2],
             previous: [Lanes([0.0; N]); 2],
             sequence: TickSequence::of(config),
+            guards: std::array::from_fn(|_| Guard::of(config)),
             config: config.clone(),
             plant,
         };
-        episodes.sequence.enter(&mut episodes.plant);
+        episodes.enter();
         // The first reading is its own predecessor (the agents' delay line).
-        episodes.previous = episodes.plant.lane_observer().0;
+        episodes.previous = episodes.now;
         Ok(episodes)
+    }
+
+    /// Enters the tick the plant stands at: its object change, then the
+    /// sensors' readings of every lane.
+    #[inline(always)]
+    fn enter(&mut self) {
+        self.sequence.enter(&mut self.plant);
+        let tick = self.plant.tick();
+        let mut forces = self.plant.lane_observer().0;
+        for (lane, guard) in self.guards.iter_mut().enumerate() {
+            let sensed = guard.sense(tick, [forces[0].lane(lane), forces[1].lane(lane)]);
+            forces[0].set_lane(lane, sensed[0]);
+            forces[1].set_lane(lane, sensed[1]);
+        }
+        self.now = forces;
     }
 
     /// The configuration.
@@ -173,8 +200,7 @@ impl<const N: usize> Episodes<N> {
 
     /// Lane `lane`'s observations of the current tick (agent 1 first).
     pub fn observations(&self, lane: usize) -> [[f64; 2]; 2] {
-        let now = self.plant.lane_observer().0;
-        std::array::from_fn(|i| [now[i].lane(lane), self.previous[i].lane(lane)])
+        std::array::from_fn(|i| [self.now[i].lane(lane), self.previous[i].lane(lane)])
     }
 
     /// One control tick of every lane not ended: `actions[lane]` are the
@@ -203,66 +229,85 @@ impl<const N: usize> Episodes<N> {
     /// [`Episodes::step`] after the checks.
     #[inline(always)]
     fn tick_lanes(&mut self, actions: &[[f64; 2]; N]) -> [Option<Transition>; N] {
-        let modes = self.sequence.modes(self.plant.tick());
+        let tick = self.plant.tick();
+        let time_s = self.plant.time_s();
+        let modes = self.sequence.modes(tick);
         let mode = modes.phase;
         let limit = self.config.agent.dx_max_mm;
-        let (forces, outputs) = {
-            let (forces, observe) = self.plant.lane_observer();
-            let outputs: [[AgentOutput; 2]; N] = {
-                let lane_outputs: [Option<_>; 2] = std::array::from_fn(|i| {
-                    self.rlnns[i]
-                        .as_mut()
-                        .map(|rlnn| rlnn.step(forces[i], modes.agents[i]))
-                });
-                std::array::from_fn(|lane| {
-                    std::array::from_fn(|i| match (self.seats[i], &lane_outputs[i]) {
-                        (Seat::Rlnn, Some(out)) => out.lane(lane),
-                        (Seat::External, _) => {
-                            external(actions[lane][i], forces[i].lane(lane), limit)
-                        }
-                        _ => AgentOutput {
-                            reward: reward(forces[i].lane(lane)),
-                            ..AgentOutput::default()
-                        },
-                    })
+        let forces = self.now;
+        let outputs: [[AgentOutput; 2]; N] = {
+            let lane_outputs: [Option<_>; 2] = std::array::from_fn(|i| {
+                self.rlnns[i]
+                    .as_mut()
+                    .map(|rlnn| rlnn.step(forces[i], modes.agents[i]))
+            });
+            std::array::from_fn(|lane| {
+                std::array::from_fn(|i| match (self.seats[i], &lane_outputs[i]) {
+                    (Seat::Rlnn, Some(out)) => out.lane(lane),
+                    (Seat::External, _) => external(actions[lane][i], forces[i].lane(lane), limit),
+                    _ => AgentOutput {
+                        reward: reward(forces[i].lane(lane)),
+                        ..AgentOutput::default()
+                    },
                 })
-            };
-            for (lane, recorder) in self.recorders.iter_mut().enumerate() {
-                if self.ended[lane].is_none() {
-                    recorder.record(&TickRecord {
-                        observation: observe(lane),
-                        mode,
-                        agents: outputs[lane],
-                    });
-                }
-            }
-            (forces, outputs)
+            })
         };
-        let dx: [Lanes<N>; 2] =
-            std::array::from_fn(|i| Lanes(std::array::from_fn(|lane| outputs[lane][i].dx_mm)));
+        let mut dx = [Lanes([0.0; N]); 2];
+        let mut costs = [0.0; N];
+        let mut trips: [Option<Trip>; N] = std::array::from_fn(|_| None);
+        {
+            let (_, observe) = self.plant.lane_observer();
+            for (lane, recorder) in self.recorders.iter_mut().enumerate() {
+                if self.ended[lane].is_some() {
+                    continue;
+                }
+                let guard = &mut self.guards[lane];
+                let sensed = [forces[0].lane(lane), forces[1].lane(lane)];
+                let received = guard.receive(tick, outputs[lane].map(|o| o.dx_mm));
+                let check = guard.check(tick, time_s, sensed, received);
+                costs[lane] = if check.crossed { 1.0 } else { 0.0 };
+                if check.hold {
+                    trips[lane] = guard.monitor().trip().cloned();
+                    continue;
+                }
+                dx[0].set_lane(lane, received[0]);
+                dx[1].set_lane(lane, received[1]);
+                let mut observation = observe(lane);
+                observation.forces = sensed.into();
+                recorder.record(&TickRecord {
+                    observation,
+                    mode,
+                    agents: applied_outputs(outputs[lane], received),
+                    hold: false,
+                });
+            }
+        }
         let mut stopped: [Option<PlantError>; N] = std::array::from_fn(|_| None);
         self.sequence.leave_lanes(&mut self.plant, dx, &mut stopped);
         self.previous = forces;
         // The next tick's object change acts before its forces are read.
-        self.sequence.enter(&mut self.plant);
-        let now = self.plant.lane_observer().0;
+        self.enter();
+        let now = self.now;
         let last = self.plant.tick() >= self.sequence.ticks();
         std::array::from_fn(|lane| {
             if self.ended[lane].is_some() {
                 return None;
             }
-            let end = match stopped[lane].take() {
-                Some(error) => Some(End::Terminated(error)),
-                None => last.then(|| {
-                    End::Truncated(
-                        self.recorders[lane].finish(self.plant.lane_end_stop_steps(lane)),
-                    )
+            let end = match (trips[lane].take(), stopped[lane].take()) {
+                (Some(trip), _) => Some(End::Tripped(trip)),
+                (None, Some(error)) => Some(End::Terminated(error)),
+                (None, None) => last.then(|| {
+                    End::Truncated(Box::new(self.recorders[lane].finish(
+                        self.plant.lane_end_stop_steps(lane),
+                        self.guards[lane].monitor().report(),
+                    )))
                 }),
             };
             self.ended[lane] = end.clone();
             Some(Transition {
                 observations: std::array::from_fn(|i| [now[i].lane(lane), forces[i].lane(lane)]),
                 rewards: std::array::from_fn(|i| reward(now[i].lane(lane))),
+                cost: costs[lane],
                 end,
             })
         })

@@ -67,14 +67,14 @@ fn the_rlnn_in_both_seats_or_driven_from_outside_is_the_trial_bit_for_bit() {
         }
     }
     for (end, want) in ends.into_iter().zip(&expected) {
-        assert_eq!(end, Some(End::Truncated(want.clone())));
+        assert_eq!(end, Some(End::Truncated(Box::new(want.clone()))));
     }
     // Outside: the caller plays both agents with the one-trial RLNN.
     let mut one = Episodes::new(&config, [Seat::External; 2], [3]).unwrap();
     let mut agents = [fresh_agents(&with_seed(&config, 3))];
     assert_eq!(
         drive(&mut one, &mut agents),
-        [End::Truncated(expected[3].clone())]
+        [End::Truncated(Box::new(expected[3].clone()))]
     );
     assert!(expected[3].metrics.rms_interaction_n < 8.0, "it learned");
     assert_eq!(one.step(&[[0.0; 2]]), Err(StepError::Ended));
@@ -90,7 +90,7 @@ fn a_trial_that_hits_the_envelope_counts_the_same_hits_from_outside() {
     for (end, seed) in drive(&mut episodes, &mut agents).into_iter().zip(seeds) {
         let want = run_trial(&with_seed(&config, seed), |_| {}).unwrap();
         assert!(want.envelope_hits > 100, "{}", want.envelope_hits);
-        assert_eq!(end, End::Truncated(want));
+        assert_eq!(end, End::Truncated(Box::new(want)));
     }
 }
 

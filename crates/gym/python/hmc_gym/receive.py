@@ -18,7 +18,7 @@ counts it under (crates/hmc/src/node/net.rs, ``cause_of``):
 
 Every check raises :class:`Refused`; nothing else escapes :func:`decode`.
 Decoded messages are the JSON wire's dicts with the ids as integers:
-``header = {"protocol_version": 4, "run_id": int, "tick": int, "sender": int}``.
+``header = {"protocol_version": 5, "run_id": int, "tick": int, "sender": int}``.
 """
 
 import json
@@ -27,7 +27,7 @@ import re
 
 from hmc_gym import postcard
 
-PROTOCOL_VERSION = 4
+PROTOCOL_VERSION = 5
 MAX_RUN_MESSAGE_BYTES = 64 * 1024
 
 POSTCARD = "application/x-postcard"

@@ -87,6 +87,26 @@ pub fn init_logging() {
     }
 }
 
+/// The exit code of a process whose run the safety layer stopped.
+pub const SAFETY_STOP_EXIT: u8 = 3;
+
+/// A run ended by the safety layer's latched stop: the error carries its line
+/// (`safety stop at tick K (t = T s): CAUSE (agent I, value V, limit L)`), and
+/// the process exits with [`SAFETY_STOP_EXIT`].
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct SafetyStop(pub String);
+
+impl SafetyStop {
+    /// The stop of a run whose safety record says it tripped.
+    pub fn of(safety: &hmc_safety::SafetyReport) -> anyhow::Result<()> {
+        match safety.trip() {
+            Some(trip) => Err(SafetyStop(trip.to_string()).into()),
+            None => Ok(()),
+        }
+    }
+}
+
 /// The exit code after [`ClosedPipe`] (128 + SIGPIPE, as a shell reports it).
 const CLOSED_PIPE_EXIT: u8 = 141;
 
@@ -98,6 +118,10 @@ pub fn exit_with(result: anyhow::Result<()>) -> std::process::ExitCode {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(error) if error.chain().any(|e| e.is::<ClosedPipe>()) => {
             std::process::ExitCode::from(CLOSED_PIPE_EXIT)
+        }
+        Err(error) if error.chain().any(|e| e.is::<SafetyStop>()) => {
+            writeln!(std::io::stderr(), "{error:#}").ok();
+            std::process::ExitCode::from(SAFETY_STOP_EXIT)
         }
         // A failure after a stop signal (a child that stopped on it, say) is
         // the signal's doing.

@@ -3,6 +3,7 @@
 
 pub mod bench;
 pub mod bench_net;
+pub mod estop;
 pub mod experiment;
 pub mod inspect;
 pub mod launch;

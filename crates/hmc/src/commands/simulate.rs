@@ -105,5 +105,5 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
     } else {
         print_human(&config, &summary)?;
     }
-    Ok(())
+    hmc::cli::SafetyStop::of(&summary.safety)
 }

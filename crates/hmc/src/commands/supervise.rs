@@ -34,5 +34,5 @@ pub fn run(args: &SuperviseArgs) -> anyhow::Result<()> {
     } else {
         print_human(&config, &summary)?;
     }
-    Ok(())
+    hmc::cli::SafetyStop::of(&summary.safety)
 }

@@ -70,11 +70,17 @@ pub fn run(args: &PlantSettings) -> anyhow::Result<()> {
     loop {
         let Some((run_id, spec)) = next_start(&io, &mut idle).map_err(net::blame_router)? else {
             tracing::info!("stop: exiting");
-            return Ok(());
+            return match idle.latched() {
+                Some(stop) => Err(crate::cli::SafetyStop(stop.to_string()).into()),
+                None => Ok(()),
+            };
         };
         match serve_run(&io, &idle, run_id, &spec, own_config.as_ref(), wait) {
             Ok((report, run)) => {
                 idle = PlantIdle::after(&run, Instant::now());
+                if let Some(trip) = &report.trip {
+                    tracing::error!("{trip}");
+                }
                 tracing::info!(
                     run_id,
                     ticks = report.ticks,
@@ -99,6 +105,7 @@ pub fn run(args: &PlantSettings) -> anyhow::Result<()> {
 fn declare(session: &Session, keys: &Keys, wire: Wire) -> anyhow::Result<PlantIo> {
     let (tx, inputs) = mpsc::channel();
     net::forward(session, keys.command(), &tx, PlantInput::Command)?;
+    net::forward(session, keys.estop(), &tx, PlantInput::Estop)?;
     for id in AgentId::BOTH {
         net::forward(session, keys.correction(id), &tx, move |c: Correction| {
             PlantInput::Correction(id, c)
@@ -163,6 +170,11 @@ fn next_start(io: &PlantIo, idle: &mut PlantIdle) -> anyhow::Result<Option<(u64,
             None => {}
             Some(PlantIdleOutput::Start { run_id, spec }) => return Ok(Some((run_id, spec))),
             Some(PlantIdleOutput::Exit) => return Ok(None),
+            Some(PlantIdleOutput::Latched { run_id, message }) => {
+                tracing::error!(run_id, "{message}");
+                publish_status(io, run_id, 0, StatusKind::Failed { message })?;
+            }
+            Some(PlantIdleOutput::Notice(text)) => tracing::warn!("{text}"),
             Some(PlantIdleOutput::Refused(refused)) => tracing::warn!(
                 cause = %refused.cause,
                 "refused between runs: {} (further ones with this cause are only counted)",
@@ -191,6 +203,9 @@ fn serve_run(
     }
     let plant = Plant::new(&config.plant, config.trajectory.clone())?;
     let sequence = TickSequence::of(&config);
+    if !config.safety.enabled {
+        tracing::warn!("safety.enabled = false: crossed limits are only counted, never trip (an e-stop still does)");
+    }
     net::wait_matching(&io.ticks, Duration::from_secs(10))?;
     let setup = PlantSetup {
         run_id,
@@ -201,6 +216,7 @@ fn serve_run(
         tick_timeout: Duration::from_millis(spec.tick_timeout_ms),
         wait,
         dx_max_mm: config.agent.dx_max_mm,
+        safety: hmc_safety::Monitor::new(&config.safety, config.plant.control_rate_hz),
     };
     tracing::info!(run_id, clock = ?spec.clock, "run set up, waiting for both agents");
     let mut run = Run {
@@ -208,6 +224,7 @@ fn serve_run(
         machine: idle.run(setup, Instant::now()),
         plant,
         sequence,
+        faults: hmc_safety::FaultInjector::new(&config.faults, config.plant.control_rate_hz),
         latency: latency_histogram()?,
         latency_beyond_range: 0,
         started: None,
@@ -224,6 +241,8 @@ struct Run<'a> {
     /// The order of every tick (the object change, the integration), as
     /// every other loop that runs a tick takes it.
     sequence: TickSequence,
+    /// The faults this simulated plant injects into what it measures and receives.
+    faults: hmc_safety::FaultInjector,
     /// Correction latencies (ns), 1 us to 60 s to 3 significant figures: the
     /// plant's memory does not grow with the length of a real-time run.
     latency: Histogram<u64>,
@@ -256,10 +275,24 @@ impl Run<'_> {
             }
             let wait = super::wait_for(self.machine.timeout());
             match self.io.inputs.recv_timeout(wait) {
-                Ok(input) => self.machine.handle(input, Instant::now()),
+                Ok(input) => {
+                    let input = self.received(input);
+                    self.machine.handle(input, Instant::now())
+                }
                 Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => bail!("the Zenoh session closed"),
             }
+        }
+    }
+
+    /// A correction as this plant receives it (its fault applied).
+    fn received(&self, input: PlantInput) -> PlantInput {
+        match input {
+            PlantInput::Correction(id, mut c) if !self.faults.is_empty() => {
+                c.dx_mm = self.faults.receive(c.header.tick, id.index(), c.dx_mm);
+                PlantInput::Correction(id, c)
+            }
+            input => input,
         }
     }
 
@@ -276,7 +309,7 @@ impl Run<'_> {
                 if let Some(object) = self.sequence.enter(&mut self.plant) {
                     tracing::info!(tick, ?object, "object changed");
                 }
-                let state = self.publish_tick(previous)?;
+                let state = self.publish_tick(tick, previous)?;
                 self.machine.published(state, Instant::now());
             }
             PlantOutput::Log(log) => net::put(&self.io.ticks, &log)?,
@@ -285,6 +318,9 @@ impl Run<'_> {
             } => {
                 for took in latency.into_iter().flatten() {
                     self.record_latency(took);
+                }
+                if applied.hold {
+                    self.plant.hold_reference();
                 }
                 self.sequence.leave(&mut self.plant, applied.dx_mm)?;
             }
@@ -320,8 +356,9 @@ impl Run<'_> {
 
     /// Publishes both forces of the current tick; returns its full state, for
     /// the supervisor's log.
-    fn publish_tick(&self, previous: Applied) -> anyhow::Result<PlantState> {
-        let observation = self.plant.observe();
+    fn publish_tick(&mut self, tick: u64, previous: Applied) -> anyhow::Result<PlantState> {
+        let mut observation = self.plant.observe();
+        observation.forces = self.faults.sense(tick, observation.forces.into()).into();
         let header = Header::new(
             self.io.session,
             self.machine.setup().run_id,
@@ -381,12 +418,13 @@ impl Run<'_> {
             );
         }
         DoneReport {
-            ticks: setup.ticks,
+            ticks: figures.ticks,
             end_stop_steps: self.plant.end_stop_steps(),
             wall_s: self.started.map_or(0.0, |s| s.elapsed().as_secs_f64()),
             realtime,
             last_tick: figures.last_tick,
             refusals: figures.refusals.to_refusals(),
+            trip: figures.trip,
         }
     }
 }

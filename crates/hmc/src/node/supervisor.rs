@@ -86,6 +86,7 @@ struct SupervisorIo {
     session: SessionId,
     events: Receiver<SupervisorInput>,
     command: net::Out<Command>,
+    estop: net::Out<hmc_protocol::Estop>,
 }
 
 fn declare(session: &Session, keys: &Keys, wire: Wire) -> anyhow::Result<SupervisorIo> {
@@ -111,6 +112,7 @@ fn declare(session: &Session, keys: &Keys, wire: Wire) -> anyhow::Result<Supervi
         session: wire::session_id(session),
         events,
         command: net::declare_publisher(session, keys.command(), wire)?,
+        estop: net::declare_publisher(session, keys.estop(), wire)?,
     })
 }
 
@@ -190,6 +192,7 @@ impl Supervisor {
             stall: Duration::from_millis(trial.tick_timeout_ms) + Duration::from_secs(3),
             start_every: Duration::from_millis(250),
             reports: REPORT_WAIT,
+            safety: hmc_safety::Monitor::new(&config.safety, config.plant.control_rate_hz),
         };
         let mut run = Run {
             io: &self.io,
@@ -270,6 +273,7 @@ enum End {
     Done(
         Box<hmc_protocol::DoneReport>,
         [Option<Vec<hmc_protocol::Refusals>>; 2],
+        Box<hmc_safety::SafetyReport>,
     ),
     Interrupted(u64),
 }
@@ -312,10 +316,18 @@ impl Run<'_> {
                     "refused a sample: {} (further ones with this cause are only counted)",
                     refused.detail
                 ),
+                SupervisorOutput::Estop => {
+                    let estop = hmc_protocol::Estop {
+                        header: Header::new(self.io.session, 0, 0),
+                        reset: false,
+                    };
+                    net::put(&self.io.estop, &estop)?;
+                }
                 SupervisorOutput::Done {
                     report,
                     unrecorded_corrections,
                     agents,
+                    safety,
                 } => {
                     // missing_corrections: the plant's count, as in realtime.json.
                     tracing::info!(
@@ -325,7 +337,7 @@ impl Run<'_> {
                         unrecorded_corrections,
                         "run done"
                     );
-                    return Ok(Some(End::Done(Box::new(report), agents)));
+                    return Ok(Some(End::Done(Box::new(report), agents, Box::new(safety))));
                 }
                 SupervisorOutput::Interrupted { ticks } => {
                     return Ok(Some(End::Interrupted(ticks)))
@@ -361,6 +373,7 @@ impl Run<'_> {
                 .trial
                 .mode_at_tick(k, self.config.plant.control_rate_hz),
             agents,
+            hold: tick.applied.hold,
         };
         self.recorder.record(&record);
         on_tick(&record);
@@ -389,20 +402,21 @@ impl Run<'_> {
 
     /// Completes the recording and writes the run's summary files.
     fn finish(&mut self, end: End) -> anyhow::Result<TrialSummary> {
-        let (end_stop_steps, realtime, plant_refusals, [agent_1, agent_2]) = match &end {
-            End::Done(report, agents) => (
+        let (end_stop_steps, realtime, plant_refusals, [agent_1, agent_2], safety) = match &end {
+            End::Done(report, agents, safety) => (
                 report.end_stop_steps,
                 report.realtime,
                 report.refusals.clone(),
                 agents.clone(),
+                (**safety).clone(),
             ),
-            End::Interrupted(_) => (0, None, Vec::new(), [None, None]),
+            End::Interrupted(_) => (0, None, Vec::new(), [None, None], self.machine.safety()),
         };
         let summary = std::mem::replace(
             &mut self.recorder,
             TrialRecorder::new(self.config, self.config.trial.seed),
         )
-        .finish(end_stop_steps);
+        .finish(end_stop_steps, safety);
         let refusals = Refusals {
             plant: by_cause(plant_refusals),
             agent_1: agent_1.map(by_cause),
@@ -417,7 +431,7 @@ impl Run<'_> {
             }
             std::fs::create_dir_all(out).ok();
             match &end {
-                End::Done(report, _) => {
+                End::Done(report, ..) => {
                     crate::output::files::write_json(&out.join(run_file::SUMMARY), &summary)?;
                     crate::output::files::write_json(&out.join(run_file::DONE), &**report)?;
                 }
@@ -433,6 +447,7 @@ impl Run<'_> {
                 crate::output::files::write_json(&out.join(run_file::REALTIME), &rt)?;
             }
             crate::output::files::write_json(&out.join(run_file::REFUSALS), &refusals)?;
+            crate::output::files::write_json(&out.join(run_file::SAFETY), &summary.safety)?;
         }
         match end {
             End::Done(..) => Ok(summary),

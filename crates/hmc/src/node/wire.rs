@@ -119,6 +119,7 @@ pub fn seed_outcome(outcome: &TrialOutcome) -> SeedOutcome {
                 metrics: window_figures(&s.metrics),
                 envelope_hits: s.envelope_hits,
                 end_stop_steps: s.end_stop_steps,
+                safety: s.safety.clone(),
             }),
     }
 }
@@ -136,6 +137,7 @@ pub fn trial_outcome(outcome: &SeedOutcome) -> TrialOutcome {
                 metrics: window_metrics(&f.metrics),
                 envelope_hits: f.envelope_hits,
                 end_stop_steps: f.end_stop_steps,
+                safety: f.safety.clone(),
             }),
     }
 }
@@ -167,6 +169,7 @@ mod tests {
                 metrics,
                 envelope_hits: 3,
                 end_stop_steps: 0,
+                safety: hmc_safety::Monitor::new(&Default::default(), 100.0).report(),
             }),
         };
         let back = trial_outcome(&seed_outcome(&outcome));

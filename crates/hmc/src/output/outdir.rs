@@ -30,16 +30,19 @@ pub mod run_file {
     /// end-stop steps, real-time figures, refusals), written by the supervisor:
     /// `hmc bench-net` reads its wall time from there.
     pub const DONE: &str = "done.json";
+    /// Whether the safety layer tripped, how, and the margins it saw.
+    pub const SAFETY: &str = "safety.json";
 }
 
 /// The files of one recorded run.
-pub const RUN_FILES: [&str; 6] = [
+pub const RUN_FILES: [&str; 7] = [
     run_file::MCAP,
     run_file::TICKS,
     run_file::SUMMARY,
     run_file::REALTIME,
     run_file::REFUSALS,
     run_file::DONE,
+    run_file::SAFETY,
 ];
 
 /// The lock of an output directory, held until dropped. A lock held by this

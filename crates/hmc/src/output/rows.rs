@@ -40,6 +40,8 @@ pub struct TrialRow {
     pub envelope_hits: Option<u64>,
     /// Integration steps against an end stop.
     pub end_stop_steps: Option<u64>,
+    /// The trial's safety record (its safety.json, on one line).
+    pub safety: Option<String>,
 }
 
 impl From<&TrialOutcome> for TrialRow {
@@ -64,6 +66,7 @@ impl From<&TrialOutcome> for TrialRow {
             samples: m.map(|m| m.samples),
             envelope_hits: ok.map(|s| s.envelope_hits),
             end_stop_steps: ok.map(|s| s.end_stop_steps),
+            safety: ok.and_then(|s| serde_json::to_string(&s.safety).ok()),
         }
     }
 }
@@ -98,6 +101,7 @@ impl TrialRow {
                 metrics,
                 envelope_hits: self.envelope_hits?,
                 end_stop_steps: self.end_stop_steps?,
+                safety: serde_json::from_str(self.safety.as_deref()?).ok()?,
             }),
         })
     }
@@ -209,6 +213,10 @@ pub struct TraceRow {
     /// The same for actuator 2.
     #[serde(default)]
     pub held2: bool,
+    /// Whether the tick is in the safe hold after a safety stop (both dx = 0,
+    /// the reference standing still).
+    #[serde(default)]
+    pub hold: bool,
 }
 
 impl From<&TickRecord> for TraceRow {
@@ -235,6 +243,7 @@ impl From<&TickRecord> for TraceRow {
             r_hat2: a2.reward_estimate,
             held1: false,
             held2: false,
+            hold: r.hold,
         }
     }
 }

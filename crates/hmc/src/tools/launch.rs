@@ -158,7 +158,25 @@ pub fn run(args: &LaunchSettings) -> anyhow::Result<()> {
 
     let outcome = watch(&mut processes, SUPERVISOR, Duration::from_secs_f64(limit));
     stop_all(&mut processes);
-    outcome
+    outcome?;
+    safety_stop(&args.trial.out)
+}
+
+/// The run's safety stop, from the supervisor's `safety.json`, if it tripped.
+fn safety_stop(out: &std::path::Path) -> anyhow::Result<()> {
+    let path = out.join(crate::output::outdir::run_file::SAFETY);
+    let Ok(text) = std::fs::read_to_string(&path) else {
+        return Ok(());
+    };
+    let safety: hmc_safety::SafetyReport = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a safety record", path.display()))?;
+    crate::cli::SafetyStop::of(&safety)
+}
+
+/// Whether a process ended well: it exited 0, or 3 after a safety stop (the
+/// supervisor's `safety.json` says which).
+fn ended_well(status: std::process::ExitStatus) -> bool {
+    status.success() || status.code() == Some(i32::from(crate::cli::SAFETY_STOP_EXIT))
 }
 
 /// Refuses, naming it, what `--secure` cannot be combined with.
@@ -201,7 +219,7 @@ fn watch(processes: &mut [Process], supervisor: usize, limit: Duration) -> anyho
         }
         for p in processes.iter_mut().filter(|p| p.status.is_none()) {
             if let Some(status) = p.child.try_wait()? {
-                if status.success() {
+                if ended_well(status) {
                     tracing::debug!(process = %p.name, "exited");
                 } else if let Some(log) = &p.log {
                     tracing::error!(process = %p.name, %status, "failed (its log: {})", log.display());
@@ -215,12 +233,12 @@ fn watch(processes: &mut [Process], supervisor: usize, limit: Duration) -> anyho
             .iter()
             .filter_map(|p| {
                 p.status
-                    .filter(|s| !s.success())
+                    .filter(|s| !ended_well(*s))
                     .map(|s| format!("{} ({s})", p.name))
             })
             .collect();
         if let Some(status) = processes[supervisor].status {
-            if !status.success() {
+            if !ended_well(status) {
                 bail!("the trial failed: {}", failed.join(", "));
             }
             if processes.iter().all(|p| p.status.is_some()) {

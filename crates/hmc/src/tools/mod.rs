@@ -1,7 +1,9 @@
 //! The tools around a running system: `hmc launch`, the inspectors (`echo`,
-//! `topics`), the router, the Foxglove view and the network benchmark.
+//! `topics`), the router, the Foxglove view, the operator's e-stop and the
+//! network benchmark.
 
 pub mod bench_net;
+pub mod estop;
 pub mod inspect;
 pub mod launch;
 pub mod router;

@@ -206,6 +206,7 @@ mod tests {
                     },
                     envelope_hits: 0,
                     end_stop_steps: 0,
+                    safety: crate::tests::safety_report(),
                 })
             },
         }

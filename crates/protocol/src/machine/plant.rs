@@ -18,10 +18,11 @@
 
 use super::{same_bits, Again, Conflict, Membership, MembershipError, Refused, Taken, Tally};
 use crate::{
-    AgentId, Applied, Cause, Claim, Clock, Command, CommandKind, Correction, Header, LoggedTick,
-    Members, PlantState, Role, RunSpec, SessionId, Status, StatusKind, TickLog, TICK_LOG_EVERY,
-    TICK_LOG_TICKS,
+    AgentId, Applied, Cause, Claim, Clock, Command, CommandKind, Correction, Estop, Header,
+    LoggedTick, Members, PlantState, Role, RunSpec, SessionId, Status, StatusKind, TickLog, Trip,
+    TICK_LOG_EVERY, TICK_LOG_TICKS,
 };
+use hmc_safety::{Monitor, Sample};
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
@@ -44,6 +45,9 @@ pub struct PlantSetup {
     pub wait: Duration,
     /// The correction envelope (mm).
     pub dx_max_mm: f64,
+    /// The run's safety monitor (fresh): checked at every tick before it is
+    /// integrated.
+    pub safety: Monitor,
 }
 
 /// What reaches the plant during a run.
@@ -59,6 +63,9 @@ pub enum PlantInput {
     Claim(Claim),
     /// A liveliness token disappeared.
     Release(Claim),
+    /// An operator's e-stop or reset (any sender: the secured layout's
+    /// access list says who may publish one).
+    Estop(Estop),
     /// A sample that did not decode, or a foreign key: `(cause, detail)`.
     Malformed(Cause, String),
 }
@@ -81,7 +88,8 @@ pub enum PlantOutput {
     Advance {
         /// The tick integrated.
         tick: u64,
-        /// The corrections, and which were held at 0.
+        /// The corrections, and which were held at 0 (all, in the safe hold,
+        /// whose first tick stands the reference still).
         applied: Applied,
         /// Time from the forces' publication to each correction used.
         latency: [Option<Duration>; 2],
@@ -118,6 +126,10 @@ pub struct PlantFigures {
     pub last_tick: Applied,
     /// Refused inputs by cause.
     pub refusals: Tally,
+    /// Ticks integrated (the trial's, or fewer after a safety stop).
+    pub ticks: u64,
+    /// The latched safety stop, if the run tripped.
+    pub trip: Option<Box<Trip>>,
 }
 
 /// Why a plant run stopped.
@@ -358,8 +370,30 @@ impl PlantRun {
             PlantInput::Status(status) => self.on_status(status),
             PlantInput::Claim(claim) => self.on_claim(claim),
             PlantInput::Release(claim) => self.on_release(claim),
+            PlantInput::Estop(estop) => self.on_estop(estop),
             PlantInput::Malformed(cause, detail) => self.refuse(cause, || detail),
         }
+    }
+
+    fn on_estop(&mut self, estop: Estop) {
+        let from = estop.header.sender;
+        if estop.reset {
+            return self.outputs.push_back(PlantOutput::Notice(format!(
+                "a reset from session {from} during run {}: a stop latches between runs only, nothing to clear",
+                self.setup.run_id
+            )));
+        }
+        if self.setup.safety.trip().is_none() {
+            self.outputs.push_back(PlantOutput::Notice(format!(
+                "operator e-stop from session {from}: tripping at the next tick"
+            )));
+            self.setup.safety.estop(format!("session {from}"));
+        }
+    }
+
+    /// The latched safety stop, once tripped.
+    pub fn trip(&self) -> Option<&Trip> {
+        self.setup.safety.trip()
     }
 
     fn on_command(&mut self, command: Command, now: Instant) {
@@ -648,6 +682,27 @@ impl PlantRun {
                 self.taken[id.index()].take(c.tick, correction);
             }
         }
+        // The safety check, before the integrator takes the corrections.
+        let (forces_n, time_s) = c
+            .state
+            .map_or(([0.0; 2], 0.0), |s| ([s.f1_n, s.f2_n], s.time_s));
+        let sample = Sample {
+            forces_n,
+            dx_mm: applied.dx_mm,
+            missed: applied.held,
+        };
+        let check = self.setup.safety.check(c.tick, time_s, &sample);
+        if check.hold {
+            applied.dx_mm = [0.0; 2];
+            applied.hold = true;
+        }
+        if let (true, Some(trip)) = (check.tripped_now, self.setup.safety.trip()) {
+            let hold_s = self.setup.safety.limits().hold_s;
+            self.outputs.push_back(PlantOutput::Notice(format!(
+                "{trip}: both dx = 0 and the reference held for {hold_s} s, then the run ends"
+            )));
+        }
+        let end = self.setup.safety.end_tick(self.setup.ticks);
         self.outputs.push_back(PlantOutput::Advance {
             tick: c.tick,
             applied,
@@ -665,7 +720,7 @@ impl PlantRun {
         let next = c.tick + 1;
         let realtime = self.setup.clock == Clock::Realtime;
         let log_due = self.log.len() >= TICK_LOG_TICKS
-            || next >= self.setup.ticks
+            || next >= end
             || (realtime
                 && self
                     .log_since
@@ -673,10 +728,12 @@ impl PlantRun {
         if log_due {
             self.send_log();
         }
-        if next >= self.setup.ticks {
+        if next >= end {
             self.figures.last_tick = applied;
+            self.figures.ticks = end;
+            self.figures.trip = self.setup.safety.trip().cloned().map(Box::new);
             let heard = self.figures.on_time_corrections + self.figures.late_corrections;
-            let due = self.setup.ticks * AgentId::BOTH.len() as u64;
+            let due = end * AgentId::BOTH.len() as u64;
             self.figures.missing_corrections = due.saturating_sub(heard);
             self.outputs
                 .push_back(PlantOutput::Finished(self.figures.clone()));

@@ -6,7 +6,7 @@ use super::{
     same_bits, without_token, Conflict, Membership, PlantInput, PlantRun, PlantSetup, Refused,
     Tally,
 };
-use crate::{Cause, Command, CommandKind, Role, RunSpec, SessionId};
+use crate::{Cause, Command, CommandKind, Estop, Role, RunSpec, SessionId};
 use std::time::{Duration, Instant};
 
 /// What the plant does between runs.
@@ -22,6 +22,16 @@ pub enum PlantIdleOutput {
     },
     /// Told to stop without a reason: exit normally.
     Exit,
+    /// A start refused while the safety stop is latched: report the run
+    /// failed with this message, and wait on.
+    Latched {
+        /// The run refused.
+        run_id: u64,
+        /// Why, naming the latched stop and how to clear it.
+        message: String,
+    },
+    /// Something to log: an e-stop latched, or a reset.
+    Notice(String),
     /// The first refusal of its cause.
     Refused(Refused),
     /// No run will come.
@@ -77,6 +87,8 @@ pub struct PlantIdle {
     spec: Option<RunSpec>,
     claims: Membership,
     tally: Tally,
+    /// The latched safety stop (of the last run, or an e-stop since).
+    latched: Option<String>,
 }
 
 impl PlantIdle {
@@ -91,6 +103,7 @@ impl PlantIdle {
             spec: None,
             claims: Membership::default(),
             tally: Tally::default(),
+            latched: None,
         }
     }
 
@@ -106,6 +119,7 @@ impl PlantIdle {
             spec: run.spec.clone(),
             claims: run.claims.clone(),
             tally: Tally::default(),
+            latched: run.trip().map(ToString::to_string),
         }
     }
 
@@ -115,6 +129,11 @@ impl PlantIdle {
         let mut run = PlantRun::new(setup, &self.claims, now);
         run.spec = self.spec.clone();
         run
+    }
+
+    /// The latched safety stop, if any.
+    pub fn latched(&self) -> Option<&str> {
+        self.latched.as_deref()
     }
 
     /// Refusals between these runs.
@@ -156,12 +175,29 @@ impl PlantIdle {
                 }))
             }
             PlantInput::Malformed(cause, detail) => self.refuse(cause, || detail),
+            PlantInput::Estop(estop) => Some(self.on_estop(estop)),
             // The agents' late reports and corrections, claims: nothing to do.
             PlantInput::Correction(..)
             | PlantInput::Status(_)
             | PlantInput::Claim(_)
             | PlantInput::Release(_) => None,
         }
+    }
+
+    fn on_estop(&mut self, estop: Estop) -> PlantIdleOutput {
+        let from = estop.header.sender;
+        if estop.reset {
+            return PlantIdleOutput::Notice(match self.latched.take() {
+                Some(stop) => {
+                    format!("reset from session {from}: cleared the latched stop ({stop})")
+                }
+                None => format!("reset from session {from}: no stop was latched"),
+            });
+        }
+        let stop = format!("operator e-stop from session {from} between runs");
+        let notice = format!("{stop}: latched, the next start is refused until a reset");
+        self.latched.get_or_insert(stop);
+        PlantIdleOutput::Notice(notice)
     }
 
     fn on_command(&mut self, command: Command) -> Option<PlantIdleOutput> {
@@ -203,6 +239,15 @@ impl PlantIdle {
                     named: spec.members.plant,
                     this: self.session,
                 }))
+            }
+            CommandKind::Start(_) if self.latched.is_some() => {
+                let stop = self.latched.as_deref().unwrap_or_default();
+                Some(PlantIdleOutput::Latched {
+                    run_id,
+                    message: format!(
+                        "refused run {run_id}: the plant's safety stop is latched ({stop}); `hmc estop --reset` clears it, or restart the plant"
+                    ),
+                })
             }
             CommandKind::Start(spec) => {
                 self.spec = Some(spec.clone());

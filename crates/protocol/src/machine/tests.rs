@@ -4,11 +4,13 @@
 //! must then give the result of the direct computation or a named error.
 
 use super::*;
+use crate::Estop;
 use crate::{
     AgentId, AgentStart, Applied, Cause, Claim, Clock, Command, CommandKind, Correction,
     DoneReport, ForceSample, Header, LoggedTick, Members, Message, PlantState, Role, RunSpec,
     SessionId, Status, StatusKind, TickLog, TICK_LOG_TICKS,
 };
+use hmc_safety::{Limits, Monitor};
 use proptest::prelude::*;
 use std::time::{Duration, Instant};
 
@@ -65,6 +67,7 @@ enum Msg {
     Force(AgentId, ForceSample),
     Correction(AgentId, Correction),
     TickLog(TickLog),
+    Estop(Estop),
     Claim(Claim),
     Release(Claim),
 }
@@ -85,7 +88,7 @@ fn route(msg: &Msg) -> Vec<Dest> {
         Msg::Status(s) if matches!(s.role, Role::Agent(_)) => vec![Supervisor, Plant],
         Msg::Status(_) | Msg::TickLog(_) => vec![Supervisor],
         Msg::Force(id, _) => vec![Agent(*id)],
-        Msg::Correction(..) => vec![Plant],
+        Msg::Correction(..) | Msg::Estop(_) => vec![Plant],
         Msg::Claim(c) | Msg::Release(c) => match c.role {
             Role::Plant => vec![Supervisor, agents[0], agents[1]],
             Role::Agent(_) => vec![Supervisor, Plant],
@@ -105,6 +108,7 @@ fn msg_of(name: &str, bytes: &[u8]) -> Option<Msg> {
             Msg::Correction(AgentId::Two, Correction::decode(bytes).ok()?)
         }
         n if n == TickLog::NAME => Msg::TickLog(TickLog::decode(bytes).ok()?),
+        n if n == Estop::NAME => Msg::Estop(Estop::decode(bytes).ok()?),
         _ => return None,
     };
     Some(msg)
@@ -180,6 +184,7 @@ impl Sim {
             stall: Duration::from_secs(5),
             start_every: Duration::from_millis(250),
             reports: REPORTS,
+            safety: counted_only(),
         };
         let mut sim = Self {
             now,
@@ -236,7 +241,9 @@ impl Sim {
                     Msg::Release(c) => SupervisorInput::Release(c),
                     Msg::TickLog(log) => SupervisorInput::TickLog(log),
                     Msg::Status(s) => SupervisorInput::Status(s),
-                    Msg::Command(_) | Msg::Force(..) | Msg::Correction(..) => return,
+                    Msg::Command(_) | Msg::Force(..) | Msg::Correction(..) | Msg::Estop(_) => {
+                        return
+                    }
                 };
                 self.supervisor.handle(input, now);
             }
@@ -247,6 +254,7 @@ impl Sim {
                     Msg::Status(s) => PlantInput::Status(s),
                     Msg::Claim(c) => PlantInput::Claim(c),
                     Msg::Release(c) => PlantInput::Release(c),
+                    Msg::Estop(e) => PlantInput::Estop(e),
                     Msg::Force(..) | Msg::TickLog(_) => return,
                 };
                 if let Some(plant) = self.plant.as_mut() {
@@ -264,6 +272,7 @@ impl Sim {
                         tick_timeout: Duration::from_millis(spec.tick_timeout_ms),
                         wait: Duration::from_secs(30),
                         dx_max_mm: DX_MAX,
+                        safety: counted_only(),
                     };
                     self.plant = Some(self.plant_idle.run(setup, now));
                 }
@@ -372,6 +381,7 @@ impl Sim {
                         }),
                         last_tick: figures.last_tick,
                         refusals: figures.refusals.to_refusals(),
+                        trip: None,
                     };
                     self.plant_figures = Some(figures);
                     self.send(Self::status(PLANT, Role::Plant, StatusKind::Done(report)));
@@ -401,7 +411,9 @@ impl Sim {
                 SupervisorOutput::Interrupted { ticks } => {
                     self.outcome = Some(Outcome::Failed(format!("interrupted at {ticks}")))
                 }
-                SupervisorOutput::Refused(_) | SupervisorOutput::Notice(_) => {}
+                SupervisorOutput::Refused(_)
+                | SupervisorOutput::Notice(_)
+                | SupervisorOutput::Estop => {}
             }
         }
     }
@@ -866,6 +878,7 @@ fn lone_supervisor(now: Instant) -> SupervisorRun {
         stall: Duration::from_secs(1),
         start_every: Duration::from_millis(250),
         reports: REPORTS,
+        safety: counted_only(),
     };
     SupervisorRun::new(setup, Membership::default(), now)
 }
@@ -1031,6 +1044,7 @@ fn ten_tick_setup(clock: Clock) -> PlantSetup {
         tick_timeout: Duration::from_secs(1),
         wait: Duration::from_secs(1),
         dx_max_mm: DX_MAX,
+        safety: counted_only(),
     }
 }
 
@@ -1080,6 +1094,7 @@ fn running_supervisor(clock: Clock, now: Instant) -> SupervisorRun {
         stall: Duration::from_secs(1),
         start_every: Duration::from_millis(250),
         reports: REPORTS,
+        safety: counted_only(),
     };
     let mut sup = SupervisorRun::new(setup, Membership::default(), now);
     let members = [
@@ -1145,11 +1160,22 @@ fn logged(tick: u64, sent: f64, applied: Applied) -> LoggedTick {
     }
 }
 
+/// A safety monitor whose limits are counted and never trip: the stand-in
+/// plant's forces stand still (a frozen sensor to the real limits).
+fn counted_only() -> Monitor {
+    let limits = Limits {
+        enabled: false,
+        ..Limits::default()
+    };
+    Monitor::new(&limits, 100.0)
+}
+
 /// Both agents' `dx` applied, none held.
 fn both(dx: f64) -> Applied {
     Applied {
         dx_mm: [dx; 2],
         held: [false; 2],
+        hold: false,
     }
 }
 
@@ -1206,6 +1232,7 @@ fn a_log_that_contradicts_the_run_fails_it() {
     let held = |dx| Applied {
         dx_mm: [dx, 0.5],
         held: [true, false],
+        hold: false,
     };
     let mut foreign = logged(0, 0.5, both(0.5));
     foreign.corrections[1] = foreign.corrections[1].map(|mut c| {
@@ -1355,6 +1382,7 @@ fn a_done_report_that_does_not_fit_the_run_fails_it() {
         realtime,
         last_tick: Applied::default(),
         refusals: Vec::new(),
+        trip: None,
     };
     let cases = [
         (
@@ -1540,6 +1568,7 @@ fn reporting_supervisor(now: Instant) -> SupervisorRun {
         realtime: None,
         last_tick: applied,
         refusals: Vec::new(),
+        trip: None,
     };
     let (header, role) = (Header::new(PLANT, RUN, 3), Role::Plant);
     let kind = StatusKind::Done(report);
@@ -1892,6 +1921,7 @@ fn a_done_that_contradicts_the_tick_logs_fails_naming_the_field_the_tick_and_bot
         realtime: None,
         last_tick: both(0.5),
         refusals: Vec::new(),
+        trip: None,
     };
     let mut zero_dx = good.clone();
     zero_dx.last_tick.dx_mm = [0.0, 0.0];
@@ -1919,6 +1949,7 @@ fn a_done_that_contradicts_the_tick_logs_fails_naming_the_field_the_tick_and_bot
     let held_2 = Applied {
         dx_mm: [0.5, 0.0],
         held: [false, true],
+        hold: false,
     };
     let realtime = |missed: u64, late: u64, missing: u64| crate::RealtimeReport {
         missed_ticks: 0,
@@ -1976,6 +2007,7 @@ fn two_different_end_reports_fail_the_run() {
         realtime: None,
         last_tick: both(0.5),
         refusals: Vec::new(),
+        trip: None,
     };
     let forged = DoneReport {
         wall_s: 0.001,

@@ -71,6 +71,7 @@ fn fake_trace() -> Vec<TraceRow> {
                 r_hat2: 0.0,
                 held1: false,
                 held2: false,
+                hold: false,
             }
         })
         .collect()

@@ -42,6 +42,11 @@ impl SupervisorRun {
         run
     }
 
+    /// The run's safety record so far: the second line's margins and trip.
+    pub fn safety(&self) -> hmc_safety::SafetyReport {
+        self.setup.safety.report()
+    }
+
     /// The claims known now (for the next run).
     pub fn membership(&self) -> &Membership {
         &self.membership
@@ -314,13 +319,23 @@ impl SupervisorRun {
                 }
             }
             (StatusKind::Done(report), Phase::Running(r)) if role == Role::Plant => {
-                let (ticks, realtime) =
-                    (self.setup.ticks, self.setup.spec.clock == Clock::Realtime);
+                let realtime = self.setup.spec.clock == Clock::Realtime;
+                let hold_ticks = self.setup.safety.hold_ticks();
+                let ticks = match &report.trip {
+                    Some(trip) => self.setup.ticks.min(trip.tick.saturating_add(hold_ticks)),
+                    None => self.setup.ticks,
+                };
                 let wrong = if report.ticks != ticks {
                     Some(format!(
                         "counts {} ticks; the run has {ticks}",
                         report.ticks
                     ))
+                } else if report
+                    .trip
+                    .as_ref()
+                    .is_some_and(|t| t.agent.is_some_and(|a| a != 1 && a != 2))
+                {
+                    Some("names a trip of an agent other than 1 or 2".to_string())
                 } else if report.realtime.is_some() != realtime {
                     Some(match realtime {
                         true => "lacks the real-time figures of a real-time run".to_string(),
@@ -358,10 +373,15 @@ impl SupervisorRun {
         let Phase::Reporting(r) = std::mem::replace(&mut self.phase, Phase::Over) else {
             return;
         };
+        let monitor = &self.setup.safety;
+        let enabled = monitor.limits().enabled;
+        let safety =
+            hmc_safety::SafetyReport::new(enabled, r.done.trip.as_deref(), *monitor.margins());
         self.outputs.push_back(SupervisorOutput::Done {
             report: r.done,
             unrecorded_corrections: r.unrecorded_corrections,
             agents: r.agents,
+            safety,
         });
     }
 

@@ -7,6 +7,7 @@ use crate::{
     AgentId, Applied, Cause, Claim, Command, Correction, DoneReport, LoggedTick, Members,
     PlantState, Refusals, Role, RunSpec, SessionId, Status, TickLog,
 };
+use hmc_safety::{Monitor, SafetyReport};
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::time::{Duration, Instant};
 
@@ -42,6 +43,9 @@ pub struct SupervisorSetup {
     pub start_every: Duration,
     /// How long to wait for the agents' end reports once the plant's came.
     pub reports: Duration,
+    /// The second line: the same safety monitor as the plant's (fresh), run
+    /// over the ticks the plant logged.
+    pub safety: Monitor,
 }
 
 /// What reaches the supervisor.
@@ -76,6 +80,8 @@ pub struct AssembledTick {
 pub enum SupervisorOutput {
     /// Publish this command.
     Send(Command),
+    /// Publish an e-stop to the plant (it did not trip when it should have).
+    Estop,
     /// Record this tick (ticks come in order, each once).
     Tick(AssembledTick),
     /// Worth a log line.
@@ -92,6 +98,9 @@ pub enum SupervisorOutput {
         /// Each agent's refusals of the run, from its end report; `None` for
         /// one that did not report within [`SupervisorSetup::reports`].
         agents: [Option<Vec<Refusals>>; 2],
+        /// The run's safety record: the margins of the second line, and the
+        /// plant's trip.
+        safety: SafetyReport,
     },
     /// Stopped on request after `ticks` recorded ticks (the stop was sent).
     Interrupted {
@@ -166,6 +175,15 @@ pub enum SupervisorError {
     /// The plant's report of the finished run does not fit the run.
     #[error("the plant's report of the finished run {0}")]
     BadDone(String),
+    /// The plant did not trip (or hold) when its limits said so: the
+    /// supervisor sent it an e-stop.
+    #[error("the plant did not trip at tick {tick} ({cause}): the supervisor sent it an e-stop")]
+    PlantDidNotTrip {
+        /// The tick it should have held from.
+        tick: u64,
+        /// What should have tripped it.
+        cause: String,
+    },
     /// An agent's end report that cannot be one.
     #[error("the end report of agent {agent} {detail}")]
     BadAgentDone {

@@ -17,6 +17,7 @@ use super::state::{
 use crate::{
     AgentId, Cause, Clock, DoneReport, LoggedTick, Members, Role, TickLog, TICK_LOG_TICKS,
 };
+use hmc_safety::{Monitor, Sample};
 use std::time::Instant;
 
 /// The most logs kept that came ahead of the next tick (a reordering network).
@@ -63,6 +64,12 @@ fn contradiction(
             state.sender, state.run_id
         ));
     }
+    if entry.applied.hold && entry.applied.dx_mm != [0.0; 2] {
+        return bad(format!(
+            "holds the safe hold but applies {:?} mm",
+            entry.applied.dx_mm
+        ));
+    }
     for agent in AgentId::BOTH {
         let i = agent.index();
         let (applied_mm, held) = (entry.applied.dx_mm[i], entry.applied.held[i]);
@@ -88,6 +95,8 @@ fn contradiction(
                     "applies {applied_mm} mm for agent {agent} without its correction"
                 ))
             }
+            // The safe hold applies 0 whatever came.
+            (false, Some(_)) if entry.applied.hold => {}
             (false, Some(c)) if c.dx_mm.to_bits() != applied_mm.to_bits() => {
                 return Some(SupervisorError::WrongApplied {
                     tick: k,
@@ -211,6 +220,14 @@ impl SupervisorRun {
                 self.fail(error);
                 return false;
             }
+            if let Some(error) = self.second_line(&entry, k) {
+                self.outputs.push_back(SupervisorOutput::Estop);
+                self.fail(error);
+                return false;
+            }
+            let Phase::Running(r) = &mut self.phase else {
+                return false;
+            };
             let missing = entry.corrections.iter().filter(|c| c.is_none()).count();
             r.unrecorded_corrections += missing as u64;
             for id in AgentId::BOTH {
@@ -259,12 +276,15 @@ impl SupervisorRun {
         let Phase::Running(r) = &mut self.phase else {
             return;
         };
-        if r.next_tick < self.setup.ticks {
+        let end = r.done.as_ref().map_or(self.setup.ticks, |done| done.ticks);
+        if r.next_tick < end {
             return;
         }
         if let Some(done) = r.done.take() {
             let clock = self.setup.spec.clock;
-            if let Some(wrong) = done_contradiction(&done, &self.holds, clock) {
+            let wrong = done_contradiction(&done, &self.holds, clock)
+                .or_else(|| trip_contradiction(&done, &self.setup.safety));
+            if let Some(wrong) = wrong {
                 return self.fail(SupervisorError::BadDone(wrong));
             }
             let Phase::Running(r) = &self.phase else {
@@ -281,6 +301,48 @@ impl SupervisorRun {
             });
         }
     }
+}
+
+impl SupervisorRun {
+    /// The second line at tick `k` as logged: the supervisor's own monitor
+    /// takes the tick as the plant's did (its forces, and each correction as
+    /// received or 0 when held); the error if the plant did not hold when it
+    /// should have. A hold the monitor did not call for is the plant's own
+    /// stop (an e-stop): the monitor latches with it.
+    fn second_line(&mut self, entry: &LoggedTick, k: u64) -> Option<SupervisorError> {
+        let monitor = &mut self.setup.safety;
+        let dx_mm = [0, 1].map(|i| match (entry.applied.held[i], &entry.corrections[i]) {
+            (false, Some(c)) => c.dx_mm,
+            _ => 0.0,
+        });
+        let sample = Sample {
+            forces_n: [entry.state.f1_n, entry.state.f2_n],
+            dx_mm,
+            missed: entry.applied.held,
+        };
+        if entry.applied.hold && monitor.trip().is_none() {
+            monitor.estop("the plant (its own stop)".to_string());
+        }
+        let check = monitor.check(k, entry.state.time_s, &sample);
+        if check.hold && !entry.applied.hold {
+            let trip = monitor.trip()?;
+            return Some(SupervisorError::PlantDidNotTrip {
+                tick: trip.tick,
+                cause: trip.to_string(),
+            });
+        }
+        None
+    }
+}
+
+/// Where the plant's trip in `done` contradicts the hold its logs show (the
+/// second line's `monitor` latched at the first tick held).
+fn trip_contradiction(done: &DoneReport, monitor: &Monitor) -> Option<String> {
+    let logged = monitor.trip().map(|t| t.tick);
+    let said = done.trip.as_ref().map(|t| t.tick);
+    (logged != said).then(|| {
+        format!("says it tripped at tick {said:?}, but its logs hold from tick {logged:?}")
+    })
 }
 
 /// The conflict of two different logs of the plant's session from one tick.
