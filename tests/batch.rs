@@ -68,6 +68,8 @@ fn a_trial_that_stops_leaves_its_batch_mates_as_they_run_alone() {
     // and 31), the others run to the end.
     let mut config = short_study();
     config.plant.end_stop.damping_n_s_per_m = 1e6;
+    // The force limit would stop them first (tests/safety.rs): here the plant does.
+    config.safety.enabled = false;
     config.validate().unwrap();
     let outcomes = same_rows(&config, 16..32);
     for batch in outcomes.chunks(8) {

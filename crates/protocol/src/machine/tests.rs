@@ -170,10 +170,20 @@ struct Sim {
     plant_figures: Option<PlantFigures>,
     /// The agents' end reports, as the supervisor's `Done` carried them.
     agent_reports: Option<[Option<Vec<crate::Refusals>>; 2]>,
+    /// The plant's safety monitor for its run (fresh).
+    plant_safety: Monitor,
+    /// The safety record of the supervisor's `Done`, and the e-stops it sent.
+    safety: Option<hmc_safety::SafetyReport>,
+    estops_sent: usize,
 }
 
 impl Sim {
     fn new(ticks: u64, clock: Clock) -> Self {
+        Self::with_safety(ticks, clock, counted_only(), counted_only())
+    }
+
+    /// A system whose plant checks `plant` and whose supervisor `supervisor`.
+    fn with_safety(ticks: u64, clock: Clock, plant: Monitor, supervisor: Monitor) -> Self {
         let now = Instant::now();
         let setup = SupervisorSetup {
             session: SUPERVISOR,
@@ -184,7 +194,7 @@ impl Sim {
             stall: Duration::from_secs(5),
             start_every: Duration::from_millis(250),
             reports: REPORTS,
-            safety: counted_only(),
+            safety: supervisor,
         };
         let mut sim = Self {
             now,
@@ -201,6 +211,9 @@ impl Sim {
             outcome: None,
             plant_figures: None,
             agent_reports: None,
+            plant_safety: plant,
+            safety: None,
+            estops_sent: 0,
         };
         for (role, session) in [
             (Role::Supervisor, SUPERVISOR),
@@ -272,7 +285,7 @@ impl Sim {
                         tick_timeout: Duration::from_millis(spec.tick_timeout_ms),
                         wait: Duration::from_secs(30),
                         dx_max_mm: DX_MAX,
-                        safety: counted_only(),
+                        safety: self.plant_safety.clone(),
                     };
                     self.plant = Some(self.plant_idle.run(setup, now));
                 }
@@ -366,7 +379,7 @@ impl Sim {
                     let realtime =
                         self.plant.as_ref().map(|p| p.setup().clock) == Some(Clock::Realtime);
                     let report = crate::DoneReport {
-                        ticks: self.ticks,
+                        ticks: figures.ticks,
                         end_stop_steps: 0,
                         wall_s: 0.0,
                         realtime: realtime.then_some(crate::RealtimeReport {
@@ -381,7 +394,7 @@ impl Sim {
                         }),
                         last_tick: figures.last_tick,
                         refusals: figures.refusals.to_refusals(),
-                        trip: None,
+                        trip: figures.trip.clone(),
                     };
                     self.plant_figures = Some(figures);
                     self.send(Self::status(PLANT, Role::Plant, StatusKind::Done(report)));
@@ -401,8 +414,9 @@ impl Sim {
             match output {
                 SupervisorOutput::Send(command) => self.send(Msg::Command(command)),
                 SupervisorOutput::Tick(tick) => self.recorded.push(tick),
-                SupervisorOutput::Done { agents, .. } => {
+                SupervisorOutput::Done { agents, safety, .. } => {
                     self.agent_reports = Some(agents);
+                    self.safety = Some(safety);
                     self.outcome = Some(Outcome::Done(std::mem::take(&mut self.recorded)))
                 }
                 SupervisorOutput::Failed(error) => {
@@ -411,9 +425,14 @@ impl Sim {
                 SupervisorOutput::Interrupted { ticks } => {
                     self.outcome = Some(Outcome::Failed(format!("interrupted at {ticks}")))
                 }
-                SupervisorOutput::Refused(_)
-                | SupervisorOutput::Notice(_)
-                | SupervisorOutput::Estop => {}
+                SupervisorOutput::Estop => {
+                    self.estops_sent += 1;
+                    self.send(Msg::Estop(Estop {
+                        header: Header::new(SUPERVISOR, 0, 0),
+                        reset: false,
+                    }));
+                }
+                SupervisorOutput::Refused(_) | SupervisorOutput::Notice(_) => {}
             }
         }
     }
@@ -2287,4 +2306,156 @@ fn taken_messages_are_told_apart_for_ever_and_named_while_recent() {
             .contains("(an older one, kept as a digest), then {"),
         "{old}"
     );
+}
+
+/// Limits that trip on a force above `max_force_n`, with a safe hold of 5 ticks.
+fn force_limit(max_force_n: f64) -> Monitor {
+    let limits = Limits {
+        max_force_n,
+        stale_ticks: 1_000,
+        hold_s: 0.05,
+        ..Limits::default()
+    };
+    Monitor::new(&limits, 100.0)
+}
+
+#[test]
+fn a_plant_that_trips_holds_to_the_end_and_the_supervisor_agrees() {
+    for clock in [Clock::Lockstep, Clock::Realtime] {
+        let (outcome, sim) =
+            Sim::with_safety(50, clock, force_limit(8.5), force_limit(8.5)).run(in_order);
+        let Outcome::Done(ticks) = outcome else {
+            panic!("{clock:?}: {outcome:?}")
+        };
+        let safety = sim.safety.unwrap();
+        let trip = safety.trip().expect("the stand-in's forces pass 8.5 N");
+        assert_eq!(trip.cause, hmc_safety::TripCause::MaxForceN);
+        assert_eq!(
+            ticks.len() as u64,
+            trip.tick + 5,
+            "{clock:?}: the hold of 5 ticks, then the end"
+        );
+        for t in &ticks {
+            let k = t.state.header.tick;
+            let peak = t.state.f1_n.abs().max(t.state.f2_n.abs());
+            if k < trip.tick {
+                assert!(!t.applied.hold && peak <= 8.5, "{clock:?}: tick {k}");
+            } else {
+                assert!(
+                    t.applied.hold && t.applied.dx_mm == [0.0; 2],
+                    "{clock:?}: tick {k}"
+                );
+            }
+        }
+        let value = trip.value.unwrap();
+        assert!(value.abs() > 8.5, "{value}");
+        assert_eq!(
+            sim.plant_figures.unwrap().trip.map(|t| t.tick),
+            Some(trip.tick)
+        );
+        assert_eq!(sim.estops_sent, 0);
+    }
+}
+
+#[test]
+fn a_plant_that_ignores_its_limits_gets_an_estop_and_the_run_fails_naming_it() {
+    let (outcome, sim) =
+        Sim::with_safety(50, Clock::Lockstep, counted_only(), force_limit(8.5)).run(in_order);
+    let Outcome::Failed(message) = outcome else {
+        panic!("{outcome:?}")
+    };
+    assert!(
+        message.starts_with("the plant did not trip at tick ")
+            && message.contains("force above max_force_n"),
+        "{message}"
+    );
+    assert_eq!(sim.estops_sent, 1);
+}
+
+#[test]
+fn an_estop_trips_the_plant_at_its_next_tick_and_the_run_ends_after_the_hold() {
+    let mut sim = Sim::with_safety(50, Clock::Lockstep, force_limit(1e9), force_limit(1e9));
+    let mut sent_at = None;
+    let (outcome, sim) = {
+        let estop = Msg::Estop(Estop {
+            header: Header::new(SessionId(77), 0, 0),
+            reset: false,
+        });
+        // Once the plant is at tick 20, an operator presses the e-stop.
+        for _ in 0..100_000 {
+            sim.drain();
+            let at = sim.plant.as_ref().and_then(PlantRun::current_tick);
+            if sent_at.is_none() && at >= Some(20) {
+                sim.send(estop.clone());
+                sent_at = at;
+            }
+            if sim.outcome.is_some() {
+                break;
+            }
+            match sim.due(0) {
+                Some(index) => {
+                    let (_, dest, msg) = sim.in_flight.remove(index);
+                    sim.deliver(dest, msg);
+                }
+                None => sim.advance_clock(),
+            }
+        }
+        (sim.outcome.clone().unwrap(), sim)
+    };
+    let Outcome::Done(ticks) = outcome else {
+        panic!("{outcome:?}")
+    };
+    let trip = sim.safety.unwrap().trip().unwrap();
+    assert_eq!(trip.cause, hmc_safety::TripCause::OperatorEstop);
+    assert_eq!(
+        trip.from.as_deref(),
+        Some("session 0000000000000000000000000000004d")
+    );
+    let sent_at = sent_at.unwrap();
+    assert!(
+        (sent_at..=sent_at + 1).contains(&trip.tick),
+        "sent at tick {sent_at}, tripped at {}",
+        trip.tick
+    );
+    assert_eq!(ticks.len() as u64, trip.tick + 5);
+    check_the_latch(sim.plant.as_ref().unwrap());
+}
+
+/// The plant once the run of the e-stop test ended: latched.
+fn check_the_latch(run: &PlantRun) {
+    let now = Instant::now();
+    let mut idle = PlantIdle::after(run, now);
+    assert!(idle
+        .latched()
+        .unwrap()
+        .contains("operator e-stop from session"));
+    let start = |run_id| {
+        let mut spec = spec(Clock::Lockstep);
+        spec.members.plant = PLANT;
+        PlantInput::Command(Command {
+            header: Header::new(SUPERVISOR, run_id, 0),
+            kind: CommandKind::Start(spec),
+        })
+    };
+    match idle.handle(start(RUN + 1)) {
+        Some(PlantIdleOutput::Latched { run_id, message }) => {
+            assert_eq!(run_id, RUN + 1);
+            assert!(
+                message.contains("safety stop is latched") && message.contains("--reset"),
+                "{message}"
+            );
+        }
+        other => panic!("{other:?}"),
+    }
+    let reset = PlantInput::Estop(Estop {
+        header: Header::new(SessionId(78), 0, 0),
+        reset: true,
+    });
+    assert!(
+        matches!(idle.handle(reset), Some(PlantIdleOutput::Notice(n)) if n.contains("cleared"))
+    );
+    assert!(matches!(
+        idle.handle(start(RUN + 2)),
+        Some(PlantIdleOutput::Start { .. })
+    ));
 }
