@@ -41,6 +41,8 @@ fn a_frozen_agent_in_real_time_falls_back_to_dx_zero_and_is_reported() {
             "--clock=realtime",
             "--duration=6",
             "--learning=on",
+            // The fallback alone: no safety stop after missed deadlines (below).
+            "--set=safety.max_missed_deadlines=100000",
             &out_arg,
         ])
         .log(Role::Supervisor, "info")
@@ -414,4 +416,273 @@ fn a_wait_on_a_child_fails_as_soon_as_it_exits() {
             started.elapsed()
         );
     }
+}
+
+// The safety layer with real processes (docs/safety.md): each fault of the
+// simulated plant trips it, in lockstep and in real time, at the tick the trial
+// in process trips; every process that took part exits 3 with the stop's line.
+
+/// `hmc ARGS`, to its end: its exit code, stdout and stderr.
+fn run_hmc(args: &[String]) -> (Option<i32>, String, String) {
+    let output = run_with_limit(Command::new(HMC).args(args), Duration::from_secs(120));
+    let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
+    (output.status.code(), text(&output.stdout), text(&output.stderr))
+}
+
+/// The faults of the safety tests at `at_s`: `--set` words, the cause named,
+/// and the trip tick at 100 Hz (a sensor frozen at tick T repeats tick T-1's
+/// reading; with `stale_ticks = 5` its fifth identical sample is at T + 3).
+fn safety_faults(at_s: f64) -> Vec<(&'static str, String, &'static str, u64)> {
+    let tick = (at_s * 100.0).round() as u64;
+    vec![
+        (
+            "force spike",
+            format!("faults.force_spike={{agent=1,at_s={at_s},force_n=500.0}}"),
+            "max_force_n",
+            tick,
+        ),
+        (
+            "sensor freeze",
+            format!("faults.sensor_freeze={{agent=2,at_s={at_s}}}"),
+            "stale_ticks",
+            tick + 3,
+        ),
+        (
+            "correction step",
+            format!("faults.correction_step={{agent=1,at_s={at_s},dx_mm=9.0}}"),
+            "max_dx_step_mm",
+            tick,
+        ),
+    ]
+}
+
+/// The JSON of `text` (a summary a command printed), or a panic naming it.
+fn json(text: &str, what: &str) -> serde_json::Value {
+    serde_json::from_str(text).unwrap_or_else(|e| panic!("{what}: not JSON ({e}): {text}"))
+}
+
+/// The safety stop's line in `stderr`, checked against the summary's record.
+fn assert_stop_line(stderr: &str, safety: &serde_json::Value, what: &str) {
+    let tick = safety["tick"].as_u64().unwrap();
+    let line = format!("safety stop at tick {tick} (t = ");
+    assert!(
+        stderr.lines().any(|l| l.starts_with(&line)),
+        "{what}: no `{line}...` line in:\n{stderr}"
+    );
+}
+
+#[test]
+fn each_fault_trips_across_the_processes_as_in_process_lockstep() {
+    for (name, set, cause, tick) in safety_faults(30.0) {
+        let args = |extra: &[&str]| -> Vec<String> {
+            let mut words: Vec<String> =
+                ["--duration=32", "--learning=on", "--json", "--set=safety.stale_ticks=5"]
+                    .iter()
+                    .map(|w| w.to_string())
+                    .collect();
+            words.push(format!("--set={set}"));
+            words.extend(extra.iter().map(|w| w.to_string()));
+            words
+        };
+        let (code, stdout, stderr) =
+            run_hmc(&[vec!["simulate".to_string()], args(&[])].concat());
+        assert_eq!(code, Some(3), "{name}: simulate\n{stderr}");
+        let in_process = json(&stdout, name);
+        let safety = &in_process["safety"];
+        assert_eq!(safety["cause"], cause, "{name}: {safety}");
+        assert_eq!(safety["tick"], tick, "{name}: {safety}");
+        assert_stop_line(&stderr, safety, name);
+
+        let out_dir = scratch("faults", "safety");
+        let out = out_dir.path();
+        let launch_args = [
+            vec!["launch".to_string(), format!("--out={}", out.display())],
+            args(&[]),
+        ]
+        .concat();
+        let (code, stdout, stderr) = run_hmc(&launch_args);
+        assert_eq!(code, Some(3), "{name}: launch\n{stderr}");
+        assert_eq!(json(&stdout, name), in_process, "{name}: launch differs from in process");
+        assert_stop_line(&stderr, safety, name);
+        let read = |file: &str| std::fs::read_to_string(out.join(file)).unwrap();
+        assert_eq!(json(&read("safety.json"), name), *safety, "{name}: safety.json");
+        assert_eq!(json(&read("summary.json"), name), in_process, "{name}");
+        // The hold in ticks.csv: dx = 0 and the reference standing still.
+        let mut rows = csv::Reader::from_path(out.join("ticks.csv")).unwrap();
+        let headers = rows.headers().unwrap().clone();
+        let col = |n: &str| headers.iter().position(|h| h == n).unwrap();
+        let (hold, dx1, dx2, x_d) = (col("hold"), col("dx1_mm"), col("dx2_mm"), col("x_m_desired_m"));
+        let rows: Vec<csv::StringRecord> = rows.records().map(Result::unwrap).collect();
+        assert_eq!(rows.len() as u64, tick + 100, "{name}: the trip, then 1 s of hold");
+        for (k, row) in rows.iter().enumerate() {
+            let held = k as u64 >= tick;
+            assert_eq!(&row[hold], if held { "true" } else { "false" }, "{name}: tick {k}");
+            if held {
+                assert_eq!((&row[dx1], &row[dx2]), ("0.0", "0.0"), "{name}: tick {k}");
+                assert_eq!(&row[x_d], &rows[tick as usize][x_d], "{name}: tick {k}");
+            }
+        }
+        let plant_log = read("plant.log");
+        assert!(plant_log.contains(&format!("safety stop at tick {tick} ")), "{name}:\n{plant_log}");
+    }
+}
+
+#[test]
+fn each_fault_trips_in_real_time_at_the_tick_it_trips_in_process() {
+    for (name, set, cause, tick) in safety_faults(2.0) {
+        let common = [
+            "--duration=3.5".to_string(),
+            "--learning=on".to_string(),
+            "--json".to_string(),
+            "--set=safety.stale_ticks=5".to_string(),
+            format!("--set={set}"),
+        ];
+        let (code, stdout, _) = run_hmc(&[vec!["simulate".to_string()], common.to_vec()].concat());
+        assert_eq!(code, Some(3), "{name}");
+        let in_process = json(&stdout, name);
+        let out_dir = scratch("faults", "safety-rt");
+        let out = out_dir.path();
+        let args = [
+            vec!["launch".to_string(), "--clock=realtime".to_string(), format!("--out={}", out.display())],
+            common.to_vec(),
+        ]
+        .concat();
+        let (code, stdout, stderr) = run_hmc(&args);
+        assert_eq!(code, Some(3), "{name}: launch --clock=realtime\n{stderr}");
+        let safety = json(&stdout, name)["safety"].clone();
+        assert_eq!((&safety["cause"], &safety["tick"]), (&serde_json::json!(cause), &serde_json::json!(tick)), "{name}: {safety}");
+        // A real-time run may hold a late correction at 0 where the lockstep
+        // run applied it; with none held, it is the trial in process.
+        let realtime: serde_json::Value =
+            json(&std::fs::read_to_string(out.join("realtime.json")).unwrap(), name);
+        if realtime["missed_deadlines"] == serde_json::json!([0, 0]) {
+            assert_eq!(safety, in_process["safety"], "{name}");
+        }
+        assert_stop_line(&stderr, &safety, name);
+    }
+}
+
+/// Real time: an agent frozen (SIGSTOP) misses deadline after deadline; the
+/// plant holds its actuator at 0, then trips after `max_missed_deadlines` in a
+/// row, and the plant and the supervisor exit 3.
+#[test]
+fn an_agent_that_misses_its_deadlines_in_a_row_trips_the_plant() {
+    let out_dir = scratch("faults", "missed");
+    let out = out_dir.path();
+    let out_arg = format!("--out={}", out.display());
+    let mut system = System::builder("faults-missed")
+        .plant_args(["--wait-timeout=30"])
+        .supervisor_args([
+            "--clock=realtime",
+            "--duration=6",
+            "--learning=on",
+            "--set=safety.max_missed_deadlines=20",
+            &out_arg,
+        ])
+        .start();
+    wait_for_bytes(
+        &out.join("ticks.csv.partial"),
+        40_000,
+        &mut system.supervisor,
+        Duration::from_secs(30),
+    );
+    system.agent2.signal(Signal::SIGSTOP);
+    let supervisor = system.supervisor.wait(Duration::from_secs(30));
+    let plant = system.plant.wait(Duration::from_secs(30));
+    system.agent2.signal(Signal::SIGCONT);
+    let says = String::from_utf8_lossy(&supervisor.stderr);
+    assert_eq!(supervisor.status.code(), Some(3), "{says}");
+    assert_eq!(plant.status.code(), Some(3), "{}", String::from_utf8_lossy(&plant.stderr));
+    assert!(
+        says.contains("max_missed_deadlines missed in a row (agent 2, value 20, limit 20)"),
+        "{says}"
+    );
+    let safety: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("safety.json")).unwrap()).unwrap();
+    assert_eq!(safety["cause"], "max_missed_deadlines", "{safety}");
+    assert_eq!(safety["margins"]["max_missed_deadlines"]["seen"][1], 20, "{safety}");
+}
+
+/// Seconds since midnight (UTC) of a log line's tracing timestamp
+/// (`2026-12-23T17:56:50.641826Z ...`).
+fn log_seconds_of_day(line: &str) -> Option<f64> {
+    let time = line.split_whitespace().next()?.split('T').nth(1)?.trim_end_matches('Z');
+    let mut parts = time.split(':');
+    let (h, m, s) = (parts.next()?, parts.next()?, parts.next()?);
+    Some(h.parse::<f64>().ok()? * 3600.0 + m.parse::<f64>().ok()? * 60.0 + s.parse::<f64>().ok()?)
+}
+
+/// `hmc estop` during a real-time `hmc launch`: the plant trips within one
+/// tick of the e-stop's arrival and a few ms of its publication (both times
+/// logged), and every process of the run exits 3 naming the operator.
+#[test]
+fn an_operators_estop_trips_a_real_time_run_within_a_tick() {
+    let out_dir = scratch("faults", "estop");
+    let out = out_dir.path();
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let namespace = common::namespace("estop");
+    let mut launch = Proc::start(
+        "hmc launch",
+        Command::new(HMC).args([
+            "launch",
+            "--clock=realtime",
+            "--duration=30",
+            "--learning=on",
+            "--json",
+            &format!("--namespace={namespace}"),
+            &format!("--listen={endpoint}"),
+            &format!("--out={}", out.display()),
+        ]),
+    );
+    wait_for_bytes(&out.join("ticks.csv.partial"), 40_000, &mut launch, Duration::from_secs(30));
+    let estop = run_with_limit(
+        Command::new(HMC).args([
+            "estop",
+            "--no-multicast-scouting",
+            &format!("--namespace={namespace}"),
+            "-e",
+            &endpoint,
+        ]),
+        Duration::from_secs(30),
+    );
+    let said = String::from_utf8_lossy(&estop.stdout).into_owned();
+    assert!(estop.status.success(), "{said}{}", String::from_utf8_lossy(&estop.stderr));
+    let sent_unix_s: f64 = said
+        .split("at unix time ")
+        .nth(1)
+        .and_then(|rest| rest.split_whitespace().next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("no send time in {said:?}"));
+    let status = launch.wait_timeout(Duration::from_secs(30));
+    assert_eq!(status.and_then(|s| s.code()), Some(3), "{}", launch.stderr());
+    let safety: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("safety.json")).unwrap()).unwrap();
+    assert_eq!(safety["cause"], "operator_estop", "{safety}");
+    let trip_tick = safety["tick"].as_u64().unwrap();
+    let plant_log = std::fs::read_to_string(out.join("plant.log")).unwrap();
+    let heard = plant_log
+        .lines()
+        .find(|l| l.contains("operator e-stop from session") && l.contains("tripping at the next check"))
+        .unwrap_or_else(|| panic!("the plant did not log the e-stop:\n{plant_log}"));
+    let heard_tick: u64 = heard
+        .split(" at tick ")
+        .nth(1)
+        .and_then(|rest| rest.split(':').next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("no tick in {heard}"));
+    assert!(
+        (heard_tick..=heard_tick + 1).contains(&trip_tick),
+        "heard at tick {heard_tick}, tripped at tick {trip_tick}"
+    );
+    let tripped = plant_log
+        .lines()
+        .find(|l| l.contains(&format!("safety stop at tick {trip_tick} ")))
+        .unwrap_or_else(|| panic!("no trip line:\n{plant_log}"));
+    let day = |unix: f64| unix.rem_euclid(86_400.0);
+    let delay_s = (log_seconds_of_day(tripped).unwrap() - day(sent_unix_s)).rem_euclid(86_400.0);
+    println!("e-stop sent at {sent_unix_s:.6}; heard at tick {heard_tick}, tripped at tick {trip_tick}, logged {:.2} ms after the send", delay_s * 1e3);
+    // The trip is logged after the send (one clock), and at most a tick (10 ms)
+    // plus the links' and the log's delays later.
+    assert!(delay_s > 0.0 && delay_s < 0.05, "{delay_s} s");
 }

@@ -40,8 +40,9 @@ pub fn run(args: &EstopSettings) -> anyhow::Result<()> {
         header: Header::new(crate::node::wire::session_id(&session), 0, 0),
         reset: args.reset,
     };
-    net::put(&publisher, &estop)?;
+    // Read before the put: nothing it causes can be logged earlier.
     let sent_unix_s = crate::process::unix_time().as_secs_f64();
+    net::put(&publisher, &estop)?;
     let what = if args.reset { "reset" } else { "e-stop" };
     tracing::info!(
         session = %estop.header.sender,
