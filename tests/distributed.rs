@@ -280,6 +280,8 @@ fn realtime_without_any_correction_on_time_reports_no_latency() {
         .supervisor_args([
             "--clock=realtime".to_string(),
             "--duration=1".to_string(),
+            // Every deadline missed: the fallback alone, no safety stop.
+            "--set=safety.max_missed_deadlines=100000".to_string(),
             format!("--out={}", out.display()),
         ])
         .start();

@@ -760,3 +760,91 @@ fn forge_correction_1(
             .unwrap();
     }
 }
+
+/// `hmc launch --secure`: the operator's identity (`OUT/secure/operator.json5`,
+/// its own certificate and password) may send the e-stop, which trips the
+/// run; agent 1's identity, copied, may not: no plant's e-stop subscriber
+/// reaches it, and the run goes on.
+#[test]
+fn a_secured_launch_takes_the_estop_from_the_operator_only() {
+    let scratch_dir = scratch("security", "estop");
+    let out = scratch_dir.path().join("out");
+    let mut launch = Proc::start(
+        "hmc launch --secure",
+        Process::new(HMC)
+            .args([
+                "launch",
+                "--secure",
+                "--json",
+                "--clock=realtime",
+                "--duration=30",
+                "--learning=on",
+            ])
+            .arg(format!("--out={}", out.display())),
+    );
+    let mut children = Vec::new();
+    assert!(
+        wait_until(Duration::from_secs(30), || {
+            children = children_of(launch.pid());
+            children.len() == 4
+        }),
+        "hmc launch --secure did not start four processes: {children:?}\n{}",
+        launch.stderr()
+    );
+    let plant = children
+        .iter()
+        .find(|(_, command)| command.contains("hmc-plant"))
+        .and_then(|(_, command)| listen_endpoint(command))
+        .expect("the plant listens");
+    assert!(
+        wait_until(Duration::from_secs(30), || std::fs::metadata(
+            out.join("ticks.csv.partial")
+        )
+        .is_ok_and(|m| m.len() > 40_000)),
+        "the run did not start"
+    );
+    let estop = |identity: &str| {
+        run_with_limit(
+            Process::new(HMC)
+                .arg("estop")
+                .arg(format!(
+                    "--config={}",
+                    out.join("secure")
+                        .join(format!("{identity}.json5"))
+                        .display()
+                ))
+                .args(["-e", &plant, "--wait-timeout=3"]),
+            Duration::from_secs(30),
+        )
+    };
+    let copied = estop("agent1");
+    assert!(
+        !copied.status.success(),
+        "agent 1's identity sent an e-stop"
+    );
+    assert!(
+        String::from_utf8_lossy(&copied.stderr).contains("no plant subscribes to hmc/estop"),
+        "{}",
+        String::from_utf8_lossy(&copied.stderr)
+    );
+    assert!(launch.running(), "the run stopped after agent 1's attempt");
+    let operator = estop("operator");
+    assert!(
+        operator.status.success(),
+        "{}",
+        String::from_utf8_lossy(&operator.stderr)
+    );
+    let status = launch.wait_timeout(Duration::from_secs(30));
+    assert_eq!(
+        status.and_then(|s| s.code()),
+        Some(3),
+        "{}",
+        launch.stderr()
+    );
+    let safety: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("safety.json")).unwrap()).unwrap();
+    assert_eq!(safety["cause"], "operator_estop", "{safety}");
+    assert!(
+        out.join("secure/operator.pem").exists() && out.join("secure/operator-key.pem").exists()
+    );
+}

@@ -7,12 +7,12 @@ from hmc_gym import postcard
 
 HEADER = {"protocol_version": 5, "run_id": str(0x55AA), "tick": 12_000, "sender": f"{0x0123456789ABCDEF:032x}"}
 GOLDEN = {
-    "ForceSample": "04aaab01e05def9bafcdf8acd19101000000000000e03f00000000000000c0",
-    "Correction": "04aaab01e05def9bafcdf8acd19101000000000000c03f000000000000d03f000000000000e03f"
+    "ForceSample": "05aaab01e05def9bafcdf8acd19101000000000000e03f00000000000000c0",
+    "Correction": "05aaab01e05def9bafcdf8acd19101000000000000c03f000000000000d03f000000000000e03f"
     "000000000000e83f000000000000f03f01",
-    "Command": "04aaab01e05def9bafcdf8acd1910100075b747269616c5d01d00f0101020304",
-    "Command (Report)": "04aaab01e05def9bafcdf8acd1910103",
-    "Status (AgentDone)": "04aaab01e05def9bafcdf8acd19101010103020d6e6f742074686520706c616e74ac020a7374616c65207469636b01",
+    "Command": "05aaab01e05def9bafcdf8acd1910100075b747269616c5d01d00f0101020304",
+    "Command (Report)": "05aaab01e05def9bafcdf8acd1910103",
+    "Status (AgentDone)": "05aaab01e05def9bafcdf8acd19101010103020d6e6f742074686520706c616e74ac020a7374616c65207469636b01",
 }
 
 

@@ -14,9 +14,9 @@ import pytest
 from hmc_gym import _native, receive
 from hmc_gym.wire import AgentMachine, policy_action, rust_float
 
-JSON_FORCE = "application/json;hmc.ForceSample.v4"
-POSTCARD_FORCE = "application/x-postcard;hmc.ForceSample.v4"
-JSON_COMMAND = "application/json;hmc.Command.v4"
+JSON_FORCE = "application/json;hmc.ForceSample.v5"
+POSTCARD_FORCE = "application/x-postcard;hmc.ForceSample.v5"
+JSON_COMMAND = "application/json;hmc.Command.v5"
 PLANT, SUPERVISOR, ME, OTHER = 0xA1, 0xB2, 0xC3, 0xD4
 
 
@@ -77,7 +77,7 @@ def test_a_force_sample_decodes_on_both_wires_with_ids_as_integers():
         force_json(force_n=None),
         force_json(extra=1),  # an unknown field
         force_json(header={k: v for k, v in header().items() if k != "sender"}),
-        force_json(header=header(protocol_version=5)),
+        force_json(header=header(protocol_version=6)),
         force_json(header=header(tick=1.0)),
         force_json(header=header(tick=-1)),
         force_json(header=header(run_id=" 7")),
@@ -98,7 +98,7 @@ def test_json_that_the_rust_decoder_refuses_is_malformed(payload):
 
 @pytest.mark.parametrize(
     "encoding",
-    ["text/plain;hmc.ForceSample.v4", "application/json;hmc.Command.v4", "application/json;hmc.ForceSample.v5",
+    ["text/plain;hmc.ForceSample.v5", "application/json;hmc.Command.v5", "application/json;hmc.ForceSample.v6",
      "application/json;ros.ForceSample.v4", "application/json;hmc.ForceSample"],
 )
 def test_an_encoding_of_another_format_message_or_version_is_malformed(encoding):

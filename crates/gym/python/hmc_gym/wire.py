@@ -297,7 +297,9 @@ class AgentMachine:
         run = self.run
         if run is None or session != run.members["plant"]:
             return None
-        if run.ticks is not None and run.next_tick >= run.ticks:
+        # After the last tick, or once the supervisor asked for the end report
+        # (a run ended early by a safety stop), as hmc-agent.
+        if (run.ticks is not None and run.next_tick >= run.ticks) or run.report is not None:
             return ("exit",)
         return ("fail", f"the plant went away during run {run.run_id} (next tick {run.next_tick})")
 

@@ -135,6 +135,8 @@ pub struct Recording {
     csv_file: File,
     channels: Channels,
     sequence: u32,
+    /// Whether a tick of the safe hold was recorded.
+    held: bool,
     files: [(PathBuf, PathBuf); 2],
     _lock: OutputLock,
 }
@@ -145,6 +147,22 @@ struct Channels {
     forces: [u16; 2],
     corrections: [u16; 2],
     tick: u16,
+    safety: u16,
+}
+
+/// A message of the recording's safety channel: the trip (the first tick of
+/// the safe hold), each further tick of the hold, and at the end the run's
+/// safety record (tripped or not).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, JsonSchema)]
+pub struct SafetyEvent {
+    /// The tick (for the record: the tick count of the run).
+    pub tick: u64,
+    /// Its simulated time (s).
+    pub t_s: f64,
+    /// `trip`, `hold` or `record`.
+    pub event: &'static str,
+    /// The run's safety record (the `record` event only).
+    pub record: Option<hmc_safety::SafetyReport>,
 }
 
 /// The JSON schema of every type on the JSON wire and in the recordings, by
@@ -201,6 +219,10 @@ impl Recording {
                 &mut mcap,
                 &format!("{}/supervisor/tick", keys.namespace()),
             )?,
+            safety: add_channel::<SafetyEvent>(
+                &mut mcap,
+                &format!("{}/supervisor/safety", keys.namespace()),
+            )?,
         };
         let mut recording = Self {
             mcap: Some(mcap),
@@ -208,6 +230,7 @@ impl Recording {
             csv_file: open(&csv_path)?,
             channels,
             sequence: 0,
+            held: false,
             files: [
                 (partial(&mcap_path), mcap_path),
                 (partial(&csv_path), csv_path),
@@ -302,11 +325,39 @@ impl Recording {
             ..TraceRow::from(tick)
         };
         self.write(self.channels.tick, log_time, &row)?;
+        if tick.hold {
+            let event = SafetyEvent {
+                tick: tick.observation.tick,
+                t_s: tick.observation.time_s,
+                event: if self.held { "hold" } else { "trip" },
+                record: None,
+            };
+            self.held = true;
+            self.write(self.channels.safety, log_time, &event)?;
+        }
         self.csv.serialize(&row)?;
         if tick.observation.tick.is_multiple_of(FLUSH_EVERY_TICKS) {
             self.flush()?;
         }
         Ok(())
+    }
+
+    /// Records the run's safety record, after its last tick (`ticks` ticks,
+    /// the last at `t_s`).
+    pub fn record_safety(
+        &mut self,
+        ticks: u64,
+        t_s: f64,
+        record: &hmc_safety::SafetyReport,
+    ) -> anyhow::Result<()> {
+        let event = SafetyEvent {
+            tick: ticks,
+            t_s,
+            event: "record",
+            record: Some(record.clone()),
+        };
+        let log_time = crate::process::unix_time().as_nanos() as u64;
+        self.write(self.channels.safety, log_time, &event)
     }
 
     /// Completes both files and gives them their final names; returns them.

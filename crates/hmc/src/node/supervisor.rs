@@ -425,7 +425,13 @@ impl Run<'_> {
         };
         if self.record {
             let out = &self.trial.out;
-            if let Some(recording) = self.recording.take() {
+            if let Some(mut recording) = self.recording.take() {
+                let ticks = match &end {
+                    End::Done(report, ..) => report.ticks,
+                    End::Interrupted(ticks) => *ticks,
+                };
+                let t_s = ticks as f64 / self.config.plant.control_rate_hz;
+                recording.record_safety(ticks, t_s, &summary.safety)?;
                 let files = recording.finish()?;
                 tracing::info!(mcap = %files[0].display(), csv = %files[1].display(), "run recorded");
             }

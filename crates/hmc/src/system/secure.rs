@@ -20,10 +20,18 @@ pub enum Role {
     Agent1,
     Agent2,
     Supervisor,
+    /// `hmc estop`: may publish the e-stop and its reset, nothing else.
+    Operator,
 }
 
 impl Role {
-    pub const ALL: [Role; 4] = [Role::Plant, Role::Agent1, Role::Agent2, Role::Supervisor];
+    pub const ALL: [Role; 5] = [
+        Role::Plant,
+        Role::Agent1,
+        Role::Agent2,
+        Role::Supervisor,
+        Role::Operator,
+    ];
 
     /// The agent of actuator `id` (1 or 2).
     pub fn agent(id: &str) -> anyhow::Result<Role> {
@@ -40,17 +48,19 @@ impl Role {
             Role::Agent1 => "agent1",
             Role::Agent2 => "agent2",
             Role::Supervisor => "supervisor",
+            Role::Operator => "operator",
         }
     }
 
     /// Whether this role opens the link to `other` in the layout of `hmc launch`:
     /// the agents and the supervisor connect to the plant, the agents to the
     /// supervisor; the agents listen nowhere, so they have no link to each other.
+    /// The operator (`hmc estop`) connects to the plant.
     fn dials(self, other: Role) -> bool {
         matches!(
             (self, other),
             (Role::Agent1 | Role::Agent2, Role::Plant | Role::Supervisor)
-                | (Role::Supervisor, Role::Plant)
+                | (Role::Supervisor | Role::Operator, Role::Plant)
         )
     }
 }

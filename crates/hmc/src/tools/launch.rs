@@ -125,6 +125,12 @@ pub fn run(args: &LaunchSettings) -> anyhow::Result<()> {
                 }
                 None => None,
             };
+            if let (Some(run), Some(plant)) = (&secure, zenoh.links.connect.first()) {
+                tracing::info!(
+                    "the operator's e-stop: `hmc estop --config {} -e {plant}` (add --reset to clear it)",
+                    run.zenoh_file(Role::Operator).display()
+                );
+            }
             let mut zenoh = zenoh.clone();
             zenoh
                 .session

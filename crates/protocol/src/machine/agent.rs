@@ -286,8 +286,12 @@ impl AgentMachine {
         if session != run.members.plant {
             return AgentEvent::Nothing;
         }
+        // After the last tick, or once the supervisor asked for the end report
+        // (it asks only when the plant's report is in: a run ended early by a
+        // safety stop), the plant's departure is the end of the run.
         match run.ticks {
             Some(ticks) if run.next_tick >= ticks => AgentEvent::Exit,
+            _ if run.report.is_some() => AgentEvent::Exit,
             _ => AgentEvent::Fail(format!(
                 "the plant went away during run {} (next tick {})",
                 run.run_id, run.next_tick

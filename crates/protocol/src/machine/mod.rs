@@ -36,6 +36,7 @@ mod agent;
 mod ledger;
 mod membership;
 mod plant;
+mod plant_error;
 mod plant_idle;
 mod supervisor;
 #[cfg(test)]

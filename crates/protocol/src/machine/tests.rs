@@ -879,9 +879,18 @@ fn an_agent_answers_only_the_plants_next_tick() {
     assert!(agent.on_force(&force(PLANT, RUN, 0, 1.5)).is_err());
     assert_eq!(agent.on_force(&force(PLANT, RUN, 1, 1.5)).unwrap().tick, 1);
     assert_eq!(agent.refusals().total(), 6);
-    // The plant leaving before the last tick is a failure, after it the end.
+    // The plant leaving before the last tick is a failure, after it the end;
+    // so it is once the supervisor asked for the end report (a run that a
+    // safety stop ended early).
     assert!(matches!(agent.on_plant_left(PLANT), AgentEvent::Fail(_)));
     assert_eq!(agent.on_plant_left(ROGUE), AgentEvent::Nothing);
+    let mut asked = agent.clone();
+    let report = asked.on_command(Command {
+        header: Header::new(SUPERVISOR, RUN, 0),
+        kind: CommandKind::Report,
+    });
+    assert!(matches!(report, AgentEvent::Report { .. }), "{report:?}");
+    assert_eq!(asked.on_plant_left(PLANT), AgentEvent::Exit);
     assert!(agent.on_force(&force(PLANT, RUN, 2, 1.5)).is_ok());
     assert_eq!(agent.on_plant_left(PLANT), AgentEvent::Exit);
 }
