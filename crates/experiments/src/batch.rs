@@ -210,6 +210,8 @@ fn run_lanes<const N: usize, F: FnMut(usize, &TickRecord)>(
     // Lanes whose safety layer tripped: their trial is run again alone (below).
     let mut tripped: [Option<u64>; N] = [None; N];
     let sequence = TickSequence::of(config);
+    // Without faults the readings and corrections pass as they are.
+    let faulty = config.faults.any();
     for _ in 0..sequence.ticks() {
         sequence.enter(&mut plant);
         let tick = plant.tick();
@@ -218,7 +220,7 @@ fn run_lanes<const N: usize, F: FnMut(usize, &TickRecord)>(
         let time_s = plant.time_s();
         let dx = {
             let (mut forces, observe) = plant.lane_observer();
-            for (lane, guard) in guards.iter_mut().enumerate() {
+            for (lane, guard) in guards.iter_mut().enumerate().filter(|_| faulty) {
                 let sensed = guard.sense(tick, [forces[0].lane(lane), forces[1].lane(lane)]);
                 forces[0].set_lane(lane, sensed[0]);
                 forces[1].set_lane(lane, sensed[1]);
@@ -234,13 +236,18 @@ fn run_lanes<const N: usize, F: FnMut(usize, &TickRecord)>(
                 }
                 let sensed = [forces[0].lane(lane), forces[1].lane(lane)];
                 let proposed = [dx[0].lane(lane), dx[1].lane(lane)];
-                let received = guards[lane].receive(tick, proposed);
+                let received = match faulty {
+                    true => guards[lane].receive(tick, proposed),
+                    false => proposed,
+                };
                 if guards[lane].check(tick, time_s, sensed, received).hold {
                     tripped[lane] = Some(tick);
                     continue;
                 }
-                dx[0].set_lane(lane, received[0]);
-                dx[1].set_lane(lane, received[1]);
+                if faulty {
+                    dx[0].set_lane(lane, received[0]);
+                    dx[1].set_lane(lane, received[1]);
+                }
                 let mut observation = observe(lane);
                 observation.forces = sensed.into();
                 let record = TickRecord {

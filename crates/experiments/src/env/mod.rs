@@ -175,7 +175,9 @@ impl<const N: usize> Episodes<N> {
         self.sequence.enter(&mut self.plant);
         let tick = self.plant.tick();
         let mut forces = self.plant.lane_observer().0;
-        for (lane, guard) in self.guards.iter_mut().enumerate() {
+        // Without faults the readings pass as they are.
+        let faulty = self.config.faults.any();
+        for (lane, guard) in self.guards.iter_mut().enumerate().filter(|_| faulty) {
             let sensed = guard.sense(tick, [forces[0].lane(lane), forces[1].lane(lane)]);
             forces[0].set_lane(lane, sensed[0]);
             forces[1].set_lane(lane, sensed[1]);
@@ -253,6 +255,7 @@ impl<const N: usize> Episodes<N> {
             })
         };
         let mut dx = [Lanes([0.0; N]); 2];
+        let faulty = self.config.faults.any();
         let mut costs = [0.0; N];
         let mut trips: [Option<Trip>; N] = std::array::from_fn(|_| None);
         {
@@ -263,7 +266,11 @@ impl<const N: usize> Episodes<N> {
                 }
                 let guard = &mut self.guards[lane];
                 let sensed = [forces[0].lane(lane), forces[1].lane(lane)];
-                let received = guard.receive(tick, outputs[lane].map(|o| o.dx_mm));
+                let proposed = outputs[lane].map(|o| o.dx_mm);
+                let received = match faulty {
+                    true => guard.receive(tick, proposed),
+                    false => proposed,
+                };
                 let check = guard.check(tick, time_s, sensed, received);
                 costs[lane] = if check.crossed { 1.0 } else { 0.0 };
                 if check.hold {
