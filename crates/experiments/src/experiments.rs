@@ -6,6 +6,7 @@ use crate::batch::{run_batched, LANES};
 use crate::trial::{run_trial, TrialSummary};
 use hmc_agent::Mode;
 use hmc_config::{Config, TrialConfig};
+use hmc_safety::Margins;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::ops::Range;
@@ -147,6 +148,43 @@ pub struct StudySummary {
     pub hit_end_stops: usize,
     /// Trials the plant stopped (left its physical range).
     pub failed: usize,
+    /// Finished trials the safety layer tripped, the baseline's included (0
+    /// with the default limits: docs/safety.md).
+    pub tripped: usize,
+    /// The largest value each limit saw, per agent, over the finished trials
+    /// and the baseline, beside the limit.
+    pub margins: Margins,
+}
+
+/// Trips and margins of several parts (e.g. a study's cells) added up: the
+/// trips summed, the margins merged.
+pub fn safety_total(
+    parts: impl IntoIterator<Item = (usize, Option<Margins>)>,
+) -> (usize, Option<Margins>) {
+    parts
+        .into_iter()
+        .fold((0, None), |(tripped, total), (n, margins)| {
+            let total = match (total, margins) {
+                (Some(mut t), Some(m)) => {
+                    t.merge(&m);
+                    Some(t)
+                }
+                (t, m) => t.or(m),
+            };
+            (tripped + n, total)
+        })
+}
+
+/// How many of `summaries` tripped the safety layer, and their margins merged
+/// (the larger of each figure); `None` for no summary.
+pub fn safety_of<'a>(
+    summaries: impl IntoIterator<Item = &'a TrialSummary>,
+) -> (usize, Option<Margins>) {
+    safety_total(
+        summaries
+            .into_iter()
+            .map(|s| (usize::from(s.safety.tripped), Some(s.safety.margins))),
+    )
 }
 
 impl StudySummary {
@@ -161,6 +199,7 @@ impl StudySummary {
             .map(|s| s.metrics.rms_interaction_n)
             .collect();
         let base = baseline.metrics.rms_interaction_n;
+        let (tripped, margins) = safety_of(finished.iter().copied().chain([baseline]));
         Self {
             hidden_units,
             trials: outcomes.len(),
@@ -170,6 +209,8 @@ impl StudySummary {
             hit_envelope: finished.iter().filter(|s| s.envelope_hits > 0).count(),
             hit_end_stops: finished.iter().filter(|s| s.end_stop_steps > 0).count(),
             failed: outcomes.len() - finished.len(),
+            tripped,
+            margins: margins.expect("the baseline at least"),
         }
     }
 }

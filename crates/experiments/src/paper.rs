@@ -3,11 +3,13 @@
 //! figures of merit of each phase.
 
 use crate::batch::{run_batched_observed, LANES};
+use crate::experiments::safety_of;
 use crate::metrics::{MetricsAccumulator, WindowMetrics};
 use crate::trial::{fresh_agents, run_trial_with_agents, TickRecord, TrialSummary};
 use hmc_agent::{Agent, Mode};
 use hmc_config::{Config, Phase, TrialConfig};
 use hmc_plant::{PlantError, Trajectory};
+use hmc_safety::Margins;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -173,6 +175,15 @@ impl Default for GeneralizationPlan {
     }
 }
 
+impl GeneralizationReport {
+    /// Its trials (pre-training and test) that tripped the safety layer, and
+    /// their margins merged.
+    pub fn safety(&self) -> (usize, Margins) {
+        let (tripped, margins) = safety_of([&self.pretraining, &self.test]);
+        (tripped, margins.expect("two trials"))
+    }
+}
+
 impl GeneralizationPlan {
     /// The intervals of the test whose loads at rest the paper compares: the
     /// frozen phase, then the two halves of the learning phase (the last one
@@ -261,6 +272,9 @@ pub struct GeneralizationReport {
     pub plan: GeneralizationPlan,
     /// Summary of the pre-training trial (its last 10 s, on the sinusoid).
     pub pretraining: TrialSummary,
+    /// Summary of the test trial (its last 10 s, on the start-stop path; its
+    /// `safety` is the test's record).
+    pub test: TrialSummary,
     /// Figures of each phase of the test: off, frozen, learning.
     pub phases: Vec<PhaseFigures>,
     /// `1 - peak(frozen) / peak(off)`: the paper reports over 60 %.
@@ -286,16 +300,18 @@ pub fn generalization(
     let pretrained = agents.clone();
     let test = plan.test(config);
     let mut records = Vec::with_capacity(test.trial.ticks(test.plant.control_rate_hz) as usize);
-    run_trial_with_agents(&test, &mut agents, |r| records.push(*r))?;
-    let report = generalization_report(plan, pretraining, &test, &records);
+    let test_summary = run_trial_with_agents(&test, &mut agents, |r| records.push(*r))?;
+    let report = generalization_report(plan, pretraining, test_summary, &test, &records);
     Ok((report, records, pretrained))
 }
 
-/// The generalization test's report from the pre-training summary and the
-/// test's ticks (wherever they ran); `test` is [`GeneralizationPlan::test`].
+/// The generalization test's report from the pre-training summary, the test's
+/// summary and its ticks (wherever they ran); `test` is
+/// [`GeneralizationPlan::test`].
 pub fn generalization_report(
     plan: &GeneralizationPlan,
     pretraining: TrialSummary,
+    test_summary: TrialSummary,
     test: &Config,
     records: &[TickRecord],
 ) -> GeneralizationReport {
@@ -304,6 +320,7 @@ pub fn generalization_report(
     GeneralizationReport {
         plan: *plan,
         pretraining,
+        test: test_summary,
         peak_reduction_frozen: reduction(1),
         peak_reduction_learning: reduction(2),
         standstill: plan

@@ -3,11 +3,12 @@
 
 use super::plan::{ObjectParameter, RobustnessError, RobustnessPlan};
 use super::study::{Case, CaseResults, Measure, Study};
-use crate::experiments::Distribution;
+use crate::experiments::{safety_of, Distribution};
 use crate::metrics::{MetricsAccumulator, WindowMetrics};
 use crate::trial::{TickRecord, TrialSummary};
 use hmc_config::Config;
 use hmc_plant::ObjectParams;
+use hmc_safety::Margins;
 use serde::{Deserialize, Serialize};
 
 /// RMS figures of the learning trials and the baseline over one window.
@@ -66,6 +67,11 @@ pub struct ChangeResult {
     pub rms_by_second_n: Vec<f64>,
     /// The same for the baseline run (N).
     pub baseline_rms_by_second_n: Vec<f64>,
+    /// Finished trials the safety layer tripped, the baseline's included.
+    pub tripped: usize,
+    /// The largest value each limit saw, per agent, over the finished trials
+    /// and the baseline, beside the limit; `None` if none finished.
+    pub margins: Option<Margins>,
 }
 
 /// A trial of the sudden-change study: its summary, its figures over the three
@@ -227,6 +233,7 @@ fn change_result(
         && stopped == 0
         && readapted.worse_than_baseline == 0
         && readapted.mean_ratio.is_some_and(|r| r < plan.stable_ratio);
+    let (tripped, margins) = safety_of(finished.iter().chain(&base_ok).map(|t| &t.summary));
     ChangeResult {
         parameter,
         factor,
@@ -249,5 +256,7 @@ fn change_result(
         stable,
         rms_by_second_n,
         baseline_rms_by_second_n: base_ok.map_or_else(Vec::new, |b| b.rms_by_second_n.clone()),
+        tripped,
+        margins,
     }
 }

@@ -2,9 +2,10 @@
 
 use super::plan::{ObjectParameter, RobustnessError, RobustnessPlan};
 use super::study::{Case, CaseResults, Measure, Study};
-use crate::experiments::Distribution;
+use crate::experiments::{safety_of, Distribution};
 use crate::trial::{TickRecord, TrialSummary};
 use hmc_plant::ObjectParams;
+use hmc_safety::Margins;
 use serde::{Deserialize, Serialize};
 
 /// One object of the grid and how learning fared with it.
@@ -47,6 +48,11 @@ pub struct GridCell {
     pub stable: bool,
     /// RMS interaction force of each trial in seed order (`None`: it stopped) (N).
     pub rms_by_seed: Vec<Option<f64>>,
+    /// Finished trials the safety layer tripped, the baseline's included.
+    pub tripped: usize,
+    /// The largest value each limit saw, per agent, over the finished trials
+    /// and the baseline, beside the limit; `None` if none finished.
+    pub margins: Option<Margins>,
 }
 
 /// A grid trial is judged by its summary alone.
@@ -112,6 +118,7 @@ fn cell(
     let worse = base_rms.map_or(0, |b| rms.iter().filter(|&&r| r > b).count());
     let stopped = trials.len() - finished.len();
     let mean_ratio = ratio(|d| d.mean);
+    let (tripped, margins) = safety_of(finished.iter().copied().chain(base.as_ref().ok()));
     GridCell {
         mass_factor,
         stiffness_factor,
@@ -133,5 +140,7 @@ fn cell(
             .iter()
             .map(|r| r.as_ref().ok().map(|s| s.metrics.rms_interaction_n))
             .collect(),
+        tripped,
+        margins,
     }
 }

@@ -31,8 +31,10 @@ pub use grid::GridCell;
 pub use plan::{ObjectParameter, RobustnessError, RobustnessPlan};
 pub use study::{in_process, TrialFn};
 
+use crate::experiments::safety_total;
 use hmc_config::Config;
 use hmc_plant::ObjectParams;
+use hmc_safety::Margins;
 use serde::{Deserialize, Serialize};
 use study::Study;
 
@@ -62,6 +64,14 @@ impl RobustnessReport {
     /// The sudden changes after which learning did not settle stably.
     pub fn unstable_changes(&self) -> impl Iterator<Item = &ChangeResult> {
         self.changes.iter().filter(|c| !c.stable)
+    }
+
+    /// Trials of both studies (baselines included) the safety layer tripped,
+    /// and the margins of all of them merged; `None` if no trial finished.
+    pub fn safety(&self) -> (usize, Option<Margins>) {
+        let cells = self.grid.iter().map(|c| (c.tripped, c.margins));
+        let changes = self.changes.iter().map(|c| (c.tripped, c.margins));
+        safety_total(cells.chain(changes))
     }
 }
 

@@ -94,6 +94,11 @@ pub fn typical(args: &TypicalArgs) -> anyhow::Result<()> {
         100.0 * report.peak_ratio_after_to_before,
         100.0 * report.position_error_ratio_after_to_before
     )?;
+    let safety = &report.summary.safety;
+    hmc::outln!(
+        "  {}",
+        hmc::output::terminal::safety_line(usize::from(safety.tripped), Some(&safety.margins))
+    )?;
     hmc::outln!("  wrote {}", args.out.display())?;
     Ok(())
 }
@@ -113,8 +118,10 @@ pub fn generalization(args: &GeneralizationArgs) -> anyhow::Result<()> {
         let pretraining = runner.run(&pretraining_config, AgentStart::Fresh, false, &mut |_| {})?;
         let test = plan.test(&config);
         let mut records = Vec::new();
-        runner.run(&test, AgentStart::Continue, true, &mut |r| records.push(*r))?;
-        let report = paper::generalization_report(&plan, pretraining, &test, &records);
+        let test_summary =
+            runner.run(&test, AgentStart::Continue, true, &mut |r| records.push(*r))?;
+        let report =
+            paper::generalization_report(&plan, pretraining, test_summary, &test, &records);
         (report, records, None)
     } else {
         let (report, records, pretrained) = paper::generalization(&config, &plan)?;
@@ -150,6 +157,11 @@ pub fn generalization(args: &GeneralizationArgs) -> anyhow::Result<()> {
             rest.ticks
         )?;
     }
+    let (tripped, margins) = report.safety();
+    hmc::outln!(
+        "  {} (pre-training and test)",
+        hmc::output::terminal::safety_line(tripped, Some(&margins))
+    )?;
     match checkpoints {
         Some([one, two]) => hmc::outln!(
             "  wrote {} (pre-trained checkpoints {}, {})",

@@ -4,7 +4,7 @@
 use clap::Args;
 use hmc::cli::ConfigArgs;
 use hmc::output::files::{write_csv, write_json};
-use hmc::output::rows::distribution_columns;
+use hmc::output::rows::{distribution_columns, margin_columns};
 use hmc::output::terminal::progress_bar;
 use hmc::study::distributed::DistributedRunner;
 use hmc_experiments::experiments::Distribution;
@@ -182,6 +182,11 @@ fn print_summary(r: &RobustnessReport, wall_s: f64) -> anyhow::Result<()> {
             if c.stable { "yes" } else { "NO" }
         )?;
     }
+    let (tripped, margins) = r.safety();
+    hmc::outln!(
+        "  {}",
+        hmc::output::terminal::safety_line(tripped, margins.as_ref())
+    )?;
     Ok(())
 }
 
@@ -215,6 +220,11 @@ struct GridRow {
     hit_end_stops: usize,
     stopped: usize,
     stable: bool,
+    tripped: usize,
+    max_force_seen_n: Option<f64>,
+    max_dx_step_seen_mm: Option<f64>,
+    stale_ticks_seen: Option<u64>,
+    missed_deadlines_seen: Option<u64>,
     baseline_error: String,
 }
 
@@ -222,6 +232,8 @@ impl From<&GridCell> for GridRow {
     fn from(c: &GridCell) -> Self {
         let [mean_n, median_n, p10_n, p90_n, min_n, max_n] =
             distribution_columns(c.rms_interaction_n);
+        let (max_force_seen_n, max_dx_step_seen_mm, stale_ticks_seen, missed_deadlines_seen) =
+            margin_columns(c.margins.as_ref());
         Self {
             mass_factor: c.mass_factor,
             stiffness_factor: c.stiffness_factor,
@@ -245,6 +257,11 @@ impl From<&GridCell> for GridRow {
             hit_end_stops: c.hit_end_stops,
             stopped: c.stopped,
             stable: c.stable,
+            tripped: c.tripped,
+            max_force_seen_n,
+            max_dx_step_seen_mm,
+            stale_ticks_seen,
+            missed_deadlines_seen,
             baseline_error: c.baseline_error.clone().unwrap_or_default(),
         }
     }
@@ -283,12 +300,19 @@ struct ChangeRow {
     hit_end_stops: usize,
     stopped: usize,
     stable: bool,
+    tripped: usize,
+    max_force_seen_n: Option<f64>,
+    max_dx_step_seen_mm: Option<f64>,
+    stale_ticks_seen: Option<u64>,
+    missed_deadlines_seen: Option<u64>,
     baseline_error: String,
 }
 
 impl From<&ChangeResult> for ChangeRow {
     fn from(c: &ChangeResult) -> Self {
         let (b, t, r) = (&c.before, &c.transient, &c.readapted);
+        let (max_force_seen_n, max_dx_step_seen_mm, stale_ticks_seen, missed_deadlines_seen) =
+            margin_columns(c.margins.as_ref());
         Self {
             parameter: c.parameter.map_or("none", |p| p.name()).to_string(),
             factor: c.factor,
@@ -320,6 +344,11 @@ impl From<&ChangeResult> for ChangeRow {
             hit_end_stops: c.hit_end_stops,
             stopped: c.stopped,
             stable: c.stable,
+            tripped: c.tripped,
+            max_force_seen_n,
+            max_dx_step_seen_mm,
+            stale_ticks_seen,
+            missed_deadlines_seen,
             baseline_error: c.baseline_error.clone().unwrap_or_default(),
         }
     }

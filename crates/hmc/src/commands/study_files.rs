@@ -45,5 +45,9 @@ pub fn print_summary(s: &StudySummary, seconds: f64) -> anyhow::Result<()> {
         s.hit_end_stops,
         s.failed
     )?;
+    hmc::outln!(
+        "  {}",
+        hmc::output::terminal::safety_line(s.tripped, Some(&s.margins))
+    )?;
     Ok(())
 }

@@ -1,6 +1,7 @@
 //! Flat rows for CSV files (one column per figure; no nesting).
 
 use hmc_experiments::{Distribution, StudySummary, TickRecord, TrialOutcome};
+use hmc_safety::Margins;
 use serde::{Deserialize, Serialize};
 
 /// One trial of a study, as a `trials.csv` row.
@@ -136,6 +137,35 @@ pub struct SweepRow {
     pub hit_end_stops: usize,
     /// Trials the plant stopped.
     pub failed: usize,
+    /// Trials the safety layer tripped, the baseline's included.
+    pub tripped: usize,
+    /// Largest |F_i| either agent saw (N).
+    pub max_force_seen_n: Option<f64>,
+    /// Largest correction step either agent made (mm).
+    pub max_dx_step_seen_mm: Option<f64>,
+    /// Longest run of bit-identical force samples (ticks).
+    pub stale_ticks_seen: Option<u64>,
+    /// Longest streak of missed deadlines (ticks).
+    pub missed_deadlines_seen: Option<u64>,
+}
+
+/// Each margin's largest value over both agents: force (N), correction step
+/// (mm), stale run (ticks), missed-deadline streak (ticks); empty without
+/// margins. What every row with margins flattens them to.
+pub fn margin_columns(m: Option<&Margins>) -> (Option<f64>, Option<f64>, Option<u64>, Option<u64>) {
+    match m {
+        None => (None, None, None, None),
+        Some(m) => {
+            let [f1, f2] = m.max_force_n.seen;
+            let [d1, d2] = m.max_dx_step_mm.seen;
+            (
+                Some(f1.max(f2)),
+                Some(d1.max(d2)),
+                m.stale_ticks.seen.into_iter().max(),
+                m.max_missed_deadlines.seen.into_iter().max(),
+            )
+        }
+    }
 }
 
 /// The six columns of a distribution (mean, median, p10, p90, min, max), empty
@@ -150,6 +180,8 @@ impl From<&StudySummary> for SweepRow {
     fn from(s: &StudySummary) -> Self {
         let [mean_n, median_n, p10_n, p90_n, min_n, max_n] =
             distribution_columns(s.rms_interaction_n);
+        let (max_force_seen_n, max_dx_step_seen_mm, stale_ticks_seen, missed_deadlines_seen) =
+            margin_columns(Some(&s.margins));
         Self {
             hidden_units: s.hidden_units,
             trials: s.trials,
@@ -164,6 +196,11 @@ impl From<&StudySummary> for SweepRow {
             hit_envelope: s.hit_envelope,
             hit_end_stops: s.hit_end_stops,
             failed: s.failed,
+            tripped: s.tripped,
+            max_force_seen_n,
+            max_dx_step_seen_mm,
+            stale_ticks_seen,
+            missed_deadlines_seen,
         }
     }
 }

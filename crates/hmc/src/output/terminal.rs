@@ -56,3 +56,25 @@ macro_rules! outln {
         $crate::output::terminal::out(format_args!($($arg)*))
     };
 }
+
+/// One line of a study's safety record: its trips, and each margin's largest
+/// value over both agents beside its limit.
+pub fn safety_line(tripped: usize, margins: Option<&hmc_safety::Margins>) -> String {
+    let Some(m) = margins else {
+        return format!("safety: {tripped} tripped, no trial finished");
+    };
+    let most = |seen: [f64; 2]| seen[0].max(seen[1]);
+    format!(
+        "safety: {tripped} tripped{}; largest |F| {:.2} N (limit {}), correction step {:.3} mm \
+         (limit {}), stale run {} ticks (limit {}), missed deadlines in a row {} (limit {})",
+        if tripped > 0 { " (!)" } else { "" },
+        most(m.max_force_n.seen),
+        m.max_force_n.limit,
+        most(m.max_dx_step_mm.seen),
+        m.max_dx_step_mm.limit,
+        m.stale_ticks.seen[0].max(m.stale_ticks.seen[1]),
+        m.stale_ticks.limit,
+        m.max_missed_deadlines.seen[0].max(m.max_missed_deadlines.seen[1]),
+        m.max_missed_deadlines.limit,
+    )
+}
