@@ -7,10 +7,14 @@ use hmc::cli::ConfigArgs;
 use hmc::output::paper_figures;
 use hmc::output::terminal::progress_bar;
 use hmc_config::Config;
-use hmc_experiments::experiments::{baseline, learning_throughout, run_trials};
+use hmc_experiments::experiments::{
+    baseline, learning_throughout, run_trials, safety_of, safety_total,
+};
 use hmc_experiments::paper::{self, GeneralizationPlan};
 use hmc_experiments::robustness::{run_robustness, RobustnessPlan, RobustnessReport};
 use hmc_experiments::{run_trial, Distribution, StudySummary, TrialSummary};
+use hmc_safety::Margins;
+use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -64,7 +68,7 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
             .and_then(|s| s.rms_interaction_n)
             .map_or(f64::NAN, |d| d.mean)
     };
-    let (typical0, typical_medians) = typical(&config, args.typical_trials, out)?;
+    let (typical0, typical_medians, typical_safety) = typical(&config, args.typical_trials, out)?;
 
     // Generalization.
     let plan = GeneralizationPlan::default();
@@ -88,6 +92,23 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
     bar.finish_and_clear();
     paper_figures::robustness(out, &robustness)?;
 
+    let safety = SafetySection::new(
+        &config,
+        &study,
+        &sweep,
+        args.typical_trials,
+        typical_safety,
+        &generalization,
+        &robustness,
+    );
+    if safety.tripped > 0 {
+        tracing::warn!(
+            tripped = safety.tripped,
+            "trials of the paper's experiments tripped the safety layer: its limits change \
+             a paper figure (docs/safety.md)"
+        );
+    }
+
     let wall = started.elapsed().as_secs_f64();
     write_page(
         &mut md,
@@ -103,6 +124,7 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
             typical_trials: args.typical_trials,
             generalization: &generalization,
             robustness: &robustness,
+            safety: &safety,
             wall,
         },
     )?;
@@ -112,9 +134,17 @@ pub fn run(args: &ReportArgs) -> anyhow::Result<()> {
         &out.join("report.json"),
         &serde_json::json!({
             "monte_carlo": study, "sweep": sweep, "typical_seed_0": typical0,
-            "generalization": generalization, "robustness": robustness, "wall_s": wall,
+            "generalization": generalization, "robustness": robustness, "safety": safety,
+            "wall_s": wall,
         }),
     )?;
+    if safety.tripped > 0 {
+        hmc::outln!(
+            "WARNING: {} trial(s) of the paper's experiments tripped the safety layer: \
+             its limits change a paper figure (report.md, Safety margins)",
+            safety.tripped
+        )?;
+    }
     hmc::outln!("wrote {} ({wall:.0} s)", path.display())?;
     Ok(())
 }
@@ -161,7 +191,7 @@ fn typical(
     config: &Config,
     trials: u64,
     out: &Path,
-) -> anyhow::Result<(paper::TypicalReport, TypicalMedians)> {
+) -> anyhow::Result<(paper::TypicalReport, TypicalMedians, (usize, Margins))> {
     let (typical0, records) = paper::typical(config)?;
     let starts: Vec<f64> = config.trial.phases.iter().map(|p| p.start_s).collect();
     paper_figures::typical(out, &records, &starts)?;
@@ -181,7 +211,13 @@ fn typical(
         max_position_error_before_mm: of(&|r| first(r).max_position_error_mm),
         max_position_error_after_mm: of(&|r| after(r).max_position_error_mm),
     };
-    Ok((typical0, medians))
+    // Seed 0 is one of the typicals (unless there are none).
+    let (tripped, margins) = match typicals.is_empty() {
+        true => safety_of([&typical0.summary]),
+        false => safety_of(typicals.iter().map(|r| &r.summary)),
+    };
+    let margins = margins.expect("the typical trial at least");
+    Ok((typical0, medians, (tripped, margins)))
 }
 
 /// Medians over the typical trials, before learning (the first phase, RLNNs
@@ -218,13 +254,127 @@ struct Page<'a> {
     typical_trials: u64,
     generalization: &'a paper::GeneralizationReport,
     robustness: &'a RobustnessReport,
+    safety: &'a SafetySection,
     wall: f64,
+}
+
+/// One experiment's safety record in the report.
+#[derive(Debug, Clone, Serialize)]
+struct SafetyRow {
+    /// The experiment.
+    experiment: String,
+    /// Its finished trials, baselines included.
+    trials: usize,
+    /// Those the safety layer tripped.
+    tripped: usize,
+    /// What each limit saw, per agent, beside the limit; `None` if no trial finished.
+    margins: Option<Margins>,
+}
+
+/// The report's "Safety margins": every experiment of the page with the
+/// configured limits, and the trips over all of them (0 with the defaults).
+#[derive(Debug, Clone, Serialize)]
+struct SafetySection {
+    /// Whether crossed limits trip (`[safety] enabled`).
+    enabled: bool,
+    /// Trials of all the experiments that tripped.
+    tripped: usize,
+    /// Per experiment.
+    experiments: Vec<SafetyRow>,
+}
+
+impl SafetySection {
+    fn new(
+        config: &Config,
+        study: &StudySummary,
+        sweep: &[StudySummary],
+        typical_trials: u64,
+        typical: (usize, Margins),
+        generalization: &paper::GeneralizationReport,
+        robustness: &RobustnessReport,
+    ) -> Self {
+        let finished = |s: &StudySummary| s.trials - s.failed + 1;
+        let (sweep_tripped, sweep_margins) =
+            safety_total(sweep.iter().map(|s| (s.tripped, Some(s.margins))));
+        let (generalization_tripped, generalization_margins) = generalization.safety();
+        let (robustness_tripped, robustness_margins) = robustness.safety();
+        let robustness_finished = |cells: usize, stopped: usize, baseline_failed: usize| {
+            cells * (robustness.plan.trials as usize + 1) - stopped - baseline_failed
+        };
+        let grid_finished = robustness_finished(
+            robustness.grid.len(),
+            robustness.grid.iter().map(|c| c.stopped).sum(),
+            robustness
+                .grid
+                .iter()
+                .filter(|c| c.baseline_error.is_some())
+                .count(),
+        );
+        let changes_finished = robustness_finished(
+            robustness.changes.len(),
+            robustness.changes.iter().map(|c| c.stopped).sum(),
+            robustness
+                .changes
+                .iter()
+                .filter(|c| c.baseline_error.is_some())
+                .count(),
+        );
+        let row =
+            |experiment: String, trials: usize, (tripped, margins): (usize, Option<Margins>)| {
+                SafetyRow {
+                    experiment,
+                    trials,
+                    tripped,
+                    margins,
+                }
+            };
+        let experiments = vec![
+            row(
+                format!(
+                    "Monte Carlo (Fig. 4), {} trials and the baseline",
+                    study.trials
+                ),
+                finished(study),
+                (study.tripped, Some(study.margins)),
+            ),
+            row(
+                format!("hidden-size sweep, {} sizes", sweep.len()),
+                sweep.iter().map(finished).sum(),
+                (sweep_tripped, sweep_margins),
+            ),
+            row(
+                format!("typical trial, seeds 0..{}", typical_trials.max(1) - 1),
+                typical_trials.max(1) as usize,
+                (typical.0, Some(typical.1)),
+            ),
+            row(
+                "generalization (pre-training and test)".to_string(),
+                2,
+                (generalization_tripped, Some(generalization_margins)),
+            ),
+            row(
+                format!(
+                    "robustness, {} objects and {} changes, baselines included",
+                    robustness.grid.len(),
+                    robustness.changes.len()
+                ),
+                grid_finished + changes_finished,
+                (robustness_tripped, robustness_margins),
+            ),
+        ];
+        Self {
+            enabled: config.safety.enabled,
+            tripped: experiments.iter().map(|e| e.tripped).sum(),
+            experiments,
+        }
+    }
 }
 
 /// The page: the table of every number beside the paper's, the figures, and
 /// why ours differ.
 fn write_page(md: &mut String, p: &Page) -> std::fmt::Result {
     write_table(md, p)?;
+    write_safety(md, p.safety)?;
     write_figures(md)?;
     write_differences(md, p)
 }
@@ -303,6 +453,41 @@ fn write_table(md: &mut String, p: &Page) -> std::fmt::Result {
     writeln!(md, "| robustness: objects where learning is stable | \"accommodates various objects\" (omitted) | | {stable_cells} of {} | (7) |", r.grid.len())?;
     writeln!(md, "| robustness: sudden changes handled stably | \"reacts stably\" (omitted) | | {stable_changes} of {} | (7) |\n", r.changes.len())?;
     Ok(())
+}
+
+fn write_safety(md: &mut String, s: &SafetySection) -> std::fmt::Result {
+    writeln!(md, "## Safety margins\n")?;
+    writeln!(md, "Every trial above ran with the configured safety limits (`[safety]`, docs/safety.md; {}). Per experiment: its finished trials, how many tripped, and the largest value each limit saw over them and both agents, beside the limit. With the defaults no trial may trip: a trip changes a paper figure.\n",
+        if s.enabled { "enabled" } else { "**disabled**: limits only counted, nothing trips" })?;
+    if s.tripped > 0 {
+        writeln!(md, "> **WARNING: {} trial(s) tripped the safety layer.** With the default limits this is a failure of the defaults (docs/safety.md, Defaults from measurements): the figures above are not the paper's experiments.\n", s.tripped)?;
+    } else {
+        writeln!(md, "Trips over all the experiments: **0**.\n")?;
+    }
+    writeln!(md, "| experiment | trials | tripped | largest abs(F) (limit) | largest correction step (limit) | longest stale run (limit) | missed deadlines in a row (limit) |\n|---|---|---|---|---|---|---|")?;
+    for e in &s.experiments {
+        let tripped = if e.tripped > 0 {
+            format!("**{} (!)**", e.tripped)
+        } else {
+            "0".to_string()
+        };
+        match &e.margins {
+            Some(m) => {
+                let f = m.max_force_n.seen[0].max(m.max_force_n.seen[1]);
+                let d = m.max_dx_step_mm.seen[0].max(m.max_dx_step_mm.seen[1]);
+                let st = m.stale_ticks.seen[0].max(m.stale_ticks.seen[1]);
+                let mi = m.max_missed_deadlines.seen[0].max(m.max_missed_deadlines.seen[1]);
+                writeln!(md, "| {} | {} | {tripped} | {f:.2} N ({} N) | {d:.3} mm ({} mm) | {st} ticks ({} ticks) | {mi} ({}) |",
+                    e.experiment, e.trials, m.max_force_n.limit, m.max_dx_step_mm.limit, m.stale_ticks.limit, m.max_missed_deadlines.limit)?
+            }
+            None => writeln!(
+                md,
+                "| {} | {} | {tripped} | no trial finished | | | |",
+                e.experiment, e.trials
+            )?,
+        }
+    }
+    writeln!(md, "\nIn process, no deadline can be missed: real time is measured by `hmc launch --clock realtime` (docs/safety.md).\n")
 }
 
 fn write_figures(md: &mut String) -> std::fmt::Result {
