@@ -426,8 +426,16 @@ fn a_wait_on_a_child_fails_as_soon_as_it_exits() {
 fn run_hmc(args: &[String]) -> (Option<i32>, String, String) {
     let output = run_with_limit(Command::new(HMC).args(args), Duration::from_secs(120));
     let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
-    (output.status.code(), text(&output.stdout), text(&output.stderr))
+    (
+        output.status.code(),
+        text(&output.stdout),
+        text(&output.stderr),
+    )
 }
+
+/// A step limit a 9-mm correction fault crosses: the default, the envelope
+/// 2 * dx_max (docs/safety.md), is crossed by no correction within it.
+const STEP_LIMIT: &str = "--set=safety.max_dx_step_mm=10";
 
 /// The faults of the safety tests at `at_s`: `--set` words, the cause named,
 /// and the trip tick at 100 Hz (a sensor frozen at tick T repeats tick T-1's
@@ -475,17 +483,21 @@ fn assert_stop_line(stderr: &str, safety: &serde_json::Value, what: &str) {
 fn each_fault_trips_across_the_processes_as_in_process_lockstep() {
     for (name, set, cause, tick) in safety_faults(30.0) {
         let args = |extra: &[&str]| -> Vec<String> {
-            let mut words: Vec<String> =
-                ["--duration=32", "--learning=on", "--json", "--set=safety.stale_ticks=5"]
-                    .iter()
-                    .map(|w| w.to_string())
-                    .collect();
+            let mut words: Vec<String> = [
+                "--duration=32",
+                "--learning=on",
+                "--json",
+                "--set=safety.stale_ticks=5",
+                STEP_LIMIT,
+            ]
+            .iter()
+            .map(|w| w.to_string())
+            .collect();
             words.push(format!("--set={set}"));
             words.extend(extra.iter().map(|w| w.to_string()));
             words
         };
-        let (code, stdout, stderr) =
-            run_hmc(&[vec!["simulate".to_string()], args(&[])].concat());
+        let (code, stdout, stderr) = run_hmc(&[vec!["simulate".to_string()], args(&[])].concat());
         assert_eq!(code, Some(3), "{name}: simulate\n{stderr}");
         let in_process = json(&stdout, name);
         let safety = &in_process["safety"];
@@ -502,28 +514,52 @@ fn each_fault_trips_across_the_processes_as_in_process_lockstep() {
         .concat();
         let (code, stdout, stderr) = run_hmc(&launch_args);
         assert_eq!(code, Some(3), "{name}: launch\n{stderr}");
-        assert_eq!(json(&stdout, name), in_process, "{name}: launch differs from in process");
+        assert_eq!(
+            json(&stdout, name),
+            in_process,
+            "{name}: launch differs from in process"
+        );
         assert_stop_line(&stderr, safety, name);
         let read = |file: &str| std::fs::read_to_string(out.join(file)).unwrap();
-        assert_eq!(json(&read("safety.json"), name), *safety, "{name}: safety.json");
+        assert_eq!(
+            json(&read("safety.json"), name),
+            *safety,
+            "{name}: safety.json"
+        );
         assert_eq!(json(&read("summary.json"), name), in_process, "{name}");
         // The hold in ticks.csv: dx = 0 and the reference standing still.
         let mut rows = csv::Reader::from_path(out.join("ticks.csv")).unwrap();
         let headers = rows.headers().unwrap().clone();
         let col = |n: &str| headers.iter().position(|h| h == n).unwrap();
-        let (hold, dx1, dx2, x_d) = (col("hold"), col("dx1_mm"), col("dx2_mm"), col("x_m_desired_m"));
+        let (hold, dx1, dx2, x_d) = (
+            col("hold"),
+            col("dx1_mm"),
+            col("dx2_mm"),
+            col("x_m_desired_m"),
+        );
         let rows: Vec<csv::StringRecord> = rows.records().map(Result::unwrap).collect();
-        assert_eq!(rows.len() as u64, tick + 100, "{name}: the trip, then 1 s of hold");
+        assert_eq!(
+            rows.len() as u64,
+            tick + 100,
+            "{name}: the trip, then 1 s of hold"
+        );
         for (k, row) in rows.iter().enumerate() {
             let held = k as u64 >= tick;
-            assert_eq!(&row[hold], if held { "true" } else { "false" }, "{name}: tick {k}");
+            assert_eq!(
+                &row[hold],
+                if held { "true" } else { "false" },
+                "{name}: tick {k}"
+            );
             if held {
                 assert_eq!((&row[dx1], &row[dx2]), ("0.0", "0.0"), "{name}: tick {k}");
                 assert_eq!(&row[x_d], &rows[tick as usize][x_d], "{name}: tick {k}");
             }
         }
         let plant_log = read("plant.log");
-        assert!(plant_log.contains(&format!("safety stop at tick {tick} ")), "{name}:\n{plant_log}");
+        assert!(
+            plant_log.contains(&format!("safety stop at tick {tick} ")),
+            "{name}:\n{plant_log}"
+        );
     }
 }
 
@@ -535,6 +571,7 @@ fn each_fault_trips_in_real_time_at_the_tick_it_trips_in_process() {
             "--learning=on".to_string(),
             "--json".to_string(),
             "--set=safety.stale_ticks=5".to_string(),
+            STEP_LIMIT.to_string(),
             format!("--set={set}"),
         ];
         let (code, stdout, _) = run_hmc(&[vec!["simulate".to_string()], common.to_vec()].concat());
@@ -543,18 +580,28 @@ fn each_fault_trips_in_real_time_at_the_tick_it_trips_in_process() {
         let out_dir = scratch("faults", "safety-rt");
         let out = out_dir.path();
         let args = [
-            vec!["launch".to_string(), "--clock=realtime".to_string(), format!("--out={}", out.display())],
+            vec![
+                "launch".to_string(),
+                "--clock=realtime".to_string(),
+                format!("--out={}", out.display()),
+            ],
             common.to_vec(),
         ]
         .concat();
         let (code, stdout, stderr) = run_hmc(&args);
         assert_eq!(code, Some(3), "{name}: launch --clock=realtime\n{stderr}");
         let safety = json(&stdout, name)["safety"].clone();
-        assert_eq!((&safety["cause"], &safety["tick"]), (&serde_json::json!(cause), &serde_json::json!(tick)), "{name}: {safety}");
+        assert_eq!(
+            (&safety["cause"], &safety["tick"]),
+            (&serde_json::json!(cause), &serde_json::json!(tick)),
+            "{name}: {safety}"
+        );
         // A real-time run may hold a late correction at 0 where the lockstep
         // run applied it; with none held, it is the trial in process.
-        let realtime: serde_json::Value =
-            json(&std::fs::read_to_string(out.join("realtime.json")).unwrap(), name);
+        let realtime: serde_json::Value = json(
+            &std::fs::read_to_string(out.join("realtime.json")).unwrap(),
+            name,
+        );
         if realtime["missed_deadlines"] == serde_json::json!([0, 0]) {
             assert_eq!(safety, in_process["safety"], "{name}");
         }
@@ -592,7 +639,12 @@ fn an_agent_that_misses_its_deadlines_in_a_row_trips_the_plant() {
     system.agent2.signal(Signal::SIGCONT);
     let says = String::from_utf8_lossy(&supervisor.stderr);
     assert_eq!(supervisor.status.code(), Some(3), "{says}");
-    assert_eq!(plant.status.code(), Some(3), "{}", String::from_utf8_lossy(&plant.stderr));
+    assert_eq!(
+        plant.status.code(),
+        Some(3),
+        "{}",
+        String::from_utf8_lossy(&plant.stderr)
+    );
     assert!(
         says.contains("max_missed_deadlines missed in a row (agent 2, value 20, limit 20)"),
         "{says}"
@@ -600,13 +652,21 @@ fn an_agent_that_misses_its_deadlines_in_a_row_trips_the_plant() {
     let safety: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("safety.json")).unwrap()).unwrap();
     assert_eq!(safety["cause"], "max_missed_deadlines", "{safety}");
-    assert_eq!(safety["margins"]["max_missed_deadlines"]["seen"][1], 20, "{safety}");
+    assert_eq!(
+        safety["margins"]["max_missed_deadlines"]["seen"][1], 20,
+        "{safety}"
+    );
 }
 
 /// Seconds since midnight (UTC) of a log line's tracing timestamp
 /// (`2026-12-23T17:56:50.641826Z ...`).
 fn log_seconds_of_day(line: &str) -> Option<f64> {
-    let time = line.split_whitespace().next()?.split('T').nth(1)?.trim_end_matches('Z');
+    let time = line
+        .split_whitespace()
+        .next()?
+        .split('T')
+        .nth(1)?
+        .trim_end_matches('Z');
     let mut parts = time.split(':');
     let (h, m, s) = (parts.next()?, parts.next()?, parts.next()?);
     Some(h.parse::<f64>().ok()? * 3600.0 + m.parse::<f64>().ok()? * 60.0 + s.parse::<f64>().ok()?)
@@ -635,7 +695,12 @@ fn an_operators_estop_trips_a_real_time_run_within_a_tick() {
             &format!("--out={}", out.display()),
         ]),
     );
-    wait_for_bytes(&out.join("ticks.csv.partial"), 40_000, &mut launch, Duration::from_secs(30));
+    wait_for_bytes(
+        &out.join("ticks.csv.partial"),
+        40_000,
+        &mut launch,
+        Duration::from_secs(30),
+    );
     let estop = run_with_limit(
         Command::new(HMC).args([
             "estop",
@@ -647,7 +712,11 @@ fn an_operators_estop_trips_a_real_time_run_within_a_tick() {
         Duration::from_secs(30),
     );
     let said = String::from_utf8_lossy(&estop.stdout).into_owned();
-    assert!(estop.status.success(), "{said}{}", String::from_utf8_lossy(&estop.stderr));
+    assert!(
+        estop.status.success(),
+        "{said}{}",
+        String::from_utf8_lossy(&estop.stderr)
+    );
     let sent_unix_s: f64 = said
         .split("at unix time ")
         .nth(1)
@@ -655,7 +724,12 @@ fn an_operators_estop_trips_a_real_time_run_within_a_tick() {
         .and_then(|t| t.parse().ok())
         .unwrap_or_else(|| panic!("no send time in {said:?}"));
     let status = launch.wait_timeout(Duration::from_secs(30));
-    assert_eq!(status.and_then(|s| s.code()), Some(3), "{}", launch.stderr());
+    assert_eq!(
+        status.and_then(|s| s.code()),
+        Some(3),
+        "{}",
+        launch.stderr()
+    );
     let safety: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("safety.json")).unwrap()).unwrap();
     assert_eq!(safety["cause"], "operator_estop", "{safety}");
@@ -663,7 +737,9 @@ fn an_operators_estop_trips_a_real_time_run_within_a_tick() {
     let plant_log = std::fs::read_to_string(out.join("plant.log")).unwrap();
     let heard = plant_log
         .lines()
-        .find(|l| l.contains("operator e-stop from session") && l.contains("tripping at the next check"))
+        .find(|l| {
+            l.contains("operator e-stop from session") && l.contains("tripping at the next check")
+        })
         .unwrap_or_else(|| panic!("the plant did not log the e-stop:\n{plant_log}"));
     let heard_tick: u64 = heard
         .split(" at tick ")

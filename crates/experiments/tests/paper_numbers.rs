@@ -185,3 +185,111 @@ fn generalization_of_figs_7_and_8() {
     );
     assert!(report.peak_reduction_frozen >= 0.6, "{report:?}");
 }
+
+/// The factors of docs/safety.md ("Defaults from measurements") between the
+/// largest value the paper's experiments give and the default limit.
+const FORCE_FACTOR: f64 = 2.0;
+/// For the paper's figures; the robustness study reaches the envelope itself.
+const STEP_FACTOR: f64 = 2.0;
+const STALE_FACTOR: u64 = 10;
+
+/// The default safety limits (docs/safety.md, "Defaults from measurements")
+/// never trip in the paper's experiments, at reduced sizes: the typical trial,
+/// 16 Monte Carlo trials and the baseline, the generalization test and a
+/// robustness plan of the grid's corners and the extreme changes. The margins
+/// seen stay below each limit by its stated factor, and above what the physics
+/// must give (so that a margin that stopped being counted fails here too).
+#[test]
+fn the_default_safety_limits_never_trip_in_the_paper_experiments() {
+    use hmc_experiments::experiments::{safety_of, safety_total};
+    use hmc_experiments::robustness::{run_robustness, RobustnessPlan};
+    use hmc_safety::{Limits, Margins};
+
+    let config = Config::paper();
+    assert_eq!(config.safety, Limits::default());
+    assert!(config.safety.enabled);
+
+    let typical = hmc_experiments::paper::typical(&config).unwrap().0;
+    let baseline = run_trial(&experiments::baseline(&config), |_| {}).unwrap();
+    let outcomes =
+        experiments::run_trials(&experiments::learning_throughout(&config), 0..16, &|_| {});
+    let study = hmc_experiments::StudySummary::new(10, &outcomes, &baseline);
+    assert_eq!(study.failed, 0);
+    let plan = hmc_experiments::paper::GeneralizationPlan::default();
+    let generalization = hmc_experiments::paper::generalization(&config, &plan)
+        .unwrap()
+        .0;
+    let robustness_plan = RobustnessPlan {
+        trials: 4,
+        mass_factors: vec![0.25, 4.0],
+        stiffness_factors: vec![0.5, 2.0],
+        damping_factors: vec![0.5, 2.0],
+        change_factors: vec![0.25, 4.0],
+        ..RobustnessPlan::default()
+    };
+    let robustness = run_robustness(&config, &robustness_plan, None, &|| {}).unwrap();
+
+    let (typical_tripped, typical_margins) = safety_of([&typical.summary]);
+    let (generalization_tripped, generalization_margins) = generalization.safety();
+    let parts = [
+        ("typical", (typical_tripped, typical_margins)),
+        ("monte carlo", (study.tripped, Some(study.margins))),
+        (
+            "generalization",
+            (generalization_tripped, Some(generalization_margins)),
+        ),
+        ("robustness", robustness.safety()),
+    ];
+    for (name, (tripped, margins)) in &parts {
+        println!("{name}: {tripped} tripped, {margins:?}");
+        assert_eq!(*tripped, 0, "{name} tripped: {margins:?}");
+    }
+    let (tripped, margins) = safety_total(parts.map(|(_, part)| part));
+    assert_eq!(tripped, 0);
+    let m: Margins = margins.unwrap();
+    let limits = Limits::default();
+    let most = |seen: [f64; 2]| seen[0].max(seen[1]);
+    let force = most(m.max_force_n.seen);
+    let step = most(m.max_dx_step_mm.seen);
+    let stale = m.stale_ticks.seen[0].max(m.stale_ticks.seen[1]);
+    let missed = m.max_missed_deadlines.seen[0].max(m.max_missed_deadlines.seen[1]);
+    println!(
+        "over all: largest |F| {force} N, step {step} mm, stale run {stale} ticks, missed {missed}"
+    );
+    // The margins are those of the default limits.
+    assert_eq!(m.max_force_n.limit, limits.max_force_n);
+    assert_eq!(m.max_dx_step_mm.limit, limits.max_dx_step_mm);
+    assert_eq!(m.stale_ticks.limit, limits.stale_ticks);
+    // Physically plausible: the baseline alone squeezes the object with about
+    // 12 N, learning moves the corrections, a force sample repeats at most
+    // briefly (the object never rests under an exact force), and in process no
+    // deadline is missed.
+    assert!(force > 10.0, "largest force {force} N");
+    assert!(step > 0.1, "largest correction step {step} mm");
+    assert!(stale >= 1, "longest stale run {stale}");
+    assert_eq!(missed, 0);
+    // The stated factors of docs/safety.md: the limits stand that far above
+    // what the experiments see.
+    assert!(
+        FORCE_FACTOR * force <= limits.max_force_n,
+        "{force} N x{FORCE_FACTOR} above {}",
+        limits.max_force_n
+    );
+    // The step limit is the envelope 2 * dx_max itself: the robustness
+    // study's stiffness x4 change swings a correction across it (20 mm, which
+    // does not trip: only a step above the limit does). The paper's own
+    // figures (typical, Monte Carlo, generalization) keep a factor 2 below it.
+    assert!(step <= limits.max_dx_step_mm, "{step} mm");
+    let (_, paper) = safety_total(parts[..3].iter().map(|(_, part)| *part));
+    let paper_step = most(paper.unwrap().max_dx_step_mm.seen);
+    assert!(
+        STEP_FACTOR * paper_step <= limits.max_dx_step_mm,
+        "{paper_step} mm x{STEP_FACTOR} above {}",
+        limits.max_dx_step_mm
+    );
+    assert!(
+        STALE_FACTOR * stale <= limits.stale_ticks,
+        "{stale} ticks x{STALE_FACTOR} above {}",
+        limits.stale_ticks
+    );
+}

@@ -9,13 +9,15 @@ use hmc_safety::faults::{CorrectionStep, ForceSpike, SensorFreeze};
 use hmc_safety::{Faults, TripCause};
 
 /// 32 s of learning throughout, faults at 30 s: the paper's limits, a frozen
-/// sensor tripping after 5 identical samples.
+/// sensor tripping after 5 identical samples, a correction step above 10 mm
+/// (the default, the envelope 2 * dx_max, is crossed by no correction within it).
 fn faulty(faults: Faults) -> Config {
     let mut config = Config::paper();
     config.trial.duration_s = 32.0;
     config.trial.metrics_window_s = 1.0;
     config.trial.phases = TrialConfig::constant_phases(hmc_agent::Mode::Learning);
     config.safety.stale_ticks = 5;
+    config.safety.max_dx_step_mm = 10.0;
     config.faults = faults;
     config.validate().unwrap();
     config
@@ -29,7 +31,11 @@ fn cases() -> Vec<(&'static str, Config, TripCause, u64, u8)> {
         (
             "force spike",
             faulty(Faults {
-                force_spike: Some(ForceSpike { agent: 1, at_s: 30.0, force_n: 500.0 }),
+                force_spike: Some(ForceSpike {
+                    agent: 1,
+                    at_s: 30.0,
+                    force_n: 500.0,
+                }),
                 ..Faults::default()
             }),
             TripCause::MaxForceN,
@@ -39,7 +45,10 @@ fn cases() -> Vec<(&'static str, Config, TripCause, u64, u8)> {
         (
             "sensor freeze",
             faulty(Faults {
-                sensor_freeze: Some(SensorFreeze { agent: 2, at_s: 30.0 }),
+                sensor_freeze: Some(SensorFreeze {
+                    agent: 2,
+                    at_s: 30.0,
+                }),
                 ..Faults::default()
             }),
             TripCause::StaleTicks,
@@ -49,7 +58,11 @@ fn cases() -> Vec<(&'static str, Config, TripCause, u64, u8)> {
         (
             "correction step",
             faulty(Faults {
-                correction_step: Some(CorrectionStep { agent: 1, at_s: 30.0, dx_mm: 9.0 }),
+                correction_step: Some(CorrectionStep {
+                    agent: 1,
+                    at_s: 30.0,
+                    dx_mm: 9.0,
+                }),
                 ..Faults::default()
             }),
             TripCause::MaxDxStepMm,
@@ -64,9 +77,19 @@ fn each_fault_trips_at_its_tick_and_the_safe_hold_follows() {
     for (name, config, cause, tick, agent) in cases() {
         let mut records: Vec<TickRecord> = Vec::new();
         let summary = run_trial(&config, |r| records.push(*r)).unwrap();
-        let trip = summary.safety.trip().unwrap_or_else(|| panic!("{name}: no trip"));
-        assert_eq!((trip.cause, trip.tick, trip.agent), (cause, tick, Some(agent)), "{name}");
-        assert!(trip.value.unwrap().abs() > trip.limit.unwrap(), "{name}: {trip:?}");
+        let trip = summary
+            .safety
+            .trip()
+            .unwrap_or_else(|| panic!("{name}: no trip"));
+        assert_eq!(
+            (trip.cause, trip.tick, trip.agent),
+            (cause, tick, Some(agent)),
+            "{name}"
+        );
+        assert!(
+            trip.value.unwrap().abs() > trip.limit.unwrap(),
+            "{name}: {trip:?}"
+        );
         // One second of hold at 100 Hz, then the end.
         assert_eq!(records.len() as u64, tick + 100, "{name}");
         let held = &records[tick as usize..];
@@ -74,11 +97,17 @@ fn each_fault_trips_at_its_tick_and_the_safe_hold_follows() {
         for r in held {
             assert!(r.hold, "{name}: tick {}", r.observation.tick);
             assert_eq!(r.agents.map(|a| a.dx_mm), [0.0; 2], "{name}");
-            assert_eq!(r.observation.desired_position_m, reference, "{name}: the reference stands still");
+            assert_eq!(
+                r.observation.desired_position_m, reference,
+                "{name}: the reference stands still"
+            );
         }
         assert!(records[..tick as usize].iter().all(|r| !r.hold), "{name}");
         // Without the fault nothing trips.
-        let clean = Config { faults: Faults::default(), ..config };
+        let clean = Config {
+            faults: Faults::default(),
+            ..config
+        };
         assert!(!run_trial(&clean, |_| {}).unwrap().safety.tripped, "{name}");
     }
 }
@@ -95,9 +124,16 @@ fn lanes_trip_where_each_trial_alone_trips_bit_for_bit() {
             alone.trial.seed = seed;
             let mut records = Vec::new();
             let summary = run_trial(&alone, |r| records.push(*r)).unwrap();
-            assert_eq!(batched[i].as_ref().unwrap(), &summary, "{name}, seed {seed}");
+            assert_eq!(
+                batched[i].as_ref().unwrap(),
+                &summary,
+                "{name}, seed {seed}"
+            );
             assert!(summary.safety.tripped, "{name}, seed {seed}");
-            assert!(lane_records[i] == records, "{name}, seed {seed}: the ticks differ");
+            assert!(
+                lane_records[i] == records,
+                "{name}, seed {seed}: the ticks differ"
+            );
         }
     }
 }

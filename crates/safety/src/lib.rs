@@ -47,10 +47,15 @@ pub struct Limits {
 impl Default for Limits {
     fn default() -> Self {
         Self {
-            max_force_n: 300.0,
-            max_dx_step_mm: 10.0,
+            // Measured maxima (docs/safety.md, "Defaults from measurements"):
+            // 70.49 N x 2, rounded up; 20 mm, the envelope 2 * dx_max (the
+            // robustness study's stiffness x4 change swings a correction across
+            // it); 2 ticks x 10; real time: 10 ticks (100 ms) where quiet runs
+            // missed none in a row.
+            max_force_n: 150.0,
+            max_dx_step_mm: 20.0,
             stale_ticks: 20,
-            max_missed_deadlines: 20,
+            max_missed_deadlines: 10,
             hold_s: 1.0,
             enabled: true,
         }
