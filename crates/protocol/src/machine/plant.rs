@@ -386,7 +386,9 @@ impl PlantRun {
         if self.setup.safety.trip().is_none() {
             let at = self
                 .current_tick()
-                .map_or("before the run began".to_string(), |t| format!("at tick {t}"));
+                .map_or("before the run began".to_string(), |t| {
+                    format!("at tick {t}")
+                });
             self.outputs.push_back(PlantOutput::Notice(format!(
                 "operator e-stop from session {from} {at}: tripping at the next check"
             )));
