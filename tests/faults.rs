@@ -433,6 +433,10 @@ fn run_hmc(args: &[String]) -> (Option<i32>, String, String) {
     )
 }
 
+/// A step limit a 9-mm correction fault crosses: the default, the envelope
+/// 2 * dx_max (docs/safety.md), is crossed by no correction within it.
+const STEP_LIMIT: &str = "--set=safety.max_dx_step_mm=10";
+
 /// The faults of the safety tests at `at_s`: `--set` words, the cause named,
 /// and the trip tick at 100 Hz (a sensor frozen at tick T repeats tick T-1's
 /// reading; with `stale_ticks = 5` its fifth identical sample is at T + 3).
@@ -484,6 +488,7 @@ fn each_fault_trips_across_the_processes_as_in_process_lockstep() {
                 "--learning=on",
                 "--json",
                 "--set=safety.stale_ticks=5",
+                STEP_LIMIT,
             ]
             .iter()
             .map(|w| w.to_string())
@@ -593,6 +598,7 @@ fn each_fault_trips_in_real_time_at_the_tick_it_trips_in_process() {
             "--learning=on".to_string(),
             "--json".to_string(),
             "--set=safety.stale_ticks=5".to_string(),
+            STEP_LIMIT.to_string(),
             format!("--set={set}"),
         ];
         let (code, stdout, _) = run_hmc(&[vec!["simulate".to_string()], common.to_vec()].concat());

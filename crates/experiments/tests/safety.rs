@@ -9,13 +9,15 @@ use hmc_safety::faults::{CorrectionStep, ForceSpike, SensorFreeze};
 use hmc_safety::{Faults, TripCause};
 
 /// 32 s of learning throughout, faults at 30 s: the paper's limits, a frozen
-/// sensor tripping after 5 identical samples.
+/// sensor tripping after 5 identical samples, a correction step above 10 mm
+/// (the default, the envelope 2 * dx_max, is crossed by no correction within it).
 fn faulty(faults: Faults) -> Config {
     let mut config = Config::paper();
     config.trial.duration_s = 32.0;
     config.trial.metrics_window_s = 1.0;
     config.trial.phases = TrialConfig::constant_phases(hmc_agent::Mode::Learning);
     config.safety.stale_ticks = 5;
+    config.safety.max_dx_step_mm = 10.0;
     config.faults = faults;
     config.validate().unwrap();
     config
