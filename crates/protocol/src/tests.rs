@@ -322,7 +322,16 @@ proptest::proptest! {
 /// variant's name is its type's followed by ` (Variant)`.
 /// A safety record with a trip and margins, for the samples.
 pub(crate) fn safety_report() -> hmc_safety::SafetyReport {
-    let mut monitor = hmc_safety::Monitor::new(&hmc_safety::Limits::default(), 100.0);
+    // Limits of their own: the golden bytes do not follow the defaults.
+    let limits = hmc_safety::Limits {
+        max_force_n: 300.0,
+        max_dx_step_mm: 10.0,
+        stale_ticks: 20,
+        max_missed_deadlines: 20,
+        hold_s: 1.0,
+        enabled: true,
+    };
+    let mut monitor = hmc_safety::Monitor::new(&limits, 100.0);
     let sample = hmc_safety::Sample {
         forces_n: [2.5, 400.0],
         dx_mm: [0.5, -0.25],

@@ -55,7 +55,7 @@ impl Default for Limits {
             max_force_n: 150.0,
             max_dx_step_mm: 20.0,
             stale_ticks: 20,
-            max_missed_deadlines: 10,
+            max_missed_deadlines: 20,
             hold_s: 1.0,
             enabled: true,
         }
