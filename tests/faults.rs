@@ -750,16 +750,7 @@ fn an_operators_estop_trips_a_real_time_run_within_a_tick() {
         .and_then(|rest| rest.split_whitespace().next())
         .and_then(|t| t.parse().ok())
         .unwrap_or_else(|| panic!("no send time in {said:?}"));
-    let status = launch.wait_timeout(Duration::from_secs(30));
-    assert_eq!(
-        status.and_then(|s| s.code()),
-        Some(3),
-        "{}",
-        launch.stderr()
-    );
-    let safety: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("safety.json")).unwrap()).unwrap();
-    assert_eq!(safety["cause"], "operator_estop", "{safety}");
+    let safety = common::safety_stop(&mut launch, out, "operator_estop");
     let trip_tick = safety["tick"].as_u64().unwrap();
     let plant_log = std::fs::read_to_string(out.join("plant.log")).unwrap();
     let heard = plant_log

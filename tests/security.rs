@@ -444,6 +444,20 @@ fn launched_config(
     config
 }
 
+/// The four processes `hmc launch --secure` started: (pid, command line).
+fn four_children(launch: &mut Proc) -> Vec<(u32, String)> {
+    let mut children = Vec::new();
+    assert!(
+        wait_until(Duration::from_secs(30), || {
+            children = children_of(launch.pid());
+            children.len() == 4
+        }),
+        "hmc launch --secure did not start four processes: {children:?}\n{}",
+        launch.stderr()
+    );
+    children
+}
+
 /// The one `--listen=ENDPOINT` of a command line.
 fn listen_endpoint(command_line: &str) -> Option<String> {
     command_line
@@ -477,15 +491,7 @@ fn a_secured_launch_equals_in_process_and_its_plant_refuses_impostors() {
             // The processes' files log at info (agent 1's session is read there).
             .env_remove("RUST_LOG"),
     );
-    let mut children = Vec::new();
-    assert!(
-        wait_until(Duration::from_secs(30), || {
-            children = children_of(launch.pid());
-            children.len() == 4
-        }),
-        "hmc launch --secure did not start four processes: {children:?}\n{}",
-        launch.stderr()
-    );
+    let children = four_children(&mut launch);
     let find = |name: &str| {
         children
             .iter()
@@ -782,15 +788,7 @@ fn a_secured_launch_takes_the_estop_from_the_operator_only() {
             ])
             .arg(format!("--out={}", out.display())),
     );
-    let mut children = Vec::new();
-    assert!(
-        wait_until(Duration::from_secs(30), || {
-            children = children_of(launch.pid());
-            children.len() == 4
-        }),
-        "hmc launch --secure did not start four processes: {children:?}\n{}",
-        launch.stderr()
-    );
+    let children = four_children(&mut launch);
     let plant = children
         .iter()
         .find(|(_, command)| command.contains("hmc-plant"))
@@ -834,16 +832,7 @@ fn a_secured_launch_takes_the_estop_from_the_operator_only() {
         "{}",
         String::from_utf8_lossy(&operator.stderr)
     );
-    let status = launch.wait_timeout(Duration::from_secs(30));
-    assert_eq!(
-        status.and_then(|s| s.code()),
-        Some(3),
-        "{}",
-        launch.stderr()
-    );
-    let safety: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("safety.json")).unwrap()).unwrap();
-    assert_eq!(safety["cause"], "operator_estop", "{safety}");
+    common::safety_stop(&mut launch, &out, "operator_estop");
     assert!(
         out.join("secure/operator.pem").exists() && out.join("secure/operator-key.pem").exists()
     );

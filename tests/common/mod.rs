@@ -169,6 +169,22 @@ pub fn assert_same_files(dir: &Path, reference: &Path, files: &[&str], what: &st
     }
 }
 
+/// `launch` (a run writing to `out`) exits 3 within 30 s, its safety.json
+/// naming `cause`; that record.
+pub fn safety_stop(launch: &mut Proc, out: &Path, cause: &str) -> serde_json::Value {
+    let status = launch.wait_timeout(Duration::from_secs(30));
+    assert_eq!(
+        status.and_then(|s| s.code()),
+        Some(3),
+        "{}",
+        launch.stderr()
+    );
+    let safety: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("safety.json")).unwrap()).unwrap();
+    assert_eq!(safety["cause"], cause, "{safety}");
+    safety
+}
+
 /// `hmc launch --json --out=OUT ARGS`, to its end.
 pub fn launch(out: &Path, args: &[&str]) -> serde_json::Value {
     json_of(&run_with_limit(
