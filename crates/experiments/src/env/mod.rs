@@ -5,7 +5,8 @@
 //! `dx_i` (mm, cut to the envelope) and earns the reward of eq. (6) for the
 //! force its action leads to. An episode is the configured trial and ends
 //! truncated after its last tick (or terminated, if the plant leaves its
-//! physical range).
+//! physical range, or tripped, at the tick the safety layer trips). Each step
+//! also gives its safety cost: 1 when it crossed a limit of `[safety]`.
 //!
 //! [`Episodes<N>`] steps `N` episodes of one configuration in SIMD lanes, lane
 //! `i` computing the bits its episode alone computes; [`VecEpisodes`] holds any

@@ -227,3 +227,103 @@ fn helpers_run_every_share_and_pass_a_panic_on_after_all_ended() {
     // Still usable after a panic.
     assert_eq!(helpers.map(vec![1, 2], &|x| x + 1), vec![2, 3]);
 }
+
+/// Steps `episodes` (no external seat) to every lane's end: each lane's end,
+/// the step at which it came, and the costs of its steps.
+fn run_out<const N: usize>(episodes: &mut Episodes<N>) -> Vec<(End, u64, Vec<f64>)> {
+    let mut out: Vec<Option<(End, u64)>> = vec![None; N];
+    let mut costs = vec![Vec::new(); N];
+    let actions = [[f64::NAN; 2]; N]; // ignored: no external seat
+    while out.iter().any(Option::is_none) {
+        let tick = episodes.tick();
+        for (lane, t) in episodes.step(&actions).unwrap().into_iter().enumerate() {
+            let Some(t) = t else { continue };
+            costs[lane].push(t.cost);
+            if let Some(end) = t.end {
+                out[lane] = Some((end, tick));
+            }
+        }
+    }
+    out.into_iter()
+        .zip(costs)
+        .map(|(o, c)| {
+            let (end, tick) = o.unwrap();
+            (end, tick, c)
+        })
+        .collect()
+}
+
+#[test]
+fn each_fault_trips_the_environment_at_the_tick_of_the_trial_in_process() {
+    use hmc_safety::faults::{CorrectionStep, ForceSpike, SensorFreeze};
+    let base = learning(3.0);
+    let faults = [
+        hmc_safety::Faults {
+            force_spike: Some(ForceSpike {
+                agent: 2,
+                at_s: 1.234,
+                force_n: 500.0,
+            }),
+            ..Default::default()
+        },
+        hmc_safety::Faults {
+            sensor_freeze: Some(SensorFreeze {
+                agent: 1,
+                at_s: 0.8,
+            }),
+            ..Default::default()
+        },
+        hmc_safety::Faults {
+            correction_step: Some(CorrectionStep {
+                agent: 1,
+                at_s: 1.5,
+                dx_mm: -base.agent.dx_max_mm,
+            }),
+            ..Default::default()
+        },
+    ];
+    for fault in faults {
+        let mut config = base.clone();
+        config.faults = fault.clone();
+        assert_eq!(config.safety, hmc_safety::Limits::default());
+        // The trial in process, seed by seed: a correction step trips only a
+        // trial whose correction was on the other side of 0 just before.
+        let trial = |seed| run_trial(&with_seed(&config, seed), |_| {}).unwrap();
+        let (tripping, calm): (Vec<u64>, Vec<u64>) =
+            (0..32).partition(|&seed| trial(seed).safety.tripped);
+        assert!(tripping.len() >= LANES, "{fault:?}: {tripping:?}");
+        let seeds: [u64; LANES] = std::array::from_fn(|i| tripping[i]);
+        let expected: Vec<End> = seeds
+            .iter()
+            .map(|&seed| End::Tripped(trial(seed).safety.trip().unwrap()))
+            .collect();
+        let check = |(end, tick, costs): &(End, u64, Vec<f64>), want: &End, seed: u64| {
+            assert_eq!(end, want, "{fault:?}, seed {seed}");
+            let End::Tripped(trip) = want else {
+                unreachable!()
+            };
+            assert_eq!(
+                *tick, trip.tick,
+                "{fault:?}, seed {seed}: it ends at the trip"
+            );
+            assert_eq!(costs.len() as u64, trip.tick + 1);
+            assert_eq!(costs.last(), Some(&1.0), "{fault:?}, seed {seed}");
+            assert!(costs[..costs.len() - 1].iter().all(|&c| c == 0.0));
+        };
+        // In lanes, and alone.
+        let mut lanes = Episodes::new(&config, [Seat::Rlnn; 2], seeds).unwrap();
+        for ((got, want), seed) in run_out(&mut lanes).iter().zip(&expected).zip(seeds) {
+            check(got, want, seed);
+        }
+        for (want, seed) in expected.iter().zip(seeds) {
+            let mut alone = Episodes::new(&config, [Seat::Rlnn; 2], [seed]).unwrap();
+            check(&run_out(&mut alone)[0], want, seed);
+        }
+        // A trial the fault does not trip runs to its end, as in process.
+        if let Some(&seed) = calm.first() {
+            let mut alone = Episodes::new(&config, [Seat::Rlnn; 2], [seed]).unwrap();
+            let (end, ..) = &run_out(&mut alone)[0];
+            assert_eq!(end, &End::Truncated(Box::new(trial(seed))), "seed {seed}");
+        }
+    }
+}

@@ -246,6 +246,8 @@ pub struct EnvStep {
     pub observations: [[f64; 2]; 2],
     /// Each agent's reward (0 for a reset).
     pub rewards: [f64; 2],
+    /// The step's safety cost, as [`Transition::cost`] (0 for a reset).
+    pub cost: f64,
     /// Set when the episode ended with this step.
     pub end: Option<End>,
     /// Whether this step reset the environment (its action was not used).
@@ -254,8 +256,9 @@ pub struct EnvStep {
 
 /// [`VecEpisodes`] with the autoreset of Gymnasium's vector environments
 /// (next-step mode): the step after an environment's episode ends resets it,
-/// ignoring its action, and gives its first observation, reward 0, and
-/// neither terminated nor truncated.
+/// ignoring its action, and gives its first observation, reward 0, cost 0,
+/// and neither terminated nor truncated (the step that ended gave its own
+/// cost and end).
 #[derive(Debug, Clone)]
 pub struct VecEnv {
     envs: VecEpisodes,
@@ -327,6 +330,7 @@ impl VecEnv {
             steps[env] = Some(EnvStep {
                 observations: transition.observations,
                 rewards: transition.rewards,
+                cost: transition.cost,
                 end: transition.end,
                 reset: false,
             });
@@ -338,6 +342,7 @@ impl VecEnv {
                 step.unwrap_or_else(|| EnvStep {
                     observations: self.envs.observations(env),
                     rewards: [0.0; 2],
+                    cost: 0.0,
                     end: None,
                     reset: self.pending[env],
                 })
