@@ -49,6 +49,7 @@ def run_two_rlnns(seed, set):
             assert 0.0 <= rewards[a] <= 1.0
     assert all(truncated.values()) and not any(terminated.values())
     assert infos["agent_1"] == infos["agent_2"]
+    assert infos["agent_1"].pop("cost") == 0.0
     return infos["agent_1"], steps
 
 
@@ -91,6 +92,7 @@ def test_the_configured_schedule_and_a_config_file_reach_the_learner(tmp_path):
     while env.agents:
         observations, _, _, _, infos = env.step({a: learners[a](observations[a]) for a in env.agents})
     expected = simulate(f"--config={path}", "--seed=11", "--set", "trial.metrics_window_s=5.0")
+    assert infos["agent_1"].pop("cost") == 0.0
     assert infos["agent_1"] == expected
     assert learners["agent_1"].tick == 3000
     assert learners["agent_1"].last["mu_mm"] != 0.0
@@ -127,13 +129,19 @@ def test_agent_1_from_python_beside_agent_2_inside_is_the_trial_in_process(other
     while not truncated:
         observation, _, terminated, truncated, info = env.step(learner(observation))
         assert not terminated
+        assert info["cost"] == 0.0
+    assert info.pop("cost") == 0.0
     assert info == simulate("--learning=on", "--seed=5", "--duration=20", "--set", "trial.metrics_window_s=5.0",
                             *extra)
 
 
 def short_vectors(num_envs, other, threads=1):
-    """The native vector env and Gymnasium's own SyncVectorEnv of the same env."""
-    set = {"trial.duration_s": 0.2, "trial.metrics_window_s": 0.1}  # 20 steps an episode
+    """The native vector env and Gymnasium's own SyncVectorEnv of the same env,
+    the safety limits counted only: the random actions cross max_dx_step_mm
+    often, and SyncVectorEnv cannot batch a trip's agent (an int) beside the
+    null one of a truncation's safety record at the same step."""
+    # 20 steps an episode
+    set = {"trial.duration_s": 0.2, "trial.metrics_window_s": 0.1, "safety.enabled": False}
     native = gymnasium.make_vec("hmc_gym/Agent-v0", num_envs=num_envs, vectorization_mode="vector_entry_point",
                                 other=other, set=set, threads=threads)
     reference = gymnasium.make_vec("hmc_gym/Agent-v0", num_envs=num_envs, vectorization_mode="sync",
@@ -145,9 +153,18 @@ def assert_same(a, b, where):
     for name, x, y in zip(("observations", "rewards", "terminated", "truncated"), a[:4], b[:4]):
         np.testing.assert_array_equal(x, y, err_msg=f"{name} at {where}")
         assert x.dtype == y.dtype, (name, x.dtype, y.dtype)
-    assert a[4].keys() == b[4].keys(), where
-    for key in a[4]:
-        np.testing.assert_array_equal(a[4][key], b[4][key], err_msg=f"info {key} at {where}")
+    assert_same_infos(a[4], b[4], where)
+
+
+def assert_same_infos(a, b, where):
+    """Vector infos equal, key by key (nested ones too), arrays and their dtypes."""
+    assert a.keys() == b.keys(), where
+    for key in a:
+        if isinstance(a[key], dict):
+            assert_same_infos(a[key], b[key], f"{where}, info {key}")
+        else:
+            np.testing.assert_array_equal(a[key], b[key], err_msg=f"info {key} at {where}")
+            assert a[key].dtype == b[key].dtype, (where, key, a[key].dtype, b[key].dtype)
 
 
 @pytest.mark.parametrize("other, threads", [("rlnn", 1), ("off", 2)])
@@ -157,7 +174,7 @@ def test_the_native_vector_env_steps_and_autoresets_as_gymnasiums_sync_vector_en
     a, b = native.reset(seed=40), reference.reset(seed=40)
     np.testing.assert_array_equal(a[0], b[0])
     rng = np.random.default_rng(0)
-    ends = 0
+    ends = costs = 0
     for step in range(65):
         actions = rng.uniform(-10, 10, size=(11, 1))
         if step == 30:
@@ -169,9 +186,12 @@ def test_the_native_vector_env_steps_and_autoresets_as_gymnasiums_sync_vector_en
         a, b = native.step(actions), reference.step(actions)
         assert_same(a, b, f"step {step}")
         ends += int(a[3].sum())
+        costs += int(a[4]["cost"].sum())
+        assert not a[2].any(), step
         if "rms_interaction_n" in a[4]:
             assert a[4]["_rms_interaction_n"].sum() == a[3].sum()
     assert ends >= 2 * 11, ends
+    assert costs > 100, costs
     assert native.unwrapped._vec.alone == 3
     assert native.unwrapped.seeds == [env.unwrapped._trial.seed for env in reference.unwrapped.envs]
 
@@ -214,3 +234,173 @@ def test_bad_input_is_a_clear_python_error():
         done.reset(seed=0)
         done.step({"agent_1": 0.0, "agent_2": 0.0})
         done.step({"agent_1": 0.0, "agent_2": 0.0})
+
+
+# Safety: cost and trips.
+
+#: A 3-s learning trial whose sensor 1 reads 500 N (above max_force_n, 300 N)
+#: at 1.234 s: tick 123, the tick nearest.
+SPIKE = {**LEARNING, "trial.duration_s": 3.0, "trial.metrics_window_s": 1.0,
+         "faults.force_spike": {"agent": 1, "at_s": 1.234, "force_n": 500.0}}
+SPIKE_TICK = 123
+#: The fields of a trip, as the safety record of `hmc simulate --json` has them too.
+TRIP_FIELDS = ("cause", "agent", "tick", "time_s", "value", "limit", "from")
+
+
+def simulate_tripped(seed, set):
+    """`hmc simulate --json` of the learning trial of `set` with `seed`, which
+    the safety layer stops (exit code 3): its safety record."""
+    args = cli_set({k: toml(v) for k, v in set.items()})
+    out = subprocess.run([HMC, "simulate", "--json", f"--seed={seed}", *args],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 3, out.stderr
+    safety = json.loads(out.stdout)["safety"]
+    assert safety["tripped"], safety
+    return safety
+
+
+def toml(value):
+    """A `set` value as TOML text, as `--set` takes it."""
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {toml(v)}" for k, v in value.items()) + "}"
+    if isinstance(value, list):
+        return "[" + ", ".join(toml(v) for v in value) + "]"
+    if isinstance(value, str):
+        return json.dumps(value)
+    return repr(value)
+
+
+def test_a_force_spike_trips_the_agent_env_at_its_tick_as_in_process():
+    env = gymnasium.make("hmc_gym/Agent-v0", agent=1, other="rlnn", set=SPIKE)
+    observation, info = env.reset(seed=5)
+    assert info == {"cost": 0.0}
+    learner = hmc_gym.Rlnn(agent=1, seed=5, set=SPIKE)
+    costs, forces = [], []
+    terminated = truncated = False
+    while not (terminated or truncated):
+        observation, _, terminated, truncated, info = env.step(learner(observation))
+        costs.append(info["cost"])
+        forces.append(observation[0])
+    assert terminated and not truncated
+    # The step of tick 123 ends it: the one after the agent saw the spike.
+    assert len(costs) == SPIKE_TICK + 1
+    assert forces[SPIKE_TICK - 1] == 500.0
+    assert costs[-1] == 1.0 and {*costs[:-1]} == {0.0}
+    safety = info["safety"]
+    assert safety["cause"] == "max_force_n", safety
+    assert (safety["agent"], safety["tick"], safety["value"], safety["limit"]) == (1, SPIKE_TICK, 500.0, 300.0)
+    assert safety["from"] is None
+    # The trial in process (hmc simulate) trips at the same tick, the same way.
+    expected = simulate_tripped(5, SPIKE)
+    assert safety == {k: expected[k] for k in TRIP_FIELDS}
+
+
+@pytest.mark.parametrize(
+    "fault",
+    [
+        {"faults.force_spike": {"agent": 2, "at_s": 0.5, "force_n": -400.0}},
+        # A frozen sensor trips after stale_ticks (20) identical readings.
+        {"faults.sensor_freeze": {"agent": 1, "at_s": 0.8}},
+    ],
+)
+def test_a_trip_terminates_both_agents_of_the_parallel_env_as_in_process(fault):
+    overrides = {**{k: v for k, v in SPIKE.items() if k != "faults.force_spike"}, **fault}
+    env = hmc_gym.parallel_env(set=overrides)
+    observations, infos = env.reset(seed=2)
+    assert infos == {a: {"cost": 0.0} for a in hmc_gym.AGENTS}
+    learners = {a: hmc_gym.Rlnn(agent=i + 1, seed=2, set=overrides) for i, a in enumerate(hmc_gym.AGENTS)}
+    costs = []
+    while env.agents:
+        observations, _, terminated, truncated, infos = env.step({a: learners[a](observations[a]) for a in env.agents})
+        assert infos["agent_1"]["cost"] == infos["agent_2"]["cost"]
+        costs.append(infos["agent_1"]["cost"])
+    assert terminated == {a: True for a in hmc_gym.AGENTS}
+    assert truncated == {a: False for a in hmc_gym.AGENTS}
+    assert infos["agent_1"] == infos["agent_2"]
+    expected = simulate_tripped(2, overrides)
+    assert infos["agent_1"]["safety"] == {k: expected[k] for k in TRIP_FIELDS}
+    assert len(costs) == expected["tick"] + 1
+    assert costs[-1] == 1.0 and {*costs[:-1]} == {0.0}
+    if "faults.force_spike" in fault:
+        assert (expected["tick"], expected["cause"], expected["agent"]) == (50, "max_force_n", 2)
+    else:
+        # The reading of tick 79 repeated from tick 80: the 20th at tick 98.
+        assert (expected["tick"], expected["cause"], expected["agent"]) == (98, "stale_ticks", 1)
+
+
+def test_the_native_vector_env_trips_costs_and_resets_as_gymnasiums_sync_vector_env():
+    native = gymnasium.make_vec("hmc_gym/Agent-v0", num_envs=11, vectorization_mode="vector_entry_point",
+                                other="rlnn", set=SPIKE)
+    reference = gymnasium.make_vec("hmc_gym/Agent-v0", num_envs=11, vectorization_mode="sync",
+                                   other="rlnn", set=SPIKE)
+    a, b = native.reset(seed=60), reference.reset(seed=60)
+    np.testing.assert_array_equal(a[0], b[0])
+    assert_same_infos(a[1], b[1], "reset")
+    np.testing.assert_array_equal(a[1]["cost"], np.zeros(11))
+    rng = np.random.default_rng(1)
+    for step in range(SPIKE_TICK + 3):
+        actions = rng.uniform(-1, 1, size=(11, 1))
+        a, b = native.step(actions), reference.step(actions)
+        assert_same(a, b, f"step {step}")
+        infos = a[4]
+        assert infos["_cost"].all()
+        if step == SPIKE_TICK:
+            # Every environment trips at the spike's tick, and costs 1 there.
+            assert a[2].all() and not a[3].any()
+            np.testing.assert_array_equal(infos["cost"], np.ones(11))
+            assert list(infos["safety"]["cause"]) == ["max_force_n"] * 11
+            np.testing.assert_array_equal(infos["safety"]["tick"], [SPIKE_TICK] * 11)
+            assert infos["_safety"].all()
+        else:
+            # Before, and at the autoreset of the step after: no cost, no end.
+            assert not a[2].any() and not a[3].any(), step
+            np.testing.assert_array_equal(infos["cost"], np.zeros(11), err_msg=f"step {step}")
+            assert "safety" not in infos
+
+
+def test_with_safety_disabled_a_crossed_limit_costs_but_does_not_end_the_episode():
+    set = {**SPIKE, "safety.enabled": False}
+    env = gymnasium.make("hmc_gym/Agent-v0", agent=2, other="off", set=set)
+    env.reset(seed=0)
+    costs = []
+    terminated = truncated = False
+    while not (terminated or truncated):
+        _, _, terminated, truncated, info = env.step(np.array([0.0]))
+        costs.append(info["cost"])
+    assert truncated and not terminated
+    assert len(costs) == 300
+    assert [k for k, c in enumerate(costs) if c != 0.0] == [SPIKE_TICK]
+    assert costs[SPIKE_TICK] == 1.0
+    assert info["safety"]["enabled"] is False and info["safety"]["tripped"] is False
+    assert info["safety"]["margins"]["max_force_n"]["seen"][0] == 500.0
+    # The same in the vector env.
+    vec = gymnasium.make_vec("hmc_gym/Agent-v0", num_envs=3, vectorization_mode="vector_entry_point",
+                             other="off", set=set)
+    vec.reset(seed=0)
+    for step in range(300):
+        _, _, terminated, truncated, infos = vec.step(np.zeros(3))
+        assert not terminated.any()
+        np.testing.assert_array_equal(infos["cost"], np.full(3, 1.0 if step == SPIKE_TICK else 0.0))
+    assert truncated.all()
+
+
+def test_a_trip_at_the_step_others_truncate_is_batched_as_gymnasiums_sync_vector_env():
+    # 20 steps an episode; environment 4 steps its correction by 16 mm (above
+    # max_dx_step_mm) at the last step, while the others truncate.
+    set = {"trial.duration_s": 0.2, "trial.metrics_window_s": 0.1}
+    make = lambda mode: gymnasium.make_vec("hmc_gym/Agent-v0", num_envs=5, vectorization_mode=mode,
+                                           other="off", set=set)
+    native, reference = make("vector_entry_point"), make("sync")
+    native.reset(seed=3), reference.reset(seed=3)
+    for step in range(20):
+        actions = np.zeros(5)
+        actions[4] = 8.0 if step == 19 else -8.0 if step > 0 else 0.0
+        a, b = native.step(actions), reference.step(actions)
+        assert_same(a, b, f"step {step}")
+    np.testing.assert_array_equal(a[2], [False] * 4 + [True])
+    np.testing.assert_array_equal(a[3], [True] * 4 + [False])
+    assert a[4]["safety"]["cause"][4] == "max_dx_step_mm" and a[4]["safety"]["tick"][4] == 19
+    assert a[4]["safety"]["agent"][4] == 2 and not a[4]["safety"]["tripped"][0]
+    np.testing.assert_array_equal(a[4]["cost"], [0.0] * 4 + [1.0])

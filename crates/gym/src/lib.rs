@@ -164,6 +164,10 @@ struct Trial {
 /// Observations of both agents, `((F1(t), F1(t - dt)), (F2(t), F2(t - dt)))`.
 type Observations = ((f64, f64), (f64, f64));
 
+/// What a step of [`Trial`] gives: the observations, both rewards, the
+/// safety cost and the end, if the episode ended.
+type TrialStep = (Observations, (f64, f64), f64, Option<PyEnd>);
+
 fn observations_for_python(o: [[f64; 2]; 2]) -> Observations {
     ((o[0][0], o[0][1]), (o[1][0], o[1][1]))
 }
@@ -201,13 +205,10 @@ impl Trial {
     }
 
     /// One control tick with the external agents' corrections (mm):
-    /// `(observations, (reward 1, reward 2), end)`, `end` as `end_for_python`
-    /// or `None`.
-    fn step(
-        &mut self,
-        dx_1_mm: f64,
-        dx_2_mm: f64,
-    ) -> PyResult<(Observations, (f64, f64), Option<PyEnd>)> {
+    /// `(observations, (reward 1, reward 2), cost, end)`, `cost` 1.0 when the
+    /// step crossed a safety limit (else 0.0), `end` as `end_for_python` or
+    /// `None`.
+    fn step(&mut self, dx_1_mm: f64, dx_2_mm: f64) -> PyResult<TrialStep> {
         let [transition] = self
             .episode
             .step(&[[dx_1_mm, dx_2_mm]])
@@ -216,6 +217,7 @@ impl Trial {
         Ok((
             observations_for_python(t.observations),
             (t.rewards[0], t.rewards[1]),
+            t.cost,
             t.end.as_ref().map(end_for_python),
         ))
     }
@@ -223,8 +225,10 @@ impl Trial {
     /// PettingZoo's step in one call: `actions` maps `"agent_1"` and
     /// `"agent_2"` to their actions; `action` converts any value that is not
     /// a float or a one-element float64 array. Returns the observations,
-    /// rewards, terminations, truncations and (empty) infos of both agents,
-    /// and the end, if the episode ended (the caller fills the infos then).
+    /// rewards, terminations (the plant left its range, or the safety layer
+    /// tripped), truncations and infos (`{"cost": cost}`, the same for both)
+    /// of both agents, and the end, if the episode ended (the caller adds to
+    /// the infos then).
     fn step_agents<'py>(
         &mut self,
         py: Python<'py>,
@@ -246,7 +250,7 @@ impl Trial {
             *value =
                 fast_action(&given).map_or_else(|| action.call1((name, &given))?.extract(), Ok)?;
         }
-        let (observations, rewards, end) = self.step(dx[0], dx[1])?;
+        let (observations, rewards, cost, end) = self.step(dx[0], dx[1])?;
         let obs = [observations.0, observations.1];
         let per_agent = |f: &dyn Fn(usize) -> Bound<'py, PyAny>| -> PyResult<Bound<'py, PyDict>> {
             let d = PyDict::new(py);
@@ -255,18 +259,24 @@ impl Trial {
             }
             Ok(d)
         };
-        let done = |kind: &str| {
-            let flag = end.as_ref().is_some_and(|e| e.0 == kind);
+        let done = |kinds: &[&str]| {
+            let flag = end.as_ref().is_some_and(|e| kinds.contains(&e.0));
             per_agent(&|_| PyBool::new(py, flag).to_owned().into_any())
         };
+        let infos = PyDict::new(py);
+        for name in AGENT_NAMES {
+            let info = PyDict::new(py);
+            info.set_item("cost", cost)?;
+            infos.set_item(name, info)?;
+        }
         let out = PyTuple::new(
             py,
             [
                 per_agent(&|i| PyArray1::from_slice(py, &[obs[i].0, obs[i].1]).into_any())?,
                 per_agent(&|i| PyFloat::new(py, [rewards.0, rewards.1][i]).into_any())?,
-                done("terminated")?,
-                done("truncated")?,
-                per_agent(&|_| PyDict::new(py).into_any())?,
+                done(&["terminated", "tripped"])?,
+                done(&["truncated"])?,
+                infos,
             ],
         )?;
         Ok((out, end))
@@ -316,13 +326,85 @@ struct VecTrials {
     helpers: Helpers,
 }
 
-/// Arrays of one vector step: observations `(N, 2)`, rewards, terminated, truncated.
+/// Arrays of one vector step: observations `(N, 2)`, rewards, terminated,
+/// truncated, costs (0 for an environment the step reset).
 type VecArrays<'py> = (
     Bound<'py, PyArray2<f64>>,
     Bound<'py, PyArray1<f64>>,
     Bound<'py, PyArray1<bool>>,
     Bound<'py, PyArray1<bool>>,
+    Bound<'py, PyArray1<f64>>,
 );
+
+/// The trips of a vector step as Gymnasium's vector infos: `infos["safety"]`
+/// (a column of `n` for each field of a trip, and its mask) and
+/// `infos["_safety"]`, what `VectorEnv._add_info` makes of the trips' infos
+/// one by one (their agents, values and limits are numbers: an environment
+/// has no e-stop), built at once: many environments of a learner that tries
+/// large steps trip at every step.
+fn trip_columns<'py>(
+    py: Python<'py>,
+    n: usize,
+    trips: &[(usize, &hmc_safety::Trip)],
+) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyArray1<bool>>)> {
+    let mut mask = vec![false; n];
+    for &(env, _) in trips {
+        mask[env] = true;
+    }
+    let safety = PyDict::new(py);
+    let objects = |f: &dyn Fn(&hmc_safety::Trip) -> Option<Py<PyAny>>| {
+        let mut column: Vec<Py<PyAny>> = (0..n).map(|_| py.None()).collect();
+        for &(env, trip) in trips {
+            if let Some(value) = f(trip) {
+                column[env] = value;
+            }
+        }
+        PyArray1::from_vec(py, column)
+    };
+    let set = |name: &str, column: Bound<'py, PyAny>| -> PyResult<()> {
+        safety.set_item(name, column)?;
+        safety.set_item(format!("_{name}"), mask.clone().into_pyarray(py))
+    };
+    let numbers = |f: &dyn Fn(&hmc_safety::Trip) -> f64| {
+        let mut column = vec![0.0; n];
+        for &(env, trip) in trips {
+            column[env] = f(trip);
+        }
+        column.into_pyarray(py).into_any()
+    };
+    let integers = |f: &dyn Fn(&hmc_safety::Trip) -> i64| {
+        let mut column = vec![0i64; n];
+        for &(env, trip) in trips {
+            column[env] = f(trip);
+        }
+        column.into_pyarray(py).into_any()
+    };
+    set(
+        "cause",
+        objects(&|t| Some(PyString::new(py, t.cause.name()).into_any().unbind())).into_any(),
+    )?;
+    set("agent", integers(&|t| i64::from(t.agent.unwrap_or(0))))?;
+    set("tick", integers(&|t| t.tick as i64))?;
+    set("time_s", numbers(&|t| t.time_s))?;
+    set("value", numbers(&|t| t.value.unwrap_or(f64::NAN)))?;
+    set("limit", numbers(&|t| t.limit.unwrap_or(f64::NAN)))?;
+    set(
+        "from",
+        objects(&|t| {
+            t.from
+                .as_ref()
+                .map(|from| PyString::new(py, from).into_any().unbind())
+        })
+        .into_any(),
+    )?;
+    Ok((safety, mask.into_pyarray(py)))
+}
+
+/// The trips of a vector step as columns (`trip_columns`), or `None`.
+type VecTrips<'py> = Option<(Bound<'py, PyDict>, Bound<'py, PyArray1<bool>>)>;
+
+/// A vector step: its arrays, the ends other than trips, and the trips.
+type VecStep<'py> = (VecArrays<'py>, Vec<(usize, PyEnd)>, VecTrips<'py>);
 
 #[pymethods]
 impl VecTrials {
@@ -389,12 +471,14 @@ impl VecTrials {
     }
 
     /// One step of every environment with `actions[i]` (mm) for environment
-    /// `i`: the arrays of the step, and `(i, end)` for each that ended.
+    /// `i`: the arrays of the step (terminated: the plant left its range or
+    /// the safety layer tripped), `(i, end)` for each that ended otherwise
+    /// than by a trip, and the trips' infos (`trip_columns`), if any tripped.
     fn step<'py>(
         &mut self,
         py: Python<'py>,
         actions: PyReadonlyArray1<'py, f64>,
-    ) -> PyResult<(VecArrays<'py>, Vec<(usize, PyEnd)>)> {
+    ) -> PyResult<VecStep<'py>> {
         let n = self.env.episodes().len();
         let actions = actions.as_slice()?;
         if actions.len() != n {
@@ -418,17 +502,27 @@ impl VecTrials {
             .map_err(step_error)?;
         let mut obs = Array2::zeros((n, 2));
         let mut rewards = Vec::with_capacity(n);
+        let mut costs = Vec::with_capacity(n);
         let (mut terminated, mut truncated) = (vec![false; n], vec![false; n]);
         let mut ended = Vec::new();
+        let mut trips = Vec::new();
         for (i, s) in steps.iter().enumerate() {
             obs[[i, 0]] = s.observations[agent][0];
             obs[[i, 1]] = s.observations[agent][1];
             rewards.push(s.rewards[agent]);
-            if let Some(end) = &s.end {
-                let end = end_for_python(end);
-                terminated[i] = end.0 == "terminated";
-                truncated[i] = end.0 == "truncated";
-                ended.push((i, end));
+            costs.push(s.cost);
+            match &s.end {
+                Some(End::Tripped(trip)) => {
+                    terminated[i] = true;
+                    trips.push((i, trip));
+                }
+                Some(end) => {
+                    let end = end_for_python(end);
+                    terminated[i] = end.0 == "terminated";
+                    truncated[i] = end.0 == "truncated";
+                    ended.push((i, end));
+                }
+                None => {}
             }
         }
         Ok((
@@ -437,8 +531,12 @@ impl VecTrials {
                 rewards.into_pyarray(py),
                 terminated.into_pyarray(py),
                 truncated.into_pyarray(py),
+                costs.into_pyarray(py),
             ),
             ended,
+            (!trips.is_empty())
+                .then(|| trip_columns(py, n, &trips))
+                .transpose()?,
         ))
     }
 

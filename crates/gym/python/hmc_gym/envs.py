@@ -51,8 +51,21 @@ def _seed(seed):
 
 def _end_info(kind, payload):
     """The info of an episode's last step: the trial's figures (as ``hmc
-    simulate --json`` prints them), or the plant's error."""
-    return json.loads(payload) if kind == "truncated" else {"error": payload}
+    simulate --json`` prints them), the safety stop under ``"safety"`` (its
+    cause, agent, tick, time_s, value, limit and from), or the plant's error."""
+    if kind == "truncated":
+        return json.loads(payload)
+    if kind == "tripped":
+        return {"safety": json.loads(payload)}
+    return {"error": payload}
+
+
+#: The fields of a trip.
+TRIP_FIELDS = ("cause", "agent", "tick", "time_s", "value", "limit", "from")
+
+
+#: The info of a reset: no step taken, no cost.
+_RESET_INFO = {"cost": 0.0}
 
 
 def _render_mode(render_mode, modes):
@@ -65,7 +78,10 @@ class HmcParallelEnv(ParallelEnv):
     """Both agents of the paper's task, each seeing only its own force sensor
     (PettingZoo's parallel API). ``reset(seed=S)`` starts the trial of ``hmc
     simulate --seed S``; the last step's ``infos[agent]`` hold the trial's
-    figures, the fields of ``hmc simulate --json``."""
+    figures, the fields of ``hmc simulate --json``. A trip of the safety layer
+    terminates both agents, ``infos[agent]["safety"]`` naming its cause; every
+    step's ``infos[agent]["cost"]`` is 1.0 when the step crossed a limit of
+    ``[safety]`` (else 0.0), the same for both agents."""
 
     metadata = {"name": "hmc_coordination_v0", "render_modes": ["ansi"], "is_parallelizable": True}
 
@@ -87,7 +103,7 @@ class HmcParallelEnv(ParallelEnv):
         first, second = self._trial.reset(_seed(seed))
         self.agents = list(AGENTS)
         observations = {"agent_1": np.array(first), "agent_2": np.array(second)}
-        return observations, {"agent_1": {}, "agent_2": {}}
+        return observations, {a: dict(_RESET_INFO) for a in AGENTS}
 
     def step(self, actions):
         if not self.agents:
@@ -95,10 +111,10 @@ class HmcParallelEnv(ParallelEnv):
         result, end = self._trial.step_agents(actions, _action)
         if end is None:
             return result
-        observations, rewards, terminated, truncated, _ = result
+        observations, rewards, terminated, truncated, infos = result
         self.agents = []
         info = _end_info(*end)
-        return observations, rewards, terminated, truncated, {a: dict(info) for a in AGENTS}
+        return observations, rewards, terminated, truncated, {a: {**info, **infos[a]} for a in AGENTS}
 
     def render(self):
         if self.render_mode != "ansi" or not self.agents:
@@ -126,7 +142,9 @@ def _seats(agent, other):
 class AgentEnv(Env):
     """One agent of the paper's task for a Gymnasium learner; the other agent
     is the paper's RLNN (``other="rlnn"``, seeded by the episode's seed) or
-    off (``"off"``: ``dx = 0``)."""
+    off (``"off"``: ``dx = 0``). Every step's ``info["cost"]`` is 1.0 when the
+    step crossed a limit of ``[safety]`` (else 0.0); a trip terminates the
+    episode, ``info["safety"]`` naming its cause."""
 
     metadata = {"render_modes": ["ansi"], "render_fps": 100}
 
@@ -143,18 +161,20 @@ class AgentEnv(Env):
         super().reset(seed=seed)
         observation = np.array(self._trial.reset(_seed(seed))[self._index])
         self._observation = observation
-        return observation, {}
+        return observation, dict(_RESET_INFO)
 
     def step(self, action):
         dx = _action(self._who, action)
         pair = (dx, 0.0) if self._index == 0 else (0.0, dx)
-        observations, rewards, end = self._trial.step(*pair)
+        observations, rewards, cost, end = self._trial.step(*pair)
         observation = np.array(observations[self._index])
         self._observation = observation
         if end is None:
-            return observation, rewards[self._index], False, False, {}
+            return observation, rewards[self._index], False, False, {"cost": cost}
         kind, payload = end
-        return observation, rewards[self._index], kind == "terminated", kind == "truncated", _end_info(kind, payload)
+        info = _end_info(kind, payload)
+        info["cost"] = cost
+        return observation, rewards[self._index], kind != "truncated", kind == "truncated", info
 
     def render(self):
         if self.render_mode != "ansi" or self._observation is None:
@@ -168,7 +188,9 @@ class AgentVectorEnv(VectorEnv):
     autoreset; ``threads=2`` steps the batches on both cores. Each
     sub-environment keeps its own seeds: ``reset(seed=S)`` gives environment
     ``i`` the seed ``S + i``, later episodes the next seeds of its own stream,
-    as the same environment alone would take them."""
+    as the same environment alone would take them. ``infos["cost"]`` holds
+    every environment's cost of the step (0.0 for one the step reset), and a
+    trip terminates its environment, ``infos["safety"]`` naming its cause."""
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
@@ -208,7 +230,9 @@ class AgentVectorEnv(VectorEnv):
             if not mask.any():
                 raise ValueError("options['reset_mask'] must have at least one True value")
             mask = mask.tolist()
-        return self._vec.reset(seeds, mask), {}
+        observations = self._vec.reset(seeds, mask)
+        every = np.ones(n, dtype=np.bool_) if mask is None else np.array(mask, dtype=np.bool_)
+        return observations, {"cost": np.zeros(n), "_cost": every}
 
     def step(self, actions):
         n = self.num_envs
@@ -220,10 +244,22 @@ class AgentVectorEnv(VectorEnv):
         if not np.isfinite(array).all():
             bad = int(np.flatnonzero(~np.isfinite(array))[0])
             raise ValueError(f"the action of environment {bad} is {array[bad]}: expected a finite dx in mm")
-        (observations, rewards, terminated, truncated), ended = self._vec.step(array)
-        infos = {}
-        for env, (kind, payload) in ended:
-            infos = self._add_info(infos, _end_info(kind, payload), env)
+        (observations, rewards, terminated, truncated, costs), ended, trips = self._vec.step(array)
+        infos = {"cost": costs, "_cost": np.ones(n, dtype=np.bool_)}
+        if ended:
+            for env, (kind, payload) in ended:
+                infos = self._add_info(infos, _end_info(kind, payload), env)
+        if trips is not None:
+            safety, tripped = trips
+            if "safety" in infos:
+                # Beside truncations' safety records, trip by trip after them:
+                # a trip's agent (an int) after their null agent, which an int
+                # array cannot hold.
+                for env in np.flatnonzero(tripped):
+                    trip = {name: safety[name][env : env + 1].tolist()[0] for name in TRIP_FIELDS}
+                    infos = self._add_info(infos, {"safety": trip}, int(env))
+            else:
+                infos["safety"], infos["_safety"] = safety, tripped
         return observations, rewards, terminated, truncated, infos
 
     @property
