@@ -137,11 +137,13 @@ def test_agent_1_from_python_beside_agent_2_inside_is_the_trial_in_process(other
 
 def short_vectors(num_envs, other, threads=1):
     """The native vector env and Gymnasium's own SyncVectorEnv of the same env,
-    the safety limits counted only: the random actions cross max_dx_step_mm
-    often, and SyncVectorEnv cannot batch a trip's agent (an int) beside the
-    null one of a truncation's safety record at the same step."""
+    the safety limits counted only, the step limit at half the envelope: the
+    random actions cross it often, and SyncVectorEnv cannot batch a trip's
+    agent (an int) beside the null one of a truncation's safety record at the
+    same step."""
     # 20 steps an episode
-    set = {"trial.duration_s": 0.2, "trial.metrics_window_s": 0.1, "safety.enabled": False}
+    set = {"trial.duration_s": 0.2, "trial.metrics_window_s": 0.1, "safety.enabled": False,
+           "safety.max_dx_step_mm": 10.0}
     native = gymnasium.make_vec("hmc_gym/Agent-v0", num_envs=num_envs, vectorization_mode="vector_entry_point",
                                 other=other, set=set, threads=threads)
     reference = gymnasium.make_vec("hmc_gym/Agent-v0", num_envs=num_envs, vectorization_mode="sync",
@@ -290,7 +292,7 @@ def test_a_force_spike_trips_the_agent_env_at_its_tick_as_in_process():
     assert costs[-1] == 1.0 and {*costs[:-1]} == {0.0}
     safety = info["safety"]
     assert safety["cause"] == "max_force_n", safety
-    assert (safety["agent"], safety["tick"], safety["value"], safety["limit"]) == (1, SPIKE_TICK, 500.0, 300.0)
+    assert (safety["agent"], safety["tick"], safety["value"], safety["limit"]) == (1, SPIKE_TICK, 500.0, 150.0)
     assert safety["from"] is None
     # The trial in process (hmc simulate) trips at the same tick, the same way.
     expected = simulate_tripped(5, SPIKE)
@@ -388,8 +390,8 @@ def test_with_safety_disabled_a_crossed_limit_costs_but_does_not_end_the_episode
 
 def test_a_trip_at_the_step_others_truncate_is_batched_as_gymnasiums_sync_vector_env():
     # 20 steps an episode; environment 4 steps its correction by 16 mm (above
-    # max_dx_step_mm) at the last step, while the others truncate.
-    set = {"trial.duration_s": 0.2, "trial.metrics_window_s": 0.1}
+    # a max_dx_step_mm of 10) at the last step, while the others truncate.
+    set = {"trial.duration_s": 0.2, "trial.metrics_window_s": 0.1, "safety.max_dx_step_mm": 10.0}
     make = lambda mode: gymnasium.make_vec("hmc_gym/Agent-v0", num_envs=5, vectorization_mode=mode,
                                            other="off", set=set)
     native, reference = make("vector_entry_point"), make("sync")

@@ -40,7 +40,7 @@ def force_postcard(run_id=7, tick=0, sender=PLANT, time_s=0.01, force_n=2.5):
             if not value:
                 return bytes(out)
 
-    return varint(4) + varint(run_id) + varint(tick) + varint(sender) + struct.pack("<dd", time_s, force_n)
+    return varint(5) + varint(run_id) + varint(tick) + varint(sender) + struct.pack("<dd", time_s, force_n)
 
 
 def refused(encoding, payload, type_name="ForceSample"):
@@ -107,7 +107,7 @@ def test_an_encoding_of_another_format_message_or_version_is_malformed(encoding)
 
 def test_postcard_that_does_not_decode_is_malformed_and_a_non_finite_float_names_its_field():
     good = force_postcard()
-    for payload in [b"", good[:-1], good + b"\x00", b"\x05" + good[1:], b"{}"]:
+    for payload in [b"", good[:-1], good + b"\x00", b"\x06" + good[1:], b"{}"]:
         assert refused(POSTCARD_FORCE, payload) == "malformed ForceSample"
     assert refused(POSTCARD_FORCE, force_postcard(force_n=math.nan)) == "non-finite value in ForceSample.force_n"
     assert refused(POSTCARD_FORCE, force_postcard(time_s=-math.inf)) == "non-finite value in ForceSample.time_s"
