@@ -71,6 +71,19 @@ pub fn print_human(config: &Config, s: &TrialSummary) -> anyhow::Result<()> {
         m.window_s[0],
         m.window_s[1]
     )?;
+    if m.samples == 0 {
+        // A run a safety stop ended before its window: no figure to show.
+        let end = s
+            .safety
+            .tick
+            .map_or(String::new(), |k| format!(" (safety stop at tick {k})"));
+        crate::outln!("  no tick of the window was run{end}: no window figures")?;
+        return crate::outln!(
+            "  envelope hits {}, end-stop steps {}",
+            s.envelope_hits,
+            s.end_stop_steps
+        );
+    }
     crate::outln!(
         "  RMS interaction force {:.3} N (F1 {:.3} N, F2 {:.3} N)",
         m.rms_interaction_n,
