@@ -172,6 +172,9 @@ pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
     let mut all = hmc_protocol::message_schemas();
     let row = serde_json::to_value(schemars::schema_for!(TraceRow)).expect("schemas serialize");
     all.push(("TraceRow", row));
+    let safety =
+        serde_json::to_value(schemars::schema_for!(SafetyEvent)).expect("schemas serialize");
+    all.push(("SafetyEvent", safety));
     all
 }
 
@@ -442,7 +445,7 @@ mod tests {
             .unwrap();
         let bytes = std::fs::read(mcap_path).unwrap();
         let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
-        assert_eq!(summary.channels.len(), 6);
+        assert_eq!(summary.channels.len(), 7);
         for channel in summary.channels.values() {
             let schema = channel.schema.as_ref().expect("a schema");
             assert_eq!(schema.encoding, "jsonschema", "{}", channel.topic);

@@ -279,7 +279,12 @@ mod tests {
             .collect();
         // ca.pem, and per role a certificate, a key and a configuration;
         // dictionaries beside the plant and the supervisor (they are connected to).
-        assert_eq!(files.len(), 1 + 3 * 4 + 2, "{files:?}");
+        assert_eq!(files.len(), 1 + 3 * Role::ALL.len() + 2, "{files:?}");
+        assert_eq!(
+            Role::ALL.len(),
+            5,
+            "plant, two agents, supervisor, operator"
+        );
         for file in &files {
             assert_eq!(mode(file), 0o600, "{}", file.display());
         }
@@ -292,7 +297,7 @@ mod tests {
             .lines()
             .map(|l| l.split(':').next().unwrap())
             .collect();
-        assert_eq!(users, ["agent1", "agent2", "supervisor"]);
+        assert_eq!(users, ["agent1", "agent2", "supervisor", "operator"]);
         assert!(!run.users(Role::Agent1).exists());
     }
 
