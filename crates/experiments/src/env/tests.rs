@@ -285,7 +285,9 @@ fn each_fault_trips_the_environment_at_the_tick_of_the_trial_in_process() {
     for fault in faults {
         let mut config = base.clone();
         config.faults = fault.clone();
-        assert_eq!(config.safety, hmc_safety::Limits::default());
+        // The default step limit is the envelope's width, which no correction
+        // within it crosses: a tighter one (docs/safety.md).
+        config.safety.max_dx_step_mm = 10.0;
         // The trial in process, seed by seed: a correction step trips only a
         // trial whose correction was on the other side of 0 just before.
         let trial = |seed| run_trial(&with_seed(&config, seed), |_| {}).unwrap();
