@@ -54,6 +54,16 @@ impl ScheduleArgs {
     }
 }
 
+/// Warns, in the log of every process that runs a trial, when the safety
+/// limits only count (`safety.enabled = false`).
+pub fn warn_if_safety_off(config: &Config) {
+    if !config.safety.enabled {
+        tracing::warn!(
+            "safety.enabled = false: crossed limits are only counted, never trip (an e-stop still does)"
+        );
+    }
+}
+
 /// The short summary `hmc simulate` prints without `--json`.
 pub fn print_human(config: &Config, s: &TrialSummary) -> anyhow::Result<()> {
     let m = &s.metrics;

@@ -86,6 +86,7 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
         }
         None => fresh_agents(&config),
     };
+    hmc::run_args::warn_if_safety_off(&config);
     let summary = run_trial_with_agents(&config, &mut agents, |record| {
         if keep_trace {
             trace.push(TraceRow::from(record));

@@ -171,6 +171,7 @@ impl Supervisor {
     ) -> anyhow::Result<TrialSummary> {
         let mut membership = self.membership.lock().unwrap_or_else(|e| e.into_inner());
         let ticks = config.trial.ticks(config.plant.control_rate_hz);
+        crate::run_args::warn_if_safety_off(config);
         let run_id = crate::process::fresh_id();
         self.last_run.store(run_id, Ordering::Relaxed);
         let setup = SupervisorSetup {
