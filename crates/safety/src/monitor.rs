@@ -57,11 +57,6 @@ impl Monitor {
         }
     }
 
-    /// Ticks of the safe hold.
-    pub fn hold_ticks(&self) -> u64 {
-        self.hold_ticks
-    }
-
     /// The limits.
     pub fn limits(&self) -> &Limits {
         &self.limits
@@ -178,7 +173,13 @@ impl Monitor {
     pub fn end_tick(&self, ticks: u64) -> u64 {
         self.trip
             .as_ref()
-            .map_or(ticks, |t| ticks.min(t.tick.saturating_add(self.hold_ticks)))
+            .map_or(ticks, |t| self.end_after(t.tick, ticks))
+    }
+
+    /// The tick at which a run of `ticks` that tripped at `trip_tick` ends:
+    /// the end of its safe hold, or `ticks` if that comes first.
+    pub fn end_after(&self, trip_tick: u64, ticks: u64) -> u64 {
+        ticks.min(trip_tick.saturating_add(self.hold_ticks))
     }
 
     /// The margins seen so far.

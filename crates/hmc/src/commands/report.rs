@@ -298,23 +298,21 @@ impl SafetySection {
             safety_total(sweep.iter().map(|s| (s.tripped, Some(s.margins))));
         let (generalization_tripped, generalization_margins) = generalization.safety();
         let (robustness_tripped, robustness_margins) = robustness.safety();
-        let robustness_finished = |cells: usize, stopped: usize, baseline_failed: usize| {
+        // Trials and baselines run, less those stopped and the baselines that failed.
+        let finished_of = |cells: usize, stopped: usize, baseline_failed: usize| {
             cells * (robustness.plan.trials as usize + 1) - stopped - baseline_failed
         };
-        let grid_finished = robustness_finished(
-            robustness.grid.len(),
-            robustness.grid.iter().map(|c| c.stopped).sum(),
-            robustness
-                .grid
-                .iter()
-                .filter(|c| c.baseline_error.is_some())
-                .count(),
+        let grid = &robustness.grid;
+        let grid_finished = finished_of(
+            grid.len(),
+            grid.iter().map(|c| c.stopped).sum(),
+            grid.iter().filter(|c| c.baseline_error.is_some()).count(),
         );
-        let changes_finished = robustness_finished(
-            robustness.changes.len(),
-            robustness.changes.iter().map(|c| c.stopped).sum(),
-            robustness
-                .changes
+        let changes = &robustness.changes;
+        let changes_finished = finished_of(
+            changes.len(),
+            changes.iter().map(|c| c.stopped).sum(),
+            changes
                 .iter()
                 .filter(|c| c.baseline_error.is_some())
                 .count(),

@@ -320,9 +320,8 @@ impl SupervisorRun {
             }
             (StatusKind::Done(report), Phase::Running(r)) if role == Role::Plant => {
                 let realtime = self.setup.spec.clock == Clock::Realtime;
-                let hold_ticks = self.setup.safety.hold_ticks();
                 let ticks = match &report.trip {
-                    Some(trip) => self.setup.ticks.min(trip.tick.saturating_add(hold_ticks)),
+                    Some(trip) => self.setup.safety.end_after(trip.tick, self.setup.ticks),
                     None => self.setup.ticks,
                 };
                 let wrong = if report.ticks != ticks {
