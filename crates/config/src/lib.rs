@@ -268,21 +268,40 @@ impl Config {
             }
             None => toml::Table::new(),
         };
+        let mut table = defaults_table();
+        merge(&mut table, given);
+        let origin = file
+            .map(|p| format!(" in {}", p.display()))
+            .unwrap_or_default();
+        Self::from_table(table, overrides, &origin)
+    }
+
+    /// This configuration with `overrides` applied, as [`Config::load`]
+    /// applies them, and validated.
+    pub fn with_overrides(&self, overrides: &[String]) -> Result<Self, ConfigError> {
+        match toml::Value::try_from(self) {
+            Ok(toml::Value::Table(table)) => Self::from_table(table, overrides, ""),
+            _ => unreachable!("a config always serializes to a table"),
+        }
+    }
+
+    /// `table` with `overrides` merged in, read and validated (`origin` names
+    /// the file the table came from, for the errors).
+    fn from_table(
+        mut table: toml::Table,
+        overrides: &[String],
+        origin: &str,
+    ) -> Result<Self, ConfigError> {
         let mut set = toml::Table::new();
         for text in overrides {
             apply_override(&mut set, text)?;
         }
-        let mut table = defaults_table();
-        merge(&mut table, given);
         merge(&mut table, set);
-        let origin = file
-            .map(|p| format!(" in {}", p.display()))
-            .unwrap_or_default();
         let config: Config =
             serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(|e| {
                 ConfigError::Type {
                     key: e.path().to_string(),
-                    origin,
+                    origin: origin.to_string(),
                     message: e.inner().to_string(),
                 }
             })?;

@@ -34,6 +34,8 @@ enum Command {
     View(commands::view::ViewArgs),
     /// Trip every plant of the namespace (an operator's e-stop), or clear a latched stop with --reset.
     Estop(commands::estop::EstopArgs),
+    /// Use a run's recording again: verify it bit for bit, re-run an agent with changes, or play it back.
+    Replay(commands::replay::ReplayArgs),
     /// Run a Zenoh router for client-mode processes (a stand-in for zenohd).
     Router(commands::router::RouterArgs),
     /// Serve Monte Carlo trials to a coordinator over Zenoh.
@@ -57,6 +59,7 @@ fn main() -> std::process::ExitCode {
         Command::Echo(args) => hmc::tools::inspect::echo(&args.settings()),
         Command::Topics(args) => hmc::tools::inspect::topics(&args.settings()),
         Command::View(args) => hmc::tools::view::run(&args.settings()),
+        Command::Replay(args) => hmc::tools::replay::run(&args.settings()),
         Command::Router(args) => hmc::tools::router::run(&args.settings()),
         Command::Estop(args) => hmc::tools::estop::run(&args.settings()),
         Command::Worker(args) => hmc::study::workers::run(&args.settings()),

@@ -9,6 +9,7 @@ pub mod inspect;
 pub mod launch;
 pub mod merge;
 pub mod paper_trials;
+pub mod replay;
 pub mod report;
 pub mod robustness;
 pub mod router;

@@ -375,12 +375,7 @@ pub fn wait_matching<M>(out: &Out<M>, timeout: Duration) -> anyhow::Result<()> {
     let publisher = &out.publisher;
     let deadline = Instant::now() + timeout;
     loop {
-        let matching = publisher
-            .matching_status()
-            .wait()
-            .map_err(|e| anyhow::anyhow!("matching status of {}: {e}", publisher.key_expr()))?
-            .matching();
-        if matching {
+        if is_matched(out)? {
             return Ok(());
         }
         if Instant::now() >= deadline {
@@ -392,6 +387,16 @@ pub fn wait_matching<M>(out: &Out<M>, timeout: Duration) -> anyhow::Result<()> {
         }
         std::thread::sleep(Duration::from_millis(5));
     }
+}
+
+/// Whether `out` has a matching subscriber now.
+pub fn is_matched<M>(out: &Out<M>) -> anyhow::Result<bool> {
+    let publisher = &out.publisher;
+    Ok(publisher
+        .matching_status()
+        .wait()
+        .map_err(|e| anyhow::anyhow!("matching status of {}: {e}", publisher.key_expr()))?
+        .matching())
 }
 
 /// Declares the liveliness token of a process.

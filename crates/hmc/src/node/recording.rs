@@ -10,10 +10,10 @@
 //! last flush. The output directory is locked for the run ([`crate::output::outdir`]).
 
 use crate::output::outdir::{partial, run_file, OutputLock};
-use crate::output::rows::TraceRow;
 use anyhow::Context;
 use hmc_experiments::TickRecord;
 use hmc_protocol::{AgentId, Correction, ForceSample, Keys, PlantState};
+use hmc_recording::{Channel, RunMeta, SafetyEvent, SafetyEventKind, TraceRow, METADATA_NAME};
 use schemars::JsonSchema;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -150,21 +150,6 @@ struct Channels {
     safety: u16,
 }
 
-/// A message of the recording's safety channel: the trip (the first tick of
-/// the safe hold), each further tick of the hold, and at the end the run's
-/// safety record (tripped or not).
-#[derive(Debug, Clone, PartialEq, serde::Serialize, JsonSchema)]
-pub struct SafetyEvent {
-    /// The tick (for the record: the tick count of the run).
-    pub tick: u64,
-    /// Its simulated time (s).
-    pub t_s: f64,
-    /// `trip`, `hold` or `record`.
-    pub event: &'static str,
-    /// The run's safety record (the `record` event only).
-    pub record: Option<hmc_safety::SafetyReport>,
-}
-
 /// The JSON schema of every type on the JSON wire and in the recordings, by
 /// type name: the protocol's messages and the recording's tick row. `hmc
 /// schemas` writes them to `schemas/`; a test keeps that current.
@@ -193,8 +178,10 @@ fn add_channel<T: JsonSchema>(
 
 impl Recording {
     /// Creates `DIR/run.mcap` and `DIR/ticks.csv` (as `.partial` files), after
-    /// locking `DIR` and removing an earlier run's files from it.
-    pub fn create(dir: &Path, keys: &Keys) -> anyhow::Result<Self> {
+    /// locking `DIR` and removing an earlier run's files from it. The MCAP
+    /// file begins with the run's description, `meta` (its `hmc.run` record).
+    pub fn create(dir: &Path, meta: &RunMeta) -> anyhow::Result<Self> {
+        let keys = &Keys::new(&meta.namespace);
         let lock = OutputLock::acquire(dir)?;
         crate::output::outdir::clear_run_files(dir)?;
         let mcap_path = dir.join(run_file::MCAP);
@@ -208,24 +195,23 @@ impl Recording {
             .profile("")
             .library(concat!("hmc ", env!("CARGO_PKG_VERSION")));
         let mut mcap = options.create(CrashSafeFile::new(open(&mcap_path)?))?;
+        mcap.write_metadata(&mcap::records::Metadata {
+            name: METADATA_NAME.into(),
+            metadata: meta.to_map(),
+        })?;
+        let topic = |channel: Channel| channel.topic(keys);
         let channels = Channels {
-            state: add_channel::<PlantState>(&mut mcap, &keys.plant_state())?,
+            state: add_channel::<PlantState>(&mut mcap, &topic(Channel::State))?,
             forces: [
-                add_channel::<ForceSample>(&mut mcap, &keys.force(AgentId::One))?,
-                add_channel::<ForceSample>(&mut mcap, &keys.force(AgentId::Two))?,
+                add_channel::<ForceSample>(&mut mcap, &topic(Channel::Force(AgentId::One)))?,
+                add_channel::<ForceSample>(&mut mcap, &topic(Channel::Force(AgentId::Two)))?,
             ],
             corrections: [
-                add_channel::<Correction>(&mut mcap, &keys.correction(AgentId::One))?,
-                add_channel::<Correction>(&mut mcap, &keys.correction(AgentId::Two))?,
+                add_channel::<Correction>(&mut mcap, &topic(Channel::Correction(AgentId::One)))?,
+                add_channel::<Correction>(&mut mcap, &topic(Channel::Correction(AgentId::Two)))?,
             ],
-            tick: add_channel::<TraceRow>(
-                &mut mcap,
-                &format!("{}/supervisor/tick", keys.namespace()),
-            )?,
-            safety: add_channel::<SafetyEvent>(
-                &mut mcap,
-                &format!("{}/supervisor/safety", keys.namespace()),
-            )?,
+            tick: add_channel::<TraceRow>(&mut mcap, &topic(Channel::Tick))?,
+            safety: add_channel::<SafetyEvent>(&mut mcap, &topic(Channel::Safety))?,
         };
         let mut recording = Self {
             mcap: Some(mcap),
@@ -322,17 +308,17 @@ impl Recording {
                 self.write(self.channels.corrections[i], log_time, correction)?;
             }
         }
-        let row = TraceRow {
-            held1: held[0],
-            held2: held[1],
-            ..TraceRow::from(tick)
-        };
+        let row = TraceRow::of(tick, held);
         self.write(self.channels.tick, log_time, &row)?;
         if tick.hold {
             let event = SafetyEvent {
                 tick: tick.observation.tick,
                 t_s: tick.observation.time_s,
-                event: if self.held { "hold" } else { "trip" },
+                event: if self.held {
+                    SafetyEventKind::Hold
+                } else {
+                    SafetyEventKind::Trip
+                },
                 record: None,
             };
             self.held = true;
@@ -356,7 +342,7 @@ impl Recording {
         let event = SafetyEvent {
             tick: ticks,
             t_s,
-            event: "record",
+            event: SafetyEventKind::Record,
             record: Some(record.clone()),
         };
         let log_time = crate::process::unix_time().as_nanos() as u64;
@@ -439,11 +425,32 @@ mod tests {
         assert_eq!(found, expected, "schemas/ holds one file per type");
 
         let dir = tempfile::tempdir().unwrap();
-        let [mcap_path, _] = Recording::create(dir.path(), &Keys::new("hmc"))
+        let meta = RunMeta {
+            config_toml: hmc_config::Config::paper().to_toml(),
+            seed: 1,
+            clock: hmc_protocol::Clock::Lockstep,
+            tick_timeout_ms: 1000,
+            agents: hmc_protocol::AgentStart::Fresh,
+            wire: hmc_protocol::Wire::Json,
+            protocol_version: hmc_protocol::PROTOCOL_VERSION,
+            hmc_version: "0.1.0".into(),
+            run_id: 99,
+            namespace: "lab/hmc".into(),
+            members: hmc_protocol::Members {
+                plant: hmc_protocol::SessionId(1),
+                agents: [hmc_protocol::SessionId(2), hmc_protocol::SessionId(3)],
+                supervisor: hmc_protocol::SessionId(4),
+            },
+        };
+        let [mcap_path, _] = Recording::create(dir.path(), &meta)
             .unwrap()
             .finish()
             .unwrap();
         let bytes = std::fs::read(mcap_path).unwrap();
+        // The run's description reads back; the channels are in its namespace.
+        let run = hmc_recording::read(&bytes).unwrap();
+        assert_eq!(run.meta, meta);
+        assert!(run.entries.is_empty());
         let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
         assert_eq!(summary.channels.len(), 7);
         for channel in summary.channels.values() {

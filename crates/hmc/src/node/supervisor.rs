@@ -21,6 +21,7 @@ use hmc_protocol::{
     AgentId, AgentStart, Cause, Clock, Command, CommandKind, Header, Keys, Members, Role, RunSpec,
     SessionId, Wire,
 };
+use hmc_recording::RunMeta;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -84,6 +85,8 @@ impl ToArgs for TrialSettings {
 
 struct SupervisorIo {
     session: SessionId,
+    /// The wire the run's messages are on.
+    wire: Wire,
     events: Receiver<SupervisorInput>,
     command: net::Out<Command>,
     estop: net::Out<hmc_protocol::Estop>,
@@ -110,6 +113,7 @@ fn declare(session: &Session, keys: &Keys, wire: Wire) -> anyhow::Result<Supervi
     }
     Ok(SupervisorIo {
         session: wire::session_id(session),
+        wire,
         events,
         command: net::declare_publisher(session, keys.command(), wire)?,
         estop: net::declare_publisher(session, keys.estop(), wire)?,
@@ -380,7 +384,8 @@ impl Run<'_> {
         on_tick(&record);
         if self.record {
             if self.recording.is_none() {
-                self.recording = Some(Recording::create(&self.trial.out, self.keys)?);
+                let meta = self.meta();
+                self.recording = Some(Recording::create(&self.trial.out, &meta)?);
             }
             if let Some(recording) = self.recording.as_mut() {
                 let corrections = [tick.corrections[0].as_ref(), tick.corrections[1].as_ref()];
@@ -399,6 +404,25 @@ impl Run<'_> {
         }
         self.bar.set_position(k + 1);
         Ok(())
+    }
+
+    /// The run's description, for its recording.
+    fn meta(&self) -> RunMeta {
+        let setup = self.machine.setup();
+        let spec = &setup.spec;
+        RunMeta {
+            config_toml: spec.config_toml.clone(),
+            seed: self.config.trial.seed,
+            clock: spec.clock,
+            tick_timeout_ms: spec.tick_timeout_ms,
+            agents: spec.agents,
+            wire: self.io.wire,
+            protocol_version: hmc_protocol::PROTOCOL_VERSION,
+            hmc_version: env!("CARGO_PKG_VERSION").into(),
+            run_id: setup.run_id,
+            namespace: self.keys.namespace().into(),
+            members: spec.members,
+        }
     }
 
     /// Completes the recording and writes the run's summary files.

@@ -1,76 +1,13 @@
 //! Conversions between the libraries' types and the wire's (the protocol crate
 //! owns its shapes and knows nothing of the plant, the agent or the metrics).
 
-use hmc_agent::AgentOutput;
 use hmc_experiments::{TrialOutcome, TrialSummary, WindowMetrics};
-use hmc_plant::{Observation, SensorForces};
-use hmc_protocol::{
-    Applied, Correction, Header, PlantState, SeedOutcome, SessionId, TrialFigures, WindowFigures,
-};
+use hmc_protocol::{SeedOutcome, SessionId, TrialFigures, WindowFigures};
+pub use hmc_recording::convert::{correction, observation, output, plant_state};
 
 /// The protocol's id of a Zenoh session.
 pub fn session_id(session: &zenoh::Session) -> SessionId {
     SessionId::from_le_bytes(session.zid().to_le_bytes())
-}
-
-/// The correction message of an agent's output.
-pub fn correction(header: Header, output: &AgentOutput) -> Correction {
-    Correction {
-        header,
-        dx_mm: output.dx_mm,
-        mu_mm: output.mu_mm,
-        sigma_mm: output.sigma_mm,
-        reward: output.reward,
-        reward_estimate: output.reward_estimate,
-        clipped: output.clipped,
-    }
-}
-
-/// An agent's output as its correction message carries it.
-pub fn output(correction: &Correction) -> AgentOutput {
-    AgentOutput {
-        dx_mm: correction.dx_mm,
-        mu_mm: correction.mu_mm,
-        sigma_mm: correction.sigma_mm,
-        reward: correction.reward,
-        reward_estimate: correction.reward_estimate,
-        clipped: correction.clipped,
-    }
-}
-
-/// The state message of an observation.
-pub fn plant_state(
-    header: Header,
-    observation: &Observation,
-    end_stop_steps: u64,
-    previous_tick: Applied,
-) -> PlantState {
-    PlantState {
-        header,
-        time_s: observation.time_s,
-        desired_position_m: observation.desired_position_m,
-        object_position_m: observation.object_position_m,
-        object_velocity_m_s: observation.object_velocity_m_s,
-        f1_n: observation.forces.f1_n,
-        f2_n: observation.forces.f2_n,
-        end_stop_steps,
-        previous_tick,
-    }
-}
-
-/// The observation a state message carries.
-pub fn observation(state: &PlantState) -> Observation {
-    Observation {
-        tick: state.header.tick,
-        time_s: state.time_s,
-        desired_position_m: state.desired_position_m,
-        object_position_m: state.object_position_m,
-        object_velocity_m_s: state.object_velocity_m_s,
-        forces: SensorForces {
-            f1_n: state.f1_n,
-            f2_n: state.f2_n,
-        },
-    }
 }
 
 fn window_figures(m: &WindowMetrics) -> WindowFigures {
@@ -183,32 +120,5 @@ mod tests {
             result: Err("boom".into()),
         };
         assert_eq!(trial_outcome(&seed_outcome(&failed)), failed);
-    }
-
-    #[test]
-    fn outputs_and_observations_survive_their_messages() {
-        let output = AgentOutput {
-            dx_mm: -1.25,
-            mu_mm: 0.5,
-            sigma_mm: 0.75,
-            reward: 0.1,
-            reward_estimate: 0.2,
-            clipped: true,
-        };
-        let header = Header::new(SessionId(1), 2, 3);
-        assert_eq!(self::output(&correction(header, &output)), output);
-        let observation = Observation {
-            tick: 3,
-            time_s: 0.03,
-            desired_position_m: 0.1,
-            object_position_m: 0.09,
-            object_velocity_m_s: -0.2,
-            forces: SensorForces {
-                f1_n: 1.0,
-                f2_n: -1.0,
-            },
-        };
-        let state = plant_state(header, &observation, 4, Applied::default());
-        assert_eq!(self::observation(&state), observation);
     }
 }

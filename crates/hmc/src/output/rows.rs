@@ -1,6 +1,7 @@
 //! Flat rows for CSV files (one column per figure; no nesting).
 
-use hmc_experiments::{Distribution, StudySummary, TickRecord, TrialOutcome};
+use hmc_experiments::{Distribution, StudySummary, TrialOutcome};
+pub use hmc_recording::TraceRow;
 use hmc_safety::Margins;
 use serde::{Deserialize, Serialize};
 
@@ -201,86 +202,6 @@ impl From<&StudySummary> for SweepRow {
             max_dx_step_seen_mm,
             stale_ticks_seen,
             missed_deadlines_seen,
-        }
-    }
-}
-
-/// One control tick of a trace (`--trace FILE.csv`), 100 Hz. Reads back from the
-/// CSV too (`Deserialize`), for drawing figures from a recorded trace.
-#[derive(Debug, Clone, Serialize, Deserialize, schemars::JsonSchema)]
-pub struct TraceRow {
-    /// Time (s).
-    pub t_s: f64,
-    /// Agents' mode.
-    pub mode: String,
-    /// Desired object position (m).
-    pub x_m_desired_m: f64,
-    /// Object position (m).
-    pub x_m_m: f64,
-    /// Force sensor 1 (N).
-    pub f1_n: f64,
-    /// Force sensor 2 (N).
-    pub f2_n: f64,
-    /// Internal force (N).
-    pub internal_n: f64,
-    /// Agent 1 correction (mm).
-    pub dx1_mm: f64,
-    /// Agent 1 control net output (mm).
-    pub mu1_mm: f64,
-    /// Agent 1 exploration width (mm).
-    pub sigma1_mm: f64,
-    /// Agent 1 reward.
-    pub r1: f64,
-    /// Agent 1 reward estimate.
-    pub r_hat1: f64,
-    /// Agent 2 correction (mm).
-    pub dx2_mm: f64,
-    /// Agent 2 control net output (mm).
-    pub mu2_mm: f64,
-    /// Agent 2 exploration width (mm).
-    pub sigma2_mm: f64,
-    /// Agent 2 reward.
-    pub r2: f64,
-    /// Agent 2 reward estimate.
-    pub r_hat2: f64,
-    /// Whether the plant held actuator 1 at `dx = 0` (real time: agent 1 missed
-    /// its deadline); `dx1_mm` is then 0, what the plant applied.
-    #[serde(default)]
-    pub held1: bool,
-    /// The same for actuator 2.
-    #[serde(default)]
-    pub held2: bool,
-    /// Whether the tick is in the safe hold after a safety stop (both dx = 0,
-    /// the reference standing still).
-    #[serde(default)]
-    pub hold: bool,
-}
-
-impl From<&TickRecord> for TraceRow {
-    fn from(r: &TickRecord) -> Self {
-        let o = &r.observation;
-        let [a1, a2] = r.agents;
-        Self {
-            t_s: o.time_s,
-            mode: r.mode.name().to_string(),
-            x_m_desired_m: o.desired_position_m,
-            x_m_m: o.object_position_m,
-            f1_n: o.forces.f1_n,
-            f2_n: o.forces.f2_n,
-            internal_n: o.forces.internal_n(),
-            dx1_mm: a1.dx_mm,
-            mu1_mm: a1.mu_mm,
-            sigma1_mm: a1.sigma_mm,
-            r1: a1.reward,
-            r_hat1: a1.reward_estimate,
-            dx2_mm: a2.dx_mm,
-            mu2_mm: a2.mu_mm,
-            sigma2_mm: a2.sigma_mm,
-            r2: a2.reward,
-            r_hat2: a2.reward_estimate,
-            held1: false,
-            held2: false,
-            hold: r.hold,
         }
     }
 }

@@ -6,5 +6,6 @@ pub mod bench_net;
 pub mod estop;
 pub mod inspect;
 pub mod launch;
+pub mod replay;
 pub mod router;
 pub mod view;

@@ -47,6 +47,12 @@ impl SupervisorRun {
         self.setup.safety.report()
     }
 
+    /// The run as set up; its spec's members are the run's once they are known
+    /// (from [`SupervisorOutput::Send`] of the start on).
+    pub fn setup(&self) -> &SupervisorSetup {
+        &self.setup
+    }
+
     /// The claims known now (for the next run).
     pub fn membership(&self) -> &Membership {
         &self.membership
