@@ -4,8 +4,8 @@
 mod common;
 
 use common::{
-    assert_same_files, launch, run_study, run_with_limit, scratch, simulate, wait_for_bytes,
-    System, HMC,
+    assert_same_files, assert_verifies, launch, run_study, run_with_limit, scratch, simulate,
+    wait_for_bytes, System, HMC,
 };
 use nix::sys::signal::Signal;
 use std::process::Command;
@@ -70,6 +70,16 @@ fn typical_trial_through_launch_equals_in_process() {
         );
     }
     assert!(!out.join("run.mcap.partial").exists());
+
+    // The recording describes its run and re-verifies, bit for bit.
+    let run = hmc_recording::read(&mcap).unwrap();
+    assert_eq!(run.meta.config_toml, hmc_config::Config::paper().to_toml());
+    assert_eq!(run.meta.protocol_version, hmc_protocol::PROTOCOL_VERSION);
+    assert_eq!(run.meta.wire, hmc_protocol::Wire::Postcard);
+    let members = run.meta.members;
+    assert!(members.plant != members.supervisor && members.agents[0] != members.agents[1]);
+    let said = assert_verifies(&out.join("run.mcap"), 12_000);
+    assert!(!said.contains("partial"), "{said}");
 }
 
 /// `hmc launch` logs each process to its file in the run folder; the terminal
@@ -123,8 +133,13 @@ fn lockstep_hands_out_config_and_seed() {
     ];
     let distributed = launch(out, &args);
     assert_eq!(distributed, simulate(&args));
+    assert_verifies(&out.join("run.mcap"), 3000);
     let on_json = launch(out, &[&args[..], &["--wire=json"]].concat());
     assert_eq!(on_json, distributed);
+    assert_verifies(&out.join("run.mcap"), 3000);
+    let run = hmc_recording::read(&std::fs::read(out.join("run.mcap")).unwrap()).unwrap();
+    assert_eq!(run.meta.wire, hmc_protocol::Wire::Json);
+    assert_eq!(run.meta.seed, 7);
     assert_ne!(distributed, simulate(&["--duration=30", "--learning=on"]));
 }
 

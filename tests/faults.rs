@@ -5,8 +5,8 @@
 mod common;
 
 use common::{
-    assert_same_files, children_of, free_port, run_study, run_with_limit, scratch, send_signal,
-    start_router, wait_for_bytes, Proc, Role, System, HMC,
+    assert_same_files, assert_verifies, children_of, free_port, run_study, run_with_limit, scratch,
+    send_signal, start_router, wait_for_bytes, Proc, Role, System, HMC,
 };
 use hmc_protocol::AgentId;
 use nix::sys::signal::Signal;
@@ -120,6 +120,13 @@ fn a_frozen_agent_in_real_time_falls_back_to_dx_zero_and_is_reported() {
         "{says}"
     );
     assert!(!says.contains("agent 1 did not report"), "{says}");
+    // The recording verifies, its held corrections taken as the inputs they were.
+    let said = assert_verifies(&out.join("run.mcap"), 600);
+    let both = missed + report["missed_deadlines"][0].as_u64().unwrap();
+    assert!(
+        said.contains(&format!("{both} corrections held at 0")),
+        "{said}"
+    );
 }
 
 /// Lockstep: the plant killed mid-run. Both agents and the supervisor exit with
@@ -587,6 +594,8 @@ fn each_fault_trips_across_the_processes_as_in_process_lockstep() {
             plant_log.contains(&format!("safety stop at tick {tick} ")),
             "{name}:\n{plant_log}"
         );
+        // A safety stop verifies too: the trip recomputed, the hold, the record.
+        assert_verifies(&out.join("run.mcap"), tick + 100);
     }
 }
 
@@ -683,6 +692,9 @@ fn an_agent_that_misses_its_deadlines_in_a_row_trips_the_plant() {
         safety["margins"]["max_missed_deadlines"]["seen"][1], 20,
         "{safety}"
     );
+    // The trip after the missed deadlines is recomputed from them.
+    let trip = safety["tick"].as_u64().unwrap();
+    assert_verifies(&out.join("run.mcap"), trip + 100);
 }
 
 /// Seconds since midnight (UTC) of a log line's tracing timestamp
@@ -779,4 +791,10 @@ fn an_operators_estop_trips_a_real_time_run_within_a_tick() {
     // The trip is logged after the send (one clock), and at most a tick (10 ms)
     // plus the links' and the log's delays later.
     assert!(delay_s > 0.0 && delay_s < 0.05, "{delay_s} s");
+    // The e-stop is an input of the run: the recording verifies with it.
+    let said = assert_verifies(&out.join("run.mcap"), trip_tick + 100);
+    assert!(
+        said.contains(&format!("an operator's e-stop at tick {trip_tick}")),
+        "{said}"
+    );
 }

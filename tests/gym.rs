@@ -145,6 +145,8 @@ fn served_rlnn_is_the_trial_in_process(wire: &str) {
         );
     }
     assert!(distributed["rms_interaction_n"].as_f64().unwrap() < 5.0);
+    // Its recording verifies: the Python agent computed what the RLNN computes.
+    common::assert_verifies(&dir.path().join("run/run.mcap"), 2000);
 }
 
 #[test]
@@ -195,6 +197,12 @@ fn the_example_agent_2_sending_dx_0_equals_agent_2_switched_off_in_process() {
     let in_process =
         common::simulate(&[schedule[0], &trace_flag, "--set", "trial.switched_off=[2]"]);
     assert_eq!(distributed, in_process);
+
+    // Not the RLNN the recording's configuration names: its recording does
+    // not verify, and the first of its corrections that differs is named.
+    let (code, _, stderr) = common::replay(&out.join("run.mcap"), &["--verify"]);
+    assert_eq!(code, Some(1), "{stderr}");
+    assert!(stderr.contains("Correction of agent 2"), "{stderr}");
 
     let (ours, theirs) = (columns(&out.join("ticks.csv")), columns(&trace));
     assert_eq!(ours.len(), theirs.len());

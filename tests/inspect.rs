@@ -276,3 +276,155 @@ fn inspection_without_a_system_ends_on_time() {
     );
     assert!(!output.status.success());
 }
+
+/// A recording of `hmc launch` (5 s, learning), in `dir/run`.
+fn recorded_run(dir: &Path) -> std::path::PathBuf {
+    let out = dir.join("run");
+    common::launch(&out, &["--duration=5", "--learning=on"]);
+    out
+}
+
+/// `hmc replay --publish --max` into a fresh namespace: `hmc echo` hears every
+/// recorded force sample of agent 1, in order, with the recorded values; into
+/// a namespace with a live plant it is refused, naming the plant.
+#[test]
+fn a_replay_publishes_every_recorded_sample_in_order_and_never_beside_a_live_plant() {
+    let scratch_dir = scratch("inspect", "replay");
+    let run = recorded_run(scratch_dir.path());
+    let mcap = run.join("run.mcap");
+    let recorded: Vec<f64> = csv::Reader::from_path(run.join("ticks.csv"))
+        .unwrap()
+        .deserialize::<hmc_recording::TraceRow>()
+        .map(|row| row.unwrap().f1_n)
+        .collect();
+    assert_eq!(recorded.len(), 500);
+
+    let ns = common::namespace("replay");
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let zenoh = ["--no-multicast-scouting", "--namespace", &ns];
+    let mut echo = Proc::start(
+        "echo",
+        Command::new(HMC)
+            .args(["echo", &format!("{ns}/plant/force/1"), "-l", &endpoint])
+            .args(zenoh)
+            .args(["--count", "500", "--timeout", "60"])
+            .env("RUST_LOG", "info"),
+    );
+    echo.wait_line(Duration::from_secs(20), |line| line.contains("subscribed"));
+    let replay = run_with_limit(
+        Command::new(HMC)
+            .arg("replay")
+            .arg(&mcap)
+            .args(["--publish", "--max", "-e", &endpoint])
+            .args(zenoh),
+        Duration::from_secs(60),
+    );
+    let says = String::from_utf8_lossy(&replay.stdout);
+    assert!(
+        replay.status.success(),
+        "{says}{}",
+        String::from_utf8_lossy(&replay.stderr)
+    );
+    assert!(says.contains(&format!("on namespace {ns:?}")), "{says}");
+    let echoed = echo.wait(Duration::from_secs(60));
+    assert!(
+        echoed.status.success(),
+        "{}",
+        String::from_utf8_lossy(&echoed.stderr)
+    );
+    let heard: Vec<(u64, f64)> = String::from_utf8_lossy(&echoed.stdout)
+        .lines()
+        .map(|l| {
+            let line: serde_json::Value = serde_json::from_str(l).unwrap();
+            let m = &line["message"];
+            (
+                m["header"]["tick"].as_u64().unwrap(),
+                m["force_n"].as_f64().unwrap(),
+            )
+        })
+        .collect();
+    let expected: Vec<(u64, f64)> = (0..).zip(recorded.iter().copied()).collect();
+    assert_eq!(heard, expected, "every sample of agent 1, in order");
+
+    // Beside a live plant: refused, naming it; nothing published.
+    let builder = System::builder("replay-plant");
+    let mut plant = builder.start_role(Role::Plant);
+    let plant_endpoint = builder.plant_endpoint();
+    plant.wait_until(
+        Duration::from_secs(20),
+        &format!("listening on {plant_endpoint}"),
+        |_| listening(plant_endpoint),
+    );
+    let refused = run_with_limit(
+        Command::new(HMC)
+            .arg("replay")
+            .arg(&mcap)
+            .args(["--publish", "--max", "-e", plant_endpoint])
+            .args([
+                "--no-multicast-scouting",
+                "--namespace",
+                builder.namespace(),
+            ]),
+        Duration::from_secs(60),
+    );
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert_eq!(refused.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("refused: plant (session") && stderr.contains("is alive in namespace"),
+        "{stderr}"
+    );
+    assert!(!String::from_utf8_lossy(&refused.stdout).contains("published"));
+}
+
+/// `hmc replay --agent 2`: without changes the re-run is the recording on
+/// every tick (difference exactly 0); with `agent.hidden_units=6` it differs,
+/// and replay.csv and replay.png say how; a plant key is refused, named.
+#[test]
+fn a_what_if_rerun_of_an_agent_is_exact_unchanged_and_differs_changed() {
+    let scratch_dir = scratch("inspect", "what-if");
+    let dir = scratch_dir.path();
+    let mcap = recorded_run(dir).join("run.mcap");
+    let rerun = |out: &str, set: &[&str]| -> (String, Vec<(f64, f64)>) {
+        let out = dir.join(out);
+        let (code, stdout, stderr) = common::replay(
+            &mcap,
+            &[&["--agent", "2", "--out", out.to_str().unwrap()], set].concat(),
+        );
+        assert_eq!(code, Some(0), "{stderr}");
+        let png = std::fs::read(out.join("replay.png")).unwrap();
+        assert!(
+            png.starts_with(b"\x89PNG") && png.len() > 10_000,
+            "replay.png"
+        );
+        let rows: Vec<(f64, f64)> = csv::Reader::from_path(out.join("replay.csv"))
+            .unwrap()
+            .records()
+            .map(|r| {
+                let r = r.unwrap();
+                (r[3].parse().unwrap(), r[4].parse().unwrap())
+            })
+            .collect();
+        assert_eq!(rows.len(), 500);
+        (stdout, rows)
+    };
+    let (said, same) = rerun("same", &[]);
+    assert!(
+        same.iter().all(|(_, d)| d.to_bits() == 0),
+        "a difference without a change"
+    );
+    assert!(
+        said.contains("RMS difference 0.000000 mm, no tick differs"),
+        "{said}"
+    );
+    let (said, changed) = rerun("changed", &["--set", "agent.hidden_units=6"]);
+    let rms = (changed.iter().map(|(_, d)| d * d).sum::<f64>() / 500.0).sqrt();
+    assert!(rms > 1e-3 && rms < 20.0, "RMS difference {rms} mm");
+    assert!(said.contains("first difference at tick 0"), "{said}");
+    let (code, _, stderr) =
+        common::replay(&mcap, &["--agent", "2", "--set", "plant.object.mass_kg=1"]);
+    assert_eq!(code, Some(1));
+    assert!(
+        stderr.contains("`plant.object.mass_kg` cannot apply open loop"),
+        "{stderr}"
+    );
+}

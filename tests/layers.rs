@@ -416,10 +416,11 @@ fn closure(folder: &str) -> BTreeSet<String> {
 #[test]
 fn no_pure_crate_but_the_protocol_builds_on_the_wire_crates() {
     let wire = ["serde_json", "schemars", "postcard"];
-    // Every crate but the I/O crate, the Python package and the protocol is pure.
+    // Every crate but the I/O crate, the Python package, the protocol and the
+    // recording (its messages are the protocol's, as JSON) is pure.
     let pure: Vec<String> = crates()
         .into_iter()
-        .filter(|c| !["hmc", "gym", "protocol"].contains(&c.as_str()))
+        .filter(|c| !["hmc", "gym", "protocol", "recording"].contains(&c.as_str()))
         .collect();
     assert!(pure.len() >= 6, "{pure:?}");
     for folder in &pure {

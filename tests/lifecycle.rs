@@ -206,6 +206,15 @@ fn a_sigkilled_recorder_leaves_files_the_standard_readers_read() {
         rows.len()
     );
     assert!(crate_ticks.abs_diff(rows.len()) <= 100);
+    // The partial recording verifies up to its last flush, and says so.
+    let said = common::assert_verifies(&mcap_path, crate_ticks as u64);
+    assert!(
+        said.contains(&format!(
+            "a partial recording: verified up to its last complete tick, {}, of 120000",
+            crate_ticks - 1
+        )),
+        "{said}"
+    );
 }
 
 /// Runs `hmc ARGS` to its end with its stdout to `stdout`; (exit code, stderr).

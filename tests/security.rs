@@ -685,6 +685,8 @@ fn a_secured_launch_equals_in_process_and_its_plant_refuses_impostors() {
         simulate(&trial),
         "a forged correction reached the plant"
     );
+    // The recording of the secured run verifies: no forgery is in it.
+    common::assert_verifies(&out.join("run.mcap"), 6000);
 }
 
 /// `hmc launch --secure` refuses, naming it, a flag that would put a process or a

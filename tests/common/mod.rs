@@ -185,6 +185,34 @@ pub fn safety_stop(launch: &mut Proc, out: &Path, cause: &str) -> serde_json::Va
     safety
 }
 
+/// `hmc replay FILE ARGS` to its end: (exit code, stdout, stderr).
+pub fn replay(file: &Path, args: &[&str]) -> (Option<i32>, String, String) {
+    let output = run_with_limit(
+        Command::new(HMC).arg("replay").arg(file).args(args),
+        Duration::from_secs(120),
+    );
+    let text = |bytes: &[u8]| String::from_utf8_lossy(bytes).into_owned();
+    (
+        output.status.code(),
+        text(&output.stdout),
+        text(&output.stderr),
+    )
+}
+
+/// Asserts that `hmc replay FILE --verify` verifies `ticks` ticks of the
+/// recording `file`; what it printed.
+pub fn assert_verifies(file: &Path, ticks: u64) -> String {
+    let (code, stdout, stderr) = replay(file, &["--verify"]);
+    assert_eq!(code, Some(0), "{}: {stdout}{stderr}", file.display());
+    let expected = format!("verified {ticks} ticks: the recording is what the processes computed");
+    assert!(
+        stdout.starts_with(&expected),
+        "{}: {stdout}",
+        file.display()
+    );
+    stdout
+}
+
 /// `hmc launch --json --out=OUT ARGS`, to its end.
 pub fn launch(out: &Path, args: &[&str]) -> serde_json::Value {
     json_of(&run_with_limit(

@@ -13,6 +13,8 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 use std::path::PathBuf;
 
+mod replay;
+
 /// The project configuration of `config` (a TOML file; the paper's values
 /// when `None`) with the overrides of `set` (`{"section.key": value}`), as
 /// the command line's `--config` and `--set` take them.
@@ -736,6 +738,8 @@ fn refusal_causes() -> Vec<String> {
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(run_config, m)?)?;
     m.add_function(wrap_pyfunction!(refusal_causes, m)?)?;
+    m.add_function(wrap_pyfunction!(replay::replay_verify, m)?)?;
+    m.add_function(wrap_pyfunction!(replay::load_run, m)?)?;
     m.add_class::<Trial>()?;
     m.add_class::<VecTrials>()?;
     m.add_class::<Rlnn>()?;

@@ -58,7 +58,7 @@ fn recorded(config: &Config) -> RecordedRun {
         let k = r.observation.tick;
         let header = Header::new(m.plant, RUN, k);
         let state = convert::plant_state(header, &r.observation, 0, previous);
-        push(Message::State(state.clone()));
+        push(Message::State(state));
         for id in AgentId::BOTH {
             let i = id.index();
             push(Message::Force(

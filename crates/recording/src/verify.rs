@@ -184,8 +184,8 @@ struct Recompute<'a> {
     events: Vec<SafetyEvent>,
     /// Whether the recording holds the run's end (its safety record).
     finished: bool,
-    /// The e-stop the recorded safety record names, if any: its sender.
-    estop_from: Option<String>,
+    /// The e-stop the recorded safety record names, if any: its tick and sender.
+    estop: Option<(u64, String)>,
     estop_tick: Option<u64>,
     held: u64,
     rate_hz: f64,
@@ -205,11 +205,11 @@ impl<'a> Recompute<'a> {
             .safety_events()
             .find(|e| e.event == SafetyEventKind::Record)
             .and_then(|e| e.record.clone());
-        let estop_from = record
+        let estop = record
             .as_ref()
             .and_then(|r| r.trip())
             .filter(|t| t.cause == TripCause::OperatorEstop)
-            .map(|t| t.from.clone().unwrap_or_default());
+            .map(|t| (t.tick, t.from.clone().unwrap_or_default()));
         Ok(Self {
             run,
             keys: Keys::new(&run.meta.namespace),
@@ -223,7 +223,7 @@ impl<'a> Recompute<'a> {
             previous: Applied::default(),
             events: Vec::new(),
             finished: record.is_some(),
-            estop_from,
+            estop,
             estop_tick: None,
             held: 0,
             rate_hz,
@@ -323,10 +323,7 @@ impl<'a> Recompute<'a> {
                 observation
             }
             None => {
-                let expected = PlantState {
-                    header,
-                    ..state.clone()
-                };
+                let expected = PlantState { header, ..*state };
                 self.compare(k, Channel::State, state, &expected)?;
                 convert::observation(state)
             }
@@ -362,15 +359,11 @@ impl<'a> Recompute<'a> {
                     recomputed: "false (a lockstep plant waits for every correction)".into(),
                 });
             }
+            if held[i] {
+                self.held += 1;
+            }
+            // A held correction may be recorded all the same: it came late.
             match (held[i], correction) {
-                (true, Some(_)) => {
-                    return Err(self.absent(
-                        k,
-                        Channel::Correction(id),
-                        "a correction",
-                        "none (the row says it missed its deadline)",
-                    ));
-                }
                 (false, None) => {
                     return Err(self.absent(
                         k,
@@ -379,18 +372,12 @@ impl<'a> Recompute<'a> {
                         "a correction (the row says it was on time)",
                     ));
                 }
-                (true, None) => self.held += 1,
-                (false, Some(c)) => {
+                (true, None) => {}
+                (_, Some(c)) => {
                     let header = self.header(members.agents[i], k);
                     // Not recomputed: the correction as recorded, its header checked.
                     let (sent, expected) = match computed {
-                        None => (
-                            convert::output(c),
-                            Correction {
-                                header,
-                                ..c.clone()
-                            },
-                        ),
+                        None => (convert::output(c), Correction { header, ..*c }),
                         Some(sent) => {
                             let received = AgentOutput {
                                 dx_mm: self.faults.receive(k, i, sent.dx_mm),
@@ -406,24 +393,38 @@ impl<'a> Recompute<'a> {
         }
 
         // The safety check and what the plant applied.
-        let received = [0, 1].map(|i| recorded.corrections[i].as_ref().map_or(0.0, |c| c.dx_mm));
+        let received = [0, 1].map(|i| match (held[i], &recorded.corrections[i]) {
+            (false, Some(c)) => c.dx_mm,
+            _ => 0.0,
+        });
         let applied = match &mut self.plant {
             Some(plant) => {
-                if row.hold && self.monitor.trip().is_none() {
-                    // A hold no limit called for: the plant's e-stop, an input.
-                    self.monitor.estop(
-                        self.estop_from
-                            .clone()
-                            .unwrap_or_else(|| "the plant (its own stop)".into()),
-                    );
-                    self.estop_tick = Some(k);
-                }
                 let sample = Sample {
                     forces_n: forces,
                     dx_mm: received,
                     missed: held,
                 };
-                let check = self.monitor.check(k, observation.time_s, &sample);
+                // An e-stop is an input: the record names its tick (or, in a
+                // partial recording, a hold no limit called for is one).
+                let before = self.monitor.clone();
+                if self.estop.as_ref().is_some_and(|(tick, _)| *tick == k) {
+                    self.monitor
+                        .estop(self.estop.clone().map(|(_, from)| from).unwrap_or_default());
+                }
+                let mut check = self.monitor.check(k, observation.time_s, &sample);
+                if row.hold && !check.hold && self.estop.is_none() {
+                    self.monitor = before;
+                    self.monitor.estop("the plant (its own stop)".into());
+                    check = self.monitor.check(k, observation.time_s, &sample);
+                }
+                if check.tripped_now
+                    && self
+                        .monitor
+                        .trip()
+                        .is_some_and(|t| t.cause == TripCause::OperatorEstop)
+                {
+                    self.estop_tick = Some(k);
+                }
                 if check.tripped_now {
                     plant.hold_reference();
                 }
@@ -440,8 +441,8 @@ impl<'a> Recompute<'a> {
             },
         };
         let mut agents = outputs;
-        for i in 0..2 {
-            agents[i].dx_mm = applied.dx_mm[i];
+        for (agent, dx_mm) in agents.iter_mut().zip(applied.dx_mm) {
+            agent.dx_mm = dx_mm;
         }
         let record = TickRecord {
             observation,

@@ -11,7 +11,9 @@ Manipulators by Reinforcement Learning*, as environments of the field:
   SIMD lanes, with Gymnasium's next-step autoreset;
 - ``hmc_gym.Rlnn(agent=I, seed=S)``: the paper's learner, an online policy;
 - ``hmc_gym.serve(policy, agent=I, connect=[...])``: any policy as agent I of
-  the distributed system (needs ``eclipse-zenoh``, the ``wire`` extra).
+  the distributed system (needs ``eclipse-zenoh``, the ``wire`` extra);
+- ``hmc_gym.replay_verify(path)`` and ``hmc_gym.load_run(path)``: a run's
+  recording (``run.mcap``) re-verified bit for bit, or read as numpy arrays.
 
 Each agent observes only its own force sensor, ``[F_i(t), F_i(t - 10 ms)]``
 (N), acts with its trajectory correction ``dx_i`` (mm, within the envelope)
@@ -23,7 +25,7 @@ keys the command line's ``--set`` takes.
 
 import gymnasium
 
-from hmc_gym._native import Rlnn
+from hmc_gym._native import Rlnn, load_run, replay_verify
 from hmc_gym.envs import AGENTS, AgentEnv, AgentVectorEnv, HmcParallelEnv, parallel_env
 
 __all__ = [
@@ -32,7 +34,9 @@ __all__ = [
     "AgentVectorEnv",
     "HmcParallelEnv",
     "Rlnn",
+    "load_run",
     "parallel_env",
+    "replay_verify",
     "serve",
 ]
 

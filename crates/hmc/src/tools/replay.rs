@@ -243,13 +243,13 @@ fn publish(
         match &entry.message {
             Message::State(state) => {
                 refuse("stopped")?;
-                tick = Some((state.clone(), [None, None]));
+                tick = Some((*state, [None, None]));
             }
             Message::Force(id, sample) => net::put(&forces[id.index()], sample)?,
             Message::Correction(id, correction) => {
                 net::put(&corrections[id.index()], correction)?;
                 if let Some((_, recorded)) = &mut tick {
-                    recorded[id.index()] = Some(correction.clone());
+                    recorded[id.index()] = Some(*correction);
                 }
             }
             // The plant's log of the tick, as the supervisor heard it.
