@@ -58,6 +58,7 @@ fn every_subcommand_has_help() {
         "view",
         "schemas",
         "bench-net",
+        "replay",
     ] {
         assert!(
             seen.iter().any(|c| c == command),
@@ -94,7 +95,7 @@ fn only_the_processes_that_publish_take_a_wire() {
             "{tool}"
         );
     }
-    for process in ["supervise", "launch", "worker", "bench-net"] {
+    for process in ["supervise", "launch", "worker", "bench-net", "replay"] {
         let help = stdout(&hmc(&[process, "--help"]));
         assert!(help.contains("--wire"), "{process}: {help}");
     }

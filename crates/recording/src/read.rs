@@ -95,7 +95,7 @@ pub enum ReadError {
     #[error("not a readable MCAP file: {0}")]
     Mcap(#[from] mcap::McapError),
     /// No description of the run.
-    #[error("no `{METADATA_NAME}` metadata record: not a recording of hmc (or one made before hmc 0.1 wrote it)")]
+    #[error("no `{METADATA_NAME}` metadata record: not a recording of hmc (or one made before recordings carried it)")]
     NoMeta,
     /// A description that does not read.
     #[error(transparent)]

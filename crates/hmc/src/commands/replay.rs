@@ -44,7 +44,7 @@ pub struct ReplayArgs {
     #[arg(long)]
     pub publish: bool,
     /// With --publish: play R times as fast as recorded.
-    #[arg(long, value_name = "R", default_value_t = 1.0, value_parser = hmc::cli::seconds, requires = "publish", conflicts_with = "max")]
+    #[arg(long, value_name = "R", default_value_t = 1.0, value_parser = factor, requires = "publish", conflicts_with = "max")]
     pub rate: f64,
     /// With --publish: as fast as possible.
     #[arg(long, requires = "publish")]
@@ -56,6 +56,17 @@ pub struct ReplayArgs {
     pub zenoh: ZenohArgs,
     #[command(flatten)]
     pub config: ConfigArgs,
+}
+
+/// A speed factor: a positive finite number.
+fn factor(text: &str) -> Result<f64, String> {
+    match text.parse::<f64>() {
+        Ok(r) if r.is_finite() && r > 0.0 => Ok(r),
+        Ok(_) => Err(format!(
+            "{text}: expected a positive speed factor (1 = as recorded)"
+        )),
+        Err(e) => Err(format!("{text}: {e}")),
+    }
 }
 
 impl ReplayArgs {
