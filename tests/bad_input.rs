@@ -5,7 +5,7 @@
 //! must give exactly the numbers of the same trial in process, and agent 1's
 //! end report (refusals.json) counts every bad force it got.
 
-mod common;
+use crate::common;
 
 use common::{agent_session, free_port, peer_session, scratch, Role, System};
 use hmc_protocol::{

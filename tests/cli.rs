@@ -1,7 +1,7 @@
 //! The `hmc` command line, run as a user runs it: the real binary, its files and
 //! its exit codes.
 
-mod common;
+use crate::common;
 
 use common::{run_with_limit, scratch, simulate, AGENT, HMC, PLANT};
 use std::process::{Command, Output};

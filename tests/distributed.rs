@@ -1,7 +1,7 @@
 //! The distributed system, as real processes on loopback: the plant, two agents
 //! and the supervisor over Zenoh, against the in-process simulation.
 
-mod common;
+use crate::common;
 
 use common::{
     assert_same_files, assert_verifies, launch, run_study, run_with_limit, scratch, simulate,

@@ -2,7 +2,7 @@
 //! the plant, the supervisor or the router of client-mode processes killed
 //! (SIGKILL).
 
-mod common;
+use crate::common;
 
 use common::{
     assert_same_files, assert_verifies, children_of, free_port, run_study, run_with_limit, scratch,

@@ -8,8 +8,8 @@
 //! table of cases run against `hmc-agent` and against `hmc_gym.serve` alike
 //! (tests/agent_rules: a scripted stand-in for the plant and the supervisor).
 
-mod agent_rules;
-mod common;
+use crate::agent_rules;
+use crate::common;
 
 use common::{python_with_gym, run_with_limit, scratch, Builder, Proc, Role, System, HMC};
 use hmc_protocol::AgentId;

@@ -2,7 +2,7 @@
 //! a supervisor started as processes on loopback, observed by a fifth process
 //! connected to the plant.
 
-mod common;
+use crate::common;
 
 use common::{free_port, run_with_limit, scratch, Builder, Proc, Role, System, HMC};
 use hmc_protocol::AgentId;

@@ -437,3 +437,34 @@ fn no_pure_crate_but_the_protocol_builds_on_the_wire_crates() {
     assert!(wire.iter().all(|w| protocol.contains(*w)), "{protocol:?}");
     assert!(closure("agent").contains("hmc-ids"));
 }
+
+/// tests/main.rs declares every file and folder of `tests/` as a module: a
+/// new test file that nobody lists fails here instead of never running.
+#[test]
+fn every_test_file_is_a_module_of_the_suite() {
+    let tests = workspace().join("tests");
+    let main = std::fs::read_to_string(tests.join("main.rs")).unwrap();
+    let declared: std::collections::BTreeSet<String> = main
+        .lines()
+        .filter_map(|l| l.strip_prefix("mod ")?.strip_suffix(';'))
+        .map(String::from)
+        .collect();
+    let mut found = std::collections::BTreeSet::new();
+    for entry in std::fs::read_dir(&tests).unwrap() {
+        let path = entry.unwrap().path();
+        let name = path.file_stem().unwrap().to_string_lossy().into_owned();
+        let module = if path.is_dir() {
+            path.join("mod.rs").exists()
+        } else {
+            path.extension().is_some_and(|e| e == "rs") && name != "main"
+        };
+        if module {
+            found.insert(name);
+        }
+    }
+    assert!(found.len() >= 15, "{found:?}");
+    assert_eq!(
+        declared, found,
+        "tests/main.rs must declare each test module"
+    );
+}

@@ -3,7 +3,7 @@
 //! and a SIGKILL of the recorder read back by readers that are not ours (the
 //! mcap crate's, and the Python `mcap` package's, in the tests' own virtual environment).
 
-mod common;
+use crate::common;
 
 use common::{
     children_of, gone, run_with_limit, scratch, send_signal, wait_for_bytes, wait_until, Proc, HMC,

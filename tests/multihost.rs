@@ -4,7 +4,7 @@
 //! (TEST-NET-2 addresses, 198.51.100.0/24), in a user namespace when not run
 //! as root. Both against the in-process simulation, bit for bit.
 
-mod common;
+use crate::common;
 
 use common::{
     free_port, namespace, run_with_limit, scratch, start_router, Proc, Role, System, AGENT, HMC,

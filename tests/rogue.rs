@@ -7,7 +7,7 @@
 //! starts, naming both sessions. Samples of 50 MB on a correction key take no
 //! memory of the plant.
 
-mod common;
+use crate::common;
 
 use common::{
     agent_session, free_port, peer_session, run_with_limit, scratch, snoop_run_id, wait_for_bytes,

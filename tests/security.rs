@@ -4,7 +4,7 @@
 //! router, the keys made when the tests run. `hmc launch --secure`: the same
 //! checks in every process, peers linked directly, keys made by the launch.
 
-mod common;
+use crate::common;
 
 use common::{
     children_of, free_port, json_of, run_with_limit, scratch, session_named, simulate,

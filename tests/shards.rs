@@ -2,7 +2,7 @@
 //! of a study, run as separate commands (as an array job runs them), join into the
 //! files of a single run, byte for byte; slices that do not make one study are refused.
 
-mod common;
+use crate::common;
 
 use common::{assert_same_files, run_with_limit, scratch, HMC};
 use std::path::{Path, PathBuf};

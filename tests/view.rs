@@ -5,7 +5,7 @@
 //! viewer connects to the plant alone and listens nowhere, so the agents'
 //! corrections reach it only through the plant's gossip (docs/inspecting-traffic.md).
 
-mod common;
+use crate::common;
 
 use common::{free_port, namespace, scratch, Proc, HMC};
 use serde_json::{json, Value};

@@ -3,7 +3,7 @@
 //! write the files of the in-process study, byte for byte, even when one worker
 //! is SIGKILLed in the middle.
 
-mod common;
+use crate::common;
 
 use common::{assert_same_files, free_port, namespace, run_study, scratch, Proc, HMC};
 use nix::sys::signal::Signal;

@@ -1,7 +1,4 @@
-//! Helpers of the system tests. Each file in `tests/` is a test crate of its own and
-//! takes what it needs with `mod common;`, so a helper (or re-export) unused by one
-//! of them is not dead code of the whole suite.
-#![allow(dead_code, unused_imports)]
+//! Helpers of the system tests (the modules of tests/main.rs).
 
 mod process;
 mod python;
