@@ -95,7 +95,7 @@ fn only_the_processes_that_publish_take_a_wire() {
             "{tool}"
         );
     }
-    for process in ["supervise", "launch", "worker", "bench-net", "replay"] {
+    for process in ["supervise", "launch", "bench-net", "replay"] {
         let help = stdout(&hmc(&[process, "--help"]));
         assert!(help.contains("--wire"), "{process}: {help}");
     }

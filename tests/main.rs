@@ -20,4 +20,3 @@ mod rogue;
 mod security;
 mod shards;
 mod view;
-mod workers;

@@ -122,3 +122,110 @@ fn slices_that_are_not_one_study_are_refused() {
     let error = fails(monte_carlo(&["--shard=3/2"], &dir("c")));
     assert!(error.contains("expected K/N"), "{error}");
 }
+
+/// A stand-in for Slurm's `sbatch`: runs the job script at once, each index of
+/// `--array=1-N` in turn with `SLURM_ARRAY_TASK_ID` set and its output where
+/// `--output` says (`%a` the index); a job with `--dependency=afterok:ID`
+/// runs only if job ID succeeded. Prints the job's id, as `--parsable` does.
+const SBATCH: &str = r#"#!/usr/bin/env bash
+set -u
+state="$(dirname "$0")/state"; mkdir -p "$state"
+id=$(( $(ls "$state" | wc -l) + 1 ))
+array="" output="" after=""
+for arg in "$@"; do
+    case "$arg" in
+        --array=*) array="${arg#--array=}" ;;
+        --output=*) output="${arg#--output=}" ;;
+        --dependency=afterok:*) after="${arg#--dependency=afterok:}" ;;
+    esac
+    script="$arg"
+done
+status=0
+if [[ -n "$after" && "$(cat "$state/$after")" != 0 ]]; then
+    status=never
+elif [[ -n "$array" ]]; then
+    for k in $(seq "${array%-*}" "${array#*-}"); do
+        SLURM_ARRAY_TASK_ID=$k bash "$script" > "${output//%a/$k}" 2>&1 || status=1
+    done
+else
+    bash "$script" > "$output" 2>&1 || status=1
+fi
+echo "$status" > "$state/$id"
+echo "$id;cluster"
+"#;
+
+/// launch/slurm/submit.sh, its jobs run by a stand-in `sbatch` in the order
+/// Slurm keeps: the merge equals the single run byte for byte, and the last
+/// line is the merge job's id; a failing task holds the merge back.
+#[test]
+fn the_slurm_recipe_merges_to_the_single_run() {
+    let root_dir = scratch("shards", "slurm");
+    let root = root_dir.path();
+    let bin = root.join("bin");
+    std::fs::create_dir_all(&bin).unwrap();
+    let sbatch = bin.join("sbatch");
+    std::fs::write(&sbatch, SBATCH).unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&sbatch, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../launch/slurm/submit.sh");
+    let submit = |out: &Path, extra: &[&str]| {
+        run_with_limit(
+            Command::new("bash")
+                .arg(&script)
+                .args(["--trials", "7", "--tasks", "3", "--out"])
+                .arg(out)
+                .arg("--")
+                .args(["--hidden=6", "--set", "trial.duration_s=20"])
+                .args(extra)
+                .env("HMC", HMC)
+                .env(
+                    "PATH",
+                    format!("{}:{}", bin.display(), std::env::var("PATH").unwrap()),
+                ),
+            Duration::from_secs(300),
+        )
+    };
+    let out = root.join("study");
+    let said = succeeds(submit(&out, &[]));
+    assert_eq!(
+        said.lines().last(),
+        Some("2"),
+        "the merge job's id last:\n{said}"
+    );
+    let single = root.join("single");
+    succeeds(monte_carlo(&[], &single));
+    assert_same_files(
+        &out.join("merged"),
+        &single,
+        &["study.toml", "trials.csv", "summary.json", "fig4.png"],
+        "after the Slurm recipe",
+    );
+    for k in 1..=3 {
+        assert!(
+            out.join(format!("slices/{k}/shard.json")).exists(),
+            "slice {k}"
+        );
+    }
+
+    // A task that fails (an impossible setting) holds the merge back.
+    let failed = root.join("failed");
+    succeeds(submit(&failed, &["--set", "agent.hidden_units=0"]));
+    assert!(
+        !failed.join("merged").exists(),
+        "merged after a failed task"
+    );
+    let log = std::fs::read_to_string(failed.join("slices/1.log")).unwrap();
+    assert!(log.contains("agent.hidden_units"), "{log}");
+
+    // Impossible arguments are refused before anything is submitted.
+    let refused = run_with_limit(
+        Command::new("bash")
+            .arg(&script)
+            .args(["--trials", "2", "--tasks", "3", "--out"])
+            .arg(root.join("none"))
+            .env("HMC", HMC),
+        Duration::from_secs(30),
+    );
+    assert_eq!(refused.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("more than --trials"));
+}

@@ -136,7 +136,7 @@ pub fn simulate(args: &[&str]) -> serde_json::Value {
 }
 
 /// `hmc ARGS --out=OUT` (a study: in process, the reference of the same study
-/// distributed, resumed, restarted, merged or on workers; or one of those), to
+/// distributed, resumed, restarted or merged; or one of those), to
 /// its end; panics with its stderr if it fails.
 pub fn run_study(args: &[&str], out: &Path) {
     let output = run_with_limit(

@@ -94,12 +94,6 @@ impl Lines {
         self.closed
     }
 
-    /// Moves the cursor past every line that has arrived.
-    fn skip(&mut self) {
-        self.seen.extend(self.rx.try_iter());
-        self.cursor = self.seen.len();
-    }
-
     fn text(&mut self) -> String {
         self.seen.extend(self.rx.try_iter());
         self.seen.iter().map(|line| format!("{line}\n")).collect()
@@ -204,13 +198,6 @@ impl Proc {
     /// its stderr, if none comes or the process exits without it.
     pub fn wait_line(&mut self, limit: Duration, matches: impl FnMut(&str) -> bool) -> String {
         self.wait_for_line(false, limit, matches)
-    }
-
-    /// The first line of stderr to arrive from now on that matches `matches`,
-    /// as `wait_line`.
-    pub fn wait_new_line(&mut self, limit: Duration, matches: impl FnMut(&str) -> bool) -> String {
-        self.stderr.skip();
-        self.wait_line(limit, matches)
     }
 
     /// The next line of stdout that matches `matches`, as `wait_line`.

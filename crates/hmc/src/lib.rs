@@ -6,7 +6,7 @@
 //! - [`node`]: the plant, agent and supervisor processes and their Zenoh wiring.
 //! - [`process`]: how a process starts its children, stops on a signal, runs real-time.
 //! - [`study`]: experiments that span processes or hosts (distributed trials,
-//!   workers, shards) and what makes them resumable (journal, checkpoints).
+//!   array-job shards) and what makes them resumable (journal, checkpoints).
 //! - [`output`]: crash-safe files, CSV rows and the figures.
 //! - [`system`]: the plant and agents (and a supervisor) started as processes
 //!   on this host, plainly or secured.

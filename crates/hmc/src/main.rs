@@ -38,8 +38,6 @@ enum Command {
     Replay(commands::replay::ReplayArgs),
     /// Run a Zenoh router for client-mode processes (a stand-in for zenohd).
     Router(commands::router::RouterArgs),
-    /// Serve Monte Carlo trials to a coordinator over Zenoh.
-    Worker(commands::worker::WorkerArgs),
     /// Run the paper's experiments and write one page with the paper's numbers beside ours.
     Report(commands::report::ReportArgs),
     /// Measure the simulator: ns per RK4 step, ms per learning trial, Monte Carlo wall time.
@@ -62,7 +60,6 @@ fn main() -> std::process::ExitCode {
         Command::Replay(args) => hmc::tools::replay::run(&args.settings()),
         Command::Router(args) => hmc::tools::router::run(&args.settings()),
         Command::Estop(args) => hmc::tools::estop::run(&args.settings()),
-        Command::Worker(args) => hmc::study::workers::run(&args.settings()),
         Command::Report(args) => commands::report::run(&args),
         Command::Bench(args) => commands::bench::run(&args),
         Command::BenchNet(args) => hmc::tools::bench_net::run(&args.settings()),

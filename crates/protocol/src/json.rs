@@ -74,8 +74,7 @@ pub fn decode_json(encoding: &str, payload: &[u8]) -> Result<JsonMessage, JsonDe
     })
 }
 
-/// The JSON schema of every message of the protocol (the system's and the
-/// Monte Carlo workers'), by type name.
+/// The JSON schema of every message of the protocol, by type name.
 pub fn message_schemas() -> Vec<(&'static str, serde_json::Value)> {
     REGISTRY
         .iter()

@@ -93,8 +93,7 @@ impl Keys {
         format!("{}/**", self.namespace)
     }
 
-    /// What a key under `NS/alive/` says: a claim of a role, a token of the
-    /// Monte Carlo work (workers, coordinators), or something foreign.
+    /// What a key under `NS/alive/` says: a claim of a role, or something foreign.
     pub fn classify_alive(&self, key: &str) -> AliveKey {
         let foreign = |why: &str| AliveKey::Foreign(format!("{key}: {why}"));
         let Some(rest) = key
@@ -103,9 +102,6 @@ impl Keys {
         else {
             return foreign("not under this namespace's alive/");
         };
-        if rest.starts_with("worker/") || rest.starts_with("coordinator/") {
-            return AliveKey::Work;
-        }
         let Some((role, session)) = rest.rsplit_once('/') else {
             return foreign("expected <role>/<session id>");
         };
@@ -137,8 +133,6 @@ pub struct Claim {
 pub enum AliveKey {
     /// A process claims a role.
     Claim(Claim),
-    /// A token of the Monte Carlo work (not part of a run).
-    Work,
     /// Anything else: refused and counted, never acted upon.
     Foreign(String),
 }

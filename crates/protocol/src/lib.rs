@@ -19,14 +19,6 @@
 //! | `NS/plant/status`, `NS/agent/I/status` | plant, agent I | supervisor |
 //! | `NS/alive/plant/<session>`, `NS/alive/agent/I/<session>`, `NS/alive/supervisor/<session>` | liveliness tokens (a role's claim) | anyone |
 //!
-//! Monte Carlo trials over several hosts ([`JobOffer`], [`TaskRequest`] -> [`Task`],
-//! [`BatchResult`] -> [`ResultAck`]):
-//!
-//! | key | queryable | queriers |
-//! |---|---|---|
-//! | `NS/work/<job>/offer`, `NS/work/<job>/task`, `NS/work/<job>/result` | coordinator (`hmc experiment monte-carlo --workers`) | `hmc worker` |
-//! | `NS/alive/worker/<zid>`, `NS/alive/coordinator/<job>` | liveliness tokens | coordinator |
-
 //!
 //! How the processes use these messages (membership, handshakes, ticks,
 //! deadlines) is in [`machine`]: pure state machines with the clock passed in.
@@ -40,7 +32,6 @@ pub mod machine;
 mod messages;
 mod registry;
 mod wire;
-mod work;
 
 pub use cause::Cause;
 pub use finite::first_non_finite;
@@ -48,9 +39,8 @@ pub use ids::{AgentId, Members, Role, SessionId};
 pub use json::{decode_json, message_schemas, message_type_of, JsonDecodeError, JsonMessage};
 pub use keys::{AliveKey, Claim, Keys, DEFAULT_NAMESPACE};
 pub use messages::*;
-pub use registry::{MAX_WORK_MESSAGE_BYTES, MESSAGES, RUN_MESSAGES};
+pub use registry::{MESSAGES, RUN_MESSAGES};
 pub use wire::{parse_encoding, Encoding, Wire, JSON_ENCODING, POSTCARD_ENCODING};
-pub use work::*;
 
 use serde::de::DeserializeOwned;
 use serde::Serialize;

@@ -5,13 +5,9 @@
 //! simulated network of the machine tests.
 
 use crate::{
-    BatchResult, Command, Correction, DecodeError, Estop, ForceSample, Header, JobOffer, Message,
-    PlantState, ResultAck, Status, Task, TaskRequest, TickLog,
+    Command, Correction, DecodeError, Estop, ForceSample, Header, Message, PlantState, Status,
+    TickLog,
 };
-
-/// [`Message::MAX_BYTES`] of the Monte Carlo work messages (16 MiB): a batch's
-/// results grow with its seeds.
-pub const MAX_WORK_MESSAGE_BYTES: usize = 16 << 20;
 
 /// A decoder of one message type's payload, to JSON.
 pub(crate) type Decoder = fn(&str, &[u8]) -> Result<serde_json::Value, DecodeError>;
@@ -42,7 +38,7 @@ pub(crate) fn schema_of<M: Message>() -> serde_json::Value {
 }
 
 macro_rules! messages {
-    (run: $($run:ident),+; record: $($record:ident),+; work: $($work:ident),+ $(;)?) => {
+    (run: $($run:ident),+; record: $($record:ident),+ $(;)?) => {
         $(impl Message for $run {
             const NAME: &'static str = stringify!($run);
             fn header(&self) -> &Header {
@@ -55,27 +51,18 @@ macro_rules! messages {
                 &self.header
             }
         })+
-        $(impl Message for $work {
-            const NAME: &'static str = stringify!($work);
-            const MAX_BYTES: usize = MAX_WORK_MESSAGE_BYTES;
-            fn header(&self) -> &Header {
-                &self.header
-            }
-        })+
 
         /// The type names of the messages of a run (plant, agents, supervisor).
         pub const RUN_MESSAGES: &[&str] = &[$(stringify!($run)),+];
 
-        /// The type names of every message: a run's on the wire, a run's in
-        /// its recordings only, then the Monte Carlo workers'.
-        pub const MESSAGES: &[&str] =
-            &[$(stringify!($run),)+ $(stringify!($record),)+ $(stringify!($work)),+];
+        /// The type names of every message: a run's on the wire, then a
+        /// run's in its recordings only.
+        pub const MESSAGES: &[&str] = &[$(stringify!($run),)+ $(stringify!($record)),+];
 
         /// Every message with its decoder and schema, in the order of [`MESSAGES`].
         pub(crate) const REGISTRY: &[Entry] = &[
             $(Entry { name: stringify!($run), to_json: to_json::<$run>, schema: schema_of::<$run> },)+
             $(Entry { name: stringify!($record), to_json: to_json::<$record>, schema: schema_of::<$record> },)+
-            $(Entry { name: stringify!($work), to_json: to_json::<$work>, schema: schema_of::<$work> },)+
         ];
 
         /// The postcard bytes of the message of type `name` that `value` (its
@@ -88,7 +75,6 @@ macro_rules! messages {
             match name {
                 $(stringify!($run) => encode::<$run>(value),)+
                 $(stringify!($record) => encode::<$record>(value),)+
-                $(stringify!($work) => encode::<$work>(value),)+
                 _ => None,
             }
         }
@@ -100,5 +86,4 @@ messages! {
     // Recorded (MCAP, the live view) and carried inside a `TickLog`; no key of
     // the wire has it alone.
     record: PlantState;
-    work: JobOffer, TaskRequest, Task, BatchResult, ResultAck;
 }

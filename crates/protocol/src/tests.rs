@@ -125,19 +125,13 @@ fn payloads_decode_to_json_by_their_encoding() {
             "Status",
             "Estop",
             "PlantState",
-            "JobOffer",
-            "TaskRequest",
-            "Task",
-            "BatchResult",
-            "ResultAck"
         ]
     );
     for (encoding, name) in [
         (ForceSample::encoding(), "ForceSample"),
         (TickLog::encoding(), "TickLog"),
         (Status::encoding_on(Wire::Json), "Status"),
-        (BatchResult::encoding(), "BatchResult"),
-        (ResultAck::encoding_on(Wire::Json), "ResultAck"),
+        (Estop::encoding_on(Wire::Json), "Estop"),
     ] {
         assert_eq!(message_type_of(&encoding), Some(name));
     }
@@ -281,15 +275,20 @@ fn only_the_systems_roles_are_claims() {
             "{key}"
         );
     }
-    assert_eq!(keys.classify_alive("hmc/alive/worker/f00d"), AliveKey::Work);
-    assert_eq!(
-        keys.classify_alive("hmc/alive/coordinator/00000000000000ab"),
-        AliveKey::Work
-    );
+    // The tokens of the removed Monte Carlo work pool are foreign now.
+    for key in [
+        "hmc/alive/worker/f00d",
+        "hmc/alive/coordinator/00000000000000ab",
+    ] {
+        assert!(
+            matches!(keys.classify_alive(key), AliveKey::Foreign(_)),
+            "{key}"
+        );
+    }
 }
 
 proptest::proptest! {
-    /// Any key under the namespace is a claim, work, or foreign: never a panic.
+    /// Any key under the namespace is a claim or foreign: never a panic.
     #[test]
     fn alive_keys_never_panic(key in "hmc/alive/[a-z0-9/]{0,48}") {
         let _ = Keys::new("hmc").classify_alive(&key);
@@ -320,27 +319,6 @@ proptest::proptest! {
 /// One sample of every message type (and of the variants an agent in another
 /// language speaks), as pinned in [`GOLDEN`]: `(name, bytes)`, where a
 /// variant's name is its type's followed by ` (Variant)`.
-/// A safety record with a trip and margins, for the samples.
-pub(crate) fn safety_report() -> hmc_safety::SafetyReport {
-    // Limits of their own: the golden bytes do not follow the defaults.
-    let limits = hmc_safety::Limits {
-        max_force_n: 300.0,
-        max_dx_step_mm: 10.0,
-        stale_ticks: 20,
-        max_missed_deadlines: 20,
-        hold_s: 1.0,
-        enabled: true,
-    };
-    let mut monitor = hmc_safety::Monitor::new(&limits, 100.0);
-    let sample = hmc_safety::Sample {
-        forces_n: [2.5, 400.0],
-        dx_mm: [0.5, -0.25],
-        missed: [false, true],
-    };
-    monitor.check(7, 0.07, &sample);
-    monitor.report()
-}
-
 pub(crate) fn golden_samples() -> Vec<(&'static str, Vec<u8>)> {
     let header = Header::new(SessionId(0x0123_4567_89ab_cdef), 0x55aa, 12_000);
     let members = Members {
@@ -352,20 +330,6 @@ pub(crate) fn golden_samples() -> Vec<(&'static str, Vec<u8>)> {
         dx_mm: [1.5, -0.25],
         held: [false, true],
         hold: false,
-    };
-    let figures = WindowFigures {
-        rms_f1_n: 1.0,
-        rms_f2_n: 2.0,
-        rms_interaction_n: 1.5,
-        peak_f1_n: 3.0,
-        peak_f2_n: 4.0,
-        peak_to_peak_f1_n: 5.0,
-        peak_to_peak_f2_n: 6.0,
-        rms_internal_n: 0.5,
-        peak_internal_n: 0.75,
-        max_position_error_mm: 28.0,
-        window_s: [110.0, 120.0],
-        samples: 1000,
     };
     vec![
         (
@@ -518,76 +482,10 @@ pub(crate) fn golden_samples() -> Vec<(&'static str, Vec<u8>)> {
             .encode(),
         ),
         (
-            JobOffer::NAME,
-            JobOffer {
-                header,
-                config_toml: "[trial]".into(),
-                trials: 500,
-                remaining: 400,
-                started_unix_ms: 1_700_000_000_000,
-            }
-            .encode(),
-        ),
-        (
-            TaskRequest::NAME,
-            TaskRequest {
-                header,
-                worker: "w1".into(),
-                threads: 2,
-                want: 8,
-                holding: vec![3],
-            }
-            .encode(),
-        ),
-        (
-            Task::NAME,
-            Task {
-                header,
-                kind: TaskKind::Batch {
-                    lease: 9,
-                    seeds: vec![0, 1],
-                },
-            }
-            .encode(),
-        ),
-        (
-            BatchResult::NAME,
-            BatchResult {
-                header,
-                worker: "w1".into(),
-                lease: 9,
-                outcomes: vec![
-                    SeedOutcome {
-                        seed: 0,
-                        result: Ok(TrialFigures {
-                            metrics: figures,
-                            envelope_hits: 1,
-                            end_stop_steps: 2,
-                            safety: safety_report(),
-                        }),
-                    },
-                    SeedOutcome {
-                        seed: 1,
-                        result: Err("range".into()),
-                    },
-                ],
-            }
-            .encode(),
-        ),
-        (
             Estop::NAME,
             Estop {
                 header,
                 reset: true,
-            }
-            .encode(),
-        ),
-        (
-            ResultAck::NAME,
-            ResultAck {
-                header,
-                accepted: 2,
-                done: false,
             }
             .encode(),
         ),
@@ -605,12 +503,7 @@ const GOLDEN: &[(&str, &str)] = &[
     ("Status", "05aaab01e05def9bafcdf8acd19101010201e05d00000000000000044001010203040501060001000000000000794001000000000000894000000000000000f83f000000000000d0bf000100010a7374616c65207469636b0701000101b8170000000000003e40010000000000407f40010000000000c0724000"),
     ("Command (Report)", "05aaab01e05def9bafcdf8acd1910103"),
     ("Status (AgentDone)", "05aaab01e05def9bafcdf8acd19101010103020d6e6f742074686520706c616e74ac020a7374616c65207469636b01"),
-    ("JobOffer", "05aaab01e05def9bafcdf8acd19101075b747269616c5df403900380d095ffbc31"),
-    ("TaskRequest", "05aaab01e05def9bafcdf8acd1910102773102080103"),
-    ("Task", "05aaab01e05def9bafcdf8acd191010009020001"),
-    ("BatchResult", "05aaab01e05def9bafcdf8acd1910102773109020000000000000000f03f0000000000000040000000000000f83f0000000000000840000000000000104000000000000014400000000000001840000000000000e03f000000000000e83f0000000000003c400000000000805b400000000000005e40e8070102010101000102010701ec51b81e85ebb13f010000000000007940010000000000c0724000000000000000044000000000000079400000000000c07240000000000000e03f000000000000d03f000000000000244001011400011401010572616e6765"),
     ("Estop", "05aaab01e05def9bafcdf8acd1910101"),
-    ("ResultAck", "05aaab01e05def9bafcdf8acd191010200"),
 ];
 
 fn hex(bytes: &[u8]) -> String {
@@ -704,7 +597,7 @@ fn the_repositorys_schemas_are_this_builds() {
 }
 
 /// A payload over 64 KiB is refused by its length, before any decoding, on
-/// either wire; the work messages take larger batches.
+/// either wire.
 #[test]
 fn payloads_over_the_limit_are_refused_before_decoding() {
     let mut big = sample().encode();
@@ -724,7 +617,6 @@ fn payloads_over_the_limit_are_refused_before_decoding() {
         );
     }
     assert!(check_size::<Correction>(MAX_RUN_MESSAGE_BYTES).is_ok());
-    assert!(check_size::<BatchResult>(MAX_RUN_MESSAGE_BYTES + 1).is_ok());
 }
 
 /// A full tick log of the longest values (every float 24 characters in JSON,
@@ -870,7 +762,7 @@ fn every_float_of_every_message_is_finite_or_refused_on_both_wires() {
             walked += 1;
         }
     }
-    // ForceSample 2, Correction 5, PlantState 8, TickLog 17, DoneReport's
-    // and the work messages' figures: far more than 40 fields in all.
-    assert!((40..1000).contains(&walked), "{walked} float fields walked");
+    // ForceSample 2, Correction 5, PlantState 8, TickLog 17 and DoneReport's
+    // figures: 38 fields in all.
+    assert!((35..1000).contains(&walked), "{walked} float fields walked");
 }

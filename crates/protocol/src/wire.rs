@@ -206,14 +206,11 @@ mod tests {
                 },
             };
             assert_eq!(round_trip(&agent_done, wire), agent_done, "{wire}");
-            let task = Task {
-                header: header(),
-                kind: TaskKind::Batch {
-                    lease: 3,
-                    seeds: vec![0, u64::MAX],
-                },
+            let estop = Estop {
+                header: Header::new(SessionId(u128::MAX), u64::MAX, 0),
+                reset: true,
             };
-            assert_eq!(round_trip(&task, wire), task, "{wire}");
+            assert_eq!(round_trip(&estop, wire), estop, "{wire}");
         }
         // The sign of -0.0 survives too (PartialEq would not see it).
         let c = round_trip(&correction(0.0, 0.0), Wire::Json);

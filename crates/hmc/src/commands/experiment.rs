@@ -47,7 +47,7 @@ pub struct MonteCarloArgs {
     pub out: PathBuf,
     /// Run every trial across the real processes (plant and both agents on
     /// loopback), one after another: the same numbers, about 2.5 s per 120-s trial.
-    #[arg(long, conflicts_with = "workers")]
+    #[arg(long)]
     pub distributed: bool,
     /// With --distributed: when a process fails during a trial, start the plant and
     /// agents anew and run that trial again (recorded in restarts.json).
@@ -59,13 +59,10 @@ pub struct MonteCarloArgs {
     pub resume: bool,
     /// Run only the K-th of N slices of the seeds (1 <= K <= N), e.g. as a Slurm
     /// array job; `hmc experiment merge` joins the slices' directories.
-    #[arg(long, value_name = "K/N", conflicts_with = "workers")]
+    #[arg(long, value_name = "K/N")]
     pub shard: Option<hmc::study::shards::Shard>,
     #[command(flatten)]
     pub config: ConfigArgs,
-    /// Running the trials on `hmc worker` processes (docs/workers.md).
-    #[command(flatten, next_help_heading = "Workers (--workers)")]
-    pub workers: super::worker::CoordinatorArgs,
 }
 
 /// Arguments of `hmc experiment sweep`.
@@ -116,7 +113,6 @@ fn study(
     config: &Config,
     range: std::ops::Range<u64>,
     label: &str,
-    workers: Option<&hmc::study::workers::Coordinator>,
     distributed: Option<&Restartable>,
     resumed: Option<(&TrialJournal, BTreeMap<u64, TrialOutcome>)>,
 ) -> anyhow::Result<(Vec<TrialOutcome>, StudySummary, TrialSummary)> {
@@ -146,10 +142,8 @@ fn study(
         }
         bar.inc(1);
     };
-    let outcomes = match (workers, distributed) {
-        // --shard conflicts with --workers: the range is 0..trials.
-        (Some(workers), _) => workers.run_trials(&learning, range.end, &on_done)?,
-        (None, Some(runner)) => seeds
+    let outcomes = match distributed {
+        Some(runner) => seeds
             .iter()
             .map(|&seed| {
                 let mut trial = learning.clone();
@@ -163,7 +157,7 @@ fn study(
                 Ok(outcome)
             })
             .collect::<anyhow::Result<Vec<_>>>()?,
-        (None, None) => experiments::run_seeds(&learning, &seeds, &on_done),
+        None => experiments::run_seeds(&learning, &seeds, &on_done),
     };
     if let Some(error) = journal_error.into_inner().expect("lock") {
         return Err(error.context("cannot write the study's journal"));
@@ -178,22 +172,18 @@ fn study(
 }
 
 fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
+    args.config.refuse_zenoh_file("hmc experiment")?;
     let range = args.shard.map_or(0..args.trials, |s| s.seeds(args.trials));
     hmc::study::check_size("--trials", range.end - range.start)?;
     let mut config = args.config.load()?;
     if let Some(hidden) = args.hidden {
         config = with_hidden(config, hidden)?;
     }
-    let workers =
-        hmc::study::workers::Coordinator::open(&args.workers.settings(), &args.config.sources())?;
     let started = Instant::now();
     let runner = match args.distributed {
         true => Some(Restartable::start(&args.out, args.restart)?),
         false => None,
     };
-    if args.resume && workers.is_some() {
-        anyhow::bail!("--resume runs in process or with --distributed, not with --workers");
-    }
     let slice = args.shard.map(|shard| {
         hmc::study::shards::SliceInfo::new(shard, args.trials, config.agent.hidden_units)
     });
@@ -210,7 +200,6 @@ fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
         &config,
         range.clone(),
         "monte carlo",
-        workers.as_ref(),
         runner.as_ref(),
         Some((&journal, done)),
     )?;
@@ -262,7 +251,6 @@ fn sweep(args: &SweepArgs) -> anyhow::Result<()> {
             &config,
             0..args.trials,
             &format!("{hidden} hidden units"),
-            None,
             runner.as_ref(),
             None,
         )?;

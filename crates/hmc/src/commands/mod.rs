@@ -18,4 +18,3 @@ pub mod simulate;
 pub mod study_files;
 pub mod supervise;
 pub mod view;
-pub mod worker;

@@ -467,7 +467,7 @@ pub fn forward<M: Message, I: Inbox>(
 /// Watches the liveliness tokens matching `key_expr` in the background (those
 /// alive already first, if `history`): each claim of a role goes to `deliver`
 /// with `true` when it appears and `false` when it goes, a foreign key with
-/// the reason it is one. Tokens of the Monte Carlo work are passed over.
+/// the reason it is one.
 pub fn watch_claims(
     session: &Session,
     keys: &Keys,
@@ -484,7 +484,6 @@ pub fn watch_claims(
             let appeared = sample.kind() == SampleKind::Put;
             match keys.classify_alive(sample.key_expr().as_str()) {
                 AliveKey::Claim(claim) => deliver(Ok((claim, appeared))),
-                AliveKey::Work => {}
                 AliveKey::Foreign(why) => deliver(Err(why)),
             }
         })

@@ -1,11 +1,10 @@
 //! Studies that span processes or hosts: trials across the real processes
-//! (`--distributed`), Monte Carlo over `hmc worker`s and in array-job shards, and
+//! (`--distributed`), Monte Carlo in array-job shards (docs/array-jobs.md), and
 //! what makes a study resumable (its journal).
 
 pub mod distributed;
 pub mod journal;
 pub mod shards;
-pub mod workers;
 
 /// Refuses, naming `flag`, a study of `trials` trials whose results would not
 /// fit in this machine's memory (each trial's outcome, seed and row are held

@@ -12,7 +12,6 @@
 //! | [`PlantRun`] | plant | agents' ready reports, go, tick gating, correction acceptance, real-time deadlines, `dx = 0` for a missed one |
 //! | [`PlantIdle`] | plant | between runs: which command starts the next run, stop, the last supervisor's departure, a start naming another plant |
 //! | [`AgentMachine`] | agent | start, ready, which force samples to answer, the end report, stop |
-//! | [`Ledger`] | Monte Carlo coordinator | which worker holds which seeds, what waits again, which outcome counts |
 //!
 //! A run, as every process sees it (states in `docs/protocol.md`):
 //!
@@ -33,7 +32,6 @@
 //!    waited for. Then it sends `Stop` (or the next run's `Start`).
 
 mod agent;
-mod ledger;
 mod membership;
 mod plant;
 mod plant_error;
@@ -43,7 +41,6 @@ mod supervisor;
 mod tests;
 
 pub use agent::{AgentEvent, AgentMachine, Answer};
-pub use ledger::Ledger;
 pub use membership::{Membership, MembershipError};
 pub use plant::{PlantError, PlantFigures, PlantInput, PlantOutput, PlantRun, PlantSetup};
 pub use plant_idle::{PlantIdle, PlantIdleError, PlantIdleOutput};
