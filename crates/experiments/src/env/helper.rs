@@ -1,7 +1,10 @@
 //! Threads that take a share of each vector step. A step of 64 environments
 //! lasts tens of microseconds, about what waking a sleeping thread costs on a
-//! virtual machine; so a helper spins between steps (up to [`SPIN`]) instead
-//! of sleeping, and the caller spins for its helpers' shares.
+//! virtual machine; so a helper spins briefly between steps (up to [`SPIN`])
+//! before it parks. A share no helper has started when the caller is done
+//! with its own is run by the caller: a helper that is descheduled (the
+//! machine busy with other work) or still waking delays no step, so more
+//! threads are never much slower than one.
 
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
 use std::sync::atomic::{AtomicU8, Ordering};
@@ -9,13 +12,19 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-/// How long a helper spins for its next job before it sleeps.
-const SPIN: Duration = Duration::from_micros(500);
+/// How long a helper spins for its next job before it parks.
+const SPIN: Duration = Duration::from_micros(100);
+
+/// How often the caller polls, spinning, for a share a helper runs before it
+/// yields its core between polls (to a descheduled helper, maybe).
+const POLLS: u32 = 1 << 12;
 
 const IDLE: u8 = 0;
 const POSTED: u8 = 1;
-const DONE: u8 = 2;
-const QUIT: u8 = 3;
+/// Taken by the helper or by the caller.
+const RUNNING: u8 = 2;
+const DONE: u8 = 3;
+const QUIT: u8 = 4;
 
 type Job = Box<dyn FnOnce() + Send + 'static>;
 
@@ -53,7 +62,29 @@ impl Helper {
     }
 }
 
-/// The helper's loop: run each job posted, spinning, then sleeping, between.
+impl Shared {
+    /// Takes the posted job, if nobody has, and runs it; whether it did.
+    fn take_and_run(&self) -> bool {
+        if self
+            .state
+            .compare_exchange(POSTED, RUNNING, Ordering::AcqRel, Ordering::Acquire)
+            .is_err()
+        {
+            return false;
+        }
+        let job = self
+            .job
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
+            .take();
+        if let Some(job) = job {
+            job();
+        }
+        true
+    }
+}
+
+/// The helper's loop: run each job posted, spinning, then parked, between.
 fn serve(shared: &Shared) {
     loop {
         let idle_since = Instant::now();
@@ -65,21 +96,15 @@ fn serve(shared: &Shared) {
                 _ => {}
             }
             spins = spins.wrapping_add(1);
-            if !spins.is_multiple_of(256) || idle_since.elapsed() < SPIN {
+            if !spins.is_multiple_of(64) || idle_since.elapsed() < SPIN {
                 std::hint::spin_loop();
             } else {
-                std::thread::park_timeout(Duration::from_millis(1));
+                std::thread::park_timeout(Duration::from_millis(10));
             }
         }
-        let job = shared
-            .job
-            .lock()
-            .unwrap_or_else(|poisoned| poisoned.into_inner())
-            .take();
-        if let Some(job) = job {
-            job();
+        if shared.take_and_run() {
+            shared.state.store(DONE, Ordering::Release);
         }
-        shared.state.store(DONE, Ordering::Release);
     }
 }
 
@@ -93,14 +118,23 @@ impl Drop for Helper {
     }
 }
 
-/// Waits, on drop, until a posted job has run: also when the caller's own
-/// share unwinds, so that no job outlives what it borrows.
+/// On drop, runs a posted job no helper has taken, or waits until the
+/// helper's run of it is done: also when the caller's own share unwinds, so
+/// that no job outlives what it borrows.
 struct Finish<'a>(&'a Shared);
 
 impl Drop for Finish<'_> {
     fn drop(&mut self) {
-        while self.0.state.load(Ordering::Acquire) != DONE {
-            std::hint::spin_loop();
+        if !self.0.take_and_run() {
+            let mut polls = 0u32;
+            while self.0.state.load(Ordering::Acquire) != DONE {
+                polls = polls.saturating_add(1);
+                if polls < POLLS {
+                    std::hint::spin_loop();
+                } else {
+                    std::thread::yield_now();
+                }
+            }
         }
         self.0.state.store(IDLE, Ordering::Release);
     }

@@ -17,7 +17,7 @@ mod helper;
 mod vector;
 
 pub use helper::Helpers;
-pub use vector::{EnvStep, VecEnv, VecEpisodes};
+pub use vector::{EnvStep, VecEnv, VecEnvState, VecEpisodes};
 
 use crate::batch::{on_widest_unit, LANES};
 use crate::tick::{Guard, TickSequence};
@@ -89,6 +89,8 @@ pub struct Transition {
 /// same environment in a vector take the same seeds.
 #[derive(Debug, Clone)]
 pub struct SeedStream {
+    /// The seed it started from.
+    origin: u64,
     stream: ChaCha8Rng,
 }
 
@@ -96,8 +98,22 @@ impl SeedStream {
     /// A stream that starts from `seed`.
     pub fn new(seed: u64) -> Self {
         Self {
+            origin: seed,
             stream: ChaCha8Rng::seed_from_u64(seed),
         }
+    }
+
+    /// What resumes it exactly ([`SeedStream::resumed`]): the seed it
+    /// started from and its position in the stream.
+    pub fn state(&self) -> (u64, u128) {
+        (self.origin, self.stream.get_word_pos())
+    }
+
+    /// The stream of `state` ([`SeedStream::state`]).
+    pub fn resumed((origin, word_pos): (u64, u128)) -> Self {
+        let mut stream = Self::new(origin);
+        stream.stream.set_word_pos(word_pos);
+        stream
     }
 
     /// The seed of the next episode: `given`, which restarts the stream, or
@@ -114,12 +130,41 @@ impl SeedStream {
     }
 }
 
+/// What rebuilds episodes exactly ([`Episodes::replayed`]): the lanes' seeds
+/// and the actions of every step taken since they began (the model is
+/// deterministic from the configuration, the seats, the seeds and the actions).
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodesState {
+    /// Each lane's seed.
+    pub seeds: Vec<u64>,
+    /// Step by step, each lane's action pair (`seeds.len()` pairs a step).
+    pub actions: Vec<[f64; 2]>,
+}
+
+/// Why a state does not rebuild episodes.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum StateError {
+    /// Its parts do not fit together.
+    #[error("{0}")]
+    Inconsistent(String),
+    /// A recorded step was refused.
+    #[error("step {step} of the state: {error}")]
+    Step {
+        /// The step's index.
+        step: usize,
+        /// Why it was refused.
+        error: StepError,
+    },
+}
+
 /// `N` episodes of one configuration in lanes, all at the same tick.
 #[derive(Debug, Clone)]
 pub struct Episodes<const N: usize> {
     config: Config,
     seats: [Seat; 2],
     seeds: [u64; N],
+    /// The actions of every step taken, for [`Episodes::state`].
+    history: Vec<[[f64; 2]; N]>,
     plant: Plant<Lanes<N>>,
     /// The RLNNs of the RLNN seats.
     rlnns: [Option<AgentLanes<N>>; 2],
@@ -153,6 +198,7 @@ impl<const N: usize> Episodes<N> {
         let mut episodes = Self {
             seats,
             seeds,
+            history: Vec::new(),
             rlnns,
             recorders: seeds.map(|seed| TrialRecorder::new(config, seed)),
             ended: std::array::from_fn(|_| None),
@@ -201,9 +247,57 @@ impl<const N: usize> Episodes<N> {
         self.plant.tick()
     }
 
+    /// Lane `lane`'s plant at the current tick as a picture shows it (the
+    /// object's and the path's positions; its forces unsensed).
+    pub fn plant_observation(&self, lane: usize) -> hmc_plant::Observation {
+        (self.plant.lane_observer().1)(lane)
+    }
+
     /// Lane `lane`'s observations of the current tick (agent 1 first).
     pub fn observations(&self, lane: usize) -> [[f64; 2]; 2] {
         std::array::from_fn(|i| [self.now[i].lane(lane), self.previous[i].lane(lane)])
+    }
+
+    /// What rebuilds these episodes exactly.
+    pub fn state(&self) -> EpisodesState {
+        EpisodesState {
+            seeds: self.seeds.to_vec(),
+            actions: self.history.iter().flatten().copied().collect(),
+        }
+    }
+
+    /// The episodes of `state` ([`Episodes::state`]), rebuilt by replaying
+    /// its steps from their start: bit for bit the episodes it was taken of.
+    pub fn replayed(
+        config: &Config,
+        seats: [Seat; 2],
+        state: &EpisodesState,
+    ) -> Result<Self, StateError> {
+        let seeds: [u64; N] = state.seeds.as_slice().try_into().map_err(|_| {
+            StateError::Inconsistent(format!("{} seeds for {N} lanes", state.seeds.len()))
+        })?;
+        if !state.actions.len().is_multiple_of(N) {
+            return Err(StateError::Inconsistent(format!(
+                "{} action pairs: not a whole number of steps of {N} lanes",
+                state.actions.len()
+            )));
+        }
+        let ticks = config.trial.ticks(config.plant.control_rate_hz) as usize;
+        if state.actions.len() / N > ticks {
+            return Err(StateError::Inconsistent(format!(
+                "{} steps: more than the {ticks} of an episode",
+                state.actions.len() / N
+            )));
+        }
+        let mut episodes =
+            Self::new(config, seats, seeds).map_err(|e| StateError::Inconsistent(e.to_string()))?;
+        for (step, pairs) in state.actions.chunks_exact(N).enumerate() {
+            let actions: [[f64; 2]; N] = pairs.try_into().expect("chunks of N");
+            episodes
+                .step(&actions)
+                .map_err(|error| StateError::Step { step, error })?;
+        }
+        Ok(episodes)
     }
 
     /// One control tick of every lane not ended: `actions[lane]` are the
@@ -219,6 +313,7 @@ impl<const N: usize> Episodes<N> {
                 check_actions(self.seats, action)?;
             }
         }
+        self.history.push(*actions);
         Ok(if N == LANES {
             on_widest_unit(
                 #[inline(always)]

@@ -200,6 +200,53 @@ fn the_vector_resets_each_environment_the_step_after_its_end_with_its_next_seed(
 }
 
 #[test]
+fn a_vector_restored_from_its_state_steps_on_as_the_original_bit_for_bit() {
+    let config = learning(0.2); // 20 ticks
+    let seats = [Seat::Rlnn, Seat::External];
+    let count = 11;
+    let mut vec = VecEnv::new(&config, seats, count, &[Some(7)]).unwrap();
+    let actions = |step: usize| -> Vec<[f64; 2]> {
+        (0..count)
+            .map(|i| [0.0, ((step * 7 + i * 3) % 13) as f64 - 6.0])
+            .collect()
+    };
+    for step in 0..47 {
+        if step == 13 {
+            let mut mask = vec![false; count];
+            mask[2] = true;
+            mask[9] = true;
+            vec.reset(&[], Some(&mask)).unwrap();
+        }
+        vec.step(&actions(step), None).unwrap();
+        if step % 9 == 4 {
+            let state = vec.state();
+            let mut copy = VecEnv::restored(&config, seats, &state).unwrap();
+            assert_eq!(copy.state(), state);
+            assert_eq!(copy.episodes().alone(), vec.episodes().alone());
+            let mut original = vec.clone();
+            for later in step + 1..step + 30 {
+                let (a, b) = (
+                    original.step(&actions(later), None).unwrap(),
+                    copy.step(&actions(later), None).unwrap(),
+                );
+                assert_eq!(a, b, "step {later} of the copy taken at {step}");
+            }
+        }
+    }
+    // A state whose parts do not fit is refused, naming what.
+    let mut state = vec.state();
+    state.pending.pop();
+    assert!(VecEnv::restored(&config, seats, &state).is_err());
+    let mut state = vec.state();
+    state.units[0].0[0] = Some(99);
+    let error = VecEnv::restored(&config, seats, &state).unwrap_err();
+    assert!(error.to_string().contains("environment 99"), "{error}");
+    let mut state = vec.state();
+    state.units[0].1.actions.push([0.0; 2]);
+    assert!(VecEnv::restored(&config, seats, &state).is_err());
+}
+
+#[test]
 fn helpers_run_every_share_and_pass_a_panic_on_after_all_ended() {
     let helpers = Helpers::new(3).unwrap();
     for round in 0..200u64 {

@@ -1,7 +1,10 @@
 //! Any number of environments in batches of lanes, each reset on its own, and
 //! Gymnasium's next-step autoreset over them.
 
-use super::{check_actions, End, Episodes, Helpers, Seat, SeedStream, StepError, Transition};
+use super::{
+    check_actions, End, Episodes, EpisodesState, Helpers, Seat, SeedStream, StateError, StepError,
+    Transition,
+};
 use crate::batch::LANES;
 use hmc_config::Config;
 use hmc_plant::PlantError;
@@ -31,6 +34,37 @@ impl Unit {
         match self {
             Unit::Batch(episodes, _) => episodes.ended.iter().all(Option::is_some),
             Unit::Alone(episodes, _) => episodes.ended.iter().all(Option::is_some),
+        }
+    }
+
+    /// Its members and what rebuilds its episodes.
+    fn state(&self) -> (Vec<Option<usize>>, EpisodesState) {
+        match self {
+            Unit::Batch(episodes, members) => (members.to_vec(), episodes.state()),
+            Unit::Alone(episodes, members) => (members.to_vec(), episodes.state()),
+        }
+    }
+
+    /// The unit of [`Unit::state`]: a batch for [`LANES`] members, alone for one.
+    fn replayed(
+        config: &Config,
+        seats: [Seat; 2],
+        members: &[Option<usize>],
+        state: &EpisodesState,
+    ) -> Result<Self, StateError> {
+        if let Ok(members) = <[Option<usize>; LANES]>::try_from(members) {
+            let episodes = Episodes::replayed(config, seats, state)?;
+            return Ok(Unit::Batch(Box::new(episodes), members));
+        }
+        match members {
+            [member] => Ok(Unit::Alone(
+                Box::new(Episodes::replayed(config, seats, state)?),
+                [*member],
+            )),
+            _ => Err(StateError::Inconsistent(format!(
+                "a unit of {} lanes: expected {LANES} or 1",
+                members.len()
+            ))),
         }
     }
 
@@ -239,6 +273,18 @@ impl VecEpisodes {
     }
 }
 
+/// What rebuilds a [`VecEnv`] exactly ([`VecEnv::restored`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct VecEnvState {
+    /// Each unit's members (lane by lane, the environment it serves) and
+    /// what rebuilds its episodes.
+    pub units: Vec<(Vec<Option<usize>>, EpisodesState)>,
+    /// Each environment's seed stream ([`SeedStream::state`]).
+    pub streams: Vec<(u64, u128)>,
+    /// Each environment whose episode ended at the last step.
+    pub pending: Vec<bool>,
+}
+
 /// What one environment of a [`VecEnv`] gives for a step.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EnvStep {
@@ -277,6 +323,71 @@ impl VecEnv {
         Ok(Self {
             envs: VecEpisodes::new(config, seats, count, seeds)?,
             pending: vec![false; count],
+        })
+    }
+
+    /// What rebuilds it exactly.
+    pub fn state(&self) -> VecEnvState {
+        VecEnvState {
+            units: self.envs.units.iter().map(Unit::state).collect(),
+            streams: self.envs.streams.iter().map(SeedStream::state).collect(),
+            pending: self.pending.clone(),
+        }
+    }
+
+    /// The vector of `state` ([`VecEnv::state`]) in `config` with `seats`,
+    /// each unit's episodes replayed from their start: bit for bit the vector
+    /// it was taken of. A state whose parts do not fit together is refused.
+    pub fn restored(
+        config: &Config,
+        seats: [Seat; 2],
+        state: &VecEnvState,
+    ) -> Result<Self, StateError> {
+        let count = state.streams.len();
+        let inconsistent = |what: String| Err(StateError::Inconsistent(what));
+        if count == 0 || state.pending.len() != count {
+            return inconsistent(format!(
+                "{count} seed streams and {} pending flags: expected one of each per \
+                 environment, at least one",
+                state.pending.len()
+            ));
+        }
+        let mut places = vec![None; count];
+        let mut units = Vec::with_capacity(state.units.len());
+        for (u, (members, episodes)) in state.units.iter().enumerate() {
+            for (lane, member) in members.iter().enumerate() {
+                let Some(env) = *member else { continue };
+                match places.get_mut(env) {
+                    Some(place @ None) => *place = Some((u, lane)),
+                    Some(Some(_)) => return inconsistent(format!("environment {env} twice")),
+                    None => return inconsistent(format!("environment {env} of {count}")),
+                }
+            }
+            units.push(Unit::replayed(config, seats, members, episodes)?);
+        }
+        let places = places
+            .into_iter()
+            .enumerate()
+            .map(|(env, place)| {
+                place.ok_or_else(|| {
+                    StateError::Inconsistent(format!("environment {env} in no unit"))
+                })
+            })
+            .collect::<Result<_, _>>()?;
+        Ok(Self {
+            envs: VecEpisodes {
+                config: config.clone(),
+                seats,
+                units,
+                places,
+                streams: state
+                    .streams
+                    .iter()
+                    .copied()
+                    .map(SeedStream::resumed)
+                    .collect(),
+            },
+            pending: state.pending.clone(),
         })
     }
 
