@@ -159,14 +159,19 @@ def assert_same(a, b, where):
 
 
 def assert_same_infos(a, b, where):
-    """Vector infos equal, key by key (nested ones too), arrays and their dtypes."""
+    """Vector infos equal, key by key (nested ones too), arrays and their dtypes
+    (but the figures' seed, uint64 in the native vector env where Gymnasium's
+    SyncVectorEnv makes int64 of a Python int, and fails above 2**63)."""
     assert a.keys() == b.keys(), where
     for key in a:
         if isinstance(a[key], dict):
             assert_same_infos(a[key], b[key], f"{where}, info {key}")
         else:
             np.testing.assert_array_equal(a[key], b[key], err_msg=f"info {key} at {where}")
-            assert a[key].dtype == b[key].dtype, (where, key, a[key].dtype, b[key].dtype)
+            if key == "seed" and b[key].dtype == np.int64:
+                assert a[key].dtype == np.uint64, (where, a[key].dtype)
+            else:
+                assert a[key].dtype == b[key].dtype, (where, key, a[key].dtype, b[key].dtype)
 
 
 @pytest.mark.parametrize("other, threads", [("rlnn", 1), ("off", 2)])
@@ -406,3 +411,117 @@ def test_a_trip_at_the_step_others_truncate_is_batched_as_gymnasiums_sync_vector
     assert a[4]["safety"]["cause"][4] == "max_dx_step_mm" and a[4]["safety"]["tick"][4] == 19
     assert a[4]["safety"]["agent"][4] == 2 and not a[4]["safety"]["tripped"][0]
     np.testing.assert_array_equal(a[4]["cost"], [0.0] * 4 + [1.0])
+
+
+# Pickling: every object continues bit for bit as the original.
+
+#: 3-s episodes (300 steps), the RLNN inside learning.
+PICKLE_SET = {"trial.duration_s": 3.0, "trial.metrics_window_s": 1.0}
+
+
+def copies(obj):
+    """`obj` through pickle, cloudpickle and copy.deepcopy."""
+    import copy
+    import pickle
+
+    import cloudpickle
+
+    return [pickle.loads(pickle.dumps(obj)), cloudpickle.loads(cloudpickle.dumps(obj)), copy.deepcopy(obj)]
+
+
+def assert_equal_steps(a, b, where):
+    """Two results of a step (tuples of arrays, numbers, dicts) equal, bit for bit."""
+    assert type(a) is type(b), where
+    if isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for key in a:
+            assert_equal_steps(a[key], b[key], f"{where}, {key}")
+    elif isinstance(a, (tuple, list)):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b)):
+            assert_equal_steps(x, y, f"{where}[{i}]")
+    elif isinstance(a, np.ndarray):
+        assert a.dtype == b.dtype, where
+        np.testing.assert_array_equal(a, b, err_msg=where)
+    elif isinstance(a, float) and np.isnan(a):
+        assert np.isnan(b), where
+    else:
+        assert a == b, where
+
+
+@pytest.mark.parametrize("at", [0, 1, 137, 299])
+def test_a_pickled_agent_env_continues_bit_for_bit_at_any_point(at):
+    env = gymnasium.make("hmc_gym/Agent-v0", agent=2, other="rlnn", set=PICKLE_SET, learning="on")
+    env.reset(seed=21)
+    rng = np.random.default_rng(at)
+    actions = rng.uniform(-10, 10, size=(300, 1))
+    for k in range(at):
+        env.step(actions[k])
+    twins = copies(env)
+    steps = 0
+    for k in range(at, 300):
+        expected = env.step(actions[k])
+        for i, twin in enumerate(twins):
+            assert_equal_steps(twin.step(actions[k]), expected, f"copy {i}, step {k}")
+        steps += 1
+    assert expected[3] and "rms_interaction_n" in expected[4]
+    assert steps == 300 - at
+    # A copy after the end resets as the original does (the same seed stream).
+    for twin in copies(env):
+        assert_equal_steps(twin.reset(), env.reset(), "reset after the end")
+        env = twin
+
+
+@pytest.mark.parametrize("at", [0, 150, 300])
+def test_a_pickled_parallel_env_and_its_rlnns_continue_bit_for_bit(at):
+    env = hmc_gym.parallel_env(set=PICKLE_SET, learning="on")
+    observations, _ = env.reset(seed=4)
+    learners = {a: hmc_gym.Rlnn(agent=i + 1, seed=4, set=PICKLE_SET, learning="on")
+                for i, a in enumerate(hmc_gym.AGENTS)}
+    for _ in range(at):
+        result = env.step({a: learners[a](observations[a]) for a in env.agents})
+        observations = result[0]
+    twins = [(e, l) for e, l in zip(copies(env), copies(learners))]
+    assert all(t[1]["agent_1"].tick == at and t[1]["agent_1"].last == learners["agent_1"].last for t in twins)
+    twin_observations = [observations] * len(twins)
+    while env.agents:
+        result = env.step({a: learners[a](observations[a]) for a in env.agents})
+        observations = result[0]
+        for i, (twin, twin_learners) in enumerate(twins):
+            got = twin.step({a: twin_learners[a](twin_observations[i][a]) for a in twin.agents})
+            twin_observations[i] = got[0]
+            assert_equal_steps(got, result, f"copy {i}, tick {learners['agent_1'].tick}")
+            assert twin_learners["agent_2"].last == learners["agent_2"].last
+    if at == 300:
+        assert learners["agent_1"].tick == 300
+    else:
+        assert all(result[3].values()) and "rms_interaction_n" in result[4]["agent_1"]
+
+
+@pytest.mark.parametrize("at, threads", [(0, 1), (19, 2), (37, 1)])
+def test_a_pickled_vector_env_continues_bit_for_bit_through_autoresets(at, threads):
+    native, _ = short_vectors(11, "rlnn", threads)
+    native.reset(seed=40)
+    rng = np.random.default_rng(3)
+    actions = rng.uniform(-10, 10, size=(at + 45, 11, 1))
+    mask = np.zeros(11, dtype=np.bool_)
+    mask[[1, 5, 9]] = True
+    for step in range(at):
+        if step == 30:
+            native.reset(options={"reset_mask": mask})
+        native.step(actions[step])
+    twins = copies(native)
+    assert [t.unwrapped.threads for t in twins] == [threads] * 3
+    ends = 0
+    for step in range(at, at + 45):
+        if step == 30:
+            expected = native.reset(options={"reset_mask": mask})
+            for i, twin in enumerate(twins):
+                assert_equal_steps(twin.reset(options={"reset_mask": mask}), expected, f"copy {i}, reset")
+        expected = native.step(actions[step])
+        ends += int(expected[3].sum())
+        for i, twin in enumerate(twins):
+            assert_same(twin.step(actions[step]), expected, f"copy {i} taken at {at}, step {step}")
+    assert ends >= 11
+    assert [t.unwrapped._vec.alone for t in twins] == [native.unwrapped._vec.alone] * 3
+    assert [t.unwrapped.seeds for t in twins] == [native.unwrapped.seeds] * 3

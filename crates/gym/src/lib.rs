@@ -3,20 +3,27 @@
 //! the pure libraries; this file converts arguments, results and errors. The
 //! Gymnasium and PettingZoo classes are Python (`python/hmc_gym/`).
 
-use hmc_agent::{Agent, AgentId, AgentOutput};
-use hmc_config::Config;
-use hmc_experiments::env::{End, Episodes, Helpers, Seat, SeedStream, StepError, VecEnv};
+use hmc_agent::{Agent, AgentId, AgentOutput, Mode};
+use hmc_config::{Config, TrialConfig};
+use hmc_experiments::env::{
+    End, Episodes, EpisodesState, Helpers, Seat, SeedStream, StepError, VecEnv, VecEnvState,
+};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1};
 use pyo3::exceptions::{PyKeyError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
+use pyo3::types::{PyBool, PyBytes, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 use std::path::PathBuf;
 
 /// The project configuration of `config` (a TOML file; the paper's values
-/// when `None`) with the overrides of `set` (`{"section.key": value}`), as
-/// the command line's `--config` and `--set` take them.
-fn load_config(config: Option<PathBuf>, set: Option<&Bound<'_, PyDict>>) -> PyResult<Config> {
+/// when `None`) with the overrides of `set` (`{"section.key": value}`) and
+/// the schedule of `learning`, as the command line's `--config`, `--set`
+/// and `--learning` take them.
+fn load_config(
+    config: Option<PathBuf>,
+    set: Option<&Bound<'_, PyDict>>,
+    learning: Option<&str>,
+) -> PyResult<Config> {
     let mut overrides = Vec::new();
     if let Some(set) = set {
         for (key, value) in set.iter() {
@@ -35,15 +42,45 @@ fn load_config(config: Option<PathBuf>, set: Option<&Bound<'_, PyDict>>) -> PyRe
             overrides.push(format!("{key}={text}"));
         }
     }
-    Config::load(config.as_deref(), &overrides).map_err(|e| {
-        let mut message = e.to_string();
-        let mut source = std::error::Error::source(&e);
-        while let Some(cause) = source {
-            message.push_str(&format!(": {cause}"));
-            source = cause.source();
+    let mut config = Config::load(config.as_deref(), &overrides).map_err(config_error)?;
+    if let Some(learning) = learning {
+        config.trial.phases = phases(learning)?;
+        config.validate().map_err(config_error)?;
+    }
+    Ok(config)
+}
+
+/// A configuration's error with its causes, as `ValueError`.
+fn config_error(e: hmc_config::ConfigError) -> PyErr {
+    let mut message = e.to_string();
+    let mut source = std::error::Error::source(&e);
+    while let Some(cause) = source {
+        message.push_str(&format!(": {cause}"));
+        source = cause.source();
+    }
+    PyValueError::new_err(message)
+}
+
+/// The phases of `hmc simulate --learning NAME`.
+fn phases(learning: &str) -> PyResult<Vec<hmc_config::Phase>> {
+    Ok(match learning {
+        "off" => TrialConfig::constant_phases(Mode::Off),
+        "on" => TrialConfig::constant_phases(Mode::Learning),
+        "typical" => TrialConfig::typical_phases(),
+        "frozen" => TrialConfig::constant_phases(Mode::Frozen),
+        _ => {
+            return Err(PyValueError::new_err(format!(
+                "learning={learning:?}: expected None (the configuration's phases), \"off\", \
+                 \"on\", \"typical\" or \"frozen\", as hmc simulate --learning"
+            )))
         }
-        PyValueError::new_err(message)
     })
+}
+
+/// A configuration from its TOML (as [`Config::to_toml`] wrote it in a state).
+fn config_from_toml(text: &str) -> PyResult<Config> {
+    Config::from_toml(text)
+        .map_err(|e| PyValueError::new_err(format!("the state's configuration: {e}")))
 }
 
 /// A Python value as TOML text: booleans, numbers, strings, and lists and
@@ -90,15 +127,60 @@ fn toml_text(value: &Bound<'_, PyAny>) -> Result<String, String> {
     ))
 }
 
-/// An agent's number (1 or 2) as an [`AgentId`].
-fn agent_id(agent: i64) -> PyResult<AgentId> {
-    match agent {
-        1 => Ok(AgentId::One),
-        2 => Ok(AgentId::Two),
+/// An agent's number (the int 1 or 2) as an [`AgentId`].
+fn agent_id(agent: &Bound<'_, PyAny>) -> PyResult<AgentId> {
+    if agent.is_instance_of::<PyBool>() || !agent.is_instance_of::<PyInt>() {
+        return Err(PyTypeError::new_err(format!(
+            "agent={}: expected the int 1 or 2, not {}",
+            agent.repr()?,
+            agent.get_type().name()?
+        )));
+    }
+    match agent.extract::<i64>() {
+        Ok(1) => Ok(AgentId::One),
+        Ok(2) => Ok(AgentId::Two),
         _ => Err(PyValueError::new_err(format!(
             "agent={agent}: expected 1 or 2"
         ))),
     }
+}
+
+/// A seed, by the one rule of every entry point: `None` or an int with
+/// `0 <= seed < 2**64` (numpy's integers too; not a bool).
+fn seed_arg(seed: Option<&Bound<'_, PyAny>>) -> PyResult<Option<u64>> {
+    let Some(seed) = seed.filter(|s| !s.is_none()) else {
+        return Ok(None);
+    };
+    let integer = seed.is_instance_of::<PyInt>()
+        || seed
+            .py()
+            .import("numpy")?
+            .getattr("integer")
+            .and_then(|t| seed.is_instance(&t))?;
+    if seed.is_instance_of::<PyBool>() || !integer {
+        return Err(PyTypeError::new_err(format!(
+            "seed={}: expected an int or None",
+            seed.repr()?
+        )));
+    }
+    let value = seed.call_method0("__index__")?;
+    value
+        .extract::<u64>()
+        .map(Some)
+        .map_err(|_| PyValueError::new_err(format!("seed={value}: expected 0 <= seed < 2**64")))
+}
+
+/// `seed_arg` for Python: the seed as an int, or `None`.
+#[pyfunction]
+#[pyo3(signature = (seed))]
+fn check_seed(seed: &Bound<'_, PyAny>) -> PyResult<Option<u64>> {
+    seed_arg(Some(seed))
+}
+
+/// `agent_id` for Python: the agent's number.
+#[pyfunction]
+fn check_agent(agent: &Bound<'_, PyAny>) -> PyResult<u8> {
+    agent_id(agent).map(|id| id.number())
 }
 
 /// A seat's name as the Python classes take it.
@@ -111,6 +193,67 @@ fn seat(name: &str) -> PyResult<Seat> {
             "other={name:?}: expected \"rlnn\" (the paper's learner) or \"off\" (dx = 0)"
         ))),
     }
+}
+
+/// A seat's name, as [`seat`] takes it.
+fn seat_name(seat: Seat) -> &'static str {
+    match seat {
+        Seat::External => "external",
+        Seat::Rlnn => "rlnn",
+        Seat::Off => "off",
+    }
+}
+
+/// Numbers as their little-endian bytes (a state's actions or forces).
+fn f64_bytes<'py>(py: Python<'py>, values: impl Iterator<Item = f64>) -> Bound<'py, PyBytes> {
+    let bytes: Vec<u8> = values.flat_map(f64::to_le_bytes).collect();
+    PyBytes::new(py, &bytes)
+}
+
+/// The numbers of [`f64_bytes`]; `what` names them in the error.
+fn f64s_of_bytes(bytes: &[u8], what: &str) -> PyResult<Vec<f64>> {
+    if !bytes.len().is_multiple_of(8) {
+        return Err(PyValueError::new_err(format!(
+            "the state's {what}: {} bytes, not whole 8-byte floats",
+            bytes.len()
+        )));
+    }
+    Ok(bytes
+        .chunks_exact(8)
+        .map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes")))
+        .collect())
+}
+
+/// Episodes' state for Python: the lanes' seeds and their actions as bytes.
+type PyEpisodesState<'py> = (Vec<u64>, Bound<'py, PyBytes>);
+
+fn episodes_state_for_python<'py>(py: Python<'py>, state: &EpisodesState) -> PyEpisodesState<'py> {
+    (
+        state.seeds.clone(),
+        f64_bytes(py, state.actions.iter().flatten().copied()),
+    )
+}
+
+fn episodes_state_from_python(seeds: Vec<u64>, actions: &[u8]) -> PyResult<EpisodesState> {
+    let values = f64s_of_bytes(actions, "actions")?;
+    if !values.len().is_multiple_of(2) {
+        return Err(PyValueError::new_err(
+            "the state's actions: an odd number of floats, not pairs",
+        ));
+    }
+    Ok(EpisodesState {
+        seeds,
+        actions: values.chunks_exact(2).map(|p| [p[0], p[1]]).collect(),
+    })
+}
+
+fn state_error(e: hmc_experiments::env::StateError) -> PyErr {
+    PyValueError::new_err(format!("the state does not rebuild the environment: {e}"))
+}
+
+/// A function of this module (what `__reduce__` names to rebuild an object).
+fn native_function<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyAny>> {
+    py.import("hmc_gym._native")?.getattr(name)
 }
 
 fn step_error(e: StepError) -> PyErr {
@@ -177,14 +320,15 @@ impl Trial {
     /// A trial of the configuration, agent 1 in `seat_1`, agent 2 in `seat_2`
     /// ("external", "rlnn" or "off").
     #[new]
-    #[pyo3(signature = (config=None, set=None, seat_1="external", seat_2="external"))]
+    #[pyo3(signature = (config=None, set=None, seat_1="external", seat_2="external", learning=None))]
     fn new(
         config: Option<PathBuf>,
         set: Option<&Bound<'_, PyDict>>,
         seat_1: &str,
         seat_2: &str,
+        learning: Option<&str>,
     ) -> PyResult<Self> {
-        let config = load_config(config, set)?;
+        let config = load_config(config, set, learning)?;
         let seats = [seat(seat_1)?, seat(seat_2)?];
         let episode = new_episode(&config, seats, [config.trial.seed])?;
         Ok(Self {
@@ -198,8 +342,8 @@ impl Trial {
     /// Starts the episode with `seed` (the stream's next when `None`); both
     /// agents' first observations.
     #[pyo3(signature = (seed=None))]
-    fn reset(&mut self, seed: Option<u64>) -> PyResult<Observations> {
-        let seed = self.stream.next(seed);
+    fn reset(&mut self, seed: Option<&Bound<'_, PyAny>>) -> PyResult<Observations> {
+        let seed = self.stream.next(seed_arg(seed)?);
         self.episode = new_episode(&self.config, self.seats, [seed])?;
         Ok(observations_for_python(self.episode.observations(0)))
     }
@@ -240,6 +384,20 @@ impl Trial {
                 "actions {actions}: expected a dict {{agent: action}}"
             ))
         })?;
+        if dict.len() != AGENT_NAMES.len() {
+            for key in dict.keys() {
+                if !key
+                    .extract::<&str>()
+                    .is_ok_and(|k| AGENT_NAMES.contains(&k))
+                {
+                    return Err(PyKeyError::new_err(format!(
+                        "an action for {}, which is no agent: expected one for each of \
+                         {AGENT_NAMES:?}",
+                        key.repr()?
+                    )));
+                }
+            }
+        }
         let mut dx = [0.0; 2];
         for (value, name) in dx.iter_mut().zip(AGENT_NAMES) {
             let given = dict.get_item(name)?.ok_or_else(|| {
@@ -293,6 +451,22 @@ impl Trial {
         self.episode.tick()
     }
 
+    /// What a picture of the current tick shows: `(time_s, desired object
+    /// position (m), object position (m), F1 (N), F2 (N), the trial's
+    /// duration (s))`, the forces as the agents read them.
+    fn scene(&self) -> (f64, f64, f64, f64, f64, f64) {
+        let plant = self.episode.plant_observation(0);
+        let [[f_1, _], [f_2, _]] = self.episode.observations(0);
+        (
+            plant.time_s,
+            plant.desired_position_m,
+            plant.object_position_m,
+            f_1,
+            f_2,
+            self.config.trial.duration_s,
+        )
+    }
+
     /// The episode's seed.
     #[getter]
     fn seed(&self) -> u64 {
@@ -304,6 +478,47 @@ impl Trial {
     fn dx_max_mm(&self) -> f64 {
         self.config.agent.dx_max_mm
     }
+
+    /// Pickles as what rebuilds it (`_restore_trial`): the configuration, the
+    /// seats, the seed stream and the episode's seed and actions, replayed
+    /// from the episode's start on unpickling.
+    fn __reduce__<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+        let (seeds, actions) = episodes_state_for_python(py, &self.episode.state());
+        let args = (
+            self.config.to_toml(),
+            self.seats.map(seat_name),
+            self.stream.state(),
+            seeds,
+            actions,
+        );
+        Ok((
+            native_function(py, "_restore_trial")?,
+            args.into_pyobject(py)?,
+        ))
+    }
+}
+
+/// The [`Trial`] of its `__reduce__`.
+#[pyfunction]
+fn _restore_trial(
+    config_toml: &str,
+    seats: [String; 2],
+    stream: (u64, u128),
+    seeds: Vec<u64>,
+    actions: &[u8],
+) -> PyResult<Trial> {
+    let config = config_from_toml(config_toml)?;
+    let seats = [seat(&seats[0])?, seat(&seats[1])?];
+    let state = episodes_state_from_python(seeds, actions)?;
+    Ok(Trial {
+        episode: Episodes::replayed(&config, seats, &state).map_err(state_error)?,
+        stream: SeedStream::resumed(stream),
+        config,
+        seats,
+    })
 }
 
 fn new_episode<const N: usize>(
@@ -320,6 +535,7 @@ fn new_episode<const N: usize>(
 struct VecTrials {
     env: VecEnv,
     config: Config,
+    seats: [Seat; 2],
     /// The external agent's index (0 or 1).
     agent: usize,
     /// The threads beside the caller's that share a step.
@@ -411,20 +627,21 @@ impl VecTrials {
     /// `num_envs` trials; the caller plays agent `agent`, the other agent is
     /// `other` ("rlnn" or "off"); `threads` > 1 steps the batches on that many threads.
     #[new]
-    #[pyo3(signature = (num_envs, agent=2, other="rlnn", config=None, set=None, threads=1))]
+    #[pyo3(signature = (num_envs, agent, other="rlnn", config=None, set=None, threads=1, learning=None))]
     fn new(
         num_envs: usize,
-        agent: i64,
+        agent: &Bound<'_, PyAny>,
         other: &str,
         config: Option<PathBuf>,
         set: Option<&Bound<'_, PyDict>>,
         threads: usize,
+        learning: Option<&str>,
     ) -> PyResult<Self> {
         if num_envs == 0 {
             return Err(PyValueError::new_err("num_envs=0: expected at least 1"));
         }
         let id = agent_id(agent)?;
-        let config = load_config(config, set)?;
+        let config = load_config(config, set, learning)?;
         let other_seat = seat(other)?;
         if other_seat == Seat::External {
             return Err(PyValueError::new_err(
@@ -433,16 +650,13 @@ impl VecTrials {
         }
         let mut seats = [other_seat; 2];
         seats[id.index()] = Seat::External;
-        if threads == 0 {
-            return Err(PyValueError::new_err("threads=0: expected at least 1"));
-        }
-        let helpers = Helpers::new(threads)
-            .map_err(|e| PyValueError::new_err(format!("threads={threads}: {e}")))?;
+        let helpers = helpers(threads)?;
         let env = VecEnv::new(&config, seats, num_envs, &[])
             .map_err(|e| PyValueError::new_err(e.to_string()))?;
         Ok(Self {
             env,
             config,
+            seats,
             agent: id.index(),
             helpers,
         })
@@ -454,9 +668,13 @@ impl VecTrials {
     fn reset<'py>(
         &mut self,
         py: Python<'py>,
-        seeds: Vec<Option<u64>>,
+        seeds: Vec<Option<Bound<'py, PyAny>>>,
         mask: Option<Vec<bool>>,
     ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let seeds: Vec<Option<u64>> = seeds
+            .iter()
+            .map(|s| seed_arg(s.as_ref()))
+            .collect::<PyResult<_>>()?;
         self.env
             .reset(&seeds, mask.as_deref())
             .map_err(|e| PyValueError::new_err(e.to_string()))?;
@@ -563,6 +781,88 @@ impl VecTrials {
     fn ticks(&self) -> u64 {
         self.config.trial.ticks(self.config.plant.control_rate_hz)
     }
+
+    /// How many threads share a step.
+    #[getter]
+    fn threads(&self) -> usize {
+        self.helpers.threads()
+    }
+
+    /// Pickles as what rebuilds it (`_restore_vec`): the configuration, the
+    /// seats, the threads and the vector's state (each batch's seeds and
+    /// actions since it began, replayed on unpickling; the seed streams; the
+    /// pending autoresets).
+    fn __reduce__<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+        let state = self.env.state();
+        let units: Vec<(Vec<Option<usize>>, PyEpisodesState<'py>)> = state
+            .units
+            .iter()
+            .map(|(members, episodes)| (members.clone(), episodes_state_for_python(py, episodes)))
+            .collect();
+        let args = (
+            self.config.to_toml(),
+            self.seats.map(seat_name),
+            self.agent,
+            self.helpers.threads(),
+            units,
+            state.streams,
+            state.pending,
+        );
+        Ok((
+            native_function(py, "_restore_vec")?,
+            args.into_pyobject(py)?,
+        ))
+    }
+}
+
+/// Helpers for `threads` threads in all, at least 1.
+fn helpers(threads: usize) -> PyResult<Helpers> {
+    if threads == 0 {
+        return Err(PyValueError::new_err("threads=0: expected at least 1"));
+    }
+    Helpers::new(threads).map_err(|e| PyValueError::new_err(format!("threads={threads}: {e}")))
+}
+
+/// The [`VecTrials`] of its `__reduce__`.
+#[pyfunction]
+#[allow(clippy::type_complexity)]
+fn _restore_vec(
+    config_toml: &str,
+    seats: [String; 2],
+    agent: usize,
+    threads: usize,
+    units: Vec<(Vec<Option<usize>>, (Vec<u64>, Vec<u8>))>,
+    streams: Vec<(u64, u128)>,
+    pending: Vec<bool>,
+) -> PyResult<VecTrials> {
+    let config = config_from_toml(config_toml)?;
+    let seats = [seat(&seats[0])?, seat(&seats[1])?];
+    if seats.get(agent) != Some(&Seat::External) {
+        return Err(PyValueError::new_err(format!(
+            "the state's agent index {agent}: not the external seat of {seats:?}"
+        )));
+    }
+    let units = units
+        .into_iter()
+        .map(|(members, (seeds, actions))| {
+            Ok((members, episodes_state_from_python(seeds, &actions)?))
+        })
+        .collect::<PyResult<_>>()?;
+    let state = VecEnvState {
+        units,
+        streams,
+        pending,
+    };
+    Ok(VecTrials {
+        env: VecEnv::restored(&config, seats, &state).map_err(state_error)?,
+        helpers: helpers(threads)?,
+        config,
+        seats,
+        agent,
+    })
 }
 
 /// The paper's RLNN as an online learner: called once per control tick with
@@ -573,7 +873,8 @@ struct Rlnn {
     agent: Agent,
     id: AgentId,
     config: Config,
-    tick: u64,
+    /// The force of every tick taken (what its state replays).
+    forces: Vec<f64>,
     last: Option<AgentOutput>,
 }
 
@@ -582,42 +883,47 @@ impl Rlnn {
     /// The RLNN of agent `agent` (1 or 2) in the trial with seed `seed`
     /// (default: the configuration's), as `hmc simulate --seed` starts it.
     #[new]
-    #[pyo3(signature = (agent, seed=None, config=None, set=None))]
+    #[pyo3(signature = (agent, seed=None, config=None, set=None, learning=None))]
     fn new(
-        agent: i64,
-        seed: Option<u64>,
+        agent: &Bound<'_, PyAny>,
+        seed: Option<&Bound<'_, PyAny>>,
         config: Option<PathBuf>,
         set: Option<&Bound<'_, PyDict>>,
+        learning: Option<&str>,
     ) -> PyResult<Self> {
         let id = agent_id(agent)?;
-        let mut config = load_config(config, set)?;
+        let seed = seed_arg(seed)?;
+        let mut config = load_config(config, set, learning)?;
         if let Some(seed) = seed {
             config.trial.seed = seed;
         }
-        Ok(Self {
-            agent: Agent::for_trial(&config.agent, config.trial.seed, id),
-            id,
-            config,
-            tick: 0,
-            last: None,
-        })
+        Ok(Self::of(config, id))
     }
 
-    /// The action for `observation` (`[F(t), F(t - dt)]`, N; its own delay
-    /// line holds `F(t - dt)`): `[dx]` in mm, as the environments take it.
+    /// The action for `observation` (`[F(t), F(t - dt)]`, N, a sequence or
+    /// array of two numbers; its own delay line holds `F(t - dt)`): `[dx]` in
+    /// mm, as the environments take it.
     fn __call__<'py>(
         &mut self,
         py: Python<'py>,
         observation: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let force_n: f64 = observation
-            .get_item(0)
-            .and_then(|f| f.extract())
-            .map_err(|_| {
-                PyTypeError::new_err(format!(
-                    "observation {observation}: expected [F(t), F(t - dt)] in N"
-                ))
-            })?;
+        let wrong = || {
+            PyTypeError::new_err(format!(
+                "observation {}: expected [F(t), F(t - dt)], two numbers in N",
+                observation
+                    .repr()
+                    .map_or_else(|_| "?".into(), |r| r.to_string())
+            ))
+        };
+        if observation.is_instance_of::<PyString>() || observation.len().ok() != Some(2) {
+            return Err(wrong());
+        }
+        let force = observation.get_item(0).map_err(|_| wrong())?;
+        if force.is_instance_of::<PyBool>() || force.is_instance_of::<PyString>() {
+            return Err(wrong());
+        }
+        let force_n: f64 = force.extract().map_err(|_| wrong())?;
         Ok(PyArray1::from_slice(py, &[self.act(force_n)?]))
     }
 
@@ -629,9 +935,10 @@ impl Rlnn {
             )));
         }
         let rate = self.config.plant.control_rate_hz;
-        let mode = self.config.trial.modes_at_tick(self.tick, rate)[self.id.index()];
+        let tick = self.forces.len() as u64;
+        let mode = self.config.trial.modes_at_tick(tick, rate)[self.id.index()];
         let out = self.agent.step(force_n, mode);
-        self.tick += 1;
+        self.forces.push(force_n);
         self.last = Some(out);
         Ok(out.dx_mm)
     }
@@ -639,7 +946,24 @@ impl Rlnn {
     /// Ticks taken.
     #[getter]
     fn tick(&self) -> u64 {
-        self.tick
+        self.forces.len() as u64
+    }
+
+    /// Pickles as what rebuilds it (`_restore_rlnn`): its configuration, its
+    /// agent and the forces it was given, replayed on unpickling.
+    fn __reduce__<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+        let args = (
+            self.config.to_toml(),
+            self.id.number(),
+            f64_bytes(py, self.forces.iter().copied()),
+        );
+        Ok((
+            native_function(py, "_restore_rlnn")?,
+            args.into_pyobject(py)?,
+        ))
     }
 
     /// The agent's number.
@@ -693,6 +1017,39 @@ impl Rlnn {
     }
 }
 
+impl Rlnn {
+    /// A fresh learner of agent `id` in the trial of `config`.
+    fn of(config: Config, id: AgentId) -> Self {
+        Self {
+            agent: Agent::for_trial(&config.agent, config.trial.seed, id),
+            id,
+            config,
+            forces: Vec::new(),
+            last: None,
+        }
+    }
+}
+
+/// The [`Rlnn`] of its `__reduce__`.
+#[pyfunction]
+fn _restore_rlnn(config_toml: &str, agent: u8, forces: &[u8]) -> PyResult<Rlnn> {
+    let config = config_from_toml(config_toml)?;
+    let id = match agent {
+        1 => AgentId::One,
+        2 => AgentId::Two,
+        _ => {
+            return Err(PyValueError::new_err(format!(
+                "the state's agent {agent}: expected 1 or 2"
+            )))
+        }
+    };
+    let mut rlnn = Rlnn::of(config, id);
+    for force_n in f64s_of_bytes(forces, "forces")? {
+        rlnn.act(force_n)?;
+    }
+    Ok(rlnn)
+}
+
 /// A configuration as a TOML value (for [`hmc_config::first_difference`]).
 fn to_value(config: &Config) -> toml::Value {
     toml::Value::Table(
@@ -736,6 +1093,11 @@ fn refusal_causes() -> Vec<String> {
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(run_config, m)?)?;
     m.add_function(wrap_pyfunction!(refusal_causes, m)?)?;
+    m.add_function(wrap_pyfunction!(check_seed, m)?)?;
+    m.add_function(wrap_pyfunction!(check_agent, m)?)?;
+    m.add_function(wrap_pyfunction!(_restore_trial, m)?)?;
+    m.add_function(wrap_pyfunction!(_restore_vec, m)?)?;
+    m.add_function(wrap_pyfunction!(_restore_rlnn, m)?)?;
     m.add_class::<Trial>()?;
     m.add_class::<VecTrials>()?;
     m.add_class::<Rlnn>()?;
