@@ -5,6 +5,7 @@ in the tests' virtual environment; HMC names the `hmc` binary of the build."""
 import json
 import os
 import subprocess
+import sys
 
 import gymnasium
 import numpy as np
@@ -168,8 +169,8 @@ def assert_same_infos(a, b, where):
             assert_same_infos(a[key], b[key], f"{where}, info {key}")
         else:
             np.testing.assert_array_equal(a[key], b[key], err_msg=f"info {key} at {where}")
-            if key == "seed" and b[key].dtype == np.int64:
-                assert a[key].dtype == np.uint64, (where, a[key].dtype)
+            if key == "seed" and a[key].dtype != b[key].dtype:
+                assert (a[key].dtype, b[key].dtype) == (np.uint64, np.int64), where
             else:
                 assert a[key].dtype == b[key].dtype, (where, key, a[key].dtype, b[key].dtype)
 
@@ -525,3 +526,230 @@ def test_a_pickled_vector_env_continues_bit_for_bit_through_autoresets(at, threa
     assert ends >= 11
     assert [t.unwrapped._vec.alone for t in twins] == [native.unwrapped._vec.alone] * 3
     assert [t.unwrapped.seeds for t in twins] == [native.unwrapped.seeds] * 3
+
+
+def test_subprocess_factories_make_the_env_without_a_prior_import():
+    # A fresh interpreter that never imported hmc_gym: "hmc_gym:" imports it.
+    code = ("import sys, gymnasium\n"
+            "assert 'hmc_gym' not in sys.modules\n"
+            "try:\n"
+            "    gymnasium.make('hmc_gym/Agent-v0')\n"
+            "    raise SystemExit('made without the namespace')\n"
+            "except gymnasium.error.NamespaceNotFound:\n"
+            "    pass\n"
+            "env = gymnasium.make('hmc_gym:hmc_gym/Agent-v0', other='off')\n"
+            "print(env.reset(seed=3)[0].tolist())\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    expected = gymnasium.make("hmc_gym/Agent-v0", other="off").reset(seed=3)[0].tolist()
+    assert json.loads(out.stdout) == expected
+
+
+def test_an_async_vector_env_of_spawned_processes_steps_as_the_sync_one():
+    # Each process is spawned (no fork): its factory is cloudpickled and
+    # imports hmc_gym by the "hmc_gym:" prefix, as SB3's SubprocVecEnv does.
+    factory = lambda: gymnasium.make("hmc_gym:hmc_gym/Agent-v0", other="rlnn", set=PICKLE_SET, learning="on")
+    spawned = gymnasium.vector.AsyncVectorEnv([factory] * 2, context="spawn")
+    reference = gymnasium.vector.SyncVectorEnv([factory] * 2)
+    try:
+        assert_same_arrays = lambda a, b: [np.testing.assert_array_equal(x, y) for x, y in zip(a[:4], b[:4])]
+        np.testing.assert_array_equal(spawned.reset(seed=8)[0], reference.reset(seed=8)[0])
+        rng = np.random.default_rng(2)
+        ends = 0
+        for _ in range(310):
+            actions = rng.uniform(-10, 10, size=(2, 1))
+            a, b = spawned.step(actions), reference.step(actions)
+            assert_same_arrays(a, b)
+            assert_same_infos(a[4], b[4], "async")
+            ends += "rms_interaction_n" in a[4]
+        assert ends == 1
+    finally:
+        spawned.close()
+
+
+def test_rgb_array_renders_a_picture_of_the_actuators_and_the_object():
+    # Stable-Baselines3's make_vec_env asks for render_mode="rgb_array".
+    env = gymnasium.make("hmc_gym/Agent-v0", other="off", render_mode="rgb_array", set=SHORT)
+    check_env(env.unwrapped, skip_render_check=False)
+    env.reset(seed=0)
+    first = env.render()
+    assert first.shape == (96, 256, 3) and first.dtype == np.uint8
+    for _ in range(150):
+        env.step(np.array([10.0]))  # pushes on the object for 1.5 s
+    later = env.render()
+    assert later.shape == first.shape and (later != first).any()
+    parallel = hmc_gym.parallel_env(render_mode="rgb_array", set=SHORT)
+    assert parallel.render() is None
+    parallel.reset(seed=0)
+    np.testing.assert_array_equal(parallel.render(), first)
+    with pytest.raises(ValueError, match="render_mode='human'"):
+        hmc_gym.AgentEnv(render_mode="human")
+
+
+def test_strict_inputs_are_clear_python_errors_naming_the_argument():
+    env = gymnasium.make("hmc_gym/Agent-v0", other="off", set=SHORT)
+    with pytest.raises(RuntimeError, match="before reset"):
+        env.unwrapped.step(np.array([0.0]))
+    env.reset(seed=0)
+    for bad in ("1.0", b"1", True, None, [[1.0, 2.0]], object()):
+        with pytest.raises((TypeError, ValueError), match="action of agent_2"):
+            env.unwrapped.step(bad)
+    env.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        env.unwrapped.step(np.array([0.0]))
+    with pytest.raises(RuntimeError, match="closed"):
+        env.unwrapped.reset()
+
+    parallel = hmc_gym.parallel_env(set=SHORT)
+    parallel.reset(seed=0)
+    with pytest.raises(KeyError, match="agent_3"):
+        parallel.step({"agent_1": 0.0, "agent_2": 0.0, "agent_3": 0.0})
+    with pytest.raises(TypeError, match="action of agent_1"):
+        parallel.step({"agent_1": "1.0", "agent_2": 0.0})
+    parallel.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        parallel.step({"agent_1": 0.0, "agent_2": 0.0})
+
+    for bad in ([1, 2, 3], "ab", [1.0], 5.0, ["1", 2.0], [True, 0.0]):
+        with pytest.raises(TypeError, match="observation"):
+            hmc_gym.Rlnn(agent=1)(bad)
+    assert hmc_gym.Rlnn(agent=1)(np.array([0.5, 0.4])).shape == (1,)
+    assert hmc_gym.Rlnn(agent=1)((0.5, 0.4)).shape == (1,)
+
+    for make in (lambda a: gymnasium.make("hmc_gym/Agent-v0", agent=a),
+                 lambda a: hmc_gym.Rlnn(agent=a),
+                 lambda a: hmc_gym.AgentVectorEnv(2, agent=a)):
+        for bad in (2.0, "2", True):
+            with pytest.raises(TypeError, match="agent="):
+                make(bad)
+        with pytest.raises(ValueError, match="agent=3"):
+            make(3)
+
+    # One rule for seeds: 0 <= seed < 2**64, an int.
+    for reset in (lambda s: hmc_gym.Rlnn(agent=1, seed=s),
+                  lambda s: hmc_gym.parallel_env(set=SHORT).reset(seed=s),
+                  lambda s: gymnasium.make("hmc_gym/Agent-v0", set=SHORT).reset(seed=s),
+                  lambda s: hmc_gym.AgentVectorEnv(1, set=SHORT).reset(seed=s)):
+        for bad in (-1, 2**64):
+            with pytest.raises(ValueError, match=r"expected 0 <= seed < 2\*\*64"):
+                reset(bad)
+        for bad in (1.0, True, "3"):
+            with pytest.raises(TypeError, match="seed="):
+                reset(bad)
+        reset(np.uint64(2**64 - 1))
+    assert hmc_gym.Rlnn(agent=1, seed=2**64 - 1).seed == 2**64 - 1
+
+    with pytest.raises(ValueError, match="learning='sometimes'"):
+        hmc_gym.parallel_env(learning="sometimes")
+    with pytest.raises(ValueError, match="learning="):
+        hmc_gym.Rlnn(agent=1, learning="sometimes")
+    with pytest.raises(TypeError, match="normalize="):
+        gymnasium.make("hmc_gym/Agent-v0", normalize="yes")
+
+    vec = hmc_gym.AgentVectorEnv(3, set=SHORT)
+    with pytest.raises(RuntimeError, match="before reset"):
+        vec.step(np.zeros(3))
+    vec.reset(seed=0)
+    with pytest.raises(TypeError, match="dtype"):
+        vec.step(np.array(["1.0", "0", "0"]))
+    vec.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        vec.step(np.zeros(3))
+    with pytest.warns(RuntimeWarning, match="threads=64"):
+        hmc_gym.AgentVectorEnv(2, threads=64)
+
+
+def test_vector_seeds_up_to_2_to_the_64_reach_the_infos_as_uint64():
+    set = {"trial.duration_s": 0.05, "trial.metrics_window_s": 0.05}
+    vec = hmc_gym.AgentVectorEnv(3, other="rlnn", set=set)
+    first = 2**64 - 3
+    vec.reset(seed=first)
+    with pytest.raises(ValueError, match="2\\*\\*64"):
+        vec.reset(seed=2**64 - 2)
+    for _ in range(5):
+        _, _, _, truncated, infos = vec.step(np.zeros(3))
+    assert truncated.all()
+    assert infos["seed"].dtype == np.uint64
+    assert infos["seed"].tolist() == [first, first + 1, first + 2]
+    # The next episodes take their streams' draws, below 2**63.
+    vec.step(np.zeros(3))
+    assert all(s < 2**63 for s in vec.seeds) and len(set_of(vec.seeds)) == 3
+
+
+def set_of(values):
+    return {*values}
+
+
+@pytest.mark.parametrize("learning", ["off", "on", "typical", "frozen"])
+def test_learning_is_hmc_simulates_schedule_bit_for_bit(learning):
+    set = {"trial.duration_s": 20.0, "trial.metrics_window_s": 5.0}
+    env = hmc_gym.parallel_env(set=set, learning=learning)
+    observations, _ = env.reset(seed=6)
+    learners = {a: hmc_gym.Rlnn(agent=i + 1, seed=6, set=set, learning=learning)
+                for i, a in enumerate(hmc_gym.AGENTS)}
+    while env.agents:
+        observations, _, _, _, infos = env.step({a: learners[a](observations[a]) for a in env.agents})
+    assert infos["agent_1"].pop("cost") == 0.0
+    expected = simulate(f"--learning={learning}", "--seed=6", "--duration=20", "--set", "trial.metrics_window_s=5.0")
+    assert infos["agent_1"] == expected
+    # The RLNN inside Agent-v0 and the vector env follow the same schedule.
+    agent_env = gymnasium.make("hmc_gym/Agent-v0", agent=1, other="rlnn", set=set, learning=learning)
+    observation, _ = agent_env.reset(seed=6)
+    learner = hmc_gym.Rlnn(agent=1, seed=6, set=set, learning=learning)
+    truncated = False
+    while not truncated:
+        observation, _, _, truncated, info = agent_env.step(learner(observation))
+    info.pop("cost")
+    assert info == expected
+    vec = hmc_gym.AgentVectorEnv(1, agent=1, other="rlnn", set=set, learning=learning)
+    observations, _ = vec.reset(seed=6)
+    learner = hmc_gym.Rlnn(agent=1, seed=6, set=set, learning=learning)
+    truncated = np.array([False])
+    while not truncated[0]:
+        observations, _, _, truncated, infos = vec.step(learner(observations[0]))
+    assert infos["rms_interaction_n"][0] == expected["rms_interaction_n"]
+
+
+def test_normalized_spaces_scale_the_physical_ones_exactly():
+    physical = gymnasium.make("hmc_gym/Agent-v0", other="rlnn", set=SHORT)
+    normal = gymnasium.make("hmc_gym/Agent-v0", other="rlnn", set=SHORT, normalize=True)
+    assert normal.action_space == gymnasium.spaces.Box(-1.0, 1.0, (1,), np.float32)
+    assert normal.observation_space.dtype == np.float32
+    check_env(normal.unwrapped)
+    a, _ = physical.reset(seed=2)
+    b, _ = normal.reset(seed=2)
+    rng = np.random.default_rng(5)
+    for _ in range(300):
+        action = rng.uniform(-1, 1, size=(1,)).astype(np.float32)
+        a, r_a, term_a, trunc_a, info_a = physical.step(action.astype(np.float64) * 10.0)
+        b, r_b, term_b, trunc_b, info_b = normal.step(action)
+        assert b.dtype == np.float32
+        np.testing.assert_array_equal(b, (a / hmc_gym.FORCE_SCALE_N).astype(np.float32))
+        assert (r_a, term_a, trunc_a) == (r_b, term_b, trunc_b)
+    assert trunc_b and info_a == info_b
+    vec = hmc_gym.AgentVectorEnv(4, other="rlnn", set=SHORT, normalize=True)
+    obs, _ = vec.reset(seed=2)
+    assert obs.dtype == np.float32 and vec.single_action_space.high[0] == 1.0
+    obs, rewards, *_ = vec.step(np.full((4, 1), 0.5, dtype=np.float32))
+    reference = hmc_gym.AgentVectorEnv(4, other="rlnn", set=SHORT)
+    reference.reset(seed=2)
+    ref_obs, ref_rewards, *_ = reference.step(np.full(4, 5.0))
+    np.testing.assert_array_equal(obs, (ref_obs / 10.0).astype(np.float32))
+    np.testing.assert_array_equal(rewards, ref_rewards)
+    par = hmc_gym.parallel_env(set=SHORT, normalize=True)
+    obs, _ = par.reset(seed=2)
+    assert obs["agent_1"].dtype == np.float32 and par.action_space("agent_1").high[0] == 1.0
+    obs, *_ = par.step({"agent_1": np.array([0.5], dtype=np.float32), "agent_2": -0.25})
+    assert obs["agent_2"].dtype == np.float32
+
+
+def test_evaluate_gives_the_papers_metric_on_the_seeds_named():
+    set = {"trial.duration_s": 5.0, "trial.metrics_window_s": 2.0}
+    result = hmc_gym.evaluate(lambda observation: np.array([0.0]), seeds=[1, 2], set=set)
+    expected = [simulate("--learning=on", f"--seed={s}", "--duration=5", "--set", "trial.metrics_window_s=2.0",
+                         "--set", "trial.switched_off=[1,2]")["rms_interaction_n"] for s in (1, 2)]
+    assert result["rms_interaction_n"] == expected
+    assert (result["seeds"], result["other"], result["agent"]) == ([1, 2], "off", 2)
+    rlnn = hmc_gym.evaluate(lambda seed: hmc_gym.Rlnn(agent=2, seed=seed, set=set, learning="on"), seeds=[1],
+                            set=set, per_episode=True)
+    assert rlnn["rms_interaction_n"] != expected[:1]
