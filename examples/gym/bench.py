@@ -2,15 +2,18 @@
 """Speed of the environments from Python (figures, not a test).
 
     python3 -m venv .venv && .venv/bin/pip install ./crates/gym
-    .venv/bin/python examples/gym/bench.py [--steps 3000]
+    .venv/bin/python examples/gym/bench.py [--steps 3000] [--hog 1]
 
 Prints, for the native vector env of 64 environments with random numpy
 actions, the env-steps (control ticks of one trial) per second on one thread
 and on two, with the other agent off and with the RLNN; then the cost of one
-`parallel_env` step and of a reset from Python.
+`parallel_env` step and of a reset from Python. `--hog N` runs N busy
+processes beside it (the machine under other load); the load average is
+printed with the figures.
 """
 
 import argparse
+import multiprocessing
 import os
 import time
 
@@ -55,19 +58,35 @@ def parallel_step_and_reset(ticks):
     return step_s, reset_s
 
 
+def hog():
+    """A process that only burns its core."""
+    while True:
+        pass
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=3000, help="vector steps per round")
     parser.add_argument("--envs", type=int, default=64, help="environments in the vector")
+    parser.add_argument("--hog", type=int, default=0, help="busy processes to run beside the bench")
+    parser.add_argument("--only-vector", action="store_true", help="skip the parallel_env figures")
     args = parser.parse_args()
-    print(f"{os.cpu_count()} CPUs; vector env of {args.envs}, {args.steps} steps a round, best of 3")
+    hogs = [multiprocessing.Process(target=hog, daemon=True) for _ in range(args.hog)]
+    for process in hogs:
+        process.start()
+    print(f"{os.cpu_count()} CPUs; vector env of {args.envs}, {args.steps} steps a round, best of 3; "
+          f"{args.hog} busy processes beside; load average {os.getloadavg()[0]:.2f}")
     for other in ("off", "rlnn"):
         for threads in (1, 2):
             rate, per_step = vector_rate(args.envs, other, threads, args.steps)
             print(f"  other={other:<4} threads={threads}: {rate / 1e6:6.3f} M env-steps/s "
                   f"({per_step * 1e6:7.1f} us a vector step, {per_step / args.envs * 1e9:6.0f} ns an env-step)")
-    step_s, reset_s = parallel_step_and_reset(12_000)
-    print(f"parallel_env: step {step_s * 1e6:.2f} us, reset {reset_s * 1e6:.1f} us (means)")
+    if not args.only_vector:
+        step_s, reset_s = parallel_step_and_reset(12_000)
+        print(f"parallel_env: step {step_s * 1e6:.2f} us, reset {reset_s * 1e6:.1f} us (means)")
+    print(f"load average at the end {os.getloadavg()[0]:.2f}")
+    for process in hogs:
+        process.terminate()
 
 
 if __name__ == "__main__":

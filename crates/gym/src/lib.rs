@@ -9,7 +9,7 @@ use hmc_experiments::env::{
     End, Episodes, EpisodesState, Helpers, Seat, SeedStream, StepError, VecEnv, VecEnvState,
 };
 use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1};
+use numpy::{IntoPyArray, PyArray1, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyKeyError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyBytes, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
@@ -279,6 +279,10 @@ fn end_for_python(end: &End) -> PyEnd {
     }
 }
 
+/// With `normalize`, an observation is the force in units of this (N), as
+/// float32; an action is in units of the envelope.
+const FORCE_SCALE_N: f64 = 10.0;
+
 /// The agents' names in the environments, in actuator order.
 const AGENT_NAMES: [&str; 2] = ["agent_1", "agent_2"];
 
@@ -540,17 +544,84 @@ struct VecTrials {
     agent: usize,
     /// The threads beside the caller's that share a step.
     helpers: Helpers,
+    /// Actions in units of the envelope, observations float32 in units of
+    /// [`FORCE_SCALE_N`].
+    normalize: bool,
 }
 
 /// Arrays of one vector step: observations `(N, 2)`, rewards, terminated,
-/// truncated, costs (0 for an environment the step reset).
+/// truncated, and the infos `{"cost": costs (0 for an environment the step
+/// reset), "_cost": all true}`.
 type VecArrays<'py> = (
-    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyAny>,
     Bound<'py, PyArray1<f64>>,
     Bound<'py, PyArray1<bool>>,
     Bound<'py, PyArray1<bool>>,
-    Bound<'py, PyArray1<f64>>,
+    Bound<'py, PyDict>,
 );
+
+/// The actions of a vector step as floats: a numeric array (or anything
+/// numpy makes one of) of shape `(n,)` or `(n, 1)`, every value finite.
+fn vector_actions(actions: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<f64>> {
+    let converted;
+    let array = match actions.cast::<PyArrayDyn<f64>>() {
+        Ok(array) => array,
+        Err(_) => {
+            let numpy = actions.py().import("numpy")?;
+            let given = numpy.call_method1("asarray", (actions,))?;
+            let kind: String = given.getattr("dtype")?.getattr("kind")?.extract()?;
+            if !matches!(kind.as_str(), "i" | "u" | "f") {
+                return Err(PyTypeError::new_err(format!(
+                    "actions of dtype {}: expected numbers (dx in mm)",
+                    given.getattr("dtype")?
+                )));
+            }
+            converted = numpy
+                .call_method1("asarray", (given, numpy.getattr("float64")?))?
+                .cast_into::<PyArrayDyn<f64>>()?;
+            &converted
+        }
+    };
+    let shape = array.shape().to_vec();
+    if shape != [n] && shape != [n, 1] {
+        return Err(PyValueError::new_err(format!(
+            "actions of shape {}: expected ({n}, 1) or ({n},) (dx in mm)",
+            python_shape(&shape)
+        )));
+    }
+    let values: Vec<f64> = array.try_readonly()?.as_array().iter().copied().collect();
+    if let Some((env, value)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        return Err(PyValueError::new_err(format!(
+            "the action of environment {env} is {}: expected a finite dx in mm",
+            non_finite(*value)
+        )));
+    }
+    Ok(values)
+}
+
+/// A shape as Python prints a tuple.
+fn python_shape(shape: &[usize]) -> String {
+    match shape {
+        [one] => format!("({one},)"),
+        _ => format!(
+            "({})",
+            shape
+                .iter()
+                .map(usize::to_string)
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    }
+}
+
+/// A non-finite float as Python prints it.
+fn non_finite(value: f64) -> &'static str {
+    match value {
+        v if v.is_nan() => "nan",
+        v if v > 0.0 => "inf",
+        _ => "-inf",
+    }
+}
 
 /// The trips of a vector step as Gymnasium's vector infos: `infos["safety"]`
 /// (a column of `n` for each field of a trip, and its mask) and
@@ -627,7 +698,8 @@ impl VecTrials {
     /// `num_envs` trials; the caller plays agent `agent`, the other agent is
     /// `other` ("rlnn" or "off"); `threads` > 1 steps the batches on that many threads.
     #[new]
-    #[pyo3(signature = (num_envs, agent, other="rlnn", config=None, set=None, threads=1, learning=None))]
+    #[pyo3(signature = (num_envs, agent, other="rlnn", config=None, set=None, threads=1, learning=None, normalize=false))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         num_envs: usize,
         agent: &Bound<'_, PyAny>,
@@ -636,6 +708,7 @@ impl VecTrials {
         set: Option<&Bound<'_, PyDict>>,
         threads: usize,
         learning: Option<&str>,
+        normalize: bool,
     ) -> PyResult<Self> {
         if num_envs == 0 {
             return Err(PyValueError::new_err("num_envs=0: expected at least 1"));
@@ -659,6 +732,7 @@ impl VecTrials {
             seats,
             agent: id.index(),
             helpers,
+            normalize,
         })
     }
 
@@ -670,7 +744,7 @@ impl VecTrials {
         py: Python<'py>,
         seeds: Vec<Option<Bound<'py, PyAny>>>,
         mask: Option<Vec<bool>>,
-    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    ) -> PyResult<Bound<'py, PyAny>> {
         let seeds: Vec<Option<u64>> = seeds
             .iter()
             .map(|s| seed_arg(s.as_ref()))
@@ -679,13 +753,8 @@ impl VecTrials {
             .reset(&seeds, mask.as_deref())
             .map_err(|e| PyValueError::new_err(e.to_string()))?;
         let n = self.env.episodes().len();
-        let mut obs = Array2::zeros((n, 2));
-        for env in 0..n {
-            let o = self.env.episodes().observations(env)[self.agent];
-            obs[[env, 0]] = o[0];
-            obs[[env, 1]] = o[1];
-        }
-        Ok(obs.into_pyarray(py))
+        let episodes = self.env.episodes();
+        Ok(self.observations(py, (0..n).map(|env| episodes.observations(env)[self.agent])))
     }
 
     /// One step of every environment with `actions[i]` (mm) for environment
@@ -695,22 +764,21 @@ impl VecTrials {
     fn step<'py>(
         &mut self,
         py: Python<'py>,
-        actions: PyReadonlyArray1<'py, f64>,
+        actions: &Bound<'py, PyAny>,
     ) -> PyResult<VecStep<'py>> {
         let n = self.env.episodes().len();
-        let actions = actions.as_slice()?;
-        if actions.len() != n {
-            return Err(PyValueError::new_err(format!(
-                "{} actions for {n} environments",
-                actions.len()
-            )));
-        }
+        let actions = vector_actions(actions, n)?;
         let agent = self.agent;
+        let scale = if self.normalize {
+            self.config.agent.dx_max_mm
+        } else {
+            1.0
+        };
         let pairs: Vec<[f64; 2]> = actions
             .iter()
             .map(|&a| {
                 let mut pair = [0.0; 2];
-                pair[agent] = a;
+                pair[agent] = a * scale;
                 pair
             })
             .collect();
@@ -718,15 +786,12 @@ impl VecTrials {
         let steps = py
             .detach(|| env.step(&pairs, Some(helpers)))
             .map_err(step_error)?;
-        let mut obs = Array2::zeros((n, 2));
         let mut rewards = Vec::with_capacity(n);
         let mut costs = Vec::with_capacity(n);
         let (mut terminated, mut truncated) = (vec![false; n], vec![false; n]);
         let mut ended = Vec::new();
         let mut trips = Vec::new();
         for (i, s) in steps.iter().enumerate() {
-            obs[[i, 0]] = s.observations[agent][0];
-            obs[[i, 1]] = s.observations[agent][1];
             rewards.push(s.rewards[agent]);
             costs.push(s.cost);
             match &s.end {
@@ -743,19 +808,28 @@ impl VecTrials {
                 None => {}
             }
         }
+        let infos = PyDict::new(py);
+        infos.set_item("cost", costs.into_pyarray(py))?;
+        infos.set_item("_cost", vec![true; n].into_pyarray(py))?;
         Ok((
             (
-                obs.into_pyarray(py),
+                self.observations(py, steps.iter().map(|s| s.observations[agent])),
                 rewards.into_pyarray(py),
                 terminated.into_pyarray(py),
                 truncated.into_pyarray(py),
-                costs.into_pyarray(py),
+                infos,
             ),
             ended,
             (!trips.is_empty())
                 .then(|| trip_columns(py, n, &trips))
                 .transpose()?,
         ))
+    }
+
+    /// Whether actions and observations are normalized.
+    #[getter]
+    fn normalize(&self) -> bool {
+        self.normalize
     }
 
     /// Each environment's current seed.
@@ -807,6 +881,7 @@ impl VecTrials {
             self.seats.map(seat_name),
             self.agent,
             self.helpers.threads(),
+            self.normalize,
             units,
             state.streams,
             state.pending,
@@ -815,6 +890,33 @@ impl VecTrials {
             native_function(py, "_restore_vec")?,
             args.into_pyobject(py)?,
         ))
+    }
+}
+
+impl VecTrials {
+    /// The external agent's observations `(N, 2)`: float64 in N, or float32
+    /// in units of [`FORCE_SCALE_N`] when normalized.
+    fn observations<'py>(
+        &self,
+        py: Python<'py>,
+        pairs: impl ExactSizeIterator<Item = [f64; 2]>,
+    ) -> Bound<'py, PyAny> {
+        let n = pairs.len();
+        if self.normalize {
+            let mut obs = Array2::<f32>::zeros((n, 2));
+            for (i, [now, before]) in pairs.enumerate() {
+                obs[[i, 0]] = (now / FORCE_SCALE_N) as f32;
+                obs[[i, 1]] = (before / FORCE_SCALE_N) as f32;
+            }
+            obs.into_pyarray(py).into_any()
+        } else {
+            let mut obs = Array2::<f64>::zeros((n, 2));
+            for (i, [now, before]) in pairs.enumerate() {
+                obs[[i, 0]] = now;
+                obs[[i, 1]] = before;
+            }
+            obs.into_pyarray(py).into_any()
+        }
     }
 }
 
@@ -828,12 +930,13 @@ fn helpers(threads: usize) -> PyResult<Helpers> {
 
 /// The [`VecTrials`] of its `__reduce__`.
 #[pyfunction]
-#[allow(clippy::type_complexity)]
+#[allow(clippy::type_complexity, clippy::too_many_arguments)]
 fn _restore_vec(
     config_toml: &str,
     seats: [String; 2],
     agent: usize,
     threads: usize,
+    normalize: bool,
     units: Vec<(Vec<Option<usize>>, (Vec<u64>, Vec<u8>))>,
     streams: Vec<(u64, u128)>,
     pending: Vec<bool>,
@@ -862,6 +965,7 @@ fn _restore_vec(
         config,
         seats,
         agent,
+        normalize,
     })
 }
 
@@ -1093,6 +1197,7 @@ fn refusal_causes() -> Vec<String> {
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(run_config, m)?)?;
     m.add_function(wrap_pyfunction!(refusal_causes, m)?)?;
+    m.add("FORCE_SCALE_N", FORCE_SCALE_N)?;
     m.add_function(wrap_pyfunction!(check_seed, m)?)?;
     m.add_function(wrap_pyfunction!(check_agent, m)?)?;
     m.add_function(wrap_pyfunction!(_restore_trial, m)?)?;

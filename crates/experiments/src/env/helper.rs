@@ -3,11 +3,15 @@
 //! virtual machine; so a helper spins briefly between steps (up to [`SPIN`])
 //! before it parks. A share no helper has started when the caller is done
 //! with its own is run by the caller: a helper that is descheduled (the
-//! machine busy with other work) or still waking delays no step, so more
-//! threads are never much slower than one.
+//! machine busy with other work) or still waking delays no step. And
+//! [`Helpers::shares`] times its steps: every [`PERIOD`] steps it tries the
+//! other way (alone, or shared) for [`PROBE`] steps and keeps the faster, so
+//! that on a busy machine, where a preempted helper would stall the caller,
+//! the caller steps alone and the helpers park.
 
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
 use std::sync::atomic::{AtomicU8, Ordering};
+use std::sync::MutexGuard;
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -18,6 +22,12 @@ const SPIN: Duration = Duration::from_micros(100);
 /// How often the caller polls, spinning, for a share a helper runs before it
 /// yields its core between polls (to a descheduled helper, maybe).
 const POLLS: u32 = 1 << 12;
+
+/// Steps between two tries of the way not taken.
+const PERIOD: u32 = 2048;
+
+/// Steps of each try.
+const PROBE: u32 = 16;
 
 const IDLE: u8 = 0;
 const POSTED: u8 = 1;
@@ -147,28 +157,100 @@ struct Slot<T>(*mut T);
 // only after the helper has marked its job done.
 unsafe impl<T: Send> Send for Slot<T> {}
 
+/// Which way of stepping is faster, shared or alone, by the steps' times.
+#[derive(Debug, Default)]
+struct Tuner {
+    /// Steps taken.
+    steps: u32,
+    /// Whether stepping alone was the faster at the last try.
+    alone: bool,
+    /// Smoothed time of a step (s), alone and shared.
+    seconds: [Option<f64>; 2],
+}
+
+impl Tuner {
+    /// Whether the next step goes alone: the faster way, but the other for
+    /// the first [`PROBE`] steps of each [`PERIOD`]; chosen again after
+    /// them, and after as many steps of the way chosen (the first choice, as
+    /// soon as both ways have been timed).
+    fn next_alone(&mut self) -> bool {
+        let phase = self.steps % PERIOD;
+        self.steps = self.steps.wrapping_add(1);
+        if phase == PROBE || phase == 2 * PROBE {
+            if let [Some(alone), Some(shared)] = self.seconds {
+                self.alone = alone < shared;
+            }
+        }
+        if phase < PROBE {
+            !self.alone
+        } else {
+            self.alone
+        }
+    }
+
+    /// Counts a step's time.
+    fn record(&mut self, alone: bool, seconds: f64) {
+        let smoothed = &mut self.seconds[usize::from(!alone)];
+        *smoothed = Some(smoothed.map_or(seconds, |s| s + (seconds - s) / 8.0));
+    }
+}
+
 /// `threads - 1` helper threads: with the calling thread, `threads` share
 /// each step.
-pub struct Helpers(Vec<Helper>);
+pub struct Helpers {
+    helpers: Vec<Helper>,
+    tuner: Mutex<Tuner>,
+}
 
 impl std::fmt::Debug for Helpers {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "Helpers({})", self.0.len())
+        write!(f, "Helpers({})", self.helpers.len())
     }
 }
 
 impl Helpers {
     /// Helpers for `threads` threads in all (none for 1).
     pub fn new(threads: usize) -> std::io::Result<Self> {
-        (1..threads.max(1))
-            .map(Helper::spawn)
-            .collect::<Result<_, _>>()
-            .map(Self)
+        Ok(Self {
+            helpers: (1..threads.max(1))
+                .map(Helper::spawn)
+                .collect::<Result<_, _>>()?,
+            tuner: Mutex::default(),
+        })
     }
 
     /// How many threads share a step (the caller's included).
     pub fn threads(&self) -> usize {
-        self.0.len() + 1
+        self.helpers.len() + 1
+    }
+
+    fn tuner(&self) -> MutexGuard<'_, Tuner> {
+        self.tuner
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+
+    /// `work` on consecutive shares of `items`, one a thread, or on all of
+    /// them on the calling thread when that has been the faster (see the
+    /// module's note); the results share by share, in order.
+    pub fn shares<T: Send, R: Send>(
+        &self,
+        items: &mut [T],
+        work: &(impl Fn(&mut [T]) -> R + Sync),
+    ) -> Vec<R> {
+        if self.helpers.is_empty() {
+            return vec![work(items)];
+        }
+        let alone = self.tuner().next_alone();
+        let started = Instant::now();
+        let results = if alone {
+            vec![work(items)]
+        } else {
+            let size = items.len().div_ceil(self.threads()).max(1);
+            self.map(items.chunks_mut(size).collect(), work)
+        };
+        self.tuner().record(alone, started.elapsed().as_secs_f64());
+        results
     }
 
     /// `work` on each of `parts`, the first on the calling thread and one on
@@ -181,7 +263,7 @@ impl Helpers {
         let mut slots: Vec<Option<std::thread::Result<R>>> = Vec::new();
         slots.resize_with(parts.len(), || None);
         let mut finishes = Vec::with_capacity(slots.len());
-        for ((part, slot), helper) in parts.zip(slots.iter_mut()).zip(&self.0) {
+        for ((part, slot), helper) in parts.zip(slots.iter_mut()).zip(&self.helpers) {
             let slot = Slot(slot as *mut Option<std::thread::Result<R>>);
             let job: Box<dyn FnOnce() + Send + '_> = Box::new(move || {
                 let slot = slot;
@@ -213,5 +295,28 @@ impl Helpers {
             )
             .map(|result| result.unwrap_or_else(|panic| resume_unwind(panic)))
             .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_tuner_tries_the_other_way_and_keeps_the_faster() {
+        let mut tuner = Tuner::default();
+        let mut alone_steps = 0;
+        for _ in 0..4 * PERIOD {
+            let alone = tuner.next_alone();
+            alone_steps += u32::from(alone);
+            // Alone takes 1 s, shared 2 s: alone wins after the first try.
+            tuner.record(alone, if alone { 1.0 } else { 2.0 });
+        }
+        // The first period tries alone, goes on shared (not timed yet) for
+        // PROBE steps, then keeps alone; the later ones try shared only.
+        assert_eq!(
+            alone_steps,
+            PROBE + (PERIOD - 2 * PROBE) + 3 * (PERIOD - PROBE)
+        );
     }
 }

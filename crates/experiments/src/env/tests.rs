@@ -275,6 +275,26 @@ fn helpers_run_every_share_and_pass_a_panic_on_after_all_ended() {
     assert_eq!(helpers.map(vec![1, 2], &|x| x + 1), vec![2, 3]);
 }
 
+#[test]
+fn helpers_share_every_item_once_in_order_alone_or_shared() {
+    let helpers = Helpers::new(2).unwrap();
+    // Enough steps for tries of both ways.
+    for round in 0..3000u64 {
+        let mut items: Vec<u64> = (0..9).map(|i| round * 100 + i).collect();
+        let shares = helpers.shares(&mut items, &|share: &mut [u64]| {
+            share.iter_mut().for_each(|x| *x *= 2);
+            share.to_vec()
+        });
+        assert!(shares.len() == 1 || shares.len() == 2, "{}", shares.len());
+        let flat: Vec<u64> = shares.into_iter().flatten().collect();
+        assert_eq!(
+            flat,
+            (0..9).map(|i| (round * 100 + i) * 2).collect::<Vec<_>>()
+        );
+        assert_eq!(items, flat);
+    }
+}
+
 /// Steps `episodes` (no external seat) to every lane's end: each lane's end,
 /// the step at which it came, and the costs of its steps.
 fn run_out<const N: usize>(episodes: &mut Episodes<N>) -> Vec<(End, u64, Vec<f64>)> {

@@ -257,13 +257,15 @@ impl VecEpisodes {
             }
         };
         let results: Vec<_> = match helpers {
-            Some(helpers) if helpers.threads() > 1 => {
-                let size = self.units.len().div_ceil(helpers.threads()).max(1);
-                let shares: Vec<&mut [Unit]> = self.units.chunks_mut(size).collect();
+            Some(helpers) => {
                 let work = |share: &mut [Unit]| share.iter_mut().map(&stepped).collect::<Vec<_>>();
-                helpers.map(shares, &work).into_iter().flatten().collect()
+                helpers
+                    .shares(&mut self.units, &work)
+                    .into_iter()
+                    .flatten()
+                    .collect()
             }
-            _ => self.units.iter_mut().map(stepped).collect(),
+            None => self.units.iter_mut().map(stepped).collect(),
         };
         let mut transitions = Vec::with_capacity(self.len());
         for result in results {

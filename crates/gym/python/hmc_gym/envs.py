@@ -15,15 +15,14 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from pettingzoo import ParallelEnv
 
-from hmc_gym._native import Trial, VecTrials, check_agent, check_seed
+from hmc_gym._native import FORCE_SCALE_N, Trial, VecTrials, check_agent, check_seed
 
 #: The agents, in actuator order.
 AGENTS = ("agent_1", "agent_2")
 
-#: With ``normalize=True``, an observation is the force divided by this (N):
-#: ``float32([F(t), F(t - dt)] / 10 N)``; an action ``a`` in ``[-1, 1]`` is
-#: ``dx = a * dx_max_mm``.
-FORCE_SCALE_N = 10.0
+#: With ``normalize=True``, an observation is the force divided by
+#: FORCE_SCALE_N (10 N): ``float32([F(t), F(t - dt)] / 10 N)``; an action
+#: ``a`` in ``[-1, 1]`` is ``dx = a * dx_max_mm``.
 
 #: The schedules ``learning`` takes, as ``hmc simulate --learning``.
 LEARNING = (None, "off", "on", "typical", "frozen")
@@ -366,19 +365,16 @@ class AgentVectorEnv(VectorEnv):
             raise ValueError(f"num_envs={num_envs!r}: expected a whole number >= 1")
         agent, _ = _seats(agent, other)
         self._normalize = _normalize(normalize)
-        self._vec = VecTrials(int(num_envs), agent, other, config, set, _threads(threads), _learning(learning))
+        self._vec = VecTrials(int(num_envs), agent, other, config, set, _threads(threads), _learning(learning),
+                              self._normalize)
         self.num_envs = int(num_envs)
         self.render_mode = None
         self._started = False
+        self._closed = False
         self.single_observation_space = _observation_space(self._normalize)
         self.single_action_space = _action_space(self._vec.dx_max_mm, self._normalize)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-
-    def _observations(self, array):
-        if self._normalize:
-            return (array / FORCE_SCALE_N).astype(np.float32)
-        return array
 
     def reset(self, *, seed=None, options=None):
         """Resets every environment (or those of ``options["reset_mask"]``, a
@@ -413,7 +409,7 @@ class AgentVectorEnv(VectorEnv):
         observations = self._vec.reset(seeds, mask)
         self._started = True
         every = np.ones(n, dtype=np.bool_) if mask is None else np.array(mask, dtype=np.bool_)
-        return self._observations(observations), {"cost": np.zeros(n), "_cost": every}
+        return observations, {"cost": np.zeros(n), "_cost": every}
 
     def step(self, actions):
         """One step of every environment with ``actions`` (``(num_envs, 1)``
@@ -421,25 +417,10 @@ class AgentVectorEnv(VectorEnv):
         observations, rewards, terminations, truncations and the vector infos.
         An environment whose episode ended at the last step is reset instead
         (its action unused)."""
-        self._check_open()
-        if not self._started:
+        if not self._started or self._closed:
+            self._check_open()
             raise RuntimeError("step() before reset(): call reset() first")
-        n = self.num_envs
-        array = np.asarray(actions)
-        if array.dtype.kind not in "iuf":
-            raise TypeError(f"actions of dtype {array.dtype}: expected numbers (dx in mm)")
-        array = np.ascontiguousarray(array, dtype=np.float64)
-        if array.shape == (n, 1):
-            array = array.reshape(n)
-        elif array.shape != (n,):
-            raise ValueError(f"actions of shape {array.shape}: expected ({n}, 1) or ({n},) (dx in mm)")
-        if not np.isfinite(array).all():
-            bad = int(np.flatnonzero(~np.isfinite(array))[0])
-            raise ValueError(f"the action of environment {bad} is {array[bad]}: expected a finite dx in mm")
-        if self._normalize:
-            array = array * self._vec.dx_max_mm
-        (observations, rewards, terminated, truncated, costs), ended, trips = self._vec.step(array)
-        infos = {"cost": costs, "_cost": np.ones(n, dtype=np.bool_)}
+        (observations, rewards, terminated, truncated, infos), ended, trips = self._vec.step(actions)
         if ended:
             for env, (kind, payload) in ended:
                 info = _end_info(kind, payload)
@@ -457,14 +438,14 @@ class AgentVectorEnv(VectorEnv):
                     infos = self._add_info(infos, {"safety": trip}, int(env))
             else:
                 infos["safety"], infos["_safety"] = safety, tripped
-        return self._observations(observations), rewards, terminated, truncated, infos
+        return observations, rewards, terminated, truncated, infos
 
     def close_extras(self, **kwargs):
         """Ends the vector: a later reset or step raises."""
         self._closed = True
 
     def _check_open(self):
-        if getattr(self, "_closed", False):
+        if self._closed:
             raise RuntimeError("the environment is closed: make a new one")
 
     @property
