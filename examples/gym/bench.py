@@ -58,6 +58,29 @@ def parallel_step_and_reset(ticks):
     return step_s, reset_s
 
 
+def pickle_cost(num_envs):
+    """Size and wall times of pickling Agent-v0 and the vector env at the last
+    step of a 120-s episode (the worst case: unpickling replays the episode)."""
+    import pickle
+
+    env = hmc_gym.AgentEnv(agent=2, other="rlnn", learning="on")
+    env.reset(seed=0)
+    for _ in range(11_999):
+        env.step(0.0)
+    vec = hmc_gym.AgentVectorEnv(num_envs, other="rlnn", learning="on")
+    vec.reset(seed=0)
+    for _ in range(11_999):
+        vec.step(np.zeros(num_envs))
+    for name, obj in (("Agent-v0", env), (f"vector env of {num_envs}", vec)):
+        started = time.perf_counter()
+        data = pickle.dumps(obj)
+        dumped = time.perf_counter()
+        pickle.loads(data)
+        loaded = time.perf_counter()
+        print(f"pickle of {name} at step 11,999: {len(data) / 1e3:.0f} kB, dump {(dumped - started) * 1e3:.0f} ms, "
+              f"load (replay) {(loaded - dumped) * 1e3:.0f} ms")
+
+
 def hog():
     """A process that only burns its core."""
     while True:
@@ -84,6 +107,7 @@ def main():
     if not args.only_vector:
         step_s, reset_s = parallel_step_and_reset(12_000)
         print(f"parallel_env: step {step_s * 1e6:.2f} us, reset {reset_s * 1e6:.1f} us (means)")
+        pickle_cost(args.envs)
     print(f"load average at the end {os.getloadavg()[0]:.2f}")
     for process in hogs:
         process.terminate()

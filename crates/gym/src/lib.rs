@@ -301,6 +301,7 @@ fn fast_action(value: &Bound<'_, PyAny>) -> Option<f64> {
 /// One episode at a time, the seats as given: the engine of the PettingZoo
 /// and Gymnasium classes.
 #[pyclass(module = "hmc_gym._native")]
+#[derive(Clone)]
 struct Trial {
     config: Config,
     seats: [Seat; 2],
@@ -481,6 +482,11 @@ impl Trial {
     #[getter]
     fn dx_max_mm(&self) -> f64 {
         self.config.agent.dx_max_mm
+    }
+
+    /// A copy (a clone: faster than pickling's replay, the same bits).
+    fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> Self {
+        self.clone()
     }
 
     /// Pickles as what rebuilds it (`_restore_trial`): the configuration, the
@@ -862,6 +868,19 @@ impl VecTrials {
         self.helpers.threads()
     }
 
+    /// A copy (a clone, with helper threads of its own: faster than
+    /// pickling's replay, the same bits).
+    fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> PyResult<Self> {
+        Ok(Self {
+            env: self.env.clone(),
+            config: self.config.clone(),
+            seats: self.seats,
+            agent: self.agent,
+            helpers: helpers(self.helpers.threads())?,
+            normalize: self.normalize,
+        })
+    }
+
     /// Pickles as what rebuilds it (`_restore_vec`): the configuration, the
     /// seats, the threads and the vector's state (each batch's seeds and
     /// actions since it began, replayed on unpickling; the seed streams; the
@@ -973,6 +992,7 @@ fn _restore_vec(
 /// its agent's observation, it learns from the reward of its last action and
 /// returns its next correction, following the configuration's phases.
 #[pyclass(module = "hmc_gym._native")]
+#[derive(Clone)]
 struct Rlnn {
     agent: Agent,
     id: AgentId,
@@ -1051,6 +1071,11 @@ impl Rlnn {
     #[getter]
     fn tick(&self) -> u64 {
         self.forces.len() as u64
+    }
+
+    /// A copy (a clone: faster than pickling's replay, the same bits).
+    fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> Self {
+        self.clone()
     }
 
     /// Pickles as what rebuilds it (`_restore_rlnn`): its configuration, its
