@@ -753,3 +753,27 @@ def test_evaluate_gives_the_papers_metric_on_the_seeds_named():
     rlnn = hmc_gym.evaluate(lambda seed: hmc_gym.Rlnn(agent=2, seed=seed, set=set, learning="on"), seeds=[1],
                             set=set, per_episode=True)
     assert rlnn["rms_interaction_n"] != expected[:1]
+
+
+def test_supersuits_vector_envs_in_processes_step_as_in_process():
+    import supersuit
+
+    def make(num_cpus):
+        env = supersuit.pettingzoo_env_to_vec_env_v1(hmc_gym.parallel_env(set=PICKLE_SET, learning="on"))
+        return supersuit.concat_vec_envs_v1(env, 2, num_cpus=num_cpus, base_class="gymnasium")
+
+    processes, here = make(2), make(0)
+    try:
+        assert type(processes).__name__ == "ProcConcatVec"
+        np.testing.assert_array_equal(processes.reset(seed=3)[0], here.reset(seed=3)[0])
+        rng = np.random.default_rng(0)
+        ends = 0
+        for _ in range(310):
+            actions = rng.uniform(-10, 10, size=(4, 1))
+            a, b = processes.step(actions), here.step(actions)
+            for x, y in zip(a[:4], b[:4]):
+                np.testing.assert_array_equal(x, y)
+            ends += int(a[3].sum())
+        assert ends == 4
+    finally:
+        processes.close()
