@@ -639,8 +639,10 @@ def test_strict_inputs_are_clear_python_errors_naming_the_argument():
         reset(np.uint64(2**64 - 1))
     assert hmc_gym.Rlnn(agent=1, seed=2**64 - 1).seed == 2**64 - 1
 
-    with pytest.raises(ValueError, match="learning='sometimes'"):
+    with pytest.raises(ValueError, match='learning="sometimes": expected None'):
         hmc_gym.parallel_env(learning="sometimes")
+    with pytest.raises(TypeError, match="learning=1"):
+        hmc_gym.AgentVectorEnv(2, learning=1)
     with pytest.raises(ValueError, match="learning="):
         hmc_gym.Rlnn(agent=1, learning="sometimes")
     with pytest.raises(TypeError, match="normalize="):

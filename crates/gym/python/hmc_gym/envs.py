@@ -24,8 +24,6 @@ AGENTS = ("agent_1", "agent_2")
 #: FORCE_SCALE_N (10 N): ``float32([F(t), F(t - dt)] / 10 N)``; an action
 #: ``a`` in ``[-1, 1]`` is ``dx = a * dx_max_mm``.
 
-#: The schedules ``learning`` takes, as ``hmc simulate --learning``.
-LEARNING = (None, "off", "on", "typical", "frozen")
 
 
 def _observation_space(normalize):
@@ -66,12 +64,10 @@ def _seed(seed):
 
 
 def _learning(learning):
-    """``learning`` checked: None (the configuration's phases) or a schedule of LEARNING."""
-    if learning not in LEARNING or isinstance(learning, bool):
-        raise ValueError(
-            f"learning={learning!r}: expected None (the configuration's phases), "
-            '"off", "on", "typical" or "frozen", as hmc simulate --learning'
-        )
+    """``learning`` as the engine takes it: None or a string (the engine
+    names the schedules, those of ``hmc simulate --learning``)."""
+    if learning is not None and not isinstance(learning, str):
+        raise TypeError(f'learning={learning!r}: expected None, "off", "on", "typical" or "frozen"')
     return learning
 
 
