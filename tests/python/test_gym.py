@@ -779,3 +779,42 @@ def test_supersuits_vector_envs_in_processes_step_as_in_process():
         assert ends == 4
     finally:
         processes.close()
+
+
+def test_a_tampered_pickle_is_refused_with_a_clear_error():
+    import pickle
+
+    from hmc_gym import _native
+
+    env = hmc_gym.parallel_env(set=PICKLE_SET)
+    env.reset(seed=1)
+    env.step({"agent_1": 0.0, "agent_2": 0.0})
+    restore, (config, seats, stream, seeds, actions) = env._trial.__reduce__()
+    assert restore is _native._restore_trial and len(actions) == 16
+    restore(config, seats, stream, seeds, actions)  # the state as it is rebuilds
+    for bad, match in [
+        ((config, seats, stream, seeds, actions[:-1]), "not whole 8-byte floats"),
+        ((config, seats, stream, seeds, actions[:8]), "not pairs"),
+        ((config, seats, stream, [1, 2], actions), "2 seeds for 1 lanes"),
+        ((config, seats, stream, seeds, actions * 301), "more than the 300"),
+        ((config, ["external", "ppo"], stream, seeds, actions), "other="),
+        (("[plant]\nnot_a_key = 1\n", seats, stream, seeds, actions), "configuration"),
+        ((config, seats, stream, seeds, np.array([np.nan, 0.0]).tobytes()), "agent_1 is NaN"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            restore(*bad)
+    vec = hmc_gym.AgentVectorEnv(3, set=PICKLE_SET)
+    vec.reset(seed=0)
+    restore, args = vec._vec.__reduce__()
+    restore(*args)
+    units = args[5]
+    with pytest.raises(ValueError, match="environment 7 of 3"):
+        restore(*args[:5], [([7] + list(units[0][0][1:]), units[0][1])], *args[6:])
+    with pytest.raises(ValueError, match="pending"):
+        restore(*args[:6], args[6], args[7][:-1])
+    learner = hmc_gym.Rlnn(agent=2)
+    learner.act(1.0)
+    restore, (config, agent, forces) = learner.__reduce__()
+    assert pickle.loads(pickle.dumps(learner)).last == learner.last
+    with pytest.raises(ValueError, match="agent 3"):
+        restore(config, 3, forces)

@@ -136,12 +136,19 @@ fn agent_id(agent: &Bound<'_, PyAny>) -> PyResult<AgentId> {
             agent.get_type().name()?
         )));
     }
-    match agent.extract::<i64>() {
-        Ok(1) => Ok(AgentId::One),
-        Ok(2) => Ok(AgentId::Two),
-        _ => Err(PyValueError::new_err(format!(
-            "agent={agent}: expected 1 or 2"
-        ))),
+    agent
+        .extract::<i64>()
+        .ok()
+        .and_then(agent_of_number)
+        .ok_or_else(|| PyValueError::new_err(format!("agent={agent}: expected 1 or 2")))
+}
+
+/// Agent 1 or 2.
+fn agent_of_number(number: i64) -> Option<AgentId> {
+    match number {
+        1 => Some(AgentId::One),
+        2 => Some(AgentId::Two),
+        _ => None,
     }
 }
 
@@ -1163,15 +1170,9 @@ impl Rlnn {
 #[pyfunction]
 fn _restore_rlnn(config_toml: &str, agent: u8, forces: &[u8]) -> PyResult<Rlnn> {
     let config = config_from_toml(config_toml)?;
-    let id = match agent {
-        1 => AgentId::One,
-        2 => AgentId::Two,
-        _ => {
-            return Err(PyValueError::new_err(format!(
-                "the state's agent {agent}: expected 1 or 2"
-            )))
-        }
-    };
+    let id = agent_of_number(agent.into()).ok_or_else(|| {
+        PyValueError::new_err(format!("the state's agent {agent}: expected 1 or 2"))
+    })?;
     let mut rlnn = Rlnn::of(config, id);
     for force_n in f64s_of_bytes(forces, "forces")? {
         rlnn.act(force_n)?;
