@@ -14,7 +14,8 @@ env-steps of training episodes of `--episode` s, then are evaluated frozen.
 `ppo`, `sac` and `td3` are Stable-Baselines3's (`pip install torch
 stable-baselines3`; examples/gym/check_sb3.sh builds such an environment), on
 `hmc_gym.sb3.VecEnv` with normalized spaces. Prints one row of the table and
-the command that made it, and appends it as JSON to `--out` when given.
+the command that made it, and appends it as JSON to `--out` when given;
+`--table FILE` prints such a file's rows as the table of the docs.
 """
 
 import argparse
@@ -92,7 +93,25 @@ def train_sb3(args):
     return policy, steps, {"n_envs": n_envs, **kwargs}
 
 
+def table(path):
+    """The rows of a JSON-lines file of this script as a Markdown table."""
+    print("| learner | learns | budget (env-steps) | training wall time | env-steps/s seen by the learner "
+          "| RMS interaction force, 110-120 s (median of the seeds) | the seeds' figures | command |")
+    print("|---|---|---|---|---|---|---|---|")
+    with open(path) as rows:
+        for line in rows:
+            r = json.loads(line)
+            rate = f"{r['env_steps_per_s']:,}" if r["env_steps_per_s"] else "-"
+            figures = ", ".join(f"{x:.3f}" for x in r["rms_interaction_n"])
+            wall = "-" if r["algo"] == "off" else f"{r['train_wall_s']:.1f} s"
+            command = r["command"].split(" --out")[0]
+            print(f"| {r['algo']} | {r['learns']} | {r['budget_env_steps']:,} | {wall} | {rate} "
+                  f"| **{r['rms_interaction_n_median']:.3f} N** | {figures} | `{command}` |")
+
+
 def main():
+    if sys.argv[1:2] == ["--table"]:
+        return table(sys.argv[2])
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--algo", required=True, choices=["rlnn", "es", "ppo", "sac", "td3", "off"])
     parser.add_argument("--budget", type=int, default=100_000, help="training env-steps (not rlnn, off)")
@@ -127,8 +146,9 @@ def main():
         "learns": "online, within each evaluation trial" if online else ("nothing" if args.algo == "off"
                                                                            else "offline, then frozen"),
         "budget_env_steps": steps,
-        "train_wall_s": round(evaluated_s if online else trained_s, 2),
-        "env_steps_per_s": round(steps * (len(seeds) if online else 1) / (evaluated_s if online else trained_s))
+        # The RLNN's learning is its evaluation trial: the wall time of one.
+        "train_wall_s": round(evaluated_s / len(seeds) if online else trained_s, 2),
+        "env_steps_per_s": round(steps * len(seeds) / evaluated_s if online else steps / trained_s)
         if steps else None,
         "rms_interaction_n_median": round(result["median"], 3),
         "rms_interaction_n": [round(x, 3) for x in result["rms_interaction_n"]],
