@@ -40,7 +40,31 @@ def main():
     print(f"make_vec_env (SubprocVecEnv, spawn): 250 steps of 200-step episodes, {ends} ends")
     sub.close()
 
-    # The native vector env as an SB3 VecEnv, and PPO on it.
+    # SuperSuit's SB3 vector env of parallel_env in two processes.
+    import supersuit
+
+    ss_envs = supersuit.concat_vec_envs_v1(supersuit.pettingzoo_env_to_vec_env_v1(hmc_gym.parallel_env(set=short)),
+                                           2, num_cpus=2, base_class="stable_baselines3")
+    ss_envs.reset()
+    ends = 0
+    for _ in range(250):
+        _, _, dones, _ = ss_envs.step(np.zeros((4, 1)))
+        ends += int(dones.sum())
+    assert ends == 4, ends
+    print(f"supersuit concat_vec_envs_v1(num_cpus=2, base_class='stable_baselines3'): "
+          f"{type(ss_envs).__name__}, 250 steps, {ends} ends")
+    ss_envs.close()
+
+    # The native vector env as an SB3 VecEnv (it pickles), and PPO on it.
+    import pickle
+
+    adapter = hmc_gym.sb3.VecEnv(3, other="off", set=short)
+    adapter.reset()
+    adapter.step(np.zeros((3, 1)))
+    twin = pickle.loads(pickle.dumps(adapter))
+    a, b = adapter.step(np.full((3, 1), 2.0)), twin.step(np.full((3, 1), 2.0))
+    assert all(np.array_equal(x, y) for x, y in zip(a[:3], b[:3]))
+    print("hmc_gym.sb3.VecEnv: pickled mid-episode, steps on as the original")
     native = VecMonitor(hmc_gym.sb3.VecEnv(16, agent=2, other="off", normalize=True, threads=2,
                                             set={"trial.duration_s": 5.0, "trial.metrics_window_s": 5.0}))
     native.seed(0)
