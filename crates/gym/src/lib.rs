@@ -3,22 +3,34 @@
 //! the pure libraries; this file converts arguments, results and errors. The
 //! Gymnasium and PettingZoo classes are Python (`python/hmc_gym/`).
 
-use hmc_agent::{Agent, AgentId, AgentOutput};
-use hmc_config::Config;
-use hmc_experiments::env::{End, Episodes, Helpers, Seat, SeedStream, StepError, VecEnv};
+use hmc_agent::{Agent, AgentId, AgentOutput, Mode};
+use hmc_config::{Config, TrialConfig};
+use hmc_experiments::env::{
+    End, Episodes, EpisodesState, Helpers, Seat, SeedStream, StepError, VecEnv, VecEnvState,
+};
 use numpy::ndarray::Array2;
-use numpy::{IntoPyArray, PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1};
+use numpy::{IntoPyArray, PyArray1, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyKeyError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
+use pyo3::types::{PyBool, PyBytes, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 use std::path::PathBuf;
 
 mod replay;
+mod rlnn;
+mod vector;
+
+use rlnn::{_restore_rlnn, Rlnn};
+use vector::{_restore_vec, VecTrials};
 
 /// The project configuration of `config` (a TOML file; the paper's values
-/// when `None`) with the overrides of `set` (`{"section.key": value}`), as
-/// the command line's `--config` and `--set` take them.
-fn load_config(config: Option<PathBuf>, set: Option<&Bound<'_, PyDict>>) -> PyResult<Config> {
+/// when `None`) with the overrides of `set` (`{"section.key": value}`) and
+/// the schedule of `learning`, as the command line's `--config`, `--set`
+/// and `--learning` take them.
+fn load_config(
+    config: Option<PathBuf>,
+    set: Option<&Bound<'_, PyDict>>,
+    learning: Option<&str>,
+) -> PyResult<Config> {
     let mut overrides = Vec::new();
     if let Some(set) = set {
         for (key, value) in set.iter() {
@@ -37,15 +49,45 @@ fn load_config(config: Option<PathBuf>, set: Option<&Bound<'_, PyDict>>) -> PyRe
             overrides.push(format!("{key}={text}"));
         }
     }
-    Config::load(config.as_deref(), &overrides).map_err(|e| {
-        let mut message = e.to_string();
-        let mut source = std::error::Error::source(&e);
-        while let Some(cause) = source {
-            message.push_str(&format!(": {cause}"));
-            source = cause.source();
+    let mut config = Config::load(config.as_deref(), &overrides).map_err(config_error)?;
+    if let Some(learning) = learning {
+        config.trial.phases = phases(learning)?;
+        config.validate().map_err(config_error)?;
+    }
+    Ok(config)
+}
+
+/// A configuration's error with its causes, as `ValueError`.
+fn config_error(e: hmc_config::ConfigError) -> PyErr {
+    let mut message = e.to_string();
+    let mut source = std::error::Error::source(&e);
+    while let Some(cause) = source {
+        message.push_str(&format!(": {cause}"));
+        source = cause.source();
+    }
+    PyValueError::new_err(message)
+}
+
+/// The phases of `hmc simulate --learning NAME`.
+fn phases(learning: &str) -> PyResult<Vec<hmc_config::Phase>> {
+    Ok(match learning {
+        "off" => TrialConfig::constant_phases(Mode::Off),
+        "on" => TrialConfig::constant_phases(Mode::Learning),
+        "typical" => TrialConfig::typical_phases(),
+        "frozen" => TrialConfig::constant_phases(Mode::Frozen),
+        _ => {
+            return Err(PyValueError::new_err(format!(
+                "learning={learning:?}: expected None (the configuration's phases), \"off\", \
+                 \"on\", \"typical\" or \"frozen\", as hmc simulate --learning"
+            )))
         }
-        PyValueError::new_err(message)
     })
+}
+
+/// A configuration from its TOML (as [`Config::to_toml`] wrote it in a state).
+fn config_from_toml(text: &str) -> PyResult<Config> {
+    Config::from_toml(text)
+        .map_err(|e| PyValueError::new_err(format!("the state's configuration: {e}")))
 }
 
 /// A Python value as TOML text: booleans, numbers, strings, and lists and
@@ -92,15 +134,67 @@ fn toml_text(value: &Bound<'_, PyAny>) -> Result<String, String> {
     ))
 }
 
-/// An agent's number (1 or 2) as an [`AgentId`].
-fn agent_id(agent: i64) -> PyResult<AgentId> {
-    match agent {
-        1 => Ok(AgentId::One),
-        2 => Ok(AgentId::Two),
-        _ => Err(PyValueError::new_err(format!(
-            "agent={agent}: expected 1 or 2"
-        ))),
+/// An agent's number (the int 1 or 2) as an [`AgentId`].
+fn agent_id(agent: &Bound<'_, PyAny>) -> PyResult<AgentId> {
+    if agent.is_instance_of::<PyBool>() || !agent.is_instance_of::<PyInt>() {
+        return Err(PyTypeError::new_err(format!(
+            "agent={}: expected the int 1 or 2, not {}",
+            agent.repr()?,
+            agent.get_type().name()?
+        )));
     }
+    agent
+        .extract::<i64>()
+        .ok()
+        .and_then(agent_of_number)
+        .ok_or_else(|| PyValueError::new_err(format!("agent={agent}: expected 1 or 2")))
+}
+
+/// Agent 1 or 2.
+fn agent_of_number(number: i64) -> Option<AgentId> {
+    match number {
+        1 => Some(AgentId::One),
+        2 => Some(AgentId::Two),
+        _ => None,
+    }
+}
+
+/// A seed, by the one rule of every entry point: `None` or an int with
+/// `0 <= seed < 2**64` (numpy's integers too; not a bool).
+fn seed_arg(seed: Option<&Bound<'_, PyAny>>) -> PyResult<Option<u64>> {
+    let Some(seed) = seed.filter(|s| !s.is_none()) else {
+        return Ok(None);
+    };
+    let integer = seed.is_instance_of::<PyInt>()
+        || seed
+            .py()
+            .import("numpy")?
+            .getattr("integer")
+            .and_then(|t| seed.is_instance(&t))?;
+    if seed.is_instance_of::<PyBool>() || !integer {
+        return Err(PyTypeError::new_err(format!(
+            "seed={}: expected an int or None",
+            seed.repr()?
+        )));
+    }
+    let value = seed.call_method0("__index__")?;
+    value
+        .extract::<u64>()
+        .map(Some)
+        .map_err(|_| PyValueError::new_err(format!("seed={value}: expected 0 <= seed < 2**64")))
+}
+
+/// `seed_arg` for Python: the seed as an int, or `None`.
+#[pyfunction]
+#[pyo3(signature = (seed))]
+fn check_seed(seed: &Bound<'_, PyAny>) -> PyResult<Option<u64>> {
+    seed_arg(Some(seed))
+}
+
+/// `agent_id` for Python: the agent's number.
+#[pyfunction]
+fn check_agent(agent: &Bound<'_, PyAny>) -> PyResult<u8> {
+    agent_id(agent).map(|id| id.number())
 }
 
 /// A seat's name as the Python classes take it.
@@ -113,6 +207,67 @@ fn seat(name: &str) -> PyResult<Seat> {
             "other={name:?}: expected \"rlnn\" (the paper's learner) or \"off\" (dx = 0)"
         ))),
     }
+}
+
+/// A seat's name, as [`seat`] takes it.
+fn seat_name(seat: Seat) -> &'static str {
+    match seat {
+        Seat::External => "external",
+        Seat::Rlnn => "rlnn",
+        Seat::Off => "off",
+    }
+}
+
+/// Numbers as their little-endian bytes (a state's actions or forces).
+fn f64_bytes<'py>(py: Python<'py>, values: impl Iterator<Item = f64>) -> Bound<'py, PyBytes> {
+    let bytes: Vec<u8> = values.flat_map(f64::to_le_bytes).collect();
+    PyBytes::new(py, &bytes)
+}
+
+/// The numbers of [`f64_bytes`]; `what` names them in the error.
+fn f64s_of_bytes(bytes: &[u8], what: &str) -> PyResult<Vec<f64>> {
+    if !bytes.len().is_multiple_of(8) {
+        return Err(PyValueError::new_err(format!(
+            "the state's {what}: {} bytes, not whole 8-byte floats",
+            bytes.len()
+        )));
+    }
+    Ok(bytes
+        .chunks_exact(8)
+        .map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes")))
+        .collect())
+}
+
+/// Episodes' state for Python: the lanes' seeds and their actions as bytes.
+type PyEpisodesState<'py> = (Vec<u64>, Bound<'py, PyBytes>);
+
+fn episodes_state_for_python<'py>(py: Python<'py>, state: &EpisodesState) -> PyEpisodesState<'py> {
+    (
+        state.seeds.clone(),
+        f64_bytes(py, state.actions.iter().flatten().copied()),
+    )
+}
+
+fn episodes_state_from_python(seeds: Vec<u64>, actions: &[u8]) -> PyResult<EpisodesState> {
+    let values = f64s_of_bytes(actions, "actions")?;
+    if !values.len().is_multiple_of(2) {
+        return Err(PyValueError::new_err(
+            "the state's actions: an odd number of floats, not pairs",
+        ));
+    }
+    Ok(EpisodesState {
+        seeds,
+        actions: values.chunks_exact(2).map(|p| [p[0], p[1]]).collect(),
+    })
+}
+
+fn state_error(e: hmc_experiments::env::StateError) -> PyErr {
+    PyValueError::new_err(format!("the state does not rebuild the environment: {e}"))
+}
+
+/// A function of this module (what `__reduce__` names to rebuild an object).
+fn native_function<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyAny>> {
+    py.import("hmc_gym._native")?.getattr(name)
 }
 
 fn step_error(e: StepError) -> PyErr {
@@ -138,6 +293,10 @@ fn end_for_python(end: &End) -> PyEnd {
     }
 }
 
+/// With `normalize`, an observation is the force in units of this (N), as
+/// float32; an action is in units of the envelope.
+const FORCE_SCALE_N: f64 = 10.0;
+
 /// The agents' names in the environments, in actuator order.
 const AGENT_NAMES: [&str; 2] = ["agent_1", "agent_2"];
 
@@ -156,6 +315,7 @@ fn fast_action(value: &Bound<'_, PyAny>) -> Option<f64> {
 /// One episode at a time, the seats as given: the engine of the PettingZoo
 /// and Gymnasium classes.
 #[pyclass(module = "hmc_gym._native")]
+#[derive(Clone)]
 struct Trial {
     config: Config,
     seats: [Seat; 2],
@@ -179,14 +339,15 @@ impl Trial {
     /// A trial of the configuration, agent 1 in `seat_1`, agent 2 in `seat_2`
     /// ("external", "rlnn" or "off").
     #[new]
-    #[pyo3(signature = (config=None, set=None, seat_1="external", seat_2="external"))]
+    #[pyo3(signature = (config=None, set=None, seat_1="external", seat_2="external", learning=None))]
     fn new(
         config: Option<PathBuf>,
         set: Option<&Bound<'_, PyDict>>,
         seat_1: &str,
         seat_2: &str,
+        learning: Option<&str>,
     ) -> PyResult<Self> {
-        let config = load_config(config, set)?;
+        let config = load_config(config, set, learning)?;
         let seats = [seat(seat_1)?, seat(seat_2)?];
         let episode = new_episode(&config, seats, [config.trial.seed])?;
         Ok(Self {
@@ -200,8 +361,8 @@ impl Trial {
     /// Starts the episode with `seed` (the stream's next when `None`); both
     /// agents' first observations.
     #[pyo3(signature = (seed=None))]
-    fn reset(&mut self, seed: Option<u64>) -> PyResult<Observations> {
-        let seed = self.stream.next(seed);
+    fn reset(&mut self, seed: Option<&Bound<'_, PyAny>>) -> PyResult<Observations> {
+        let seed = self.stream.next(seed_arg(seed)?);
         self.episode = new_episode(&self.config, self.seats, [seed])?;
         Ok(observations_for_python(self.episode.observations(0)))
     }
@@ -242,6 +403,20 @@ impl Trial {
                 "actions {actions}: expected a dict {{agent: action}}"
             ))
         })?;
+        if dict.len() != AGENT_NAMES.len() {
+            for key in dict.keys() {
+                if !key
+                    .extract::<&str>()
+                    .is_ok_and(|k| AGENT_NAMES.contains(&k))
+                {
+                    return Err(PyKeyError::new_err(format!(
+                        "an action for {}, which is no agent: expected one for each of \
+                         {AGENT_NAMES:?}",
+                        key.repr()?
+                    )));
+                }
+            }
+        }
         let mut dx = [0.0; 2];
         for (value, name) in dx.iter_mut().zip(AGENT_NAMES) {
             let given = dict.get_item(name)?.ok_or_else(|| {
@@ -295,6 +470,22 @@ impl Trial {
         self.episode.tick()
     }
 
+    /// What a picture of the current tick shows: `(time_s, desired object
+    /// position (m), object position (m), F1 (N), F2 (N), the trial's
+    /// duration (s))`, the forces as the agents read them.
+    fn scene(&self) -> (f64, f64, f64, f64, f64, f64) {
+        let plant = self.episode.plant_observation(0);
+        let [[f_1, _], [f_2, _]] = self.episode.observations(0);
+        (
+            plant.time_s,
+            plant.desired_position_m,
+            plant.object_position_m,
+            f_1,
+            f_2,
+            self.config.trial.duration_s,
+        )
+    }
+
     /// The episode's seed.
     #[getter]
     fn seed(&self) -> u64 {
@@ -306,6 +497,52 @@ impl Trial {
     fn dx_max_mm(&self) -> f64 {
         self.config.agent.dx_max_mm
     }
+
+    /// A copy (a clone: faster than pickling's replay, the same bits).
+    fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> Self {
+        self.clone()
+    }
+
+    /// Pickles as what rebuilds it (`_restore_trial`): the configuration, the
+    /// seats, the seed stream and the episode's seed and actions, replayed
+    /// from the episode's start on unpickling.
+    fn __reduce__<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+        let (seeds, actions) = episodes_state_for_python(py, &self.episode.state());
+        let args = (
+            self.config.to_toml(),
+            self.seats.map(seat_name),
+            self.stream.state(),
+            seeds,
+            actions,
+        );
+        Ok((
+            native_function(py, "_restore_trial")?,
+            args.into_pyobject(py)?,
+        ))
+    }
+}
+
+/// The [`Trial`] of its `__reduce__`.
+#[pyfunction]
+fn _restore_trial(
+    config_toml: &str,
+    seats: [String; 2],
+    stream: (u64, u128),
+    seeds: Vec<u64>,
+    actions: &[u8],
+) -> PyResult<Trial> {
+    let config = config_from_toml(config_toml)?;
+    let seats = [seat(&seats[0])?, seat(&seats[1])?];
+    let state = episodes_state_from_python(seeds, actions)?;
+    Ok(Trial {
+        episode: Episodes::replayed(&config, seats, &state).map_err(state_error)?,
+        stream: SeedStream::resumed(stream),
+        config,
+        seats,
+    })
 }
 
 fn new_episode<const N: usize>(
@@ -314,385 +551,6 @@ fn new_episode<const N: usize>(
     seeds: [u64; N],
 ) -> PyResult<Episodes<N>> {
     Episodes::new(config, seats, seeds).map_err(|e| PyValueError::new_err(e.to_string()))
-}
-
-/// Many trials of one configuration stepped in SIMD lanes, one agent
-/// external and the other in `other`'s seat, with Gymnasium's next-step autoreset.
-#[pyclass(module = "hmc_gym._native")]
-struct VecTrials {
-    env: VecEnv,
-    config: Config,
-    /// The external agent's index (0 or 1).
-    agent: usize,
-    /// The threads beside the caller's that share a step.
-    helpers: Helpers,
-}
-
-/// Arrays of one vector step: observations `(N, 2)`, rewards, terminated,
-/// truncated, costs (0 for an environment the step reset).
-type VecArrays<'py> = (
-    Bound<'py, PyArray2<f64>>,
-    Bound<'py, PyArray1<f64>>,
-    Bound<'py, PyArray1<bool>>,
-    Bound<'py, PyArray1<bool>>,
-    Bound<'py, PyArray1<f64>>,
-);
-
-/// The trips of a vector step as Gymnasium's vector infos: `infos["safety"]`
-/// (a column of `n` for each field of a trip, and its mask) and
-/// `infos["_safety"]`, what `VectorEnv._add_info` makes of the trips' infos
-/// one by one (their agents, values and limits are numbers: an environment
-/// has no e-stop), built at once: many environments of a learner that tries
-/// large steps trip at every step.
-fn trip_columns<'py>(
-    py: Python<'py>,
-    n: usize,
-    trips: &[(usize, &hmc_safety::Trip)],
-) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyArray1<bool>>)> {
-    let mut mask = vec![false; n];
-    for &(env, _) in trips {
-        mask[env] = true;
-    }
-    let safety = PyDict::new(py);
-    let objects = |f: &dyn Fn(&hmc_safety::Trip) -> Option<Py<PyAny>>| {
-        let mut column: Vec<Py<PyAny>> = (0..n).map(|_| py.None()).collect();
-        for &(env, trip) in trips {
-            if let Some(value) = f(trip) {
-                column[env] = value;
-            }
-        }
-        PyArray1::from_vec(py, column)
-    };
-    let set = |name: &str, column: Bound<'py, PyAny>| -> PyResult<()> {
-        safety.set_item(name, column)?;
-        safety.set_item(format!("_{name}"), mask.clone().into_pyarray(py))
-    };
-    let numbers = |f: &dyn Fn(&hmc_safety::Trip) -> f64| {
-        let mut column = vec![0.0; n];
-        for &(env, trip) in trips {
-            column[env] = f(trip);
-        }
-        column.into_pyarray(py).into_any()
-    };
-    let integers = |f: &dyn Fn(&hmc_safety::Trip) -> i64| {
-        let mut column = vec![0i64; n];
-        for &(env, trip) in trips {
-            column[env] = f(trip);
-        }
-        column.into_pyarray(py).into_any()
-    };
-    set(
-        "cause",
-        objects(&|t| Some(PyString::new(py, t.cause.name()).into_any().unbind())).into_any(),
-    )?;
-    set("agent", integers(&|t| i64::from(t.agent.unwrap_or(0))))?;
-    set("tick", integers(&|t| t.tick as i64))?;
-    set("time_s", numbers(&|t| t.time_s))?;
-    set("value", numbers(&|t| t.value.unwrap_or(f64::NAN)))?;
-    set("limit", numbers(&|t| t.limit.unwrap_or(f64::NAN)))?;
-    set(
-        "from",
-        objects(&|t| {
-            t.from
-                .as_ref()
-                .map(|from| PyString::new(py, from).into_any().unbind())
-        })
-        .into_any(),
-    )?;
-    Ok((safety, mask.into_pyarray(py)))
-}
-
-/// The trips of a vector step as columns (`trip_columns`), or `None`.
-type VecTrips<'py> = Option<(Bound<'py, PyDict>, Bound<'py, PyArray1<bool>>)>;
-
-/// A vector step: its arrays, the ends other than trips, and the trips.
-type VecStep<'py> = (VecArrays<'py>, Vec<(usize, PyEnd)>, VecTrips<'py>);
-
-#[pymethods]
-impl VecTrials {
-    /// `num_envs` trials; the caller plays agent `agent`, the other agent is
-    /// `other` ("rlnn" or "off"); `threads` > 1 steps the batches on that many threads.
-    #[new]
-    #[pyo3(signature = (num_envs, agent=2, other="rlnn", config=None, set=None, threads=1))]
-    fn new(
-        num_envs: usize,
-        agent: i64,
-        other: &str,
-        config: Option<PathBuf>,
-        set: Option<&Bound<'_, PyDict>>,
-        threads: usize,
-    ) -> PyResult<Self> {
-        if num_envs == 0 {
-            return Err(PyValueError::new_err("num_envs=0: expected at least 1"));
-        }
-        let id = agent_id(agent)?;
-        let config = load_config(config, set)?;
-        let other_seat = seat(other)?;
-        if other_seat == Seat::External {
-            return Err(PyValueError::new_err(
-                "other=\"external\": the vector plays one agent; expected \"rlnn\" or \"off\"",
-            ));
-        }
-        let mut seats = [other_seat; 2];
-        seats[id.index()] = Seat::External;
-        if threads == 0 {
-            return Err(PyValueError::new_err("threads=0: expected at least 1"));
-        }
-        let helpers = Helpers::new(threads)
-            .map_err(|e| PyValueError::new_err(format!("threads={threads}: {e}")))?;
-        let env = VecEnv::new(&config, seats, num_envs, &[])
-            .map_err(|e| PyValueError::new_err(e.to_string()))?;
-        Ok(Self {
-            env,
-            config,
-            agent: id.index(),
-            helpers,
-        })
-    }
-
-    /// Resets every environment (or those of `mask`), with `seeds[i]` for
-    /// environment `i` (`None`: its stream's next); the observations `(N, 2)`.
-    #[pyo3(signature = (seeds, mask=None))]
-    fn reset<'py>(
-        &mut self,
-        py: Python<'py>,
-        seeds: Vec<Option<u64>>,
-        mask: Option<Vec<bool>>,
-    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        self.env
-            .reset(&seeds, mask.as_deref())
-            .map_err(|e| PyValueError::new_err(e.to_string()))?;
-        let n = self.env.episodes().len();
-        let mut obs = Array2::zeros((n, 2));
-        for env in 0..n {
-            let o = self.env.episodes().observations(env)[self.agent];
-            obs[[env, 0]] = o[0];
-            obs[[env, 1]] = o[1];
-        }
-        Ok(obs.into_pyarray(py))
-    }
-
-    /// One step of every environment with `actions[i]` (mm) for environment
-    /// `i`: the arrays of the step (terminated: the plant left its range or
-    /// the safety layer tripped), `(i, end)` for each that ended otherwise
-    /// than by a trip, and the trips' infos (`trip_columns`), if any tripped.
-    fn step<'py>(
-        &mut self,
-        py: Python<'py>,
-        actions: PyReadonlyArray1<'py, f64>,
-    ) -> PyResult<VecStep<'py>> {
-        let n = self.env.episodes().len();
-        let actions = actions.as_slice()?;
-        if actions.len() != n {
-            return Err(PyValueError::new_err(format!(
-                "{} actions for {n} environments",
-                actions.len()
-            )));
-        }
-        let agent = self.agent;
-        let pairs: Vec<[f64; 2]> = actions
-            .iter()
-            .map(|&a| {
-                let mut pair = [0.0; 2];
-                pair[agent] = a;
-                pair
-            })
-            .collect();
-        let (env, helpers) = (&mut self.env, &self.helpers);
-        let steps = py
-            .detach(|| env.step(&pairs, Some(helpers)))
-            .map_err(step_error)?;
-        let mut obs = Array2::zeros((n, 2));
-        let mut rewards = Vec::with_capacity(n);
-        let mut costs = Vec::with_capacity(n);
-        let (mut terminated, mut truncated) = (vec![false; n], vec![false; n]);
-        let mut ended = Vec::new();
-        let mut trips = Vec::new();
-        for (i, s) in steps.iter().enumerate() {
-            obs[[i, 0]] = s.observations[agent][0];
-            obs[[i, 1]] = s.observations[agent][1];
-            rewards.push(s.rewards[agent]);
-            costs.push(s.cost);
-            match &s.end {
-                Some(End::Tripped(trip)) => {
-                    terminated[i] = true;
-                    trips.push((i, trip));
-                }
-                Some(end) => {
-                    let end = end_for_python(end);
-                    terminated[i] = end.0 == "terminated";
-                    truncated[i] = end.0 == "truncated";
-                    ended.push((i, end));
-                }
-                None => {}
-            }
-        }
-        Ok((
-            (
-                obs.into_pyarray(py),
-                rewards.into_pyarray(py),
-                terminated.into_pyarray(py),
-                truncated.into_pyarray(py),
-                costs.into_pyarray(py),
-            ),
-            ended,
-            (!trips.is_empty())
-                .then(|| trip_columns(py, n, &trips))
-                .transpose()?,
-        ))
-    }
-
-    /// Each environment's current seed.
-    fn seeds(&self) -> Vec<u64> {
-        let envs = self.env.episodes();
-        (0..envs.len()).map(|i| envs.seed(i)).collect()
-    }
-
-    /// How many environments run alone, out of step with their batch.
-    #[getter]
-    fn alone(&self) -> usize {
-        self.env.episodes().alone()
-    }
-
-    /// The envelope `|dx| <= dx_max_mm` (mm).
-    #[getter]
-    fn dx_max_mm(&self) -> f64 {
-        self.config.agent.dx_max_mm
-    }
-
-    /// Control ticks in an episode.
-    #[getter]
-    fn ticks(&self) -> u64 {
-        self.config.trial.ticks(self.config.plant.control_rate_hz)
-    }
-}
-
-/// The paper's RLNN as an online learner: called once per control tick with
-/// its agent's observation, it learns from the reward of its last action and
-/// returns its next correction, following the configuration's phases.
-#[pyclass(module = "hmc_gym._native")]
-struct Rlnn {
-    agent: Agent,
-    id: AgentId,
-    config: Config,
-    tick: u64,
-    last: Option<AgentOutput>,
-}
-
-#[pymethods]
-impl Rlnn {
-    /// The RLNN of agent `agent` (1 or 2) in the trial with seed `seed`
-    /// (default: the configuration's), as `hmc simulate --seed` starts it.
-    #[new]
-    #[pyo3(signature = (agent, seed=None, config=None, set=None))]
-    fn new(
-        agent: i64,
-        seed: Option<u64>,
-        config: Option<PathBuf>,
-        set: Option<&Bound<'_, PyDict>>,
-    ) -> PyResult<Self> {
-        let id = agent_id(agent)?;
-        let mut config = load_config(config, set)?;
-        if let Some(seed) = seed {
-            config.trial.seed = seed;
-        }
-        Ok(Self {
-            agent: Agent::for_trial(&config.agent, config.trial.seed, id),
-            id,
-            config,
-            tick: 0,
-            last: None,
-        })
-    }
-
-    /// The action for `observation` (`[F(t), F(t - dt)]`, N; its own delay
-    /// line holds `F(t - dt)`): `[dx]` in mm, as the environments take it.
-    fn __call__<'py>(
-        &mut self,
-        py: Python<'py>,
-        observation: &Bound<'py, PyAny>,
-    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let force_n: f64 = observation
-            .get_item(0)
-            .and_then(|f| f.extract())
-            .map_err(|_| {
-                PyTypeError::new_err(format!(
-                    "observation {observation}: expected [F(t), F(t - dt)] in N"
-                ))
-            })?;
-        Ok(PyArray1::from_slice(py, &[self.act(force_n)?]))
-    }
-
-    /// The correction (mm) for this tick's force reading `force_n` (N).
-    fn act(&mut self, force_n: f64) -> PyResult<f64> {
-        if !force_n.is_finite() {
-            return Err(PyValueError::new_err(format!(
-                "force {force_n}: expected a finite reading in N"
-            )));
-        }
-        let rate = self.config.plant.control_rate_hz;
-        let mode = self.config.trial.modes_at_tick(self.tick, rate)[self.id.index()];
-        let out = self.agent.step(force_n, mode);
-        self.tick += 1;
-        self.last = Some(out);
-        Ok(out.dx_mm)
-    }
-
-    /// Ticks taken.
-    #[getter]
-    fn tick(&self) -> u64 {
-        self.tick
-    }
-
-    /// The agent's number.
-    #[getter]
-    fn agent(&self) -> u8 {
-        self.id.number()
-    }
-
-    /// The seed of its trial.
-    #[getter]
-    fn seed(&self) -> u64 {
-        self.config.trial.seed
-    }
-
-    /// What it did at the last tick: `dx_mm`, `mu_mm`, `sigma_mm`, `reward`,
-    /// `reward_estimate`, `clipped` (`None` before the first).
-    #[getter]
-    fn last<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyDict>>> {
-        let Some(out) = self.last else {
-            return Ok(None);
-        };
-        let dict = PyDict::new(py);
-        dict.set_item("dx_mm", out.dx_mm)?;
-        dict.set_item("mu_mm", out.mu_mm)?;
-        dict.set_item("sigma_mm", out.sigma_mm)?;
-        dict.set_item("reward", out.reward)?;
-        dict.set_item("reward_estimate", out.reward_estimate)?;
-        dict.set_item("clipped", out.clipped)?;
-        Ok(Some(dict))
-    }
-
-    /// Refuses a run whose configuration (TOML, as the supervisor hands it
-    /// out) or seed is not this learner's, naming the first difference.
-    fn check_run(&self, config_toml: &str, seed: u64) -> PyResult<()> {
-        let run = Config::from_toml(config_toml)
-            .map_err(|e| PyValueError::new_err(format!("the run's configuration: {e}")))?;
-        if seed != self.config.trial.seed {
-            return Err(PyValueError::new_err(format!(
-                "the run has seed {seed}, this Rlnn seed {}",
-                self.config.trial.seed
-            )));
-        }
-        let (ours, theirs) = (to_value(&self.config), to_value(&run));
-        match hmc_config::first_difference(&ours, &theirs) {
-            None => Ok(()),
-            Some((key, mine, run)) => Err(PyValueError::new_err(format!(
-                "the run's configuration differs from this Rlnn's at `{key}`: {run} in the run, \
-                 {mine} here"
-            ))),
-        }
-    }
 }
 
 /// A configuration as a TOML value (for [`hmc_config::first_difference`]).
@@ -740,6 +598,12 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(refusal_causes, m)?)?;
     m.add_function(wrap_pyfunction!(replay::replay_verify, m)?)?;
     m.add_function(wrap_pyfunction!(replay::load_run, m)?)?;
+    m.add("FORCE_SCALE_N", FORCE_SCALE_N)?;
+    m.add_function(wrap_pyfunction!(check_seed, m)?)?;
+    m.add_function(wrap_pyfunction!(check_agent, m)?)?;
+    m.add_function(wrap_pyfunction!(_restore_trial, m)?)?;
+    m.add_function(wrap_pyfunction!(_restore_vec, m)?)?;
+    m.add_function(wrap_pyfunction!(_restore_rlnn, m)?)?;
     m.add_class::<Trial>()?;
     m.add_class::<VecTrials>()?;
     m.add_class::<Rlnn>()?;
