@@ -15,6 +15,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyBytes, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 use std::path::PathBuf;
 
+mod protocol;
 mod replay;
 mod rlnn;
 mod vector;
@@ -596,6 +597,10 @@ fn refusal_causes() -> Vec<String> {
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(run_config, m)?)?;
     m.add_function(wrap_pyfunction!(refusal_causes, m)?)?;
+    m.add("PROTOCOL_VERSION", hmc_protocol::PROTOCOL_VERSION)?;
+    m.add_function(wrap_pyfunction!(protocol::reward, m)?)?;
+    m.add_function(wrap_pyfunction!(protocol::agent_keys, m)?)?;
+    m.add_function(wrap_pyfunction!(protocol::postcard_of, m)?)?;
     m.add_function(wrap_pyfunction!(replay::replay_verify, m)?)?;
     m.add_function(wrap_pyfunction!(replay::load_run, m)?)?;
     m.add("FORCE_SCALE_N", FORCE_SCALE_N)?;

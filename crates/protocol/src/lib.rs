@@ -39,7 +39,7 @@ pub use ids::{AgentId, Members, Role, SessionId};
 pub use json::{decode_json, message_schemas, message_type_of, JsonDecodeError, JsonMessage};
 pub use keys::{AliveKey, Claim, Keys, DEFAULT_NAMESPACE};
 pub use messages::*;
-pub use registry::{MESSAGES, RUN_MESSAGES};
+pub use registry::{encode_postcard, MESSAGES, RUN_MESSAGES};
 pub use wire::{parse_encoding, Encoding, Wire, JSON_ENCODING, POSTCARD_ENCODING};
 
 use serde::de::DeserializeOwned;

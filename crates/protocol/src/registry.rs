@@ -66,9 +66,10 @@ macro_rules! messages {
         ];
 
         /// The postcard bytes of the message of type `name` that `value` (its
-        /// JSON) describes, for the tests that edit messages as JSON.
-        #[cfg(test)]
-        pub(crate) fn encode_postcard(name: &str, value: &serde_json::Value) -> Option<Vec<u8>> {
+        /// JSON) describes; `None` for another name or a value not of its
+        /// shape. What the tests that edit messages as JSON and the Python
+        /// package's codec tests compare with.
+        pub fn encode_postcard(name: &str, value: &serde_json::Value) -> Option<Vec<u8>> {
             fn encode<M: Message>(value: &serde_json::Value) -> Option<Vec<u8>> {
                 serde_json::from_value::<M>(value.clone()).ok().map(|m| m.encode())
             }

@@ -25,9 +25,10 @@ import json
 import math
 import re
 
-from hmc_gym import postcard
+from hmc_gym import _native, postcard
 
-PROTOCOL_VERSION = 5
+# The protocol crate's version (hmc_protocol::PROTOCOL_VERSION).
+PROTOCOL_VERSION = _native.PROTOCOL_VERSION
 MAX_RUN_MESSAGE_BYTES = 64 * 1024
 
 POSTCARD = "application/x-postcard"

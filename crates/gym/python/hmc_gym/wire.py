@@ -39,7 +39,7 @@ import threading
 import time
 import traceback
 
-from hmc_gym import postcard, receive
+from hmc_gym import _native, postcard, receive
 
 PROTOCOL_VERSION = receive.PROTOCOL_VERSION
 _MIME = {"json": receive.JSON, "postcard": receive.POSTCARD}
@@ -54,16 +54,8 @@ def _encoding(wire, type_name):
     return f"{_MIME[wire]};hmc.{type_name}.v{PROTOCOL_VERSION}"
 
 
-def _reward(force_n):
-    """Paper eq. (6), in the Rust agent's floating-point operations."""
-    f = abs(force_n)
-    if f < 10.0:
-        return f * -0.05 + 1.0
-    if f < 50.0:
-        return f * -0.0075 + 0.575
-    if f < 100.0:
-        return f * -0.004 + 0.4
-    return 0.0
+# Paper eq. (6), the Rust agent's own function.
+_reward = _native.reward
 
 
 def session_id(zid):
@@ -348,17 +340,17 @@ class _WireAgent:
         self.done = False  # once set, no more force sample is answered
         self.lock = threading.RLock()
         self.events = queue.Queue()
-        ns = namespace
-        self.prefix = f"{ns}/alive/"
+        keys = _native.agent_keys(namespace, agent)
+        self.prefix = keys["alive_prefix"]
         self.correction = session.declare_publisher(
-            f"{ns}/agent/{agent}/correction",
+            keys["correction"],
             encoding=zenoh.Encoding(_encoding(wire, "Correction")),
             congestion_control=zenoh.CongestionControl.BLOCK,
             priority=zenoh.Priority.REAL_TIME,
             express=True,
         )
         self.status = session.declare_publisher(
-            f"{ns}/agent/{agent}/status",
+            keys["status"],
             encoding=zenoh.Encoding(_encoding(wire, "Status")),
             congestion_control=zenoh.CongestionControl.BLOCK,
             priority=zenoh.Priority.REAL_TIME,
@@ -366,14 +358,14 @@ class _WireAgent:
         )
         liveliness = session.liveliness()
         self.subscribers = [
-            session.declare_subscriber(f"{ns}/supervisor/command", self.guarded(self.on_command)),
-            session.declare_subscriber(f"{ns}/plant/force/{agent}", self.guarded(self.on_force)),
-            liveliness.declare_subscriber(f"{ns}/alive/plant/*", self.guarded(self.on_plant)),
+            session.declare_subscriber(keys["command"], self.guarded(self.on_command)),
+            session.declare_subscriber(keys["force"], self.guarded(self.on_force)),
+            liveliness.declare_subscriber(keys["alive_plant"], self.guarded(self.on_plant)),
             liveliness.declare_subscriber(
-                f"{ns}/alive/supervisor/*", self.guarded(self.on_supervisor), history=True
+                keys["alive_supervisor"], self.guarded(self.on_supervisor), history=True
             ),
         ]
-        self.token = liveliness.declare_token(f"{ns}/alive/agent/{agent}/{_hex(self.me)}")
+        self.token = liveliness.declare_token(keys["alive"].format(session=_hex(self.me)))
 
     def log(self, text):
         print(f"agent {self.id}: {text}", file=sys.stderr, flush=True)
