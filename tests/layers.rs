@@ -304,7 +304,6 @@ fn clap_is_only_at_the_command_line_edge() {
             .iter()
             .any(|d| rel.starts_with(d))
             || rel == Path::new("main.rs")
-            || rel == Path::new("run_args.rs")
     };
     let mut at_edge = 0;
     for name in crates() {

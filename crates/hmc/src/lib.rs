@@ -11,14 +11,13 @@
 //! - [`system`]: the plant and agents (and a supervisor) started as processes
 //!   on this host, plainly or secured.
 //! - [`tools`]: launch, inspection, router, Foxglove view, network benchmark.
-//! - [`cli`], [`run_args`]: the flags every binary shares, turned into the
+//! - [`cli`]: the flags every binary shares, turned into the
 //!   plain settings the runtime takes.
 
 pub mod cli;
 pub mod node;
 pub mod output;
 pub mod process;
-pub mod run_args;
 pub mod study;
 pub mod system;
 pub mod tools;

@@ -3,6 +3,7 @@
 //! runtime takes; logging, and the exit code of a failure.
 
 pub mod processes;
+pub mod run_args;
 pub mod tools;
 pub mod zenoh;
 

@@ -4,11 +4,11 @@
 
 use super::zenoh::ZenohArgs;
 use super::ConfigArgs;
+use crate::cli::run_args::ScheduleArgs;
 use crate::node::agent::AgentSettings;
 use crate::node::plant::PlantSettings;
 use crate::node::supervisor::{TrialSettings, OUT_DIR, TICK_TIMEOUT_MS, WAIT_TIMEOUT_S};
 use crate::process::rt::RtSettings;
-use crate::run_args::ScheduleArgs;
 use clap::{Args, ValueEnum};
 use hmc_agent::AgentId;
 use hmc_protocol::Clock;

@@ -16,7 +16,7 @@ pub struct SchemasArgs {
 
 /// Runs `hmc schemas`.
 pub fn run(args: &SchemasArgs) -> anyhow::Result<()> {
-    for (name, schema) in hmc::node::recording::schemas() {
+    for (name, schema) in hmc::output::recording::schemas() {
         let path = args
             .out
             .join(format!("hmc.{name}.v{PROTOCOL_VERSION}.json"));

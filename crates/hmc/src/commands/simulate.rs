@@ -2,10 +2,10 @@
 
 use anyhow::Context;
 use clap::Args;
+use hmc::cli::run_args::{print_human, ScheduleArgs};
 use hmc::cli::ConfigArgs;
 use hmc::output::checkpoints::SettingsWin;
 use hmc::output::rows::TraceRow;
-use hmc::run_args::{print_human, ScheduleArgs};
 use hmc_experiments::{fresh_agents, run_trial_with_agents};
 use std::path::PathBuf;
 
@@ -86,7 +86,7 @@ pub fn run(args: &SimulateArgs) -> anyhow::Result<()> {
         }
         None => fresh_agents(&config),
     };
-    hmc::run_args::warn_if_safety_off(&config);
+    hmc::cli::run_args::warn_if_safety_off(&config);
     let summary = run_trial_with_agents(&config, &mut agents, |record| {
         if keep_trace {
             trace.push(TraceRow::from(record));

@@ -2,10 +2,10 @@
 
 use clap::Args;
 use hmc::cli::processes::TrialArgs;
+use hmc::cli::run_args::print_human;
 use hmc::cli::zenoh::ZenohArgs;
 use hmc::cli::ConfigArgs;
 use hmc::node::net::Listen;
-use hmc::run_args::print_human;
 
 /// Arguments of `hmc supervise`.
 #[derive(Debug, Args)]

@@ -203,7 +203,7 @@ fn serve_run(
     }
     let plant = Plant::new(&config.plant, config.trajectory.clone())?;
     let sequence = TickSequence::of(&config);
-    crate::run_args::warn_if_safety_off(&config);
+    crate::cli::run_args::warn_if_safety_off(&config);
     net::wait_matching(&io.ticks, Duration::from_secs(10))?;
     let setup = PlantSetup {
         run_id,

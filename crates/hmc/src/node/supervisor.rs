@@ -3,10 +3,10 @@
 //! the summary and tells the processes to stop.
 
 use crate::node::net::{self, ZenohSettings};
-use crate::node::recording::Recording;
 use crate::node::wire;
 use crate::node::SIGNAL_POLL;
 use crate::output::outdir::run_file;
+use crate::output::recording::Recording;
 use crate::output::terminal::progress_bar;
 use crate::process::children::ToArgs;
 use crate::process::lifecycle;
@@ -175,7 +175,7 @@ impl Supervisor {
     ) -> anyhow::Result<TrialSummary> {
         let mut membership = self.membership.lock().unwrap_or_else(|e| e.into_inner());
         let ticks = config.trial.ticks(config.plant.control_rate_hz);
-        crate::run_args::warn_if_safety_off(config);
+        crate::cli::run_args::warn_if_safety_off(config);
         let run_id = crate::process::fresh_id();
         self.last_run.store(run_id, Ordering::Relaxed);
         let setup = SupervisorSetup {
