@@ -42,38 +42,7 @@ pub fn namespace(name: &str) -> String {
 /// for `bind(0)` and released again can go to any other socket's `connect` (or
 /// to the next `bind(0)`) before the process under test binds it.
 pub fn free_port() -> u16 {
-    static HANDED_OUT: AtomicU64 = AtomicU64::new(0);
-    let (first, count) = ports_outside_the_ephemeral_range();
-    // Test processes of one run start at different places of the range.
-    let start = u64::from(std::process::id()) * 977;
-    (0..count)
-        .find_map(|_| {
-            let n = HANDED_OUT.fetch_add(1, Ordering::Relaxed);
-            let port = u16::try_from(first + (start + n) % count).ok()?;
-            std::net::TcpListener::bind(("127.0.0.1", port)).ok()?;
-            std::net::UdpSocket::bind(("127.0.0.1", port)).ok()?;
-            Some(port)
-        })
-        .expect("no free port on loopback")
-}
-
-/// The first port and the number of ports of the larger stretch of
-/// 1024..=65535 that lies outside `/proc/sys/net/ipv4/ip_local_port_range`.
-fn ports_outside_the_ephemeral_range() -> (u64, u64) {
-    let (low, high) = std::fs::read_to_string("/proc/sys/net/ipv4/ip_local_port_range")
-        .ok()
-        .and_then(|range| {
-            let mut bounds = range.split_whitespace().map(str::parse::<u64>);
-            Some((bounds.next()?.ok()?, bounds.next()?.ok()?))
-        })
-        .unwrap_or((32768, 60999));
-    let below = low.saturating_sub(1024);
-    let above = 65535u64.saturating_sub(high);
-    if below >= above {
-        (1024, below.max(1))
-    } else {
-        (high + 1, above)
-    }
+    hmc::node::net::free_loopback_port().expect("a free loopback port")
 }
 
 /// Polls `ready` every 5 ms for up to `limit`; whether it came true.
