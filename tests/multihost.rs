@@ -204,11 +204,6 @@ impl Network {
 
 /// Whether this process runs as root (of its user namespace): `/proc/self`
 /// belongs to the effective user.
-fn is_root() -> bool {
-    use std::os::unix::fs::MetadataExt;
-    std::fs::metadata("/proc/self").is_ok_and(|m| m.uid() == 0)
-}
-
 /// Set in the environment of the test re-run in a user namespace.
 const IN_USER_NAMESPACE: &str = "HMC_MULTIHOST_USER_NAMESPACE";
 
@@ -254,7 +249,7 @@ fn rerun_in_user_namespace(name: &str) {
 /// user namespace, and fails where none can be made.
 #[test]
 fn peers_on_four_hosts_in_network_namespaces_equal_in_process() {
-    if !is_root() {
+    if !common::is_root() {
         return rerun_in_user_namespace(
             "peers_on_four_hosts_in_network_namespaces_equal_in_process",
         );

@@ -2,7 +2,8 @@
 //! user/password authentication and an access-control list that enforces the
 //! paper's decentralization on the network; real processes, all clients of the
 //! router, the keys made when the tests run. `hmc launch --secure`: the same
-//! checks in every process, peers linked directly, keys made by the launch.
+//! checks in every process, peers linked directly over Unix sockets in the
+//! run's private folder, passwords and Zenoh ids made by the launch.
 
 use crate::common;
 
@@ -466,15 +467,59 @@ fn listen_endpoint(command_line: &str) -> Option<String> {
         .map(str::to_string)
 }
 
-/// `hmc launch --secure`: the run gives the numbers of `hmc simulate`, bit for bit,
-/// with the processes linked directly (the agents listen nowhere). Meanwhile,
+/// The TCP and UDP sockets of `pids`, as `ss` lists them (listening or not).
+fn inet_sockets(pids: &[u32]) -> Vec<String> {
+    let output = Process::new("ss")
+        .args(["-tunapH"])
+        .output()
+        .expect("ss (iproute2) runs");
+    assert!(output.status.success(), "ss failed");
+    String::from_utf8_lossy(&output.stdout)
+        .lines()
+        .filter(|line| pids.iter().any(|pid| line.contains(&format!("pid={pid},"))))
+        .map(str::to_string)
+        .collect()
+}
+
+/// Tries to connect to the Unix socket `path` as another user than this
+/// test's: `nobody` through `setpriv` as root; for an ordinary user, a
+/// subordinate user of a user namespace (`unshare --map-auto`, uid 1 inside).
+/// Returns the attempt's exit status and stderr.
+fn connect_as_another_user(path: &Path) -> (bool, String) {
+    let probe = [
+        "python3",
+        "-c",
+        "import socket, sys; socket.socket(socket.AF_UNIX).connect(sys.argv[1])",
+    ];
+    let mut command = if common::is_root() {
+        let mut c = Process::new("setpriv");
+        c.args(["--reuid=65534", "--regid=65534", "--clear-groups", "--"]);
+        c
+    } else {
+        let mut c = Process::new("unshare");
+        c.args(["--user", "--map-auto", "--setuid=1", "--setgid=1", "--"]);
+        c
+    };
+    command.args(probe).arg(path);
+    let output = run_with_limit(&mut command, Duration::from_secs(20));
+    let stderr = String::from_utf8_lossy(&output.stderr).to_string();
+    assert!(
+        !stderr.contains("newuidmap") && !stderr.contains("map-auto"),
+        "no other user to try with: run as root, or give this user a range in /etc/subuid and install newuidmap (uidmap): {stderr}"
+    );
+    (output.status.success(), stderr)
+}
+
+/// `hmc launch --secure`: the run gives the numbers of `hmc simulate`, bit for
+/// bit, with the processes linked over Unix sockets in the run's 0700 folder
+/// (the agents listen nowhere; no process has a TCP or UDP socket). Meanwhile,
 /// sessions that connect to the plant without running the access-control list:
-/// one with agent 2's stolen certificate and password forges agent 1's
+/// one with the operator's stolen password and Zenoh id forges agent 1's
 /// corrections (right run id, agent 1's session, the tick the plant waits for)
-/// and subscribes to force 1: the plant's list drops both (its own force 2
-/// arrives); one with agent 1's certificate and agent 2's password receives
-/// nothing; one with a certificate of another authority, one without a password
-/// and one with a wrong password are refused.
+/// and subscribes to both forces: the plant's list drops all of it; one with
+/// agent 2's password under another Zenoh id receives nothing either; one
+/// without a password and one with a wrong password are refused; and a process
+/// of another user cannot even connect to the socket.
 #[test]
 fn a_secured_launch_equals_in_process_and_its_plant_refuses_impostors() {
     let scratch_dir = scratch("security", "launch");
@@ -499,8 +544,9 @@ fn a_secured_launch_equals_in_process_and_its_plant_refuses_impostors() {
             .map(|(_, command)| command.clone())
             .unwrap_or_else(|| panic!("no {name} among {children:?}"))
     };
+    let socket = out.join("secure/plant.sock");
     let plant = listen_endpoint(&find("hmc-plant")).expect("the plant listens");
-    assert!(plant.starts_with("quic/127.0.0.1:"), "{plant}");
+    assert_eq!(plant, format!("unixsock-stream/{}", socket.display()));
     for (_, command) in children.iter().filter(|(_, c)| c.contains("hmc-agent")) {
         assert_eq!(
             listen_endpoint(command),
@@ -513,7 +559,7 @@ fn a_secured_launch_equals_in_process_and_its_plant_refuses_impostors() {
         std::fs::metadata(path).unwrap().permissions().mode() & 0o777
     };
     assert_eq!(mode(&out.join("secure")), 0o700);
-    assert_eq!(mode(&out.join("secure/agent1-key.pem")), 0o600);
+    assert_eq!(mode(&out.join("secure/agent1.json5")), 0o600);
 
     // Agent 1's session, as its log tells it (the forgeries carry it).
     let mut agent1 = None;
@@ -527,91 +573,78 @@ fn a_secured_launch_equals_in_process_and_its_plant_refuses_impostors() {
         "agent 1 never logged its session"
     );
     let agent1 = agent1.unwrap();
+    let pids: Vec<u32> = children.iter().map(|(pid, _)| *pid).collect();
+    assert_eq!(
+        inet_sockets(&pids),
+        Vec::<String>::new(),
+        "a TCP or UDP socket"
+    );
+
+    // Another user: every folder above the run's private one opened to all,
+    // so that only `secure/` (0700) stands in the way.
+    {
+        use std::os::unix::fs::PermissionsExt;
+        for dir in [scratch_dir.path(), out.as_path()] {
+            std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o755)).unwrap();
+        }
+    }
+    let (connected, why) = connect_as_another_user(&socket);
+    assert!(!connected, "another user connected to the plant's socket");
+    assert!(why.contains("Permission denied"), "{why}");
 
     let keys = Keys::default();
-    let secure = |file: &str| format!("\"{}\"", out.join("secure").join(file).display());
-    let password_of = |role: &str| {
+    let setting = |role: &str, key: &str| {
         let config =
             zenoh::Config::from_file(out.join("secure").join(format!("{role}.json5"))).unwrap();
-        config.get_json("transport/auth/usrpwd/password").unwrap()
+        config.get_json(key).unwrap()
     };
-    // Agent 2's own identity, stolen.
-    let session = zenoh::open(launched_config(&out, "agent2", &plant, &[]))
+    // The operator's identity (password and Zenoh id), stolen: it connects.
+    let session = zenoh::open(launched_config(&out, "operator", &plant, &[]))
         .wait()
-        .unwrap();
-    // Agent 1's certificate with agent 2's password.
+        .expect("the operator's identity connects");
+    // Agent 2's password under a Zenoh id of its own.
     let mixed = zenoh::open(launched_config(
         &out,
         "agent2",
         &plant,
-        &[
-            (
-                "transport/link/tls/connect_certificate",
-                secure("agent1.pem"),
-            ),
-            (
-                "transport/link/tls/connect_private_key",
-                secure("agent1-key.pem"),
-            ),
-        ],
+        &[("id", "\"abcdef0123456789abcdef0123456789\"".to_string())],
     ))
     .wait()
-    .unwrap();
-    assert_ne!(password_of("agent1"), password_of("agent2"));
+    .expect("agent 2's password connects");
+    assert_ne!(
+        setting("agent1", "transport/auth/usrpwd/password"),
+        setting("agent2", "transport/auth/usrpwd/password")
+    );
 
-    let counter = |session: &zenoh::Session, actuator: AgentId, tick: Option<Arc<AtomicU64>>| {
+    let counter = |session: &zenoh::Session, actuator: AgentId| {
         let count = Arc::new(AtomicU64::new(0));
-        let (heard, seen) = (count.clone(), tick.clone());
+        let heard = count.clone();
         let subscriber = session
             .declare_subscriber(keys.force(actuator))
-            .callback(move |s| {
+            .callback(move |_| {
                 heard.fetch_add(1, Ordering::SeqCst);
-                if let (Some(seen), Ok(force)) =
-                    (&seen, ForceSample::decode(&s.payload().to_bytes()))
-                {
-                    seen.store(force.header.tick, Ordering::SeqCst);
-                }
             })
             .wait()
             .unwrap();
         (subscriber, count)
     };
-    let tick = Arc::new(AtomicU64::new(0));
-    let (_own, own_forces) = counter(&session, AgentId::Two, Some(tick.clone()));
-    let (_stolen, stolen_forces) = counter(&session, AgentId::One, None);
-    let (_mixed1, mixed1) = counter(&mixed, AgentId::One, None);
-    let (_mixed2, mixed2) = counter(&mixed, AgentId::Two, None);
-    // The run id, from a force-2 sample's header.
-    let run_id = Arc::new(AtomicU64::new(0));
-    let seen_run = run_id.clone();
-    let _run = session
-        .declare_subscriber(keys.force(AgentId::Two))
-        .callback(move |s| {
-            if let Ok(force) = ForceSample::decode(&s.payload().to_bytes()) {
-                seen_run.store(force.header.run_id, Ordering::SeqCst);
-            }
-        })
-        .wait()
-        .unwrap();
+    let (_stolen1, stolen1) = counter(&session, AgentId::One);
+    let (_stolen2, stolen2) = counter(&session, AgentId::Two);
+    let (_mixed1, mixed1) = counter(&mixed, AgentId::One);
+    let (_mixed2, mixed2) = counter(&mixed, AgentId::Two);
+    // The run id, from the plant's log (the impostors hear nothing).
+    let run_id = || -> Option<u64> {
+        let log = std::fs::read_to_string(out.join("plant.log")).ok()?;
+        log.lines()
+            .find_map(|l| l.split("run_id=").nth(1))?
+            .split(|c: char| !c.is_ascii_digit())
+            .next()?
+            .parse()
+            .ok()
+    };
 
-    // Refused at the link: a certificate of another authority (with agent 1's
-    // password), no password, a wrong password.
-    let foreign_dir = scratch("security", "launch-foreign");
-    let foreign = Certificates::new(foreign_dir.path());
-    let refused: [(&str, Vec<(&str, String)>); 3] = [
-        (
-            "a certificate of another authority",
-            vec![
-                (
-                    "transport/link/tls/connect_certificate",
-                    format!("\"{}\"", foreign.path("agent1.pem")),
-                ),
-                (
-                    "transport/link/tls/connect_private_key",
-                    format!("\"{}\"", foreign.path("agent1-key.pem")),
-                ),
-            ],
-        ),
+    // Refused at the link: no password, a wrong password.
+    let refused: [(&str, Vec<(&str, String)>); 2] = [
         (
             "no password",
             vec![("transport/auth/usrpwd/password", "null".to_string())],
@@ -631,36 +664,35 @@ fn a_secured_launch_equals_in_process_and_its_plant_refuses_impostors() {
         })
         .collect();
     let started = Instant::now();
-    let (mut forged, mut last_tick) = (0u64, 0u64);
+    let mut forged = 0u64;
     while launch.running() {
         assert!(
             started.elapsed() < Duration::from_secs(90),
             "the secured launch hangs"
         );
-        let (run, now) = (run_id.load(Ordering::SeqCst), tick.load(Ordering::SeqCst));
-        if run != 0 && now != last_tick {
-            last_tick = now;
-            forge_correction_1(&[&session, &mixed], &keys, agent1, run, now);
-            forged += 1;
+        match run_id() {
+            // Every tick of the run, again and again: the plant waits for one
+            // of them all along.
+            Some(run) => {
+                for tick in 0..6000 {
+                    forge_correction_1(&[&session, &mixed], &keys, agent1, run, tick);
+                }
+                forged += 6000;
+            }
+            None => std::thread::sleep(Duration::from_millis(1)),
         }
-        std::thread::sleep(Duration::from_micros(200));
     }
     let secured = json_of(&launch.wait(Duration::from_secs(10)));
     for refusal in refusals {
         let (what, refused) = refusal.join().unwrap();
         assert!(refused, "the plant took a session with {what}");
     }
-    let plant_log = std::fs::read_to_string(out.join("plant.log")).unwrap();
-    assert!(
-        plant_log.contains("invalid peer certificate"),
-        "the plant did not log the foreign certificate:\n{plant_log}"
-    );
     let count = |c: &Arc<AtomicU64>| c.load(Ordering::SeqCst);
     println!(
-        "forged {forged} corrections each; impostor received {} own forces, {} of agent 1's; \
-         mixed identity received {} + {} forces",
-        count(&own_forces),
-        count(&stolen_forces),
+        "forged {forged} corrections each; the operator's identity received {} + {} forces, \
+         agent 2's password under another id {} + {}",
+        count(&stolen1),
+        count(&stolen2),
         count(&mixed1),
         count(&mixed2)
     );
@@ -668,17 +700,15 @@ fn a_secured_launch_equals_in_process_and_its_plant_refuses_impostors() {
         forged > 100,
         "only {forged} forgeries were sent during the run"
     );
-    // Agent 2's session worked: about one force 2 per tick of the 6,000.
-    assert!(
-        (1000..=6000).contains(&count(&own_forces)),
-        "{} forces 2",
-        count(&own_forces)
+    assert_eq!(
+        count(&stolen1) + count(&stolen2),
+        0,
+        "the operator's identity read forces"
     );
-    assert_eq!(count(&stolen_forces), 0, "agent 2's session read force 1");
     assert_eq!(
         count(&mixed1) + count(&mixed2),
         0,
-        "a session of mixed identity read forces"
+        "agent 2's password under another Zenoh id read forces"
     );
     assert_eq!(
         secured,
@@ -723,8 +753,8 @@ fn a_secured_launch_refuses_what_it_cannot_secure() {
             "--cfg scouting/multicast/enabled",
         ),
         (
-            "--cfg=transport/link/tls/enable_mtls:false",
-            "--cfg transport/link/tls/enable_mtls",
+            "--cfg=transport/auth/usrpwd/password:null",
+            "--cfg transport/auth/usrpwd/password",
         ),
         ("--cfg=mode:\"client\"", "--cfg mode"),
     ] {
@@ -770,9 +800,9 @@ fn forge_correction_1(
 }
 
 /// `hmc launch --secure`: the operator's identity (`OUT/secure/operator.json5`,
-/// its own certificate and password) may send the e-stop, which trips the
-/// run; agent 1's identity, copied, may not: no plant's e-stop subscriber
-/// reaches it, and the run goes on.
+/// its own password and Zenoh id, the plant's socket) may send the e-stop,
+/// which trips the run; agent 2's identity, copied, may not (while agent 2 is
+/// linked, its Zenoh id is taken), and the run goes on.
 #[test]
 fn a_secured_launch_takes_the_estop_from_the_operator_only() {
     let scratch_dir = scratch("security", "estop");
@@ -791,11 +821,9 @@ fn a_secured_launch_takes_the_estop_from_the_operator_only() {
             .arg(format!("--out={}", out.display())),
     );
     let children = four_children(&mut launch);
-    let plant = children
+    assert!(children
         .iter()
-        .find(|(_, command)| command.contains("hmc-plant"))
-        .and_then(|(_, command)| listen_endpoint(command))
-        .expect("the plant listens");
+        .any(|(_, command)| command.contains("hmc-plant")));
     assert!(
         wait_until(Duration::from_secs(30), || std::fs::metadata(
             out.join("ticks.csv.partial")
@@ -813,21 +841,16 @@ fn a_secured_launch_takes_the_estop_from_the_operator_only() {
                         .join(format!("{identity}.json5"))
                         .display()
                 ))
-                .args(["-e", &plant, "--wait-timeout=3"]),
+                .arg("--wait-timeout=3"),
             Duration::from_secs(30),
         )
     };
-    let copied = estop("agent1");
+    let copied = estop("agent2");
     assert!(
         !copied.status.success(),
-        "agent 1's identity sent an e-stop"
+        "agent 2's identity sent an e-stop"
     );
-    assert!(
-        String::from_utf8_lossy(&copied.stderr).contains("no plant subscribes to hmc/estop"),
-        "{}",
-        String::from_utf8_lossy(&copied.stderr)
-    );
-    assert!(launch.running(), "the run stopped after agent 1's attempt");
+    assert!(launch.running(), "the run stopped after agent 2's attempt");
     let operator = estop("operator");
     assert!(
         operator.status.success(),
@@ -835,7 +858,4 @@ fn a_secured_launch_takes_the_estop_from_the_operator_only() {
         String::from_utf8_lossy(&operator.stderr)
     );
     common::safety_stop(&mut launch, &out, "operator_estop");
-    assert!(
-        out.join("secure/operator.pem").exists() && out.join("secure/operator-key.pem").exists()
-    );
 }

@@ -35,6 +35,12 @@ pub fn namespace(name: &str) -> String {
     format!("hmc-{name}-{}", std::process::id())
 }
 
+/// Whether the tests run as root.
+pub fn is_root() -> bool {
+    use std::os::unix::fs::MetadataExt;
+    std::fs::metadata("/proc/self").is_ok_and(|m| m.uid() == 0)
+}
+
 /// A port on loopback, free for TCP and UDP (QUIC) a moment ago, that this
 /// test process never handed out before.
 ///

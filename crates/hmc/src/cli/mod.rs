@@ -54,8 +54,12 @@ pub fn init_logging() {
     use tracing_subscriber::layer::SubscriberExt;
     use tracing_subscriber::util::SubscriberInitExt;
     use tracing_subscriber::{fmt, EnvFilter, Layer};
+    // Zenoh's Unix-socket link warns of every failed attempt to reach a socket
+    // not (or no longer) there, which Zenoh retries; the session reports what
+    // matters. Its errors still show.
+    const QUIET: &str = "zenoh_link_unixsock_stream=error";
     let asked = || EnvFilter::try_from_default_env().ok();
-    let filter = || asked().unwrap_or_else(|| EnvFilter::new("info"));
+    let filter = || asked().unwrap_or_else(|| EnvFilter::new(format!("info,{QUIET}")));
     let path = std::env::var_os(crate::process::children::LOG_FILE_VAR);
     let (file, failed) = match path.as_ref().map(std::fs::File::create) {
         Some(Ok(file)) => (Some(file), None),
@@ -63,7 +67,7 @@ pub fn init_logging() {
         None => (None, None),
     };
     let shown = match file {
-        Some(_) => asked().unwrap_or_else(|| EnvFilter::new("warn")),
+        Some(_) => asked().unwrap_or_else(|| EnvFilter::new(format!("warn,{QUIET}"))),
         None => filter(),
     };
     let to_file = file.map(|file| {

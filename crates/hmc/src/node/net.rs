@@ -498,11 +498,6 @@ pub fn loopback_endpoint() -> anyhow::Result<String> {
     Ok(format!("tcp/127.0.0.1:{}", free_loopback_port()?))
 }
 
-/// A QUIC endpoint on loopback, on a UDP port that was free a moment ago.
-pub fn loopback_quic_endpoint() -> anyhow::Result<String> {
-    Ok(format!("quic/127.0.0.1:{}", free_loopback_port()?))
-}
-
 /// A loopback port free for TCP and UDP a moment ago, from outside the
 /// kernel's ephemeral range: a port the kernel picked for `bind(0)` and
 /// released again can go to any other socket's `connect` (or the next

@@ -15,6 +15,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
 
+/// How long a secured process may take to bind its socket.
+const LISTEN_TIMEOUT: Duration = Duration::from_secs(10);
+
 /// Zenoh setting of the launched processes: connect to no peer learnt of by gossip.
 pub const NO_AUTOCONNECT: &str = "scouting/gossip/autoconnect:[]";
 
@@ -114,19 +117,46 @@ pub fn stop_with(processes: &mut [Process], signal: i32) {
 pub enum Layout<'a> {
     /// Peers over TCP; the agents listen on loopback too, for inspectors.
     Plain,
-    /// Peers over QUIC with mutual TLS, passwords and access control in every
-    /// process, each with its Zenoh configuration of `run`; the agents listen
-    /// nowhere.
+    /// Peers over Unix sockets in the run's private folder, with passwords and
+    /// access control in every process, each with its Zenoh configuration of
+    /// `run`; the agents listen nowhere.
     Secured(&'a SecureRun),
 }
 
 impl Layout<'_> {
-    /// An endpoint on loopback for a process to listen on.
-    fn endpoint(self) -> anyhow::Result<String> {
+    /// An endpoint for `role`'s process to listen on.
+    fn endpoint(self, role: Role) -> anyhow::Result<String> {
         match self {
             Layout::Plain => crate::node::net::loopback_endpoint(),
-            Layout::Secured(_) => crate::node::net::loopback_quic_endpoint(),
+            Layout::Secured(run) => Ok(run.endpoint(role)),
         }
+    }
+
+    /// Waits until `process` of `role` listens, where the layout can tell (a Unix
+    /// socket appears): the processes that dial it then connect at once.
+    fn wait_listening(self, role: Role, mut process: Option<&mut Process>) -> anyhow::Result<()> {
+        let Layout::Secured(run) = self else {
+            return Ok(());
+        };
+        let deadline = Instant::now() + LISTEN_TIMEOUT;
+        while !run.listens(role) {
+            if let Some(Ok(Some(status))) = process.as_mut().map(|p| p.child.try_wait()) {
+                anyhow::bail!(
+                    "the {} process ended ({status}) before it listened",
+                    role.name()
+                );
+            }
+            if Instant::now() >= deadline {
+                anyhow::bail!(
+                    "the {} process did not listen on {} within {} s",
+                    role.name(),
+                    run.endpoint(role),
+                    LISTEN_TIMEOUT.as_secs()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        Ok(())
     }
 
     /// `config`, with `role`'s Zenoh configuration file if the layout has one.
@@ -163,8 +193,8 @@ impl LocalSystem {
         open_supervisor: impl FnOnce(&ZenohSettings) -> anyhow::Result<T>,
     ) -> anyhow::Result<(Self, T)> {
         let dir = binary_dir()?;
-        let plant_endpoint = layout.endpoint()?;
-        let supervisor_endpoint = layout.endpoint()?;
+        let plant_endpoint = layout.endpoint(Role::Plant)?;
+        let supervisor_endpoint = layout.endpoint(Role::Supervisor)?;
         let flags = |connect: &[&str], listen: &[&str]| ZenohSettings {
             session: SessionSettings {
                 mode: Some(ZenohMode::Peer),
@@ -199,7 +229,9 @@ impl LocalSystem {
         let mut system = Self {
             processes: vec![spawn(&dir, "hmc-plant", "plant", &plant, logs)?],
         };
+        layout.wait_listening(Role::Plant, system.processes.first_mut())?;
         let supervisor = open_supervisor(&flags(&[&plant_endpoint], &[&supervisor_endpoint]))?;
+        layout.wait_listening(Role::Supervisor, None)?;
         for id in ["1", "2"] {
             // Agents connect to the plant and the supervisor only (no gossip
             // autoconnect): they have no link to each other. In the plain layout

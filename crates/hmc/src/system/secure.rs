@@ -1,13 +1,13 @@
-//! The keys, passwords and Zenoh configurations of `hmc launch --secure`, made
-//! for one run in its folder (docs/security.md): a throw-away certificate
-//! authority whose key is never written, one certificate per role (common name =
-//! role), one password per role, and per process a Zenoh configuration of a peer
-//! with mutual TLS over QUIC, user/password authentication and the access-control
-//! list of `launch/secure/router.json5`, applied by the process itself.
+//! The passwords, identities and Zenoh configurations of `hmc launch --secure`,
+//! made for one run in its folder (docs/security.md). On one host the kernel
+//! keeps other users out: every link is a Unix socket in the run's 0700 folder,
+//! and no process listens on TCP or UDP at all. Inside, each role proves itself
+//! with its own password (Zenoh's usrpwd) and a Zenoh id fixed for the run, and
+//! every process applies the access-control list of `launch/secure/router.json5`
+//! to its links. No key is written: a Unix socket needs no TLS.
 
 use crate::output::files::write_private;
 use anyhow::Context;
-use rcgen::{BasicConstraints, CertificateParams, CertifiedIssuer, DnType, IsCa, KeyPair};
 use serde_json::json;
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -72,47 +72,62 @@ const ROUTER_CONFIG: &str = include_str!("../../../../launch/secure/router.json5
 /// How long a process waits for a link it opens to be set up (ms).
 const OPEN_TIMEOUT_MS: u64 = 500;
 
+/// The longest path a Unix socket address holds (`sun_path` less its NUL).
+const SOCKET_PATH_MAX: usize = 107;
+
 /// The files of a secured run in its folder.
 pub struct SecureRun {
     dir: PathBuf,
 }
 
+/// A role's secrets: its password and its Zenoh id, both random for the run.
+struct Identity {
+    role: Role,
+    password: String,
+    zid: String,
+}
+
 impl SecureRun {
-    /// Makes a new certificate authority (kept in memory only: nobody can issue
-    /// another certificate of this run), the certificates, keys and passwords of
-    /// every role, and the Zenoh configuration of each process, in `dir`
-    /// (created with mode 0700; every file 0600, written whole or not at all).
+    /// Makes the password and Zenoh id of every role, and the Zenoh configuration
+    /// of each process, in `dir` (created with mode 0700; every file 0600,
+    /// written whole or not at all).
     pub fn make(dir: &Path) -> anyhow::Result<Self> {
         let dir = std::path::absolute(dir)
             .with_context(|| format!("cannot resolve {}", dir.display()))?;
-        create_private_dir(&dir)?;
         let run = SecureRun { dir };
-        let ca = authority().context("cannot make the run's certificate authority")?;
-        write_private(&run.path("ca.pem"), ca.pem().as_bytes())?;
-        let mut passwords = Vec::new();
         for role in Role::ALL {
-            let (certificate, key) = issue(&ca, role)
-                .with_context(|| format!("cannot make the certificate of {}", role.name()))?;
-            write_private(&run.certificate(role), certificate.as_bytes())?;
-            write_private(&run.key(role), key.as_bytes())?;
-            passwords.push((role, password()?));
+            let socket = run.socket(role);
+            let length = socket.as_os_str().len();
+            if length > SOCKET_PATH_MAX {
+                anyhow::bail!(
+                    "--secure: the run's socket {} is {length} bytes long, more than a Unix socket's address holds ({SOCKET_PATH_MAX}): choose a shorter --out",
+                    socket.display()
+                );
+            }
         }
-        for role in Role::ALL {
-            let dialers: String = passwords
+        create_private_dir(&run.dir)?;
+        let identities = Role::ALL
+            .iter()
+            .map(|&role| {
+                Ok(Identity {
+                    role,
+                    password: random_hex()?,
+                    zid: random_hex()?,
+                })
+            })
+            .collect::<anyhow::Result<Vec<_>>>()?;
+        for me in &identities {
+            let dialers: String = identities
                 .iter()
-                .filter(|(other, _)| other.dials(role))
-                .map(|(other, password)| format!("{}:{password}\n", other.name()))
+                .filter(|other| other.role.dials(me.role))
+                .map(|other| format!("{}:{}\n", other.role.name(), other.password))
                 .collect();
             if !dialers.is_empty() {
-                write_private(&run.users(role), dialers.as_bytes())?;
+                write_private(&run.users(me.role), dialers.as_bytes())?;
             }
-            let (_, password) = passwords
-                .iter()
-                .find(|(other, _)| *other == role)
-                .expect("every role has a password");
-            let config = run.zenoh_config(role, password, !dialers.is_empty())?;
+            let config = run.zenoh_config(me, &identities, !dialers.is_empty())?;
             let text = serde_json::to_string_pretty(&config).expect("JSON serializes");
-            write_private(&run.zenoh_file(role), text.as_bytes())?;
+            write_private(&run.zenoh_file(me.role), text.as_bytes())?;
         }
         Ok(run)
     }
@@ -121,12 +136,21 @@ impl SecureRun {
         self.dir.join(file)
     }
 
-    fn certificate(&self, role: Role) -> PathBuf {
-        self.path(&format!("{}.pem", role.name()))
+    /// The Unix socket `role`'s process listens on (only the plant and the
+    /// supervisor are dialled; the others' stay unbound).
+    fn socket(&self, role: Role) -> PathBuf {
+        self.path(&format!("{}.sock", role.name()))
     }
 
-    fn key(&self, role: Role) -> PathBuf {
-        self.path(&format!("{}-key.pem", role.name()))
+    /// Whether `role`'s process listens on its socket (the socket exists).
+    pub fn listens(&self, role: Role) -> bool {
+        use std::os::unix::fs::FileTypeExt;
+        std::fs::metadata(self.socket(role)).is_ok_and(|m| m.file_type().is_socket())
+    }
+
+    /// The endpoint of `role`'s socket.
+    pub fn endpoint(&self, role: Role) -> String {
+        format!("unixsock-stream/{}", self.socket(role).display())
     }
 
     /// The user names and passwords of the roles that connect to `role`.
@@ -139,48 +163,41 @@ impl SecureRun {
         self.path(&format!("{}.json5", role.name()))
     }
 
-    /// A peer that listens nowhere unless told (`-l`), with the low-latency
-    /// transport, a short set-up time for the links it opens, mutual TLS with `role`'s certificate both ways (QUIC links),
-    /// `role`'s password for the processes it connects to, the dictionary of those
-    /// that connect to it, and the access-control list.
+    /// A peer with `me`'s Zenoh id that listens nowhere unless told (`-l`) and
+    /// connects to the sockets of the roles it dials, with the low-latency
+    /// transport, a short set-up time for the links it opens, `me`'s password for
+    /// the processes it connects to, the dictionary of those that connect to it,
+    /// and the access-control list.
     fn zenoh_config(
         &self,
-        role: Role,
-        password: &str,
+        me: &Identity,
+        identities: &[Identity],
         listens: bool,
     ) -> anyhow::Result<serde_json::Value> {
-        let file = |path: PathBuf| path.display().to_string();
-        let mut usrpwd = json!({ "user": role.name(), "password": password });
+        let mut usrpwd = json!({ "user": me.role.name(), "password": me.password });
         if listens {
-            usrpwd["dictionary_file"] = json!(file(self.users(role)));
+            usrpwd["dictionary_file"] = json!(self.users(me.role).display().to_string());
         }
+        let connect: Vec<String> = Role::ALL
+            .iter()
+            .filter(|&&other| me.role.dials(other))
+            .map(|&other| self.endpoint(other))
+            .collect();
         Ok(json!({
+            "id": me.zid,
             "mode": "peer",
+            "connect": { "endpoints": connect },
             "listen": { "endpoints": [] },
             "scouting": { "multicast": { "enabled": false } },
             "transport": {
-                // A QUIC connection to a process gone does not fail fast as TCP
-                // does: the supervisor's attempt to reconnect to the plant after the
-                // run held up its exit by Zenoh's default 10 s. A handshake on
-                // loopback takes milliseconds; a slower one is retried.
                 "unicast": {
                     "lowlatency": true,
                     "qos": { "enabled": false },
                     "open_timeout": OPEN_TIMEOUT_MS,
                 },
-                "link": {
-                    "tls": {
-                        "root_ca_certificate": file(self.path("ca.pem")),
-                        "listen_certificate": file(self.certificate(role)),
-                        "listen_private_key": file(self.key(role)),
-                        "connect_certificate": file(self.certificate(role)),
-                        "connect_private_key": file(self.key(role)),
-                        "enable_mtls": true,
-                    },
-                },
                 "auth": { "usrpwd": usrpwd },
             },
-            "access_control": access_control(role)?,
+            "access_control": access_control(me.role, identities)?,
         }))
     }
 }
@@ -189,10 +206,11 @@ impl SecureRun {
 /// sessions linked to it. A rule of the router's list speaks of what a subject
 /// may send into the network (ingress) and receive from it (egress); a process
 /// applies it to each of its links the same way. A subject is known by its
-/// certificate's common name and, where it connected to this process, by its user
-/// name too (Zenoh's usrpwd authenticates the connecting side only: the side that
-/// connects sees no user name of the other).
-fn access_control(role: Role) -> anyhow::Result<serde_json::Value> {
+/// Zenoh id and, where it connected to this process, by its user name too
+/// (Zenoh's usrpwd authenticates the connecting side only: the side that
+/// connects sees no user name of the other; it knows the other by the socket
+/// it dialled, in a folder only this user can write).
+fn access_control(role: Role, identities: &[Identity]) -> anyhow::Result<serde_json::Value> {
     let router = zenoh::Config::from_json5(ROUTER_CONFIG)
         .map_err(|e| anyhow::anyhow!("launch/secure/router.json5 (built in): {e}"))?;
     let part = |key: &str| -> anyhow::Result<serde_json::Value> {
@@ -203,14 +221,14 @@ fn access_control(role: Role) -> anyhow::Result<serde_json::Value> {
             })?;
         Ok(serde_json::from_str(&json)?)
     };
-    let subjects: Vec<serde_json::Value> = Role::ALL
+    let subjects: Vec<serde_json::Value> = identities
         .iter()
         .map(|other| {
-            let name = other.name();
-            if role.dials(*other) {
-                json!({ "id": name, "cert_common_names": [name] })
+            let name = other.role.name();
+            if role.dials(other.role) {
+                json!({ "id": name, "zids": [other.zid] })
             } else {
-                json!({ "id": name, "cert_common_names": [name], "usernames": [name] })
+                json!({ "id": name, "zids": [other.zid], "usernames": [name] })
             }
         })
         .collect();
@@ -231,34 +249,14 @@ fn create_private_dir(dir: &Path) -> anyhow::Result<()> {
         .with_context(|| format!("cannot make {} private", dir.display()))
 }
 
-/// A self-signed certificate authority.
-fn authority() -> anyhow::Result<CertifiedIssuer<'static, KeyPair>> {
-    let mut params = CertificateParams::new(Vec::<String>::new())?;
-    params.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
-    params
-        .distinguished_name
-        .push(DnType::CommonName, "hmc launch --secure CA");
-    Ok(CertifiedIssuer::self_signed(params, KeyPair::generate()?)?)
-}
-
-/// `role`'s certificate (common name = role, valid for loopback) and key, as PEM.
-fn issue(ca: &CertifiedIssuer<'static, KeyPair>, role: Role) -> anyhow::Result<(String, String)> {
-    let key = KeyPair::generate()?;
-    let mut params =
-        CertificateParams::new(vec!["localhost".to_string(), "127.0.0.1".to_string()])?;
-    params
-        .distinguished_name
-        .push(DnType::CommonName, role.name());
-    let certificate = params.signed_by(&key, ca)?;
-    Ok((certificate.pem(), key.serialize_pem()))
-}
-
-/// 128 random bits from the kernel, as 32 hex digits.
-fn password() -> anyhow::Result<String> {
+/// 128 random bits from the kernel, as 32 hex digits (a password, or a Zenoh
+/// id: the top bit set keeps it 32 digits long and never zero).
+fn random_hex() -> anyhow::Result<String> {
     let mut bytes = [0u8; 16];
     std::fs::File::open("/dev/urandom")
         .and_then(|mut f| f.read_exact(&mut bytes))
-        .context("cannot read /dev/urandom for the run's passwords")?;
+        .context("cannot read /dev/urandom for the run's secrets")?;
+    bytes[0] |= 0x80;
     Ok(bytes.iter().map(|b| format!("{b:02x}")).collect())
 }
 
@@ -277,9 +275,9 @@ mod tests {
             .unwrap()
             .map(|e| e.unwrap().path())
             .collect();
-        // ca.pem, and per role a certificate, a key and a configuration;
-        // dictionaries beside the plant and the supervisor (they are connected to).
-        assert_eq!(files.len(), 1 + 3 * Role::ALL.len() + 2, "{files:?}");
+        // Per role a configuration; dictionaries beside the plant and the
+        // supervisor (they are connected to). No key: a Unix socket needs none.
+        assert_eq!(files.len(), Role::ALL.len() + 2, "{files:?}");
         assert_eq!(
             Role::ALL.len(),
             5,
@@ -288,10 +286,22 @@ mod tests {
         for file in &files {
             assert_eq!(mode(file), 0o600, "{}", file.display());
         }
+        let mut zids = Vec::new();
         for role in Role::ALL {
             let config = zenoh::Config::from_file(run.zenoh_file(role)).unwrap();
             assert_eq!(config.get_json("access_control/enabled").unwrap(), "true");
+            zids.push(config.get_json("id").unwrap());
+            let connect = config.get_json("connect/endpoints").unwrap();
+            let dials: Vec<String> = Role::ALL
+                .iter()
+                .filter(|&&other| role.dials(other))
+                .map(|&other| run.endpoint(other))
+                .collect();
+            assert_eq!(connect, serde_json::to_string(&dials).unwrap(), "{role:?}");
         }
+        zids.sort();
+        zids.dedup();
+        assert_eq!(zids.len(), Role::ALL.len(), "a Zenoh id is shared");
         let plant_users = std::fs::read_to_string(run.users(Role::Plant)).unwrap();
         let users: Vec<&str> = plant_users
             .lines()
@@ -302,24 +312,47 @@ mod tests {
     }
 
     #[test]
-    fn a_process_knows_the_roles_it_connects_to_by_certificate_alone() {
-        let subjects = |role| access_control(role).unwrap()["subjects"].clone();
-        let with_user = |role, other: Role| {
-            subjects(role)
+    fn a_process_knows_the_roles_it_connects_to_by_their_zenoh_id_alone() {
+        let dir = tempfile::tempdir().unwrap();
+        let run = SecureRun::make(&dir.path().join("secure")).unwrap();
+        let subject = |role: Role, other: Role| {
+            let config = zenoh::Config::from_file(run.zenoh_file(role)).unwrap();
+            let subjects: serde_json::Value =
+                serde_json::from_str(&config.get_json("access_control/subjects").unwrap()).unwrap();
+            let found = subjects
                 .as_array()
                 .unwrap()
                 .iter()
                 .find(|s| s["id"] == other.name())
                 .unwrap()
-                .get("usernames")
-                .is_some()
+                .clone();
+            let other_zid = zenoh::Config::from_file(run.zenoh_file(other))
+                .unwrap()
+                .get_json("id")
+                .unwrap();
+            assert_eq!(
+                found["zids"][0].to_string(),
+                other_zid,
+                "{role:?} {other:?}"
+            );
+            !found["usernames"].is_null()
         };
         for other in Role::ALL {
-            assert!(with_user(Role::Plant, other), "{other:?}");
+            assert!(subject(Role::Plant, other), "{other:?}");
         }
-        assert!(!with_user(Role::Supervisor, Role::Plant));
-        assert!(with_user(Role::Supervisor, Role::Agent1));
-        assert!(!with_user(Role::Agent2, Role::Supervisor));
-        assert!(with_user(Role::Agent2, Role::Agent1));
+        assert!(!subject(Role::Supervisor, Role::Plant));
+        assert!(subject(Role::Supervisor, Role::Agent1));
+        assert!(!subject(Role::Agent2, Role::Supervisor));
+        assert!(subject(Role::Agent2, Role::Agent1));
+    }
+
+    #[test]
+    fn a_folder_too_deep_for_a_socket_is_refused_by_name() {
+        let dir = tempfile::tempdir().unwrap();
+        let deep = dir.path().join("d".repeat(120));
+        let error = SecureRun::make(&deep).err().expect("refused");
+        let message = format!("{error:#}");
+        assert!(message.contains("choose a shorter --out"), "{message}");
+        assert!(!deep.exists(), "the folder was made before the refusal");
     }
 }

@@ -125,9 +125,9 @@ pub fn run(args: &LaunchSettings) -> anyhow::Result<()> {
                 }
                 None => None,
             };
-            if let (Some(run), Some(plant)) = (&secure, zenoh.links.connect.first()) {
+            if let Some(run) = &secure {
                 tracing::info!(
-                    "the operator's e-stop: `hmc estop --config {} -e {plant}` (add --reset to clear it)",
+                    "the operator's e-stop: `hmc estop --config {}` (add --reset to clear it)",
                     run.zenoh_file(Role::Operator).display()
                 );
             }
@@ -137,7 +137,7 @@ pub fn run(args: &LaunchSettings) -> anyhow::Result<()> {
                 .links
                 .listen
                 .extend(args.zenoh.links.listen.iter().cloned());
-            if let Some(endpoint) = zenoh.links.listen.last() {
+            if let (None, Some(endpoint)) = (&secure, zenoh.links.listen.last()) {
                 tracing::info!(
                     "watch the run with `hmc topics --namespace {} --no-multicast-scouting -e {endpoint}` (or `hmc view -e {endpoint}`)",
                     zenoh.namespace
@@ -189,7 +189,9 @@ fn ended_well(status: std::process::ExitStatus) -> bool {
 fn refuse_with_secure(args: &LaunchSettings) -> anyhow::Result<()> {
     let links = &args.zenoh.links;
     if args.foxglove.is_some() {
-        bail!("--secure cannot be combined with --foxglove (the viewer has no certificate of the run)");
+        bail!(
+            "--secure cannot be combined with --foxglove (the viewer has no identity of the run)"
+        );
     }
     if !links.connect.is_empty() || !links.listen.is_empty() {
         bail!("--secure cannot be combined with --connect or --listen (the secured processes link to each other only)");
