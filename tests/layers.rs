@@ -467,3 +467,98 @@ fn every_test_file_is_a_module_of_the_suite() {
         "tests/main.rs must declare each test module"
     );
 }
+
+/// What a Zenoh callback must not do: wait for a Zenoh operation, sleep, take
+/// from a channel, send into a bounded one, join a thread or run a future. A
+/// callback runs on Zenoh's receive task; one that waits there can wait for
+/// work that only a blocked runtime would do (docs/realtime.md). A put is
+/// allowed: it returns once the bytes are in the socket.
+const BLOCKING_IN_CALLBACKS: [&str; 8] = [
+    ".wait()",
+    "sleep(",
+    ".recv(",
+    "recv_timeout(",
+    "sync_channel",
+    ".join()",
+    "block_on",
+    "block_in_place",
+];
+
+/// The functions whose closure argument is a Zenoh callback: Zenoh's own
+/// builder, and hmc's subscription helpers (node/net.rs).
+const CALLBACK_TAKERS: [&str; 4] = [
+    ".callback(",
+    "subscribe_decoded(",
+    "watch_claims(",
+    "forward(",
+];
+
+/// The argument list of the call whose `(` ends `code[..open]`.
+fn call_arguments(code: &str, open: usize) -> &str {
+    let mut depth = 0;
+    for (at, c) in code[open - 1..].char_indices() {
+        match c {
+            '(' => depth += 1,
+            ')' => {
+                depth -= 1;
+                if depth == 0 {
+                    return &code[open..open - 1 + at];
+                }
+            }
+            _ => {}
+        }
+    }
+    &code[open..]
+}
+
+/// Each blocking call found in a callback of `code`: (taker, what).
+fn blocking_in_callbacks(code: &str) -> Vec<(&'static str, &'static str)> {
+    let mut found = Vec::new();
+    for taker in CALLBACK_TAKERS {
+        for (at, _) in code.match_indices(taker) {
+            let arguments = call_arguments(code, at + taker.len());
+            // A callback is a closure among the arguments (not the helper's
+            // own definition, whose parameters are types).
+            let Some(closure) = arguments.find("move |").or_else(|| arguments.find("|")) else {
+                continue;
+            };
+            for what in BLOCKING_IN_CALLBACKS {
+                if arguments[closure..].contains(what) {
+                    found.push((taker, what));
+                }
+            }
+        }
+    }
+    found
+}
+
+#[test]
+fn no_zenoh_callback_makes_a_blocking_call() {
+    let mut offenders = Vec::new();
+    for name in crates() {
+        let src = workspace().join("crates").join(&name).join("src");
+        for rel in rust_files(&src) {
+            let text = std::fs::read_to_string(src.join(&rel)).unwrap();
+            for (taker, what) in blocking_in_callbacks(&code(&text)) {
+                offenders.push(format!(
+                    "crates/{name}/src/{}: {what} in a {taker}",
+                    rel.display()
+                ));
+            }
+        }
+    }
+    assert!(
+        offenders.is_empty(),
+        "blocking calls in Zenoh callbacks:\n{}",
+        offenders.join("\n")
+    );
+    // The reading finds them where they are.
+    let sample =
+        "s.declare_subscriber(k).callback(move |x| { tx.send(x); std::thread::sleep(d) }).wait()";
+    assert_eq!(blocking_in_callbacks(sample), [(".callback(", "sleep(")]);
+    let helper = "net::forward(session, key, &tx, |m| { rx.recv().ok(); m })?;";
+    assert_eq!(blocking_in_callbacks(helper), [("forward(", ".recv(")]);
+    assert!(
+        blocking_in_callbacks("x.callback(move |s| deliver(s)).background().wait()").is_empty()
+    );
+}

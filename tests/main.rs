@@ -17,6 +17,7 @@ mod layers;
 mod lifecycle;
 mod multihost;
 mod rogue;
+mod runtimes;
 mod security;
 mod shards;
 mod view;

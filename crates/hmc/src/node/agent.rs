@@ -349,8 +349,8 @@ fn save_checkpoint(io: &AgentIo, path: Option<&Path>) -> anyhow::Result<()> {
 }
 
 /// Subscribes to the commands, the plant's liveliness and (the fast path,
-/// answered inside the callback, `delay` after the sample came) the agent's
-/// own force sensor.
+/// answered inside the callback; for a test, `delay` after the sample came,
+/// from another thread) the agent's own force sensor.
 fn declare(
     session: &Session,
     keys: &Keys,
@@ -391,23 +391,52 @@ fn declare(
         },
     )?;
     let io = io.clone();
+    // A test's late answers go out from a thread of their own: the callback
+    // never sleeps.
+    let late = (!delay.is_zero())
+        .then(|| late_answers(io.clone(), delay))
+        .transpose()?;
     net::subscribe_decoded(
         session,
         keys.force(io.id),
         move |force: Result<ForceSample, _>| {
             crate::process::rt::enter_tick_thread();
             let received = Instant::now();
-            if let Some(correction) = answer(&io, force, &tx) {
-                if !delay.is_zero() {
-                    std::thread::sleep(delay.saturating_sub(received.elapsed()));
-                }
-                if let Err(error) = net::put(&io.correction, &correction) {
-                    tracing::error!("{error:#}");
+            let Some(correction) = answer(&io, force, &tx) else {
+                return;
+            };
+            match &late {
+                Some(late) => drop(late.send((received, correction))),
+                None => {
+                    if let Err(error) = net::put(&io.correction, &correction) {
+                        tracing::error!("{error:#}");
+                    }
                 }
             }
         },
     )?;
     Ok(events)
+}
+
+/// A thread that publishes each correction `delay` after its force sample came
+/// (`--test-answer-delay-ms`), in order.
+fn late_answers(
+    io: Arc<AgentIo>,
+    delay: Duration,
+) -> anyhow::Result<mpsc::Sender<(Instant, Correction)>> {
+    let (tx, answers) = mpsc::channel::<(Instant, Correction)>();
+    std::thread::Builder::new()
+        .name("hmc-late-answers".to_string())
+        .spawn(move || {
+            for (received, correction) in answers {
+                std::thread::sleep(delay.saturating_sub(received.elapsed()));
+                if let Err(error) = net::put(&io.correction, &correction) {
+                    tracing::error!("{error:#}");
+                }
+            }
+        })
+        .context("cannot start the late answers' thread")?;
+    Ok(tx)
 }
 
 /// The correction that answers a force sample, if the machine accepts it.

@@ -191,9 +191,37 @@ fn cap_link_messages(config: &mut zenoh::Config) -> anyhow::Result<()> {
 }
 
 fn open_session(config: zenoh::Config) -> anyhow::Result<Session> {
+    check_runtime()?;
     zenoh::open(config)
         .wait()
         .map_err(|e| anyhow::anyhow!("cannot open the Zenoh session: {e}"))
+}
+
+/// Refuses a `ZENOH_RUNTIME` that runs Zenoh's receive tasks (`rx`) on the
+/// runtime that drives its sockets (`net` connects them, `acc` accepts them).
+/// Zenoh 1.10.2 then deadlocks: a receive task that holds the routing
+/// tables' lock writes to a link (gossip, declarations) and waits for the
+/// socket, while the runtime's one worker, which would poll the socket, waits
+/// for that lock in another receive task (docs/realtime.md, "Zenoh's runtimes").
+pub fn check_runtime() -> anyhow::Result<()> {
+    use std::borrow::Borrow;
+    use zenoh_runtime::{RuntimeParam, ZRuntime};
+    if std::env::var_os(zenoh_runtime::ZENOH_RUNTIME_ENV).is_none() {
+        return Ok(());
+    }
+    let runs_on = |runtime: ZRuntime| {
+        let param: &RuntimeParam = runtime.borrow();
+        param.handover.unwrap_or(runtime)
+    };
+    let rx = runs_on(ZRuntime::RX);
+    for (sockets, name) in [(ZRuntime::Net, "net"), (ZRuntime::Acceptor, "acc")] {
+        if runs_on(sockets) == rx {
+            bail!(
+                "ZENOH_RUNTIME runs Zenoh's receive tasks (rx) on the runtime that drives its sockets ({name}): Zenoh 1.10.2 can deadlock there (docs/realtime.md); hand rx over to neither net nor acc, or leave ZENOH_RUNTIME unset"
+            );
+        }
+    }
+    Ok(())
 }
 
 /// How often a client looks at its link to the router.

@@ -128,7 +128,13 @@ pub fn supervise(
     config: &Config,
     trial: &TrialSettings,
 ) -> anyhow::Result<TrialSummary> {
-    let supervisor = Supervisor::new(session, zenoh)?;
+    let supervisor = {
+        let _bounded = lifecycle::exit_unless_done(
+            Duration::from_secs_f64(trial.wait_timeout),
+            "declaring the supervisor's subscriptions and token",
+        );
+        Supervisor::new(session, zenoh)?
+    };
     let result = supervisor
         .run(config, trial, AgentStart::Fresh, true, &mut |_| {})
         .map_err(net::blame_router);

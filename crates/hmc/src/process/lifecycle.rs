@@ -107,3 +107,32 @@ pub fn exit_when_stuck() {
         tracing::warn!("cannot start the exit-deadline thread: {error}");
     }
 }
+
+/// Ends the process (exit code 1, the cause logged) unless the guard is dropped
+/// within `limit`: a bound on a call that has none of its own, such as a Zenoh
+/// declaration that its runtime never completes.
+#[must_use = "the bound lasts as long as the guard"]
+pub fn exit_unless_done(limit: Duration, what: &'static str) -> Bound {
+    let (done, finished) = std::sync::mpsc::channel::<()>();
+    let watch = move || {
+        if let Err(std::sync::mpsc::RecvTimeoutError::Timeout) = finished.recv_timeout(limit) {
+            tracing::error!(
+                "{what}: not done after {:.1} s; Zenoh did not return, exiting",
+                limit.as_secs_f64()
+            );
+            std::process::exit(1);
+        }
+    };
+    if let Err(error) = std::thread::Builder::new()
+        .name("hmc-bound".to_string())
+        .spawn(watch)
+    {
+        tracing::warn!("cannot start the thread that bounds {what}: {error}");
+    }
+    Bound { _done: done }
+}
+
+/// The guard of [`exit_unless_done`]: dropping it lifts the bound.
+pub struct Bound {
+    _done: std::sync::mpsc::Sender<()>,
+}
