@@ -5,6 +5,7 @@
 //! as root. Both against the in-process simulation, bit for bit.
 
 use crate::common;
+use crate::security;
 
 use common::{
     free_port, namespace, run_with_limit, scratch, start_router, Proc, Role, System, AGENT, HMC,
@@ -321,3 +322,92 @@ fn peers_on_four_hosts_in_network_namespaces_equal_in_process() {
     drop(system);
     drop(network);
 }
+
+/// The secured layout across hosts, as docs/security.md tells: `hmc router`
+/// with the shipped `launch/secure/router.json5` on a host of its own, and the
+/// plant, each agent and the supervisor on theirs, every one a client of the
+/// router over QUIC with mutual TLS (certificates of a CA made for the test; the
+/// router's names its address), its password and the shipped configuration.
+/// The lockstep trial gives the in-process numbers. Not as root, it runs in a
+/// user namespace.
+#[test]
+fn the_secured_layout_on_five_hosts_equals_in_process() {
+    if !common::is_root() {
+        return rerun_in_user_namespace("the_secured_layout_on_five_hosts_equals_in_process");
+    }
+    const ROUTER_ADDRESS: &str = "198.51.100.10";
+    // The router, the plant, agent 1, agent 2 and the supervisor.
+    let hosts = [
+        ROUTER_ADDRESS,
+        "198.51.100.11",
+        "198.51.100.12",
+        "198.51.100.13",
+        "198.51.100.14",
+    ];
+    let network = Network::create(&hosts)
+        .unwrap_or_else(|error| panic!("cannot create network namespaces: {error}"));
+    let scratch_dir = scratch("multihost", "secured");
+    let dir = scratch_dir.path();
+    let certificates = security::Certificates::for_router(dir, ROUTER_ADDRESS);
+    // The scheme of the secured links: the one word to change for `tls/` once
+    // eclipse-zenoh/zenoh#2557 is fixed (docs/security.md).
+    let endpoint = format!("{SECURED_SCHEME}/{ROUTER_ADDRESS}:7447");
+    let (_router, line) = start_router(
+        network
+            .command(0, HMC)
+            .arg("router")
+            .args(security::router_args(dir, &certificates))
+            .args(["-l", &endpoint, "--duration=120"])
+            .env("RUST_LOG", "info"),
+    );
+    assert!(line.contains(&endpoint), "{line}");
+    let start = |role: Role, host: usize, config: &str, args: &[&str]| {
+        let (user, password) = security::ROLES[role.index()];
+        let mut command = network.command(host, role.program());
+        command
+            .args(role.subcommand())
+            .arg(format!("--config={}", security::secure(config).display()))
+            .args(["-e", &endpoint])
+            .args(security::credentials(user, password))
+            .args(certificates.client_args(user))
+            .args(args)
+            .env("RUST_LOG", "warn");
+        Proc::start(&role.name(), &mut command)
+    };
+    let out = format!("--out={}", dir.join("run").display());
+    let mut supervisor_args = TRIAL.to_vec();
+    supervisor_args.push(&out);
+    let started = std::time::Instant::now();
+    let mut system = System {
+        plant: start(Role::Plant, 1, "plant.json5", &["--wait-timeout=30"]),
+        agent1: start(
+            Role::Agent(AgentId::One),
+            2,
+            "agent1.json5",
+            &["--wait-timeout=30"],
+        ),
+        agent2: start(
+            Role::Agent(AgentId::Two),
+            3,
+            "agent2.json5",
+            &["--wait-timeout=30"],
+        ),
+        supervisor: start(Role::Supervisor, 4, "supervisor.json5", &supervisor_args),
+    };
+    let distributed = summary_of(&mut system);
+    println!(
+        "secured across five network namespaces: {:.2} s for the 10-s trial, start to exit",
+        started.elapsed().as_secs_f64()
+    );
+    assert_eq!(
+        distributed,
+        common::simulate(&TRIAL[..2]),
+        "{}",
+        system.logs()
+    );
+    drop(system);
+    drop(network);
+}
+
+/// The scheme of the secured multi-host links (docs/security.md).
+const SECURED_SCHEME: &str = "quic";

@@ -20,36 +20,43 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 
-const ROLES: [(&str, &str); 4] = [
+pub(crate) const ROLES: [(&str, &str); 4] = [
     ("plant", "plant-secret"),
     ("agent1", "agent1-secret"),
     ("agent2", "agent2-secret"),
     ("supervisor", "supervisor-secret"),
 ];
 
-fn secure(file: &str) -> PathBuf {
+pub(crate) fn secure(file: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("../../launch/secure")
         .join(file)
 }
 
 /// The run's keys, made for this test in `dir` (none is committed): a CA, the
-/// router's certificate for `localhost`, and one client certificate per role whose
-/// common name is the role.
-struct Certificates {
+/// router's certificate for its host, and one client certificate per role whose
+/// common name is the role. The one certificate authority of the tests.
+pub(crate) struct Certificates {
     dir: PathBuf,
 }
 
 impl Certificates {
+    /// Keys for a router on `localhost`.
     fn new(dir: &Path) -> Self {
+        Self::for_router(dir, "localhost")
+    }
+
+    /// Keys for a router that its clients reach as `host` (a name or an IP
+    /// address).
+    pub(crate) fn for_router(dir: &Path, host: &str) -> Self {
         let ca = Self::authority("hmc test CA");
         let certificates = Certificates {
             dir: dir.to_path_buf(),
         };
         std::fs::write(certificates.path("ca.pem"), ca.pem()).unwrap();
-        certificates.issue(&ca, "router");
+        certificates.issue(&ca, "router", host);
         for (role, _) in ROLES {
-            certificates.issue(&ca, role);
+            certificates.issue(&ca, role, "localhost");
         }
         certificates
     }
@@ -62,22 +69,22 @@ impl Certificates {
         CertifiedIssuer::self_signed(params, KeyPair::generate().unwrap()).unwrap()
     }
 
-    /// Writes NAME.pem and NAME-key.pem, signed by `ca`, for host `localhost`.
-    fn issue(&self, ca: &CertifiedIssuer<'static, KeyPair>, name: &str) {
+    /// Writes NAME.pem and NAME-key.pem, signed by `ca`, for `host`.
+    fn issue(&self, ca: &CertifiedIssuer<'static, KeyPair>, name: &str, host: &str) {
         let key = KeyPair::generate().unwrap();
-        let mut params = CertificateParams::new(vec!["localhost".to_string()]).unwrap();
+        let mut params = CertificateParams::new(vec![host.to_string()]).unwrap();
         params.distinguished_name.push(DnType::CommonName, name);
         let certificate = params.signed_by(&key, ca).unwrap();
         std::fs::write(self.path(&format!("{name}.pem")), certificate.pem()).unwrap();
         std::fs::write(self.path(&format!("{name}-key.pem")), key.serialize_pem()).unwrap();
     }
 
-    fn path(&self, file: &str) -> String {
+    pub(crate) fn path(&self, file: &str) -> String {
         self.dir.join(file).display().to_string()
     }
 
     /// `--cfg` words that point a client of `role` at its keys here.
-    fn client_args(&self, role: &str) -> Vec<String> {
+    pub(crate) fn client_args(&self, role: &str) -> Vec<String> {
         let tls = "transport/link/tls";
         vec![
             format!(
@@ -96,7 +103,7 @@ impl Certificates {
     }
 }
 
-fn credentials(user: &str, password: &str) -> [String; 2] {
+pub(crate) fn credentials(user: &str, password: &str) -> [String; 2] {
     [
         format!("--cfg=transport/auth/usrpwd/user:\"{user}\""),
         format!("--cfg=transport/auth/usrpwd/password:\"{password}\""),
@@ -112,34 +119,42 @@ fn router(dir: &Path) -> (Proc, String, Certificates) {
 
 /// A router of the shipped configuration with the given keys, once it listens.
 fn router_with(dir: &Path, certificates: &Certificates) -> (Proc, String) {
-    let users: String = ROLES.iter().map(|(u, p)| format!("{u}:{p}\n")).collect();
-    std::fs::write(dir.join("users.txt"), users).unwrap();
     let endpoint = format!("quic/localhost:{}", free_port());
-    let tls = "transport/link/tls";
     let (router, _) = start_router(
         Process::new(HMC)
             .arg("router")
-            .arg(format!("--config={}", secure("router.json5").display()))
+            .args(router_args(dir, certificates))
             .args(["-l", &endpoint])
-            .arg(format!(
-                "--cfg=transport/auth/usrpwd/dictionary_file:\"{}\"",
-                dir.join("users.txt").display()
-            ))
-            .arg(format!(
-                "--cfg={tls}/root_ca_certificate:\"{}\"",
-                certificates.path("ca.pem")
-            ))
-            .arg(format!(
-                "--cfg={tls}/listen_certificate:\"{}\"",
-                certificates.path("router.pem")
-            ))
-            .arg(format!(
-                "--cfg={tls}/listen_private_key:\"{}\"",
-                certificates.path("router-key.pem")
-            ))
             .env("RUST_LOG", "info"),
     );
     (router, endpoint)
+}
+
+/// The words of `hmc router` with the shipped configuration, the given keys
+/// and a password dictionary of [`ROLES`] written in `dir`.
+pub(crate) fn router_args(dir: &Path, certificates: &Certificates) -> Vec<String> {
+    let users: String = ROLES.iter().map(|(u, p)| format!("{u}:{p}\n")).collect();
+    std::fs::write(dir.join("users.txt"), users).unwrap();
+    let tls = "transport/link/tls";
+    vec![
+        format!("--config={}", secure("router.json5").display()),
+        format!(
+            "--cfg=transport/auth/usrpwd/dictionary_file:\"{}\"",
+            dir.join("users.txt").display()
+        ),
+        format!(
+            "--cfg={tls}/root_ca_certificate:\"{}\"",
+            certificates.path("ca.pem")
+        ),
+        format!(
+            "--cfg={tls}/listen_certificate:\"{}\"",
+            certificates.path("router.pem")
+        ),
+        format!(
+            "--cfg={tls}/listen_private_key:\"{}\"",
+            certificates.path("router-key.pem")
+        ),
+    ]
 }
 
 /// A client session of the shipped configuration with the given `--cfg` words

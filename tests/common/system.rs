@@ -27,21 +27,27 @@ impl Role {
     /// Its binary, with the subcommand or `--id` it takes: `hmc-plant`,
     /// `hmc-agent --id=N`, `hmc supervise`.
     pub fn command(self) -> Command {
-        let mut command = Command::new(match self {
+        let mut command = Command::new(self.program());
+        command.args(self.subcommand());
+        command
+    }
+
+    /// Its binary.
+    pub fn program(self) -> &'static str {
+        match self {
             Role::Plant => PLANT,
             Role::Agent(_) => AGENT,
             Role::Supervisor => HMC,
-        });
-        match self {
-            Role::Plant => {}
-            Role::Agent(id) => {
-                command.arg(format!("--id={id}"));
-            }
-            Role::Supervisor => {
-                command.arg("supervise");
-            }
         }
-        command
+    }
+
+    /// The words before its flags: none, `--id=N`, `supervise`.
+    pub fn subcommand(self) -> Vec<String> {
+        match self {
+            Role::Plant => Vec::new(),
+            Role::Agent(id) => vec![format!("--id={id}")],
+            Role::Supervisor => vec!["supervise".to_string()],
+        }
     }
 
     /// Its name in messages: plant, agent 1, agent 2, supervisor.
