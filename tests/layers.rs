@@ -65,7 +65,7 @@ fn code(text: &str) -> String {
         .join("\n")
 }
 
-/// The module path of a file of a crate's `src/` (`node/net.rs` -> `node::net`).
+/// The module path of a file of a crate's `src/` (`link/pubsub.rs` -> `link::pubsub`).
 fn module_of(rel: &Path) -> Vec<String> {
     let mut parts: Vec<String> = rel
         .with_extension("")
@@ -485,7 +485,7 @@ const BLOCKING_IN_CALLBACKS: [&str; 8] = [
 ];
 
 /// The functions whose closure argument is a Zenoh callback: Zenoh's own
-/// builder, and hmc's subscription helpers (node/net.rs).
+/// builder, and hmc's subscription helpers (link/pubsub.rs).
 const CALLBACK_TAKERS: [&str; 4] = [
     ".callback(",
     "subscribe_decoded(",

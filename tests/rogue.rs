@@ -298,8 +298,10 @@ fn samples_of_50_mb_take_no_memory_of_the_plant() {
 fn tick_logs_under_the_plants_copied_session_fail_the_run_naming_the_conflict() {
     let out_dir = scratch("rogue", "copied-session");
     let out = out_dir.path();
+    // 12,000 ticks: the run still goes on when the forgery comes, however
+    // loaded the machine (a 2,000-tick run had ended before it, in a loaded run).
     let builder = System::builder("copied-session")
-        .supervisor_args(["--json", "--duration=20", "--learning=on"])
+        .supervisor_args(["--json", "--duration=120", "--learning=on"])
         .supervisor_args([format!("--out={}", out.display())]);
     let keys = Keys::new(builder.namespace());
     let mut system = builder.start();

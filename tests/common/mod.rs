@@ -48,7 +48,7 @@ pub fn is_root() -> bool {
 /// for `bind(0)` and released again can go to any other socket's `connect` (or
 /// to the next `bind(0)`) before the process under test binds it.
 pub fn free_port() -> u16 {
-    hmc::node::net::free_loopback_port().expect("a free loopback port")
+    hmc::link::free_loopback_port().expect("a free loopback port")
 }
 
 /// Polls `ready` every 5 ms for up to `limit`; whether it came true.

@@ -3,7 +3,9 @@
 //! the protocol live in the pure libraries; this crate wires them to the terminal,
 //! the file system and Zenoh.
 //!
-//! - [`node`]: the plant, agent and supervisor processes and their Zenoh wiring.
+//! - [`node`]: the plant, agent and supervisor processes.
+//! - [`link`]: the Zenoh plumbing they and the tools share.
+//! - [`settings`]: the processes' settings that are not Zenoh's.
 //! - [`process`]: how a process starts its children, stops on a signal, runs real-time.
 //! - [`study`]: experiments that span processes or hosts (distributed trials,
 //!   array-job shards) and what makes them resumable (journal, checkpoints).
@@ -15,9 +17,11 @@
 //!   plain settings the runtime takes.
 
 pub mod cli;
+pub mod link;
 pub mod node;
 pub mod output;
 pub mod process;
+pub mod settings;
 pub mod study;
 pub mod system;
 pub mod tools;

@@ -7,8 +7,8 @@ pub mod run_args;
 pub mod tools;
 pub mod zenoh;
 
-use crate::node::settings::ConfigSources;
 use crate::output::terminal::ClosedPipe;
+use crate::settings::ConfigSources;
 use clap::Args;
 use hmc_config::Config;
 use std::path::PathBuf;
@@ -166,11 +166,11 @@ mod tests {
     use super::processes::{RtArgs, TrialArgs};
     use super::zenoh::ZenohArgs;
     use super::*;
-    use crate::node::net::{Links, SessionSettings, ZenohMode, ZenohSettings};
-    use crate::node::settings::{ConfigSources, Learning, Schedule};
+    use crate::link::{Links, SessionSettings, ZenohMode, ZenohSettings};
     use crate::node::supervisor::TrialSettings;
     use crate::process::children::command_line;
     use crate::process::rt::RtSettings;
+    use crate::settings::{ConfigSources, Learning, Schedule};
     use clap::Parser;
 
     /// Every flag struct whose settings a process hands on to its children.

@@ -1,7 +1,7 @@
 //! What a trial runs, as the command line says it: schedule, duration, seed;
 //! and the short human summary of its outcome.
 
-use crate::node::settings::{Learning, Schedule};
+use crate::settings::{Learning, Schedule};
 use clap::builder::PossibleValue;
 use clap::{Args, ValueEnum};
 use hmc_config::Config;

@@ -1,6 +1,6 @@
 //! The usual Zenoh flags, as zenoh's own examples take them.
 
-use crate::node::net::{Links, SessionSettings, ZenohMode, ZenohSettings};
+use crate::link::{Links, SessionSettings, ZenohMode, ZenohSettings};
 use clap::builder::PossibleValue;
 use clap::{Args, ValueEnum};
 use hmc_protocol::{Wire, DEFAULT_NAMESPACE};

@@ -5,7 +5,7 @@ use hmc::cli::processes::TrialArgs;
 use hmc::cli::run_args::print_human;
 use hmc::cli::zenoh::ZenohArgs;
 use hmc::cli::ConfigArgs;
-use hmc::node::net::Listen;
+use hmc::link::Listen;
 
 /// Arguments of `hmc supervise`.
 #[derive(Debug, Args)]
@@ -26,9 +26,15 @@ pub fn run(args: &SuperviseArgs) -> anyhow::Result<()> {
     let zenoh = args.zenoh.settings();
     // Before the session starts Zenoh's threads, so that they inherit it.
     hmc::process::rt::yield_to_tick_threads();
-    let session = zenoh.open_watched(args.config.sources().zenoh_file()?, Listen::ZenohDefault)?;
-    let summary =
-        hmc::node::supervisor::supervise(&session, &zenoh, &config, &args.trial.settings())?;
+    let (session, router) =
+        zenoh.open_watched(args.config.sources().zenoh_file()?, Listen::ZenohDefault)?;
+    let summary = hmc::node::supervisor::supervise(
+        &session,
+        router,
+        &zenoh,
+        &config,
+        &args.trial.settings(),
+    )?;
     if args.trial.json {
         hmc::outln!("{}", serde_json::to_string_pretty(&summary)?)?;
     } else {

@@ -3,12 +3,11 @@
 //! and which force samples to answer is decided by the protocol's
 //! [`AgentMachine`]; the learning is the agent library's.
 
-use crate::node::net::{self, ZenohSettings};
-use crate::node::settings::ConfigSources;
-use crate::node::wire;
+use crate::link::{self, ZenohSettings};
 use crate::node::SIGNAL_POLL;
 use crate::output::checkpoints;
 use crate::process::lifecycle;
+use crate::settings::ConfigSources;
 use anyhow::{bail, Context};
 use hmc_agent::{Agent, AgentId};
 use hmc_config::Config;
@@ -18,6 +17,7 @@ use hmc_protocol::{
     AgentStart, Cause, Command, Correction, ForceSample, Header, Keys, Role, RunSpec, SessionId,
     Status, StatusKind,
 };
+use hmc_recording::convert as wire;
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::{self, RecvTimeoutError};
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -54,7 +54,7 @@ enum Event {
     Malformed(Cause, String),
 }
 
-impl net::Inbox for Event {
+impl link::Inbox for Event {
     fn malformed(cause: Cause, detail: String) -> Self {
         Self::Malformed(cause, detail)
     }
@@ -77,9 +77,11 @@ struct Shared {
 struct AgentIo {
     id: AgentId,
     session: SessionId,
-    correction: net::Out<Correction>,
-    status: net::Out<Status>,
+    correction: link::Out<Correction>,
+    status: link::Out<Status>,
     shared: Mutex<Shared>,
+    /// The router, if a client's session has one.
+    router: link::RouterWatch,
 }
 
 impl AgentIo {
@@ -90,7 +92,7 @@ impl AgentIo {
     }
 
     fn report(&self, run_id: u64, kind: StatusKind) -> anyhow::Result<()> {
-        net::put(
+        link::put(
             &self.status,
             &Status {
                 header: Header::new(self.session, run_id, 0),
@@ -121,26 +123,26 @@ pub fn run(args: &AgentSettings) -> anyhow::Result<()> {
         Some(path) => Some(load_weights(path, own_config.as_ref())?),
         None => None,
     };
-    let session = args.zenoh.open_watched(
-        args.config.zenoh_file()?,
-        crate::node::net::Listen::NowhereUnlessTold,
-    )?;
+    let (session, router) = args
+        .zenoh
+        .open_watched(args.config.zenoh_file()?, link::Listen::NowhereUnlessTold)?;
     crate::process::rt::enter_zenoh_threads();
     let keys = args.zenoh.keys();
-    let me = wire::session_id(&session);
+    let me = link::session_id(&session);
     let io = Arc::new(AgentIo {
         id,
         session: me,
-        correction: net::declare_publisher(&session, keys.correction(id), args.zenoh.wire)?,
-        status: net::declare_publisher(&session, keys.status(Role::Agent(id)), args.zenoh.wire)?,
+        correction: link::declare_publisher(&session, keys.correction(id), args.zenoh.wire)?,
+        status: link::declare_publisher(&session, keys.status(Role::Agent(id)), args.zenoh.wire)?,
         shared: Mutex::new(Shared {
             machine: AgentMachine::new(id, me),
             learner: None,
         }),
+        router,
     });
     let delay = Duration::from_millis(args.test_answer_delay_ms);
     let events = declare(&session, &keys, &io, delay)?;
-    let _alive = net::declare_alive(&session, keys.alive(Role::Agent(id), me))?;
+    let _alive = link::declare_alive(&session, keys.alive(Role::Agent(id), me))?;
     tracing::info!(
         %id,
         namespace = keys.namespace(),
@@ -149,7 +151,7 @@ pub fn run(args: &AgentSettings) -> anyhow::Result<()> {
     );
 
     let result =
-        serve(&io, &events, args, own_config.as_ref(), &mut loaded).map_err(net::blame_router);
+        serve(&io, &events, args, own_config.as_ref(), &mut loaded).map_err(|e| io.router.blame(e));
     for refusal in io.lock().machine.refusals().to_refusals() {
         tracing::warn!(
             cause = %refusal.cause,
@@ -194,7 +196,7 @@ fn serve(
             }
             return Err(interrupt.into());
         }
-        net::check_router()?;
+        io.router.check()?;
         let event = match events.recv_timeout(SIGNAL_POLL) {
             Ok(event) => event,
             // During a run, commands are rare (the plant's departure is watched
@@ -332,7 +334,7 @@ fn prepare(
     let sequence = TickSequence::of(&config);
     let ticks = sequence.ticks();
     io.lock().learner = Some(Learner { sequence, agent });
-    net::wait_matching(&io.correction, Duration::from_secs(10))?;
+    link::wait_matching(&io.correction, Duration::from_secs(10))?;
     Ok(ticks)
 }
 
@@ -361,7 +363,7 @@ fn declare(
     // The supervisors' tokens first (with history): a command is followed
     // only from the one session that holds one.
     let to_main = tx.clone();
-    net::watch_claims(
+    link::watch_claims(
         session,
         keys,
         keys.alive_of(Role::Supervisor),
@@ -374,9 +376,9 @@ fn declare(
             drop(to_main.send(event));
         },
     )?;
-    net::forward(session, keys.command(), &tx, Event::Command)?;
+    link::forward(session, keys.command(), &tx, Event::Command)?;
     let to_main = tx.clone();
-    net::watch_claims(
+    link::watch_claims(
         session,
         keys,
         keys.alive_of(Role::Plant),
@@ -396,7 +398,7 @@ fn declare(
     let late = (!delay.is_zero())
         .then(|| late_answers(io.clone(), delay))
         .transpose()?;
-    net::subscribe_decoded(
+    link::subscribe_decoded(
         session,
         keys.force(io.id),
         move |force: Result<ForceSample, _>| {
@@ -408,7 +410,7 @@ fn declare(
             match &late {
                 Some(late) => drop(late.send((received, correction))),
                 None => {
-                    if let Err(error) = net::put(&io.correction, &correction) {
+                    if let Err(error) = link::put(&io.correction, &correction) {
                         tracing::error!("{error:#}");
                     }
                 }
@@ -430,7 +432,7 @@ fn late_answers(
         .spawn(move || {
             for (received, correction) in answers {
                 std::thread::sleep(delay.saturating_sub(received.elapsed()));
-                if let Err(error) = net::put(&io.correction, &correction) {
+                if let Err(error) = link::put(&io.correction, &correction) {
                     tracing::error!("{error:#}");
                 }
             }

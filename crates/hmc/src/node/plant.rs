@@ -7,10 +7,9 @@
 //! and trajectory match this plant's `--config` is checked here: it is
 //! configuration, not protocol.
 
-use crate::node::net::{self, ZenohSettings};
-use crate::node::settings::ConfigSources;
-use crate::node::wire;
+use crate::link::{self, ZenohSettings};
 use crate::process::lifecycle;
+use crate::settings::ConfigSources;
 use anyhow::{bail, Context};
 use hdrhistogram::Histogram;
 use hmc_config::Config;
@@ -23,6 +22,7 @@ use hmc_protocol::{
     AgentId, Applied, Cause, Clock, Correction, DoneReport, ForceSample, Header, Keys, PlantState,
     RealtimeReport, Role, RunSpec, SessionId, Status, StatusKind, TickLog, Wire,
 };
+use hmc_recording::convert as wire;
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
 use std::time::{Duration, Instant};
 use zenoh::Session;
@@ -41,10 +41,12 @@ pub struct PlantSettings {
 /// The plant's Zenoh endpoints.
 struct PlantIo {
     session: SessionId,
-    forces: [net::Out<ForceSample>; 2],
-    ticks: net::Out<TickLog>,
-    status: net::Out<Status>,
+    forces: [link::Out<ForceSample>; 2],
+    ticks: link::Out<TickLog>,
+    status: link::Out<Status>,
     inputs: Receiver<PlantInput>,
+    /// The router, if a client's session has one.
+    router: link::RouterWatch,
 }
 
 /// Runs the plant process until the supervisor says stop.
@@ -52,14 +54,13 @@ pub fn run(args: &PlantSettings) -> anyhow::Result<()> {
     lifecycle::install()?;
     lifecycle::exit_when_stuck();
     let own_config = args.config.project_config_if_given()?;
-    let session = args.zenoh.open_watched(
-        args.config.zenoh_file()?,
-        crate::node::net::Listen::ZenohDefault,
-    )?;
+    let (session, router) = args
+        .zenoh
+        .open_watched(args.config.zenoh_file()?, link::Listen::ZenohDefault)?;
     crate::process::rt::enter_zenoh_threads();
     let keys = args.zenoh.keys();
-    let io = declare(&session, &keys, args.zenoh.wire)?;
-    let _alive = net::declare_alive(&session, keys.alive(Role::Plant, io.session))?;
+    let io = declare(&session, &keys, args.zenoh.wire, router)?;
+    let _alive = link::declare_alive(&session, keys.alive(Role::Plant, io.session))?;
     tracing::info!(
         namespace = keys.namespace(),
         session = %io.session,
@@ -68,7 +69,8 @@ pub fn run(args: &PlantSettings) -> anyhow::Result<()> {
     let wait = Duration::from_secs_f64(args.wait_timeout);
     let mut idle = PlantIdle::new(io.session, wait, Instant::now());
     loop {
-        let Some((run_id, spec)) = next_start(&io, &mut idle).map_err(net::blame_router)? else {
+        let Some((run_id, spec)) = next_start(&io, &mut idle).map_err(|e| io.router.blame(e))?
+        else {
             tracing::info!("stop: exiting");
             return match idle.latched() {
                 Some(stop) => Err(crate::cli::SafetyStop(stop.to_string()).into()),
@@ -90,7 +92,7 @@ pub fn run(args: &PlantSettings) -> anyhow::Result<()> {
                 publish_status(&io, run_id, report.ticks, StatusKind::Done(report))?;
             }
             Err(error) => {
-                let error = net::blame_router(error);
+                let error = io.router.blame(error);
                 let message = format!("plant: {error:#}");
                 tracing::error!(run_id, "{message}");
                 publish_status(&io, run_id, 0, StatusKind::Failed { message }).ok();
@@ -102,15 +104,20 @@ pub fn run(args: &PlantSettings) -> anyhow::Result<()> {
     }
 }
 
-fn declare(session: &Session, keys: &Keys, wire: Wire) -> anyhow::Result<PlantIo> {
+fn declare(
+    session: &Session,
+    keys: &Keys,
+    wire: Wire,
+    router: link::RouterWatch,
+) -> anyhow::Result<PlantIo> {
     let (tx, inputs) = mpsc::channel();
-    net::forward(session, keys.command(), &tx, PlantInput::Command)?;
-    net::forward(session, keys.estop(), &tx, PlantInput::Estop)?;
+    link::forward(session, keys.command(), &tx, PlantInput::Command)?;
+    link::forward(session, keys.estop(), &tx, PlantInput::Estop)?;
     for id in AgentId::BOTH {
-        net::forward(session, keys.correction(id), &tx, move |c: Correction| {
+        link::forward(session, keys.correction(id), &tx, move |c: Correction| {
             PlantInput::Correction(id, c)
         })?;
-        net::forward(
+        link::forward(
             session,
             keys.status(Role::Agent(id)),
             &tx,
@@ -118,7 +125,7 @@ fn declare(session: &Session, keys: &Keys, wire: Wire) -> anyhow::Result<PlantIo
         )?;
     }
     let claims = tx.clone();
-    net::watch_claims(session, keys, keys.all_alive(), true, move |claim| {
+    link::watch_claims(session, keys, keys.all_alive(), true, move |claim| {
         let input = match claim {
             Ok((claim, true)) => PlantInput::Claim(claim),
             Ok((claim, false)) => PlantInput::Release(claim),
@@ -127,19 +134,20 @@ fn declare(session: &Session, keys: &Keys, wire: Wire) -> anyhow::Result<PlantIo
         drop(claims.send(input));
     })?;
     Ok(PlantIo {
-        session: wire::session_id(session),
+        session: link::session_id(session),
         forces: [
-            net::declare_publisher(session, keys.force(AgentId::One), wire)?,
-            net::declare_publisher(session, keys.force(AgentId::Two), wire)?,
+            link::declare_publisher(session, keys.force(AgentId::One), wire)?,
+            link::declare_publisher(session, keys.force(AgentId::Two), wire)?,
         ],
-        ticks: net::declare_publisher(session, keys.tick_log(), wire)?,
-        status: net::declare_publisher(session, keys.status(Role::Plant), wire)?,
+        ticks: link::declare_publisher(session, keys.tick_log(), wire)?,
+        status: link::declare_publisher(session, keys.status(Role::Plant), wire)?,
         inputs,
+        router,
     })
 }
 
 fn publish_status(io: &PlantIo, run_id: u64, tick: u64, kind: StatusKind) -> anyhow::Result<()> {
-    net::put(
+    link::put(
         &io.status,
         &Status {
             header: Header::new(io.session, run_id, tick),
@@ -154,7 +162,7 @@ fn publish_status(io: &PlantIo, run_id: u64, tick: u64, kind: StatusKind) -> any
 fn next_start(io: &PlantIo, idle: &mut PlantIdle) -> anyhow::Result<Option<(u64, RunSpec)>> {
     loop {
         lifecycle::check()?;
-        net::check_router()?;
+        io.router.check()?;
         let output = match idle.poll(Instant::now()) {
             Some(output) => Some(output),
             None => match io
@@ -204,7 +212,7 @@ fn serve_run(
     let plant = Plant::new(&config.plant, config.trajectory.clone())?;
     let sequence = TickSequence::of(&config);
     crate::cli::run_args::warn_if_safety_off(&config);
-    net::wait_matching(&io.ticks, Duration::from_secs(10))?;
+    link::wait_matching(&io.ticks, Duration::from_secs(10))?;
     let setup = PlantSetup {
         run_id,
         members: spec.members,
@@ -265,14 +273,18 @@ impl Run<'_> {
     fn drive(&mut self) -> anyhow::Result<PlantFigures> {
         loop {
             lifecycle::check()?;
-            net::check_router()?;
+            self.io.router.check()?;
             while let Some(output) = self.machine.poll(Instant::now()) {
                 if let Some(figures) = self.act(output)? {
                     return Ok(figures);
                 }
             }
             let wait = super::wait_for(self.machine.timeout());
-            match self.io.inputs.recv_timeout(wait) {
+            let spin = std::env::var("HMC_SPIN_US")
+                .ok()
+                .and_then(|v| v.parse().ok())
+                .unwrap_or(0);
+            match super::recv_spinning(&self.io.inputs, Duration::from_micros(spin), wait) {
                 Ok(input) => {
                     let input = self.received(input);
                     self.machine.handle(input, Instant::now())
@@ -310,7 +322,7 @@ impl Run<'_> {
                 let state = self.publish_tick(tick, previous)?;
                 self.machine.published(state, Instant::now());
             }
-            PlantOutput::Log(log) => net::put(&self.io.ticks, &log)?,
+            PlantOutput::Log(log) => link::put(&self.io.ticks, &log)?,
             PlantOutput::Advance {
                 applied, latency, ..
             } => {
@@ -368,7 +380,7 @@ impl Run<'_> {
             .iter()
             .zip([observation.forces.f1_n, observation.forces.f2_n])
         {
-            net::put(
+            link::put(
                 publisher,
                 &ForceSample {
                     header,

@@ -2,8 +2,7 @@
 //! run's configuration and seed, starts the trial, records every tick, prints
 //! the summary and tells the processes to stop.
 
-use crate::node::net::{self, ZenohSettings};
-use crate::node::wire;
+use crate::link::{self, ZenohSettings};
 use crate::node::SIGNAL_POLL;
 use crate::output::outdir::run_file;
 use crate::output::recording::Recording;
@@ -21,6 +20,7 @@ use hmc_protocol::{
     AgentId, AgentStart, Cause, Clock, Command, CommandKind, Header, Keys, Members, Role, RunSpec,
     SessionId, Wire,
 };
+use hmc_recording::convert as wire;
 use hmc_recording::RunMeta;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -88,14 +88,21 @@ struct SupervisorIo {
     /// The wire the run's messages are on.
     wire: Wire,
     events: Receiver<SupervisorInput>,
-    command: net::Out<Command>,
-    estop: net::Out<hmc_protocol::Estop>,
+    command: link::Out<Command>,
+    estop: link::Out<hmc_protocol::Estop>,
+    /// The router, if a client's session has one.
+    router: link::RouterWatch,
 }
 
-fn declare(session: &Session, keys: &Keys, wire: Wire) -> anyhow::Result<SupervisorIo> {
+fn declare(
+    session: &Session,
+    keys: &Keys,
+    wire: Wire,
+    router: link::RouterWatch,
+) -> anyhow::Result<SupervisorIo> {
     let (tx, events) = mpsc::channel();
     let claims = tx.clone();
-    net::watch_claims(session, keys, keys.all_alive(), true, move |claim| {
+    link::watch_claims(session, keys, keys.all_alive(), true, move |claim| {
         let input = match claim {
             Ok((claim, true)) => SupervisorInput::Claim(claim),
             Ok((claim, false)) => SupervisorInput::Release(claim),
@@ -103,20 +110,21 @@ fn declare(session: &Session, keys: &Keys, wire: Wire) -> anyhow::Result<Supervi
         };
         drop(claims.send(input));
     })?;
-    net::forward(session, keys.tick_log(), &tx, SupervisorInput::TickLog)?;
+    link::forward(session, keys.tick_log(), &tx, SupervisorInput::TickLog)?;
     for role in [
         Role::Plant,
         Role::Agent(AgentId::One),
         Role::Agent(AgentId::Two),
     ] {
-        net::forward(session, keys.status(role), &tx, SupervisorInput::Status)?;
+        link::forward(session, keys.status(role), &tx, SupervisorInput::Status)?;
     }
     Ok(SupervisorIo {
-        session: wire::session_id(session),
+        session: link::session_id(session),
         wire,
         events,
-        command: net::declare_publisher(session, keys.command(), wire)?,
-        estop: net::declare_publisher(session, keys.estop(), wire)?,
+        command: link::declare_publisher(session, keys.command(), wire)?,
+        estop: link::declare_publisher(session, keys.estop(), wire)?,
+        router,
     })
 }
 
@@ -124,6 +132,7 @@ fn declare(session: &Session, keys: &Keys, wire: Wire) -> anyhow::Result<Supervi
 /// returns the trial's summary.
 pub fn supervise(
     session: &Session,
+    router: link::RouterWatch,
     zenoh: &ZenohSettings,
     config: &Config,
     trial: &TrialSettings,
@@ -133,11 +142,11 @@ pub fn supervise(
             Duration::from_secs_f64(trial.wait_timeout),
             "declaring the supervisor's subscriptions and token",
         );
-        Supervisor::new(session, zenoh)?
+        Supervisor::new(session, router, zenoh)?
     };
     let result = supervisor
         .run(config, trial, AgentStart::Fresh, true, &mut |_| {})
-        .map_err(net::blame_router);
+        .map_err(|e| supervisor.io.router.blame(e));
     supervisor.stop(result.as_ref().err());
     result
 }
@@ -155,11 +164,15 @@ pub struct Supervisor {
 }
 
 impl Supervisor {
-    /// Declares everything on `session`.
-    pub fn new(session: &Session, zenoh: &ZenohSettings) -> anyhow::Result<Self> {
+    /// Declares everything on `session`, whose router (if any) `router` watches.
+    pub fn new(
+        session: &Session,
+        router: link::RouterWatch,
+        zenoh: &ZenohSettings,
+    ) -> anyhow::Result<Self> {
         let keys = zenoh.keys();
-        let io = declare(session, &keys, zenoh.wire)?;
-        let token = net::declare_alive(session, keys.alive(Role::Supervisor, io.session))?;
+        let io = declare(session, &keys, zenoh.wire, router)?;
+        let token = link::declare_alive(session, keys.alive(Role::Supervisor, io.session))?;
         Ok(Self {
             io,
             keys,
@@ -236,20 +249,20 @@ impl Supervisor {
                 reason: error.map(|e| format!("{e:#}")).unwrap_or_default(),
             },
         };
-        net::put(&self.io.command, &stop).ok();
+        link::put(&self.io.command, &stop).ok();
         if error.is_none() {
             std::thread::sleep(Duration::from_millis(100));
             return;
         }
         let until = Instant::now() + STOP_LINGER;
-        while lifecycle::check().is_ok() && net::check_router().is_ok() {
+        while lifecycle::check().is_ok() && self.io.router.check().is_ok() {
             let Some(left) = until.checked_duration_since(Instant::now()) else {
                 break;
             };
             match self.io.events.recv_timeout(left.min(SIGNAL_POLL)) {
                 Ok(SupervisorInput::Claim(claim)) => {
                     tracing::debug!(session = %claim.session, "telling a late process to stop");
-                    net::put(&self.io.command, &stop).ok();
+                    link::put(&self.io.command, &stop).ok();
                 }
                 Ok(_) | Err(RecvTimeoutError::Timeout) => {}
                 Err(RecvTimeoutError::Disconnected) => break,
@@ -296,7 +309,7 @@ impl Run<'_> {
             if lifecycle::interrupted().is_some() {
                 self.machine.interrupt("interrupted");
             }
-            net::check_router()?;
+            self.io.router.check()?;
             if let Some(end) = self.outputs(on_tick)? {
                 break end;
             }
@@ -318,7 +331,7 @@ impl Run<'_> {
                     if matches!(command.kind, CommandKind::Go) {
                         tracing::info!(seed = self.config.trial.seed, "every process ready: go");
                     }
-                    net::put(&self.io.command, &command)?;
+                    link::put(&self.io.command, &command)?;
                 }
                 SupervisorOutput::Tick(tick) => self.record(&tick, on_tick)?,
                 SupervisorOutput::Notice(text) => tracing::warn!("{text}"),
@@ -332,7 +345,7 @@ impl Run<'_> {
                         header: Header::new(self.io.session, 0, 0),
                         reset: false,
                     };
-                    net::put(&self.io.estop, &estop)?;
+                    link::put(&self.io.estop, &estop)?;
                 }
                 SupervisorOutput::Done {
                     report,

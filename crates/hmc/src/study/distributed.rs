@@ -2,11 +2,11 @@
 //! plant and both agents as child processes on loopback, this process as their
 //! supervisor, one trial after another with the same processes.
 
-use crate::node::net::{SessionSettings, ZenohSettings};
-use crate::node::settings::ConfigSources;
+use crate::link::{RouterWatch, SessionSettings, ZenohSettings};
 use crate::node::supervisor::{Supervisor, TrialSettings};
 use crate::process::children::Forwarder;
 use crate::process::rt::RtSettings;
+use crate::settings::ConfigSources;
 use crate::system::{Layout, LocalSystem};
 use anyhow::Context;
 use hmc_config::Config;
@@ -49,7 +49,7 @@ impl DistributedRunner {
             |zenoh| {
                 crate::process::rt::yield_to_tick_threads();
                 let session = zenoh.open(None)?;
-                let supervisor = Supervisor::new(&session, zenoh)?;
+                let supervisor = Supervisor::new(&session, RouterWatch::default(), zenoh)?;
                 Ok((session, supervisor))
             },
         )?;

@@ -5,10 +5,10 @@
 
 pub mod secure;
 
-use crate::node::net::{Links, SessionSettings, ZenohMode, ZenohSettings};
-use crate::node::settings::ConfigSources;
+use crate::link::{Links, SessionSettings, ZenohMode, ZenohSettings};
 use crate::process::children::command_line;
 use crate::process::rt::RtSettings;
+use crate::settings::ConfigSources;
 use anyhow::Context;
 use secure::{Role, SecureRun};
 use std::path::{Path, PathBuf};
@@ -127,7 +127,7 @@ impl Layout<'_> {
     /// An endpoint for `role`'s process to listen on.
     fn endpoint(self, role: Role) -> anyhow::Result<String> {
         match self {
-            Layout::Plain => crate::node::net::loopback_endpoint(),
+            Layout::Plain => crate::link::loopback_endpoint(),
             Layout::Secured(run) => Ok(run.endpoint(role)),
         }
     }
@@ -239,7 +239,7 @@ impl LocalSystem {
             // process, told of them by gossip, reaches them too (peers do not
             // forward other peers' samples); secured, nowhere.
             let listen = match layout {
-                Layout::Plain => vec![crate::node::net::loopback_endpoint()?],
+                Layout::Plain => vec![crate::link::loopback_endpoint()?],
                 Layout::Secured(_) => Vec::new(),
             };
             let listen: Vec<&str> = listen.iter().map(String::as_str).collect();

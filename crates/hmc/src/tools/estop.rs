@@ -4,8 +4,8 @@
 //! latched stop between runs. In the plain layout anyone on the network may
 //! send either; with `hmc launch --secure` only the `operator` identity may.
 
-use crate::node::net::{self, ZenohSettings};
-use crate::node::settings::ConfigSources;
+use crate::link::{self, ZenohSettings};
+use crate::settings::ConfigSources;
 use anyhow::Context;
 use hmc_protocol::{Estop, Header};
 use std::time::Duration;
@@ -27,9 +27,9 @@ pub struct EstopSettings {
 pub fn run(args: &EstopSettings) -> anyhow::Result<()> {
     let session = args.zenoh.open(args.config.zenoh_file()?)?;
     let keys = args.zenoh.keys();
-    let publisher = net::declare_publisher::<Estop>(&session, keys.estop(), args.zenoh.wire)?;
+    let publisher = link::declare_publisher::<Estop>(&session, keys.estop(), args.zenoh.wire)?;
     let wait = Duration::from_secs_f64(args.wait_timeout);
-    net::wait_matching(&publisher, wait).with_context(|| {
+    link::wait_matching(&publisher, wait).with_context(|| {
         format!(
             "no plant subscribes to {} within {} s",
             keys.estop(),
@@ -37,12 +37,12 @@ pub fn run(args: &EstopSettings) -> anyhow::Result<()> {
         )
     })?;
     let estop = Estop {
-        header: Header::new(crate::node::wire::session_id(&session), 0, 0),
+        header: Header::new(crate::link::session_id(&session), 0, 0),
         reset: args.reset,
     };
     // Read before the put: nothing it causes can be logged earlier.
     let sent_unix_s = crate::process::unix_time().as_secs_f64();
-    net::put(&publisher, &estop)?;
+    link::put(&publisher, &estop)?;
     let what = if args.reset { "reset" } else { "e-stop" };
     tracing::info!(
         session = %estop.header.sender,

@@ -6,8 +6,8 @@
 //! Both join the Zenoh network as one more peer (or client) with the usual
 //! flags; they only subscribe and query, they publish nothing.
 
-use crate::node::net::SessionSettings;
-use crate::node::settings::ConfigSources;
+use crate::link::SessionSettings;
+use crate::settings::ConfigSources;
 use anyhow::{bail, Context};
 use hmc_protocol::{decode_json, message_type_of};
 use serde_json::{json, Value};

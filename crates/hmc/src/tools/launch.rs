@@ -3,11 +3,11 @@
 //! off, supervised until the trial ends or one of them fails; with `--secure`,
 //! over mutual TLS with passwords and access control in every process.
 
-use crate::node::net::{ZenohMode, ZenohSettings};
-use crate::node::settings::{ConfigSources, Schedule};
+use crate::link::{ZenohMode, ZenohSettings};
 use crate::node::supervisor::TrialSettings;
 use crate::process::children::{command_line, ToArgs};
 use crate::process::rt::RtSettings;
+use crate::settings::{ConfigSources, Schedule};
 use crate::system::secure::{Role, SecureRun};
 use crate::system::NO_AUTOCONNECT;
 use crate::system::{binary_dir, spawn, stop_all, stop_with, Layout, LocalSystem, Logs, Process};

@@ -5,9 +5,9 @@
 //! messages back onto the wire, on their recorded spacing, for `hmc echo`,
 //! `hmc view` or Foxglove; never into a namespace where a process is alive.
 
-use crate::node::net::{self, ZenohSettings};
-use crate::node::settings::ConfigSources;
+use crate::link::{self, ZenohSettings};
 use crate::output::figures::{time_series_panels, Panel, Series};
+use crate::settings::ConfigSources;
 use anyhow::{bail, Context};
 use hmc_agent::AgentId;
 use hmc_config::Config;
@@ -197,7 +197,7 @@ fn publish(
     // Any process of the namespace, now or while the replay goes on, stops it.
     let alive: Arc<Mutex<Option<String>>> = Arc::default();
     let seen = alive.clone();
-    net::watch_claims(&session, &keys, keys.all_alive(), true, move |claim| {
+    link::watch_claims(&session, &keys, keys.all_alive(), true, move |claim| {
         if let Ok((claim, true)) = claim {
             let mut seen = seen.lock().unwrap_or_else(|e| e.into_inner());
             seen.get_or_insert_with(|| format!("{} (session {})", claim.role, claim.session));
@@ -217,13 +217,13 @@ fn publish(
     refuse("refused")?;
     let wire = zenoh.wire;
     let forces = AgentId::BOTH
-        .map(|id| net::declare_publisher::<ForceSample>(&session, keys.force(id), wire));
+        .map(|id| link::declare_publisher::<ForceSample>(&session, keys.force(id), wire));
     let corrections = AgentId::BOTH
-        .map(|id| net::declare_publisher::<Correction>(&session, keys.correction(id), wire));
+        .map(|id| link::declare_publisher::<Correction>(&session, keys.correction(id), wire));
     let [f1, f2] = forces;
     let [c1, c2] = corrections;
     let (forces, corrections) = ([f1?, f2?], [c1?, c2?]);
-    let logs = net::declare_publisher::<TickLog>(&session, keys.tick_log(), wire)?;
+    let logs = link::declare_publisher::<TickLog>(&session, keys.tick_log(), wire)?;
     wait_for_subscriber(&forces, &corrections, &logs, wait_timeout, &keys)?;
     refuse("stopped")?;
 
@@ -245,9 +245,9 @@ fn publish(
                 refuse("stopped")?;
                 tick = Some((*state, [None, None]));
             }
-            Message::Force(id, sample) => net::put(&forces[id.index()], sample)?,
+            Message::Force(id, sample) => link::put(&forces[id.index()], sample)?,
             Message::Correction(id, correction) => {
-                net::put(&corrections[id.index()], correction)?;
+                link::put(&corrections[id.index()], correction)?;
                 if let Some((_, recorded)) = &mut tick {
                     recorded[id.index()] = Some(*correction);
                 }
@@ -268,7 +268,7 @@ fn publish(
                         header: logged.state.header,
                         ticks: vec![logged],
                     };
-                    net::put(&logs, &log)?;
+                    link::put(&logs, &log)?;
                 }
             }
             Message::Safety(_) => continue,
@@ -288,20 +288,20 @@ fn publish(
 
 /// Waits until some subscriber matches one of the replay's publishers.
 fn wait_for_subscriber(
-    forces: &[net::Out<ForceSample>; 2],
-    corrections: &[net::Out<Correction>; 2],
-    logs: &net::Out<TickLog>,
+    forces: &[link::Out<ForceSample>; 2],
+    corrections: &[link::Out<Correction>; 2],
+    logs: &link::Out<TickLog>,
     wait_timeout: f64,
     keys: &hmc_protocol::Keys,
 ) -> anyhow::Result<()> {
     let deadline = Instant::now() + Duration::from_secs_f64(wait_timeout);
     loop {
-        let mut matched = net::is_matched(logs)?;
+        let mut matched = link::is_matched(logs)?;
         for out in forces {
-            matched |= net::is_matched(out)?;
+            matched |= link::is_matched(out)?;
         }
         for out in corrections {
-            matched |= net::is_matched(out)?;
+            matched |= link::is_matched(out)?;
         }
         if matched {
             return Ok(());

@@ -2,8 +2,8 @@
 //! `zenohd` (which takes minutes to install). It routes every key expression
 //! (it knows no namespace) and runs until Ctrl-C, SIGTERM or `--duration`.
 
-use crate::node::net::Links;
-use crate::node::settings::ConfigSources;
+use crate::link::Links;
+use crate::settings::ConfigSources;
 use anyhow::{bail, Context};
 use std::time::Duration;
 use zenoh::Wait;

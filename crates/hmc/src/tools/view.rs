@@ -5,8 +5,8 @@
 //! travel on, with the JSON schemas of the MCAP recording, plus a phase channel.
 //! It publishes nothing on Zenoh.
 
-use crate::node::net::SessionSettings;
-use crate::node::settings::ConfigSources;
+use crate::link::SessionSettings;
+use crate::settings::ConfigSources;
 use anyhow::Context;
 use hmc_agent::Mode;
 use hmc_config::Config;
@@ -86,7 +86,7 @@ struct Schedule {
 
 impl Schedule {
     fn phase(&self, state: &PlantState) -> PhaseSample {
-        let observation = crate::node::wire::observation(state);
+        let observation = hmc_recording::convert::observation(state);
         let mode = self
             .run
             .as_ref()

@@ -2,10 +2,10 @@
 //! plant's tick loop (the done report the supervisor writes).
 
 use super::settings::BenchNetSettings;
-use crate::node::net::{Links, SessionSettings, ZenohSettings};
-use crate::node::settings::{Learning, Schedule};
+use crate::link::{Links, SessionSettings, ZenohSettings};
 use crate::node::supervisor::TrialSettings;
 use crate::process::children::command_line;
+use crate::settings::{Learning, Schedule};
 use anyhow::{bail, Context};
 use std::io::Read;
 use std::path::Path;

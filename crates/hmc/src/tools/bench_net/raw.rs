@@ -4,7 +4,7 @@
 
 use super::keys::{publisher_alive_key, reply_key, request_key};
 use super::settings::BenchNetSettings;
-use crate::node::net::{self, Links, SessionSettings, ZenohMode, ZenohSettings};
+use crate::link::{self, Links, SessionSettings, ZenohMode, ZenohSettings};
 use crate::process::children::Children;
 use anyhow::{bail, Context};
 use hmc_experiments::experiments::quantile;
@@ -74,18 +74,18 @@ pub(super) fn raw_pattern(
 ) -> anyhow::Result<RawFigures> {
     let (ticks, warmup, wire) = (args.ticks, args.warmup, args.wire);
     let namespace = format!("hmc-bench-net/{}", std::process::id());
-    let endpoint = net::loopback_endpoint()?;
+    let endpoint = link::loopback_endpoint()?;
     let session = zenoh_settings(&namespace, Some(&endpoint), None, cfg, wire).open(None)?;
     let events = subscribe_raw(&session, &namespace)?;
     let requests = [
-        net::declare_publisher(&session, request_key(&namespace, AgentId::One), wire)?,
-        net::declare_publisher(&session, request_key(&namespace, AgentId::Two), wire)?,
+        link::declare_publisher(&session, request_key(&namespace, AgentId::One), wire)?,
+        link::declare_publisher(&session, request_key(&namespace, AgentId::Two), wire)?,
     ];
-    let alive = net::declare_alive(&session, publisher_alive_key(&namespace))?;
+    let alive = link::declare_alive(&session, publisher_alive_key(&namespace))?;
     let mut children = start_repliers(exe, &endpoint, &namespace, cfg, wire)?;
     wait_for_repliers(&events, &mut children)?;
     for publisher in &requests {
-        net::wait_matching(publisher, STARTUP_TIMEOUT)?;
+        link::wait_matching(publisher, STARTUP_TIMEOUT)?;
     }
 
     let run_id = u64::from(std::process::id());
@@ -124,7 +124,7 @@ fn subscribe_raw(
         session
             .declare_subscriber(reply_key(namespace, id))
             .callback(move |sample| {
-                if let Ok(answer) = net::decode::<ForceSample>(&sample) {
+                if let Ok(answer) = link::decode::<ForceSample>(&sample) {
                     drop(answers.send(Event::Answer(id, answer.header.tick)));
                 }
             })
@@ -212,14 +212,14 @@ fn wait_for_repliers(
 
 /// One tick of the raw pattern: both requests out, both answers back.
 fn raw_tick(
-    requests: &[net::Out<ForceSample>; 2],
+    requests: &[link::Out<ForceSample>; 2],
     events: &mpsc::Receiver<Event>,
     run_id: u64,
     tick: u64,
 ) -> anyhow::Result<()> {
     let sent = Instant::now();
     for publisher in requests {
-        net::put(
+        link::put(
             publisher,
             &ForceSample {
                 header: Header::new(hmc_protocol::SessionId::default(), run_id, tick),

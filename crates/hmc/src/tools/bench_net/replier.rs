@@ -3,7 +3,7 @@
 
 use super::keys::{publisher_alive_key, replier_alive_key, reply_key, request_key};
 use super::raw::{zenoh_settings, STARTUP_TIMEOUT};
-use crate::node::net;
+use crate::link;
 use anyhow::bail;
 use hmc_protocol::{AgentId, ForceSample, Wire};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -26,7 +26,7 @@ pub(super) fn replier(
     wire: Wire,
 ) -> anyhow::Result<()> {
     let session = zenoh_settings(namespace, None, Some(endpoint), cfg, wire).open(None)?;
-    let reply = Arc::new(net::declare_publisher::<ForceSample>(
+    let reply = Arc::new(link::declare_publisher::<ForceSample>(
         &session,
         reply_key(namespace, id),
         wire,
@@ -36,8 +36,8 @@ pub(super) fn replier(
     session
         .declare_subscriber(request_key(namespace, id))
         .callback(move |sample| {
-            if let Ok(request) = net::decode::<ForceSample>(&sample) {
-                if let Err(error) = net::put(&publisher, &request) {
+            if let Ok(request) = link::decode::<ForceSample>(&sample) {
+                if let Err(error) = link::put(&publisher, &request) {
                     tracing::error!("{error:#}");
                 }
                 count.fetch_add(1, Ordering::Relaxed);
@@ -57,8 +57,8 @@ pub(super) fn replier(
         .background()
         .wait()
         .map_err(|e| anyhow::anyhow!("cannot watch the benchmark's liveliness: {e}"))?;
-    net::wait_matching(&reply, STARTUP_TIMEOUT)?;
-    let _alive = net::declare_alive(&session, replier_alive_key(namespace, id))?;
+    link::wait_matching(&reply, STARTUP_TIMEOUT)?;
+    let _alive = link::declare_alive(&session, replier_alive_key(namespace, id))?;
 
     let started = Instant::now();
     let mut seen = false;
