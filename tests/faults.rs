@@ -6,7 +6,7 @@ use crate::common;
 
 use common::{
     assert_same_files, assert_verifies, children_of, free_port, run_study, run_with_limit, scratch,
-    send_signal, start_router, wait_for_bytes, Proc, Role, System, HMC,
+    send_signal, start_router, wait_for_bytes, Proc, Role, RoleProcess, System, HMC,
 };
 use hmc_protocol::AgentId;
 use nix::sys::signal::Signal;

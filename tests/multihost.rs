@@ -8,8 +8,8 @@ use crate::common;
 use crate::security;
 
 use common::{
-    free_port, namespace, run_with_limit, scratch, start_router, Proc, Role, System, AGENT, HMC,
-    PLANT,
+    free_port, namespace, run_with_limit, scratch, start_router, Proc, Role, RoleProcess, System,
+    AGENT, HMC, PLANT,
 };
 use hmc_protocol::AgentId;
 use std::io::{BufRead, BufReader, Read};

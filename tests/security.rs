@@ -9,7 +9,7 @@ use crate::common;
 
 use common::{
     children_of, free_port, json_of, run_with_limit, scratch, session_named, simulate,
-    snoop_run_id, start_router, wait_until, Proc, Role, System, HMC,
+    snoop_run_id, start_router, wait_until, Proc, Role, RoleProcess, System, HMC,
 };
 use hmc_protocol::{AgentId, Correction, ForceSample, Header, Keys, Message, SessionId};
 use rcgen::{BasicConstraints, CertificateParams, CertifiedIssuer, DnType, IsCa, KeyPair};

@@ -6,7 +6,7 @@ mod system;
 
 pub use process::{children_of, gone, send_signal, Proc};
 pub use python::{python, python_with_gym};
-pub use system::{Builder, Role, System};
+pub use system::{Builder, Role, RoleProcess, System};
 
 use std::path::Path;
 use std::process::{Command, Output};

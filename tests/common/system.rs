@@ -6,17 +6,34 @@ use hmc_protocol::AgentId;
 use std::process::{Command, Output};
 use std::time::Duration;
 
-/// One process of the system.
-#[derive(Clone, Copy, PartialEq, Eq, Debug)]
-pub enum Role {
-    Plant,
-    Agent(AgentId),
-    Supervisor,
+/// One process of the system: the protocol's own role.
+pub use hmc_protocol::Role;
+
+/// How a test starts the process of a [`Role`].
+pub trait RoleProcess: Copy {
+    /// 0 to 3: plant, agent 1, agent 2, supervisor.
+    fn index(self) -> usize;
+
+    /// Its binary, with the subcommand or `--id` it takes: `hmc-plant`,
+    /// `hmc-agent --id=N`, `hmc supervise`.
+    fn command(self) -> Command {
+        let mut command = Command::new(self.program());
+        command.args(self.subcommand());
+        command
+    }
+
+    /// Its binary.
+    fn program(self) -> &'static str;
+
+    /// The words before its flags: none, `--id=N`, `supervise`.
+    fn subcommand(self) -> Vec<String>;
+
+    /// Its name in messages: plant, agent 1, agent 2, supervisor.
+    fn name(self) -> String;
 }
 
-impl Role {
-    /// 0 to 3: plant, agent 1, agent 2, supervisor.
-    pub fn index(self) -> usize {
+impl RoleProcess for Role {
+    fn index(self) -> usize {
         match self {
             Role::Plant => 0,
             Role::Agent(id) => 1 + id.index(),
@@ -24,16 +41,7 @@ impl Role {
         }
     }
 
-    /// Its binary, with the subcommand or `--id` it takes: `hmc-plant`,
-    /// `hmc-agent --id=N`, `hmc supervise`.
-    pub fn command(self) -> Command {
-        let mut command = Command::new(self.program());
-        command.args(self.subcommand());
-        command
-    }
-
-    /// Its binary.
-    pub fn program(self) -> &'static str {
+    fn program(self) -> &'static str {
         match self {
             Role::Plant => PLANT,
             Role::Agent(_) => AGENT,
@@ -41,8 +49,7 @@ impl Role {
         }
     }
 
-    /// The words before its flags: none, `--id=N`, `supervise`.
-    pub fn subcommand(self) -> Vec<String> {
+    fn subcommand(self) -> Vec<String> {
         match self {
             Role::Plant => Vec::new(),
             Role::Agent(id) => vec![format!("--id={id}")],
@@ -50,13 +57,8 @@ impl Role {
         }
     }
 
-    /// Its name in messages: plant, agent 1, agent 2, supervisor.
-    pub fn name(self) -> String {
-        match self {
-            Role::Agent(id) => format!("agent {id}"),
-            Role::Plant => "plant".into(),
-            Role::Supervisor => "supervisor".into(),
-        }
+    fn name(self) -> String {
+        self.to_string()
     }
 }
 

@@ -10,7 +10,8 @@ use crate::process::children::command_line;
 use crate::process::rt::RtSettings;
 use crate::settings::ConfigSources;
 use anyhow::Context;
-use secure::{Role, SecureRun};
+use hmc_protocol::{AgentId, Role};
+use secure::SecureRun;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
@@ -141,15 +142,11 @@ impl Layout<'_> {
         let deadline = Instant::now() + LISTEN_TIMEOUT;
         while !run.listens(role) {
             if let Some(Ok(Some(status))) = process.as_mut().map(|p| p.child.try_wait()) {
-                anyhow::bail!(
-                    "the {} process ended ({status}) before it listened",
-                    role.name()
-                );
+                anyhow::bail!("the {role} process ended ({status}) before it listened");
             }
             if Instant::now() >= deadline {
                 anyhow::bail!(
-                    "the {} process did not listen on {} within {} s",
-                    role.name(),
+                    "the {role} process did not listen on {} within {} s",
                     run.endpoint(role),
                     LISTEN_TIMEOUT.as_secs()
                 );
@@ -244,7 +241,8 @@ impl LocalSystem {
             };
             let listen: Vec<&str> = listen.iter().map(String::as_str).collect();
             let agent = flags(&[&plant_endpoint, &supervisor_endpoint], &listen);
-            let config = layout.config(Role::agent(id)?, config);
+            let role = Role::Agent(id.parse::<AgentId>().map_err(anyhow::Error::msg)?);
+            let config = layout.config(role, config);
             let words = command_line(&["--id", id], &[&agent, &config, &rt]);
             system.processes.push(spawn(
                 &dir,

@@ -8,59 +8,58 @@
 
 use crate::output::files::write_private;
 use anyhow::Context;
+use hmc_protocol::{AgentId, Role};
 use serde_json::json;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 
-/// The roles of a secured run: each one's certificate common name and user name,
-/// as the access-control list of `launch/secure/router.json5` names them.
+/// An identity of a secured run: one of the run's processes (its protocol
+/// role), or the operator (`hmc estop`: may publish the e-stop and its reset,
+/// nothing else). Each has its certificate common name and user name, as the
+/// access-control list of `launch/secure/router.json5` names them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Role {
-    Plant,
-    Agent1,
-    Agent2,
-    Supervisor,
-    /// `hmc estop`: may publish the e-stop and its reset, nothing else.
+pub enum Identity {
+    Process(Role),
     Operator,
 }
 
-impl Role {
-    pub const ALL: [Role; 5] = [
-        Role::Plant,
-        Role::Agent1,
-        Role::Agent2,
-        Role::Supervisor,
-        Role::Operator,
-    ];
-
-    /// The agent of actuator `id` (1 or 2).
-    pub fn agent(id: &str) -> anyhow::Result<Role> {
-        match id {
-            "1" => Ok(Role::Agent1),
-            "2" => Ok(Role::Agent2),
-            _ => anyhow::bail!("no agent {id} (1 or 2)"),
-        }
+impl From<Role> for Identity {
+    fn from(role: Role) -> Self {
+        Identity::Process(role)
     }
+}
+
+impl Identity {
+    pub const ALL: [Identity; 5] = [
+        Identity::Process(Role::Plant),
+        Identity::Process(Role::Agent(AgentId::One)),
+        Identity::Process(Role::Agent(AgentId::Two)),
+        Identity::Process(Role::Supervisor),
+        Identity::Operator,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
-            Role::Plant => "plant",
-            Role::Agent1 => "agent1",
-            Role::Agent2 => "agent2",
-            Role::Supervisor => "supervisor",
-            Role::Operator => "operator",
+            Identity::Process(Role::Plant) => "plant",
+            Identity::Process(Role::Agent(AgentId::One)) => "agent1",
+            Identity::Process(Role::Agent(AgentId::Two)) => "agent2",
+            Identity::Process(Role::Supervisor) => "supervisor",
+            Identity::Operator => "operator",
         }
     }
 
-    /// Whether this role opens the link to `other` in the layout of `hmc launch`:
-    /// the agents and the supervisor connect to the plant, the agents to the
-    /// supervisor; the agents listen nowhere, so they have no link to each other.
-    /// The operator (`hmc estop`) connects to the plant.
-    fn dials(self, other: Role) -> bool {
+    /// Whether this identity opens the link to `other` in the layout of `hmc
+    /// launch`: the agents and the supervisor connect to the plant, the agents
+    /// to the supervisor; the agents listen nowhere, so they have no link to
+    /// each other. The operator (`hmc estop`) connects to the plant.
+    fn dials(self, other: Identity) -> bool {
+        use Identity::{Operator, Process};
         matches!(
             (self, other),
-            (Role::Agent1 | Role::Agent2, Role::Plant | Role::Supervisor)
-                | (Role::Supervisor | Role::Operator, Role::Plant)
+            (
+                Process(Role::Agent(_)),
+                Process(Role::Plant | Role::Supervisor)
+            ) | (Process(Role::Supervisor) | Operator, Process(Role::Plant))
         )
     }
 }
@@ -80,9 +79,9 @@ pub struct SecureRun {
     dir: PathBuf,
 }
 
-/// A role's secrets: its password and its Zenoh id, both random for the run.
-struct Identity {
-    role: Role,
+/// An identity's secrets: its password and its Zenoh id, both random for the run.
+struct Secrets {
+    role: Identity,
     password: String,
     zid: String,
 }
@@ -95,7 +94,7 @@ impl SecureRun {
         let dir = std::path::absolute(dir)
             .with_context(|| format!("cannot resolve {}", dir.display()))?;
         let run = SecureRun { dir };
-        for role in Role::ALL {
+        for role in Identity::ALL {
             let socket = run.socket(role);
             let length = socket.as_os_str().len();
             if length > SOCKET_PATH_MAX {
@@ -106,10 +105,10 @@ impl SecureRun {
             }
         }
         create_private_dir(&run.dir)?;
-        let identities = Role::ALL
+        let identities = Identity::ALL
             .iter()
             .map(|&role| {
-                Ok(Identity {
+                Ok(Secrets {
                     role,
                     password: random_hex()?,
                     zid: random_hex()?,
@@ -138,28 +137,31 @@ impl SecureRun {
 
     /// The Unix socket `role`'s process listens on (only the plant and the
     /// supervisor are dialled; the others' stay unbound).
-    fn socket(&self, role: Role) -> PathBuf {
+    fn socket(&self, role: Identity) -> PathBuf {
         self.path(&format!("{}.sock", role.name()))
     }
 
     /// Whether `role`'s process listens on its socket (the socket exists).
-    pub fn listens(&self, role: Role) -> bool {
+    pub fn listens(&self, role: impl Into<Identity>) -> bool {
+        let role = role.into();
         use std::os::unix::fs::FileTypeExt;
         std::fs::metadata(self.socket(role)).is_ok_and(|m| m.file_type().is_socket())
     }
 
     /// The endpoint of `role`'s socket.
-    pub fn endpoint(&self, role: Role) -> String {
+    pub fn endpoint(&self, role: impl Into<Identity>) -> String {
+        let role = role.into();
         format!("unixsock-stream/{}", self.socket(role).display())
     }
 
     /// The user names and passwords of the roles that connect to `role`.
-    fn users(&self, role: Role) -> PathBuf {
+    fn users(&self, role: Identity) -> PathBuf {
         self.path(&format!("{}-users.txt", role.name()))
     }
 
     /// The Zenoh configuration of `role`'s process (`--config FILE.json5`).
-    pub fn zenoh_file(&self, role: Role) -> PathBuf {
+    pub fn zenoh_file(&self, role: impl Into<Identity>) -> PathBuf {
+        let role = role.into();
         self.path(&format!("{}.json5", role.name()))
     }
 
@@ -170,15 +172,15 @@ impl SecureRun {
     /// and the access-control list.
     fn zenoh_config(
         &self,
-        me: &Identity,
-        identities: &[Identity],
+        me: &Secrets,
+        identities: &[Secrets],
         listens: bool,
     ) -> anyhow::Result<serde_json::Value> {
         let mut usrpwd = json!({ "user": me.role.name(), "password": me.password });
         if listens {
             usrpwd["dictionary_file"] = json!(self.users(me.role).display().to_string());
         }
-        let connect: Vec<String> = Role::ALL
+        let connect: Vec<String> = Identity::ALL
             .iter()
             .filter(|&&other| me.role.dials(other))
             .map(|&other| self.endpoint(other))
@@ -210,7 +212,7 @@ impl SecureRun {
 /// (Zenoh's usrpwd authenticates the connecting side only: the side that
 /// connects sees no user name of the other; it knows the other by the socket
 /// it dialled, in a folder only this user can write).
-fn access_control(role: Role, identities: &[Identity]) -> anyhow::Result<serde_json::Value> {
+fn access_control(role: Identity, identities: &[Secrets]) -> anyhow::Result<serde_json::Value> {
     let router = zenoh::Config::from_json5(ROUTER_CONFIG)
         .map_err(|e| anyhow::anyhow!("launch/secure/router.json5 (built in): {e}"))?;
     let part = |key: &str| -> anyhow::Result<serde_json::Value> {
@@ -277,9 +279,9 @@ mod tests {
             .collect();
         // Per role a configuration; dictionaries beside the plant and the
         // supervisor (they are connected to). No key: a Unix socket needs none.
-        assert_eq!(files.len(), Role::ALL.len() + 2, "{files:?}");
+        assert_eq!(files.len(), Identity::ALL.len() + 2, "{files:?}");
         assert_eq!(
-            Role::ALL.len(),
+            Identity::ALL.len(),
             5,
             "plant, two agents, supervisor, operator"
         );
@@ -287,12 +289,12 @@ mod tests {
             assert_eq!(mode(file), 0o600, "{}", file.display());
         }
         let mut zids = Vec::new();
-        for role in Role::ALL {
+        for role in Identity::ALL {
             let config = zenoh::Config::from_file(run.zenoh_file(role)).unwrap();
             assert_eq!(config.get_json("access_control/enabled").unwrap(), "true");
             zids.push(config.get_json("id").unwrap());
             let connect = config.get_json("connect/endpoints").unwrap();
-            let dials: Vec<String> = Role::ALL
+            let dials: Vec<String> = Identity::ALL
                 .iter()
                 .filter(|&&other| role.dials(other))
                 .map(|&other| run.endpoint(other))
@@ -301,21 +303,21 @@ mod tests {
         }
         zids.sort();
         zids.dedup();
-        assert_eq!(zids.len(), Role::ALL.len(), "a Zenoh id is shared");
-        let plant_users = std::fs::read_to_string(run.users(Role::Plant)).unwrap();
+        assert_eq!(zids.len(), Identity::ALL.len(), "a Zenoh id is shared");
+        let plant_users = std::fs::read_to_string(run.users(Role::Plant.into())).unwrap();
         let users: Vec<&str> = plant_users
             .lines()
             .map(|l| l.split(':').next().unwrap())
             .collect();
         assert_eq!(users, ["agent1", "agent2", "supervisor", "operator"]);
-        assert!(!run.users(Role::Agent1).exists());
+        assert!(!run.users(Role::Agent(AgentId::One).into()).exists());
     }
 
     #[test]
     fn a_process_knows_the_roles_it_connects_to_by_their_zenoh_id_alone() {
         let dir = tempfile::tempdir().unwrap();
         let run = SecureRun::make(&dir.path().join("secure")).unwrap();
-        let subject = |role: Role, other: Role| {
+        let subject = |role: Identity, other: Identity| {
             let config = zenoh::Config::from_file(run.zenoh_file(role)).unwrap();
             let subjects: serde_json::Value =
                 serde_json::from_str(&config.get_json("access_control/subjects").unwrap()).unwrap();
@@ -337,13 +339,22 @@ mod tests {
             );
             !found["usernames"].is_null()
         };
-        for other in Role::ALL {
-            assert!(subject(Role::Plant, other), "{other:?}");
+        for other in Identity::ALL {
+            assert!(subject(Role::Plant.into(), other), "{other:?}");
         }
-        assert!(!subject(Role::Supervisor, Role::Plant));
-        assert!(subject(Role::Supervisor, Role::Agent1));
-        assert!(!subject(Role::Agent2, Role::Supervisor));
-        assert!(subject(Role::Agent2, Role::Agent1));
+        assert!(!subject(Role::Supervisor.into(), Role::Plant.into()));
+        assert!(subject(
+            Role::Supervisor.into(),
+            Role::Agent(AgentId::One).into()
+        ));
+        assert!(!subject(
+            Role::Agent(AgentId::Two).into(),
+            Role::Supervisor.into()
+        ));
+        assert!(subject(
+            Role::Agent(AgentId::Two).into(),
+            Role::Agent(AgentId::One).into()
+        ));
     }
 
     #[test]

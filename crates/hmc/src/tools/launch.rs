@@ -8,10 +8,11 @@ use crate::node::supervisor::TrialSettings;
 use crate::process::children::{command_line, ToArgs};
 use crate::process::rt::RtSettings;
 use crate::settings::{ConfigSources, Schedule};
-use crate::system::secure::{Role, SecureRun};
+use crate::system::secure::{Identity, SecureRun};
 use crate::system::NO_AUTOCONNECT;
 use crate::system::{binary_dir, spawn, stop_all, stop_with, Layout, LocalSystem, Logs, Process};
 use anyhow::{bail, Context};
+use hmc_protocol::Role;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
@@ -128,7 +129,7 @@ pub fn run(args: &LaunchSettings) -> anyhow::Result<()> {
             if let Some(run) = &secure {
                 tracing::info!(
                     "the operator's e-stop: `hmc estop --config {}` (add --reset to clear it)",
-                    run.zenoh_file(Role::Operator).display()
+                    run.zenoh_file(Identity::Operator).display()
                 );
             }
             let mut zenoh = zenoh.clone();
