@@ -4,8 +4,8 @@
 The agent's side of the protocol (docs/protocol.md: the liveliness token, the
 start and `Ready`, one correction per force sample, the stop) is
 `hmc_gym.serve`, on Eclipse Zenoh's Python API and the standard library
-(crates/gym/python/hmc_gym/wire.py, the protocol in Python; postcard.py, the
-compact wire). This script gives it a policy: the baseline controller,
+(crates/gym/python/hmc_gym/wire.py, the protocol in Python; the messages
+encoded and decoded by the Rust protocol crate). This script gives it a policy: the baseline controller,
 `dx = 0` at every tick. Put your learner in `policy()`: it gets the agent's
 observation `[F(t), F(t - 10 ms)]` (N) and returns `[dx]` (mm).
 

@@ -598,9 +598,13 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(run_config, m)?)?;
     m.add_function(wrap_pyfunction!(refusal_causes, m)?)?;
     m.add("PROTOCOL_VERSION", hmc_protocol::PROTOCOL_VERSION)?;
+    m.add("MAX_RUN_MESSAGE_BYTES", hmc_protocol::MAX_RUN_MESSAGE_BYTES)?;
+    m.add("POSTCARD_ENCODING", hmc_protocol::POSTCARD_ENCODING)?;
+    m.add("JSON_ENCODING", hmc_protocol::JSON_ENCODING)?;
     m.add_function(wrap_pyfunction!(protocol::reward, m)?)?;
     m.add_function(wrap_pyfunction!(protocol::agent_keys, m)?)?;
-    m.add_function(wrap_pyfunction!(protocol::postcard_of, m)?)?;
+    m.add_function(wrap_pyfunction!(protocol::encode, m)?)?;
+    m.add_function(wrap_pyfunction!(protocol::decode, m)?)?;
     m.add_function(wrap_pyfunction!(replay::replay_verify, m)?)?;
     m.add_function(wrap_pyfunction!(replay::load_run, m)?)?;
     m.add("FORCE_SCALE_N", FORCE_SCALE_N)?;

@@ -1,12 +1,11 @@
 //! What the Python agent (`hmc_gym.serve`) takes from the protocol and agent
 //! crates instead of spelling it again: the protocol's version, an agent's
-//! key expressions, the reward of eq. (6), and the postcard encoding of any
-//! message (for the tests of the package's own codec: no golden byte is
-//! copied by hand).
+//! key expressions, the reward of eq. (6), and the encoding and decoding of
+//! every message (the Python package has no codec of its own).
 
 use hmc_agent::AgentId;
-use hmc_protocol::{Keys, Role, SessionId};
-use pyo3::exceptions::PyValueError;
+use hmc_protocol::{Keys, Role, SessionId, Wire};
+use pyo3::exceptions::{PyKeyError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
 
@@ -51,21 +50,43 @@ pub fn agent_keys<'py>(
     Ok(out)
 }
 
-/// The postcard bytes of the message of type `type_name` that `json` (its
-/// JSON text, as the JSON wire carries it) describes, as the Rust processes
+/// The bytes on `wire` (`"postcard"` or `"json"`) of the message of type
+/// `type_name` that `json` (its JSON text) describes, as the Rust processes
 /// encode it. Raises ValueError for a type or a value the protocol does not have.
 #[pyfunction]
-pub fn postcard_of<'py>(
+#[pyo3(signature = (type_name, json, wire = "postcard"))]
+pub fn encode<'py>(
     py: Python<'py>,
     type_name: &str,
     json: &str,
+    wire: &str,
 ) -> PyResult<Bound<'py, PyBytes>> {
+    let wire: Wire = wire.parse().map_err(PyValueError::new_err)?;
     let value: serde_json::Value =
         serde_json::from_str(json).map_err(|e| PyValueError::new_err(format!("json: {e}")))?;
-    let bytes = hmc_protocol::encode_postcard(type_name, &value).ok_or_else(|| {
+    let bytes = hmc_protocol::encode_as(type_name, &value, wire).ok_or_else(|| {
         PyValueError::new_err(format!(
             "{type_name}: not a message of the protocol, or json is not of its shape"
         ))
     })?;
     Ok(PyBytes::new(py, &bytes))
+}
+
+/// The message of type `type_name` in `payload`, a sample's bytes with the
+/// sample's `encoding`, decoded and checked as the Rust processes receive it,
+/// as the JSON wire's dict. A refused payload raises ValueError with the
+/// arguments `(cause, detail)`: what hmc-agent counts it under and logs.
+/// Raises KeyError for a type the protocol does not have.
+#[pyfunction]
+pub fn decode<'py>(
+    py: Python<'py>,
+    type_name: &str,
+    encoding: &str,
+    payload: &[u8],
+) -> PyResult<Bound<'py, PyAny>> {
+    let value = hmc_protocol::decode_json_as(type_name, encoding, payload)
+        .ok_or_else(|| PyKeyError::new_err(format!("{type_name}: not a message of the protocol")))?
+        .map_err(|error| PyValueError::new_err((error.cause().to_string(), error.to_string())))?;
+    py.import("json")?
+        .call_method1("loads", (value.to_string(),))
 }

@@ -74,6 +74,20 @@ pub fn decode_json(encoding: &str, payload: &[u8]) -> Result<JsonMessage, JsonDe
     })
 }
 
+/// Decodes `payload` as a message of type `name`, by its `encoding` as a
+/// receiver of that type does ([`Message::decode_as`](crate::Message::decode_as)),
+/// to JSON; `None` for a name that is no message of the protocol.
+pub fn decode_json_as(
+    name: &str,
+    encoding: &str,
+    payload: &[u8],
+) -> Option<Result<serde_json::Value, DecodeError>> {
+    REGISTRY
+        .iter()
+        .find(|entry| entry.name == name)
+        .map(|entry| (entry.to_json)(encoding, payload))
+}
+
 /// The JSON schema of every message of the protocol, by type name.
 pub fn message_schemas() -> Vec<(&'static str, serde_json::Value)> {
     REGISTRY

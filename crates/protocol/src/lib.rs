@@ -36,10 +36,12 @@ mod wire;
 pub use cause::Cause;
 pub use finite::first_non_finite;
 pub use ids::{AgentId, Members, Role, SessionId};
-pub use json::{decode_json, message_schemas, message_type_of, JsonDecodeError, JsonMessage};
+pub use json::{
+    decode_json, decode_json_as, message_schemas, message_type_of, JsonDecodeError, JsonMessage,
+};
 pub use keys::{AliveKey, Claim, Keys, DEFAULT_NAMESPACE};
 pub use messages::*;
-pub use registry::{encode_postcard, MESSAGES, RUN_MESSAGES};
+pub use registry::{encode_as, MESSAGES, RUN_MESSAGES};
 pub use wire::{parse_encoding, Encoding, Wire, JSON_ENCODING, POSTCARD_ENCODING};
 
 use serde::de::DeserializeOwned;

@@ -6,7 +6,7 @@
 
 use crate::{
     Command, Correction, DecodeError, Estop, ForceSample, Header, Message, PlantState, Status,
-    TickLog,
+    TickLog, Wire,
 };
 
 /// A decoder of one message type's payload, to JSON.
@@ -65,17 +65,17 @@ macro_rules! messages {
             $(Entry { name: stringify!($record), to_json: to_json::<$record>, schema: schema_of::<$record> },)+
         ];
 
-        /// The postcard bytes of the message of type `name` that `value` (its
-        /// JSON) describes; `None` for another name or a value not of its
-        /// shape. What the tests that edit messages as JSON and the Python
-        /// package's codec tests compare with.
-        pub fn encode_postcard(name: &str, value: &serde_json::Value) -> Option<Vec<u8>> {
-            fn encode<M: Message>(value: &serde_json::Value) -> Option<Vec<u8>> {
-                serde_json::from_value::<M>(value.clone()).ok().map(|m| m.encode())
+        /// The bytes on `wire` of the message of type `name` that `value`
+        /// (its JSON) describes; `None` for another name or a value not of
+        /// its shape. What the tests that edit messages as JSON and the
+        /// Python agent (`hmc_gym`) encode with.
+        pub fn encode_as(name: &str, value: &serde_json::Value, wire: Wire) -> Option<Vec<u8>> {
+            fn encode<M: Message>(value: &serde_json::Value, wire: Wire) -> Option<Vec<u8>> {
+                serde_json::from_value::<M>(value.clone()).ok().map(|m| m.encode_on(wire))
             }
             match name {
-                $(stringify!($run) => encode::<$run>(value),)+
-                $(stringify!($record) => encode::<$record>(value),)+
+                $(stringify!($run) => encode::<$run>(value, wire),)+
+                $(stringify!($record) => encode::<$record>(value, wire),)+
                 _ => None,
             }
         }

@@ -728,7 +728,7 @@ fn every_float_of_every_message_is_finite_or_refused_on_both_wires() {
             *marked.pointer_mut(&pointer).unwrap() = serde_json::json!(marker);
             let text = serde_json::to_vec(&marked).unwrap();
             let message = decode_json(&json, &text).unwrap_or_else(|e| panic!("{sample}: {e}"));
-            let encoded = crate::registry::encode_postcard(name, &message.value).unwrap();
+            let encoded = crate::encode_as(name, &message.value, Wire::Postcard).unwrap();
             let at = encoded
                 .windows(8)
                 .position(|w| w == marker.to_le_bytes())

@@ -39,11 +39,10 @@ import threading
 import time
 import traceback
 
-from hmc_gym import _native, postcard, receive
+from hmc_gym import _native, receive
 
 PROTOCOL_VERSION = receive.PROTOCOL_VERSION
-_MIME = {"json": receive.JSON, "postcard": receive.POSTCARD}
-_ENCODERS = {"Correction": postcard.encode_correction, "Status": postcard.encode_status}
+_MIME = {"json": _native.JSON_ENCODING, "postcard": _native.POSTCARD_ENCODING}
 # How often the main loop wakes up while it waits (hmc-agent: SIGNAL_POLL).
 _POLL_S = 0.05
 # How long a prepared run waits for the plant's subscription to its corrections.
@@ -342,20 +341,17 @@ class _WireAgent:
         self.events = queue.Queue()
         keys = _native.agent_keys(namespace, agent)
         self.prefix = keys["alive_prefix"]
-        self.correction = session.declare_publisher(
-            keys["correction"],
-            encoding=zenoh.Encoding(_encoding(wire, "Correction")),
-            congestion_control=zenoh.CongestionControl.BLOCK,
-            priority=zenoh.Priority.REAL_TIME,
-            express=True,
-        )
-        self.status = session.declare_publisher(
-            keys["status"],
-            encoding=zenoh.Encoding(_encoding(wire, "Status")),
-            congestion_control=zenoh.CongestionControl.BLOCK,
-            priority=zenoh.Priority.REAL_TIME,
-            express=True,
-        )
+        def publisher(type_name):
+            return session.declare_publisher(
+                keys[type_name.lower()],
+                encoding=zenoh.Encoding(_encoding(wire, type_name)),
+                congestion_control=zenoh.CongestionControl.BLOCK,
+                priority=zenoh.Priority.REAL_TIME,
+                express=True,
+            )
+
+        self.correction = publisher("Correction")
+        self.status = publisher("Status")
         liveliness = session.liveliness()
         self.subscribers = [
             session.declare_subscriber(keys["command"], self.guarded(self.on_command)),
@@ -391,11 +387,9 @@ class _WireAgent:
             self.log(f"refused a sample ({event[1]}): {event[2]} (further ones with this cause are only counted)")
 
     def put(self, publisher, type_name, message):
-        """Publishes `message` (the JSON wire's dict) on the agent's wire."""
-        if self.wire == "json":
-            publisher.put(json.dumps(message, allow_nan=False))
-        else:
-            publisher.put(_ENCODERS[type_name](message))
+        """Publishes `message` (the JSON wire's dict) on the agent's wire, as
+        the Rust processes encode it."""
+        publisher.put(_native.encode(type_name, json.dumps(message, allow_nan=False), self.wire))
 
     def decoded(self, sample, type_name):
         """The message of a sample, or None when it is refused (counted)."""
