@@ -336,6 +336,23 @@ fn rk4_step(
     *s = std::array::from_fn(|i| x[i] + (k1[i] + (k2[i] + k3[i]) * 2.0 + k4[i]) * sixth);
 }
 
+/// The model alone, as plainly as the plant runs it: `steps` RK4 steps of one
+/// trial from the initial state without corrections, the path computed point
+/// by point; no lanes, ticks, path table or checks. The reference `hmc bench`
+/// measures the plant's cost against: it ends in the plant's state, bit for bit.
+pub fn model_alone(params: &PlantParams, trajectory: &Trajectory, steps: u64) -> StateVector {
+    let model = Model::new(params);
+    let h = params.dt_s;
+    let mut s = model.initial_state(trajectory.position_m(0.0));
+    for step in 0..steps {
+        let t = step as f64 * h;
+        let desired =
+            [t, t + 0.5 * h, t + h].map(|t| model.desired_extensions_m(trajectory.position_m(t)));
+        rk4_step(&model, &mut s, desired, [0.0; 2], h);
+    }
+    s
+}
+
 /// `s + k * f`, state by state.
 #[inline(always)]
 fn along(s: &StateVector, k: &StateVector, f: f64) -> StateVector {
@@ -628,6 +645,29 @@ mod lane_tests {
     /// A plant reading its path from a table (shorter than the run: the rest
     /// is computed) integrates the bits of one computing it; a table of
     /// another path or step is not used.
+    /// The model alone computes the plant's trial: the same state, bit for
+    /// bit, on both paths, and the state has moved.
+    #[test]
+    fn the_model_alone_ends_in_the_plants_state() {
+        let params = PlantParams::default();
+        for path in [Trajectory::paper_sinusoid(), Trajectory::paper_start_stop()] {
+            let mut plant = Plant::new(&params, path.clone()).unwrap();
+            let start = *plant.state();
+            for _ in 0..100 {
+                plant.advance_tick([0.0; 2]).unwrap();
+            }
+            let steps = 100 * u64::from(params.steps_per_tick().unwrap());
+            let alone = model_alone(&params, &path, steps);
+            assert_eq!(
+                alone.map(f64::to_bits),
+                plant.state().map(f64::to_bits),
+                "{path:?}"
+            );
+            let moved = alone.iter().zip(&start).filter(|(a, b)| a != b).count();
+            assert!(moved >= 12, "{moved} of 14 states moved");
+        }
+    }
+
     #[test]
     fn a_path_table_changes_no_bit() {
         let params = PlantParams::default();

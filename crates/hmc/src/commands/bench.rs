@@ -1,12 +1,13 @@
 //! `hmc bench`: the simulator's speed, printed (a benchmark, not a test),
-//! beside a plain scalar loop of the same model as the in-run reference.
+//! against the plant's model run alone (`hmc_plant::model_alone`: no lanes,
+//! ticks or checks) as the in-run reference.
 
 use clap::Args;
 use hmc::cli::ConfigArgs;
 use hmc_experiments::batch::{plants_alone_in_lanes, run_batched, SimdUnit, LANES};
 use hmc_experiments::experiments::{learning_throughout, run_trials};
 use hmc_experiments::run_trial;
-use hmc_plant::{Plant, PlantParams, Trajectory};
+use hmc_plant::{model_alone, Plant};
 use std::time::Instant;
 
 /// Arguments of `hmc bench`.
@@ -79,96 +80,6 @@ fn cpu_time_s() -> f64 {
     })
 }
 
-/// The desired path as plain code writes it: the sinusoid with the standard
-/// library's `sin` (the plant uses the project's own, [`hmc_lanes::trig`]);
-/// another path as the plant computes it.
-fn plain_path(path: &Trajectory) -> impl Fn(f64) -> f64 + '_ {
-    move |t| match *path {
-        Trajectory::Sinusoid {
-            amplitude_m,
-            offset_m,
-            angular_frequency_rad_s,
-        } => offset_m + amplitude_m * (angular_frequency_rad_s * t).sin(),
-        _ => path.position_m(t),
-    }
-}
-
-/// The plant alone, written as plainly as possible: the 14 states in locals
-/// of one array, the model inline, RK4, no corrections, no checks. The
-/// reference the plant's cost is measured against; returns the final state.
-fn plain_plant(p: &PlantParams, path: &Trajectory, steps: u64) -> [f64; 14] {
-    let desired = plain_path(path);
-    let a = &p.actuator;
-    let o = &p.object;
-    let omega = 2.0 * std::f64::consts::PI * a.valve_natural_frequency_hz;
-    let orifice = a.flow_gain_m2_per_m * (2.0 / a.fluid_density_kg_per_m3).sqrt();
-    let half = 0.5 * o.length_m;
-    let (ps, pr, stroke) = (a.supply_pressure_pa, a.return_pressure_pa, a.stroke_m);
-    let f = |s: &[f64; 14], xd: f64| -> [f64; 14] {
-        let f1 = o.stiffness_n_per_m * (s[0] - s[12] + half) + o.damping_n_s_per_m * (s[1] - s[13]);
-        let f2 = o.stiffness_n_per_m * (s[12] + half - (p.mount_distance_m - s[6]))
-            + o.damping_n_s_per_m * (s[13] + s[7]);
-        let commands = [xd - half, p.mount_distance_m - xd - half];
-        let mut d = [0.0; 14];
-        for (i, load) in [f1, f2].into_iter().enumerate() {
-            let k = 6 * i;
-            let (y, v, p1, p2, xv, vv) = (s[k], s[k + 1], s[k + 2], s[k + 3], s[k + 4], s[k + 5]);
-            let root = |x: f64| if x >= 0.0 { x.sqrt() } else { -(-x).sqrt() };
-            let (q1, q2) = if xv >= 0.0 {
-                (orifice * xv * root(ps - p1), orifice * xv * root(p2 - pr))
-            } else {
-                (orifice * xv * root(p1 - pr), orifice * xv * root(ps - p2))
-            };
-            let stop = if y < 0.0 {
-                (-p.end_stop.stiffness_n_per_m * y - p.end_stop.damping_n_s_per_m * v).max(0.0)
-            } else if y > stroke {
-                (-p.end_stop.stiffness_n_per_m * (y - stroke) - p.end_stop.damping_n_s_per_m * v)
-                    .min(0.0)
-            } else {
-                0.0
-            };
-            d[k] = v;
-            d[k + 1] =
-                (-a.damping_n_s_per_m * v + a.piston_area_m2 * p1 - a.annulus_area_m2 * p2 - load
-                    + stop)
-                    / a.mass_kg;
-            d[k + 2] = a.bulk_modulus_pa / (a.piston_area_m2 * y + a.line_volume_m3)
-                * (q1 - a.piston_area_m2 * v);
-            d[k + 3] = a.bulk_modulus_pa / (a.annulus_area_m2 * (stroke - y) + a.line_volume_m3)
-                * (-q2 + a.annulus_area_m2 * v);
-            d[k + 4] = vv;
-            d[k + 5] = -omega * omega * xv - 2.0 * a.valve_damping_ratio * omega * vv
-                + a.position_gain_v_per_m
-                    * a.spool_gain_m_per_v
-                    * omega
-                    * omega
-                    * (commands[i] - y);
-        }
-        d[12] = s[13];
-        d[13] = (f1 - f2) / o.mass_kg;
-        d
-    };
-    let x0 = desired(0.0);
-    let p1 = ps * a.annulus_area_m2 / (a.piston_area_m2 + a.annulus_area_m2);
-    let p2 = p1 * a.piston_area_m2 / a.annulus_area_m2;
-    let (y1, y2) = (x0 - half, p.mount_distance_m - x0 - half);
-    let mut s = [
-        y1, 0.0, p1, p2, 0.0, 0.0, y2, 0.0, p1, p2, 0.0, 0.0, x0, 0.0,
-    ];
-    let h = p.dt_s;
-    let add = |s: &[f64; 14], k: &[f64; 14], c: f64| std::array::from_fn(|i| s[i] + c * k[i]);
-    for step in 0..steps {
-        let t = step as f64 * h;
-        let k1 = f(&s, desired(t));
-        let mid = desired(t + 0.5 * h);
-        let k2 = f(&add(&s, &k1, 0.5 * h), mid);
-        let k3 = f(&add(&s, &k2, 0.5 * h), mid);
-        let k4 = f(&add(&s, &k3, h), desired(t + h));
-        s = std::array::from_fn(|i| s[i] + h / 6.0 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]));
-    }
-    s
-}
-
 /// Runs `hmc bench`.
 pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
     args.config.refuse_zenoh_file("hmc bench")?;
@@ -190,7 +101,7 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         [
             &mut || {
                 let steps = std::hint::black_box(steps);
-                std::hint::black_box(plain_plant(&config.plant, &config.trajectory, steps));
+                std::hint::black_box(model_alone(&config.plant, &config.trajectory, steps));
                 Ok(())
             },
             &mut || {
@@ -266,35 +177,4 @@ pub fn run(args: &BenchArgs) -> anyhow::Result<()> {
         )?;
     }
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::plain_plant;
-    use hmc_config::Config;
-    use hmc_plant::Plant;
-
-    /// The reference computes the plant's trial (so the ratio compares the same
-    /// work): over 1 s without corrections, every state agrees to 1e-9 relative
-    /// (the path's `sin` differs in its last bits), and the state has moved.
-    #[test]
-    fn the_plain_reference_computes_what_the_plant_computes() {
-        let config = Config::paper();
-        let plain = plain_plant(&config.plant, &config.trajectory, 1000);
-        let mut plant = Plant::new(&config.plant, config.trajectory.clone()).unwrap();
-        let start = *plant.state();
-        for _ in 0..100 {
-            plant.advance_tick([0.0; 2]).unwrap();
-        }
-        let state = plant.state();
-        for (i, (ours, theirs)) in state.iter().zip(&plain).enumerate() {
-            let scale = ours.abs().max(theirs.abs());
-            assert!(
-                (ours - theirs).abs() <= 1e-9 * scale,
-                "state {i}: plant {ours:e}, reference {theirs:e}"
-            );
-        }
-        let moved = state.iter().zip(&start).filter(|(a, b)| a != b).count();
-        assert!(moved >= 12, "{moved} of 14 states moved");
-    }
 }
