@@ -6,6 +6,7 @@ use hmc::cli::ConfigArgs;
 use hmc::output::files::{write_csv, write_json};
 use hmc::output::rows::TraceRow;
 use hmc::study::distributed::DistributedRunner;
+use hmc::study::restart::namespace;
 use hmc_experiments::paper::{self, GeneralizationPlan, PhaseFigures};
 use hmc_experiments::TickRecord;
 use hmc_protocol::AgentStart;
@@ -181,9 +182,4 @@ fn write_outputs(
 ) -> anyhow::Result<()> {
     write_csv(&out.join("trace.csv"), trace)?;
     write_json(&out.join("summary.json"), report)
-}
-
-/// A namespace of this process's own, so that concurrent runs never meet.
-pub fn namespace() -> String {
-    format!("hmc-experiment-{}", std::process::id())
 }

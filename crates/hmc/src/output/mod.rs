@@ -10,6 +10,7 @@ pub mod files;
 pub mod outdir;
 pub mod paper_figures;
 pub mod recording;
+pub mod report_page;
 pub mod rows;
 pub mod snapshot;
 pub mod terminal;

@@ -1,5 +1,6 @@
 //! Flat rows for CSV files (one column per figure; no nesting).
 
+use hmc_experiments::robustness::{ChangeResult, GridCell};
 use hmc_experiments::{Distribution, StudySummary, TrialOutcome};
 pub use hmc_recording::TraceRow;
 use hmc_safety::Margins;
@@ -203,5 +204,179 @@ impl From<&StudySummary> for SweepRow {
             stale_ticks_seen,
             missed_deadlines_seen,
         }
+    }
+}
+
+/// How the trials of a robustness row ended, and what the safety layer saw:
+/// the last columns of `grid.csv` and of `changes.csv`.
+#[derive(Debug, Clone, Serialize)]
+pub struct EndColumns {
+    /// Trials that hit the envelope.
+    pub hit_envelope: usize,
+    /// Trials that hit an end stop.
+    pub hit_end_stops: usize,
+    /// Trials the plant stopped.
+    pub stopped: usize,
+    /// Whether learning was stable.
+    pub stable: bool,
+    /// Trials the safety layer tripped.
+    pub tripped: usize,
+    /// Largest |F_i| either agent saw (N).
+    pub max_force_seen_n: Option<f64>,
+    /// Largest correction step either agent made (mm).
+    pub max_dx_step_seen_mm: Option<f64>,
+    /// Longest run of bit-identical force samples (ticks).
+    pub stale_ticks_seen: Option<u64>,
+    /// Longest streak of missed deadlines (ticks).
+    pub missed_deadlines_seen: Option<u64>,
+    /// Why the baseline stopped; empty if it finished.
+    pub baseline_error: String,
+}
+
+/// The [`EndColumns`] of a robustness result's fields of these names.
+macro_rules! end_columns {
+    ($c:expr) => {{
+        let c = $c;
+        let (max_force_seen_n, max_dx_step_seen_mm, stale_ticks_seen, missed_deadlines_seen) =
+            margin_columns(c.margins.as_ref());
+        EndColumns {
+            hit_envelope: c.hit_envelope,
+            hit_end_stops: c.hit_end_stops,
+            stopped: c.stopped,
+            stable: c.stable,
+            tripped: c.tripped,
+            max_force_seen_n,
+            max_dx_step_seen_mm,
+            stale_ticks_seen,
+            missed_deadlines_seen,
+            baseline_error: c.baseline_error.clone().unwrap_or_default(),
+        }
+    }};
+}
+
+/// One object of the grid, as a `grid.csv` row: its figures, then how its
+/// trials ended (the columns of both, in order).
+#[derive(Debug, Clone, Serialize)]
+pub struct GridRow(GridColumns, EndColumns);
+
+/// The figures of one object of the grid.
+#[derive(Debug, Clone, Serialize)]
+struct GridColumns {
+    mass_factor: f64,
+    stiffness_factor: f64,
+    damping_factor: f64,
+    mass_kg: f64,
+    stiffness_n_per_m: f64,
+    damping_n_s_per_m: f64,
+    trials: usize,
+    baseline_n: Option<f64>,
+    mean_n: Option<f64>,
+    median_n: Option<f64>,
+    p10_n: Option<f64>,
+    p90_n: Option<f64>,
+    min_n: Option<f64>,
+    max_n: Option<f64>,
+    mean_ratio: Option<f64>,
+    median_ratio: Option<f64>,
+    p90_ratio: Option<f64>,
+    worse_than_baseline: usize,
+}
+
+impl From<&GridCell> for GridRow {
+    fn from(c: &GridCell) -> Self {
+        let [mean_n, median_n, p10_n, p90_n, min_n, max_n] =
+            distribution_columns(c.rms_interaction_n);
+        let figures = GridColumns {
+            mass_factor: c.mass_factor,
+            stiffness_factor: c.stiffness_factor,
+            damping_factor: c.damping_factor,
+            mass_kg: c.object.mass_kg,
+            stiffness_n_per_m: c.object.stiffness_n_per_m,
+            damping_n_s_per_m: c.object.damping_n_s_per_m,
+            trials: c.trials,
+            baseline_n: c.baseline_rms_interaction_n,
+            mean_n,
+            median_n,
+            p10_n,
+            p90_n,
+            min_n,
+            max_n,
+            mean_ratio: c.mean_ratio,
+            median_ratio: c.median_ratio,
+            p90_ratio: c.p90_ratio,
+            worse_than_baseline: c.worse_than_baseline,
+        };
+        Self(figures, end_columns!(c))
+    }
+}
+
+/// One sudden change, as a `changes.csv` row: its figures, then how its
+/// trials ended.
+#[derive(Debug, Clone, Serialize)]
+pub struct ChangeRow(ChangeColumns, EndColumns);
+
+/// The figures of one sudden change, in its three windows.
+#[derive(Debug, Clone, Serialize)]
+struct ChangeColumns {
+    parameter: String,
+    factor: f64,
+    at_s: f64,
+    mass_kg_after: f64,
+    stiffness_n_per_m_after: f64,
+    damping_n_s_per_m_after: f64,
+    trials: usize,
+    before_baseline_n: Option<f64>,
+    before_mean_n: Option<f64>,
+    before_median_n: Option<f64>,
+    before_p90_n: Option<f64>,
+    before_mean_ratio: Option<f64>,
+    transient_baseline_n: Option<f64>,
+    transient_mean_n: Option<f64>,
+    transient_median_n: Option<f64>,
+    transient_p90_n: Option<f64>,
+    transient_mean_ratio: Option<f64>,
+    transient_baseline_peak_n: Option<f64>,
+    transient_mean_peak_n: Option<f64>,
+    transient_max_peak_n: Option<f64>,
+    readapted_baseline_n: Option<f64>,
+    readapted_mean_n: Option<f64>,
+    readapted_median_n: Option<f64>,
+    readapted_p90_n: Option<f64>,
+    readapted_mean_ratio: Option<f64>,
+    readapted_worse_than_baseline: usize,
+}
+
+impl From<&ChangeResult> for ChangeRow {
+    fn from(c: &ChangeResult) -> Self {
+        let (b, t, r) = (&c.before, &c.transient, &c.readapted);
+        let figures = ChangeColumns {
+            parameter: c.parameter.map_or("none", |p| p.name()).to_string(),
+            factor: c.factor,
+            at_s: c.at_s,
+            mass_kg_after: c.object_after.mass_kg,
+            stiffness_n_per_m_after: c.object_after.stiffness_n_per_m,
+            damping_n_s_per_m_after: c.object_after.damping_n_s_per_m,
+            trials: c.trials,
+            before_baseline_n: b.baseline_rms_n,
+            before_mean_n: b.rms_n.map(|d| d.mean),
+            before_median_n: b.rms_n.map(|d| d.median),
+            before_p90_n: b.rms_n.map(|d| d.p90),
+            before_mean_ratio: b.mean_ratio,
+            transient_baseline_n: t.baseline_rms_n,
+            transient_mean_n: t.rms_n.map(|d| d.mean),
+            transient_median_n: t.rms_n.map(|d| d.median),
+            transient_p90_n: t.rms_n.map(|d| d.p90),
+            transient_mean_ratio: t.mean_ratio,
+            transient_baseline_peak_n: t.baseline_peak_n,
+            transient_mean_peak_n: t.peak_n.map(|d| d.mean),
+            transient_max_peak_n: t.peak_n.map(|d| d.max),
+            readapted_baseline_n: r.baseline_rms_n,
+            readapted_mean_n: r.rms_n.map(|d| d.mean),
+            readapted_median_n: r.rms_n.map(|d| d.median),
+            readapted_p90_n: r.rms_n.map(|d| d.p90),
+            readapted_mean_ratio: r.mean_ratio,
+            readapted_worse_than_baseline: r.worse_than_baseline,
+        };
+        Self(figures, end_columns!(c))
     }
 }

@@ -1,9 +1,12 @@
 //! Studies that span processes or hosts: trials across the real processes
-//! (`--distributed`), Monte Carlo in array-job shards (docs/array-jobs.md), and
-//! what makes a study resumable (its journal).
+//! (`--distributed`) and their restarts, Monte Carlo in array-job shards
+//! (docs/array-jobs.md), what makes a study resumable (its journal), and the
+//! paper's report (every experiment in process).
 
 pub mod distributed;
 pub mod journal;
+pub mod report;
+pub mod restart;
 pub mod shards;
 
 /// Refuses, naming `flag`, a study of `trials` trials whose results would not
