@@ -110,158 +110,158 @@ impl TrialRow {
     }
 }
 
+// A row is a tuple of column groups: the csv crate writes their columns one
+// after another, headers included, so that a group shared by several files is
+// written once.
+
 /// One hidden size of the sweep, as a `sweep.csv` row.
 #[derive(Debug, Clone, Serialize)]
-pub struct SweepRow {
+pub struct SweepRow(SweepSize, DistributionColumns, SweepCounts, MarginColumns);
+
+/// The size of one sweep row.
+#[derive(Debug, Clone, Serialize)]
+struct SweepSize {
     /// Hidden units per net.
-    pub hidden_units: usize,
+    hidden_units: usize,
     /// Trials run.
-    pub trials: usize,
-    /// Mean RMS interaction force (N).
-    pub mean_n: Option<f64>,
-    /// Median (N).
-    pub median_n: Option<f64>,
-    /// 10th percentile (N).
-    pub p10_n: Option<f64>,
-    /// 90th percentile (N).
-    pub p90_n: Option<f64>,
-    /// Smallest (N).
-    pub min_n: Option<f64>,
-    /// Largest (N).
-    pub max_n: Option<f64>,
+    trials: usize,
+}
+
+/// The counts of one sweep row.
+#[derive(Debug, Clone, Serialize)]
+struct SweepCounts {
     /// Baseline RMS interaction force (N).
-    pub baseline_n: f64,
+    baseline_n: f64,
     /// Trials worse than the baseline.
-    pub worse_than_baseline: usize,
+    worse_than_baseline: usize,
     /// Trials that hit the envelope.
-    pub hit_envelope: usize,
+    hit_envelope: usize,
     /// Trials that hit an end stop.
-    pub hit_end_stops: usize,
+    hit_end_stops: usize,
     /// Trials the plant stopped.
-    pub failed: usize,
+    failed: usize,
     /// Trials the safety layer tripped, the baseline's included.
-    pub tripped: usize,
-    /// Largest |F_i| either agent saw (N).
-    pub max_force_seen_n: Option<f64>,
-    /// Largest correction step either agent made (mm).
-    pub max_dx_step_seen_mm: Option<f64>,
-    /// Longest run of bit-identical force samples (ticks).
-    pub stale_ticks_seen: Option<u64>,
-    /// Longest streak of missed deadlines (ticks).
-    pub missed_deadlines_seen: Option<u64>,
-}
-
-/// Each margin's largest value over both agents: force (N), correction step
-/// (mm), stale run (ticks), missed-deadline streak (ticks); empty without
-/// margins. What every row with margins flattens them to.
-pub fn margin_columns(m: Option<&Margins>) -> (Option<f64>, Option<f64>, Option<u64>, Option<u64>) {
-    match m {
-        None => (None, None, None, None),
-        Some(m) => {
-            let [f1, f2] = m.max_force_n.seen;
-            let [d1, d2] = m.max_dx_step_mm.seen;
-            (
-                Some(f1.max(f2)),
-                Some(d1.max(d2)),
-                m.stale_ticks.seen.into_iter().max(),
-                m.max_missed_deadlines.seen.into_iter().max(),
-            )
-        }
-    }
-}
-
-/// The six columns of a distribution (mean, median, p10, p90, min, max), empty
-/// where there is none: what every row with a distribution flattens it to.
-pub fn distribution_columns(d: Option<Distribution>) -> [Option<f64>; 6] {
-    d.map_or([None; 6], |d| {
-        [d.mean, d.median, d.p10, d.p90, d.min, d.max].map(Some)
-    })
+    tripped: usize,
 }
 
 impl From<&StudySummary> for SweepRow {
     fn from(s: &StudySummary) -> Self {
-        let [mean_n, median_n, p10_n, p90_n, min_n, max_n] =
-            distribution_columns(s.rms_interaction_n);
-        let (max_force_seen_n, max_dx_step_seen_mm, stale_ticks_seen, missed_deadlines_seen) =
-            margin_columns(Some(&s.margins));
-        Self {
+        let size = SweepSize {
             hidden_units: s.hidden_units,
             trials: s.trials,
-            mean_n,
-            median_n,
-            p10_n,
-            p90_n,
-            min_n,
-            max_n,
+        };
+        let counts = SweepCounts {
             baseline_n: s.baseline_rms_interaction_n,
             worse_than_baseline: s.worse_than_baseline,
             hit_envelope: s.hit_envelope,
             hit_end_stops: s.hit_end_stops,
             failed: s.failed,
             tripped: s.tripped,
-            max_force_seen_n,
-            max_dx_step_seen_mm,
-            stale_ticks_seen,
-            missed_deadlines_seen,
+        };
+        Self(
+            size,
+            DistributionColumns::of(s.rms_interaction_n),
+            counts,
+            MarginColumns::of(Some(&s.margins)),
+        )
+    }
+}
+
+/// A distribution of RMS interaction forces (N), empty where there is none.
+#[derive(Debug, Clone, Copy, Serialize)]
+struct DistributionColumns {
+    mean_n: Option<f64>,
+    median_n: Option<f64>,
+    p10_n: Option<f64>,
+    p90_n: Option<f64>,
+    min_n: Option<f64>,
+    max_n: Option<f64>,
+}
+
+impl DistributionColumns {
+    fn of(d: Option<Distribution>) -> Self {
+        Self {
+            mean_n: d.map(|d| d.mean),
+            median_n: d.map(|d| d.median),
+            p10_n: d.map(|d| d.p10),
+            p90_n: d.map(|d| d.p90),
+            min_n: d.map(|d| d.min),
+            max_n: d.map(|d| d.max),
         }
     }
 }
 
-/// How the trials of a robustness row ended, and what the safety layer saw:
-/// the last columns of `grid.csv` and of `changes.csv`.
-#[derive(Debug, Clone, Serialize)]
-pub struct EndColumns {
-    /// Trials that hit the envelope.
-    pub hit_envelope: usize,
-    /// Trials that hit an end stop.
-    pub hit_end_stops: usize,
-    /// Trials the plant stopped.
-    pub stopped: usize,
-    /// Whether learning was stable.
-    pub stable: bool,
-    /// Trials the safety layer tripped.
-    pub tripped: usize,
+/// Each safety margin's largest value over both agents, empty without margins.
+#[derive(Debug, Clone, Copy, Serialize)]
+struct MarginColumns {
     /// Largest |F_i| either agent saw (N).
-    pub max_force_seen_n: Option<f64>,
+    max_force_seen_n: Option<f64>,
     /// Largest correction step either agent made (mm).
-    pub max_dx_step_seen_mm: Option<f64>,
+    max_dx_step_seen_mm: Option<f64>,
     /// Longest run of bit-identical force samples (ticks).
-    pub stale_ticks_seen: Option<u64>,
+    stale_ticks_seen: Option<u64>,
     /// Longest streak of missed deadlines (ticks).
-    pub missed_deadlines_seen: Option<u64>,
-    /// Why the baseline stopped; empty if it finished.
-    pub baseline_error: String,
+    missed_deadlines_seen: Option<u64>,
 }
 
-/// The [`EndColumns`] of a robustness result's fields of these names.
+impl MarginColumns {
+    fn of(m: Option<&Margins>) -> Self {
+        Self {
+            max_force_seen_n: m.map(|m| m.max_force_n.seen[0].max(m.max_force_n.seen[1])),
+            max_dx_step_seen_mm: m.map(|m| m.max_dx_step_mm.seen[0].max(m.max_dx_step_mm.seen[1])),
+            stale_ticks_seen: m.and_then(|m| m.stale_ticks.seen.into_iter().max()),
+            missed_deadlines_seen: m.and_then(|m| m.max_missed_deadlines.seen.into_iter().max()),
+        }
+    }
+}
+
+/// How the trials of a robustness row ended, what the safety layer saw, and
+/// why the baseline stopped: the last columns of `grid.csv` and `changes.csv`.
+#[derive(Debug, Clone, Serialize)]
+struct EndColumns(EndCounts, MarginColumns, BaselineError);
+
+/// How the trials of a robustness row ended.
+#[derive(Debug, Clone, Serialize)]
+struct EndCounts {
+    hit_envelope: usize,
+    hit_end_stops: usize,
+    stopped: usize,
+    stable: bool,
+    tripped: usize,
+}
+
+/// Why the baseline of a robustness row stopped; empty if it finished.
+#[derive(Debug, Clone, Serialize)]
+struct BaselineError {
+    baseline_error: String,
+}
+
+/// The [`EndColumns`] of a robustness result (a grid cell or a change: the
+/// same fields in both).
 macro_rules! end_columns {
     ($c:expr) => {{
         let c = $c;
-        let (max_force_seen_n, max_dx_step_seen_mm, stale_ticks_seen, missed_deadlines_seen) =
-            margin_columns(c.margins.as_ref());
-        EndColumns {
+        let counts = EndCounts {
             hit_envelope: c.hit_envelope,
             hit_end_stops: c.hit_end_stops,
             stopped: c.stopped,
             stable: c.stable,
             tripped: c.tripped,
-            max_force_seen_n,
-            max_dx_step_seen_mm,
-            stale_ticks_seen,
-            missed_deadlines_seen,
+        };
+        let error = BaselineError {
             baseline_error: c.baseline_error.clone().unwrap_or_default(),
-        }
+        };
+        EndColumns(counts, MarginColumns::of(c.margins.as_ref()), error)
     }};
 }
 
-/// One object of the grid, as a `grid.csv` row: its figures, then how its
-/// trials ended (the columns of both, in order).
+/// One object of the grid, as a `grid.csv` row.
 #[derive(Debug, Clone, Serialize)]
-pub struct GridRow(GridColumns, EndColumns);
+pub struct GridRow(GridObject, DistributionColumns, GridRatios, EndColumns);
 
-/// The figures of one object of the grid.
+/// The object of a grid row and its baseline.
 #[derive(Debug, Clone, Serialize)]
-struct GridColumns {
+struct GridObject {
     mass_factor: f64,
     stiffness_factor: f64,
     damping_factor: f64,
@@ -270,12 +270,11 @@ struct GridColumns {
     damping_n_s_per_m: f64,
     trials: usize,
     baseline_n: Option<f64>,
-    mean_n: Option<f64>,
-    median_n: Option<f64>,
-    p10_n: Option<f64>,
-    p90_n: Option<f64>,
-    min_n: Option<f64>,
-    max_n: Option<f64>,
+}
+
+/// A grid row's figures against its baseline.
+#[derive(Debug, Clone, Serialize)]
+struct GridRatios {
     mean_ratio: Option<f64>,
     median_ratio: Option<f64>,
     p90_ratio: Option<f64>,
@@ -284,9 +283,7 @@ struct GridColumns {
 
 impl From<&GridCell> for GridRow {
     fn from(c: &GridCell) -> Self {
-        let [mean_n, median_n, p10_n, p90_n, min_n, max_n] =
-            distribution_columns(c.rms_interaction_n);
-        let figures = GridColumns {
+        let object = GridObject {
             mass_factor: c.mass_factor,
             stiffness_factor: c.stiffness_factor,
             damping_factor: c.damping_factor,
@@ -295,23 +292,23 @@ impl From<&GridCell> for GridRow {
             damping_n_s_per_m: c.object.damping_n_s_per_m,
             trials: c.trials,
             baseline_n: c.baseline_rms_interaction_n,
-            mean_n,
-            median_n,
-            p10_n,
-            p90_n,
-            min_n,
-            max_n,
+        };
+        let ratios = GridRatios {
             mean_ratio: c.mean_ratio,
             median_ratio: c.median_ratio,
             p90_ratio: c.p90_ratio,
             worse_than_baseline: c.worse_than_baseline,
         };
-        Self(figures, end_columns!(c))
+        Self(
+            object,
+            DistributionColumns::of(c.rms_interaction_n),
+            ratios,
+            end_columns!(c),
+        )
     }
 }
 
-/// One sudden change, as a `changes.csv` row: its figures, then how its
-/// trials ended.
+/// One sudden change, as a `changes.csv` row.
 #[derive(Debug, Clone, Serialize)]
 pub struct ChangeRow(ChangeColumns, EndColumns);
 
