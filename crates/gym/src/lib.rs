@@ -7,6 +7,7 @@ use hmc_agent::{Agent, AgentId, AgentOutput, Mode};
 use hmc_config::{Config, TrialConfig};
 use hmc_experiments::env::{
     End, Episodes, EpisodesState, Helpers, Seat, SeedStream, StepError, VecEnv, VecEnvState,
+    VecEpisodes,
 };
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};

@@ -193,7 +193,8 @@ impl VecTrials {
         let mut seats = [other_seat; 2];
         seats[id.index()] = Seat::External;
         let helpers = helpers(threads)?;
-        let env = VecEnv::new(&config, seats, num_envs, &[])
+        let env = VecEpisodes::new(&config, seats, num_envs, &[])
+            .map(VecEnv::from)
             .map_err(|e| PyValueError::new_err(e.to_string()))?;
         Ok(Self {
             env,

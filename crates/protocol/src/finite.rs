@@ -277,35 +277,31 @@ impl ser::SerializeMap for &mut Walker {
     }
 }
 
-impl ser::SerializeStruct for &mut Walker {
-    type Ok = ();
-    type Error = Found;
-    fn serialize_field<T: Serialize + ?Sized>(
-        &mut self,
-        name: &'static str,
-        value: &T,
-    ) -> Result<(), Found> {
-        self.within(Segment::Field(name), value)
-    }
-    fn end(self) -> Result<(), Found> {
-        Ok(())
-    }
+/// The structs whose fields are walked by name (a variant's ends its variant).
+macro_rules! structs {
+    ($($trait:ident, variant: $variant:expr);+ $(;)?) => {
+        $(impl ser::$trait for &mut Walker {
+            type Ok = ();
+            type Error = Found;
+            fn serialize_field<T: Serialize + ?Sized>(
+                &mut self,
+                name: &'static str,
+                value: &T,
+            ) -> Result<(), Found> {
+                self.within(Segment::Field(name), value)
+            }
+            fn end(self) -> Result<(), Found> {
+                if $variant {
+                    self.end_variant()
+                } else {
+                    Ok(())
+                }
+            }
+        })+
+    };
 }
 
-impl ser::SerializeStructVariant for &mut Walker {
-    type Ok = ();
-    type Error = Found;
-    fn serialize_field<T: Serialize + ?Sized>(
-        &mut self,
-        name: &'static str,
-        value: &T,
-    ) -> Result<(), Found> {
-        self.within(Segment::Field(name), value)
-    }
-    fn end(self) -> Result<(), Found> {
-        self.end_variant()
-    }
-}
+structs!(SerializeStruct, variant: false; SerializeStructVariant, variant: true);
 
 #[cfg(test)]
 mod tests {

@@ -331,6 +331,26 @@ pub(crate) fn golden_samples() -> Vec<(&'static str, Vec<u8>)> {
         held: [false, true],
         hold: false,
     };
+    let correction = Correction {
+        header,
+        dx_mm: 0.125,
+        mu_mm: 0.25,
+        sigma_mm: 0.5,
+        reward: 0.75,
+        reward_estimate: 1.0,
+        clipped: true,
+    };
+    let state = PlantState {
+        header,
+        time_s: 1.0,
+        desired_position_m: 0.25,
+        object_position_m: 0.125,
+        object_velocity_m_s: -0.5,
+        f1_n: 8.0,
+        f2_n: -8.0,
+        end_stop_steps: 3,
+        previous_tick: applied,
+    };
     vec![
         (
             ForceSample::NAME,
@@ -341,63 +361,16 @@ pub(crate) fn golden_samples() -> Vec<(&'static str, Vec<u8>)> {
             }
             .encode(),
         ),
-        (
-            Correction::NAME,
-            Correction {
-                header,
-                dx_mm: 0.125,
-                mu_mm: 0.25,
-                sigma_mm: 0.5,
-                reward: 0.75,
-                reward_estimate: 1.0,
-                clipped: true,
-            }
-            .encode(),
-        ),
-        (
-            PlantState::NAME,
-            PlantState {
-                header,
-                time_s: 1.0,
-                desired_position_m: 0.25,
-                object_position_m: 0.125,
-                object_velocity_m_s: -0.5,
-                f1_n: 8.0,
-                f2_n: -8.0,
-                end_stop_steps: 3,
-                previous_tick: applied,
-            }
-            .encode(),
-        ),
+        (Correction::NAME, correction.encode()),
+        (PlantState::NAME, state.encode()),
         (
             TickLog::NAME,
             TickLog {
                 header,
                 ticks: vec![LoggedTick {
-                    state: PlantState {
-                        header,
-                        time_s: 1.0,
-                        desired_position_m: 0.25,
-                        object_position_m: 0.125,
-                        object_velocity_m_s: -0.5,
-                        f1_n: 8.0,
-                        f2_n: -8.0,
-                        end_stop_steps: 3,
-                        previous_tick: applied,
-                    },
+                    state,
                     applied,
-                    corrections: [
-                        Some(Correction {
-                            header,
-                            dx_mm: 0.125,
-                            mu_mm: 0.25,
-                            sigma_mm: 0.5,
-                            reward: 0.75,
-                            reward_estimate: 1.0,
-                            clipped: true,
-                        }),
-                        None,
-                    ],
+                    corrections: [Some(correction), None],
                 }],
             }
             .encode(),

@@ -192,6 +192,16 @@ pub struct Margin<T> {
     pub limit: T,
 }
 
+impl<T: Copy + Default> Margin<T> {
+    /// Nothing seen yet (zero), beside `limit`.
+    fn unseen(limit: T) -> Self {
+        Self {
+            seen: [T::default(); 2],
+            limit,
+        }
+    }
+}
+
 /// What every limit saw in a run, tripped or not, up to the trip.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schemars", derive(schemars::JsonSchema))]
@@ -211,22 +221,10 @@ impl Margins {
     /// Nothing seen yet, beside `limits`.
     pub fn new(limits: &Limits) -> Self {
         Self {
-            max_force_n: Margin {
-                seen: [0.0; 2],
-                limit: limits.max_force_n,
-            },
-            max_dx_step_mm: Margin {
-                seen: [0.0; 2],
-                limit: limits.max_dx_step_mm,
-            },
-            stale_ticks: Margin {
-                seen: [0; 2],
-                limit: limits.stale_ticks,
-            },
-            max_missed_deadlines: Margin {
-                seen: [0; 2],
-                limit: limits.max_missed_deadlines,
-            },
+            max_force_n: Margin::unseen(limits.max_force_n),
+            max_dx_step_mm: Margin::unseen(limits.max_dx_step_mm),
+            stale_ticks: Margin::unseen(limits.stale_ticks),
+            max_missed_deadlines: Margin::unseen(limits.max_missed_deadlines),
         }
     }
 

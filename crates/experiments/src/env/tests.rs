@@ -136,7 +136,7 @@ fn the_vector_resets_each_environment_the_step_after_its_end_with_its_next_seed(
     let seats = [Seat::External, Seat::Rlnn];
     let count = 11; // a full batch and a short one
     let seeds: Vec<Option<u64>> = (0..count as u64).map(|i| Some(100 + i)).collect();
-    let mut vec = VecEnv::new(&config, seats, count, &seeds).unwrap();
+    let mut vec = VecEnv::from(VecEpisodes::new(&config, seats, count, &seeds).unwrap());
     let actions: Vec<[f64; 2]> = (0..count).map(|i| [i as f64 * 0.1, 0.0]).collect();
     // Environment 4 alone, as a one-environment vector would run it.
     let mut alone = Episodes::new(&config, seats, [104]).unwrap();
@@ -204,7 +204,7 @@ fn a_vector_restored_from_its_state_steps_on_as_the_original_bit_for_bit() {
     let config = learning(0.2); // 20 ticks
     let seats = [Seat::Rlnn, Seat::External];
     let count = 11;
-    let mut vec = VecEnv::new(&config, seats, count, &[Some(7)]).unwrap();
+    let mut vec = VecEnv::from(VecEpisodes::new(&config, seats, count, &[Some(7)]).unwrap());
     let actions = |step: usize| -> Vec<[f64; 2]> {
         (0..count)
             .map(|i| [0.0, ((step * 7 + i * 3) % 13) as f64 - 6.0])

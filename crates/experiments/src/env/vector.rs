@@ -314,20 +314,15 @@ pub struct VecEnv {
     pending: Vec<bool>,
 }
 
-impl VecEnv {
-    /// `count` environments, reset with `seeds` (see [`VecEpisodes::new`]).
-    pub fn new(
-        config: &Config,
-        seats: [Seat; 2],
-        count: usize,
-        seeds: &[Option<u64>],
-    ) -> Result<Self, PlantError> {
-        Ok(Self {
-            envs: VecEpisodes::new(config, seats, count, seeds)?,
-            pending: vec![false; count],
-        })
+impl From<VecEpisodes> for VecEnv {
+    /// The environments of `envs`, with Gymnasium's autoreset from their next step.
+    fn from(envs: VecEpisodes) -> Self {
+        let pending = vec![false; envs.places.len()];
+        Self { envs, pending }
     }
+}
 
+impl VecEnv {
     /// What rebuilds it exactly.
     pub fn state(&self) -> VecEnvState {
         VecEnvState {

@@ -136,18 +136,20 @@ mod tests {
         }
     }
 
-    #[test]
-    fn the_mode_is_router_and_the_flags_apply() {
-        let config = args(&["tcp/127.0.0.1:7447"]).zenoh_config().unwrap();
+    /// `config` is a router's without multicast scouting, listening on `endpoint` only.
+    fn assert_router_listening(config: &zenoh::Config, endpoint: &str) {
         assert_eq!(config.get_json("mode").unwrap(), "\"router\"");
         assert_eq!(
             config.get_json("scouting/multicast/enabled").unwrap(),
             "false"
         );
-        assert_eq!(
-            listen_endpoints(&config),
-            vec!["tcp/127.0.0.1:7447".to_string()]
-        );
+        assert_eq!(listen_endpoints(config), vec![endpoint.to_string()]);
+    }
+
+    #[test]
+    fn the_mode_is_router_and_the_flags_apply() {
+        let config = args(&["tcp/127.0.0.1:7447"]).zenoh_config().unwrap();
+        assert_router_listening(&config, "tcp/127.0.0.1:7447");
     }
 
     #[test]
@@ -163,15 +165,7 @@ mod tests {
         from_file.links.no_multicast_scouting = false;
         from_file.config.files = vec![dir.join("router.json5")];
         let config = from_file.zenoh_config().unwrap();
-        assert_eq!(config.get_json("mode").unwrap(), "\"router\"");
-        assert_eq!(
-            config.get_json("scouting/multicast/enabled").unwrap(),
-            "false"
-        );
-        assert_eq!(
-            listen_endpoints(&config),
-            vec!["tcp/0.0.0.0:7447".to_string()]
-        );
+        assert_router_listening(&config, "tcp/0.0.0.0:7447");
 
         from_file.config.files = vec![dir.join("client.json5")];
         let config = from_file.zenoh_config().unwrap();

@@ -1207,6 +1207,20 @@ fn both(dx: f64) -> Applied {
     }
 }
 
+/// The plant's end report of a 3-tick run in lockstep whose last tick applied
+/// `last_tick`.
+fn three_ticks_done(last_tick: Applied) -> DoneReport {
+    DoneReport {
+        ticks: 3,
+        end_stop_steps: 0,
+        wall_s: 0.1,
+        realtime: None,
+        last_tick,
+        refusals: Vec::new(),
+        trip: None,
+    }
+}
+
 /// The plant's log of `ticks`, from `sender`.
 fn tick_log(sender: SessionId, ticks: Vec<LoggedTick>) -> SupervisorInput {
     let first = ticks.first().map_or(0, |t| t.state.header.tick);
@@ -1589,15 +1603,7 @@ fn reporting_supervisor(now: Instant) -> SupervisorRun {
     let applied = both(0.5);
     let ticks = (0..3).map(|k| logged(k, 0.5, applied)).collect();
     sup.handle(tick_log(PLANT, ticks), now);
-    let report = DoneReport {
-        ticks: 3,
-        end_stop_steps: 0,
-        wall_s: 0.1,
-        realtime: None,
-        last_tick: applied,
-        refusals: Vec::new(),
-        trip: None,
-    };
+    let report = three_ticks_done(applied);
     let (header, role) = (Header::new(PLANT, RUN, 3), Role::Plant);
     let kind = StatusKind::Done(report);
     sup.handle(SupervisorInput::Status(Status { header, role, kind }), now);
@@ -1942,15 +1948,7 @@ fn plant_done(report: DoneReport) -> SupervisorInput {
 #[test]
 fn a_done_that_contradicts_the_tick_logs_fails_naming_the_field_the_tick_and_both_values() {
     let now = Instant::now();
-    let good = DoneReport {
-        ticks: 3,
-        end_stop_steps: 0,
-        wall_s: 0.1,
-        realtime: None,
-        last_tick: both(0.5),
-        refusals: Vec::new(),
-        trip: None,
-    };
+    let good = three_ticks_done(both(0.5));
     let mut zero_dx = good.clone();
     zero_dx.last_tick.dx_mm = [0.0, 0.0];
     let mut held = good.clone();
@@ -2028,15 +2026,7 @@ fn a_done_that_contradicts_the_tick_logs_fails_naming_the_field_the_tick_and_bot
 #[test]
 fn two_different_end_reports_fail_the_run() {
     let now = Instant::now();
-    let done = DoneReport {
-        ticks: 3,
-        end_stop_steps: 0,
-        wall_s: 0.1,
-        realtime: None,
-        last_tick: both(0.5),
-        refusals: Vec::new(),
-        trip: None,
-    };
+    let done = three_ticks_done(both(0.5));
     let forged = DoneReport {
         wall_s: 0.001,
         ..done.clone()
