@@ -10,11 +10,7 @@
 #
 #   scripts/rt-load.sh [DURATION_S] [OUT_DIR]
 set -euo pipefail
-cd "$(dirname "$0")/.."
-duration="${1:-30}"
-out="${2:-results/rt-load}"
-bin="${CARGO_TARGET_DIR:-target}/release"
-[ -x "$bin/hmc" ] || cargo build --release
+source "$(dirname "$0")/realtime.sh" 30 results/rt-load "$@"
 
 hogs=()
 stop_hogs() { for pid in "${hogs[@]}"; do kill "$pid" 2>/dev/null || true; done; }
@@ -23,8 +19,7 @@ for _ in 1 2; do (while :; do :; done) & hogs+=($!); done
 
 run() { # NAME EXTRA-ARGS...
   local name="$1"; shift
-  RUST_LOG=warn "$bin/hmc" launch --clock realtime --duration "$duration" --learning on \
-    --out "$out/$name" "$@" > "$out/$name.stdout" 2> "$out/$name.log" || true
+  launch_realtime --out "$out/$name" "$@" > "$out/$name.stdout" 2> "$out/$name.log" || true
   python3 - "$name" "$out/$name/realtime.json" <<'PY'
 import json, sys
 name, path = sys.argv[1], sys.argv[2]
@@ -39,7 +34,6 @@ print(f"{name:>12}: missed ticks {rt['missed_ticks']}, missed deadlines {missed}
 PY
 }
 
-mkdir -p "$out"
 echo "two CPU-bound processes beside a ${duration}-s real-time run:"
 run normal
 run rt-priority --rt-priority 50 --lock-memory

@@ -6,19 +6,13 @@
 #
 #   scripts/soak.sh [DURATION_S] [OUT_DIR]
 set -euo pipefail
-cd "$(dirname "$0")/.."
-duration="${1:-1800}"
-out="${2:-results/soak}"
-bin="${CARGO_TARGET_DIR:-target}/release"
-[ -x "$bin/hmc" ] || cargo build --release
-mkdir -p "$out"
+source "$(dirname "$0")/realtime.sh" 1800 results/soak "$@"
 
 rss() { # the resident memory of every hmc process, in KiB
   ps -C hmc,hmc-plant,hmc-agent -o pid=,rss=,args= | awk '{printf "  pid %s rss %s KiB: %s %s %s\n", $1, $2, $3, $4, $5}'
 }
 
-RUST_LOG=warn "$bin/hmc" launch --clock realtime --duration "$duration" --learning on \
-  --out "$out" --json > "$out/summary.stdout" 2> "$out/launch.log" &
+launch_realtime --out "$out" --json > "$out/summary.stdout" 2> "$out/launch.log" &
 launch=$!
 sleep 15
 echo "resident memory after 15 s:"; rss | tee "$out/rss-start.txt"

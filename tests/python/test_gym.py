@@ -545,6 +545,22 @@ def test_subprocess_factories_make_the_env_without_a_prior_import():
     assert json.loads(out.stdout) == expected
 
 
+def step_alike(first, second, seed, rng, width):
+    """Resets two vector envs of `width` environments with `seed` and steps
+    both 310 times with the same random actions (from generator seed `rng`),
+    asserting the same observations, rewards and ends; the pairs of steps."""
+    np.testing.assert_array_equal(first.reset(seed=seed)[0], second.reset(seed=seed)[0])
+    actions = np.random.default_rng(rng)
+    steps = []
+    for _ in range(310):
+        action = actions.uniform(-10, 10, size=(width, 1))
+        a, b = first.step(action), second.step(action)
+        for x, y in zip(a[:4], b[:4]):
+            np.testing.assert_array_equal(x, y)
+        steps.append((a, b))
+    return steps
+
+
 def test_an_async_vector_env_of_spawned_processes_steps_as_the_sync_one():
     # Each process is spawned (no fork): its factory is cloudpickled and
     # imports hmc_gym by the "hmc_gym:" prefix, as SB3's SubprocVecEnv does.
@@ -552,17 +568,10 @@ def test_an_async_vector_env_of_spawned_processes_steps_as_the_sync_one():
     spawned = gymnasium.vector.AsyncVectorEnv([factory] * 2, context="spawn")
     reference = gymnasium.vector.SyncVectorEnv([factory] * 2)
     try:
-        assert_same_arrays = lambda a, b: [np.testing.assert_array_equal(x, y) for x, y in zip(a[:4], b[:4])]
-        np.testing.assert_array_equal(spawned.reset(seed=8)[0], reference.reset(seed=8)[0])
-        rng = np.random.default_rng(2)
-        ends = 0
-        for _ in range(310):
-            actions = rng.uniform(-10, 10, size=(2, 1))
-            a, b = spawned.step(actions), reference.step(actions)
-            assert_same_arrays(a, b)
+        steps = step_alike(spawned, reference, seed=8, rng=2, width=2)
+        for a, b in steps:
             assert_same_infos(a[4], b[4], "async")
-            ends += "rms_interaction_n" in a[4]
-        assert ends == 1
+        assert sum("rms_interaction_n" in a[4] for a, _ in steps) == 1
     finally:
         spawned.close()
 
@@ -767,16 +776,8 @@ def test_supersuits_vector_envs_in_processes_step_as_in_process():
     processes, here = make(2), make(0)
     try:
         assert type(processes).__name__ == "ProcConcatVec"
-        np.testing.assert_array_equal(processes.reset(seed=3)[0], here.reset(seed=3)[0])
-        rng = np.random.default_rng(0)
-        ends = 0
-        for _ in range(310):
-            actions = rng.uniform(-10, 10, size=(4, 1))
-            a, b = processes.step(actions), here.step(actions)
-            for x, y in zip(a[:4], b[:4]):
-                np.testing.assert_array_equal(x, y)
-            ends += int(a[3].sum())
-        assert ends == 4
+        steps = step_alike(processes, here, seed=3, rng=0, width=4)
+        assert sum(int(a[3].sum()) for a, _ in steps) == 4
     finally:
         processes.close()
 
