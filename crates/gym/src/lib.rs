@@ -267,9 +267,18 @@ fn state_error(e: hmc_experiments::env::StateError) -> PyErr {
     PyValueError::new_err(format!("the state does not rebuild the environment: {e}"))
 }
 
-/// A function of this module (what `__reduce__` names to rebuild an object).
-fn native_function<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyAny>> {
-    py.import("hmc_gym._native")?.getattr(name)
+/// What `__reduce__` returns: a function of this module that rebuilds the
+/// object, and its arguments.
+type Reduced<'py> = (Bound<'py, PyAny>, Bound<'py, PyTuple>);
+
+/// The [`Reduced`] of the function `name` of this module and `args`.
+fn reduced<'py, A>(py: Python<'py>, name: &str, args: A) -> PyResult<Reduced<'py>>
+where
+    A: IntoPyObject<'py, Target = PyTuple, Output = Bound<'py, PyTuple>>,
+    PyErr: From<A::Error>,
+{
+    let function = py.import("hmc_gym._native")?.getattr(name)?;
+    Ok((function, args.into_pyobject(py)?))
 }
 
 fn step_error(e: StepError) -> PyErr {
@@ -508,10 +517,7 @@ impl Trial {
     /// Pickles as what rebuilds it (`_restore_trial`): the configuration, the
     /// seats, the seed stream and the episode's seed and actions, replayed
     /// from the episode's start on unpickling.
-    fn __reduce__<'py>(
-        &self,
-        py: Python<'py>,
-    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<Reduced<'py>> {
         let (seeds, actions) = episodes_state_for_python(py, &self.episode.state());
         let args = (
             self.config.to_toml(),
@@ -520,10 +526,7 @@ impl Trial {
             seeds,
             actions,
         );
-        Ok((
-            native_function(py, "_restore_trial")?,
-            args.into_pyobject(py)?,
-        ))
+        reduced(py, "_restore_trial", args)
     }
 }
 

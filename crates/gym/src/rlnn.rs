@@ -94,19 +94,13 @@ impl Rlnn {
 
     /// Pickles as what rebuilds it (`_restore_rlnn`): its configuration, its
     /// agent and the forces it was given, replayed on unpickling.
-    fn __reduce__<'py>(
-        &self,
-        py: Python<'py>,
-    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<Reduced<'py>> {
         let args = (
             self.config.to_toml(),
             self.id.number(),
             f64_bytes(py, self.forces.iter().copied()),
         );
-        Ok((
-            native_function(py, "_restore_rlnn")?,
-            args.into_pyobject(py)?,
-        ))
+        reduced(py, "_restore_rlnn", args)
     }
 
     /// The agent's number.

@@ -349,10 +349,7 @@ impl VecTrials {
     /// seats, the threads and the vector's state (each batch's seeds and
     /// actions since it began, replayed on unpickling; the seed streams; the
     /// pending autoresets).
-    fn __reduce__<'py>(
-        &self,
-        py: Python<'py>,
-    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<Reduced<'py>> {
         let state = self.env.state();
         let units: Vec<(Vec<Option<usize>>, PyEpisodesState<'py>)> = state
             .units
@@ -369,10 +366,7 @@ impl VecTrials {
             state.streams,
             state.pending,
         );
-        Ok((
-            native_function(py, "_restore_vec")?,
-            args.into_pyobject(py)?,
-        ))
+        reduced(py, "_restore_vec", args)
     }
 }
 

@@ -117,6 +117,22 @@ macro_rules! no_float {
     };
 }
 
+/// The variants with content: a segment of their own, then (a tuple
+/// variant's) a sequence.
+macro_rules! variants {
+    ($($method:ident $(=> $then:ident)?),+) => {
+        $(fn $method(
+            self,
+            _: &'static str,
+            _: u32,
+            variant: &'static str,
+            _: usize,
+        ) -> Result<Self, Found> {
+            Ok(self.begin_variant(variant)$(.$then())?)
+        })+
+    };
+}
+
 impl ser::Serializer for &mut Walker {
     type Ok = ();
     type Error = Found;
@@ -200,16 +216,6 @@ impl ser::Serializer for &mut Walker {
         Ok(self.begin_sequence())
     }
 
-    fn serialize_tuple_variant(
-        self,
-        _: &'static str,
-        _: u32,
-        variant: &'static str,
-        _: usize,
-    ) -> Result<Self, Found> {
-        Ok(self.begin_variant(variant).begin_sequence())
-    }
-
     fn serialize_map(self, _: Option<usize>) -> Result<Self, Found> {
         Ok(self)
     }
@@ -218,15 +224,7 @@ impl ser::Serializer for &mut Walker {
         Ok(self)
     }
 
-    fn serialize_struct_variant(
-        self,
-        _: &'static str,
-        _: u32,
-        variant: &'static str,
-        _: usize,
-    ) -> Result<Self, Found> {
-        Ok(self.begin_variant(variant))
-    }
+    variants!(serialize_tuple_variant => begin_sequence, serialize_struct_variant);
 }
 
 /// The sequences whose elements are walked one by one.

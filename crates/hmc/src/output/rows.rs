@@ -114,113 +114,104 @@ impl TrialRow {
 // after another, headers included, so that a group shared by several files is
 // written once.
 
+/// A group of columns: its struct, and `of`, which reads every column from
+/// its source (each column's name, type and value in one place).
+macro_rules! columns {
+    ($(#[$doc:meta])* $name:ident of $c:ident: $from:ty {
+        $($(#[$field_doc:meta])* $field:ident: $ty:ty = $value:expr),+ $(,)?
+    }) => {
+        $(#[$doc])*
+        #[derive(Debug, Clone, Serialize)]
+        struct $name {
+            $($(#[$field_doc])* $field: $ty),+
+        }
+
+        impl $name {
+            fn of($c: $from) -> Self {
+                Self { $($field: $value),+ }
+            }
+        }
+    };
+}
+
 /// One hidden size of the sweep, as a `sweep.csv` row.
 #[derive(Debug, Clone, Serialize)]
 pub struct SweepRow(SweepSize, DistributionColumns, SweepCounts, MarginColumns);
 
-/// The size of one sweep row.
-#[derive(Debug, Clone, Serialize)]
-struct SweepSize {
-    /// Hidden units per net.
-    hidden_units: usize,
-    /// Trials run.
-    trials: usize,
-}
-
-/// The counts of one sweep row.
-#[derive(Debug, Clone, Serialize)]
-struct SweepCounts {
-    /// Baseline RMS interaction force (N).
-    baseline_n: f64,
-    /// Trials worse than the baseline.
-    worse_than_baseline: usize,
-    /// Trials that hit the envelope.
-    hit_envelope: usize,
-    /// Trials that hit an end stop.
-    hit_end_stops: usize,
-    /// Trials the plant stopped.
-    failed: usize,
-    /// Trials the safety layer tripped, the baseline's included.
-    tripped: usize,
-}
-
 impl From<&StudySummary> for SweepRow {
     fn from(s: &StudySummary) -> Self {
-        let size = SweepSize {
-            hidden_units: s.hidden_units,
-            trials: s.trials,
-        };
-        let counts = SweepCounts {
-            baseline_n: s.baseline_rms_interaction_n,
-            worse_than_baseline: s.worse_than_baseline,
-            hit_envelope: s.hit_envelope,
-            hit_end_stops: s.hit_end_stops,
-            failed: s.failed,
-            tripped: s.tripped,
-        };
         Self(
-            size,
+            SweepSize::of(s),
             DistributionColumns::of(s.rms_interaction_n),
-            counts,
+            SweepCounts::of(s),
             MarginColumns::of(Some(&s.margins)),
         )
     }
 }
 
-/// A distribution of RMS interaction forces (N), empty where there is none.
-#[derive(Debug, Clone, Copy, Serialize)]
-struct DistributionColumns {
-    mean_n: Option<f64>,
-    median_n: Option<f64>,
-    p10_n: Option<f64>,
-    p90_n: Option<f64>,
-    min_n: Option<f64>,
-    max_n: Option<f64>,
-}
-
-impl DistributionColumns {
-    fn of(d: Option<Distribution>) -> Self {
-        Self {
-            mean_n: d.map(|d| d.mean),
-            median_n: d.map(|d| d.median),
-            p10_n: d.map(|d| d.p10),
-            p90_n: d.map(|d| d.p90),
-            min_n: d.map(|d| d.min),
-            max_n: d.map(|d| d.max),
-        }
+columns! {
+    /// The size of one sweep row.
+    SweepSize of s: &StudySummary {
+        /// Hidden units per net.
+        hidden_units: usize = s.hidden_units,
+        /// Trials run.
+        trials: usize = s.trials,
     }
 }
 
-/// Each safety margin's largest value over both agents, empty without margins.
-#[derive(Debug, Clone, Copy, Serialize)]
-struct MarginColumns {
-    /// Largest |F_i| either agent saw (N).
-    max_force_seen_n: Option<f64>,
-    /// Largest correction step either agent made (mm).
-    max_dx_step_seen_mm: Option<f64>,
-    /// Longest run of bit-identical force samples (ticks).
-    stale_ticks_seen: Option<u64>,
-    /// Longest streak of missed deadlines (ticks).
-    missed_deadlines_seen: Option<u64>,
+columns! {
+    /// The counts of one sweep row.
+    SweepCounts of s: &StudySummary {
+        /// Baseline RMS interaction force (N).
+        baseline_n: f64 = s.baseline_rms_interaction_n,
+        /// Trials worse than the baseline.
+        worse_than_baseline: usize = s.worse_than_baseline,
+        /// Trials that hit the envelope.
+        hit_envelope: usize = s.hit_envelope,
+        /// Trials that hit an end stop.
+        hit_end_stops: usize = s.hit_end_stops,
+        /// Trials the plant stopped.
+        failed: usize = s.failed,
+        /// Trials the safety layer tripped, the baseline's included.
+        tripped: usize = s.tripped,
+    }
 }
 
-impl MarginColumns {
-    fn of(m: Option<&Margins>) -> Self {
-        Self {
-            max_force_seen_n: m.map(|m| m.max_force_n.seen[0].max(m.max_force_n.seen[1])),
-            max_dx_step_seen_mm: m.map(|m| m.max_dx_step_mm.seen[0].max(m.max_dx_step_mm.seen[1])),
-            stale_ticks_seen: m.and_then(|m| m.stale_ticks.seen.into_iter().max()),
-            missed_deadlines_seen: m.and_then(|m| m.max_missed_deadlines.seen.into_iter().max()),
-        }
+columns! {
+    /// A distribution of RMS interaction forces (N), empty where there is none.
+    DistributionColumns of d: Option<Distribution> {
+        mean_n: Option<f64> = d.map(|d| d.mean),
+        median_n: Option<f64> = d.map(|d| d.median),
+        p10_n: Option<f64> = d.map(|d| d.p10),
+        p90_n: Option<f64> = d.map(|d| d.p90),
+        min_n: Option<f64> = d.map(|d| d.min),
+        max_n: Option<f64> = d.map(|d| d.max),
+    }
+}
+
+columns! {
+    /// Each safety margin's largest value over both agents, empty without margins.
+    MarginColumns of m: Option<&Margins> {
+        /// Largest |F_i| either agent saw (N).
+        max_force_seen_n: Option<f64> = m.map(|m| m.max_force_n.seen[0].max(m.max_force_n.seen[1])),
+        /// Largest correction step either agent made (mm).
+        max_dx_step_seen_mm: Option<f64> =
+            m.map(|m| m.max_dx_step_mm.seen[0].max(m.max_dx_step_mm.seen[1])),
+        /// Longest run of bit-identical force samples (ticks).
+        stale_ticks_seen: Option<u64> = m.and_then(|m| m.stale_ticks.seen.into_iter().max()),
+        /// Longest streak of missed deadlines (ticks).
+        missed_deadlines_seen: Option<u64> =
+            m.and_then(|m| m.max_missed_deadlines.seen.into_iter().max()),
     }
 }
 
 /// How the trials of a robustness row ended, what the safety layer saw, and
-/// why the baseline stopped: the last columns of `grid.csv` and `changes.csv`.
+/// why the baseline stopped (empty if it finished): the last columns of
+/// `grid.csv` and `changes.csv`, read from a grid cell or a change (the same
+/// fields in both).
 #[derive(Debug, Clone, Serialize)]
 struct EndColumns(EndCounts, MarginColumns, BaselineError);
 
-/// How the trials of a robustness row ended.
 #[derive(Debug, Clone, Serialize)]
 struct EndCounts {
     hit_envelope: usize,
@@ -230,14 +221,11 @@ struct EndCounts {
     tripped: usize,
 }
 
-/// Why the baseline of a robustness row stopped; empty if it finished.
 #[derive(Debug, Clone, Serialize)]
 struct BaselineError {
     baseline_error: String,
 }
 
-/// The [`EndColumns`] of a robustness result (a grid cell or a change: the
-/// same fields in both).
 macro_rules! end_columns {
     ($c:expr) => {{
         let c = $c;
@@ -259,52 +247,38 @@ macro_rules! end_columns {
 #[derive(Debug, Clone, Serialize)]
 pub struct GridRow(GridObject, DistributionColumns, GridRatios, EndColumns);
 
-/// The object of a grid row and its baseline.
-#[derive(Debug, Clone, Serialize)]
-struct GridObject {
-    mass_factor: f64,
-    stiffness_factor: f64,
-    damping_factor: f64,
-    mass_kg: f64,
-    stiffness_n_per_m: f64,
-    damping_n_s_per_m: f64,
-    trials: usize,
-    baseline_n: Option<f64>,
-}
-
-/// A grid row's figures against its baseline.
-#[derive(Debug, Clone, Serialize)]
-struct GridRatios {
-    mean_ratio: Option<f64>,
-    median_ratio: Option<f64>,
-    p90_ratio: Option<f64>,
-    worse_than_baseline: usize,
-}
-
 impl From<&GridCell> for GridRow {
     fn from(c: &GridCell) -> Self {
-        let object = GridObject {
-            mass_factor: c.mass_factor,
-            stiffness_factor: c.stiffness_factor,
-            damping_factor: c.damping_factor,
-            mass_kg: c.object.mass_kg,
-            stiffness_n_per_m: c.object.stiffness_n_per_m,
-            damping_n_s_per_m: c.object.damping_n_s_per_m,
-            trials: c.trials,
-            baseline_n: c.baseline_rms_interaction_n,
-        };
-        let ratios = GridRatios {
-            mean_ratio: c.mean_ratio,
-            median_ratio: c.median_ratio,
-            p90_ratio: c.p90_ratio,
-            worse_than_baseline: c.worse_than_baseline,
-        };
         Self(
-            object,
+            GridObject::of(c),
             DistributionColumns::of(c.rms_interaction_n),
-            ratios,
+            GridRatios::of(c),
             end_columns!(c),
         )
+    }
+}
+
+columns! {
+    /// The object of a grid row and its baseline.
+    GridObject of c: &GridCell {
+        mass_factor: f64 = c.mass_factor,
+        stiffness_factor: f64 = c.stiffness_factor,
+        damping_factor: f64 = c.damping_factor,
+        mass_kg: f64 = c.object.mass_kg,
+        stiffness_n_per_m: f64 = c.object.stiffness_n_per_m,
+        damping_n_s_per_m: f64 = c.object.damping_n_s_per_m,
+        trials: usize = c.trials,
+        baseline_n: Option<f64> = c.baseline_rms_interaction_n,
+    }
+}
+
+columns! {
+    /// A grid row's figures against its baseline.
+    GridRatios of c: &GridCell {
+        mean_ratio: Option<f64> = c.mean_ratio,
+        median_ratio: Option<f64> = c.median_ratio,
+        p90_ratio: Option<f64> = c.p90_ratio,
+        worse_than_baseline: usize = c.worse_than_baseline,
     }
 }
 
@@ -312,68 +286,40 @@ impl From<&GridCell> for GridRow {
 #[derive(Debug, Clone, Serialize)]
 pub struct ChangeRow(ChangeColumns, EndColumns);
 
-/// The figures of one sudden change, in its three windows.
-#[derive(Debug, Clone, Serialize)]
-struct ChangeColumns {
-    parameter: String,
-    factor: f64,
-    at_s: f64,
-    mass_kg_after: f64,
-    stiffness_n_per_m_after: f64,
-    damping_n_s_per_m_after: f64,
-    trials: usize,
-    before_baseline_n: Option<f64>,
-    before_mean_n: Option<f64>,
-    before_median_n: Option<f64>,
-    before_p90_n: Option<f64>,
-    before_mean_ratio: Option<f64>,
-    transient_baseline_n: Option<f64>,
-    transient_mean_n: Option<f64>,
-    transient_median_n: Option<f64>,
-    transient_p90_n: Option<f64>,
-    transient_mean_ratio: Option<f64>,
-    transient_baseline_peak_n: Option<f64>,
-    transient_mean_peak_n: Option<f64>,
-    transient_max_peak_n: Option<f64>,
-    readapted_baseline_n: Option<f64>,
-    readapted_mean_n: Option<f64>,
-    readapted_median_n: Option<f64>,
-    readapted_p90_n: Option<f64>,
-    readapted_mean_ratio: Option<f64>,
-    readapted_worse_than_baseline: usize,
-}
-
 impl From<&ChangeResult> for ChangeRow {
     fn from(c: &ChangeResult) -> Self {
-        let (b, t, r) = (&c.before, &c.transient, &c.readapted);
-        let figures = ChangeColumns {
-            parameter: c.parameter.map_or("none", |p| p.name()).to_string(),
-            factor: c.factor,
-            at_s: c.at_s,
-            mass_kg_after: c.object_after.mass_kg,
-            stiffness_n_per_m_after: c.object_after.stiffness_n_per_m,
-            damping_n_s_per_m_after: c.object_after.damping_n_s_per_m,
-            trials: c.trials,
-            before_baseline_n: b.baseline_rms_n,
-            before_mean_n: b.rms_n.map(|d| d.mean),
-            before_median_n: b.rms_n.map(|d| d.median),
-            before_p90_n: b.rms_n.map(|d| d.p90),
-            before_mean_ratio: b.mean_ratio,
-            transient_baseline_n: t.baseline_rms_n,
-            transient_mean_n: t.rms_n.map(|d| d.mean),
-            transient_median_n: t.rms_n.map(|d| d.median),
-            transient_p90_n: t.rms_n.map(|d| d.p90),
-            transient_mean_ratio: t.mean_ratio,
-            transient_baseline_peak_n: t.baseline_peak_n,
-            transient_mean_peak_n: t.peak_n.map(|d| d.mean),
-            transient_max_peak_n: t.peak_n.map(|d| d.max),
-            readapted_baseline_n: r.baseline_rms_n,
-            readapted_mean_n: r.rms_n.map(|d| d.mean),
-            readapted_median_n: r.rms_n.map(|d| d.median),
-            readapted_p90_n: r.rms_n.map(|d| d.p90),
-            readapted_mean_ratio: r.mean_ratio,
-            readapted_worse_than_baseline: r.worse_than_baseline,
-        };
-        Self(figures, end_columns!(c))
+        Self(ChangeColumns::of(c), end_columns!(c))
+    }
+}
+
+columns! {
+    /// The figures of one sudden change, in its three windows.
+    ChangeColumns of c: &ChangeResult {
+        parameter: String = c.parameter.map_or("none", |p| p.name()).to_string(),
+        factor: f64 = c.factor,
+        at_s: f64 = c.at_s,
+        mass_kg_after: f64 = c.object_after.mass_kg,
+        stiffness_n_per_m_after: f64 = c.object_after.stiffness_n_per_m,
+        damping_n_s_per_m_after: f64 = c.object_after.damping_n_s_per_m,
+        trials: usize = c.trials,
+        before_baseline_n: Option<f64> = c.before.baseline_rms_n,
+        before_mean_n: Option<f64> = c.before.rms_n.map(|d| d.mean),
+        before_median_n: Option<f64> = c.before.rms_n.map(|d| d.median),
+        before_p90_n: Option<f64> = c.before.rms_n.map(|d| d.p90),
+        before_mean_ratio: Option<f64> = c.before.mean_ratio,
+        transient_baseline_n: Option<f64> = c.transient.baseline_rms_n,
+        transient_mean_n: Option<f64> = c.transient.rms_n.map(|d| d.mean),
+        transient_median_n: Option<f64> = c.transient.rms_n.map(|d| d.median),
+        transient_p90_n: Option<f64> = c.transient.rms_n.map(|d| d.p90),
+        transient_mean_ratio: Option<f64> = c.transient.mean_ratio,
+        transient_baseline_peak_n: Option<f64> = c.transient.baseline_peak_n,
+        transient_mean_peak_n: Option<f64> = c.transient.peak_n.map(|d| d.mean),
+        transient_max_peak_n: Option<f64> = c.transient.peak_n.map(|d| d.max),
+        readapted_baseline_n: Option<f64> = c.readapted.baseline_rms_n,
+        readapted_mean_n: Option<f64> = c.readapted.rms_n.map(|d| d.mean),
+        readapted_median_n: Option<f64> = c.readapted.rms_n.map(|d| d.median),
+        readapted_p90_n: Option<f64> = c.readapted.rms_n.map(|d| d.p90),
+        readapted_mean_ratio: Option<f64> = c.readapted.mean_ratio,
+        readapted_worse_than_baseline: usize = c.readapted.worse_than_baseline,
     }
 }

@@ -18,6 +18,12 @@ const SUPERVISOR: SessionId = SessionId(0x50);
 const PLANT: SessionId = SessionId(0x10);
 const AGENTS: [SessionId; 2] = [SessionId(0x21), SessionId(0x22)];
 const ROGUE: SessionId = SessionId(0xbad);
+/// The sessions of the run.
+const MEMBERS: Members = Members {
+    plant: PLANT,
+    agents: AGENTS,
+    supervisor: SUPERVISOR,
+};
 const RUN: u64 = 77;
 const DX_MAX: f64 = 10.0;
 const PERIOD: Duration = Duration::from_millis(10);
@@ -814,10 +820,7 @@ fn agent_machine(id: AgentId, session: SessionId) -> AgentMachine {
 /// token known.
 fn idle_plant(wait: Duration, now: Instant) -> PlantIdle {
     let mut idle = PlantIdle::new(PLANT, wait, now);
-    let claim = Claim {
-        role: Role::Supervisor,
-        session: SUPERVISOR,
-    };
+    let claim = claim(Role::Supervisor, SUPERVISOR);
     assert_eq!(idle.handle(PlantInput::Claim(claim)), None);
     idle
 }
@@ -826,11 +829,7 @@ fn idle_plant(wait: Duration, now: Instant) -> PlantIdle {
 fn a_duplicate_agent_refuses_a_start_that_names_another_holder() {
     let mut duplicate = agent_machine(AgentId::One, ROGUE);
     let mut spec = spec(Clock::Lockstep);
-    spec.members = Members {
-        plant: PLANT,
-        agents: AGENTS,
-        supervisor: SUPERVISOR,
-    };
+    spec.members = MEMBERS;
     let event = duplicate.on_command(Command {
         header: Header::new(SUPERVISOR, RUN, 0),
         kind: CommandKind::Start(spec),
@@ -850,11 +849,7 @@ fn a_duplicate_agent_refuses_a_start_that_names_another_holder() {
 fn an_agent_answers_only_the_plants_next_tick() {
     let mut agent = agent_machine(AgentId::Two, AGENTS[1]);
     let mut spec = spec(Clock::Lockstep);
-    spec.members = Members {
-        plant: PLANT,
-        agents: AGENTS,
-        supervisor: SUPERVISOR,
-    };
+    spec.members = MEMBERS;
     let force = |sender, run, tick, force_n| ForceSample {
         header: Header::new(sender, run, tick),
         time_s: 0.0,
@@ -935,19 +930,13 @@ fn interrupting_the_supervisor_sends_a_stop_and_reports_the_ticks_recorded() {
 fn waiting_for_members_too_long_names_the_missing() {
     let now = Instant::now();
     let mut sup = lone_supervisor(now);
-    sup.handle(
-        SupervisorInput::Claim(Claim {
-            role: Role::Plant,
-            session: PLANT,
-        }),
-        now,
-    );
+    sup.handle(SupervisorInput::Claim(claim(Role::Plant, PLANT)), now);
     assert_eq!(sup.poll(now + Duration::from_millis(500)), None);
     let Some(SupervisorOutput::Failed(error)) = sup.poll(now + Duration::from_secs(2)) else {
         panic!("no failure")
     };
     let text = error.to_string();
-    assert!(text.contains("agent 1, agent 2"), "{text}");
+    assert_names(&text, &["agent 1, agent 2"]);
     assert!(!text.contains("plant"), "{text}");
 }
 
@@ -1051,8 +1040,7 @@ fn a_plant_that_knows_a_second_claimant_refuses_to_start() {
         panic!("the plant went on with two agents 1")
     };
     let text = error.to_string();
-    assert!(text.contains("two processes claim agent 1"), "{text}");
-    assert!(text.contains(&ROGUE.to_string()), "{text}");
+    assert_names(&text, &["two processes claim agent 1", &ROGUE.to_string()]);
     assert!(plant.is_over());
 }
 
@@ -1061,11 +1049,7 @@ fn a_plant_that_knows_a_second_claimant_refuses_to_start() {
 fn ten_tick_setup(clock: Clock) -> PlantSetup {
     PlantSetup {
         run_id: RUN,
-        members: Members {
-            plant: PLANT,
-            agents: AGENTS,
-            supervisor: SUPERVISOR,
-        },
+        members: MEMBERS,
         clock,
         ticks: 10,
         period: PERIOD,
@@ -1085,27 +1069,17 @@ fn the_supervisors_departure_stops_the_plant() {
         let setup = ten_tick_setup(clock);
         let mut plant = PlantRun::new(setup, &Membership::default(), now);
         // Another session of the supervisor's role leaving changes nothing.
-        plant.handle(
-            PlantInput::Release(Claim {
-                role: Role::Supervisor,
-                session: ROGUE,
-            }),
-            now,
-        );
+        plant.handle(PlantInput::Release(claim(Role::Supervisor, ROGUE)), now);
         assert_eq!(plant.poll(now), None, "{clock:?}");
         plant.handle(
-            PlantInput::Release(Claim {
-                role: Role::Supervisor,
-                session: SUPERVISOR,
-            }),
+            PlantInput::Release(claim(Role::Supervisor, SUPERVISOR)),
             now,
         );
         let Some(PlantOutput::Failed(error)) = plant.poll(now) else {
             panic!("{clock:?}: the plant went on without its supervisor")
         };
         let text = error.to_string();
-        assert!(text.contains("the supervisor"), "{text}");
-        assert!(text.contains(&SUPERVISOR.to_string()), "{text}");
+        assert_names(&text, &["the supervisor", &SUPERVISOR.to_string()]);
         assert!(plant.is_over());
     }
 }
@@ -1240,6 +1214,19 @@ fn recorded(sup: &mut SupervisorRun, now: Instant) -> Vec<u64> {
         .collect()
 }
 
+/// `session`'s claim of `role`.
+fn claim(role: Role, session: SessionId) -> Claim {
+    Claim { role, session }
+}
+
+/// Asserts that `text` names every one of `parts`.
+#[track_caller]
+fn assert_names(text: &str, parts: &[&str]) {
+    for part in parts {
+        assert!(text.contains(part), "{part:?} not in: {text}");
+    }
+}
+
 /// The failure the supervisor's outputs end in, as text.
 fn failure(sup: &mut SupervisorRun, now: Instant) -> String {
     while let Some(output) = sup.poll(now) {
@@ -1258,8 +1245,7 @@ fn a_plant_that_logs_other_corrections_than_it_applied_fails_the_run() {
     let mut sup = running_supervisor(Clock::Lockstep, now);
     sup.handle(tick_log(PLANT, vec![logged(0, -1.86, both(0.0))]), now);
     let text = failure(&mut sup, now);
-    assert!(text.contains("tick 0"), "{text}");
-    assert!(text.contains("agent 1"), "{text}");
+    assert_names(&text, &["tick 0", "agent 1"]);
     assert!(
         text.contains("dx = 0 mm") && text.contains("-1.86 mm"),
         "{text}"
@@ -1306,7 +1292,7 @@ fn a_log_that_contradicts_the_run_fails_it() {
         let mut sup = running_supervisor(clock, now);
         sup.handle(tick_log(PLANT, vec![entry]), now);
         let text = failure(&mut sup, now);
-        assert!(text.contains("the plant's log of tick 0"), "{text}");
+        assert_names(&text, &["the plant's log of tick 0"]);
         assert!(text.contains(says), "{clock:?}: {text}");
     }
 }
@@ -1558,11 +1544,7 @@ fn an_agent_reports_the_refusals_of_its_run() {
     assert!(agent.on_force(&force(PLANT, 0)).is_err());
     assert_eq!(agent.on_command(report(RUN)), AgentEvent::Nothing);
     let mut spec = spec(Clock::Lockstep);
-    spec.members = Members {
-        plant: PLANT,
-        agents: AGENTS,
-        supervisor: SUPERVISOR,
-    };
+    spec.members = MEMBERS;
     let start = agent.on_command(Command {
         header: Header::new(SUPERVISOR, RUN, 0),
         kind: CommandKind::Start(spec),
@@ -1699,10 +1681,7 @@ fn an_agent_failing_after_the_last_tick_does_not_fail_the_run() {
     let now = Instant::now();
     let mut sup = reporting_supervisor(now);
     sup.handle(
-        SupervisorInput::Release(Claim {
-            role: Role::Agent(AgentId::One),
-            session: AGENTS[0],
-        }),
+        SupervisorInput::Release(claim(Role::Agent(AgentId::One), AGENTS[0])),
         now,
     );
     sup.handle(
@@ -1777,10 +1756,7 @@ fn a_start_naming_this_plant_starts_its_run_and_others_are_passed_over() {
     for nothing in [
         command(SUPERVISOR, RUN, CommandKind::Go),
         command(SUPERVISOR, RUN, CommandKind::Report),
-        PlantInput::Claim(Claim {
-            role: Role::Agent(AgentId::One),
-            session: AGENTS[0],
-        }),
+        PlantInput::Claim(claim(Role::Agent(AgentId::One), AGENTS[0])),
     ] {
         assert_eq!(idle.handle(nothing), None);
     }
@@ -1814,10 +1790,15 @@ fn a_start_naming_another_plant_is_refused_naming_both_sessions() {
     let now = Instant::now();
     let mut idle = idle_plant(Duration::from_secs(1), now);
     let text = idle_failure(idle.handle(start_naming(ROGUE, RUN)));
-    assert!(text.contains("names another plant"), "{text}");
-    assert!(text.contains(&ROGUE.to_string()), "{text}");
-    assert!(text.contains(&PLANT.to_string()), "{text}");
-    assert!(text.contains(&RUN.to_string()), "{text}");
+    assert_names(
+        &text,
+        &[
+            "names another plant",
+            &ROGUE.to_string(),
+            &PLANT.to_string(),
+            &RUN.to_string(),
+        ],
+    );
 }
 
 #[test]
@@ -1846,8 +1827,7 @@ fn the_last_supervisors_departure_between_runs_stops_the_plant() {
     let mut idle = idle_after_a_run(&Membership::default(), now);
     assert_eq!(idle.handle(gone(ROGUE)), None);
     let text = idle_failure(idle.handle(gone(SUPERVISOR)));
-    assert!(text.contains("went away between runs"), "{text}");
-    assert!(text.contains(&SUPERVISOR.to_string()), "{text}");
+    assert_names(&text, &["went away between runs", &SUPERVISOR.to_string()]);
 }
 
 #[test]
@@ -1917,10 +1897,9 @@ fn two_different_logs_of_a_tick_fail_the_run_naming_both() {
             text.starts_with("two different tick logs from the plant's session"),
             "{text}"
         );
-        assert!(text.contains(&PLANT.to_string()), "{text}");
-        assert!(text.contains("tick 0"), "{text}");
+        assert_names(&text, &[&PLANT.to_string(), "tick 0"]);
         assert!(text.contains(" = 9") && text.contains(" = 0.5"), "{text}");
-        assert!(text.contains("copied session id"), "{text}");
+        assert_names(&text, &["copied session id"]);
     }
     // Ahead of the next tick: the second of two different logs from tick 2.
     let mut sup = running_supervisor(Clock::Lockstep, now);
@@ -1928,7 +1907,7 @@ fn two_different_logs_of_a_tick_fail_the_run_naming_both() {
     sup.handle(tick_log(PLANT, vec![logged(2, 0.5, both(0.5))]), now);
     sup.handle(tick_log(PLANT, vec![forged(2)]), now);
     let text = failure(&mut sup, now);
-    assert!(text.contains("two different tick logs"), "{text}");
+    assert_names(&text, &["two different tick logs"]);
     // While the agents report, every tick is recorded: a forged log of any
     // of them still fails the run.
     let mut sup = reporting_supervisor(now);
@@ -1968,7 +1947,7 @@ fn a_done_that_contradicts_the_tick_logs_fails_naming_the_field_the_tick_and_bot
         sup.handle(tick_log(PLANT, ticks), now);
         sup.handle(plant_done(report), now);
         let text = failure(&mut sup, now);
-        assert!(text.contains(says), "{text}");
+        assert_names(&text, &[says]);
     }
     // Real time: agent 2 held at 0 at tick 1; a report that says agent 2
     // missed no deadline is refused; the true one goes on to the reports.
@@ -2036,9 +2015,9 @@ fn two_different_end_reports_fail_the_run() {
     assert_eq!(sup.poll(now), None, "the same again");
     sup.handle(plant_done(forged), now);
     let text = failure(&mut sup, now);
-    assert!(
-        text.contains("two different end reports from the plant's session"),
-        "{text}"
+    assert_names(
+        &text,
+        &["two different end reports from the plant's session"],
     );
     assert!(
         text.contains("wall_s = 0.1") && text.contains("wall_s = 0.001"),
@@ -2055,11 +2034,13 @@ fn two_different_end_reports_fail_the_run() {
     assert_eq!(sup.poll(now), None, "lingering");
     sup.handle(agent_done(AGENTS[0], AgentId::One, Vec::new()), now);
     let text = failure(&mut sup, now);
-    assert!(
-        text.contains("two different end reports from the agent 1's session"),
-        "{text}"
+    assert_names(
+        &text,
+        &[
+            "two different end reports from the agent 1's session",
+            "424242",
+        ],
     );
-    assert!(text.contains("424242"), "{text}");
 
     let twice = vec![
         crate::Refusals {
@@ -2071,9 +2052,9 @@ fn two_different_end_reports_fail_the_run() {
     let mut sup = reporting_supervisor(now);
     sup.handle(agent_done(AGENTS[1], AgentId::Two, twice), now);
     let text = failure(&mut sup, now);
-    assert!(
-        text.contains("end report of agent 2 names the cause \"stale tick\" twice"),
-        "{text}"
+    assert_names(
+        &text,
+        &["end report of agent 2 names the cause \"stale tick\" twice"],
     );
 }
 
@@ -2110,11 +2091,13 @@ fn two_different_corrections_of_a_tick_fail_the_plant_run() {
     assert_eq!(plant.refusals().count(&Cause::DuplicateCorrection), 1);
     send(&mut plant, 0, 0.25);
     let text = failure_of(&mut plant).expect("a conflict");
-    assert!(
-        text.contains("two different corrections from the agent 1's session"),
-        "{text}"
+    assert_names(
+        &text,
+        &[
+            "two different corrections from the agent 1's session",
+            "dx_mm = 0.5, then dx_mm = 0.25",
+        ],
     );
-    assert!(text.contains("dx_mm = 0.5, then dx_mm = 0.25"), "{text}");
     // For a tick integrated already.
     let mut plant = PlantRun::new(ten_tick_setup(Clock::Lockstep), &Membership::default(), now);
     ready(&mut plant);
@@ -2138,11 +2121,7 @@ fn two_different_corrections_of_a_tick_fail_the_plant_run() {
 fn two_different_force_samples_or_starts_fail_the_agent() {
     let mut agent = agent_machine(AgentId::Two, AGENTS[1]);
     let mut spec = spec(Clock::Lockstep);
-    spec.members = Members {
-        plant: PLANT,
-        agents: AGENTS,
-        supervisor: SUPERVISOR,
-    };
+    spec.members = MEMBERS;
     let start = |spec: &RunSpec| Command {
         header: Header::new(SUPERVISOR, RUN, 0),
         kind: CommandKind::Start(spec.clone()),
@@ -2170,11 +2149,13 @@ fn two_different_force_samples_or_starts_fail_the_agent() {
     let Err(AgentEvent::Fail(text)) = agent.on_force(&force(-7.5)) else {
         panic!("a conflicting force was not a failure")
     };
-    assert!(
-        text.contains("two different force samples from the plant's session"),
-        "{text}"
+    assert_names(
+        &text,
+        &[
+            "two different force samples from the plant's session",
+            "force_n = 2, then force_n = -7.5",
+        ],
     );
-    assert!(text.contains("force_n = 2, then force_n = -7.5"), "{text}");
     // Failed: not even the next tick is answered.
     let next = ForceSample {
         header: Header::new(PLANT, RUN, 1),
@@ -2186,13 +2167,12 @@ fn two_different_force_samples_or_starts_fail_the_agent() {
     let AgentEvent::Fail(text) = agent.on_command(start(&other)) else {
         panic!("a different start was followed")
     };
-    assert!(
-        text.contains("two different start commands from the supervisor's session"),
-        "{text}"
-    );
-    assert!(
-        text.contains("tick_timeout_ms = 2000, then tick_timeout_ms = 2001"),
-        "{text}"
+    assert_names(
+        &text,
+        &[
+            "two different start commands from the supervisor's session",
+            "tick_timeout_ms = 2000, then tick_timeout_ms = 2001",
+        ],
     );
 }
 
@@ -2207,9 +2187,8 @@ fn commands_come_only_from_the_supervisors_token_holder() {
     let rogue_start = || {
         let mut spec = spec(Clock::Lockstep);
         spec.members = Members {
-            plant: PLANT,
-            agents: AGENTS,
             supervisor: ROGUE,
+            ..MEMBERS
         };
         Command {
             header: Header::new(ROGUE, RUN, 0),
@@ -2232,11 +2211,7 @@ fn commands_come_only_from_the_supervisors_token_holder() {
     assert_eq!(agent.run_id(), None);
     agent.on_supervisor_token(ROGUE, true);
     let mut spec = spec(Clock::Lockstep);
-    spec.members = Members {
-        plant: PLANT,
-        agents: AGENTS,
-        supervisor: SUPERVISOR,
-    };
+    spec.members = MEMBERS;
     let real = Command {
         header: Header::new(SUPERVISOR, RUN, 0),
         kind: CommandKind::Start(spec.clone()),
