@@ -6,109 +6,95 @@ pub use hmc_recording::TraceRow;
 use hmc_safety::Margins;
 use serde::{Deserialize, Serialize};
 
-/// One trial of a study, as a `trials.csv` row.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TrialRow {
-    /// Seed of the trial.
-    pub seed: u64,
-    /// Empty when the trial finished; the plant's error otherwise.
-    pub error: String,
-    /// RMS of F1 over the window (N).
-    pub rms_f1_n: Option<f64>,
-    /// RMS of F2 over the window (N).
-    pub rms_f2_n: Option<f64>,
-    /// Mean of the two RMS forces (N).
-    pub rms_interaction_n: Option<f64>,
-    /// Peak |F1| (N).
-    pub peak_f1_n: Option<f64>,
-    /// Peak |F2| (N).
-    pub peak_f2_n: Option<f64>,
-    /// Peak-to-peak F1 (N).
-    pub peak_to_peak_f1_n: Option<f64>,
-    /// Peak-to-peak F2 (N).
-    pub peak_to_peak_f2_n: Option<f64>,
-    /// RMS internal force (N).
-    pub rms_internal_n: Option<f64>,
-    /// Peak internal force (N).
-    pub peak_internal_n: Option<f64>,
-    /// Largest object position error (mm).
-    pub max_position_error_mm: Option<f64>,
-    /// Start of the metrics window (s).
-    pub window_start_s: Option<f64>,
-    /// End of the metrics window (s).
-    pub window_end_s: Option<f64>,
-    /// Control ticks in the window.
-    pub samples: Option<u64>,
-    /// Corrections cut to the envelope.
-    pub envelope_hits: Option<u64>,
-    /// Integration steps against an end stop.
-    pub end_stop_steps: Option<u64>,
-    /// The trial's safety record (its safety.json, on one line).
-    pub safety: Option<String>,
+/// [`TrialRow`] with the window's figures of these names (those of
+/// [`WindowMetrics`](hmc_experiments::WindowMetrics), in its order), each
+/// written once: the row's column, its value, and the figure read back.
+macro_rules! trial_row {
+    ($($figure:ident),+ $(,)?) => {
+        /// One trial of a study, as a `trials.csv` row.
+        #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+        pub struct TrialRow {
+            /// Seed of the trial.
+            pub seed: u64,
+            /// Empty when the trial finished; the plant's error otherwise.
+            pub error: String,
+            $(
+                /// The window's figure of this name.
+                pub $figure: Option<f64>,
+            )+
+            /// Start of the metrics window (s).
+            pub window_start_s: Option<f64>,
+            /// End of the metrics window (s).
+            pub window_end_s: Option<f64>,
+            /// Control ticks in the window.
+            pub samples: Option<u64>,
+            /// Corrections cut to the envelope.
+            pub envelope_hits: Option<u64>,
+            /// Integration steps against an end stop.
+            pub end_stop_steps: Option<u64>,
+            /// The trial's safety record (its safety.json, on one line).
+            pub safety: Option<String>,
+        }
+
+        impl From<&TrialOutcome> for TrialRow {
+            fn from(outcome: &TrialOutcome) -> Self {
+                let ok = outcome.result.as_ref().ok();
+                let m = ok.map(|s| s.metrics);
+                Self {
+                    seed: outcome.seed,
+                    error: outcome.result.as_ref().err().cloned().unwrap_or_default(),
+                    $($figure: m.map(|m| m.$figure),)+
+                    window_start_s: m.map(|m| m.window_s[0]),
+                    window_end_s: m.map(|m| m.window_s[1]),
+                    samples: m.map(|m| m.samples),
+                    envelope_hits: ok.map(|s| s.envelope_hits),
+                    end_stop_steps: ok.map(|s| s.end_stop_steps),
+                    safety: ok.and_then(|s| serde_json::to_string(&s.safety).ok()),
+                }
+            }
+        }
+
+        impl TrialRow {
+            /// The outcome this row was written from; `None` if a figure is missing.
+            pub fn outcome(&self) -> Option<TrialOutcome> {
+                if !self.error.is_empty() {
+                    return Some(TrialOutcome {
+                        seed: self.seed,
+                        result: Err(self.error.clone()),
+                    });
+                }
+                let metrics = hmc_experiments::WindowMetrics {
+                    $($figure: self.$figure?,)+
+                    window_s: [self.window_start_s?, self.window_end_s?],
+                    samples: self.samples?,
+                };
+                Some(TrialOutcome {
+                    seed: self.seed,
+                    result: Ok(hmc_experiments::TrialSummary {
+                        seed: self.seed,
+                        metrics,
+                        envelope_hits: self.envelope_hits?,
+                        end_stop_steps: self.end_stop_steps?,
+                        safety: serde_json::from_str(self.safety.as_deref()?).ok()?,
+                    }),
+                })
+            }
+        }
+    };
 }
 
-impl From<&TrialOutcome> for TrialRow {
-    fn from(outcome: &TrialOutcome) -> Self {
-        let ok = outcome.result.as_ref().ok();
-        let m = ok.map(|s| s.metrics);
-        Self {
-            seed: outcome.seed,
-            error: outcome.result.as_ref().err().cloned().unwrap_or_default(),
-            rms_f1_n: m.map(|m| m.rms_f1_n),
-            rms_f2_n: m.map(|m| m.rms_f2_n),
-            rms_interaction_n: m.map(|m| m.rms_interaction_n),
-            peak_f1_n: m.map(|m| m.peak_f1_n),
-            peak_f2_n: m.map(|m| m.peak_f2_n),
-            peak_to_peak_f1_n: m.map(|m| m.peak_to_peak_f1_n),
-            peak_to_peak_f2_n: m.map(|m| m.peak_to_peak_f2_n),
-            rms_internal_n: m.map(|m| m.rms_internal_n),
-            peak_internal_n: m.map(|m| m.peak_internal_n),
-            max_position_error_mm: m.map(|m| m.max_position_error_mm),
-            window_start_s: m.map(|m| m.window_s[0]),
-            window_end_s: m.map(|m| m.window_s[1]),
-            samples: m.map(|m| m.samples),
-            envelope_hits: ok.map(|s| s.envelope_hits),
-            end_stop_steps: ok.map(|s| s.end_stop_steps),
-            safety: ok.and_then(|s| serde_json::to_string(&s.safety).ok()),
-        }
-    }
-}
-
-impl TrialRow {
-    /// The outcome this row was written from; `None` if a figure is missing.
-    pub fn outcome(&self) -> Option<TrialOutcome> {
-        if !self.error.is_empty() {
-            return Some(TrialOutcome {
-                seed: self.seed,
-                result: Err(self.error.clone()),
-            });
-        }
-        let metrics = hmc_experiments::WindowMetrics {
-            rms_f1_n: self.rms_f1_n?,
-            rms_f2_n: self.rms_f2_n?,
-            rms_interaction_n: self.rms_interaction_n?,
-            peak_f1_n: self.peak_f1_n?,
-            peak_f2_n: self.peak_f2_n?,
-            peak_to_peak_f1_n: self.peak_to_peak_f1_n?,
-            peak_to_peak_f2_n: self.peak_to_peak_f2_n?,
-            rms_internal_n: self.rms_internal_n?,
-            peak_internal_n: self.peak_internal_n?,
-            max_position_error_mm: self.max_position_error_mm?,
-            window_s: [self.window_start_s?, self.window_end_s?],
-            samples: self.samples?,
-        };
-        Some(TrialOutcome {
-            seed: self.seed,
-            result: Ok(hmc_experiments::TrialSummary {
-                seed: self.seed,
-                metrics,
-                envelope_hits: self.envelope_hits?,
-                end_stop_steps: self.end_stop_steps?,
-                safety: serde_json::from_str(self.safety.as_deref()?).ok()?,
-            }),
-        })
-    }
-}
+trial_row!(
+    rms_f1_n,
+    rms_f2_n,
+    rms_interaction_n,
+    peak_f1_n,
+    peak_f2_n,
+    peak_to_peak_f1_n,
+    peak_to_peak_f2_n,
+    rms_internal_n,
+    peak_internal_n,
+    max_position_error_mm,
+);
 
 // A row is a tuple of column groups: the csv crate writes their columns one
 // after another, headers included, so that a group shared by several files is
