@@ -75,7 +75,6 @@ pub struct SafetySection {
 
 impl SafetySection {
     /// The section of the experiments' results.
-    #[allow(clippy::too_many_arguments)]
     pub fn new(
         config: &Config,
         study: &StudySummary,
