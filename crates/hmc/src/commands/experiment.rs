@@ -5,13 +5,10 @@ use clap::{Args, Subcommand};
 use hmc::cli::ConfigArgs;
 use hmc::output::files::{write_csv, write_json};
 use hmc::output::rows::SweepRow;
-use hmc::output::terminal::progress_bar;
 use hmc::study::journal::TrialJournal;
+use hmc::study::monte_carlo;
 use hmc::study::restart::Restartable;
 use hmc_config::Config;
-use hmc_experiments::experiments;
-use hmc_experiments::{run_trial, StudySummary, TrialOutcome, TrialSummary};
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -106,70 +103,6 @@ fn with_hidden(mut config: Config, hidden: usize) -> anyhow::Result<Config> {
     Ok(config)
 }
 
-/// One Monte Carlo study (or the slice `range` of its seeds): the learning
-/// trials, their summary and the baseline they are judged by.
-fn study(
-    config: &Config,
-    range: std::ops::Range<u64>,
-    label: &str,
-    distributed: Option<&Restartable>,
-    resumed: Option<(&TrialJournal, BTreeMap<u64, TrialOutcome>)>,
-) -> anyhow::Result<(Vec<TrialOutcome>, StudySummary, TrialSummary)> {
-    let baseline =
-        run_trial(&experiments::baseline(config), |_| {}).context("the baseline trial stopped")?;
-    let (journal, mut done) = match resumed {
-        Some((journal, done)) => (Some(journal), done),
-        None => (None, BTreeMap::new()),
-    };
-    let trials = range.end - range.start;
-    let seeds: Vec<u64> = range.clone().filter(|s| !done.contains_key(s)).collect();
-    if !done.is_empty() {
-        tracing::info!(done = done.len(), left = seeds.len(), "resuming the study");
-    }
-    let bar = progress_bar(trials, label);
-    bar.set_position(trials - seeds.len() as u64);
-    let learning = experiments::learning_throughout(config);
-    let journal_error = std::sync::Mutex::new(None);
-    let on_done = |outcome: &TrialOutcome| {
-        if let Err(error) = &outcome.result {
-            tracing::warn!(seed = outcome.seed, %error, "trial stopped");
-        }
-        if let Some(journal) = journal {
-            if let Err(error) = journal.record(outcome) {
-                journal_error.lock().expect("lock").get_or_insert(error);
-            }
-        }
-        bar.inc(1);
-    };
-    let outcomes = match distributed {
-        Some(runner) => seeds
-            .iter()
-            .map(|&seed| {
-                let mut trial = learning.clone();
-                trial.trial.seed = seed;
-                let summary = runner.run(&trial, seed)?;
-                let outcome = TrialOutcome {
-                    seed,
-                    result: Ok(summary),
-                };
-                on_done(&outcome);
-                Ok(outcome)
-            })
-            .collect::<anyhow::Result<Vec<_>>>()?,
-        None => experiments::run_seeds(&learning, &seeds, &on_done),
-    };
-    if let Some(error) = journal_error.into_inner().expect("lock") {
-        return Err(error.context("cannot write the study's journal"));
-    }
-    for outcome in outcomes {
-        done.insert(outcome.seed, outcome);
-    }
-    let outcomes: Vec<TrialOutcome> = done.into_values().collect();
-    bar.finish_and_clear();
-    let summary = StudySummary::new(config.agent.hidden_units, &outcomes, &baseline);
-    Ok((outcomes, summary, baseline))
-}
-
 fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
     args.config.refuse_zenoh_file("hmc experiment")?;
     let range = args.shard.map_or(0..args.trials, |s| s.seeds(args.trials));
@@ -195,7 +128,7 @@ fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
         config_toml: config.to_toml(),
     };
     let (journal, done) = TrialJournal::open(&args.out, &kept, args.resume)?;
-    let (outcomes, summary, baseline) = study(
+    let (outcomes, summary, baseline) = monte_carlo::run(
         &config,
         range.clone(),
         "monte carlo",
@@ -246,7 +179,7 @@ fn sweep(args: &SweepArgs) -> anyhow::Result<()> {
     for &hidden in &args.hidden {
         let config = with_hidden(base.clone(), hidden)?;
         let started = Instant::now();
-        let (_, summary, _) = study(
+        let (_, summary, _) = monte_carlo::run(
             &config,
             0..args.trials,
             &format!("{hidden} hidden units"),

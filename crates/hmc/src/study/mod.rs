@@ -5,6 +5,7 @@
 
 pub mod distributed;
 pub mod journal;
+pub mod monte_carlo;
 pub mod report;
 pub mod restart;
 pub mod shards;
