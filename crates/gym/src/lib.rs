@@ -7,6 +7,7 @@ use hmc_agent::{Agent, AgentId, AgentOutput, Mode};
 use hmc_config::{Config, TrialConfig};
 use hmc_experiments::env::{
     End, Episodes, EpisodesState, Helpers, Seat, SeedStream, StepError, VecEnv, VecEnvState,
+    VecEpisodes,
 };
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
@@ -266,9 +267,18 @@ fn state_error(e: hmc_experiments::env::StateError) -> PyErr {
     PyValueError::new_err(format!("the state does not rebuild the environment: {e}"))
 }
 
-/// A function of this module (what `__reduce__` names to rebuild an object).
-fn native_function<'py>(py: Python<'py>, name: &str) -> PyResult<Bound<'py, PyAny>> {
-    py.import("hmc_gym._native")?.getattr(name)
+/// What `__reduce__` returns: a function of this module that rebuilds the
+/// object, and its arguments.
+type Reduced<'py> = (Bound<'py, PyAny>, Bound<'py, PyTuple>);
+
+/// The [`Reduced`] of the function `name` of this module and `args`.
+fn reduced<'py, A>(py: Python<'py>, name: &str, args: A) -> PyResult<Reduced<'py>>
+where
+    A: IntoPyObject<'py, Target = PyTuple, Output = Bound<'py, PyTuple>>,
+    PyErr: From<A::Error>,
+{
+    let function = py.import("hmc_gym._native")?.getattr(name)?;
+    Ok((function, args.into_pyobject(py)?))
 }
 
 fn step_error(e: StepError) -> PyErr {
@@ -507,10 +517,7 @@ impl Trial {
     /// Pickles as what rebuilds it (`_restore_trial`): the configuration, the
     /// seats, the seed stream and the episode's seed and actions, replayed
     /// from the episode's start on unpickling.
-    fn __reduce__<'py>(
-        &self,
-        py: Python<'py>,
-    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<Reduced<'py>> {
         let (seeds, actions) = episodes_state_for_python(py, &self.episode.state());
         let args = (
             self.config.to_toml(),
@@ -519,10 +526,7 @@ impl Trial {
             seeds,
             actions,
         );
-        Ok((
-            native_function(py, "_restore_trial")?,
-            args.into_pyobject(py)?,
-        ))
+        reduced(py, "_restore_trial", args)
     }
 }
 
@@ -598,9 +602,13 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(run_config, m)?)?;
     m.add_function(wrap_pyfunction!(refusal_causes, m)?)?;
     m.add("PROTOCOL_VERSION", hmc_protocol::PROTOCOL_VERSION)?;
+    m.add("MAX_RUN_MESSAGE_BYTES", hmc_protocol::MAX_RUN_MESSAGE_BYTES)?;
+    m.add("POSTCARD_ENCODING", hmc_protocol::POSTCARD_ENCODING)?;
+    m.add("JSON_ENCODING", hmc_protocol::JSON_ENCODING)?;
     m.add_function(wrap_pyfunction!(protocol::reward, m)?)?;
     m.add_function(wrap_pyfunction!(protocol::agent_keys, m)?)?;
-    m.add_function(wrap_pyfunction!(protocol::postcard_of, m)?)?;
+    m.add_function(wrap_pyfunction!(protocol::encode, m)?)?;
+    m.add_function(wrap_pyfunction!(protocol::decode, m)?)?;
     m.add_function(wrap_pyfunction!(replay::replay_verify, m)?)?;
     m.add_function(wrap_pyfunction!(replay::load_run, m)?)?;
     m.add("FORCE_SCALE_N", FORCE_SCALE_N)?;

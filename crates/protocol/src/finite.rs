@@ -117,6 +117,22 @@ macro_rules! no_float {
     };
 }
 
+/// The variants with content: a segment of their own, then (a tuple
+/// variant's) a sequence.
+macro_rules! variants {
+    ($($method:ident $(=> $then:ident)?),+) => {
+        $(fn $method(
+            self,
+            _: &'static str,
+            _: u32,
+            variant: &'static str,
+            _: usize,
+        ) -> Result<Self, Found> {
+            Ok(self.begin_variant(variant)$(.$then())?)
+        })+
+    };
+}
+
 impl ser::Serializer for &mut Walker {
     type Ok = ();
     type Error = Found;
@@ -200,16 +216,6 @@ impl ser::Serializer for &mut Walker {
         Ok(self.begin_sequence())
     }
 
-    fn serialize_tuple_variant(
-        self,
-        _: &'static str,
-        _: u32,
-        variant: &'static str,
-        _: usize,
-    ) -> Result<Self, Found> {
-        Ok(self.begin_variant(variant).begin_sequence())
-    }
-
     fn serialize_map(self, _: Option<usize>) -> Result<Self, Found> {
         Ok(self)
     }
@@ -218,15 +224,7 @@ impl ser::Serializer for &mut Walker {
         Ok(self)
     }
 
-    fn serialize_struct_variant(
-        self,
-        _: &'static str,
-        _: u32,
-        variant: &'static str,
-        _: usize,
-    ) -> Result<Self, Found> {
-        Ok(self.begin_variant(variant))
-    }
+    variants!(serialize_tuple_variant => begin_sequence, serialize_struct_variant);
 }
 
 /// The sequences whose elements are walked one by one.
@@ -277,35 +275,31 @@ impl ser::SerializeMap for &mut Walker {
     }
 }
 
-impl ser::SerializeStruct for &mut Walker {
-    type Ok = ();
-    type Error = Found;
-    fn serialize_field<T: Serialize + ?Sized>(
-        &mut self,
-        name: &'static str,
-        value: &T,
-    ) -> Result<(), Found> {
-        self.within(Segment::Field(name), value)
-    }
-    fn end(self) -> Result<(), Found> {
-        Ok(())
-    }
+/// The structs whose fields are walked by name (a variant's ends its variant).
+macro_rules! structs {
+    ($($trait:ident, variant: $variant:expr);+ $(;)?) => {
+        $(impl ser::$trait for &mut Walker {
+            type Ok = ();
+            type Error = Found;
+            fn serialize_field<T: Serialize + ?Sized>(
+                &mut self,
+                name: &'static str,
+                value: &T,
+            ) -> Result<(), Found> {
+                self.within(Segment::Field(name), value)
+            }
+            fn end(self) -> Result<(), Found> {
+                if $variant {
+                    self.end_variant()
+                } else {
+                    Ok(())
+                }
+            }
+        })+
+    };
 }
 
-impl ser::SerializeStructVariant for &mut Walker {
-    type Ok = ();
-    type Error = Found;
-    fn serialize_field<T: Serialize + ?Sized>(
-        &mut self,
-        name: &'static str,
-        value: &T,
-    ) -> Result<(), Found> {
-        self.within(Segment::Field(name), value)
-    }
-    fn end(self) -> Result<(), Found> {
-        self.end_variant()
-    }
-}
+structs!(SerializeStruct, variant: false; SerializeStructVariant, variant: true);
 
 #[cfg(test)]
 mod tests {

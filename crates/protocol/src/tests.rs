@@ -331,6 +331,26 @@ pub(crate) fn golden_samples() -> Vec<(&'static str, Vec<u8>)> {
         held: [false, true],
         hold: false,
     };
+    let correction = Correction {
+        header,
+        dx_mm: 0.125,
+        mu_mm: 0.25,
+        sigma_mm: 0.5,
+        reward: 0.75,
+        reward_estimate: 1.0,
+        clipped: true,
+    };
+    let state = PlantState {
+        header,
+        time_s: 1.0,
+        desired_position_m: 0.25,
+        object_position_m: 0.125,
+        object_velocity_m_s: -0.5,
+        f1_n: 8.0,
+        f2_n: -8.0,
+        end_stop_steps: 3,
+        previous_tick: applied,
+    };
     vec![
         (
             ForceSample::NAME,
@@ -341,63 +361,16 @@ pub(crate) fn golden_samples() -> Vec<(&'static str, Vec<u8>)> {
             }
             .encode(),
         ),
-        (
-            Correction::NAME,
-            Correction {
-                header,
-                dx_mm: 0.125,
-                mu_mm: 0.25,
-                sigma_mm: 0.5,
-                reward: 0.75,
-                reward_estimate: 1.0,
-                clipped: true,
-            }
-            .encode(),
-        ),
-        (
-            PlantState::NAME,
-            PlantState {
-                header,
-                time_s: 1.0,
-                desired_position_m: 0.25,
-                object_position_m: 0.125,
-                object_velocity_m_s: -0.5,
-                f1_n: 8.0,
-                f2_n: -8.0,
-                end_stop_steps: 3,
-                previous_tick: applied,
-            }
-            .encode(),
-        ),
+        (Correction::NAME, correction.encode()),
+        (PlantState::NAME, state.encode()),
         (
             TickLog::NAME,
             TickLog {
                 header,
                 ticks: vec![LoggedTick {
-                    state: PlantState {
-                        header,
-                        time_s: 1.0,
-                        desired_position_m: 0.25,
-                        object_position_m: 0.125,
-                        object_velocity_m_s: -0.5,
-                        f1_n: 8.0,
-                        f2_n: -8.0,
-                        end_stop_steps: 3,
-                        previous_tick: applied,
-                    },
+                    state,
                     applied,
-                    corrections: [
-                        Some(Correction {
-                            header,
-                            dx_mm: 0.125,
-                            mu_mm: 0.25,
-                            sigma_mm: 0.5,
-                            reward: 0.75,
-                            reward_estimate: 1.0,
-                            clipped: true,
-                        }),
-                        None,
-                    ],
+                    corrections: [Some(correction), None],
                 }],
             }
             .encode(),
@@ -728,7 +701,7 @@ fn every_float_of_every_message_is_finite_or_refused_on_both_wires() {
             *marked.pointer_mut(&pointer).unwrap() = serde_json::json!(marker);
             let text = serde_json::to_vec(&marked).unwrap();
             let message = decode_json(&json, &text).unwrap_or_else(|e| panic!("{sample}: {e}"));
-            let encoded = crate::registry::encode_postcard(name, &message.value).unwrap();
+            let encoded = crate::encode_as(name, &message.value, Wire::Postcard).unwrap();
             let at = encoded
                 .windows(8)
                 .position(|w| w == marker.to_le_bytes())

@@ -5,14 +5,10 @@ use clap::{Args, Subcommand};
 use hmc::cli::ConfigArgs;
 use hmc::output::files::{write_csv, write_json};
 use hmc::output::rows::SweepRow;
-use hmc::output::terminal::progress_bar;
-use hmc::study::distributed::DistributedRunner;
 use hmc::study::journal::TrialJournal;
+use hmc::study::monte_carlo;
+use hmc::study::restart::Restartable;
 use hmc_config::Config;
-use hmc_experiments::experiments;
-use hmc_experiments::{run_trial, StudySummary, TrialOutcome, TrialSummary};
-use hmc_protocol::AgentStart;
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -107,70 +103,6 @@ fn with_hidden(mut config: Config, hidden: usize) -> anyhow::Result<Config> {
     Ok(config)
 }
 
-/// One Monte Carlo study (or the slice `range` of its seeds): the learning
-/// trials, their summary and the baseline they are judged by.
-fn study(
-    config: &Config,
-    range: std::ops::Range<u64>,
-    label: &str,
-    distributed: Option<&Restartable>,
-    resumed: Option<(&TrialJournal, BTreeMap<u64, TrialOutcome>)>,
-) -> anyhow::Result<(Vec<TrialOutcome>, StudySummary, TrialSummary)> {
-    let baseline =
-        run_trial(&experiments::baseline(config), |_| {}).context("the baseline trial stopped")?;
-    let (journal, mut done) = match resumed {
-        Some((journal, done)) => (Some(journal), done),
-        None => (None, BTreeMap::new()),
-    };
-    let trials = range.end - range.start;
-    let seeds: Vec<u64> = range.clone().filter(|s| !done.contains_key(s)).collect();
-    if !done.is_empty() {
-        tracing::info!(done = done.len(), left = seeds.len(), "resuming the study");
-    }
-    let bar = progress_bar(trials, label);
-    bar.set_position(trials - seeds.len() as u64);
-    let learning = experiments::learning_throughout(config);
-    let journal_error = std::sync::Mutex::new(None);
-    let on_done = |outcome: &TrialOutcome| {
-        if let Err(error) = &outcome.result {
-            tracing::warn!(seed = outcome.seed, %error, "trial stopped");
-        }
-        if let Some(journal) = journal {
-            if let Err(error) = journal.record(outcome) {
-                journal_error.lock().expect("lock").get_or_insert(error);
-            }
-        }
-        bar.inc(1);
-    };
-    let outcomes = match distributed {
-        Some(runner) => seeds
-            .iter()
-            .map(|&seed| {
-                let mut trial = learning.clone();
-                trial.trial.seed = seed;
-                let summary = runner.run(&trial, seed)?;
-                let outcome = TrialOutcome {
-                    seed,
-                    result: Ok(summary),
-                };
-                on_done(&outcome);
-                Ok(outcome)
-            })
-            .collect::<anyhow::Result<Vec<_>>>()?,
-        None => experiments::run_seeds(&learning, &seeds, &on_done),
-    };
-    if let Some(error) = journal_error.into_inner().expect("lock") {
-        return Err(error.context("cannot write the study's journal"));
-    }
-    for outcome in outcomes {
-        done.insert(outcome.seed, outcome);
-    }
-    let outcomes: Vec<TrialOutcome> = done.into_values().collect();
-    bar.finish_and_clear();
-    let summary = StudySummary::new(config.agent.hidden_units, &outcomes, &baseline);
-    Ok((outcomes, summary, baseline))
-}
-
 fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
     args.config.refuse_zenoh_file("hmc experiment")?;
     let range = args.shard.map_or(0..args.trials, |s| s.seeds(args.trials));
@@ -196,7 +128,7 @@ fn monte_carlo(args: &MonteCarloArgs) -> anyhow::Result<()> {
         config_toml: config.to_toml(),
     };
     let (journal, done) = TrialJournal::open(&args.out, &kept, args.resume)?;
-    let (outcomes, summary, baseline) = study(
+    let (outcomes, summary, baseline) = monte_carlo::run(
         &config,
         range.clone(),
         "monte carlo",
@@ -247,7 +179,7 @@ fn sweep(args: &SweepArgs) -> anyhow::Result<()> {
     for &hidden in &args.hidden {
         let config = with_hidden(base.clone(), hidden)?;
         let started = Instant::now();
-        let (_, summary, _) = study(
+        let (_, summary, _) = monte_carlo::run(
             &config,
             0..args.trials,
             &format!("{hidden} hidden units"),
@@ -267,75 +199,4 @@ fn sweep(args: &SweepArgs) -> anyhow::Result<()> {
 
 fn display_dir(dir: &Path) -> String {
     dir.display().to_string()
-}
-
-/// A trial hit by a process failure and run again on new processes.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct Restart {
-    /// Seed of the affected trial.
-    pub seed: u64,
-    /// What failed.
-    pub error: String,
-}
-
-/// The processes of `--distributed`, started anew after a failure if asked.
-pub struct Restartable {
-    runner: std::cell::RefCell<DistributedRunner>,
-    out: PathBuf,
-    restart: bool,
-    restarts: std::cell::RefCell<Vec<Restart>>,
-}
-
-impl Restartable {
-    fn start(out: &Path, restart: bool) -> anyhow::Result<Self> {
-        Ok(Self {
-            runner: std::cell::RefCell::new(DistributedRunner::start(&Self::namespace(0), out)?),
-            out: out.to_path_buf(),
-            restart,
-            restarts: std::cell::RefCell::new(Vec::new()),
-        })
-    }
-
-    /// A namespace of its own for each generation of processes.
-    fn namespace(generation: usize) -> String {
-        format!("{}-{generation}", super::paper_trials::namespace())
-    }
-
-    /// Runs the trial of `config` (seed `seed`); after a failure, with restarts
-    /// on, starts new processes and runs it once more.
-    fn run(&self, config: &Config, seed: u64) -> anyhow::Result<hmc_experiments::TrialSummary> {
-        let first = self
-            .runner
-            .borrow()
-            .run(config, AgentStart::Fresh, false, &mut |_| {});
-        match first {
-            Ok(summary) => Ok(summary),
-            Err(error) if self.restart => {
-                tracing::error!(
-                    seed,
-                    "trial hit by a process failure: {error:#}; restarting the processes"
-                );
-                self.restarts.borrow_mut().push(Restart {
-                    seed,
-                    error: format!("{error:#}"),
-                });
-                let generation = self.restarts.borrow().len();
-                // New processes in a namespace of their own; then the old ones go
-                // (killed if they do not exit by themselves).
-                drop(self.runner.replace(DistributedRunner::start(
-                    &Self::namespace(generation),
-                    &self.out,
-                )?));
-                self.runner
-                    .borrow()
-                    .run(config, AgentStart::Fresh, false, &mut |_| {})
-            }
-            Err(error) => Err(error),
-        }
-    }
-
-    /// The trials that were run again.
-    fn restarts(&self) -> Vec<Restart> {
-        self.restarts.borrow().clone()
-    }
 }
