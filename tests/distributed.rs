@@ -5,7 +5,7 @@ use crate::common;
 
 use common::{
     assert_same_files, assert_verifies, launch, run_study, run_with_limit, scratch, simulate,
-    wait_for_bytes, System, HMC,
+    System, HMC,
 };
 use nix::sys::signal::Signal;
 use std::process::Command;
@@ -177,12 +177,7 @@ fn an_agent_killed_mid_run_stops_plant_and_supervisor_with_a_clear_error() {
 
     // Wait until ticks are being recorded, then kill agent 2.
     let partial = out.join("ticks.csv.partial");
-    wait_for_bytes(
-        &partial,
-        50_000,
-        &mut system.supervisor,
-        Duration::from_secs(30),
-    );
+    common::wait_until_recording(out, &mut system.supervisor);
     let killed_at = Instant::now();
     system.agent2.signal(Signal::SIGKILL);
 

@@ -216,12 +216,7 @@ fn a_killed_router_ends_every_client_within_5_s_naming_it() {
             format!("--out={}", out.display()),
         ])
         .start();
-    wait_for_bytes(
-        &out.join("ticks.csv.partial"),
-        50_000,
-        &mut system.supervisor,
-        Duration::from_secs(30),
-    );
+    common::wait_until_recording(out, &mut system.supervisor);
     router.signal(Signal::SIGKILL);
     let killed = Instant::now();
     let roles = [
@@ -246,12 +241,7 @@ fn a_killed_supervisor_stops_the_plant_and_the_agents() {
         "supervisor-kill",
         &["--tick-timeout-ms=1000", "--duration=1200", &out_arg],
     );
-    wait_for_bytes(
-        &out.join("ticks.csv.partial"),
-        50_000,
-        &mut system.supervisor,
-        Duration::from_secs(30),
-    );
+    common::wait_until_recording(out, &mut system.supervisor);
     system.supervisor.signal(Signal::SIGKILL);
     let killed = Instant::now();
     let limit = Duration::from_secs(5);

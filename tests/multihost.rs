@@ -36,11 +36,11 @@ fn zenoh_file(name: &str) -> String {
 }
 
 /// The supervisor's successful run, then every other process's successful
-/// exit; the supervisor's `--json` summary.
-fn summary_of(system: &mut System) -> serde_json::Value {
+/// exit, and the supervisor's `--json` summary equal to the trial in process.
+fn assert_equals_in_process(system: &mut System) {
     let output = system.expect_success(Role::Supervisor, Duration::from_secs(30));
     let text = String::from_utf8_lossy(&output.stdout).into_owned();
-    let summary = serde_json::from_str(&text).unwrap_or_else(|e| {
+    let summary: serde_json::Value = serde_json::from_str(&text).unwrap_or_else(|e| {
         panic!(
             "the supervisor printed no JSON ({e}): {text}\n{}",
             system.logs()
@@ -53,7 +53,7 @@ fn summary_of(system: &mut System) -> serde_json::Value {
     ] {
         system.expect_success(role, Duration::from_secs(10));
     }
-    summary
+    assert_eq!(summary, common::simulate(&TRIAL[..2]), "{}", system.logs());
 }
 
 /// Client mode on loopback: `hmc router`, and the plant, both agents and the
@@ -81,13 +81,7 @@ fn client_mode_through_hmc_router_equals_in_process() {
         .supervisor_args(TRIAL)
         .supervisor_args([format!("--out={}", dir.join("run").display())])
         .start();
-    let distributed = summary_of(&mut system);
-    assert_eq!(
-        distributed,
-        common::simulate(&TRIAL[..2]),
-        "{}",
-        system.logs()
-    );
+    assert_equals_in_process(&mut system);
 }
 
 /// Runs `program ARGS` to completion, returning its stderr on failure.
@@ -312,13 +306,7 @@ fn peers_on_four_hosts_in_network_namespaces_equal_in_process() {
         agent1: start(Role::Agent(AgentId::One), 1, AGENT, &agent("1")),
         agent2: start(Role::Agent(AgentId::Two), 2, AGENT, &agent("2")),
     };
-    let distributed = summary_of(&mut system);
-    assert_eq!(
-        distributed,
-        common::simulate(&TRIAL[..2]),
-        "{}",
-        system.logs()
-    );
+    assert_equals_in_process(&mut system);
     drop(system);
     drop(network);
 }
@@ -394,16 +382,10 @@ fn the_secured_layout_on_five_hosts_equals_in_process() {
         ),
         supervisor: start(Role::Supervisor, 4, "supervisor.json5", &supervisor_args),
     };
-    let distributed = summary_of(&mut system);
+    assert_equals_in_process(&mut system);
     println!(
         "secured across five network namespaces: {:.2} s for the 10-s trial, start to exit",
         started.elapsed().as_secs_f64()
-    );
-    assert_eq!(
-        distributed,
-        common::simulate(&TRIAL[..2]),
-        "{}",
-        system.logs()
     );
     drop(system);
     drop(network);

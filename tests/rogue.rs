@@ -258,12 +258,7 @@ fn samples_of_50_mb_take_no_memory_of_the_plant() {
     let mut system = builder.start();
     let rogue = peer_session(&[builder.plant_endpoint(), builder.supervisor_endpoint()]);
     let partial = out.join("ticks.csv.partial");
-    wait_for_bytes(
-        &partial,
-        50_000,
-        &mut system.supervisor,
-        Duration::from_secs(30),
-    );
+    common::wait_until_recording(out, &mut system.supervisor);
     let before = resident_kb(system.plant.pid());
     let publisher = rogue
         .declare_publisher(keys.correction(AgentId::One))

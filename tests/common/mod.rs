@@ -74,6 +74,17 @@ pub fn wait_for_bytes(file: &Path, bytes: u64, writer: &mut Proc, limit: Duratio
     });
 }
 
+/// Waits until the run in `out` has recorded some 50 kB of ticks
+/// (`ticks.csv.partial`), the supervisor's file; panics with its stderr after 30 s.
+pub fn wait_until_recording(out: &Path, supervisor: &mut Proc) {
+    wait_for_bytes(
+        &out.join("ticks.csv.partial"),
+        50_000,
+        supervisor,
+        Duration::from_secs(30),
+    );
+}
+
 /// Runs `command` to completion with its output captured (no stdin; warnings
 /// only in its log unless it sets `RUST_LOG`); kills it and panics after `limit`.
 pub fn run_with_limit(command: &mut Command, limit: Duration) -> Output {
