@@ -17,24 +17,3 @@ fn wait_for(timeout: Option<std::time::Instant>) -> std::time::Duration {
             .min(SIGNAL_POLL)
     })
 }
-
-/// The next message of `inputs`: looked for without sleeping for up to `spin`
-/// first (in lockstep the plant's next correction comes within tens of
-/// microseconds, and a sleep on the channel costs a wake-up of the same order),
-/// then waited for up to `wait`.
-fn recv_spinning<T>(
-    inputs: &std::sync::mpsc::Receiver<T>,
-    spin: std::time::Duration,
-    wait: std::time::Duration,
-) -> Result<T, std::sync::mpsc::RecvTimeoutError> {
-    use std::sync::mpsc::{RecvTimeoutError, TryRecvError};
-    let started = std::time::Instant::now();
-    while started.elapsed() < spin.min(wait) {
-        match inputs.try_recv() {
-            Ok(input) => return Ok(input),
-            Err(TryRecvError::Disconnected) => return Err(RecvTimeoutError::Disconnected),
-            Err(TryRecvError::Empty) => std::hint::spin_loop(),
-        }
-    }
-    inputs.recv_timeout(wait.saturating_sub(started.elapsed()))
-}

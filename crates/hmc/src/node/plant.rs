@@ -280,11 +280,7 @@ impl Run<'_> {
                 }
             }
             let wait = super::wait_for(self.machine.timeout());
-            let spin = std::env::var("HMC_SPIN_US")
-                .ok()
-                .and_then(|v| v.parse().ok())
-                .unwrap_or(0);
-            match super::recv_spinning(&self.io.inputs, Duration::from_micros(spin), wait) {
+            match self.io.inputs.recv_timeout(wait) {
                 Ok(input) => {
                     let input = self.received(input);
                     self.machine.handle(input, Instant::now())

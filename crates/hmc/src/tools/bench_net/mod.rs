@@ -42,7 +42,7 @@ use raw::{raw_pattern, RawFigures};
 use replier::replier;
 
 /// The figures' target: the real system at most this many times the raw pattern per tick.
-const TARGET_RATIO: f64 = 1.15;
+const TARGET_RATIO: f64 = 1.10;
 /// The figures' target: this many seconds of tick loop for 12,000 ticks.
 const TARGET_S_PER_12K: f64 = 3.0;
 
