@@ -87,32 +87,48 @@ fn open_session(config: zenoh::Config) -> anyhow::Result<Session> {
         .map_err(|e| anyhow::anyhow!("cannot open the Zenoh session: {e}"))
 }
 
-/// Refuses a `ZENOH_RUNTIME` that runs Zenoh's receive tasks (`rx`) on the
-/// runtime that drives its sockets (`net` connects them, `acc` accepts them).
-/// Zenoh 1.10.2 then deadlocks: a receive task that holds the routing
-/// tables' lock writes to a link (gossip, declarations) and waits for the
-/// socket, while the runtime's one worker, which would poll the socket, waits
-/// for that lock in another receive task (docs/realtime.md, "Zenoh's runtimes").
+/// Refuses a `ZENOH_RUNTIME` that moves Zenoh's receive tasks (`rx`) or its
+/// socket work (`net` connects, `acc` accepts) to another runtime, or gives the
+/// receive tasks fewer workers than Zenoh's two. Zenoh 1.10.2 can then deadlock:
+/// a receive task that holds the routing tables' lock writes to a link and waits
+/// for the socket, while the worker that would poll the socket waits for that
+/// lock (docs/realtime.md, "Zenoh's runtimes"); the supervisor hung so under
+/// `(rx: (handover: acc), net: (handover: acc))` and under
+/// `(rx: (worker_threads: 1), net: (handover: acc))`. More workers, and any
+/// setting of `app` and `tx`, are taken.
 pub fn check_runtime() -> anyhow::Result<()> {
     use std::borrow::Borrow;
     use zenoh_runtime::{RuntimeParam, ZRuntime};
     if std::env::var_os(zenoh_runtime::ZENOH_RUNTIME_ENV).is_none() {
         return Ok(());
     }
-    let runs_on = |runtime: ZRuntime| {
+    // (handover, worker threads) of a runtime, as Zenoh read them.
+    let param = |runtime: ZRuntime| {
         let param: &RuntimeParam = runtime.borrow();
-        param.handover.unwrap_or(runtime)
+        (param.handover, param.worker_threads)
     };
-    let rx = runs_on(ZRuntime::RX);
-    for (sockets, name) in [(ZRuntime::Net, "net"), (ZRuntime::Acceptor, "acc")] {
-        if runs_on(sockets) == rx {
+    for (runtime, name) in [
+        (ZRuntime::RX, "rx"),
+        (ZRuntime::Net, "net"),
+        (ZRuntime::Acceptor, "acc"),
+    ] {
+        if let (Some(other), _) = param(runtime) {
             bail!(
-                "ZENOH_RUNTIME runs Zenoh's receive tasks (rx) on the runtime that drives its sockets ({name}): Zenoh 1.10.2 can deadlock there (docs/realtime.md); hand rx over to neither net nor acc, or leave ZENOH_RUNTIME unset"
+                "ZENOH_RUNTIME hands {name} over to {other}: Zenoh 1.10.2 can deadlock when its receive tasks or its sockets share a runtime (docs/realtime.md); leave rx, net and acc on their own runtimes, or ZENOH_RUNTIME unset"
             );
         }
     }
+    let (_, rx) = param(ZRuntime::RX);
+    if rx < RX_WORKERS {
+        bail!(
+            "ZENOH_RUNTIME gives rx {rx} worker thread(s): Zenoh 1.10.2 can deadlock with fewer than its {RX_WORKERS} (docs/realtime.md); give rx at least {RX_WORKERS}, or leave ZENOH_RUNTIME unset"
+        );
+    }
     Ok(())
 }
+
+/// Zenoh's own number of workers of its receive runtime.
+const RX_WORKERS: usize = 2;
 
 /// How often a client looks at its link to the router.
 const ROUTER_POLL: Duration = Duration::from_millis(50);
