@@ -129,6 +129,10 @@ pub fn run(args: &AgentSettings) -> anyhow::Result<()> {
     crate::process::rt::enter_zenoh_threads();
     let keys = args.zenoh.keys();
     let me = link::session_id(&session);
+    let bounded = lifecycle::exit_unless_done(
+        Duration::from_secs_f64(args.wait_timeout),
+        "declaring the agent's publishers, subscriptions and token",
+    );
     let io = Arc::new(AgentIo {
         id,
         session: me,
@@ -143,6 +147,7 @@ pub fn run(args: &AgentSettings) -> anyhow::Result<()> {
     let delay = Duration::from_millis(args.test_answer_delay_ms);
     let events = declare(&session, &keys, &io, delay)?;
     let _alive = link::declare_alive(&session, keys.alive(Role::Agent(id), me))?;
+    drop(bounded);
     tracing::info!(
         %id,
         namespace = keys.namespace(),

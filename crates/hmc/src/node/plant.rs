@@ -59,8 +59,15 @@ pub fn run(args: &PlantSettings) -> anyhow::Result<()> {
         .open_watched(args.config.zenoh_file()?, link::Listen::ZenohDefault)?;
     crate::process::rt::enter_zenoh_threads();
     let keys = args.zenoh.keys();
-    let io = declare(&session, &keys, args.zenoh.wire, router)?;
-    let _alive = link::declare_alive(&session, keys.alive(Role::Plant, io.session))?;
+    let (io, _alive) = {
+        let _bounded = lifecycle::exit_unless_done(
+            Duration::from_secs_f64(args.wait_timeout),
+            "declaring the plant's subscriptions and token",
+        );
+        let io = declare(&session, &keys, args.zenoh.wire, router)?;
+        let alive = link::declare_alive(&session, keys.alive(Role::Plant, io.session))?;
+        (io, alive)
+    };
     tracing::info!(
         namespace = keys.namespace(),
         session = %io.session,
